@@ -1,0 +1,582 @@
+//! LM-FBS coupling, restricted to the requested blocks (eqs. 4.1–4.6).
+//!
+//! The dual assembly of substructures with admittances `Y = blockdiag(Y_A,
+//! Y_B, …)`, compatibility `Bu` and equilibrium `Bf` (m × n) is
+//!
+//! ```text
+//! Y_C = Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y
+//! ```
+//!
+//! with `Γ` the interface flexibility: `K⁻¹` of the connectors in eq. 4.1,
+//! zero for a rigid interface. For two substructures and Boolean `B` this is
+//! eq. 4.1: `Bu Y Bfᵀ + Γ = H_A[ca,ca] + H_B[cb,cb] + K⁻¹ = Cc`, and every
+//! block of eqs. 4.2–4.6 is `Y[R,Q] − x · Cc⁺ · y` (eq. 4.12) with
+//! `x = (Y Bfᵀ)[R, :]` and `y = (Bu Y)[:, Q]`. Decoupling is the same
+//! expression with a negated admittance block.
+//!
+//! Only the requested rows `R` and columns `Q` are computed, and the block
+//! diagonal is never formed: `Y` is a list of per-substructure stacks read
+//! in place. For signed Boolean (sparse-row) `B`, `Cc`, `x` and `y` are
+//! gathers with signs; a dense `B` is applied with matrix products.
+
+use crate::constraint::Constraint;
+use crate::error::{FbsError, Position, Result};
+use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
+use crate::linalg::Info;
+use crate::parallel::for_each_line;
+use crate::stack::{all_finite, row_major, row_major_mut, LinesMut, StackRef};
+use faer::linalg::matmul::matmul;
+use faer::{c64, Accum, Mat, MatMut, Par};
+#[cfg(test)]
+use faer::MatRef;
+
+const ZERO: c64 = c64::new(0.0, 0.0);
+const ONE: c64 = c64::new(1.0, 0.0);
+
+/// `Y = blockdiag(Y_0, Y_1, …)` as a list of square stacks, never formed.
+pub struct BlockDiag<'a> {
+    blocks: Vec<StackRef<'a>>,
+    names: Vec<String>,
+    offsets: Vec<usize>,
+    /// For every global DoF: (block, local index).
+    owner: Vec<(u32, u32)>,
+}
+
+impl<'a> BlockDiag<'a> {
+    /// `names[b]` is how error messages call block `b` (e.g. `"Y[1]"`).
+    pub fn new(blocks: Vec<StackRef<'a>>, names: Vec<String>) -> Result<Self> {
+        if blocks.is_empty() {
+            return Err(FbsError::shape("Y", "no substructure given"));
+        }
+        assert_eq!(blocks.len(), names.len());
+        let nf = blocks[0].n_lines();
+        let mut offsets = vec![0];
+        let mut owner = Vec::new();
+        for (b, (y, name)) in blocks.iter().zip(&names).enumerate() {
+            let [l, r, c] = y.shape();
+            if r != c {
+                return Err(FbsError::shape(name, format!("admittance must be square per line, got ({l}, {r}, {c})")));
+            }
+            if l != nf {
+                return Err(FbsError::shape(
+                    name,
+                    format!("has {l} lines but {} has {nf}: all substructures need the same frequency lines", names[0]),
+                ));
+            }
+            if r == 0 {
+                return Err(FbsError::shape(name, "has no DoFs"));
+            }
+            owner.extend((0..r).map(|i| (b as u32, i as u32)));
+            offsets.push(offsets[b] + r);
+        }
+        if nf == 0 {
+            return Err(FbsError::shape("Y", "has no frequency lines"));
+        }
+        Ok(Self { blocks, names, offsets, owner })
+    }
+
+    pub fn n_dofs(&self) -> usize {
+        *self.offsets.last().unwrap()
+    }
+    pub fn n_lines(&self) -> usize {
+        self.blocks[0].n_lines()
+    }
+
+    #[inline(always)]
+    fn owner(&self, g: usize) -> (usize, usize) {
+        let (b, l) = self.owner[g];
+        (b as usize, l as usize)
+    }
+}
+
+/// The interface flexibility `Γ` added to `Bu Y Bfᵀ` (eq. 4.1's `K⁻¹`).
+pub enum Flexibility<'a> {
+    /// Rigid coupling.
+    None,
+    /// A full `(n_lines, m, m)` matrix per line.
+    Full(StackRef<'a>),
+    /// One value per constraint and line, as an `(n_lines, 1, m)` stack.
+    Diagonal(StackRef<'a>),
+}
+
+/// `(block, local)` of a selected DoF and its position in the selection.
+type Picked = Vec<(usize, usize)>;
+
+/// A fully specified coupling problem.
+pub struct Coupling<'a> {
+    y: BlockDiag<'a>,
+    bu: Constraint,
+    bf: Constraint,
+    flex: Flexibility<'a>,
+    rows: Vec<usize>,
+    cols: Vec<usize>,
+    // Precomputed index lists.
+    rows_by_block: Vec<Picked>,
+    cols_by_block: Vec<Picked>,
+    bu_entries: Vec<Vec<(usize, usize, c64)>>,
+    bf_entries: Vec<Vec<(usize, usize, c64)>>,
+    dense: Option<(Mat<c64>, Mat<c64>)>,
+}
+
+impl<'a> Coupling<'a> {
+    /// Check every shape and index; `rows`/`cols` default to every DoF.
+    pub fn new(
+        y: BlockDiag<'a>,
+        bu: Constraint,
+        bf: Constraint,
+        flex: Flexibility<'a>,
+        rows: Option<Vec<usize>>,
+        cols: Option<Vec<usize>>,
+    ) -> Result<Self> {
+        let n = y.n_dofs();
+        let nf = y.n_lines();
+        let m = bu.nrows();
+        for (name, b) in [("Bu", &bu), ("Bf", &bf)] {
+            if b.ncols() != n {
+                return Err(FbsError::shape(
+                    name,
+                    format!("has {} columns but Y has {n} DoFs (B must be (m, {n}))", b.ncols()),
+                ));
+            }
+        }
+        if m == 0 {
+            return Err(FbsError::shape("Bu", "has no rows (no interface constraint)"));
+        }
+        if bf.nrows() != m {
+            return Err(FbsError::shape("Bf", format!("has {} rows but Bu has {m}", bf.nrows())));
+        }
+        match &flex {
+            Flexibility::None => {}
+            Flexibility::Full(s) => {
+                if s.shape() != [nf, m, m] {
+                    let [a, b, c] = s.shape();
+                    return Err(FbsError::shape(
+                        "interface_flexibility",
+                        format!("has shape ({a}, {b}, {c}), expected ({nf}, {m}, {m}) or ({nf}, {m})"),
+                    ));
+                }
+            }
+            Flexibility::Diagonal(s) => {
+                if s.shape() != [nf, 1, m] {
+                    let [a, _, c] = s.shape();
+                    return Err(FbsError::shape(
+                        "interface_flexibility",
+                        format!("has shape ({a}, {c}), expected ({nf}, {m}) or ({nf}, {m}, {m})"),
+                    ));
+                }
+            }
+        }
+        let rows = rows.unwrap_or_else(|| (0..n).collect());
+        let cols = cols.unwrap_or_else(|| (0..n).collect());
+        for (name, sel) in [("rows", &rows), ("cols", &cols)] {
+            if sel.is_empty() {
+                return Err(FbsError::shape(name, "is empty"));
+            }
+            if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
+                return Err(FbsError::shape(name, format!("index {bad} is out of range for {n} DoFs")));
+            }
+        }
+        let nb = y.blocks.len();
+        let group = |sel: &[usize]| {
+            let mut by: Vec<Picked> = vec![Vec::new(); nb];
+            for (pos, &g) in sel.iter().enumerate() {
+                let (b, l) = y.owner(g);
+                by[b].push((pos, l));
+            }
+            by
+        };
+        let rows_by_block = group(&rows);
+        let cols_by_block = group(&cols);
+        let entries = |b: &Constraint| -> Vec<Vec<(usize, usize, c64)>> {
+            match b {
+                Constraint::Sparse { rows, .. } => rows
+                    .iter()
+                    .map(|r| {
+                        r.iter()
+                            .map(|e| {
+                                let (blk, l) = y.owner(e.dof);
+                                (blk, l, e.weight)
+                            })
+                            .collect()
+                    })
+                    .collect(),
+                Constraint::Dense(_) => Vec::new(),
+            }
+        };
+        // Both operators take the same path: dense if either is.
+        let dense = if bu.is_sparse() && bf.is_sparse() { None } else { Some((bu.to_dense(), bf.to_dense())) };
+        let (bu_entries, bf_entries) = if dense.is_none() { (entries(&bu), entries(&bf)) } else { (Vec::new(), Vec::new()) };
+        Ok(Self { y, bu, bf, flex, rows, cols, rows_by_block, cols_by_block, bu_entries, bf_entries, dense })
+    }
+
+    pub fn n_lines(&self) -> usize {
+        self.y.n_lines()
+    }
+    pub fn n_constraints(&self) -> usize {
+        self.bu.nrows()
+    }
+    /// `(p, q)`: the shape of each output line.
+    pub fn out_shape(&self) -> (usize, usize) {
+        (self.rows.len(), self.cols.len())
+    }
+    pub fn uses_gathers(&self) -> bool {
+        self.dense.is_none()
+    }
+
+    /// Couple every line into `out` (`(n_lines, p, q)`, C-contiguous).
+    pub fn run(&self, opts: &SolveOptions, out: &mut [c64], with_sv: bool, threads: usize) -> Result<Info> {
+        opts.truncation.validate()?;
+        let nf = self.n_lines();
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
+        let n = self.y.n_dofs();
+        if out.len() != nf * p * q {
+            return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
+        }
+        let mut info = Info { lines: vec![LineInfo::default(); nf], singular_values: with_sv.then(|| vec![f64::NAN; nf * m]), k: m };
+        let right = q <= p;
+        {
+            let out_lines = LinesMut::new(out, nf);
+            let info_lines = LinesMut::new(&mut info.lines, nf);
+            let sv_lines = info.singular_values.as_deref_mut().map(|s| LinesMut::new(s, nf));
+            let dense = self.dense.is_some();
+            let init = || Work {
+                f: Factorizer::new(m, m, if right { q } else { p }, *opts),
+                c: Mat::zeros(m, m),
+                x: Mat::zeros(p, m),
+                yy: Mat::zeros(m, q),
+                w: if right { Mat::zeros(m, q) } else { Mat::zeros(p, m) },
+                t: if dense { Mat::zeros(n, m) } else { Mat::zeros(0, 0) },
+                s: if dense { Mat::zeros(m, n) } else { Mat::zeros(0, 0) },
+            };
+            for_each_line(nf, threads, init, |wk, line| {
+                let dst = unsafe { out_lines.line(line) };
+                let li = self.couple_line(wk, line, dst, right)?;
+                unsafe { info_lines.line(line)[0] = li };
+                if let (Some(sv), Used::Svd) = (&sv_lines, li.used) {
+                    unsafe { sv.line(line) }.copy_from_slice(wk.f.singular_values());
+                }
+                Ok(())
+            })?;
+        }
+        Ok(info)
+    }
+
+    fn couple_line(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> Result<LineInfo> {
+        let (p, q) = self.out_shape();
+        if self.dense.is_some() {
+            self.gather_dense(wk, line);
+        } else {
+            self.gather_sparse(wk, line);
+        }
+        self.add_flexibility(wk.c.as_mut(), line);
+        self.gather_direct(line, row_major_mut(dst, p, q));
+        if !(all_finite(wk.c.as_ref()) && all_finite(wk.x.as_ref()) && all_finite(wk.yy.as_ref()) && all_finite(row_major(dst, p, q))) {
+            return Err(self.locate_non_finite(line));
+        }
+        let mut li = wk.f.factor(wk.c.as_ref(), line)?;
+        for attempt in 0..2 {
+            let out = row_major_mut(dst, p, q);
+            if right {
+                wk.f.solve_right(wk.yy.as_ref(), wk.w.as_mut());
+                matmul(out, Accum::Add, wk.x.as_ref(), wk.w.as_ref(), -ONE, Par::Seq);
+            } else {
+                wk.f.solve_left(wk.x.as_ref(), wk.w.as_mut());
+                matmul(out, Accum::Add, wk.w.as_ref(), wk.yy.as_ref(), -ONE, Par::Seq);
+            }
+            if all_finite(row_major(dst, p, q)) {
+                return Ok(li);
+            }
+            if attempt == 0 && wk.f.used() == Used::Lu {
+                // A tiny but non-zero LU pivot: redo the line with the SVD.
+                li = wk.f.factor_svd(wk.c.as_ref(), line)?;
+                self.gather_direct(line, row_major_mut(dst, p, q));
+            } else {
+                break;
+            }
+        }
+        Err(FbsError::Overflow { what: "the coupled FRF".into(), line })
+    }
+
+    /// `Cc = Bu Y Bfᵀ`, `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` by gathers.
+    fn gather_sparse(&self, wk: &mut Work, line: usize) {
+        let blocks = &self.y.blocks;
+        let c = &mut wk.c;
+        for (j, bu_j) in self.bu_entries.iter().enumerate() {
+            for (k, bf_k) in self.bf_entries.iter().enumerate() {
+                let mut acc = ZERO;
+                for &(ba, la, wa) in bu_j {
+                    for &(bb, lb, wb) in bf_k {
+                        if ba == bb {
+                            acc += wa * wb * blocks[ba].at(line, la, lb);
+                        }
+                    }
+                }
+                c[(j, k)] = acc;
+            }
+        }
+        let x = &mut wk.x;
+        x.fill(ZERO);
+        for (k, bf_k) in self.bf_entries.iter().enumerate() {
+            for &(bb, lb, wb) in bf_k {
+                let yb = &blocks[bb];
+                for &(r, lr) in &self.rows_by_block[bb] {
+                    x[(r, k)] += wb * yb.at(line, lr, lb);
+                }
+            }
+        }
+        let yy = &mut wk.yy;
+        yy.fill(ZERO);
+        for (j, bu_j) in self.bu_entries.iter().enumerate() {
+            for &(ba, la, wa) in bu_j {
+                let yb = &blocks[ba];
+                for &(col, lc) in &self.cols_by_block[ba] {
+                    yy[(j, col)] += wa * yb.at(line, la, lc);
+                }
+            }
+        }
+    }
+
+    /// The same three blocks with dense products (a general dense `B`).
+    fn gather_dense(&self, wk: &mut Work, line: usize) {
+        let (bu, bf) = self.dense.as_ref().expect("dense path");
+        for (b, yb) in self.y.blocks.iter().enumerate() {
+            let (o, nb) = (self.y.offsets[b], yb.nrows());
+            let ybl = yb.line(line);
+            // T[b, :] = Y_b Bf[:, b]ᵀ ; S[:, b] = Bu[:, b] Y_b
+            matmul(wk.t.as_mut().submatrix_mut(o, 0, nb, bu.nrows()), Accum::Replace, ybl, bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
+            matmul(wk.s.as_mut().submatrix_mut(0, o, bu.nrows(), nb), Accum::Replace, bu.as_ref().subcols(o, nb), ybl, ONE, Par::Seq);
+        }
+        matmul(wk.c.as_mut(), Accum::Replace, bu.as_ref(), wk.t.as_ref(), ONE, Par::Seq);
+        for (r, &g) in self.rows.iter().enumerate() {
+            wk.x.as_mut().row_mut(r).copy_from(wk.t.as_ref().row(g));
+        }
+        for (col, &g) in self.cols.iter().enumerate() {
+            wk.yy.as_mut().col_mut(col).copy_from(wk.s.as_ref().col(g));
+        }
+    }
+
+    fn add_flexibility(&self, mut c: MatMut<'_, c64>, line: usize) {
+        match &self.flex {
+            Flexibility::None => {}
+            Flexibility::Full(g) => {
+                for j in 0..c.ncols() {
+                    for i in 0..c.nrows() {
+                        c[(i, j)] += g.at(line, i, j);
+                    }
+                }
+            }
+            Flexibility::Diagonal(g) => {
+                for i in 0..c.nrows() {
+                    c[(i, i)] += g.at(line, 0, i);
+                }
+            }
+        }
+    }
+
+    /// `out = Y[R, Q]` (zero across substructures).
+    fn gather_direct(&self, line: usize, mut out: MatMut<'_, c64>) {
+        let single = self.y.blocks.len() == 1;
+        if !single {
+            out.fill(ZERO);
+        }
+        for (b, rows) in self.rows_by_block.iter().enumerate() {
+            let yb = &self.y.blocks[b];
+            for &(r, lr) in rows {
+                for &(col, lc) in &self.cols_by_block[b] {
+                    out[(r, col)] = yb.at(line, lr, lc);
+                }
+            }
+        }
+    }
+
+    /// Name the first non-finite input value read by `line`.
+    fn locate_non_finite(&self, line: usize) -> FbsError {
+        let mut used_row = self.bu.support();
+        let mut used_col = self.bf.support();
+        self.rows.iter().for_each(|&g| used_row[g] = true);
+        self.cols.iter().for_each(|&g| used_col[g] = true);
+        for (b, yb) in self.y.blocks.iter().enumerate() {
+            let o = self.y.offsets[b];
+            for i in 0..yb.nrows() {
+                if !used_row[o + i] {
+                    continue;
+                }
+                for j in 0..yb.ncols() {
+                    let v = yb.at(line, i, j);
+                    if used_col[o + j] && !(v.re.is_finite() && v.im.is_finite()) {
+                        return FbsError::NonFinite {
+                            arg: self.y.names[b].clone(),
+                            at: Position { line, row: i, col: j },
+                            value: (v.re, v.im),
+                        };
+                    }
+                }
+            }
+        }
+        if let Flexibility::Full(g) | Flexibility::Diagonal(g) = &self.flex {
+            if let Err(e) = g.check_line_finite("interface_flexibility", line) {
+                return e;
+            }
+        }
+        FbsError::Overflow { what: "the gathered interface problem".into(), line }
+    }
+}
+
+/// A task's workspace.
+struct Work {
+    f: Factorizer,
+    c: Mat<c64>,
+    x: Mat<c64>,
+    yy: Mat<c64>,
+    w: Mat<c64>,
+    t: Mat<c64>,
+    s: Mat<c64>,
+}
+
+/// A dense reference `Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y` for tests.
+#[cfg(test)]
+pub(crate) fn reference(y: MatRef<'_, c64>, bu: MatRef<'_, c64>, bf: MatRef<'_, c64>, gamma: Option<MatRef<'_, c64>>) -> Mat<c64> {
+    let ybf = y * bf.transpose();
+    let mut c = bu * &ybf;
+    if let Some(g) = gamma {
+        c += g;
+    }
+    let cinv = c.as_ref().thin_svd().expect("svd").pseudoinverse();
+    y - &ybf * &cinv * (bu * y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::factor::Method;
+    use crate::linalg::tests::random_stack;
+
+    /// Two random symmetric substructures coupled at `pairs` of DoFs.
+    fn problem(nf: usize, na: usize, nb: usize, pairs: &[(usize, usize)]) -> (Vec<c64>, Vec<c64>, Vec<c64>) {
+        let sym = |d: Vec<c64>, n: usize| -> Vec<c64> {
+            let mut s = d.clone();
+            for l in 0..nf {
+                for i in 0..n {
+                    for j in 0..n {
+                        s[l * n * n + i * n + j] = d[l * n * n + i * n + j] + d[l * n * n + j * n + i];
+                    }
+                }
+            }
+            s
+        };
+        let ya = sym(random_stack([nf, na, na], 21), na);
+        let yb = sym(random_stack([nf, nb, nb], 22), nb);
+        let n = na + nb;
+        let mut b = vec![ZERO; pairs.len() * n];
+        for (k, &(a, bb)) in pairs.iter().enumerate() {
+            b[k * n + a] = ONE;
+            b[k * n + na + bb] = -ONE;
+        }
+        (ya, yb, b)
+    }
+
+    fn blockdiag(ya: MatRef<'_, c64>, yb: MatRef<'_, c64>) -> Mat<c64> {
+        let (na, nb) = (ya.nrows(), yb.nrows());
+        Mat::from_fn(na + nb, na + nb, |i, j| {
+            if i < na && j < na {
+                ya[(i, j)]
+            } else if i >= na && j >= na {
+                yb[(i - na, j - na)]
+            } else {
+                ZERO
+            }
+        })
+    }
+
+    fn check(method: Method, dense_b: bool, flex: bool, rows: Option<Vec<usize>>, cols: Option<Vec<usize>>) {
+        let (nf, na, nb) = (4, 5, 6);
+        let pairs = [(1, 0), (3, 2), (4, 5)];
+        let (ya, yb, b) = problem(nf, na, nb, &pairs);
+        let n = na + nb;
+        let m = pairs.len();
+        let gamma = random_stack([nf, m, m], 23);
+        let sa = StackRef::from_slice(&ya, [nf, na, na]);
+        let sb = StackRef::from_slice(&yb, [nf, nb, nb]);
+        let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
+        let mut bd = b.clone();
+        if dense_b {
+            // a dense, weighted operator: the same constraints mixed by a full matrix
+            let mix = random_stack([1, m, m], 24);
+            bd = (0..m * n).map(|t| (0..m).map(|k| mix[(t / n) * m + k] * b[k * n + t % n]).sum()).collect();
+        }
+        let bu = if dense_b {
+            Constraint::Dense(Mat::from_fn(m, n, |i, j| bd[i * n + j]))
+        } else {
+            Constraint::from_dense("Bu", m, n, &bd).unwrap()
+        };
+        assert_eq!(bu.is_sparse(), !dense_b);
+        let fl = if flex { Flexibility::Full(StackRef::from_slice(&gamma, [nf, m, m])) } else { Flexibility::None };
+        let cp = Coupling::new(y, bu.clone(), bu, fl, rows.clone(), cols.clone()).unwrap();
+        let (p, q) = cp.out_shape();
+        let mut out = vec![ZERO; nf * p * q];
+        cp.run(&SolveOptions { method, ..Default::default() }, &mut out, false, 2).unwrap();
+        let rows = rows.unwrap_or_else(|| (0..n).collect());
+        let cols = cols.unwrap_or_else(|| (0..n).collect());
+        let bm = row_major(&bd, m, n);
+        for l in 0..nf {
+            let yfull = blockdiag(sa.line(l), sb.line(l));
+            let g = StackRef::from_slice(&gamma, [nf, m, m]);
+            let r = reference(yfull.as_ref(), bm, bm, flex.then(|| g.line(l)));
+            for (i, &gi) in rows.iter().enumerate() {
+                for (j, &gj) in cols.iter().enumerate() {
+                    let d = (out[l * p * q + i * q + j] - r[(gi, gj)]).norm();
+                    assert!(d < 1e-9 * (1.0 + r[(gi, gj)].norm()), "{method:?} dense={dense_b} line {l} ({gi},{gj}): {d}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn full_output_matches_dense_reference() {
+        for method in [Method::Svd, Method::Lu, Method::Auto { cond_limit: 1e8 }] {
+            check(method, false, false, None, None);
+            check(method, false, true, None, None);
+        }
+    }
+
+    #[test]
+    fn selected_blocks_match_dense_reference() {
+        check(Method::Svd, false, true, Some(vec![10, 0, 7, 7]), Some(vec![2, 9]));
+        check(Method::Lu, false, false, Some(vec![3]), Some(vec![0, 1, 2, 3, 4, 5, 6, 8]));
+    }
+
+    #[test]
+    fn dense_operator_matches_dense_reference() {
+        check(Method::Svd, true, true, None, Some(vec![1, 4]));
+    }
+
+    #[test]
+    fn bad_shapes_are_named() {
+        let ya = random_stack([2, 3, 3], 1);
+        let mk = || BlockDiag::new(vec![StackRef::from_slice(&ya, [2, 3, 3])], vec!["Y".into()]).unwrap();
+        let b = Constraint::from_dense("Bu", 1, 4, &[ONE, ZERO, ZERO, -ONE]).unwrap();
+        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, None, None).err().unwrap();
+        assert!(e.to_string().contains("Bu has 4 columns but Y has 3 DoFs") || e.to_string().contains("4 columns"), "{e}");
+        let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
+        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, Some(vec![3]), None).err().unwrap();
+        assert!(e.to_string().contains("rows"), "{e}");
+    }
+
+    #[test]
+    fn nan_in_a_used_entry_is_located() {
+        let mut ya = random_stack([3, 3, 3], 1);
+        ya[2 * 9 + 3 + 2] = c64::new(f64::NAN, 0.0); // line 2, row 1, col 2
+        let y = BlockDiag::new(vec![StackRef::from_slice(&ya, [3, 3, 3])], vec!["Y".into()]).unwrap();
+        let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
+        let cp = Coupling::new(y, b.clone(), b, Flexibility::None, None, None).unwrap();
+        let mut out = vec![ZERO; 27];
+        match cp.run(&SolveOptions::default(), &mut out, false, 2) {
+            Err(FbsError::NonFinite { arg, at, .. }) => {
+                assert_eq!(arg, "Y");
+                assert_eq!((at.line, at.row, at.col), (2, 1, 2));
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -1,0 +1,469 @@
+//! Per-line factorisation of an interface matrix and its application
+//! (eqs. 4.12–4.25).
+//!
+//! The coupling kernel is `v = x · Cc⁺ · y` (eq. 4.12 with the pseudo-inverse
+//! of eq. 4.25). With the SVD `Cc = U Σ Vᴴ` (eq. 4.13) and `r` kept singular
+//! values ([`Truncation`]), `Cc⁺ = V_r Σ_r⁻¹ U_rᴴ`; the full pseudo-inverse
+//! is only formed when asked for ([`Factorizer::pinv_into`]): `Cc⁺ y` is
+//! `V_r (Σ_r⁻¹ (U_rᴴ y))` and `x Cc⁺` is `((x V_r) Σ_r⁻¹) U_rᴴ`.
+//!
+//! For a well-conditioned square `Cc` an LU factorisation with partial
+//! pivoting gives the same `Cc⁻¹` for a fraction of the cost. `Method::Auto`
+//! uses LU on a line when a 1-norm condition estimate (Hager–Higham, as
+//! LAPACK's `zgecon`) shows that the pseudo-inverse would keep every singular
+//! value, and the SVD otherwise. An exactly singular LU always falls back to
+//! the SVD, so no method turns a singular line into NaN.
+
+use crate::error::{FbsError, Result};
+use crate::truncation::{Count, Truncation};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::lu::partial_pivoting::{factor as lu_factor, solve as lu_solve};
+use faer::linalg::matmul::matmul;
+use faer::linalg::svd::{self, ComputeSvdVectors};
+use faer::perm::PermRef;
+use faer::prelude::{Reborrow, ReborrowMut};
+use faer::{c64, Accum, Conj, Mat, MatMut, MatRef, Par};
+
+/// How each line's interface problem is solved.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// SVD pseudo-inverse on every line.
+    Svd,
+    /// LU on every line; SVD only where LU meets an exactly singular matrix.
+    Lu,
+    /// LU where the condition estimate is at most `cond_limit` and the
+    /// truncation would keep every singular value; SVD elsewhere.
+    Auto { cond_limit: f64 },
+}
+
+/// The options of a batched solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    pub method: Method,
+    pub truncation: Truncation,
+    /// Compute a condition number for every line even where LU is used.
+    pub want_cond: bool,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        Self { method: Method::Svd, truncation: Truncation::default(), want_cond: false }
+    }
+}
+
+/// Which factorisation solved a line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Used {
+    Svd = 0,
+    Lu = 1,
+}
+
+/// What is reported per line.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LineInfo {
+    /// Kept singular values (the full size for an LU line).
+    pub rank: usize,
+    /// 2-norm condition number σ_max/σ_min for an SVD line, the 1-norm
+    /// estimate for an LU line; `inf` for a singular line; NaN when not
+    /// computed (LU without `want_cond`).
+    pub cond: f64,
+    pub used: Used,
+}
+
+impl Default for LineInfo {
+    fn default() -> Self {
+        LineInfo { rank: 0, cond: f64::NAN, used: Used::Svd }
+    }
+}
+
+/// Workspace and factors of one line of an `(m × n)` interface matrix.
+///
+/// One per parallel task, reused for every line of its range: nothing is
+/// allocated per line.
+pub struct Factorizer {
+    m: usize,
+    n: usize,
+    opts: SolveOptions,
+    // SVD factors: C = U Σ Vᴴ, thin.
+    u: Mat<c64>,
+    v: Mat<c64>,
+    s: faer::diag::Diag<c64>,
+    sv: Vec<f64>,
+    inv_s: Vec<f64>,
+    rank: usize,
+    // LU factors (square only), in place.
+    lu: Mat<c64>,
+    perm: Vec<usize>,
+    perm_inv: Vec<usize>,
+    probe: Mat<c64>,
+    // Intermediates of x·V_r and U_rᴴ·y.
+    tmp: Mat<c64>,
+    last_inv_norm1: f64,
+    used: Used,
+    buf: MemBuffer,
+}
+
+impl Factorizer {
+    /// A workspace for `(m × n)` matrices, applied to at most `max_rhs`
+    /// columns on the right (`Cc⁺ y`) or rows on the left (`x Cc⁺`).
+    pub fn new(m: usize, n: usize, max_rhs: usize, opts: SolveOptions) -> Self {
+        let k = m.min(n);
+        let square = m == n;
+        let par = Par::Seq;
+        let mut req = vec![svd::svd_scratch::<c64>(
+            m,
+            n,
+            ComputeSvdVectors::Thin,
+            ComputeSvdVectors::Thin,
+            par,
+            Default::default(),
+        )];
+        if square && opts.method != Method::Svd {
+            req.push(lu_factor::lu_in_place_scratch::<usize, c64>(m, m, par, Default::default()));
+            let cols = max_rhs.max(1);
+            req.push(lu_solve::solve_in_place_scratch::<usize, c64>(m, cols, par));
+            req.push(lu_solve::solve_transpose_in_place_scratch::<usize, c64>(m, cols, par));
+        }
+        let lu_dim = if square && opts.method != Method::Svd { m } else { 0 };
+        Self {
+            m,
+            n,
+            opts,
+            u: Mat::zeros(m, k),
+            v: Mat::zeros(n, k),
+            s: faer::diag::Diag::zeros(k),
+            sv: vec![0.0; k],
+            inv_s: vec![0.0; k],
+            rank: 0,
+            lu: Mat::zeros(lu_dim, lu_dim),
+            perm: vec![0; lu_dim],
+            perm_inv: vec![0; lu_dim],
+            probe: Mat::zeros(lu_dim, 1),
+            tmp: Mat::zeros(k, max_rhs.max(1)),
+            last_inv_norm1: f64::NAN,
+            used: Used::Svd,
+            buf: MemBuffer::new(StackReq::any_of(&req)),
+        }
+    }
+
+    pub fn shape(&self) -> (usize, usize) {
+        (self.m, self.n)
+    }
+
+    /// The singular values of the last SVD line (all of them, not only the kept).
+    pub fn singular_values(&self) -> &[f64] {
+        &self.sv
+    }
+
+    /// Which factorisation holds the current line.
+    pub fn used(&self) -> Used {
+        self.used
+    }
+
+    /// Factor line `line`'s matrix `c` per the options.
+    pub fn factor(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
+        debug_assert_eq!(c.shape(), (self.m, self.n));
+        match self.opts.method {
+            Method::Svd => self.factor_svd(c, line),
+            _ if self.m != self.n => self.factor_svd(c, line),
+            Method::Lu => {
+                let want = self.opts.want_cond;
+                match self.factor_lu(c, want) {
+                    Some(info) => Ok(info),
+                    None => self.factor_svd(c, line),
+                }
+            }
+            Method::Auto { cond_limit } => match self.factor_lu(c, true) {
+                Some(info) if self.lu_agrees_with_pinv(info.cond, cond_limit) => Ok(info),
+                _ => self.factor_svd(c, line),
+            },
+        }
+    }
+
+    /// SVD of `c` and the truncation of eq. 4.25.
+    pub fn factor_svd(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
+        let k = self.m.min(self.n);
+        self.used = Used::Svd;
+        if k == 0 {
+            self.rank = 0;
+            return Ok(LineInfo { rank: 0, cond: 1.0, used: Used::Svd });
+        }
+        let stack = MemStack::new(&mut self.buf);
+        svd::svd(
+            c,
+            self.s.as_mut(),
+            Some(self.u.as_mut()),
+            Some(self.v.as_mut()),
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .map_err(|_| FbsError::NoConvergence { line })?;
+        let s = self.s.column_vector();
+        for i in 0..k {
+            self.sv[i] = s[i].re;
+        }
+        self.rank = self.opts.truncation.kept(&self.sv);
+        for i in 0..self.rank {
+            self.inv_s[i] = 1.0 / self.sv[i];
+        }
+        let smin = self.sv[k - 1];
+        let cond = if smin > 0.0 { self.sv[0] / smin } else { f64::INFINITY };
+        Ok(LineInfo { rank: self.rank, cond, used: Used::Svd })
+    }
+
+    /// LU of a square `c`; `None` if a pivot is exactly zero or not finite.
+    fn factor_lu(&mut self, c: MatRef<'_, c64>, want_cond: bool) -> Option<LineInfo> {
+        let m = self.m;
+        let norm1 = if want_cond { norm1(c) } else { f64::NAN };
+        self.lu.copy_from(c);
+        {
+            let stack = MemStack::new(&mut self.buf);
+            lu_factor::lu_in_place(
+                self.lu.as_mut(),
+                &mut self.perm,
+                &mut self.perm_inv,
+                Par::Seq,
+                stack,
+                Default::default(),
+            );
+        }
+        for i in 0..m {
+            let d = self.lu[(i, i)];
+            let a = d.re.abs().max(d.im.abs());
+            if !(a > 0.0 && a.is_finite()) {
+                return None;
+            }
+        }
+        self.used = Used::Lu;
+        self.rank = m;
+        let cond = if want_cond { norm1 * self.inv_norm1_estimate() } else { f64::NAN };
+        Some(LineInfo { rank: m, cond, used: Used::Lu })
+    }
+
+    /// Whether the LU answer equals the truncated pseudo-inverse's (auto).
+    ///
+    /// The estimate `κ₁` bounds `κ₂ ≤ m·κ₁`, and `σ_max ≤ √m‖C‖₁`,
+    /// `σ_min ≥ 1/(√m‖C⁻¹‖₁)`: LU is used only if even these bounds keep the
+    /// smallest singular value above the cut-off `atol + rtol·σ_max`.
+    fn lu_agrees_with_pinv(&self, cond1: f64, cond_limit: f64) -> bool {
+        let t = &self.opts.truncation;
+        let m = self.m as f64;
+        let keeps_count = match t.count {
+            Count::All => true,
+            Count::Keep(k) => k >= self.m,
+            Count::Remove(k) => k == 0,
+        };
+        if !(keeps_count && cond1 <= cond_limit) {
+            return false;
+        }
+        let inv_norm1 = self.last_inv_norm1;
+        t.atol * m.sqrt() * inv_norm1 + t.rtol * m * cond1 < 1.0
+    }
+
+    /// Hager–Higham estimate of ‖C⁻¹‖₁ from the LU factors (LAPACK zlacn2).
+    fn inv_norm1_estimate(&mut self) -> f64 {
+        let n = self.m;
+        let est = if n == 1 {
+            1.0 / self.lu[(0, 0)].norm()
+        } else {
+            self.hager_higham()
+        };
+        self.last_inv_norm1 = est;
+        est
+    }
+
+    fn hager_higham(&mut self) -> f64 {
+        let n = self.m;
+        let nf = n as f64;
+        for i in 0..n {
+            self.probe[(i, 0)] = c64::new(1.0 / nf, 0.0);
+        }
+        self.lu_solve_probe(false);
+        let mut est = self.probe_norm1();
+        self.probe_to_signs();
+        self.lu_solve_probe(true);
+        let mut j = self.probe_argmax();
+        for _iter in 2..=5 {
+            for i in 0..n {
+                self.probe[(i, 0)] = c64::new(if i == j { 1.0 } else { 0.0 }, 0.0);
+            }
+            self.lu_solve_probe(false);
+            let old = est;
+            est = self.probe_norm1();
+            if est <= old {
+                est = old;
+                break;
+            }
+            self.probe_to_signs();
+            self.lu_solve_probe(true);
+            let jlast = j;
+            j = self.probe_argmax();
+            if self.probe[(jlast, 0)].norm() == self.probe[(j, 0)].norm() {
+                break;
+            }
+        }
+        // The alternating test vector guards against a poor local maximum.
+        for i in 0..n {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+            self.probe[(i, 0)] = c64::new(sign * (1.0 + i as f64 / (nf - 1.0)), 0.0);
+        }
+        self.lu_solve_probe(false);
+        let alt = 2.0 * self.probe_norm1() / (3.0 * nf);
+        est.max(alt)
+    }
+
+    fn lu_solve_probe(&mut self, adjoint: bool) {
+        let stack = MemStack::new(&mut self.buf);
+        // SAFETY: perm/perm_inv were written by lu_in_place as inverse permutations.
+        let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
+        let lu = self.lu.as_ref();
+        if adjoint {
+            lu_solve::solve_transpose_in_place_with_conj(
+                lu,
+                lu,
+                perm,
+                Conj::Yes,
+                self.probe.as_mut(),
+                Par::Seq,
+                stack,
+            );
+        } else {
+            lu_solve::solve_in_place_with_conj(lu, lu, perm, Conj::No, self.probe.as_mut(), Par::Seq, stack);
+        }
+    }
+
+    fn probe_norm1(&self) -> f64 {
+        (0..self.m).map(|i| self.probe[(i, 0)].norm()).sum()
+    }
+
+    fn probe_to_signs(&mut self) {
+        for i in 0..self.m {
+            let z = self.probe[(i, 0)];
+            let a = z.norm();
+            self.probe[(i, 0)] = if a > f64::MIN_POSITIVE { z / a } else { c64::new(1.0, 0.0) };
+        }
+    }
+
+    fn probe_argmax(&self) -> usize {
+        let mut best = 0;
+        let mut val = -1.0;
+        for i in 0..self.m {
+            let a = self.probe[(i, 0)].norm();
+            if a > val {
+                val = a;
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// `w = Cc⁺ y` (for `Cc` m × n: `y` is m × q, `w` is n × q).
+    pub fn solve_right(&mut self, y: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
+        let q = y.ncols();
+        match self.used {
+            Used::Lu => {
+                w.copy_from(y);
+                let stack = MemStack::new(&mut self.buf);
+                let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
+                lu_solve::solve_in_place_with_conj(self.lu.as_ref(), self.lu.as_ref(), perm, Conj::No, w, Par::Seq, stack);
+            }
+            Used::Svd => {
+                let r = self.rank;
+                if r == 0 {
+                    w.fill(c64::new(0.0, 0.0));
+                    return;
+                }
+                let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, q);
+                matmul(t.rb_mut(), Accum::Replace, self.u.as_ref().subcols(0, r).adjoint(), y, c64::new(1.0, 0.0), Par::Seq);
+                for i in 0..r {
+                    let g = self.inv_s[i];
+                    for j in 0..q {
+                        t[(i, j)] *= g;
+                    }
+                }
+                matmul(w, Accum::Replace, self.v.as_ref().subcols(0, r), t.rb(), c64::new(1.0, 0.0), Par::Seq);
+            }
+        }
+    }
+
+    /// `w = x Cc⁺` (for `Cc` m × n: `x` is p × n, `w` is p × m).
+    pub fn solve_left(&mut self, x: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
+        let p = x.nrows();
+        match self.used {
+            Used::Lu => {
+                // w C = x  ⇔  Cᵀ wᵀ = xᵀ
+                w.copy_from(x);
+                let stack = MemStack::new(&mut self.buf);
+                let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
+                lu_solve::solve_transpose_in_place_with_conj(
+                    self.lu.as_ref(),
+                    self.lu.as_ref(),
+                    perm,
+                    Conj::No,
+                    w.transpose_mut(),
+                    Par::Seq,
+                    stack,
+                );
+            }
+            Used::Svd => {
+                let r = self.rank;
+                if r == 0 {
+                    w.fill(c64::new(0.0, 0.0));
+                    return;
+                }
+                // tmp is k × max_rhs; use its transpose as the p × r buffer.
+                let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, p).transpose_mut();
+                matmul(t.rb_mut(), Accum::Replace, x, self.v.as_ref().subcols(0, r), c64::new(1.0, 0.0), Par::Seq);
+                for j in 0..r {
+                    let g = self.inv_s[j];
+                    for i in 0..p {
+                        t[(i, j)] *= g;
+                    }
+                }
+                matmul(w, Accum::Replace, t.rb(), self.u.as_ref().subcols(0, r).adjoint(), c64::new(1.0, 0.0), Par::Seq);
+            }
+        }
+    }
+
+    /// The full pseudo-inverse `Cc⁺ = V_r Σ_r⁻¹ U_rᴴ` (n × m) of an SVD line.
+    ///
+    /// Scales V's kept columns in place (no extra buffer): call it last for
+    /// the line, after [`Self::svd_vectors`] if the vectors are wanted.
+    pub fn pinv_into(&mut self, out: MatMut<'_, c64>) {
+        debug_assert_eq!(self.used, Used::Svd);
+        let r = self.rank;
+        let mut out = out;
+        if r == 0 {
+            out.fill(c64::new(0.0, 0.0));
+            return;
+        }
+        // Scale V's kept columns in place: V is refreshed by the next SVD.
+        for j in 0..r {
+            let g = self.inv_s[j];
+            for i in 0..self.n {
+                self.v[(i, j)] *= g;
+            }
+        }
+        matmul(
+            out,
+            Accum::Replace,
+            self.v.as_ref().subcols(0, r),
+            self.u.as_ref().subcols(0, r).adjoint(),
+            c64::new(1.0, 0.0),
+            Par::Seq,
+        );
+    }
+
+    /// The SVD factors `(U, V)` of the last SVD line (thin).
+    pub fn svd_vectors(&self) -> (MatRef<'_, c64>, MatRef<'_, c64>) {
+        (self.u.as_ref(), self.v.as_ref())
+    }
+}
+
+/// The 1-norm (largest column sum of moduli) of a matrix.
+pub fn norm1(c: MatRef<'_, c64>) -> f64 {
+    (0..c.ncols())
+        .map(|j| (0..c.nrows()).map(|i| c[(i, j)].norm()).sum::<f64>())
+        .fold(0.0, f64::max)
+}

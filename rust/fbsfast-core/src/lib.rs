@@ -1,0 +1,27 @@
+//! # fbsfast-core
+//!
+//! The per-line numerics of FRF based substructuring (FBS), pure Rust, no
+//! Python: faer for the dense linear algebra, rayon across spectral lines.
+//!
+//! Everything works on frequency-first stacks `(n_lines, rows, cols)` of
+//! complex matrices ([`stack::StackRef`]); every line is independent and is
+//! computed by the same sequential faer code whatever the thread count.
+//!
+//! - [`truncation`]: which singular values a pseudo-inverse keeps (eqs. 4.23–4.25);
+//! - [`factor`]: SVD or LU of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
+//! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
+//! - [`constraint`]: signed Boolean / dense `B` as gathers;
+//! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
+//! - [`parallel`]: the per-line driver and thread pools.
+
+pub mod constraint;
+pub mod coupling;
+pub mod error;
+pub mod factor;
+pub mod linalg;
+pub mod parallel;
+pub mod stack;
+pub mod truncation;
+
+pub use error::{FbsError, Result};
+pub use faer::c64;

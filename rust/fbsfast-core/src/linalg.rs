@@ -1,0 +1,427 @@
+//! Batched SVD, pseudo-inverse and the coupling kernel `x · C⁺ · y`.
+//!
+//! - [`svd`]: `A = U Σ Vᴴ` per line (eq. 4.13), thin, as
+//!   `np.linalg.svd(a, full_matrices=False)`;
+//! - [`pinv`]: `A⁺ = V_r Σ_r⁻¹ U_rᴴ` per line (eq. 4.25) with the truncation
+//!   rules of [`crate::truncation`];
+//! - [`kernel`]: `v = x · C⁺ · y` per line (eqs. 4.12, 4.15, 4.25) without
+//!   forming `C⁺`: the factors are applied to the smaller side first.
+//!
+//! Inputs are strided views; outputs are the caller's C-contiguous buffers,
+//! written line by line in parallel.
+
+use crate::error::{FbsError, Result};
+use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
+use crate::parallel::for_each_line;
+use crate::stack::{all_finite, row_major, row_major_mut, LinesMut, StackRef};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::matmul::matmul;
+use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
+use faer::prelude::{Reborrow, ReborrowMut};
+use faer::{c64, Accum, Mat, MatMut, Par};
+
+/// Per-line report of a batched pseudo-inverse or coupling.
+#[derive(Clone, Debug, Default)]
+pub struct Info {
+    pub lines: Vec<LineInfo>,
+    /// `(n_lines, k)` singular values, row-major, if they were asked for
+    /// (NaN on lines solved by LU, where no SVD was computed).
+    pub singular_values: Option<Vec<f64>>,
+    pub k: usize,
+}
+
+impl Info {
+    fn new(n_lines: usize, k: usize, with_sv: bool) -> Self {
+        Info {
+            lines: vec![LineInfo::default(); n_lines],
+            singular_values: with_sv.then(|| vec![f64::NAN; n_lines * k]),
+            k,
+        }
+    }
+}
+
+/// Where a line's report goes.
+struct InfoLines<'a> {
+    lines: LinesMut<'a, LineInfo>,
+    sv: Option<LinesMut<'a, f64>>,
+}
+
+impl<'a> InfoLines<'a> {
+    fn new(info: &'a mut Info) -> Self {
+        let n = info.lines.len();
+        InfoLines {
+            lines: LinesMut::new(&mut info.lines, n),
+            sv: info.singular_values.as_deref_mut().map(|s| LinesMut::new(s, n)),
+        }
+    }
+    /// # Safety: one call per line (see [`LinesMut::line`]).
+    unsafe fn put(&self, line: usize, li: LineInfo, f: &Factorizer) {
+        self.lines.line(line)[0] = li;
+        if let (Some(sv), Used::Svd) = (&self.sv, li.used) {
+            sv.line(line).copy_from_slice(f.singular_values());
+        }
+    }
+}
+
+/// Thin SVD of every line: `s` is `(n_lines, k)`, `u` `(n_lines, m, k)` and
+/// `vh` `(n_lines, k, n)`, all C-contiguous, `k = min(m, n)`.
+pub fn svd(
+    a: &StackRef<'_>,
+    s: &mut [f64],
+    uv: Option<(&mut [c64], &mut [c64])>,
+    threads: usize,
+) -> Result<()> {
+    let [nf, m, n] = a.shape();
+    let k = m.min(n);
+    if s.len() != nf * k {
+        return Err(FbsError::shape("s", format!("buffer of {} values, need {}", s.len(), nf * k)));
+    }
+    let compute_uv = uv.is_some();
+    let (u_out, vh_out) = match uv {
+        Some((u, vh)) => {
+            if u.len() != nf * m * k || vh.len() != nf * k * n {
+                return Err(FbsError::shape("u/vh", "output buffers do not match the input shape"));
+            }
+            (Some(LinesMut::new(u, nf)), Some(LinesMut::new(vh, nf)))
+        }
+        None => (None, None),
+    };
+    let s_out = LinesMut::new(s, nf);
+    if k == 0 {
+        return Ok(());
+    }
+    let vectors = if compute_uv { ComputeSvdVectors::Thin } else { ComputeSvdVectors::No };
+    let req = faer_svd::svd_scratch::<c64>(m, n, vectors, vectors, Par::Seq, Default::default());
+    let init = || {
+        let (um, vm) = if compute_uv { (Mat::<c64>::zeros(m, k), Mat::<c64>::zeros(n, k)) } else { (Mat::zeros(0, 0), Mat::zeros(0, 0)) };
+        (MemBuffer::new(req), faer::diag::Diag::<c64>::zeros(k), um, vm)
+    };
+    for_each_line(nf, threads, init, |(buf, sd, um, vm), line| {
+        a.check_line_finite("a", line)?;
+        let stack = MemStack::new(buf);
+        let (uo, vo) = if compute_uv { (Some(um.as_mut()), Some(vm.as_mut())) } else { (None, None) };
+        faer_svd::svd(a.line(line), sd.as_mut(), uo, vo, Par::Seq, stack, Default::default())
+            .map_err(|_| FbsError::NoConvergence { line })?;
+        // SAFETY: the driver hands out each line once.
+        let s_line = unsafe { s_out.line(line) };
+        let sc = sd.column_vector();
+        for i in 0..k {
+            s_line[i] = sc[i].re;
+        }
+        if let (Some(u_out), Some(vh_out)) = (&u_out, &vh_out) {
+            let mut u_dst = row_major_mut(unsafe { u_out.line(line) }, m, k);
+            u_dst.copy_from(um.as_ref());
+            // vh = Vᴴ: (k × n)
+            let mut vh_dst = row_major_mut(unsafe { vh_out.line(line) }, k, n);
+            vh_dst.copy_from(vm.as_ref().adjoint());
+        }
+        Ok(())
+    })
+}
+
+/// The truncated pseudo-inverse of every line: `out` is `(n_lines, n, m)`
+/// for an `(n_lines, m, n)` input.
+pub fn pinv(
+    a: &StackRef<'_>,
+    opts: &SolveOptions,
+    out: &mut [c64],
+    with_sv: bool,
+    threads: usize,
+) -> Result<Info> {
+    opts.truncation.validate()?;
+    let [nf, m, n] = a.shape();
+    if out.len() != nf * n * m {
+        return Err(FbsError::shape("out", "output buffer does not match the input shape"));
+    }
+    let mut info = Info::new(nf, m.min(n), with_sv);
+    {
+        let out_lines = LinesMut::new(out, nf);
+        let info_lines = InfoLines::new(&mut info);
+        let svd_only = SolveOptions { method: crate::factor::Method::Svd, ..*opts };
+        for_each_line(nf, threads, || Factorizer::new(m, n, 1, svd_only), |f, line| {
+            a.check_line_finite("a", line)?;
+            let li = f.factor_svd(a.line(line), line)?;
+            unsafe { info_lines.put(line, li, f) };
+            let dst = unsafe { out_lines.line(line) };
+            f.pinv_into(row_major_mut(dst, n, m));
+            if !all_finite(row_major(dst, n, m)) {
+                return Err(FbsError::Overflow { what: "the pseudo-inverse".into(), line });
+            }
+            Ok(())
+        })?;
+    }
+    Ok(info)
+}
+
+/// `v = x · C⁺ · y` for every line (eq. 4.12 with eq. 4.25): `x` is
+/// `(n_lines, p, n)`, `C` `(n_lines, m, n)`, `y` `(n_lines, m, q)`, `out`
+/// `(n_lines, p, q)`.
+pub fn kernel(
+    x: &StackRef<'_>,
+    c: &StackRef<'_>,
+    y: &StackRef<'_>,
+    opts: &SolveOptions,
+    out: &mut [c64],
+    with_sv: bool,
+    threads: usize,
+) -> Result<Info> {
+    opts.truncation.validate()?;
+    let [nf, m, n] = c.shape();
+    let [nx, p, nn] = x.shape();
+    let [ny, mm, q] = y.shape();
+    if nx != nf || ny != nf {
+        return Err(FbsError::shape(
+            "x/C/y",
+            format!("different numbers of lines: x has {nx}, C has {nf}, y has {ny}"),
+        ));
+    }
+    if nn != n {
+        return Err(FbsError::shape("x", format!("has {nn} columns but C has {n} columns (x @ pinv(C) needs x.shape[-1] == C.shape[-1])")));
+    }
+    if mm != m {
+        return Err(FbsError::shape("y", format!("has {mm} rows but C has {m} rows (pinv(C) @ y needs y.shape[-2] == C.shape[-2])")));
+    }
+    if out.len() != nf * p * q {
+        return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
+    }
+    let mut info = Info::new(nf, m.min(n), with_sv);
+    {
+        let out_lines = LinesMut::new(out, nf);
+        let info_lines = InfoLines::new(&mut info);
+        // Apply C⁺ to the thinner side: Cc⁺ y (n × q) when q ≤ p, else x Cc⁺ (p × m).
+        let right = q <= p;
+        let init = || {
+            let w = if right { Mat::<c64>::zeros(n, q) } else { Mat::<c64>::zeros(p, m) };
+            (Factorizer::new(m, n, if right { q } else { p }, *opts), w)
+        };
+        for_each_line(nf, threads, init, |(f, w), line| {
+            x.check_line_finite("x", line)?;
+            c.check_line_finite("C", line)?;
+            y.check_line_finite("y", line)?;
+            let li = f.factor(c.line(line), line)?;
+            let dst = unsafe { out_lines.line(line) };
+            let li = apply_kernel(f, li, c, x, y, right, w.as_mut(), dst, line, p, q)?;
+            unsafe { info_lines.put(line, li, f) };
+            Ok(())
+        })?;
+    }
+    Ok(info)
+}
+
+/// `dst = x C⁺ y` with the line already factored; an LU line whose result
+/// overflows is redone with the SVD (a near-singular pivot).
+#[allow(clippy::too_many_arguments)]
+fn apply_kernel(
+    f: &mut Factorizer,
+    li: LineInfo,
+    c: &StackRef<'_>,
+    x: &StackRef<'_>,
+    y: &StackRef<'_>,
+    right: bool,
+    mut w: MatMut<'_, c64>,
+    dst: &mut [c64],
+    line: usize,
+    p: usize,
+    q: usize,
+) -> Result<LineInfo> {
+    let one = c64::new(1.0, 0.0);
+    let mut li = li;
+    for attempt in 0..2 {
+        {
+            let out = row_major_mut(dst, p, q);
+            if right {
+                f.solve_right(y.line(line), w.rb_mut());
+                matmul(out, Accum::Replace, x.line(line), w.rb(), one, Par::Seq);
+            } else {
+                f.solve_left(x.line(line), w.rb_mut());
+                matmul(out, Accum::Replace, w.rb(), y.line(line), one, Par::Seq);
+            }
+        }
+        if all_finite(row_major(dst, p, q)) {
+            return Ok(li);
+        }
+        if attempt == 0 && f.used() == Used::Lu {
+            li = f.factor_svd(c.line(line), line)?;
+        } else {
+            break;
+        }
+    }
+    Err(FbsError::Overflow { what: "x @ pinv(C) @ y".into(), line })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::factor::Method;
+    use crate::truncation::{Count, Truncation};
+
+    /// A deterministic pseudo-random complex stack.
+    pub(crate) fn random_stack(shape: [usize; 3], seed: u64) -> Vec<c64> {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        (0..shape.iter().product::<usize>()).map(|_| c64::new(next(), next())).collect()
+    }
+
+    fn max_abs_diff(a: &[c64], b: &[c64]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn svd_reconstructs_each_line() {
+        for (m, n) in [(5, 5), (7, 4), (3, 6)] {
+            let data = random_stack([3, m, n], 1);
+            let a = StackRef::from_slice(&data, [3, m, n]);
+            let k = m.min(n);
+            let mut s = vec![0.0; 3 * k];
+            let mut u = vec![c64::new(0.0, 0.0); 3 * m * k];
+            let mut vh = vec![c64::new(0.0, 0.0); 3 * k * n];
+            svd(&a, &mut s, Some((&mut u, &mut vh)), 2).unwrap();
+            for l in 0..3 {
+                let um = row_major(&u[l * m * k..(l + 1) * m * k], m, k);
+                let vm = row_major(&vh[l * k * n..(l + 1) * k * n], k, n);
+                let rec = Mat::from_fn(m, n, |i, j| (0..k).map(|t| um[(i, t)] * s[l * k + t] * vm[(t, j)]).sum::<c64>());
+                let err = (0..m).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| (rec[(i, j)] - a.at(l, i, j)).norm()).fold(0.0, f64::max);
+                assert!(err < 1e-12, "{m}x{n}: {err}");
+                assert!(s[l * k..(l + 1) * k].windows(2).all(|w| w[0] >= w[1]));
+            }
+        }
+    }
+
+    #[test]
+    fn pinv_satisfies_the_penrose_conditions() {
+        let (m, n) = (6, 4);
+        let data = random_stack([2, m, n], 2);
+        let a = StackRef::from_slice(&data, [2, m, n]);
+        let mut out = vec![c64::new(0.0, 0.0); 2 * n * m];
+        let info = pinv(&a, &SolveOptions::default(), &mut out, true, 1).unwrap();
+        for l in 0..2 {
+            let p = row_major(&out[l * n * m..(l + 1) * n * m], n, m);
+            let al = a.line(l);
+            let apa = &al * &p * &al;
+            let err = (0..m).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| (apa[(i, j)] - al[(i, j)]).norm()).fold(0.0, f64::max);
+            assert!(err < 1e-12);
+            assert_eq!(info.lines[l].rank, 4);
+        }
+    }
+
+    #[test]
+    fn zero_line_gives_zero_pinv_and_rank_zero() {
+        let data = vec![c64::new(0.0, 0.0); 9];
+        let a = StackRef::from_slice(&data, [1, 3, 3]);
+        let mut out = vec![c64::new(1.0, 0.0); 9];
+        let info = pinv(&a, &SolveOptions::default(), &mut out, false, 1).unwrap();
+        assert!(out.iter().all(|z| *z == c64::new(0.0, 0.0)));
+        assert_eq!(info.lines[0].rank, 0);
+        assert!(info.lines[0].cond.is_infinite());
+    }
+
+    #[test]
+    fn kernel_equals_explicit_product_for_every_method() {
+        let (nf, p, m, q) = (5, 7, 4, 3);
+        let xd = random_stack([nf, p, m], 3);
+        let cd = random_stack([nf, m, m], 4);
+        let yd = random_stack([nf, m, q], 5);
+        let (x, c, y) = (
+            StackRef::from_slice(&xd, [nf, p, m]),
+            StackRef::from_slice(&cd, [nf, m, m]),
+            StackRef::from_slice(&yd, [nf, m, q]),
+        );
+        let mut pv = vec![c64::new(0.0, 0.0); nf * m * m];
+        pinv(&c, &SolveOptions::default(), &mut pv, false, 1).unwrap();
+        for method in [Method::Svd, Method::Lu, Method::Auto { cond_limit: 1e8 }] {
+            let opts = SolveOptions { method, ..Default::default() };
+            let mut out = vec![c64::new(0.0, 0.0); nf * p * q];
+            kernel(&x, &c, &y, &opts, &mut out, false, 2).unwrap();
+            for l in 0..nf {
+                let pl = row_major(&pv[l * m * m..(l + 1) * m * m], m, m);
+                let refm = &x.line(l) * &pl * &y.line(l);
+                let ol = row_major(&out[l * p * q..(l + 1) * p * q], p, q);
+                let err = (0..p).flat_map(|i| (0..q).map(move |j| (i, j))).map(|(i, j)| (ol[(i, j)] - refm[(i, j)]).norm()).fold(0.0, f64::max);
+                assert!(err < 1e-10, "{method:?}: {err}");
+            }
+        }
+    }
+
+    #[test]
+    fn kernel_left_application_matches_right() {
+        // p < q exercises x Cc⁺ first.
+        let (nf, p, m, q) = (3, 2, 5, 6);
+        let xd = random_stack([nf, p, m], 6);
+        let cd = random_stack([nf, m, m], 7);
+        let yd = random_stack([nf, m, q], 8);
+        let (x, c, y) = (
+            StackRef::from_slice(&xd, [nf, p, m]),
+            StackRef::from_slice(&cd, [nf, m, m]),
+            StackRef::from_slice(&yd, [nf, m, q]),
+        );
+        let mut a = vec![c64::new(0.0, 0.0); nf * p * q];
+        let mut b = a.clone();
+        kernel(&x, &c, &y, &SolveOptions::default(), &mut a, false, 1).unwrap();
+        let lu = SolveOptions { method: Method::Lu, ..Default::default() };
+        kernel(&x, &c, &y, &lu, &mut b, false, 1).unwrap();
+        assert!(max_abs_diff(&a, &b) < 1e-10);
+    }
+
+    #[test]
+    fn auto_falls_back_to_svd_on_singular_lines() {
+        let m = 4;
+        let mut cd = random_stack([2, m, m], 9);
+        // line 1: rank 2 (two identical pairs of rows)
+        for j in 0..m {
+            cd[16 + 2 * m + j] = cd[16 + j];
+            cd[16 + 3 * m + j] = cd[16 + m + j];
+        }
+        let c = StackRef::from_slice(&cd, [2, m, m]);
+        let eye: Vec<c64> = (0..2 * m * m).map(|k| if (k % (m * m)) % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
+        let e = StackRef::from_slice(&eye, [2, m, m]);
+        let mut out = vec![c64::new(0.0, 0.0); 2 * m * m];
+        let opts = SolveOptions { method: Method::Auto { cond_limit: 1e8 }, truncation: Truncation { rtol: 1e-10, atol: 0.0, count: Count::All }, want_cond: true };
+        let info = kernel(&e, &c, &e, &opts, &mut out, true, 1).unwrap();
+        assert_eq!(info.lines[0].used, Used::Lu);
+        assert_eq!(info.lines[1].used, Used::Svd);
+        assert_eq!(info.lines[1].rank, 2);
+        assert!(out.iter().all(|z| z.re.is_finite() && z.im.is_finite()));
+        let sv = info.singular_values.unwrap();
+        assert!(sv[..m].iter().all(|v| v.is_nan()));
+        assert!(sv[m..].iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn condition_estimate_is_close_to_the_true_one_norm_condition() {
+        let m = 8;
+        let cd = random_stack([1, m, m], 10);
+        let c = StackRef::from_slice(&cd, [1, m, m]);
+        let eye: Vec<c64> = (0..m * m).map(|k| if k % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
+        let e = StackRef::from_slice(&eye, [1, m, m]);
+        let mut inv = vec![c64::new(0.0, 0.0); m * m];
+        let opts = SolveOptions { method: Method::Lu, want_cond: true, ..Default::default() };
+        let info = kernel(&e, &c, &e, &opts, &mut inv, false, 1).unwrap();
+        let exact = crate::factor::norm1(c.line(0)) * crate::factor::norm1(row_major(&inv, m, m));
+        let est = info.lines[0].cond;
+        // Hager–Higham is a lower bound, almost always within a factor 3.
+        assert!(est <= exact * (1.0 + 1e-12) && est >= exact / 3.0, "est {est} exact {exact}");
+    }
+
+    #[test]
+    fn non_finite_input_names_argument_and_first_line() {
+        let (nf, m) = (6, 3);
+        let mut cd = random_stack([nf, m, m], 11);
+        cd[4 * 9 + 5] = c64::new(f64::NAN, 0.0);
+        cd[2 * 9 + 7] = c64::new(0.0, f64::INFINITY);
+        let c = StackRef::from_slice(&cd, [nf, m, m]);
+        let mut out = vec![c64::new(0.0, 0.0); nf * m * m];
+        for threads in [1, 2] {
+            let err = pinv(&c, &SolveOptions::default(), &mut out, false, threads).unwrap_err();
+            match err {
+                FbsError::NonFinite { arg, at, .. } => {
+                    assert_eq!(arg, "a");
+                    assert_eq!((at.line, at.row, at.col), (2, 2, 1));
+                }
+                e => panic!("{e:?}"),
+            }
+        }
+    }
+}

@@ -1,0 +1,144 @@
+//! Parallelism across spectral lines.
+//!
+//! Lines are independent, so the batch is cut into contiguous ranges of
+//! lines, one rayon task each; a task allocates its workspace once and runs
+//! faer sequentially (`Par::Seq`) on every line of its range: nested
+//! parallelism on small matrices only costs. Every line is computed by the
+//! same sequential code whatever the thread count, so results do not depend
+//! on it.
+//!
+//! Errors: the first offending line wins (the smallest line index), so the
+//! message does not depend on scheduling either.
+
+use crate::error::{FbsError, Result};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// A rayon pool with exactly `threads` workers, built once per count.
+pub fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let threads = threads.max(1);
+    let mut pools = POOLS.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    pools
+        .entry(threads)
+        .or_insert_with(|| {
+            Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("fbsfast-{i}"))
+                    .build()
+                    .expect("cannot start the fbsfast thread pool"),
+            )
+        })
+        .clone()
+}
+
+/// The number of logical cores available to this process.
+pub fn available_threads() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// The smallest-line error seen by any task.
+struct FirstError {
+    line: AtomicUsize,
+    error: Mutex<Option<(usize, FbsError)>>,
+}
+
+impl FirstError {
+    fn new() -> Self {
+        Self { line: AtomicUsize::new(usize::MAX), error: Mutex::new(None) }
+    }
+    /// Lines after an already failed one need not be computed.
+    fn skip(&self, line: usize) -> bool {
+        line > self.line.load(Ordering::Relaxed)
+    }
+    fn record(&self, line: usize, e: FbsError) {
+        self.line.fetch_min(line, Ordering::Relaxed);
+        let mut slot = self.error.lock().unwrap_or_else(|e| e.into_inner());
+        match &*slot {
+            Some((l, _)) if *l <= line => {}
+            _ => *slot = Some((line, e)),
+        }
+    }
+    fn into_result(self) -> Result<()> {
+        match self.error.into_inner().unwrap_or_else(|e| e.into_inner()) {
+            Some((_, e)) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Run `per_line(workspace, line)` for every line in `0..n_lines` on a pool
+/// of `threads` workers. `init` builds one workspace per task.
+pub fn for_each_line<W, I, F>(n_lines: usize, threads: usize, init: I, per_line: F) -> Result<()>
+where
+    I: Fn() -> W + Sync,
+    F: Fn(&mut W, usize) -> Result<()> + Sync,
+{
+    if n_lines == 0 {
+        return Ok(());
+    }
+    let first = FirstError::new();
+    let threads = threads.max(1);
+    let run_range = |range: Range<usize>| {
+        let mut work = init();
+        for line in range {
+            if first.skip(line) {
+                return;
+            }
+            if let Err(e) = per_line(&mut work, line) {
+                first.record(line, e);
+                return;
+            }
+        }
+    };
+    if threads == 1 {
+        run_range(0..n_lines);
+    } else {
+        // A few ranges per worker balance uneven lines (SVD iterations vary)
+        // while keeping workspace set-up negligible.
+        let n_tasks = (threads * 4).min(n_lines);
+        let per_task = n_lines.div_ceil(n_tasks);
+        pool(threads).install(|| {
+            (0..n_lines.div_ceil(per_task)).into_par_iter().for_each(|t| {
+                run_range(t * per_task..((t + 1) * per_task).min(n_lines));
+            })
+        });
+    }
+    first.into_result()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn visits_every_line_once() {
+        for threads in [1, 2, 3] {
+            let hits: Vec<AtomicUsize> = (0..101).map(|_| AtomicUsize::new(0)).collect();
+            for_each_line(101, threads, || (), |_, k| {
+                hits[k].fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            })
+            .unwrap();
+            assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1));
+        }
+    }
+
+    #[test]
+    fn reports_the_first_failing_line() {
+        for threads in [1, 2, 4] {
+            let r = for_each_line(200, threads, || (), |_, k| {
+                if k % 37 == 36 {
+                    Err(FbsError::NoConvergence { line: k })
+                } else {
+                    Ok(())
+                }
+            });
+            assert_eq!(r, Err(FbsError::NoConvergence { line: 36 }));
+        }
+    }
+}

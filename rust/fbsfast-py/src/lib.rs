@@ -1,1 +1,184 @@
-// placeholder
+//! Python bindings of fbsfast-core: `fbsfast._core`.
+//!
+//! Thin by design: convert numpy arrays to strided views (no copy, any
+//! strides), check what the core cannot, release the GIL for the numerics,
+//! and turn core errors into `ValueError` / `numpy.linalg.LinAlgError`.
+//! A Rust panic becomes a `RuntimeError`, never an abort. The public,
+//! documented API is the Python package `fbsfast`.
+
+mod convert;
+
+use convert::{constraint, info_tuple, options, run_detached, stack, stack_diag};
+use fbsfast_core::coupling::{BlockDiag, Coupling, Flexibility};
+use fbsfast_core::{c64, linalg};
+use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+/// Thin SVD of every line; returns `(u, s, vh)` or `s`.
+#[pyfunction]
+#[pyo3(signature = (a, compute_uv, threads))]
+fn svd<'py>(py: Python<'py>, a: PyReadonlyArray3<'py, c64>, compute_uv: bool, threads: usize) -> PyResult<Bound<'py, PyAny>> {
+    let av = stack(&a);
+    let [nf, m, n] = av.shape();
+    let k = m.min(n);
+    let s = PyArray2::<f64>::zeros(py, [nf, k], false);
+    let mut s_rw = s.readwrite();
+    let s_buf = s_rw.as_slice_mut()?;
+    if compute_uv {
+        let u = PyArray3::<c64>::zeros(py, [nf, m, k], false);
+        let vh = PyArray3::<c64>::zeros(py, [nf, k, n], false);
+        {
+            let mut u_rw = u.readwrite();
+            let mut vh_rw = vh.readwrite();
+            let (ub, vb) = (u_rw.as_slice_mut()?, vh_rw.as_slice_mut()?);
+            run_detached(py, || linalg::svd(&av, s_buf, Some((ub, vb)), threads))?;
+        }
+        drop(s_rw);
+        Ok(PyTuple::new(py, [u.into_any(), s.into_any(), vh.into_any()])?.into_any())
+    } else {
+        run_detached(py, || linalg::svd(&av, s_buf, None, threads))?;
+        drop(s_rw);
+        Ok(s.into_any())
+    }
+}
+
+/// Truncated pseudo-inverse of every line; returns `(pinv, info)`.
+#[pyfunction]
+#[pyo3(signature = (a, rtol, atol, keep, remove, return_info, threads))]
+#[allow(clippy::too_many_arguments)]
+fn pinv<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray3<'py, c64>,
+    rtol: f64,
+    atol: f64,
+    keep: Option<usize>,
+    remove: Option<usize>,
+    return_info: bool,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
+    let opts = options("svd", rtol, atol, keep, remove, f64::INFINITY, return_info)?;
+    let av = stack(&a);
+    let [nf, m, n] = av.shape();
+    let out = PyArray3::<c64>::zeros(py, [nf, n, m], false);
+    let info = {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || linalg::pinv(&av, &opts, buf, return_info, threads))?
+    };
+    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    Ok((out, info))
+}
+
+/// `x @ pinv(C) @ y` for every line; returns `(v, info)`.
+#[pyfunction]
+#[pyo3(signature = (x, c, y, method, rtol, atol, keep, remove, cond_limit, return_info, threads))]
+#[allow(clippy::too_many_arguments)]
+fn kernel<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArray3<'py, c64>,
+    c: PyReadonlyArray3<'py, c64>,
+    y: PyReadonlyArray3<'py, c64>,
+    method: &str,
+    rtol: f64,
+    atol: f64,
+    keep: Option<usize>,
+    remove: Option<usize>,
+    cond_limit: f64,
+    return_info: bool,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
+    let opts = options(method, rtol, atol, keep, remove, cond_limit, return_info)?;
+    let (xv, cv, yv) = (stack(&x), stack(&c), stack(&y));
+    let out = PyArray3::<c64>::zeros(py, [cv.n_lines(), xv.nrows(), yv.ncols()], false);
+    let info = {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads))?
+    };
+    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    Ok((out, info))
+}
+
+/// LM-FBS coupling of a block-diagonal admittance; returns `(Y_C, info)`.
+///
+/// `bu`/`bf` are `(dense, csr)` pairs with one of the two given:
+/// `dense` an `(m, n)` array, `csr` a tuple `(indptr, indices, data, m, n)`.
+#[pyfunction]
+#[pyo3(signature = (ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag, rows, cols, method, rtol, atol, keep, remove, cond_limit, return_info, threads))]
+#[allow(clippy::too_many_arguments)]
+fn lm_fbs<'py>(
+    py: Python<'py>,
+    ys: Vec<PyReadonlyArray3<'py, c64>>,
+    names: Vec<String>,
+    bu_dense: Option<PyReadonlyArray2<'py, c64>>,
+    bu_csr: Option<convert::Csr<'py>>,
+    bf_dense: Option<PyReadonlyArray2<'py, c64>>,
+    bf_csr: Option<convert::Csr<'py>>,
+    flex_full: Option<PyReadonlyArray3<'py, c64>>,
+    flex_diag: Option<PyReadonlyArray2<'py, c64>>,
+    rows: Option<Vec<usize>>,
+    cols: Option<Vec<usize>>,
+    method: &str,
+    rtol: f64,
+    atol: f64,
+    keep: Option<usize>,
+    remove: Option<usize>,
+    cond_limit: f64,
+    return_info: bool,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
+    let opts = options(method, rtol, atol, keep, remove, cond_limit, return_info)?;
+    if names.len() != ys.len() {
+        return Err(pyo3::exceptions::PyValueError::new_err("names must name every Y block"));
+    }
+    let blocks = ys.iter().map(stack).collect();
+    let y = BlockDiag::new(blocks, names).map_err(convert::to_py)?;
+    let n = y.n_dofs();
+    let bu = constraint("Bu", bu_dense, bu_csr, n)?;
+    let bf = match (bf_dense, bf_csr) {
+        (None, None) => bu.clone(),
+        (d, c) => constraint("Bf", d, c, n)?,
+    };
+    let flex = match (&flex_full, &flex_diag) {
+        (Some(f), None) => Flexibility::Full(stack(f)),
+        (None, Some(d)) => Flexibility::Diagonal(stack_diag(d)),
+        (None, None) => Flexibility::None,
+        _ => return Err(pyo3::exceptions::PyValueError::new_err("interface_flexibility given twice")),
+    };
+    let problem = Coupling::new(y, bu, bf, flex, rows, cols).map_err(convert::to_py)?;
+    let (p, q) = problem.out_shape();
+    let out = PyArray3::<c64>::zeros(py, [problem.n_lines(), p, q], false);
+    let info = {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || problem.run(&opts, buf, return_info, threads))?
+    };
+    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    Ok((out, info))
+}
+
+/// Logical cores available to this process.
+#[pyfunction]
+fn available_threads() -> usize {
+    fbsfast_core::parallel::available_threads()
+}
+
+/// Whether a dense `(m, n)` operator would be applied as gathers.
+#[pyfunction]
+fn uses_gathers(b: PyReadonlyArray2<'_, c64>) -> PyResult<bool> {
+    let n = b.shape()[1];
+    Ok(constraint("B", Some(b), None, n)?.is_sparse())
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(svd, m)?)?;
+    m.add_function(wrap_pyfunction!(pinv, m)?)?;
+    m.add_function(wrap_pyfunction!(kernel, m)?)?;
+    m.add_function(wrap_pyfunction!(lm_fbs, m)?)?;
+    m.add_function(wrap_pyfunction!(available_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(uses_gathers, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

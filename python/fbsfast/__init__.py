@@ -1,0 +1,24 @@
+"""fbsfast — fast FRF based substructuring.
+
+A Rust core (faer for the linear algebra, rayon across spectral lines) behind
+a numpy API: batched SVD and truncated pseudo-inverse, the coupling kernel
+``x · Cc⁺ · y`` (eq. 4.12) and LM-FBS coupling / decoupling
+``Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y`` (eqs. 4.1–4.6), on frequency-first stacks
+``(n_lines, rows, cols)`` of complex FRFs. Python never loops over lines.
+"""
+
+from ._core import __version__
+from .coupling import lm_fbs, signed_boolean
+from .info import SolveInfo
+from .linalg import SVDResult, kernel, pinv, svd
+
+__all__ = [
+    "__version__",
+    "svd",
+    "pinv",
+    "kernel",
+    "lm_fbs",
+    "signed_boolean",
+    "SolveInfo",
+    "SVDResult",
+]

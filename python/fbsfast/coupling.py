@@ -1,0 +1,253 @@
+"""LM-FBS coupling and decoupling (eqs. 4.1–4.6).
+
+The dual (Lagrange-multiplier) assembly that pyFBS and SDynPy users write in
+numpy::
+
+    Y_C = Y - Y @ Bf.T @ np.linalg.pinv(Bu @ Y @ Bf.T) @ Bu @ Y
+
+computed line by line in Rust, only for the requested rows and columns, from
+the per-substructure admittances (the block diagonal is never formed), with
+signed Boolean ``B`` applied as gathers.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import _core
+from ._arrays import as_array, as_stack, check_finite_small, resolve_threads
+from .info import SolveInfo
+from .linalg import _cond_limit, _method, truncation_args
+
+
+def lm_fbs(
+    Y: Any,
+    Bu: Any,
+    Bf: Any = None,
+    *,
+    rows: Any = None,
+    cols: Any = None,
+    interface_flexibility: Any = None,
+    method: str = "svd",
+    rcond: Any = None,
+    rtol: Any = None,
+    atol: Any = None,
+    rank: int | None = None,
+    trunc: int | None = None,
+    mode: str = "remove",
+    cond_limit: float = 1e8,
+    return_info: bool = False,
+    threads: int | None = None,
+):
+    """Couple substructures by LM-FBS: ``Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y``.
+
+    For two substructures with a Boolean ``B`` this is eq. 4.1 of the
+    thesis: ``Bu Y Bfᵀ + Γ = H_A[ca,ca] + H_B[cb,cb] + K⁻¹``, the interface
+    matrix ``Cc`` of the kernel ``x Cc⁺ y`` (eq. 4.12). Decoupling a
+    substructure is the same call with its admittance negated.
+
+    Parameters
+    ----------
+    Y : (n_lines, n, n) array_like, or a sequence of them
+        The uncoupled admittance (receptance). A sequence ``[Y_A, Y_B, …]``
+        stands for ``blockdiag(Y_A, Y_B, …)``, which is never built; the DoFs
+        are numbered in that order.
+    Bu : (m, n) array_like or scipy.sparse matrix
+        Signed Boolean compatibility matrix (``Bu u = 0``), or any real or
+        complex operator. Rows with a few non-zeros are applied as gathers;
+        a full ``B`` is applied with matrix products.
+    Bf : (m, n), optional
+        Equilibrium matrix; defaults to ``Bu``.
+    rows, cols : sequence of int or bool mask, optional
+        Output DoFs (rows) and input DoFs (columns) to compute; default all.
+        Negative indices count from the end.
+    interface_flexibility : array_like, optional
+        ``Γ`` added to ``Bu Y Bfᵀ`` — the connectors' ``K⁻¹`` of eq. 4.1
+        (rigid coupling if omitted): ``(n_lines, m, m)`` per line, or
+        ``(n_lines, m)`` one value per constraint and line, ``(m,)`` or a
+        scalar for every line, ``(1, m, m)`` one matrix for every line.
+    method : {"svd", "lu", "auto"}
+        How ``(Bu Y Bfᵀ + Γ)`` is inverted on each line: truncated SVD
+        pseudo-inverse (eqs. 4.13–4.25), LU solve (fast; singular lines fall
+        back to the SVD), or LU where the condition estimate is at most
+        ``cond_limit`` and the truncation keeps everything, SVD elsewhere.
+    rcond, rtol, atol, rank, trunc, mode
+        Truncation of the pseudo-inverse, as in :func:`fbsfast.pinv`.
+    cond_limit : float
+        Condition limit of ``method="auto"``.
+    return_info : bool
+        Also return a :class:`SolveInfo` of the interface problem per line
+        (rank, condition number, singular values, method used).
+    threads : int, optional
+        Worker threads (default: ``FBSFAST_NUM_THREADS`` or every core).
+
+    Returns
+    -------
+    (n_lines, len(rows), len(cols)) complex ndarray, and the SolveInfo if
+    ``return_info``.
+    """
+    blocks, names, single_line = _blocks(Y)
+    n = sum(b.shape[1] for b in blocks)
+    nf = max(b.shape[0] for b in blocks)
+    bu = _operator(Bu, "Bu", n)
+    bf = None if Bf is None else _operator(Bf, "Bf", n)
+    m = bu[0].shape[0] if bu[0] is not None else bu[1][3]
+    if bf is not None:
+        mf = bf[0].shape[0] if bf[0] is not None else bf[1][3]
+        if mf != m:
+            raise ValueError(f"Bf has {mf} rows but Bu has {m}")
+    flex_full, flex_diag = _flexibility(interface_flexibility, nf, m)
+    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
+    out, raw = _core.lm_fbs(
+        blocks,
+        names,
+        bu[0],
+        bu[1],
+        None if bf is None else bf[0],
+        None if bf is None else bf[1],
+        flex_full,
+        flex_diag,
+        _selection(rows, n, "rows"),
+        _selection(cols, n, "cols"),
+        _method(method),
+        rt,
+        at,
+        keep,
+        remove,
+        _cond_limit(cond_limit),
+        bool(return_info),
+        resolve_threads(threads),
+    )
+    if single_line:
+        out = out[0]
+    if return_info:
+        return out, SolveInfo._from_core(raw, m)
+    return out
+
+
+def _blocks(Y: Any) -> tuple[list[np.ndarray], list[str], bool]:
+    if isinstance(Y, (list, tuple)):
+        if len(Y) == 0:
+            raise ValueError("Y is an empty list of substructures")
+        items = [(y, f"Y[{i}]") for i, y in enumerate(Y)]
+    else:
+        items = [(Y, "Y")]
+    blocks, names, single = [], [], []
+    for y, name in items:
+        arr, batch = as_stack(y, name)
+        if arr.shape[1] != arr.shape[2]:
+            raise ValueError(f"{name} must be square per line (n_lines, n, n), got shape {np.shape(y)}")
+        if len(batch) > 1:
+            raise ValueError(f"{name} must be (n_lines, n, n), got shape {np.shape(y)}")
+        blocks.append(arr)
+        names.append(name)
+        single.append(len(batch) == 0)
+    lines = {b.shape[0] for b in blocks}
+    if len(lines) > 1:
+        desc = ", ".join(f"{nm} has {b.shape[0]}" for nm, b in zip(names, blocks))
+        raise ValueError(f"substructures have different numbers of frequency lines: {desc}")
+    return blocks, names, all(single)
+
+
+def _operator(B: Any, name: str, n: int):
+    """``(dense, csr)`` with one of the two set, as the core takes it."""
+    if hasattr(B, "tocsr") and not isinstance(B, np.ndarray):  # scipy.sparse
+        csr = B.tocsr()
+        csr.sum_duplicates()
+        data = np.asarray(csr.data)
+        if data.dtype == np.bool_ or not np.issubdtype(data.dtype, np.number):
+            raise ValueError(f"{name} must be numeric, got dtype {data.dtype}")
+        data = data.astype(np.complex128)
+        check_finite_small(data, name)
+        mm, nn = csr.shape
+        if nn != n:
+            raise ValueError(f"{name} has {nn} columns but Y has {n} DoFs ({name} must be (m, {n}))")
+        if mm == 0:
+            raise ValueError(f"{name} has no rows (no interface constraint)")
+        return None, (csr.indptr.astype(np.int64), csr.indices.astype(np.int64), data, int(mm), int(nn))
+    arr = as_array(B, name)
+    if arr.ndim == 1:
+        arr = arr[np.newaxis]
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be a matrix (m, {n}), got shape {arr.shape}")
+    if arr.shape[0] == 0:
+        raise ValueError(f"{name} has no rows (no interface constraint)")
+    if arr.shape[1] != n:
+        raise ValueError(f"{name} has {arr.shape[1]} columns but Y has {n} DoFs ({name} must be (m, {n}))")
+    check_finite_small(arr, name)
+    return np.ascontiguousarray(arr), None
+
+
+def _flexibility(G: Any, nf: int, m: int):
+    """``(full, diag)``: the interface flexibility as the core takes it."""
+    if G is None:
+        return None, None
+    g = as_array(G, "interface_flexibility")
+    shape = g.shape
+    if g.ndim == 0:
+        return None, np.broadcast_to(g, (nf, m))
+    if g.ndim == 1:
+        if shape != (m,):
+            raise ValueError(f"interface_flexibility has shape {shape}, expected ({m},) for {m} constraints")
+        return None, np.broadcast_to(g, (nf, m))
+    if g.ndim == 2:
+        if shape != (nf, m):
+            raise ValueError(
+                f"interface_flexibility has shape {shape}, expected ({nf}, {m}) (one value per line and "
+                f"constraint) or ({nf}, {m}, {m})"
+            )
+        return None, g
+    if g.ndim == 3:
+        if shape == (1, m, m):
+            g = np.broadcast_to(g, (nf, m, m))
+        elif shape != (nf, m, m):
+            raise ValueError(f"interface_flexibility has shape {shape}, expected ({nf}, {m}, {m}) or ({nf}, {m})")
+        return g, None
+    raise ValueError(f"interface_flexibility has shape {shape}, expected ({nf}, {m}, {m}) or ({nf}, {m})")
+
+
+def _selection(sel: Any, n: int, name: str) -> list[int] | None:
+    """Row/column selection as a list of DoF indices in ``0..n``."""
+    if sel is None:
+        return None
+    if isinstance(sel, slice):
+        return list(range(n))[sel] or _empty(name)
+    arr = np.asarray(sel)
+    if arr.ndim == 0:
+        arr = arr[np.newaxis]
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D sequence of DoF indices, got shape {arr.shape}")
+    if arr.size == 0:
+        _empty(name)
+    if arr.dtype == np.bool_:
+        if arr.shape[0] != n:
+            raise ValueError(f"{name} is a boolean mask of length {arr.shape[0]}, expected {n}")
+        idx = np.flatnonzero(arr)
+        if idx.size == 0:
+            _empty(name)
+        return idx.tolist()
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must hold integer DoF indices, got dtype {arr.dtype}")
+    bad = (arr < -n) | (arr >= n)
+    if bad.any():
+        raise ValueError(f"{name} index {int(arr[bad][0])} is out of range for {n} DoFs")
+    return np.where(arr < 0, arr + n, arr).astype(np.int64).tolist()
+
+
+def _empty(name: str) -> list[int]:
+    raise ValueError(f"{name} is empty")
+
+
+def signed_boolean(pairs: Sequence[tuple[int, int]], n: int) -> np.ndarray:
+    """The ``(m, n)`` signed Boolean matrix of DoF pairs ``(i, j)``: ``u_i − u_j = 0``.
+
+    ``j = None`` (or a negative value) connects DoF ``i`` to the ground.
+    """
+    B = np.zeros((len(pairs), n))
+    for k, (i, j) in enumerate(pairs):
+        B[k, i] = 1.0
+        if j is not None and j >= 0:
+            B[k, j] = -1.0
+    return B

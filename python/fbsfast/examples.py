@@ -1,0 +1,102 @@
+"""Small built-in models with exact coupled answers.
+
+Two free-free spring–mass–damper chains, A and B, whose receptances are the
+direct inverse of the dynamic stiffness (eq. 4.40), ``H(ω) = (K − ω²M +
+iωC)⁻¹``, and whose assembly is solved directly in physical coordinates —
+the exact reference an LM-FBS coupling must reproduce.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def chain(n: int, mass: float = 1.0, stiffness: float = 1e5, damping: float = 5.0, seed: int = 0):
+    """``(M, C, K)`` of a free-free chain of ``n`` masses with springs and
+    dampers between neighbours; masses and stiffnesses vary by up to ±30 %
+    (seeded) so that no two modes coincide."""
+    rng = np.random.default_rng(seed)
+    m = mass * (1.0 + 0.3 * rng.uniform(-1, 1, n))
+    k = stiffness * (1.0 + 0.3 * rng.uniform(-1, 1, n - 1))
+    c = damping * (1.0 + 0.3 * rng.uniform(-1, 1, n - 1))
+
+    def spring_matrix(v: np.ndarray) -> np.ndarray:
+        S = np.zeros((n, n))
+        for i, vi in enumerate(v):
+            S[i : i + 2, i : i + 2] += vi * np.array([[1.0, -1.0], [-1.0, 1.0]])
+        return S
+
+    return np.diag(m), spring_matrix(c), spring_matrix(k)
+
+
+def dynamic_stiffness(M, C, K, freq: np.ndarray) -> np.ndarray:
+    """``Z(ω) = K − ω²M + iωC`` for every line, ``(n_lines, n, n)``."""
+    w = 2 * np.pi * np.asarray(freq, dtype=float)[:, None, None]
+    return K[None] - w**2 * M[None] + 1j * w * C[None]
+
+
+def receptance(M, C, K, freq: np.ndarray) -> np.ndarray:
+    """Receptance ``H(ω) = Z(ω)⁻¹`` by direct inversion (eq. 4.40)."""
+    return np.linalg.inv(dynamic_stiffness(M, C, K, freq))
+
+
+@dataclass
+class TwoChains:
+    """Two chains joined at (A's last DoF, B's first DoF)."""
+
+    freq: np.ndarray
+    Y_A: np.ndarray
+    Y_B: np.ndarray
+    Bu: np.ndarray
+    #: ``K⁻¹`` per line and constraint, ``(n_lines, 1)``; None for rigid
+    flexibility: np.ndarray | None
+    #: the exact coupled receptance on all ``n_A + n_B`` DoFs
+    exact: np.ndarray
+
+    @property
+    def n_dofs(self) -> int:
+        return self.Y_A.shape[1] + self.Y_B.shape[1]
+
+
+def two_chains(
+    n_a: int = 4,
+    n_b: int = 5,
+    n_lines: int = 400,
+    f_max: float = 200.0,
+    joint_stiffness: complex | None = None,
+    seed: int = 0,
+) -> TwoChains:
+    """A coupling problem with an exact answer.
+
+    ``joint_stiffness=None`` joins the two DoFs rigidly; a (complex) value
+    puts a spring ``k(1 + iη)`` between them (eq. 4.1 with ``[K]``).
+    """
+    freq = np.linspace(f_max / n_lines, f_max, n_lines)
+    Ma, Ca, Ka = chain(n_a, seed=seed)
+    Mb, Cb, Kb = chain(n_b, mass=0.7, stiffness=2e5, seed=seed + 1)
+    n = n_a + n_b
+    Y_A = receptance(Ma, Ca, Ka, freq)
+    Y_B = receptance(Mb, Cb, Kb, freq)
+    Bu = np.zeros((1, n))
+    Bu[0, n_a - 1], Bu[0, n_a] = 1.0, -1.0
+    M = np.zeros((n, n))
+    C = np.zeros((n, n))
+    K = np.zeros((n, n), dtype=complex)
+    for (Mi, Ci, Ki), o, ni in [((Ma, Ca, Ka), 0, n_a), ((Mb, Cb, Kb), n_a, n_b)]:
+        M[o : o + ni, o : o + ni] = Mi
+        C[o : o + ni, o : o + ni] = Ci
+        K[o : o + ni, o : o + ni] = Ki
+    if joint_stiffness is None:
+        # Primal assembly: the two interface DoFs become one (u = L q).
+        L = np.delete(np.eye(n), n_a, axis=1)
+        L[n_a, n_a - 1] = 1.0
+        Zq = L.T[None] @ dynamic_stiffness(M, C, K, freq) @ L[None]
+        exact = L[None] @ np.linalg.inv(Zq) @ L.T[None]
+        flexibility = None
+    else:
+        K = K + joint_stiffness * (Bu.T @ Bu)
+        exact = np.linalg.inv(dynamic_stiffness(M, C, K, freq))
+        flexibility = np.full((n_lines, 1), 1.0 / joint_stiffness, dtype=complex)
+    return TwoChains(freq, Y_A, Y_B, Bu, flexibility, exact)

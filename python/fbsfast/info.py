@@ -1,0 +1,80 @@
+"""Per-line reports of a pseudo-inverse, kernel or coupling."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_METHODS = np.array(["svd", "lu"])
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """What happened on every frequency line.
+
+    Attributes
+    ----------
+    rank : (n_lines,) int
+        Singular values kept by the (truncated) pseudo-inverse; the full size
+        on lines solved by LU.
+    cond : (n_lines,) float
+        Condition number of the interface matrix: ``σ_max / σ_min`` (2-norm)
+        on SVD lines, the 1-norm estimate (Hager–Higham, as LAPACK's
+        ``zgecon``) on LU lines; ``inf`` for a singular line.
+    method : (n_lines,) str
+        ``"svd"`` or ``"lu"``: how the line was solved (``method="auto"``
+        and ``"lu"`` fall back to the SVD on singular lines).
+    singular_values : (n_lines, k) float or None
+        All singular values per line, non-increasing; NaN rows on LU lines,
+        where no SVD was computed.
+    """
+
+    rank: np.ndarray
+    cond: np.ndarray
+    method: np.ndarray
+    singular_values: np.ndarray | None
+    size: int
+
+    @classmethod
+    def _from_core(cls, raw: tuple, size: int, batch: tuple[int, ...] = ()) -> "SolveInfo":
+        rank, cond, used, sv = raw
+        shape = batch if batch else rank.shape
+        if sv is not None:
+            sv = sv.reshape(shape + sv.shape[-1:])
+        return cls(
+            rank=rank.reshape(shape),
+            cond=cond.reshape(shape),
+            method=_METHODS[used].reshape(shape),
+            singular_values=sv,
+            size=size,
+        )
+
+    @property
+    def truncated(self) -> np.ndarray:
+        """Lines where the pseudo-inverse dropped at least one singular value."""
+        return self.rank < self.size
+
+    @property
+    def kept_cond(self) -> np.ndarray | None:
+        """Condition number of the kept part, ``σ_max / σ_r`` (SVD lines)."""
+        if self.singular_values is None:
+            return None
+        sv = self.singular_values
+        r = np.clip(self.rank, 1, sv.shape[-1]) - 1
+        last = np.take_along_axis(sv, r[..., None], axis=-1)[..., 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = np.where(self.rank > 0, sv[..., 0] / last, np.inf)
+        return out
+
+    def __repr__(self) -> str:
+        n = self.rank.size
+        n_trunc = int(np.count_nonzero(self.truncated))
+        n_lu = int(np.count_nonzero(self.method == "lu"))
+        finite = self.cond[np.isfinite(self.cond)]
+        worst = f"{finite.max():.3g}" if finite.size else "n/a"
+        n_sing = int(np.count_nonzero(np.isinf(self.cond)))
+        return (
+            f"SolveInfo({n} lines, size {self.size}: {n_trunc} truncated, {n_lu} by LU, "
+            f"{n_sing} singular, worst finite cond {worst})"
+        )

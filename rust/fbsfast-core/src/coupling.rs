@@ -24,7 +24,8 @@ use crate::error::{FbsError, Position, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
 use crate::linalg::Info;
 use crate::parallel::for_each_line;
-use crate::stack::{all_finite, row_major, row_major_mut, LinesMut, StackRef};
+use crate::stack::{all_finite, all_finite_slice, row_major, row_major_mut, LinesMut, StackRef, StridedRow};
+use faer::prelude::ReborrowMut;
 use faer::linalg::matmul::matmul;
 use faer::{c64, Accum, Mat, MatMut, Par};
 #[cfg(test)]
@@ -99,8 +100,19 @@ pub enum Flexibility<'a> {
     Diagonal(StackRef<'a>),
 }
 
-/// `(block, local)` of a selected DoF and its position in the selection.
+/// Selected DoFs of one block: `(position in the selection, local index)`.
 type Picked = Vec<(usize, usize)>;
+
+/// A run of selected DoFs consecutive both in the selection and in the block.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    pos: usize,
+    local: usize,
+    len: usize,
+}
+
+/// Constraint entries of one block: `(constraint, local DoF, weight)`.
+type Entries = Vec<(usize, usize, c64)>;
 
 /// A fully specified coupling problem.
 pub struct Coupling<'a> {
@@ -110,11 +122,12 @@ pub struct Coupling<'a> {
     flex: Flexibility<'a>,
     rows: Vec<usize>,
     cols: Vec<usize>,
-    // Precomputed index lists.
+    // Index lists, per block, so that each needed row of Y is read once.
     rows_by_block: Vec<Picked>,
-    cols_by_block: Vec<Picked>,
-    bu_entries: Vec<Vec<(usize, usize, c64)>>,
-    bf_entries: Vec<Vec<(usize, usize, c64)>>,
+    row_owner: Vec<(usize, usize)>,
+    col_runs: Vec<Vec<Run>>,
+    bu_by_block: Vec<Entries>,
+    bf_by_block: Vec<Entries>,
     dense: Option<(Mat<c64>, Mat<c64>)>,
 }
 
@@ -186,27 +199,25 @@ impl<'a> Coupling<'a> {
             by
         };
         let rows_by_block = group(&rows);
-        let cols_by_block = group(&cols);
-        let entries = |b: &Constraint| -> Vec<Vec<(usize, usize, c64)>> {
-            match b {
-                Constraint::Sparse { rows, .. } => rows
-                    .iter()
-                    .map(|r| {
-                        r.iter()
-                            .map(|e| {
-                                let (blk, l) = y.owner(e.dof);
-                                (blk, l, e.weight)
-                            })
-                            .collect()
-                    })
-                    .collect(),
-                Constraint::Dense(_) => Vec::new(),
+        let row_owner = rows.iter().map(|&g| y.owner(g)).collect();
+        let col_runs = group(&cols).iter().map(|picked| runs(picked)).collect();
+        let by_block = |b: &Constraint| -> Vec<Entries> {
+            let mut by: Vec<Entries> = vec![Vec::new(); nb];
+            if let Constraint::Sparse { rows, .. } = b {
+                for (j, row) in rows.iter().enumerate() {
+                    for e in row {
+                        let (blk, l) = y.owner(e.dof);
+                        by[blk].push((j, l, e.weight));
+                    }
+                }
             }
+            by
         };
         // Both operators take the same path: dense if either is.
         let dense = if bu.is_sparse() && bf.is_sparse() { None } else { Some((bu.to_dense(), bf.to_dense())) };
-        let (bu_entries, bf_entries) = if dense.is_none() { (entries(&bu), entries(&bf)) } else { (Vec::new(), Vec::new()) };
-        Ok(Self { y, bu, bf, flex, rows, cols, rows_by_block, cols_by_block, bu_entries, bf_entries, dense })
+        let (bu_by_block, bf_by_block) =
+            if dense.is_none() { (by_block(&bu), by_block(&bf)) } else { (vec![Vec::new(); nb], vec![Vec::new(); nb]) };
+        Ok(Self { y, bu, bf, flex, rows, cols, rows_by_block, row_owner, col_runs, bu_by_block, bf_by_block, dense })
     }
 
     pub fn n_lines(&self) -> usize {
@@ -243,8 +254,8 @@ impl<'a> Coupling<'a> {
             let init = || Work {
                 f: Factorizer::new(m, m, if right { q } else { p }, *opts),
                 c: Mat::zeros(m, m),
-                x: Mat::zeros(p, m),
-                yy: Mat::zeros(m, q),
+                x: vec![ZERO; p * m],
+                yy: vec![ZERO; m * q],
                 w: if right { Mat::zeros(m, q) } else { Mat::zeros(p, m) },
                 t: if dense { Mat::zeros(n, m) } else { Mat::zeros(0, 0) },
                 s: if dense { Mat::zeros(m, n) } else { Mat::zeros(0, 0) },
@@ -263,34 +274,33 @@ impl<'a> Coupling<'a> {
     }
 
     fn couple_line(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> Result<LineInfo> {
-        let (p, q) = self.out_shape();
         if self.dense.is_some() {
             self.gather_dense(wk, line);
         } else {
             self.gather_sparse(wk, line);
         }
         self.add_flexibility(wk.c.as_mut(), line);
-        self.gather_direct(line, row_major_mut(dst, p, q));
-        if !(all_finite(wk.c.as_ref()) && all_finite(wk.x.as_ref()) && all_finite(wk.yy.as_ref()) && all_finite(row_major(dst, p, q))) {
+        if !(all_finite(wk.c.as_ref()) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy)) {
             return Err(self.locate_non_finite(line));
         }
         let mut li = wk.f.factor(wk.c.as_ref(), line)?;
         for attempt in 0..2 {
-            let out = row_major_mut(dst, p, q);
             if right {
-                wk.f.solve_right(wk.yy.as_ref(), wk.w.as_mut());
-                matmul(out, Accum::Add, wk.x.as_ref(), wk.w.as_ref(), -ONE, Par::Seq);
+                wk.f.solve_right(row_major(&wk.yy, self.n_constraints(), self.cols.len()), wk.w.as_mut());
             } else {
-                wk.f.solve_left(wk.x.as_ref(), wk.w.as_mut());
-                matmul(out, Accum::Add, wk.w.as_ref(), wk.yy.as_ref(), -ONE, Par::Seq);
+                wk.f.solve_left(row_major(&wk.x, self.rows.len(), self.n_constraints()), wk.w.as_mut());
             }
-            if all_finite(row_major(dst, p, q)) {
+            if self.assemble(wk, line, dst, right) {
                 return Ok(li);
+            }
+            // Y[R,Q] is checked through the result: a NaN there reaches it.
+            let e = self.locate_non_finite(line);
+            if matches!(e, FbsError::NonFinite { .. }) {
+                return Err(e);
             }
             if attempt == 0 && wk.f.used() == Used::Lu {
                 // A tiny but non-zero LU pivot: redo the line with the SVD.
                 li = wk.f.factor_svd(wk.c.as_ref(), line)?;
-                self.gather_direct(line, row_major_mut(dst, p, q));
             } else {
                 break;
             }
@@ -298,61 +308,83 @@ impl<'a> Coupling<'a> {
         Err(FbsError::Overflow { what: "the coupled FRF".into(), line })
     }
 
-    /// `Cc = Bu Y Bfᵀ`, `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` by gathers.
+    /// `out = Y[R,Q] − x W` (right) or `Y[R,Q] − W y` (left), by row tiles
+    /// small enough that the copy, the product and the finite check of a
+    /// tile happen in cache: the output is written to memory once.
+    /// Returns whether every value is finite.
+    fn assemble(&self, wk: &Work, line: usize, dst: &mut [c64], right: bool) -> bool {
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
+        // About 128 KiB of output per tile.
+        let tile = (8192 / q.max(1)).clamp(4, 256);
+        let (x, yy) = (row_major(&wk.x, p, m), row_major(&wk.yy, m, q));
+        let mut r0 = 0;
+        while r0 < p {
+            let r1 = (r0 + tile).min(p);
+            let d = &mut dst[r0 * q..r1 * q];
+            self.gather_direct_rows(line, r0, r1, d);
+            let out = row_major_mut(d, r1 - r0, q);
+            if right {
+                matmul(out, Accum::Add, x.subrows(r0, r1 - r0), wk.w.as_ref(), -ONE, Par::Seq);
+            } else {
+                matmul(out, Accum::Add, wk.w.as_ref().subrows(r0, r1 - r0), yy, -ONE, Par::Seq);
+            }
+            if !all_finite_slice(d) {
+                return false;
+            }
+            r0 = r1;
+        }
+        true
+    }
+
+    /// `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` and `Cc = Bu Y Bfᵀ` by gathers.
     fn gather_sparse(&self, wk: &mut Work, line: usize) {
-        let blocks = &self.y.blocks;
-        let c = &mut wk.c;
-        for (j, bu_j) in self.bu_entries.iter().enumerate() {
-            for (k, bf_k) in self.bf_entries.iter().enumerate() {
-                let mut acc = ZERO;
-                for &(ba, la, wa) in bu_j {
-                    for &(bb, lb, wb) in bf_k {
-                        if ba == bb {
-                            acc += wa * wb * blocks[ba].at(line, la, lb);
-                        }
+        let q = self.cols.len();
+        let m = self.n_constraints();
+        wk.x.fill(ZERO);
+        wk.yy.fill(ZERO);
+        wk.c.fill(ZERO);
+        for (b, yb) in self.y.blocks.iter().enumerate() {
+            let (runs_b, bf_b) = (&self.col_runs[b], &self.bf_by_block[b]);
+            if !bf_b.is_empty() {
+                for &(r, lr) in &self.rows_by_block[b] {
+                    let row = yb.row(line, lr);
+                    let xr = &mut wk.x[r * m..(r + 1) * m];
+                    for &(k, lb, wb) in bf_b {
+                        xr[k] += wb * row.get(lb);
                     }
                 }
-                c[(j, k)] = acc;
             }
-        }
-        let x = &mut wk.x;
-        x.fill(ZERO);
-        for (k, bf_k) in self.bf_entries.iter().enumerate() {
-            for &(bb, lb, wb) in bf_k {
-                let yb = &blocks[bb];
-                for &(r, lr) in &self.rows_by_block[bb] {
-                    x[(r, k)] += wb * yb.at(line, lr, lb);
-                }
-            }
-        }
-        let yy = &mut wk.yy;
-        yy.fill(ZERO);
-        for (j, bu_j) in self.bu_entries.iter().enumerate() {
-            for &(ba, la, wa) in bu_j {
-                let yb = &blocks[ba];
-                for &(col, lc) in &self.cols_by_block[ba] {
-                    yy[(j, col)] += wa * yb.at(line, la, lc);
+            for &(j, la, wa) in &self.bu_by_block[b] {
+                let row = yb.row(line, la);
+                copy_runs(row, runs_b, &mut wk.yy[j * q..(j + 1) * q], wa, true);
+                for &(k, lb, wb) in bf_b {
+                    wk.c[(j, k)] += wa * wb * row.get(lb);
                 }
             }
         }
     }
 
-    /// The same three blocks with dense products (a general dense `B`).
+    /// `x`, `y` and `Cc` with dense products (a general dense `B`).
     fn gather_dense(&self, wk: &mut Work, line: usize) {
         let (bu, bf) = self.dense.as_ref().expect("dense path");
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
         for (b, yb) in self.y.blocks.iter().enumerate() {
             let (o, nb) = (self.y.offsets[b], yb.nrows());
             let ybl = yb.line(line);
             // T[b, :] = Y_b Bf[:, b]ᵀ ; S[:, b] = Bu[:, b] Y_b
-            matmul(wk.t.as_mut().submatrix_mut(o, 0, nb, bu.nrows()), Accum::Replace, ybl, bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
-            matmul(wk.s.as_mut().submatrix_mut(0, o, bu.nrows(), nb), Accum::Replace, bu.as_ref().subcols(o, nb), ybl, ONE, Par::Seq);
+            matmul(wk.t.as_mut().submatrix_mut(o, 0, nb, m), Accum::Replace, ybl, bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
+            matmul(wk.s.as_mut().submatrix_mut(0, o, m, nb), Accum::Replace, bu.as_ref().subcols(o, nb), ybl, ONE, Par::Seq);
         }
         matmul(wk.c.as_mut(), Accum::Replace, bu.as_ref(), wk.t.as_ref(), ONE, Par::Seq);
+        let mut x = row_major_mut(&mut wk.x, p, m);
         for (r, &g) in self.rows.iter().enumerate() {
-            wk.x.as_mut().row_mut(r).copy_from(wk.t.as_ref().row(g));
+            x.rb_mut().row_mut(r).copy_from(wk.t.as_ref().row(g));
         }
+        let mut yy = row_major_mut(&mut wk.yy, m, q);
         for (col, &g) in self.cols.iter().enumerate() {
-            wk.yy.as_mut().col_mut(col).copy_from(wk.s.as_ref().col(g));
+            yy.rb_mut().col_mut(col).copy_from(wk.s.as_ref().col(g));
         }
     }
 
@@ -374,19 +406,17 @@ impl<'a> Coupling<'a> {
         }
     }
 
-    /// `out = Y[R, Q]` (zero across substructures).
-    fn gather_direct(&self, line: usize, mut out: MatMut<'_, c64>) {
-        let single = self.y.blocks.len() == 1;
-        if !single {
-            out.fill(ZERO);
-        }
-        for (b, rows) in self.rows_by_block.iter().enumerate() {
-            let yb = &self.y.blocks[b];
-            for &(r, lr) in rows {
-                for &(col, lc) in &self.cols_by_block[b] {
-                    out[(r, col)] = yb.at(line, lr, lc);
-                }
+    /// Rows `r0..r1` of `Y[R, Q]` into `dst` (zero across substructures).
+    fn gather_direct_rows(&self, line: usize, r0: usize, r1: usize, dst: &mut [c64]) {
+        let q = self.cols.len();
+        let multi = self.y.blocks.len() > 1;
+        for r in r0..r1 {
+            let (b, lr) = self.row_owner[r];
+            let d = &mut dst[(r - r0) * q..(r - r0 + 1) * q];
+            if multi {
+                d.fill(ZERO);
             }
+            copy_runs(self.y.blocks[b].row(line, lr), &self.col_runs[b], d, ONE, false);
         }
     }
 
@@ -423,12 +453,54 @@ impl<'a> Coupling<'a> {
     }
 }
 
-/// A task's workspace.
+/// Maximal runs of a block's picked DoFs that are consecutive in both the
+/// selection and the block (a whole block selected in order is one run).
+fn runs(picked: &[(usize, usize)]) -> Vec<Run> {
+    let mut out: Vec<Run> = Vec::new();
+    for &(pos, local) in picked {
+        match out.last_mut() {
+            Some(r) if r.pos + r.len == pos && r.local + r.len == local => r.len += 1,
+            _ => out.push(Run { pos, local, len: 1 }),
+        }
+    }
+    out
+}
+
+/// `dst[run] (+)= w · row[run]` for every run: a `memcpy` for contiguous rows.
+#[inline]
+fn copy_runs(row: StridedRow<'_>, runs: &[Run], dst: &mut [c64], w: c64, accumulate: bool) {
+    match row.as_slice() {
+        Some(src) => {
+            for r in runs {
+                let (d, s) = (&mut dst[r.pos..r.pos + r.len], &src[r.local..r.local + r.len]);
+                if accumulate {
+                    d.iter_mut().zip(s).for_each(|(d, s)| *d += w * s);
+                } else {
+                    d.copy_from_slice(s);
+                }
+            }
+        }
+        None => {
+            for r in runs {
+                for t in 0..r.len {
+                    let v = row.get(r.local + t);
+                    if accumulate {
+                        dst[r.pos + t] += w * v;
+                    } else {
+                        dst[r.pos + t] = v;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A task's workspace: `x` and `y` are row-major so that gathers stream.
 struct Work {
     f: Factorizer,
     c: Mat<c64>,
-    x: Mat<c64>,
-    yy: Mat<c64>,
+    x: Vec<c64>,
+    yy: Vec<c64>,
     w: Mat<c64>,
     t: Mat<c64>,
     s: Mat<c64>,

@@ -96,8 +96,11 @@ pub struct Factorizer {
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
     probe: Mat<c64>,
-    // Intermediates of x·V_r and U_rᴴ·y.
+    // Intermediates of x·V_r and U_rᴴ·y, and the explicit Cc⁺ when applying
+    // it to many vectors is cheaper than applying the factors twice.
     tmp: Mat<c64>,
+    pinv: Mat<c64>,
+    scaled_u: Mat<c64>,
     last_inv_norm1: f64,
     used: Used,
     buf: MemBuffer,
@@ -140,6 +143,8 @@ impl Factorizer {
             perm_inv: vec![0; lu_dim],
             probe: Mat::zeros(lu_dim, 1),
             tmp: Mat::zeros(k, max_rhs.max(1)),
+            pinv: Mat::zeros(n, m),
+            scaled_u: Mat::zeros(m, k),
             last_inv_norm1: f64::NAN,
             used: Used::Svd,
             buf: MemBuffer::new(StackReq::any_of(&req)),
@@ -374,6 +379,12 @@ impl Factorizer {
                     w.fill(c64::new(0.0, 0.0));
                     return;
                 }
+                let (m, n) = (self.m, self.n);
+                if n * r * m + n * m * q < r * q * (m + n) {
+                    self.form_pinv();
+                    matmul(w, Accum::Replace, self.pinv.as_ref(), y, c64::new(1.0, 0.0), Par::Seq);
+                    return;
+                }
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, q);
                 matmul(t.rb_mut(), Accum::Replace, self.u.as_ref().subcols(0, r).adjoint(), y, c64::new(1.0, 0.0), Par::Seq);
                 for i in 0..r {
@@ -412,6 +423,12 @@ impl Factorizer {
                     w.fill(c64::new(0.0, 0.0));
                     return;
                 }
+                let (m, n) = (self.m, self.n);
+                if n * r * m + p * n * m < p * r * (n + m) {
+                    self.form_pinv();
+                    matmul(w, Accum::Replace, x, self.pinv.as_ref(), c64::new(1.0, 0.0), Par::Seq);
+                    return;
+                }
                 // tmp is k × max_rhs; use its transpose as the p × r buffer.
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, p).transpose_mut();
                 matmul(t.rb_mut(), Accum::Replace, x, self.v.as_ref().subcols(0, r), c64::new(1.0, 0.0), Par::Seq);
@@ -427,9 +444,6 @@ impl Factorizer {
     }
 
     /// The full pseudo-inverse `Cc⁺ = V_r Σ_r⁻¹ U_rᴴ` (n × m) of an SVD line.
-    ///
-    /// Scales V's kept columns in place (no extra buffer): call it last for
-    /// the line, after [`Self::svd_vectors`] if the vectors are wanted.
     pub fn pinv_into(&mut self, out: MatMut<'_, c64>) {
         debug_assert_eq!(self.used, Used::Svd);
         let r = self.rank;
@@ -438,21 +452,28 @@ impl Factorizer {
             out.fill(c64::new(0.0, 0.0));
             return;
         }
-        // Scale V's kept columns in place: V is refreshed by the next SVD.
+        // Σ_r⁻¹ U_rᴴ = (U_r Σ_r⁻¹)ᴴ since Σ is real.
         for j in 0..r {
             let g = self.inv_s[j];
-            for i in 0..self.n {
-                self.v[(i, j)] *= g;
+            for i in 0..self.m {
+                self.scaled_u[(i, j)] = self.u[(i, j)] * g;
             }
         }
         matmul(
             out,
             Accum::Replace,
             self.v.as_ref().subcols(0, r),
-            self.u.as_ref().subcols(0, r).adjoint(),
+            self.scaled_u.as_ref().subcols(0, r).adjoint(),
             c64::new(1.0, 0.0),
             Par::Seq,
         );
+    }
+
+    /// `Cc⁺` into the internal buffer.
+    fn form_pinv(&mut self) {
+        let mut p = std::mem::replace(&mut self.pinv, Mat::zeros(0, 0));
+        self.pinv_into(p.as_mut());
+        self.pinv = p;
     }
 
     /// The SVD factors `(U, V)` of the last SVD line (thin).

@@ -13,7 +13,9 @@
 use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
 use crate::parallel::for_each_line;
-use crate::stack::{all_finite, row_major, row_major_mut, LinesMut, StackRef};
+use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
+#[cfg(test)]
+use crate::stack::row_major;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
@@ -144,7 +146,7 @@ pub fn pinv(
             unsafe { info_lines.put(line, li, f) };
             let dst = unsafe { out_lines.line(line) };
             f.pinv_into(row_major_mut(dst, n, m));
-            if !all_finite(row_major(dst, n, m)) {
+            if !all_finite_slice(dst) {
                 return Err(FbsError::Overflow { what: "the pseudo-inverse".into(), line });
             }
             Ok(())
@@ -237,7 +239,7 @@ fn apply_kernel(
                 matmul(out, Accum::Replace, w.rb(), y.line(line), one, Par::Seq);
             }
         }
-        if all_finite(row_major(dst, p, q)) {
+        if all_finite_slice(dst) {
             return Ok(li);
         }
         if attempt == 0 && f.used() == Used::Lu {

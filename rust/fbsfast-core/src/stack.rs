@@ -84,6 +84,15 @@ impl<'a> StackRef<'a> {
         }
     }
 
+    /// Row `i` of line `k`.
+    #[inline(always)]
+    pub fn row(&self, k: usize, i: usize) -> StridedRow<'a> {
+        debug_assert!(k < self.shape[0] && i < self.shape[1]);
+        // SAFETY: in range (debug-asserted; callers index within shape).
+        let ptr = unsafe { self.ptr.offset(k as isize * self.strides[0] + i as isize * self.strides[1]) };
+        StridedRow { ptr, len: self.shape[2], stride: self.strides[2], _data: PhantomData }
+    }
+
     /// The first non-finite element of line `k`, in row-major order.
     pub fn first_non_finite_in_line(&self, k: usize) -> Option<(usize, usize, c64)> {
         first_non_finite(self.line(k))
@@ -91,6 +100,9 @@ impl<'a> StackRef<'a> {
 
     /// An error if line `k` holds a NaN or Inf, naming `arg` and the position.
     pub fn check_line_finite(&self, arg: &str, k: usize) -> Result<()> {
+        if all_finite(self.line(k)) {
+            return Ok(());
+        }
         match self.first_non_finite_in_line(k) {
             None => Ok(()),
             Some((row, col, v)) => Err(FbsError::NonFinite {
@@ -99,6 +111,32 @@ impl<'a> StackRef<'a> {
                 value: (v.re, v.im),
             }),
         }
+    }
+}
+
+/// One row of a [`StackRef`] line.
+#[derive(Clone, Copy)]
+pub struct StridedRow<'a> {
+    ptr: *const c64,
+    len: usize,
+    stride: isize,
+    _data: PhantomData<&'a c64>,
+}
+
+impl<'a> StridedRow<'a> {
+    /// Element `j` (bounds debug-asserted: callers pass validated indices).
+    #[inline(always)]
+    pub fn get(&self, j: usize) -> c64 {
+        debug_assert!(j < self.len);
+        // SAFETY: j < len, within the stack's shape.
+        unsafe { *self.ptr.offset(j as isize * self.stride) }
+    }
+
+    /// The row as a slice when its elements are contiguous.
+    #[inline]
+    pub fn as_slice(&self) -> Option<&'a [c64]> {
+        // SAFETY: stride 1 means `len` consecutive elements of the stack.
+        (self.stride == 1).then(|| unsafe { std::slice::from_raw_parts(self.ptr, self.len) })
     }
 }
 
@@ -118,15 +156,29 @@ pub fn first_non_finite(m: MatRef<'_, c64>) -> Option<(usize, usize, c64)> {
 /// Whether every element of a matrix is finite (fast path, no position).
 #[inline]
 pub fn all_finite(m: MatRef<'_, c64>) -> bool {
-    let mut ok = true;
-    for j in 0..m.ncols() {
+    // Walk along the unit stride when there is one.
+    let m = if m.row_stride().unsigned_abs() == 1 || m.ncols() <= 1 { m } else { m.transpose() };
+    (0..m.ncols()).all(|j| {
+        let col = m.col(j);
+        let mut ok = true;
         for i in 0..m.nrows() {
-            let v = m[(i, j)];
-            // Summing keeps the loop branch-free; a NaN or Inf anywhere poisons it.
-            ok &= (v.re - v.re + v.im - v.im) == 0.0;
+            let v = col[i];
+            ok &= is_finite_bits(v.re) & is_finite_bits(v.im);
         }
-    }
-    ok
+        ok
+    })
+}
+
+/// Whether every element of a slice is finite; branch-free inner loop.
+#[inline]
+pub fn all_finite_slice(d: &[c64]) -> bool {
+    d.chunks(512).all(|chunk| chunk.iter().fold(true, |ok, v| ok & is_finite_bits(v.re) & is_finite_bits(v.im)))
+}
+
+#[inline(always)]
+fn is_finite_bits(x: f64) -> bool {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    x.to_bits() & EXP != EXP
 }
 
 /// A C-contiguous output buffer split into equal per-line slices that

@@ -171,6 +171,20 @@ fn uses_gathers(b: PyReadonlyArray2<'_, c64>) -> PyResult<bool> {
     Ok(constraint("B", Some(b), None, n)?.is_sparse())
 }
 
+/// Test hook: panic inside the numerics, to prove a panic becomes a
+/// `RuntimeError` and never aborts the interpreter.
+#[pyfunction]
+fn _debug_panic(py: Python<'_>) -> PyResult<()> {
+    run_detached(py, || -> Result<(), fbsfast_core::FbsError> {
+        fbsfast_core::parallel::for_each_line(8, 2, || (), |_, line| {
+            if line == 5 {
+                panic!("deliberate test panic on line {line}");
+            }
+            Ok(())
+        })
+    })
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(svd, m)?)?;
@@ -179,6 +193,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lm_fbs, m)?)?;
     m.add_function(wrap_pyfunction!(available_threads, m)?)?;
     m.add_function(wrap_pyfunction!(uses_gathers, m)?)?;
+    m.add_function(wrap_pyfunction!(_debug_panic, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -365,6 +365,66 @@ impl<'a> Coupling<'a> {
         }
     }
 
+    /// The singular values of `Cc = Bu Y Bfᵀ + Γ` of every line,
+    /// `(n_lines, m)` row-major, non-increasing; the coupling itself is not
+    /// computed (diagnostics of the interface problem, §4.1–4.2.1).
+    pub fn interface_singular_values(&self, threads: usize) -> Result<Vec<f64>> {
+        use faer::dyn_stack::{MemBuffer, MemStack};
+        use faer::linalg::svd::{self, ComputeSvdVectors};
+        let nf = self.n_lines();
+        let m = self.n_constraints();
+        let n = self.y.n_dofs();
+        let mut sv = vec![0.0; nf * m];
+        let lines = LinesMut::new(&mut sv, nf);
+        let req = svd::svd_scratch::<c64>(m, m, ComputeSvdVectors::No, ComputeSvdVectors::No, Par::Seq, Default::default());
+        let dense = self.dense.is_some();
+        let init = || {
+            let t = if dense { Mat::<c64>::zeros(n, m) } else { Mat::zeros(0, 0) };
+            (Mat::<c64>::zeros(m, m), t, faer::diag::Diag::<c64>::zeros(m), MemBuffer::new(req))
+        };
+        for_each_line(nf, threads, init, |(c, t, s, buf), line| {
+            self.interface_matrix(line, c.as_mut(), t);
+            if !all_finite(c.as_ref()) {
+                return Err(self.locate_non_finite(line));
+            }
+            svd::svd(c.as_ref(), s.as_mut(), None, None, Par::Seq, MemStack::new(buf), Default::default())
+                .map_err(|_| FbsError::NoConvergence { line })?;
+            let out = unsafe { lines.line(line) };
+            let sc = s.column_vector();
+            for i in 0..m {
+                out[i] = sc[i].re;
+            }
+            Ok(())
+        })?;
+        Ok(sv)
+    }
+
+    /// `Cc = Bu Y Bfᵀ + Γ` of one line (`t` is the dense path's `Y Bfᵀ` buffer).
+    fn interface_matrix(&self, line: usize, mut c: MatMut<'_, c64>, t: &mut Mat<c64>) {
+        match &self.dense {
+            Some((bu, bf)) => {
+                let m = self.n_constraints();
+                for (b, yb) in self.y.blocks.iter().enumerate() {
+                    let (o, nb) = (self.y.offsets[b], yb.nrows());
+                    matmul(t.as_mut().submatrix_mut(o, 0, nb, m), Accum::Replace, yb.line(line), bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
+                }
+                matmul(c.rb_mut(), Accum::Replace, bu.as_ref(), t.as_ref(), ONE, Par::Seq);
+            }
+            None => {
+                c.fill(ZERO);
+                for (b, yb) in self.y.blocks.iter().enumerate() {
+                    for &(j, la, wa) in &self.bu_by_block[b] {
+                        let row = yb.row(line, la);
+                        for &(k, lb, wb) in &self.bf_by_block[b] {
+                            c[(j, k)] += wa * wb * row.get(lb);
+                        }
+                    }
+                }
+            }
+        }
+        self.add_flexibility(c, line);
+    }
+
     /// `x`, `y` and `Cc` with dense products (a general dense `B`).
     fn gather_dense(&self, wk: &mut Work, line: usize) {
         let (bu, bf) = self.dense.as_ref().expect("dense path");
@@ -621,6 +681,25 @@ mod tests {
     #[test]
     fn dense_operator_matches_dense_reference() {
         check(Method::Svd, true, true, None, Some(vec![1, 4]));
+    }
+
+    #[test]
+    fn interface_singular_values_match_the_coupling_info() {
+        let (nf, na, nb) = (3, 4, 5);
+        let (ya, yb, b) = problem(nf, na, nb, &[(0, 1), (2, 3)]);
+        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        for dense in [false, true] {
+            let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
+            let bu = if dense { Constraint::Dense(Mat::from_fn(2, na + nb, |i, j| b[i * (na + nb) + j])) } else { Constraint::from_dense("Bu", 2, na + nb, &b).unwrap() };
+            let cp = Coupling::new(y, bu.clone(), bu, Flexibility::None, Some(vec![0]), Some(vec![0])).unwrap();
+            let sv = cp.interface_singular_values(2).unwrap();
+            let mut out = vec![ZERO; nf];
+            let info = cp.run(&SolveOptions::default(), &mut out, true, 1).unwrap();
+            let want = info.singular_values.unwrap();
+            for (a, w) in sv.iter().zip(&want) {
+                assert!((a - w).abs() < 1e-12 * (1.0 + w.abs()));
+            }
+        }
     }
 
     #[test]

@@ -14,6 +14,7 @@
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
 //! - [`parallel`]: the per-line driver and thread pools.
 
+pub mod conditioning;
 pub mod constraint;
 pub mod coupling;
 pub mod error;

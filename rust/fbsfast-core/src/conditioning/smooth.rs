@@ -1,0 +1,267 @@
+//! PCA smoothing of FRFs over frequency bands (eqs. 4.26–4.29).
+//!
+//! In a band of lines, the FRF vectors `{H_j(ω_k)}` — the column of input
+//! `j` at line `k`, over all outputs — are the observations. Their matrix
+//! `O = [… H_j(ω_k) …]` (outputs × inputs·lines) has the SVD
+//! `O = U Σ Vᴴ = U H'` (eq. 4.27): the columns of `U` are the principal
+//! output patterns, `H'` the principal components by decreasing variance.
+//! Keeping the `r` largest, `Ô = U_r U_rᴴ O` (eqs. 4.28–4.29): every line is
+//! projected on the same `r`-dimensional output subspace, and the rejected
+//! components are treated as perturbation (noise).
+//!
+//! `U` and `Σ` come from the Hermitian eigendecomposition of the Gram matrix
+//! `O Oᴴ = Σ_k H_k H_kᴴ`, accumulated line by line in parallel (only its
+//! lower triangle): one pass over the band, no `outputs × inputs·lines`
+//! copy. Singular values below about `1e-8 σ₁` are not resolved by the
+//! Gram matrix (they are reported as computed, clipped at zero); the kept
+//! subspace is accurate to rounding when it is separated from the rest.
+//!
+//! [`Axis::Inputs`] smooths the other way: the observations are the rows
+//! (one per output and line), the principal patterns live in input space.
+
+use super::{validate_bands, Band};
+use crate::error::{FbsError, Result};
+use crate::parallel::{for_each_line, pool};
+use crate::stack::{LinesMut, StackRef};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::evd::{self, ComputeEigenvectors};
+use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+/// Which index the principal patterns run over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Axis {
+    /// Patterns over the outputs; one observation per input and line (eq. 4.26).
+    Outputs,
+    /// Patterns over the inputs; one observation per output and line.
+    Inputs,
+}
+
+/// How many principal components a band keeps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Components {
+    /// Exactly `r`.
+    Fixed(usize),
+    /// The fewest whose squared singular values reach this fraction of the total.
+    Energy(f64),
+}
+
+/// Per band: the singular values (non-increasing) and the kept count.
+#[derive(Clone, Debug, Default)]
+pub struct SmoothInfo {
+    /// `(n_bands, k)` row-major, `k` the pattern dimension.
+    pub singular_values: Vec<f64>,
+    pub kept: Vec<usize>,
+    pub k: usize,
+}
+
+/// Line `k` of `h`, as seen along `axis` (patterns run down the columns).
+#[inline]
+fn oriented<'a>(h: &StackRef<'a>, k: usize, axis: Axis) -> MatRef<'a, c64> {
+    match axis {
+        Axis::Outputs => h.line(k),
+        Axis::Inputs => h.line(k).transpose(),
+    }
+}
+
+/// Smooth every band of `h` into `out` (`(n_lines, rows, cols)`,
+/// C-contiguous). Lines outside the bands are copied unchanged.
+pub fn smooth(
+    h: &StackRef<'_>,
+    bands: &[Band],
+    components: Components,
+    axis: Axis,
+    out: &mut [c64],
+    threads: usize,
+) -> Result<SmoothInfo> {
+    let [nf, rows, cols] = h.shape();
+    if out.len() != nf * rows * cols {
+        return Err(FbsError::shape("out", "output buffer does not match H"));
+    }
+    validate_bands(bands, nf)?;
+    // d: pattern dimension, w: observations per line.
+    let (d, w) = match axis {
+        Axis::Outputs => (rows, cols),
+        Axis::Inputs => (cols, rows),
+    };
+    match components {
+        Components::Fixed(r) => {
+            for (i, b) in bands.iter().enumerate() {
+                let max = d.min(w * b.len());
+                if r == 0 || r > max {
+                    return Err(FbsError::option(
+                        "n_components",
+                        format!(
+                            "must be between 1 and {max} for band {i} ({}..{}: {d} patterns, {} observations), got {r}",
+                            b.start,
+                            b.stop,
+                            w * b.len()
+                        ),
+                    ));
+                }
+            }
+        }
+        Components::Energy(f) => {
+            if !(f > 0.0 && f <= 1.0) {
+                return Err(FbsError::option("energy", format!("must be in (0, 1], got {f}")));
+            }
+        }
+    }
+    let pool = pool(threads);
+    let mut info = SmoothInfo { singular_values: Vec::with_capacity(bands.len() * d), kept: Vec::new(), k: d };
+    let mut bases: Vec<Mat<c64>> = Vec::with_capacity(bands.len());
+    let evd_req = evd::self_adjoint_evd_scratch::<c64>(d, ComputeEigenvectors::Yes, Par::Seq, Default::default());
+    for band in bands {
+        // G = Σ_k H_k H_kᴴ (lower triangle), summed over tasks; the lines
+        // are checked for NaN/Inf on the way.
+        let (gram, err) = pool.install(|| {
+            (band.start..band.stop)
+                .into_par_iter()
+                .with_min_len(4)
+                .fold(
+                    || (Mat::<c64>::zeros(d, d), None::<FbsError>),
+                    |(mut g, mut err), k| {
+                        if let Err(e) = h.check_line_finite("H", k) {
+                            if err.is_none() {
+                                err = Some(e);
+                            }
+                            return (g, err);
+                        }
+                        let hk = oriented(h, k, axis);
+                        triangular::matmul(
+                            g.as_mut(),
+                            BlockStructure::TriangularLower,
+                            Accum::Add,
+                            hk,
+                            BlockStructure::Rectangular,
+                            hk.adjoint(),
+                            BlockStructure::Rectangular,
+                            c64::new(1.0, 0.0),
+                            Par::Seq,
+                        );
+                        (g, err)
+                    },
+                )
+                .reduce(|| (Mat::<c64>::zeros(d, d), None), |(a, ea), (b, eb)| (a + b, super::first_error(ea, eb)))
+        });
+        if let Some(e) = err {
+            return Err(e);
+        }
+        let mut eig = faer::diag::Diag::<c64>::zeros(d);
+        let mut u = Mat::<c64>::zeros(d, d);
+        let mut buf = MemBuffer::new(evd_req);
+        evd::self_adjoint_evd(gram.as_ref(), eig.as_mut(), Some(u.as_mut()), Par::Seq, MemStack::new(&mut buf), Default::default())
+            .map_err(|_| FbsError::NoConvergence { line: band.start })?;
+        // Eigenvalues come non-decreasing: reverse to get σ₁ ≥ σ₂ ≥ …
+        let ev = eig.column_vector();
+        let sv: Vec<f64> = (0..d).rev().map(|i| ev[i].re.max(0.0).sqrt()).collect();
+        let r = match components {
+            Components::Fixed(r) => r,
+            Components::Energy(f) => {
+                let total: f64 = sv.iter().map(|s| s * s).sum();
+                let mut acc = 0.0;
+                let mut r = d;
+                for (i, s) in sv.iter().enumerate() {
+                    acc += s * s;
+                    if acc >= f * total * (1.0 - 1e-12) {
+                        r = i + 1;
+                        break;
+                    }
+                }
+                r.max(1)
+            }
+        };
+        // U_r: the eigenvectors of the r largest eigenvalues.
+        let basis = Mat::from_fn(d, r, |i, j| u[(i, d - 1 - j)]);
+        info.singular_values.extend_from_slice(&sv);
+        info.kept.push(r);
+        bases.push(basis);
+    }
+    let mut band_of = vec![usize::MAX; nf];
+    for (i, b) in bands.iter().enumerate() {
+        band_of[b.start..b.stop].iter_mut().for_each(|x| *x = i);
+    }
+    let max_r = info.kept.iter().copied().max().unwrap_or(0);
+    let lines = LinesMut::new(out, nf);
+    for_each_line(nf, threads, || Mat::<c64>::zeros(max_r, w), |t, k| {
+        let dst = unsafe { lines.line(k) };
+        // The output line viewed like the input (patterns down the columns).
+        let o: MatMut<'_, c64> = match axis {
+            Axis::Outputs => crate::stack::row_major_mut(dst, rows, cols),
+            Axis::Inputs => crate::stack::row_major_mut(dst, rows, cols).transpose_mut(),
+        };
+        let hk = oriented(h, k, axis);
+        match band_of[k] {
+            usize::MAX => {
+                h.check_line_finite("H", k)?;
+                let mut o = o;
+                o.copy_from(hk);
+            }
+            b => {
+                // Ĥ_k = U_r (U_rᴴ H_k)   (eq. 4.29)
+                let ur = bases[b].as_ref();
+                let r = ur.ncols();
+                let mut tk = t.as_mut().submatrix_mut(0, 0, r, w);
+                matmul(tk.as_mut(), Accum::Replace, ur.adjoint(), hk, c64::new(1.0, 0.0), Par::Seq);
+                matmul(o, Accum::Replace, ur, tk.as_ref(), c64::new(1.0, 0.0), Par::Seq);
+            }
+        }
+        Ok(())
+    })?;
+    Ok(info)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::tests::random_stack;
+
+    #[test]
+    fn all_components_return_the_input() {
+        let (nf, p, q) = (12, 5, 3);
+        let d = random_stack([nf, p, q], 7);
+        let h = StackRef::from_slice(&d, [nf, p, q]);
+        let mut out = vec![c64::new(0.0, 0.0); d.len()];
+        for (axis, k) in [(Axis::Outputs, p), (Axis::Inputs, q)] {
+            let info = smooth(&h, &[Band { start: 0, stop: 6 }, Band { start: 6, stop: 12 }], Components::Fixed(k), axis, &mut out, 2).unwrap();
+            let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            assert!(err < 1e-12, "{axis:?}: {err}");
+            assert_eq!(info.kept, vec![k, k]);
+        }
+    }
+
+    #[test]
+    fn low_rank_data_is_recovered_from_noise_free_patterns() {
+        // H_k = A C_k with A (p × 2): rank-2 output space; 2 components reproduce it.
+        let (nf, p, q) = (10, 6, 4);
+        let a = random_stack([1, p, 2], 8);
+        let c = random_stack([nf, 2, q], 9);
+        let mut d = vec![c64::new(0.0, 0.0); nf * p * q];
+        for k in 0..nf {
+            for i in 0..p {
+                for j in 0..q {
+                    d[k * p * q + i * q + j] = (0..2).map(|t| a[i * 2 + t] * c[k * 2 * q + t * q + j]).sum();
+                }
+            }
+        }
+        let h = StackRef::from_slice(&d, [nf, p, q]);
+        let mut out = vec![c64::new(0.0, 0.0); d.len()];
+        let info = smooth(&h, &[Band { start: 0, stop: nf }], Components::Energy(0.999999), Axis::Outputs, &mut out, 1).unwrap();
+        assert_eq!(info.kept, vec![2]);
+        let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        assert!(err < 1e-12);
+        assert!(info.singular_values[2] < 1e-6 * info.singular_values[0]);
+    }
+
+    #[test]
+    fn too_many_components_is_an_error() {
+        let d = random_stack([2, 4, 1], 1);
+        let h = StackRef::from_slice(&d, [2, 4, 1]);
+        let mut out = vec![c64::new(0.0, 0.0); d.len()];
+        // band of 2 lines × 1 input = 2 observations: at most 2 components
+        let e = smooth(&h, &[Band { start: 0, stop: 2 }], Components::Fixed(3), Axis::Outputs, &mut out, 1).unwrap_err();
+        assert!(e.to_string().contains("between 1 and 2"), "{e}");
+    }
+}

@@ -8,7 +8,9 @@ a numpy API: batched SVD and truncated pseudo-inverse, the coupling kernel
 """
 
 from ._core import __version__
+from .conditioning import Reciprocity, SmoothResult, bands_from_frequencies, cmif, reciprocity, smooth, symmetrise
 from .coupling import lm_fbs, signed_boolean
+from .diagnostics import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
 
@@ -21,4 +23,16 @@ __all__ = [
     "signed_boolean",
     "SolveInfo",
     "SVDResult",
+    "symmetrise",
+    "smooth",
+    "reciprocity",
+    "cmif",
+    "bands_from_frequencies",
+    "SmoothResult",
+    "Reciprocity",
+    "diagnostics",
+    "interface_diagnostics",
+    "Diagnostics",
+    "InterfaceDiagnostics",
+    "TruncationAdvice",
 ]

@@ -70,8 +70,9 @@ def lm_fbs(
         scalar for every line, ``(1, m, m)`` one matrix for every line.
     method : {"svd", "lu", "auto"}
         How ``(Bu Y Bfᵀ + Γ)`` is inverted on each line: truncated SVD
-        pseudo-inverse (eqs. 4.13–4.25), LU solve (fast; singular lines fall
-        back to the SVD), or LU where the condition estimate is at most
+        pseudo-inverse (eqs. 4.13–4.25), LU solve (fast, no truncation;
+        numerically singular lines fall back to the SVD), or LU where the
+        condition estimate is at most
         ``cond_limit`` and the truncation keeps everything, SVD elsewhere.
     rcond, rtol, atol, rank, trunc, mode
         Truncation of the pseudo-inverse, as in :func:`fbsfast.pinv`.
@@ -88,30 +89,13 @@ def lm_fbs(
     (n_lines, len(rows), len(cols)) complex ndarray, and the SolveInfo if
     ``return_info``.
     """
-    blocks, names, single_line = _blocks(Y)
-    n = sum(b.shape[1] for b in blocks)
-    nf = max(b.shape[0] for b in blocks)
-    bu = _operator(Bu, "Bu", n)
-    bf = None if Bf is None else _operator(Bf, "Bf", n)
-    m = bu[0].shape[0] if bu[0] is not None else bu[1][3]
-    if bf is not None:
-        mf = bf[0].shape[0] if bf[0] is not None else bf[1][3]
-        if mf != m:
-            raise ValueError(f"Bf has {mf} rows but Bu has {m}")
-    flex_full, flex_diag = _flexibility(interface_flexibility, nf, m)
+    problem, n, m, single_line = _problem(Y, Bu, Bf, interface_flexibility)
     rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
     out, raw = _core.lm_fbs(
-        blocks,
-        names,
-        bu[0],
-        bu[1],
-        None if bf is None else bf[0],
-        None if bf is None else bf[1],
-        flex_full,
-        flex_diag,
+        problem,
         _selection(rows, n, "rows"),
         _selection(cols, n, "cols"),
-        _method(method),
+        _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc),
         rt,
         at,
         keep,
@@ -125,6 +109,22 @@ def lm_fbs(
     if return_info:
         return out, SolveInfo._from_core(raw, m)
     return out
+
+
+def _problem(Y: Any, Bu: Any, Bf: Any, flexibility: Any) -> tuple[tuple, int, int, bool]:
+    """The coupling problem as the core takes it, ``n`` DoFs, ``m`` constraints."""
+    blocks, names, single_line = _blocks(Y)
+    n = sum(b.shape[1] for b in blocks)
+    nf = blocks[0].shape[0]
+    bu = _operator(Bu, "Bu", n)
+    bf = (None, None) if Bf is None else _operator(Bf, "Bf", n)
+    m = bu[0].shape[0] if bu[0] is not None else bu[1][3]
+    if Bf is not None:
+        mf = bf[0].shape[0] if bf[0] is not None else bf[1][3]
+        if mf != m:
+            raise ValueError(f"Bf has {mf} rows but Bu has {m}")
+    flex_full, flex_diag = _flexibility(flexibility, nf, m)
+    return (blocks, names, bu[0], bu[1], bf[0], bf[1], flex_full, flex_diag), n, m, single_line
 
 
 def _blocks(Y: Any) -> tuple[list[np.ndarray], list[str], bool]:

@@ -89,14 +89,85 @@ def two_chains(
         C[o : o + ni, o : o + ni] = Ci
         K[o : o + ni, o : o + ni] = Ki
     if joint_stiffness is None:
-        # Primal assembly: the two interface DoFs become one (u = L q).
-        L = np.delete(np.eye(n), n_a, axis=1)
-        L[n_a, n_a - 1] = 1.0
-        Zq = L.T[None] @ dynamic_stiffness(M, C, K, freq) @ L[None]
-        exact = L[None] @ np.linalg.inv(Zq) @ L.T[None]
+        # Primal assembly: the two interface DoFs become one.
+        exact = primal_assembly(dynamic_stiffness(M, C, K, freq), [(n_a - 1, n_a)])
         flexibility = None
     else:
         K = K + joint_stiffness * (Bu.T @ Bu)
         exact = np.linalg.inv(dynamic_stiffness(M, C, K, freq))
         flexibility = np.full((n_lines, 1), 1.0 / joint_stiffness, dtype=complex)
     return TwoChains(freq, Y_A, Y_B, Bu, flexibility, exact)
+
+
+def lattice(nx: int, ny: int, mass: float = 0.5, stiffness: float = 2e5, damping: float = 4.0, seed: int = 0):
+    """``(M, C, K)`` of an ``nx × ny`` grid of masses, each joined to its
+    neighbours by springs and dampers (one out-of-plane DoF per mass, DoF
+    ``i·ny + j``), weakly grounded so that it has no rigid-body mode; the
+    values vary by up to ±30 % (seeded)."""
+    rng = np.random.default_rng(seed)
+    n = nx * ny
+    M = np.diag(mass * (1.0 + 0.3 * rng.uniform(-1, 1, n)))
+    K = np.zeros((n, n))
+    C = np.zeros((n, n))
+    for i in range(nx):
+        for j in range(ny):
+            for a, b in ((i + 1, j), (i, j + 1)):
+                if a < nx and b < ny:
+                    p, q = i * ny + j, a * ny + b
+                    for S, v in ((K, stiffness), (C, damping)):
+                        v = v * (1.0 + 0.3 * rng.uniform(-1, 1))
+                        S[p, p] += v
+                        S[q, q] += v
+                        S[p, q] -= v
+                        S[q, p] -= v
+    K += np.diag(np.full(n, 0.01 * stiffness))
+    C += np.diag(np.full(n, 0.02 * damping))
+    return M, C, K
+
+
+def primal_assembly(Z: np.ndarray, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """Receptance of the rigidly assembled model on all DoFs: the DoFs of
+    each pair ``(keep, merge)`` become one (``u = L q``, ``H = L (Lᵀ Z L)⁻¹ Lᵀ``)."""
+    n = Z.shape[-1]
+    merged = {b: a for a, b in pairs}
+    keep = [g for g in range(n) if g not in merged]
+    col = {g: c for c, g in enumerate(keep)}
+    L = np.zeros((n, len(keep)))
+    for g in range(n):
+        L[g, col[merged.get(g, g)]] = 1.0
+    return L[None] @ np.linalg.inv(L.T[None] @ Z @ L[None]) @ L.T[None]
+
+
+@dataclass
+class TwoLattices:
+    """Two lattices joined rigidly along an edge (A's last column of masses
+    to B's first): a coupling with a multi-DoF interface."""
+
+    freq: np.ndarray
+    Y_A: np.ndarray
+    Y_B: np.ndarray
+    Bu: np.ndarray
+    exact: np.ndarray
+
+
+def two_lattices(nx: int = 5, ny: int = 6, n_lines: int = 1024, f_max: float = 300.0, seed: int = 1) -> TwoLattices:
+    """Two ``nx × ny`` lattices, ``ny`` interface DoF pairs, exact answer."""
+    freq = np.linspace(2.0, f_max, n_lines)
+    Ma, Ca, Ka = lattice(nx, ny, seed=seed)
+    Mb, Cb, Kb = lattice(nx, ny, mass=0.4, seed=seed + 1)
+    na = nx * ny
+    n = 2 * na
+    pairs = [((nx - 1) * ny + j, na + j) for j in range(ny)]
+    Z = np.zeros((n_lines, n, n), dtype=complex)
+    Z[:, :na, :na] = dynamic_stiffness(Ma, Ca, Ka, freq)
+    Z[:, na:, na:] = dynamic_stiffness(Mb, Cb, Kb, freq)
+    Bu = np.zeros((ny, n))
+    for k, (a, b) in enumerate(pairs):
+        Bu[k, a], Bu[k, b] = 1.0, -1.0
+    return TwoLattices(
+        freq,
+        np.linalg.inv(Z[:, :na, :na]),
+        np.linalg.inv(Z[:, na:, na:]),
+        Bu,
+        primal_assembly(Z, pairs),
+    )

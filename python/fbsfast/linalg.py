@@ -211,8 +211,9 @@ def kernel(
     rcond, rtol, atol, rank, trunc, mode
         Truncation, as in :func:`pinv`.
     method : {"svd", "lu", "auto"}
-        ``"lu"`` solves with an LU factorisation (square ``C``; exactly
-        singular lines fall back to the SVD); ``"auto"`` uses LU where the
+        ``"lu"`` solves with an LU factorisation (square ``C``; lines that
+        are numerically singular — 1-norm condition estimate above about
+        ``0.01/ε`` — fall back to the SVD; no truncation options); ``"auto"`` uses LU where the
         1-norm condition estimate is at most ``cond_limit`` and the
         truncation would keep every singular value, and the SVD elsewhere.
     cond_limit : float
@@ -232,7 +233,8 @@ def kernel(
     size = min(cs.shape[-2:])
     rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, size)
     limit = _cond_limit(cond_limit)
-    out, raw = _core.kernel(xs, cs, ys, _method(method), rt, at, keep, remove, limit, bool(return_info), resolve_threads(threads))
+    meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
+    out, raw = _core.kernel(xs, cs, ys, meth, rt, at, keep, remove, limit, bool(return_info), resolve_threads(threads))
     if not (bx or bc or by):
         out = out[0]
     if return_info:
@@ -240,9 +242,17 @@ def kernel(
     return out
 
 
-def _method(method: str) -> str:
+def _method(method: str, **truncation: Any) -> str:
+    """Check ``method``; ``"lu"`` does not truncate, so truncation options
+    given with it are an error rather than silently ignored."""
     if method not in ("svd", "lu", "auto"):
         raise ValueError(f"method must be 'svd', 'lu' or 'auto', got {method!r}")
+    given = [k for k, v in truncation.items() if v is not None]
+    if method == "lu" and given:
+        raise ValueError(
+            f"method='lu' solves without truncation, but {', '.join(given)} was given: "
+            "use method='svd' (or 'auto') to truncate the pseudo-inverse"
+        )
     return method
 
 

@@ -17,7 +17,7 @@
 use crate::error::{FbsError, Result};
 use crate::truncation::{Count, Truncation};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::lu::partial_pivoting::{factor as lu_factor, solve as lu_solve};
+use faer::linalg::lu::partial_pivoting::{factor as lu_factor, inverse as lu_inverse, solve as lu_solve};
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self, ComputeSvdVectors};
 use faer::perm::PermRef;
@@ -41,21 +41,33 @@ pub enum Method {
 pub struct SolveOptions {
     pub method: Method,
     pub truncation: Truncation,
-    /// Compute a condition number for every line even where LU is used.
-    pub want_cond: bool,
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        Self { method: Method::Svd, truncation: Truncation::default(), want_cond: false }
+        Self { method: Method::Svd, truncation: Truncation::default() }
     }
 }
 
-/// Which factorisation solved a line.
+/// `Method::Lu` treats a line as numerically singular, and uses the SVD,
+/// above this 1-norm condition estimate (about `0.01 / ε`).
+pub const LU_SINGULAR_COND: f64 = 0.01 / f64::EPSILON;
+
+/// How a line was solved, as reported: `Svd` is the (truncated) SVD
+/// pseudo-inverse with every singular value known, `Lu` an LU solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Used {
     Svd = 0,
     Lu = 1,
+}
+
+/// Which factors the workspace holds for the current line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Factors {
+    /// LU of a square matrix: its inverse is applied.
+    Lu,
+    /// Thin SVD vectors: the truncated pseudo-inverse is applied.
+    Svd,
 }
 
 /// What is reported per line.
@@ -64,8 +76,7 @@ pub struct LineInfo {
     /// Kept singular values (the full size for an LU line).
     pub rank: usize,
     /// 2-norm condition number σ_max/σ_min for an SVD line, the 1-norm
-    /// estimate for an LU line; `inf` for a singular line; NaN when not
-    /// computed (LU without `want_cond`).
+    /// estimate for an LU line; `inf` for a singular line.
     pub cond: f64,
     pub used: Used,
 }
@@ -102,7 +113,7 @@ pub struct Factorizer {
     pinv: Mat<c64>,
     scaled_u: Mat<c64>,
     last_inv_norm1: f64,
-    used: Used,
+    factors: Factors,
     buf: MemBuffer,
 }
 
@@ -113,21 +124,18 @@ impl Factorizer {
         let k = m.min(n);
         let square = m == n;
         let par = Par::Seq;
-        let mut req = vec![svd::svd_scratch::<c64>(
-            m,
-            n,
-            ComputeSvdVectors::Thin,
-            ComputeSvdVectors::Thin,
-            par,
-            Default::default(),
-        )];
-        if square && opts.method != Method::Svd {
+        let mut req = vec![
+            svd::svd_scratch::<c64>(m, n, ComputeSvdVectors::Thin, ComputeSvdVectors::Thin, par, Default::default()),
+            svd::svd_scratch::<c64>(m, n, ComputeSvdVectors::No, ComputeSvdVectors::No, par, Default::default()),
+        ];
+        if square {
             req.push(lu_factor::lu_in_place_scratch::<usize, c64>(m, m, par, Default::default()));
             let cols = max_rhs.max(1);
             req.push(lu_solve::solve_in_place_scratch::<usize, c64>(m, cols, par));
             req.push(lu_solve::solve_transpose_in_place_scratch::<usize, c64>(m, cols, par));
+            req.push(lu_inverse::inverse_scratch::<usize, c64>(m, par));
         }
-        let lu_dim = if square && opts.method != Method::Svd { m } else { 0 };
+        let lu_dim = if square { m } else { 0 };
         Self {
             m,
             n,
@@ -146,7 +154,7 @@ impl Factorizer {
             pinv: Mat::zeros(n, m),
             scaled_u: Mat::zeros(m, k),
             last_inv_norm1: f64::NAN,
-            used: Used::Svd,
+            factors: Factors::Svd,
             buf: MemBuffer::new(StackReq::any_of(&req)),
         }
     }
@@ -160,35 +168,60 @@ impl Factorizer {
         &self.sv
     }
 
-    /// Which factorisation holds the current line.
-    pub fn used(&self) -> Used {
-        self.used
+    /// Whether the current line is applied through an LU factorisation
+    /// (the fallback of an overflowing result is then the SVD).
+    pub fn holds_lu(&self) -> bool {
+        self.factors == Factors::Lu
     }
 
     /// Factor line `line`'s matrix `c` per the options.
     pub fn factor(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         debug_assert_eq!(c.shape(), (self.m, self.n));
         match self.opts.method {
-            Method::Svd => self.factor_svd(c, line),
-            _ if self.m != self.n => self.factor_svd(c, line),
-            Method::Lu => {
-                let want = self.opts.want_cond;
-                match self.factor_lu(c, want) {
-                    Some(info) => Ok(info),
-                    None => self.factor_svd(c, line),
-                }
-            }
-            Method::Auto { cond_limit } => match self.factor_lu(c, true) {
+            Method::Svd => self.factor_pinv(c, line),
+            _ if self.m != self.n => self.factor_pinv(c, line),
+            Method::Lu => match self.factor_lu(c) {
+                Some(info) if info.cond <= LU_SINGULAR_COND => Ok(info),
+                _ => self.factor_pinv(c, line),
+            },
+            Method::Auto { cond_limit } => match self.factor_lu(c) {
                 Some(info) if self.lu_agrees_with_pinv(info.cond, cond_limit) => Ok(info),
-                _ => self.factor_svd(c, line),
+                _ => self.factor_pinv(c, line),
             },
         }
     }
 
-    /// SVD of `c` and the truncation of eq. 4.25.
+    /// The truncated SVD pseudo-inverse of eq. 4.25.
+    ///
+    /// The singular values come first (an SVD without vectors costs about
+    /// half of one with them); on a square line where the truncation keeps
+    /// them all, `Cc⁺ = Cc⁻¹` and an LU factorisation applies it. Only a
+    /// truncated (or rectangular) line needs the singular vectors.
+    pub fn factor_pinv(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
+        let k = self.m.min(self.n);
+        let t = self.opts.truncation;
+        let may_keep_all = match t.count {
+            Count::All => true,
+            Count::Keep(r) => r >= k,
+            Count::Remove(r) => r == 0,
+        };
+        if self.m == self.n && k > 0 && may_keep_all {
+            let stack = MemStack::new(&mut self.buf);
+            svd::svd(c, self.s.as_mut(), None, None, Par::Seq, stack, Default::default())
+                .map_err(|_| FbsError::NoConvergence { line })?;
+            let info = self.read_singular_values(LineInfo { rank: 0, cond: 0.0, used: Used::Svd });
+            if info.rank == k && self.lu_in_place(c) {
+                self.factors = Factors::Lu;
+                return Ok(info);
+            }
+        }
+        self.factor_svd(c, line)
+    }
+
+    /// Thin SVD of `c` with its vectors and the truncation of eq. 4.25.
     pub fn factor_svd(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         let k = self.m.min(self.n);
-        self.used = Used::Svd;
+        self.factors = Factors::Svd;
         if k == 0 {
             self.rank = 0;
             return Ok(LineInfo { rank: 0, cond: 1.0, used: Used::Svd });
@@ -204,6 +237,12 @@ impl Factorizer {
             Default::default(),
         )
         .map_err(|_| FbsError::NoConvergence { line })?;
+        Ok(self.read_singular_values(LineInfo { rank: 0, cond: 0.0, used: Used::Svd }))
+    }
+
+    /// Copy the singular values out of faer's diagonal, apply the truncation.
+    fn read_singular_values(&mut self, mut info: LineInfo) -> LineInfo {
+        let k = self.m.min(self.n);
         let s = self.s.column_vector();
         for i in 0..k {
             self.sv[i] = s[i].re;
@@ -213,37 +252,34 @@ impl Factorizer {
             self.inv_s[i] = 1.0 / self.sv[i];
         }
         let smin = self.sv[k - 1];
-        let cond = if smin > 0.0 { self.sv[0] / smin } else { f64::INFINITY };
-        Ok(LineInfo { rank: self.rank, cond, used: Used::Svd })
+        info.rank = self.rank;
+        info.cond = if smin > 0.0 { self.sv[0] / smin } else { f64::INFINITY };
+        info
     }
 
-    /// LU of a square `c`; `None` if a pivot is exactly zero or not finite.
-    fn factor_lu(&mut self, c: MatRef<'_, c64>, want_cond: bool) -> Option<LineInfo> {
-        let m = self.m;
-        let norm1 = if want_cond { norm1(c) } else { f64::NAN };
-        self.lu.copy_from(c);
-        {
-            let stack = MemStack::new(&mut self.buf);
-            lu_factor::lu_in_place(
-                self.lu.as_mut(),
-                &mut self.perm,
-                &mut self.perm_inv,
-                Par::Seq,
-                stack,
-                Default::default(),
-            );
+    /// LU of a square `c` with its 1-norm condition estimate; `None` if a
+    /// pivot is exactly zero or not finite.
+    fn factor_lu(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
+        let norm1 = norm1(c);
+        if !self.lu_in_place(c) {
+            return None;
         }
-        for i in 0..m {
+        self.factors = Factors::Lu;
+        self.rank = self.m;
+        let cond = norm1 * self.inv_norm1_estimate();
+        Some(LineInfo { rank: self.m, cond, used: Used::Lu })
+    }
+
+    /// `self.lu = LU(c)`; whether every pivot is non-zero and finite.
+    fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
+        self.lu.copy_from(c);
+        let stack = MemStack::new(&mut self.buf);
+        lu_factor::lu_in_place(self.lu.as_mut(), &mut self.perm, &mut self.perm_inv, Par::Seq, stack, Default::default());
+        (0..self.m).all(|i| {
             let d = self.lu[(i, i)];
             let a = d.re.abs().max(d.im.abs());
-            if !(a > 0.0 && a.is_finite()) {
-                return None;
-            }
-        }
-        self.used = Used::Lu;
-        self.rank = m;
-        let cond = if want_cond { norm1 * self.inv_norm1_estimate() } else { f64::NAN };
-        Some(LineInfo { rank: m, cond, used: Used::Lu })
+            a > 0.0 && a.is_finite()
+        })
     }
 
     /// Whether the LU answer equals the truncated pseudo-inverse's (auto).
@@ -366,14 +402,14 @@ impl Factorizer {
     /// `w = Cc⁺ y` (for `Cc` m × n: `y` is m × q, `w` is n × q).
     pub fn solve_right(&mut self, y: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
         let q = y.ncols();
-        match self.used {
-            Used::Lu => {
+        match self.factors {
+            Factors::Lu => {
                 w.copy_from(y);
                 let stack = MemStack::new(&mut self.buf);
                 let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
                 lu_solve::solve_in_place_with_conj(self.lu.as_ref(), self.lu.as_ref(), perm, Conj::No, w, Par::Seq, stack);
             }
-            Used::Svd => {
+            Factors::Svd => {
                 let r = self.rank;
                 if r == 0 {
                     w.fill(c64::new(0.0, 0.0));
@@ -401,8 +437,8 @@ impl Factorizer {
     /// `w = x Cc⁺` (for `Cc` m × n: `x` is p × n, `w` is p × m).
     pub fn solve_left(&mut self, x: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
         let p = x.nrows();
-        match self.used {
-            Used::Lu => {
+        match self.factors {
+            Factors::Lu => {
                 // w C = x  ⇔  Cᵀ wᵀ = xᵀ
                 w.copy_from(x);
                 let stack = MemStack::new(&mut self.buf);
@@ -417,7 +453,7 @@ impl Factorizer {
                     stack,
                 );
             }
-            Used::Svd => {
+            Factors::Svd => {
                 let r = self.rank;
                 if r == 0 {
                     w.fill(c64::new(0.0, 0.0));
@@ -445,9 +481,15 @@ impl Factorizer {
 
     /// The full pseudo-inverse `Cc⁺ = V_r Σ_r⁻¹ U_rᴴ` (n × m) of an SVD line.
     pub fn pinv_into(&mut self, out: MatMut<'_, c64>) {
-        debug_assert_eq!(self.used, Used::Svd);
         let r = self.rank;
         let mut out = out;
+        if self.factors == Factors::Lu {
+            // Nothing truncated: the pseudo-inverse is the inverse.
+            let stack = MemStack::new(&mut self.buf);
+            let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
+            lu_inverse::inverse(out, self.lu.as_ref(), self.lu.as_ref(), perm, Par::Seq, stack);
+            return;
+        }
         if r == 0 {
             out.fill(c64::new(0.0, 0.0));
             return;
@@ -476,10 +518,6 @@ impl Factorizer {
         self.pinv = p;
     }
 
-    /// The SVD factors `(U, V)` of the last SVD line (thin).
-    pub fn svd_vectors(&self) -> (MatRef<'_, c64>, MatRef<'_, c64>) {
-        (self.u.as_ref(), self.v.as_ref())
-    }
 }
 
 /// The 1-norm (largest column sum of moduli) of a matrix.

@@ -142,13 +142,18 @@ pub fn pinv(
         let svd_only = SolveOptions { method: crate::factor::Method::Svd, ..*opts };
         for_each_line(nf, threads, || Factorizer::new(m, n, 1, svd_only), |f, line| {
             a.check_line_finite("a", line)?;
-            let li = f.factor_svd(a.line(line), line)?;
-            unsafe { info_lines.put(line, li, f) };
+            let mut li = f.factor_pinv(a.line(line), line)?;
             let dst = unsafe { out_lines.line(line) };
             f.pinv_into(row_major_mut(dst, n, m));
+            if !all_finite_slice(dst) && f.holds_lu() {
+                // An inverse that overflows: redo the line from the SVD vectors.
+                li = f.factor_svd(a.line(line), line)?;
+                f.pinv_into(row_major_mut(dst, n, m));
+            }
             if !all_finite_slice(dst) {
                 return Err(FbsError::Overflow { what: "the pseudo-inverse".into(), line });
             }
+            unsafe { info_lines.put(line, li, f) };
             Ok(())
         })?;
     }
@@ -242,7 +247,7 @@ fn apply_kernel(
         if all_finite_slice(dst) {
             return Ok(li);
         }
-        if attempt == 0 && f.used() == Used::Lu {
+        if attempt == 0 && f.holds_lu() {
             li = f.factor_svd(c.line(line), line)?;
         } else {
             break;
@@ -380,7 +385,7 @@ pub(crate) mod tests {
         let eye: Vec<c64> = (0..2 * m * m).map(|k| if (k % (m * m)) % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
         let e = StackRef::from_slice(&eye, [2, m, m]);
         let mut out = vec![c64::new(0.0, 0.0); 2 * m * m];
-        let opts = SolveOptions { method: Method::Auto { cond_limit: 1e8 }, truncation: Truncation { rtol: 1e-10, atol: 0.0, count: Count::All }, want_cond: true };
+        let opts = SolveOptions { method: Method::Auto { cond_limit: 1e8 }, truncation: Truncation { rtol: 1e-10, atol: 0.0, count: Count::All } };
         let info = kernel(&e, &c, &e, &opts, &mut out, true, 1).unwrap();
         assert_eq!(info.lines[0].used, Used::Lu);
         assert_eq!(info.lines[1].used, Used::Svd);
@@ -399,7 +404,7 @@ pub(crate) mod tests {
         let eye: Vec<c64> = (0..m * m).map(|k| if k % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
         let e = StackRef::from_slice(&eye, [1, m, m]);
         let mut inv = vec![c64::new(0.0, 0.0); m * m];
-        let opts = SolveOptions { method: Method::Lu, want_cond: true, ..Default::default() };
+        let opts = SolveOptions { method: Method::Lu, ..Default::default() };
         let info = kernel(&e, &c, &e, &opts, &mut inv, false, 1).unwrap();
         let exact = crate::factor::norm1(c.line(0)) * crate::factor::norm1(row_major(&inv, m, m));
         let est = info.lines[0].cond;

@@ -76,7 +76,6 @@ pub fn options(
     keep: Option<usize>,
     remove: Option<usize>,
     cond_limit: f64,
-    want_cond: bool,
 ) -> PyResult<SolveOptions> {
     let method = match method {
         "svd" => Method::Svd,
@@ -92,7 +91,7 @@ pub fn options(
     };
     let truncation = Truncation { rtol, atol, count };
     truncation.validate().map_err(to_py)?;
-    Ok(SolveOptions { method, truncation, want_cond })
+    Ok(SolveOptions { method, truncation })
 }
 
 /// `(rank, cond, used, singular_values)` arrays of an [`Info`].

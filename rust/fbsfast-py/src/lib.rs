@@ -6,10 +6,11 @@
 //! A Rust panic becomes a `RuntimeError`, never an abort. The public,
 //! documented API is the Python package `fbsfast`.
 
+mod conditioning;
 mod convert;
+mod coupling;
 
-use convert::{constraint, info_tuple, options, run_detached, stack, stack_diag};
-use fbsfast_core::coupling::{BlockDiag, Coupling, Flexibility};
+use convert::{constraint, info_tuple, options, run_detached, stack};
 use fbsfast_core::{c64, linalg};
 use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -57,7 +58,7 @@ fn pinv<'py>(
     return_info: bool,
     threads: usize,
 ) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
-    let opts = options("svd", rtol, atol, keep, remove, f64::INFINITY, return_info)?;
+    let opts = options("svd", rtol, atol, keep, remove, f64::INFINITY)?;
     let av = stack(&a);
     let [nf, m, n] = av.shape();
     let out = PyArray3::<c64>::zeros(py, [nf, n, m], false);
@@ -88,71 +89,13 @@ fn kernel<'py>(
     return_info: bool,
     threads: usize,
 ) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
-    let opts = options(method, rtol, atol, keep, remove, cond_limit, return_info)?;
+    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
     let (xv, cv, yv) = (stack(&x), stack(&c), stack(&y));
     let out = PyArray3::<c64>::zeros(py, [cv.n_lines(), xv.nrows(), yv.ncols()], false);
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
         run_detached(py, || linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads))?
-    };
-    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
-    Ok((out, info))
-}
-
-/// LM-FBS coupling of a block-diagonal admittance; returns `(Y_C, info)`.
-///
-/// `bu`/`bf` are `(dense, csr)` pairs with one of the two given:
-/// `dense` an `(m, n)` array, `csr` a tuple `(indptr, indices, data, m, n)`.
-#[pyfunction]
-#[pyo3(signature = (ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag, rows, cols, method, rtol, atol, keep, remove, cond_limit, return_info, threads))]
-#[allow(clippy::too_many_arguments)]
-fn lm_fbs<'py>(
-    py: Python<'py>,
-    ys: Vec<PyReadonlyArray3<'py, c64>>,
-    names: Vec<String>,
-    bu_dense: Option<PyReadonlyArray2<'py, c64>>,
-    bu_csr: Option<convert::Csr<'py>>,
-    bf_dense: Option<PyReadonlyArray2<'py, c64>>,
-    bf_csr: Option<convert::Csr<'py>>,
-    flex_full: Option<PyReadonlyArray3<'py, c64>>,
-    flex_diag: Option<PyReadonlyArray2<'py, c64>>,
-    rows: Option<Vec<usize>>,
-    cols: Option<Vec<usize>>,
-    method: &str,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
-    cond_limit: f64,
-    return_info: bool,
-    threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
-    let opts = options(method, rtol, atol, keep, remove, cond_limit, return_info)?;
-    if names.len() != ys.len() {
-        return Err(pyo3::exceptions::PyValueError::new_err("names must name every Y block"));
-    }
-    let blocks = ys.iter().map(stack).collect();
-    let y = BlockDiag::new(blocks, names).map_err(convert::to_py)?;
-    let n = y.n_dofs();
-    let bu = constraint("Bu", bu_dense, bu_csr, n)?;
-    let bf = match (bf_dense, bf_csr) {
-        (None, None) => bu.clone(),
-        (d, c) => constraint("Bf", d, c, n)?,
-    };
-    let flex = match (&flex_full, &flex_diag) {
-        (Some(f), None) => Flexibility::Full(stack(f)),
-        (None, Some(d)) => Flexibility::Diagonal(stack_diag(d)),
-        (None, None) => Flexibility::None,
-        _ => return Err(pyo3::exceptions::PyValueError::new_err("interface_flexibility given twice")),
-    };
-    let problem = Coupling::new(y, bu, bf, flex, rows, cols).map_err(convert::to_py)?;
-    let (p, q) = problem.out_shape();
-    let out = PyArray3::<c64>::zeros(py, [problem.n_lines(), p, q], false);
-    let info = {
-        let mut rw = out.readwrite();
-        let buf = rw.as_slice_mut()?;
-        run_detached(py, || problem.run(&opts, buf, return_info, threads))?
     };
     let info = if return_info { Some(info_tuple(py, info)?) } else { None };
     Ok((out, info))
@@ -190,7 +133,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(svd, m)?)?;
     m.add_function(wrap_pyfunction!(pinv, m)?)?;
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
-    m.add_function(wrap_pyfunction!(lm_fbs, m)?)?;
+    m.add_function(wrap_pyfunction!(coupling::lm_fbs, m)?)?;
+    m.add_function(wrap_pyfunction!(coupling::interface_singular_values, m)?)?;
+    m.add_function(wrap_pyfunction!(conditioning::symmetrise, m)?)?;
+    m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
+    m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;
     m.add_function(wrap_pyfunction!(available_threads, m)?)?;
     m.add_function(wrap_pyfunction!(uses_gathers, m)?)?;
     m.add_function(wrap_pyfunction!(_debug_panic, m)?)?;

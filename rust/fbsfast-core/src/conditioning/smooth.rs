@@ -16,8 +16,9 @@
 //! Gram matrix (they are reported as computed, clipped at zero); the kept
 //! subspace is accurate to rounding when it is separated from the rest.
 //!
-//! [`Axis::Inputs`] smooths the other way: the observations are the rows
-//! (one per output and line), the principal patterns live in input space.
+//! That is [`Axis::Inputs`] (one observation per input). [`Axis::Outputs`]
+//! smooths the other way: the observations are the rows (one per output
+//! and line), the principal patterns live in input space.
 
 use super::{validate_bands, Band};
 use crate::error::{FbsError, Result};
@@ -30,13 +31,15 @@ use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
-/// Which index the principal patterns run over.
+/// What each observation vector belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Axis {
-    /// Patterns over the outputs; one observation per input and line (eq. 4.26).
-    Outputs,
-    /// Patterns over the inputs; one observation per output and line.
+    /// One FRF vector per input and line, over all outputs (eq. 4.26): the
+    /// principal patterns are output (response) patterns.
     Inputs,
+    /// One FRF vector per output and line, over all inputs: the principal
+    /// patterns are input patterns.
+    Outputs,
 }
 
 /// How many principal components a band keeps.
@@ -61,8 +64,8 @@ pub struct SmoothInfo {
 #[inline]
 fn oriented<'a>(h: &StackRef<'a>, k: usize, axis: Axis) -> MatRef<'a, c64> {
     match axis {
-        Axis::Outputs => h.line(k),
-        Axis::Inputs => h.line(k).transpose(),
+        Axis::Inputs => h.line(k),
+        Axis::Outputs => h.line(k).transpose(),
     }
 }
 
@@ -83,8 +86,8 @@ pub fn smooth(
     validate_bands(bands, nf)?;
     // d: pattern dimension, w: observations per line.
     let (d, w) = match axis {
-        Axis::Outputs => (rows, cols),
-        Axis::Inputs => (cols, rows),
+        Axis::Inputs => (rows, cols),
+        Axis::Outputs => (cols, rows),
     };
     match components {
         Components::Fixed(r) => {
@@ -189,8 +192,8 @@ pub fn smooth(
         let dst = unsafe { lines.line(k) };
         // The output line viewed like the input (patterns down the columns).
         let o: MatMut<'_, c64> = match axis {
-            Axis::Outputs => crate::stack::row_major_mut(dst, rows, cols),
-            Axis::Inputs => crate::stack::row_major_mut(dst, rows, cols).transpose_mut(),
+            Axis::Inputs => crate::stack::row_major_mut(dst, rows, cols),
+            Axis::Outputs => crate::stack::row_major_mut(dst, rows, cols).transpose_mut(),
         };
         let hk = oriented(h, k, axis);
         match band_of[k] {
@@ -224,7 +227,7 @@ mod tests {
         let d = random_stack([nf, p, q], 7);
         let h = StackRef::from_slice(&d, [nf, p, q]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
-        for (axis, k) in [(Axis::Outputs, p), (Axis::Inputs, q)] {
+        for (axis, k) in [(Axis::Inputs, p), (Axis::Outputs, q)] {
             let info = smooth(&h, &[Band { start: 0, stop: 6 }, Band { start: 6, stop: 12 }], Components::Fixed(k), axis, &mut out, 2).unwrap();
             let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
             assert!(err < 1e-12, "{axis:?}: {err}");
@@ -248,7 +251,7 @@ mod tests {
         }
         let h = StackRef::from_slice(&d, [nf, p, q]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
-        let info = smooth(&h, &[Band { start: 0, stop: nf }], Components::Energy(0.999999), Axis::Outputs, &mut out, 1).unwrap();
+        let info = smooth(&h, &[Band { start: 0, stop: nf }], Components::Energy(0.999999), Axis::Inputs, &mut out, 1).unwrap();
         assert_eq!(info.kept, vec![2]);
         let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
         assert!(err < 1e-12);
@@ -261,7 +264,7 @@ mod tests {
         let h = StackRef::from_slice(&d, [2, 4, 1]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
         // band of 2 lines × 1 input = 2 observations: at most 2 components
-        let e = smooth(&h, &[Band { start: 0, stop: 2 }], Components::Fixed(3), Axis::Outputs, &mut out, 1).unwrap_err();
+        let e = smooth(&h, &[Band { start: 0, stop: 2 }], Components::Fixed(3), Axis::Inputs, &mut out, 1).unwrap_err();
         assert!(e.to_string().contains("between 1 and 2"), "{e}");
     }
 }

@@ -19,7 +19,10 @@
 //! in place. For signed Boolean (sparse-row) `B`, `Cc`, `x` and `y` are
 //! gathers with signs; a dense `B` is applied with matrix products.
 
+mod dense;
+
 use crate::constraint::Constraint;
+use dense::{DensePlan, DenseWork};
 use crate::error::{FbsError, Position, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
 use crate::linalg::Info;
@@ -128,7 +131,7 @@ pub struct Coupling<'a> {
     col_runs: Vec<Vec<Run>>,
     bu_by_block: Vec<Entries>,
     bf_by_block: Vec<Entries>,
-    dense: Option<(Mat<c64>, Mat<c64>)>,
+    dense: Option<DensePlan>,
 }
 
 impl<'a> Coupling<'a> {
@@ -214,7 +217,12 @@ impl<'a> Coupling<'a> {
             by
         };
         // Both operators take the same path: dense if either is.
-        let dense = if bu.is_sparse() && bf.is_sparse() { None } else { Some((bu.to_dense(), bf.to_dense())) };
+        let dense = if bu.is_sparse() && bf.is_sparse() {
+            None
+        } else {
+            let owner: Vec<(usize, usize)> = (0..n).map(|g| y.owner(g)).collect();
+            Some(DensePlan::new(&bu, &bf, &owner, &y.offsets, &rows, &cols))
+        };
         let (bu_by_block, bf_by_block) =
             if dense.is_none() { (by_block(&bu), by_block(&bf)) } else { (vec![Vec::new(); nb], vec![Vec::new(); nb]) };
         Ok(Self { y, bu, bf, flex, rows, cols, rows_by_block, row_owner, col_runs, bu_by_block, bf_by_block, dense })
@@ -240,7 +248,6 @@ impl<'a> Coupling<'a> {
         let nf = self.n_lines();
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
-        let n = self.y.n_dofs();
         if out.len() != nf * p * q {
             return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
         }
@@ -250,15 +257,13 @@ impl<'a> Coupling<'a> {
             let out_lines = LinesMut::new(out, nf);
             let info_lines = LinesMut::new(&mut info.lines, nf);
             let sv_lines = info.singular_values.as_deref_mut().map(|s| LinesMut::new(s, nf));
-            let dense = self.dense.is_some();
             let init = || Work {
                 f: Factorizer::new(m, m, if right { q } else { p }, *opts),
                 c: Mat::zeros(m, m),
                 x: vec![ZERO; p * m],
                 yy: vec![ZERO; m * q],
                 w: if right { Mat::zeros(m, q) } else { Mat::zeros(p, m) },
-                t: if dense { Mat::zeros(n, m) } else { Mat::zeros(0, 0) },
-                s: if dense { Mat::zeros(m, n) } else { Mat::zeros(0, 0) },
+                dense: self.dense.as_ref().map(|d| d.work(m)),
             };
             for_each_line(nf, threads, init, |wk, line| {
                 let dst = unsafe { out_lines.line(line) };
@@ -274,10 +279,9 @@ impl<'a> Coupling<'a> {
     }
 
     fn couple_line(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> Result<LineInfo> {
-        if self.dense.is_some() {
-            self.gather_dense(wk, line);
-        } else {
-            self.gather_sparse(wk, line);
+        match (&self.dense, &mut wk.dense) {
+            (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, wk.c.as_mut(), Some((&mut wk.x, &mut wk.yy))),
+            _ => self.gather_sparse(wk, line),
         }
         self.add_flexibility(wk.c.as_mut(), line);
         if !(all_finite(wk.c.as_ref()) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy)) {
@@ -298,7 +302,7 @@ impl<'a> Coupling<'a> {
             if matches!(e, FbsError::NonFinite { .. }) {
                 return Err(e);
             }
-            if attempt == 0 && wk.f.used() == Used::Lu {
+            if attempt == 0 && wk.f.holds_lu() {
                 // A tiny but non-zero LU pivot: redo the line with the SVD.
                 li = wk.f.factor_svd(wk.c.as_ref(), line)?;
             } else {
@@ -373,17 +377,15 @@ impl<'a> Coupling<'a> {
         use faer::linalg::svd::{self, ComputeSvdVectors};
         let nf = self.n_lines();
         let m = self.n_constraints();
-        let n = self.y.n_dofs();
         let mut sv = vec![0.0; nf * m];
         let lines = LinesMut::new(&mut sv, nf);
         let req = svd::svd_scratch::<c64>(m, m, ComputeSvdVectors::No, ComputeSvdVectors::No, Par::Seq, Default::default());
-        let dense = self.dense.is_some();
         let init = || {
-            let t = if dense { Mat::<c64>::zeros(n, m) } else { Mat::zeros(0, 0) };
-            (Mat::<c64>::zeros(m, m), t, faer::diag::Diag::<c64>::zeros(m), MemBuffer::new(req))
+            let dw = self.dense.as_ref().map(|d| d.work(m));
+            (Mat::<c64>::zeros(m, m), dw, faer::diag::Diag::<c64>::zeros(m), MemBuffer::new(req))
         };
-        for_each_line(nf, threads, init, |(c, t, s, buf), line| {
-            self.interface_matrix(line, c.as_mut(), t);
+        for_each_line(nf, threads, init, |(c, dw, s, buf), line| {
+            self.interface_matrix(line, c.as_mut(), dw);
             if !all_finite(c.as_ref()) {
                 return Err(self.locate_non_finite(line));
             }
@@ -399,18 +401,11 @@ impl<'a> Coupling<'a> {
         Ok(sv)
     }
 
-    /// `Cc = Bu Y Bfᵀ + Γ` of one line (`t` is the dense path's `Y Bfᵀ` buffer).
-    fn interface_matrix(&self, line: usize, mut c: MatMut<'_, c64>, t: &mut Mat<c64>) {
-        match &self.dense {
-            Some((bu, bf)) => {
-                let m = self.n_constraints();
-                for (b, yb) in self.y.blocks.iter().enumerate() {
-                    let (o, nb) = (self.y.offsets[b], yb.nrows());
-                    matmul(t.as_mut().submatrix_mut(o, 0, nb, m), Accum::Replace, yb.line(line), bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
-                }
-                matmul(c.rb_mut(), Accum::Replace, bu.as_ref(), t.as_ref(), ONE, Par::Seq);
-            }
-            None => {
+    /// `Cc = Bu Y Bfᵀ + Γ` of one line (`dw`: the dense path's buffers).
+    fn interface_matrix(&self, line: usize, mut c: MatMut<'_, c64>, dw: &mut Option<DenseWork>) {
+        match (&self.dense, dw) {
+            (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, c.rb_mut(), None),
+            _ => {
                 c.fill(ZERO);
                 for (b, yb) in self.y.blocks.iter().enumerate() {
                     for &(j, la, wa) in &self.bu_by_block[b] {
@@ -423,29 +418,6 @@ impl<'a> Coupling<'a> {
             }
         }
         self.add_flexibility(c, line);
-    }
-
-    /// `x`, `y` and `Cc` with dense products (a general dense `B`).
-    fn gather_dense(&self, wk: &mut Work, line: usize) {
-        let (bu, bf) = self.dense.as_ref().expect("dense path");
-        let (p, q) = self.out_shape();
-        let m = self.n_constraints();
-        for (b, yb) in self.y.blocks.iter().enumerate() {
-            let (o, nb) = (self.y.offsets[b], yb.nrows());
-            let ybl = yb.line(line);
-            // T[b, :] = Y_b Bf[:, b]ᵀ ; S[:, b] = Bu[:, b] Y_b
-            matmul(wk.t.as_mut().submatrix_mut(o, 0, nb, m), Accum::Replace, ybl, bf.as_ref().subcols(o, nb).transpose(), ONE, Par::Seq);
-            matmul(wk.s.as_mut().submatrix_mut(0, o, m, nb), Accum::Replace, bu.as_ref().subcols(o, nb), ybl, ONE, Par::Seq);
-        }
-        matmul(wk.c.as_mut(), Accum::Replace, bu.as_ref(), wk.t.as_ref(), ONE, Par::Seq);
-        let mut x = row_major_mut(&mut wk.x, p, m);
-        for (r, &g) in self.rows.iter().enumerate() {
-            x.rb_mut().row_mut(r).copy_from(wk.t.as_ref().row(g));
-        }
-        let mut yy = row_major_mut(&mut wk.yy, m, q);
-        for (col, &g) in self.cols.iter().enumerate() {
-            yy.rb_mut().col_mut(col).copy_from(wk.s.as_ref().col(g));
-        }
     }
 
     fn add_flexibility(&self, mut c: MatMut<'_, c64>, line: usize) {
@@ -562,8 +534,7 @@ struct Work {
     x: Vec<c64>,
     yy: Vec<c64>,
     w: Mat<c64>,
-    t: Mat<c64>,
-    s: Mat<c64>,
+    dense: Option<DenseWork>,
 }
 
 /// A dense reference `Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y` for tests.
@@ -712,6 +683,55 @@ mod tests {
         let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
         let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, Some(vec![3]), None).err().unwrap();
         assert!(e.to_string().contains("rows"), "{e}");
+    }
+
+    #[test]
+    fn nan_in_an_unused_entry_does_not_reach_the_dense_path() {
+        // DoF 1 is outside supp(B), rows and cols: a NaN there must not matter.
+        let (nf, n) = (2, 4);
+        let mut ya = random_stack([nf, n, n], 31);
+        let clean = ya.clone();
+        ya[n * n + n + 1] = c64::new(f64::NAN, 0.0); // line 1, (1, 1)
+        ya[n * n + 3 * n + 1] = c64::new(f64::NAN, 0.0); // line 1, (3, 1)
+        let b = Mat::from_fn(1, n, |_, j| [ONE, ZERO, c64::new(0.5, 0.2), -ONE][j]);
+        let run = |data: &[c64]| {
+            let y = BlockDiag::new(vec![StackRef::from_slice(data, [nf, n, n])], vec!["Y".into()]).unwrap();
+            let cp = Coupling::new(y, Constraint::Dense(b.clone()), Constraint::Dense(b.clone()), Flexibility::None, Some(vec![0, 2]), Some(vec![0, 3])).unwrap();
+            let mut out = vec![ZERO; nf * 4];
+            cp.run(&SolveOptions::default(), &mut out, false, 1).map(|_| out)
+        };
+        assert_eq!(run(&ya).unwrap(), run(&clean).unwrap());
+        // a NaN in a used entry is still reported, with its position
+        let mut bad = clean.clone();
+        bad[n * n + 2 * n + 3] = c64::new(0.0, f64::INFINITY); // line 1, (2, 3)
+        match run(&bad) {
+            Err(FbsError::NonFinite { at, .. }) => assert_eq!((at.line, at.row, at.col), (1, 2, 3)),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn lu_falls_back_to_the_svd_on_redundant_constraints() {
+        // The same constraint twice: Cc is singular up to rounding on every line.
+        let (nf, na, nb) = (6, 5, 6);
+        let (ya, yb, b) = problem(nf, na, nb, &[(1, 0), (3, 2)]);
+        let n = na + nb;
+        let mut b3 = b.clone();
+        b3.extend_from_slice(&b[n..2 * n]);
+        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        let solve = |bm: &[c64], m: usize, method| {
+            let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
+            let op = Constraint::from_dense("Bu", m, n, bm).unwrap();
+            let cp = Coupling::new(y, op.clone(), op, Flexibility::None, None, None).unwrap();
+            let mut out = vec![ZERO; nf * n * n];
+            let info = cp.run(&SolveOptions { method, ..Default::default() }, &mut out, false, 1).unwrap();
+            (out, info)
+        };
+        let (want, _) = solve(&b, 2, Method::Svd);
+        let (got, info) = solve(&b3, 3, Method::Lu);
+        assert!(info.lines.iter().all(|l| l.used == Used::Svd && l.rank == 2), "{:?}", info.lines);
+        let err = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        assert!(err < 1e-8, "{err}");
     }
 
     #[test]

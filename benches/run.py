@@ -1,0 +1,994 @@
+#!/usr/bin/env python3
+"""fbsfast benchmark: fbsfast against the numpy that pyFBS and SDynPy users write.
+
+Every case runs fbsfast and its numpy peers on the same data in the same
+process, interleaving the runs (A, B, A, B, ...), and reports the best
+(minimum) of ``--repeat`` runs, the peak memory each call adds, and the
+largest per-line relative Frobenius error of every result against the numpy
+reference of the case.
+
+Cases
+  1  ``fbsfast.pinv`` vs ``np.linalg.pinv`` on a (4096, 60, 60) complex stack
+  2  ``fbsfast.lm_fbs`` full output (nf=1024, n_A=100, n_B=220, m=60) vs the
+     pyFBS expression, the SDynPy-style expression and hand-optimised numpy
+  3  ``fbsfast.lm_fbs`` with ``rows``/``cols`` (nf=4096, 201 outputs x 6
+     inputs, m=60) vs the pyFBS expression evaluated in chunks of lines and
+     hand-optimised numpy (pinv and solve)
+  4  the floor: one LAPACK SVD of the m x m interface matrix per line (numpy
+     ``np.linalg.svd`` on the case-3 ``Cc`` stack, one BLAS thread) divided
+     by the cores; it runs whenever case 2 or 3 does and is shown beside them
+
+Usage (from the repository root)::
+
+    python benches/run.py                      # full run (idle machine!)
+    python benches/run.py --quick              # smoke test, nf / 16, 2 runs
+    python benches/run.py --cases 1,3 --repeat 7 --threads 2
+    python benches/run.py --markdown docs/benchmarks.md
+
+Timing: ``time.perf_counter`` around the call only. Before every run (outside
+the timing) the garbage collector runs, ``malloc_trim(0)`` hands freed heap
+memory back to the OS and the script pauses 0.25 s so that OpenBLAS threads
+still spinning after the previous contender's call have gone to sleep; so
+every call starts from the same state and its peak
+memory (``/proc/self/clear_refs`` + ``VmHWM``, else 2 ms ``VmRSS`` sampling) is
+peak − RSS before the call, result included. A contender whose second-best
+run is more than 30 % above its best is flagged "noisy": rerun on an idle
+machine (numpy's OpenBLAS threads degrade badly when a core is taken).
+
+The full run needs about 14 GB of free memory (case 3 builds the 7 GB
+block-diagonal admittance a pyFBS user would hold) and several minutes.
+Results go to ``benches/results.json`` (``benches/results-quick.json`` with
+``--quick``).
+
+Dependencies: the standard library, numpy, threadpoolctl, fbsfast.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+# --- run numpy at its best: no OpenBLAS core-type / cache-size overrides ---------------
+# This must happen before numpy (and so OpenBLAS) is loaded.
+_REEXEC_MARKER = "FBSFAST_BENCH_REEXECUTED"
+_OPENBLAS_OVERRIDES = ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")
+
+
+def _reexec_without_openblas_overrides() -> None:
+    """Re-execute this script once with the OpenBLAS overrides removed."""
+    if os.environ.get(_REEXEC_MARKER):
+        return
+    found = {k: os.environ[k] for k in _OPENBLAS_OVERRIDES if k in os.environ}
+    if not found:
+        return
+    env = {k: v for k, v in os.environ.items() if k not in _OPENBLAS_OVERRIDES}
+    env[_REEXEC_MARKER] = json.dumps(found)
+    argv = list(getattr(sys, "orig_argv", None) or [sys.executable, *sys.argv])
+    print(f"[bench] re-executing without {', '.join(sorted(found))} so numpy's OpenBLAS picks its own kernels",
+          flush=True)
+    sys.stderr.flush()
+    os.execve(sys.executable, argv, env)
+
+
+if __name__ == "__main__":
+    _reexec_without_openblas_overrides()
+
+# ruff: noqa: E402  (imports after the re-exec on purpose)
+import argparse
+import ctypes
+import gc
+import platform
+import subprocess
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import numpy as np
+from threadpoolctl import threadpool_info, threadpool_limits
+
+import fbsfast
+
+HERE = Path(__file__).resolve().parent
+MB = 1024.0 * 1024.0
+QUICK_DIVISOR = 16
+MEMORY_SLACK_MB = 64.0          # case 2: fbsfast peak <= output + 64 MB
+SLOW_PEER_SECONDS = 20.0        # a numpy peer whose first run takes longer ...
+SLOW_PEER_RUNS = 2              # ... is run at most this many times
+SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the timing)
+NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
+MD_BEGIN = "<!-- bench:begin -->"
+MD_END = "<!-- bench:end -->"
+
+# Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
+SIZES = {
+    "c1_nf": 4096, "c1_k": 60,
+    "c2_nf": 1024, "c2_nA": 100, "c2_nB": 220, "c2_m": 60,
+    "c3_nf": 4096, "c3_in": 6, "c3_m": 60, "c3_out": 201, "c3_chunk": 256,
+    "c3_peer_repeat": 2,       # the chunked pyFBS peer of case 3 takes ~10 s a run
+}
+
+
+# ======================================================================================
+# Measuring: time and peak memory
+# ======================================================================================
+
+def _status_kb(field_name: str) -> int:
+    """A ``Vm*`` field of /proc/self/status, in kB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field_name + ":"):
+                return int(line.split()[1])
+    raise KeyError(field_name)
+
+
+try:
+    _LIBC = ctypes.CDLL("libc.so.6")
+except OSError:  # not glibc
+    _LIBC = None
+
+
+def release_memory() -> None:
+    """Collect garbage and hand freed heap memory back to the OS (outside any timing)."""
+    gc.collect()
+    if _LIBC is not None:
+        try:
+            _LIBC.malloc_trim(0)
+        except AttributeError:
+            pass
+
+
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _clear_refs_works() -> bool:
+    """Whether writing 5 to clear_refs really resets VmHWM (checked with a 64 MB block)."""
+    if not _reset_peak():
+        return False
+    block = np.ones(8 * 1024 * 1024)  # 64 MB, touched
+    high = _status_kb("VmHWM")
+    del block
+    release_memory()
+    if not _reset_peak():
+        return False
+    return _status_kb("VmHWM") < high - 32 * 1024
+
+
+class PeakMemory:
+    """Peak resident memory added by a block of code, in MB (``.extra_mb``).
+
+    Resets the kernel's high-water mark (``echo 5 > /proc/self/clear_refs``)
+    and reads ``VmHWM`` afterwards; where that is not possible, a thread
+    samples ``VmRSS`` every 2 ms. The figure is peak − RSS before the block,
+    so it includes the result the block returns.
+    """
+
+    method = "clear_refs"  # set by select_memory_method()
+
+    def __enter__(self) -> "PeakMemory":
+        if PeakMemory.method == "clear_refs":
+            _reset_peak()
+            self.before = _status_kb("VmRSS")
+        else:
+            self.before = _status_kb("VmRSS")
+            self.peak = self.before
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=self._sample, daemon=True)
+            self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(0.002):
+            self.peak = max(self.peak, _status_kb("VmRSS"))
+
+    def __exit__(self, *exc: Any) -> None:
+        if PeakMemory.method == "clear_refs":
+            peak = _status_kb("VmHWM")
+        else:
+            self._stop.set()
+            self._thread.join()
+            peak = max(self.peak, _status_kb("VmRSS"))
+        self.extra_mb = max(0, peak - self.before) / 1024.0
+
+
+def select_memory_method() -> str:
+    PeakMemory.method = "clear_refs" if _clear_refs_works() else "sampling VmRSS every 2 ms"
+    return PeakMemory.method
+
+
+class Timer:
+    """Wall-clock time of a block (``.seconds``), ``time.perf_counter``."""
+
+    def __enter__(self) -> "Timer":
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.seconds = time.perf_counter() - self._t0
+
+
+def run_once(fn: Callable[[], Any]) -> tuple[float, float, Any]:
+    """One call: (seconds, peak extra MB, result)."""
+    release_memory()
+    # OpenBLAS worker threads keep spinning for ~0.1 s after a BLAS call; without a pause
+    # they would steal the cores from whichever contender runs next (measured: fbsfast
+    # 20-100 % slower right after a numpy call). Same pause before every contender.
+    time.sleep(SETTLE_SECONDS)
+    with PeakMemory() as mem:
+        with Timer() as t:
+            result = fn()
+    return t.seconds, mem.extra_mb, result
+
+
+class Measured(NamedTuple):
+    """What ``measure`` returns: best time, all times, peak extra MB (max over runs), result."""
+
+    best: float
+    times: list[float]
+    peak_mb: float
+    result: Any = None
+
+
+def measure(fn: Callable[[], Any], repeat: int) -> Measured:
+    """Run ``fn`` ``repeat`` times; best time, all times, peak MB, last result."""
+    times, peaks, result = [], [], None
+    for _ in range(repeat):
+        result = None
+        t, mb, result = run_once(fn)
+        times.append(t)
+        peaks.append(mb)
+    return Measured(min(times), times, max(peaks), result)
+
+
+@dataclass
+class Contender:
+    name: str
+    fn: Callable[[], Any] | None
+    kind: str                                   # "fbsfast" or "numpy"
+    note: str = ""
+    max_repeat: int | None = None               # fewer runs for a slow peer
+    to_lines: Callable[[Any], np.ndarray] | None = None   # result -> (nf, r, c) for the check
+    runs: int = 0                               # filled in by interleave
+    measured: Measured | None = None
+    error: float | None = None
+
+    @property
+    def spread(self) -> float | None:
+        """Second-best over best time: how far the runs agree (None for one run)."""
+        t = sorted(self.measured.times)
+        return t[1] / t[0] if len(t) > 1 and t[0] > 0 else None
+
+
+def interleave(case: str, contenders: list[Contender], repeat: int, check: "ErrorCheck") -> None:
+    """Run the contenders round-robin (A, B, A, B, ...), ``repeat`` rounds.
+
+    The first result of each contender goes to ``check`` (the reference must
+    come first) and is then dropped, so at most the reference and one other
+    result are alive at a time. A numpy peer whose first run takes longer
+    than SLOW_PEER_SECONDS is capped to SLOW_PEER_RUNS runs.
+    """
+    times: dict[str, list[float]] = {c.name: [] for c in contenders}
+    peaks: dict[str, list[float]] = {c.name: [] for c in contenders}
+    cap = {c.name: min(repeat, c.max_repeat or repeat) for c in contenders}
+    for rnd in range(repeat):
+        for c in contenders:
+            if len(times[c.name]) >= cap[c.name]:
+                continue
+            t, mb, result = run_once(c.fn)
+            times[c.name].append(t)
+            peaks[c.name].append(mb)
+            if rnd == 0:
+                check(c, result)
+                if c.kind != "fbsfast" and t > SLOW_PEER_SECONDS and cap[c.name] > SLOW_PEER_RUNS:
+                    cap[c.name] = SLOW_PEER_RUNS
+                    c.note = _join(c.note, f"{SLOW_PEER_RUNS} runs only (first run took {t:.0f} s)")
+            del result
+            print(f"  [case {case}] round {rnd + 1}/{repeat}  {c.name:<34} {t:9.4f} s  "
+                  f"peak +{mb:8.1f} MB", flush=True)
+    for c in contenders:
+        c.runs = len(times[c.name])
+        c.measured = Measured(min(times[c.name]), times[c.name], max(peaks[c.name]))
+        if c.runs < repeat and c.max_repeat is not None and "runs only" not in c.note:
+            c.note = _join(c.note, f"{c.runs} runs only (slow peer)")
+        c.error = check.errors.get(c.name)
+        c.fn = None          # the closure holds the case's data: let it go with the case
+    check.ref = None
+    release_memory()
+
+
+def _join(a: str, b: str) -> str:
+    return f"{a}; {b}" if a else b
+
+
+# ======================================================================================
+# Correctness
+# ======================================================================================
+
+def max_rel_err(x: np.ndarray, ref: np.ndarray, chunk: int = 32) -> float:
+    """max over lines of ||x_l − ref_l||_F / ||ref_l||_F (lines: the first axis)."""
+    if x.shape != ref.shape:
+        raise ValueError(f"result shape {x.shape} differs from the reference {ref.shape}")
+    worst = 0.0
+    for s in range(0, x.shape[0], chunk):
+        d = np.asarray(x[s:s + chunk]) - np.asarray(ref[s:s + chunk])
+        axes = tuple(range(1, d.ndim))
+        num = np.sqrt(np.sum(np.abs(d) ** 2, axis=axes))
+        den = np.sqrt(np.sum(np.abs(np.asarray(ref[s:s + chunk])) ** 2, axis=axes))
+        rel = np.where(den > 0, num / np.where(den > 0, den, 1.0), num)
+        worst = max(worst, float(np.max(rel)))
+    return worst
+
+
+class ErrorCheck:
+    """Keeps the reference result and the error of every other contender against it."""
+
+    def __init__(self, reference: str):
+        self.reference = reference
+        self.ref: np.ndarray | None = None
+        self.errors: dict[str, float | None] = {}
+
+    def __call__(self, c: Contender, result: Any) -> None:
+        arr = c.to_lines(result) if c.to_lines else result
+        if c.name == self.reference:
+            self.ref = arr
+            self.errors[c.name] = None       # the reference itself
+            return
+        if self.ref is None:
+            raise RuntimeError(f"reference {self.reference!r} must run before {c.name!r}")
+        self.errors[c.name] = max_rel_err(arr, self.ref)
+
+
+# ======================================================================================
+# Data
+# ======================================================================================
+
+def random_complex(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+
+
+def random_symmetric(rng: np.random.Generator, nf: int, n: int, chunk: int = 128) -> np.ndarray:
+    """(nf, n, n) complex symmetric (Y = Yᵀ, like a reciprocal receptance), in chunks of lines."""
+    out = np.empty((nf, n, n), dtype=np.complex128)
+    for s in range(0, nf, chunk):
+        e = min(nf, s + chunk)
+        r = random_complex(rng, (e - s, n, n))
+        np.add(r, r.transpose(0, 2, 1), out=out[s:e])
+        out[s:e] *= 0.5
+    return out
+
+
+def blockdiag(blocks: list[np.ndarray]) -> np.ndarray:
+    """The (nf, n, n) block-diagonal admittance pyFBS works on."""
+    nf = blocks[0].shape[0]
+    n = sum(b.shape[1] for b in blocks)
+    Y = np.zeros((nf, n, n), dtype=np.complex128)
+    o = 0
+    for b in blocks:
+        k = b.shape[1]
+        Y[:, o:o + k, o:o + k] = b
+        o += k
+    return Y
+
+
+def mem_available_bytes() -> int:
+    with open("/proc/meminfo") as f:
+        for line in f:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def case3_data(nf: int) -> dict[str, Any]:
+    """Case 3 substructures: A = 6 inputs + 60 interface, B = 60 interface + 201 outputs."""
+    s = SIZES
+    n_in, m, n_out = s["c3_in"], s["c3_m"], s["c3_out"]
+    nA, nB = n_in + m, m + n_out
+    rng = np.random.default_rng(0)
+    Y_A = random_symmetric(rng, nf, nA)
+    Y_B = random_symmetric(rng, nf, nB)
+    ca = np.arange(n_in, nA)              # A's interface (A-local)
+    cb = np.arange(m)                     # B's interface (B-local)
+    ia = np.arange(n_in)                  # A's inputs (A-local)
+    ob = np.arange(m, nB)                 # B's outputs (B-local)
+    Bu = fbsfast.signed_boolean([(int(i), nA + int(j)) for i, j in zip(ca, cb)], nA + nB)
+    return dict(Y_A=Y_A, Y_B=Y_B, nA=nA, nB=nB, m=m, ca=ca, cb=cb, ia=ia, ob=ob, Bu=Bu,
+                rows=nA + ob, cols=ia)
+
+
+def interface_matrix(Y_A: np.ndarray, Y_B: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """Cc = Bu Y Buᵀ = Y_A[ca, ca] + Y_B[cb, cb] for the signed Boolean of A-minus-B pairs."""
+    return Y_A[:, ca[:, None], ca] + Y_B[:, cb[:, None], cb]
+
+
+# ======================================================================================
+# Cases
+# ======================================================================================
+
+@dataclass
+class Target:
+    text: str
+    value: float
+    threshold: float
+    unit: str                     # "x" (speed-up, >=) or "MB" (memory, <=)
+
+    @property
+    def met(self) -> bool:
+        return self.value >= self.threshold if self.unit == "x" else self.value <= self.threshold
+
+    def describe(self) -> str:
+        if self.unit == "x":
+            return f"{self.text}: {self.value:.2f}x (target >= {self.threshold:g}x)"
+        return f"{self.text}: {self.value:.1f} MB (target <= {self.threshold:.1f} MB)"
+
+
+@dataclass
+class CaseResult:
+    case: str
+    title: str
+    nf: int
+    params: dict[str, Any]
+    output_bytes: int
+    contenders: list[Contender]
+    reference: str
+    fbsfast_ref: str                 # the fbsfast row the ratios are against
+    targets: list[Target] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    limit: dict[str, Any] | None = None
+
+    def get(self, name: str) -> Contender:
+        return next(c for c in self.contenders if c.name == name)
+
+    def speedup(self, peer: str, fast: str) -> float:
+        return self.get(peer).measured.best / self.get(fast).measured.best
+
+
+class Bench:
+    """Settings and shared state of one benchmark run."""
+
+    def __init__(self, quick: bool, repeat: int, threads: int | None):
+        self.quick = quick
+        self.repeat = repeat
+        self.threads = threads
+        self.div = QUICK_DIVISOR if quick else 1
+        self.cc_stack: tuple[np.ndarray, str] | None = None   # Cc for the limit (case 4)
+
+    def nf(self, key: str) -> int:
+        return max(1, SIZES[key] // self.div)
+
+    # ---------------------------------------------------------------- case 1
+    def case1(self) -> CaseResult:
+        nf, k = self.nf("c1_nf"), SIZES["c1_k"]
+        a = random_complex(np.random.default_rng(0), (nf, k, k))
+        th = self.threads
+        cs = [
+            Contender("np.linalg.pinv(a)", lambda: np.linalg.pinv(a), "numpy"),
+            Contender("fbsfast.pinv(a)", lambda: fbsfast.pinv(a, threads=th), "fbsfast"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("1", cs, self.repeat, check)
+        res = CaseResult("1", f"pinv of a ({nf}, {k}, {k}) random complex stack", nf,
+                         {"nf": nf, "k": k}, nf * k * k * 16, cs, cs[0].name, cs[1].name)
+        res.targets.append(Target("fbsfast.pinv >= 1.5x faster than np.linalg.pinv",
+                                  res.speedup(cs[0].name, cs[1].name), 1.5, "x"))
+        return res
+
+    # ---------------------------------------------------------------- case 2
+    def case2(self) -> CaseResult:
+        s = SIZES
+        nf, nA, nB, m = self.nf("c2_nf"), s["c2_nA"], s["c2_nB"], s["c2_m"]
+        n = nA + nB
+        rng = np.random.default_rng(0)
+        Y_A = random_symmetric(rng, nf, nA)
+        Y_B = random_symmetric(rng, nf, nB)
+        ca = np.arange(nA - m, nA)        # the last 60 DoFs of A (A-local)
+        cb = np.arange(m)                 # the first 60 DoFs of B (B-local)
+        Bu = fbsfast.signed_boolean([(int(i), nA + int(j)) for i, j in zip(ca, cb)], n)
+        Bf = Bu
+        # Outside the timing: what the pyFBS user holds (block-diagonal Y) and what
+        # the SDynPy user holds (frequency-last ordinate, (out, in, nf) contiguous).
+        Y = blockdiag([Y_A, Y_B])
+        H_sdynpy = np.ascontiguousarray(np.moveaxis(Y, 0, -1))
+        th = self.threads
+        if self.cc_stack is None:
+            self.cc_stack = (interface_matrix(Y_A, Y_B, ca, cb), "case 2")
+
+        def pyfbs():
+            return Y - Y @ Bf.T @ np.linalg.pinv(Bu @ Y @ Bf.T) @ Bu @ Y
+
+        def sdynpy():
+            H = np.moveaxis(H_sdynpy, -1, 0)                       # (nf, n, n) view
+            B = Bu
+            HC = H - H @ B.T @ (np.linalg.pinv(B @ H @ B.T) @ (B @ H))
+            return np.ascontiguousarray(np.moveaxis(HC, 0, -1))    # back to (n, n, nf)
+
+        # Hand-optimised: every product with the signed Boolean B becomes a gather with
+        # signs; Y_A[:, ca[:, None], ca] is Y_A[:, ca][:, :, ca] in one gather (no temporary).
+        def hand():
+            Cc = Y_A[:, ca[:, None], ca] + Y_B[:, cb[:, None], cb]           # Bu Y Bfᵀ
+            YBt = np.concatenate([Y_A[:, :, ca], -Y_B[:, :, cb]], axis=1)    # Y Bfᵀ (nf, n, m)
+            BuY = np.concatenate([Y_A[:, ca, :], -Y_B[:, cb, :]], axis=2)    # Bu Y  (nf, m, n)
+            K = YBt @ (np.linalg.pinv(Cc) @ BuY)
+            return np.subtract(Y, K, out=K)
+
+        cs = [
+            Contender("pyFBS expression", pyfbs, "numpy",
+                      "Y - Y @ Bf.T @ pinv(Bu @ Y @ Bf.T) @ Bu @ Y on blockdiag(Y_A, Y_B)"),
+            Contender("fbsfast.lm_fbs svd", lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, threads=th), "fbsfast"),
+            Contender("SDynPy-style expression", sdynpy, "numpy",
+                      "H - H @ B.T @ (pinv(B H Bᵀ) @ (B @ H)), pinv in place of SDynPy's solve; "
+                      "includes moveaxis (n,n,nf)->(nf,n,n) and the copy back",
+                      to_lines=lambda r: np.moveaxis(r, -1, 0)),
+            Contender("fbsfast.lm_fbs lu", lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, method="lu", threads=th),
+                      "fbsfast"),
+            Contender("hand-optimised numpy", hand, "numpy",
+                      "gathers with signs, pinv(Cc), two matmuls, subtraction in place"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("2", cs, self.repeat, check)
+        out_bytes = nf * n * n * 16
+        res = CaseResult("2", f"lm_fbs full output (nf={nf}, n_A={nA}, n_B={nB}, m={m})", nf,
+                         {"nf": nf, "n_A": nA, "n_B": nB, "m": m, "n": n}, out_bytes, cs,
+                         cs[0].name, "fbsfast.lm_fbs svd")
+        res.targets.append(Target("fbsfast svd >= 8x faster than the pyFBS expression",
+                                  res.speedup("pyFBS expression", "fbsfast.lm_fbs svd"), 8.0, "x"))
+        for meth in ("svd", "lu"):
+            res.targets.append(Target(f"fbsfast {meth} peak memory <= output + {MEMORY_SLACK_MB:g} MB",
+                                      res.get(f"fbsfast.lm_fbs {meth}").measured.peak_mb,
+                                      out_bytes / MB + MEMORY_SLACK_MB, "MB"))
+        res.notes.append("SDynPy-style row: np.linalg.pinv used for the constrained matrix (as pyFBS); "
+                         "SDynPy's own choice of pinv/solve was not checked here.")
+        res.notes.append("Block-diagonal Y and the SDynPy (n, n, nf) copy are built once, outside the timing.")
+        return res
+
+    # ---------------------------------------------------------------- case 3
+    def case3(self) -> CaseResult:
+        nf = self.nf("c3_nf")
+        chunk = max(1, SIZES["c3_chunk"] // self.div)
+        d = case3_data(nf)
+        Y_A, Y_B, Bu = d["Y_A"], d["Y_B"], d["Bu"]
+        Bf = Bu
+        ca, cb, ia, ob, rows, cols = d["ca"], d["cb"], d["ia"], d["ob"], d["rows"], d["cols"]
+        n = d["nA"] + d["nB"]
+        self.cc_stack = (interface_matrix(Y_A, Y_B, ca, cb), "case 3")
+        th = self.threads
+
+        # The pyFBS user holds the block-diagonal Y (7 GB at full size). Build it once,
+        # outside the timing, if it fits; otherwise assemble each chunk inside the loop.
+        need = nf * n * n * 16 + 6 * chunk * n * n * 16 + (1 << 30)
+        Y = blockdiag([Y_A, Y_B]) if mem_available_bytes() > need else None
+
+        def pyfbs_chunked():
+            out = np.empty((nf, rows.size, cols.size), dtype=np.complex128)
+            for s in range(0, nf, chunk):
+                e = min(nf, s + chunk)
+                Yc = Y[s:e] if Y is not None else blockdiag([Y_A[s:e], Y_B[s:e]])
+                YC = Yc - Yc @ Bf.T @ np.linalg.pinv(Bu @ Yc @ Bf.T) @ Bu @ Yc
+                out[s:e] = YC[:, rows][:, :, cols]
+            return out
+
+        # Hand-optimised: x = (Y Bfᵀ)[rows] = −Y_B[ob, cb], y = (Bu Y)[:, cols] = Y_A[ca, ia],
+        # Y[rows, cols] = 0 (off-diagonal block), so Y_C = −x Cc⁺ y = Y_B[ob, cb] Cc⁺ Y_A[ca, ia].
+        def hand_gather():
+            Cc = Y_A[:, ca[:, None], ca] + Y_B[:, cb[:, None], cb]
+            xg = Y_B[:, ob[:, None], cb]       # −x (the sign cancels the subtraction's)
+            y = Y_A[:, ca[:, None], ia]
+            return Cc, xg, y
+
+        def hand_pinv():
+            Cc, xg, y = hand_gather()
+            return xg @ (np.linalg.pinv(Cc) @ y)
+
+        def hand_solve():
+            Cc, xg, y = hand_gather()
+            return xg @ np.linalg.solve(Cc, y)
+
+        how = ("block-diagonal Y built once outside the timing" if Y is not None else
+               "not enough free memory for the full block-diagonal Y: each chunk's block diagonal "
+               "is assembled inside the timed loop")
+        cs = [
+            Contender("(a) pyFBS expression, chunked", pyfbs_chunked, "numpy",
+                      f"Python loop over chunks of {chunk} lines, then [:, rows][:, :, cols]",
+                      max_repeat=SIZES["c3_peer_repeat"]),
+            Contender("fbsfast.lm_fbs svd",
+                      lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, threads=th), "fbsfast"),
+            Contender("(b) hand-optimised, pinv", hand_pinv, "numpy", "gathers, pinv(Cc), two matmuls"),
+            Contender("fbsfast.lm_fbs lu",
+                      lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, method="lu", threads=th),
+                      "fbsfast"),
+            Contender("(b) hand-optimised, solve", hand_solve, "numpy", "gathers, solve(Cc, y), one matmul"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("3", cs, self.repeat, check)
+        del Y
+        out_bytes = nf * rows.size * cols.size * 16
+        res = CaseResult("3", f"lm_fbs targeted (nf={nf}, {rows.size} outputs on B x {cols.size} inputs on A, "
+                         f"m={d['m']})", nf,
+                         {"nf": nf, "n_A": d["nA"], "n_B": d["nB"], "m": d["m"], "n": n,
+                          "rows": int(rows.size), "cols": int(cols.size), "chunk_lines": chunk},
+                         int(out_bytes), cs, cs[0].name, "fbsfast.lm_fbs svd")
+        res.targets += [
+            Target("fbsfast svd >= 50x faster than (a) chunked pyFBS",
+                   res.speedup(cs[0].name, "fbsfast.lm_fbs svd"), 50.0, "x"),
+            Target("fbsfast svd >= 2x faster than (b) pinv",
+                   res.speedup("(b) hand-optimised, pinv", "fbsfast.lm_fbs svd"), 2.0, "x"),
+            Target("fbsfast lu >= 2x faster than (b) solve",
+                   res.speedup("(b) hand-optimised, solve", "fbsfast.lm_fbs lu"), 2.0, "x"),
+        ]
+        res.notes.append(f"(a): the full block-diagonal Y at full size is 4096x327x327 complex = 7.0 GB and the "
+                         f"expression's n x n temporaries would not fit in 24 GB, so it is evaluated in chunks of "
+                         f"{chunk} lines ({how}).")
+        if res.get(cs[0].name).runs < self.repeat:
+            res.notes.append(f"(a) is run {res.get(cs[0].name).runs} times (slow peer), the others {self.repeat}.")
+        return res
+
+    # ---------------------------------------------------------------- case 4
+    def case4(self) -> CaseResult:
+        if self.cc_stack is None:
+            d = case3_data(self.nf("c3_nf"))
+            self.cc_stack = (interface_matrix(d["Y_A"], d["Y_B"], d["ca"], d["cb"]), "case 3")
+            del d
+            release_memory()
+        Cc, source = self.cc_stack
+        nf, m = Cc.shape[0], Cc.shape[1]
+        cores = self.cores()
+        th = self.threads
+        cs = [
+            Contender("np.linalg.svd(Cc), 1 BLAS thread", lambda: np.linalg.svd(Cc, compute_uv=True), "numpy",
+                      "one LAPACK zgesdd per line, sequential",
+                      to_lines=lambda r: r.S[:, None, :]),
+            Contender("fbsfast.svd(Cc)", lambda: fbsfast.svd(Cc, threads=th), "fbsfast",
+                      "for comparison; error on the singular values",
+                      to_lines=lambda r: r.S[:, None, :]),
+        ]
+        check = ErrorCheck(cs[0].name)
+        with threadpool_limits(limits=1, user_api="blas"):
+            interleave("4", cs, self.repeat, check)
+        t_svd = cs[0].measured.best
+        res = CaseResult("4", f"limit: one LAPACK SVD of the {m}x{m} interface matrix per line "
+                         f"({nf} lines, Cc of {source}) / {cores} cores", nf,
+                         {"nf": nf, "m": m, "cores": cores, "cc_from": source}, nf * m * m * 16, cs,
+                         cs[0].name, "fbsfast.svd(Cc)")
+        res.limit = {"svd_stack_seconds": t_svd, "lines": nf, "cores": cores,
+                     "seconds_per_line": t_svd / nf, "floor_seconds": t_svd / cores, "cc_from": source}
+        res.notes.append(f"floor = {t_svd:.4f} s / {cores} cores = {t_svd / cores:.4f} s for {nf} lines "
+                         f"({t_svd / nf * 1e6:.1f} us per line per core).")
+        self.cc_stack = None
+        return res
+
+    def cores(self) -> int:
+        avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return max(1, min(self.fbsfast_threads(), avail))
+
+    def fbsfast_threads(self) -> int:
+        if self.threads:
+            return self.threads
+        env = os.environ.get("FBSFAST_NUM_THREADS", "").strip()
+        if env.isdigit() and int(env) > 0:
+            return int(env)
+        try:
+            return int(fbsfast._core.available_threads())
+        except AttributeError:
+            return len(os.sched_getaffinity(0))
+
+
+def attach_limit(res: CaseResult, limit: dict[str, Any]) -> None:
+    """The case-4 floor scaled to this case's lines, shown beside the case."""
+    t = limit["seconds_per_line"] * res.nf / limit["cores"]
+    fb = res.get(res.fbsfast_ref).measured.best
+    res.limit = {**limit, "floor_seconds": t, "lines_per_s": res.nf / t, "fbsfast_over_floor": fb / t}
+    res.notes.append(f"limit row: {limit['seconds_per_line'] * 1e6:.1f} us per line (LAPACK SVD of Cc, "
+                     f"{limit['cc_from']}) x {res.nf} lines / {limit['cores']} cores; "
+                     f"{res.fbsfast_ref} takes {fb / t:.2f}x the floor.")
+
+
+# ======================================================================================
+# Machine, reporting, files
+# ======================================================================================
+
+def machine_info(bench: Bench) -> dict[str, Any]:
+    info: dict[str, Any] = {}
+    model, cores = None, set()
+    try:
+        phys = None
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, val = line.partition(":")
+                key, val = key.strip(), val.strip()
+                if key == "model name" and model is None:
+                    model = val
+                elif key == "physical id":
+                    phys = val
+                elif key == "core id":
+                    cores.add((phys, val))
+    except OSError:
+        pass
+    info["cpu_model"] = model or platform.processor() or "unknown"
+    info["logical_cpus"] = os.cpu_count()
+    info["usable_cpus"] = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    info["physical_cores"] = len(cores) or None
+    try:
+        with open("/proc/meminfo") as f:
+            info["mem_total_gb"] = round(int(f.readline().split()[1]) / 1024 / 1024, 1)
+        with open("/proc/loadavg") as f:
+            info["loadavg_at_start"] = f.read().split()[:3]
+    except OSError:
+        pass
+    info["date"] = datetime.now().astimezone().isoformat(timespec="seconds")
+    info["python"] = platform.python_version()
+    info["platform"] = platform.platform()
+    info["numpy"] = np.__version__
+    info["fbsfast"] = fbsfast.__version__
+    info["fbsfast_threads"] = bench.fbsfast_threads()
+    info["blas"] = [
+        {**{k: d.get(k) for k in ("user_api", "internal_api", "version", "num_threads", "architecture",
+                                   "threading_layer")},
+         "library": os.path.basename(d.get("filepath", ""))}
+        for d in threadpool_info()
+    ]
+    removed = os.environ.get(_REEXEC_MARKER)
+    info["openblas_env_removed"] = json.loads(removed) if removed else {}
+    still = {k: os.environ[k] for k in _OPENBLAS_OVERRIDES if k in os.environ}
+    if still:
+        info["openblas_env_still_set"] = still
+    info["memory_method"] = PeakMemory.method
+    try:
+        root = HERE.parent
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
+                                timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        info["git_commit"] = commit + ("+dirty" if dirty else "") if commit else None
+    except (OSError, subprocess.SubprocessError):
+        info["git_commit"] = None
+    return info
+
+
+def _fmt_t(t: float) -> str:
+    return f"{t:.4f}" if t < 10 else f"{t:.2f}"
+
+
+def _fmt_rate(r: float) -> str:
+    return f"{r:,.0f}"
+
+
+def table_rows(res: CaseResult) -> list[list[str]]:
+    """contender | time (s) | lines/s | t / t_fbsfast | peak extra MB | max rel err | runs."""
+    fb = res.get(res.fbsfast_ref).measured.best
+    rows = []
+    for c in res.contenders:
+        b = c.measured.best
+        err = "reference" if c.name == res.reference else (f"{c.error:.1e}" if c.error is not None else "—")
+        rows.append([c.name, _fmt_t(b), _fmt_rate(res.nf / b), f"{b / fb:.2f}", f"{c.measured.peak_mb:.1f}",
+                     err, str(c.runs)])
+    if res.limit is not None and res.case in ("2", "3"):
+        t = res.limit["floor_seconds"]
+        rows.append(["limit (LAPACK SVD of Cc x lines / cores)", _fmt_t(t), _fmt_rate(res.nf / t),
+                     f"{t / fb:.2f}", "—", "—", "—"])
+    return rows
+
+
+HEADER = ["contender", "time (s)", "lines/s", "t / t_fbsfast", "peak extra MB", "max rel err", "runs"]
+
+
+def print_case(res: CaseResult, quick: bool) -> None:
+    print()
+    print(f"== Case {res.case}: {res.title} ==")
+    print(f"   output {res.output_bytes / MB:.1f} MB; ratios against {res.fbsfast_ref} "
+          f"(t / t_fbsfast > 1: fbsfast is that many times faster); errors against {res.reference}")
+    rows = table_rows(res)
+    widths = [max(len(HEADER[i]), *(len(r[i]) for r in rows)) for i in range(len(HEADER))]
+    line = "  ".join(h.ljust(widths[0]) if i == 0 else h.rjust(widths[i]) for i, h in enumerate(HEADER))
+    print("   " + line)
+    print("   " + "-" * len(line))
+    for r in rows:
+        print("   " + "  ".join(v.ljust(widths[0]) if i == 0 else v.rjust(widths[i]) for i, v in enumerate(r)))
+    for c in res.contenders:
+        if c.note:
+            print(f"   * {c.name}: {c.note}")
+    for c in res.contenders:
+        if c.spread is not None and c.spread > NOISY_SPREAD:
+            print(f"   ! noisy: {c.name}: second-best run {c.spread:.2f}x the best (times "
+                  f"{', '.join(f'{t:.3f}' for t in c.measured.times)} s)")
+    for t in res.targets:
+        tag = "MET   " if t.met else "MISSED"
+        print(f"   [{tag}] {t.describe()}" + ("  (quick mode: not representative)" if quick else ""))
+    for n in res.notes:
+        print(f"   note: {n}")
+
+
+def case_json(res: CaseResult) -> dict[str, Any]:
+    fb = res.get(res.fbsfast_ref).measured.best
+    return {
+        "title": res.title,
+        "params": res.params,
+        "output_bytes": res.output_bytes,
+        "reference": res.reference,
+        "ratios_against": res.fbsfast_ref,
+        "contenders": [
+            {"name": c.name, "kind": c.kind, "is_reference": c.name == res.reference, "note": c.note, "runs": c.runs,
+             "times_s": c.measured.times, "best_s": c.measured.best, "lines_per_s": res.nf / c.measured.best,
+             "t_over_fbsfast": c.measured.best / fb, "peak_extra_mb": c.measured.peak_mb,
+             "max_rel_err": c.error, "spread": c.spread}
+            for c in res.contenders
+        ],
+        "limit": res.limit,
+        "targets": [{"text": t.text, "value": t.value, "threshold": t.threshold, "unit": t.unit, "met": t.met}
+                    for t in res.targets],
+        "notes": res.notes,
+    }
+
+
+def atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)        # mkstemp makes 0600; give the usual mode
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def results_json(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult]) -> str:
+    doc = {"schema": 1, "machine": info, "settings": settings,
+           "cases": {r.case: case_json(r) for r in sorted(results, key=lambda r: r.case)}}
+    return json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
+
+
+def markdown_block(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult]) -> str:
+    blas = next((b for b in info["blas"] if b.get("user_api") == "blas"), {})
+    out = [
+        f"_Generated by `benches/run.py{' --quick' if settings['quick'] else ''}` on {info['date']}: "
+        f"{info['cpu_model']}, {info['usable_cpus']} usable CPUs, numpy {info['numpy']} "
+        f"({blas.get('internal_api')} {blas.get('version')}, {blas.get('architecture')}, "
+        f"{blas.get('num_threads')} threads), fbsfast {info['fbsfast']} ({info['fbsfast_threads']} threads). "
+        f"Best of {settings['repeat']} interleaved runs; peak extra memory by {info['memory_method']}._",
+        "",
+    ]
+    if settings["quick"]:
+        out += ["**Quick mode (nf / 16): smoke test, figures not representative.**", ""]
+    for res in sorted(results, key=lambda r: r.case):
+        out += [f"### Case {res.case}: {res.title}", "",
+                f"Output {res.output_bytes / MB:.1f} MB. `t / t_fbsfast` is against {res.fbsfast_ref}; "
+                f"errors (max over lines of the relative Frobenius error) against {res.reference}.", "",
+                "| " + " | ".join(HEADER) + " |",
+                "|" + "|".join(["---"] + ["---:"] * (len(HEADER) - 1)) + "|"]
+        out += ["| " + " | ".join(r) + " |" for r in table_rows(res)]
+        out.append("")
+        for c in res.contenders:
+            if c.note:
+                out.append(f"- {c.name}: {c.note}")
+        for c in res.contenders:
+            if c.spread is not None and c.spread > NOISY_SPREAD:
+                out.append(f"- noisy: {c.name}: second-best run {c.spread:.2f}x the best")
+        for t in res.targets:
+            out.append(f"- {'**met**' if t.met else '**MISSED**'}: {t.describe()}")
+        for n in res.notes:
+            out.append(f"- {n}")
+        out.append("")
+    return "\n".join(out).rstrip() + "\n"
+
+
+def update_markdown(path: Path, block: str) -> None:
+    """Replace the text between the bench markers (create the file if missing)."""
+    fresh = f"{MD_BEGIN}\n{block}{MD_END}\n"
+    if not path.exists():
+        atomic_write(path, fresh)
+        return
+    text = path.read_text(encoding="utf-8")
+    i, j = text.find(MD_BEGIN), text.find(MD_END)
+    if i < 0 or j < 0 or j < i:
+        print(f"[bench] {path}: no {MD_BEGIN} ... {MD_END} markers, appending them at the end")
+        sep = "" if text.endswith("\n") or not text else "\n"
+        atomic_write(path, text + sep + ("\n" if text else "") + fresh)
+        return
+    atomic_write(path, text[:i + len(MD_BEGIN)] + "\n" + block + text[j:])
+
+
+# ======================================================================================
+# Main
+# ======================================================================================
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true",
+                   help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
+    p.add_argument("--cases", default="1,2,3", help="comma-separated cases among 1,2,3,4 (default 1,2,3; "
+                   "4, the SVD floor, is added whenever 2 or 3 runs)")
+    p.add_argument("--repeat", type=int, default=None, help="runs per contender (default 5, 2 with --quick)")
+    p.add_argument("--threads", type=int, default=None, help="threads for fbsfast (default: all cores)")
+    p.add_argument("--markdown", type=Path, default=None,
+                   help=f"regenerate the tables between {MD_BEGIN} and {MD_END} in this markdown file")
+    a = p.parse_args(argv)
+    try:
+        a.case_list = sorted({int(x) for x in a.cases.split(",") if x.strip()})
+    except ValueError:
+        p.error(f"--cases must be comma-separated integers, got {a.cases!r}")
+    if not a.case_list or any(c not in (1, 2, 3, 4) for c in a.case_list):
+        p.error(f"--cases must be among 1,2,3,4, got {a.cases!r}")
+    if 2 in a.case_list or 3 in a.case_list:
+        a.case_list = sorted(set(a.case_list) | {4})
+    if a.repeat is None:
+        a.repeat = 2 if a.quick else 5
+    if a.repeat < 1:
+        p.error("--repeat must be >= 1")
+    if a.threads is not None and a.threads < 1:
+        p.error("--threads must be >= 1")
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    bench = Bench(args.quick, args.repeat, args.threads)
+    method = select_memory_method()
+    info = machine_info(bench)
+    settings = {"quick": args.quick, "nf_divisor": bench.div, "repeat": args.repeat, "threads": args.threads,
+                "cases": args.case_list, "sizes": SIZES}
+    out_path = HERE / ("results-quick.json" if args.quick else "results.json")
+    blas = ", ".join(f"{b['internal_api']} {b['version']} ({b['architecture']}, {b['num_threads']} threads)"
+                     for b in info["blas"] if b.get("user_api") == "blas")
+    print(f"[bench] {info['date']}  {info['cpu_model']}  {info['usable_cpus']} CPUs "
+          f"({info['physical_cores']} physical cores)  load {' '.join(info.get('loadavg_at_start', []))}")
+    print(f"[bench] numpy {info['numpy']} BLAS: {blas or 'none found'}; fbsfast {info['fbsfast']} "
+          f"({info['fbsfast_threads']} threads); memory: {method}")
+    load = float(info.get("loadavg_at_start", ["0"])[0])
+    if load > 0.25 * (info["usable_cpus"] or 1):
+        print(f"[bench] warning: load average {load:.2f} at start; other work skews the timings")
+    if info["openblas_env_removed"]:
+        print(f"[bench] removed from the environment: {info['openblas_env_removed']}")
+    print(f"[bench] cases {args.case_list}, repeat {args.repeat}{', QUICK MODE (nf / 16)' if args.quick else ''}",
+          flush=True)
+
+    results: list[CaseResult] = []
+    run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4}
+    for case in args.case_list:
+        t0 = time.perf_counter()
+        res = run[case]()
+        release_memory()
+        results.append(res)
+        print(f"  [case {case}] done in {time.perf_counter() - t0:.1f} s (RSS now "
+              f"{_status_kb('VmRSS') / 1024:.0f} MB, peak so far {_status_kb('VmPeak') / 1024:.0f} MB virtual)",
+              flush=True)
+        if res.case == "4":
+            for r in results:
+                if r.case in ("2", "3"):
+                    attach_limit(r, res.limit)
+        atomic_write(out_path, results_json(info, settings, results))
+
+    for res in sorted(results, key=lambda r: r.case):
+        print_case(res, args.quick)
+    try:
+        with open("/proc/loadavg") as f:
+            info["loadavg_at_end"] = f.read().split()[:3]
+    except OSError:
+        pass
+    atomic_write(out_path, results_json(info, settings, results))
+    print(f"\n[bench] results written to {out_path}")
+    if args.markdown is not None:
+        update_markdown(args.markdown, markdown_block(info, settings, results))
+        print(f"[bench] tables regenerated in {args.markdown}")
+    missed = [t for r in results for t in r.targets if not t.met]
+    print(f"[bench] targets: {sum(len(r.targets) for r in results) - len(missed)} met, {len(missed)} missed"
+          + (" (quick mode: not representative)" if args.quick else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

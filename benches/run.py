@@ -17,6 +17,12 @@ Cases
   4  the floor: one LAPACK SVD of the m x m interface matrix per line (numpy
      ``np.linalg.svd`` on the case-3 ``Cc`` stack, one BLAS thread) divided
      by the cores; it runs whenever case 2 or 3 does and is shown beside them
+  5  ``fbsfast.symmetrise`` of a (4096, 200, 200) FRF matrix, 8 bands, vs the
+     numpy implementation of eqs. 4.30-4.33 (an SVD per pair and band) and a
+     hand-optimised numpy one (the 2 x 2 Gram matrix in closed form)
+  6  ``fbsfast.smooth`` of a (4096, 200, 200) FRF matrix, 8 bands, 20
+     components, vs numpy (the SVD of each band's observation matrix, eq. 4.27)
+     and hand-optimised numpy (Gram matrix + eigh)
 
 Usage (from the repository root)::
 
@@ -38,7 +44,10 @@ machine (numpy's OpenBLAS threads degrade badly when a core is taken).
 The full run needs about 14 GB of free memory (case 3 builds the 7 GB
 block-diagonal admittance a pyFBS user would hold) and several minutes.
 Results go to ``benches/results.json`` (``benches/results-quick.json`` with
-``--quick``).
+``--quick``), merged per case: a run of some cases keeps the others' last
+results (each case records its own date, commit and machine load). The
+markdown tables are rendered from that file (``--render`` re-renders without
+running anything).
 
 Dependencies: the standard library, numpy, threadpoolctl, fbsfast.
 """
@@ -110,6 +119,8 @@ SIZES = {
     "c2_nf": 1024, "c2_nA": 100, "c2_nB": 220, "c2_m": 60,
     "c3_nf": 4096, "c3_in": 6, "c3_m": 60, "c3_out": 201, "c3_chunk": 256,
     "c3_peer_repeat": 2,       # the chunked pyFBS peer of case 3 takes ~10 s a run
+    "c5_nf": 4096, "c5_n": 200, "c5_bands": 8,
+    "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
 }
 
 
@@ -665,6 +676,111 @@ class Bench:
         self.cc_stack = None
         return res
 
+    # ---------------------------------------------------------------- case 5
+    def case5(self) -> CaseResult:
+        nf, n, nb = self.nf("c5_nf"), SIZES["c5_n"], SIZES["c5_bands"]
+        rng = np.random.default_rng(0)
+        H = np.empty((nf, n, n), dtype=np.complex128)
+        for s0 in range(0, nf, 128):      # partly reciprocal FRFs: H + 0.9 Hᵀ
+            r = random_complex(rng, (min(nf, s0 + 128) - s0, n, n))
+            np.add(r, 0.9 * r.transpose(0, 2, 1), out=H[s0:s0 + r.shape[0]])
+        bands = fbsfast.conditioning._bands(nb, nf)
+        iu, ju = np.triu_indices(n, 1)
+        th = self.threads
+
+        def numpy_svd():
+            # eqs. 4.30-4.33 as written: the SVD of every pair's 2 x n_band matrix
+            out = H.copy()
+            for a, b in bands:
+                P = np.stack([H[a:b, iu, ju].T, H[a:b, ju, iu].T], axis=1)      # (pairs, 2, n_band)
+                U, S, Vh = np.linalg.svd(P, full_matrices=False)
+                h = (S[:, 0] * U[:, :, 0].mean(axis=1))[:, None] * Vh[:, 0, :]  # mean of the rank-1 rows
+                out[a:b, iu, ju] = h.T
+                out[a:b, ju, iu] = h.T
+            return out
+
+        def numpy_gram():
+            # hand-optimised: the 2 x 2 Gram matrix of every pair and its eigenvector in closed form
+            out = H.copy()
+            for a, b in bands:
+                x, y = H[a:b, iu, ju], H[a:b, ju, iu]
+                aa, bb = np.sum(np.abs(x) ** 2, axis=0), np.sum(np.abs(y) ** 2, axis=0)
+                ab = np.sum(x * y.conj(), axis=0)
+                hd = 0.5 * (aa - bb)
+                l1 = 0.5 * (aa + bb) + np.hypot(hd, np.abs(ab))
+                u1 = np.where(hd >= 0, l1 - bb, ab)
+                u2 = np.where(hd >= 0, ab.conj(), l1 - aa)
+                nrm = np.sqrt(np.abs(u1) ** 2 + np.abs(u2) ** 2)
+                u1, u2 = u1 / nrm, u2 / nrm
+                mean = 0.5 * (u1 + u2)
+                h = mean * (u1.conj() * x + u2.conj() * y)
+                out[a:b, iu, ju] = h
+                out[a:b, ju, iu] = h
+            return out
+
+        cs = [
+            Contender("numpy, SVD per pair", numpy_svd, "numpy",
+                      f"np.linalg.svd of the (pairs, 2, n_band) stack per band, {nb} bands"),
+            Contender("fbsfast.symmetrise", lambda: fbsfast.symmetrise(H, bands=nb, threads=th), "fbsfast"),
+            Contender("hand-optimised numpy, 2x2 Gram", numpy_gram, "numpy",
+                      "closed-form principal direction of each pair's 2 x 2 Gram matrix"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("5", cs, self.repeat, check)
+        res = CaseResult("5", f"symmetrise a ({nf}, {n}, {n}) FRF matrix, {nb} bands, {iu.size} pairs", nf,
+                         {"nf": nf, "n": n, "bands": nb, "pairs": int(iu.size)}, nf * n * n * 16, cs,
+                         cs[0].name, "fbsfast.symmetrise")
+        res.targets.append(Target("fbsfast.symmetrise >= 3x faster than the numpy implementation",
+                                  res.speedup(cs[0].name, "fbsfast.symmetrise"), 3.0, "x"))
+        return res
+
+    # ---------------------------------------------------------------- case 6
+    def case6(self) -> CaseResult:
+        nf, n, nb, r = self.nf("c6_nf"), SIZES["c6_n"], SIZES["c6_bands"], SIZES["c6_r"]
+        rng = np.random.default_rng(0)
+        H = np.empty((nf, n, n), dtype=np.complex128)
+        for s0 in range(0, nf, 128):
+            H[s0:s0 + 128] = random_complex(rng, (min(nf, s0 + 128) - s0, n, n))
+        bands = fbsfast.conditioning._bands(nb, nf)
+        th = self.threads
+
+        def project(out, a, b, U):
+            Ur = U[:, :r]
+            out[a:b] = Ur @ (Ur.conj().T @ H[a:b])
+
+        def numpy_svd():
+            # eq. 4.27 as written: the SVD of the band's outputs x (inputs . lines) matrix
+            out = H.copy()
+            for a, b in bands:
+                O = H[a:b].transpose(1, 0, 2).reshape(n, -1)
+                U, _, _ = np.linalg.svd(O, full_matrices=False)
+                project(out, a, b, U)
+            return out
+
+        def numpy_gram():
+            out = H.copy()
+            for a, b in bands:
+                O = H[a:b].transpose(1, 0, 2).reshape(n, -1)
+                w, V = np.linalg.eigh(O @ O.conj().T)
+                project(out, a, b, V[:, ::-1])
+            return out
+
+        cs = [
+            Contender("numpy, SVD per band", numpy_svd, "numpy",
+                      f"np.linalg.svd of each band's ({n}, {n} x n_band) matrix, {nb} bands, r = {r}"),
+            Contender("fbsfast.smooth", lambda: fbsfast.smooth(H, r, bands=nb, threads=th).H, "fbsfast"),
+            Contender("hand-optimised numpy, Gram + eigh", numpy_gram, "numpy",
+                      "O Oᴴ by BLAS, eigh, projection"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("6", cs, self.repeat, check)
+        res = CaseResult("6", f"smooth a ({nf}, {n}, {n}) FRF matrix, {nb} bands, {r} components", nf,
+                         {"nf": nf, "n": n, "bands": nb, "components": r}, nf * n * n * 16, cs,
+                         cs[0].name, "fbsfast.smooth")
+        res.targets.append(Target("fbsfast.smooth >= 3x faster than the numpy implementation",
+                                  res.speedup(cs[0].name, "fbsfast.smooth"), 3.0, "x"))
+        return res
+
     def cores(self) -> int:
         avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         return max(1, min(self.fbsfast_threads(), avail))
@@ -761,18 +877,19 @@ def _fmt_rate(r: float) -> str:
     return f"{r:,.0f}"
 
 
-def table_rows(res: CaseResult) -> list[list[str]]:
-    """contender | time (s) | lines/s | t / t_fbsfast | peak extra MB | max rel err | runs."""
-    fb = res.get(res.fbsfast_ref).measured.best
+def table_rows(case: dict[str, Any]) -> list[list[str]]:
+    """contender | time (s) | lines/s | t / t_fbsfast | peak extra MB | max rel err | runs, from a case's JSON."""
+    fb = next(c for c in case["contenders"] if c["name"] == case["ratios_against"])["best_s"]
     rows = []
-    for c in res.contenders:
-        b = c.measured.best
-        err = "reference" if c.name == res.reference else (f"{c.error:.1e}" if c.error is not None else "—")
-        rows.append([c.name, _fmt_t(b), _fmt_rate(res.nf / b), f"{b / fb:.2f}", f"{c.measured.peak_mb:.1f}",
-                     err, str(c.runs)])
-    if res.limit is not None and res.case in ("2", "3"):
-        t = res.limit["floor_seconds"]
-        rows.append(["limit (LAPACK SVD of Cc x lines / cores)", _fmt_t(t), _fmt_rate(res.nf / t),
+    for c in case["contenders"]:
+        b = c["best_s"]
+        err = "reference" if c["is_reference"] else (f"{c['max_rel_err']:.1e}" if c["max_rel_err"] is not None else "—")
+        rows.append([c["name"], _fmt_t(b), _fmt_rate(c["lines_per_s"]), f"{b / fb:.2f}", f"{c['peak_extra_mb']:.1f}",
+                     err, str(c["runs"])])
+    lim = case.get("limit")
+    if lim is not None and "lines_per_s" in lim:
+        t = lim["floor_seconds"]
+        rows.append(["limit (LAPACK SVD of Cc x lines / cores)", _fmt_t(t), _fmt_rate(lim["lines_per_s"]),
                      f"{t / fb:.2f}", "—", "—", "—"])
     return rows
 
@@ -785,7 +902,7 @@ def print_case(res: CaseResult, quick: bool) -> None:
     print(f"== Case {res.case}: {res.title} ==")
     print(f"   output {res.output_bytes / MB:.1f} MB; ratios against {res.fbsfast_ref} "
           f"(t / t_fbsfast > 1: fbsfast is that many times faster); errors against {res.reference}")
-    rows = table_rows(res)
+    rows = table_rows(case_json(res))
     widths = [max(len(HEADER[i]), *(len(r[i]) for r in rows)) for i in range(len(HEADER))]
     line = "  ".join(h.ljust(widths[0]) if i == 0 else h.rjust(widths[i]) for i, h in enumerate(HEADER))
     print("   " + line)
@@ -846,41 +963,71 @@ def atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def results_json(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult]) -> str:
-    doc = {"schema": 1, "machine": info, "settings": settings,
-           "cases": {r.case: case_json(r) for r in sorted(results, key=lambda r: r.case)}}
+def load_results(path: Path) -> dict[str, Any]:
+    """The previous results file (empty if missing or of another schema)."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    if doc.get("schema") == 1:  # one run for every case: give each case that run's details
+        info, settings = doc.get("machine", {}), doc.get("settings", {})
+        run = {k: info.get(k) for k in ("date", "git_commit", "loadavg_at_start", "fbsfast", "fbsfast_threads")}
+        run.update(repeat=settings.get("repeat"), quick=settings.get("quick"))
+        doc = {**doc, "schema": 2, "cases": {k: {**c, "run": run} for k, c in doc.get("cases", {}).items()}}
+    return doc if doc.get("schema") == 2 else {}
+
+
+def results_json(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult],
+                 previous: dict[str, Any]) -> str:
+    """This run's cases merged into the previous file's: each case keeps the
+    date, commit, load and settings of the run that measured it."""
+    cases = dict(previous.get("cases", {}))
+    run = {k: info.get(k) for k in ("date", "git_commit", "loadavg_at_start", "fbsfast", "fbsfast_threads")}
+    run.update(repeat=settings["repeat"], quick=settings["quick"])
+    for r in results:
+        cases[r.case] = {**case_json(r), "run": run}
+    doc = {"schema": 2, "machine": info, "settings": settings,
+           "cases": {k: cases[k] for k in sorted(cases, key=int)}}
     return json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
 
 
-def markdown_block(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult]) -> str:
+def markdown_block(doc: dict[str, Any]) -> str:
+    """The markdown tables of every case in a results document."""
+    info = doc["machine"]
     blas = next((b for b in info["blas"] if b.get("user_api") == "blas"), {})
     out = [
-        f"_Generated by `benches/run.py{' --quick' if settings['quick'] else ''}` on {info['date']}: "
-        f"{info['cpu_model']}, {info['usable_cpus']} usable CPUs, numpy {info['numpy']} "
+        f"_Generated by `benches/run.py` from `benches/results.json`: {info['cpu_model']}, "
+        f"{info['usable_cpus']} usable CPUs, {info.get('mem_total_gb')} GB, numpy {info['numpy']} "
         f"({blas.get('internal_api')} {blas.get('version')}, {blas.get('architecture')}, "
-        f"{blas.get('num_threads')} threads), fbsfast {info['fbsfast']} ({info['fbsfast_threads']} threads). "
-        f"Best of {settings['repeat']} interleaved runs; peak extra memory by {info['memory_method']}._",
+        f"{blas.get('num_threads')} threads), fbsfast {info['fbsfast']}. Best of the interleaved runs "
+        f"(column `runs`); peak extra memory by {info['memory_method']}._",
         "",
     ]
-    if settings["quick"]:
-        out += ["**Quick mode (nf / 16): smoke test, figures not representative.**", ""]
-    for res in sorted(results, key=lambda r: r.case):
-        out += [f"### Case {res.case}: {res.title}", "",
-                f"Output {res.output_bytes / MB:.1f} MB. `t / t_fbsfast` is against {res.fbsfast_ref}; "
-                f"errors (max over lines of the relative Frobenius error) against {res.reference}.", "",
+    for key, case in doc["cases"].items():
+        run = case.get("run", {})
+        out += [f"### Case {key}: {case['title']}", ""]
+        if run.get("quick"):
+            out += ["**Quick mode (nf / 16): smoke test, figures not representative.**", ""]
+        load = " ".join(run.get("loadavg_at_start") or [])
+        out += [f"Measured {run.get('date')} at commit `{run.get('git_commit')}` with {run.get('fbsfast_threads')} "
+                f"fbsfast threads (load average at start {load}). Output {case['output_bytes'] / MB:.1f} MB. "
+                f"`t / t_fbsfast` is against {case['ratios_against']}; errors (max over lines of the relative "
+                f"Frobenius error) against {case['reference']}.", "",
                 "| " + " | ".join(HEADER) + " |",
                 "|" + "|".join(["---"] + ["---:"] * (len(HEADER) - 1)) + "|"]
-        out += ["| " + " | ".join(r) + " |" for r in table_rows(res)]
+        out += ["| " + " | ".join(r) + " |" for r in table_rows(case)]
         out.append("")
-        for c in res.contenders:
-            if c.note:
-                out.append(f"- {c.name}: {c.note}")
-        for c in res.contenders:
-            if c.spread is not None and c.spread > NOISY_SPREAD:
-                out.append(f"- noisy: {c.name}: second-best run {c.spread:.2f}x the best")
-        for t in res.targets:
-            out.append(f"- {'**met**' if t.met else '**MISSED**'}: {t.describe()}")
-        for n in res.notes:
+        for c in case["contenders"]:
+            if c["note"]:
+                out.append(f"- {c['name']}: {c['note']}")
+        for c in case["contenders"]:
+            if c["spread"] is not None and c["spread"] > NOISY_SPREAD:
+                out.append(f"- noisy: {c['name']}: second-best run {c['spread']:.2f}x the best")
+        for t in case["targets"]:
+            desc = (f"{t['text']}: {t['value']:.2f}x (target >= {t['threshold']:g}x)" if t["unit"] == "x" else
+                    f"{t['text']}: {t['value']:.1f} MB (target <= {t['threshold']:.1f} MB)")
+            out.append(f"- {'**met**' if t['met'] else '**MISSED**'}: {desc}")
+        for n in case["notes"]:
             out.append(f"- {n}")
         out.append("")
     return "\n".join(out).rstrip() + "\n"
@@ -910,8 +1057,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
-    p.add_argument("--cases", default="1,2,3", help="comma-separated cases among 1,2,3,4 (default 1,2,3; "
+    p.add_argument("--cases", default="1,2,3,5,6", help="comma-separated cases among 1-6 (default 1,2,3,5,6; "
                    "4, the SVD floor, is added whenever 2 or 3 runs)")
+    p.add_argument("--render", action="store_true",
+                   help="only re-render --markdown from the results file, run nothing")
     p.add_argument("--repeat", type=int, default=None, help="runs per contender (default 5, 2 with --quick)")
     p.add_argument("--threads", type=int, default=None, help="threads for fbsfast (default: all cores)")
     p.add_argument("--markdown", type=Path, default=None,
@@ -921,8 +1070,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         a.case_list = sorted({int(x) for x in a.cases.split(",") if x.strip()})
     except ValueError:
         p.error(f"--cases must be comma-separated integers, got {a.cases!r}")
-    if not a.case_list or any(c not in (1, 2, 3, 4) for c in a.case_list):
-        p.error(f"--cases must be among 1,2,3,4, got {a.cases!r}")
+    if not a.case_list or any(c not in (1, 2, 3, 4, 5, 6) for c in a.case_list):
+        p.error(f"--cases must be among 1-6, got {a.cases!r}")
     if 2 in a.case_list or 3 in a.case_list:
         a.case_list = sorted(set(a.case_list) | {4})
     if a.repeat is None:
@@ -936,12 +1085,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.render:
+        path = HERE / ("results-quick.json" if args.quick else "results.json")
+        doc = load_results(path)
+        if not doc or args.markdown is None:
+            print(f"[bench] --render needs --markdown and a schema-2 {path}", file=sys.stderr)
+            return 2
+        update_markdown(args.markdown, markdown_block(doc))
+        print(f"[bench] tables of {path} rendered in {args.markdown}")
+        return 0
     bench = Bench(args.quick, args.repeat, args.threads)
     method = select_memory_method()
     info = machine_info(bench)
     settings = {"quick": args.quick, "nf_divisor": bench.div, "repeat": args.repeat, "threads": args.threads,
                 "cases": args.case_list, "sizes": SIZES}
     out_path = HERE / ("results-quick.json" if args.quick else "results.json")
+    previous = load_results(out_path)
     blas = ", ".join(f"{b['internal_api']} {b['version']} ({b['architecture']}, {b['num_threads']} threads)"
                      for b in info["blas"] if b.get("user_api") == "blas")
     print(f"[bench] {info['date']}  {info['cpu_model']}  {info['usable_cpus']} CPUs "
@@ -957,7 +1116,7 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
 
     results: list[CaseResult] = []
-    run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4}
+    run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6}
     for case in args.case_list:
         t0 = time.perf_counter()
         res = run[case]()
@@ -970,7 +1129,7 @@ def main(argv: list[str] | None = None) -> int:
             for r in results:
                 if r.case in ("2", "3"):
                     attach_limit(r, res.limit)
-        atomic_write(out_path, results_json(info, settings, results))
+        atomic_write(out_path, results_json(info, settings, results, previous))
 
     for res in sorted(results, key=lambda r: r.case):
         print_case(res, args.quick)
@@ -979,10 +1138,11 @@ def main(argv: list[str] | None = None) -> int:
             info["loadavg_at_end"] = f.read().split()[:3]
     except OSError:
         pass
-    atomic_write(out_path, results_json(info, settings, results))
+    text = results_json(info, settings, results, previous)
+    atomic_write(out_path, text)
     print(f"\n[bench] results written to {out_path}")
     if args.markdown is not None:
-        update_markdown(args.markdown, markdown_block(info, settings, results))
+        update_markdown(args.markdown, markdown_block(json.loads(text)))
         print(f"[bench] tables regenerated in {args.markdown}")
     missed = [t for r in results for t in r.targets if not t.met]
     print(f"[bench] targets: {sum(len(r.targets) for r in results) - len(missed)} met, {len(missed)} missed"

@@ -23,7 +23,10 @@ pub struct Entry {
 /// An `m × n` operator as sparse rows or a dense matrix.
 #[derive(Clone, Debug)]
 pub enum Constraint {
-    Sparse { n_cols: usize, rows: Vec<Vec<Entry>> },
+    Sparse {
+        n_cols: usize,
+        rows: Vec<Vec<Entry>>,
+    },
     Dense(Mat<c64>),
 }
 
@@ -40,7 +43,10 @@ impl Constraint {
         for i in 0..m {
             let row: Vec<Entry> = (0..n)
                 .filter(|&j| data[i * n + j] != c64::new(0.0, 0.0))
-                .map(|j| Entry { dof: j, weight: data[i * n + j] })
+                .map(|j| Entry {
+                    dof: j,
+                    weight: data[i * n + j],
+                })
                 .collect();
             nnz += row.len();
             rows.push(row);
@@ -51,13 +57,26 @@ impl Constraint {
         if per_row * per_row <= (n * n) as f64 / m.max(1) as f64 {
             Ok(Constraint::Sparse { n_cols: n, rows })
         } else {
-            Ok(Constraint::Dense(Mat::from_fn(m, n, |i, j| data[i * n + j])))
+            Ok(Constraint::Dense(Mat::from_fn(m, n, |i, j| {
+                data[i * n + j]
+            })))
         }
     }
 
     /// From compressed sparse rows (`indptr` of length m + 1).
-    pub fn from_csr(name: &str, m: usize, n: usize, indptr: &[usize], indices: &[usize], weights: &[c64]) -> Result<Self> {
-        if indptr.len() != m + 1 || indptr[0] != 0 || indptr[m] != indices.len() || indices.len() != weights.len() {
+    pub fn from_csr(
+        name: &str,
+        m: usize,
+        n: usize,
+        indptr: &[usize],
+        indices: &[usize],
+        weights: &[c64],
+    ) -> Result<Self> {
+        if indptr.len() != m + 1
+            || indptr[0] != 0
+            || indptr[m] != indices.len()
+            || indices.len() != weights.len()
+        {
             return Err(FbsError::shape(name, "inconsistent sparse (CSR) arrays"));
         }
         check_finite(name, weights, 1)?;
@@ -76,7 +95,10 @@ impl Constraint {
                     ));
                 }
                 if weights[t] != c64::new(0.0, 0.0) {
-                    row.push(Entry { dof: indices[t], weight: weights[t] });
+                    row.push(Entry {
+                        dof: indices[t],
+                        weight: weights[t],
+                    });
                 }
             }
             rows.push(row);
@@ -131,7 +153,9 @@ impl Constraint {
     pub fn support(&self) -> Vec<bool> {
         let mut used = vec![false; self.ncols()];
         match self {
-            Constraint::Sparse { rows, .. } => rows.iter().flatten().for_each(|e| used[e.dof] = true),
+            Constraint::Sparse { rows, .. } => {
+                rows.iter().flatten().for_each(|e| used[e.dof] = true)
+            }
             Constraint::Dense(b) => {
                 for j in 0..b.ncols() {
                     used[j] = (0..b.nrows()).any(|i| b[(i, j)] != c64::new(0.0, 0.0));
@@ -151,10 +175,17 @@ impl Constraint {
 }
 
 fn check_finite(name: &str, data: &[c64], ncols: usize) -> Result<()> {
-    if let Some(t) = data.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
+    if let Some(t) = data
+        .iter()
+        .position(|z| !(z.re.is_finite() && z.im.is_finite()))
+    {
         return Err(FbsError::shape(
             name,
-            format!("is not finite at row {}, column {}", t / ncols.max(1), t % ncols.max(1)),
+            format!(
+                "is not finite at row {}, column {}",
+                t / ncols.max(1),
+                t % ncols.max(1)
+            ),
         ));
     }
     Ok(())
@@ -171,7 +202,18 @@ mod tests {
     #[test]
     fn signed_boolean_becomes_sparse_rows() {
         // two constraints between DoFs (0, 3) and (1, 4)
-        let b = [c(1.), c(0.), c(0.), c(-1.), c(0.), c(0.), c(1.), c(0.), c(0.), c(-1.)];
+        let b = [
+            c(1.),
+            c(0.),
+            c(0.),
+            c(-1.),
+            c(0.),
+            c(0.),
+            c(1.),
+            c(0.),
+            c(0.),
+            c(-1.),
+        ];
         let op = Constraint::from_dense("Bu", 2, 5, &b).unwrap();
         assert!(op.is_sparse() && op.is_signed_boolean());
         assert_eq!(op.support(), vec![true, true, false, true, true]);

@@ -20,7 +20,11 @@ pub enum FbsError {
     /// An argument's shape does not fit the others.
     Shape { arg: String, message: String },
     /// An input holds NaN or ±Inf.
-    NonFinite { arg: String, at: Position, value: (f64, f64) },
+    NonFinite {
+        arg: String,
+        at: Position,
+        value: (f64, f64),
+    },
     /// A result came out non-finite although every input was finite
     /// (overflow: the kept singular values span more than f64 can hold).
     Overflow { what: String, line: usize },
@@ -32,10 +36,16 @@ pub enum FbsError {
 
 impl FbsError {
     pub fn shape(arg: impl Into<String>, message: impl Into<String>) -> Self {
-        FbsError::Shape { arg: arg.into(), message: message.into() }
+        FbsError::Shape {
+            arg: arg.into(),
+            message: message.into(),
+        }
     }
     pub fn option(name: impl Into<String>, message: impl Into<String>) -> Self {
-        FbsError::Option { name: name.into(), message: message.into() }
+        FbsError::Option {
+            name: name.into(),
+            message: message.into(),
+        }
     }
     /// The frequency line the error belongs to, if any (used to keep the first one).
     pub fn line(&self) -> Option<usize> {

@@ -17,7 +17,9 @@
 use crate::error::{FbsError, Result};
 use crate::truncation::{Count, Truncation};
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::lu::partial_pivoting::{factor as lu_factor, inverse as lu_inverse, solve as lu_solve};
+use faer::linalg::lu::partial_pivoting::{
+    factor as lu_factor, inverse as lu_inverse, solve as lu_solve,
+};
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self, ComputeSvdVectors};
 use faer::perm::PermRef;
@@ -41,13 +43,26 @@ pub enum Method {
 pub struct SolveOptions {
     pub method: Method,
     pub truncation: Truncation,
+    /// Every line's singular values are wanted (for the report): `Svd`
+    /// then computes them even where an LU solve is certified to give the
+    /// same pseudo-inverse (see [`Factorizer::factor_pinv`]).
+    pub singular_values: bool,
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
-        Self { method: Method::Svd, truncation: Truncation::default() }
+        Self {
+            method: Method::Svd,
+            truncation: Truncation::default(),
+            singular_values: false,
+        }
     }
 }
+
+/// Safety factor of the certificate that a truncation keeps every singular
+/// value, on top of the norm-equivalence bounds: it covers a condition
+/// estimate up to 100 times below the true 1-norm condition number.
+pub const CERTIFY_MARGIN: f64 = 100.0;
 
 /// `Method::Lu` treats a line as numerically singular, and uses the SVD,
 /// above this 1-norm condition estimate (about `0.01 / ε`).
@@ -83,7 +98,11 @@ pub struct LineInfo {
 
 impl Default for LineInfo {
     fn default() -> Self {
-        LineInfo { rank: 0, cond: f64::NAN, used: Used::Svd }
+        LineInfo {
+            rank: 0,
+            cond: f64::NAN,
+            used: Used::Svd,
+        }
     }
 }
 
@@ -125,14 +144,35 @@ impl Factorizer {
         let square = m == n;
         let par = Par::Seq;
         let mut req = vec![
-            svd::svd_scratch::<c64>(m, n, ComputeSvdVectors::Thin, ComputeSvdVectors::Thin, par, Default::default()),
-            svd::svd_scratch::<c64>(m, n, ComputeSvdVectors::No, ComputeSvdVectors::No, par, Default::default()),
+            svd::svd_scratch::<c64>(
+                m,
+                n,
+                ComputeSvdVectors::Thin,
+                ComputeSvdVectors::Thin,
+                par,
+                Default::default(),
+            ),
+            svd::svd_scratch::<c64>(
+                m,
+                n,
+                ComputeSvdVectors::No,
+                ComputeSvdVectors::No,
+                par,
+                Default::default(),
+            ),
         ];
         if square {
-            req.push(lu_factor::lu_in_place_scratch::<usize, c64>(m, m, par, Default::default()));
+            req.push(lu_factor::lu_in_place_scratch::<usize, c64>(
+                m,
+                m,
+                par,
+                Default::default(),
+            ));
             let cols = max_rhs.max(1);
             req.push(lu_solve::solve_in_place_scratch::<usize, c64>(m, cols, par));
-            req.push(lu_solve::solve_transpose_in_place_scratch::<usize, c64>(m, cols, par));
+            req.push(lu_solve::solve_transpose_in_place_scratch::<usize, c64>(
+                m, cols, par,
+            ));
             req.push(lu_inverse::inverse_scratch::<usize, c64>(m, par));
         }
         let lu_dim = if square { m } else { 0 };
@@ -185,7 +225,11 @@ impl Factorizer {
                 _ => self.factor_pinv(c, line),
             },
             Method::Auto { cond_limit } => match self.factor_lu(c) {
-                Some(info) if self.lu_agrees_with_pinv(info.cond, cond_limit) => Ok(info),
+                Some(info)
+                    if info.cond <= cond_limit && self.lu_agrees_with_pinv(info.cond, 1.0) =>
+                {
+                    Ok(info)
+                }
                 _ => self.factor_pinv(c, line),
             },
         }
@@ -193,10 +237,14 @@ impl Factorizer {
 
     /// The truncated SVD pseudo-inverse of eq. 4.25.
     ///
-    /// The singular values come first (an SVD without vectors costs about
-    /// half of one with them); on a square line where the truncation keeps
-    /// them all, `Cc⁺ = Cc⁻¹` and an LU factorisation applies it. Only a
-    /// truncated (or rectangular) line needs the singular vectors.
+    /// Where the truncation keeps every singular value of a square line,
+    /// `Cc⁺ = Cc⁻¹` and an LU factorisation applies it, far cheaper than the
+    /// SVD vectors. That is known either from an LU with its 1-norm
+    /// condition estimate, when bounds with a [`CERTIFY_MARGIN`] prove that no
+    /// singular value reaches the cut-off (singular values not wanted), or
+    /// from the singular values themselves (an SVD without vectors, about
+    /// half the cost of one with them). Only a truncated (or rectangular)
+    /// line computes the singular vectors.
     pub fn factor_pinv(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         let k = self.m.min(self.n);
         let t = self.opts.truncation;
@@ -205,11 +253,30 @@ impl Factorizer {
             Count::Keep(r) => r >= k,
             Count::Remove(r) => r == 0,
         };
+        if self.m == self.n && k > 0 && may_keep_all && !self.opts.singular_values {
+            if let Some(info) = self.factor_lu(c) {
+                if self.lu_agrees_with_pinv(info.cond, CERTIFY_MARGIN) {
+                    return Ok(info);
+                }
+            }
+        }
         if self.m == self.n && k > 0 && may_keep_all {
             let stack = MemStack::new(&mut self.buf);
-            svd::svd(c, self.s.as_mut(), None, None, Par::Seq, stack, Default::default())
-                .map_err(|_| FbsError::NoConvergence { line })?;
-            let info = self.read_singular_values(LineInfo { rank: 0, cond: 0.0, used: Used::Svd });
+            svd::svd(
+                c,
+                self.s.as_mut(),
+                None,
+                None,
+                Par::Seq,
+                stack,
+                Default::default(),
+            )
+            .map_err(|_| FbsError::NoConvergence { line })?;
+            let info = self.read_singular_values(LineInfo {
+                rank: 0,
+                cond: 0.0,
+                used: Used::Svd,
+            });
             if info.rank == k && self.lu_in_place(c) {
                 self.factors = Factors::Lu;
                 return Ok(info);
@@ -224,7 +291,11 @@ impl Factorizer {
         self.factors = Factors::Svd;
         if k == 0 {
             self.rank = 0;
-            return Ok(LineInfo { rank: 0, cond: 1.0, used: Used::Svd });
+            return Ok(LineInfo {
+                rank: 0,
+                cond: 1.0,
+                used: Used::Svd,
+            });
         }
         let stack = MemStack::new(&mut self.buf);
         svd::svd(
@@ -237,7 +308,11 @@ impl Factorizer {
             Default::default(),
         )
         .map_err(|_| FbsError::NoConvergence { line })?;
-        Ok(self.read_singular_values(LineInfo { rank: 0, cond: 0.0, used: Used::Svd }))
+        Ok(self.read_singular_values(LineInfo {
+            rank: 0,
+            cond: 0.0,
+            used: Used::Svd,
+        }))
     }
 
     /// Copy the singular values out of faer's diagonal, apply the truncation.
@@ -253,7 +328,11 @@ impl Factorizer {
         }
         let smin = self.sv[k - 1];
         info.rank = self.rank;
-        info.cond = if smin > 0.0 { self.sv[0] / smin } else { f64::INFINITY };
+        info.cond = if smin > 0.0 {
+            self.sv[0] / smin
+        } else {
+            f64::INFINITY
+        };
         info
     }
 
@@ -267,14 +346,25 @@ impl Factorizer {
         self.factors = Factors::Lu;
         self.rank = self.m;
         let cond = norm1 * self.inv_norm1_estimate();
-        Some(LineInfo { rank: self.m, cond, used: Used::Lu })
+        Some(LineInfo {
+            rank: self.m,
+            cond,
+            used: Used::Lu,
+        })
     }
 
     /// `self.lu = LU(c)`; whether every pivot is non-zero and finite.
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
         self.lu.copy_from(c);
         let stack = MemStack::new(&mut self.buf);
-        lu_factor::lu_in_place(self.lu.as_mut(), &mut self.perm, &mut self.perm_inv, Par::Seq, stack, Default::default());
+        lu_factor::lu_in_place(
+            self.lu.as_mut(),
+            &mut self.perm,
+            &mut self.perm_inv,
+            Par::Seq,
+            stack,
+            Default::default(),
+        );
         (0..self.m).all(|i| {
             let d = self.lu[(i, i)];
             let a = d.re.abs().max(d.im.abs());
@@ -282,12 +372,13 @@ impl Factorizer {
         })
     }
 
-    /// Whether the LU answer equals the truncated pseudo-inverse's (auto).
+    /// Whether the LU answer equals the truncated pseudo-inverse's.
     ///
-    /// The estimate `κ₁` bounds `κ₂ ≤ m·κ₁`, and `σ_max ≤ √m‖C‖₁`,
-    /// `σ_min ≥ 1/(√m‖C⁻¹‖₁)`: LU is used only if even these bounds keep the
-    /// smallest singular value above the cut-off `atol + rtol·σ_max`.
-    fn lu_agrees_with_pinv(&self, cond1: f64, cond_limit: f64) -> bool {
+    /// With `κ₂ ≤ m·κ₁`, `σ_max ≤ √m‖C‖₁` and `σ_min ≥ 1/(√m‖C⁻¹‖₁)`, the
+    /// smallest singular value is above the cut-off `atol + rtol·σ_max` if
+    /// `atol·√m·‖C⁻¹‖₁ + rtol·m·κ₁ < 1`; `margin` multiplies the left side
+    /// against an estimate below the true norms.
+    fn lu_agrees_with_pinv(&self, cond1: f64, margin: f64) -> bool {
         let t = &self.opts.truncation;
         let m = self.m as f64;
         let keeps_count = match t.count {
@@ -295,18 +386,17 @@ impl Factorizer {
             Count::Keep(k) => k >= self.m,
             Count::Remove(k) => k == 0,
         };
-        if !(keeps_count && cond1 <= cond_limit) {
-            return false;
-        }
         let inv_norm1 = self.last_inv_norm1;
-        t.atol * m.sqrt() * inv_norm1 + t.rtol * m * cond1 < 1.0
+        keeps_count
+            && cond1.is_finite()
+            && margin * (t.atol * m.sqrt() * inv_norm1 + t.rtol * m * cond1) < 1.0
     }
 
     /// Hager–Higham estimate of ‖C⁻¹‖₁ from the LU factors (LAPACK zlacn2).
     fn inv_norm1_estimate(&mut self) -> f64 {
         let n = self.m;
         let est = if n == 1 {
-            1.0 / self.lu[(0, 0)].norm()
+            1.0 / modulus(self.lu[(0, 0)])
         } else {
             self.hager_higham()
         };
@@ -340,7 +430,7 @@ impl Factorizer {
             self.lu_solve_probe(true);
             let jlast = j;
             j = self.probe_argmax();
-            if self.probe[(jlast, 0)].norm() == self.probe[(j, 0)].norm() {
+            if modulus(self.probe[(jlast, 0)]) == modulus(self.probe[(j, 0)]) {
                 break;
             }
         }
@@ -370,19 +460,31 @@ impl Factorizer {
                 stack,
             );
         } else {
-            lu_solve::solve_in_place_with_conj(lu, lu, perm, Conj::No, self.probe.as_mut(), Par::Seq, stack);
+            lu_solve::solve_in_place_with_conj(
+                lu,
+                lu,
+                perm,
+                Conj::No,
+                self.probe.as_mut(),
+                Par::Seq,
+                stack,
+            );
         }
     }
 
     fn probe_norm1(&self) -> f64 {
-        (0..self.m).map(|i| self.probe[(i, 0)].norm()).sum()
+        (0..self.m).map(|i| modulus(self.probe[(i, 0)])).sum()
     }
 
     fn probe_to_signs(&mut self) {
         for i in 0..self.m {
             let z = self.probe[(i, 0)];
-            let a = z.norm();
-            self.probe[(i, 0)] = if a > f64::MIN_POSITIVE { z / a } else { c64::new(1.0, 0.0) };
+            let a = modulus(z);
+            self.probe[(i, 0)] = if a > f64::MIN_POSITIVE {
+                z / a
+            } else {
+                c64::new(1.0, 0.0)
+            };
         }
     }
 
@@ -390,7 +492,7 @@ impl Factorizer {
         let mut best = 0;
         let mut val = -1.0;
         for i in 0..self.m {
-            let a = self.probe[(i, 0)].norm();
+            let a = modulus(self.probe[(i, 0)]);
             if a > val {
                 val = a;
                 best = i;
@@ -407,7 +509,15 @@ impl Factorizer {
                 w.copy_from(y);
                 let stack = MemStack::new(&mut self.buf);
                 let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
-                lu_solve::solve_in_place_with_conj(self.lu.as_ref(), self.lu.as_ref(), perm, Conj::No, w, Par::Seq, stack);
+                lu_solve::solve_in_place_with_conj(
+                    self.lu.as_ref(),
+                    self.lu.as_ref(),
+                    perm,
+                    Conj::No,
+                    w,
+                    Par::Seq,
+                    stack,
+                );
             }
             Factors::Svd => {
                 let r = self.rank;
@@ -418,18 +528,39 @@ impl Factorizer {
                 let (m, n) = (self.m, self.n);
                 if n * r * m + n * m * q < r * q * (m + n) {
                     self.form_pinv();
-                    matmul(w, Accum::Replace, self.pinv.as_ref(), y, c64::new(1.0, 0.0), Par::Seq);
+                    matmul(
+                        w,
+                        Accum::Replace,
+                        self.pinv.as_ref(),
+                        y,
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
                     return;
                 }
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, q);
-                matmul(t.rb_mut(), Accum::Replace, self.u.as_ref().subcols(0, r).adjoint(), y, c64::new(1.0, 0.0), Par::Seq);
+                matmul(
+                    t.rb_mut(),
+                    Accum::Replace,
+                    self.u.as_ref().subcols(0, r).adjoint(),
+                    y,
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
                 for i in 0..r {
                     let g = self.inv_s[i];
                     for j in 0..q {
                         t[(i, j)] *= g;
                     }
                 }
-                matmul(w, Accum::Replace, self.v.as_ref().subcols(0, r), t.rb(), c64::new(1.0, 0.0), Par::Seq);
+                matmul(
+                    w,
+                    Accum::Replace,
+                    self.v.as_ref().subcols(0, r),
+                    t.rb(),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
             }
         }
     }
@@ -462,19 +593,40 @@ impl Factorizer {
                 let (m, n) = (self.m, self.n);
                 if n * r * m + p * n * m < p * r * (n + m) {
                     self.form_pinv();
-                    matmul(w, Accum::Replace, x, self.pinv.as_ref(), c64::new(1.0, 0.0), Par::Seq);
+                    matmul(
+                        w,
+                        Accum::Replace,
+                        x,
+                        self.pinv.as_ref(),
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
                     return;
                 }
                 // tmp is k × max_rhs; use its transpose as the p × r buffer.
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, r, p).transpose_mut();
-                matmul(t.rb_mut(), Accum::Replace, x, self.v.as_ref().subcols(0, r), c64::new(1.0, 0.0), Par::Seq);
+                matmul(
+                    t.rb_mut(),
+                    Accum::Replace,
+                    x,
+                    self.v.as_ref().subcols(0, r),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
                 for j in 0..r {
                     let g = self.inv_s[j];
                     for i in 0..p {
                         t[(i, j)] *= g;
                     }
                 }
-                matmul(w, Accum::Replace, t.rb(), self.u.as_ref().subcols(0, r).adjoint(), c64::new(1.0, 0.0), Par::Seq);
+                matmul(
+                    w,
+                    Accum::Replace,
+                    t.rb(),
+                    self.u.as_ref().subcols(0, r).adjoint(),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
             }
         }
     }
@@ -487,7 +639,14 @@ impl Factorizer {
             // Nothing truncated: the pseudo-inverse is the inverse.
             let stack = MemStack::new(&mut self.buf);
             let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
-            lu_inverse::inverse(out, self.lu.as_ref(), self.lu.as_ref(), perm, Par::Seq, stack);
+            lu_inverse::inverse(
+                out,
+                self.lu.as_ref(),
+                self.lu.as_ref(),
+                perm,
+                Par::Seq,
+                stack,
+            );
             return;
         }
         if r == 0 {
@@ -517,12 +676,23 @@ impl Factorizer {
         self.pinv_into(p.as_mut());
         self.pinv = p;
     }
-
 }
 
 /// The 1-norm (largest column sum of moduli) of a matrix.
 pub fn norm1(c: MatRef<'_, c64>) -> f64 {
     (0..c.ncols())
-        .map(|j| (0..c.nrows()).map(|i| c[(i, j)].norm()).sum::<f64>())
+        .map(|j| (0..c.nrows()).map(|i| modulus(c[(i, j)])).sum::<f64>())
         .fold(0.0, f64::max)
+}
+
+/// `|z|` without `hypot`'s cost (ten times slower), falling back to it
+/// only where `re² + im²` over- or underflows.
+#[inline(always)]
+pub fn modulus(z: c64) -> f64 {
+    let s = z.re * z.re + z.im * z.im;
+    if s.is_normal() {
+        s.sqrt()
+    } else {
+        z.norm()
+    }
 }

@@ -13,9 +13,9 @@
 use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
 use crate::parallel::for_each_line;
-use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
 #[cfg(test)]
 use crate::stack::row_major;
+use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
@@ -53,7 +53,10 @@ impl<'a> InfoLines<'a> {
         let n = info.lines.len();
         InfoLines {
             lines: LinesMut::new(&mut info.lines, n),
-            sv: info.singular_values.as_deref_mut().map(|s| LinesMut::new(s, n)),
+            sv: info
+                .singular_values
+                .as_deref_mut()
+                .map(|s| LinesMut::new(s, n)),
         }
     }
     /// # Safety: one call per line (see [`LinesMut::line`]).
@@ -76,13 +79,19 @@ pub fn svd(
     let [nf, m, n] = a.shape();
     let k = m.min(n);
     if s.len() != nf * k {
-        return Err(FbsError::shape("s", format!("buffer of {} values, need {}", s.len(), nf * k)));
+        return Err(FbsError::shape(
+            "s",
+            format!("buffer of {} values, need {}", s.len(), nf * k),
+        ));
     }
     let compute_uv = uv.is_some();
     let (u_out, vh_out) = match uv {
         Some((u, vh)) => {
             if u.len() != nf * m * k || vh.len() != nf * k * n {
-                return Err(FbsError::shape("u/vh", "output buffers do not match the input shape"));
+                return Err(FbsError::shape(
+                    "u/vh",
+                    "output buffers do not match the input shape",
+                ));
             }
             (Some(LinesMut::new(u, nf)), Some(LinesMut::new(vh, nf)))
         }
@@ -92,18 +101,43 @@ pub fn svd(
     if k == 0 {
         return Ok(());
     }
-    let vectors = if compute_uv { ComputeSvdVectors::Thin } else { ComputeSvdVectors::No };
+    let vectors = if compute_uv {
+        ComputeSvdVectors::Thin
+    } else {
+        ComputeSvdVectors::No
+    };
     let req = faer_svd::svd_scratch::<c64>(m, n, vectors, vectors, Par::Seq, Default::default());
     let init = || {
-        let (um, vm) = if compute_uv { (Mat::<c64>::zeros(m, k), Mat::<c64>::zeros(n, k)) } else { (Mat::zeros(0, 0), Mat::zeros(0, 0)) };
-        (MemBuffer::new(req), faer::diag::Diag::<c64>::zeros(k), um, vm)
+        let (um, vm) = if compute_uv {
+            (Mat::<c64>::zeros(m, k), Mat::<c64>::zeros(n, k))
+        } else {
+            (Mat::zeros(0, 0), Mat::zeros(0, 0))
+        };
+        (
+            MemBuffer::new(req),
+            faer::diag::Diag::<c64>::zeros(k),
+            um,
+            vm,
+        )
     };
     for_each_line(nf, threads, init, |(buf, sd, um, vm), line| {
         a.check_line_finite("a", line)?;
         let stack = MemStack::new(buf);
-        let (uo, vo) = if compute_uv { (Some(um.as_mut()), Some(vm.as_mut())) } else { (None, None) };
-        faer_svd::svd(a.line(line), sd.as_mut(), uo, vo, Par::Seq, stack, Default::default())
-            .map_err(|_| FbsError::NoConvergence { line })?;
+        let (uo, vo) = if compute_uv {
+            (Some(um.as_mut()), Some(vm.as_mut()))
+        } else {
+            (None, None)
+        };
+        faer_svd::svd(
+            a.line(line),
+            sd.as_mut(),
+            uo,
+            vo,
+            Par::Seq,
+            stack,
+            Default::default(),
+        )
+        .map_err(|_| FbsError::NoConvergence { line })?;
         // SAFETY: the driver hands out each line once.
         let s_line = unsafe { s_out.line(line) };
         let sc = sd.column_vector();
@@ -133,29 +167,44 @@ pub fn pinv(
     opts.truncation.validate()?;
     let [nf, m, n] = a.shape();
     if out.len() != nf * n * m {
-        return Err(FbsError::shape("out", "output buffer does not match the input shape"));
+        return Err(FbsError::shape(
+            "out",
+            "output buffer does not match the input shape",
+        ));
     }
     let mut info = Info::new(nf, m.min(n), with_sv);
     {
         let out_lines = LinesMut::new(out, nf);
         let info_lines = InfoLines::new(&mut info);
-        let svd_only = SolveOptions { method: crate::factor::Method::Svd, ..*opts };
-        for_each_line(nf, threads, || Factorizer::new(m, n, 1, svd_only), |f, line| {
-            a.check_line_finite("a", line)?;
-            let mut li = f.factor_pinv(a.line(line), line)?;
-            let dst = unsafe { out_lines.line(line) };
-            f.pinv_into(row_major_mut(dst, n, m));
-            if !all_finite_slice(dst) && f.holds_lu() {
-                // An inverse that overflows: redo the line from the SVD vectors.
-                li = f.factor_svd(a.line(line), line)?;
+        let svd_only = SolveOptions {
+            method: crate::factor::Method::Svd,
+            singular_values: with_sv,
+            ..*opts
+        };
+        for_each_line(
+            nf,
+            threads,
+            || Factorizer::new(m, n, 1, svd_only),
+            |f, line| {
+                a.check_line_finite("a", line)?;
+                let mut li = f.factor_pinv(a.line(line), line)?;
+                let dst = unsafe { out_lines.line(line) };
                 f.pinv_into(row_major_mut(dst, n, m));
-            }
-            if !all_finite_slice(dst) {
-                return Err(FbsError::Overflow { what: "the pseudo-inverse".into(), line });
-            }
-            unsafe { info_lines.put(line, li, f) };
-            Ok(())
-        })?;
+                if !all_finite_slice(dst) && f.holds_lu() {
+                    // An inverse that overflows: redo the line from the SVD vectors.
+                    li = f.factor_svd(a.line(line), line)?;
+                    f.pinv_into(row_major_mut(dst, n, m));
+                }
+                if !all_finite_slice(dst) {
+                    return Err(FbsError::Overflow {
+                        what: "the pseudo-inverse".into(),
+                        line,
+                    });
+                }
+                unsafe { info_lines.put(line, li, f) };
+                Ok(())
+            },
+        )?;
     }
     Ok(info)
 }
@@ -186,10 +235,18 @@ pub fn kernel(
         return Err(FbsError::shape("x", format!("has {nn} columns but C has {n} columns (x @ pinv(C) needs x.shape[-1] == C.shape[-1])")));
     }
     if mm != m {
-        return Err(FbsError::shape("y", format!("has {mm} rows but C has {m} rows (pinv(C) @ y needs y.shape[-2] == C.shape[-2])")));
+        return Err(FbsError::shape(
+            "y",
+            format!(
+                "has {mm} rows but C has {m} rows (pinv(C) @ y needs y.shape[-2] == C.shape[-2])"
+            ),
+        ));
     }
     if out.len() != nf * p * q {
-        return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
+        return Err(FbsError::shape(
+            "out",
+            "output buffer does not match (n_lines, p, q)",
+        ));
     }
     let mut info = Info::new(nf, m.min(n), with_sv);
     {
@@ -198,8 +255,23 @@ pub fn kernel(
         // Apply C⁺ to the thinner side: Cc⁺ y (n × q) when q ≤ p, else x Cc⁺ (p × m).
         let right = q <= p;
         let init = || {
-            let w = if right { Mat::<c64>::zeros(n, q) } else { Mat::<c64>::zeros(p, m) };
-            (Factorizer::new(m, n, if right { q } else { p }, *opts), w)
+            let w = if right {
+                Mat::<c64>::zeros(n, q)
+            } else {
+                Mat::<c64>::zeros(p, m)
+            };
+            (
+                Factorizer::new(
+                    m,
+                    n,
+                    if right { q } else { p },
+                    SolveOptions {
+                        singular_values: with_sv,
+                        ..*opts
+                    },
+                ),
+                w,
+            )
         };
         for_each_line(nf, threads, init, |(f, w), line| {
             x.check_line_finite("x", line)?;
@@ -253,7 +325,10 @@ fn apply_kernel(
             break;
         }
     }
-    Err(FbsError::Overflow { what: "x @ pinv(C) @ y".into(), line })
+    Err(FbsError::Overflow {
+        what: "x @ pinv(C) @ y".into(),
+        line,
+    })
 }
 
 #[cfg(test)]
@@ -264,16 +339,25 @@ pub(crate) mod tests {
 
     /// A deterministic pseudo-random complex stack.
     pub(crate) fn random_stack(shape: [usize; 3], seed: u64) -> Vec<c64> {
-        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut state = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
-        (0..shape.iter().product::<usize>()).map(|_| c64::new(next(), next())).collect()
+        (0..shape.iter().product::<usize>())
+            .map(|_| c64::new(next(), next()))
+            .collect()
     }
 
     fn max_abs_diff(a: &[c64], b: &[c64]) -> f64 {
-        a.iter().zip(b).map(|(x, y)| (x - y).norm()).fold(0.0, f64::max)
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).norm())
+            .fold(0.0, f64::max)
     }
 
     #[test]
@@ -289,8 +373,15 @@ pub(crate) mod tests {
             for l in 0..3 {
                 let um = row_major(&u[l * m * k..(l + 1) * m * k], m, k);
                 let vm = row_major(&vh[l * k * n..(l + 1) * k * n], k, n);
-                let rec = Mat::from_fn(m, n, |i, j| (0..k).map(|t| um[(i, t)] * s[l * k + t] * vm[(t, j)]).sum::<c64>());
-                let err = (0..m).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| (rec[(i, j)] - a.at(l, i, j)).norm()).fold(0.0, f64::max);
+                let rec = Mat::from_fn(m, n, |i, j| {
+                    (0..k)
+                        .map(|t| um[(i, t)] * s[l * k + t] * vm[(t, j)])
+                        .sum::<c64>()
+                });
+                let err = (0..m)
+                    .flat_map(|i| (0..n).map(move |j| (i, j)))
+                    .map(|(i, j)| (rec[(i, j)] - a.at(l, i, j)).norm())
+                    .fold(0.0, f64::max);
                 assert!(err < 1e-12, "{m}x{n}: {err}");
                 assert!(s[l * k..(l + 1) * k].windows(2).all(|w| w[0] >= w[1]));
             }
@@ -308,7 +399,10 @@ pub(crate) mod tests {
             let p = row_major(&out[l * n * m..(l + 1) * n * m], n, m);
             let al = a.line(l);
             let apa = &al * &p * &al;
-            let err = (0..m).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| (apa[(i, j)] - al[(i, j)]).norm()).fold(0.0, f64::max);
+            let err = (0..m)
+                .flat_map(|i| (0..n).map(move |j| (i, j)))
+                .map(|(i, j)| (apa[(i, j)] - al[(i, j)]).norm())
+                .fold(0.0, f64::max);
             assert!(err < 1e-12);
             assert_eq!(info.lines[l].rank, 4);
         }
@@ -339,14 +433,20 @@ pub(crate) mod tests {
         let mut pv = vec![c64::new(0.0, 0.0); nf * m * m];
         pinv(&c, &SolveOptions::default(), &mut pv, false, 1).unwrap();
         for method in [Method::Svd, Method::Lu, Method::Auto { cond_limit: 1e8 }] {
-            let opts = SolveOptions { method, ..Default::default() };
+            let opts = SolveOptions {
+                method,
+                ..Default::default()
+            };
             let mut out = vec![c64::new(0.0, 0.0); nf * p * q];
             kernel(&x, &c, &y, &opts, &mut out, false, 2).unwrap();
             for l in 0..nf {
                 let pl = row_major(&pv[l * m * m..(l + 1) * m * m], m, m);
                 let refm = &x.line(l) * &pl * &y.line(l);
                 let ol = row_major(&out[l * p * q..(l + 1) * p * q], p, q);
-                let err = (0..p).flat_map(|i| (0..q).map(move |j| (i, j))).map(|(i, j)| (ol[(i, j)] - refm[(i, j)]).norm()).fold(0.0, f64::max);
+                let err = (0..p)
+                    .flat_map(|i| (0..q).map(move |j| (i, j)))
+                    .map(|(i, j)| (ol[(i, j)] - refm[(i, j)]).norm())
+                    .fold(0.0, f64::max);
                 assert!(err < 1e-10, "{method:?}: {err}");
             }
         }
@@ -367,7 +467,10 @@ pub(crate) mod tests {
         let mut a = vec![c64::new(0.0, 0.0); nf * p * q];
         let mut b = a.clone();
         kernel(&x, &c, &y, &SolveOptions::default(), &mut a, false, 1).unwrap();
-        let lu = SolveOptions { method: Method::Lu, ..Default::default() };
+        let lu = SolveOptions {
+            method: Method::Lu,
+            ..Default::default()
+        };
         kernel(&x, &c, &y, &lu, &mut b, false, 1).unwrap();
         assert!(max_abs_diff(&a, &b) < 1e-10);
     }
@@ -382,10 +485,26 @@ pub(crate) mod tests {
             cd[16 + 3 * m + j] = cd[16 + m + j];
         }
         let c = StackRef::from_slice(&cd, [2, m, m]);
-        let eye: Vec<c64> = (0..2 * m * m).map(|k| if (k % (m * m)) % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
+        let eye: Vec<c64> = (0..2 * m * m)
+            .map(|k| {
+                if (k % (m * m)) % (m + 1) == 0 {
+                    c64::new(1.0, 0.0)
+                } else {
+                    c64::new(0.0, 0.0)
+                }
+            })
+            .collect();
         let e = StackRef::from_slice(&eye, [2, m, m]);
         let mut out = vec![c64::new(0.0, 0.0); 2 * m * m];
-        let opts = SolveOptions { method: Method::Auto { cond_limit: 1e8 }, truncation: Truncation { rtol: 1e-10, atol: 0.0, count: Count::All } };
+        let opts = SolveOptions {
+            method: Method::Auto { cond_limit: 1e8 },
+            truncation: Truncation {
+                rtol: 1e-10,
+                atol: 0.0,
+                count: Count::All,
+            },
+            singular_values: true,
+        };
         let info = kernel(&e, &c, &e, &opts, &mut out, true, 1).unwrap();
         assert_eq!(info.lines[0].used, Used::Lu);
         assert_eq!(info.lines[1].used, Used::Svd);
@@ -401,15 +520,29 @@ pub(crate) mod tests {
         let m = 8;
         let cd = random_stack([1, m, m], 10);
         let c = StackRef::from_slice(&cd, [1, m, m]);
-        let eye: Vec<c64> = (0..m * m).map(|k| if k % (m + 1) == 0 { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }).collect();
+        let eye: Vec<c64> = (0..m * m)
+            .map(|k| {
+                if k % (m + 1) == 0 {
+                    c64::new(1.0, 0.0)
+                } else {
+                    c64::new(0.0, 0.0)
+                }
+            })
+            .collect();
         let e = StackRef::from_slice(&eye, [1, m, m]);
         let mut inv = vec![c64::new(0.0, 0.0); m * m];
-        let opts = SolveOptions { method: Method::Lu, ..Default::default() };
+        let opts = SolveOptions {
+            method: Method::Lu,
+            ..Default::default()
+        };
         let info = kernel(&e, &c, &e, &opts, &mut inv, false, 1).unwrap();
         let exact = crate::factor::norm1(c.line(0)) * crate::factor::norm1(row_major(&inv, m, m));
         let est = info.lines[0].cond;
         // Hager–Higham is a lower bound, almost always within a factor 3.
-        assert!(est <= exact * (1.0 + 1e-12) && est >= exact / 3.0, "est {est} exact {exact}");
+        assert!(
+            est <= exact * (1.0 + 1e-12) && est >= exact / 3.0,
+            "est {est} exact {exact}"
+        );
     }
 
     #[test]

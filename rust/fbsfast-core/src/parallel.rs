@@ -21,7 +21,10 @@ use std::sync::{Arc, Mutex, OnceLock};
 pub fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
     static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
     let threads = threads.max(1);
-    let mut pools = POOLS.get_or_init(Default::default).lock().unwrap_or_else(|e| e.into_inner());
+    let mut pools = POOLS
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
     pools
         .entry(threads)
         .or_insert_with(|| {
@@ -38,7 +41,9 @@ pub fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
 
 /// The number of logical cores available to this process.
 pub fn available_threads() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// The smallest-line error seen by any task.
@@ -49,7 +54,10 @@ struct FirstError {
 
 impl FirstError {
     fn new() -> Self {
-        Self { line: AtomicUsize::new(usize::MAX), error: Mutex::new(None) }
+        Self {
+            line: AtomicUsize::new(usize::MAX),
+            error: Mutex::new(None),
+        }
     }
     /// Lines after an already failed one need not be computed.
     fn skip(&self, line: usize) -> bool {
@@ -103,9 +111,11 @@ where
         let n_tasks = (threads * 4).min(n_lines);
         let per_task = n_lines.div_ceil(n_tasks);
         pool(threads).install(|| {
-            (0..n_lines.div_ceil(per_task)).into_par_iter().for_each(|t| {
-                run_range(t * per_task..((t + 1) * per_task).min(n_lines));
-            })
+            (0..n_lines.div_ceil(per_task))
+                .into_par_iter()
+                .for_each(|t| {
+                    run_range(t * per_task..((t + 1) * per_task).min(n_lines));
+                })
         });
     }
     first.into_result()
@@ -119,10 +129,15 @@ mod tests {
     fn visits_every_line_once() {
         for threads in [1, 2, 3] {
             let hits: Vec<AtomicUsize> = (0..101).map(|_| AtomicUsize::new(0)).collect();
-            for_each_line(101, threads, || (), |_, k| {
-                hits[k].fetch_add(1, Ordering::Relaxed);
-                Ok(())
-            })
+            for_each_line(
+                101,
+                threads,
+                || (),
+                |_, k| {
+                    hits[k].fetch_add(1, Ordering::Relaxed);
+                    Ok(())
+                },
+            )
             .unwrap();
             assert!(hits.iter().all(|h| h.load(Ordering::Relaxed) == 1));
         }
@@ -131,13 +146,18 @@ mod tests {
     #[test]
     fn reports_the_first_failing_line() {
         for threads in [1, 2, 4] {
-            let r = for_each_line(200, threads, || (), |_, k| {
-                if k % 37 == 36 {
-                    Err(FbsError::NoConvergence { line: k })
-                } else {
-                    Ok(())
-                }
-            });
+            let r = for_each_line(
+                200,
+                threads,
+                || (),
+                |_, k| {
+                    if k % 37 == 36 {
+                        Err(FbsError::NoConvergence { line: k })
+                    } else {
+                        Ok(())
+                    }
+                },
+            );
             assert_eq!(r, Err(FbsError::NoConvergence { line: 36 }));
         }
     }

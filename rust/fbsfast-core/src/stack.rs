@@ -28,9 +28,18 @@ unsafe impl Sync for StackRef<'_> {}
 impl<'a> StackRef<'a> {
     /// A C-contiguous stack over a slice.
     pub fn from_slice(data: &'a [c64], shape: [usize; 3]) -> Self {
-        assert_eq!(data.len(), shape.iter().product::<usize>(), "slice length != shape");
+        assert_eq!(
+            data.len(),
+            shape.iter().product::<usize>(),
+            "slice length != shape"
+        );
         let strides = [(shape[1] * shape[2]) as isize, shape[2] as isize, 1];
-        Self { ptr: data.as_ptr(), shape, strides, _data: PhantomData }
+        Self {
+            ptr: data.as_ptr(),
+            shape,
+            strides,
+            _data: PhantomData,
+        }
     }
 
     /// A strided view of raw memory.
@@ -40,7 +49,12 @@ impl<'a> StackRef<'a> {
     /// indices within `shape` must be valid, aligned, initialised and not
     /// written to for the lifetime `'a`.
     pub unsafe fn from_raw_parts(ptr: *const c64, shape: [usize; 3], strides: [isize; 3]) -> Self {
-        Self { ptr, shape, strides, _data: PhantomData }
+        Self {
+            ptr,
+            shape,
+            strides,
+            _data: PhantomData,
+        }
     }
 
     pub fn shape(&self) -> [usize; 3] {
@@ -79,7 +93,9 @@ impl<'a> StackRef<'a> {
         // SAFETY: indices within shape (checked by callers, debug-asserted here).
         unsafe {
             *self.ptr.offset(
-                k as isize * self.strides[0] + i as isize * self.strides[1] + j as isize * self.strides[2],
+                k as isize * self.strides[0]
+                    + i as isize * self.strides[1]
+                    + j as isize * self.strides[2],
             )
         }
     }
@@ -89,8 +105,16 @@ impl<'a> StackRef<'a> {
     pub fn row(&self, k: usize, i: usize) -> StridedRow<'a> {
         debug_assert!(k < self.shape[0] && i < self.shape[1]);
         // SAFETY: in range (debug-asserted; callers index within shape).
-        let ptr = unsafe { self.ptr.offset(k as isize * self.strides[0] + i as isize * self.strides[1]) };
-        StridedRow { ptr, len: self.shape[2], stride: self.strides[2], _data: PhantomData }
+        let ptr = unsafe {
+            self.ptr
+                .offset(k as isize * self.strides[0] + i as isize * self.strides[1])
+        };
+        StridedRow {
+            ptr,
+            len: self.shape[2],
+            stride: self.strides[2],
+            _data: PhantomData,
+        }
     }
 
     /// The first non-finite element of line `k`, in row-major order.
@@ -157,7 +181,11 @@ pub fn first_non_finite(m: MatRef<'_, c64>) -> Option<(usize, usize, c64)> {
 #[inline]
 pub fn all_finite(m: MatRef<'_, c64>) -> bool {
     // Walk along the unit stride when there is one.
-    let m = if m.row_stride().unsigned_abs() == 1 || m.ncols() <= 1 { m } else { m.transpose() };
+    let m = if m.row_stride().unsigned_abs() == 1 || m.ncols() <= 1 {
+        m
+    } else {
+        m.transpose()
+    };
     (0..m.ncols()).all(|j| {
         let col = m.col(j);
         let mut ok = true;
@@ -172,7 +200,11 @@ pub fn all_finite(m: MatRef<'_, c64>) -> bool {
 /// Whether every element of a slice is finite; branch-free inner loop.
 #[inline]
 pub fn all_finite_slice(d: &[c64]) -> bool {
-    d.chunks(512).all(|chunk| chunk.iter().fold(true, |ok, v| ok & is_finite_bits(v.re) & is_finite_bits(v.im)))
+    d.chunks(512).all(|chunk| {
+        chunk.iter().fold(true, |ok, v| {
+            ok & is_finite_bits(v.re) & is_finite_bits(v.im)
+        })
+    })
 }
 
 #[inline(always)]
@@ -196,9 +228,22 @@ unsafe impl<T: Send> Sync for LinesMut<'_, T> {}
 
 impl<'a, T> LinesMut<'a, T> {
     pub fn new(data: &'a mut [T], n_lines: usize) -> Self {
-        let line_len = if n_lines == 0 { 0 } else { data.len() / n_lines };
-        assert_eq!(line_len * n_lines, data.len(), "buffer is not n_lines equal lines");
-        Self { ptr: data.as_mut_ptr(), n_lines, line_len, _data: PhantomData }
+        let line_len = if n_lines == 0 {
+            0
+        } else {
+            data.len() / n_lines
+        };
+        assert_eq!(
+            line_len * n_lines,
+            data.len(),
+            "buffer is not n_lines equal lines"
+        );
+        Self {
+            ptr: data.as_mut_ptr(),
+            n_lines,
+            line_len,
+            _data: PhantomData,
+        }
     }
 
     pub fn n_lines(&self) -> usize {
@@ -262,7 +307,14 @@ mod tests {
         let s = StackRef::from_slice(&data, [2, 3, 3]);
         assert!(s.check_line_finite("a", 0).is_ok());
         match s.check_line_finite("a", 1) {
-            Err(FbsError::NonFinite { at, .. }) => assert_eq!(at, Position { line: 1, row: 2, col: 1 }),
+            Err(FbsError::NonFinite { at, .. }) => assert_eq!(
+                at,
+                Position {
+                    line: 1,
+                    row: 2,
+                    col: 1
+                }
+            ),
             other => panic!("{other:?}"),
         }
         assert!(!all_finite(s.line(1)));

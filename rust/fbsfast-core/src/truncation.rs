@@ -41,7 +41,11 @@ pub const NUMPY_RCOND: f64 = 1e-15;
 impl Default for Truncation {
     /// `np.linalg.pinv`'s default: drop singular values `<= 1e-15 · σ_max`.
     fn default() -> Self {
-        Self { rtol: NUMPY_RCOND, atol: 0.0, count: Count::All }
+        Self {
+            rtol: NUMPY_RCOND,
+            atol: 0.0,
+            count: Count::All,
+        }
     }
 }
 
@@ -84,10 +88,16 @@ impl Truncation {
     pub fn validate(&self) -> crate::error::Result<()> {
         use crate::error::FbsError;
         if !(self.rtol >= 0.0 && self.rtol.is_finite()) {
-            return Err(FbsError::option("rtol", format!("must be finite and >= 0, got {}", self.rtol)));
+            return Err(FbsError::option(
+                "rtol",
+                format!("must be finite and >= 0, got {}", self.rtol),
+            ));
         }
         if !(self.atol >= 0.0 && self.atol.is_finite()) {
-            return Err(FbsError::option("atol", format!("must be finite and >= 0, got {}", self.atol)));
+            return Err(FbsError::option(
+                "atol",
+                format!("must be finite and >= 0, got {}", self.atol),
+            ));
         }
         Ok(())
     }
@@ -108,34 +118,74 @@ mod tests {
 
     #[test]
     fn thresholds_and_counts_combine_as_the_minimum() {
-        let t = Truncation { rtol: 0.2, atol: 0.0, count: Count::All };
+        let t = Truncation {
+            rtol: 0.2,
+            atol: 0.0,
+            count: Count::All,
+        };
         assert_eq!(t.kept(&S), 2); // cut-off 2.0
-        let t = Truncation { rtol: 0.0, atol: 1.0, count: Count::All };
+        let t = Truncation {
+            rtol: 0.0,
+            atol: 1.0,
+            count: Count::All,
+        };
         assert_eq!(t.kept(&S), 2); // strictly above 1.0
-        let t = Truncation { count: Count::Keep(3), ..Default::default() };
+        let t = Truncation {
+            count: Count::Keep(3),
+            ..Default::default()
+        };
         assert_eq!(t.kept(&S), 3);
-        let t = Truncation { count: Count::Remove(1), ..Default::default() };
+        let t = Truncation {
+            count: Count::Remove(1),
+            ..Default::default()
+        };
         assert_eq!(t.kept(&S), 4); // count says 4, value floor says 4
-        let t = Truncation { count: Count::Remove(4), ..Default::default() };
+        let t = Truncation {
+            count: Count::Remove(4),
+            ..Default::default()
+        };
         assert_eq!(t.kept(&S), 1);
-        let t = Truncation { count: Count::Remove(9), ..Default::default() };
+        let t = Truncation {
+            count: Count::Remove(9),
+            ..Default::default()
+        };
         assert_eq!(t.kept(&S), 0);
-        let t = Truncation { count: Count::Keep(9), ..Default::default() };
+        let t = Truncation {
+            count: Count::Keep(9),
+            ..Default::default()
+        };
         assert_eq!(t.kept(&S), 4);
     }
 
     #[test]
     fn keeps_all_matches_kept() {
-        let t = Truncation { rtol: 1e-3, atol: 0.0, count: Count::All };
+        let t = Truncation {
+            rtol: 1e-3,
+            atol: 0.0,
+            count: Count::All,
+        };
         assert!(t.keeps_all_with_cond(4, 1.0, 100.0));
         assert!(!t.keeps_all_with_cond(4, 1.0, 1e4));
-        let t = Truncation { count: Count::Keep(3), ..Default::default() };
+        let t = Truncation {
+            count: Count::Keep(3),
+            ..Default::default()
+        };
         assert!(!t.keeps_all_with_cond(4, 1.0, 1.0));
     }
 
     #[test]
     fn rejects_negative_thresholds() {
-        assert!(Truncation { rtol: -1.0, ..Default::default() }.validate().is_err());
-        assert!(Truncation { atol: f64::NAN, ..Default::default() }.validate().is_err());
+        assert!(Truncation {
+            rtol: -1.0,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
+        assert!(Truncation {
+            atol: f64::NAN,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
     }
 }

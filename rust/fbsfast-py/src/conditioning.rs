@@ -12,11 +12,18 @@ use pyo3::prelude::*;
 type PairSpec = (usize, usize, usize, usize);
 
 fn pairs_of(spec: &[PairSpec]) -> Vec<Pair> {
-    spec.iter().map(|&(r1, c1, r2, c2)| Pair { a: (r1, c1), b: (r2, c2) }).collect()
+    spec.iter()
+        .map(|&(r1, c1, r2, c2)| Pair {
+            a: (r1, c1),
+            b: (r2, c2),
+        })
+        .collect()
 }
 
 fn bands_of(spec: &[(usize, usize)]) -> Vec<Band> {
-    spec.iter().map(|&(start, stop)| Band { start, stop }).collect()
+    spec.iter()
+        .map(|&(start, stop)| Band { start, stop })
+        .collect()
 }
 
 /// Symmetrise reciprocal pairs; returns `(H_sym, discarded_energy (n_bands, n_pairs))`.
@@ -33,7 +40,11 @@ pub fn symmetrise<'py>(
     let method = match method {
         "pca" => Method::Pca,
         "mean" => Method::Mean,
-        other => return Err(PyValueError::new_err(format!("method must be 'pca' or 'mean', got {other:?}"))),
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "method must be 'pca' or 'mean', got {other:?}"
+            )))
+        }
     };
     let hv = stack(&h);
     let (pairs, bands) = (pairs_of(&pairs), bands_of(&bands));
@@ -42,7 +53,9 @@ pub fn symmetrise<'py>(
     let energy = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || core_sym::symmetrise(&hv, &pairs, &bands, method, buf, threads))?
+        run_detached(py, || {
+            core_sym::symmetrise(&hv, &pairs, &bands, method, buf, threads)
+        })?
     };
     let energy = PyArray1::from_vec(py, energy).reshape([bands.len(), pairs.len()])?;
     Ok((out, energy))
@@ -58,7 +71,11 @@ pub fn pair_gram<'py>(
     pairs: Vec<PairSpec>,
     bands: Vec<(usize, usize)>,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<c64>>)> {
+) -> PyResult<(
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<c64>>,
+)> {
     let hv = stack(&h);
     let (pairs, bands) = (pairs_of(&pairs), bands_of(&bands));
     let g = run_detached(py, || core_sym::pair_gram(&hv, &pairs, &bands, threads))?;
@@ -81,16 +98,28 @@ pub fn smooth<'py>(
     energy: Option<f64>,
     axis: &str,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<i64>>)> {
+) -> PyResult<(
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<i64>>,
+)> {
     let components = match (n_components, energy) {
         (Some(r), None) => Components::Fixed(r),
         (None, Some(f)) => Components::Energy(f),
-        _ => return Err(PyValueError::new_err("give exactly one of n_components and energy")),
+        _ => {
+            return Err(PyValueError::new_err(
+                "give exactly one of n_components and energy",
+            ))
+        }
     };
     let axis = match axis {
         "outputs" => Axis::Outputs,
         "inputs" => Axis::Inputs,
-        other => return Err(PyValueError::new_err(format!("axis must be 'outputs' or 'inputs', got {other:?}"))),
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "axis must be 'outputs' or 'inputs', got {other:?}"
+            )))
+        }
     };
     let hv = stack(&h);
     let bands = bands_of(&bands);
@@ -99,7 +128,9 @@ pub fn smooth<'py>(
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || core_smooth::smooth(&hv, &bands, components, axis, buf, threads))?
+        run_detached(py, || {
+            core_smooth::smooth(&hv, &bands, components, axis, buf, threads)
+        })?
     };
     let sv = PyArray1::from_vec(py, info.singular_values).reshape([bands.len(), info.k])?;
     let kept = PyArray1::from_iter(py, info.kept.iter().map(|&k| k as i64));

@@ -13,7 +13,13 @@ use pyo3::types::{PyTuple, PyType};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 /// A CSR operator from Python: `(indptr, indices, data, m, n)`.
-pub type Csr<'py> = (PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, c64>, usize, usize);
+pub type Csr<'py> = (
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, c64>,
+    usize,
+    usize,
+);
 
 /// A strided view of a 3-D complex array (no copy).
 pub fn stack<'a>(a: &'a PyReadonlyArray3<'_, c64>) -> StackRef<'a> {
@@ -36,7 +42,12 @@ pub fn stack_diag<'a>(a: &'a PyReadonlyArray2<'_, c64>) -> StackRef<'a> {
 }
 
 /// `Bu`/`Bf` from a dense array or CSR arrays, `n` DoFs wide.
-pub fn constraint(name: &str, dense: Option<PyReadonlyArray2<'_, c64>>, csr: Option<Csr<'_>>, n: usize) -> PyResult<Constraint> {
+pub fn constraint(
+    name: &str,
+    dense: Option<PyReadonlyArray2<'_, c64>>,
+    csr: Option<Csr<'_>>,
+    n: usize,
+) -> PyResult<Constraint> {
     let c = match (dense, csr) {
         (Some(d), None) => {
             let v = d.as_array();
@@ -48,7 +59,11 @@ pub fn constraint(name: &str, dense: Option<PyReadonlyArray2<'_, c64>>, csr: Opt
             let to_usize = |a: &PyReadonlyArray1<'_, i64>, what: &str| -> PyResult<Vec<usize>> {
                 a.as_array()
                     .iter()
-                    .map(|&i| usize::try_from(i).map_err(|_| PyValueError::new_err(format!("{name}: negative CSR {what}"))))
+                    .map(|&i| {
+                        usize::try_from(i).map_err(|_| {
+                            PyValueError::new_err(format!("{name}: negative CSR {what}"))
+                        })
+                    })
                     .collect()
             };
             let ip = to_usize(&indptr, "indptr")?;
@@ -56,7 +71,11 @@ pub fn constraint(name: &str, dense: Option<PyReadonlyArray2<'_, c64>>, csr: Opt
             let dv: Vec<c64> = data.as_array().iter().copied().collect();
             Constraint::from_csr(name, m, w, &ip, &ix, &dv)
         }
-        _ => return Err(PyValueError::new_err(format!("{name}: give exactly one of a dense or a sparse operator"))),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "{name}: give exactly one of a dense or a sparse operator"
+            )))
+        }
     }
     .map_err(to_py)?;
     if c.ncols() != n {
@@ -81,17 +100,29 @@ pub fn options(
         "svd" => Method::Svd,
         "lu" => Method::Lu,
         "auto" => Method::Auto { cond_limit },
-        other => return Err(PyValueError::new_err(format!("method must be 'svd', 'lu' or 'auto', got {other:?}"))),
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "method must be 'svd', 'lu' or 'auto', got {other:?}"
+            )))
+        }
     };
     let count = match (keep, remove) {
         (None, None) => Count::All,
         (Some(k), None) => Count::Keep(k),
         (None, Some(k)) => Count::Remove(k),
-        _ => return Err(PyValueError::new_err("give at most one of rank/keep and remove")),
+        _ => {
+            return Err(PyValueError::new_err(
+                "give at most one of rank/keep and remove",
+            ))
+        }
     };
     let truncation = Truncation { rtol, atol, count };
     truncation.validate().map_err(to_py)?;
-    Ok(SolveOptions { method, truncation })
+    Ok(SolveOptions {
+        method,
+        truncation,
+        singular_values: false,
+    })
 }
 
 /// `(rank, cond, used, singular_values)` arrays of an [`Info`].
@@ -108,7 +139,10 @@ pub fn info_tuple<'py>(py: Python<'py>, info: Info) -> PyResult<Bound<'py, PyTup
 }
 
 /// Run the numerics without the GIL; panics become `RuntimeError`.
-pub fn run_detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, FbsError> + Send) -> PyResult<T> {
+pub fn run_detached<T: Send>(
+    py: Python<'_>,
+    f: impl FnOnce() -> Result<T, FbsError> + Send,
+) -> PyResult<T> {
     match py.detach(|| catch_unwind(AssertUnwindSafe(f))) {
         Ok(Ok(v)) => Ok(v),
         Ok(Err(e)) => Err(to_py(e)),
@@ -118,7 +152,9 @@ pub fn run_detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, FbsEr
                 .map(|s| s.to_string())
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            Err(PyRuntimeError::new_err(format!("fbsfast internal error (please report): {msg}")))
+            Err(PyRuntimeError::new_err(format!(
+                "fbsfast internal error (please report): {msg}"
+            )))
         }
     }
 }
@@ -127,7 +163,10 @@ pub fn run_detached<T: Send>(py: Python<'_>, f: impl FnOnce() -> Result<T, FbsEr
 pub fn to_py(e: FbsError) -> PyErr {
     match e {
         FbsError::NoConvergence { .. } => Python::attach(|py| {
-            match py.import("numpy.linalg").and_then(|m| m.getattr("LinAlgError")) {
+            match py
+                .import("numpy.linalg")
+                .and_then(|m| m.getattr("LinAlgError"))
+            {
                 Ok(t) => match t.cast_into::<PyType>() {
                     Ok(t) => PyErr::from_type(t, e.to_string()),
                     Err(_) => PyValueError::new_err(e.to_string()),

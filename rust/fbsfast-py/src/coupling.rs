@@ -26,7 +26,11 @@ pub struct Problem<'py>(
 
 impl<'py> Problem<'py> {
     /// The core problem, borrowing the arrays (no copy).
-    fn coupling<'a>(&'a mut self, rows: Option<Vec<usize>>, cols: Option<Vec<usize>>) -> PyResult<Coupling<'a>> {
+    fn coupling<'a>(
+        &'a mut self,
+        rows: Option<Vec<usize>>,
+        cols: Option<Vec<usize>>,
+    ) -> PyResult<Coupling<'a>> {
         let Problem(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag) = self;
         if names.len() != ys.len() {
             return Err(PyValueError::new_err("names must name every Y block"));
@@ -76,14 +80,22 @@ pub fn lm_fbs<'py>(
         let buf = rw.as_slice_mut()?;
         run_detached(py, || cp.run(&opts, buf, return_info, threads))?
     };
-    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    let info = if return_info {
+        Some(info_tuple(py, info)?)
+    } else {
+        None
+    };
     Ok((out, info))
 }
 
 /// Singular values `(n_lines, m)` of the interface matrix `Bu Y Bfᵀ + Γ`.
 #[pyfunction]
 #[pyo3(signature = (problem, threads))]
-pub fn interface_singular_values<'py>(py: Python<'py>, mut problem: Problem<'py>, threads: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn interface_singular_values<'py>(
+    py: Python<'py>,
+    mut problem: Problem<'py>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let cp = problem.coupling(Some(vec![0]), Some(vec![0]))?;
     let (nf, m) = (cp.n_lines(), cp.n_constraints());
     let sv = run_detached(py, || cp.interface_singular_values(threads))?;

@@ -12,14 +12,21 @@ mod coupling;
 
 use convert::{constraint, info_tuple, options, run_detached, stack};
 use fbsfast_core::{c64, linalg};
-use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 /// Thin SVD of every line; returns `(u, s, vh)` or `s`.
 #[pyfunction]
 #[pyo3(signature = (a, compute_uv, threads))]
-fn svd<'py>(py: Python<'py>, a: PyReadonlyArray3<'py, c64>, compute_uv: bool, threads: usize) -> PyResult<Bound<'py, PyAny>> {
+fn svd<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray3<'py, c64>,
+    compute_uv: bool,
+    threads: usize,
+) -> PyResult<Bound<'py, PyAny>> {
     let av = stack(&a);
     let [nf, m, n] = av.shape();
     let k = m.min(n);
@@ -67,7 +74,11 @@ fn pinv<'py>(
         let buf = rw.as_slice_mut()?;
         run_detached(py, || linalg::pinv(&av, &opts, buf, return_info, threads))?
     };
-    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    let info = if return_info {
+        Some(info_tuple(py, info)?)
+    } else {
+        None
+    };
     Ok((out, info))
 }
 
@@ -95,9 +106,15 @@ fn kernel<'py>(
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads))?
+        run_detached(py, || {
+            linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads)
+        })?
     };
-    let info = if return_info { Some(info_tuple(py, info)?) } else { None };
+    let info = if return_info {
+        Some(info_tuple(py, info)?)
+    } else {
+        None
+    };
     Ok((out, info))
 }
 
@@ -119,12 +136,17 @@ fn uses_gathers(b: PyReadonlyArray2<'_, c64>) -> PyResult<bool> {
 #[pyfunction]
 fn _debug_panic(py: Python<'_>) -> PyResult<()> {
     run_detached(py, || -> Result<(), fbsfast_core::FbsError> {
-        fbsfast_core::parallel::for_each_line(8, 2, || (), |_, line| {
-            if line == 5 {
-                panic!("deliberate test panic on line {line}");
-            }
-            Ok(())
-        })
+        fbsfast_core::parallel::for_each_line(
+            8,
+            2,
+            || (),
+            |_, line| {
+                if line == 5 {
+                    panic!("deliberate test panic on line {line}");
+                }
+                Ok(())
+            },
+        )
     })
 }
 

@@ -44,12 +44,18 @@ pub fn validate_bands(bands: &[Band], n_lines: usize) -> Result<()> {
     sorted.sort_by_key(|b| b.start);
     for (i, b) in bands.iter().enumerate() {
         if b.is_empty() {
-            return Err(FbsError::option("bands", format!("band {i} ({}..{}) is empty", b.start, b.stop)));
+            return Err(FbsError::option(
+                "bands",
+                format!("band {i} ({}..{}) is empty", b.start, b.stop),
+            ));
         }
         if b.stop > n_lines {
             return Err(FbsError::option(
                 "bands",
-                format!("band {i} ({}..{}) reaches beyond the {n_lines} lines", b.start, b.stop),
+                format!(
+                    "band {i} ({}..{}) reaches beyond the {n_lines} lines",
+                    b.start, b.stop
+                ),
             ));
         }
     }
@@ -57,7 +63,10 @@ pub fn validate_bands(bands: &[Band], n_lines: usize) -> Result<()> {
         if w[1].start < w[0].stop {
             return Err(FbsError::option(
                 "bands",
-                format!("bands {}..{} and {}..{} overlap", w[0].start, w[0].stop, w[1].start, w[1].stop),
+                format!(
+                    "bands {}..{} and {}..{} overlap",
+                    w[0].start, w[0].stop, w[1].start, w[1].stop
+                ),
             ));
         }
     }
@@ -81,9 +90,18 @@ mod tests {
     fn bands_are_validated() {
         let b = |s, e| Band { start: s, stop: e };
         assert!(validate_bands(&[b(0, 4), b(4, 8)], 8).is_ok());
-        assert!(validate_bands(&[b(0, 4), b(3, 8)], 8).unwrap_err().to_string().contains("overlap"));
-        assert!(validate_bands(&[b(0, 9)], 8).unwrap_err().to_string().contains("beyond"));
-        assert!(validate_bands(&[b(2, 2)], 8).unwrap_err().to_string().contains("empty"));
+        assert!(validate_bands(&[b(0, 4), b(3, 8)], 8)
+            .unwrap_err()
+            .to_string()
+            .contains("overlap"));
+        assert!(validate_bands(&[b(0, 9)], 8)
+            .unwrap_err()
+            .to_string()
+            .contains("beyond"));
+        assert!(validate_bands(&[b(2, 2)], 8)
+            .unwrap_err()
+            .to_string()
+            .contains("empty"));
         assert!(validate_bands(&[], 8).is_err());
     }
 }

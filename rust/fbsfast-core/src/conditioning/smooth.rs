@@ -108,14 +108,26 @@ pub fn smooth(
         }
         Components::Energy(f) => {
             if !(f > 0.0 && f <= 1.0) {
-                return Err(FbsError::option("energy", format!("must be in (0, 1], got {f}")));
+                return Err(FbsError::option(
+                    "energy",
+                    format!("must be in (0, 1], got {f}"),
+                ));
             }
         }
     }
     let pool = pool(threads);
-    let mut info = SmoothInfo { singular_values: Vec::with_capacity(bands.len() * d), kept: Vec::new(), k: d };
+    let mut info = SmoothInfo {
+        singular_values: Vec::with_capacity(bands.len() * d),
+        kept: Vec::new(),
+        k: d,
+    };
     let mut bases: Vec<Mat<c64>> = Vec::with_capacity(bands.len());
-    let evd_req = evd::self_adjoint_evd_scratch::<c64>(d, ComputeEigenvectors::Yes, Par::Seq, Default::default());
+    let evd_req = evd::self_adjoint_evd_scratch::<c64>(
+        d,
+        ComputeEigenvectors::Yes,
+        Par::Seq,
+        Default::default(),
+    );
     for band in bands {
         // G = Σ_k H_k H_kᴴ (lower triangle), summed over tasks; the lines
         // are checked for NaN/Inf on the way.
@@ -147,7 +159,10 @@ pub fn smooth(
                         (g, err)
                     },
                 )
-                .reduce(|| (Mat::<c64>::zeros(d, d), None), |(a, ea), (b, eb)| (a + b, super::first_error(ea, eb)))
+                .reduce(
+                    || (Mat::<c64>::zeros(d, d), None),
+                    |(a, ea), (b, eb)| (a + b, super::first_error(ea, eb)),
+                )
         });
         if let Some(e) = err {
             return Err(e);
@@ -155,8 +170,15 @@ pub fn smooth(
         let mut eig = faer::diag::Diag::<c64>::zeros(d);
         let mut u = Mat::<c64>::zeros(d, d);
         let mut buf = MemBuffer::new(evd_req);
-        evd::self_adjoint_evd(gram.as_ref(), eig.as_mut(), Some(u.as_mut()), Par::Seq, MemStack::new(&mut buf), Default::default())
-            .map_err(|_| FbsError::NoConvergence { line: band.start })?;
+        evd::self_adjoint_evd(
+            gram.as_ref(),
+            eig.as_mut(),
+            Some(u.as_mut()),
+            Par::Seq,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|_| FbsError::NoConvergence { line: band.start })?;
         // Eigenvalues come non-decreasing: reverse to get σ₁ ≥ σ₂ ≥ …
         let ev = eig.column_vector();
         let sv: Vec<f64> = (0..d).rev().map(|i| ev[i].re.max(0.0).sqrt()).collect();
@@ -188,31 +210,50 @@ pub fn smooth(
     }
     let max_r = info.kept.iter().copied().max().unwrap_or(0);
     let lines = LinesMut::new(out, nf);
-    for_each_line(nf, threads, || Mat::<c64>::zeros(max_r, w), |t, k| {
-        let dst = unsafe { lines.line(k) };
-        // The output line viewed like the input (patterns down the columns).
-        let o: MatMut<'_, c64> = match axis {
-            Axis::Inputs => crate::stack::row_major_mut(dst, rows, cols),
-            Axis::Outputs => crate::stack::row_major_mut(dst, rows, cols).transpose_mut(),
-        };
-        let hk = oriented(h, k, axis);
-        match band_of[k] {
-            usize::MAX => {
-                h.check_line_finite("H", k)?;
-                let mut o = o;
-                o.copy_from(hk);
+    for_each_line(
+        nf,
+        threads,
+        || Mat::<c64>::zeros(max_r, w),
+        |t, k| {
+            let dst = unsafe { lines.line(k) };
+            // The output line viewed like the input (patterns down the columns).
+            let o: MatMut<'_, c64> = match axis {
+                Axis::Inputs => crate::stack::row_major_mut(dst, rows, cols),
+                Axis::Outputs => crate::stack::row_major_mut(dst, rows, cols).transpose_mut(),
+            };
+            let hk = oriented(h, k, axis);
+            match band_of[k] {
+                usize::MAX => {
+                    h.check_line_finite("H", k)?;
+                    let mut o = o;
+                    o.copy_from(hk);
+                }
+                b => {
+                    // Ĥ_k = U_r (U_rᴴ H_k)   (eq. 4.29)
+                    let ur = bases[b].as_ref();
+                    let r = ur.ncols();
+                    let mut tk = t.as_mut().submatrix_mut(0, 0, r, w);
+                    matmul(
+                        tk.as_mut(),
+                        Accum::Replace,
+                        ur.adjoint(),
+                        hk,
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
+                    matmul(
+                        o,
+                        Accum::Replace,
+                        ur,
+                        tk.as_ref(),
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
+                }
             }
-            b => {
-                // Ĥ_k = U_r (U_rᴴ H_k)   (eq. 4.29)
-                let ur = bases[b].as_ref();
-                let r = ur.ncols();
-                let mut tk = t.as_mut().submatrix_mut(0, 0, r, w);
-                matmul(tk.as_mut(), Accum::Replace, ur.adjoint(), hk, c64::new(1.0, 0.0), Par::Seq);
-                matmul(o, Accum::Replace, ur, tk.as_ref(), c64::new(1.0, 0.0), Par::Seq);
-            }
-        }
-        Ok(())
-    })?;
+            Ok(())
+        },
+    )?;
     Ok(info)
 }
 
@@ -228,8 +269,20 @@ mod tests {
         let h = StackRef::from_slice(&d, [nf, p, q]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
         for (axis, k) in [(Axis::Inputs, p), (Axis::Outputs, q)] {
-            let info = smooth(&h, &[Band { start: 0, stop: 6 }, Band { start: 6, stop: 12 }], Components::Fixed(k), axis, &mut out, 2).unwrap();
-            let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            let info = smooth(
+                &h,
+                &[Band { start: 0, stop: 6 }, Band { start: 6, stop: 12 }],
+                Components::Fixed(k),
+                axis,
+                &mut out,
+                2,
+            )
+            .unwrap();
+            let err = d
+                .iter()
+                .zip(&out)
+                .map(|(a, b)| (a - b).norm())
+                .fold(0.0, f64::max);
             assert!(err < 1e-12, "{axis:?}: {err}");
             assert_eq!(info.kept, vec![k, k]);
         }
@@ -245,15 +298,29 @@ mod tests {
         for k in 0..nf {
             for i in 0..p {
                 for j in 0..q {
-                    d[k * p * q + i * q + j] = (0..2).map(|t| a[i * 2 + t] * c[k * 2 * q + t * q + j]).sum();
+                    d[k * p * q + i * q + j] = (0..2)
+                        .map(|t| a[i * 2 + t] * c[k * 2 * q + t * q + j])
+                        .sum();
                 }
             }
         }
         let h = StackRef::from_slice(&d, [nf, p, q]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
-        let info = smooth(&h, &[Band { start: 0, stop: nf }], Components::Energy(0.999999), Axis::Inputs, &mut out, 1).unwrap();
+        let info = smooth(
+            &h,
+            &[Band { start: 0, stop: nf }],
+            Components::Energy(0.999999),
+            Axis::Inputs,
+            &mut out,
+            1,
+        )
+        .unwrap();
         assert_eq!(info.kept, vec![2]);
-        let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        let err = d
+            .iter()
+            .zip(&out)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12);
         assert!(info.singular_values[2] < 1e-6 * info.singular_values[0]);
     }
@@ -264,7 +331,15 @@ mod tests {
         let h = StackRef::from_slice(&d, [2, 4, 1]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
         // band of 2 lines × 1 input = 2 observations: at most 2 components
-        let e = smooth(&h, &[Band { start: 0, stop: 2 }], Components::Fixed(3), Axis::Inputs, &mut out, 1).unwrap_err();
+        let e = smooth(
+            &h,
+            &[Band { start: 0, stop: 2 }],
+            Components::Fixed(3),
+            Axis::Inputs,
+            &mut out,
+            1,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("between 1 and 2"), "{e}");
     }
 }

@@ -85,22 +85,36 @@ pub fn validate_pairs(pairs: &[Pair], rows: usize, cols: usize) -> Result<()> {
             if e.0 >= rows || e.1 >= cols {
                 return Err(FbsError::option(
                     "pairs",
-                    format!("pair {i} refers to entry {:?}, outside the ({rows}, {cols}) FRF matrix", e),
+                    format!(
+                        "pair {i} refers to entry {:?}, outside the ({rows}, {cols}) FRF matrix",
+                        e
+                    ),
                 ));
             }
             if !seen.insert(e) {
-                return Err(FbsError::option("pairs", format!("entry {:?} appears in more than one pair (pair {i})", e)));
+                return Err(FbsError::option(
+                    "pairs",
+                    format!("entry {:?} appears in more than one pair (pair {i})", e),
+                ));
             }
         }
         if p.a == p.b {
-            return Err(FbsError::option("pairs", format!("pair {i} pairs entry {:?} with itself", p.a)));
+            return Err(FbsError::option(
+                "pairs",
+                format!("pair {i} pairs entry {:?} with itself", p.a),
+            ));
         }
     }
     Ok(())
 }
 
 /// The Gram statistics of every pair over every band: `(n_bands, n_pairs)`.
-pub fn pair_gram(h: &StackRef<'_>, pairs: &[Pair], bands: &[Band], threads: usize) -> Result<Vec<PairGram>> {
+pub fn pair_gram(
+    h: &StackRef<'_>,
+    pairs: &[Pair],
+    bands: &[Band],
+    threads: usize,
+) -> Result<Vec<PairGram>> {
     let [nf, rows, cols] = h.shape();
     validate_pairs(pairs, rows, cols)?;
     validate_bands(bands, nf)?;
@@ -173,7 +187,11 @@ pub fn symmetrise(
         .iter()
         .map(|g| match method {
             Method::Pca => g.pca_coefficients(),
-            Method::Mean => (c64::new(0.5, 0.0), c64::new(0.5, 0.0), g.pca_coefficients().2),
+            Method::Mean => (
+                c64::new(0.5, 0.0),
+                c64::new(0.5, 0.0),
+                g.pca_coefficients().2,
+            ),
         })
         .collect();
     // The band of every line (None: copied unchanged).
@@ -182,27 +200,32 @@ pub fn symmetrise(
         band_of[b.start..b.stop].iter_mut().for_each(|x| *x = i);
     }
     let lines = LinesMut::new(out, nf);
-    for_each_line(nf, threads, || (), |_, k| {
-        let dst = unsafe { lines.line(k) };
-        let b = band_of[k];
-        if b == usize::MAX {
-            h.check_line_finite("H", k)?; // lines in a band were checked by pair_gram
-        }
-        for i in 0..rows {
-            let row = h.row(k, i);
-            for j in 0..cols {
-                dst[i * cols + j] = row.get(j);
+    for_each_line(
+        nf,
+        threads,
+        || (),
+        |_, k| {
+            let dst = unsafe { lines.line(k) };
+            let b = band_of[k];
+            if b == usize::MAX {
+                h.check_line_finite("H", k)?; // lines in a band were checked by pair_gram
             }
-        }
-        if b != usize::MAX {
-            for (p, &(alpha, beta, _)) in pairs.iter().zip(&coef[b * np..(b + 1) * np]) {
-                let v = alpha * h.at(k, p.a.0, p.a.1) + beta * h.at(k, p.b.0, p.b.1);
-                dst[p.a.0 * cols + p.a.1] = v;
-                dst[p.b.0 * cols + p.b.1] = v;
+            for i in 0..rows {
+                let row = h.row(k, i);
+                for j in 0..cols {
+                    dst[i * cols + j] = row.get(j);
+                }
             }
-        }
-        Ok(())
-    })?;
+            if b != usize::MAX {
+                for (p, &(alpha, beta, _)) in pairs.iter().zip(&coef[b * np..(b + 1) * np]) {
+                    let v = alpha * h.at(k, p.a.0, p.a.1) + beta * h.at(k, p.b.0, p.b.1);
+                    dst[p.a.0 * cols + p.a.1] = v;
+                    dst[p.b.0 * cols + p.b.1] = v;
+                }
+            }
+            Ok(())
+        },
+    )?;
     Ok(coef.iter().map(|c| c.2).collect())
 }
 
@@ -215,7 +238,10 @@ mod tests {
         let mut v = Vec::new();
         for i in 0..n {
             for j in i + 1..n {
-                v.push(Pair { a: (i, j), b: (j, i) });
+                v.push(Pair {
+                    a: (i, j),
+                    b: (j, i),
+                });
             }
         }
         v
@@ -236,7 +262,11 @@ mod tests {
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
         let bands = [Band { start: 0, stop: 8 }, Band { start: 8, stop: 16 }];
         let e = symmetrise(&h, &all_pairs(n), &bands, Method::Pca, &mut out, 2).unwrap();
-        let err = d.iter().zip(&out).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        let err = d
+            .iter()
+            .zip(&out)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
         assert!(err < 1e-13, "{err}");
         assert!(e.iter().all(|&x| x < 1e-13));
     }
@@ -254,8 +284,19 @@ mod tests {
         }
         let h = StackRef::from_slice(&d, [nf, 2, 2]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
-        let pairs = [Pair { a: (0, 1), b: (1, 0) }];
-        let e = symmetrise(&h, &pairs, &[Band { start: 0, stop: nf }], Method::Pca, &mut out, 1).unwrap();
+        let pairs = [Pair {
+            a: (0, 1),
+            b: (1, 0),
+        }];
+        let e = symmetrise(
+            &h,
+            &pairs,
+            &[Band { start: 0, stop: nf }],
+            Method::Pca,
+            &mut out,
+            1,
+        )
+        .unwrap();
         // reference: SVD of the 2 × nf matrix by the 2 × 2 Gram, computed explicitly
         let mut g = PairGram::default();
         for k in 0..nf {
@@ -286,9 +327,27 @@ mod tests {
         let h = StackRef::from_slice(&d, [2, 3, 3]);
         let mut out = vec![c64::new(0.0, 0.0); d.len()];
         let band = [Band { start: 0, stop: 2 }];
-        let bad = [Pair { a: (0, 3), b: (3, 0) }];
-        assert!(symmetrise(&h, &bad, &band, Method::Pca, &mut out, 1).unwrap_err().to_string().contains("outside"));
-        let dup = [Pair { a: (0, 1), b: (1, 0) }, Pair { a: (0, 1), b: (2, 0) }];
-        assert!(symmetrise(&h, &dup, &band, Method::Pca, &mut out, 1).unwrap_err().to_string().contains("more than one"));
+        let bad = [Pair {
+            a: (0, 3),
+            b: (3, 0),
+        }];
+        assert!(symmetrise(&h, &bad, &band, Method::Pca, &mut out, 1)
+            .unwrap_err()
+            .to_string()
+            .contains("outside"));
+        let dup = [
+            Pair {
+                a: (0, 1),
+                b: (1, 0),
+            },
+            Pair {
+                a: (0, 1),
+                b: (2, 0),
+            },
+        ];
+        assert!(symmetrise(&h, &dup, &band, Method::Pca, &mut out, 1)
+            .unwrap_err()
+            .to_string()
+            .contains("more than one"));
     }
 }

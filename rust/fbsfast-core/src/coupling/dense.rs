@@ -46,7 +46,14 @@ pub(super) struct DenseWork {
 
 impl DensePlan {
     /// `owner[g]` is (block, local) of global DoF `g`; block `b` spans `offsets[b]..offsets[b+1]`.
-    pub(super) fn new(bu: &Constraint, bf: &Constraint, owner: &[(usize, usize)], offsets: &[usize], rows: &[usize], cols: &[usize]) -> Self {
+    pub(super) fn new(
+        bu: &Constraint,
+        bf: &Constraint,
+        owner: &[(usize, usize)],
+        offsets: &[usize],
+        rows: &[usize],
+        cols: &[usize],
+    ) -> Self {
         let (bu, bf) = (bu.to_dense(), bf.to_dense());
         let (su, sf) = (support(&bu), support(&bf));
         let nb = offsets.len() - 1;
@@ -69,7 +76,12 @@ impl DensePlan {
                 t_pos[o + l] = (b, i);
             }
             let f_cols: Vec<usize> = (o..e).filter(|&g| sf[g]).map(|g| g - o).collect();
-            let q_cols = cols.iter().enumerate().filter(|(_, &g)| owner[g].0 == b).map(|(p, &g)| (p, owner[g].1)).collect();
+            let q_cols = cols
+                .iter()
+                .enumerate()
+                .filter(|(_, &g)| owner[g].0 == b)
+                .map(|(p, &g)| (p, owner[g].1))
+                .collect();
             blocks.push(DenseBlock {
                 n_u: u_rows.len(),
                 bf_t: Mat::from_fn(f_cols.len(), m, |i, k| bf[(k, o + f_cols[i])]),
@@ -86,15 +98,30 @@ impl DensePlan {
     pub(super) fn work(&self, m: usize) -> DenseWork {
         let mk = |r: usize, c: usize| Mat::<c64>::zeros(r, c);
         DenseWork {
-            g1: self.blocks.iter().map(|b| mk(b.t_rows.len(), b.f_cols.len())).collect(),
+            g1: self
+                .blocks
+                .iter()
+                .map(|b| mk(b.t_rows.len(), b.f_cols.len()))
+                .collect(),
             t: self.blocks.iter().map(|b| mk(b.t_rows.len(), m)).collect(),
-            g2: self.blocks.iter().map(|b| mk(b.n_u, b.q_cols.len())).collect(),
+            g2: self
+                .blocks
+                .iter()
+                .map(|b| mk(b.n_u, b.q_cols.len()))
+                .collect(),
             s: self.blocks.iter().map(|b| mk(m, b.q_cols.len())).collect(),
         }
     }
 
     /// `Cc = Bu Y Bfᵀ` into `c`; with `xy`, also `x` (p × m) and `y` (m × q), row-major.
-    pub(super) fn gather(&self, ys: &[StackRef<'_>], line: usize, dw: &mut DenseWork, mut c: MatMut<'_, c64>, xy: Option<(&mut [c64], &mut [c64])>) {
+    pub(super) fn gather(
+        &self,
+        ys: &[StackRef<'_>],
+        line: usize,
+        dw: &mut DenseWork,
+        mut c: MatMut<'_, c64>,
+        xy: Option<(&mut [c64], &mut [c64])>,
+    ) {
         let m = c.nrows();
         c.fill(c64::new(0.0, 0.0));
         for (b, (blk, y)) in self.blocks.iter().zip(ys).enumerate() {
@@ -106,9 +133,23 @@ impl DensePlan {
                     g1[(i, j)] = row.get(f);
                 }
             }
-            matmul(dw.t[b].as_mut(), Accum::Replace, g1.as_ref(), blk.bf_t.as_ref(), ONE, Par::Seq);
+            matmul(
+                dw.t[b].as_mut(),
+                Accum::Replace,
+                g1.as_ref(),
+                blk.bf_t.as_ref(),
+                ONE,
+                Par::Seq,
+            );
             // Cc += Bu[:, u] · T_b[u rows]
-            matmul(c.rb_mut(), Accum::Add, blk.bu.as_ref(), dw.t[b].as_ref().subrows(0, blk.n_u), ONE, Par::Seq);
+            matmul(
+                c.rb_mut(),
+                Accum::Add,
+                blk.bu.as_ref(),
+                dw.t[b].as_ref().subrows(0, blk.n_u),
+                ONE,
+                Par::Seq,
+            );
         }
         let Some((x, yy)) = xy else { return };
         for (r, &(b, i)) in self.x_rows.iter().enumerate() {
@@ -128,7 +169,14 @@ impl DensePlan {
                     g2[(i, j)] = row.get(l);
                 }
             }
-            matmul(dw.s[b].as_mut(), Accum::Replace, blk.bu.as_ref(), g2.as_ref(), ONE, Par::Seq);
+            matmul(
+                dw.s[b].as_mut(),
+                Accum::Replace,
+                blk.bu.as_ref(),
+                g2.as_ref(),
+                ONE,
+                Par::Seq,
+            );
             for (j, &(pos, _)) in blk.q_cols.iter().enumerate() {
                 for k in 0..m {
                     yy[k * q + pos] = dw.s[b][(k, j)];
@@ -140,5 +188,7 @@ impl DensePlan {
 
 /// Columns of `b` with a non-zero entry.
 fn support(b: &Mat<c64>) -> Vec<bool> {
-    (0..b.ncols()).map(|j| (0..b.nrows()).any(|i| b[(i, j)] != c64::new(0.0, 0.0))).collect()
+    (0..b.ncols())
+        .map(|j| (0..b.nrows()).any(|i| b[(i, j)] != c64::new(0.0, 0.0)))
+        .collect()
 }

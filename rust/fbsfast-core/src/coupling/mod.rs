@@ -22,17 +22,16 @@
 mod dense;
 
 use crate::constraint::Constraint;
-use dense::{DensePlan, DenseWork};
 use crate::error::{FbsError, Position, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
 use crate::linalg::Info;
 use crate::parallel::for_each_line;
-use crate::stack::{all_finite, all_finite_slice, row_major, row_major_mut, LinesMut, StackRef, StridedRow};
-use faer::prelude::ReborrowMut;
+use crate::stack::{all_finite_slice, row_major, row_major_mut, LinesMut, StackRef, StridedRow};
+use dense::{DensePlan, DenseWork};
 use faer::linalg::matmul::matmul;
-use faer::{c64, Accum, Mat, MatMut, Par};
 #[cfg(test)]
 use faer::MatRef;
+use faer::{c64, Accum, Mat, MatMut, Par};
 
 const ZERO: c64 = c64::new(0.0, 0.0);
 const ONE: c64 = c64::new(1.0, 0.0);
@@ -59,7 +58,10 @@ impl<'a> BlockDiag<'a> {
         for (b, (y, name)) in blocks.iter().zip(&names).enumerate() {
             let [l, r, c] = y.shape();
             if r != c {
-                return Err(FbsError::shape(name, format!("admittance must be square per line, got ({l}, {r}, {c})")));
+                return Err(FbsError::shape(
+                    name,
+                    format!("admittance must be square per line, got ({l}, {r}, {c})"),
+                ));
             }
             if l != nf {
                 return Err(FbsError::shape(
@@ -76,7 +78,12 @@ impl<'a> BlockDiag<'a> {
         if nf == 0 {
             return Err(FbsError::shape("Y", "has no frequency lines"));
         }
-        Ok(Self { blocks, names, offsets, owner })
+        Ok(Self {
+            blocks,
+            names,
+            offsets,
+            owner,
+        })
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -106,12 +113,14 @@ pub enum Flexibility<'a> {
 /// Selected DoFs of one block: `(position in the selection, local index)`.
 type Picked = Vec<(usize, usize)>;
 
-/// A run of selected DoFs consecutive both in the selection and in the block.
+/// A run of DoFs consecutive both in the destination (`pos`, a selection
+/// position or a constraint) and in the block (`local`), with one weight.
 #[derive(Clone, Copy, Debug)]
 struct Run {
     pos: usize,
     local: usize,
     len: usize,
+    weight: c64,
 }
 
 /// Constraint entries of one block: `(constraint, local DoF, weight)`.
@@ -130,7 +139,9 @@ pub struct Coupling<'a> {
     row_owner: Vec<(usize, usize)>,
     col_runs: Vec<Vec<Run>>,
     bu_by_block: Vec<Entries>,
-    bf_by_block: Vec<Entries>,
+    /// `Bf`'s entries per block as runs: consecutive constraints `k` on
+    /// consecutive DoFs with one weight (a Boolean interface is one run).
+    bf_runs: Vec<Vec<Run>>,
     dense: Option<DensePlan>,
 }
 
@@ -151,15 +162,24 @@ impl<'a> Coupling<'a> {
             if b.ncols() != n {
                 return Err(FbsError::shape(
                     name,
-                    format!("has {} columns but Y has {n} DoFs (B must be (m, {n}))", b.ncols()),
+                    format!(
+                        "has {} columns but Y has {n} DoFs (B must be (m, {n}))",
+                        b.ncols()
+                    ),
                 ));
             }
         }
         if m == 0 {
-            return Err(FbsError::shape("Bu", "has no rows (no interface constraint)"));
+            return Err(FbsError::shape(
+                "Bu",
+                "has no rows (no interface constraint)",
+            ));
         }
         if bf.nrows() != m {
-            return Err(FbsError::shape("Bf", format!("has {} rows but Bu has {m}", bf.nrows())));
+            return Err(FbsError::shape(
+                "Bf",
+                format!("has {} rows but Bu has {m}", bf.nrows()),
+            ));
         }
         match &flex {
             Flexibility::None => {}
@@ -168,7 +188,9 @@ impl<'a> Coupling<'a> {
                     let [a, b, c] = s.shape();
                     return Err(FbsError::shape(
                         "interface_flexibility",
-                        format!("has shape ({a}, {b}, {c}), expected ({nf}, {m}, {m}) or ({nf}, {m})"),
+                        format!(
+                            "has shape ({a}, {b}, {c}), expected ({nf}, {m}, {m}) or ({nf}, {m})"
+                        ),
                     ));
                 }
             }
@@ -189,7 +211,10 @@ impl<'a> Coupling<'a> {
                 return Err(FbsError::shape(name, "is empty"));
             }
             if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
-                return Err(FbsError::shape(name, format!("index {bad} is out of range for {n} DoFs")));
+                return Err(FbsError::shape(
+                    name,
+                    format!("index {bad} is out of range for {n} DoFs"),
+                ));
             }
         }
         let nb = y.blocks.len();
@@ -223,9 +248,26 @@ impl<'a> Coupling<'a> {
             let owner: Vec<(usize, usize)> = (0..n).map(|g| y.owner(g)).collect();
             Some(DensePlan::new(&bu, &bf, &owner, &y.offsets, &rows, &cols))
         };
-        let (bu_by_block, bf_by_block) =
-            if dense.is_none() { (by_block(&bu), by_block(&bf)) } else { (vec![Vec::new(); nb], vec![Vec::new(); nb]) };
-        Ok(Self { y, bu, bf, flex, rows, cols, rows_by_block, row_owner, col_runs, bu_by_block, bf_by_block, dense })
+        let (bu_by_block, bf_by_block) = if dense.is_none() {
+            (by_block(&bu), by_block(&bf))
+        } else {
+            (vec![Vec::new(); nb], vec![Vec::new(); nb])
+        };
+        let bf_runs = bf_by_block.iter().map(|e| weighted_runs(e)).collect();
+        Ok(Self {
+            y,
+            bu,
+            bf,
+            flex,
+            rows,
+            cols,
+            rows_by_block,
+            row_owner,
+            col_runs,
+            bu_by_block,
+            bf_runs,
+            dense,
+        })
     }
 
     pub fn n_lines(&self) -> usize {
@@ -243,26 +285,54 @@ impl<'a> Coupling<'a> {
     }
 
     /// Couple every line into `out` (`(n_lines, p, q)`, C-contiguous).
-    pub fn run(&self, opts: &SolveOptions, out: &mut [c64], with_sv: bool, threads: usize) -> Result<Info> {
+    pub fn run(
+        &self,
+        opts: &SolveOptions,
+        out: &mut [c64],
+        with_sv: bool,
+        threads: usize,
+    ) -> Result<Info> {
         opts.truncation.validate()?;
         let nf = self.n_lines();
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
         if out.len() != nf * p * q {
-            return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
+            return Err(FbsError::shape(
+                "out",
+                "output buffer does not match (n_lines, p, q)",
+            ));
         }
-        let mut info = Info { lines: vec![LineInfo::default(); nf], singular_values: with_sv.then(|| vec![f64::NAN; nf * m]), k: m };
+        let mut info = Info {
+            lines: vec![LineInfo::default(); nf],
+            singular_values: with_sv.then(|| vec![f64::NAN; nf * m]),
+            k: m,
+        };
         let right = q <= p;
         {
             let out_lines = LinesMut::new(out, nf);
             let info_lines = LinesMut::new(&mut info.lines, nf);
-            let sv_lines = info.singular_values.as_deref_mut().map(|s| LinesMut::new(s, nf));
+            let sv_lines = info
+                .singular_values
+                .as_deref_mut()
+                .map(|s| LinesMut::new(s, nf));
             let init = || Work {
-                f: Factorizer::new(m, m, if right { q } else { p }, *opts),
-                c: Mat::zeros(m, m),
+                f: Factorizer::new(
+                    m,
+                    m,
+                    if right { q } else { p },
+                    SolveOptions {
+                        singular_values: with_sv,
+                        ..*opts
+                    },
+                ),
+                c: vec![ZERO; m * m],
                 x: vec![ZERO; p * m],
                 yy: vec![ZERO; m * q],
-                w: if right { Mat::zeros(m, q) } else { Mat::zeros(p, m) },
+                w: if right {
+                    Mat::zeros(m, q)
+                } else {
+                    Mat::zeros(p, m)
+                },
                 dense: self.dense.as_ref().map(|d| d.work(m)),
             };
             for_each_line(nf, threads, init, |wk, line| {
@@ -278,21 +348,40 @@ impl<'a> Coupling<'a> {
         Ok(info)
     }
 
-    fn couple_line(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> Result<LineInfo> {
+    fn couple_line(
+        &self,
+        wk: &mut Work,
+        line: usize,
+        dst: &mut [c64],
+        right: bool,
+    ) -> Result<LineInfo> {
+        let m = self.n_constraints();
         match (&self.dense, &mut wk.dense) {
-            (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, wk.c.as_mut(), Some((&mut wk.x, &mut wk.yy))),
+            (Some(plan), Some(dw)) => plan.gather(
+                &self.y.blocks,
+                line,
+                dw,
+                row_major_mut(&mut wk.c, m, m),
+                Some((&mut wk.x, &mut wk.yy)),
+            ),
             _ => self.gather_sparse(wk, line),
         }
-        self.add_flexibility(wk.c.as_mut(), line);
-        if !(all_finite(wk.c.as_ref()) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy)) {
+        self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
+        if !(all_finite_slice(&wk.c) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy)) {
             return Err(self.locate_non_finite(line));
         }
-        let mut li = wk.f.factor(wk.c.as_ref(), line)?;
+        let mut li = wk.f.factor(row_major(&wk.c, m, m), line)?;
         for attempt in 0..2 {
             if right {
-                wk.f.solve_right(row_major(&wk.yy, self.n_constraints(), self.cols.len()), wk.w.as_mut());
+                wk.f.solve_right(
+                    row_major(&wk.yy, self.n_constraints(), self.cols.len()),
+                    wk.w.as_mut(),
+                );
             } else {
-                wk.f.solve_left(row_major(&wk.x, self.rows.len(), self.n_constraints()), wk.w.as_mut());
+                wk.f.solve_left(
+                    row_major(&wk.x, self.rows.len(), self.n_constraints()),
+                    wk.w.as_mut(),
+                );
             }
             if self.assemble(wk, line, dst, right) {
                 return Ok(li);
@@ -304,12 +393,15 @@ impl<'a> Coupling<'a> {
             }
             if attempt == 0 && wk.f.holds_lu() {
                 // A tiny but non-zero LU pivot: redo the line with the SVD.
-                li = wk.f.factor_svd(wk.c.as_ref(), line)?;
+                li = wk.f.factor_svd(row_major(&wk.c, m, m), line)?;
             } else {
                 break;
             }
         }
-        Err(FbsError::Overflow { what: "the coupled FRF".into(), line })
+        Err(FbsError::Overflow {
+            what: "the coupled FRF".into(),
+            line,
+        })
     }
 
     /// `out = Y[R,Q] − x W` (right) or `Y[R,Q] − W y` (left), by row tiles
@@ -319,8 +411,9 @@ impl<'a> Coupling<'a> {
     fn assemble(&self, wk: &Work, line: usize, dst: &mut [c64], right: bool) -> bool {
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
-        // About 128 KiB of output per tile.
-        let tile = (8192 / q.max(1)).clamp(4, 256);
+        // About 256 KiB of output per tile (in L2 with its operands), in
+        // multiples of 24 rows: the height of the complex GEMM micro-kernel.
+        let tile = ((16384 / q.max(1)) / 24 * 24).clamp(24, 1536);
         let (x, yy) = (row_major(&wk.x, p, m), row_major(&wk.yy, m, q));
         let mut r0 = 0;
         while r0 < p {
@@ -329,9 +422,23 @@ impl<'a> Coupling<'a> {
             self.gather_direct_rows(line, r0, r1, d);
             let out = row_major_mut(d, r1 - r0, q);
             if right {
-                matmul(out, Accum::Add, x.subrows(r0, r1 - r0), wk.w.as_ref(), -ONE, Par::Seq);
+                matmul(
+                    out,
+                    Accum::Add,
+                    x.subrows(r0, r1 - r0),
+                    wk.w.as_ref(),
+                    -ONE,
+                    Par::Seq,
+                );
             } else {
-                matmul(out, Accum::Add, wk.w.as_ref().subrows(r0, r1 - r0), yy, -ONE, Par::Seq);
+                matmul(
+                    out,
+                    Accum::Add,
+                    wk.w.as_ref().subrows(r0, r1 - r0),
+                    yy,
+                    -ONE,
+                    Par::Seq,
+                );
             }
             if !all_finite_slice(d) {
                 return false;
@@ -341,7 +448,8 @@ impl<'a> Coupling<'a> {
         true
     }
 
-    /// `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` and `Cc = Bu Y Bfᵀ` by gathers.
+    /// `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` and `Cc = Bu Y Bfᵀ` by gathers:
+    /// each needed row of Y is read once, in runs of consecutive DoFs.
     fn gather_sparse(&self, wk: &mut Work, line: usize) {
         let q = self.cols.len();
         let m = self.n_constraints();
@@ -349,22 +457,21 @@ impl<'a> Coupling<'a> {
         wk.yy.fill(ZERO);
         wk.c.fill(ZERO);
         for (b, yb) in self.y.blocks.iter().enumerate() {
-            let (runs_b, bf_b) = (&self.col_runs[b], &self.bf_by_block[b]);
-            if !bf_b.is_empty() {
+            let bf_runs = &self.bf_runs[b];
+            if !bf_runs.is_empty() {
                 for &(r, lr) in &self.rows_by_block[b] {
-                    let row = yb.row(line, lr);
-                    let xr = &mut wk.x[r * m..(r + 1) * m];
-                    for &(k, lb, wb) in bf_b {
-                        xr[k] += wb * row.get(lb);
-                    }
+                    axpy_runs(
+                        yb.row(line, lr),
+                        bf_runs,
+                        &mut wk.x[r * m..(r + 1) * m],
+                        ONE,
+                    );
                 }
             }
             for &(j, la, wa) in &self.bu_by_block[b] {
                 let row = yb.row(line, la);
-                copy_runs(row, runs_b, &mut wk.yy[j * q..(j + 1) * q], wa, true);
-                for &(k, lb, wb) in bf_b {
-                    wk.c[(j, k)] += wa * wb * row.get(lb);
-                }
+                axpy_runs(row, &self.col_runs[b], &mut wk.yy[j * q..(j + 1) * q], wa);
+                axpy_runs(row, bf_runs, &mut wk.c[j * m..(j + 1) * m], wa);
             }
         }
     }
@@ -379,18 +486,38 @@ impl<'a> Coupling<'a> {
         let m = self.n_constraints();
         let mut sv = vec![0.0; nf * m];
         let lines = LinesMut::new(&mut sv, nf);
-        let req = svd::svd_scratch::<c64>(m, m, ComputeSvdVectors::No, ComputeSvdVectors::No, Par::Seq, Default::default());
+        let req = svd::svd_scratch::<c64>(
+            m,
+            m,
+            ComputeSvdVectors::No,
+            ComputeSvdVectors::No,
+            Par::Seq,
+            Default::default(),
+        );
         let init = || {
             let dw = self.dense.as_ref().map(|d| d.work(m));
-            (Mat::<c64>::zeros(m, m), dw, faer::diag::Diag::<c64>::zeros(m), MemBuffer::new(req))
+            (
+                vec![ZERO; m * m],
+                dw,
+                faer::diag::Diag::<c64>::zeros(m),
+                MemBuffer::new(req),
+            )
         };
         for_each_line(nf, threads, init, |(c, dw, s, buf), line| {
-            self.interface_matrix(line, c.as_mut(), dw);
-            if !all_finite(c.as_ref()) {
+            self.interface_matrix(line, c, dw);
+            if !all_finite_slice(c) {
                 return Err(self.locate_non_finite(line));
             }
-            svd::svd(c.as_ref(), s.as_mut(), None, None, Par::Seq, MemStack::new(buf), Default::default())
-                .map_err(|_| FbsError::NoConvergence { line })?;
+            svd::svd(
+                row_major(c, m, m),
+                s.as_mut(),
+                None,
+                None,
+                Par::Seq,
+                MemStack::new(buf),
+                Default::default(),
+            )
+            .map_err(|_| FbsError::NoConvergence { line })?;
             let out = unsafe { lines.line(line) };
             let sc = s.column_vector();
             for i in 0..m {
@@ -402,22 +529,27 @@ impl<'a> Coupling<'a> {
     }
 
     /// `Cc = Bu Y Bfᵀ + Γ` of one line (`dw`: the dense path's buffers).
-    fn interface_matrix(&self, line: usize, mut c: MatMut<'_, c64>, dw: &mut Option<DenseWork>) {
+    fn interface_matrix(&self, line: usize, cs: &mut [c64], dw: &mut Option<DenseWork>) {
+        let m = self.n_constraints();
         match (&self.dense, dw) {
-            (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, c.rb_mut(), None),
+            (Some(plan), Some(dw)) => {
+                plan.gather(&self.y.blocks, line, dw, row_major_mut(cs, m, m), None)
+            }
             _ => {
-                c.fill(ZERO);
+                cs.fill(ZERO);
                 for (b, yb) in self.y.blocks.iter().enumerate() {
                     for &(j, la, wa) in &self.bu_by_block[b] {
-                        let row = yb.row(line, la);
-                        for &(k, lb, wb) in &self.bf_by_block[b] {
-                            c[(j, k)] += wa * wb * row.get(lb);
-                        }
+                        axpy_runs(
+                            yb.row(line, la),
+                            &self.bf_runs[b],
+                            &mut cs[j * m..(j + 1) * m],
+                            wa,
+                        );
                     }
                 }
             }
         }
-        self.add_flexibility(c, line);
+        self.add_flexibility(row_major_mut(cs, m, m), line);
     }
 
     fn add_flexibility(&self, mut c: MatMut<'_, c64>, line: usize) {
@@ -448,7 +580,7 @@ impl<'a> Coupling<'a> {
             if multi {
                 d.fill(ZERO);
             }
-            copy_runs(self.y.blocks[b].row(line, lr), &self.col_runs[b], d, ONE, false);
+            copy_runs(self.y.blocks[b].row(line, lr), &self.col_runs[b], d);
         }
     }
 
@@ -469,7 +601,11 @@ impl<'a> Coupling<'a> {
                     if used_col[o + j] && !(v.re.is_finite() && v.im.is_finite()) {
                         return FbsError::NonFinite {
                             arg: self.y.names[b].clone(),
-                            at: Position { line, row: i, col: j },
+                            at: Position {
+                                line,
+                                row: i,
+                                col: j,
+                            },
                             value: (v.re, v.im),
                         };
                     }
@@ -481,7 +617,10 @@ impl<'a> Coupling<'a> {
                 return e;
             }
         }
-        FbsError::Overflow { what: "the gathered interface problem".into(), line }
+        FbsError::Overflow {
+            what: "the gathered interface problem".into(),
+            line,
+        }
     }
 }
 
@@ -492,45 +631,95 @@ fn runs(picked: &[(usize, usize)]) -> Vec<Run> {
     for &(pos, local) in picked {
         match out.last_mut() {
             Some(r) if r.pos + r.len == pos && r.local + r.len == local => r.len += 1,
-            _ => out.push(Run { pos, local, len: 1 }),
+            _ => out.push(Run {
+                pos,
+                local,
+                len: 1,
+                weight: ONE,
+            }),
         }
     }
     out
 }
 
-/// `dst[run] (+)= w · row[run]` for every run: a `memcpy` for contiguous rows.
+/// `(constraint, local, weight)` entries as weighted runs (sorted by constraint).
+fn weighted_runs(entries: &[(usize, usize, c64)]) -> Vec<Run> {
+    let mut e = entries.to_vec();
+    e.sort_by_key(|&(k, l, _)| (k, l));
+    let mut out: Vec<Run> = Vec::new();
+    for (pos, local, weight) in e {
+        match out.last_mut() {
+            Some(r) if r.pos + r.len == pos && r.local + r.len == local && r.weight == weight => {
+                r.len += 1
+            }
+            _ => out.push(Run {
+                pos,
+                local,
+                len: 1,
+                weight,
+            }),
+        }
+    }
+    out
+}
+
+/// `dst[run] = row[run]` for every run: a `memcpy` for contiguous rows.
 #[inline]
-fn copy_runs(row: StridedRow<'_>, runs: &[Run], dst: &mut [c64], w: c64, accumulate: bool) {
+fn copy_runs(row: StridedRow<'_>, runs: &[Run], dst: &mut [c64]) {
     match row.as_slice() {
         Some(src) => {
             for r in runs {
-                let (d, s) = (&mut dst[r.pos..r.pos + r.len], &src[r.local..r.local + r.len]);
-                if accumulate {
-                    d.iter_mut().zip(s).for_each(|(d, s)| *d += w * s);
-                } else {
-                    d.copy_from_slice(s);
-                }
+                dst[r.pos..r.pos + r.len].copy_from_slice(&src[r.local..r.local + r.len]);
             }
         }
         None => {
             for r in runs {
                 for t in 0..r.len {
-                    let v = row.get(r.local + t);
-                    if accumulate {
-                        dst[r.pos + t] += w * v;
-                    } else {
-                        dst[r.pos + t] = v;
-                    }
+                    dst[r.pos + t] = row.get(r.local + t);
                 }
             }
         }
+    }
+}
+
+/// `dst[run] += w · run.weight · row[run]` for every run.
+#[inline]
+fn axpy_runs(row: StridedRow<'_>, runs: &[Run], dst: &mut [c64], w: c64) {
+    for r in runs {
+        let d = &mut dst[r.pos..r.pos + r.len];
+        let a = w * r.weight;
+        match row.as_slice() {
+            Some(src) => axpy(d, &src[r.local..r.local + r.len], a),
+            None => {
+                for (t, d) in d.iter_mut().enumerate() {
+                    *d += a * row.get(r.local + t);
+                }
+            }
+        }
+    }
+}
+
+/// `d += a · s`, with the signed-Boolean weights ±1 (and real ones) as
+/// additions and real scalings rather than complex products.
+#[inline]
+fn axpy(d: &mut [c64], s: &[c64], a: c64) {
+    if a == ONE {
+        d.iter_mut().zip(s).for_each(|(d, s)| *d += s);
+    } else if a == -ONE {
+        d.iter_mut().zip(s).for_each(|(d, s)| *d -= s);
+    } else if a.im == 0.0 {
+        let a = a.re;
+        d.iter_mut().zip(s).for_each(|(d, s)| *d += s * a);
+    } else {
+        d.iter_mut().zip(s).for_each(|(d, s)| *d += a * s);
     }
 }
 
 /// A task's workspace: `x` and `y` are row-major so that gathers stream.
 struct Work {
     f: Factorizer,
-    c: Mat<c64>,
+    /// `Cc`, row-major (m × m).
+    c: Vec<c64>,
     x: Vec<c64>,
     yy: Vec<c64>,
     w: Mat<c64>,
@@ -539,7 +728,12 @@ struct Work {
 
 /// A dense reference `Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y` for tests.
 #[cfg(test)]
-pub(crate) fn reference(y: MatRef<'_, c64>, bu: MatRef<'_, c64>, bf: MatRef<'_, c64>, gamma: Option<MatRef<'_, c64>>) -> Mat<c64> {
+pub(crate) fn reference(
+    y: MatRef<'_, c64>,
+    bu: MatRef<'_, c64>,
+    bf: MatRef<'_, c64>,
+    gamma: Option<MatRef<'_, c64>>,
+) -> Mat<c64> {
     let ybf = y * bf.transpose();
     let mut c = bu * &ybf;
     if let Some(g) = gamma {
@@ -556,13 +750,19 @@ mod tests {
     use crate::linalg::tests::random_stack;
 
     /// Two random symmetric substructures coupled at `pairs` of DoFs.
-    fn problem(nf: usize, na: usize, nb: usize, pairs: &[(usize, usize)]) -> (Vec<c64>, Vec<c64>, Vec<c64>) {
+    fn problem(
+        nf: usize,
+        na: usize,
+        nb: usize,
+        pairs: &[(usize, usize)],
+    ) -> (Vec<c64>, Vec<c64>, Vec<c64>) {
         let sym = |d: Vec<c64>, n: usize| -> Vec<c64> {
             let mut s = d.clone();
             for l in 0..nf {
                 for i in 0..n {
                     for j in 0..n {
-                        s[l * n * n + i * n + j] = d[l * n * n + i * n + j] + d[l * n * n + j * n + i];
+                        s[l * n * n + i * n + j] =
+                            d[l * n * n + i * n + j] + d[l * n * n + j * n + i];
                     }
                 }
             }
@@ -592,7 +792,13 @@ mod tests {
         })
     }
 
-    fn check(method: Method, dense_b: bool, flex: bool, rows: Option<Vec<usize>>, cols: Option<Vec<usize>>) {
+    fn check(
+        method: Method,
+        dense_b: bool,
+        flex: bool,
+        rows: Option<Vec<usize>>,
+        cols: Option<Vec<usize>>,
+    ) {
         let (nf, na, nb) = (4, 5, 6);
         let pairs = [(1, 0), (3, 2), (4, 5)];
         let (ya, yb, b) = problem(nf, na, nb, &pairs);
@@ -606,7 +812,13 @@ mod tests {
         if dense_b {
             // a dense, weighted operator: the same constraints mixed by a full matrix
             let mix = random_stack([1, m, m], 24);
-            bd = (0..m * n).map(|t| (0..m).map(|k| mix[(t / n) * m + k] * b[k * n + t % n]).sum()).collect();
+            bd = (0..m * n)
+                .map(|t| {
+                    (0..m)
+                        .map(|k| mix[(t / n) * m + k] * b[k * n + t % n])
+                        .sum()
+                })
+                .collect();
         }
         let bu = if dense_b {
             Constraint::Dense(Mat::from_fn(m, n, |i, j| bd[i * n + j]))
@@ -614,11 +826,24 @@ mod tests {
             Constraint::from_dense("Bu", m, n, &bd).unwrap()
         };
         assert_eq!(bu.is_sparse(), !dense_b);
-        let fl = if flex { Flexibility::Full(StackRef::from_slice(&gamma, [nf, m, m])) } else { Flexibility::None };
+        let fl = if flex {
+            Flexibility::Full(StackRef::from_slice(&gamma, [nf, m, m]))
+        } else {
+            Flexibility::None
+        };
         let cp = Coupling::new(y, bu.clone(), bu, fl, rows.clone(), cols.clone()).unwrap();
         let (p, q) = cp.out_shape();
         let mut out = vec![ZERO; nf * p * q];
-        cp.run(&SolveOptions { method, ..Default::default() }, &mut out, false, 2).unwrap();
+        cp.run(
+            &SolveOptions {
+                method,
+                ..Default::default()
+            },
+            &mut out,
+            false,
+            2,
+        )
+        .unwrap();
         let rows = rows.unwrap_or_else(|| (0..n).collect());
         let cols = cols.unwrap_or_else(|| (0..n).collect());
         let bm = row_major(&bd, m, n);
@@ -629,7 +854,10 @@ mod tests {
             for (i, &gi) in rows.iter().enumerate() {
                 for (j, &gj) in cols.iter().enumerate() {
                     let d = (out[l * p * q + i * q + j] - r[(gi, gj)]).norm();
-                    assert!(d < 1e-9 * (1.0 + r[(gi, gj)].norm()), "{method:?} dense={dense_b} line {l} ({gi},{gj}): {d}");
+                    assert!(
+                        d < 1e-9 * (1.0 + r[(gi, gj)].norm()),
+                        "{method:?} dense={dense_b} line {l} ({gi},{gj}): {d}"
+                    );
                 }
             }
         }
@@ -645,8 +873,20 @@ mod tests {
 
     #[test]
     fn selected_blocks_match_dense_reference() {
-        check(Method::Svd, false, true, Some(vec![10, 0, 7, 7]), Some(vec![2, 9]));
-        check(Method::Lu, false, false, Some(vec![3]), Some(vec![0, 1, 2, 3, 4, 5, 6, 8]));
+        check(
+            Method::Svd,
+            false,
+            true,
+            Some(vec![10, 0, 7, 7]),
+            Some(vec![2, 9]),
+        );
+        check(
+            Method::Lu,
+            false,
+            false,
+            Some(vec![3]),
+            Some(vec![0, 1, 2, 3, 4, 5, 6, 8]),
+        );
     }
 
     #[test]
@@ -658,11 +898,26 @@ mod tests {
     fn interface_singular_values_match_the_coupling_info() {
         let (nf, na, nb) = (3, 4, 5);
         let (ya, yb, b) = problem(nf, na, nb, &[(0, 1), (2, 3)]);
-        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        let (sa, sb) = (
+            StackRef::from_slice(&ya, [nf, na, na]),
+            StackRef::from_slice(&yb, [nf, nb, nb]),
+        );
         for dense in [false, true] {
             let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
-            let bu = if dense { Constraint::Dense(Mat::from_fn(2, na + nb, |i, j| b[i * (na + nb) + j])) } else { Constraint::from_dense("Bu", 2, na + nb, &b).unwrap() };
-            let cp = Coupling::new(y, bu.clone(), bu, Flexibility::None, Some(vec![0]), Some(vec![0])).unwrap();
+            let bu = if dense {
+                Constraint::Dense(Mat::from_fn(2, na + nb, |i, j| b[i * (na + nb) + j]))
+            } else {
+                Constraint::from_dense("Bu", 2, na + nb, &b).unwrap()
+            };
+            let cp = Coupling::new(
+                y,
+                bu.clone(),
+                bu,
+                Flexibility::None,
+                Some(vec![0]),
+                Some(vec![0]),
+            )
+            .unwrap();
             let sv = cp.interface_singular_values(2).unwrap();
             let mut out = vec![ZERO; nf];
             let info = cp.run(&SolveOptions::default(), &mut out, true, 1).unwrap();
@@ -676,12 +931,22 @@ mod tests {
     #[test]
     fn bad_shapes_are_named() {
         let ya = random_stack([2, 3, 3], 1);
-        let mk = || BlockDiag::new(vec![StackRef::from_slice(&ya, [2, 3, 3])], vec!["Y".into()]).unwrap();
+        let mk = || {
+            BlockDiag::new(vec![StackRef::from_slice(&ya, [2, 3, 3])], vec!["Y".into()]).unwrap()
+        };
         let b = Constraint::from_dense("Bu", 1, 4, &[ONE, ZERO, ZERO, -ONE]).unwrap();
-        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, None, None).err().unwrap();
-        assert!(e.to_string().contains("Bu has 4 columns but Y has 3 DoFs") || e.to_string().contains("4 columns"), "{e}");
+        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, None, None)
+            .err()
+            .unwrap();
+        assert!(
+            e.to_string().contains("Bu has 4 columns but Y has 3 DoFs")
+                || e.to_string().contains("4 columns"),
+            "{e}"
+        );
         let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
-        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, Some(vec![3]), None).err().unwrap();
+        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, Some(vec![3]), None)
+            .err()
+            .unwrap();
         assert!(e.to_string().contains("rows"), "{e}");
     }
 
@@ -695,10 +960,23 @@ mod tests {
         ya[n * n + 3 * n + 1] = c64::new(f64::NAN, 0.0); // line 1, (3, 1)
         let b = Mat::from_fn(1, n, |_, j| [ONE, ZERO, c64::new(0.5, 0.2), -ONE][j]);
         let run = |data: &[c64]| {
-            let y = BlockDiag::new(vec![StackRef::from_slice(data, [nf, n, n])], vec!["Y".into()]).unwrap();
-            let cp = Coupling::new(y, Constraint::Dense(b.clone()), Constraint::Dense(b.clone()), Flexibility::None, Some(vec![0, 2]), Some(vec![0, 3])).unwrap();
+            let y = BlockDiag::new(
+                vec![StackRef::from_slice(data, [nf, n, n])],
+                vec!["Y".into()],
+            )
+            .unwrap();
+            let cp = Coupling::new(
+                y,
+                Constraint::Dense(b.clone()),
+                Constraint::Dense(b.clone()),
+                Flexibility::None,
+                Some(vec![0, 2]),
+                Some(vec![0, 3]),
+            )
+            .unwrap();
             let mut out = vec![ZERO; nf * 4];
-            cp.run(&SolveOptions::default(), &mut out, false, 1).map(|_| out)
+            cp.run(&SolveOptions::default(), &mut out, false, 1)
+                .map(|_| out)
         };
         assert_eq!(run(&ya).unwrap(), run(&clean).unwrap());
         // a NaN in a used entry is still reported, with its position
@@ -718,19 +996,42 @@ mod tests {
         let n = na + nb;
         let mut b3 = b.clone();
         b3.extend_from_slice(&b[n..2 * n]);
-        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        let (sa, sb) = (
+            StackRef::from_slice(&ya, [nf, na, na]),
+            StackRef::from_slice(&yb, [nf, nb, nb]),
+        );
         let solve = |bm: &[c64], m: usize, method| {
             let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
             let op = Constraint::from_dense("Bu", m, n, bm).unwrap();
             let cp = Coupling::new(y, op.clone(), op, Flexibility::None, None, None).unwrap();
             let mut out = vec![ZERO; nf * n * n];
-            let info = cp.run(&SolveOptions { method, ..Default::default() }, &mut out, false, 1).unwrap();
+            let info = cp
+                .run(
+                    &SolveOptions {
+                        method,
+                        ..Default::default()
+                    },
+                    &mut out,
+                    false,
+                    1,
+                )
+                .unwrap();
             (out, info)
         };
         let (want, _) = solve(&b, 2, Method::Svd);
         let (got, info) = solve(&b3, 3, Method::Lu);
-        assert!(info.lines.iter().all(|l| l.used == Used::Svd && l.rank == 2), "{:?}", info.lines);
-        let err = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        assert!(
+            info.lines
+                .iter()
+                .all(|l| l.used == Used::Svd && l.rank == 2),
+            "{:?}",
+            info.lines
+        );
+        let err = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
         assert!(err < 1e-8, "{err}");
     }
 
@@ -738,7 +1039,8 @@ mod tests {
     fn nan_in_a_used_entry_is_located() {
         let mut ya = random_stack([3, 3, 3], 1);
         ya[2 * 9 + 3 + 2] = c64::new(f64::NAN, 0.0); // line 2, row 1, col 2
-        let y = BlockDiag::new(vec![StackRef::from_slice(&ya, [3, 3, 3])], vec!["Y".into()]).unwrap();
+        let y =
+            BlockDiag::new(vec![StackRef::from_slice(&ya, [3, 3, 3])], vec!["Y".into()]).unwrap();
         let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
         let cp = Coupling::new(y, b.clone(), b, Flexibility::None, None, None).unwrap();
         let mut out = vec![ZERO; 27];

@@ -7,15 +7,32 @@ a numpy API: batched SVD and truncated pseudo-inverse, the coupling kernel
 ``(n_lines, rows, cols)`` of complex FRFs. Python never loops over lines.
 """
 
-from ._core import __version__
+from ._core import NonFiniteError, __version__
+from .assembly import Assembly, Connection, PathContributions, band_rms, couple, decouple
 from .conditioning import Reciprocity, SmoothResult, bands_from_frequencies, cmif, reciprocity, smooth, symmetrise
+from .connectors import Bushing, Connector, Mount, Rigid, Spring, mount_stiffness
 from .coupling import lm_fbs, signed_boolean
 from .diagnostics import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
+from .frf import FRF
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
 
 __all__ = [
     "__version__",
+    "NonFiniteError",
+    "FRF",
+    "Assembly",
+    "Connection",
+    "PathContributions",
+    "couple",
+    "decouple",
+    "band_rms",
+    "Connector",
+    "Rigid",
+    "Spring",
+    "Bushing",
+    "Mount",
+    "mount_stiffness",
     "svd",
     "pinv",
     "kernel",

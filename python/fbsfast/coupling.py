@@ -124,7 +124,7 @@ def _problem(Y: Any, Bu: Any, Bf: Any, flexibility: Any) -> tuple[tuple, int, in
         if mf != m:
             raise ValueError(f"Bf has {mf} rows but Bu has {m}")
     flex_full, flex_diag = _flexibility(flexibility, nf, m)
-    return (blocks, names, bu[0], bu[1], bf[0], bf[1], flex_full, flex_diag), n, m, single_line
+    return (blocks, names, bu[0], bu[1], bf[0], bf[1], flex_full, flex_diag, None, None), n, m, single_line
 
 
 def _blocks(Y: Any) -> tuple[list[np.ndarray], list[str], bool]:

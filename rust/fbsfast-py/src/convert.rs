@@ -159,9 +159,25 @@ pub fn run_detached<T: Send>(
     }
 }
 
+pyo3::create_exception!(
+    fbsfast,
+    NonFiniteError,
+    PyValueError,
+    "An input holds NaN or Inf; attributes `arg`, `line`, `row`, `col` say where."
+);
+
 /// A core error as the matching Python exception.
 pub fn to_py(e: FbsError) -> PyErr {
     match e {
+        FbsError::NonFinite { ref arg, at, .. } => Python::attach(|py| {
+            let err = NonFiniteError::new_err(e.to_string());
+            let v = err.value(py);
+            let _ = v.setattr("arg", arg.as_str());
+            let _ = v.setattr("line", at.line);
+            let _ = v.setattr("row", at.row);
+            let _ = v.setattr("col", at.col);
+            err
+        }),
         FbsError::NoConvergence { .. } => Python::attach(|py| {
             match py
                 .import("numpy.linalg")

@@ -9,9 +9,11 @@ use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
 /// A coupling problem from Python, as one tuple:
-/// `(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag)`;
-/// of each `(dense, csr)` pair one is given (`bf` both None: `Bf = Bu`),
-/// `csr` being `(indptr, indices, data, m, n)`.
+/// `(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag,
+/// row_maps, col_maps)`; of each `(dense, csr)` pair one is given (`bf`
+/// both None: `Bf = Bu`), `csr` being `(indptr, indices, data, m, n)`.
+/// The maps (None: square blocks) give, per block and DoF, its row / column
+/// in the block's stack, or -1.
 #[derive(FromPyObject)]
 pub struct Problem<'py>(
     Vec<PyReadonlyArray3<'py, c64>>,
@@ -22,6 +24,8 @@ pub struct Problem<'py>(
     Option<convert::Csr<'py>>,
     Option<PyReadonlyArray3<'py, c64>>,
     Option<PyReadonlyArray2<'py, c64>>,
+    Option<Vec<Vec<i64>>>,
+    Option<Vec<Vec<i64>>>,
 );
 
 impl<'py> Problem<'py> {
@@ -31,12 +35,22 @@ impl<'py> Problem<'py> {
         rows: Option<Vec<usize>>,
         cols: Option<Vec<usize>>,
     ) -> PyResult<Coupling<'a>> {
-        let Problem(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag) = self;
+        let Problem(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag, row_maps, col_maps) = self;
         if names.len() != ys.len() {
             return Err(PyValueError::new_err("names must name every Y block"));
         }
         let blocks = ys.iter().map(stack).collect();
-        let y = BlockDiag::new(blocks, names.clone()).map_err(convert::to_py)?;
+        let y = match (row_maps.take(), col_maps.take()) {
+            (None, None) => BlockDiag::new(blocks, names.clone()),
+            (Some(r), Some(c)) if r.len() == ys.len() && c.len() == ys.len() => {
+                let opt = |v: Vec<Vec<i64>>| -> Vec<Vec<Option<usize>>> {
+                    v.into_iter().map(|m| m.into_iter().map(|i| usize::try_from(i).ok()).collect()).collect()
+                };
+                BlockDiag::with_maps(blocks, names.clone(), opt(r), opt(c))
+            }
+            _ => return Err(PyValueError::new_err("row_maps and col_maps must both be given, one per block")),
+        }
+        .map_err(convert::to_py)?;
         let n = y.n_dofs();
         let bu = constraint("Bu", bu_dense.take(), bu_csr.take(), n)?;
         let bf = match (bf_dense.take(), bf_csr.take()) {
@@ -86,6 +100,33 @@ pub fn lm_fbs<'py>(
         None
     };
     Ok((out, info))
+}
+
+/// The gathered kernel blocks `(Cc, x, y, direct)`: `(nf, m, m)`,
+/// `(nf, p, m)`, `(nf, m, q)`, `(nf, p, q)`, with `Y_C = direct − x Cc⁺ y`.
+#[pyfunction]
+#[pyo3(signature = (problem, rows, cols, threads))]
+#[allow(clippy::type_complexity)]
+pub fn coupling_blocks<'py>(
+    py: Python<'py>,
+    mut problem: Problem<'py>,
+    rows: Option<Vec<usize>>,
+    cols: Option<Vec<usize>>,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>)> {
+    let cp = problem.coupling(rows, cols)?;
+    let (nf, m) = (cp.n_lines(), cp.n_constraints());
+    let (p, q) = cp.out_shape();
+    let c = PyArray3::<c64>::zeros(py, [nf, m, m], false);
+    let x = PyArray3::<c64>::zeros(py, [nf, p, m], false);
+    let y = PyArray3::<c64>::zeros(py, [nf, m, q], false);
+    let d = PyArray3::<c64>::zeros(py, [nf, p, q], false);
+    {
+        let (mut cw, mut xw, mut yw, mut dw) = (c.readwrite(), x.readwrite(), y.readwrite(), d.readwrite());
+        let (cb, xb, yb, db) = (cw.as_slice_mut()?, xw.as_slice_mut()?, yw.as_slice_mut()?, dw.as_slice_mut()?);
+        run_detached(py, || cp.blocks(cb, xb, yb, db, threads))?;
+    }
+    Ok((c, x, y, d))
 }
 
 /// Singular values `(n_lines, m)` of the interface matrix `Bu Y Bfᵀ + Γ`.

@@ -157,6 +157,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
     m.add_function(wrap_pyfunction!(coupling::lm_fbs, m)?)?;
     m.add_function(wrap_pyfunction!(coupling::interface_singular_values, m)?)?;
+    m.add_function(wrap_pyfunction!(coupling::coupling_blocks, m)?)?;
+    m.add("NonFiniteError", m.py().get_type::<convert::NonFiniteError>())?;
     m.add_function(wrap_pyfunction!(conditioning::symmetrise, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;

@@ -7,7 +7,9 @@
 //! work when `B` has zero columns, this keeps a NaN in an unused entry of
 //! `Y` out of the result (`0 · NaN` is NaN in a product).
 
+use super::BlockDiag;
 use crate::constraint::Constraint;
+use crate::error::Result;
 use crate::stack::StackRef;
 use faer::linalg::matmul::matmul;
 use faer::prelude::ReborrowMut;
@@ -46,14 +48,11 @@ pub(super) struct DenseWork {
 
 impl DensePlan {
     /// `owner[g]` is (block, local) of global DoF `g`; block `b` spans `offsets[b]..offsets[b+1]`.
-    pub(super) fn new(
-        bu: &Constraint,
-        bf: &Constraint,
-        owner: &[(usize, usize)],
-        offsets: &[usize],
-        rows: &[usize],
-        cols: &[usize],
-    ) -> Self {
+    /// The plan for `Y` (its DoFs map to stack rows and columns), the
+    /// selected `rows` and `cols`; an error where a needed DoF has no row
+    /// or column in its stack.
+    pub(super) fn new(bu: &Constraint, bf: &Constraint, y: &BlockDiag<'_>, rows: &[usize], cols: &[usize]) -> Result<Self> {
+        let offsets = &y.offsets;
         let (bu, bf) = (bu.to_dense(), bf.to_dense());
         let (su, sf) = (support(&bu), support(&bf));
         let nb = offsets.len() - 1;
@@ -62,37 +61,43 @@ impl DensePlan {
         let mut t_pos = vec![(0usize, 0usize); offsets[nb]];
         for b in 0..nb {
             let (o, e) = (offsets[b], offsets[b + 1]);
-            let u_rows: Vec<usize> = (o..e).filter(|&g| su[g]).map(|g| g - o).collect();
+            // global DoFs of T's rows: supp(Bu) first, then the rest of R
+            let u_dofs: Vec<usize> = (o..e).filter(|&g| su[g]).collect();
             let mut in_t = vec![false; e - o];
-            let mut t_rows = u_rows.clone();
-            u_rows.iter().for_each(|&l| in_t[l] = true);
+            let mut t_dofs = u_dofs.clone();
+            u_dofs.iter().for_each(|&g| in_t[g - o] = true);
             for &g in rows {
                 if (o..e).contains(&g) && !in_t[g - o] {
                     in_t[g - o] = true;
-                    t_rows.push(g - o);
+                    t_dofs.push(g);
                 }
             }
-            for (i, &l) in t_rows.iter().enumerate() {
-                t_pos[o + l] = (b, i);
+            for (i, &g) in t_dofs.iter().enumerate() {
+                t_pos[g] = (b, i);
             }
-            let f_cols: Vec<usize> = (o..e).filter(|&g| sf[g]).map(|g| g - o).collect();
-            let q_cols = cols
+            let f_dofs: Vec<usize> = (o..e).filter(|&g| sf[g]).collect();
+            let t_rows = t_dofs
                 .iter()
-                .enumerate()
-                .filter(|(_, &g)| owner[g].0 == b)
-                .map(|(p, &g)| (p, owner[g].1))
-                .collect();
+                .map(|&g| y.row_of(g, if su[g] { "Bu" } else { "rows" }).map(|x| x.1))
+                .collect::<Result<Vec<_>>>()?;
+            let f_cols = f_dofs.iter().map(|&g| y.col_of(g, "Bf").map(|x| x.1)).collect::<Result<Vec<_>>>()?;
+            let mut q_cols = Vec::new();
+            for (p, &g) in cols.iter().enumerate() {
+                if (o..e).contains(&g) {
+                    q_cols.push((p, y.col_of(g, "cols")?.1));
+                }
+            }
             blocks.push(DenseBlock {
-                n_u: u_rows.len(),
-                bf_t: Mat::from_fn(f_cols.len(), m, |i, k| bf[(k, o + f_cols[i])]),
-                bu: Mat::from_fn(m, u_rows.len(), |k, i| bu[(k, o + u_rows[i])]),
+                n_u: u_dofs.len(),
+                bf_t: Mat::from_fn(f_dofs.len(), m, |i, k| bf[(k, f_dofs[i])]),
+                bu: Mat::from_fn(m, u_dofs.len(), |k, i| bu[(k, u_dofs[i])]),
                 t_rows,
                 f_cols,
                 q_cols,
             });
         }
         let x_rows = rows.iter().map(|&g| t_pos[g]).collect();
-        DensePlan { blocks, x_rows }
+        Ok(DensePlan { blocks, x_rows })
     }
 
     pub(super) fn work(&self, m: usize) -> DenseWork {

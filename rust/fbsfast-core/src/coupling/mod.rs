@@ -36,54 +36,89 @@ use faer::{c64, Accum, Mat, MatMut, Par};
 const ZERO: c64 = c64::new(0.0, 0.0);
 const ONE: c64 = c64::new(1.0, 0.0);
 
-/// `Y = blockdiag(Y_0, Y_1, …)` as a list of square stacks, never formed.
+/// `Y = blockdiag(Y_0, Y_1, …)` as a list of stacks, never formed.
+///
+/// Block `b` has a set of DoFs (global DoFs `offsets[b]..offsets[b+1]`);
+/// DoF `l` of the block is row `row_map[l]` and column `col_map[l]` of its
+/// stack, or has no row (no measured output) / no column (no excitation)
+/// there. A square admittance maps DoF `l` to row and column `l`; a measured
+/// FRF with different output and input sets maps each DoF to where it is.
 pub struct BlockDiag<'a> {
     blocks: Vec<StackRef<'a>>,
     names: Vec<String>,
     offsets: Vec<usize>,
-    /// For every global DoF: (block, local index).
+    row_maps: Vec<Vec<u32>>,
+    col_maps: Vec<Vec<u32>>,
+    /// For every global DoF: (block, DoF within the block).
     owner: Vec<(u32, u32)>,
 }
 
+/// No row / column for this DoF.
+const NONE: u32 = u32::MAX;
+
 impl<'a> BlockDiag<'a> {
-    /// `names[b]` is how error messages call block `b` (e.g. `"Y[1]"`).
+    /// Square admittances; `names[b]` is how error messages call block `b`
+    /// (e.g. `"Y[1]"`).
     pub fn new(blocks: Vec<StackRef<'a>>, names: Vec<String>) -> Result<Self> {
+        for (y, name) in blocks.iter().zip(&names) {
+            let [l, r, c] = y.shape();
+            if r != c {
+                return Err(FbsError::shape(name, format!("admittance must be square per line, got ({l}, {r}, {c})")));
+            }
+        }
+        let maps: Vec<Vec<Option<usize>>> = blocks.iter().map(|y| (0..y.nrows()).map(Some).collect()).collect();
+        Self::with_maps(blocks, names, maps.clone(), maps)
+    }
+
+    /// Rectangular FRF stacks whose DoFs map to rows (`rows[b][l]`) and
+    /// columns (`cols[b][l]`); `None` where the DoF has no row or column.
+    pub fn with_maps(
+        blocks: Vec<StackRef<'a>>,
+        names: Vec<String>,
+        rows: Vec<Vec<Option<usize>>>,
+        cols: Vec<Vec<Option<usize>>>,
+    ) -> Result<Self> {
         if blocks.is_empty() {
             return Err(FbsError::shape("Y", "no substructure given"));
         }
-        assert_eq!(blocks.len(), names.len());
+        assert!(blocks.len() == names.len() && rows.len() == blocks.len() && cols.len() == blocks.len());
         let nf = blocks[0].n_lines();
+        if nf == 0 {
+            return Err(FbsError::shape("Y", "has no frequency lines"));
+        }
         let mut offsets = vec![0];
         let mut owner = Vec::new();
-        for (b, (y, name)) in blocks.iter().zip(&names).enumerate() {
+        let (mut row_maps, mut col_maps) = (Vec::new(), Vec::new());
+        for (b, ((y, name), (rm, cm))) in blocks.iter().zip(&names).zip(rows.iter().zip(&cols)).enumerate() {
             let [l, r, c] = y.shape();
-            if r != c {
-                return Err(FbsError::shape(
-                    name,
-                    format!("admittance must be square per line, got ({l}, {r}, {c})"),
-                ));
-            }
             if l != nf {
                 return Err(FbsError::shape(
                     name,
                     format!("has {l} lines but {} has {nf}: all substructures need the same frequency lines", names[0]),
                 ));
             }
-            if r == 0 {
+            let n = rm.len();
+            if n == 0 || r == 0 || c == 0 {
                 return Err(FbsError::shape(name, "has no DoFs"));
             }
-            owner.extend((0..r).map(|i| (b as u32, i as u32)));
-            offsets.push(offsets[b] + r);
+            if cm.len() != n {
+                return Err(FbsError::shape(name, "row and column maps differ in length"));
+            }
+            let check = |m: &[Option<usize>], len: usize, what: &str| -> Result<Vec<u32>> {
+                m.iter()
+                    .map(|x| match *x {
+                        None => Ok(NONE),
+                        Some(i) if i < len => Ok(i as u32),
+                        Some(i) => Err(FbsError::shape(name, format!("{what} map points at {what} {i} of {len}"))),
+                    })
+                    .collect()
+            };
+            row_maps.push(check(rm, r, "row")?);
+            col_maps.push(check(cm, c, "column")?);
+            owner.extend((0..n).map(|i| (b as u32, i as u32)));
+            offsets.push(offsets[b] + n);
         }
-        if nf == 0 {
-            return Err(FbsError::shape("Y", "has no frequency lines"));
-        }
-        Ok(Self {
-            blocks,
-            names,
-            offsets,
-            owner,
-        })
+        Ok(Self { blocks, names, offsets, row_maps, col_maps, owner })
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -97,6 +132,24 @@ impl<'a> BlockDiag<'a> {
     fn owner(&self, g: usize) -> (usize, usize) {
         let (b, l) = self.owner[g];
         (b as usize, l as usize)
+    }
+
+    /// `(block, stack row)` of global DoF `g`, or an error naming `what`.
+    fn row_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
+        let (b, l) = self.owner(g);
+        match self.row_maps[b][l] {
+            NONE => Err(FbsError::shape(what, format!("DoF {g} (DoF {l} of {}) is not an output of its FRF", self.names[b]))),
+            r => Ok((b, r as usize)),
+        }
+    }
+
+    /// `(block, stack column)` of global DoF `g`, or an error naming `what`.
+    fn col_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
+        let (b, l) = self.owner(g);
+        match self.col_maps[b][l] {
+            NONE => Err(FbsError::shape(what, format!("DoF {g} (DoF {l} of {}) is not an input of its FRF", self.names[b]))),
+            c => Ok((b, c as usize)),
+        }
     }
 }
 
@@ -218,38 +271,35 @@ impl<'a> Coupling<'a> {
             }
         }
         let nb = y.blocks.len();
-        let group = |sel: &[usize]| {
+        // Everything below indexes the stacks: DoFs are mapped to their
+        // rows (outputs: R, supp(Bu)) and columns (inputs: Q, supp(Bf)) once.
+        let row_owner: Vec<(usize, usize)> = rows.iter().map(|&g| y.row_of(g, "rows")).collect::<Result<_>>()?;
+        let col_owner: Vec<(usize, usize)> = cols.iter().map(|&g| y.col_of(g, "cols")).collect::<Result<_>>()?;
+        let group = |owners: &[(usize, usize)]| {
             let mut by: Vec<Picked> = vec![Vec::new(); nb];
-            for (pos, &g) in sel.iter().enumerate() {
-                let (b, l) = y.owner(g);
+            for (pos, &(b, l)) in owners.iter().enumerate() {
                 by[b].push((pos, l));
             }
             by
         };
-        let rows_by_block = group(&rows);
-        let row_owner = rows.iter().map(|&g| y.owner(g)).collect();
-        let col_runs = group(&cols).iter().map(|picked| runs(picked)).collect();
-        let by_block = |b: &Constraint| -> Vec<Entries> {
+        let rows_by_block = group(&row_owner);
+        let col_runs = group(&col_owner).iter().map(|picked| runs(picked)).collect();
+        let by_block = |b: &Constraint, name: &str, as_row: bool| -> Result<Vec<Entries>> {
             let mut by: Vec<Entries> = vec![Vec::new(); nb];
             if let Constraint::Sparse { rows, .. } = b {
                 for (j, row) in rows.iter().enumerate() {
                     for e in row {
-                        let (blk, l) = y.owner(e.dof);
+                        let (blk, l) = if as_row { y.row_of(e.dof, name)? } else { y.col_of(e.dof, name)? };
                         by[blk].push((j, l, e.weight));
                     }
                 }
             }
-            by
+            Ok(by)
         };
         // Both operators take the same path: dense if either is.
-        let dense = if bu.is_sparse() && bf.is_sparse() {
-            None
-        } else {
-            let owner: Vec<(usize, usize)> = (0..n).map(|g| y.owner(g)).collect();
-            Some(DensePlan::new(&bu, &bf, &owner, &y.offsets, &rows, &cols))
-        };
+        let dense = if bu.is_sparse() && bf.is_sparse() { None } else { Some(DensePlan::new(&bu, &bf, &y, &rows, &cols)?) };
         let (bu_by_block, bf_by_block) = if dense.is_none() {
-            (by_block(&bu), by_block(&bf))
+            (by_block(&bu, "Bu", true)?, by_block(&bf, "Bf", false)?)
         } else {
             (vec![Vec::new(); nb], vec![Vec::new(); nb])
         };
@@ -476,6 +526,47 @@ impl<'a> Coupling<'a> {
         }
     }
 
+    /// The gathered blocks of the kernel form, line by line: `Cc = Bu Y Bfᵀ
+    /// + Γ` (m × m), `x = (Y Bfᵀ)[R,:]` (p × m), `y = (Bu Y)[:,Q]` (m × q) and
+    /// `Y[R,Q]` (p × q), each `(n_lines, …)` row-major, so that
+    /// `Y_C = Y[R,Q] − x Cc⁺ y` (eq. 4.12). Transfer path analysis works on
+    /// these (interface forces `Cc⁺ y`, path contributions `x_k (Cc⁺ y)_k`).
+    pub fn blocks(&self, c_out: &mut [c64], x_out: &mut [c64], y_out: &mut [c64], d_out: &mut [c64], threads: usize) -> Result<()> {
+        let nf = self.n_lines();
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
+        if c_out.len() != nf * m * m || x_out.len() != nf * p * m || y_out.len() != nf * m * q || d_out.len() != nf * p * q {
+            return Err(FbsError::shape("out", "block buffers do not match the problem"));
+        }
+        let (cl, xl, yl, dl) = (LinesMut::new(c_out, nf), LinesMut::new(x_out, nf), LinesMut::new(y_out, nf), LinesMut::new(d_out, nf));
+        let init = || Work {
+            f: Factorizer::new(1, 1, 1, SolveOptions::default()),
+            c: vec![ZERO; m * m],
+            x: vec![ZERO; p * m],
+            yy: vec![ZERO; m * q],
+            w: Mat::zeros(0, 0),
+            dense: self.dense.as_ref().map(|d| d.work(m)),
+        };
+        for_each_line(nf, threads, init, |wk, line| {
+            match (&self.dense, &mut wk.dense) {
+                (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, row_major_mut(&mut wk.c, m, m), Some((&mut wk.x, &mut wk.yy))),
+                _ => self.gather_sparse(wk, line),
+            }
+            self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
+            let d = unsafe { dl.line(line) };
+            self.gather_direct_rows(line, 0, p, d);
+            if !(all_finite_slice(&wk.c) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy) && all_finite_slice(d)) {
+                return Err(self.locate_non_finite(line));
+            }
+            unsafe {
+                cl.line(line).copy_from_slice(&wk.c);
+                xl.line(line).copy_from_slice(&wk.x);
+                yl.line(line).copy_from_slice(&wk.yy);
+            }
+            Ok(())
+        })
+    }
+
     /// The singular values of `Cc = Bu Y Bfᵀ + Γ` of every line,
     /// `(n_lines, m)` row-major, non-increasing; the coupling itself is not
     /// computed (diagnostics of the interface problem, §4.1–4.2.1).
@@ -584,32 +675,33 @@ impl<'a> Coupling<'a> {
         }
     }
 
-    /// Name the first non-finite input value read by `line`.
+    /// Name the first non-finite input value read by `line` (its stack
+    /// row and column).
     fn locate_non_finite(&self, line: usize) -> FbsError {
         let mut used_row = self.bu.support();
         let mut used_col = self.bf.support();
         self.rows.iter().for_each(|&g| used_row[g] = true);
         self.cols.iter().for_each(|&g| used_col[g] = true);
+        let mut first: Option<(usize, usize, usize, c64)> = None;
         for (b, yb) in self.y.blocks.iter().enumerate() {
             let o = self.y.offsets[b];
-            for i in 0..yb.nrows() {
-                if !used_row[o + i] {
-                    continue;
-                }
-                for j in 0..yb.ncols() {
-                    let v = yb.at(line, i, j);
-                    if used_col[o + j] && !(v.re.is_finite() && v.im.is_finite()) {
-                        return FbsError::NonFinite {
-                            arg: self.y.names[b].clone(),
-                            at: Position {
-                                line,
-                                row: i,
-                                col: j,
-                            },
-                            value: (v.re, v.im),
-                        };
+            let n = self.y.row_maps[b].len();
+            for i in (0..n).filter(|&i| used_row[o + i]) {
+                let r = self.y.row_maps[b][i] as usize;
+                for j in (0..n).filter(|&j| used_col[o + j]) {
+                    let c = self.y.col_maps[b][j] as usize;
+                    let v = yb.at(line, r, c);
+                    if !(v.re.is_finite() && v.im.is_finite()) && first.is_none_or(|f| (f.0, f.1, f.2) > (b, r, c)) {
+                        first = Some((b, r, c, v));
                     }
                 }
+            }
+            if let Some((b, r, c, v)) = first {
+                return FbsError::NonFinite {
+                    arg: self.y.names[b].clone(),
+                    at: Position { line, row: r, col: c },
+                    value: (v.re, v.im),
+                };
             }
         }
         if let Flexibility::Full(g) | Flexibility::Diagonal(g) = &self.flex {
@@ -617,10 +709,7 @@ impl<'a> Coupling<'a> {
                 return e;
             }
         }
-        FbsError::Overflow {
-            what: "the gathered interface problem".into(),
-            line,
-        }
+        FbsError::Overflow { what: "the gathered interface problem".into(), line }
     }
 }
 
@@ -748,6 +837,7 @@ mod tests {
     use super::*;
     use crate::factor::Method;
     use crate::linalg::tests::random_stack;
+    use faer::linalg::solvers::DenseSolveCore;
 
     /// Two random symmetric substructures coupled at `pairs` of DoFs.
     fn problem(
@@ -1033,6 +1123,76 @@ mod tests {
             .map(|(a, b)| (a - b).norm())
             .fold(0.0, f64::max);
         assert!(err < 1e-8, "{err}");
+    }
+
+    #[test]
+    fn rectangular_blocks_with_maps_match_the_square_problem() {
+        // Square problem, then the same with each block stored as a
+        // rectangular (outputs × inputs) stack holding only the needed DoFs.
+        let (nf, na, nb) = (3, 5, 6);
+        let pairs = [(1, 0), (3, 2)];
+        let (ya, yb, b) = problem(nf, na, nb, &pairs);
+        let n = na + nb;
+        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        let rows = vec![0, 4, na + 5];
+        let cols = vec![2, na + 1];
+        let y = BlockDiag::new(vec![sa, sb], vec!["A".into(), "B".into()]).unwrap();
+        let op = Constraint::from_dense("Bu", 2, n, &b).unwrap();
+        let cp = Coupling::new(y, op.clone(), op.clone(), Flexibility::None, Some(rows.clone()), Some(cols.clone())).unwrap();
+        let mut want = vec![ZERO; nf * 6];
+        cp.run(&SolveOptions::default(), &mut want, false, 1).unwrap();
+        // A: outputs {0, 4, 1, 3} (rows + interface), inputs {2, 1, 3}; B: outputs {5, 0, 2}, inputs {1, 0, 2}
+        let pick = |data: &[c64], nd: usize, outs: &[usize], ins: &[usize]| -> Vec<c64> {
+            let mut v = Vec::new();
+            for l in 0..nf {
+                for &o in outs {
+                    for &i in ins {
+                        v.push(data[l * nd * nd + o * nd + i]);
+                    }
+                }
+            }
+            v
+        };
+        let (ao, ai) = ([0usize, 4, 1, 3], [2usize, 1, 3]);
+        let (bo, bi) = ([5usize, 0, 2], [1usize, 0, 2]);
+        let (ra, rb) = (pick(&ya, na, &ao, &ai), pick(&yb, nb, &bo, &bi));
+        let map = |set: &[usize], nd: usize| -> Vec<Option<usize>> { (0..nd).map(|d| set.iter().position(|&x| x == d)).collect() };
+        let y = BlockDiag::with_maps(
+            vec![StackRef::from_slice(&ra, [nf, 4, 3]), StackRef::from_slice(&rb, [nf, 3, 3])],
+            vec!["A".into(), "B".into()],
+            vec![map(&ao, na), map(&bo, nb)],
+            vec![map(&ai, na), map(&bi, nb)],
+        )
+        .unwrap();
+        let cp = Coupling::new(y, op.clone(), op.clone(), Flexibility::None, Some(rows.clone()), Some(cols.clone())).unwrap();
+        let mut got = vec![ZERO; nf * 6];
+        cp.run(&SolveOptions::default(), &mut got, false, 2).unwrap();
+        let err = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        assert!(err < 1e-12, "{err}");
+        // the kernel blocks reproduce the coupling: Y_C = direct − x Cc⁻¹ y
+        let (m, p, q) = (2, 3, 2);
+        let (mut c, mut x, mut yy, mut d) = (vec![ZERO; nf * m * m], vec![ZERO; nf * p * m], vec![ZERO; nf * m * q], vec![ZERO; nf * p * q]);
+        cp.blocks(&mut c, &mut x, &mut yy, &mut d, 1).unwrap();
+        for l in 0..nf {
+            let cl = row_major(&c[l * 4..(l + 1) * 4], m, m);
+            let inv = cl.partial_piv_lu().inverse();
+            let k = row_major(&x[l * p * m..(l + 1) * p * m], p, m) * &inv * row_major(&yy[l * m * q..(l + 1) * m * q], m, q);
+            for i in 0..p {
+                for j in 0..q {
+                    assert!((d[l * p * q + i * q + j] - k[(i, j)] - got[l * p * q + i * q + j]).norm() < 1e-12);
+                }
+            }
+        }
+        // a DoF without an output row cannot be a requested row
+        let y = BlockDiag::with_maps(
+            vec![StackRef::from_slice(&ra, [nf, 4, 3]), StackRef::from_slice(&rb, [nf, 3, 3])],
+            vec!["A".into(), "B".into()],
+            vec![map(&ao, na), map(&bo, nb)],
+            vec![map(&ai, na), map(&bi, nb)],
+        )
+        .unwrap();
+        let e = Coupling::new(y, op.clone(), op, Flexibility::None, Some(vec![2]), Some(cols)).err().unwrap();
+        assert!(e.to_string().contains("not an output"), "{e}");
     }
 
     #[test]

@@ -1,0 +1,188 @@
+"""Connectors between substructures (§4.5, eq. 4.1's ``[K]``).
+
+A connection joins DoFs of one substructure to DoFs of another (or to the
+ground) pair by pair. Its connector sets the flexibility ``Γ = K⁻¹`` that
+LM-FBS adds to the interface matrix for those constraints:
+
+- :class:`Rigid` — ``Γ = 0`` (compatibility ``u_a = u_b``);
+- :class:`Spring` — a stiffness per pair: one scalar, a value per direction
+  (``{"X": 1e6, "RZ": 2e3}``), or one value per pair, each optionally with
+  a structural loss factor ``η`` (``K (1 + iη)``);
+- :class:`Bushing` — a frequency-dependent complex stiffness ``K(ω)``
+  (bushings and mounts): ``(n_lines,)``, ``(n_lines, d)`` per pair or a full
+  ``(n_lines, d, d)`` matrix; :func:`mount_stiffness` identifies it from a
+  measurement (eq. 4.57).
+
+A connector is evaluated on the frequency lines of the assembly by
+:meth:`flexibility`, which returns ``K⁻¹`` per line, either ``(n_lines, d)``
+(uncoupled pairs) or ``(n_lines, d, d)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import dofs
+from ._arrays import as_array
+
+
+class Connector:
+    """Base class: ``flexibility(freq, labels)`` is ``K⁻¹`` on the lines."""
+
+    def flexibility(self, freq: np.ndarray, labels: Sequence[str]) -> np.ndarray | None:
+        raise NotImplementedError
+
+    def stiffness(self, freq: np.ndarray, labels: Sequence[str]) -> np.ndarray | None:
+        """``K`` per line (``(n_lines, d)`` or ``(n_lines, d, d)``), None if rigid."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Rigid(Connector):
+    """A rigid joint: ``Γ = 0``."""
+
+    def flexibility(self, freq, labels):
+        return None
+
+    def stiffness(self, freq, labels):
+        return None
+
+
+def _direction(label: str) -> str:
+    return dofs.parse(label).direction
+
+
+@dataclass(frozen=True)
+class Spring(Connector):
+    """A stiffness per DoF pair, constant over frequency.
+
+    Parameters
+    ----------
+    k : float, complex, sequence or mapping
+        One value for every pair; one value per pair (in the connection's
+        order); or a mapping from direction (``"X"`` … ``"RZ"``, ``"S"``) to
+        a value, looked up with the pair's direction (e.g. bushings of
+        Chapter 7.5 with 1e6 N/m axially and no cross coupling).
+    loss_factor : float or the same forms as ``k``
+        Structural damping ``η``: the stiffness is ``k (1 + iη)``.
+    """
+
+    k: Any
+    loss_factor: Any = 0.0
+
+    def _values(self, value: Any, labels: Sequence[str], what: str) -> np.ndarray:
+        d = len(labels)
+        if isinstance(value, Mapping):
+            table = {str(key).upper().lstrip("+"): v for key, v in value.items()}
+            out = []
+            for lab in labels:
+                dirn = _direction(lab)
+                if dirn not in table:
+                    raise ValueError(f"{what}: no value for direction {dirn!r} of {lab!r} (given: {sorted(table)})")
+                out.append(table[dirn])
+            return np.asarray(out, dtype=complex)
+        arr = np.asarray(value, dtype=complex)
+        if arr.ndim == 0:
+            return np.full(d, complex(arr))
+        if arr.shape != (d,):
+            raise ValueError(f"{what} has shape {arr.shape}, expected a scalar, ({d},) or a direction mapping")
+        return arr
+
+    def stiffness(self, freq, labels):
+        k = self._values(self.k, labels, "Spring k") * (1 + 1j * self._values(self.loss_factor, labels, "loss_factor"))
+        if np.any(~np.isfinite(k)) or np.any(k == 0):
+            raise ValueError("Spring stiffness must be finite and non-zero (leave a DoF unconnected instead of k = 0)")
+        return np.broadcast_to(k, (freq.size, len(labels)))
+
+    def flexibility(self, freq, labels):
+        return 1.0 / self.stiffness(freq, labels)
+
+
+@dataclass(frozen=True)
+class Bushing(Connector):
+    """A frequency-dependent complex stiffness ``K(ω)`` (a bushing or mount).
+
+    Parameters
+    ----------
+    K : array_like
+        ``(n_lines,)`` one value for every pair, ``(n_lines, d)`` one per
+        pair, or ``(n_lines, d, d)`` a full matrix coupling the pairs.
+    freq : array_like, optional
+        The lines of ``K``; when given they must equal the assembly's.
+    loss_factor : float, optional
+        Extra structural damping: ``K (1 + iη)``.
+    """
+
+    K: Any
+    freq: Any = None
+    loss_factor: float = 0.0
+
+    def stiffness(self, freq, labels):
+        K = as_array(self.K, "Bushing K")
+        nf, d = freq.size, len(labels)
+        if self.freq is not None:
+            f = np.asarray(self.freq, dtype=float)
+            if f.shape != freq.shape or not np.allclose(f, freq, rtol=1e-12, atol=0):
+                raise ValueError(
+                    f"Bushing K(ω) is given on {f.size} lines that differ from the assembly's {nf} lines"
+                )
+        if K.shape[:1] != (nf,):
+            raise ValueError(f"Bushing K(ω) has {K.shape[0] if K.ndim else 0} lines but the assembly has {nf}")
+        if K.ndim == 1:
+            K = np.broadcast_to(K[:, None], (nf, d))
+        elif K.ndim == 2 and K.shape != (nf, d):
+            raise ValueError(f"Bushing K(ω) has shape {K.shape}, expected ({nf},), ({nf}, {d}) or ({nf}, {d}, {d})")
+        elif K.ndim == 3 and K.shape != (nf, d, d):
+            raise ValueError(f"Bushing K(ω) has shape {K.shape}, expected ({nf}, {d}, {d}) for {d} pairs")
+        elif K.ndim > 3:
+            raise ValueError(f"Bushing K(ω) has shape {K.shape}")
+        if self.loss_factor:
+            K = K * (1 + 1j * self.loss_factor)
+        bad = ~np.isfinite(K)
+        if bad.any():
+            raise ValueError(f"Bushing K(ω) is not finite at line {int(np.argwhere(bad)[0][0])}")
+        return K
+
+    def flexibility(self, freq, labels):
+        K = self.stiffness(freq, labels)
+        if K.ndim == 2:
+            if np.any(K == 0):
+                line = int(np.argwhere(K == 0)[0][0])
+                raise ValueError(f"Bushing K(ω) is zero at line {line}: a zero stiffness has no flexibility")
+            return 1.0 / K
+        from .linalg import pinv
+
+        # K⁻¹ per line; a singular K (a free direction) is an error rather than a silent pinv
+        s = np.linalg.svd(K, compute_uv=False)
+        if np.any(s[:, -1] <= 1e-12 * s[:, 0]):
+            line = int(np.flatnonzero(s[:, -1] <= 1e-12 * s[:, 0])[0])
+            raise ValueError(f"Bushing K(ω) is singular at line {line}: its flexibility K⁻¹ is undefined")
+        return pinv(K)
+
+
+#: a mount is the same thing as a bushing here: a K(ω) per pair
+Mount = Bushing
+
+
+def mount_stiffness(force: Any, x_source: Any, x_target: Any) -> np.ndarray:
+    """The mount stiffness method (eq. 4.57): ``K(ω) = F(ω) / (x_s(ω) − x_t(ω))``.
+
+    ``force``, ``x_source`` (active side) and ``x_target`` (passive side)
+    are spectra (displacements) on the same lines, ``(n_lines,)`` or
+    ``(n_lines, d)`` for ``d`` mounts. Valid when the relative displacement
+    is well above the noise (soft mounts, §4.5); a zero relative
+    displacement is an error naming the line.
+    """
+    F = as_array(force, "force")
+    xs = as_array(x_source, "x_source")
+    xt = as_array(x_target, "x_target")
+    if not (F.shape == xs.shape == xt.shape):
+        raise ValueError(f"force {F.shape}, x_source {xs.shape} and x_target {xt.shape} must have the same shape")
+    rel = xs - xt
+    zero = rel == 0
+    if zero.any():
+        raise ValueError(f"x_source − x_target is zero at line {int(np.argwhere(zero)[0][0])}: K is undefined there")
+    return F / rel

@@ -484,6 +484,8 @@ class Bench:
         cs = [
             Contender("np.linalg.pinv(a)", lambda: np.linalg.pinv(a), "numpy"),
             Contender("fbsfast.pinv(a)", lambda: fbsfast.pinv(a, threads=th), "fbsfast"),
+            Contender("fbsfast.pinv(a, return_info=True)", lambda: fbsfast.pinv(a, return_info=True, threads=th)[0],
+                      "fbsfast", "every line's singular values computed and reported"),
         ]
         check = ErrorCheck(cs[0].name)
         interleave("1", cs, self.repeat, check)
@@ -541,6 +543,9 @@ class Bench:
                       to_lines=lambda r: np.moveaxis(r, -1, 0)),
             Contender("fbsfast.lm_fbs lu", lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, method="lu", threads=th),
                       "fbsfast"),
+            Contender("fbsfast.lm_fbs svd, return_info",
+                      lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, return_info=True, threads=th)[0], "fbsfast",
+                      "every line's singular values computed and reported"),
             Contender("hand-optimised numpy", hand, "numpy",
                       "gathers with signs, pinv(Cc), two matmuls, subtraction in place"),
         ]
@@ -617,6 +622,9 @@ class Bench:
                       lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, method="lu", threads=th),
                       "fbsfast"),
             Contender("(b) hand-optimised, solve", hand_solve, "numpy", "gathers, solve(Cc, y), one matmul"),
+            Contender("fbsfast.lm_fbs svd, return_info",
+                      lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, return_info=True, threads=th)[0],
+                      "fbsfast", "every line's singular values computed and reported"),
         ]
         check = ErrorCheck(cs[0].name)
         interleave("3", cs, self.repeat, check)

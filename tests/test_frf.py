@@ -58,9 +58,9 @@ def test_reversed_sensor_and_excitation_are_canonicalised(frf):
     assert np.array_equal(rev.data[:, 0, :2], -frf.data[:, 0, :2])
     assert np.array_equal(rev.data[:, 0, 2], frf.data[:, 0, 2])  # reversed twice
     assert np.array_equal(rev.data[:, 1:, 2], -frf.data[:, 1:, 2])
-    # selecting a DoF reversed negates it
+    # a reversed label in a selection names the same DoF; results stay canonical
     s = frf.sel(outputs=["SARL:-Z"])
-    assert np.array_equal(s.data[:, 0], -frf.data[:, 1])
+    assert s.outputs == ("SARL:+Z",) and np.array_equal(s.data[:, 0], frf.data[:, 1])
 
 
 def test_selection_by_labels_and_views(frf):

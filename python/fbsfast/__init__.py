@@ -14,6 +14,7 @@ from .connectors import Bushing, Connector, Mount, Rigid, Spring, mount_stiffnes
 from .coupling import lm_fbs, signed_boolean
 from .diagnostics import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
 from .frf import FRF
+from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
 

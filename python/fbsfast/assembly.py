@@ -227,11 +227,12 @@ class Assembly:
                              f"write it as '{owners[0]}{SEP}{d.label}'")
         return owners[0], d.label
 
-    def _global(self, labels: Iterable[str], what: str, need: str) -> tuple[list[int], list[str], list[int]]:
-        """Global DoF numbers, qualified labels and signs; ``need`` is
-        ``"row"`` (an output) or ``"col"`` (an input)."""
+    def _global(self, labels: Iterable[str], what: str, need: str) -> tuple[list[int], list[str]]:
+        """Global DoF numbers and qualified canonical labels; ``need`` is
+        ``"row"`` (an output) or ``"col"`` (an input). A reversed label names
+        the same DoF: results and spectra are in the canonical frame."""
         self._layout()
-        idx, names, signs = [], [], []
+        idx, names = [], []
         labels = [labels] if isinstance(labels, str) else list(labels)
         if not labels:
             raise ValueError(f"no {what} given")
@@ -245,9 +246,7 @@ class Assembly:
                 raise ValueError(f"{what} {lab!r} is not an input of {sub!r}'s FRF (it is only an output there)")
             idx.append(s.offset + k)
             names.append(f"{sub}{SEP}{canon}")
-            signs.append(dofs.parse(lab.partition(SEP)[2] if SEP in lab and lab.partition(SEP)[0] in self._subs
-                                    else lab).sign)
-        return idx, names, signs
+        return idx, names
 
     def _problem(self) -> tuple[tuple, int, int]:
         """The core's coupling problem: blocks with their DoF maps, Bu, Γ."""
@@ -323,8 +322,8 @@ class Assembly:
         """The coupled FRF from ``inputs`` to ``outputs`` (labels), a labelled
         :class:`~fbsfast.FRF` (``sub/NODE:DIR``). Options as
         :func:`fbsfast.lm_fbs`."""
-        rows, out_names, osign = self._global(outputs, "output", "row")
-        cols, in_names, isign = self._global(inputs, "input", "col")
+        rows, out_names = self._global(outputs, "output", "row")
+        cols, in_names = self._global(inputs, "input", "col")
         problem, n, m = self._problem()
         rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
         meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
@@ -333,9 +332,6 @@ class Assembly:
                                     bool(return_info), resolve_threads(threads))
         except _core.NonFiniteError as e:
             raise self._label_error(e) from None
-        sign = np.outer(osign, isign)
-        if (sign < 0).any():
-            out *= sign[None]
         frf = FRF._raw(self.freq, out, tuple(out_names), tuple(in_names), self._quantity())
         if return_info:
             return frf, SolveInfo._from_core(raw, m)
@@ -370,8 +366,8 @@ class Assembly:
         """The gathered per-line blocks of the coupling kernel:
         ``(Cc (nf,m,m), x (nf,p,m), y (nf,m,q), direct (nf,p,q))`` with
         ``Y_C = direct − x Cc⁺ y`` (eq. 4.12)."""
-        rows, _, _ = self._global(outputs, "output", "row")
-        cols, _, _ = self._global(inputs, "input", "col")
+        rows, _ = self._global(outputs, "output", "row")
+        cols, _ = self._global(inputs, "input", "col")
         problem, _, _ = self._problem()
         try:
             return _core.coupling_blocks(problem, rows, cols, resolve_threads(threads))
@@ -385,12 +381,9 @@ class Assembly:
         in every connected pair per unit input, an FRF whose outputs are the
         pairs (``connection:a>b``). The thesis' ``R = −Cc⁻¹ H_A[ca, ia]`` is
         the force on the first substructure, ``−λ``."""
-        cols, in_names, isign = self._global(inputs, "input", "col")
-        anyrow = [self._first_output()]
-        C, _, Yy, _ = self.blocks(anyrow, [self._qualified(c) for c in cols], threads)
-        m = C.shape[1]
+        cols, in_names = self._global(inputs, "input", "col")
+        C, _, Yy, _ = self.blocks([self._first_output()], in_names, threads)
         lam = _core_kernel_identity(C, Yy, rtol, atol, rank, threads)
-        lam = lam * np.asarray(isign)[None, None, :]
         return FRF._raw(self.freq, lam, tuple(self._pair_labels()), tuple(in_names), "receptance")
 
     def interface_forces(self, inputs: Sequence[str] | str, spectrum: Any, **kw) -> np.ndarray:
@@ -408,12 +401,9 @@ class Assembly:
         (eq. 4.4 split by path), ranked by RMS."""
         C, X, Yy, D = self.blocks([output], inputs, threads)
         f = _spectrum(spectrum, C.shape[0], Yy.shape[2])
-        isign = np.asarray(self._global(inputs, "input", "col")[2])
-        osign = self._global([output], "output", "row")[2][0]
-        f = f * isign[None, :]
         lam = np.einsum("kmq,kq->km", _core_kernel_identity(C, Yy, rtol, atol, rank, threads), f)
-        by_pair = -X[:, 0, :] * lam * osign
-        direct = np.einsum("kq,kq->k", D[:, 0, :], f) * osign
+        by_pair = -X[:, 0, :] * lam
+        direct = np.einsum("kq,kq->k", D[:, 0, :], f)
         total = direct + by_pair.sum(axis=1)
         names = [c.name for c in self._connections]
         sizes = [len(c.a_dofs) for c in self._connections]
@@ -454,11 +444,6 @@ class Assembly:
                     return f"{name}{SEP}{lab}"
         raise ValueError("no substructure has an output")
 
-    def _qualified(self, g: int) -> str:
-        for name, s in self._subs.items():
-            if s.offset <= g < s.offset + len(s.dof_labels):
-                return f"{name}{SEP}{s.dof_labels[g - s.offset]}"
-        raise IndexError(g)
 
 
 def _core_kernel_identity(C, Yy, rtol, atol, rank, threads) -> np.ndarray:

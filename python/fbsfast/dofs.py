@@ -54,6 +54,8 @@ def parse(label: str, what: str = "label") -> DoF:
     if not sep or not node:
         raise ValueError(f"{what} {label!r} is not 'NODE:DIR' (DIR one of +X +Y +Z +RX +RY +RZ, -…, or S)")
     d = d.upper()
+    if not d:
+        raise ValueError(f"{what} {label!r} has no direction after ':' (+X +Y +Z +RX +RY +RZ, -…, or S)")
     if d == SCALAR:
         return DoF(node, SCALAR, 1)
     sign = 1

@@ -147,25 +147,18 @@ class FRF:
     def sel(self, outputs: Iterable[str] | None = None, inputs: Iterable[str] | None = None) -> "FRF":
         """The FRFs of the given output and input labels (in that order).
 
-        A label given reversed (``-X``) returns the negated FRF under that
-        label's canonical name. Contiguous selections are views.
+        A reversed label (``-X``) names the same DoF as ``+X``: the result is
+        in the canonical frame, like every FRF. Contiguous selections are
+        views.
         """
         data, outs, ins = self.data, self.outputs, self.inputs
         if outputs is not None:
-            outputs = [outputs] if isinstance(outputs, str) else list(outputs)
-            oi = self.output_index(outputs)
-            osign = np.array([dofs.parse(x).sign for x in outputs])
+            oi = self.output_index([outputs] if isinstance(outputs, str) else outputs)
             data = data[:, _as_index(oi), :]
-            if (osign < 0).any():
-                data = data * osign[None, :, None]
             outs = tuple(self.outputs[i] for i in oi)
         if inputs is not None:
-            inputs = [inputs] if isinstance(inputs, str) else list(inputs)
-            ii = self.input_index(inputs)
-            isign = np.array([dofs.parse(x).sign for x in inputs])
+            ii = self.input_index([inputs] if isinstance(inputs, str) else inputs)
             data = data[:, :, _as_index(ii)]
-            if (isign < 0).any():
-                data = data * isign[None, None, :]
             ins = tuple(self.inputs[i] for i in ii)
         return FRF._raw(self.freq, data, outs, ins, self.quantity)
 

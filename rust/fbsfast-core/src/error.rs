@@ -30,6 +30,8 @@ pub enum FbsError {
     Overflow { what: String, line: usize },
     /// The SVD iteration did not converge on a line.
     NoConvergence { line: usize },
+    /// A matrix that must be inverted is singular on a line.
+    Singular { what: String, line: usize },
     /// An option is out of its domain.
     Option { name: String, message: String },
 }
@@ -51,7 +53,9 @@ impl FbsError {
     pub fn line(&self) -> Option<usize> {
         match self {
             FbsError::NonFinite { at, .. } => Some(at.line),
-            FbsError::Overflow { line, .. } | FbsError::NoConvergence { line } => Some(*line),
+            FbsError::Overflow { line, .. } | FbsError::NoConvergence { line } | FbsError::Singular { line, .. } => {
+                Some(*line)
+            }
             _ => None,
         }
     }
@@ -81,6 +85,7 @@ impl fmt::Display for FbsError {
             FbsError::NoConvergence { line } => {
                 write!(f, "SVD did not converge at line {line}")
             }
+            FbsError::Singular { what, line } => write!(f, "{what} is singular at line {line}"),
             FbsError::Option { name, message } => write!(f, "{name}: {message}"),
         }
     }

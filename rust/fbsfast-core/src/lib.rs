@@ -17,11 +17,13 @@
 pub mod conditioning;
 pub mod constraint;
 pub mod coupling;
+pub mod direct;
 pub mod error;
 pub mod factor;
 pub mod linalg;
 pub mod parallel;
 pub mod stack;
+pub mod synthesis;
 pub mod truncation;
 
 pub use error::{FbsError, Result};

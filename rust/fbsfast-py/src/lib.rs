@@ -9,6 +9,7 @@
 mod conditioning;
 mod convert;
 mod coupling;
+mod synthesis;
 
 use convert::{constraint, info_tuple, options, run_detached, stack};
 use fbsfast_core::{c64, linalg};
@@ -160,6 +161,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(coupling::coupling_blocks, m)?)?;
     m.add("NonFiniteError", m.py().get_type::<convert::NonFiniteError>())?;
     m.add_function(wrap_pyfunction!(conditioning::symmetrise, m)?)?;
+    m.add_function(wrap_pyfunction!(synthesis::modal_sum, m)?)?;
+    m.add_function(wrap_pyfunction!(synthesis::mck_receptance, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;
     m.add_function(wrap_pyfunction!(available_threads, m)?)?;

@@ -1,0 +1,82 @@
+"""Reading and writing FRFs: UFF dataset 58, HDF5, npz.
+
+=====================  =====================================  ==================================
+format                 read                                   write
+=====================  =====================================  ==================================
+UFF 58 / 58b           :func:`read_uff`                       :func:`write_uff` (``binary=``)
+HDF5 (fbsfast-frf-1)   :func:`open_hdf5` → :class:`LazyFRF`,  :func:`write_hdf5`,
+                       :func:`read_hdf5`                      :class:`HDF5Writer` (chunk by chunk)
+npz                    :func:`read_npz`                       :func:`write_npz`
+=====================  =====================================  ==================================
+
+:func:`read` and :func:`write` choose by the suffix: ``.uff .unv .58`` (UFF),
+``.h5 .hdf5`` (HDF5), ``.npz``. Every writer writes a hidden temporary file
+and renames it onto the final name only on success (:func:`atomic_path`), and
+refuses to replace an existing file unless ``overwrite=True``. Readers never
+modify their input, never execute or unpickle anything from it, and raise
+``ValueError`` naming the file for malformed, truncated or inconsistent input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..frf import FRF
+from ._atomic import atomic_path
+from ._common import as_path
+from .hdf5 import HDF5Writer, LazyFRF, create_hdf5, open_hdf5, read_hdf5, write_hdf5
+from .npz import read_npz, write_npz
+from .uff import read_uff, write_uff
+
+__all__ = [
+    "read",
+    "write",
+    "read_uff",
+    "write_uff",
+    "open_hdf5",
+    "read_hdf5",
+    "write_hdf5",
+    "create_hdf5",
+    "HDF5Writer",
+    "LazyFRF",
+    "read_npz",
+    "write_npz",
+    "atomic_path",
+]
+
+_KINDS = {".uff": "uff", ".unv": "uff", ".58": "uff", ".h5": "hdf5", ".hdf5": "hdf5", ".npz": "npz"}
+
+
+def _kind(path: Path) -> str:
+    kind = _KINDS.get(path.suffix.lower())
+    if kind is None:
+        raise ValueError(f"{path}: unknown file type {path.suffix!r}; the suffix must be one of "
+                         f"{', '.join(_KINDS)} (or call read_uff/open_hdf5/read_npz… directly)")
+    return kind
+
+
+def read(path: Any, **kwargs: Any) -> FRF:
+    """Read an FRF file, choosing the format by suffix. Keyword arguments go
+    to :func:`read_uff` (``quantity``) or :meth:`LazyFRF.read` (``lines``)."""
+    p = as_path(path)
+    kind = _kind(p)
+    if kind == "uff":
+        return read_uff(p, **kwargs)
+    if kind == "hdf5":
+        return read_hdf5(p, **kwargs)
+    return read_npz(p, **kwargs)
+
+
+def write(path: Any, frf: FRF, **kwargs: Any) -> None:
+    """Write an FRF file, choosing the format by suffix. Keyword arguments
+    (``overwrite``, and ``binary`` for UFF, ``dtype``/``chunk_lines`` for
+    HDF5, ``compressed`` for npz) go to the writer."""
+    p = as_path(path)
+    kind = _kind(p)
+    if kind == "uff":
+        write_uff(p, frf, **kwargs)
+    elif kind == "hdf5":
+        write_hdf5(p, frf, **kwargs)
+    else:
+        write_npz(p, frf, **kwargs)

@@ -1,0 +1,102 @@
+"""Helpers shared by the readers and writers of :mod:`fbsfast.io`."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .. import dofs
+from ..frf import FRF, QUANTITIES
+
+#: the ``format`` tag of the HDF5 and npz layouts
+FORMAT = "fbsfast-frf-1"
+
+
+def version() -> str:
+    try:
+        from .._core import __version__
+    except Exception:  # pragma: no cover - the compiled module is always there when installed
+        return "unknown"
+    return str(__version__)
+
+
+def as_path(path: Any) -> Path:
+    return Path(os.fspath(path))
+
+
+def as_frf(frf: Any) -> FRF:
+    if not isinstance(frf, FRF):
+        raise TypeError(f"expected an fbsfast.FRF, got {type(frf).__name__}")
+    return frf
+
+
+def root_cause(exc: BaseException) -> str:
+    """The innermost message of an exception chain (pyuff re-raises bare
+    ``Exception`` objects that hide the original error)."""
+    seen = set()
+    while True:
+        nxt = exc.__cause__ or exc.__context__
+        if nxt is None or id(nxt) in seen:
+            break
+        seen.add(id(exc))
+        exc = nxt
+    msg = str(exc)
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
+
+
+def check_quantity(quantity: Any, where: str) -> str:
+    if quantity not in QUANTITIES:
+        raise ValueError(f"{where}: quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
+    return str(quantity)
+
+
+def check_freq(freq: Any, where: str) -> np.ndarray:
+    """The same rules as :class:`fbsfast.FRF`: a non-empty, finite,
+    non-negative, strictly increasing float64 vector."""
+    try:
+        f = np.asarray(freq, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: freq is not an array of numbers ({exc})") from None
+    if f.ndim != 1 or f.size == 0:
+        raise ValueError(f"{where}: freq must be a non-empty 1-D array, got shape {f.shape}")
+    if not np.all(np.isfinite(f)) or f[0] < 0 or np.any(np.diff(f) <= 0):
+        raise ValueError(f"{where}: freq must be finite, non-negative and strictly increasing")
+    return f
+
+
+def canonical_labels(labels: Any, what: str, where: str) -> tuple[tuple[str, ...], np.ndarray]:
+    """Canonical labels and signs; a ``ValueError`` names ``where``."""
+    if isinstance(labels, str):
+        raise ValueError(f"{where}: {what}s must be a sequence of labels, not one string")
+    labels = list(labels)
+    try:
+        names, signs = dofs.canonical(labels, what)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    except IndexError:  # dofs.parse("NODE:") indexes an empty direction
+        bad = next((x for x in labels if isinstance(x, str) and not x.strip().rpartition(":")[2].strip()), None)
+        raise ValueError(f"{where}: {what} {bad!r} has no direction (expected NODE:DIR)") from None
+    return tuple(names), signs
+
+
+def check_storable(labels: Sequence[str], where: str) -> None:
+    """Labels must survive a UTF-8 string round trip (no NUL, no lone surrogate)."""
+    for lab in labels:
+        if "\x00" in lab:
+            raise ValueError(f"{where}: label {lab!r} contains a NUL character, which cannot be stored")
+        try:
+            lab.encode("utf-8")
+        except UnicodeEncodeError as exc:
+            raise ValueError(f"{where}: label {lab!r} is not valid Unicode text ({exc.reason})") from None
+
+
+def first_nonfinite(data: np.ndarray) -> tuple[int, int, int] | None:
+    """(line, output, input) of the first NaN/Inf of a (lines, outputs, inputs) stack."""
+    bad = ~np.isfinite(data)
+    if not bad.any():
+        return None
+    k, i, j = np.argwhere(bad)[0]
+    return int(k), int(i), int(j)

@@ -1,0 +1,527 @@
+"""FRFs in HDF5 (through h5py): whole, lazily, or chunk by chunk.
+
+Layout (``format = "fbsfast-frf-1"``)
+-------------------------------------
+::
+
+    /frf                      group
+        data                  (n_lines, n_outputs, n_inputs) complex128 or complex64
+                              (h5py's compound {r, i}), chunked along frequency:
+                              chunks = (chunk_lines, n_outputs, n_inputs)
+        freq                  (n_lines,) float64, Hz, strictly increasing
+        attributes
+            format            "fbsfast-frf-1"
+            quantity          "receptance" | "mobility" | "accelerance"
+            outputs, inputs   1-D arrays of variable-length UTF-8 strings: the
+                              canonical DoF labels (``NODE:+DIR``, ``NODE:S``)
+            fbsfast_version   version of the writer
+
+``data[k, i, j]`` is output ``i`` per input ``j`` at ``freq[k]``. The default
+``chunk_lines`` makes one chunk about 8 MB (at least one line), so that
+reading a band of lines touches only the chunks that hold it. ``data`` and
+``freq`` carry HDF5's Fletcher-32 checksum filter: a corrupted chunk is
+detected when it is read (``ValueError``) instead of read as numbers. Files are
+created with the HDF5 1.8 object format (``libver="v108"``), which stores
+label lists beyond 64 kB; any HDF5 ≥ 1.8 reads them.
+
+Writing
+-------
+:func:`write_hdf5` writes an in-memory FRF; :class:`HDF5Writer` (or
+:func:`create_hdf5`) creates the layout and takes the data chunk by chunk
+(``writer.write(lines, data)``) — for results too large for memory. Both
+write a hidden temporary file next to the target and rename it onto the
+final name only when everything was written without error (see
+:func:`fbsfast.io.atomic_path`): a crash, an exception inside the ``with``
+block, or lines never written leave nothing under the final name.
+
+Reading
+-------
+:func:`open_hdf5` opens the file read-only, checks the layout and returns a
+:class:`LazyFRF`: labels, frequencies and shape are in memory, the data is
+read only when asked (``read``, ``read_block``, ``chunks``), always as
+complex128. A missing item, a wrong shape or a truncated/corrupt file raises
+``ValueError`` naming the file and the item.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any, Iterator, Sequence
+
+import h5py
+import numpy as np
+
+from .. import dofs
+from .._arrays import as_array
+from ..frf import FRF, QUANTITIES
+from ._atomic import AtomicPath, atomic_path, refuse_existing
+from ._common import (FORMAT, as_frf, as_path, canonical_labels, check_freq, check_quantity, check_storable,
+                      version)
+
+__all__ = ["write_hdf5", "open_hdf5", "read_hdf5", "create_hdf5", "HDF5Writer", "LazyFRF"]
+
+#: target size of one chunk of /frf/data
+CHUNK_BYTES = 8 << 20
+_MAX_CHUNK_BYTES = (4 << 30) - 1  # HDF5's limit on one chunk
+_DTYPES = (np.dtype(np.complex128), np.dtype(np.complex64))
+_STR = h5py.string_dtype("utf-8")
+
+
+def _check_dtype(dtype: Any, where: str) -> np.dtype:
+    try:
+        dt = np.dtype(dtype)
+    except TypeError:
+        dt = None
+    if dt not in _DTYPES:
+        raise ValueError(f"{where}: dtype must be complex128 or complex64, got {dtype!r}")
+    return dt
+
+
+def default_chunk_lines(n_lines: int, n_outputs: int, n_inputs: int, itemsize: int = 16) -> int:
+    """Lines per chunk so that one chunk is about :data:`CHUNK_BYTES`."""
+    per_line = max(1, n_outputs * n_inputs * itemsize)
+    return int(max(1, min(n_lines, CHUNK_BYTES // per_line)))
+
+
+def _chunk_lines(chunk_lines: Any, shape: tuple[int, int, int], itemsize: int, where: str) -> int:
+    n, no, ni = shape
+    if chunk_lines is None:
+        c = default_chunk_lines(n, no, ni, itemsize)
+    else:
+        if isinstance(chunk_lines, bool) or not isinstance(chunk_lines, (int, np.integer)) or chunk_lines < 1:
+            raise ValueError(f"{where}: chunk_lines must be a positive integer, got {chunk_lines!r}")
+        c = int(min(int(chunk_lines), n))
+    if c * no * ni * itemsize > _MAX_CHUNK_BYTES:
+        raise ValueError(f"{where}: a chunk of {c} line(s) of {no} × {ni} would exceed HDF5's 4 GB chunk limit"
+                         + ("; use a smaller chunk_lines" if c > 1 else ""))
+    return c
+
+
+def _line_range(lines: Any, n: int, where: str) -> range:
+    """A non-empty range of line indices from ``None``, a slice or a range."""
+    if lines is None:
+        return range(n)
+    if isinstance(lines, range):
+        lines = slice(lines.start, lines.stop, lines.step)
+    if not isinstance(lines, slice):
+        raise ValueError(f"{where}: lines must be a slice (or None for all), got {type(lines).__name__}")
+    r = range(*lines.indices(n))
+    if r.step < 0:
+        raise ValueError(f"{where}: lines must be a slice with a positive step, got {lines}")
+    if len(r) == 0:
+        raise ValueError(f"{where}: the line selection {lines} is empty ({n} lines)")
+    return r
+
+
+def _as_slice(r: range) -> slice:
+    return slice(r.start, r.stop, r.step)
+
+
+def _selection(idx: np.ndarray) -> slice | list[int]:
+    """h5py selection of sorted unique indices: a slice if contiguous."""
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return [int(i) for i in idx]
+
+
+def _discard(handle: h5py.File | None, atomic: AtomicPath) -> None:
+    """Close and remove an unfinished file (also at garbage collection / exit)."""
+    try:
+        if handle is not None and handle.id.valid:
+            handle.close()
+    except Exception:
+        pass
+    atomic.abort()
+
+
+# ---------------------------------------------------------------------------
+# writing
+# ---------------------------------------------------------------------------
+
+
+class HDF5Writer:
+    """Create an FRF file and write it chunk by chunk, atomically.
+
+    ::
+
+        with HDF5Writer("coupled.h5", freq, outputs, inputs, "receptance") as w:
+            for lines in ...:                      # slices of line indices
+                w.write(lines, block)              # (len(lines), n_out, n_in)
+
+    The file appears under its name only when the ``with`` block (or
+    :meth:`close`) ends without error *and* every line was written; an
+    exception or :meth:`abort` leaves no file behind. Labels given reversed
+    (``NODE:-X``) are stored canonically and the arrays written are negated
+    accordingly, as :class:`fbsfast.FRF` does. ``write`` also takes an
+    :class:`~fbsfast.FRF`, whose labels and frequencies must match.
+
+    Parameters
+    ----------
+    path : path of the file to create (refused if it exists, unless
+        ``overwrite=True``).
+    freq, outputs, inputs, quantity : as for :class:`fbsfast.FRF`.
+    dtype : ``np.complex128`` (default) or ``np.complex64``.
+    chunk_lines : lines per HDF5 chunk; default about 8 MB per chunk.
+    """
+
+    def __init__(self, path: Any, freq: Any, outputs: Sequence[str], inputs: Sequence[str],
+                 quantity: str = "receptance", *, dtype: Any = np.complex128, chunk_lines: int | None = None,
+                 overwrite: bool = False):
+        final = refuse_existing(as_path(path), overwrite)
+        self.path = final
+        where = self._where = str(final)
+        self.freq = check_freq(freq, where)
+        self.outputs, osign = canonical_labels(outputs, "output", where)
+        self.inputs, isign = canonical_labels(inputs, "input", where)
+        if not self.outputs or not self.inputs:
+            raise ValueError(f"{where}: an FRF needs at least one output and one input")
+        check_storable(self.outputs + self.inputs, where)
+        self.quantity = check_quantity(quantity, where)
+        self.dtype = _check_dtype(dtype, where)
+        self.shape = (self.freq.size, len(self.outputs), len(self.inputs))
+        self.chunk_lines = _chunk_lines(chunk_lines, self.shape, self.dtype.itemsize, where)
+        neg = (osign < 0).any() or (isign < 0).any()
+        self._signs = (osign[:, None] * isign[None, :]).astype(np.float64) if neg else None
+        self._written = np.zeros(self.freq.size, dtype=bool)
+        self._closed = False
+        self._atomic = atomic_path(final, overwrite=overwrite)
+        tmp = self._atomic.__enter__()
+        handle = None
+        try:
+            handle = h5py.File(tmp, "w", libver=("v108", "v108"))
+            grp = handle.create_group("frf")
+            grp.attrs["format"] = FORMAT
+            grp.attrs["fbsfast_version"] = version()
+            grp.attrs["quantity"] = self.quantity
+            grp.attrs.create("outputs", list(self.outputs), dtype=_STR)
+            grp.attrs.create("inputs", list(self.inputs), dtype=_STR)
+            grp.create_dataset("freq", data=self.freq, dtype=np.float64, chunks=True, fletcher32=True)
+            self._data = grp.create_dataset("data", shape=self.shape, dtype=self.dtype,
+                                            chunks=(self.chunk_lines,) + self.shape[1:], fletcher32=True)
+        except BaseException:
+            _discard(handle, self._atomic)
+            raise
+        self._file = handle
+        self._finalizer = weakref.finalize(self, _discard, handle, self._atomic)
+
+    # ------------------------------------------------------------------
+    @property
+    def n_lines(self) -> int:
+        return self.freq.size
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else f"{int(self._written.sum())}/{self.n_lines} lines written"
+        return f"HDF5Writer({self._where!r}, {self.shape}, {self.dtype}, {state})"
+
+    def __enter__(self) -> "HDF5Writer":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    # ------------------------------------------------------------------
+    def write(self, lines: slice | range, data: Any) -> None:
+        """Write the lines ``lines`` (a slice of line indices): ``data`` is
+        ``(len(lines), n_outputs, n_inputs)`` (any numeric dtype; converted to
+        the file's dtype) or an :class:`fbsfast.FRF` with these labels and
+        frequencies."""
+        if self._closed:
+            raise ValueError(f"{self._where}: the writer is closed")
+        r = _line_range(lines, self.n_lines, self._where)
+        sl = _as_slice(r)
+        if isinstance(data, FRF):
+            if data.outputs != self.outputs or data.inputs != self.inputs:
+                raise ValueError(f"{self._where}: the FRF written has other labels than the file "
+                                 f"({len(data.outputs)} × {len(data.inputs)} vs {len(self.outputs)} × "
+                                 f"{len(self.inputs)}, or another order)")
+            f = self.freq[sl]
+            if data.freq.shape != f.shape or not np.array_equal(data.freq, f):
+                raise ValueError(f"{self._where}: the FRF written does not have the frequencies of lines "
+                                 f"{r.start}:{r.stop}:{r.step}")
+            arr = data.data
+        else:
+            arr = as_array(data, "data")
+            if self._signs is not None:
+                arr = arr * self._signs
+        expected = (len(r),) + self.shape[1:]
+        if arr.shape != expected:
+            raise ValueError(f"{self._where}: data for lines {r.start}:{r.stop}:{r.step} must have shape "
+                             f"{expected}, got {arr.shape}")
+        self._data[sl] = np.ascontiguousarray(arr, dtype=self.dtype)
+        self._written[sl] = True
+
+    def close(self) -> None:
+        """Finish: check that every line was written, then rename the file
+        onto its final name. Lines never written: ``ValueError``, no file."""
+        if self._closed:
+            return
+        missing = np.flatnonzero(~self._written)
+        if missing.size:
+            self.abort()
+            raise ValueError(f"{self._where}: {missing.size} of {self.n_lines} lines were never written "
+                             f"(first: line {int(missing[0])}); the file was not created")
+        try:
+            self._file.close()
+        except BaseException:
+            self.abort()
+            raise
+        self._closed = True
+        self._finalizer.detach()
+        self._atomic.commit()
+
+    def abort(self) -> None:
+        """Discard the file being written (an existing file is left as it was)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._finalizer.detach()
+        _discard(self._file, self._atomic)
+
+
+def create_hdf5(path: Any, freq: Any, outputs: Sequence[str], inputs: Sequence[str],
+                quantity: str = "receptance", dtype: Any = np.complex128, chunk_lines: int | None = None,
+                overwrite: bool = False) -> HDF5Writer:
+    """An :class:`HDF5Writer` (use it as a context manager)."""
+    return HDF5Writer(path, freq, outputs, inputs, quantity, dtype=dtype, chunk_lines=chunk_lines,
+                      overwrite=overwrite)
+
+
+def write_hdf5(path: Any, frf: FRF, *, dtype: Any = np.complex128, chunk_lines: int | None = None,
+               overwrite: bool = False) -> None:
+    """Write ``frf`` in the layout of the module documentation, atomically."""
+    frf = as_frf(frf)
+    with HDF5Writer(path, frf.freq, frf.outputs, frf.inputs, frf.quantity, dtype=dtype,
+                    chunk_lines=chunk_lines, overwrite=overwrite) as w:
+        step = w.chunk_lines
+        for a in range(0, frf.n_lines, step):
+            sl = slice(a, min(a + step, frf.n_lines))
+            w._data[sl] = np.ascontiguousarray(frf.data[sl], dtype=w.dtype)  # labels are the FRF's: no check, no sign
+            w._written[sl] = True
+
+
+# ---------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------
+
+
+def _text(value: Any) -> Any:
+    if isinstance(value, (bytes, np.bytes_)):
+        return bytes(value).decode("utf-8")
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return _text(value[()])
+    return value
+
+
+def _attr_text(grp: h5py.Group, name: str, where: str) -> str:
+    if name not in grp.attrs:
+        raise ValueError(f"{where}: /frf has no attribute {name!r}")
+    value = _text(grp.attrs[name])
+    if not isinstance(value, str):
+        raise ValueError(f"{where}: /frf attribute {name!r} is not a string")
+    return value
+
+
+def _attr_labels(grp: h5py.Group, name: str, where: str) -> tuple[str, ...]:
+    if name not in grp.attrs:
+        raise ValueError(f"{where}: /frf has no attribute {name!r}")
+    value = grp.attrs[name]
+    if not isinstance(value, np.ndarray) or value.ndim != 1 or value.size == 0:
+        raise ValueError(f"{where}: /frf attribute {name!r} must be a non-empty 1-D array of labels")
+    labels = tuple(_text(v) for v in value)
+    if not all(isinstance(v, str) for v in labels):
+        raise ValueError(f"{where}: /frf attribute {name!r} holds non-string values")
+    canon, _ = canonical_labels(labels, name[:-1], f"{where}: /frf attribute {name!r}")
+    if canon != labels:
+        bad = next(a for a, b in zip(labels, canon) if a != b)
+        raise ValueError(f"{where}: /frf attribute {name!r}: label {bad!r} is not canonical")
+    return labels
+
+
+def _dataset(grp: h5py.Group, name: str, where: str) -> h5py.Dataset:
+    if name not in grp:
+        raise ValueError(f"{where}: no dataset /frf/{name}")
+    obj = grp[name]
+    if not isinstance(obj, h5py.Dataset):
+        raise ValueError(f"{where}: /frf/{name} is not a dataset")
+    return obj
+
+
+class LazyFRF:
+    """An FRF file opened read-only: metadata in memory, data on demand.
+
+    Attributes ``freq``, ``outputs``, ``inputs``, ``quantity``, ``shape``,
+    ``n_lines``, ``dtype`` (stored), ``chunk_lines`` (lines per stored
+    chunk), ``path``. Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, handle: h5py.File, where: str):
+        self._file: h5py.File | None = handle
+        self._where = where
+        grp = handle.get("frf")
+        if not isinstance(grp, h5py.Group):
+            raise ValueError(f"{where}: no group /frf: not an fbsfast FRF file")
+        fmt = _attr_text(grp, "format", where)
+        if fmt != FORMAT:
+            raise ValueError(f"{where}: /frf attribute 'format' is {fmt!r}, expected {FORMAT!r}")
+        self.quantity = _attr_text(grp, "quantity", where)
+        if self.quantity not in QUANTITIES:
+            raise ValueError(f"{where}: /frf attribute 'quantity' is {self.quantity!r}, not one of "
+                             f"{sorted(QUANTITIES)}")
+        self.outputs = _attr_labels(grp, "outputs", where)
+        self.inputs = _attr_labels(grp, "inputs", where)
+        data = _dataset(grp, "data", where)
+        fr = _dataset(grp, "freq", where)
+        if data.dtype not in _DTYPES:
+            raise ValueError(f"{where}: /frf/data has dtype {data.dtype}, expected complex128 or complex64")
+        if fr.ndim != 1 or fr.dtype.kind not in "fiu":
+            raise ValueError(f"{where}: /frf/freq must be a 1-D array of numbers, got shape {fr.shape}, "
+                             f"dtype {fr.dtype}")
+        expected = (fr.shape[0], len(self.outputs), len(self.inputs))
+        if data.shape != expected:
+            raise ValueError(f"{where}: /frf/data has shape {data.shape}, expected (lines, outputs, inputs) = "
+                             f"{expected} from /frf/freq and the label attributes")
+        self.freq = check_freq(fr[()], f"{where}: /frf/freq")
+        self._data = data
+        self.dtype = data.dtype
+        self.shape: tuple[int, int, int] = expected
+        self.chunk_lines = int(data.chunks[0]) if data.chunks else default_chunk_lines(*expected)
+
+    # ------------------------------------------------------------------
+    @property
+    def path(self) -> str:
+        return self._where
+
+    @property
+    def n_lines(self) -> int:
+        return self.shape[0]
+
+    @property
+    def closed(self) -> bool:
+        return self._file is None
+
+    def __repr__(self) -> str:
+        return (f"LazyFRF({self._where!r}, {self.quantity}, {self.n_lines} lines, {len(self.outputs)} outputs × "
+                f"{len(self.inputs)} inputs, {self.dtype}{', closed' if self.closed else ''})")
+
+    def __enter__(self) -> "LazyFRF":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.close()
+        return False
+
+    def close(self) -> None:
+        if self._file is not None:
+            try:
+                self._file.close()
+            finally:
+                self._file = None
+
+    # ------------------------------------------------------------------
+    def _read(self, r: range, oi: np.ndarray | None, ii: np.ndarray | None) -> np.ndarray:
+        if self._file is None:
+            raise ValueError(f"{self._where}: the file is closed")
+        sl = _as_slice(r)
+        osel = slice(None) if oi is None else _selection(oi)
+        isel = slice(None) if ii is None else _selection(ii)
+        no = self.shape[1] if oi is None else oi.size
+        ni = self.shape[2] if ii is None else ii.size
+        out = np.empty((len(r), no, ni), dtype=np.complex128)
+        try:
+            if isinstance(osel, slice) and isinstance(isel, slice):
+                self._data.read_direct(out, source_sel=np.s_[sl, osel, isel])
+            elif isinstance(osel, slice) or isinstance(isel, slice):
+                out[...] = self._data[sl, osel, isel]
+            else:
+                # h5py takes one index list per read: the outputs here, the
+                # inputs in memory, one stored chunk of lines at a time
+                step = max(1, self.chunk_lines // r.step)
+                for a in range(0, len(r), step):
+                    sub = r[a:a + step]
+                    out[a:a + len(sub)] = self._data[_as_slice(sub), osel, :][:, :, ii]
+        except (OSError, RuntimeError, KeyError) as exc:
+            raise ValueError(f"{self._where}: cannot read /frf/data lines {r.start}:{r.stop}:{r.step}: {exc} "
+                             "(truncated or corrupt file)") from None
+        return out
+
+    def _frf(self, r: range, data: np.ndarray, outputs: tuple, inputs: tuple) -> FRF:
+        return FRF._raw(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity)
+
+    def read(self, lines: slice | None = None) -> FRF:
+        """The FRF of ``lines`` (a slice; ``None``: all), complex128 in memory."""
+        r = _line_range(lines, self.n_lines, self._where)
+        return self._frf(r, self._read(r, None, None), self.outputs, self.inputs)
+
+    def read_block(self, lines: slice | None = None, outputs: Sequence[str] | str | None = None,
+                   inputs: Sequence[str] | str | None = None) -> FRF:
+        """``read(lines).sel(outputs, inputs)`` — reading only those labels
+        (sorted, unique indices along each label axis) from the file."""
+        r = _line_range(lines, self.n_lines, self._where)
+        sels = []
+        for labels, known, what in ((outputs, self.outputs, "output"), (inputs, self.inputs, "input")):
+            if labels is None:
+                sels.append((None, known, None))
+                continue
+            req = [labels] if isinstance(labels, str) else list(labels)
+            if not req:
+                raise ValueError(f"{self._where}: empty {what} selection")
+            try:
+                idx = np.unique(dofs.index_of(known, req, what))
+            except ValueError as exc:
+                raise ValueError(f"{self._where}: {exc}") from None
+            sels.append((idx, tuple(known[i] for i in idx), req))
+        (oi, outs, oreq), (ii, ins, ireq) = sels
+        block = self._frf(r, self._read(r, oi, ii), outs, ins)
+        if oreq is None and ireq is None:
+            return block
+        return block.sel(oreq, ireq)
+
+    def chunks(self, chunk_lines: int | None = None) -> Iterator[tuple[slice, FRF]]:
+        """Iterate over ``(lines, FRF)`` blocks of ``chunk_lines`` lines
+        (default: the stored chunk size), in frequency order; one block in
+        memory at a time."""
+        step = self.chunk_lines if chunk_lines is None else chunk_lines
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+            raise ValueError(f"{self._where}: chunk_lines must be a positive integer, got {chunk_lines!r}")
+        if self._file is None:
+            raise ValueError(f"{self._where}: the file is closed")
+        return self._chunks(int(step))
+
+    def _chunks(self, step: int) -> Iterator[tuple[slice, FRF]]:
+        for a in range(0, self.n_lines, step):
+            sl = slice(a, min(a + step, self.n_lines))
+            yield sl, self.read(sl)
+
+
+def open_hdf5(path: Any) -> LazyFRF:
+    """Open an FRF file read-only and check its layout; a :class:`LazyFRF`."""
+    path = as_path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{where}: no such file")
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as exc:
+        raise ValueError(f"{where}: not a readable HDF5 file ({exc}): truncated, corrupt or not HDF5") from None
+    try:
+        return LazyFRF(handle, where)
+    except (OSError, RuntimeError, KeyError) as exc:
+        handle.close()
+        raise ValueError(f"{where}: corrupt HDF5 file ({exc})") from None
+    except BaseException:
+        handle.close()
+        raise
+
+
+def read_hdf5(path: Any, lines: slice | None = None) -> FRF:
+    """Read an FRF file (or the lines ``lines``) into memory."""
+    with open_hdf5(path) as lazy:
+        return lazy.read(lines)

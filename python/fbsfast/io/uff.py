@@ -1,0 +1,564 @@
+"""Universal File Format, dataset 58 (function at nodal DoF), through pyuff.
+
+Writing — :func:`write_uff`
+---------------------------
+One dataset 58 per (output, input) pair, outputs outer, inputs inner (so a
+reader sees the labels in the FRF's order), preceded by one dataset 164
+declaring SI units. Every dataset is
+
+* function type 4 (FRF), complex double precision (ordinate data type 6),
+  uneven abscissa: the frequencies (Hz) are stored with every value, never
+  as a minimum + increment;
+* record 6 (DoF identification): node and direction of the response and of
+  the reference. Directions ``+X +Y +Z +RX +RY +RZ`` are codes 1…6, a scalar
+  ``S`` is 0 (labels are canonical, so negative codes are never written).
+  UFF nodes are integers: a ``NODE`` text that is a plain decimal integer
+  (``"0"`` or no leading zero, at most 9 digits) *is* the node number and its
+  entity name is ``NONE``; every other node name gets the smallest unused
+  positive integer, in order of first appearance (outputs, then inputs; one
+  number per name on both sides), and its first 10 characters (printable
+  ASCII, anything else and blanks replaced by ``_``) as the entity name — the
+  field holds 10 characters, so that is for other programs' display only;
+* the exact node names are stored in ID lines 2–5, which are concatenated
+  (80 characters each, 320 in all) and hold ::
+
+      fbsfast-uff-1;<response node>;<reference node>;<quantity>;
+
+  with both names percent-encoded (UTF-8; ``%``, ``;``, blanks, control and
+  non-ASCII characters are escaped, so each ID line is plain ASCII without
+  blanks), followed by ``NONE`` lines. A pair of names too long for 320
+  characters is refused (use HDF5). ID line 1 is a readable description,
+  ``"<output> / <input>"``;
+* records 8–10: abscissa frequency (specific data type 18, ``Hz``);
+  ordinate displacement (8, ``m`` or ``rad``), velocity (11, ``m/s``,
+  ``rad/s``) or acceleration (12, ``m/s^2``, ``rad/s^2``) for receptance,
+  mobility and accelerance — pressure (15, ``Pa``) for a scalar output; the
+  denominator is the excitation force (13, ``N``, or ``N m`` for a rotation
+  input). The unit exponents (length, force, temperature) are those of the
+  dataset 58 units table.
+
+Precision (what the format can hold): **ASCII** stores the abscissa as
+``E13.5`` (6 significant digits: relative error ≤ 5e-6) and pyuff writes the
+ordinate as ``E20.11`` (12 significant digits: relative error ≤ 5e-12 per real
+and imaginary part). Writing refuses frequency lines that would coincide once
+rounded. **Binary** (58b) stores IEEE doubles: exact. pyuff replaces NaN and
+Inf by numbers when writing, so non-finite data is refused.
+
+Reading — :func:`read_uff`
+--------------------------
+Every dataset 58 with function type 4 (ASCII or binary 58b) becomes one FRF
+column; other datasets (151 header, 164 units, 15/2411 nodes…) and other
+function types (coherence, spectra…) are skipped. Labels:
+
+* a dataset written by fbsfast (ID lines 2–5 as above) gets back its exact
+  node names and the direction of record 6;
+* any other dataset: ``"<node>:<dir>"`` when the entity name is empty or
+  ``NONE``, else ``"<entity>:<node>:<dir>"`` (the node number is kept: many
+  programs use one entity name, e.g. the test name, for every node). A
+  negative direction code (a reversed sensor) gives ``NODE:-DIR``, which
+  :class:`fbsfast.FRF` canonicalises by negating the data.
+
+Outputs are the distinct response labels in file order, inputs the distinct
+reference labels; every output × input pair must be present exactly once, and
+every dataset must have the same abscissa. The quantity comes from the
+ordinate specific data type of the motion outputs: 8 receptance, 11 mobility,
+12 acceleration. Scalar outputs (direction 0: pressure 15 or any other
+non-motion type) do not vote — a file with pressure *and* displacement
+outputs is a receptance; a scalar output with a motion ordinate, a motion
+output with a pressure (or other non-motion) ordinate, or a denominator
+that is not a force (13, 9, or 0 unknown), is refused. Mixed quantities
+are refused. When the file does not say (ordinate type 0 "unknown", or only
+scalar outputs of a foreign file), pass ``quantity=``. A dataset 164 with
+other than SI length and force units is refused (no unit conversion is
+done).
+
+Malformed, truncated or inconsistent files raise ``ValueError`` naming the
+file (pyuff's own exceptions are wrapped). Reading only parses numbers and
+text: nothing in the file is executed, and the file is opened read-only.
+"""
+
+from __future__ import annotations
+
+import gc
+import mmap
+import os
+import re
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote, unquote
+
+import numpy as np
+import pyuff
+
+from .. import dofs
+from ..frf import FRF, QUANTITIES
+from ._atomic import atomic_path, refuse_existing
+from ._common import as_frf, as_path, check_quantity, first_nonfinite, root_cause
+
+__all__ = ["read_uff", "write_uff"]
+
+#: marker at the start of ID line 2 of the datasets written by fbsfast
+TAG = "fbsfast-uff-1"
+
+_DIR_CODE = {"X": 1, "Y": 2, "Z": 3, "RX": 4, "RY": 5, "RZ": 6, dofs.SCALAR: 0}
+_CODE_DIR = {v: k for k, v in _DIR_CODE.items()}
+
+# specific data types (records 8-11)
+_FREQUENCY, _FORCE, _REACTION_FORCE, _PRESSURE, _UNKNOWN = 18, 13, 9, 15, 0
+_MOTION_TYPE = {"receptance": 8, "mobility": 11, "accelerance": 12}
+_TYPE_QUANTITY = {v: k for k, v in _MOTION_TYPE.items()}
+_TYPE_NAMES = {0: "unknown", 1: "general", 2: "stress", 3: "strain", 5: "temperature", 6: "heat flux",
+               8: "displacement", 9: "reaction force", 11: "velocity", 12: "acceleration",
+               13: "excitation force", 15: "pressure", 16: "mass", 17: "time", 18: "frequency",
+               19: "rpm", 20: "order"}
+_FUNC_NAMES = {0: "general", 1: "time response", 2: "auto spectrum", 3: "cross spectrum", 4: "FRF",
+               5: "transmissibility", 6: "coherence", 9: "PSD", 12: "spectrum"}
+
+# axis label, units label, (length, force, temperature) exponents: translation / rotation
+_MOTION_AXIS = {
+    "receptance": (("Displacement", "m", (1, 0, 0)), ("Rotation", "rad", (0, 0, 0))),
+    "mobility": (("Velocity", "m/s", (1, 0, 0)), ("Angular velocity", "rad/s", (0, 0, 0))),
+    "accelerance": (("Acceleration", "m/s^2", (1, 0, 0)), ("Angular acceleration", "rad/s^2", (0, 0, 0))),
+}
+_PRESSURE_AXIS = ("Pressure", "Pa", (-2, 1, 0))
+_FORCE_AXIS = (("Force", "N", (0, 1, 0)), ("Moment", "N m", (1, 1, 0)))
+
+#: a node name that is its own UFF node number
+_INT_NODE = re.compile(r"(?:0|[1-9][0-9]{0,8})\Z")
+#: kept literal in the ID-line encoding of node names (besides [A-Za-z0-9_.~-])
+_SAFE = "!#$&'()*+,/:<=>?@[]^`{|}\"\\"
+_ID_LINES = ("id2", "id3", "id4", "id5")
+
+
+# ---------------------------------------------------------------------------
+# writing
+# ---------------------------------------------------------------------------
+
+
+def _node_numbers(names: list[str]) -> dict[str, int]:
+    used = {int(n) for n in names if _INT_NODE.match(n)}
+    out: dict[str, int] = {}
+    nxt = 1
+    for n in names:
+        if n in out:
+            continue
+        if _INT_NODE.match(n):
+            out[n] = int(n)
+        else:
+            while nxt in used:
+                nxt += 1
+            out[n] = nxt
+            used.add(nxt)
+    return out
+
+
+def _entity_name(node: str) -> str:
+    if _INT_NODE.match(node):
+        return "NONE"
+    return "".join(c if 33 <= ord(c) < 127 else "_" for c in node)[:10]
+
+
+def _description(text: str) -> str:
+    s = " ".join("".join(c if 32 <= ord(c) < 127 else "?" for c in text).split())
+    return s[:80] or "NONE"
+
+
+def _id_lines(rsp: str, ref: str, quantity: str, where: str) -> list[str]:
+    try:
+        payload = f"{TAG};{quote(rsp, safe=_SAFE)};{quote(ref, safe=_SAFE)};{quantity};"
+    except UnicodeEncodeError as exc:
+        raise ValueError(f"{where}: node name {rsp!r} or {ref!r} is not valid Unicode text ({exc.reason})") from None
+    chunks = [payload[i:i + 80] for i in range(0, len(payload), 80)]
+    if len(chunks) > len(_ID_LINES):
+        raise ValueError(
+            f"{where}: node names {rsp!r} and {ref!r} are too long for the 4 UFF ID lines (320 characters "
+            f"once encoded, {len(payload)} needed); shorten them or write HDF5")
+    return chunks + ["NONE"] * (len(_ID_LINES) - len(chunks))
+
+
+def _axis(prefix: str, spec: int, axis: tuple[str, str, tuple[int, int, int]]) -> dict[str, Any]:
+    lab, units, (le, fe, te) = axis
+    return {f"{prefix}_spec_data_type": spec, f"{prefix}_len_unit_exp": le, f"{prefix}_force_unit_exp": fe,
+            f"{prefix}_temp_unit_exp": te, f"{prefix}_axis_lab": lab, f"{prefix}_axis_units_lab": units}
+
+
+def _dataset58(k: int, out: dofs.DoF, inp: dofs.DoF, numbers: dict[str, int], quantity: str,
+               freq: np.ndarray, column: np.ndarray, binary: bool, where: str) -> dict[str, Any]:
+    ids = _id_lines(out.node, inp.node, quantity, where)
+    ds: dict[str, Any] = {
+        "type": 58, "binary": int(binary),
+        "id1": _description(f"{out.label} / {inp.label}"),
+        **dict(zip(_ID_LINES, ids)),
+        "func_type": 4, "func_id": k, "ver_num": 0, "load_case_id": 0,
+        "rsp_ent_name": _entity_name(out.node), "rsp_node": numbers[out.node], "rsp_dir": _DIR_CODE[out.direction],
+        "ref_ent_name": _entity_name(inp.node), "ref_node": numbers[inp.node], "ref_dir": _DIR_CODE[inp.direction],
+        "ord_data_type": 6, "abscissa_spacing": 0, "z_axis_value": 0.0,
+        **_axis("abscissa", _FREQUENCY, ("Frequency", "Hz", (0, 0, 0))),
+        **(_axis("ordinate", _PRESSURE, _PRESSURE_AXIS) if out.is_scalar else
+           _axis("ordinate", _MOTION_TYPE[quantity], _MOTION_AXIS[quantity][out.is_rotation])),
+        **_axis("orddenom", _FORCE, _FORCE_AXIS[inp.is_rotation]),
+        **_axis("z_axis", _UNKNOWN, ("NONE", "NONE", (0, 0, 0))),
+        "x": freq, "data": column,
+    }
+    return ds
+
+
+def _pyuff_bytes(ds: dict[str, Any], scratch: str, what: str) -> bytes:
+    """One dataset as written by pyuff (to a scratch file: pyuff writes by name)."""
+    if os.path.exists(scratch):
+        os.unlink(scratch)
+    try:
+        with warnings.catch_warnings():
+            # pyuff's 58b writer leaves its last file handle to the garbage
+            # collector (a ResourceWarning, an error under -W error)
+            warnings.simplefilter("ignore", ResourceWarning)
+            # mode="add" on a fresh file: pyuff's "overwrite" mode truncates the
+            # header of a binary dataset when it reopens the file for the data.
+            pyuff.UFF(scratch).write_sets([ds], mode="add")
+            with open(scratch, "rb") as fh:
+                raw = fh.read()
+            if not _complete(raw):  # that handle not yet flushed and closed
+                gc.collect()
+                with open(scratch, "rb") as fh:
+                    raw = fh.read()
+    except Exception as exc:
+        raise ValueError(f"pyuff could not write {what}: {root_cause(exc)}") from exc
+    if not _complete(raw):
+        raise ValueError(f"pyuff wrote an incomplete dataset for {what}")
+    if ds.get("binary"):
+        raw = _fix_58b_header(raw, 24 * len(ds["data"]))
+    return raw
+
+
+def _complete(raw: bytes) -> bool:
+    return raw.rstrip(b"\r\n").endswith(b"    -1")
+
+
+def _fix_58b_header(raw: bytes, n_bytes: int) -> bytes:
+    """pyuff writes ``n_bytes`` = 8 × points in the 58b identifier record,
+    but complex uneven data holds 3 doubles per point: put the true count."""
+    first, ident, rest = raw.split(b"\n", 2)
+    fields = ident[7:].split()
+    if not ident.startswith(b"    58b") or len(fields) != 8:
+        raise ValueError(f"unexpected 58b identifier record from pyuff: {ident!r}")
+    bo, fp, n_ascii = (int(x) for x in fields[:3])
+    eol = b"\r" if ident.endswith(b"\r") else b""  # text mode on Windows
+    ident = b"%6ib%6i%6i%12i%12i%6i%6i%12i%12i" % (58, bo, fp, n_ascii, n_bytes, 0, 0, 0, 0) + eol
+    return b"\n".join((first, ident, rest))
+
+
+def _check_ascii_abscissa(freq: np.ndarray, where: str) -> None:
+    rounded = np.array([float("%13.5e" % f) for f in freq])
+    same = np.flatnonzero(np.diff(rounded) <= 0)
+    if same.size:
+        k = int(same[0])
+        raise ValueError(
+            f"{where}: frequency lines {k} and {k + 1} ({freq[k]!r} and {freq[k + 1]!r} Hz) coincide once "
+            "rounded to the 6 significant digits of the UFF ASCII abscissa (E13.5); write binary=True "
+            "(exact doubles) or HDF5")
+
+
+def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = False) -> None:
+    """Write ``frf`` as UFF datasets 58 (``binary=True``: 58b), atomically.
+
+    See the module documentation for the layout, the label ↔ node mapping
+    and the precision of the ASCII form. An existing ``path`` raises
+    ``FileExistsError`` unless ``overwrite=True``.
+    """
+    frf = as_frf(frf)
+    final = refuse_existing(as_path(path), overwrite)
+    where = str(final)
+    freq = np.ascontiguousarray(frf.freq, dtype=np.float64)
+    bad = first_nonfinite(frf.data)
+    if bad is not None:
+        k, i, j = bad
+        raise ValueError(f"{where}: non-finite FRF value at line {k}, output {frf.outputs[i]!r}, input "
+                         f"{frf.inputs[j]!r}; UFF writing (pyuff) would silently replace it by a number")
+    if not binary:
+        _check_ascii_abscissa(freq, where)
+    outs = [dofs.parse(x) for x in frf.outputs]
+    ins = [dofs.parse(x) for x in frf.inputs]
+    numbers = _node_numbers([d.node for d in outs + ins])
+    # refuse names too long for the ID lines before writing anything: the
+    # longest encoded output node with the longest encoded input node
+    longest = [max(nodes, key=lambda n: len(quote(n, safe=_SAFE))) for nodes in
+               ({d.node for d in outs}, {d.node for d in ins})]
+    _id_lines(longest[0], longest[1], frf.quantity, where)
+    units = pyuff.prepare_164(units_code=1, units_description="SI", temp_mode=1, length=1.0, force=1.0,
+                              temp=1.0, temp_offset=273.15)
+    with tempfile.TemporaryDirectory(prefix="fbsfast-uff-") as scratch_dir:
+        scratch = os.path.join(scratch_dir, "set.uff")
+        with atomic_path(final, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
+            fh.write(_pyuff_bytes(units, scratch, "the units dataset 164"))
+            k = 0
+            for a, o in enumerate(outs):
+                for b, i in enumerate(ins):
+                    k += 1
+                    column = np.ascontiguousarray(frf.data[:, a, b], dtype=np.complex128)
+                    ds = _dataset58(k, o, i, numbers, frf.quantity, freq, column, binary, where)
+                    fh.write(_pyuff_bytes(ds, scratch, f"the dataset of {o.label} / {i.label}"))
+            fh.flush()
+
+
+# ---------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------
+
+_TAG_BYTES = b"    -1"
+_FILLER = b" \t\r\n\x00\x1a"
+
+
+def _scan_blocks(path: Path) -> int:
+    """Check the dataset delimiters the way pyuff finds them; return the count.
+
+    pyuff pairs the ``    -1`` records two by two and silently drops an
+    unpaired last one — the dataset a truncated file ends in. Here an
+    unpaired record, or text outside every dataset, is an error.
+    """
+    size = path.stat().st_size
+    if size == 0:
+        raise ValueError(f"{path}: empty file, not a UFF file")
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        tags = []
+        i = mm.find(_TAG_BYTES)
+        while i != -1:
+            j = i + 6
+            if j == size or mm[j] in (10, 13) or (i + 80 < size and mm[j:i + 80] == b" " * 74):
+                tags.append(i)
+            i = mm.find(_TAG_BYTES, i + 1)
+        if not tags:
+            raise ValueError(f"{path}: no UFF dataset found (no '    -1' delimiter records): not a UFF file")
+        if len(tags) % 2:
+            raise ValueError(f"{path}: the file ends inside the dataset that starts at byte {tags[-1]} "
+                             "(no closing '    -1' record): truncated or malformed UFF file")
+        gaps = [(0, tags[0])] + [(tags[k] + 6, tags[k + 1]) for k in range(1, len(tags) - 1, 2)]
+        gaps.append((tags[-1] + 6, size))
+        for a, b in gaps:
+            if mm[a:b].strip(_FILLER):
+                raise ValueError(f"{path}: unexpected text outside any dataset at byte {a}: malformed UFF file")
+    return len(tags) // 2
+
+
+@dataclass
+class _Record:
+    k: int  # 1-based dataset number in the file
+    output: str
+    input: str
+    x: np.ndarray
+    y: np.ndarray
+
+
+def _direction(code: Any, k: int, side: str, where: str) -> str:
+    try:
+        c = int(code)
+    except (TypeError, ValueError):
+        c = None
+    if c is None or not -6 <= c <= 6:
+        raise ValueError(f"{where}: dataset {k}: {side} direction {code!r} is not a UFF direction code (-6…6)")
+    if c == 0:
+        return dofs.SCALAR
+    return ("+" if c > 0 else "-") + _CODE_DIR[abs(c)]
+
+
+def _fbsfast_ids(ds: dict[str, Any]) -> tuple[str, str, str] | None:
+    """(response node, reference node, quantity) from fbsfast's ID lines, or None."""
+    text = "".join(str(ds.get(key, "")).strip() for key in _ID_LINES)
+    if not text.startswith(TAG + ";"):
+        return None
+    parts = text.split(";")
+    if len(parts) < 5:
+        return None
+    try:
+        rsp = unquote(parts[1], errors="strict")
+        ref = unquote(parts[2], errors="strict")
+    except UnicodeDecodeError:
+        return None
+    if not rsp or not ref:
+        return None
+    return rsp, ref, parts[3]
+
+
+def _foreign_node(entity: Any, node: Any) -> str:
+    ent = str(entity if entity is not None else "").strip()
+    if not ent or ent.upper() == "NONE":
+        return str(node)
+    return f"{ent}:{node}"
+
+
+def _type_name(t: Any) -> str:
+    return f"{t} ({_TYPE_NAMES[t]})" if t in _TYPE_NAMES else str(t)
+
+
+def _check_units(ds: dict[str, Any], k: int, where: str) -> None:
+    length, force = ds.get("length", 1.0), ds.get("force", 1.0)
+    if length != 1.0 or force != 1.0:
+        raise ValueError(
+            f"{where}: dataset {k} (164, units) declares non-SI units {ds.get('units_description', '')!r} "
+            f"(length factor {length}, force factor {force}); fbsfast does not convert units: convert the "
+            "file to SI (m, N)")
+
+
+def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
+    """Read every FRF dataset 58 (ASCII or 58b) of a UFF file into one FRF.
+
+    ``quantity`` declares the quantity when the file does not record it
+    (ordinate data type 0); if the file records one, they must agree. See the
+    module documentation for the label rules and the checks.
+    """
+    path = as_path(path)
+    where = str(path)
+    if quantity is not None:
+        check_quantity(quantity, where)
+    if not path.is_file():
+        if not path.exists():
+            raise FileNotFoundError(f"{where}: no such file")
+        raise ValueError(f"{where}: not a regular file")
+    n_blocks = _scan_blocks(path)
+    try:
+        uff = pyuff.UFF(where)
+        n_sets = int(uff.get_n_sets())
+        types = [int(t) for t in uff.get_set_types()]
+    except Exception as exc:
+        raise ValueError(f"{where}: not a readable UFF file ({root_cause(exc)})") from None
+    if n_sets != n_blocks or len(types) != n_sets:
+        raise ValueError(f"{where}: malformed UFF file ({n_blocks} datasets delimited, pyuff found {n_sets})")
+
+    records: list[_Record] = []
+    votes: dict[str, int] = {}
+    skipped: dict[int, int] = {}
+    for n, t in enumerate(types):
+        k = n + 1
+        if t == 0:
+            raise ValueError(f"{where}: dataset {k} has no valid dataset number in its first record: "
+                             "malformed UFF file")
+        if t not in (58, 164):
+            continue
+        try:
+            ds = uff.read_sets(n)
+        except Exception as exc:
+            raise ValueError(f"{where}: dataset {k} ({t}) cannot be read: {root_cause(exc)} — malformed or "
+                             "truncated UFF file") from None
+        if t == 164:
+            _check_units(ds, k, where)
+            continue
+        rec = _record(ds, k, where, votes)
+        if rec is None:
+            ft = ds.get("func_type")
+            skipped[ft] = skipped.get(ft, 0) + 1
+            continue
+        records.append(rec)
+
+    if not records:
+        found = ", ".join(f"{c} × function type {_FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
+        raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file"
+                         + (f"; found {found}" if found else ""))
+    q = _quantity(votes, quantity, where)
+
+    # the abscissa, shared by every dataset
+    x0 = records[0].x
+    for r in records[1:]:
+        if r.x.shape != x0.shape or not np.array_equal(r.x, x0):
+            if r.x.shape != x0.shape:
+                diff = f"{r.x.size} values instead of {x0.size}"
+            else:
+                j = int(np.flatnonzero(r.x != x0)[0])
+                diff = f"first difference at line {j}: {r.x[j]!r} vs {x0[j]!r} Hz"
+            raise ValueError(f"{where}: dataset {r.k} ({r.output} / {r.input}) does not have the abscissa of "
+                             f"dataset {records[0].k}: {diff}")
+
+    # the output x input matrix: complete, each pair once
+    out_pos: dict[str, int] = {}
+    in_pos: dict[str, int] = {}
+    seen: dict[tuple[int, int], int] = {}
+    for r in records:
+        a = out_pos.setdefault(r.output, len(out_pos))
+        b = in_pos.setdefault(r.input, len(in_pos))
+        if (a, b) in seen:
+            raise ValueError(f"{where}: output {r.output} / input {r.input} appears twice (datasets "
+                             f"{seen[(a, b)]} and {r.k})")
+        seen[(a, b)] = r.k
+    outputs, inputs = list(out_pos), list(in_pos)
+    if len(seen) != len(outputs) * len(inputs):
+        for a, o in enumerate(outputs):
+            for b, i in enumerate(inputs):
+                if (a, b) not in seen:
+                    raise ValueError(
+                        f"{where}: incomplete FRF matrix: no dataset for output {o} / input {i} "
+                        f"({len(seen)} of {len(outputs)} outputs × {len(inputs)} inputs present)")
+    data = np.empty((x0.size, len(outputs), len(inputs)), dtype=np.complex128)
+    for r in records:
+        data[:, out_pos[r.output], in_pos[r.input]] = r.y
+    records.clear()
+    try:
+        return FRF(x0, data, outputs, inputs, q, layout="pyfbs")
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _Record | None:
+    """One FRF dataset 58, checked; None for another function type."""
+    if ds.get("func_type") != 4:
+        return None
+    if ds.get("binary") and ds.get("fp_format") in (1, 3):
+        raise ValueError(f"{where}: dataset {k}: binary floating-point format {ds.get('fp_format')} "
+                         "(1 DEC VMS, 3 IBM) is not supported, only IEEE 754 (2)")
+    x = np.asarray(ds.get("x"), dtype=np.float64)
+    y = np.asarray(ds.get("data"))
+    n = ds.get("num_pts")
+    if x.ndim != 1 or y.ndim != 1 or x.size != y.size or (n is not None and n != y.size) or y.size == 0:
+        raise ValueError(f"{where}: dataset {k}: its header announces {n} values but {y.size} ordinates and "
+                         f"{x.size} abscissae were read — malformed or truncated UFF file")
+    if not np.issubdtype(y.dtype, np.number):
+        raise ValueError(f"{where}: dataset {k}: the ordinates are not numbers")
+    payload = _fbsfast_ids(ds)
+    if payload is not None:
+        rnode, fnode, pq = payload
+        if pq in QUANTITIES:
+            votes.setdefault(pq, k)
+    else:
+        rnode = _foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"))
+        fnode = _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"))
+    rdir = _direction(ds.get("rsp_dir"), k, "response", where)
+    fdir = _direction(ds.get("ref_dir"), k, "reference", where)
+    output, inp = f"{rnode}:{rdir}", f"{fnode}:{fdir}"
+
+    ab = ds.get("abscissa_spec_data_type", 0)
+    if ab not in (_UNKNOWN, _FREQUENCY):
+        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the abscissa is {_type_name(ab)}, "
+                         "not frequency (18)")
+    den = ds.get("orddenom_spec_data_type", 0)
+    if den not in (_UNKNOWN, _FORCE, _REACTION_FORCE):
+        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate denominator is "
+                         f"{_type_name(den)}, not a force (13): not a receptance, mobility or accelerance")
+    ot = ds.get("ordinate_spec_data_type", 0)
+    if rdir == dofs.SCALAR:
+        if ot in _TYPE_QUANTITY:
+            raise ValueError(
+                f"{where}: dataset {k} ({output} / {inp}): a scalar response (direction 0) with a motion "
+                f"ordinate, {_type_name(ot)}; fbsfast keeps scalar outputs (NODE:S) for non-motion "
+                "quantities such as pressure — give the response a direction")
+    elif ot in _TYPE_QUANTITY:
+        votes.setdefault(_TYPE_QUANTITY[ot], k)
+    elif ot != _UNKNOWN:
+        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
+                         f"{_type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
+    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False))
+
+
+def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
+    if len(votes) > 1:
+        (qa, ka), (qb, kb) = sorted(votes.items(), key=lambda kv: kv[1])[:2]
+        raise ValueError(f"{where}: mixed quantities: dataset {ka} is {qa}, dataset {kb} is {qb}")
+    if votes:
+        (q, k), = votes.items()
+        if quantity is not None and quantity != q:
+            raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {q} "
+                             f"(dataset {k})")
+        return q
+    if quantity is None:
+        raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
+                         "unknown): pass quantity='receptance', 'mobility' or 'accelerance'")
+    return quantity

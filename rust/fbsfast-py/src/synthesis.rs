@@ -1,0 +1,98 @@
+//! Bindings of the FRF synthesis kernels: modal superposition and the
+//! direct solve of an MCK model.
+
+use crate::convert::{run_detached, stack_diag};
+use fbsfast_core::c64;
+use fbsfast_core::direct::{Csc, Mck};
+use fbsfast_core::synthesis::{modal_sum as core_modal_sum, Shapes};
+use faer::MatRef;
+use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+/// A faer view of a 2-D numpy array (any strides, no copy).
+fn mat<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>) -> MatRef<'a, T> {
+    let v = a.as_array();
+    let (sh, st) = (v.shape(), v.strides());
+    // SAFETY: the readonly borrow keeps the array alive and unwritten for 'a.
+    unsafe { MatRef::from_raw_parts(v.as_ptr(), sh[0], sh[1], st[0], st[1]) }
+}
+
+/// `out[k] = L diag(d[k]) R`: `l` (p, r), `r` (r, q) both real or both complex, `d` (nf, r).
+#[pyfunction]
+#[pyo3(signature = (l, r, d, threads))]
+pub fn modal_sum<'py>(py: Python<'py>, l: &Bound<'py, PyAny>, r: &Bound<'py, PyAny>, d: PyReadonlyArray2<'py, c64>, threads: usize) -> PyResult<Bound<'py, PyArray3<c64>>> {
+    let dv = stack_diag(&d);
+    let nf = dv.n_lines();
+    let run = |shapes: Shapes<'_>, p: usize, q: usize| -> PyResult<Bound<'py, PyArray3<c64>>> {
+        let out = PyArray3::<c64>::zeros(py, [nf, p, q], false);
+        {
+            let mut rw = out.readwrite();
+            let buf = rw.as_slice_mut()?;
+            run_detached(py, || core_modal_sum(&shapes, &dv, buf, threads))?;
+        }
+        Ok(out)
+    };
+    if let (Ok(lr), Ok(rr)) = (l.extract::<PyReadonlyArray2<'py, f64>>(), r.extract::<PyReadonlyArray2<'py, f64>>()) {
+        let (lm, rm) = (mat(&lr), mat(&rr));
+        return run(Shapes::Real(lm, rm), lm.nrows(), rm.ncols());
+    }
+    match (l.extract::<PyReadonlyArray2<'py, c64>>(), r.extract::<PyReadonlyArray2<'py, c64>>()) {
+        (Ok(lc), Ok(rc)) => {
+            let (lm, rm) = (mat(&lc), mat(&rc));
+            run(Shapes::Complex(lm, rm), lm.nrows(), rm.ncols())
+        }
+        _ => Err(PyValueError::new_err("shapes must be both float64 or both complex128 2-D arrays")),
+    }
+}
+
+/// A CSC matrix from Python: `(indptr, indices, data)`.
+type PyCsc<'py> = (PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, c64>);
+
+#[allow(clippy::type_complexity)]
+fn csc_parts(name: &str, a: &PyCsc<'_>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<c64>)> {
+    let idx = |x: &PyReadonlyArray1<'_, i64>| -> PyResult<Vec<usize>> {
+        x.as_array()
+            .iter()
+            .map(|&i| usize::try_from(i).map_err(|_| PyValueError::new_err(format!("{name}: negative sparse index"))))
+            .collect()
+    };
+    Ok((idx(&a.0)?, idx(&a.1)?, a.2.as_array().iter().copied().collect()))
+}
+
+/// Receptance `(nf, p, q)` of `K − ω²M + iωC` at rows `outputs`, columns `inputs`.
+#[pyfunction]
+#[pyo3(signature = (n, m, k, c, omega, outputs, inputs, threads))]
+#[allow(clippy::too_many_arguments)]
+pub fn mck_receptance<'py>(
+    py: Python<'py>,
+    n: usize,
+    m: PyCsc<'py>,
+    k: PyCsc<'py>,
+    c: Option<PyCsc<'py>>,
+    omega: PyReadonlyArray1<'py, f64>,
+    outputs: Vec<usize>,
+    inputs: Vec<usize>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray3<c64>>> {
+    let (mp, mi, mv) = csc_parts("M", &m)?;
+    let (kp, ki, kv) = csc_parts("K", &k)?;
+    let cparts = c.as_ref().map(|c| csc_parts("C", c)).transpose()?;
+    let w: Vec<f64> = omega.as_array().iter().copied().collect();
+    let out = PyArray3::<c64>::zeros(py, [w.len(), outputs.len(), inputs.len()], false);
+    {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || {
+            let cm = cparts.as_ref().map(|p| Csc { col_ptr: &p.0, row_idx: &p.1, values: &p.2 });
+            let model = Mck::new(
+                n,
+                Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
+                Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+                cm,
+            )?;
+            model.receptance(&w, &outputs, &inputs, buf, threads)
+        })?;
+    }
+    Ok(out)
+}

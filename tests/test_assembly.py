@@ -219,3 +219,74 @@ def test_label_errors_are_clear(three_chains):
     a = Assembly().add("A", frfs["A"]).add("B", bad).connect("A", "A3:+X", "B", "B0:+X")
     with pytest.raises(ValueError, match=r"'B': the FRF from input B1:\+X to output B2:\+X is not finite at line 17"):
         a.couple(["B/B2:+X"], ["B/B1:+X"])
+
+
+def _peak_rss_reset() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _status_kb(key: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    return 0
+
+
+def test_streaming_an_hdf5_component_couples_with_bounded_memory(tmp_path):
+    """B (a measured body: 96 outputs, 48 inputs, 2048 lines = 151 MB on disk)
+    is read chunk by chunk: peak memory stays a fraction of the file, and the
+    result equals the in-memory coupling of the same blocks."""
+    import tracemalloc
+
+    from fbsfast.io import HDF5Writer, open_hdf5, read_hdf5
+
+    nf, no, ni, m = 2048, 96, 48, 6
+    freq = np.linspace(1.0, 400.0, nf)
+    outs = [f"b{i}:+Z" for i in range(no)]
+    ins = [f"b{i}:+Z" for i in range(ni)]  # interface = the first m, all outputs too
+    rng = np.random.default_rng(7)
+    path = tmp_path / "body.h5"
+    with HDF5Writer(path, freq, outs, ins, chunk_lines=64) as w:
+        for lo in range(0, nf, 256):
+            blk = rng.standard_normal((256, no, ni)) + 1j * rng.standard_normal((256, no, ni))
+            blk[:, :ni, :] += blk[:, :ni, :].transpose(0, 2, 1)  # a reciprocal square part
+            w.write(slice(lo, lo + 256), blk)
+    la = ["a0:+Z", "a1:+Z"] + [f"ai{i}:+Z" for i in range(m)]
+    Ya = rng.standard_normal((nf, 8, 8)) + 1j * rng.standard_normal((nf, 8, 8))
+    A = FRF(freq, Ya + Ya.transpose(0, 2, 1), la, la)
+    body = open_hdf5(path)
+    asm = Assembly().add("A", A).add("B", body)
+    asm.connect("A", la[2:], "B", outs[:m], Spring(5e3, loss_factor=0.02))
+    out = tmp_path / "coupled.h5"
+    chunks = []
+    tracemalloc.start()
+    rss = _peak_rss_reset()
+    before = _status_kb("VmRSS")
+    asm.couple_to_hdf5(out, outputs=[f"B/{x}" for x in outs], inputs=["A/a0:+Z", "A/a1:+Z"], chunk_lines=64,
+                       progress=lambda done, total: chunks.append(done))
+    peak_rss_mb = (_status_kb("VmHWM") - before) / 1024 if rss else None
+    _, traced_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    file_mb = path.stat().st_size / 2**20
+    assert file_mb > 140
+    assert traced_peak / 2**20 < file_mb / 5, traced_peak / 2**20
+    if peak_rss_mb is not None:
+        assert peak_rss_mb < file_mb / 3, (peak_rss_mb, file_mb)
+    assert chunks[-1] == nf and len(chunks) == nf // 64
+    # the in-memory coupling of the same data
+    Bm = read_hdf5(path)
+    ref = Assembly().add("A", A).add("B", Bm)
+    ref.connect("A", la[2:], "B", outs[:m], Spring(5e3, loss_factor=0.02))
+    want = ref.couple([f"B/{x}" for x in outs], ["A/a0:+Z", "A/a1:+Z"])
+    got = read_hdf5(out)
+    assert got.outputs == want.outputs and got.inputs == want.inputs
+    assert np.allclose(got.data, want.data, rtol=1e-12, atol=0)
+    body.close()
+    with pytest.raises(ValueError, match="on disk"):
+        asm.couple(["B/b1:+Z"], ["A/a0:+Z"])

@@ -35,7 +35,7 @@ import numpy as np
 from . import _core, dofs
 from ._arrays import _readable, resolve_threads
 from .connectors import Connector, Rigid
-from .frf import FRF
+from .frf import FRF, check_same_lines
 from .info import SolveInfo
 from .linalg import _cond_limit, _method, truncation_args
 
@@ -124,21 +124,24 @@ class Assembly:
         self._freq: np.ndarray | None = None
 
     # ------------------------------------------------------------ building
-    def add(self, name: str, frf: FRF, *, negate: bool = False) -> "Assembly":
-        """Add substructure ``name``. ``negate=True`` adds ``−Y``: the
-        residual substructure of a decoupling (eq. 4.1 with a negated
-        admittance removes it from an assembly)."""
+    def add(self, name: str, frf: Any, *, negate: bool = False) -> "Assembly":
+        """Add substructure ``name``: an :class:`~fbsfast.FRF`, or a
+        :class:`~fbsfast.io.LazyFRF` (an HDF5 file, read chunk by chunk by
+        :meth:`couple_to_hdf5`). ``negate=True`` adds ``−Y``: the residual
+        substructure of a decoupling (eq. 4.1 with a negated admittance
+        removes it from an assembly)."""
+        from .io import LazyFRF
+
         if not isinstance(name, str) or not name or SEP in name:
             raise ValueError(f"substructure name must be a non-empty string without {SEP!r}, got {name!r}")
         if name in self._subs:
             raise ValueError(f"substructure {name!r} is already in the assembly")
-        if not isinstance(frf, FRF):
-            raise ValueError(f"substructure {name!r} must be an fbsfast.FRF, got {type(frf).__name__}")
+        if not isinstance(frf, (FRF, LazyFRF)):
+            raise ValueError(f"substructure {name!r} must be an fbsfast.FRF or LazyFRF, got {type(frf).__name__}")
         if self._freq is None:
             self._freq = frf.freq
         else:
-            first = next(iter(self._subs))
-            self._subs[first].frf.same_lines(frf, f"substructure {name!r} against {first!r}")
+            check_same_lines(self._freq, frf.freq, f"substructure {name!r} against {next(iter(self._subs))!r}")
         if self._subs and frf.quantity != next(iter(self._subs.values())).frf.quantity:
             raise ValueError(f"substructure {name!r} is {frf.quantity}; the others are "
                              f"{next(iter(self._subs.values())).frf.quantity} (convert with .to())")
@@ -275,6 +278,10 @@ class Assembly:
                 data.append(w)
             indptr[k + 1] = len(indices)
         csr = (indptr, np.asarray(indices, dtype=np.int64), np.asarray(data, dtype=np.complex128), m, n)
+        lazy = [nm for nm, s in self._subs.items() if not isinstance(s.frf, FRF)]
+        if lazy:
+            raise ValueError(f"substructures {lazy} are on disk (LazyFRF): couple them chunk by chunk with "
+                             f".couple_to_hdf5(), or read them into memory with .read()")
         flex = self._flexibility(m)
         blocks = [_readable(-s.frf.data if s.negate else s.frf.data) for s in self._subs.values()]
         maps = ([s.row_map for s in self._subs.values()], [s.col_map for s in self._subs.values()])
@@ -373,6 +380,50 @@ class Assembly:
             return _core.coupling_blocks(problem, rows, cols, resolve_threads(threads))
         except _core.NonFiniteError as e:
             raise self._label_error(e) from None
+
+    def couple_to_hdf5(self, path: Any, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
+                       chunk_lines: int = 256, dtype: Any = np.complex128, overwrite: bool = False,
+                       progress: Any = None, **options: Any) -> Any:
+        """Couple chunk by chunk of lines and write the result to an HDF5
+        file, with memory bounded by the chunk: substructures given as
+        :class:`~fbsfast.io.LazyFRF` are read one chunk at a time, and only
+        the FRFs the coupling needs (the requested outputs and inputs, and
+        the interface DoFs). The file appears only when every chunk is
+        written (atomic). ``progress(done_lines, total_lines)`` is called
+        after each chunk. Options as :meth:`couple`. Returns the path."""
+        from .io import HDF5Writer
+
+        if isinstance(chunk_lines, bool) or not isinstance(chunk_lines, (int, np.integer)) or chunk_lines < 1:
+            raise ValueError(f"chunk_lines must be a positive integer, got {chunk_lines!r}")
+        _, out_names = self._global(outputs, "output", "row")
+        _, in_names = self._global(inputs, "input", "col")
+        need: dict[str, tuple[list[str], list[str]]] = {}
+        for name, s in self._subs.items():
+            iface = [lab for c in self._connections for sub, labs in ((c.a, c.a_dofs), (c.b, c.b_dofs))
+                     if sub == name for lab in labs]
+            outs = [x.partition(SEP)[2] for x in out_names if x.partition(SEP)[0] == name]
+            ins = [x.partition(SEP)[2] for x in in_names if x.partition(SEP)[0] == name]
+            need[name] = (list(dict.fromkeys(outs + iface)), list(dict.fromkeys(ins + iface)))
+        nf = self.freq.size
+        with HDF5Writer(path, self.freq, out_names, in_names, self._quantity(), dtype=dtype,
+                        overwrite=overwrite) as w:
+            for lo in range(0, nf, int(chunk_lines)):
+                sl = slice(lo, min(nf, lo + int(chunk_lines)))
+                chunk = Assembly()
+                for name, s in self._subs.items():
+                    outs, ins = need[name]
+                    if isinstance(s.frf, FRF):
+                        part = s.frf.lines(sl).sel(outs or None, ins or None)
+                    else:
+                        part = s.frf.read_block(sl, outputs=outs or None, inputs=ins or None)
+                    chunk.add(name, part, negate=s.negate)
+                for c in self._connections:
+                    chunk.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,
+                                  c.connector.restrict(sl), name=c.name)
+                w.write(sl, chunk.couple(out_names, in_names, **options).data)
+                if progress is not None:
+                    progress(sl.stop, nf)
+        return path
 
     # ------------------------------------------------------------ TPA
     def transmissibility(self, inputs: Sequence[str] | str, *, rtol: Any = None, atol: Any = None,

@@ -39,6 +39,10 @@ class Connector:
         """``K`` per line (``(n_lines, d)`` or ``(n_lines, d, d)``), None if rigid."""
         raise NotImplementedError
 
+    def restrict(self, lines: slice) -> "Connector":
+        """The connector on a subset of the lines (for chunked coupling)."""
+        return self
+
 
 @dataclass(frozen=True)
 class Rigid(Connector):
@@ -145,6 +149,11 @@ class Bushing(Connector):
         if bad.any():
             raise ValueError(f"Bushing K(ω) is not finite at line {int(np.argwhere(bad)[0][0])}")
         return K
+
+    def restrict(self, lines: slice) -> "Bushing":
+        K = as_array(self.K, "Bushing K")
+        return Bushing(K[lines], None if self.freq is None else np.asarray(self.freq, dtype=float)[lines],
+                       self.loss_factor)
 
     def flexibility(self, freq, labels):
         K = self.stiffness(freq, labels)

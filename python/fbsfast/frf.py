@@ -197,11 +197,15 @@ class FRF:
     def copy(self) -> "FRF":
         return FRF._raw(self.freq.copy(), self.data.copy(), self.outputs, self.inputs, self.quantity)
 
-    def same_lines(self, other: "FRF", what: str = "FRF") -> None:
+    def same_lines(self, other: Any, what: str = "FRF") -> None:
         """Raise unless ``other`` has exactly these frequency lines."""
-        if other.freq.shape != self.freq.shape or not np.array_equal(other.freq, self.freq):
-            k = (int(np.flatnonzero(other.freq != self.freq)[0]) if other.freq.shape == self.freq.shape
-                 else None)
-            where = (f"first difference at line {k}: {self.freq[k]:g} vs {other.freq[k]:g} Hz"
-                     if k is not None else f"{self.n_lines} vs {other.n_lines} lines")
-            raise ValueError(f"{what}: frequency lines differ ({where})")
+        check_same_lines(self.freq, other.freq, what)
+
+
+def check_same_lines(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    """Raise, saying where, unless the frequency vectors ``a`` and ``b`` are equal."""
+    if b.shape != a.shape or not np.array_equal(a, b):
+        k = int(np.flatnonzero(a != b)[0]) if a.shape == b.shape else None
+        where = (f"first difference at line {k}: {a[k]:g} vs {b[k]:g} Hz" if k is not None
+                 else f"{a.size} vs {b.size} lines")
+        raise ValueError(f"{what}: frequency lines differ ({where})")

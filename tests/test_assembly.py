@@ -290,3 +290,19 @@ def test_streaming_an_hdf5_component_couples_with_bounded_memory(tmp_path):
     body.close()
     with pytest.raises(ValueError, match="on disk"):
         asm.couple(["B/b1:+Z"], ["A/a0:+Z"])
+
+
+def test_imposed_motion_psd_equals_a_direct_base_excitation(three_chains):
+    """A road-like displacement imposed at A0: the responses equal those of
+    the assembled model with A0's motion prescribed (partitioned solve)."""
+    frfs, exact, names = three_chains
+    asm = build(frfs)
+    out = ["C/C2:+X", "B/B1:+X"]
+    T = asm.motion_transmissibility(out, ["A/A0:+X"])
+    io = [names.index(x) for x in out]
+    i0 = names.index("A/A0:+X")
+    want = exact[:, io, i0] / exact[:, i0, i0][:, None]
+    assert np.max(np.abs(T.data[:, :, 0] - want) / np.abs(want)) < 1e-9
+    Sx = np.full((NF, 1), 1e-6)  # white road displacement PSD
+    S = asm.response_psd(out, ["A/A0:+X"], Sx, excitation="motion")
+    assert np.allclose(S[:, 0, 0].real, np.abs(want[:, 0]) ** 2 * 1e-6, rtol=1e-9)

@@ -474,11 +474,29 @@ class Assembly:
         H = self.couple(outputs, inputs, **kw).data
         return np.einsum("kpq,kq->kp", H, _spectrum(spectrum, H.shape[0], H.shape[2]))
 
-    def response_psd(self, outputs, inputs, psd: Any, **kw) -> np.ndarray:
-        """Output PSD matrices ``S_x = Y_C S_f Y_Cᴴ`` per line, ``(n_lines,
-        p, p)``, for an input PSD matrix ``(n_lines, q, q)`` (or ``(n_lines,
-        q)`` uncorrelated inputs)."""
-        H = self.couple(outputs, inputs, **kw).data
+    def motion_transmissibility(self, outputs, inputs, **kw) -> FRF:
+        """Outputs per unit *motion* imposed at the inputs (e.g. a road
+        displacement at the tyre patch): ``T = Y_C[o, i] · Y_C[i, i]⁺``, the
+        forces at the inputs that produce that motion, applied. The inputs
+        must also be outputs (their driving-point FRFs are needed)."""
+        Hoi = self.couple(outputs, inputs, **kw)
+        Hii = self.couple(inputs, inputs, **kw)
+        from .linalg import kernel
+
+        q = Hii.data.shape[1]
+        T = kernel(Hoi.data, Hii.data, np.eye(q, dtype=complex), threads=kw.get("threads"))
+        return FRF._raw(self.freq, T, Hoi.outputs, Hoi.inputs, self._quantity())
+
+    def response_psd(self, outputs, inputs, psd: Any, *, excitation: str = "force", **kw) -> np.ndarray:
+        """Output PSD matrices ``S_x = H S_in Hᴴ`` per line, ``(n_lines, p,
+        p)``, for an input PSD matrix ``(n_lines, q, q)`` (or ``(n_lines, q)``
+        uncorrelated inputs): forces (``H = Y_C``), or ``excitation="motion"``
+        for imposed motions such as a road displacement PSD at the tyre
+        patches (``H`` = :meth:`motion_transmissibility`)."""
+        if excitation not in ("force", "motion"):
+            raise ValueError(f"excitation must be 'force' or 'motion', got {excitation!r}")
+        H = (self.couple(outputs, inputs, **kw) if excitation == "force"
+             else self.motion_transmissibility(outputs, inputs, **kw)).data
         nf, p, q = H.shape
         S = np.asarray(psd, dtype=complex)
         if S.shape == (nf, q):

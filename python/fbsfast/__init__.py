@@ -14,6 +14,9 @@ from .connectors import Bushing, Connector, Mount, Rigid, Spring, mount_stiffnes
 from .coupling import lm_fbs, signed_boolean
 from .diagnostics import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
 from .frf import FRF
+from .damping import Damping, ModalViscous, Rayleigh, Structural
+from .modal import ComplexModalModel, MCKModel, ModalModel
+from . import residual  # noqa: E402  (truncated-mode compensation)
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
@@ -34,6 +37,14 @@ __all__ = [
     "Bushing",
     "Mount",
     "mount_stiffness",
+    "ModalModel",
+    "ComplexModalModel",
+    "MCKModel",
+    "Damping",
+    "ModalViscous",
+    "Rayleigh",
+    "Structural",
+    "residual",
     "svd",
     "pinv",
     "kernel",

@@ -171,3 +171,37 @@ def two_lattices(nx: int = 5, ny: int = 6, n_lines: int = 1024, f_max: float = 3
         Bu,
         primal_assembly(Z, pairs),
     )
+
+
+def beam(n_elements: int = 20, length: float = 1.0, E: float = 2.1e11, rho: float = 7850.0,
+         width: float = 0.03, height: float = 0.01, eta: float | None = None, prefix: str = "b"):
+    """A free-free Euler–Bernoulli beam FE model (cubic elements), as an
+    :class:`fbsfast.MCKModel` with sparse matrices: node ``i`` has the DoFs
+    ``{prefix}{i}:+Z`` (deflection) and ``{prefix}{i}:+RY`` (rotation);
+    ``eta`` adds structural damping ``K(1 + iη)``."""
+    import scipy.sparse as sp
+
+    from .modal import MCKModel
+
+    n_nodes = n_elements + 1
+    L = length / n_elements
+    EI = E * width * height**3 / 12
+    rA = rho * width * height
+    ke = EI / L**3 * np.array([[12, 6 * L, -12, 6 * L], [6 * L, 4 * L**2, -6 * L, 2 * L**2],
+                               [-12, -6 * L, 12, -6 * L], [6 * L, 2 * L**2, -6 * L, 4 * L**2]])
+    me = rA * L / 420 * np.array([[156, 22 * L, 54, -13 * L], [22 * L, 4 * L**2, 13 * L, -3 * L**2],
+                                  [54, 13 * L, 156, -22 * L], [-13 * L, -3 * L**2, -22 * L, 4 * L**2]])
+    rows, cols, kv, mv = [], [], [], []
+    for e in range(n_elements):
+        idx = np.arange(2 * e, 2 * e + 4)
+        r, c = np.meshgrid(idx, idx, indexing="ij")
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        kv.append(ke.ravel())
+        mv.append(me.ravel())
+    shape = (2 * n_nodes, 2 * n_nodes)
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    K = sp.csc_matrix((np.concatenate(kv), (r, c)), shape=shape)
+    M = sp.csc_matrix((np.concatenate(mv), (r, c)), shape=shape)
+    labels = [f"{prefix}{i}:{d}" for i in range(n_nodes) for d in ("+Z", "+RY")]
+    return MCKModel(M, K, eta=eta, dofs=labels)

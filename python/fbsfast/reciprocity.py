@@ -1,0 +1,92 @@
+"""Reciprocity helpers (§4.3.1.1, eqs. 4.34–4.39).
+
+A linear structure has a symmetric FRF matrix (Maxwell–Betti), which gives
+two ways round measurements that cannot be made directly:
+
+- **fixed-interface force transmissibility from free displacement
+  transmissibility** (eqs. 4.35–4.37). With the DoFs ``j`` fixed, a force at
+  ``i`` produces the reaction ``F_j = −H_jj⁻¹ H_ji F_i``; with ``j`` free and
+  driven, ``x_i = H_ij H_jj⁻¹ x_j``. For a reciprocal structure the first
+  is minus the transpose of the second — so the blocked (fixed) interface
+  forces follow from a free-free test where the interface is excited;
+- **vibro-acoustic reciprocity** (eqs. 4.38–4.39): the pressure at a
+  microphone per force at a structural DoF equals the structural velocity
+  there per volume velocity of an acoustic source at the microphone,
+  ``p_j / F_i = v_i / Q_j`` (equivalently ``a_i / Q̇_j``, with the volume
+  acceleration ``Q̇``) — the road-noise validation set of Chapter 7 (tyre
+  patch force → cabin microphone) is measured this way, with a volume source
+  in the cabin.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from . import dofs
+from .frf import FRF
+from .linalg import kernel
+
+__all__ = [
+    "displacement_transmissibility",
+    "blocked_force_transmissibility",
+    "fixed_force_from_free_transmissibility",
+    "vibroacoustic_from_volume_source",
+]
+
+
+def displacement_transmissibility(H: FRF, responses: Sequence[str], driven: Sequence[str]) -> FRF:
+    """``T_x = H[i, j] H[j, j]⁺``: the motion at ``responses`` (i) per unit
+    motion imposed at ``driven`` (j), the other DoFs free (eq. 4.36)."""
+    Hij = H.sel(responses, driven)
+    Hjj = H.sel(driven, driven)
+    q = len(Hjj.inputs)
+    T = kernel(Hij.data, Hjj.data, np.eye(q, dtype=complex))
+    return FRF._raw(H.freq, T, Hij.outputs, Hjj.inputs, H.quantity)
+
+
+def blocked_force_transmissibility(H: FRF, fixed: Sequence[str], loaded: Sequence[str]) -> FRF:
+    """``T_F = −H[j, j]⁺ H[j, i]``: the reaction forces at the ``fixed`` DoFs
+    (j) per unit force at ``loaded`` (i) (eq. 4.35)."""
+    Hjj = H.sel(fixed, fixed)
+    Hji = H.sel(fixed, loaded)
+    q = len(Hjj.outputs)
+    T = -kernel(np.eye(q, dtype=complex), Hjj.data, Hji.data)
+    return FRF._raw(H.freq, T, Hjj.outputs, Hji.inputs, "receptance")
+
+
+def fixed_force_from_free_transmissibility(T_x: FRF) -> FRF:
+    """The fixed-interface force transmissibility from the free displacement
+    transmissibility of a reciprocal structure (eq. 4.37): ``T_F = −T_xᵀ``,
+    outputs the (fixed) driven DoFs, inputs the (loaded) response DoFs."""
+    return FRF._raw(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, "receptance")
+
+
+def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_velocity",
+                                     quantity: str = "receptance") -> FRF:
+    """Pressure-per-force FRFs from a reciprocal measurement with an acoustic
+    volume source (eqs. 4.38–4.39).
+
+    ``H_motion``: structural motion at DoFs ``i`` (outputs, any quantity)
+    per source strength at microphones ``j`` (inputs, scalar labels
+    ``NODE:S``), with ``source`` the strength's kind, ``"volume_velocity"``
+    ``Q`` [m³/s] or ``"volume_acceleration"`` ``Q̇`` [m³/s²]. Returns
+    ``p_j / F_i`` with the microphones as outputs and the structural DoFs as
+    inputs, using ``p_j / F_i = v_i / Q_j = a_i / Q̇_j``. The FRF is a
+    pressure per force whatever the motion quantity was; ``quantity`` only
+    names what the package calls it (the pressure outputs are scalars, so
+    conversions leave them unchanged).
+    """
+    if source not in ("volume_velocity", "volume_acceleration"):
+        raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
+    for lab in H_motion.inputs:
+        if not dofs.parse(lab).is_scalar:
+            raise ValueError(f"the inputs must be the acoustic sources (scalar labels NODE:S), got {lab!r}")
+    for lab in H_motion.outputs:
+        if dofs.parse(lab).is_scalar:
+            raise ValueError(f"the outputs must be structural motions, got the scalar {lab!r}")
+    # velocity per volume velocity = acceleration per volume acceleration
+    target = "mobility" if source == "volume_velocity" else "accelerance"
+    per_source = H_motion.to(target).data
+    return FRF._raw(H_motion.freq, per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)

@@ -7,7 +7,7 @@ import pytest
 import fbsfast
 from fbsfast import FRF, Assembly, MCKModel, ModalModel, Rayleigh, Structural, residual
 from fbsfast.examples import beam, lattice
-from fbsfast.reciprocity import (
+from fbsfast.reciprocal import (
     blocked_force_transmissibility,
     displacement_transmissibility,
     fixed_force_from_free_transmissibility,

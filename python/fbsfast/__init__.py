@@ -17,6 +17,7 @@ from .frf import FRF
 from .damping import Damping, ModalViscous, Rayleigh, Structural
 from .modal import ComplexModalModel, MCKModel, ModalModel
 from . import residual  # noqa: E402  (truncated-mode compensation)
+from . import reciprocal  # noqa: E402  (transmissibility and vibro-acoustic reciprocity)
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
@@ -45,6 +46,7 @@ __all__ = [
     "Rayleigh",
     "Structural",
     "residual",
+    "reciprocal",
     "svd",
     "pinv",
     "kernel",

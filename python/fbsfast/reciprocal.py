@@ -1,4 +1,4 @@
-"""Reciprocity helpers (§4.3.1.1, eqs. 4.34–4.39).
+"""Reciprocity helpers (§4.3.1.1, eqs. 4.34–4.39): ``fbsfast.reciprocal``.
 
 A linear structure has a symmetric FRF matrix (Maxwell–Betti), which gives
 two ways round measurements that cannot be made directly:

@@ -23,6 +23,9 @@ Cases
   6  ``fbsfast.smooth`` of a (4096, 200, 200) FRF matrix, 8 bands, 20
      components, vs numpy (the SVD of each band's observation matrix, eq. 4.27)
      and hand-optimised numpy (Gram matrix + eigh)
+  7  modal FRF synthesis (eq. 4.41), 4096 lines x 200 outputs x 60 inputs x
+     200 modes: ``fbsfast.ModalModel.frf`` vs the einsum reference of pyFBS's
+     ``frf_synth`` style and einsum with ``optimize=True``
 
 Usage (from the repository root)::
 
@@ -121,6 +124,7 @@ SIZES = {
     "c3_peer_repeat": 2,       # the chunked pyFBS peer of case 3 takes ~10 s a run
     "c5_nf": 4096, "c5_n": 200, "c5_bands": 8,
     "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
+    "c7_nf": 4096, "c7_out": 200, "c7_in": 60, "c7_modes": 200,
 }
 
 
@@ -789,6 +793,40 @@ class Bench:
                                   res.speedup(cs[0].name, "fbsfast.smooth"), 3.0, "x"))
         return res
 
+    # ---------------------------------------------------------------- case 7
+    def case7(self) -> CaseResult:
+        s = SIZES
+        nf, p, q, r = self.nf("c7_nf"), s["c7_out"], s["c7_in"], s["c7_modes"]
+        rng = np.random.default_rng(0)
+        n = p + q
+        phi = rng.standard_normal((n, r)) / np.sqrt(n)
+        fr = np.sort(rng.uniform(5.0, 2000.0, r))
+        model = fbsfast.ModalModel(fr, phi, [f"d{i}:+Z" for i in range(n)], damping=0.025)
+        freq = np.linspace(1.0, 1000.0, nf)
+        outs, ins = model.dofs[:p], model.dofs[p:]
+        th = self.threads
+        # modal receptances (cheap, shared by every contender's formula)
+        w, wr, z = 2 * np.pi * freq, 2 * np.pi * fr, 0.025
+        d = 1.0 / (wr[None, :] ** 2 - w[:, None] ** 2 + 2j * z * wr[None, :] * w[:, None])
+        L, R = phi[:p], phi[p:]
+
+        cs = [
+            Contender("numpy einsum (pyFBS frf_synth style)", lambda: np.einsum("or,kr,ir->koi", L, d, R), "numpy",
+                      "np.einsum('or,kr,ir->koi', phi_o, d, phi_i) on precomputed modal receptances"),
+            Contender("fbsfast ModalModel.frf", lambda: model.frf(freq, outs, ins, threads=th).data, "fbsfast",
+                      "includes computing the modal receptances"),
+            Contender("numpy einsum optimize=True", lambda: np.einsum("or,kr,ir->koi", L, d, R, optimize=True),
+                      "numpy", "einsum's BLAS contraction path"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("7", cs, self.repeat, check)
+        res = CaseResult("7", f"modal synthesis, {nf} lines x {p} outputs x {q} inputs x {r} modes", nf,
+                         {"nf": nf, "outputs": p, "inputs": q, "modes": r}, nf * p * q * 16, cs, cs[0].name,
+                         "fbsfast ModalModel.frf")
+        res.targets.append(Target("fbsfast synthesis >= 5x faster than the einsum reference",
+                                  res.speedup(cs[0].name, "fbsfast ModalModel.frf"), 5.0, "x"))
+        return res
+
     def cores(self) -> int:
         avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         return max(1, min(self.fbsfast_threads(), avail))
@@ -1065,7 +1103,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
-    p.add_argument("--cases", default="1,2,3,5,6", help="comma-separated cases among 1-6 (default 1,2,3,5,6; "
+    p.add_argument("--cases", default="1,2,3,5,6,7", help="comma-separated cases among 1-7 (default all; "
                    "4, the SVD floor, is added whenever 2 or 3 runs)")
     p.add_argument("--render", action="store_true",
                    help="only re-render --markdown from the results file, run nothing")
@@ -1078,8 +1116,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         a.case_list = sorted({int(x) for x in a.cases.split(",") if x.strip()})
     except ValueError:
         p.error(f"--cases must be comma-separated integers, got {a.cases!r}")
-    if not a.case_list or any(c not in (1, 2, 3, 4, 5, 6) for c in a.case_list):
-        p.error(f"--cases must be among 1-6, got {a.cases!r}")
+    if not a.case_list or any(c not in (1, 2, 3, 4, 5, 6, 7) for c in a.case_list):
+        p.error(f"--cases must be among 1-7, got {a.cases!r}")
     if 2 in a.case_list or 3 in a.case_list:
         a.case_list = sorted(set(a.case_list) | {4})
     if a.repeat is None:
@@ -1124,7 +1162,8 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
 
     results: list[CaseResult] = []
-    run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6}
+    run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6,
+           7: bench.case7}
     for case in args.case_list:
         t0 = time.perf_counter()
         res = run[case]()

@@ -214,10 +214,15 @@ class MCKModel(_Model):
     ----------
     M, K : (n, n) matrices; C : (n, n), optional (viscous); eta : float,
         optional — structural loss factor (``K(1 + iη)``);
-    dofs : n labels (default ``"1:+X"`` …).
+    dofs : n labels (default ``"1:+X"`` …);
+    frequency_terms : ``[(E, g), …]`` — element matrices with a
+        frequency-dependent complex factor ``g(f_Hz) -> (n_lines,)``, added to
+        the dynamic stiffness of the direct solve: bushings and mounts with a
+        stiffness ``K(ω)``. (Modes ignore them.)
     """
 
-    def __init__(self, M: Any, K: Any, C: Any = None, eta: float | None = None, dofs: Sequence[str] | None = None):
+    def __init__(self, M: Any, K: Any, C: Any = None, eta: float | None = None, dofs: Sequence[str] | None = None,
+                 frequency_terms: Sequence[tuple[Any, Any]] = ()):
         import scipy.sparse as sp
 
         shape = M.shape if hasattr(M, "shape") else np.shape(M)
@@ -236,6 +241,11 @@ class MCKModel(_Model):
         self._k = kc if not eta else (kc[0], kc[1], kc[2] * (1 + 1j * eta))
         self._c = None if C is None else _csc(C, n, "C")
         self.dofs = _labels(dofs, n, "DoF")
+        self._terms = []
+        for j, (E, g) in enumerate(frequency_terms):
+            if not callable(g):
+                raise ValueError(f"frequency_terms[{j}]: the factor must be a function of the frequency (Hz)")
+            self._terms.append((_csc(E, n, f"frequency_terms[{j}]"), g))
 
     def __repr__(self) -> str:
         return f"MCKModel({self.n} DoFs, {'viscous C, ' if self.C is not None else ''}eta={self.eta})"
@@ -250,8 +260,10 @@ class MCKModel(_Model):
         oi, outs = self._index(outputs, "output")
         ii, ins = self._index(inputs, "input")
         try:
+            terms = [(E, np.ascontiguousarray(np.broadcast_to(np.asarray(g(f), dtype=complex), f.shape)))
+                     for E, g in self._terms] or None
             H = _core.mck_receptance(self.n, self._m, self._k, self._c, w, oi.tolist(), ii.tolist(),
-                                     resolve_threads(threads))
+                                     resolve_threads(threads), terms)
         except ValueError as e:
             msg = str(e)
             if "singular at line" in msg:
@@ -263,6 +275,26 @@ class MCKModel(_Model):
         if quantity != "receptance":
             H *= fac[:, None, None]
         return FRF._raw(f, H, outs, ins, quantity)
+
+    def response(self, freq: Any, outputs: Any, loads: Any, quantity: str = "receptance",
+                 threads: int | None = None) -> np.ndarray:
+        """The response at ``outputs`` to given load vectors ``loads``
+        ``(n, q)`` (one direct solve per line, eq. 4.40): ``(n_lines, p, q)``."""
+        f = _freq(freq)
+        w = 2 * np.pi * f
+        oi, _ = self._index(outputs, "output")
+        L = np.asarray(loads, dtype=complex)
+        if L.ndim == 1:
+            L = L[:, None]
+        if L.ndim != 2 or L.shape[0] != self.n:
+            raise ValueError(f"loads must be ({self.n}, q), got shape {np.shape(loads)}")
+        terms = [(E, np.ascontiguousarray(np.broadcast_to(np.asarray(g(f), dtype=complex), f.shape)))
+                 for E, g in self._terms] or None
+        H = _core.mck_receptance(self.n, self._m, self._k, self._c, w, oi.tolist(), [], resolve_threads(threads),
+                                 terms, np.ascontiguousarray(L))
+        if quantity != "receptance":
+            H *= _quantity_factor(w, quantity)[:, None, None]
+        return H
 
     # ------------------------------------------------------------ real modes
     def modal(self, n_modes: int | None = None, *, sigma: float | None = None, damping: Any = None,

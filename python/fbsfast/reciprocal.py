@@ -64,7 +64,7 @@ def fixed_force_from_free_transmissibility(T_x: FRF) -> FRF:
 
 
 def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_velocity",
-                                     quantity: str = "receptance") -> FRF:
+                                     quantity: str = "receptance", normal: str = "into_fluid") -> FRF:
     """Pressure-per-force FRFs from a reciprocal measurement with an acoustic
     volume source (eqs. 4.38–4.39).
 
@@ -73,11 +73,16 @@ def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_veloci
     ``NODE:S``), with ``source`` the strength's kind, ``"volume_velocity"``
     ``Q`` [m³/s] or ``"volume_acceleration"`` ``Q̇`` [m³/s²]. Returns
     ``p_j / F_i`` with the microphones as outputs and the structural DoFs as
-    inputs, using ``p_j / F_i = v_i / Q_j = a_i / Q̇_j``. The FRF is a
+    inputs, using ``p_j / F_i = v_i / Q_j = a_i / Q̇_j`` for structural DoFs
+    pointing into the fluid (``normal="into_fluid"``), or with a minus sign
+    for DoFs pointing away from it (``"out_of_fluid"``). The FRF is a
     pressure per force whatever the motion quantity was; ``quantity`` only
     names what the package calls it (the pressure outputs are scalars, so
     conversions leave them unchanged).
     """
+    if normal not in ("into_fluid", "out_of_fluid"):
+        raise ValueError(f"normal must be 'into_fluid' or 'out_of_fluid', got {normal!r}")
+    sign = 1.0 if normal == "into_fluid" else -1.0
     if source not in ("volume_velocity", "volume_acceleration"):
         raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
     for lab in H_motion.inputs:
@@ -89,4 +94,4 @@ def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_veloci
     # velocity per volume velocity = acceleration per volume acceleration
     target = "mobility" if source == "volume_velocity" else "accelerance"
     per_source = H_motion.to(target).data
-    return FRF._raw(H_motion.freq, per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)
+    return FRF._raw(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)

@@ -16,9 +16,10 @@ use crate::stack::{all_finite, LinesMut};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::lu::partial_pivoting::{factor as lu_factor, solve as lu_solve};
 use faer::perm::PermRef;
-use faer::sparse::linalg::lu::{factorize_symbolic_lu, NumericLu, SymbolicLu};
+use faer::sparse::linalg::lu::{factorize_symbolic_lu, LuSymbolicParams, NumericLu, SymbolicLu};
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{c64, Conj, Mat, Par};
+use faer::{c64, Conj, Mat, MatRef, Par};
 
 /// One sparse matrix in compressed-column form (square `n × n`).
 pub struct Csc<'a> {
@@ -27,14 +28,19 @@ pub struct Csc<'a> {
     pub values: &'a [c64],
 }
 
-/// `M`, `C`, `K` merged onto one sparsity pattern.
+/// `M`, `C`, `K` (and frequency-dependent terms) merged onto one pattern.
+///
+/// `Z(ω_k) = K − ω_k² M + iω_k C + Σ_j g_j(ω_k) E_j`: the terms `g_j E_j` are
+/// element matrices with a per-line complex factor — bushings and mounts
+/// with a frequency-dependent stiffness `K_j(ω)`.
 pub struct Mck {
     n: usize,
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    m: Vec<c64>,
-    c: Vec<c64>,
-    k: Vec<c64>,
+    /// Values on the pattern: `[M, C, K, E_0, E_1, …]`.
+    vals: Vec<Vec<c64>>,
+    /// Per-line factors `g_j` of the terms.
+    factors: Vec<Vec<c64>>,
     symbolic: Option<SymbolicLu<usize>>,
 }
 
@@ -42,68 +48,85 @@ pub struct Mck {
 const DENSE_FILL: f64 = 0.2;
 const DENSE_BELOW: usize = 48;
 
+fn check_csc(name: &str, a: &Csc<'_>, n: usize) -> Result<()> {
+    if a.col_ptr.len() != n + 1 || a.col_ptr[0] != 0 || a.col_ptr[n] != a.row_idx.len() || a.row_idx.len() != a.values.len() {
+        return Err(FbsError::shape(name, format!("is not a valid compressed-column {n} × {n} matrix")));
+    }
+    if a.col_ptr.windows(2).any(|w| w[1] < w[0]) || a.row_idx.iter().any(|&i| i >= n) {
+        return Err(FbsError::shape(name, "has column pointers out of order or row indices out of range"));
+    }
+    if let Some(t) = a.values.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
+        return Err(FbsError::shape(name, format!("is not finite at stored entry {t}")));
+    }
+    Ok(())
+}
+
 impl Mck {
     /// Merge the patterns of `M`, `K` and (optionally) `C`, all `n × n`.
     pub fn new(n: usize, m: Csc<'_>, k: Csc<'_>, c: Option<Csc<'_>>) -> Result<Self> {
-        let mats: Vec<(&str, &Csc<'_>)> = [("M", Some(&m)), ("K", Some(&k)), ("C", c.as_ref())]
-            .into_iter()
-            .filter_map(|(s, x)| x.map(|x| (s, x)))
-            .collect();
-        for (name, a) in &mats {
-            if a.col_ptr.len() != n + 1 || a.col_ptr[0] != 0 || a.col_ptr[n] != a.row_idx.len() || a.row_idx.len() != a.values.len() {
-                return Err(FbsError::shape(*name, format!("is not a valid compressed-column {n} × {n} matrix")));
-            }
-            if a.col_ptr.windows(2).any(|w| w[1] < w[0]) || a.row_idx.iter().any(|&i| i >= n) {
-                return Err(FbsError::shape(*name, "has column pointers out of order or row indices out of range"));
-            }
-            if let Some(t) = a.values.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
-                return Err(FbsError::shape(*name, format!("is not finite at stored entry {t}")));
-            }
+        Self::with_terms(n, m, k, c, Vec::new())
+    }
+
+    /// The same with frequency-dependent terms `(E_j, g_j)`, `g_j` one
+    /// factor per line.
+    pub fn with_terms(n: usize, m: Csc<'_>, k: Csc<'_>, c: Option<Csc<'_>>, terms: Vec<(Csc<'_>, Vec<c64>)>) -> Result<Self> {
+        let zero_ptr = vec![0usize; n + 1];
+        let no_c = Csc { col_ptr: &zero_ptr, row_idx: &[], values: &[] };
+        let c = c.unwrap_or(no_c);
+        let mut mats: Vec<(String, &Csc<'_>)> = vec![("M".into(), &m), ("C".into(), &c), ("K".into(), &k)];
+        for (j, (e, _)) in terms.iter().enumerate() {
+            mats.push((format!("term {j}"), e));
         }
+        for (name, a) in &mats {
+            check_csc(name, a, n)?;
+        }
+        let slots = mats.len();
         let mut col_ptr = vec![0usize; n + 1];
         let mut row_idx = Vec::new();
-        let (mut mv, mut cv, mut kv) = (Vec::new(), Vec::new(), Vec::new());
-        let mut acc: Vec<[c64; 3]> = vec![[c64::new(0.0, 0.0); 3]; n];
+        let mut vals: Vec<Vec<c64>> = vec![Vec::new(); slots];
+        let mut acc: Vec<c64> = vec![c64::new(0.0, 0.0); n * slots];
         let mut mark = vec![usize::MAX; n];
         let mut rows: Vec<usize> = Vec::new();
         for j in 0..n {
             rows.clear();
-            for (name, a) in &mats {
-                let s = match *name {
-                    "M" => 0,
-                    "C" => 1,
-                    _ => 2,
-                };
+            for (s, (_, a)) in mats.iter().enumerate() {
                 for t in a.col_ptr[j]..a.col_ptr[j + 1] {
                     let i = a.row_idx[t];
                     if mark[i] != j {
                         mark[i] = j;
-                        acc[i] = [c64::new(0.0, 0.0); 3];
+                        acc[i * slots..(i + 1) * slots].fill(c64::new(0.0, 0.0));
                         rows.push(i);
                     }
-                    acc[i][s] += a.values[t];
+                    acc[i * slots + s] += a.values[t];
                 }
             }
             // A diagonal entry always: the factorisation needs one per column.
             if mark[j] != j {
                 mark[j] = j;
-                acc[j] = [c64::new(0.0, 0.0); 3];
+                acc[j * slots..(j + 1) * slots].fill(c64::new(0.0, 0.0));
                 rows.push(j);
             }
             rows.sort_unstable();
             for &i in &rows {
                 row_idx.push(i);
-                mv.push(acc[i][0]);
-                cv.push(acc[i][1]);
-                kv.push(acc[i][2]);
+                for (s, v) in vals.iter_mut().enumerate() {
+                    v.push(acc[i * slots + s]);
+                }
             }
             col_ptr[j + 1] = row_idx.len();
         }
-        let mut this = Mck { n, col_ptr, row_idx, m: mv, c: cv, k: kv, symbolic: None };
+        let factors = terms.into_iter().map(|(_, g)| g).collect();
+        let mut this = Mck { n, col_ptr, row_idx, vals, factors, symbolic: None };
         if !this.dense() {
             let sym = SymbolicSparseColMatRef::new_checked(n, n, &this.col_ptr, None, &this.row_idx);
+            // Supernodal: on FE patterns (3 DoFs per node, 2-D meshes) it is about
+            // three times faster than the simplicial variant faer picks by default.
+            let params = LuSymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            };
             this.symbolic = Some(
-                factorize_symbolic_lu(sym, Default::default())
+                factorize_symbolic_lu(sym, params)
                     .map_err(|_| FbsError::shape("M/C/K", "the symbolic LU factorisation failed (out of memory?)"))?,
             );
         }
@@ -123,28 +146,66 @@ impl Mck {
         self.n < DENSE_BELOW || self.nnz() as f64 > DENSE_FILL * (self.n * self.n) as f64
     }
 
-    /// `Z(ω) = K − ω² M + iω C` on the merged pattern.
-    fn dynamic_stiffness(&self, w: f64, z: &mut [c64]) {
+    /// `Z(ω_k) = K − ω² M + iω C + Σ_j g_j[k] E_j` on the merged pattern.
+    fn dynamic_stiffness(&self, line: usize, w: f64, z: &mut [c64]) {
         let (iw, w2) = (c64::new(0.0, w), w * w);
+        let (m, c, k) = (&self.vals[0], &self.vals[1], &self.vals[2]);
         for (t, z) in z.iter_mut().enumerate() {
-            *z = self.k[t] + iw * self.c[t] - self.m[t] * w2;
+            *z = k[t] + iw * c[t] - m[t] * w2;
+        }
+        for (e, g) in self.vals[3..].iter().zip(&self.factors) {
+            let gk = g[line];
+            for (z, e) in z.iter_mut().zip(e) {
+                *z += gk * e;
+            }
         }
     }
 
     /// Receptance rows `outputs` × columns `inputs` at the circular
     /// frequencies `omega` into `out` (`(n_lines, p, q)`, C-contiguous).
     pub fn receptance(&self, omega: &[f64], outputs: &[usize], inputs: &[usize], out: &mut [c64], threads: usize) -> Result<()> {
-        let (n, p, q, nf) = (self.n, outputs.len(), inputs.len(), omega.len());
-        for (name, sel) in [("outputs", outputs), ("inputs", inputs)] {
+        self.response(omega, outputs, Loads::Unit(inputs), out, threads)
+    }
+
+    /// The response at `outputs` to each column of `loads` (unit loads at
+    /// DoFs, or given load vectors `n × q`), into `out` (`(n_lines, p, q)`).
+    pub fn response(&self, omega: &[f64], outputs: &[usize], loads: Loads<'_>, out: &mut [c64], threads: usize) -> Result<()> {
+        let (n, p, nf) = (self.n, outputs.len(), omega.len());
+        let check = |name: &str, sel: &[usize]| -> Result<()> {
             if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
                 return Err(FbsError::shape(name, format!("DoF {bad} is out of range for {n} DoFs")));
             }
             if sel.is_empty() {
                 return Err(FbsError::shape(name, "is empty"));
             }
-        }
+            Ok(())
+        };
+        check("outputs", outputs)?;
+        let q = match loads {
+            Loads::Unit(inputs) => {
+                check("inputs", inputs)?;
+                inputs.len()
+            }
+            Loads::Vectors(v) => {
+                if v.nrows() != n || v.ncols() == 0 {
+                    return Err(FbsError::shape("loads", format!("must be ({n}, q ≥ 1), got ({}, {})", v.nrows(), v.ncols())));
+                }
+                if !all_finite(v) {
+                    return Err(FbsError::shape("loads", "is not finite"));
+                }
+                v.ncols()
+            }
+        };
         if let Some(k) = omega.iter().position(|w| !w.is_finite()) {
             return Err(FbsError::shape("freq", format!("is not finite at line {k}")));
+        }
+        for (j, g) in self.factors.iter().enumerate() {
+            if g.len() != nf {
+                return Err(FbsError::shape(format!("term {j}"), format!("has {} factors for {nf} lines", g.len())));
+            }
+            if let Some(k) = g.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
+                return Err(FbsError::shape(format!("term {j}"), format!("factor is not finite at line {k}")));
+            }
         }
         if out.len() != nf * p * q {
             return Err(FbsError::shape("out", "output buffer does not match (n_lines, outputs, inputs)"));
@@ -166,7 +227,7 @@ impl Mck {
             ]);
             let init = || (Mat::<c64>::zeros(n, n), vec![c64::new(0.0, 0.0); self.nnz()], vec![0usize; n], vec![0usize; n], Mat::<c64>::zeros(n, q), MemBuffer::new(req));
             for_each_line(nf, threads, init, |(a, z, perm, perm_inv, rhs, buf), k| {
-                self.dynamic_stiffness(omega[k], z);
+                self.dynamic_stiffness(k, omega[k], z);
                 a.fill(c64::new(0.0, 0.0));
                 for j in 0..n {
                     for t in self.col_ptr[j]..self.col_ptr[j + 1] {
@@ -180,7 +241,7 @@ impl Mck {
                 }) {
                     return Err(singular(k));
                 }
-                unit_columns(rhs, inputs);
+                fill_loads(rhs, &loads);
                 let pr = unsafe { PermRef::new_unchecked(perm, perm_inv, n) };
                 lu_solve::solve_in_place_with_conj(a.as_ref(), a.as_ref(), pr, Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(buf));
                 if !all_finite(rhs.as_ref()) {
@@ -197,13 +258,13 @@ impl Mck {
             ]);
             let init = || (NumericLu::<usize, c64>::new(), vec![c64::new(0.0, 0.0); self.nnz()], Mat::<c64>::zeros(n, q), MemBuffer::new(req));
             for_each_line(nf, threads, init, |(num, z, rhs, buf), k| {
-                self.dynamic_stiffness(omega[k], z);
+                self.dynamic_stiffness(k, omega[k], z);
                 let pattern = SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
                 let a = SparseColMatRef::new(pattern, z);
                 let lu = sym
                     .factorize_numeric_lu(num, a, Par::Seq, MemStack::new(buf), Default::default())
                     .map_err(|_| singular(k))?;
-                unit_columns(rhs, inputs);
+                fill_loads(rhs, &loads);
                 lu.solve_in_place_with_conj(Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(buf));
                 if !all_finite(rhs.as_ref()) {
                     return Err(singular(k));
@@ -215,11 +276,25 @@ impl Mck {
     }
 }
 
-/// `rhs = [e_{inputs[0]}, e_{inputs[1]}, …]`.
-fn unit_columns(rhs: &mut Mat<c64>, inputs: &[usize]) {
-    rhs.fill(c64::new(0.0, 0.0));
-    for (b, &i) in inputs.iter().enumerate() {
-        rhs[(i, b)] = c64::new(1.0, 0.0);
+/// The right-hand sides of a direct solve.
+#[derive(Clone, Copy)]
+pub enum Loads<'a> {
+    /// Unit loads at these DoFs: the receptance columns.
+    Unit(&'a [usize]),
+    /// Given load vectors (`n × q`).
+    Vectors(MatRef<'a, c64>),
+}
+
+/// `rhs = [e_{inputs[0]}, …]` or the given vectors.
+fn fill_loads(rhs: &mut Mat<c64>, loads: &Loads<'_>) {
+    match loads {
+        Loads::Unit(inputs) => {
+            rhs.fill(c64::new(0.0, 0.0));
+            for (b, &i) in inputs.iter().enumerate() {
+                rhs[(i, b)] = c64::new(1.0, 0.0);
+            }
+        }
+        Loads::Vectors(v) => rhs.copy_from(*v),
     }
 }
 
@@ -246,7 +321,7 @@ mod tests {
 
     fn dense_ref(n: usize, mck: &Mck, w: f64) -> Mat<c64> {
         let mut z = vec![c64::new(0.0, 0.0); mck.nnz()];
-        mck.dynamic_stiffness(w, &mut z);
+        mck.dynamic_stiffness(0, w, &mut z);
         let mut a = Mat::<c64>::zeros(n, n);
         for j in 0..n {
             for t in mck.col_ptr[j]..mck.col_ptr[j + 1] {
@@ -284,6 +359,55 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn frequency_dependent_terms_are_added_per_line() {
+        // K(ω) on the spring between DoFs 0 and 1 equals a constant K of that value per line.
+        let n = 5;
+        let (mp, mi, mv, kp, ki, kv) = chain(n, 1e3);
+        let (ep, ei) = (vec![0, 2, 4, 4, 4, 4], vec![0, 1, 0, 1]);
+        let ev = vec![c64::new(1.0, 0.0), c64::new(-1.0, 0.0), c64::new(-1.0, 0.0), c64::new(1.0, 0.0)];
+        let omega = [10.0, 40.0];
+        let g = vec![c64::new(500.0, 20.0), c64::new(900.0, 80.0)];
+        let with = Mck::with_terms(
+            n,
+            Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
+            Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+            None,
+            vec![(Csc { col_ptr: &ep, row_idx: &ei, values: &ev }, g.clone())],
+        )
+        .unwrap();
+        let mut out = vec![c64::new(0.0, 0.0); 2 * n * n];
+        let all: Vec<usize> = (0..n).collect();
+        with.receptance(&omega, &all, &all, &mut out, 1).unwrap();
+        for (line, &w) in omega.iter().enumerate() {
+            let mut kk = kv.clone();
+            // add g E into K's pattern (entries (0,0), (1,0), (0,1), (1,1))
+            for j in 0..2 {
+                for t in kp[j]..kp[j + 1] {
+                    if ki[t] < 2 {
+                        kk[t] += g[line] * if ki[t] == j { 1.0 } else { -1.0 };
+                    }
+                }
+            }
+            let plain = Mck::new(n, Csc { col_ptr: &mp, row_idx: &mi, values: &mv }, Csc { col_ptr: &kp, row_idx: &ki, values: &kk }, None).unwrap();
+            let mut want = vec![c64::new(0.0, 0.0); n * n];
+            plain.receptance(&[w], &all, &all, &mut want, 1).unwrap();
+            for t in 0..n * n {
+                assert!((out[line * n * n + t] - want[t]).norm() < 1e-12 * want[t].norm().max(1e-12));
+            }
+        }
+        // a factor per line is required
+        let bad = Mck::with_terms(
+            n,
+            Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
+            Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+            None,
+            vec![(Csc { col_ptr: &ep, row_idx: &ei, values: &ev }, vec![c64::new(1.0, 0.0)])],
+        )
+        .unwrap();
+        assert!(bad.receptance(&omega, &[0], &[0], &mut out[..2], 1).unwrap_err().to_string().contains("1 factors for 2 lines"));
     }
 
     #[test]

@@ -3,7 +3,7 @@
 
 use crate::convert::{run_detached, stack_diag};
 use fbsfast_core::c64;
-use fbsfast_core::direct::{Csc, Mck};
+use fbsfast_core::direct::{Csc, Loads, Mck};
 use fbsfast_core::synthesis::{modal_sum as core_modal_sum, Shapes};
 use faer::MatRef;
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
@@ -60,9 +60,10 @@ fn csc_parts(name: &str, a: &PyCsc<'_>) -> PyResult<(Vec<usize>, Vec<usize>, Vec
     Ok((idx(&a.0)?, idx(&a.1)?, a.2.as_array().iter().copied().collect()))
 }
 
-/// Receptance `(nf, p, q)` of `K − ω²M + iωC` at rows `outputs`, columns `inputs`.
+/// Receptance `(nf, p, q)` of `K − ω²M + iωC + Σ g_j(ω) E_j` at rows
+/// `outputs`, columns `inputs`; `terms` are `(E_j as CSC, g_j per line)`.
 #[pyfunction]
-#[pyo3(signature = (n, m, k, c, omega, outputs, inputs, threads))]
+#[pyo3(signature = (n, m, k, c, omega, outputs, inputs, threads, terms=None, loads=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn mck_receptance<'py>(
     py: Python<'py>,
@@ -74,24 +75,41 @@ pub fn mck_receptance<'py>(
     outputs: Vec<usize>,
     inputs: Vec<usize>,
     threads: usize,
+    terms: Option<Vec<(PyCsc<'py>, PyReadonlyArray1<'py, c64>)>>,
+    loads: Option<PyReadonlyArray2<'py, c64>>,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
     let (mp, mi, mv) = csc_parts("M", &m)?;
+    let mut term_parts = Vec::new();
+    for (j, (e, g)) in terms.iter().flatten().enumerate() {
+        term_parts.push((csc_parts(&format!("term {j}"), e)?, g.as_array().iter().copied().collect::<Vec<c64>>()));
+    }
     let (kp, ki, kv) = csc_parts("K", &k)?;
     let cparts = c.as_ref().map(|c| csc_parts("C", c)).transpose()?;
     let w: Vec<f64> = omega.as_array().iter().copied().collect();
-    let out = PyArray3::<c64>::zeros(py, [w.len(), outputs.len(), inputs.len()], false);
+    let lv = loads.as_ref().map(mat);
+    let q = lv.map(|v| v.ncols()).unwrap_or(inputs.len());
+    let out = PyArray3::<c64>::zeros(py, [w.len(), outputs.len(), q], false);
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
         run_detached(py, || {
             let cm = cparts.as_ref().map(|p| Csc { col_ptr: &p.0, row_idx: &p.1, values: &p.2 });
-            let model = Mck::new(
+            let terms = term_parts
+                .iter()
+                .map(|((p, i, v), g)| (Csc { col_ptr: p, row_idx: i, values: v }, g.clone()))
+                .collect();
+            let model = Mck::with_terms(
                 n,
                 Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
                 Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
                 cm,
+                terms,
             )?;
-            model.receptance(&w, &outputs, &inputs, buf, threads)
+            let l = match lv {
+                Some(v) => Loads::Vectors(v),
+                None => Loads::Unit(&inputs),
+            };
+            model.response(&w, &outputs, l, buf, threads)
         })?;
     }
     Ok(out)

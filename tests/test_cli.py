@@ -1,4 +1,4 @@
-"""The ``fbsfast demo`` command line."""
+"""The ``fbsfast demo`` command line: the README's first command."""
 
 from __future__ import annotations
 
@@ -6,24 +6,14 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 
 
 def run(cmd, timeout=120):
-    env = dict(os.environ, FBSFAST_NUM_THREADS="2")
+    env = dict(os.environ, FBSFAST_NUM_THREADS="2", MPLBACKEND="Agg")
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
-
-
-def check_demo_output(res):
-    assert res.returncode == 0, res.stdout + res.stderr
-    out = res.stdout
-    assert "OK" in out and "FAILED" not in out
-    # the table: every case is there, with 100 lines
-    for case in ["rigid joint", "spring joint", "decouple B from A+B", "random n=40+80"]:
-        assert case in out, out
-    rows = [line for line in out.splitlines() if " 100 " in line]
-    assert len(rows) == 4, out
 
 
 # The module form always; the console script too where it is installed on PATH.
@@ -33,15 +23,39 @@ if shutil.which("fbsfast") is not None:
 
 
 @pytest.mark.parametrize("form", list(FORMS))
-def test_demo(form):
-    check_demo_output(run([*FORMS[form], "demo", "--lines", "100"]))
+def test_demo_on_the_S_dataset(form, tmp_path):
+    out = tmp_path / "demo"
+    t = time.perf_counter()
+    res = run([*FORMS[form], "demo", "--out", str(out), "--quiet"])
+    elapsed = time.perf_counter() - t
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert elapsed < 60
+    text = res.stdout
+    assert "OK" in text and "FAILED" not in text
+    assert "B/mic:reri:S" in text and "A/ti_l:INP:+RX" in text and "lines/s" in text
+    files = sorted(p.name for p in out.iterdir())
+    for name in ["report.md", "report.html", "interface_singular_values.png", "path_contributions.png",
+                 "frf_mic_reri_S__ti_l_INP_Z.png", "frf_FRLI1_X__ti_l_INP_RX.png"]:
+        assert name in files, files
+        assert (out / name).stat().st_size > 0
+    report = (out / "report.md").read_text()
+    assert "| B/mic:reri:S | A/ti_l:INP:+Z |" in report
+    # no stray temporary files from the atomic writes
+    assert not [f for f in files if f.startswith(".")]
+
+
+def test_demo_with_noise_reports_errors_but_succeeds(tmp_path):
+    res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.02",
+               "--no-plots", "--quiet"])
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "OK" in res.stdout
 
 
 @pytest.mark.parametrize(
     "args,code,msg",
     [
-        (["demo", "--lines", "1"], 2, "--lines must be at least 2"),
-        (["demo", "--lines", "many"], 2, "invalid int value"),
+        (["demo", "--size", "XXL"], 2, "invalid choice"),
+        (["demo", "--noise", "-1"], 2, "--noise must be >= 0"),
         ([], 2, "required"),
         (["frobnicate"], 2, "invalid choice"),
     ],

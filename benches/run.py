@@ -26,6 +26,14 @@ Cases
   7  modal FRF synthesis (eq. 4.41), 4096 lines x 200 outputs x 60 inputs x
      200 modes: ``fbsfast.ModalModel.frf`` vs the einsum reference of pyFBS's
      ``frf_synth`` style and einsum with ``optimize=True``
+  8  the road-noise dataset L (``fbsfast.datasets.road_noise``: 4096 lines,
+     1000 body channels, 60 interface DoFs through bushings and K(w) mounts):
+     ``Assembly.couple`` of every output to the two tyre-patch inputs vs the
+     pyFBS and SDynPy expressions (chunked: the whole set does not fit) and
+     hand-optimised numpy, the error against the exact assembled model, the
+     generation times of S, M and L, and the limit row of this Cc
+  9  scaling curves (``benches/scaling.py``): time against lines, interface
+     DoFs and channels, fbsfast and hand numpy, fitted exponents, PNG
 
 Usage (from the repository root)::
 
@@ -106,6 +114,10 @@ from threadpoolctl import threadpool_info, threadpool_limits
 import fbsfast
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import scaling as scaling_mod  # noqa: E402  (benches/scaling.py, beside this script)
+
+SCALING_PNG = "scaling.png"
 MB = 1024.0 * 1024.0
 QUICK_DIVISOR = 16
 MEMORY_SLACK_MB = 64.0          # case 2: fbsfast peak <= output + 64 MB
@@ -115,6 +127,7 @@ SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the
 NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
 MD_BEGIN = "<!-- bench:begin -->"
 MD_END = "<!-- bench:end -->"
+CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9)
 
 # Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
 SIZES = {
@@ -125,6 +138,7 @@ SIZES = {
     "c5_nf": 4096, "c5_n": 200, "c5_bands": 8,
     "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
     "c7_nf": 4096, "c7_out": 200, "c7_in": 60, "c7_modes": 200,
+    "c8_size": "L",            # the road-noise dataset of case 8 (--quick: S)
 }
 
 
@@ -418,6 +432,35 @@ def case3_data(nf: int) -> dict[str, Any]:
     Bu = fbsfast.signed_boolean([(int(i), nA + int(j)) for i, j in zip(ca, cb)], nA + nB)
     return dict(Y_A=Y_A, Y_B=Y_B, nA=nA, nB=nB, m=m, ca=ca, cb=cb, ia=ia, ob=ob, Bu=Bu,
                 rows=nA + ob, cols=ia)
+
+
+def roadnoise_problem(ds: Any) -> dict[str, Any]:
+    """What a numpy user builds from the road-noise FRFs: the signed Booleans
+    Bu (on outputs) and Bf (on inputs) of the block-diagonal Y, the A- and
+    B-local indices of every interface pair, and the connectors' flexibility
+    Γ (nf, m) (1/k of every spring, 1/K(ω) of every mount)."""
+    A, B = ds.A, ds.B
+    pairs = [(a, b) for (_, ad, _, bdofs, _, _) in ds.connections for a, b in zip(ad, bdofs)]
+    G = np.concatenate([conn.flexibility(ds.freq, ad) for (_, ad, _, _, conn, _) in ds.connections], axis=1)
+    m = len(pairs)
+    ao = np.array([A.outputs.index(a) for a, _ in pairs])
+    ai = np.array([A.inputs.index(a) for a, _ in pairs])
+    bo = np.array([B.outputs.index(b) for _, b in pairs])
+    bi = np.array([B.inputs.index(b) for _, b in pairs])
+    nAo, nAi = len(A.outputs), len(A.inputs)
+    Bu = np.zeros((m, nAo + len(B.outputs)))
+    Bf = np.zeros((m, nAi + len(B.inputs)))
+    k = np.arange(m)
+    Bu[k, ao], Bu[k, nAo + bo] = 1.0, -1.0
+    Bf[k, ai], Bf[k, nAi + bi] = 1.0, -1.0
+    inputs = ["A/ti_l:INP:+Z", "A/ti_l:INP:+RX"]
+    return dict(A=A, B=B, nf=ds.freq.size, m=m, G=G, ao=ao, ai=ai, bo=bo, bi=bi, Bu=Bu, Bf=Bf,
+                cols=np.array([A.inputs.index(i.split("/", 1)[1]) for i in inputs]), inputs=inputs,
+                outputs=[f"A/{o}" for o in A.outputs] + [f"B/{o}" for o in B.outputs])
+
+
+def ds_bytes(*frfs: Any) -> float:
+    return sum(f.data.nbytes for f in frfs) / 1e9
 
 
 def interface_matrix(Y_A: np.ndarray, Y_B: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
@@ -827,6 +870,136 @@ class Bench:
                                   res.speedup(cs[0].name, "fbsfast ModalModel.frf"), 5.0, "x"))
         return res
 
+    # ---------------------------------------------------------------- case 8
+    def case8(self) -> CaseResult:
+        size = "S" if self.quick else SIZES["c8_size"]
+        from fbsfast.datasets import road_noise
+
+        gen = {}
+        for sz in (("S",) if self.quick else ("S", "M")) + ((size,) if size not in ("S", "M") else ()):
+            t0 = time.perf_counter()
+            ds = road_noise(sz, seed=0, threads=self.threads)
+            gen[sz] = time.perf_counter() - t0
+            if sz != size:
+                del ds
+                release_memory()
+        p = roadnoise_problem(ds)
+        A, B, nf, m, G = p["A"], p["B"], p["nf"], p["m"], p["G"]
+        ao, ai, bo, bi, cols = p["ao"], p["ai"], p["bo"], p["bi"], p["cols"]
+        Bu, Bf = p["Bu"], p["Bf"]
+        nAo, nAi = A.data.shape[1], A.data.shape[2]
+        asm = ds.assembly()
+        outs, ins = p["outputs"], p["inputs"]
+        chunk = max(1, SIZES["c3_chunk"] // self.div)
+        th = self.threads
+        diag = np.arange(m)
+
+        def blockdiag_chunk(sl):
+            a, b = A.data[sl], B.data[sl]
+            Y = np.zeros((a.shape[0], a.shape[1] + b.shape[1], a.shape[2] + b.shape[2]), dtype=np.complex128)
+            Y[:, :a.shape[1], :a.shape[2]] = a
+            Y[:, a.shape[1]:, a.shape[2]:] = b
+            return Y
+
+        def gamma_chunk(sl):
+            Gm = np.zeros((G[sl].shape[0], m, m), dtype=np.complex128)
+            Gm[:, diag, diag] = G[sl]
+            return Gm
+
+        # pyFBS: Y = blockdiag(Y_A, Y_B), Y_C = Y - Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y, then the columns wanted
+        def pyfbs_chunked():
+            out = np.empty((nf, Bu.shape[1], cols.size), dtype=np.complex128)
+            for lo in range(0, nf, chunk):
+                sl = slice(lo, min(nf, lo + chunk))
+                Y = blockdiag_chunk(sl)
+                Yc = Y - Y @ Bf.T @ np.linalg.pinv(Bu @ Y @ Bf.T + gamma_chunk(sl)) @ Bu @ Y
+                out[sl] = Yc[:, :, cols]
+            return out
+
+        # SDynPy substructure_by_constraint_matrix: H - H Bᵀ solve(B H Bᵀ, B H) on (n, n, nf) data
+        def sdynpy_chunked():
+            out = np.empty((nf, Bu.shape[1], cols.size), dtype=np.complex128)
+            for lo in range(0, nf, chunk):
+                sl = slice(lo, min(nf, lo + chunk))
+                H = blockdiag_chunk(sl)
+                HC = H - H @ Bf.T @ np.linalg.solve(Bu @ H @ Bf.T + gamma_chunk(sl), Bu @ H)
+                out[sl] = HC[:, :, cols]
+            return out
+
+        # Hand-optimised: gathers with signs; only the wanted columns of Bu Y (A's tyre inputs)
+        ib_all = np.array_equal(bi, np.arange(B.data.shape[2]))
+
+        def hand(solver):
+            Cc = A.data[:, ao[:, None], ai] + B.data[:, bo[:, None], bi]
+            Cc[:, diag, diag] += G                                   # + Γ (eq. 4.55 flexible interface)
+            z = solver(Cc, A.data[:, ao[:, None], cols])             # (Bu Y)[:, cols]: A rows only
+            out = np.empty((nf, nAo + B.data.shape[1], cols.size), dtype=np.complex128)
+            out[:, :nAo] = A.data[:, :, cols] - A.data[:, :, ai] @ z
+            xb = B.data if ib_all else B.data[:, :, bi]              # −(Y Bfᵀ) on B's rows
+            np.matmul(xb, z, out=out[:, nAo:])
+            return out
+
+        cs = [
+            Contender("(a) pyFBS expression, chunked", pyfbs_chunked, "numpy",
+                      f"blockdiag + Y - Y Bf.T pinv(Bu Y Bf.T + Gamma) Bu Y per chunk of {chunk} lines, "
+                      f"then [:, :, cols]", max_repeat=SIZES["c3_peer_repeat"]),
+            Contender("fbsfast Assembly.couple svd", lambda: asm.couple(outs, ins, threads=th).data, "fbsfast",
+                      "labelled FRFs in, labelled FRF out (all outputs x the two tyre-patch inputs)"),
+            Contender("(b) SDynPy-style expression, chunked", sdynpy_chunked, "numpy",
+                      f"H - H Bf.T solve(Bu H Bf.T + Gamma, Bu H) per chunk of {chunk} lines",
+                      max_repeat=SIZES["c3_peer_repeat"]),
+            Contender("fbsfast Assembly.couple lu", lambda: asm.couple(outs, ins, method="lu", threads=th).data,
+                      "fbsfast"),
+            Contender("(c) hand-optimised, pinv", lambda: hand(lambda C, y: np.linalg.pinv(C) @ y), "numpy",
+                      "signed gathers, pinv(Cc + Gamma), two matmuls, only the wanted columns"),
+            Contender("(c) hand-optimised, solve", lambda: hand(np.linalg.solve), "numpy",
+                      "signed gathers, solve(Cc + Gamma, y), two matmuls"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("8", cs, self.repeat, check)
+        fb = asm.couple(ds.exact.outputs, ds.exact.inputs, threads=th)
+        exact_err = max_rel_err(fb.data, ds.exact.data)
+        del fb
+        out_bytes = nf * len(outs) * len(ins) * 16
+        n_body = len(ds.body_channels)
+        res = CaseResult("8", f"road-noise dataset {size}: {nf} lines, {n_body} body channels, {m} interface DoFs "
+                         f"(bushings + K(w) mounts), all {len(outs)} outputs x {len(ins)} tyre-patch inputs", nf,
+                         {"size": size, "nf": nf, "body_channels": n_body, "m": m, "outputs": len(outs),
+                          "inputs": len(ins), "A_shape": list(A.data.shape), "B_shape": list(B.data.shape),
+                          "chunk_lines": chunk, "generate_s": gen, "fbsfast_vs_exact": exact_err},
+                         int(out_bytes), cs, cs[0].name, "fbsfast Assembly.couple svd")
+        res.targets += [
+            Target("fbsfast svd >= 50x faster than (a) chunked pyFBS",
+                   res.speedup(cs[0].name, "fbsfast Assembly.couple svd"), 50.0, "x"),
+            Target("fbsfast svd >= 2x faster than (c) pinv",
+                   res.speedup("(c) hand-optimised, pinv", "fbsfast Assembly.couple svd"), 2.0, "x"),
+            Target("fbsfast lu >= 2x faster than (c) solve",
+                   res.speedup("(c) hand-optimised, solve", "fbsfast Assembly.couple lu"), 2.0, "x"),
+        ]
+        full_gb = nf * Bu.shape[1] * Bf.shape[1] * 16 / 1e9
+        res.notes += [
+            "dataset generation (fbsfast.datasets.road_noise, seed 0, exact assembly included): "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in gen.items()) + ".",
+            f"fbsfast against the exact FRFs of the assembled model (direct solve): max rel err {exact_err:.1e}.",
+            f"(a), (b): the block-diagonal Y of the whole set is {nf} x {Bu.shape[1]} x {Bf.shape[1]} complex = "
+            f"{full_gb:.1f} GB and the expressions' temporaries are as large, beside the {ds_bytes(A, B):.1f} GB "
+            f"of A and B: evaluated in chunks of {chunk} lines (block diagonal built inside the loop, as pyFBS's "
+            f"LMFBS class does). SDynPy's own function also holds the (n, n, nf) ordinate and solves B H Bᵀ "
+            f"without regularisation; the rigid SDynPy call has no Γ term, which is added here.",
+        ]
+        if res.get(cs[0].name).runs < self.repeat:
+            res.notes.append(f"(a), (b) are run {res.get(cs[0].name).runs} times (slow peers), the others "
+                             f"{self.repeat}.")
+        # the limit: one LAPACK SVD of this data's interface matrix per line / cores
+        Cc = A.data[:, ao[:, None], ai] + B.data[:, bo[:, None], bi]
+        Cc[:, diag, diag] += G
+        with threadpool_limits(limits=1, user_api="blas"):
+            t_svd = min(run_once(lambda: np.linalg.svd(Cc, compute_uv=True))[0] for _ in range(min(3, self.repeat)))
+        del Cc
+        attach_limit(res, {"svd_stack_seconds": t_svd, "lines": nf, "cores": self.cores(),
+                           "seconds_per_line": t_svd / nf, "cc_from": f"this dataset's Cc + Gamma"})
+        return res
+
     def cores(self) -> int:
         avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         return max(1, min(self.fbsfast_threads(), avail))
@@ -1024,7 +1197,7 @@ def load_results(path: Path) -> dict[str, Any]:
 
 
 def results_json(info: dict[str, Any], settings: dict[str, Any], results: list[CaseResult],
-                 previous: dict[str, Any]) -> str:
+                 previous: dict[str, Any], scaling: dict[str, Any] | None = None) -> str:
     """This run's cases merged into the previous file's: each case keeps the
     date, commit, load and settings of the run that measured it."""
     cases = dict(previous.get("cases", {}))
@@ -1034,6 +1207,10 @@ def results_json(info: dict[str, Any], settings: dict[str, Any], results: list[C
         cases[r.case] = {**case_json(r), "run": run}
     doc = {"schema": 2, "machine": info, "settings": settings,
            "cases": {k: cases[k] for k in sorted(cases, key=int)}}
+    if scaling is not None:
+        doc["scaling"] = {**scaling, "run": run}
+    elif "scaling" in previous:
+        doc["scaling"] = previous["scaling"]
     return json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
 
 
@@ -1076,6 +1253,8 @@ def markdown_block(doc: dict[str, Any]) -> str:
         for n in case["notes"]:
             out.append(f"- {n}")
         out.append("")
+    if "scaling" in doc:
+        out += scaling_mod.markdown(doc["scaling"], f"benches/{SCALING_PNG}")
     return "\n".join(out).rstrip() + "\n"
 
 
@@ -1103,7 +1282,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
-    p.add_argument("--cases", default="1,2,3,5,6,7", help="comma-separated cases among 1-7 (default all; "
+    p.add_argument("--cases", default="1,2,3,5,6,7,8,9", help="comma-separated cases among 1-9 (default all; "
                    "4, the SVD floor, is added whenever 2 or 3 runs)")
     p.add_argument("--render", action="store_true",
                    help="only re-render --markdown from the results file, run nothing")
@@ -1116,8 +1295,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         a.case_list = sorted({int(x) for x in a.cases.split(",") if x.strip()})
     except ValueError:
         p.error(f"--cases must be comma-separated integers, got {a.cases!r}")
-    if not a.case_list or any(c not in (1, 2, 3, 4, 5, 6, 7) for c in a.case_list):
-        p.error(f"--cases must be among 1-7, got {a.cases!r}")
+    if not a.case_list or any(c not in CASES for c in a.case_list):
+        p.error(f"--cases must be among {min(CASES)}-{max(CASES)}, got {a.cases!r}")
     if 2 in a.case_list or 3 in a.case_list:
         a.case_list = sorted(set(a.case_list) | {4})
     if a.repeat is None:
@@ -1162,10 +1341,20 @@ def main(argv: list[str] | None = None) -> int:
           flush=True)
 
     results: list[CaseResult] = []
+    scaling: dict[str, Any] | None = None
     run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6,
-           7: bench.case7}
+           7: bench.case7, 8: bench.case8}
     for case in args.case_list:
         t0 = time.perf_counter()
+        if case == 9:
+            scaling = scaling_mod.run(run_once, min(args.repeat, 3), args.threads, args.quick, release_memory,
+                                      log=lambda s: print(s, flush=True))
+            if not args.quick:
+                scaling_mod.plot(scaling, HERE / SCALING_PNG)
+                print(f"  [case 9] curves in {HERE / SCALING_PNG}")
+            print(f"  [case 9] done in {time.perf_counter() - t0:.1f} s", flush=True)
+            atomic_write(out_path, results_json(info, settings, results, previous, scaling))
+            continue
         res = run[case]()
         release_memory()
         results.append(res)
@@ -1176,7 +1365,7 @@ def main(argv: list[str] | None = None) -> int:
             for r in results:
                 if r.case in ("2", "3"):
                     attach_limit(r, res.limit)
-        atomic_write(out_path, results_json(info, settings, results, previous))
+        atomic_write(out_path, results_json(info, settings, results, previous, scaling))
 
     for res in sorted(results, key=lambda r: r.case):
         print_case(res, args.quick)
@@ -1185,7 +1374,7 @@ def main(argv: list[str] | None = None) -> int:
             info["loadavg_at_end"] = f.read().split()[:3]
     except OSError:
         pass
-    text = results_json(info, settings, results, previous)
+    text = results_json(info, settings, results, previous, scaling)
     atomic_write(out_path, text)
     print(f"\n[bench] results written to {out_path}")
     if args.markdown is not None:

@@ -68,14 +68,16 @@ class _Sub:
     dof_labels: list[str]  # the substructure's DoF set: outputs, then inputs not among them
     row_map: list[int]     # per DoF: output index or -1
     col_map: list[int]     # per DoF: input index or -1
+    index: dict[str, int]  # label -> position in dof_labels (thousands of channels: no list scans)
     offset: int = 0
 
     @classmethod
     def of(cls, frf: FRF, negate: bool) -> "_Sub":
-        labels = list(frf.outputs) + [x for x in frf.inputs if x not in set(frf.outputs)]
         o = {x: i for i, x in enumerate(frf.outputs)}
+        labels = list(frf.outputs) + [x for x in frf.inputs if x not in o]
         i_ = {x: i for i, x in enumerate(frf.inputs)}
-        return cls(frf, negate, labels, [o.get(x, -1) for x in labels], [i_.get(x, -1) for x in labels])
+        return cls(frf, negate, labels, [o.get(x, -1) for x in labels], [i_.get(x, -1) for x in labels],
+                   {x: k for k, x in enumerate(labels)})
 
 
 @dataclass(frozen=True)
@@ -171,7 +173,7 @@ class Assembly:
             s = self._sub(sub)
             canon = [dofs.parse(x, f"DoF of {sub!r}").label for x in labels]
             for lab, c in zip(labels, canon):
-                if c not in s.dof_labels:
+                if c not in s.index:
                     raise ValueError(f"connection: {sub!r} has no DoF {lab!r}{dofs.closest(c, s.dof_labels)}")
         a_can = [dofs.parse(x).label for x in a_list]
         b_can = b_list if b is None else [dofs.parse(x).label for x in b_list]
@@ -216,12 +218,12 @@ class Assembly:
         if sep and head in self._subs:
             d = dofs.parse(rest, what)
             s = self._subs[head]
-            if d.label not in s.dof_labels:
+            if d.label not in s.index:
                 raise ValueError(f"unknown {what} {label!r}: {head!r} has no DoF {rest!r}"
                                  f"{dofs.closest(d.label, s.dof_labels)}")
             return head, d.label
         d = dofs.parse(label, what)
-        owners = [n for n, s in self._subs.items() if d.label in s.dof_labels]
+        owners = [n for n, s in self._subs.items() if d.label in s.index]
         if not owners:
             every = [f"{n}{SEP}{x}" for n, s in self._subs.items() for x in s.dof_labels]
             raise ValueError(f"unknown {what} {label!r}{dofs.closest(label, every)}")
@@ -242,7 +244,7 @@ class Assembly:
         for lab in labels:
             sub, canon = self.resolve(lab, what)
             s = self._subs[sub]
-            k = s.dof_labels.index(canon)
+            k = s.index[canon]
             if need == "row" and s.row_map[k] < 0:
                 raise ValueError(f"{what} {lab!r} is not an output of {sub!r}'s FRF (it is only an input there)")
             if need == "col" and s.col_map[k] < 0:
@@ -268,7 +270,7 @@ class Assembly:
             for sub, lab, w in [(sa, c.a_dofs[i], 1.0)] + (
                 [] if c.b is None else [(self._subs[c.b], c.b_dofs[i], -1.0)]
             ):
-                j = sub.dof_labels.index(lab)
+                j = sub.index[lab]
                 if sub.row_map[j] < 0 or sub.col_map[j] < 0:
                     which = "output" if sub.row_map[j] < 0 else "input"
                     nm = [nm for nm, s in self._subs.items() if s is sub][0]

@@ -150,6 +150,14 @@ class Bushing(Connector):
             raise ValueError(f"Bushing K(ω) is not finite at line {int(np.argwhere(bad)[0][0])}")
         return K
 
+    def __repr__(self) -> str:
+        # K(ω) holds thousands of lines: show its shape and range, not the values
+        K = np.asarray(self.K)
+        mag = np.abs(K) if K.size else np.zeros(1)
+        lines = "" if self.freq is None else f", on {np.asarray(self.freq).size} given lines"
+        eta = f", loss_factor={self.loss_factor:g}" if self.loss_factor else ""
+        return (f"Bushing(K: shape {K.shape}, |K| {mag.min():.3g}..{mag.max():.3g} N/m{lines}{eta})")
+
     def restrict(self, lines: slice) -> "Bushing":
         K = as_array(self.K, "Bushing K")
         return Bushing(K[lines], None if self.freq is None else np.asarray(self.freq, dtype=float)[lines],

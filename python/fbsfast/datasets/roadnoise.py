@@ -421,13 +421,14 @@ def _body_frf(mck: MCKModel, c_mic: np.ndarray, freq: np.ndarray, outputs: list[
     loads the panels with ``κ a V = −c V``, ``V = Q/(iω)``)."""
     from ..io import HDF5Writer, open_hdf5
 
-    idx_out = [mck.dofs.index(x) for x in outputs]
+    dof_pos = {x: k for k, x in enumerate(mck.dofs)}
+    idx_out = [dof_pos[x] for x in outputs]
     rows = sorted(set(idx_out) | set(np.flatnonzero(c_mic).tolist()))
     pos = {r: k for k, r in enumerate(rows)}
     labels_out = outputs + [MIC]
     q = len(inputs)
     loads = np.zeros((mck.n, q + 1), dtype=complex)
-    loads[[mck.dofs.index(x) for x in inputs], np.arange(q)] = 1.0
+    loads[[dof_pos[x] for x in inputs], np.arange(q)] = 1.0
     loads[:, q] = -c_mic
 
     def block(f: np.ndarray):
@@ -450,7 +451,13 @@ def _body_frf(mck: MCKModel, c_mic: np.ndarray, freq: np.ndarray, outputs: list[
                 sl = slice(lo, min(freq.size, lo + chunk))
                 w.write(sl, block(freq[sl])[0])
         return {"frf": open_hdf5(out), "volume": None}
-    data, vol = block(freq)
+    # in chunks of lines: the solve's rows (outputs and every panel under the cavity) are
+    # more than the outputs, so one block over all lines would double the peak memory
+    data = np.empty((freq.size, len(labels_out), q), dtype=complex)
+    vol = np.empty((freq.size, len(outputs), 1), dtype=complex)
+    for lo in range(0, freq.size, 512):
+        sl = slice(lo, min(freq.size, lo + 512))
+        data[sl], vol[sl] = block(freq[sl])
     return {
         "frf": FRF._raw(freq, data, tuple(labels_out), tuple(inputs), "receptance"),
         "volume": FRF._raw(freq, vol, tuple(outputs), (MIC,), "receptance"),
@@ -505,9 +512,11 @@ def _noisy(frf: FRF, level: float, rng: np.random.Generator) -> FRF:
     """Relative complex Gaussian noise and a reciprocity error on the square part."""
     d = frf.data * (1 + level * (rng.standard_normal(frf.data.shape) + 1j * rng.standard_normal(frf.data.shape))
                     / np.sqrt(2))
-    common = [x for x in frf.outputs if x in set(frf.inputs)]
-    oi = [frf.outputs.index(x) for x in common]
-    ii = [frf.inputs.index(x) for x in common]
+    o_pos = {x: k for k, x in enumerate(frf.outputs)}
+    i_pos = {x: k for k, x in enumerate(frf.inputs)}
+    common = [x for x in frf.outputs if x in i_pos]
+    oi = [o_pos[x] for x in common]
+    ii = [i_pos[x] for x in common]
     delta = np.triu(level * rng.standard_normal((len(common), len(common))), 1)
     scale = 1 + delta - delta.T
     d[:, np.ix_(oi, ii)[0], np.ix_(oi, ii)[1]] *= scale[None]

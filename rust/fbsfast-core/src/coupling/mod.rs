@@ -358,6 +358,9 @@ impl<'a> Coupling<'a> {
             k: m,
         };
         let right = q <= p;
+        // Right-hand kernels need x only row tile by row tile (after the
+        // solve): gathered per tile in `assemble`, never in full.
+        let tiled_x = right && self.dense.is_none();
         {
             let out_lines = LinesMut::new(out, nf);
             let info_lines = LinesMut::new(&mut info.lines, nf);
@@ -376,7 +379,8 @@ impl<'a> Coupling<'a> {
                     },
                 ),
                 c: vec![ZERO; m * m],
-                x: vec![ZERO; p * m],
+                x: vec![ZERO; if tiled_x { tile_rows(q + m).min(p) * m } else { p * m }],
+                tiled_x,
                 yy: vec![ZERO; m * q],
                 w: if right {
                     Mat::zeros(m, q)
@@ -417,7 +421,8 @@ impl<'a> Coupling<'a> {
             _ => self.gather_sparse(wk, line),
         }
         self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
-        if !(all_finite_slice(&wk.c) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy)) {
+        // (a tiled x is checked through the result, like Y[R,Q])
+        if !(all_finite_slice(&wk.c) && (wk.tiled_x || all_finite_slice(&wk.x)) && all_finite_slice(&wk.yy)) {
             return Err(self.locate_non_finite(line));
         }
         let mut li = wk.f.factor(row_major(&wk.c, m, m), line)?;
@@ -458,13 +463,11 @@ impl<'a> Coupling<'a> {
     /// small enough that the copy, the product and the finite check of a
     /// tile happen in cache: the output is written to memory once.
     /// Returns whether every value is finite.
-    fn assemble(&self, wk: &Work, line: usize, dst: &mut [c64], right: bool) -> bool {
+    fn assemble(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> bool {
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
-        // About 256 KiB of output per tile (in L2 with its operands), in
-        // multiples of 24 rows: the height of the complex GEMM micro-kernel.
-        let tile = ((16384 / q.max(1)) / 24 * 24).clamp(24, 1536);
-        let (x, yy) = (row_major(&wk.x, p, m), row_major(&wk.yy, m, q));
+        // a tile's x rows share the cache with its output rows
+        let tile = tile_rows(if wk.tiled_x { q + m } else { q });
         let mut r0 = 0;
         while r0 < p {
             let r1 = (r0 + tile).min(p);
@@ -472,20 +475,26 @@ impl<'a> Coupling<'a> {
             self.gather_direct_rows(line, r0, r1, d);
             let out = row_major_mut(d, r1 - r0, q);
             if right {
-                matmul(
-                    out,
-                    Accum::Add,
-                    x.subrows(r0, r1 - r0),
-                    wk.w.as_ref(),
-                    -ONE,
-                    Par::Seq,
-                );
+                let x = if wk.tiled_x {
+                    // x's rows of this tile, (Y Bfᵀ)[r0..r1, :], straight into cache
+                    let xt = &mut wk.x[..(r1 - r0) * m];
+                    xt.fill(ZERO);
+                    for r in r0..r1 {
+                        let (b, lr) = self.row_owner[r];
+                        let d = &mut xt[(r - r0) * m..(r - r0 + 1) * m];
+                        axpy_runs(self.y.blocks[b].row(line, lr), &self.bf_runs[b], d, ONE);
+                    }
+                    row_major(xt, r1 - r0, m)
+                } else {
+                    row_major(&wk.x, p, m).subrows(r0, r1 - r0)
+                };
+                matmul(out, Accum::Add, x, wk.w.as_ref(), -ONE, Par::Seq);
             } else {
                 matmul(
                     out,
                     Accum::Add,
                     wk.w.as_ref().subrows(r0, r1 - r0),
-                    yy,
+                    row_major(&wk.yy, m, q),
                     -ONE,
                     Par::Seq,
                 );
@@ -503,12 +512,14 @@ impl<'a> Coupling<'a> {
     fn gather_sparse(&self, wk: &mut Work, line: usize) {
         let q = self.cols.len();
         let m = self.n_constraints();
-        wk.x.fill(ZERO);
+        if !wk.tiled_x {
+            wk.x.fill(ZERO);
+        }
         wk.yy.fill(ZERO);
         wk.c.fill(ZERO);
         for (b, yb) in self.y.blocks.iter().enumerate() {
             let bf_runs = &self.bf_runs[b];
-            if !bf_runs.is_empty() {
+            if !bf_runs.is_empty() && !wk.tiled_x {
                 for &(r, lr) in &self.rows_by_block[b] {
                     axpy_runs(
                         yb.row(line, lr),
@@ -543,6 +554,7 @@ impl<'a> Coupling<'a> {
             f: Factorizer::new(1, 1, 1, SolveOptions::default()),
             c: vec![ZERO; m * m],
             x: vec![ZERO; p * m],
+            tiled_x: false,
             yy: vec![ZERO; m * q],
             w: Mat::zeros(0, 0),
             dense: self.dense.as_ref().map(|d| d.work(m)),
@@ -713,6 +725,13 @@ impl<'a> Coupling<'a> {
     }
 }
 
+/// Rows of a tile of `width` complex values per row: about 256 KiB (in L2
+/// with the operands), in multiples of 24 rows, the height of faer's
+/// complex GEMM micro-kernel.
+fn tile_rows(width: usize) -> usize {
+    ((16384 / width.max(1)) / 24 * 24).clamp(24, 1536)
+}
+
 /// Maximal runs of a block's picked DoFs that are consecutive in both the
 /// selection and the block (a whole block selected in order is one run).
 fn runs(picked: &[(usize, usize)]) -> Vec<Run> {
@@ -809,7 +828,9 @@ struct Work {
     f: Factorizer,
     /// `Cc`, row-major (m × m).
     c: Vec<c64>,
+    /// `x = (Y Bfᵀ)[R,:]` (p × m), or one row tile of it when `tiled_x`.
     x: Vec<c64>,
+    tiled_x: bool,
     yy: Vec<c64>,
     w: Mat<c64>,
     dense: Option<DenseWork>,

@@ -49,14 +49,31 @@ const DENSE_FILL: f64 = 0.2;
 const DENSE_BELOW: usize = 48;
 
 fn check_csc(name: &str, a: &Csc<'_>, n: usize) -> Result<()> {
-    if a.col_ptr.len() != n + 1 || a.col_ptr[0] != 0 || a.col_ptr[n] != a.row_idx.len() || a.row_idx.len() != a.values.len() {
-        return Err(FbsError::shape(name, format!("is not a valid compressed-column {n} × {n} matrix")));
+    if a.col_ptr.len() != n + 1
+        || a.col_ptr[0] != 0
+        || a.col_ptr[n] != a.row_idx.len()
+        || a.row_idx.len() != a.values.len()
+    {
+        return Err(FbsError::shape(
+            name,
+            format!("is not a valid compressed-column {n} × {n} matrix"),
+        ));
     }
     if a.col_ptr.windows(2).any(|w| w[1] < w[0]) || a.row_idx.iter().any(|&i| i >= n) {
-        return Err(FbsError::shape(name, "has column pointers out of order or row indices out of range"));
+        return Err(FbsError::shape(
+            name,
+            "has column pointers out of order or row indices out of range",
+        ));
     }
-    if let Some(t) = a.values.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
-        return Err(FbsError::shape(name, format!("is not finite at stored entry {t}")));
+    if let Some(t) = a
+        .values
+        .iter()
+        .position(|z| !(z.re.is_finite() && z.im.is_finite()))
+    {
+        return Err(FbsError::shape(
+            name,
+            format!("is not finite at stored entry {t}"),
+        ));
     }
     Ok(())
 }
@@ -69,11 +86,22 @@ impl Mck {
 
     /// The same with frequency-dependent terms `(E_j, g_j)`, `g_j` one
     /// factor per line.
-    pub fn with_terms(n: usize, m: Csc<'_>, k: Csc<'_>, c: Option<Csc<'_>>, terms: Vec<(Csc<'_>, Vec<c64>)>) -> Result<Self> {
+    pub fn with_terms(
+        n: usize,
+        m: Csc<'_>,
+        k: Csc<'_>,
+        c: Option<Csc<'_>>,
+        terms: Vec<(Csc<'_>, Vec<c64>)>,
+    ) -> Result<Self> {
         let zero_ptr = vec![0usize; n + 1];
-        let no_c = Csc { col_ptr: &zero_ptr, row_idx: &[], values: &[] };
+        let no_c = Csc {
+            col_ptr: &zero_ptr,
+            row_idx: &[],
+            values: &[],
+        };
         let c = c.unwrap_or(no_c);
-        let mut mats: Vec<(String, &Csc<'_>)> = vec![("M".into(), &m), ("C".into(), &c), ("K".into(), &k)];
+        let mut mats: Vec<(String, &Csc<'_>)> =
+            vec![("M".into(), &m), ("C".into(), &c), ("K".into(), &k)];
         for (j, (e, _)) in terms.iter().enumerate() {
             mats.push((format!("term {j}"), e));
         }
@@ -116,19 +144,29 @@ impl Mck {
             col_ptr[j + 1] = row_idx.len();
         }
         let factors = terms.into_iter().map(|(_, g)| g).collect();
-        let mut this = Mck { n, col_ptr, row_idx, vals, factors, symbolic: None };
+        let mut this = Mck {
+            n,
+            col_ptr,
+            row_idx,
+            vals,
+            factors,
+            symbolic: None,
+        };
         if !this.dense() {
-            let sym = SymbolicSparseColMatRef::new_checked(n, n, &this.col_ptr, None, &this.row_idx);
+            let sym =
+                SymbolicSparseColMatRef::new_checked(n, n, &this.col_ptr, None, &this.row_idx);
             // Supernodal: on FE patterns (3 DoFs per node, 2-D meshes) it is about
             // three times faster than the simplicial variant faer picks by default.
             let params = LuSymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
             };
-            this.symbolic = Some(
-                factorize_symbolic_lu(sym, params)
-                    .map_err(|_| FbsError::shape("M/C/K", "the symbolic LU factorisation failed (out of memory?)"))?,
-            );
+            this.symbolic = Some(factorize_symbolic_lu(sym, params).map_err(|_| {
+                FbsError::shape(
+                    "M/C/K",
+                    "the symbolic LU factorisation failed (out of memory?)",
+                )
+            })?);
         }
         Ok(this)
     }
@@ -163,17 +201,34 @@ impl Mck {
 
     /// Receptance rows `outputs` × columns `inputs` at the circular
     /// frequencies `omega` into `out` (`(n_lines, p, q)`, C-contiguous).
-    pub fn receptance(&self, omega: &[f64], outputs: &[usize], inputs: &[usize], out: &mut [c64], threads: usize) -> Result<()> {
+    pub fn receptance(
+        &self,
+        omega: &[f64],
+        outputs: &[usize],
+        inputs: &[usize],
+        out: &mut [c64],
+        threads: usize,
+    ) -> Result<()> {
         self.response(omega, outputs, Loads::Unit(inputs), out, threads)
     }
 
     /// The response at `outputs` to each column of `loads` (unit loads at
     /// DoFs, or given load vectors `n × q`), into `out` (`(n_lines, p, q)`).
-    pub fn response(&self, omega: &[f64], outputs: &[usize], loads: Loads<'_>, out: &mut [c64], threads: usize) -> Result<()> {
+    pub fn response(
+        &self,
+        omega: &[f64],
+        outputs: &[usize],
+        loads: Loads<'_>,
+        out: &mut [c64],
+        threads: usize,
+    ) -> Result<()> {
         let (n, p, nf) = (self.n, outputs.len(), omega.len());
         let check = |name: &str, sel: &[usize]| -> Result<()> {
             if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
-                return Err(FbsError::shape(name, format!("DoF {bad} is out of range for {n} DoFs")));
+                return Err(FbsError::shape(
+                    name,
+                    format!("DoF {bad} is out of range for {n} DoFs"),
+                ));
             }
             if sel.is_empty() {
                 return Err(FbsError::shape(name, "is empty"));
@@ -188,7 +243,10 @@ impl Mck {
             }
             Loads::Vectors(v) => {
                 if v.nrows() != n || v.ncols() == 0 {
-                    return Err(FbsError::shape("loads", format!("must be ({n}, q ≥ 1), got ({}, {})", v.nrows(), v.ncols())));
+                    return Err(FbsError::shape(
+                        "loads",
+                        format!("must be ({n}, q ≥ 1), got ({}, {})", v.nrows(), v.ncols()),
+                    ));
                 }
                 if !all_finite(v) {
                     return Err(FbsError::shape("loads", "is not finite"));
@@ -197,21 +255,39 @@ impl Mck {
             }
         };
         if let Some(k) = omega.iter().position(|w| !w.is_finite()) {
-            return Err(FbsError::shape("freq", format!("is not finite at line {k}")));
+            return Err(FbsError::shape(
+                "freq",
+                format!("is not finite at line {k}"),
+            ));
         }
         for (j, g) in self.factors.iter().enumerate() {
             if g.len() != nf {
-                return Err(FbsError::shape(format!("term {j}"), format!("has {} factors for {nf} lines", g.len())));
+                return Err(FbsError::shape(
+                    format!("term {j}"),
+                    format!("has {} factors for {nf} lines", g.len()),
+                ));
             }
-            if let Some(k) = g.iter().position(|z| !(z.re.is_finite() && z.im.is_finite())) {
-                return Err(FbsError::shape(format!("term {j}"), format!("factor is not finite at line {k}")));
+            if let Some(k) = g
+                .iter()
+                .position(|z| !(z.re.is_finite() && z.im.is_finite()))
+            {
+                return Err(FbsError::shape(
+                    format!("term {j}"),
+                    format!("factor is not finite at line {k}"),
+                ));
             }
         }
         if out.len() != nf * p * q {
-            return Err(FbsError::shape("out", "output buffer does not match (n_lines, outputs, inputs)"));
+            return Err(FbsError::shape(
+                "out",
+                "output buffer does not match (n_lines, outputs, inputs)",
+            ));
         }
         let lines = LinesMut::new(out, nf);
-        let singular = |k: usize| FbsError::Singular { what: "the dynamic stiffness K − ω²M + iωC".into(), line: k };
+        let singular = |k: usize| FbsError::Singular {
+            what: "the dynamic stiffness K − ω²M + iωC".into(),
+            line: k,
+        };
         let write = |rhs: &Mat<c64>, k: usize| {
             let dst = unsafe { lines.line(k) };
             for (a, &o) in outputs.iter().enumerate() {
@@ -225,7 +301,16 @@ impl Mck {
                 lu_factor::lu_in_place_scratch::<usize, c64>(n, n, Par::Seq, Default::default()),
                 lu_solve::solve_in_place_scratch::<usize, c64>(n, q, Par::Seq),
             ]);
-            let init = || (Mat::<c64>::zeros(n, n), vec![c64::new(0.0, 0.0); self.nnz()], vec![0usize; n], vec![0usize; n], Mat::<c64>::zeros(n, q), MemBuffer::new(req));
+            let init = || {
+                (
+                    Mat::<c64>::zeros(n, n),
+                    vec![c64::new(0.0, 0.0); self.nnz()],
+                    vec![0usize; n],
+                    vec![0usize; n],
+                    Mat::<c64>::zeros(n, q),
+                    MemBuffer::new(req),
+                )
+            };
             for_each_line(nf, threads, init, |(a, z, perm, perm_inv, rhs, buf), k| {
                 self.dynamic_stiffness(k, omega[k], z);
                 a.fill(c64::new(0.0, 0.0));
@@ -234,7 +319,14 @@ impl Mck {
                         a[(self.row_idx[t], j)] = z[t];
                     }
                 }
-                lu_factor::lu_in_place(a.as_mut(), perm, perm_inv, Par::Seq, MemStack::new(buf), Default::default());
+                lu_factor::lu_in_place(
+                    a.as_mut(),
+                    perm,
+                    perm_inv,
+                    Par::Seq,
+                    MemStack::new(buf),
+                    Default::default(),
+                );
                 if (0..n).any(|i| {
                     let d = a[(i, i)];
                     !(d.re != 0.0 || d.im != 0.0)
@@ -243,7 +335,15 @@ impl Mck {
                 }
                 fill_loads(rhs, &loads);
                 let pr = unsafe { PermRef::new_unchecked(perm, perm_inv, n) };
-                lu_solve::solve_in_place_with_conj(a.as_ref(), a.as_ref(), pr, Conj::No, rhs.as_mut(), Par::Seq, MemStack::new(buf));
+                lu_solve::solve_in_place_with_conj(
+                    a.as_ref(),
+                    a.as_ref(),
+                    pr,
+                    Conj::No,
+                    rhs.as_mut(),
+                    Par::Seq,
+                    MemStack::new(buf),
+                );
                 if !all_finite(rhs.as_ref()) {
                     return Err(singular(k));
                 }
@@ -256,10 +356,18 @@ impl Mck {
                 sym.factorize_numeric_lu_scratch::<c64>(Par::Seq, Default::default()),
                 sym.solve_in_place_scratch::<c64>(q, Par::Seq),
             ]);
-            let init = || (NumericLu::<usize, c64>::new(), vec![c64::new(0.0, 0.0); self.nnz()], Mat::<c64>::zeros(n, q), MemBuffer::new(req));
+            let init = || {
+                (
+                    NumericLu::<usize, c64>::new(),
+                    vec![c64::new(0.0, 0.0); self.nnz()],
+                    Mat::<c64>::zeros(n, q),
+                    MemBuffer::new(req),
+                )
+            };
             for_each_line(nf, threads, init, |(num, z, rhs, buf), k| {
                 self.dynamic_stiffness(k, omega[k], z);
-                let pattern = SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
+                let pattern =
+                    SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
                 let a = SparseColMatRef::new(pattern, z);
                 let lu = sym
                     .factorize_numeric_lu(num, a, Par::Seq, MemStack::new(buf), Default::default())
@@ -303,11 +411,33 @@ mod tests {
     use super::*;
 
     /// A chain of `n` unit masses and springs k, grounded at DoF 0, as CSC.
-    fn chain(n: usize, k: f64) -> (Vec<usize>, Vec<usize>, Vec<c64>, Vec<usize>, Vec<usize>, Vec<c64>) {
+    fn chain(
+        n: usize,
+        k: f64,
+    ) -> (
+        Vec<usize>,
+        Vec<usize>,
+        Vec<c64>,
+        Vec<usize>,
+        Vec<usize>,
+        Vec<c64>,
+    ) {
         let (mut kp, mut ki, mut kv) = (vec![0], vec![], vec![]);
         for j in 0..n {
             for i in j.saturating_sub(1)..(j + 2).min(n) {
-                let v = if i == j { if j == 0 || j == n - 1 { if j == 0 { 2.0 * k } else { k } } else { 2.0 * k } } else { -k };
+                let v = if i == j {
+                    if j == 0 || j == n - 1 {
+                        if j == 0 {
+                            2.0 * k
+                        } else {
+                            k
+                        }
+                    } else {
+                        2.0 * k
+                    }
+                } else {
+                    -k
+                };
                 ki.push(i);
                 kv.push(c64::new(v, 0.0));
             }
@@ -339,9 +469,21 @@ mod tests {
             let cv: Vec<c64> = kv.iter().map(|x| x * 1e-4).collect();
             let mck = Mck::new(
                 n,
-                Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
-                Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
-                Some(Csc { col_ptr: &kp, row_idx: &ki, values: &cv }),
+                Csc {
+                    col_ptr: &mp,
+                    row_idx: &mi,
+                    values: &mv,
+                },
+                Csc {
+                    col_ptr: &kp,
+                    row_idx: &ki,
+                    values: &kv,
+                },
+                Some(Csc {
+                    col_ptr: &kp,
+                    row_idx: &ki,
+                    values: &cv,
+                }),
             )
             .unwrap();
             assert_eq!(mck.dense(), n < DENSE_BELOW);
@@ -354,7 +496,10 @@ mod tests {
                 for (a, &o) in outs.iter().enumerate() {
                     for (b, &i) in ins.iter().enumerate() {
                         let (g, want) = (out[k * 6 + a * 2 + b], h[(o, i)]);
-                        assert!((g - want).norm() < 1e-10 * want.norm(), "n={n} line {k}: {g} vs {want}");
+                        assert!(
+                            (g - want).norm() < 1e-10 * want.norm(),
+                            "n={n} line {k}: {g} vs {want}"
+                        );
                     }
                 }
             }
@@ -367,15 +512,35 @@ mod tests {
         let n = 5;
         let (mp, mi, mv, kp, ki, kv) = chain(n, 1e3);
         let (ep, ei) = (vec![0, 2, 4, 4, 4, 4], vec![0, 1, 0, 1]);
-        let ev = vec![c64::new(1.0, 0.0), c64::new(-1.0, 0.0), c64::new(-1.0, 0.0), c64::new(1.0, 0.0)];
+        let ev = vec![
+            c64::new(1.0, 0.0),
+            c64::new(-1.0, 0.0),
+            c64::new(-1.0, 0.0),
+            c64::new(1.0, 0.0),
+        ];
         let omega = [10.0, 40.0];
         let g = vec![c64::new(500.0, 20.0), c64::new(900.0, 80.0)];
         let with = Mck::with_terms(
             n,
-            Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
-            Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+            Csc {
+                col_ptr: &mp,
+                row_idx: &mi,
+                values: &mv,
+            },
+            Csc {
+                col_ptr: &kp,
+                row_idx: &ki,
+                values: &kv,
+            },
             None,
-            vec![(Csc { col_ptr: &ep, row_idx: &ei, values: &ev }, g.clone())],
+            vec![(
+                Csc {
+                    col_ptr: &ep,
+                    row_idx: &ei,
+                    values: &ev,
+                },
+                g.clone(),
+            )],
         )
         .unwrap();
         let mut out = vec![c64::new(0.0, 0.0); 2 * n * n];
@@ -391,23 +556,58 @@ mod tests {
                     }
                 }
             }
-            let plain = Mck::new(n, Csc { col_ptr: &mp, row_idx: &mi, values: &mv }, Csc { col_ptr: &kp, row_idx: &ki, values: &kk }, None).unwrap();
+            let plain = Mck::new(
+                n,
+                Csc {
+                    col_ptr: &mp,
+                    row_idx: &mi,
+                    values: &mv,
+                },
+                Csc {
+                    col_ptr: &kp,
+                    row_idx: &ki,
+                    values: &kk,
+                },
+                None,
+            )
+            .unwrap();
             let mut want = vec![c64::new(0.0, 0.0); n * n];
             plain.receptance(&[w], &all, &all, &mut want, 1).unwrap();
             for t in 0..n * n {
-                assert!((out[line * n * n + t] - want[t]).norm() < 1e-12 * want[t].norm().max(1e-12));
+                assert!(
+                    (out[line * n * n + t] - want[t]).norm() < 1e-12 * want[t].norm().max(1e-12)
+                );
             }
         }
         // a factor per line is required
         let bad = Mck::with_terms(
             n,
-            Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
-            Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+            Csc {
+                col_ptr: &mp,
+                row_idx: &mi,
+                values: &mv,
+            },
+            Csc {
+                col_ptr: &kp,
+                row_idx: &ki,
+                values: &kv,
+            },
             None,
-            vec![(Csc { col_ptr: &ep, row_idx: &ei, values: &ev }, vec![c64::new(1.0, 0.0)])],
+            vec![(
+                Csc {
+                    col_ptr: &ep,
+                    row_idx: &ei,
+                    values: &ev,
+                },
+                vec![c64::new(1.0, 0.0)],
+            )],
         )
         .unwrap();
-        assert!(bad.receptance(&omega, &[0], &[0], &mut out[..2], 1).unwrap_err().to_string().contains("1 factors for 2 lines"));
+        assert!(bad
+            .receptance(&omega, &[0], &[0], &mut out[..2], 1)
+            .unwrap_err()
+            .to_string()
+            .contains("1 factors for 2 lines"));
     }
 
     #[test]
@@ -424,9 +624,25 @@ mod tests {
             }
             kp.push(ki.len());
         }
-        let mck = Mck::new(n, Csc { col_ptr: &mp, row_idx: &mi, values: &mv }, Csc { col_ptr: &kp, row_idx: &ki, values: &kv }, None).unwrap();
+        let mck = Mck::new(
+            n,
+            Csc {
+                col_ptr: &mp,
+                row_idx: &mi,
+                values: &mv,
+            },
+            Csc {
+                col_ptr: &kp,
+                row_idx: &ki,
+                values: &kv,
+            },
+            None,
+        )
+        .unwrap();
         let mut out = vec![c64::new(0.0, 0.0); 2];
-        let e = mck.receptance(&[1.37, 0.0], &[0], &[1], &mut out, 1).unwrap_err();
+        let e = mck
+            .receptance(&[1.37, 0.0], &[0], &[1], &mut out, 1)
+            .unwrap_err();
         assert_eq!(e.line(), Some(1), "{e}");
     }
 }

@@ -53,9 +53,9 @@ impl FbsError {
     pub fn line(&self) -> Option<usize> {
         match self {
             FbsError::NonFinite { at, .. } => Some(at.line),
-            FbsError::Overflow { line, .. } | FbsError::NoConvergence { line } | FbsError::Singular { line, .. } => {
-                Some(*line)
-            }
+            FbsError::Overflow { line, .. }
+            | FbsError::NoConvergence { line }
+            | FbsError::Singular { line, .. } => Some(*line),
             _ => None,
         }
     }

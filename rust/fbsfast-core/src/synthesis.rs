@@ -47,17 +47,31 @@ impl Shapes<'_> {
 
 /// `out[k] = L diag(d[k]) R` for every line; `d` is `(n_lines, 1, r)`,
 /// `out` `(n_lines, p, q)` C-contiguous.
-pub fn modal_sum(shapes: &Shapes<'_>, d: &StackRef<'_>, out: &mut [c64], threads: usize) -> Result<()> {
+pub fn modal_sum(
+    shapes: &Shapes<'_>,
+    d: &StackRef<'_>,
+    out: &mut [c64],
+    threads: usize,
+) -> Result<()> {
     let (p, r, r2, q) = shapes.dims();
     if r != r2 {
-        return Err(FbsError::shape("shapes", format!("output shapes have {r} modes but input shapes have {r2}")));
+        return Err(FbsError::shape(
+            "shapes",
+            format!("output shapes have {r} modes but input shapes have {r2}"),
+        ));
     }
     let [nf, one, rd] = d.shape();
     if one != 1 || rd != r {
-        return Err(FbsError::shape("modal receptances", format!("must be (n_lines, {r}), got ({nf}, {rd})")));
+        return Err(FbsError::shape(
+            "modal receptances",
+            format!("must be (n_lines, {r}), got ({nf}, {rd})"),
+        ));
     }
     if out.len() != nf * p * q {
-        return Err(FbsError::shape("out", "output buffer does not match (n_lines, p, q)"));
+        return Err(FbsError::shape(
+            "out",
+            "output buffer does not match (n_lines, p, q)",
+        ));
     }
     check_shapes(shapes)?;
     let lines = LinesMut::new(out, nf);
@@ -65,7 +79,13 @@ pub fn modal_sum(shapes: &Shapes<'_>, d: &StackRef<'_>, out: &mut [c64], threads
     let scale_left = p <= q;
     match shapes {
         Shapes::Complex(l, rm) => {
-            let init = || if scale_left { Mat::<c64>::zeros(p, r) } else { Mat::<c64>::zeros(r, q) };
+            let init = || {
+                if scale_left {
+                    Mat::<c64>::zeros(p, r)
+                } else {
+                    Mat::<c64>::zeros(r, q)
+                }
+            };
             for_each_line(nf, threads, init, |t, k| {
                 d.check_line_finite("modal receptances", k)?;
                 let dk = d.line(k);
@@ -85,15 +105,35 @@ pub fn modal_sum(shapes: &Shapes<'_>, d: &StackRef<'_>, out: &mut [c64], threads
                 }
                 let dst = crate::stack::row_major_mut(unsafe { lines.line(k) }, p, q);
                 if scale_left {
-                    matmul(dst, Accum::Replace, t.as_ref(), *rm, c64::new(1.0, 0.0), Par::Seq);
+                    matmul(
+                        dst,
+                        Accum::Replace,
+                        t.as_ref(),
+                        *rm,
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
                 } else {
-                    matmul(dst, Accum::Replace, *l, t.as_ref(), c64::new(1.0, 0.0), Par::Seq);
+                    matmul(
+                        dst,
+                        Accum::Replace,
+                        *l,
+                        t.as_ref(),
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
                 }
                 Ok(())
             })
         }
         Shapes::Real(l, rm) => {
-            let init = || if scale_left { (Mat::<f64>::zeros(p, r), Mat::<f64>::zeros(p, r)) } else { (Mat::<f64>::zeros(r, q), Mat::<f64>::zeros(r, q)) };
+            let init = || {
+                if scale_left {
+                    (Mat::<f64>::zeros(p, r), Mat::<f64>::zeros(p, r))
+                } else {
+                    (Mat::<f64>::zeros(r, q), Mat::<f64>::zeros(r, q))
+                }
+            };
             for_each_line(nf, threads, init, |(tre, tim), k| {
                 d.check_line_finite("modal receptances", k)?;
                 let dk = d.line(k);
@@ -144,7 +184,15 @@ fn split_complex(data: &mut [c64], p: usize, q: usize) -> (MatMut<'_, f64>, MatM
 
 fn check_shapes(shapes: &Shapes<'_>) -> Result<()> {
     let bad = |what: &str, i: usize, j: usize| {
-        Err(FbsError::NonFinite { arg: what.to_string(), at: Position { line: 0, row: i, col: j }, value: (f64::NAN, 0.0) })
+        Err(FbsError::NonFinite {
+            arg: what.to_string(),
+            at: Position {
+                line: 0,
+                row: i,
+                col: j,
+            },
+            value: (f64::NAN, 0.0),
+        })
     };
     match shapes {
         Shapes::Real(l, r) => {
@@ -191,11 +239,19 @@ mod tests {
             let l2 = Mat::from_fn(pp, r, |i, j| c64::new(i as f64 - j as f64, 0.5 * j as f64));
             let r2 = Mat::from_fn(r, qq, |i, j| c64::new(0.2 * i as f64, j as f64 - 1.0));
             let mut out_c = vec![c64::new(0.0, 0.0); nf * pp * qq];
-            modal_sum(&Shapes::Complex(l2.as_ref(), r2.as_ref()), &d, &mut out_c, 1).unwrap();
+            modal_sum(
+                &Shapes::Complex(l2.as_ref(), r2.as_ref()),
+                &d,
+                &mut out_c,
+                1,
+            )
+            .unwrap();
             for k in 0..nf {
                 for i in 0..pp {
                     for j in 0..qq {
-                        let want: c64 = (0..r).map(|m| l2[(i, m)] * dd[k * r + m] * r2[(m, j)]).sum();
+                        let want: c64 = (0..r)
+                            .map(|m| l2[(i, m)] * dd[k * r + m] * r2[(m, j)])
+                            .sum();
                         assert!((out_c[k * pp * qq + i * qq + j] - want).norm() < 1e-12);
                     }
                 }
@@ -204,7 +260,9 @@ mod tests {
         for k in 0..nf {
             for i in 0..p {
                 for j in 0..q {
-                    let want: c64 = (0..r).map(|m| lc[(i, m)] * dd[k * r + m] * rc[(m, j)]).sum();
+                    let want: c64 = (0..r)
+                        .map(|m| lc[(i, m)] * dd[k * r + m] * rc[(m, j)])
+                        .sum();
                     assert!((out_r[k * p * q + i * q + j] - want).norm() < 1e-12);
                 }
             }
@@ -218,7 +276,12 @@ mod tests {
         let dd = vec![c64::new(1.0, 0.0); 3];
         let d = StackRef::from_slice(&dd, [1, 1, 3]);
         let mut out = vec![c64::new(0.0, 0.0); 4];
-        assert!(modal_sum(&Shapes::Real(l.as_ref(), r.as_ref()), &d, &mut out, 1).unwrap_err().to_string().contains("modes"));
+        assert!(
+            modal_sum(&Shapes::Real(l.as_ref(), r.as_ref()), &d, &mut out, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("modes")
+        );
         let mut l = Mat::from_fn(2, 3, |_, _| 1.0);
         l[(1, 2)] = f64::NAN;
         let r = Mat::from_fn(3, 2, |_, _| 1.0);

@@ -35,7 +35,18 @@ impl<'py> Problem<'py> {
         rows: Option<Vec<usize>>,
         cols: Option<Vec<usize>>,
     ) -> PyResult<Coupling<'a>> {
-        let Problem(ys, names, bu_dense, bu_csr, bf_dense, bf_csr, flex_full, flex_diag, row_maps, col_maps) = self;
+        let Problem(
+            ys,
+            names,
+            bu_dense,
+            bu_csr,
+            bf_dense,
+            bf_csr,
+            flex_full,
+            flex_diag,
+            row_maps,
+            col_maps,
+        ) = self;
         if names.len() != ys.len() {
             return Err(PyValueError::new_err("names must name every Y block"));
         }
@@ -44,11 +55,17 @@ impl<'py> Problem<'py> {
             (None, None) => BlockDiag::new(blocks, names.clone()),
             (Some(r), Some(c)) if r.len() == ys.len() && c.len() == ys.len() => {
                 let opt = |v: Vec<Vec<i64>>| -> Vec<Vec<Option<usize>>> {
-                    v.into_iter().map(|m| m.into_iter().map(|i| usize::try_from(i).ok()).collect()).collect()
+                    v.into_iter()
+                        .map(|m| m.into_iter().map(|i| usize::try_from(i).ok()).collect())
+                        .collect()
                 };
                 BlockDiag::with_maps(blocks, names.clone(), opt(r), opt(c))
             }
-            _ => return Err(PyValueError::new_err("row_maps and col_maps must both be given, one per block")),
+            _ => {
+                return Err(PyValueError::new_err(
+                    "row_maps and col_maps must both be given, one per block",
+                ))
+            }
         }
         .map_err(convert::to_py)?;
         let n = y.n_dofs();
@@ -113,7 +130,12 @@ pub fn coupling_blocks<'py>(
     rows: Option<Vec<usize>>,
     cols: Option<Vec<usize>>,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>, Bound<'py, PyArray3<c64>>)> {
+) -> PyResult<(
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray3<c64>>,
+)> {
     let cp = problem.coupling(rows, cols)?;
     let (nf, m) = (cp.n_lines(), cp.n_constraints());
     let (p, q) = cp.out_shape();
@@ -122,8 +144,14 @@ pub fn coupling_blocks<'py>(
     let y = PyArray3::<c64>::zeros(py, [nf, m, q], false);
     let d = PyArray3::<c64>::zeros(py, [nf, p, q], false);
     {
-        let (mut cw, mut xw, mut yw, mut dw) = (c.readwrite(), x.readwrite(), y.readwrite(), d.readwrite());
-        let (cb, xb, yb, db) = (cw.as_slice_mut()?, xw.as_slice_mut()?, yw.as_slice_mut()?, dw.as_slice_mut()?);
+        let (mut cw, mut xw, mut yw, mut dw) =
+            (c.readwrite(), x.readwrite(), y.readwrite(), d.readwrite());
+        let (cb, xb, yb, db) = (
+            cw.as_slice_mut()?,
+            xw.as_slice_mut()?,
+            yw.as_slice_mut()?,
+            dw.as_slice_mut()?,
+        );
         run_detached(py, || cp.blocks(cb, xb, yb, db, threads))?;
     }
     Ok((c, x, y, d))

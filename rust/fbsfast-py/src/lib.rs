@@ -159,7 +159,10 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(coupling::lm_fbs, m)?)?;
     m.add_function(wrap_pyfunction!(coupling::interface_singular_values, m)?)?;
     m.add_function(wrap_pyfunction!(coupling::coupling_blocks, m)?)?;
-    m.add("NonFiniteError", m.py().get_type::<convert::NonFiniteError>())?;
+    m.add(
+        "NonFiniteError",
+        m.py().get_type::<convert::NonFiniteError>(),
+    )?;
     m.add_function(wrap_pyfunction!(conditioning::symmetrise, m)?)?;
     m.add_function(wrap_pyfunction!(synthesis::modal_sum, m)?)?;
     m.add_function(wrap_pyfunction!(synthesis::mck_receptance, m)?)?;

@@ -2,10 +2,10 @@
 //! direct solve of an MCK model.
 
 use crate::convert::{run_detached, stack_diag};
+use faer::MatRef;
 use fbsfast_core::c64;
 use fbsfast_core::direct::{Csc, Loads, Mck};
 use fbsfast_core::synthesis::{modal_sum as core_modal_sum, Shapes};
-use faer::MatRef;
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -21,7 +21,13 @@ fn mat<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>) -> MatRef<'a, T> {
 /// `out[k] = L diag(d[k]) R`: `l` (p, r), `r` (r, q) both real or both complex, `d` (nf, r).
 #[pyfunction]
 #[pyo3(signature = (l, r, d, threads))]
-pub fn modal_sum<'py>(py: Python<'py>, l: &Bound<'py, PyAny>, r: &Bound<'py, PyAny>, d: PyReadonlyArray2<'py, c64>, threads: usize) -> PyResult<Bound<'py, PyArray3<c64>>> {
+pub fn modal_sum<'py>(
+    py: Python<'py>,
+    l: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
+    d: PyReadonlyArray2<'py, c64>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray3<c64>>> {
     let dv = stack_diag(&d);
     let nf = dv.n_lines();
     let run = |shapes: Shapes<'_>, p: usize, q: usize| -> PyResult<Bound<'py, PyArray3<c64>>> {
@@ -33,31 +39,50 @@ pub fn modal_sum<'py>(py: Python<'py>, l: &Bound<'py, PyAny>, r: &Bound<'py, PyA
         }
         Ok(out)
     };
-    if let (Ok(lr), Ok(rr)) = (l.extract::<PyReadonlyArray2<'py, f64>>(), r.extract::<PyReadonlyArray2<'py, f64>>()) {
+    if let (Ok(lr), Ok(rr)) = (
+        l.extract::<PyReadonlyArray2<'py, f64>>(),
+        r.extract::<PyReadonlyArray2<'py, f64>>(),
+    ) {
         let (lm, rm) = (mat(&lr), mat(&rr));
         return run(Shapes::Real(lm, rm), lm.nrows(), rm.ncols());
     }
-    match (l.extract::<PyReadonlyArray2<'py, c64>>(), r.extract::<PyReadonlyArray2<'py, c64>>()) {
+    match (
+        l.extract::<PyReadonlyArray2<'py, c64>>(),
+        r.extract::<PyReadonlyArray2<'py, c64>>(),
+    ) {
         (Ok(lc), Ok(rc)) => {
             let (lm, rm) = (mat(&lc), mat(&rc));
             run(Shapes::Complex(lm, rm), lm.nrows(), rm.ncols())
         }
-        _ => Err(PyValueError::new_err("shapes must be both float64 or both complex128 2-D arrays")),
+        _ => Err(PyValueError::new_err(
+            "shapes must be both float64 or both complex128 2-D arrays",
+        )),
     }
 }
 
 /// A CSC matrix from Python: `(indptr, indices, data)`.
-type PyCsc<'py> = (PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, i64>, PyReadonlyArray1<'py, c64>);
+type PyCsc<'py> = (
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, c64>,
+);
 
 #[allow(clippy::type_complexity)]
 fn csc_parts(name: &str, a: &PyCsc<'_>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<c64>)> {
     let idx = |x: &PyReadonlyArray1<'_, i64>| -> PyResult<Vec<usize>> {
         x.as_array()
             .iter()
-            .map(|&i| usize::try_from(i).map_err(|_| PyValueError::new_err(format!("{name}: negative sparse index"))))
+            .map(|&i| {
+                usize::try_from(i)
+                    .map_err(|_| PyValueError::new_err(format!("{name}: negative sparse index")))
+            })
             .collect()
     };
-    Ok((idx(&a.0)?, idx(&a.1)?, a.2.as_array().iter().copied().collect()))
+    Ok((
+        idx(&a.0)?,
+        idx(&a.1)?,
+        a.2.as_array().iter().copied().collect(),
+    ))
 }
 
 /// Receptance `(nf, p, q)` of `K − ω²M + iωC + Σ g_j(ω) E_j` at rows
@@ -81,7 +106,10 @@ pub fn mck_receptance<'py>(
     let (mp, mi, mv) = csc_parts("M", &m)?;
     let mut term_parts = Vec::new();
     for (j, (e, g)) in terms.iter().flatten().enumerate() {
-        term_parts.push((csc_parts(&format!("term {j}"), e)?, g.as_array().iter().copied().collect::<Vec<c64>>()));
+        term_parts.push((
+            csc_parts(&format!("term {j}"), e)?,
+            g.as_array().iter().copied().collect::<Vec<c64>>(),
+        ));
     }
     let (kp, ki, kv) = csc_parts("K", &k)?;
     let cparts = c.as_ref().map(|c| csc_parts("C", c)).transpose()?;
@@ -93,15 +121,36 @@ pub fn mck_receptance<'py>(
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
         run_detached(py, || {
-            let cm = cparts.as_ref().map(|p| Csc { col_ptr: &p.0, row_idx: &p.1, values: &p.2 });
+            let cm = cparts.as_ref().map(|p| Csc {
+                col_ptr: &p.0,
+                row_idx: &p.1,
+                values: &p.2,
+            });
             let terms = term_parts
                 .iter()
-                .map(|((p, i, v), g)| (Csc { col_ptr: p, row_idx: i, values: v }, g.clone()))
+                .map(|((p, i, v), g)| {
+                    (
+                        Csc {
+                            col_ptr: p,
+                            row_idx: i,
+                            values: v,
+                        },
+                        g.clone(),
+                    )
+                })
                 .collect();
             let model = Mck::with_terms(
                 n,
-                Csc { col_ptr: &mp, row_idx: &mi, values: &mv },
-                Csc { col_ptr: &kp, row_idx: &ki, values: &kv },
+                Csc {
+                    col_ptr: &mp,
+                    row_idx: &mi,
+                    values: &mv,
+                },
+                Csc {
+                    col_ptr: &kp,
+                    row_idx: &ki,
+                    values: &kv,
+                },
                 cm,
                 terms,
             )?;

@@ -51,7 +51,13 @@ impl DensePlan {
     /// The plan for `Y` (its DoFs map to stack rows and columns), the
     /// selected `rows` and `cols`; an error where a needed DoF has no row
     /// or column in its stack.
-    pub(super) fn new(bu: &Constraint, bf: &Constraint, y: &BlockDiag<'_>, rows: &[usize], cols: &[usize]) -> Result<Self> {
+    pub(super) fn new(
+        bu: &Constraint,
+        bf: &Constraint,
+        y: &BlockDiag<'_>,
+        rows: &[usize],
+        cols: &[usize],
+    ) -> Result<Self> {
         let offsets = &y.offsets;
         let (bu, bf) = (bu.to_dense(), bf.to_dense());
         let (su, sf) = (support(&bu), support(&bf));
@@ -80,7 +86,10 @@ impl DensePlan {
                 .iter()
                 .map(|&g| y.row_of(g, if su[g] { "Bu" } else { "rows" }).map(|x| x.1))
                 .collect::<Result<Vec<_>>>()?;
-            let f_cols = f_dofs.iter().map(|&g| y.col_of(g, "Bf").map(|x| x.1)).collect::<Result<Vec<_>>>()?;
+            let f_cols = f_dofs
+                .iter()
+                .map(|&g| y.col_of(g, "Bf").map(|x| x.1))
+                .collect::<Result<Vec<_>>>()?;
             let mut q_cols = Vec::new();
             for (p, &g) in cols.iter().enumerate() {
                 if (o..e).contains(&g) {

@@ -63,10 +63,16 @@ impl<'a> BlockDiag<'a> {
         for (y, name) in blocks.iter().zip(&names) {
             let [l, r, c] = y.shape();
             if r != c {
-                return Err(FbsError::shape(name, format!("admittance must be square per line, got ({l}, {r}, {c})")));
+                return Err(FbsError::shape(
+                    name,
+                    format!("admittance must be square per line, got ({l}, {r}, {c})"),
+                ));
             }
         }
-        let maps: Vec<Vec<Option<usize>>> = blocks.iter().map(|y| (0..y.nrows()).map(Some).collect()).collect();
+        let maps: Vec<Vec<Option<usize>>> = blocks
+            .iter()
+            .map(|y| (0..y.nrows()).map(Some).collect())
+            .collect();
         Self::with_maps(blocks, names, maps.clone(), maps)
     }
 
@@ -81,7 +87,9 @@ impl<'a> BlockDiag<'a> {
         if blocks.is_empty() {
             return Err(FbsError::shape("Y", "no substructure given"));
         }
-        assert!(blocks.len() == names.len() && rows.len() == blocks.len() && cols.len() == blocks.len());
+        assert!(
+            blocks.len() == names.len() && rows.len() == blocks.len() && cols.len() == blocks.len()
+        );
         let nf = blocks[0].n_lines();
         if nf == 0 {
             return Err(FbsError::shape("Y", "has no frequency lines"));
@@ -89,7 +97,12 @@ impl<'a> BlockDiag<'a> {
         let mut offsets = vec![0];
         let mut owner = Vec::new();
         let (mut row_maps, mut col_maps) = (Vec::new(), Vec::new());
-        for (b, ((y, name), (rm, cm))) in blocks.iter().zip(&names).zip(rows.iter().zip(&cols)).enumerate() {
+        for (b, ((y, name), (rm, cm))) in blocks
+            .iter()
+            .zip(&names)
+            .zip(rows.iter().zip(&cols))
+            .enumerate()
+        {
             let [l, r, c] = y.shape();
             if l != nf {
                 return Err(FbsError::shape(
@@ -102,14 +115,20 @@ impl<'a> BlockDiag<'a> {
                 return Err(FbsError::shape(name, "has no DoFs"));
             }
             if cm.len() != n {
-                return Err(FbsError::shape(name, "row and column maps differ in length"));
+                return Err(FbsError::shape(
+                    name,
+                    "row and column maps differ in length",
+                ));
             }
             let check = |m: &[Option<usize>], len: usize, what: &str| -> Result<Vec<u32>> {
                 m.iter()
                     .map(|x| match *x {
                         None => Ok(NONE),
                         Some(i) if i < len => Ok(i as u32),
-                        Some(i) => Err(FbsError::shape(name, format!("{what} map points at {what} {i} of {len}"))),
+                        Some(i) => Err(FbsError::shape(
+                            name,
+                            format!("{what} map points at {what} {i} of {len}"),
+                        )),
                     })
                     .collect()
             };
@@ -118,7 +137,14 @@ impl<'a> BlockDiag<'a> {
             owner.extend((0..n).map(|i| (b as u32, i as u32)));
             offsets.push(offsets[b] + n);
         }
-        Ok(Self { blocks, names, offsets, row_maps, col_maps, owner })
+        Ok(Self {
+            blocks,
+            names,
+            offsets,
+            row_maps,
+            col_maps,
+            owner,
+        })
     }
 
     pub fn n_dofs(&self) -> usize {
@@ -138,7 +164,13 @@ impl<'a> BlockDiag<'a> {
     fn row_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
         let (b, l) = self.owner(g);
         match self.row_maps[b][l] {
-            NONE => Err(FbsError::shape(what, format!("DoF {g} (DoF {l} of {}) is not an output of its FRF", self.names[b]))),
+            NONE => Err(FbsError::shape(
+                what,
+                format!(
+                    "DoF {g} (DoF {l} of {}) is not an output of its FRF",
+                    self.names[b]
+                ),
+            )),
             r => Ok((b, r as usize)),
         }
     }
@@ -147,7 +179,13 @@ impl<'a> BlockDiag<'a> {
     fn col_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
         let (b, l) = self.owner(g);
         match self.col_maps[b][l] {
-            NONE => Err(FbsError::shape(what, format!("DoF {g} (DoF {l} of {}) is not an input of its FRF", self.names[b]))),
+            NONE => Err(FbsError::shape(
+                what,
+                format!(
+                    "DoF {g} (DoF {l} of {}) is not an input of its FRF",
+                    self.names[b]
+                ),
+            )),
             c => Ok((b, c as usize)),
         }
     }
@@ -273,8 +311,14 @@ impl<'a> Coupling<'a> {
         let nb = y.blocks.len();
         // Everything below indexes the stacks: DoFs are mapped to their
         // rows (outputs: R, supp(Bu)) and columns (inputs: Q, supp(Bf)) once.
-        let row_owner: Vec<(usize, usize)> = rows.iter().map(|&g| y.row_of(g, "rows")).collect::<Result<_>>()?;
-        let col_owner: Vec<(usize, usize)> = cols.iter().map(|&g| y.col_of(g, "cols")).collect::<Result<_>>()?;
+        let row_owner: Vec<(usize, usize)> = rows
+            .iter()
+            .map(|&g| y.row_of(g, "rows"))
+            .collect::<Result<_>>()?;
+        let col_owner: Vec<(usize, usize)> = cols
+            .iter()
+            .map(|&g| y.col_of(g, "cols"))
+            .collect::<Result<_>>()?;
         let group = |owners: &[(usize, usize)]| {
             let mut by: Vec<Picked> = vec![Vec::new(); nb];
             for (pos, &(b, l)) in owners.iter().enumerate() {
@@ -283,13 +327,20 @@ impl<'a> Coupling<'a> {
             by
         };
         let rows_by_block = group(&row_owner);
-        let col_runs = group(&col_owner).iter().map(|picked| runs(picked)).collect();
+        let col_runs = group(&col_owner)
+            .iter()
+            .map(|picked| runs(picked))
+            .collect();
         let by_block = |b: &Constraint, name: &str, as_row: bool| -> Result<Vec<Entries>> {
             let mut by: Vec<Entries> = vec![Vec::new(); nb];
             if let Constraint::Sparse { rows, .. } = b {
                 for (j, row) in rows.iter().enumerate() {
                     for e in row {
-                        let (blk, l) = if as_row { y.row_of(e.dof, name)? } else { y.col_of(e.dof, name)? };
+                        let (blk, l) = if as_row {
+                            y.row_of(e.dof, name)?
+                        } else {
+                            y.col_of(e.dof, name)?
+                        };
                         by[blk].push((j, l, e.weight));
                     }
                 }
@@ -297,7 +348,11 @@ impl<'a> Coupling<'a> {
             Ok(by)
         };
         // Both operators take the same path: dense if either is.
-        let dense = if bu.is_sparse() && bf.is_sparse() { None } else { Some(DensePlan::new(&bu, &bf, &y, &rows, &cols)?) };
+        let dense = if bu.is_sparse() && bf.is_sparse() {
+            None
+        } else {
+            Some(DensePlan::new(&bu, &bf, &y, &rows, &cols)?)
+        };
         let (bu_by_block, bf_by_block) = if dense.is_none() {
             (by_block(&bu, "Bu", true)?, by_block(&bf, "Bf", false)?)
         } else {
@@ -379,7 +434,14 @@ impl<'a> Coupling<'a> {
                     },
                 ),
                 c: vec![ZERO; m * m],
-                x: vec![ZERO; if tiled_x { tile_rows(q + m).min(p) * m } else { p * m }],
+                x: vec![
+                    ZERO;
+                    if tiled_x {
+                        tile_rows(q + m).min(p) * m
+                    } else {
+                        p * m
+                    }
+                ],
                 tiled_x,
                 yy: vec![ZERO; m * q],
                 w: if right {
@@ -422,7 +484,10 @@ impl<'a> Coupling<'a> {
         }
         self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
         // (a tiled x is checked through the result, like Y[R,Q])
-        if !(all_finite_slice(&wk.c) && (wk.tiled_x || all_finite_slice(&wk.x)) && all_finite_slice(&wk.yy)) {
+        if !(all_finite_slice(&wk.c)
+            && (wk.tiled_x || all_finite_slice(&wk.x))
+            && all_finite_slice(&wk.yy))
+        {
             return Err(self.locate_non_finite(line));
         }
         let mut li = wk.f.factor(row_major(&wk.c, m, m), line)?;
@@ -542,14 +607,33 @@ impl<'a> Coupling<'a> {
     /// `Y[R,Q]` (p × q), each `(n_lines, …)` row-major, so that
     /// `Y_C = Y[R,Q] − x Cc⁺ y` (eq. 4.12). Transfer path analysis works on
     /// these (interface forces `Cc⁺ y`, path contributions `x_k (Cc⁺ y)_k`).
-    pub fn blocks(&self, c_out: &mut [c64], x_out: &mut [c64], y_out: &mut [c64], d_out: &mut [c64], threads: usize) -> Result<()> {
+    pub fn blocks(
+        &self,
+        c_out: &mut [c64],
+        x_out: &mut [c64],
+        y_out: &mut [c64],
+        d_out: &mut [c64],
+        threads: usize,
+    ) -> Result<()> {
         let nf = self.n_lines();
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
-        if c_out.len() != nf * m * m || x_out.len() != nf * p * m || y_out.len() != nf * m * q || d_out.len() != nf * p * q {
-            return Err(FbsError::shape("out", "block buffers do not match the problem"));
+        if c_out.len() != nf * m * m
+            || x_out.len() != nf * p * m
+            || y_out.len() != nf * m * q
+            || d_out.len() != nf * p * q
+        {
+            return Err(FbsError::shape(
+                "out",
+                "block buffers do not match the problem",
+            ));
         }
-        let (cl, xl, yl, dl) = (LinesMut::new(c_out, nf), LinesMut::new(x_out, nf), LinesMut::new(y_out, nf), LinesMut::new(d_out, nf));
+        let (cl, xl, yl, dl) = (
+            LinesMut::new(c_out, nf),
+            LinesMut::new(x_out, nf),
+            LinesMut::new(y_out, nf),
+            LinesMut::new(d_out, nf),
+        );
         let init = || Work {
             f: Factorizer::new(1, 1, 1, SolveOptions::default()),
             c: vec![ZERO; m * m],
@@ -561,13 +645,23 @@ impl<'a> Coupling<'a> {
         };
         for_each_line(nf, threads, init, |wk, line| {
             match (&self.dense, &mut wk.dense) {
-                (Some(plan), Some(dw)) => plan.gather(&self.y.blocks, line, dw, row_major_mut(&mut wk.c, m, m), Some((&mut wk.x, &mut wk.yy))),
+                (Some(plan), Some(dw)) => plan.gather(
+                    &self.y.blocks,
+                    line,
+                    dw,
+                    row_major_mut(&mut wk.c, m, m),
+                    Some((&mut wk.x, &mut wk.yy)),
+                ),
                 _ => self.gather_sparse(wk, line),
             }
             self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
             let d = unsafe { dl.line(line) };
             self.gather_direct_rows(line, 0, p, d);
-            if !(all_finite_slice(&wk.c) && all_finite_slice(&wk.x) && all_finite_slice(&wk.yy) && all_finite_slice(d)) {
+            if !(all_finite_slice(&wk.c)
+                && all_finite_slice(&wk.x)
+                && all_finite_slice(&wk.yy)
+                && all_finite_slice(d))
+            {
                 return Err(self.locate_non_finite(line));
             }
             unsafe {
@@ -703,7 +797,9 @@ impl<'a> Coupling<'a> {
                 for j in (0..n).filter(|&j| used_col[o + j]) {
                     let c = self.y.col_maps[b][j] as usize;
                     let v = yb.at(line, r, c);
-                    if !(v.re.is_finite() && v.im.is_finite()) && first.is_none_or(|f| (f.0, f.1, f.2) > (b, r, c)) {
+                    if !(v.re.is_finite() && v.im.is_finite())
+                        && first.is_none_or(|f| (f.0, f.1, f.2) > (b, r, c))
+                    {
                         first = Some((b, r, c, v));
                     }
                 }
@@ -711,7 +807,11 @@ impl<'a> Coupling<'a> {
             if let Some((b, r, c, v)) = first {
                 return FbsError::NonFinite {
                     arg: self.y.names[b].clone(),
-                    at: Position { line, row: r, col: c },
+                    at: Position {
+                        line,
+                        row: r,
+                        col: c,
+                    },
                     value: (v.re, v.im),
                 };
             }
@@ -721,7 +821,10 @@ impl<'a> Coupling<'a> {
                 return e;
             }
         }
-        FbsError::Overflow { what: "the gathered interface problem".into(), line }
+        FbsError::Overflow {
+            what: "the gathered interface problem".into(),
+            line,
+        }
     }
 }
 
@@ -1154,14 +1257,26 @@ mod tests {
         let pairs = [(1, 0), (3, 2)];
         let (ya, yb, b) = problem(nf, na, nb, &pairs);
         let n = na + nb;
-        let (sa, sb) = (StackRef::from_slice(&ya, [nf, na, na]), StackRef::from_slice(&yb, [nf, nb, nb]));
+        let (sa, sb) = (
+            StackRef::from_slice(&ya, [nf, na, na]),
+            StackRef::from_slice(&yb, [nf, nb, nb]),
+        );
         let rows = vec![0, 4, na + 5];
         let cols = vec![2, na + 1];
         let y = BlockDiag::new(vec![sa, sb], vec!["A".into(), "B".into()]).unwrap();
         let op = Constraint::from_dense("Bu", 2, n, &b).unwrap();
-        let cp = Coupling::new(y, op.clone(), op.clone(), Flexibility::None, Some(rows.clone()), Some(cols.clone())).unwrap();
+        let cp = Coupling::new(
+            y,
+            op.clone(),
+            op.clone(),
+            Flexibility::None,
+            Some(rows.clone()),
+            Some(cols.clone()),
+        )
+        .unwrap();
         let mut want = vec![ZERO; nf * 6];
-        cp.run(&SolveOptions::default(), &mut want, false, 1).unwrap();
+        cp.run(&SolveOptions::default(), &mut want, false, 1)
+            .unwrap();
         // A: outputs {0, 4, 1, 3} (rows + interface), inputs {2, 1, 3}; B: outputs {5, 0, 2}, inputs {1, 0, 2}
         let pick = |data: &[c64], nd: usize, outs: &[usize], ins: &[usize]| -> Vec<c64> {
             let mut v = Vec::new();
@@ -1177,42 +1292,82 @@ mod tests {
         let (ao, ai) = ([0usize, 4, 1, 3], [2usize, 1, 3]);
         let (bo, bi) = ([5usize, 0, 2], [1usize, 0, 2]);
         let (ra, rb) = (pick(&ya, na, &ao, &ai), pick(&yb, nb, &bo, &bi));
-        let map = |set: &[usize], nd: usize| -> Vec<Option<usize>> { (0..nd).map(|d| set.iter().position(|&x| x == d)).collect() };
+        let map = |set: &[usize], nd: usize| -> Vec<Option<usize>> {
+            (0..nd).map(|d| set.iter().position(|&x| x == d)).collect()
+        };
         let y = BlockDiag::with_maps(
-            vec![StackRef::from_slice(&ra, [nf, 4, 3]), StackRef::from_slice(&rb, [nf, 3, 3])],
+            vec![
+                StackRef::from_slice(&ra, [nf, 4, 3]),
+                StackRef::from_slice(&rb, [nf, 3, 3]),
+            ],
             vec!["A".into(), "B".into()],
             vec![map(&ao, na), map(&bo, nb)],
             vec![map(&ai, na), map(&bi, nb)],
         )
         .unwrap();
-        let cp = Coupling::new(y, op.clone(), op.clone(), Flexibility::None, Some(rows.clone()), Some(cols.clone())).unwrap();
+        let cp = Coupling::new(
+            y,
+            op.clone(),
+            op.clone(),
+            Flexibility::None,
+            Some(rows.clone()),
+            Some(cols.clone()),
+        )
+        .unwrap();
         let mut got = vec![ZERO; nf * 6];
-        cp.run(&SolveOptions::default(), &mut got, false, 2).unwrap();
-        let err = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        cp.run(&SolveOptions::default(), &mut got, false, 2)
+            .unwrap();
+        let err = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12, "{err}");
         // the kernel blocks reproduce the coupling: Y_C = direct − x Cc⁻¹ y
         let (m, p, q) = (2, 3, 2);
-        let (mut c, mut x, mut yy, mut d) = (vec![ZERO; nf * m * m], vec![ZERO; nf * p * m], vec![ZERO; nf * m * q], vec![ZERO; nf * p * q]);
+        let (mut c, mut x, mut yy, mut d) = (
+            vec![ZERO; nf * m * m],
+            vec![ZERO; nf * p * m],
+            vec![ZERO; nf * m * q],
+            vec![ZERO; nf * p * q],
+        );
         cp.blocks(&mut c, &mut x, &mut yy, &mut d, 1).unwrap();
         for l in 0..nf {
             let cl = row_major(&c[l * 4..(l + 1) * 4], m, m);
             let inv = cl.partial_piv_lu().inverse();
-            let k = row_major(&x[l * p * m..(l + 1) * p * m], p, m) * &inv * row_major(&yy[l * m * q..(l + 1) * m * q], m, q);
+            let k = row_major(&x[l * p * m..(l + 1) * p * m], p, m)
+                * &inv
+                * row_major(&yy[l * m * q..(l + 1) * m * q], m, q);
             for i in 0..p {
                 for j in 0..q {
-                    assert!((d[l * p * q + i * q + j] - k[(i, j)] - got[l * p * q + i * q + j]).norm() < 1e-12);
+                    assert!(
+                        (d[l * p * q + i * q + j] - k[(i, j)] - got[l * p * q + i * q + j]).norm()
+                            < 1e-12
+                    );
                 }
             }
         }
         // a DoF without an output row cannot be a requested row
         let y = BlockDiag::with_maps(
-            vec![StackRef::from_slice(&ra, [nf, 4, 3]), StackRef::from_slice(&rb, [nf, 3, 3])],
+            vec![
+                StackRef::from_slice(&ra, [nf, 4, 3]),
+                StackRef::from_slice(&rb, [nf, 3, 3]),
+            ],
             vec!["A".into(), "B".into()],
             vec![map(&ao, na), map(&bo, nb)],
             vec![map(&ai, na), map(&bi, nb)],
         )
         .unwrap();
-        let e = Coupling::new(y, op.clone(), op, Flexibility::None, Some(vec![2]), Some(cols)).err().unwrap();
+        let e = Coupling::new(
+            y,
+            op.clone(),
+            op,
+            Flexibility::None,
+            Some(vec![2]),
+            Some(cols),
+        )
+        .err()
+        .unwrap();
         assert!(e.to_string().contains("not an output"), "{e}");
     }
 

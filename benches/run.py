@@ -34,6 +34,10 @@ Cases
      generation times of S, M and L, and the limit row of this Cc
   9  scaling curves (``benches/scaling.py``): time against lines, interface
      DoFs and channels, fbsfast and hand numpy, fitted exponents, PNG
+ 10  the road-noise dataset XL (16384 lines, 120 interface DoFs): generated
+     with B written to HDF5 (complex64) chunk by chunk, coupled with
+     ``Assembly.couple_to_hdf5`` reading B a chunk at a time; the peers
+     cannot hold it (the table says why); the error against the exact model
 
 Usage (from the repository root)::
 
@@ -127,7 +131,7 @@ SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the
 NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
 MD_BEGIN = "<!-- bench:begin -->"
 MD_END = "<!-- bench:end -->"
-CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9)
+CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
 
 # Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
 SIZES = {
@@ -457,6 +461,11 @@ def roadnoise_problem(ds: Any) -> dict[str, Any]:
     return dict(A=A, B=B, nf=ds.freq.size, m=m, G=G, ao=ao, ai=ai, bo=bo, bi=bi, Bu=Bu, Bf=Bf,
                 cols=np.array([A.inputs.index(i.split("/", 1)[1]) for i in inputs]), inputs=inputs,
                 outputs=[f"A/{o}" for o in A.outputs] + [f"B/{o}" for o in B.outputs])
+
+
+def machine_mem_gb() -> float:
+    with open("/proc/meminfo") as f:
+        return int(f.readline().split()[1]) / 1024 / 1024
 
 
 def ds_bytes(*frfs: Any) -> float:
@@ -1000,6 +1009,64 @@ class Bench:
                            "seconds_per_line": t_svd / nf, "cc_from": f"this dataset's Cc + Gamma"})
         return res
 
+    # ---------------------------------------------------------------- case 10
+    def case10(self) -> CaseResult:
+        """XL: B on disk (HDF5, complex64), coupled chunk by chunk."""
+        from fbsfast.datasets import road_noise
+        from fbsfast.io import open_hdf5
+
+        size = "M" if self.quick else "XL"
+        work = HERE / "out"
+        work.mkdir(exist_ok=True)
+        t0 = time.perf_counter()
+        with PeakMemory() as gen_mem:
+            ds = road_noise(size, seed=0, threads=self.threads, path=work if size == "XL" else None)
+        t_gen = time.perf_counter() - t0
+        lazy = not isinstance(ds.B, fbsfast.FRF)
+        asm = ds.assembly()
+        A, B = ds.A, ds.B
+        nf, m = ds.freq.size, ds.interface_dofs
+        outs = [f"A/{o}" for o in A.outputs] + [f"B/{o}" for o in B.outputs]
+        ins = ["A/ti_l:INP:+Z", "A/ti_l:INP:+RX"]
+        target = work / f"road_noise_{size}_coupled.h5"
+        chunk = 256
+        th = self.threads
+
+        def stream():
+            return asm.couple_to_hdf5(target, outs, ins, chunk_lines=chunk, overwrite=True, threads=th)
+
+        cs = [Contender("fbsfast Assembly.couple_to_hdf5 svd", stream, "fbsfast",
+                        f"B read from HDF5 {chunk} lines at a time, result written to HDF5 (complex128)",
+                        max_repeat=2, to_lines=lambda path: np.zeros((1, 1, 1)))]
+        check = ErrorCheck(cs[0].name)
+        interleave("10", cs, min(self.repeat, 2), check)
+        coupled = open_hdf5(target).read_block(None, outputs=list(ds.exact.outputs), inputs=list(ds.exact.inputs))
+        exact_err = max_rel_err(coupled.data, ds.exact.data)
+        b_rows, b_cols = len(B.outputs), len(B.inputs)
+        b128 = nf * b_rows * b_cols * 16 / 1e9
+        y_full = nf * len(outs) * (len(A.inputs) + b_cols) * 16 / 1e9
+        disk = (work / f"road_noise_{size}_B.h5").stat().st_size / 1e9 if lazy else 0.0
+        res = CaseResult("10", f"road-noise dataset {size} streamed: {nf} lines, {len(ds.body_channels)} body "
+                         f"channels, {m} interface DoFs, B on disk, all {len(outs)} outputs x {len(ins)} inputs",
+                         nf, {"size": size, "nf": nf, "m": m, "outputs": len(outs), "inputs": len(ins),
+                              "chunk_lines": chunk, "generate_s": t_gen, "generate_peak_mb": gen_mem.extra_mb,
+                              "fbsfast_vs_exact": exact_err, "B_on_disk_gb": disk},
+                         nf * len(outs) * len(ins) * 16, cs, cs[0].name, cs[0].name)
+        res.notes += [
+            f"dataset generation {t_gen:.0f} s (peak +{gen_mem.extra_mb:.0f} MB; B written to HDF5 as complex64, "
+            f"{disk:.1f} GB on disk, never in memory; the timings: "
+            + ", ".join(f"{k} {v:.0f} s" for k, v in ds.timings.items()) + ").",
+            f"fbsfast against the exact FRFs of the assembled model: max rel err {exact_err:.1e} (B stored as "
+            f"complex64: single-precision data, so about 1e-7 is the floor).",
+            f"the peers cannot run this size: B alone is {nf} x {b_rows} x {b_cols} complex128 = {b128:.0f} GB and "
+            f"the block-diagonal Y of the pyFBS and SDynPy expressions {y_full:.0f} GB, on a "
+            f"{machine_mem_gb():.0f} GB machine; chunked by lines they are the case-8 expressions (case 8 gives "
+            f"their speed per line).",
+        ]
+        del ds, asm, coupled
+        target.unlink(missing_ok=True)
+        return res
+
     def cores(self) -> int:
         avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         return max(1, min(self.fbsfast_threads(), avail))
@@ -1282,7 +1349,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
-    p.add_argument("--cases", default="1,2,3,5,6,7,8,9", help="comma-separated cases among 1-9 (default all; "
+    p.add_argument("--cases", default="1,2,3,5,6,7,8,9,10", help="comma-separated cases among 1-10 (default all; "
                    "4, the SVD floor, is added whenever 2 or 3 runs)")
     p.add_argument("--render", action="store_true",
                    help="only re-render --markdown from the results file, run nothing")
@@ -1343,7 +1410,7 @@ def main(argv: list[str] | None = None) -> int:
     results: list[CaseResult] = []
     scaling: dict[str, Any] | None = None
     run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6,
-           7: bench.case7, 8: bench.case8}
+           7: bench.case7, 8: bench.case8, 10: bench.case10}
     for case in args.case_list:
         t0 = time.perf_counter()
         if case == 9:

@@ -382,6 +382,34 @@ def test_hdf5_lazy_blocks_and_chunks(tmp_path, raw):
         lazy.read()
 
 
+@pytest.mark.parametrize("dtype", [np.complex128, np.complex64])
+def test_hdf5_reads_into_a_reused_buffer(tmp_path, raw, dtype):
+    orig = raw[1].copy()
+    frf = make_frf(raw)
+    path = tmp_path / "buf.h5"
+    fio.write_hdf5(path, frf, dtype=dtype, chunk_lines=8)
+    ref = frf.data.astype(dtype).astype(np.complex128)
+    buf = np.full((16,) + frf.shape[1:], np.nan + 0j)
+    with fio.open_hdf5(path) as lazy:
+        for lo in (0, 16, 48):                      # the same buffer for every chunk
+            part = lazy.read(slice(lo, lo + 16), out=buf)
+            assert np.shares_memory(part.data, buf)
+            assert np.array_equal(part.data, ref[lo:lo + 16])
+        tail = lazy.read(slice(60, 64), out=buf[:4])  # a shorter last chunk: a prefix view
+        assert np.array_equal(tail.data, ref[60:64])
+        o = ["10:+X", "mic:reri:S"]                  # a block in file order reads into the buffer too
+        oi = sorted(frf.outputs.index(x) for x in o)
+        small = np.empty((10, len(oi), len(frf.inputs)), dtype=complex)
+        blk = lazy.read_block(slice(5, 15), outputs=[frf.outputs[i] for i in oi], out=small)
+        assert np.array_equal(blk.data, ref[5:15][:, oi]) and np.shares_memory(blk.data, small)
+        for bad, what in [(np.empty((16,) + frf.shape[1:], np.complex64), "complex128"),
+                          (np.empty((15,) + frf.shape[1:], complex), "shape"),
+                          (np.empty(frf.shape[1:] + (16,), complex).transpose(2, 0, 1), "C-contiguous")]:
+            with pytest.raises(ValueError, match=what):
+                lazy.read(slice(0, 16), out=bad)
+    assert np.array_equal(orig, raw[1])              # the input is untouched
+
+
 def test_hdf5_writer_chunk_by_chunk(tmp_path, raw):
     frf = make_frf(raw)
     path = tmp_path / "stream.h5"

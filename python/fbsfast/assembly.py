@@ -407,17 +407,28 @@ class Assembly:
             ins = [x.partition(SEP)[2] for x in in_names if x.partition(SEP)[0] == name]
             need[name] = (list(dict.fromkeys(outs + iface)), list(dict.fromkeys(ins + iface)))
         nf = self.freq.size
+        step = min(int(chunk_lines), nf)
+        # one read buffer per file, reused by every chunk: a fresh multi-GB array per
+        # chunk would pay its page faults again each time
+        buffers = {}
+        for name, s in self._subs.items():
+            if not isinstance(s.frf, FRF):
+                outs, ins = need[name]
+                no = len(set(outs)) if outs else len(s.frf.outputs)
+                ni = len(set(ins)) if ins else len(s.frf.inputs)
+                buffers[name] = np.empty((step, no, ni), dtype=np.complex128)
         with HDF5Writer(path, self.freq, out_names, in_names, self._quantity(), dtype=dtype,
                         overwrite=overwrite) as w:
-            for lo in range(0, nf, int(chunk_lines)):
-                sl = slice(lo, min(nf, lo + int(chunk_lines)))
+            for lo in range(0, nf, step):
+                sl = slice(lo, min(nf, lo + step))
                 chunk = Assembly()
                 for name, s in self._subs.items():
                     outs, ins = need[name]
                     if isinstance(s.frf, FRF):
                         part = s.frf.lines(sl).sel(outs or None, ins or None)
                     else:
-                        part = s.frf.read_block(sl, outputs=outs or None, inputs=ins or None)
+                        part = s.frf.read_block(sl, outputs=outs or None, inputs=ins or None,
+                                                out=buffers[name][:sl.stop - sl.start])
                     chunk.add(name, part, negate=s.negate)
                 for c in self._connections:
                     chunk.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,

@@ -440,7 +440,7 @@ def _body_frf(mck: MCKModel, c_mic: np.ndarray, freq: np.ndarray, outputs: list[
 
     if size == "XL":
         out = Path(path) / "road_noise_XL_B.h5"
-        chunk = 1024
+        chunk = 256  # bounded memory: a chunk of the solve is (chunk, rows, inputs + 1)
         iterator = range(0, freq.size, chunk)
         if progress:
             from tqdm import tqdm

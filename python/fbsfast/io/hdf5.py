@@ -426,7 +426,8 @@ class LazyFRF:
                 self._file = None
 
     # ------------------------------------------------------------------
-    def _read(self, r: range, oi: np.ndarray | None, ii: np.ndarray | None) -> np.ndarray:
+    def _read(self, r: range, oi: np.ndarray | None, ii: np.ndarray | None,
+              out: np.ndarray | None = None) -> np.ndarray:
         if self._file is None:
             raise ValueError(f"{self._where}: the file is closed")
         sl = _as_slice(r)
@@ -434,10 +435,24 @@ class LazyFRF:
         isel = slice(None) if ii is None else _selection(ii)
         no = self.shape[1] if oi is None else oi.size
         ni = self.shape[2] if ii is None else ii.size
-        out = np.empty((len(r), no, ni), dtype=np.complex128)
+        shape = (len(r), no, ni)
+        if out is None:
+            out = np.empty(shape, dtype=np.complex128)
+        elif (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.complex128
+              or not out.flags.c_contiguous):
+            got = (out.shape, out.dtype) if isinstance(out, np.ndarray) else type(out).__name__
+            raise ValueError(f"{self._where}: out must be a C-contiguous complex128 array of shape {shape}, "
+                             f"got {got}")
         try:
             if isinstance(osel, slice) and isinstance(isel, slice):
-                self._data.read_direct(out, source_sel=np.s_[sl, osel, isel])
+                if self.dtype == np.complex128:
+                    self._data.read_direct(out, source_sel=np.s_[sl, osel, isel])
+                else:
+                    # HDF5's own complex64 -> complex128 conversion is several times slower
+                    # than reading the stored type and widening it with numpy
+                    raw = self._stored_buffer(shape)
+                    self._data.read_direct(raw, source_sel=np.s_[sl, osel, isel])
+                    np.copyto(out, raw)
             elif isinstance(osel, slice) or isinstance(isel, slice):
                 out[...] = self._data[sl, osel, isel]
             else:
@@ -452,18 +467,32 @@ class LazyFRF:
                              "(truncated or corrupt file)") from None
         return out
 
+    def _stored_buffer(self, shape: tuple[int, int, int]) -> np.ndarray:
+        """A reused buffer of the stored dtype (fresh large arrays cost their
+        page faults again on every chunk)."""
+        buf = getattr(self, "_raw", None)
+        n = int(np.prod(shape))
+        if buf is None or buf.size < n:
+            buf = self._raw = np.empty(n, dtype=self.dtype)
+        return buf[:n].reshape(shape)
+
     def _frf(self, r: range, data: np.ndarray, outputs: tuple, inputs: tuple) -> FRF:
         return FRF._raw(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity)
 
-    def read(self, lines: slice | None = None) -> FRF:
-        """The FRF of ``lines`` (a slice; ``None``: all), complex128 in memory."""
+    def read(self, lines: slice | None = None, *, out: np.ndarray | None = None) -> FRF:
+        """The FRF of ``lines`` (a slice; ``None``: all), complex128 in memory
+        (into ``out``, a C-contiguous complex128 array of the right shape, if given)."""
         r = _line_range(lines, self.n_lines, self._where)
-        return self._frf(r, self._read(r, None, None), self.outputs, self.inputs)
+        return self._frf(r, self._read(r, None, None, out), self.outputs, self.inputs)
 
     def read_block(self, lines: slice | None = None, outputs: Sequence[str] | str | None = None,
-                   inputs: Sequence[str] | str | None = None) -> FRF:
+                   inputs: Sequence[str] | str | None = None, *, out: np.ndarray | None = None) -> FRF:
         """``read(lines).sel(outputs, inputs)`` — reading only those labels
-        (sorted, unique indices along each label axis) from the file."""
+        (sorted, unique indices along each label axis) from the file.
+        ``out``: a C-contiguous complex128 buffer of shape ``(lines, sorted
+        unique outputs, sorted unique inputs)`` to read into (a chunk loop
+        reuses one; the result is a view of it when the labels are asked for
+        in file order)."""
         r = _line_range(lines, self.n_lines, self._where)
         sels = []
         for labels, known, what in ((outputs, self.outputs, "output"), (inputs, self.inputs, "input")):
@@ -479,7 +508,7 @@ class LazyFRF:
                 raise ValueError(f"{self._where}: {exc}") from None
             sels.append((idx, tuple(known[i] for i in idx), req))
         (oi, outs, oreq), (ii, ins, ireq) = sels
-        block = self._frf(r, self._read(r, oi, ii), outs, ins)
+        block = self._frf(r, self._read(r, oi, ii, out), outs, ins)
         if oreq is None and ireq is None:
             return block
         return block.sel(oreq, ireq)

@@ -1293,7 +1293,11 @@ def markdown_block(doc: dict[str, Any]) -> str:
         f"(column `runs`); peak extra memory by {info['memory_method']}._",
         "",
     ]
+    scaling_done = "scaling" not in doc
     for key, case in doc["cases"].items():
+        if not scaling_done and int(key) > 9:        # case 9 (scaling) in its place
+            out += scaling_mod.markdown(doc["scaling"], f"benches/{SCALING_PNG}")
+            scaling_done = True
         run = case.get("run", {})
         out += [f"### Case {key}: {case['title']}", ""]
         if run.get("quick"):
@@ -1320,7 +1324,7 @@ def markdown_block(doc: dict[str, Any]) -> str:
         for n in case["notes"]:
             out.append(f"- {n}")
         out.append("")
-    if "scaling" in doc:
+    if not scaling_done:
         out += scaling_mod.markdown(doc["scaling"], f"benches/{SCALING_PNG}")
     return "\n".join(out).rstrip() + "\n"
 
@@ -1384,6 +1388,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[bench] --render needs --markdown and a schema-2 {path}", file=sys.stderr)
             return 2
         update_markdown(args.markdown, markdown_block(doc))
+        if "scaling" in doc and not doc["scaling"].get("quick"):
+            scaling_mod.plot(doc["scaling"], HERE / SCALING_PNG)
         print(f"[bench] tables of {path} rendered in {args.markdown}")
         return 0
     bench = Bench(args.quick, args.repeat, args.threads)

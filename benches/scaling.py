@@ -126,6 +126,11 @@ def plot(doc: dict[str, Any], path: Path) -> None:
             ax.loglog(x, t, ls="none", **style)
             ax.loglog(x, c * x ** p, color=style["color"], lw=1,
                       label=f"{'fbsfast' if name == 'fbsfast' else 'hand numpy'}: t ~ x^{p:.2f}")
+        from matplotlib.ticker import NullFormatter
+
+        ax.set_xticks(x)
+        ax.set_xticklabels([f"{int(v)}" for v in x], fontsize=8)
+        ax.xaxis.set_minor_formatter(NullFormatter())
         base = {k: v for k, v in doc["base"].items() if k != key}
         ax.set_title(", ".join(f"{k}={v}" for k, v in base.items()), fontsize=9)
         ax.set_xlabel(LABELS[key])

@@ -290,3 +290,14 @@ def test_bands_from_frequencies():
     assert fbsfast.bands_from_frequencies(f, [0, 50, 100]) == [(0, 50), (50, 101)]
     with pytest.raises(ValueError, match="holds no frequency line"):
         fbsfast.bands_from_frequencies(f, [0, 0.5, 0.7])
+
+
+def test_band_sums_are_bit_identical_for_any_thread_count_and_run(rng):
+    """The per-band Gram sums are reduced in a fixed order: batch runs,
+    resumed runs and dask workers give the same bits."""
+    H = rng.standard_normal((300, 12, 12)) + 1j * rng.standard_normal((300, 12, 12))
+    ref_sym = fbsfast.symmetrise(H, bands=3, threads=1)
+    ref_smooth = fbsfast.smooth(H, 5, bands=3, threads=1).H
+    for threads in (2, 2, 3, None, 2):
+        assert np.array_equal(fbsfast.symmetrise(H, bands=3, threads=threads), ref_sym)
+        assert np.array_equal(fbsfast.smooth(H, 5, bands=3, threads=threads).H, ref_smooth)

@@ -100,3 +100,14 @@ def test_frequency_lines_must_match():
     b = FRF([1.0, 2.5], np.ones((2, 1, 1)), ["a:+X"], ["a:+X"])
     with pytest.raises(ValueError, match=r"frequency lines differ \(first difference at line 1"):
         fbsfast.Assembly().add("A", a).add("B", b)
+    # the same lines written with 6 significant digits (UFF 58 ASCII) are the same lines ...
+    f = np.linspace(0.9765625, 500.0, 512)
+    six = np.array([float(f"{x:.5e}") for x in f])
+    assert not np.array_equal(f, six)
+    fbsfast.Assembly().add("A", FRF(f, np.ones((512, 1, 1)), ["a:+X"], ["a:+X"])).add(
+        "B", FRF(six, np.ones((512, 1, 1)), ["b:+X"], ["b:+X"]))
+    # ... but a shift of 2 % of the spacing is not, and the message shows the digits that differ
+    shifted = f + 0.02 * (f[1] - f[0])
+    with pytest.raises(ValueError, match=r"line 0: 0.9765625 vs 0.99609375 Hz"):
+        fbsfast.Assembly().add("A", FRF(f, np.ones((512, 1, 1)), ["a:+X"], ["a:+X"])).add(
+            "B", FRF(shifted, np.ones((512, 1, 1)), ["b:+X"], ["b:+X"]))

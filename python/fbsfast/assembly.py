@@ -383,31 +383,32 @@ class Assembly:
         except _core.NonFiniteError as e:
             raise self._label_error(e) from None
 
-    def couple_to_hdf5(self, path: Any, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
-                       chunk_lines: int = 256, dtype: Any = np.complex128, overwrite: bool = False,
-                       progress: Any = None, **options: Any) -> Any:
-        """Couple chunk by chunk of lines and write the result to an HDF5
-        file, with memory bounded by the chunk: substructures given as
+    def couple_chunks(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
+                      chunk_lines: int = 256, lines: slice | None = None, **options: Any):
+        """Couple chunk by chunk of lines: yields ``(lines, FRF)`` — or
+        ``(lines, (FRF, SolveInfo))`` with ``return_info=True`` — with memory
+        bounded by the chunk. Substructures given as
         :class:`~fbsfast.io.LazyFRF` are read one chunk at a time, and only
         the FRFs the coupling needs (the requested outputs and inputs, and
-        the interface DoFs). The file appears only when every chunk is
-        written (atomic). ``progress(done_lines, total_lines)`` is called
-        after each chunk. Options as :meth:`couple`. Returns the path."""
-        from .io import HDF5Writer
-
+        the interface DoFs), into one buffer reused by every chunk.
+        ``lines`` restricts the run to a slice of lines (a distributed run
+        gives each worker its own). Options as :meth:`couple`."""
         if isinstance(chunk_lines, bool) or not isinstance(chunk_lines, (int, np.integer)) or chunk_lines < 1:
             raise ValueError(f"chunk_lines must be a positive integer, got {chunk_lines!r}")
         _, out_names = self._global(outputs, "output", "row")
         _, in_names = self._global(inputs, "input", "col")
+        nf = self.freq.size
+        lo, hi, st = (lines if lines is not None else slice(None)).indices(nf)
+        if st != 1 or hi <= lo:
+            raise ValueError(f"lines must be a non-empty slice of consecutive lines of {nf}, got {lines!r}")
         need: dict[str, tuple[list[str], list[str]]] = {}
-        for name, s in self._subs.items():
+        for name in self._subs:
             iface = [lab for c in self._connections for sub, labs in ((c.a, c.a_dofs), (c.b, c.b_dofs))
                      if sub == name for lab in labs]
             outs = [x.partition(SEP)[2] for x in out_names if x.partition(SEP)[0] == name]
             ins = [x.partition(SEP)[2] for x in in_names if x.partition(SEP)[0] == name]
             need[name] = (list(dict.fromkeys(outs + iface)), list(dict.fromkeys(ins + iface)))
-        nf = self.freq.size
-        step = min(int(chunk_lines), nf)
+        step = min(int(chunk_lines), hi - lo)
         # one read buffer per file, reused by every chunk: a fresh multi-GB array per
         # chunk would pay its page faults again each time
         buffers = {}
@@ -417,23 +418,43 @@ class Assembly:
                 no = len(set(outs)) if outs else len(s.frf.outputs)
                 ni = len(set(ins)) if ins else len(s.frf.inputs)
                 buffers[name] = np.empty((step, no, ni), dtype=np.complex128)
+        for a in range(lo, hi, step):
+            sl = slice(a, min(hi, a + step))
+            chunk = Assembly()
+            for name, s in self._subs.items():
+                outs, ins = need[name]
+                if isinstance(s.frf, FRF):
+                    part = s.frf.lines(sl).sel(outs or None, ins or None)
+                else:
+                    part = s.frf.read_block(sl, outputs=outs or None, inputs=ins or None,
+                                            out=buffers[name][:sl.stop - sl.start])
+                chunk.add(name, part, negate=s.negate)
+            for c in self._connections:
+                chunk.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,
+                              c.connector.restrict(sl), name=c.name)
+            yield sl, chunk.couple(out_names, in_names, **options)
+
+    def couple_to_hdf5(self, path: Any, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
+                       chunk_lines: int = 256, dtype: Any = np.complex128, overwrite: bool = False,
+                       progress: Any = None, **options: Any) -> Any:
+        """Couple chunk by chunk of lines (:meth:`couple_chunks`) and write
+        the result to an HDF5 file, with memory bounded by the chunk. The
+        file appears only when every chunk is written (atomic).
+        ``progress(done_lines, total_lines)`` is called after each chunk.
+        Options as :meth:`couple`. Returns the path."""
+        from .io import HDF5Writer
+
+        if options.get("return_info"):
+            raise ValueError("couple_to_hdf5 writes the FRF only: for the per-line info iterate over "
+                             "couple_chunks(..., return_info=True)")
+        options.pop("return_info", None)
+        _, out_names = self._global(outputs, "output", "row")
+        _, in_names = self._global(inputs, "input", "col")
+        nf = self.freq.size
         with HDF5Writer(path, self.freq, out_names, in_names, self._quantity(), dtype=dtype,
                         overwrite=overwrite) as w:
-            for lo in range(0, nf, step):
-                sl = slice(lo, min(nf, lo + step))
-                chunk = Assembly()
-                for name, s in self._subs.items():
-                    outs, ins = need[name]
-                    if isinstance(s.frf, FRF):
-                        part = s.frf.lines(sl).sel(outs or None, ins or None)
-                    else:
-                        part = s.frf.read_block(sl, outputs=outs or None, inputs=ins or None,
-                                                out=buffers[name][:sl.stop - sl.start])
-                    chunk.add(name, part, negate=s.negate)
-                for c in self._connections:
-                    chunk.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,
-                                  c.connector.restrict(sl), name=c.name)
-                w.write(sl, chunk.couple(out_names, in_names, **options).data)
+            for sl, frf in self.couple_chunks(out_names, in_names, chunk_lines=chunk_lines, **options):
+                w.write(sl, frf.data)
                 if progress is not None:
                     progress(sl.stop, nf)
         return path

@@ -1,4 +1,4 @@
-"""Command line: ``fbsfast demo``."""
+"""Command line: ``fbsfast demo``, ``fbsfast couple``, ``fbsfast info``, ``fbsfast report``."""
 
 from __future__ import annotations
 
@@ -19,6 +19,36 @@ def demo(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def couple(args: argparse.Namespace) -> int:
+    from fbsfast.jobs import execute, load_job
+
+    job = load_job(args.job)
+    out = Path(args.out) if args.out else Path(job.path).with_suffix("")
+    n = len(job.variants)
+    print(f"{job.name}: {n} variant{'s' if n != 1 else ''} -> {out} ({args.executor})")
+    failed = execute(job, out, resume=args.resume, force=args.force, threads=args.threads,
+                     executor=args.executor, scheduler=args.scheduler, progress=not args.quiet)
+    print(f"{n - failed} of {n} variants done, {failed} failed; manifest: {out / 'manifest.json'}")
+    return 0 if failed == 0 else 1
+
+
+def info(args: argparse.Namespace) -> int:
+    from fbsfast.jobs import describe_file
+
+    for f in args.files:
+        print(describe_file(f))
+    return 0
+
+
+def report(args: argparse.Namespace) -> int:
+    from fbsfast.jobs import report as make_report
+
+    band = tuple(args.band) if args.band else None
+    files = make_report(args.run_dir, args.outputs, args.inputs, band)
+    print("written: " + ", ".join(str(f) for f in files))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fbsfast", description="Fast FRF based substructuring.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -31,10 +61,48 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=demo)
+
+    p = sub.add_parser("couple", help="run every variant of a TOML job file (resumable)")
+    p.add_argument("job", help="the job file (TOML); see examples/roadnoise_job.toml")
+    p.add_argument("--out", default=None, help="run directory (default: the job file's name without .toml)")
+    p.add_argument("--resume", action="store_true", help="keep the variants whose files verify, run the rest")
+    p.add_argument("--force", action="store_true", help="start over in a directory that holds a run or results")
+    p.add_argument("--threads", type=int, default=None, help="fbsfast threads per coupling")
+    p.add_argument("--executor", choices=["local", "dask"], default="local")
+    p.add_argument("--scheduler", default=None,
+                   help="dask scheduler address (default with --executor dask: a LocalCluster)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=couple)
+
+    p = sub.add_parser("info", help="what an FRF file (UFF 58, HDF5, npz) holds")
+    p.add_argument("files", nargs="+")
+    p.set_defaults(func=info)
+
+    p = sub.add_parser("report", help="plots and a table of a run's variants (report.md, report.html)")
+    p.add_argument("run_dir")
+    p.add_argument("--outputs", nargs="+", default=None, help="output labels to plot (default: the first two)")
+    p.add_argument("--inputs", nargs="+", default=None, help="input labels to plot (default: the first)")
+    p.add_argument("--band", nargs=2, type=float, default=None, metavar=("F_LO", "F_HI"),
+                   help="band of the RMS metric in Hz (default: every line)")
+    p.set_defaults(func=report)
+
     args = parser.parse_args(argv)
     if getattr(args, "noise", 0.0) < 0:
         parser.error("--noise must be >= 0")
-    return args.func(args)
+    if getattr(args, "threads", None) is not None and args.threads < 1:
+        parser.error("--threads must be >= 1")
+    if args.command == "couple" and args.scheduler and args.executor != "dask":
+        parser.error("--scheduler needs --executor dask")
+    from fbsfast.jobs import JobError
+
+    try:
+        return args.func(args)
+    except JobError as e:
+        print(f"fbsfast {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fbsfast {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -198,14 +198,29 @@ class FRF:
         return FRF._raw(self.freq.copy(), self.data.copy(), self.outputs, self.inputs, self.quantity)
 
     def same_lines(self, other: Any, what: str = "FRF") -> None:
-        """Raise unless ``other`` has exactly these frequency lines."""
+        """Raise unless ``other`` has these frequency lines (see :func:`check_same_lines`)."""
         check_same_lines(self.freq, other.freq, what)
 
 
+#: Lines of two files are the same line when they agree to this relative
+#: precision (UFF 58 ASCII keeps 6 significant digits of the abscissa) and
+#: to a hundredth of the line spacing.
+LINE_RTOL = 1e-5
+
+
 def check_same_lines(a: np.ndarray, b: np.ndarray, what: str) -> None:
-    """Raise, saying where, unless the frequency vectors ``a`` and ``b`` are equal."""
-    if b.shape != a.shape or not np.array_equal(a, b):
-        k = int(np.flatnonzero(a != b)[0]) if a.shape == b.shape else None
-        where = (f"first difference at line {k}: {a[k]:g} vs {b[k]:g} Hz" if k is not None
-                 else f"{a.size} vs {b.size} lines")
-        raise ValueError(f"{what}: frequency lines differ ({where})")
+    """Raise, saying where, unless the frequency vectors ``a`` and ``b`` hold
+    the same lines: equal, or equal to the precision of the files they come
+    from (:data:`LINE_RTOL` relative, and 1 % of the smallest line spacing)."""
+    if b.shape == a.shape and np.array_equal(a, b):
+        return
+    if b.shape != a.shape:
+        raise ValueError(f"{what}: frequency lines differ ({a.size} vs {b.size} lines)")
+    d = np.abs(a - b)
+    spacing = np.min(np.diff(a)) if a.size > 1 else np.inf
+    tol = np.minimum(LINE_RTOL * np.maximum(np.abs(a), np.abs(b)), 0.01 * spacing)
+    bad = np.flatnonzero(d > tol)
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"{what}: frequency lines differ (first difference at line {k}: {a[k]:.9g} vs "
+                         f"{b[k]:.9g} Hz)")

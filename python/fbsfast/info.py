@@ -50,6 +50,24 @@ class SolveInfo:
             size=size,
         )
 
+    @classmethod
+    def concatenate(cls, infos: "list[SolveInfo]") -> "SolveInfo":
+        """The info of consecutive chunks of lines, as one (the chunks of
+        :meth:`fbsfast.Assembly.couple_chunks`)."""
+        if not infos:
+            raise ValueError("no SolveInfo to concatenate")
+        sizes = {i.size for i in infos}
+        if len(sizes) != 1:
+            raise ValueError(f"SolveInfo of different interface sizes {sorted(sizes)} cannot be joined")
+        sv = [i.singular_values for i in infos]
+        return cls(
+            rank=np.concatenate([i.rank for i in infos]),
+            cond=np.concatenate([i.cond for i in infos]),
+            method=np.concatenate([i.method for i in infos]),
+            singular_values=None if any(v is None for v in sv) else np.concatenate(sv),
+            size=sizes.pop(),
+        )
+
     @property
     def truncated(self) -> np.ndarray:
         """Lines where the pseudo-inverse dropped at least one singular value."""

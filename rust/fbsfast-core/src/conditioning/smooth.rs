@@ -129,20 +129,21 @@ pub fn smooth(
         Default::default(),
     );
     for band in bands {
-        // G = Σ_k H_k H_kᴴ (lower triangle), summed over tasks; the lines
-        // are checked for NaN/Inf on the way.
-        let (gram, err) = pool.install(|| {
-            (band.start..band.stop)
+        // G = Σ_k H_k H_kᴴ (lower triangle): one partial sum per fixed block
+        // of lines, added in block order (independent of the thread count and
+        // of rayon's scheduling); the lines are checked for NaN/Inf on the way.
+        let parts: Vec<(Mat<c64>, Option<FbsError>)> = pool.install(|| {
+            super::line_blocks(band.start, band.stop, 8)
                 .into_par_iter()
-                .with_min_len(4)
-                .fold(
-                    || (Mat::<c64>::zeros(d, d), None::<FbsError>),
-                    |(mut g, mut err), k| {
+                .map(|(b0, b1)| {
+                    let mut g = Mat::<c64>::zeros(d, d);
+                    let mut err = None;
+                    for k in b0..b1 {
                         if let Err(e) = h.check_line_finite("H", k) {
                             if err.is_none() {
                                 err = Some(e);
                             }
-                            return (g, err);
+                            continue;
                         }
                         let hk = oriented(h, k, axis);
                         triangular::matmul(
@@ -156,14 +157,17 @@ pub fn smooth(
                             c64::new(1.0, 0.0),
                             Par::Seq,
                         );
-                        (g, err)
-                    },
-                )
-                .reduce(
-                    || (Mat::<c64>::zeros(d, d), None),
-                    |(a, ea), (b, eb)| (a + b, super::first_error(ea, eb)),
-                )
+                    }
+                    (g, err)
+                })
+                .collect()
         });
+        let mut gram = Mat::<c64>::zeros(d, d);
+        let mut err = None;
+        for (g, e) in parts {
+            gram += g;
+            err = super::first_error(err, e);
+        }
         if let Some(e) = err {
             return Err(e);
         }

@@ -122,15 +122,16 @@ pub fn pair_gram(
     let mut out = Vec::with_capacity(bands.len() * np);
     let pool = pool(threads);
     for band in bands {
-        // Stream the band line by line (sequential memory), each task
-        // accumulating every pair; then add the tasks' sums.
-        let sums = pool.install(|| {
-            (band.start..band.stop)
+        // Stream the band line by line (sequential memory) in fixed blocks of
+        // lines, one partial sum per block, added in block order: the sums do
+        // not depend on the thread count or on rayon's scheduling.
+        let parts: Vec<(Vec<PairGram>, Option<FbsError>)> = pool.install(|| {
+            super::line_blocks(band.start, band.stop, 16)
                 .into_par_iter()
-                .with_min_len(8)
-                .fold(
-                    || (vec![PairGram::default(); np], None::<FbsError>),
-                    |(mut acc, mut err), k| {
+                .map(|(b0, b1)| {
+                    let mut acc = vec![PairGram::default(); np];
+                    let mut err = None;
+                    for k in b0..b1 {
                         if err.is_none() {
                             if let Err(e) = h.check_line_finite("H", k) {
                                 err = Some(e);
@@ -142,21 +143,20 @@ pub fn pair_gram(
                             g.bb += b.norm_sqr();
                             g.ab += a * b.conj();
                         }
-                        (acc, err)
-                    },
-                )
-                .reduce(
-                    || (vec![PairGram::default(); np], None),
-                    |(mut x, ex), (y, ey)| {
-                        for (g, h) in x.iter_mut().zip(&y) {
-                            g.aa += h.aa;
-                            g.bb += h.bb;
-                            g.ab += h.ab;
-                        }
-                        (x, super::first_error(ex, ey))
-                    },
-                )
+                    }
+                    (acc, err)
+                })
+                .collect()
         });
+        let mut sums = (vec![PairGram::default(); np], None);
+        for (y, ey) in parts {
+            for (g, h) in sums.0.iter_mut().zip(&y) {
+                g.aa += h.aa;
+                g.bb += h.bb;
+                g.ab += h.ab;
+            }
+            sums.1 = super::first_error(sums.1, ey);
+        }
         if let Some(e) = sums.1 {
             return Err(e);
         }

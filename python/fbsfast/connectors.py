@@ -6,7 +6,7 @@ LM-FBS adds to the interface matrix for those constraints:
 
 - :class:`Rigid` — ``Γ = 0`` (compatibility ``u_a = u_b``);
 - :class:`Spring` — a stiffness per pair: one scalar, a value per direction
-  (``{"X": 1e6, "RZ": 2e3}``), or one value per pair, each optionally with
+  (``{"X": 1e6, "RZ": 2e3}``), one value per pair or a full ``(d, d)`` matrix, each optionally with
   a structural loss factor ``η`` (``K (1 + iη)``);
 - :class:`Bushing` — a frequency-dependent complex stiffness ``K(ω)``
   (bushings and mounts): ``(n_lines,)``, ``(n_lines, d)`` per pair or a full
@@ -67,7 +67,8 @@ class Spring(Connector):
     ----------
     k : float, complex, sequence or mapping
         One value for every pair; one value per pair (in the connection's
-        order); or a mapping from direction (``"X"`` … ``"RZ"``, ``"S"``) to
+        order); a full ``(d, d)`` matrix coupling the pairs (a 6 × 6 joint
+        between virtual points, cross terms included); or a mapping from direction (``"X"`` … ``"RZ"``, ``"S"``) to
         a value, looked up with the pair's direction (e.g. bushings of
         Chapter 7.5 with 1e6 N/m axially and no cross coupling).
     loss_factor : float or the same forms as ``k``
@@ -95,13 +96,41 @@ class Spring(Connector):
             raise ValueError(f"{what} has shape {arr.shape}, expected a scalar, ({d},) or a direction mapping")
         return arr
 
+    def _matrix(self, labels: Sequence[str]) -> np.ndarray | None:
+        """A full ``(d, d)`` stiffness (e.g. a 6 × 6 virtual-point joint), or None."""
+        if isinstance(self.k, Mapping):
+            return None
+        K = np.asarray(self.k, dtype=complex)
+        d = len(labels)
+        if K.ndim != 2:
+            return None
+        if K.shape != (d, d):
+            raise ValueError(f"Spring k has shape {K.shape}, expected ({d}, {d}) for {d} pairs")
+        eta = np.asarray(self.loss_factor, dtype=float)
+        if eta.ndim:
+            raise ValueError("with a full stiffness matrix, loss_factor must be one number")
+        K = K * (1 + 1j * float(eta))
+        if not np.all(np.isfinite(K)):
+            raise ValueError("Spring stiffness matrix must be finite")
+        s = np.linalg.svd(K, compute_uv=False)
+        if s[-1] <= 1e-12 * s[0]:
+            raise ValueError("Spring stiffness matrix is singular: its flexibility K⁻¹ is undefined "
+                             "(leave a free direction unconnected instead)")
+        return K
+
     def stiffness(self, freq, labels):
+        K = self._matrix(labels)
+        if K is not None:
+            return np.broadcast_to(K, (freq.size,) + K.shape)
         k = self._values(self.k, labels, "Spring k") * (1 + 1j * self._values(self.loss_factor, labels, "loss_factor"))
         if np.any(~np.isfinite(k)) or np.any(k == 0):
             raise ValueError("Spring stiffness must be finite and non-zero (leave a DoF unconnected instead of k = 0)")
         return np.broadcast_to(k, (freq.size, len(labels)))
 
     def flexibility(self, freq, labels):
+        K = self._matrix(labels)
+        if K is not None:
+            return np.broadcast_to(np.linalg.inv(K), (freq.size,) + K.shape)
         return 1.0 / self.stiffness(freq, labels)
 
 

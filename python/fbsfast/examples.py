@@ -205,3 +205,195 @@ def beam(n_elements: int = 20, length: float = 1.0, E: float = 2.1e11, rho: floa
     M = sp.csc_matrix((np.concatenate(mv), (r, c)), shape=shape)
     labels = [f"{prefix}{i}:{d}" for i in range(n_nodes) for d in ("+Z", "+RY")]
     return MCKModel(M, K, eta=eta, dofs=labels)
+
+
+#: DoF directions of a frame node, in order
+FRAME_DIRECTIONS = ("+X", "+Y", "+Z", "+RX", "+RY", "+RZ")
+
+
+def _per_element(name: str, value, m: int, positive: bool = True) -> np.ndarray:
+    """A scalar or ``(m,)`` property as ``(m,)`` floats, finite (and > 0)."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or one number per element, got {value!r}") from None
+    if v.ndim == 0:
+        v = np.full(m, float(v))
+    elif v.shape != (m,):
+        raise ValueError(f"{name} must be a scalar or one value per element, shape ({m},), got shape {v.shape}")
+    bad = ~np.isfinite(v) | (v <= 0) if positive else ~np.isfinite(v)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''}: element {k} has {v[k]!r}")
+    return v
+
+
+def _hermite(L: np.ndarray, mass: bool) -> np.ndarray:
+    """Cubic Hermite bending matrices ``(m, 4, 4)`` on ``(v1, θ1, v2, θ2)``
+    with ``θ = dv/dx``: stiffness ``× EI`` or consistent mass ``× ρA``."""
+    o, L2 = np.ones_like(L), L**2
+    if mass:
+        a = np.array([[156 * o, 22 * L, 54 * o, -13 * L], [22 * L, 4 * L2, 13 * L, -3 * L2],
+                      [54 * o, 13 * L, 156 * o, -22 * L], [-13 * L, -3 * L2, -22 * L, 4 * L2]])
+        return np.moveaxis(a, -1, 0) * (L / 420)[:, None, None]
+    a = np.array([[12 * o, 6 * L, -12 * o, 6 * L], [6 * L, 4 * L2, -6 * L, 2 * L2],
+                  [-12 * o, -6 * L, 12 * o, -6 * L], [6 * L, 2 * L2, -6 * L, 4 * L2]])
+    return np.moveaxis(a, -1, 0) / (L**3)[:, None, None]
+
+
+def _frame_axes(ex: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Direction cosines ``(m, 3, 3)`` (rows: local x, y, z in global
+    coordinates): local z is ``up`` made normal to the element; an element
+    parallel to ``up`` uses global Y instead (global Z if it is along Y)."""
+    up = np.array(up, dtype=float)
+    parallel = np.linalg.norm(np.cross(ex, up), axis=1) < 1e-6
+    if parallel.any():
+        alt = np.where(np.abs(ex[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
+        up[parallel] = alt[parallel]
+    ez = up - np.sum(up * ex, axis=1)[:, None] * ex
+    ez /= np.linalg.norm(ez, axis=1)[:, None]
+    ey = np.cross(ez, ex)
+    return np.stack([ex, ey, ez], axis=1)
+
+
+def frame(nodes, elements, *, E=2.1e11, G=None, nu=0.3, rho=7850.0, A=np.pi * 1e-4, Iy=np.pi * 1e-8 / 4,
+          Iz=np.pi * 1e-8 / 4, J=np.pi * 1e-8 / 2, eta: float | None = None, damping=None, node_names=None, up=None):
+    """A 3-D Euler–Bernoulli frame (space-frame) FE model, as an
+    :class:`fbsfast.MCKModel` with sparse (CSC) matrices.
+
+    ``nodes`` ``(n, 3)`` coordinates [m]; ``elements`` ``(i, j)`` node index
+    pairs. ``E``, ``G`` (default ``E / (2(1 + ν))``), ``nu``, ``rho``, ``A``,
+    ``Iy``, ``Iz``, ``J``: scalars or one value per element (defaults: a
+    steel rod of 20 mm diameter). Each element has axial ``EA/L``, torsion
+    ``GJ/L`` and cubic bending about its local y (``EIy``, deflection along
+    local z) and z (``EIz``, along local y), with the consistent mass (axial,
+    polar ``ρ(Iy + Iz)``, bending; no rotary inertia). Local x runs from node
+    ``i`` to ``j``; local z is ``up`` (``(3,)`` or one per element, default
+    global Z) made normal to the element — global Y for an element parallel
+    to it (global Z if along Y).
+
+    Node ``k`` has the DoFs ``{name}:+X +Y +Z +RX +RY +RZ`` (``name`` =
+    ``node_names[k]``, default ``str(k)``). ``eta`` adds structural damping
+    ``K(1 + iη)``; ``damping`` a viscous ``C``: an ``(6n, 6n)`` matrix, or
+    ``(α, β)`` for ``C = αM + βK``.
+    """
+    import scipy.sparse as sp
+
+    from .modal import MCKModel
+
+    X = np.asarray(nodes, dtype=float)
+    if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 2:
+        raise ValueError(f"nodes must be (n, 3) coordinates of at least 2 nodes, got shape {X.shape}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("nodes must be finite coordinates")
+    n = X.shape[0]
+    el = np.asarray(elements)
+    if el.ndim != 2 or el.shape[1] != 2 or el.shape[0] == 0:
+        raise ValueError(f"elements must be a non-empty sequence of (i, j) node index pairs, got shape {el.shape}")
+    if el.dtype == bool or not (np.issubdtype(el.dtype, np.integer)
+                                or (np.issubdtype(el.dtype, np.floating) and np.all(el == np.round(el)))):
+        raise ValueError(f"elements must hold integer node indices, got dtype {el.dtype}")
+    el = el.astype(np.int64)
+    m = el.shape[0]
+    out = (el < 0) | (el >= n)
+    if out.any():
+        k = int(np.argmax(out.any(axis=1)))
+        raise ValueError(f"element {k} {tuple(el[k].tolist())}: node index out of range 0..{n - 1}")
+    d = X[el[:, 1]] - X[el[:, 0]]
+    L = np.linalg.norm(d, axis=1)
+    short = L <= 1e-12 * max(1.0, float(np.ptp(X, axis=0).max()))
+    if short.any():
+        k = int(np.argmax(short))
+        raise ValueError(f"element {k} {tuple(el[k].tolist())} has zero length (its nodes coincide)")
+    loose = np.setdiff1d(np.arange(n), el.ravel())
+    if loose.size:
+        raise ValueError(f"node {int(loose[0])} is not connected to any element (its DoFs would be singular)")
+
+    E_, rho_ = _per_element("E", E, m), _per_element("rho", rho, m)
+    A_, Iy_, Iz_, J_ = (_per_element(k, v, m) for k, v in (("A", A), ("Iy", Iy), ("Iz", Iz), ("J", J)))
+    if G is None:
+        nu_ = _per_element("nu", nu, m, positive=False)
+        if np.any((nu_ <= -1) | (nu_ > 0.5)):
+            raise ValueError(f"nu must be a Poisson ratio in (-1, 0.5], got {nu!r}")
+        G_ = E_ / (2 * (1 + nu_))
+    else:
+        G_ = _per_element("G", G, m)
+
+    if up is None:
+        up_ = np.tile([0.0, 0.0, 1.0], (m, 1))
+    else:
+        up_ = np.asarray(up, dtype=float)
+        if up_.shape == (3,):
+            up_ = np.tile(up_, (m, 1))
+        if up_.shape != (m, 3):
+            raise ValueError(f"up must be a vector (3,) or one per element ({m}, 3), got shape {np.shape(up)}")
+        nrm = np.linalg.norm(up_, axis=1)
+        if not np.all(np.isfinite(nrm)) or np.any(nrm == 0):
+            raise ValueError("up must be finite, non-zero vectors")
+        up_ = up_ / nrm[:, None]
+
+    if node_names is None:
+        names = [str(k) for k in range(n)]
+    else:
+        names = [str(s) for s in node_names]
+        if len(names) != n:
+            raise ValueError(f"node_names: {len(names)} names for {n} nodes")
+        if len(set(names)) != n:
+            dup = sorted({s for s in names if names.count(s) > 1})
+            raise ValueError(f"node_names must be unique, repeated: {dup}")
+
+    # local element matrices, DoFs (u, v, w, θx, θy, θz) at i, then at j
+    ke = np.zeros((m, 12, 12))
+    me = np.zeros((m, 12, 12))
+    bar = np.array([[1.0, -1.0], [-1.0, 1.0]])
+    bar_m = np.array([[2.0, 1.0], [1.0, 2.0]]) / 6
+    ax, tw = np.array([0, 6]), np.array([3, 9])
+    ke[:, ax[:, None], ax] = (E_ * A_ / L)[:, None, None] * bar
+    ke[:, tw[:, None], tw] = (G_ * J_ / L)[:, None, None] * bar
+    me[:, ax[:, None], ax] = (rho_ * A_ * L)[:, None, None] * bar_m
+    me[:, tw[:, None], tw] = (rho_ * (Iy_ + Iz_) * L)[:, None, None] * bar_m
+    hk, hm = _hermite(L, False), _hermite(L, True)
+    s = np.array([1.0, -1.0, 1.0, -1.0])  # θy = −dw/dx
+    sz, sy = np.array([1, 5, 7, 11]), np.array([2, 4, 8, 10])
+    ke[:, sz[:, None], sz] = (E_ * Iz_)[:, None, None] * hk
+    ke[:, sy[:, None], sy] = (E_ * Iy_)[:, None, None] * (s[:, None] * hk * s)
+    me[:, sz[:, None], sz] = (rho_ * A_)[:, None, None] * hm
+    me[:, sy[:, None], sy] = (rho_ * A_)[:, None, None] * (s[:, None] * hm * s)
+
+    # to global: T = blockdiag(R, R, R, R), k_g = Tᵀ k T
+    R = _frame_axes(d / L[:, None], up_)
+    T = np.zeros((m, 12, 12))
+    for b in range(4):
+        T[:, 3 * b : 3 * b + 3, 3 * b : 3 * b + 3] = R
+    kg = np.einsum("eji,ejk,ekl->eil", T, ke, T)
+    mg = np.einsum("eji,ejk,ekl->eil", T, me, T)
+    kg = 0.5 * (kg + kg.transpose(0, 2, 1))
+    mg = 0.5 * (mg + mg.transpose(0, 2, 1))
+
+    idx = np.concatenate([6 * el[:, :1] + np.arange(6), 6 * el[:, 1:] + np.arange(6)], axis=1)
+    r = np.broadcast_to(idx[:, :, None], (m, 12, 12)).ravel()
+    c = np.broadcast_to(idx[:, None, :], (m, 12, 12)).ravel()
+    shape = (6 * n, 6 * n)
+    K = sp.csc_matrix((kg.ravel(), (r, c)), shape=shape)
+    M = sp.csc_matrix((mg.ravel(), (r, c)), shape=shape)
+
+    C = None
+    if damping is not None:
+        if sp.issparse(damping) or np.ndim(damping) == 2:
+            got = damping.shape if sp.issparse(damping) else np.shape(damping)
+            if tuple(got) != shape:
+                raise ValueError(f"damping matrix has shape {tuple(got)}, expected {shape}")
+            C = damping
+        elif np.shape(damping) == (2,):
+            try:
+                a, b = (float(v) for v in damping)
+            except (TypeError, ValueError):
+                raise ValueError(f"damping (alpha, beta) must be two numbers, got {damping!r}") from None
+            if not (np.isfinite(a) and np.isfinite(b)) or a < 0 or b < 0:
+                raise ValueError(f"damping (alpha, beta) must be finite and >= 0, got {damping!r}")
+            C = sp.csc_matrix(a * M + b * K)
+        else:
+            raise ValueError(f"damping must be a ({6 * n}, {6 * n}) matrix or (alpha, beta) for C = alpha M + beta K, "
+                             f"got {damping!r}")
+    labels = [f"{name}:{dr}" for name in names for dr in FRAME_DIRECTIONS]
+    return MCKModel(M, K, C=C, eta=eta, dofs=labels)

@@ -12,6 +12,8 @@
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
 //! - [`constraint`]: signed Boolean / dense `B` as gathers;
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
+//! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points, §4.4);
+//! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
 //! - [`parallel`]: the per-line driver and thread pools.
 
 pub mod conditioning;
@@ -24,6 +26,8 @@ pub mod linalg;
 pub mod parallel;
 pub mod stack;
 pub mod synthesis;
+pub mod transform;
+pub mod vpt;
 pub mod truncation;
 
 pub use error::{FbsError, Result};

@@ -10,6 +10,7 @@ mod conditioning;
 mod convert;
 mod coupling;
 mod synthesis;
+mod transform;
 
 use convert::{constraint, info_tuple, options, run_detached, stack};
 use fbsfast_core::{c64, linalg};
@@ -168,6 +169,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(synthesis::mck_receptance, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;
+    m.add_function(wrap_pyfunction!(transform::sandwich, m)?)?;
+    m.add_function(wrap_pyfunction!(transform::rigid_idms, m)?)?;
     m.add_function(wrap_pyfunction!(available_threads, m)?)?;
     m.add_function(wrap_pyfunction!(uses_gathers, m)?)?;
     m.add_function(wrap_pyfunction!(_debug_panic, m)?)?;

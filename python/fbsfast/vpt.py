@@ -1,0 +1,600 @@
+"""Virtual point transformation (VPT): rotational DoFs from translational
+sensors and impacts (§4.4, eq. 4.56).
+
+Rotations cannot be measured directly, yet dropping them loses up to 75 % of
+an interface's 6 × 6 FRF block (eq. 4.56) and spoils the coupling. The VPT
+assumes the interface moves rigidly around a *virtual point* (VP) and fits
+that motion to triaxial sensors and impacts placed around it:
+
+- displacements: ``u = R_u q + μ`` — each channel's row of the interface
+  displacement mode (IDM) matrix ``R_u`` is ``[e'ᵀ, (d' × e')ᵀ]`` for a
+  sensor at ``d'`` (relative to the VP, in its frame) measuring along
+  ``e'`` (see ``fbsfast-core``'s ``vpt`` module); the VP motion is the
+  weighted least-squares fit ``q = T_u u``,
+  ``T_u = (R_uᵀ W_u R_u)⁻¹ R_uᵀ W_u``;
+- forces: the VP loads ``m = R_fᵀ f`` of the impacts ``f``; the impacts that
+  produce a given ``m`` with least (weighted) effort are ``f = T_f m``,
+  ``T_f = W_f R_f (R_fᵀ W_f R_f)⁻¹``;
+- the VP admittance is ``Y_qm = T_u Y T_f`` on every line (a Rust batched
+  product, parallel over lines).
+
+Consistency (how much of the measurement the rigid IDMs explain): the
+filtered responses ``F_u Y`` with ``F_u = R_u T_u`` and the filtered loads
+``Y T_f R_fᵀ``; their norms relative to the measured ones per line are the
+*overall* sensor/impact consistency (1 for a perfectly rigid interface and
+consistent geometry) and the coherence criterion of each channel over the
+band the *specific* consistency — a wrongly oriented sensor stands out.
+
+Tables follow pyFBS's column convention (``Name``, ``Description``,
+``Quantity``, ``Grouping``, ``Position_1..3``, ``Direction_1..3``) so its
+users can bring their channel/impact/VP tables (CSV, a pandas DataFrame, or
+a list of dicts). Rotations follow the right-hand rule (``θ × d``); channels
+whose group has no virtual point are passed through unchanged.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import _core, dofs
+from ._arrays import _readable, resolve_threads
+from .frf import FRF
+
+RIGID = ("X", "Y", "Z", "RX", "RY", "RZ")
+#: pyFBS's Description names of VP DoFs
+_PYFBS_DOF = {"ux": "X", "uy": "Y", "uz": "Z", "tx": "RX", "ty": "RY", "tz": "RZ",
+              "fx": "X", "fy": "Y", "fz": "Z", "mx": "RX", "my": "RY", "mz": "RZ"}
+UNIT_TOL = 1e-6
+
+
+# --------------------------------------------------------------------- tables
+def _records(table: Any, what: str) -> list[dict[str, Any]]:
+    """Rows of a DataFrame, a mapping of columns, a list of dicts or a CSV path."""
+    if isinstance(table, (str, bytes)) or hasattr(table, "__fspath__"):
+        try:
+            with open(table, newline="", encoding="utf-8-sig") as fh:
+                return [dict(r) for r in csv.DictReader(fh)]
+        except OSError as exc:
+            raise ValueError(f"{what}: cannot read {table!r}: {exc.strerror or exc}") from None
+    if hasattr(table, "to_dict") and hasattr(table, "columns"):  # pandas DataFrame, duck-typed
+        return list(table.to_dict("records"))
+    if isinstance(table, Mapping):
+        cols = {k: list(v) for k, v in table.items()}
+        n = {len(v) for v in cols.values()}
+        if len(n) > 1:
+            raise ValueError(f"{what}: columns have different lengths {sorted(n)}")
+        return [{k: v[i] for k, v in cols.items()} for i in range(n.pop() if n else 0)]
+    rows = list(table)
+    if not all(isinstance(r, Mapping) for r in rows):
+        raise ValueError(f"{what}: expected a DataFrame, a CSV path, a mapping of columns or a list of dicts")
+    return [dict(r) for r in rows]
+
+
+def _vector(row: Mapping[str, Any], key: str, what: str, i: int) -> np.ndarray:
+    try:
+        v = np.array([float(row[f"{key}_{k}"]) for k in (1, 2, 3)])
+    except KeyError as exc:
+        raise ValueError(f"{what} row {i}: missing column {exc.args[0]!r}") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} row {i}: {key}_1..3 must be numbers") from None
+    return v
+
+
+def _group(value: Any) -> str | None:
+    """A grouping key as text (``1`` and ``1.0`` and ``"1"`` are one group)."""
+    if value is None:
+        return None
+    if isinstance(value, float):
+        if np.isnan(value):
+            return None
+        if value.is_integer():
+            value = int(value)
+    text = str(value).strip()
+    if text.endswith(".0") and text[:-2].lstrip("-").isdigit():
+        text = text[:-2]
+    return text or None
+
+
+@dataclass(frozen=True)
+class Channels:
+    """Sensor channels (or impacts): FRF labels, positions, unit directions,
+    the virtual point group each belongs to (None: not transformed) and
+    whether it measures a rotation (an angular sensor, or an applied moment).
+
+    ``labels`` are matched with the FRF's outputs (or inputs) in canonical
+    form; a label given reversed (``S1:-X``) flips the direction, because the
+    FRF stores that channel's data in the canonical frame.
+    """
+
+    labels: tuple[str, ...]
+    positions: np.ndarray
+    directions: np.ndarray
+    groups: tuple[str | None, ...]
+    rotational: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        canon, signs = dofs.canonical(self.labels, "channel")
+        n = len(canon)
+        pos = np.asarray(self.positions, dtype=float)
+        dirs = np.asarray(self.directions, dtype=float)
+        if pos.shape != (n, 3) or dirs.shape != (n, 3):
+            raise ValueError(f"positions {pos.shape} and directions {dirs.shape} must both be ({n}, 3) "
+                             f"for {n} channels")
+        if len(self.groups) != n:
+            raise ValueError(f"{len(self.groups)} groups for {n} channels")
+        rot = np.zeros(n, bool) if self.rotational is None else np.asarray(self.rotational, dtype=bool)
+        if rot.shape != (n,):
+            raise ValueError(f"rotational must be ({n},), got {rot.shape}")
+        for i in range(n):
+            if not (np.all(np.isfinite(pos[i])) and np.all(np.isfinite(dirs[i]))):
+                raise ValueError(f"channel {self.labels[i]!r}: position or direction is not finite")
+            norm = float(np.linalg.norm(dirs[i]))
+            if abs(norm - 1.0) > UNIT_TOL:
+                raise ValueError(f"channel {self.labels[i]!r}: direction {dirs[i].tolist()} is not a unit "
+                                 f"vector (norm {norm:.6g}); normalise it")
+        object.__setattr__(self, "labels", tuple(canon))
+        object.__setattr__(self, "positions", pos)
+        object.__setattr__(self, "directions", dirs * signs[:, None])
+        object.__setattr__(self, "groups", tuple(_group(g) for g in self.groups))
+        object.__setattr__(self, "rotational", rot)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @classmethod
+    def from_table(cls, table: Any, *, label: str | None = None) -> "Channels":
+        """From a pyFBS-style table (DataFrame, CSV path, columns mapping or
+        list of dicts): ``Position_1..3``, ``Direction_1..3``, ``Grouping``,
+        ``Quantity`` (``Angular …`` marks a rotational sensor) and the label
+        from the column ``label`` (default ``Label`` if present, else
+        ``Name``; a name that is not ``NODE:DIR`` becomes ``NAME:S``)."""
+        rows = _records(table, "channel table")
+        if not rows:
+            raise ValueError("channel table is empty")
+        key = label or ("Label" if "Label" in rows[0] else "Name")
+        labels, pos, dirs, groups, rot = [], [], [], [], []
+        for i, r in enumerate(rows):
+            if key not in r:
+                raise ValueError(f"channel table row {i}: no {key!r} column (have {sorted(r)})")
+            name = str(r[key]).strip()
+            try:
+                dofs.parse(name)
+            except ValueError:
+                name = f"{name}:S"
+            labels.append(name)
+            pos.append(_vector(r, "Position", "channel table", i))
+            dirs.append(_vector(r, "Direction", "channel table", i))
+            groups.append(r.get("Grouping"))
+            rot.append("angular" in str(r.get("Quantity", "")).lower())
+        return cls(tuple(labels), np.array(pos), np.array(dirs), tuple(groups), np.array(rot))
+
+
+@dataclass(frozen=True)
+class VirtualPoint:
+    """A virtual point: ``name`` (its DoFs are ``name:+X`` … ``name:+RZ``),
+    ``position``, ``axes`` (rows: the VP's x, y, z in global coordinates,
+    orthonormal and right-handed; default global), the channel ``group`` it
+    collects (default its name), the rigid ``dofs`` kept (a subset of
+    ``X Y Z RX RY RZ``) and optional ``flexible`` IDMs: ``"extension"``
+    (uniform stretch along x, y, z) or a callable ``f(d) -> (n, 3, k)``
+    giving ``k`` extra displacement fields at the relative positions
+    ``d`` (n, 3) in the VP frame; they appear as ``name:IDM1:S`` … ."""
+
+    name: str
+    position: Any
+    axes: Any = None
+    group: Any = None
+    dofs: tuple[str, ...] = RIGID
+    flexible: Any = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name.strip():
+            raise ValueError(f"virtual point name must be a non-empty string, got {self.name!r}")
+        p = np.asarray(self.position, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"virtual point {self.name!r}: position must be 3 finite numbers, got {self.position!r}")
+        a = np.eye(3) if self.axes is None else np.asarray(self.axes, dtype=float)
+        if a.shape != (3, 3):
+            raise ValueError(f"virtual point {self.name!r}: axes must be 3 × 3 (rows x, y, z), got {a.shape}")
+        d = tuple(str(x).upper().lstrip("+") for x in self.dofs)
+        bad = [x for x in d if x not in RIGID]
+        if bad or len(set(d)) != len(d) or not d:
+            raise ValueError(f"virtual point {self.name!r}: dofs must be distinct names among {RIGID}, got {self.dofs!r}")
+        if self.flexible is not None and self.flexible != "extension" and not callable(self.flexible):
+            raise ValueError(f"virtual point {self.name!r}: flexible must be 'extension', a callable or None")
+        object.__setattr__(self, "position", p)
+        object.__setattr__(self, "axes", a)
+        object.__setattr__(self, "dofs", tuple(x for x in RIGID if x in d))
+        object.__setattr__(self, "group", _group(self.name if self.group is None else self.group))
+
+    def idm(self, ch: Channels, index: np.ndarray) -> np.ndarray:
+        """The IDM matrix ``R`` ``(len(index), n_dofs)`` of channels ``index``."""
+        try:
+            full = _core.rigid_idms(np.ascontiguousarray(ch.positions[index]),
+                                    np.ascontiguousarray(ch.directions[index]),
+                                    [bool(x) for x in ch.rotational[index]],
+                                    [float(x) for x in self.position],
+                                    [[float(x) for x in row] for row in self.axes])
+        except ValueError as exc:
+            raise ValueError(f"virtual point {self.name!r}: {exc}") from None
+        R = full[:, [RIGID.index(x) for x in self.dofs]]
+        if self.flexible is None:
+            return R
+        d = (ch.positions[index] - self.position) @ self.axes.T
+        e = ch.directions[index] @ self.axes.T
+        if self.flexible == "extension":
+            fields = np.zeros((len(index), 3, 3))
+            for k in range(3):
+                fields[:, k, k] = d[:, k]
+        else:
+            fields = np.asarray(self.flexible(d), dtype=float)
+            if fields.ndim != 3 or fields.shape[:2] != (len(index), 3):
+                raise ValueError(f"virtual point {self.name!r}: flexible(d) must return (n, 3, k) "
+                                 f"for n = {len(index)}, got {fields.shape}")
+        extra = np.einsum("nc,nck->nk", e, fields)
+        extra[ch.rotational[index]] = 0.0  # a flexible field has no defined rotation here
+        return np.hstack([R, extra])
+
+    @classmethod
+    def from_table(cls, table: Any, *, flexible: Any = None) -> list["VirtualPoint"]:
+        """Virtual points from a pyFBS VP table: rows grouped by ``Grouping``;
+        the position of the group's first row, its axes from the
+        ``Direction_*`` of its first three rows (global axes if fewer), its
+        DoFs from ``Description`` (``ux`` … ``tz`` or ``fx`` … ``mz``); the
+        name from a ``Node`` column, else ``VP<Grouping>``."""
+        rows = _records(table, "virtual point table")
+        groups: dict[str, list[dict[str, Any]]] = {}
+        for i, r in enumerate(rows):
+            g = _group(r.get("Grouping"))
+            if g is None:
+                raise ValueError(f"virtual point table row {i}: no Grouping")
+            groups.setdefault(g, []).append(r)
+        out = []
+        for g, rs in groups.items():
+            pos = _vector(rs[0], "Position", "virtual point table", 0)
+            axes = None
+            if len(rs) >= 3:
+                axes = np.array([_vector(r, "Direction", "virtual point table", i) for i, r in enumerate(rs[:3])])
+                if not np.allclose(axes @ axes.T, np.eye(3), atol=UNIT_TOL):
+                    axes = None  # pyFBS tables often list DoF directions, not a frame
+            desc = [str(r.get("Description", "")).strip().lower() for r in rs]
+            d = tuple(dict.fromkeys(_PYFBS_DOF[x] for x in desc if x in _PYFBS_DOF)) or RIGID
+            name = str(rs[0].get("Node") or f"VP{g}")
+            out.append(cls(name, pos, axes, g, d, flexible))
+        return out
+
+
+# ----------------------------------------------------------------- transform
+def _weights(W: Any, labels: Sequence[str], what: str) -> np.ndarray | None:
+    """``W`` as an ``(n, n)`` matrix (None: identity). Accepts a vector of
+    per-channel weights, a label → weight mapping or a full matrix."""
+    n = len(labels)
+    if W is None:
+        return None
+    if isinstance(W, Mapping):
+        canon = {dofs.parse(k, f"{what} label").label: float(v) for k, v in W.items()}
+        unknown = [k for k in canon if k not in labels]
+        if unknown:
+            raise ValueError(f"{what}: no channel {unknown[0]!r}{dofs.closest(unknown[0], labels)}")
+        w = np.array([canon.get(x, 1.0) for x in labels])
+        W = np.diag(w)
+    W = np.asarray(W, dtype=float)
+    if W.ndim == 1:
+        W = np.diag(W)
+    if W.shape != (n, n) or not np.all(np.isfinite(W)):
+        raise ValueError(f"{what} must be ({n},) weights or an ({n}, {n}) matrix of finite values, got {W.shape}")
+    if not np.allclose(W, W.T) or np.linalg.eigvalsh(W).min() < 0:
+        raise ValueError(f"{what} must be symmetric positive semi-definite")
+    return W
+
+
+def _weighted_pinv(R: np.ndarray, W: np.ndarray | None, rcond: float, vp: str, what: str,
+                   labels: Sequence[str]) -> np.ndarray:
+    """``(Rᵀ W R)⁻¹ Rᵀ W`` with a rank check naming the virtual point."""
+    n, k = R.shape
+    G = R.T @ R if W is None else R.T @ W @ R
+    s = np.linalg.svd(G, compute_uv=False) if k else np.zeros(0)
+    rank = int(np.sum(s > rcond * s[0])) if k and s[0] > 0 else 0
+    if rank < k:
+        raise ValueError(
+            f"virtual point {vp!r}: its {n} {what} ({', '.join(labels[:8])}{', …' if n > 8 else ''}) determine "
+            f"only {rank} of its {k} IDMs — the geometry is rank-deficient (too few {what}, or all on one "
+            f"line / in one direction); at least {k} independent {what} are needed"
+        )
+    RW = R.T if W is None else R.T @ W
+    return np.linalg.solve(G, RW)
+
+
+@dataclass(frozen=True)
+class _Side:
+    """One side (outputs or inputs) of a transformation."""
+
+    vp_labels: list[str]          # transformed DoFs, VP by VP
+    grouped: np.ndarray           # channel indices (table order) of every VP, concatenated
+    T: np.ndarray                 # block-diagonal (n_vp_dofs, len(grouped)): T_u, or T_fᵀ
+    F: np.ndarray                 # block-diagonal filter (len(grouped), len(grouped))
+    blocks: dict[str, tuple[slice, slice]]  # VP name -> (rows of T, columns of T)
+    passed: np.ndarray            # channel indices passed through
+    R: dict[str, np.ndarray]
+
+
+def _side(ch: Channels, points: Sequence[VirtualPoint], W: Any, rcond: float, what: str) -> _Side:
+    Wm = _weights(W, ch.labels, f"W{'u' if what == 'sensor channels' else 'f'}")
+    by_group: dict[str, VirtualPoint] = {}
+    for p in points:
+        if p.group in by_group:
+            raise ValueError(f"virtual points {by_group[p.group].name!r} and {p.name!r} share the group {p.group!r}")
+        by_group[p.group] = p
+    vp_labels: list[str] = []
+    grouped: list[np.ndarray] = []
+    Ts, Fs, Rs, blocks = [], [], {}, {}
+    r0 = c0 = 0
+    groups = np.array([g if g is not None else "" for g in ch.groups], dtype=object)
+    for g, p in by_group.items():
+        idx = np.flatnonzero(groups == g)
+        if idx.size == 0:
+            raise ValueError(f"virtual point {p.name!r}: no {what} in its group {g!r} "
+                             f"(groups present: {sorted(set(x for x in ch.groups if x))})")
+        R = p.idm(ch, idx)
+        Wg = None if Wm is None else Wm[np.ix_(idx, idx)]
+        T = _weighted_pinv(R, Wg, rcond, p.name, what, [ch.labels[i] for i in idx])
+        labels = [f"{p.name}:+{x}" for x in p.dofs] + [f"{p.name}:IDM{j + 1}:S" for j in range(R.shape[1] - len(p.dofs))]
+        vp_labels += labels
+        grouped.append(idx)
+        Ts.append(T)
+        Fs.append(R @ T)
+        Rs[p.name] = R
+        blocks[p.name] = (slice(r0, r0 + T.shape[0]), slice(c0, c0 + T.shape[1]))
+        r0 += T.shape[0]
+        c0 += T.shape[1]
+    from scipy.linalg import block_diag
+
+    g_idx = np.concatenate(grouped) if grouped else np.zeros(0, np.intp)
+    passed = np.setdiff1d(np.arange(len(ch)), g_idx)
+    return _Side(vp_labels, g_idx, block_diag(*Ts) if Ts else np.zeros((0, 0)),
+                 block_diag(*Fs) if Fs else np.zeros((0, 0)), blocks, passed, Rs)
+
+
+def _positions(frf_labels: Sequence[str], ch: Channels, what: str) -> np.ndarray:
+    """Index of every table channel in the FRF's outputs/inputs."""
+    pos = {x: i for i, x in enumerate(frf_labels)}
+    out = []
+    for lab in ch.labels:
+        if lab not in pos:
+            raise ValueError(f"the FRF has no {what} {lab!r}{dofs.closest(lab, list(frf_labels))}")
+        out.append(pos[lab])
+    return np.array(out, dtype=np.int64)
+
+
+def _sandwich(y: np.ndarray, rows, left, cols, right, threads: int) -> np.ndarray:
+    c = lambda m: None if m is None else np.ascontiguousarray(m, dtype=complex)  # noqa: E731
+    return _core.sandwich(y, np.asarray(rows, np.int64), c(left), np.asarray(cols, np.int64), c(right), threads)
+
+
+class VPT:
+    """The virtual point transformation of sensor ``channels`` and ``impacts``.
+
+    Parameters
+    ----------
+    channels, impacts : Channels or a table (see :meth:`Channels.from_table`)
+        The FRF's outputs (sensors) and inputs (impacts) with their geometry;
+        each belongs to the virtual point of its group, or to none (passed
+        through unchanged).
+    points : VirtualPoint, a sequence of them, or a pyFBS VP table
+        The virtual points of the sensors.
+    impact_points : as ``points``, optional
+        The virtual points of the impacts (default: the same points).
+    Wu, Wf : optional
+        Weights of the sensor / impact channels: per-channel weights, a
+        ``label -> weight`` mapping, or a full matrix (default identity).
+    rcond : float
+        Relative threshold of the rank check of ``Rᵀ W R``.
+
+    Attributes
+    ----------
+    Ru, Rf : dict VP name -> IDM matrix; Tu, Tf : dict VP name -> ``T_u``
+    ``(dofs, channels)`` and ``T_f`` ``(impacts, dofs)``; ``output_labels``,
+    ``input_labels``: the labels of :meth:`transform`'s result.
+    """
+
+    def __init__(self, channels: Any, impacts: Any, points: Any, impact_points: Any = None, *,
+                 Wu: Any = None, Wf: Any = None, rcond: float = 1e-10):
+        self.channels = channels if isinstance(channels, Channels) else Channels.from_table(channels)
+        self.impacts = impacts if isinstance(impacts, Channels) else Channels.from_table(impacts)
+        self.points = _points(points)
+        self.impact_points = self.points if impact_points is None else _points(impact_points)
+        self._u = _side(self.channels, self.points, Wu, rcond, "sensor channels")
+        self._f = _side(self.impacts, self.impact_points, Wf, rcond, "impacts")
+        self.output_labels = self._u.vp_labels + [self.channels.labels[i] for i in self._u.passed]
+        self.input_labels = self._f.vp_labels + [self.impacts.labels[i] for i in self._f.passed]
+
+    # matrices per VP, for inspection and for pyFBS users
+    @property
+    def Ru(self) -> dict[str, np.ndarray]:
+        return dict(self._u.R)
+
+    @property
+    def Rf(self) -> dict[str, np.ndarray]:
+        return dict(self._f.R)
+
+    @property
+    def Tu(self) -> dict[str, np.ndarray]:
+        return {k: self._u.T[r, c] for k, (r, c) in self._u.blocks.items()}
+
+    @property
+    def Tf(self) -> dict[str, np.ndarray]:
+        return {k: self._f.T[r, c].T for k, (r, c) in self._f.blocks.items()}
+
+    def __repr__(self) -> str:
+        return (f"VPT({len(self.points)} sensor VPs, {len(self.impact_points)} impact VPs; "
+                f"{len(self.channels)} channels -> {len(self.output_labels)} outputs, "
+                f"{len(self.impacts)} impacts -> {len(self.input_labels)} inputs)")
+
+    def _data(self, frf: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, FRF | None]:
+        """The stack, and where the table's channels / impacts are in it."""
+        if isinstance(frf, FRF):
+            rows = _positions(frf.outputs, self.channels, "output")
+            cols = _positions(frf.inputs, self.impacts, "input")
+            return _readable(frf.data), rows, cols, frf
+        y = np.asarray(frf)
+        if y.ndim != 3 or y.shape[1:] != (len(self.channels), len(self.impacts)):
+            raise ValueError(f"FRF array must be (n_lines, {len(self.channels)} channels, {len(self.impacts)} "
+                             f"impacts) in table order, got {y.shape}")
+        y = _readable(y.astype(complex, copy=False))
+        return y, np.arange(y.shape[1]), np.arange(y.shape[2]), None
+
+    def transform(self, frf: Any, *, threads: int | None = None) -> FRF | np.ndarray:
+        """``Y_qm = T_u Y T_f`` on every line: the FRF at the virtual points'
+        DoFs (channels without a VP passed through). An :class:`FRF` gives a
+        labelled FRF (outputs :attr:`output_labels`, inputs
+        :attr:`input_labels`); an array ``(n_lines, channels, impacts)`` in
+        table order gives an array."""
+        y, rows, cols, src = self._data(frf)
+        th = resolve_threads(threads)
+        u, f = self._u, self._f
+        ru, rp = rows[u.grouped], rows[u.passed]
+        cf, cp = cols[f.grouped], cols[f.passed]
+        nu, nf_ = u.T.shape[0], f.T.shape[0]
+        out = np.empty((y.shape[0], len(self.output_labels), len(self.input_labels)), complex)
+        Tf = f.T.T  # (impacts, dofs)
+        for (r_sel, L, r_out), (c_sel, R, c_out) in (
+            ((ru, u.T, slice(0, nu)), (cf, Tf, slice(0, nf_))),
+            ((ru, u.T, slice(0, nu)), (cp, None, slice(nf_, None))),
+            ((rp, None, slice(nu, None)), (cf, Tf, slice(0, nf_))),
+            ((rp, None, slice(nu, None)), (cp, None, slice(nf_, None))),
+        ):
+            if len(r_sel) and len(c_sel) and (L is None or L.shape[0]) and (R is None or R.shape[1]):
+                out[:, r_out, c_out] = _sandwich(y, r_sel, L, c_sel, R, th)
+        if src is None:
+            return out
+        return FRF._raw(src.freq, out, tuple(self.output_labels), tuple(self.input_labels), src.quantity)
+
+    def consistency(self, frf: Any, *, threads: int | None = None) -> dict[str, "VPConsistency"]:
+        """Sensor and impact consistency per virtual point (and the
+        reciprocity of each transformed driving-point block); see
+        :class:`VPConsistency`."""
+        from .conditioning import reciprocity
+
+        y, rows, cols, _ = self._data(frf)
+        th = resolve_threads(threads)
+        out: dict[str, VPConsistency] = {}
+        names = list(dict.fromkeys([p.name for p in self.points] + [p.name for p in self.impact_points]))
+        Yvp = None
+        for name in names:
+            s_all = s_one = i_all = i_one = None
+            if name in self._u.blocks:
+                _, cs = self._u.blocks[name]
+                sel = rows[self._u.grouped[cs]]
+                F = self._u.F[cs, cs]
+                filt = _sandwich(y, sel, F, cols, None, th)
+                meas = _sandwich(y, sel, None, cols, None, th)
+                s_all, s_one = _ratio(filt, meas, axis=(1, 2)), _coherence(filt, meas, axis=(0, 2))
+            if name in self._f.blocks:
+                _, cs = self._f.blocks[name]
+                sel = cols[self._f.grouped[cs]]
+                F = self._f.F[cs, cs]  # R_f T_f   (impacts × impacts); the filtered loads are Y (R_f T_f)ᵀ
+                filt = _sandwich(y, rows, None, sel, F.T, th)
+                meas = _sandwich(y, rows, None, sel, None, th)
+                i_all, i_one = _ratio(filt, meas, axis=(1, 2)), _coherence(filt, meas, axis=(0, 1))
+            recip = rel = None
+            if name in self._u.blocks and name in self._f.blocks:
+                if Yvp is None:
+                    Yvp = self.transform(frf, threads=th)
+                    Yvp = Yvp.data if isinstance(Yvp, FRF) else Yvp
+                ro, _ = self._u.blocks[name]
+                ri, _ = self._f.blocks[name]
+                D = Yvp[:, ro, ri]
+                if D.shape[1] == D.shape[2] and D.shape[1] > 1:
+                    recip = reciprocity(np.ascontiguousarray(D), threads=th)
+                    rel = _ratio(D - np.swapaxes(D, 1, 2), D, axis=(1, 2))
+            chans = [self.channels.labels[i] for i in self._u.grouped[self._u.blocks[name][1]]] \
+                if name in self._u.blocks else []
+            imps = [self.impacts.labels[i] for i in self._f.grouped[self._f.blocks[name][1]]] \
+                if name in self._f.blocks else []
+            out[name] = VPConsistency(name, s_all, s_one, chans, i_all, i_one, imps, recip, rel)
+        return out
+
+
+def _points(points: Any) -> list[VirtualPoint]:
+    if isinstance(points, VirtualPoint):
+        return [points]
+    if isinstance(points, (list, tuple)) and all(isinstance(p, VirtualPoint) for p in points):
+        if not points:
+            raise ValueError("no virtual point given")
+        names = [p.name for p in points]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicated virtual point names: {sorted({n for n in names if names.count(n) > 1})}")
+        return list(points)
+    return VirtualPoint.from_table(points)
+
+
+def _ratio(a: np.ndarray, b: np.ndarray, axis) -> np.ndarray:
+    num = np.sqrt(np.sum(np.abs(a) ** 2, axis=axis))
+    den = np.sqrt(np.sum(np.abs(b) ** 2, axis=axis))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.where(num > 0, np.inf, 1.0))
+
+
+def _coherence(a: np.ndarray, b: np.ndarray, axis) -> np.ndarray:
+    """pyFBS's coherence criterion ``Σ|a + b|² / (2 Σ(|a|² + |b|²))``."""
+    s = np.sum(np.abs(a + b) ** 2, axis=axis)
+    t = 2 * np.sum(np.abs(a) ** 2 + np.abs(b) ** 2, axis=axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(t > 0, s / np.where(t > 0, t, 1.0), 1.0)
+
+
+@dataclass(frozen=True)
+class VPConsistency:
+    """How well the rigid IDMs of one virtual point explain the measurement.
+
+    - ``sensor_overall`` ``(n_lines,)``: ``‖F_u Y‖ / ‖Y‖`` over the VP's
+      channels and every input (1: the channels move as a rigid body);
+    - ``sensor_specific`` ``(n_channels,)``: per channel, the coherence
+      criterion of filtered and measured responses over all lines and inputs
+      (a wrongly placed or oriented sensor drops well below 1);
+    - ``impact_overall`` / ``impact_specific``: the same for the impacts,
+      from the filtered loads ``Y T_f R_fᵀ``;
+    - ``reciprocity``: :class:`~fbsfast.Reciprocity` of the transformed
+      driving-point block ``Y_qm`` of this VP, and ``asymmetry``
+      ``(n_lines,)`` ``‖Y_qm − Y_qmᵀ‖ / ‖Y_qm‖`` (None without both sides).
+    """
+
+    name: str
+    sensor_overall: np.ndarray | None
+    sensor_specific: np.ndarray | None
+    channels: list[str]
+    impact_overall: np.ndarray | None
+    impact_specific: np.ndarray | None
+    impacts: list[str]
+    reciprocity: Any
+    asymmetry: np.ndarray | None
+
+    def worst_channels(self, n: int = 3) -> list[tuple[str, float]]:
+        """The ``n`` channels (then impacts) with the lowest specific consistency."""
+        items = list(zip(self.channels, [] if self.sensor_specific is None else self.sensor_specific.tolist()))
+        items += list(zip(self.impacts, [] if self.impact_specific is None else self.impact_specific.tolist()))
+        return sorted(items, key=lambda t: t[1])[:n]
+
+
+def rigid_frf(vpt: VPT, Q: Any) -> np.ndarray:
+    """Channel FRFs of a perfectly rigid interface: ``R_u Q R_fᵀ`` per line
+    for VP admittances ``Q`` ``(n_lines, vp outputs, vp inputs)`` (the VP
+    blocks only; for tests and for checking a measurement set-up)."""
+    Q = np.asarray(Q, dtype=complex)
+    from scipy.linalg import block_diag
+
+    Ru = block_diag(*[vpt._u.R[p] for p in vpt._u.blocks])
+    Rf = block_diag(*[vpt._f.R[p] for p in vpt._f.blocks])
+    if Q.ndim != 3 or Q.shape[1:] != (Ru.shape[1], Rf.shape[1]):
+        raise ValueError(f"Q must be (n_lines, {Ru.shape[1]}, {Rf.shape[1]}), got {Q.shape}")
+    y = np.zeros((Q.shape[0], len(vpt.channels), len(vpt.impacts)), complex)
+    r, c = np.ix_(vpt._u.grouped, vpt._f.grouped)
+    y[:, r, c] = Ru @ Q @ Rf.T
+    return y
+
+
+__all__ = ["Channels", "VirtualPoint", "VPT", "VPConsistency", "rigid_frf"]

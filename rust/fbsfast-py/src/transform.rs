@@ -1,0 +1,86 @@
+//! Binding of the constant-transformation kernel (virtual points, §4.4).
+
+use crate::convert::{run_detached, stack};
+use faer::MatRef;
+use fbsfast_core::c64;
+use fbsfast_core::transform::sandwich as core_sandwich;
+use fbsfast_core::vpt::{Kind, VirtualPoint};
+use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
+    a.as_array()
+        .iter()
+        .map(|&i| {
+            usize::try_from(i).map_err(|_| PyValueError::new_err(format!("{name}: negative index {i}")))
+        })
+        .collect()
+}
+
+fn mat<'a>(a: &'a PyReadonlyArray2<'_, c64>) -> MatRef<'a, c64> {
+    let v = a.as_array();
+    let (sh, st) = (v.shape(), v.strides());
+    // SAFETY: the readonly borrow keeps the array alive and unwritten for 'a.
+    unsafe { MatRef::from_raw_parts(v.as_ptr(), sh[0], sh[1], st[0], st[1]) }
+}
+
+/// `out[k] = L · y[k][rows, cols] · R`; `left`/`right` None for the identity.
+#[pyfunction]
+#[pyo3(signature = (y, rows, left, cols, right, threads))]
+pub fn sandwich<'py>(
+    py: Python<'py>,
+    y: PyReadonlyArray3<'py, c64>,
+    rows: PyReadonlyArray1<'py, i64>,
+    left: Option<PyReadonlyArray2<'py, c64>>,
+    cols: PyReadonlyArray1<'py, i64>,
+    right: Option<PyReadonlyArray2<'py, c64>>,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray3<c64>>> {
+    let yv = stack(&y);
+    let (ri, ci) = (indices("rows", &rows)?, indices("cols", &cols)?);
+    let lm = left.as_ref().map(mat);
+    let rm = right.as_ref().map(mat);
+    let p = lm.map_or(ri.len(), |l| l.nrows());
+    let q = rm.map_or(ci.len(), |r| r.ncols());
+    let out = PyArray3::<c64>::zeros(py, [yv.n_lines(), p, q], false);
+    {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || core_sandwich(&yv, &ri, lm, &ci, rm, buf, threads))?;
+    }
+    Ok(out)
+}
+
+/// The `(n, 6)` rigid IDM matrix of channels about a virtual point.
+///
+/// `positions`, `directions` `(n, 3)`; `rotational[i]` marks a rotational
+/// sensor (or an applied moment); `origin` `(3,)`, `axes` `(3, 3)` rows.
+#[pyfunction]
+#[pyo3(signature = (positions, directions, rotational, origin, axes))]
+pub fn rigid_idms<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f64>,
+    directions: PyReadonlyArray2<'py, f64>,
+    rotational: Vec<bool>,
+    origin: [f64; 3],
+    axes: [[f64; 3]; 3],
+) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
+    let rows3 = |name: &str, a: &PyReadonlyArray2<'py, f64>| -> PyResult<Vec<[f64; 3]>> {
+        let v = a.as_array();
+        if v.ncols() != 3 {
+            return Err(PyValueError::new_err(format!("{name} must be (n, 3), got {:?}", v.shape())));
+        }
+        Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+    };
+    let (p, e) = (rows3("positions", &positions)?, rows3("directions", &directions)?);
+    let kinds: Vec<Kind> = rotational
+        .iter()
+        .map(|&r| if r { Kind::Rotation } else { Kind::Translation })
+        .collect();
+    let vp = VirtualPoint::new(origin, axes).map_err(crate::convert::to_py)?;
+    let rows = fbsfast_core::vpt::rigid_idms(&vp, &p, &e, &kinds).map_err(crate::convert::to_py)?;
+    let n = p.len();
+    let out = numpy::PyArray1::from_vec(py, rows).reshape([n, 6])?;
+    Ok(out)
+}

@@ -131,7 +131,7 @@ SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the
 NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
 MD_BEGIN = "<!-- bench:begin -->"
 MD_END = "<!-- bench:end -->"
-CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10)
+CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
 
 # Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
 SIZES = {
@@ -143,6 +143,7 @@ SIZES = {
     "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
     "c7_nf": 4096, "c7_out": 200, "c7_in": 60, "c7_modes": 200,
     "c8_size": "L",            # the road-noise dataset of case 8 (--quick: S)
+    "c11_nf": 4096, "c11_vps": 4, "c11_sensors": 4, "c11_impacts": 12, "c11_pass_out": 200, "c11_pass_in": 2,
 }
 
 
@@ -879,6 +880,71 @@ class Bench:
                                   res.speedup(cs[0].name, "fbsfast ModalModel.frf"), 5.0, "x"))
         return res
 
+    # ---------------------------------------------------------------- case 11
+    def case11(self) -> CaseResult:
+        """Virtual point transformation of a measured body (§4.4): a few
+        instrumented interfaces among many passed-through channels."""
+        from scipy.linalg import block_diag
+
+        from fbsfast import vpt
+
+        s = SIZES
+        nf, n_vp, n_s, n_i = self.nf("c11_nf"), s["c11_vps"], s["c11_sensors"], s["c11_impacts"]
+        p_out, p_in = s["c11_pass_out"], s["c11_pass_in"]
+        rng = np.random.default_rng(0)
+        labels, pos, dirs, groups, ilabels, ipos, idirs, igroups, points = [], [], [], [], [], [], [], [], []
+        for v in range(n_vp):
+            c = rng.uniform(-1, 1, 3)
+            points.append(vpt.VirtualPoint(f"VP{v}", c))
+            for k in range(n_s):
+                p = c + 0.05 * rng.standard_normal(3)
+                for d, e in zip("XYZ", np.eye(3)):
+                    labels.append(f"v{v}s{k}:+{d}"), pos.append(p), dirs.append(e), groups.append(f"VP{v}")
+            for k in range(n_i):
+                e = rng.standard_normal(3)
+                ilabels.append(f"v{v}i{k}:S"), ipos.append(c + 0.05 * rng.standard_normal(3))
+                idirs.append(e / np.linalg.norm(e)), igroups.append(f"VP{v}")
+        for k in range(p_out):
+            labels.append(f"body{k}:+Z"), pos.append(np.zeros(3)), dirs.append(np.eye(3)[2]), groups.append(None)
+        for k in range(p_in):
+            ilabels.append(f"drive{k}:+Z"), ipos.append(np.zeros(3)), idirs.append(np.eye(3)[2]), igroups.append(None)
+        ch = vpt.Channels(tuple(labels), np.array(pos), np.array(dirs), tuple(groups))
+        imp = vpt.Channels(tuple(ilabels), np.array(ipos), np.array(idirs), tuple(igroups))
+        V = vpt.VPT(ch, imp, points)
+        Y = random_complex(rng, (nf, len(ch), len(imp)))
+        # the dense matrices pyFBS builds (block-diagonal IDMs plus identity for the other channels)
+        Tu = block_diag(*[V.Tu[p.name] for p in points], np.eye(p_out))
+        Tf = block_diag(*[V.Tf[p.name] for p in points], np.eye(p_in))
+        g_o, g_i = 3 * n_s * n_vp, n_i * n_vp
+        Tu_g, Tf_g = Tu[: 6 * n_vp, :g_o], Tf[:g_i, : 6 * n_vp]
+
+        def hand() -> np.ndarray:
+            out = np.empty((nf, 6 * n_vp + p_out, 6 * n_vp + p_in), complex)
+            Yg = Y[:, :g_o, :g_i]
+            out[:, : 6 * n_vp, : 6 * n_vp] = Tu_g @ Yg @ Tf_g
+            out[:, : 6 * n_vp, 6 * n_vp:] = Tu_g @ Y[:, :g_o, g_i:]
+            out[:, 6 * n_vp:, : 6 * n_vp] = Y[:, g_o:, :g_i] @ Tf_g
+            out[:, 6 * n_vp:, 6 * n_vp:] = Y[:, g_o:, g_i:]
+            return out
+
+        th = self.threads
+        cs = [
+            Contender("pyFBS VPT.apply_VPT (Tu @ Y @ Tf)", lambda: Tu @ Y @ Tf, "numpy",
+                      "dense Tu, Tf with identity blocks for the passed-through channels, as pyFBS builds them"),
+            Contender("fbsfast VPT.transform", lambda: V.transform(Y, threads=th), "fbsfast",
+                      "block products in Rust, passed-through channels gathered"),
+            Contender("hand-optimised numpy (blocks)", hand, "numpy", "the four blocks, BLAS matmuls"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("11", cs, self.repeat, check)
+        res = CaseResult("11", f"virtual point transformation, {nf} lines, {n_vp} VPs x ({n_s} triaxial sensors, "
+                         f"{n_i} impacts) + {p_out} outputs / {p_in} inputs passed through", nf,
+                         {"nf": nf, "vps": n_vp, "channels": len(ch), "impacts": len(imp)},
+                         nf * Tu.shape[0] * Tf.shape[1] * 16, cs, cs[0].name, "fbsfast VPT.transform")
+        res.targets.append(Target("fbsfast VPT >= 3x faster than pyFBS's dense Tu @ Y @ Tf",
+                                  res.speedup(cs[0].name, "fbsfast VPT.transform"), 3.0, "x"))
+        return res
+
     # ---------------------------------------------------------------- case 8
     def case8(self) -> CaseResult:
         size = "S" if self.quick else SIZES["c8_size"]
@@ -1416,7 +1482,7 @@ def main(argv: list[str] | None = None) -> int:
     results: list[CaseResult] = []
     scaling: dict[str, Any] | None = None
     run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6,
-           7: bench.case7, 8: bench.case8, 10: bench.case10}
+           7: bench.case7, 8: bench.case8, 10: bench.case10, 11: bench.case11}
     for case in args.case_list:
         t0 = time.perf_counter()
         if case == 9:

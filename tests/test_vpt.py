@@ -269,3 +269,156 @@ def test_non_finite_frf_names_the_line(setup, rng):
     Y[4, 2, 3] = np.nan
     with pytest.raises(ValueError, match="line 4"):
         V.transform(Y)
+
+
+# ---------------------------------------------------------------------------
+# FE proof: two 6-DoF-per-node frames joined at a stiff interface
+# ---------------------------------------------------------------------------
+
+FREQ = np.linspace(10.0, 1500.0, 240)
+TRANS = ("+X", "+Y", "+Z")
+SIX = ("+X", "+Y", "+Z", "+RX", "+RY", "+RZ")
+
+
+def component(prefix, x0, x1, n_el, offsets, radius, far):
+    """A rod from ``x0`` to ``x1`` whose interface node ``{prefix}I`` (at
+    x = 0.5) carries three stiff, light arms to sensor/impact points
+    ``{prefix}P0..2``; ``far`` is the index (0 or n_el) of the free end."""
+    xs = np.linspace(x0, x1, n_el + 1)
+    names = [f"{prefix}{i}" for i in range(n_el + 1)]
+    i_int = int(np.argmin(np.abs(xs - 0.5)))
+    names[i_int] = f"{prefix}I"
+    nodes = [[x, 0.0, 0.0] for x in xs]
+    elements = [(i, i + 1) for i in range(n_el)]
+    A = np.pi * radius**2
+    I2 = np.pi * radius**4 / 4
+    props = {"A": [A] * n_el, "Iy": [I2] * n_el, "Iz": [I2] * n_el, "J": [2 * I2] * n_el,
+             "E": [2.1e11] * n_el, "rho": [7850.0] * n_el}
+    for k, off in enumerate(offsets):
+        nodes.append([0.5 + off[0], off[1], off[2]])
+        names.append(f"{prefix}P{k}")
+        elements.append((i_int, len(nodes) - 1))
+        # arms: 1000× stiffer than the rod, nearly massless
+        for key, v in (("A", A), ("Iy", I2), ("Iz", I2), ("J", 2 * I2), ("E", 2.1e14), ("rho", 1.0)):
+            props[key].append(v)
+    return np.array(nodes), elements, names, props, names[far], i_int
+
+
+def build(prefix, x0, x1, n_el, offsets, radius, far):
+    from fbsfast.examples import frame
+
+    nodes, elements, names, props, tip, _ = component(prefix, x0, x1, n_el, offsets, radius, far)
+    model = frame(nodes, elements, node_names=names, eta=0.02, **{k: np.array(v) for k, v in props.items()})
+    return model, nodes, names, tip
+
+
+OFF_A = [(0.0, 0.04, 0.0), (0.0, -0.02, 0.035), (0.01, -0.02, -0.035)]
+OFF_B = [(0.0, -0.045, 0.01), (-0.01, 0.025, 0.03), (0.0, 0.02, -0.04)]
+
+
+def assembled():
+    """Both rods and both interface blocks in one FE model, sharing the
+    interface node: the exact answer."""
+    from fbsfast.examples import frame
+
+    na, ea, nma, pa, tipa, ia = component("a", 0.0, 0.5, 10, OFF_A, 0.01, 0)
+    nb, eb, nmb, pb, tipb, ib = component("b", 0.5, 1.2, 14, OFF_B, 0.008, 14)
+    # node ib of B becomes node ia of A; B's other nodes follow A's
+    keep = [i for i in range(len(nb)) if i != ib]
+    new = {old: len(na) + k for k, old in enumerate(keep)}
+    new[ib] = ia
+    nodes = np.vstack([na, nb[keep]])
+    names = nma + [nmb[i] for i in keep]
+    elements = list(ea) + [(new[i], new[j]) for i, j in eb]
+    props = {k: np.concatenate([pa[k], pb[k]]) for k in pa}
+    return frame(nodes, elements, node_names=names, eta=0.02, **props), tipa, tipb
+
+
+@pytest.fixture(scope="module")
+def fe_pair():
+    A, na, names_a, tip_a = build("a", 0.0, 0.5, 10, OFF_A, 0.01, 0)
+    B, nb, names_b, tip_b = build("b", 0.5, 1.2, 14, OFF_B, 0.008, 14)
+    return A, B, tip_a, tip_b
+
+
+def block_tables(prefix):
+    """Triaxial sensors and X/Y/Z impacts at the three arm ends."""
+    off = OFF_A if prefix == "a" else OFF_B
+    labels, pos, dirs = [], [], []
+    for k, o in enumerate(off):
+        for d, e in zip(TRANS, np.eye(3)):
+            labels.append(f"{prefix}P{k}:{d}")
+            pos.append([0.5 + o[0], o[1], o[2]])
+            dirs.append(e)
+    ch = vpt.Channels(tuple(labels), np.array(pos), np.array(dirs), ("VP",) * 9)
+    return ch, labels
+
+
+def vp_frf(model, prefix, tip):
+    """The component's FRF measured at the block (plus the free end's
+    translations, passed through) and transformed to the VP at x = 0.5."""
+    ch, labels = block_tables(prefix)
+    tip_dofs = [f"{tip}:{d}" for d in TRANS]
+    frf = model.frf(FREQ, labels + tip_dofs, labels + tip_dofs)
+    pass_ch = vpt.Channels(tuple(tip_dofs), np.zeros((3, 3)), np.eye(3), (None,) * 3)
+    both = vpt.Channels(ch.labels + pass_ch.labels, np.vstack([ch.positions, pass_ch.positions]),
+                        np.vstack([ch.directions, pass_ch.directions]), ch.groups + pass_ch.groups)
+    V = vpt.VPT(both, both, vpt.VirtualPoint("VP", [0.5, 0.0, 0.0]))
+    return V, V.transform(frf), frf
+
+
+def test_vpt_reproduces_the_true_6x6_driving_point_block(fe_pair):
+    A, _, tip_a, _ = fe_pair
+    V, Yq, _ = vp_frf(A, "a", tip_a)
+    vp = [f"VP:{d}" for d in SIX]
+    true = A.frf(FREQ, [f"aI:{d}" for d in SIX], [f"aI:{d}" for d in SIX]).data
+    got = Yq.sel(vp, vp).data
+    # block by block (m/N, rad/N·m and the mixed terms differ by orders of magnitude)
+    for r in (slice(0, 3), slice(3, 6)):
+        for c in (slice(0, 3), slice(3, 6)):
+            err = np.linalg.norm(got[:, r, c] - true[:, r, c], axis=(1, 2)) / np.linalg.norm(true[:, r, c], axis=(1, 2))
+            assert np.median(err) < 1e-4 and err.max() < 1e-3, (r, c, np.median(err), err.max())
+    # the stiff block is consistent, and the transformed block is reciprocal
+    c = V.consistency(A.frf(FREQ, V.channels.labels, V.impacts.labels))["VP"]
+    assert c.sensor_overall.min() > 0.999 and c.impact_overall.min() > 0.999
+    assert np.max(c.asymmetry) < 1e-6
+
+
+def test_coupling_through_virtual_points_beats_translations_only(fe_pair):
+    A, B, tip_a, tip_b = fe_pair
+    exact_model, ta, tb = assembled()
+    assert (ta, tb) == (tip_a, tip_b)
+    outs = [f"{tip_b}:{d}" for d in TRANS]
+    ins = [f"{tip_a}:{d}" for d in TRANS]
+    exact = exact_model.frf(FREQ, outs, ins).data
+
+    _, Aq, _ = vp_frf(A, "a", tip_a)
+    _, Bq, _ = vp_frf(B, "b", tip_b)
+    vp6 = [f"VP:{d}" for d in SIX]
+
+    def couple(dofs_):
+        asm = fbsfast.Assembly().add("A", Aq).add("B", Bq)
+        asm.connect("A", dofs_, "B", dofs_)
+        return asm.couple([f"B/{x}" for x in outs], [f"A/{x}" for x in ins]).data
+
+    err6 = rel_err(couple(vp6), exact)
+    err3 = rel_err(couple(vp6[:3]), exact)
+    # the baseline: the true 6 DoFs of the interface node couple exactly
+    node6 = [f"aI:{d}" for d in SIX]
+    Af = A.frf(FREQ, node6 + ins, node6 + ins)
+    Bf = B.frf(FREQ, [f"bI:{d}" for d in SIX] + outs, [f"bI:{d}" for d in SIX] + outs)
+    asm = fbsfast.Assembly().add("A", Af).add("B", Bf)
+    asm.connect("A", node6, "B", [f"bI:{d}" for d in SIX])
+    err_true = rel_err(asm.couple([f"B/{x}" for x in outs], [f"A/{x}" for x in ins]).data, exact)
+    assert err_true < 1e-6, err_true  # exact up to round-off (the stiff arms raise the condition number)
+    assert err6 < 1e-2, err6  # measured 1.7e-3 (median over lines 8e-5)
+    assert err3 > 0.5 and err3 > 100 * err6, (err3, err6)  # measured 13 (median 0.8)
+    # a 6 × 6 spring between the virtual points: stiff enough, it equals the rigid joint
+    Kj = np.diag([1e12] * 3 + [1e10] * 3) + 1e9 * (np.ones((6, 6)) - np.eye(6))
+    asm = fbsfast.Assembly().add("A", Aq).add("B", Bq)
+    asm.connect("A", vp6, "B", vp6, fbsfast.Spring(Kj))
+    stiff = asm.couple([f"B/{x}" for x in outs], [f"A/{x}" for x in ins]).data
+    assert rel_err(stiff, couple(vp6)) < 5e-2
+    full = fbsfast.Assembly().add("A", Aq).add("B", Bq)
+    full.connect("A", vp6, "B", vp6, fbsfast.Bushing(np.broadcast_to(Kj, (FREQ.size, 6, 6))))
+    assert rel_err(full.couple([f"B/{x}" for x in outs], [f"A/{x}" for x in ins]).data, stiff) < 1e-10

@@ -19,6 +19,9 @@ from .modal import ComplexModalModel, MCKModel, ModalModel
 from . import residual  # noqa: E402  (truncated-mode compensation)
 from . import reciprocal  # noqa: E402  (transmissibility and vibro-acoustic reciprocity)
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
+from . import correlation  # noqa: E402  (Ch. 5: MAC, mode pair table, target function)
+from . import vpt  # noqa: E402  (virtual points: rotations from translational sensors)
+from .vpt import VPT, Channels, VirtualPoint  # noqa: E402
 from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
 
@@ -47,6 +50,11 @@ __all__ = [
     "Structural",
     "residual",
     "reciprocal",
+    "vpt",
+    "correlation",
+    "VPT",
+    "VirtualPoint",
+    "Channels",
     "svd",
     "pinv",
     "kernel",

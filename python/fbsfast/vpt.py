@@ -370,9 +370,12 @@ def _positions(frf_labels: Sequence[str], ch: Channels, what: str) -> np.ndarray
     return np.array(out, dtype=np.int64)
 
 
-def _sandwich(y: np.ndarray, rows, left, cols, right, threads: int) -> np.ndarray:
+def _sandwich(y: np.ndarray, rows, left, cols, right, threads: int, rows_passed=None,
+              cols_passed=None) -> np.ndarray:
+    """``L · y[rows, cols] · R`` per line (Rust), with optional passed-through rows/columns."""
     c = lambda m: None if m is None else np.ascontiguousarray(m, dtype=complex)  # noqa: E731
-    return _core.sandwich(y, np.asarray(rows, np.int64), c(left), np.asarray(cols, np.int64), c(right), threads)
+    i = lambda v: None if v is None else np.asarray(v, np.int64)  # noqa: E731
+    return _core.sandwich(y, i(rows), c(left), i(cols), c(right), threads, i(rows_passed), i(cols_passed))
 
 
 class VPT:
@@ -458,17 +461,8 @@ class VPT:
         u, f = self._u, self._f
         ru, rp = rows[u.grouped], rows[u.passed]
         cf, cp = cols[f.grouped], cols[f.passed]
-        nu, nf_ = u.T.shape[0], f.T.shape[0]
-        out = np.empty((y.shape[0], len(self.output_labels), len(self.input_labels)), complex)
-        Tf = f.T.T  # (impacts, dofs)
-        for (r_sel, L, r_out), (c_sel, R, c_out) in (
-            ((ru, u.T, slice(0, nu)), (cf, Tf, slice(0, nf_))),
-            ((ru, u.T, slice(0, nu)), (cp, None, slice(nf_, None))),
-            ((rp, None, slice(nu, None)), (cf, Tf, slice(0, nf_))),
-            ((rp, None, slice(nu, None)), (cp, None, slice(nf_, None))),
-        ):
-            if len(r_sel) and len(c_sel) and (L is None or L.shape[0]) and (R is None or R.shape[1]):
-                out[:, r_out, c_out] = _sandwich(y, r_sel, L, c_sel, R, th)
+        # one Rust pass: [[T_u Y T_f, T_u Y], [Y T_f, Y]] over the VP / passed blocks
+        out = _sandwich(y, ru, u.T, cf, f.T.T, th, rp, cp)
         if src is None:
             return out
         return FRF._raw(src.freq, out, tuple(self.output_labels), tuple(self.input_labels), src.quantity)

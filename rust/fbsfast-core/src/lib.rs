@@ -27,8 +27,8 @@ pub mod parallel;
 pub mod stack;
 pub mod synthesis;
 pub mod transform;
-pub mod vpt;
 pub mod truncation;
+pub mod vpt;
 
 pub use error::{FbsError, Result};
 pub use faer::c64;

@@ -44,13 +44,62 @@ fn check_finite(arg: &str, m: MatRef<'_, c64>) -> Result<()> {
     }
 }
 
-/// `out[k] = L · y[k][rows, cols] · R` for every line.
-///
-/// `left` is `(p, rows.len())` and `right` `(cols.len(), q)`; `None` stands
-/// for the identity (`p = rows.len()`, `q = cols.len()`). `out` is the
-/// C-contiguous `(n_lines, p, q)` buffer. A non-finite value in the gathered
-/// block is an error naming the first offending line (and its row/column in
-/// `y`).
+/// One side (rows or columns) of a transformation: the transformed indices
+/// and their operator (`L`, `p × transformed.len()` for rows; `R`,
+/// `transformed.len() × q` for columns; `None` for the identity), and the
+/// indices passed through unchanged after them.
+#[derive(Clone, Copy)]
+pub struct Side<'a> {
+    pub transformed: &'a [usize],
+    pub op: Option<MatRef<'a, c64>>,
+    pub passed: &'a [usize],
+}
+
+impl<'a> Side<'a> {
+    /// Only transformed indices.
+    pub fn new(transformed: &'a [usize], op: Option<MatRef<'a, c64>>) -> Self {
+        Self {
+            transformed,
+            op,
+            passed: &[],
+        }
+    }
+    /// Width of the transformed part of the result.
+    fn width(&self, rows: bool) -> usize {
+        match self.op {
+            None => self.transformed.len(),
+            Some(m) if rows => m.nrows(),
+            Some(m) => m.ncols(),
+        }
+    }
+    fn check(&self, arg: &str, n: usize, rows: bool) -> Result<()> {
+        check_indices(arg, self.transformed, n)?;
+        check_indices(arg, self.passed, n)?;
+        if let Some(m) = self.op {
+            let (inner, name) = if rows {
+                (m.ncols(), "left")
+            } else {
+                (m.nrows(), "right")
+            };
+            if inner != self.transformed.len() {
+                return Err(FbsError::shape(
+                    name,
+                    format!(
+                        "is {} × {} but {} {} are transformed",
+                        m.nrows(),
+                        m.ncols(),
+                        self.transformed.len(),
+                        if rows { "rows" } else { "columns" }
+                    ),
+                ));
+            }
+            check_finite(name, m)?;
+        }
+        Ok(())
+    }
+}
+
+/// `out[k] = L · y[k][rows, cols] · R` for every line (see [`transform`]).
 pub fn sandwich(
     y: &StackRef<'_>,
     rows: &[usize],
@@ -60,74 +109,145 @@ pub fn sandwich(
     out: &mut [c64],
     threads: usize,
 ) -> Result<()> {
+    transform(
+        y,
+        &Side::new(rows, left),
+        &Side::new(cols, right),
+        out,
+        threads,
+    )
+}
+
+/// The block transformation of every line, written in one pass:
+///
+/// ```text
+/// out[k] = [ L Y[rt, ct] R    L Y[rt, cp] ]
+///          [ Y[rp, ct] R      Y[rp, cp]   ]
+/// ```
+///
+/// (`rt`/`rp` the transformed/passed rows, `ct`/`cp` the columns). `out` is
+/// C-contiguous `(n_lines, p + |rp|, q + |cp|)`. A non-finite value read is
+/// an error naming the first offending line and its row/column in `y`.
+pub fn transform(
+    y: &StackRef<'_>,
+    rows: &Side<'_>,
+    cols: &Side<'_>,
+    out: &mut [c64],
+    threads: usize,
+) -> Result<()> {
     let [nf, m, n] = y.shape();
-    check_indices("rows", rows, m)?;
-    check_indices("cols", cols, n)?;
-    let (r, c) = (rows.len(), cols.len());
-    if let Some(l) = left {
-        if l.ncols() != r {
-            return Err(FbsError::shape(
-                "left",
-                format!("has {} columns but {r} rows are selected", l.ncols()),
-            ));
-        }
-        check_finite("left", l)?;
-    }
-    if let Some(rm) = right {
-        if rm.nrows() != c {
-            return Err(FbsError::shape(
-                "right",
-                format!("has {} rows but {c} columns are selected", rm.nrows()),
-            ));
-        }
-        check_finite("right", rm)?;
-    }
-    let p = left.map_or(r, |l| l.nrows());
-    let q = right.map_or(c, |rm| rm.ncols());
-    if out.len() != nf * p * q {
+    rows.check("rows", m, true)?;
+    cols.check("cols", n, false)?;
+    let (rt, rp, ct, cp) = (
+        rows.transformed.len(),
+        rows.passed.len(),
+        cols.transformed.len(),
+        cols.passed.len(),
+    );
+    let (p, q) = (rows.width(true), cols.width(false));
+    let (nr, nc) = (p + rp, q + cp);
+    if out.len() != nf * nr * nc {
         return Err(FbsError::shape(
             "out",
-            format!("buffer of {} does not match ({nf}, {p}, {q})", out.len()),
+            format!("buffer of {} does not match ({nf}, {nr}, {nc})", out.len()),
         ));
     }
-    if p * q == 0 {
+    if nr * nc == 0 {
         return Ok(());
     }
-    // (L Y) R costs p·r·c + p·c·q multiply-adds, L (Y R) r·c·q + p·r·q.
-    let left_first = p * c * (r + q) <= r * q * (c + p);
+    // (L G) R costs p·rt·ct + p·ct·q multiply-adds, L (G R) rt·ct·q + p·rt·q.
+    let left_first = p * ct * (rt + q) <= rt * q * (ct + p);
     let lines = LinesMut::new(out, nf);
     let init = || {
-        let g = Mat::<c64>::zeros(r, c);
-        let t = match (left, right) {
-            (Some(_), Some(_)) if left_first => Mat::<c64>::zeros(p, c),
-            (Some(_), Some(_)) => Mat::<c64>::zeros(r, q),
+        let gt = Mat::<c64>::zeros(rt, ct + cp); // Y[rt, ct ∪ cp]
+        let gp = Mat::<c64>::zeros(rp, ct); // Y[rp, ct]
+        let t = match (rows.op, cols.op) {
+            (Some(_), Some(_)) if left_first => Mat::<c64>::zeros(p, ct),
+            (Some(_), Some(_)) => Mat::<c64>::zeros(rt, q),
             _ => Mat::<c64>::zeros(0, 0),
         };
-        (g, t)
+        (gt, gp, t)
     };
-    for_each_line(nf, threads, init, |(g, t), k| {
+    let all_cols: Vec<usize> = cols
+        .transformed
+        .iter()
+        .chain(cols.passed)
+        .copied()
+        .collect();
+    for_each_line(nf, threads, init, |(gt, gp, t), k| {
         let yk = y.line(k);
-        for (a, &i) in rows.iter().enumerate() {
-            for (b, &j) in cols.iter().enumerate() {
-                g[(a, b)] = yk[(i, j)];
-            }
-        }
-        if let Some((a, b, v)) = first_non_finite(g.as_ref()) {
-            return Err(FbsError::NonFinite {
-                arg: "FRF".into(),
-                at: Position {
-                    line: k,
-                    row: rows[a],
-                    col: cols[b],
-                },
-                value: (v.re, v.im),
-            });
-        }
+        let bad = |i: usize, j: usize, v: c64| FbsError::NonFinite {
+            arg: "FRF".into(),
+            at: Position {
+                line: k,
+                row: i,
+                col: j,
+            },
+            value: (v.re, v.im),
+        };
+        gather(yk, rows.transformed, &all_cols, gt.as_mut()).map_err(|(i, j, v)| bad(i, j, v))?;
+        gather(yk, rows.passed, cols.transformed, gp.as_mut()).map_err(|(i, j, v)| bad(i, j, v))?;
         // SAFETY: each line is handed to exactly one task.
-        let dst = row_major_mut(unsafe { lines.line(k) }, p, q);
-        apply(dst, left, g.as_ref(), right, t.as_mut(), left_first);
+        let mut dst = row_major_mut(unsafe { lines.line(k) }, nr, nc);
+        // passed × passed: straight from y
+        gather(
+            yk,
+            rows.passed,
+            cols.passed,
+            dst.rb_mut().submatrix_mut(p, q, rp, cp),
+        )
+        .map_err(|(i, j, v)| bad(i, j, v))?;
+        let (top, bottom) = dst.split_at_row_mut(p);
+        let (tt, tp) = top.split_at_col_mut(q);
+        let (pt, _) = bottom.split_at_col_mut(q);
+        apply(
+            tt,
+            rows.op,
+            gt.as_ref().subcols(0, ct),
+            cols.op,
+            t.as_mut(),
+            left_first,
+        );
+        apply(
+            tp,
+            rows.op,
+            gt.as_ref().subcols(ct, cp),
+            None,
+            t.as_mut(),
+            left_first,
+        );
+        apply(pt, None, gp.as_ref(), cols.op, t.as_mut(), left_first);
         Ok(())
     })
+}
+
+/// `dst = y[rows, cols]`, or the first non-finite value read (its position in `y`).
+fn gather(
+    y: MatRef<'_, c64>,
+    rows: &[usize],
+    cols: &[usize],
+    mut dst: MatMut<'_, c64>,
+) -> std::result::Result<(), (usize, usize, c64)> {
+    let mut finite = true;
+    for (a, &i) in rows.iter().enumerate() {
+        for (b, &j) in cols.iter().enumerate() {
+            let v = y[(i, j)];
+            finite &= v.re.is_finite() & v.im.is_finite();
+            dst[(a, b)] = v;
+        }
+    }
+    if finite {
+        return Ok(());
+    }
+    for &i in rows {
+        for &j in cols {
+            let v = y[(i, j)];
+            if !(v.re.is_finite() && v.im.is_finite()) {
+                return Err((i, j, v));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn apply(
@@ -138,6 +258,9 @@ fn apply(
     mut t: MatMut<'_, c64>,
     left_first: bool,
 ) {
+    if dst.nrows() * dst.ncols() == 0 {
+        return;
+    }
     let one = c64::new(1.0, 0.0);
     match (left, right) {
         (None, None) => dst.copy_from(g),
@@ -177,7 +300,16 @@ mod tests {
         for q in [1usize, 9] {
             let rm = Mat::<c64>::from_fn(4, q, |i, j| c64::new(i as f64 * 0.3, 1.0 - j as f64));
             let mut out = vec![c64::new(0.0, 0.0); nf * 2 * q];
-            sandwich(&y, &rows, Some(l.as_ref()), &cols, Some(rm.as_ref()), &mut out, 2).unwrap();
+            sandwich(
+                &y,
+                &rows,
+                Some(l.as_ref()),
+                &cols,
+                Some(rm.as_ref()),
+                &mut out,
+                2,
+            )
+            .unwrap();
             for k in 0..nf {
                 for a in 0..2 {
                     for b in 0..q {
@@ -197,6 +329,60 @@ mod tests {
         let mut out = vec![c64::new(0.0, 0.0); nf * 3 * 4];
         sandwich(&y, &rows, None, &cols, None, &mut out, 1).unwrap();
         assert_eq!(out[(2 * 3 + 1) * 4 + 2], val(2, 0, 3));
+    }
+
+    #[test]
+    fn block_form_passes_channels_through() {
+        let (nf, m, n) = (3, 5, 4);
+        let data: Vec<c64> = (0..nf * m * n)
+            .map(|x| val(x / (m * n), (x / n) % m, x % n))
+            .collect();
+        let y = StackRef::from_slice(&data, [nf, m, n]);
+        let l = Mat::<c64>::from_fn(2, 2, |i, j| c64::new(1.0 + i as f64, j as f64));
+        let rm = Mat::<c64>::from_fn(2, 3, |i, j| c64::new(j as f64 - i as f64, 0.5));
+        let rows = Side {
+            transformed: &[3, 1],
+            op: Some(l.as_ref()),
+            passed: &[0, 4],
+        };
+        let cols = Side {
+            transformed: &[2, 0],
+            op: Some(rm.as_ref()),
+            passed: &[3],
+        };
+        let (nr, nc) = (4, 4);
+        let mut out = vec![c64::new(0.0, 0.0); nf * nr * nc];
+        transform(&y, &rows, &cols, &mut out, 2).unwrap();
+        // the dense reference: L ⊕ I and R ⊕ I around Y[[3,1,0,4], [2,0,3]]
+        let rr = [3usize, 1, 0, 4];
+        let cc = [2usize, 0, 3];
+        let big_l = Mat::<c64>::from_fn(4, 4, |i, j| match (i < 2, j < 2) {
+            (true, true) => l[(i, j)],
+            (false, false) if i == j => c64::new(1.0, 0.0),
+            _ => c64::new(0.0, 0.0),
+        });
+        let big_r = Mat::<c64>::from_fn(3, 4, |i, j| match (i < 2, j < 3) {
+            (true, true) => rm[(i, j)],
+            (false, false) => c64::new(1.0, 0.0),
+            _ => c64::new(0.0, 0.0),
+        });
+        for k in 0..nf {
+            for a in 0..nr {
+                for b in 0..nc {
+                    let mut want = c64::new(0.0, 0.0);
+                    for (ri, &i) in rr.iter().enumerate() {
+                        for (ci, &j) in cc.iter().enumerate() {
+                            want += big_l[(a, ri)] * val(k, i, j) * big_r[(ci, b)];
+                        }
+                    }
+                    let got = out[(k * nr + a) * nc + b];
+                    assert!(
+                        (got - want).norm() <= 1e-9 * want.norm().max(1.0),
+                        "{k} {a} {b}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

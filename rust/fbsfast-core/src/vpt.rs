@@ -44,7 +44,10 @@ impl VirtualPoint {
     pub fn new(origin: [f64; 3], axes: [[f64; 3]; 3]) -> Result<Self> {
         let a = Matrix3::from_fn(|i, j| axes[i][j]);
         if !a.iter().chain(origin.iter()).all(|v| v.is_finite()) {
-            return Err(FbsError::shape("virtual point", "origin and axes must be finite"));
+            return Err(FbsError::shape(
+                "virtual point",
+                "origin and axes must be finite",
+            ));
         }
         let gram = a * a.transpose();
         let off = (gram - Matrix3::identity()).abs().max();
@@ -55,7 +58,10 @@ impl VirtualPoint {
             ));
         }
         if a.determinant() < 0.0 {
-            return Err(FbsError::shape("axes", "the virtual point's axes are left-handed"));
+            return Err(FbsError::shape(
+                "axes",
+                "the virtual point's axes are left-handed",
+            ));
         }
         Ok(Self {
             origin: Vector3::from(origin),
@@ -99,7 +105,10 @@ pub fn rigid_idms(
     let mut out = Vec::with_capacity(6 * n);
     for (i, (p, e)) in positions.iter().zip(directions).enumerate() {
         if !p.iter().chain(e.iter()).all(|v| v.is_finite()) {
-            return Err(FbsError::shape("positions", format!("channel {i} is not finite")));
+            return Err(FbsError::shape(
+                "positions",
+                format!("channel {i} is not finite"),
+            ));
         }
         let norm = Vector3::from(*e).norm();
         if (norm - 1.0).abs() > UNIT_TOL {
@@ -127,7 +136,11 @@ mod tests {
         assert_eq!(row, [0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         // the same sensor seen from a VP rotated 90° about z: its axes are
         // x' = y, y' = −x, z' = z; the sensor direction is then +x'.
-        let vp = VirtualPoint::new([0.0; 3], [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]).unwrap();
+        let vp = VirtualPoint::new(
+            [0.0; 3],
+            [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        )
+        .unwrap();
         let row = vp.rigid_row([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], Kind::Translation);
         let want = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
         for (a, b) in row.iter().zip(want) {
@@ -142,10 +155,18 @@ mod tests {
         let skew = [[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
         assert!(VirtualPoint::new([0.0; 3], skew).is_err());
         let left = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]];
-        assert!(VirtualPoint::new([0.0; 3], left).unwrap_err().to_string().contains("left-handed"));
+        assert!(VirtualPoint::new([0.0; 3], left)
+            .unwrap_err()
+            .to_string()
+            .contains("left-handed"));
         let vp = VirtualPoint::new([0.0; 3], EYE).unwrap();
-        let e = rigid_idms(&vp, &[[0.0; 3]; 2], &[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], &[Kind::Translation; 2])
-            .unwrap_err();
+        let e = rigid_idms(
+            &vp,
+            &[[0.0; 3]; 2],
+            &[[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]],
+            &[Kind::Translation; 2],
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("channel 1"));
     }
 }

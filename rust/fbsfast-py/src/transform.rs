@@ -3,7 +3,7 @@
 use crate::convert::{run_detached, stack};
 use faer::MatRef;
 use fbsfast_core::c64;
-use fbsfast_core::transform::sandwich as core_sandwich;
+use fbsfast_core::transform::{transform as core_transform, Side};
 use fbsfast_core::vpt::{Kind, VirtualPoint};
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
@@ -13,7 +13,8 @@ fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
     a.as_array()
         .iter()
         .map(|&i| {
-            usize::try_from(i).map_err(|_| PyValueError::new_err(format!("{name}: negative index {i}")))
+            usize::try_from(i)
+                .map_err(|_| PyValueError::new_err(format!("{name}: negative index {i}")))
         })
         .collect()
 }
@@ -25,9 +26,12 @@ fn mat<'a>(a: &'a PyReadonlyArray2<'_, c64>) -> MatRef<'a, c64> {
     unsafe { MatRef::from_raw_parts(v.as_ptr(), sh[0], sh[1], st[0], st[1]) }
 }
 
-/// `out[k] = L · y[k][rows, cols] · R`; `left`/`right` None for the identity.
+/// The block transformation of every line:
+/// `[[L Y[rows, cols] R, L Y[rows, cols_passed]], [Y[rows_passed, cols] R, Y[rows_passed, cols_passed]]]`;
+/// `left`/`right` None for the identity.
 #[pyfunction]
-#[pyo3(signature = (y, rows, left, cols, right, threads))]
+#[pyo3(signature = (y, rows, left, cols, right, threads, rows_passed=None, cols_passed=None))]
+#[allow(clippy::too_many_arguments)]
 pub fn sandwich<'py>(
     py: Python<'py>,
     y: PyReadonlyArray3<'py, c64>,
@@ -36,18 +40,38 @@ pub fn sandwich<'py>(
     cols: PyReadonlyArray1<'py, i64>,
     right: Option<PyReadonlyArray2<'py, c64>>,
     threads: usize,
+    rows_passed: Option<PyReadonlyArray1<'py, i64>>,
+    cols_passed: Option<PyReadonlyArray1<'py, i64>>,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
     let yv = stack(&y);
     let (ri, ci) = (indices("rows", &rows)?, indices("cols", &cols)?);
+    let rp = match &rows_passed {
+        Some(a) => indices("rows_passed", a)?,
+        None => Vec::new(),
+    };
+    let cp = match &cols_passed {
+        Some(a) => indices("cols_passed", a)?,
+        None => Vec::new(),
+    };
     let lm = left.as_ref().map(mat);
     let rm = right.as_ref().map(mat);
-    let p = lm.map_or(ri.len(), |l| l.nrows());
-    let q = rm.map_or(ci.len(), |r| r.ncols());
+    let p = lm.map_or(ri.len(), |l| l.nrows()) + rp.len();
+    let q = rm.map_or(ci.len(), |r| r.ncols()) + cp.len();
     let out = PyArray3::<c64>::zeros(py, [yv.n_lines(), p, q], false);
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || core_sandwich(&yv, &ri, lm, &ci, rm, buf, threads))?;
+        let rs = Side {
+            transformed: &ri,
+            op: lm,
+            passed: &rp,
+        };
+        let cs = Side {
+            transformed: &ci,
+            op: rm,
+            passed: &cp,
+        };
+        run_detached(py, || core_transform(&yv, &rs, &cs, buf, threads))?;
     }
     Ok(out)
 }
@@ -69,11 +93,17 @@ pub fn rigid_idms<'py>(
     let rows3 = |name: &str, a: &PyReadonlyArray2<'py, f64>| -> PyResult<Vec<[f64; 3]>> {
         let v = a.as_array();
         if v.ncols() != 3 {
-            return Err(PyValueError::new_err(format!("{name} must be (n, 3), got {:?}", v.shape())));
+            return Err(PyValueError::new_err(format!(
+                "{name} must be (n, 3), got {:?}",
+                v.shape()
+            )));
         }
         Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
     };
-    let (p, e) = (rows3("positions", &positions)?, rows3("directions", &directions)?);
+    let (p, e) = (
+        rows3("positions", &positions)?,
+        rows3("directions", &directions)?,
+    );
     let kinds: Vec<Kind> = rotational
         .iter()
         .map(|&r| if r { Kind::Rotation } else { Kind::Translation })

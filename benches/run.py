@@ -131,7 +131,7 @@ SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the
 NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
 MD_BEGIN = "<!-- bench:begin -->"
 MD_END = "<!-- bench:end -->"
-CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11)
+CASES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12)
 
 # Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
 SIZES = {
@@ -143,6 +143,7 @@ SIZES = {
     "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
     "c7_nf": 4096, "c7_out": 200, "c7_in": 60, "c7_modes": 200,
     "c8_size": "L",            # the road-noise dataset of case 8 (--quick: S)
+    "c12_size": "M", "c12_variants": 1000, "c12_compare": 100,
     "c11_nf": 4096, "c11_vps": 4, "c11_sensors": 4, "c11_impacts": 12, "c11_pass_out": 200, "c11_pass_in": 2,
 }
 
@@ -487,7 +488,7 @@ class Target:
     text: str
     value: float
     threshold: float
-    unit: str                     # "x" (speed-up, >=) or "MB" (memory, <=)
+    unit: str                     # "x" (speed-up, >=), "MB" (memory, <=) or "s" (time, <=)
 
     @property
     def met(self) -> bool:
@@ -496,6 +497,8 @@ class Target:
     def describe(self) -> str:
         if self.unit == "x":
             return f"{self.text}: {self.value:.2f}x (target >= {self.threshold:g}x)"
+        if self.unit == "s":
+            return f"{self.text}: {self.value:.1f} s (target <= {self.threshold:g} s)"
         return f"{self.text}: {self.value:.1f} MB (target <= {self.threshold:.1f} MB)"
 
 
@@ -878,6 +881,66 @@ class Bench:
                          "fbsfast ModalModel.frf")
         res.targets.append(Target("fbsfast synthesis >= 5x faster than the einsum reference",
                                   res.speedup(cs[0].name, "fbsfast ModalModel.frf"), 5.0, "x"))
+        return res
+
+    # ---------------------------------------------------------------- case 12
+    def case12(self) -> CaseResult:
+        """Connector sweep: the road-noise mic response for many bushing
+        stiffness sets (one Rust call) against a loop of couplings."""
+        from fbsfast import sensitivity as sens
+        from fbsfast.datasets import road_noise
+
+        size = "S" if self.quick else SIZES["c12_size"]
+        P = max(8, SIZES["c12_variants"] // self.div)
+        n_cmp = max(4, SIZES["c12_compare"] // self.div)
+        ds = road_noise(size, seed=0, threads=self.threads)
+        asm = ds.assembly()
+        springs = [c.name for c in asm.connections if isinstance(c.connector, fbsfast.Spring)]
+        rng = np.random.default_rng(0)
+        variants = [{f"stiffness.{n}": float(10 ** rng.uniform(4.5, 6.5)) for n in springs} for _ in range(P)]
+        outs, ins = ["B/mic:reri:S"], [f"A/{x}" for x in ("ti_l:INP:+Z", "ti_l:INP:+RX")]
+        th = self.threads
+        sub = variants[:n_cmp]
+        # the numpy peer gets the gathered blocks for free (a careful user would gather once too)
+        base = sens._flex_from_variants(asm, sub, None, ds.interface_dofs)
+        G = base[0][:, 0, :]                       # (n_cmp, m): the springs are frequency independent
+        C, X, Yy, D = base[3].blocks(outs, ins, threads=th)
+        eye = np.arange(C.shape[1])
+
+        def numpy_loop() -> np.ndarray:
+            out = np.empty((len(sub),) + D.shape, complex)
+            for v in range(len(sub)):
+                Cv = C.copy()
+                Cv[:, eye, eye] += G[v]
+                out[v] = D - X @ np.linalg.solve(Cv, Yy)
+            return out
+
+        def fbsfast_loop() -> np.ndarray:
+            return np.stack([sens.apply(asm, v).couple(outs, ins, method="lu", threads=th).data for v in sub])
+
+        cs = [
+            Contender("numpy loop (hand solve per variant)", numpy_loop, "numpy",
+                      "D - x @ np.linalg.solve(Cc + Γ_v, y) per variant, blocks gathered once beforehand"),
+            Contender("fbsfast sweep (one call)", lambda: sens.sweep(asm, outs, ins, sub, threads=th).data,
+                      "fbsfast", "parameters to Γ, blocks gathered once, (variant, line) tasks in Rust"),
+            Contender("Python loop over fbsfast couple", fbsfast_loop, "fbsfast",
+                      "apply() + Assembly.couple(method='lu') per variant"),
+        ]
+        check = ErrorCheck(cs[0].name)
+        interleave("12", cs, self.repeat, check)
+        nf = ds.freq.size
+        res = CaseResult("12", f"connector sweep, road-noise {size} ({nf} lines, {ds.interface_dofs} interface DoFs): "
+                         f"mic response, {len(springs)} bushing stiffnesses varied, {n_cmp} variants "
+                         "(lines/s = variant-lines per second)", nf * n_cmp,
+                         {"size": size, "variants": n_cmp, "springs": len(springs)},
+                         n_cmp * nf * 2 * 16, cs, cs[0].name, "fbsfast sweep (one call)")
+        full = measure(lambda: sens.sweep(asm, outs, ins, variants, threads=th).data, 1)
+        res.notes.append(f"all {P} variants in one sweep: {full.best:.1f} s "
+                         f"({P * nf / full.best:,.0f} variant-lines/s), peak +{full.peak_mb:.0f} MB")
+        res.targets.append(Target(f"{P} variants of the {size} mic response in one sweep", full.best,
+                                  30.0 if not self.quick else 60.0, "s"))
+        res.targets.append(Target("fbsfast sweep >= 1.5x faster than the Python loop over couple",
+                                  res.speedup("Python loop over fbsfast couple", "fbsfast sweep (one call)"), 1.5, "x"))
         return res
 
     # ---------------------------------------------------------------- case 11
@@ -1482,7 +1545,7 @@ def main(argv: list[str] | None = None) -> int:
     results: list[CaseResult] = []
     scaling: dict[str, Any] | None = None
     run = {1: bench.case1, 2: bench.case2, 3: bench.case3, 4: bench.case4, 5: bench.case5, 6: bench.case6,
-           7: bench.case7, 8: bench.case8, 10: bench.case10, 11: bench.case11}
+           7: bench.case7, 8: bench.case8, 10: bench.case10, 11: bench.case11, 12: bench.case12}
     for case in args.case_list:
         t0 = time.perf_counter()
         if case == 9:

@@ -183,6 +183,44 @@ class Assembly:
         self._connections.append(conn)
         return self
 
+    def replace(self, *, connectors: dict[str, Connector] | None = None,
+                substructures: dict[str, Any] | None = None) -> "Assembly":
+        """A copy with some connections' connectors and/or substructures'
+        FRFs replaced (by name; the same labels). Nothing is copied: the
+        FRFs are shared."""
+        connectors = dict(connectors or {})
+        substructures = dict(substructures or {})
+        for name in connectors:
+            if name not in {c.name for c in self._connections}:
+                raise ValueError(f"no connection {name!r}{dofs.closest(name, [c.name for c in self._connections])}")
+        for name in substructures:
+            self._sub(name)
+        new = Assembly()
+        for name, s in self._subs.items():
+            frf = substructures.get(name, s.frf)
+            if name in substructures and (tuple(frf.outputs), tuple(frf.inputs)) != (tuple(s.frf.outputs),
+                                                                                   tuple(s.frf.inputs)):
+                raise ValueError(f"replacement FRF of {name!r} must have the same outputs and inputs")
+            new.add(name, frf, negate=s.negate)
+        for c in self._connections:
+            new._connections.append(Connection(c.a, list(c.a_dofs), c.b, list(c.b_dofs),
+                                               connectors.get(c.name, c.connector), c.name))
+        return new
+
+    def sweep(self, outputs, inputs, variants: Any, **options: Any):
+        """The coupled FRF for many connector variants in one Rust call
+        (:func:`fbsfast.sensitivity.sweep`)."""
+        from .sensitivity import sweep
+
+        return sweep(self, outputs, inputs, variants, **options)
+
+    def sensitivity(self, outputs, inputs, parameters: Sequence[str], **options: Any):
+        """Analytic derivatives of the coupled FRF with respect to connector
+        parameters (:func:`fbsfast.sensitivity.sensitivity`)."""
+        from .sensitivity import sensitivity
+
+        return sensitivity(self, outputs, inputs, parameters, **options)
+
     # ------------------------------------------------------------ helpers
     def _sub(self, name: str) -> _Sub:
         if name not in self._subs:

@@ -354,6 +354,19 @@ impl Factorizer {
     }
 
     /// `self.lu = LU(c)`; whether every pivot is non-zero and finite.
+    /// A plain LU (no condition estimate): `false` when a pivot is exactly
+    /// zero or not finite (the caller then uses [`Self::factor_svd`]). For
+    /// many solves of well-posed matrices (variant sweeps): at m = 30 the
+    /// 1-norm estimate costs as much as the factorisation itself.
+    pub fn factor_lu_plain(&mut self, c: MatRef<'_, c64>) -> bool {
+        if self.m != self.n || !self.lu_in_place(c) {
+            return false;
+        }
+        self.factors = Factors::Lu;
+        self.rank = self.m;
+        true
+    }
+
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
         self.lu.copy_from(c);
         let stack = MemStack::new(&mut self.buf);

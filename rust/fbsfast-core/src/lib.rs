@@ -14,6 +14,7 @@
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
 //! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points, §4.4);
 //! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
+//! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
 //! - [`parallel`]: the per-line driver and thread pools.
 
 pub mod conditioning;
@@ -25,6 +26,7 @@ pub mod factor;
 pub mod linalg;
 pub mod parallel;
 pub mod stack;
+pub mod sweep;
 pub mod synthesis;
 pub mod transform;
 pub mod truncation;

@@ -9,6 +9,7 @@
 mod conditioning;
 mod convert;
 mod coupling;
+mod sweep;
 mod synthesis;
 mod transform;
 
@@ -169,6 +170,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(synthesis::mck_receptance, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::adjoints, m)?)?;
     m.add_function(wrap_pyfunction!(transform::sandwich, m)?)?;
     m.add_function(wrap_pyfunction!(transform::rigid_idms, m)?)?;
     m.add_function(wrap_pyfunction!(available_threads, m)?)?;

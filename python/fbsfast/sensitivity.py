@@ -1,0 +1,539 @@
+"""Connector parameters: variant sweeps and analytic sensitivities of a
+coupled FRF (Ch. 7.5; the stiffness/damping sensitivities of
+``../seeds/001``).
+
+The coupled FRF in kernel form (eq. 4.12 with eq. 4.1's ``K⁻¹``) is, per line,
+``Y_C = D − x (Cc + Γ)⁻¹ y`` with ``Γ = K⁻¹`` the connectors' flexibility.
+Only ``Γ`` depends on the connectors, so
+
+- a **sweep** gathers ``Cc``, ``x``, ``y``, ``D`` once and solves
+  ``Cc + Γ_v`` for every (variant, line) in one Rust call;
+- the **sensitivity** to a connector parameter ``θ`` reuses one
+  factorisation per line: with ``Z = (Cc + Γ)⁻¹``, ``a = x Z`` and
+  ``b = Z y``, ``∂Y_C/∂θ = a (∂Γ/∂θ) b`` and ``∂Γ/∂θ = −Γ (∂K/∂θ) Γ`` —
+  no finite differences. A component parameter (the modal damping of a
+  :class:`~fbsfast.ModalModel` component) changes the blocks instead:
+  ``∂Y_C = ∂D − ∂x b − a ∂y + a ∂Cc b``, where the ``∂`` blocks are the
+  (linear) blocks of the component's FRF derivative.
+
+Parameters are named like the job file's variants:
+
+- ``stiffness.C`` — the stiffness ``k`` of every pair of the
+  :class:`~fbsfast.Spring` connection ``C``; ``stiffness.C.X`` of its
+  ``X`` pair only (``K = k (1 + iη)``);
+- ``loss_factor.C`` / ``loss_factor.C.X`` — the structural loss factor ``η``;
+- ``scale.C`` — a factor ``s`` on the whole stiffness of any connection
+  (a ``K(ω)`` bushing, a full matrix): ``K = s K₀``;
+- ``damping.S`` — one modal viscous damping ratio for every mode of the
+  component ``S`` (needs its :class:`~fbsfast.ModalModel`, ``models={"S": …}``).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import _core, dofs
+from ._arrays import _readable, resolve_threads
+from .assembly import SEP, Assembly, band_rms
+from .connectors import Bushing, Connector, Rigid, Spring
+from .frf import FRF
+from .linalg import _cond_limit, _method, truncation_args
+
+__all__ = ["Parameter", "parameters", "apply", "sweep", "grid", "Sweep", "sensitivity", "Sensitivity"]
+
+KINDS = ("stiffness", "loss_factor", "scale", "damping")
+DB = 20.0 / np.log(10.0)
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A named parameter: ``kind`` (``stiffness``, ``loss_factor``,
+    ``scale``, ``damping``), the ``target`` connection or substructure, the
+    ``direction`` (or None: every pair) and the global ``pairs`` it acts on."""
+
+    name: str
+    kind: str
+    target: str
+    direction: str | None
+    pairs: tuple[int, ...] = ()
+
+
+def _connection_offsets(asm: Assembly) -> dict[str, tuple[int, Any]]:
+    out, o = {}, 0
+    for c in asm.connections:
+        out[c.name] = (o, c)
+        o += len(c.a_dofs)
+    return out
+
+
+def parameters(asm: Assembly, names: Sequence[str], models: Mapping[str, Any] | None = None) -> list[Parameter]:
+    """Parse parameter names against the assembly; an unknown name is an
+    error naming the closest connections/parameters."""
+    offs = _connection_offsets(asm)
+    out: list[Parameter] = []
+    seen = set()
+    for name in names:
+        if not isinstance(name, str):
+            raise ValueError(f"parameter name {name!r} is not a string")
+        if name in seen:
+            raise ValueError(f"parameter {name!r} is given twice")
+        seen.add(name)
+        kind, _, rest = name.partition(".")
+        if kind not in KINDS or not rest:
+            raise ValueError(f"parameter {name!r}: expected one of {', '.join(k + '.<name>' for k in KINDS)}"
+                             f" (e.g. stiffness.{next(iter(offs), 'C')})")
+        if kind == "damping":
+            if rest not in asm.substructures:
+                raise ValueError(f"parameter {name!r}: no substructure {rest!r}{dofs.closest(rest, asm.substructures)}")
+            from .modal import ModalModel
+
+            if not isinstance((models or {}).get(rest), ModalModel):
+                raise ValueError(f"parameter {name!r}: give the component's ModalModel as models={{{rest!r}: model}}"
+                                 " (its FRF is re-synthesised with the new damping)")
+            out.append(Parameter(name, kind, rest, None))
+            continue
+        conn_name, direction = rest, None
+        if conn_name not in offs:
+            head, _, tail = rest.rpartition(".")
+            if head in offs and tail.upper().lstrip("+") in dofs.DIRECTIONS + (dofs.SCALAR,):
+                conn_name, direction = head, tail.upper().lstrip("+")
+            else:
+                known = [f"{kind}.{c}" for c in offs]
+                raise ValueError(f"parameter {name!r} matches no connection{dofs.closest(f'{kind}.{rest}', known)}"
+                                 f" (connections: {', '.join(offs)})")
+        o, conn = offs[conn_name]
+        if kind in ("stiffness", "loss_factor"):
+            if not isinstance(conn.connector, Spring) or np.ndim(conn.connector.k) == 2:
+                raise ValueError(f"parameter {name!r}: connection {conn_name!r} is a "
+                                 f"{type(conn.connector).__name__}{' with a full matrix' if isinstance(conn.connector, Spring) else ''};"
+                                 f" {kind} parameters need a Spring with one value per pair — use scale.{conn_name}")
+        elif direction is not None:
+            raise ValueError(f"parameter {name!r}: scale applies to the whole connection (scale.{conn_name})")
+        idx = [o + i for i, lab in enumerate(conn.a_dofs) if direction is None or dofs.parse(lab).direction == direction]
+        if not idx:
+            raise ValueError(f"parameter {name!r}: connection {conn_name!r} has no {direction} pair "
+                             f"(its pairs: {conn.a_dofs})")
+        out.append(Parameter(name, kind, conn_name, direction, tuple(idx)))
+    # one value per pair and kind: stiffness.C and stiffness.C.X together would fight
+    claimed: dict[tuple[str, int], str] = {}
+    for p in out:
+        for j in p.pairs:
+            key = (p.kind, j)
+            if key in claimed:
+                raise ValueError(f"parameters {claimed[key]!r} and {p.name!r} set the same pair")
+            claimed[key] = p.name
+    return out
+
+
+@dataclass(frozen=True)
+class _Scaled(Connector):
+    """``s`` times another connector's stiffness (``scale.C``)."""
+
+    base: Connector
+    s: float
+
+    def stiffness(self, freq, labels):
+        K = self.base.stiffness(freq, labels)
+        return None if K is None else K * self.s
+
+    def flexibility(self, freq, labels):
+        G = self.base.flexibility(freq, labels)
+        return None if G is None else G / self.s
+
+    def restrict(self, lines):
+        return _Scaled(self.base.restrict(lines), self.s)
+
+
+def _spring_values(conn) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pair ``k`` (complex allowed) and ``η`` of a Spring connection."""
+    s = conn.connector
+    k = s._values(s.k, conn.a_dofs, "Spring k")
+    eta = s._values(s.loss_factor, conn.a_dofs, "loss_factor").real
+    return k, eta
+
+
+def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, Any] | None = None,
+          params: Sequence[Parameter] | None = None) -> Assembly:
+    """A copy of the assembly with the parameters set to ``values``
+    (``{name: value}``); the FRFs are shared, not copied."""
+    params = params if params is not None else parameters(asm, list(values), models)
+    by_conn: dict[str, list[tuple[Parameter, float]]] = {}
+    subs: dict[str, FRF] = {}
+    for p in params:
+        v = _value(p, values[p.name])
+        if p.kind == "damping":
+            m = models[p.target]
+            from .modal import ModalModel
+
+            frf = asm._subs[p.target].frf
+            subs[p.target] = ModalModel(m.freq_hz, m.shapes, m.dofs, damping=v).frf(
+                asm.freq, list(frf.outputs), list(frf.inputs), frf.quantity)
+        else:
+            by_conn.setdefault(p.target, []).append((p, v))
+    offs = _connection_offsets(asm)
+    connectors: dict[str, Connector] = {}
+    for cname, items in by_conn.items():
+        o, conn = offs[cname]
+        if any(p.kind in ("stiffness", "loss_factor") for p, _ in items):
+            k, eta = _spring_values(conn)
+            for p, v in items:
+                sel = [j - o for j in p.pairs]
+                if p.kind == "stiffness":
+                    k[sel] = v
+                elif p.kind == "loss_factor":
+                    eta[sel] = v
+            connectors[cname] = Spring(k, loss_factor=eta)
+        else:
+            connectors[cname] = conn.connector
+        for p, v in items:
+            if p.kind == "scale":
+                connectors[cname] = _Scaled(connectors[cname], v)
+    return asm.replace(connectors=connectors, substructures=subs)
+
+
+def _value(p: Parameter, v: Any) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {p.name!r}: value {v!r} is not a real number") from None
+    if not np.isfinite(x):
+        raise ValueError(f"parameter {p.name!r}: value {v!r} is not finite")
+    if p.kind in ("stiffness", "scale") and x <= 0:
+        raise ValueError(f"parameter {p.name!r} must be > 0, got {x:g}")
+    if p.kind in ("loss_factor", "damping") and x < 0:
+        raise ValueError(f"parameter {p.name!r} must be >= 0, got {x:g}")
+    if p.kind == "damping" and x >= 1:
+        raise ValueError(f"parameter {p.name!r}: a modal damping ratio must be below 1, got {x:g}")
+    return x
+
+
+# ------------------------------------------------------------------ sweeps
+def grid(axes: Mapping[str, Sequence[float]]) -> list[dict[str, float]]:
+    """Every combination of the given values: ``grid({"stiffness.A": [1e5, 1e6],
+    "loss_factor.A": [0, 0.1]})`` gives 4 variants (the last name varies fastest)."""
+    names = list(axes)
+    if not names:
+        raise ValueError("grid needs at least one parameter")
+    vals = [list(np.atleast_1d(np.asarray(axes[n], dtype=float))) for n in names]
+    for n, v in zip(names, vals):
+        if not v:
+            raise ValueError(f"grid: no value for {n!r}")
+    return [dict(zip(names, combo)) for combo in itertools.product(*vals)]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The coupled FRFs of every variant: ``data`` ``(P, n_lines, p, q)``."""
+
+    freq: np.ndarray
+    data: np.ndarray
+    outputs: tuple[str, ...]
+    inputs: tuple[str, ...]
+    variants: list[Any]
+    quantity: str = "receptance"
+
+    def __len__(self) -> int:
+        return self.data.shape[0]
+
+    def frf(self, v: int) -> FRF:
+        """Variant ``v`` as a labelled FRF."""
+        return FRF._raw(self.freq, self.data[v], self.outputs, self.inputs, self.quantity)
+
+    def level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
+        """Band RMS level of every FRF in dB (``20 log10``), ``(P, p, q)``."""
+        sel = _band_mask(self.freq, band)
+        return DB * np.log(np.sqrt(np.mean(np.abs(self.data[:, sel]) ** 2, axis=1)))
+
+
+def _band_mask(freq: np.ndarray, band: Any) -> np.ndarray:
+    if band is None:
+        return np.ones(freq.size, bool)
+    lo, hi = (float(b) for b in band)
+    sel = (freq >= lo) & (freq <= hi)
+    if not sel.any():
+        raise ValueError(f"band {band} holds none of the lines ({freq[0]:g}–{freq[-1]:g} Hz)")
+    return sel
+
+
+def _solve_options(m: int, method: str, rcond, rtol, atol, rank, trunc, mode, cond_limit):
+    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
+    meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
+    return meth, rt, at, keep, remove, _cond_limit(cond_limit)
+
+
+def sweep(asm: Assembly, outputs, inputs, variants: Any, *, models: Mapping[str, Any] | None = None,
+          method: str = "lu", rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
+          trunc: int | None = None, mode: str = "remove", cond_limit: float = 1e8,
+          threads: int | None = None) -> Sweep:
+    """Couple the same components for ``P`` connector variants in one Rust
+    call, parallel over (variant, line).
+
+    ``variants`` is either an ``interface_flexibility`` array for every pair
+    — ``(P, n_lines, m)`` / ``(P, m)`` (one value per pair; ``(P, m)`` is
+    constant over the lines) or ``(P, n_lines, m, m)`` / ``(P, m, m)`` —
+    or a list of ``{parameter: value}`` dicts (see the module docstring;
+    :func:`grid` builds one) or of ``{connection: Connector}`` dicts. The
+    connections no variant touches keep their connectors; what does not
+    change (the gathered blocks, their flexibility) is computed once.
+    Options as :meth:`Assembly.couple`, except that ``method`` defaults to
+    ``"lu"``: a plain LU per (variant, line) — the SVD only where a pivot is
+    exactly zero or a result overflows — since at tens of interface DoFs
+    the condition estimate that certifies an LU for ``"svd"`` costs as much
+    as the factorisation (``method="svd"`` gives the coupling's truncated
+    pseudo-inverse semantics at about twice the time). The result equals
+    coupling each variant separately.
+    """
+    th = resolve_threads(threads)
+    m = sum(len(c.a_dofs) for c in asm.connections)
+    if isinstance(variants, np.ndarray) or (variants is not None and not isinstance(variants, (list, tuple))):
+        G = np.asarray(variants)
+        base = asm.replace(connectors={c.name: Rigid() for c in asm.connections})
+        flex_diag, flex_full, per_line = _flex_array(G, asm.freq.size, m)
+        labels = None
+    else:
+        variants = list(variants)
+        if not variants:
+            raise ValueError("no variant given")
+        flex_diag, flex_full, per_line, base = _flex_from_variants(asm, variants, models, m)
+    if any(isinstance(v, Mapping) and any(str(k).startswith("damping.") for k in v) for v in
+           (variants if isinstance(variants, list) else [])):
+        raise ValueError("a sweep varies connectors only: couple damping variants one by one (apply())")
+    C, X, Yy, D = base.blocks(outputs, inputs, threads=th)
+    opts = _solve_options(m, method, rcond, rtol, atol, rank, trunc, mode, cond_limit)
+    data = _core.sweep(C, X, Yy, D, flex_diag, flex_full, per_line, *opts, th)
+    _, out_names = asm._global(outputs, "output", "row")
+    _, in_names = asm._global(inputs, "input", "col")
+    labels = variants if isinstance(variants, list) else list(range(data.shape[0]))
+    return Sweep(asm.freq, data, tuple(out_names), tuple(in_names), labels, asm._quantity())
+
+
+def _flex_array(G: np.ndarray, nf: int, m: int):
+    """``(flex_diag, flex_full, per_line)`` core arguments from an array."""
+    G = np.asarray(G, dtype=complex)
+    if not np.all(np.isfinite(G)):
+        where = tuple(int(i) for i in np.argwhere(~np.isfinite(G))[0])
+        raise ValueError(f"interface_flexibility is not finite at index {where} (variant, …)")
+    if G.ndim == 2 and G.shape[1] == m:
+        return _readable(np.broadcast_to(G[:, None, :], (G.shape[0], nf, m))), None, False
+    if G.ndim == 3 and G.shape[1:] == (nf, m):
+        return _readable(G), None, False
+    if G.ndim == 3 and G.shape[1:] == (m, m):
+        return None, _readable(G), False
+    if G.ndim == 4 and G.shape[1:] == (nf, m, m):
+        return None, np.ascontiguousarray(G).reshape(-1, m, m), True
+    raise ValueError(f"interface_flexibility has shape {G.shape}; expected (P, {nf}, {m}), (P, {m}), "
+                     f"(P, {nf}, {m}, {m}) or (P, {m}, {m}) for {m} pairs and {nf} lines")
+
+
+def _flex_from_variants(asm: Assembly, variants: list, models, m: int):
+    """Γ of the varied connections per variant (the others stay in the base)."""
+    offs = _connection_offsets(asm)
+    per_variant: list[dict[str, Connector]] = []
+    for i, v in enumerate(variants):
+        if not isinstance(v, Mapping) or not v:
+            raise ValueError(f"variant {i} must be a non-empty dict of parameter values or connectors, got {v!r}")
+        conns = {k: c for k, c in v.items() if isinstance(c, Connector)}
+        for k in conns:
+            if k not in offs:
+                raise ValueError(f"variant {i}: no connection {k!r}{dofs.closest(k, list(offs))}")
+        values = {k: x for k, x in v.items() if not isinstance(x, Connector)}
+        if values:
+            try:
+                changed = apply(asm, values, models=models)
+            except ValueError as e:
+                raise ValueError(f"variant {i}: {e}") from None
+            touched = {p.target for p in parameters(asm, list(values), models)}
+            conns.update({c.name: c.connector for c in changed.connections if c.name in touched})
+        per_variant.append(conns)
+    varied = [c.name for c in asm.connections if any(c.name in pv for pv in per_variant)]
+    base = asm.replace(connectors={n: Rigid() for n in varied})
+    nf, P = asm.freq.size, len(variants)
+    freq = asm.freq
+    parts: list[list[np.ndarray | None]] = []
+    full = constant = True
+    full = False
+    for pv in per_variant:
+        row = []
+        for n in varied:
+            o, conn = offs[n]
+            g = pv.get(n, conn.connector).flexibility(freq, conn.a_dofs)
+            if g is not None:
+                g = np.asarray(g)
+                full |= g.ndim == 3
+                constant &= bool(np.all(g == g[:1]))
+            row.append(g)
+        parts.append(row)
+    if full:
+        G = np.zeros((P, nf if not constant else 1, m, m), complex)
+    else:
+        G = np.zeros((P, nf if not constant else 1, m), complex)
+    for v, row in enumerate(parts):
+        for n, g in zip(varied, row):
+            if g is None:
+                continue
+            o, conn = offs[n]
+            d = len(conn.a_dofs)
+            g = g[:1] if constant else g
+            if full:
+                if g.ndim == 2:
+                    G[v, :, np.arange(o, o + d), np.arange(o, o + d)] = g.T
+                else:
+                    G[v, :, o:o + d, o:o + d] = g
+            else:
+                G[v, :, o:o + d] = g
+    if constant:
+        G = G[:, 0]
+    dg, fg, per_line = _flex_array(G, nf, m)
+    return dg, fg, per_line, base
+
+
+# ------------------------------------------------------------------ sensitivities
+@dataclass(frozen=True)
+class Sensitivity:
+    """The coupled FRF and its derivatives with respect to ``parameters``:
+    ``derivatives`` ``(n_par, n_lines, p, q)`` = ``∂Y_C/∂θ`` (or
+    ``∂Y_C/∂ln θ = θ ∂Y_C/∂θ`` with ``log=True``)."""
+
+    frf: FRF
+    parameters: list[str]
+    values: np.ndarray
+    derivatives: np.ndarray
+    log: bool = False
+
+    def d_log_magnitude(self) -> np.ndarray:
+        """``∂ ln|Y_C| / ∂θ = Re(∂Y_C / Y_C)``, ``(n_par, n_lines, p, q)``
+        (a zero FRF gives NaN: its level has no derivative)."""
+        Y = self.frf.data
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.real(self.derivatives / np.where(Y == 0, np.nan, Y)[None])
+
+    def d_db(self) -> np.ndarray:
+        """``∂ (20 log10 |Y_C|) / ∂θ`` in dB per unit θ (per neper with ``log``)."""
+        return DB * self.d_log_magnitude()
+
+    def band_level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
+        """The band RMS ``L = √(mean |Y_C|²)`` in dB, ``(p, q)``."""
+        sel = _band_mask(self.frf.freq, band)
+        return DB * np.log(np.sqrt(np.mean(np.abs(self.frf.data[sel]) ** 2, axis=0)))
+
+    def d_band_level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
+        """``∂L_dB/∂θ`` of the band RMS level, ``(n_par, p, q)``:
+        ``20/ln10 · mean Re(Ȳ ∂Y) / mean |Y|²``."""
+        sel = _band_mask(self.frf.freq, band)
+        Y = self.frf.data[sel]
+        num = np.mean(np.real(np.conj(Y)[None] * self.derivatives[:, sel]), axis=1)
+        return DB * num / np.mean(np.abs(Y) ** 2, axis=0)[None]
+
+
+def _adjoints(asm: Assembly, outputs, inputs, th: int, opts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    C, X, Yy, D = asm.blocks(outputs, inputs, threads=th)
+    return _core.adjoints(C, X, Yy, D, *opts, th)
+
+
+def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int], np.ndarray]:
+    """``(pairs, ∂Γ/∂θ)``: ``(n_lines, d)`` for diagonal parameters or
+    ``(n_lines, d, d)`` for a scaled full connector (on the connection's pairs)."""
+    o, conn = offs[p.target]
+    freq = asm.freq
+    if p.kind in ("stiffness", "loss_factor"):
+        k, eta = _spring_values(conn)
+        sel = [j - o for j in p.pairs]
+        K = k[sel] * (1 + 1j * eta[sel])
+        G = 1.0 / K
+        dK = (1 + 1j * eta[sel]) if p.kind == "stiffness" else 1j * k[sel]
+        dG = -G * dK * G
+        return list(p.pairs), np.broadcast_to(dG, (freq.size, len(sel)))
+    # scale: Γ = Γ₀ / s  ⇒  ∂Γ/∂s = −Γ / s
+    s = conn.connector.s if isinstance(conn.connector, _Scaled) else 1.0
+    G = conn.connector.flexibility(freq, conn.a_dofs)
+    if G is None:
+        raise ValueError(f"parameter {p.name!r}: connection {p.target!r} is rigid; it has no stiffness to scale")
+    return list(range(o, o + len(conn.a_dofs))), -np.asarray(G) / s
+
+
+def _component_derivative(asm: Assembly, p: Parameter, models, outputs, inputs, th, a, b) -> np.ndarray:
+    """``∂Y_C/∂ζ`` of a modal component: the blocks of ``∂H/∂ζ``."""
+    from .modal import _quantity_factor
+
+    model = models[p.target]
+    sub = asm._subs[p.target]
+    frf = sub.frf
+    zeta = _current_damping(model)
+    w = 2 * np.pi * asm.freq
+    wr = 2 * np.pi * model.freq_hz
+    d = 1.0 / (wr[None] ** 2 - w[:, None] ** 2 + 2j * zeta * wr[None] * w[:, None])
+    dd = -2j * wr[None] * w[:, None] * d**2 * _quantity_factor(w, frf.quantity)[:, None]
+    oi = model._index(list(frf.outputs), "output")[0]
+    ii = model._index(list(frf.inputs), "input")[0]
+    dH = _core.modal_sum(np.ascontiguousarray(model.shapes[oi]), np.ascontiguousarray(model.shapes[ii].T),
+                         np.ascontiguousarray(dd), th)
+    subs = {}
+    for name, s in asm._subs.items():
+        data = dH if name == p.target else np.broadcast_to(np.complex128(0), s.frf.data.shape)
+        subs[name] = FRF._raw(asm.freq, data, s.frf.outputs, s.frf.inputs, s.frf.quantity)
+    twin = asm.replace(connectors={c.name: Rigid() for c in asm.connections}, substructures=subs)
+    dC, dX, dY, dD = twin.blocks(outputs, inputs, threads=th)
+    return dD - dX @ b - a @ dY + a @ dC @ b
+
+
+def _current_damping(model) -> float:
+    from .damping import ModalViscous
+
+    dmp = model.damping
+    z = getattr(dmp, "zeta", None)
+    if not isinstance(dmp, ModalViscous) or np.ndim(z) != 0:
+        raise ValueError("damping parameters need a ModalModel with one modal viscous ratio for every mode")
+    return float(z)
+
+
+def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, models: Mapping[str, Any] | None = None,
+                log: bool = False, method: str = "lu", threads: int | None = None) -> Sensitivity:
+    """The coupled FRF and its analytic derivatives with respect to connector
+    (and component damping) parameters at their current values.
+
+    One factorisation of ``Cc + Γ`` per line serves every parameter
+    (``∂Y_C/∂θ = a ∂Γ/∂θ b``, see the module docstring). The interface
+    matrix must be invertible: a truncated pseudo-inverse has no such
+    derivative (use ``method="lu"``, the default, or ``"svd"`` untruncated).
+    ``log=True`` gives ``∂/∂ln θ``.
+    """
+    th = resolve_threads(threads)
+    params = parameters(asm, list(parameters_), models)
+    m = sum(len(c.a_dofs) for c in asm.connections)
+    opts = _solve_options(m, method, None, None, None, None, None, "remove", 1e8)
+    Yc, a, b = _adjoints(asm, outputs, inputs, th, opts)
+    offs = _connection_offsets(asm)
+    derivs = np.empty((len(params),) + Yc.shape, complex)
+    values = []
+    for n, p in enumerate(params):
+        if p.kind == "damping":
+            derivs[n] = _component_derivative(asm, p, models, outputs, inputs, th, a, b)
+            values.append(_current_damping(models[p.target]))
+            continue
+        pairs, dG = _flexibility_derivative(asm, p, offs)
+        A, B = a[:, :, pairs], b[:, pairs, :]
+        derivs[n] = (A * dG[:, None, :]) @ B if dG.ndim == 2 else A @ dG @ B
+        values.append(_parameter_value(p, offs))
+    vals = np.array(values)
+    if log:
+        derivs *= vals[:, None, None, None]
+    _, out_names = asm._global(outputs, "output", "row")
+    _, in_names = asm._global(inputs, "input", "col")
+    frf = FRF._raw(asm.freq, Yc, tuple(out_names), tuple(in_names), asm._quantity())
+    return Sensitivity(frf, [p.name for p in params], vals, derivs, log)
+
+
+def _parameter_value(p: Parameter, offs) -> float:
+    o, conn = offs[p.target]
+    if p.kind == "scale":
+        return conn.connector.s if isinstance(conn.connector, _Scaled) else 1.0
+    k, eta = _spring_values(conn)
+    v = (k if p.kind == "stiffness" else eta)[[j - o for j in p.pairs]]
+    if not np.allclose(v, v[0]):
+        raise ValueError(f"parameter {p.name!r}: the pairs of {p.target!r} have different values {v}; "
+                         f"give one parameter per direction ({p.kind}.{p.target}.X …)")
+    return float(np.real(v[0]))

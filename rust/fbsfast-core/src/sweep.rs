@@ -1,0 +1,519 @@
+//! Variant sweeps and adjoints of a coupled FRF (connection-stiffness
+//! studies, eq. 4.12 with eq. 4.1's `K⁻¹`).
+//!
+//! The kernel form of LM-FBS is, line by line,
+//!
+//! ```text
+//! Y_C = D − x (Cc + Γ)⁺ y,      Cc = Bu Y Bfᵀ,  x = (Y Bfᵀ)[R,:],  y = (Bu Y)[:,Q],  D = Y[R,Q]
+//! ```
+//!
+//! When only the connectors change — a sweep over bushing stiffnesses or
+//! loss factors — `Cc`, `x`, `y` and `D` are the same for every variant:
+//! they are gathered once (by [`crate::coupling::Coupling::blocks`]) and
+//! [`sweep`] solves `(Cc + Γ_v)` for every (variant, line) pair in
+//! parallel, reading the shared blocks in place.
+//!
+//! [`adjoints`] factors each line once and returns `a = x Z` and `b = Z y`
+//! (`Z = (Cc + Γ)⁻¹`) with the coupled FRF `D − a y`: the derivative of
+//! `Y_C` with respect to any connector parameter `θ` is then
+//! `∂Y_C/∂θ = a (∂Γ/∂θ) b` (since `∂Z = −Z ∂Γ Z`), and with `Γ = K⁻¹`,
+//! `∂Γ/∂θ = −Γ (∂K/∂θ) Γ` — no finite differences, one factorisation per
+//! line for every parameter.
+
+use crate::error::{FbsError, Result};
+use crate::factor::{Factorizer, Method, SolveOptions};
+use crate::parallel::for_each_line;
+use crate::stack::{all_finite, all_finite_slice, row_major_mut, LinesMut, StackRef};
+use faer::linalg::matmul::matmul;
+use faer::prelude::{Reborrow, ReborrowMut};
+use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
+
+/// The flexibility `Γ_v` of every variant.
+pub enum VariantFlex<'a> {
+    /// One value per constraint: shape `[P, n_lines, m]` (a zero line
+    /// stride broadcasts a frequency-independent value).
+    Diagonal(StackRef<'a>),
+    /// A full `m × m` matrix: `[P · n_l, m, m]` with `n_l` the number of
+    /// lines, or `[P, m, m]` when `per_line` is false (constant over lines).
+    Full { stack: StackRef<'a>, per_line: bool },
+}
+
+impl VariantFlex<'_> {
+    fn n_variants(&self, nf: usize) -> usize {
+        match self {
+            VariantFlex::Diagonal(s) => s.n_lines(),
+            VariantFlex::Full { stack, per_line } => {
+                if *per_line {
+                    stack.n_lines() / nf.max(1)
+                } else {
+                    stack.n_lines()
+                }
+            }
+        }
+    }
+
+    fn check(&self, nf: usize, m: usize) -> Result<usize> {
+        match self {
+            VariantFlex::Diagonal(s) => {
+                let [_, l, mm] = s.shape();
+                if l != nf || mm != m {
+                    return Err(FbsError::shape(
+                        "interface_flexibility",
+                        format!("variants are (P, {l}, {mm}) but the problem has {nf} lines and {m} constraints"),
+                    ));
+                }
+            }
+            VariantFlex::Full { stack, per_line } => {
+                let [n, a, b] = stack.shape();
+                if a != m || b != m || (*per_line && n % nf.max(1) != 0) {
+                    return Err(FbsError::shape(
+                        "interface_flexibility",
+                        format!(
+                            "full variants are ({n}, {a}, {b}); expected (P·{nf} or P, {m}, {m})"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(self.n_variants(nf))
+    }
+
+    /// `c += Γ_v(line)`; an error names a non-finite flexibility.
+    fn add(&self, mut c: MatMut<'_, c64>, v: usize, line: usize, nf: usize) -> Result<()> {
+        let m = c.nrows();
+        match self {
+            VariantFlex::Diagonal(s) => {
+                let row = s.line(v);
+                for j in 0..m {
+                    let g = row[(line, j)];
+                    if !(g.re.is_finite() && g.im.is_finite()) {
+                        return Err(non_finite(v, line));
+                    }
+                    c[(j, j)] += g;
+                }
+            }
+            VariantFlex::Full { stack, per_line } => {
+                let g = stack.line(if *per_line { v * nf + line } else { v });
+                if !all_finite(g) {
+                    return Err(non_finite(v, line));
+                }
+                for j in 0..m {
+                    for i in 0..m {
+                        c[(i, j)] += g[(i, j)];
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn non_finite(variant: usize, line: usize) -> FbsError {
+    FbsError::shape(
+        "interface_flexibility",
+        format!("variant {variant} is not finite at line {line} (first offending line)"),
+    )
+}
+
+/// The shared blocks of the kernel form, `(n_lines, …)` each.
+pub struct Blocks<'a> {
+    pub cc: StackRef<'a>,
+    pub x: StackRef<'a>,
+    pub y: StackRef<'a>,
+    pub d: StackRef<'a>,
+}
+
+impl Blocks<'_> {
+    /// `(n_lines, m, p, q)` after checking that the blocks fit together.
+    fn dims(&self) -> Result<(usize, usize, usize, usize)> {
+        let [nf, m, m2] = self.cc.shape();
+        let [nx, p, mx] = self.x.shape();
+        let [ny, my, q] = self.y.shape();
+        let [nd, pd, qd] = self.d.shape();
+        if m != m2 || mx != m || my != m || pd != p || qd != q || nx != nf || ny != nf || nd != nf {
+            return Err(FbsError::shape(
+                "blocks",
+                format!(
+                    "Cc ({nf}, {m}, {m2}), x ({nx}, {p}, {mx}), y ({ny}, {my}, {q}) and D ({nd}, {pd}, {qd}) do not fit"
+                ),
+            ));
+        }
+        Ok((nf, m, p, q))
+    }
+
+    fn check_line(&self, line: usize) -> Result<()> {
+        self.cc.check_line_finite("Cc", line)?;
+        self.x.check_line_finite("x", line)?;
+        self.y.check_line_finite("y", line)?;
+        self.d.check_line_finite("D", line)
+    }
+}
+
+struct Work {
+    f: Factorizer,
+    c: Mat<c64>,
+    w: Mat<c64>,
+}
+
+/// `dst = D − x C⁺ y` for a factored line, retried with the SVD if an LU
+/// solve overflowed (a near-singular pivot).
+#[allow(clippy::too_many_arguments)]
+fn coupled_line(
+    wk: &mut Work,
+    b: &Blocks<'_>,
+    line: usize,
+    right: bool,
+    dst: &mut [c64],
+    p: usize,
+    q: usize,
+) -> Result<()> {
+    let minus = c64::new(-1.0, 0.0);
+    for attempt in 0..2 {
+        {
+            let mut out = row_major_mut(dst, p, q);
+            out.copy_from(b.d.line(line));
+            if right {
+                wk.f.solve_right(b.y.line(line), wk.w.rb_mut());
+                matmul(out, Accum::Add, b.x.line(line), wk.w.rb(), minus, Par::Seq);
+            } else {
+                wk.f.solve_left(b.x.line(line), wk.w.rb_mut());
+                matmul(out, Accum::Add, wk.w.rb(), b.y.line(line), minus, Par::Seq);
+            }
+        }
+        if all_finite_slice(dst) {
+            return Ok(());
+        }
+        if attempt == 0 && wk.f.holds_lu() {
+            wk.f.factor_svd(wk.c.as_ref(), line)?;
+        }
+    }
+    Err(FbsError::Overflow {
+        what: "D - x @ pinv(Cc + Γ) @ y".into(),
+        line,
+    })
+}
+
+/// Every variant's coupled FRF: `out[v, k] = D_k − x_k (Cc_k + Γ_v,k)⁺ y_k`,
+/// `out` C-contiguous `(P, n_lines, p, q)`. Tasks run line-major (the
+/// variants of one line share its blocks in cache). With [`Method::Lu`]
+/// each matrix gets a plain LU (the SVD only where a pivot is exactly zero
+/// or a result overflows); the other methods apply as in the coupling.
+pub fn sweep(
+    b: &Blocks<'_>,
+    flex: &VariantFlex<'_>,
+    opts: &SolveOptions,
+    out: &mut [c64],
+    threads: usize,
+) -> Result<()> {
+    opts.truncation.validate()?;
+    let (nf, m, p, q) = b.dims()?;
+    let n_var = flex.check(nf, m)?;
+    if out.len() != n_var * nf * p * q {
+        return Err(FbsError::shape(
+            "out",
+            format!("buffer does not match ({n_var}, {nf}, {p}, {q})"),
+        ));
+    }
+    if n_var == 0 || nf == 0 {
+        return Ok(());
+    }
+    let right = q <= p;
+    let plain = opts.method == Method::Lu;
+    let slots = LinesMut::new(out, n_var * nf);
+    let init = || Work {
+        f: Factorizer::new(m, m, if right { q } else { p }, *opts),
+        c: Mat::zeros(m, m),
+        w: if right {
+            Mat::zeros(m, q)
+        } else {
+            Mat::zeros(p, m)
+        },
+    };
+    for_each_line(n_var * nf, threads, init, |wk, t| {
+        let (line, v) = (t / n_var, t % n_var);
+        if v == 0 {
+            b.check_line(line)?;
+        }
+        wk.c.copy_from(b.cc.line(line));
+        flex.add(wk.c.as_mut(), v, line, nf)?;
+        // A plain LU for method "lu": the sweep's hot loop, where the
+        // condition estimate would cost more than the factorisation.
+        if !(plain && wk.f.factor_lu_plain(wk.c.as_ref())) {
+            if plain {
+                wk.f.factor_svd(wk.c.as_ref(), line)?;
+            } else {
+                wk.f.factor(wk.c.as_ref(), line)?;
+            }
+        }
+        // SAFETY: slot v·nf + line belongs to task t only.
+        let dst = unsafe { slots.line(v * nf + line) };
+        coupled_line(wk, b, line, right, dst, p, q)
+    })
+}
+
+/// One factorisation per line: the coupled FRF `D − a y` and the adjoint
+/// blocks `a = x Z` `(n_lines, p, m)`, `b = Z y` `(n_lines, m, q)` with
+/// `Z = Cc⁺` (`Cc` already holding `Γ`).
+pub fn adjoints(
+    blocks: &Blocks<'_>,
+    opts: &SolveOptions,
+    yc: &mut [c64],
+    a: &mut [c64],
+    b: &mut [c64],
+    threads: usize,
+) -> Result<()> {
+    opts.truncation.validate()?;
+    let (nf, m, p, q) = blocks.dims()?;
+    if yc.len() != nf * p * q || a.len() != nf * p * m || b.len() != nf * m * q {
+        return Err(FbsError::shape("out", "buffers do not match the blocks"));
+    }
+    let (yl, al, bl) = (
+        LinesMut::new(yc, nf),
+        LinesMut::new(a, nf),
+        LinesMut::new(b, nf),
+    );
+    let init = || Factorizer::new(m, m, p.max(q), *opts);
+    for_each_line(nf, threads, init, |f, line| {
+        blocks.check_line(line)?;
+        let c = blocks.cc.line(line);
+        f.factor(c, line)?;
+        // SAFETY: each line is handed to exactly one task.
+        let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
+        for attempt in 0..2 {
+            f.solve_left(blocks.x.line(line), row_major_mut(aa, p, m));
+            f.solve_right(blocks.y.line(line), row_major_mut(ba, m, q));
+            let mut out = row_major_mut(ya, p, q);
+            out.copy_from(blocks.d.line(line));
+            let av: MatRef<'_, c64> = crate::stack::row_major(aa, p, m);
+            matmul(
+                out,
+                Accum::Add,
+                av,
+                blocks.y.line(line),
+                c64::new(-1.0, 0.0),
+                Par::Seq,
+            );
+            if all_finite_slice(ya) && all_finite_slice(aa) && all_finite_slice(ba) {
+                return Ok(());
+            }
+            if attempt == 0 && f.holds_lu() {
+                f.factor_svd(c, line)?;
+            }
+        }
+        Err(FbsError::Overflow {
+            what: "x @ pinv(Cc) and pinv(Cc) @ y".into(),
+            line,
+        })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::tests::random_stack;
+    use faer::linalg::solvers::DenseSolveCore;
+
+    fn diag_dominant(nf: usize, m: usize, seed: u64) -> Vec<c64> {
+        let mut c = random_stack([nf, m, m], seed);
+        for k in 0..nf {
+            for j in 0..m {
+                c[(k * m + j) * m + j] += c64::new(4.0 * m as f64, 0.0);
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn sweep_equals_each_variant_alone() {
+        let (nf, m, p, q, nv) = (7, 5, 3, 2, 4);
+        let c = diag_dominant(nf, m, 1);
+        let x = random_stack([nf, p, m], 2);
+        let y = random_stack([nf, m, q], 3);
+        let d = random_stack([nf, p, q], 4);
+        let g = random_stack([nv, nf, m], 5);
+        let blocks = Blocks {
+            cc: StackRef::from_slice(&c, [nf, m, m]),
+            x: StackRef::from_slice(&x, [nf, p, m]),
+            y: StackRef::from_slice(&y, [nf, m, q]),
+            d: StackRef::from_slice(&d, [nf, p, q]),
+        };
+        let flex = VariantFlex::Diagonal(StackRef::from_slice(&g, [nv, nf, m]));
+        let mut out = vec![c64::new(0.0, 0.0); nv * nf * p * q];
+        sweep(&blocks, &flex, &SolveOptions::default(), &mut out, 2).unwrap();
+        // reference: the inverse by faer's LU on each (variant, line), then D − x Z y
+        for v in 0..nv {
+            for k in 0..nf {
+                let cm = Mat::<c64>::from_fn(m, m, |i, j| {
+                    c[(k * m + i) * m + j]
+                        + if i == j {
+                            g[(v * nf + k) * m + j]
+                        } else {
+                            c64::new(0.0, 0.0)
+                        }
+                });
+                let z = cm.partial_piv_lu().inverse();
+                let xm = Mat::<c64>::from_fn(p, m, |i, j| x[(k * p + i) * m + j]);
+                let ym = Mat::<c64>::from_fn(m, q, |i, j| y[(k * m + i) * q + j]);
+                let want = &xm * &z * &ym;
+                for i in 0..p {
+                    for j in 0..q {
+                        let w = d[(k * p + i) * q + j] - want[(i, j)];
+                        let got = out[((v * nf + k) * p + i) * q + j];
+                        assert!((got - w).norm() < 1e-10 * w.norm().max(1.0));
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn adjoints_give_the_derivative() {
+        let (nf, m, p, q) = (3, 4, 2, 3);
+        let c = diag_dominant(nf, m, 7);
+        let x = random_stack([nf, p, m], 8);
+        let y = random_stack([nf, m, q], 9);
+        let d = random_stack([nf, p, q], 10);
+        let blocks = Blocks {
+            cc: StackRef::from_slice(&c, [nf, m, m]),
+            x: StackRef::from_slice(&x, [nf, p, m]),
+            y: StackRef::from_slice(&y, [nf, m, q]),
+            d: StackRef::from_slice(&d, [nf, p, q]),
+        };
+        let z = c64::new(0.0, 0.0);
+        let (mut yc, mut a, mut b) = (
+            vec![z; nf * p * q],
+            vec![z; nf * p * m],
+            vec![z; nf * m * q],
+        );
+        adjoints(
+            &blocks,
+            &SolveOptions::default(),
+            &mut yc,
+            &mut a,
+            &mut b,
+            2,
+        )
+        .unwrap();
+        // perturb Cc[1, 1] of line 2 by h: central difference of Y_C = D − x Cc⁻¹ y
+        let (k, j, h) = (2, 1, 1e-6);
+        let coupled = |eps: f64| {
+            let mut cc = c.clone();
+            cc[(k * m + j) * m + j] += c64::new(eps, 0.0);
+            let g = vec![z; nf * m];
+            let bl = Blocks {
+                cc: StackRef::from_slice(&cc, [nf, m, m]),
+                ..Blocks {
+                    cc: blocks.cc,
+                    x: blocks.x,
+                    y: blocks.y,
+                    d: blocks.d,
+                }
+            };
+            let mut out = vec![z; nf * p * q];
+            sweep(
+                &bl,
+                &VariantFlex::Diagonal(StackRef::from_slice(&g, [1, nf, m])),
+                &SolveOptions::default(),
+                &mut out,
+                1,
+            )
+            .unwrap();
+            out
+        };
+        let (plus, minus) = (coupled(h), coupled(-h));
+        for r in 0..p {
+            for s in 0..q {
+                let fd = (plus[(k * p + r) * q + s] - minus[(k * p + r) * q + s]) / (2.0 * h);
+                let an = a[(k * p + r) * m + j] * b[(k * m + j) * q + s];
+                assert!(
+                    (fd - an).norm() < 1e-6 * an.norm().max(1e-3),
+                    "{fd} vs {an}"
+                );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::*;
+    use crate::linalg::tests::random_stack;
+
+    /// `cargo test --release -- --ignored sweep_timing --nocapture`
+    #[test]
+    #[ignore]
+    fn sweep_timing() {
+        let (nf, m, p, q, nv) = (2048, 30, 1, 2, 50);
+        let mut c = random_stack([nf, m, m], 1);
+        for k in 0..nf {
+            for j in 0..m {
+                c[(k * m + j) * m + j] += c64::new(10.0, 0.0);
+            }
+        }
+        let x = random_stack([nf, p, m], 2);
+        let y = random_stack([nf, m, q], 3);
+        let d = random_stack([nf, p, q], 4);
+        let g = random_stack([nv, nf, m], 5);
+        let blocks = Blocks {
+            cc: StackRef::from_slice(&c, [nf, m, m]),
+            x: StackRef::from_slice(&x, [nf, p, m]),
+            y: StackRef::from_slice(&y, [nf, m, q]),
+            d: StackRef::from_slice(&d, [nf, p, q]),
+        };
+        let flex = VariantFlex::Diagonal(StackRef::from_slice(&g, [nv, nf, m]));
+        let mut out = vec![c64::new(0.0, 0.0); nv * nf * p * q];
+        for method in [Method::Svd, Method::Lu] {
+            let opts = SolveOptions {
+                method,
+                ..Default::default()
+            };
+            let t = std::time::Instant::now();
+            sweep(&blocks, &flex, &opts, &mut out, 1).unwrap();
+            let dt = t.elapsed().as_secs_f64();
+            println!(
+                "{method:?}: {:.2} us per (variant, line), 1 thread",
+                dt * 1e6 / (nv * nf) as f64
+            );
+        }
+        // faer's LU alone
+        let mut a = Mat::<c64>::zeros(m, m);
+        let mut perm = vec![0usize; m];
+        let mut perm_inv = vec![0usize; m];
+        let mut buf = faer::dyn_stack::MemBuffer::new(
+            faer::linalg::lu::partial_pivoting::factor::lu_in_place_scratch::<usize, c64>(
+                m,
+                m,
+                Par::Seq,
+                Default::default(),
+            ),
+        );
+        let t = std::time::Instant::now();
+        let n = 20000;
+        for k in 0..n {
+            a.copy_from(blocks.cc.line(k % nf));
+            faer::linalg::lu::partial_pivoting::factor::lu_in_place(
+                a.as_mut(),
+                &mut perm,
+                &mut perm_inv,
+                Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut buf),
+                Default::default(),
+            );
+        }
+        println!(
+            "faer LU alone: {:.2} us",
+            t.elapsed().as_secs_f64() * 1e6 / n as f64
+        );
+        let mut f = Factorizer::new(m, m, 1, SolveOptions::default());
+        let t = std::time::Instant::now();
+        let mut used_lu = 0;
+        for k in 0..n {
+            let li = f.factor(blocks.cc.line(k % nf), k).unwrap();
+            used_lu += (li.used == crate::factor::Used::Lu) as usize;
+        }
+        println!(
+            "certified factor: {:.2} us ({used_lu} of {n} by LU)",
+            t.elapsed().as_secs_f64() * 1e6 / n as f64
+        );
+    }
+}

@@ -1,0 +1,114 @@
+//! Bindings of the connector sweeps and adjoints (sensitivities).
+
+use crate::convert::{options, run_detached, stack};
+use fbsfast_core::c64;
+use fbsfast_core::stack::StackRef;
+use fbsfast_core::sweep::{adjoints as core_adjoints, sweep as core_sweep, Blocks, VariantFlex};
+use numpy::{PyArray3, PyArray4, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+fn blocks<'a>(
+    cc: &'a PyReadonlyArray3<'_, c64>,
+    x: &'a PyReadonlyArray3<'_, c64>,
+    y: &'a PyReadonlyArray3<'_, c64>,
+    d: &'a PyReadonlyArray3<'_, c64>,
+) -> Blocks<'a> {
+    Blocks {
+        cc: stack(cc),
+        x: stack(x),
+        y: stack(y),
+        d: stack(d),
+    }
+}
+
+/// `out[v, k] = D − x (Cc + Γ_v)⁺ y`: `flex_diag` `(P, nf, m)` (any strides,
+/// a zero line stride broadcasts) or `flex_full` `(P·nf, m, m)` /
+/// `(P, m, m)` (`full_per_line` False); returns `(P, nf, p, q)`.
+#[pyfunction]
+#[pyo3(signature = (cc, x, y, d, flex_diag, flex_full, full_per_line, method, rtol, atol, keep, remove, cond_limit, threads))]
+#[allow(clippy::too_many_arguments)]
+pub fn sweep<'py>(
+    py: Python<'py>,
+    cc: PyReadonlyArray3<'py, c64>,
+    x: PyReadonlyArray3<'py, c64>,
+    y: PyReadonlyArray3<'py, c64>,
+    d: PyReadonlyArray3<'py, c64>,
+    flex_diag: Option<PyReadonlyArray3<'py, c64>>,
+    flex_full: Option<PyReadonlyArray3<'py, c64>>,
+    full_per_line: bool,
+    method: &str,
+    rtol: f64,
+    atol: f64,
+    keep: Option<usize>,
+    remove: Option<usize>,
+    cond_limit: f64,
+    threads: usize,
+) -> PyResult<Bound<'py, PyArray4<c64>>> {
+    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
+    let b = blocks(&cc, &x, &y, &d);
+    let flex: VariantFlex<'_> = match (&flex_diag, &flex_full) {
+        (Some(g), None) => VariantFlex::Diagonal(stack(g)),
+        (None, Some(g)) => VariantFlex::Full {
+            stack: stack(g),
+            per_line: full_per_line,
+        },
+        _ => {
+            return Err(PyValueError::new_err(
+                "give exactly one of flex_diag and flex_full",
+            ))
+        }
+    };
+    let nf = cc.shape()[0];
+    let (p, q) = (d.shape()[1], d.shape()[2]);
+    let n_var = match (&flex_diag, &flex_full) {
+        (Some(g), _) => g.shape()[0],
+        (_, Some(g)) if full_per_line => g.shape()[0] / nf.max(1),
+        (_, Some(g)) => g.shape()[0],
+        _ => 0,
+    };
+    let out = PyArray4::<c64>::zeros(py, [n_var, nf, p, q], false);
+    {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || core_sweep(&b, &flex, &opts, buf, threads))?;
+    }
+    Ok(out)
+}
+
+/// `(Y_C, a, b)` with `a = x Cc⁺`, `b = Cc⁺ y`, `Y_C = D − a y`.
+#[pyfunction]
+#[pyo3(signature = (cc, x, y, d, method, rtol, atol, keep, remove, cond_limit, threads))]
+#[allow(clippy::too_many_arguments)]
+pub fn adjoints<'py>(
+    py: Python<'py>,
+    cc: PyReadonlyArray3<'py, c64>,
+    x: PyReadonlyArray3<'py, c64>,
+    y: PyReadonlyArray3<'py, c64>,
+    d: PyReadonlyArray3<'py, c64>,
+    method: &str,
+    rtol: f64,
+    atol: f64,
+    keep: Option<usize>,
+    remove: Option<usize>,
+    cond_limit: f64,
+    threads: usize,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
+    let b: Blocks<'_> = blocks(&cc, &x, &y, &d);
+    let [nf, m, _]: [usize; 3] = StackRef::shape(&b.cc);
+    let (p, q) = (d.shape()[1], d.shape()[2]);
+    let yc = PyArray3::<c64>::zeros(py, [nf, p, q], false);
+    let a = PyArray3::<c64>::zeros(py, [nf, p, m], false);
+    let bb = PyArray3::<c64>::zeros(py, [nf, m, q], false);
+    {
+        let (mut yr, mut ar, mut br) = (yc.readwrite(), a.readwrite(), bb.readwrite());
+        let (ys, as_, bs) = (yr.as_slice_mut()?, ar.as_slice_mut()?, br.as_slice_mut()?);
+        run_detached(py, || core_adjoints(&b, &opts, ys, as_, bs, threads))?;
+    }
+    Ok(PyTuple::new(
+        py,
+        [yc.into_any(), a.into_any(), bb.into_any()],
+    )?)
+}

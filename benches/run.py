@@ -1448,6 +1448,7 @@ def markdown_block(doc: dict[str, Any]) -> str:
                 out.append(f"- noisy: {c['name']}: second-best run {c['spread']:.2f}x the best")
         for t in case["targets"]:
             desc = (f"{t['text']}: {t['value']:.2f}x (target >= {t['threshold']:g}x)" if t["unit"] == "x" else
+                    f"{t['text']}: {t['value']:.1f} s (target <= {t['threshold']:g} s)" if t["unit"] == "s" else
                     f"{t['text']}: {t['value']:.1f} MB (target <= {t['threshold']:.1f} MB)")
             out.append(f"- {'**met**' if t['met'] else '**MISSED**'}: {desc}")
         for n in case["notes"]:

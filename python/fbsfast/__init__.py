@@ -20,6 +20,8 @@ from . import residual  # noqa: E402  (truncated-mode compensation)
 from . import reciprocal  # noqa: E402  (transmissibility and vibro-acoustic reciprocity)
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
 from . import correlation  # noqa: E402  (Ch. 5: MAC, mode pair table, target function)
+from . import sensitivity  # noqa: E402  (connector sweeps and analytic sensitivities)
+from .identification import Identification, identify  # noqa: E402
 from . import vpt  # noqa: E402  (virtual points: rotations from translational sensors)
 from .vpt import VPT, Channels, VirtualPoint  # noqa: E402
 from .info import SolveInfo
@@ -52,6 +54,9 @@ __all__ = [
     "reciprocal",
     "vpt",
     "correlation",
+    "sensitivity",
+    "identify",
+    "Identification",
     "VPT",
     "VirtualPoint",
     "Channels",

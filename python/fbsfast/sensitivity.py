@@ -353,9 +353,10 @@ def _flex_from_variants(asm: Assembly, variants: list, models, m: int):
     base = asm.replace(connectors={n: Rigid() for n in varied})
     nf, P = asm.freq.size, len(variants)
     freq = asm.freq
+    # Γ of every varied connection and variant; a frequency-independent one
+    # is kept as one line (P × thousands of lines would not fit otherwise)
     parts: list[list[np.ndarray | None]] = []
-    full = constant = True
-    full = False
+    full, constant = False, True
     for pv in per_variant:
         row = []
         for n in varied:
@@ -364,20 +365,20 @@ def _flex_from_variants(asm: Assembly, variants: list, models, m: int):
             if g is not None:
                 g = np.asarray(g)
                 full |= g.ndim == 3
-                constant &= bool(np.all(g == g[:1]))
+                if np.all(g == g[:1]):
+                    g = g[:1].copy()  # a view would keep the (n_lines, d) array alive
+                else:
+                    constant = False
             row.append(g)
         parts.append(row)
-    if full:
-        G = np.zeros((P, nf if not constant else 1, m, m), complex)
-    else:
-        G = np.zeros((P, nf if not constant else 1, m), complex)
+    nl = 1 if constant else nf
+    G = np.zeros((P, nl, m, m) if full else (P, nl, m), complex)
     for v, row in enumerate(parts):
         for n, g in zip(varied, row):
             if g is None:
                 continue
             o, conn = offs[n]
             d = len(conn.a_dofs)
-            g = g[:1] if constant else g
             if full:
                 if g.ndim == 2:
                     G[v, :, np.arange(o, o + d), np.arange(o, o + d)] = g.T

@@ -27,7 +27,7 @@ import numpy as np
 from . import dofs
 from .assembly import Assembly
 from .frf import FRF, LINE_RTOL
-from .sensitivity import DB, apply, parameters, sensitivity
+from .sensitivity import DB, _value, apply, parameters, sensitivity
 
 __all__ = ["identify", "Identification"]
 
@@ -181,7 +181,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
     if W.shape != target.shape[1:]:
         raise ValueError(f"weights must be ({target.shape[1]}, {target.shape[2]}) (outputs × inputs), got {W.shape}")
 
-    x0 = np.array([float(start[n]) for n in names])
+    x0 = np.array([_value(p, start[p.name]) for p in params])
     lo, hi = _bounds(params, x0, bounds)
     for n, v, a, b in zip(names, x0, lo, hi):
         if not a <= v <= b:

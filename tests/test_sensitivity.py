@@ -1,0 +1,185 @@
+"""Connector sweeps, analytic sensitivities and identification (Ch. 7.5):
+sweeps equal coupling each variant, derivatives equal central finite
+differences, the generated dataset's bushings are recovered."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fbsfast
+from fbsfast import sensitivity as S
+from fbsfast.datasets import road_noise
+from fbsfast import identify
+from conftest import rel_err
+
+TRUE = {"stiffness.FRLI1": 1e6, "stiffness.FRLI2": 1e6, "stiffness.GUIL": 1e5}
+
+
+@pytest.fixture(scope="module")
+def ds():
+    return road_noise("S")
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    return road_noise("S", noise=0.02, seed=3)
+
+
+def test_dataset_connections_are_what_the_tests_assume(ds):
+    kinds = {c.name: type(c.connector).__name__ for c in ds.assembly().connections}
+    assert kinds == {"FRLI1": "Spring", "FRLI2": "Spring", "GUIL": "Spring", "SARL": "Bushing"}
+
+
+def test_sweep_equals_coupling_each_variant(ds):
+    asm = ds.assembly()
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    variants = S.grid({"stiffness.FRLI1": [1e5, 1e6, 1e7], "loss_factor.GUIL": [0.0, 0.2],
+                       "scale.SARL": [0.5, 2.0]})
+    assert len(variants) == 12 and variants[1] == {"stiffness.FRLI1": 1e5, "loss_factor.GUIL": 0.0,
+                                                   "scale.SARL": 2.0}
+    for method in ("lu", "svd"):
+        sw = asm.sweep(outs, ins, variants, method=method)
+        assert sw.data.shape == (12, ds.freq.size, len(outs), len(ins))
+        for i in (0, 5, 11):
+            ref = S.apply(asm, variants[i]).couple(outs, ins).data
+            assert rel_err(sw.data[i], ref) <= 1e-11
+    # connector objects as variants, and a flexibility array for every pair
+    m = ds.interface_dofs
+    sw = asm.sweep(outs, ins, [{"FRLI2": fbsfast.Spring(3e5)}, {"GUIL": fbsfast.Rigid()}])
+    ref = asm.replace(connectors={"FRLI2": fbsfast.Spring(3e5)}).couple(outs, ins).data
+    assert rel_err(sw.data[0], ref) <= 1e-11
+    ref = asm.replace(connectors={"GUIL": fbsfast.Rigid()}).couple(outs, ins).data
+    assert rel_err(sw.data[1], ref) <= 1e-11
+    G = np.full((2, m), 1e-6, complex)
+    G[1] *= 3
+    sw = asm.sweep(outs, ins, G)
+    every = {c.name: fbsfast.Spring(1 / G[1, 0].real) for c in asm.connections}
+    assert rel_err(sw.data[1], asm.replace(connectors=every).couple(outs, ins).data) <= 1e-11
+    full = np.broadcast_to(np.eye(m) * 1e-6, (2, ds.freq.size, m, m)).astype(complex)
+    assert rel_err(asm.sweep(outs, ins, full).data[0], asm.sweep(outs, ins, G[:1]).data[0]) <= 1e-12
+
+
+def test_sweep_level_and_frf(ds):
+    asm = ds.assembly()
+    sw = asm.sweep(["B/mic:reri:S"], ds.compared_inputs, S.grid({"stiffness.GUIL": [1e4, 1e5, 1e6]}))
+    f = sw.frf(1)
+    assert f.outputs == ("B/mic:reri:S",) and f.data.shape == (ds.freq.size, 1, 2)
+    L = sw.level_db((20, 200))
+    sel = (ds.freq >= 20) & (ds.freq <= 200)
+    ref = 20 * np.log10(np.sqrt(np.mean(np.abs(sw.data[:, sel]) ** 2, axis=1)))
+    assert np.allclose(L, ref)
+
+
+NAMES = ["stiffness.FRLI1", "stiffness.GUIL.X", "loss_factor.FRLI2", "scale.SARL", "damping.A"]
+
+
+def test_sensitivities_equal_central_differences(ds):
+    models = {"A": ds.models["A_modal"]}
+    asm = S.apply(ds.assembly(), {"loss_factor.FRLI2": 0.05})  # a loss factor > 0 to difference around
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    sen = asm.sensitivity(outs, ins, NAMES, models=models)
+    assert rel_err(sen.frf.data, asm.couple(outs, ins).data) <= 1e-12
+    assert list(sen.values) == [1e6, 1e5, 0.05, 1.0, 0.025]
+    for n, name in enumerate(NAMES):
+        v = sen.values[n]
+        h = 1e-5 * v
+        up = S.apply(asm, {name: v + h}, models=models).couple(outs, ins).data
+        dn = S.apply(asm, {name: v - h}, models=models).couple(outs, ins).data
+        fd = (up - dn) / (2 * h)
+        err = np.linalg.norm(fd - sen.derivatives[n]) / np.linalg.norm(fd)
+        assert err <= 1e-6, (name, err)
+    # log-derivatives and the dB level over a band
+    lg = asm.sensitivity(outs, ins, NAMES[:2], log=True)
+    assert rel_err(lg.derivatives[0], sen.derivatives[0] * 1e6) <= 1e-12
+    band = (30.0, 250.0)
+    dL = sen.d_band_level_db(band)
+    for n in (0, 4):
+        v, h = sen.values[n], 1e-5 * sen.values[n]
+        lv = [S.apply(asm, {NAMES[n]: x}, models=models).sensitivity(outs, ins, [NAMES[n]], models=models)
+              .band_level_db(band) for x in (v + h, v - h)]
+        assert np.max(np.abs((lv[0] - lv[1]) / (2 * h) - dL[n])) <= 1e-6 * np.max(np.abs(dL[n])) + 1e-12
+
+
+def test_identify_recovers_the_bushings_noiseless(ds, tmp_path):
+    start = {k: v * f for (k, v), f in zip(TRUE.items(), (10.0, 0.1, 10.0))}
+    r = identify(ds.assembly(), ds.exact, start)
+    for k, v in TRUE.items():
+        assert abs(r.values[k] / v - 1) < 0.01, (k, r.values[k])
+        lo, hi = r.ci95[k]
+        assert lo <= r.values[k] <= hi
+    assert r.rms_db[1] < 1e-3 < r.rms_db[0] and r.success and r.searched == 256
+    assert r.history[-1] <= r.history[0]
+    fig_path = tmp_path / "ident.png"
+    r.plot(fig_path)
+    assert fig_path.stat().st_size > 10_000
+    # with the modal damping of the suspension as well, from the given start only on a band
+    start2 = {**{k: v * 3 for k, v in TRUE.items()}, "damping.A": 0.04}
+    r = identify(ds.assembly(), ds.exact, start2, models={"A": ds.models["A_modal"]}, band=(5.0, 400.0))
+    assert abs(r.values["damping.A"] / 0.025 - 1) < 0.01
+    for k, v in TRUE.items():
+        assert abs(r.values[k] / v - 1) < 0.01
+
+
+def test_identify_with_noise_within_stated_tolerance(noisy):
+    """2 % measurement noise on both components' FRFs (and their reciprocity):
+    the bushings come back within 5 % (measured: within 2 %)."""
+    start = {k: v * f for (k, v), f in zip(TRUE.items(), (0.1, 10.0, 10.0))}
+    r = identify(noisy.assembly(), noisy.exact, start)
+    for k, v in TRUE.items():
+        assert abs(r.values[k] / v - 1) < 0.05, (k, r.values[k])
+
+
+def test_identify_from_given_start_only_can_stall(ds):
+    """Without the global search the misfit's local minima show (why it is on)."""
+    start = {k: v * f for (k, v), f in zip(TRUE.items(), (10.0, 0.1, 10.0))}
+    r = identify(ds.assembly(), ds.exact, start, multi_start=0)
+    assert r.searched == 0 and len(r.starts) == 1
+    assert max(abs(r.values[k] / v - 1) for k, v in TRUE.items()) > 0.05
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"start": {"stiffness.FRLX1": 1e6}}, "matches no connection.*stiffness.FRLI1"),
+        ({"start": {"stiffness.SARL": 1e6}}, "is a Bushing.*scale.SARL"),
+        ({"start": {"damping.B": 0.02}}, "give the component's ModalModel"),
+        ({"start": {"stiffness.GUIL": 1e5}, "bounds": {"stiffness.GUIL": (1e6, 1e7)}}, "outside its bounds"),
+        ({"start": {"stiffness.GUIL": 1e5}, "bounds": {"stiffness.FRLI1": (1e5, 1e7)}}, "not a parameter"),
+        ({"start": {"stiffness.GUIL": -1.0}}, "must be > 0"),
+        ({"start": {"stiffness.GUIL": 1e5, "stiffness.GUIL.X": 1e5}}, "set the same pair"),
+        ({"start": {}}, "names no parameter"),
+    ],
+)
+def test_identify_bad_input(ds, kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        identify(ds.assembly(), ds.exact, **kwargs)
+
+
+def test_validation_on_other_lines_is_an_error(ds):
+    v = ds.exact
+    shifted = fbsfast.FRF(v.freq + 0.3 * (v.freq[1] - v.freq[0]), v.data, v.outputs, v.inputs)
+    with pytest.raises(ValueError, match=r"validation line 0 .* is not a line of the assembly"):
+        identify(ds.assembly(), shifted, {"stiffness.GUIL": 1e5})
+    # a subset of the lines is fine
+    sub = v.lines(slice(10, 200))
+    r = identify(ds.assembly(), sub, {"stiffness.GUIL": 2e5}, multi_start=0)
+    assert abs(r.values["stiffness.GUIL"] / 1e5 - 1) < 0.01
+    with pytest.raises(ValueError, match="unknown output"):
+        identify(ds.assembly(), fbsfast.FRF(v.freq, v.data[:, :1], ["B/nothing:+Z"], v.inputs),
+                 {"stiffness.GUIL": 1e5})
+
+
+def test_sweep_bad_input(ds):
+    asm = ds.assembly()
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    with pytest.raises(ValueError, match="variant 1: parameter 'stiffness.NOPE' matches no connection"):
+        asm.sweep(outs, ins, [{"stiffness.GUIL": 1e5}, {"stiffness.NOPE": 1.0}])
+    with pytest.raises(ValueError, match="interface_flexibility has shape"):
+        asm.sweep(outs, ins, np.zeros((3, 5)))
+    G = np.full((2, ds.interface_dofs), 1e-6, complex)
+    G[1, 3] = np.nan
+    with pytest.raises(ValueError, match=r"not finite at index \(1, 3\)"):
+        asm.sweep(outs, ins, G)
+    with pytest.raises(ValueError, match="no connection 'GUILL'"):
+        asm.sweep(outs, ins, [{"GUILL": fbsfast.Spring(1.0)}])

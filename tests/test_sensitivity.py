@@ -21,11 +21,6 @@ def ds():
     return road_noise("S")
 
 
-@pytest.fixture(scope="module")
-def noisy():
-    return road_noise("S", noise=0.02, seed=3)
-
-
 def test_dataset_connections_are_what_the_tests_assume(ds):
     kinds = {c.name: type(c.connector).__name__ for c in ds.assembly().connections}
     assert kinds == {"FRLI1": "Spring", "FRLI2": "Spring", "GUIL": "Spring", "SARL": "Bushing"}
@@ -108,7 +103,7 @@ def test_identify_recovers_the_bushings_noiseless(ds, tmp_path):
         assert abs(r.values[k] / v - 1) < 0.01, (k, r.values[k])
         lo, hi = r.ci95[k]
         assert lo <= r.values[k] <= hi
-    assert r.rms_db[1] < 1e-3 < r.rms_db[0] and r.success and r.searched == 256
+    assert r.rms_db[1] < 1e-3 < r.rms_db[0] and r.success and r.searched == 1024
     assert r.history[-1] <= r.history[0]
     fig_path = tmp_path / "ident.png"
     r.plot(fig_path)
@@ -121,13 +116,20 @@ def test_identify_recovers_the_bushings_noiseless(ds, tmp_path):
         assert abs(r.values[k] / v - 1) < 0.01
 
 
-def test_identify_with_noise_within_stated_tolerance(noisy):
+@pytest.mark.parametrize("seed", [0, 1, 3])
+def test_identify_with_noise_within_stated_tolerance(seed):
     """2 % measurement noise on both components' FRFs (and their reciprocity):
-    the bushings come back within 5 % (measured: within 2 %)."""
+    the fit reaches the misfit's global minimum (the one found from the true
+    values), and the bushings come back within 10 % (measured: the stiff
+    links within 2 %, the soft guiding link within 6 %; the rest is the
+    noise's bias, not the optimiser)."""
+    ds = road_noise("S", noise=0.02, seed=seed)
     start = {k: v * f for (k, v), f in zip(TRUE.items(), (0.1, 10.0, 10.0))}
-    r = identify(noisy.assembly(), noisy.exact, start)
+    r = identify(ds.assembly(), ds.exact, start)
     for k, v in TRUE.items():
-        assert abs(r.values[k] / v - 1) < 0.05, (k, r.values[k])
+        assert abs(r.values[k] / v - 1) < 0.10, (k, r.values[k])
+    from_truth = identify(ds.assembly(), ds.exact, TRUE, multi_start=0)
+    assert r.cost <= from_truth.cost * (1 + 1e-3)  # the same basin (a wrong one costs 2.5x here)
 
 
 def test_identify_from_given_start_only_can_stall(ds):

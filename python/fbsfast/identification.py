@@ -114,7 +114,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
              bounds: Mapping[str, tuple[float, float]] | None = None, band: tuple[float, float] | None = None,
              outputs: Sequence[str] | None = None, inputs: Sequence[str] | None = None,
              weights: Any = None, models: Mapping[str, Any] | None = None, log: bool = True,
-             multi_start: int = 3, global_search: int = 256, spread: float = 30.0, seed: int = 0,
+             multi_start: int = 3, global_search: int = 1024, spread: float = 30.0, seed: int = 0,
              floor: float | None = None,
              max_nfev: int = 100, threads: int | None = None) -> Identification:
     """Fit connector (and damping) parameters to validation FRFs.

@@ -35,6 +35,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ._arrays import scalar
+
 from .frf import FRF, check_same_lines
 
 __all__ = [
@@ -93,16 +95,6 @@ def _frequencies(freq: Any, name: str, n: int | None = None, positive: bool = Fa
     if n is not None and f.size != n:
         raise ValueError(f"{name} has {f.size} frequencies for {n} shapes")
     return f
-
-
-def _weight(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real scalar, got {value!r}") from None
-    if not np.isfinite(v) or v < 0:
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return v
 
 
 def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
@@ -415,13 +407,13 @@ def mode_pairs(freq_a: Any, phi_a: Any, freq_b: Any, phi_b: Any, *, mac_min: flo
     -------
     ModePairs
     """
-    mac_min = _weight(mac_min, "mac_min")
+    mac_min = scalar(mac_min, "mac_min")
     if mac_min > 1:
         raise ValueError(f"mac_min must be in [0, 1], got {mac_min}")
     if freq_tol is not None:
-        freq_tol = _weight(freq_tol, "freq_tol")
+        freq_tol = scalar(freq_tol, "freq_tol")
     w_mac_a, w_mac_b, w_freq, w_class, w_choice = (
-        _weight(v, n) for v, n in ((w_mac_a, "w_mac_a"), (w_mac_b, "w_mac_b"), (w_freq, "w_freq"),
+        scalar(v, n) for v, n in ((w_mac_a, "w_mac_a"), (w_mac_b, "w_mac_b"), (w_freq, "w_freq"),
                                    (w_class, "w_class"), (w_choice, "w_choice")))
     names = tuple(str(n) for n in names)
     if len(names) != 2:
@@ -615,7 +607,7 @@ def frf_difference(H_model: Any, H_test: Any, band: Any = None, kind: str = "log
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if floor is not None:
-        floor = _weight(floor, "floor")
+        floor = scalar(floor, "floor")
         if floor == 0:
             raise ValueError("floor must be > 0")
     m, t = _frf_pair(H_model, H_test, freq, band)
@@ -730,7 +722,7 @@ def target_function(freq_ref: Any = None, phi_ref: Any = None, freq_model: Any =
     -------
     TargetFunction (``float()`` of it is the value, for an optimiser).
     """
-    weights = {n: _weight(v, n) for n, v in (("w_freq", w_freq), ("w_mac", w_mac), ("w_frf", w_frf),
+    weights = {n: scalar(v, n) for n, v in (("w_freq", w_freq), ("w_mac", w_mac), ("w_frf", w_frf),
                                              ("w_mod", w_mod), ("w_phase", w_phase))}
     if scaling not in SCALINGS:
         raise ValueError(f"scaling must be one of {SCALINGS}, got {scaling!r}")

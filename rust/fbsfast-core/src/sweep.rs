@@ -313,30 +313,44 @@ mod tests {
     use crate::linalg::tests::random_stack;
     use faer::linalg::solvers::DenseSolveCore;
 
-    fn diag_dominant(nf: usize, m: usize, seed: u64) -> Vec<c64> {
+    /// A random, well-conditioned problem: `(Cc, x, y, D)` buffers.
+    pub(super) fn problem(nf: usize, m: usize, p: usize, q: usize, seed: u64) -> [Vec<c64>; 4] {
         let mut c = random_stack([nf, m, m], seed);
         for k in 0..nf {
             for j in 0..m {
                 c[(k * m + j) * m + j] += c64::new(4.0 * m as f64, 0.0);
             }
         }
-        c
+        [
+            c,
+            random_stack([nf, p, m], seed + 1),
+            random_stack([nf, m, q], seed + 2),
+            random_stack([nf, p, q], seed + 3),
+        ]
+    }
+
+    pub(super) fn blocks<'a>(
+        b: &'a [Vec<c64>; 4],
+        nf: usize,
+        m: usize,
+        p: usize,
+        q: usize,
+    ) -> Blocks<'a> {
+        Blocks {
+            cc: StackRef::from_slice(&b[0], [nf, m, m]),
+            x: StackRef::from_slice(&b[1], [nf, p, m]),
+            y: StackRef::from_slice(&b[2], [nf, m, q]),
+            d: StackRef::from_slice(&b[3], [nf, p, q]),
+        }
     }
 
     #[test]
     fn sweep_equals_each_variant_alone() {
         let (nf, m, p, q, nv) = (7, 5, 3, 2, 4);
-        let c = diag_dominant(nf, m, 1);
-        let x = random_stack([nf, p, m], 2);
-        let y = random_stack([nf, m, q], 3);
-        let d = random_stack([nf, p, q], 4);
+        let bufs = problem(nf, m, p, q, 1);
+        let [c, x, y, d] = &bufs;
+        let blocks = blocks(&bufs, nf, m, p, q);
         let g = random_stack([nv, nf, m], 5);
-        let blocks = Blocks {
-            cc: StackRef::from_slice(&c, [nf, m, m]),
-            x: StackRef::from_slice(&x, [nf, p, m]),
-            y: StackRef::from_slice(&y, [nf, m, q]),
-            d: StackRef::from_slice(&d, [nf, p, q]),
-        };
         let flex = VariantFlex::Diagonal(StackRef::from_slice(&g, [nv, nf, m]));
         let mut out = vec![c64::new(0.0, 0.0); nv * nf * p * q];
         sweep(&blocks, &flex, &SolveOptions::default(), &mut out, 2).unwrap();
@@ -369,16 +383,9 @@ mod tests {
     #[test]
     fn adjoints_give_the_derivative() {
         let (nf, m, p, q) = (3, 4, 2, 3);
-        let c = diag_dominant(nf, m, 7);
-        let x = random_stack([nf, p, m], 8);
-        let y = random_stack([nf, m, q], 9);
-        let d = random_stack([nf, p, q], 10);
-        let blocks = Blocks {
-            cc: StackRef::from_slice(&c, [nf, m, m]),
-            x: StackRef::from_slice(&x, [nf, p, m]),
-            y: StackRef::from_slice(&y, [nf, m, q]),
-            d: StackRef::from_slice(&d, [nf, p, q]),
-        };
+        let bufs = problem(nf, m, p, q, 7);
+        let c = &bufs[0];
+        let blocks = blocks(&bufs, nf, m, p, q);
         let z = c64::new(0.0, 0.0);
         let (mut yc, mut a, mut b) = (
             vec![z; nf * p * q],
@@ -444,22 +451,9 @@ mod timing {
     #[ignore]
     fn sweep_timing() {
         let (nf, m, p, q, nv) = (2048, 30, 1, 2, 50);
-        let mut c = random_stack([nf, m, m], 1);
-        for k in 0..nf {
-            for j in 0..m {
-                c[(k * m + j) * m + j] += c64::new(10.0, 0.0);
-            }
-        }
-        let x = random_stack([nf, p, m], 2);
-        let y = random_stack([nf, m, q], 3);
-        let d = random_stack([nf, p, q], 4);
+        let bufs = super::tests::problem(nf, m, p, q, 1);
+        let blocks = super::tests::blocks(&bufs, nf, m, p, q);
         let g = random_stack([nv, nf, m], 5);
-        let blocks = Blocks {
-            cc: StackRef::from_slice(&c, [nf, m, m]),
-            x: StackRef::from_slice(&x, [nf, p, m]),
-            y: StackRef::from_slice(&y, [nf, m, q]),
-            d: StackRef::from_slice(&d, [nf, p, q]),
-        };
         let flex = VariantFlex::Diagonal(StackRef::from_slice(&g, [nv, nf, m]));
         let mut out = vec![c64::new(0.0, 0.0); nv * nf * p * q];
         for method in [Method::Svd, Method::Lu] {

@@ -105,6 +105,8 @@ def test_identify_recovers_the_bushings_noiseless(ds, tmp_path):
         assert lo <= r.values[k] <= hi
     assert r.rms_db[1] < 1e-3 < r.rms_db[0] and r.success and r.searched == 1024
     assert r.history[-1] <= r.history[0]
+    before, after = r.target_function(modulus="db")  # eq. 5.10's FRF term, Ch. 5.1.3
+    assert float(after) < 1e-6 < float(before)
     fig_path = tmp_path / "ident.png"
     r.plot(fig_path)
     assert fig_path.stat().st_size > 10_000

@@ -422,3 +422,22 @@ def test_coupling_through_virtual_points_beats_translations_only(fe_pair):
     full = fbsfast.Assembly().add("A", Aq).add("B", Bq)
     full.connect("A", vp6, "B", vp6, fbsfast.Bushing(np.broadcast_to(Kj, (FREQ.size, 6, 6))))
     assert rel_err(full.couple([f"B/{x}" for x in outs], [f"A/{x}" for x in ins]).data, stiff) < 1e-10
+
+
+def test_table_order_does_not_matter_and_reciprocity_is_kept(setup, rng):
+    """Permutation: the same channels in another table order give the same
+    VP FRF. Reciprocity: collocated sensors and impacts (the same table on
+    both sides) keep a symmetric FRF matrix symmetric (T_f = T_uᵀ)."""
+    ch, imp, vp, *_ = setup
+    V = vpt.VPT(ch, ch, vp)
+    assert rel_err(V.Tf["VP"], V.Tu["VP"].T) <= 1e-12
+    A = crandn(rng, (6, 13, 13))
+    Y = A + np.swapaxes(A, 1, 2)
+    frf = fbsfast.FRF(np.arange(6.0), Y, ch.labels, ch.labels)
+    out = V.transform(frf).data
+    assert rel_err(np.swapaxes(out, 1, 2), out) <= 1e-12
+    perm = rng.permutation(len(ch))
+    shuffled = vpt.Channels(tuple(ch.labels[i] for i in perm), ch.positions[perm], ch.directions[perm],
+                            tuple(ch.groups[i] for i in perm))
+    W = vpt.VPT(shuffled, shuffled, vp)
+    assert rel_err(W.transform(frf).sel(V.output_labels, V.input_labels).data, out) <= 1e-12

@@ -64,6 +64,19 @@ class Identification:
     _before: Any = None
     _validation: Any = None
 
+    def target_function(self, **options: Any) -> tuple[Any, Any]:
+        """The FRF part of the Ch. 5.1.3 target function (eq. 5.10, via
+        :func:`fbsfast.correlation.target_function`) at the start and at the
+        identified values, on the fitted lines: ``(before, after)``.
+        ``options`` go to that function (``modulus="db"``, weights, …)."""
+        from .correlation import target_function
+
+        after = self.assembly.couple(self.outputs, self.inputs).data
+        lines = _lines(self.assembly, self._validation)
+        val = self._validation
+        return tuple(target_function(H_ref=val.data, H_model=h, freq=val.freq, **options)
+                     for h in (self._before, after[lines]))
+
     def plot(self, path: Any = None, *, output: str | None = None, input: str | None = None):
         """Before/after plot of one output/input (default the first):
         validation, start and identified coupled FRFs in dB. Written to

@@ -469,45 +469,47 @@ mod timing {
                 dt * 1e6 / (nv * nf) as f64
             );
         }
-        // faer's LU alone
-        let mut a = Mat::<c64>::zeros(m, m);
-        let mut perm = vec![0usize; m];
-        let mut perm_inv = vec![0usize; m];
-        let mut buf = faer::dyn_stack::MemBuffer::new(
-            faer::linalg::lu::partial_pivoting::factor::lu_in_place_scratch::<usize, c64>(
-                m,
-                m,
-                Par::Seq,
-                Default::default(),
-            ),
-        );
-        let t = std::time::Instant::now();
-        let n = 20000;
-        for k in 0..n {
-            a.copy_from(blocks.cc.line(k % nf));
-            faer::linalg::lu::partial_pivoting::factor::lu_in_place(
-                a.as_mut(),
-                &mut perm,
-                &mut perm_inv,
-                Par::Seq,
-                faer::dyn_stack::MemStack::new(&mut buf),
-                Default::default(),
+        // where the time of one line goes: faer's LU alone, then the certified
+        // factorisation (LU + 1-norm condition estimate), at m = 30 and 60
+        for m in [30usize, 60] {
+            let bufs = super::tests::problem(64, m, 1, 1, 9);
+            let cc = StackRef::from_slice(&bufs[0], [64, m, m]);
+            let mut a = Mat::<c64>::zeros(m, m);
+            let mut perm = vec![0usize; m];
+            let mut perm_inv = vec![0usize; m];
+            let mut buf = faer::dyn_stack::MemBuffer::new(
+                faer::linalg::lu::partial_pivoting::factor::lu_in_place_scratch::<usize, c64>(
+                    m,
+                    m,
+                    Par::Seq,
+                    Default::default(),
+                ),
+            );
+            let n = 20000;
+            let t = std::time::Instant::now();
+            for k in 0..n {
+                a.copy_from(cc.line(k % 64));
+                faer::linalg::lu::partial_pivoting::factor::lu_in_place(
+                    a.as_mut(),
+                    &mut perm,
+                    &mut perm_inv,
+                    Par::Seq,
+                    faer::dyn_stack::MemStack::new(&mut buf),
+                    Default::default(),
+                );
+            }
+            let lu = t.elapsed().as_secs_f64() * 1e6 / n as f64;
+            let mut f = Factorizer::new(m, m, 1, SolveOptions::default());
+            let t = std::time::Instant::now();
+            let mut used_lu = 0;
+            for k in 0..n {
+                let li = f.factor(cc.line(k % 64), k).unwrap();
+                used_lu += (li.used == crate::factor::Used::Lu) as usize;
+            }
+            let cert = t.elapsed().as_secs_f64() * 1e6 / n as f64;
+            println!(
+                "m = {m}: faer LU {lu:.2} us, certified LU {cert:.2} us ({used_lu} of {n} by LU)"
             );
         }
-        println!(
-            "faer LU alone: {:.2} us",
-            t.elapsed().as_secs_f64() * 1e6 / n as f64
-        );
-        let mut f = Factorizer::new(m, m, 1, SolveOptions::default());
-        let t = std::time::Instant::now();
-        let mut used_lu = 0;
-        for k in 0..n {
-            let li = f.factor(blocks.cc.line(k % nf), k).unwrap();
-            used_lu += (li.used == crate::factor::Used::Lu) as usize;
-        }
-        println!(
-            "certified factor: {:.2} us ({used_lu} of {n} by LU)",
-            t.elapsed().as_secs_f64() * 1e6 / n as f64
-        );
     }
 }

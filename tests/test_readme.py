@@ -1,0 +1,20 @@
+"""The README's Python example runs as written (the front door stays true)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+def test_readme_example_runs(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), re.S)
+    assert len(blocks) >= 2, "the README lost its example"
+    ns: dict = {}
+    exec(compile("\n".join(blocks), str(README), "exec"), ns)
+    out = capsys.readouterr().out
+    assert "FRLI1" in out and "SolveInfo" in out
+    assert abs(ns["fit"].values["stiffness.FRLI1"] / 1e6 - 1) < 0.01
+    assert abs(ns["fit"].values["stiffness.GUIL"] / 1e5 - 1) < 0.01
+    assert ns["sweep"].data.shape == (3, ns["ds"].freq.size, 1, 1)

@@ -441,3 +441,16 @@ def test_table_order_does_not_matter_and_reciprocity_is_kept(setup, rng):
                             tuple(ch.groups[i] for i in perm))
     W = vpt.VPT(shuffled, shuffled, vp)
     assert rel_err(W.transform(frf).sel(V.output_labels, V.input_labels).data, out) <= 1e-12
+
+
+def test_pyfbs_rotation_convention_negates_rotations(setup, rng):
+    ch, imp, vp, *_ = setup
+    a = vpt.VPT(ch, imp, vp)
+    b = vpt.VPT(ch, imp, vp, rotations="pyfbs")
+    Y = crandn(rng, (4, 13, 10))
+    ya, yb = a.transform(Y), b.transform(Y)
+    s = np.array([1, 1, 1, -1, -1, -1, 1.0])  # VP X..RZ, then the passed-through channel
+    t = np.array([1, 1, 1, -1, -1, -1, 1.0])
+    assert rel_err(yb, s[None, :, None] * ya * t[None, None, :]) <= 1e-12
+    with pytest.raises(ValueError, match="rotations must be"):
+        vpt.VPT(ch, imp, vp, rotations="left")

@@ -322,7 +322,8 @@ class _Side:
     R: dict[str, np.ndarray]
 
 
-def _side(ch: Channels, points: Sequence[VirtualPoint], W: Any, rcond: float, what: str) -> _Side:
+def _side(ch: Channels, points: Sequence[VirtualPoint], W: Any, rcond: float, what: str,
+          flip: bool = False) -> _Side:
     Wm = _weights(W, ch.labels, f"W{'u' if what == 'sensor channels' else 'f'}")
     by_group: dict[str, VirtualPoint] = {}
     for p in points:
@@ -340,6 +341,8 @@ def _side(ch: Channels, points: Sequence[VirtualPoint], W: Any, rcond: float, wh
             raise ValueError(f"virtual point {p.name!r}: no {what} in its group {g!r} "
                              f"(groups present: {sorted(set(x for x in ch.groups if x))})")
         R = p.idm(ch, idx)
+        if flip:  # pyFBS's sign of the rotations (see VPT's `rotations`)
+            R = R * np.array([-1.0 if x.startswith('R') else 1.0 for x in p.dofs] + [1.0] * (R.shape[1] - len(p.dofs)))
         Wg = None if Wm is None else Wm[np.ix_(idx, idx)]
         T = _weighted_pinv(R, Wg, rcond, p.name, what, [ch.labels[i] for i in idx])
         labels = [f"{p.name}:+{x}" for x in p.dofs] + [f"{p.name}:IDM{j + 1}:S" for j in range(R.shape[1] - len(p.dofs))]
@@ -396,6 +399,13 @@ class VPT:
         ``label -> weight`` mapping, or a full matrix (default identity).
     rcond : float
         Relative threshold of the rank check of ``Rᵀ W R``.
+    rotations : {"right-hand", "pyfbs"}
+        ``"right-hand"`` (default): rotations and moments by the right-hand
+        rule (``u = t + θ × d``), as an FE model's rotational DoFs (tested).
+        ``"pyfbs"``: the sign pyFBS's ``VPT.py`` uses (its IDMs take the
+        relative position as VP − channel, which negates rotations and
+        moments), to reproduce a pyFBS user's numbers; couplings through
+        virtual points are the same either way.
 
     Attributes
     ----------
@@ -405,13 +415,16 @@ class VPT:
     """
 
     def __init__(self, channels: Any, impacts: Any, points: Any, impact_points: Any = None, *,
-                 Wu: Any = None, Wf: Any = None, rcond: float = 1e-10):
+                 Wu: Any = None, Wf: Any = None, rcond: float = 1e-10, rotations: str = "right-hand"):
         self.channels = channels if isinstance(channels, Channels) else Channels.from_table(channels)
         self.impacts = impacts if isinstance(impacts, Channels) else Channels.from_table(impacts)
         self.points = _points(points)
         self.impact_points = self.points if impact_points is None else _points(impact_points)
-        self._u = _side(self.channels, self.points, Wu, rcond, "sensor channels")
-        self._f = _side(self.impacts, self.impact_points, Wf, rcond, "impacts")
+        if rotations not in ("right-hand", "pyfbs"):
+            raise ValueError(f"rotations must be 'right-hand' or 'pyfbs', got {rotations!r}")
+        flip = rotations == "pyfbs"
+        self._u = _side(self.channels, self.points, Wu, rcond, "sensor channels", flip)
+        self._f = _side(self.impacts, self.impact_points, Wf, rcond, "impacts", flip)
         self.output_labels = self._u.vp_labels + [self.channels.labels[i] for i in self._u.passed]
         self.input_labels = self._f.vp_labels + [self.impacts.labels[i] for i in self._f.passed]
 

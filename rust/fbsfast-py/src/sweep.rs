@@ -107,8 +107,5 @@ pub fn adjoints<'py>(
         let (ys, as_, bs) = (yr.as_slice_mut()?, ar.as_slice_mut()?, br.as_slice_mut()?);
         run_detached(py, || core_adjoints(&b, &opts, ys, as_, bs, threads))?;
     }
-    Ok(PyTuple::new(
-        py,
-        [yc.into_any(), a.into_any(), bb.into_any()],
-    )?)
+    PyTuple::new(py, [yc.into_any(), a.into_any(), bb.into_any()])
 }

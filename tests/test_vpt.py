@@ -454,3 +454,23 @@ def test_pyfbs_rotation_convention_negates_rotations(setup, rng):
     assert rel_err(yb, s[None, :, None] * ya * t[None, None, :]) <= 1e-12
     with pytest.raises(ValueError, match="rotations must be"):
         vpt.VPT(ch, imp, vp, rotations="left")
+
+
+def test_sensitivity_to_a_6x6_joint_between_virtual_points(fe_pair):
+    """scale.<joint> of a full 6 × 6 Spring: analytic = central difference."""
+    from fbsfast import sensitivity as S
+
+    A, B, tip_a, tip_b = fe_pair
+    _, Aq, _ = vp_frf(A, "a", tip_a)
+    _, Bq, _ = vp_frf(B, "b", tip_b)
+    vp6 = [f"VP:{d}" for d in SIX]
+    Kj = np.diag([1e7] * 3 + [1e5] * 3) + 1e4 * (np.ones((6, 6)) - np.eye(6))
+    asm = fbsfast.Assembly().add("A", Aq).add("B", Bq).connect("A", vp6, "B", vp6, fbsfast.Spring(Kj), name="joint")
+    outs, ins = [f"B/{tip_b}:+Z"], [f"A/{tip_a}:+Z", f"A/{tip_a}:+Y"]
+    sen = asm.sensitivity(outs, ins, ["scale.joint"])
+    h = 1e-5
+    fd = (S.apply(asm, {"scale.joint": 1 + h}).couple(outs, ins).data
+          - S.apply(asm, {"scale.joint": 1 - h}).couple(outs, ins).data) / (2 * h)
+    assert np.linalg.norm(fd - sen.derivatives[0]) <= 1e-6 * np.linalg.norm(fd)
+    with pytest.raises(ValueError, match="full matrix.*scale.joint"):
+        asm.sensitivity(outs, ins, ["stiffness.joint"])

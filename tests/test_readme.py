@@ -18,3 +18,16 @@ def test_readme_example_runs(capsys):
     assert abs(ns["fit"].values["stiffness.FRLI1"] / 1e6 - 1) < 0.01
     assert abs(ns["fit"].values["stiffness.GUIL"] / 1e5 - 1) < 0.01
     assert ns["sweep"].data.shape == (3, ns["ds"].freq.size, 1, 1)
+
+
+def test_identify_example_script(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    script = README.parent / "examples" / "identify_bushings.py"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    r = subprocess.run([sys.executable, str(script), "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=300, env=env, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "stiffness.GUIL" in r.stdout and (tmp_path / "before_after.png").stat().st_size > 10_000

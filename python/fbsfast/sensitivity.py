@@ -282,8 +282,8 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, models: Mapping[str,
     Options as :meth:`Assembly.couple`, except that ``method`` defaults to
     ``"lu"``: a plain LU per (variant, line) — the SVD only where a pivot is
     exactly zero or a result overflows — since at tens of interface DoFs
-    the condition estimate that certifies an LU for ``"svd"`` costs as much
-    as the factorisation (``method="svd"`` gives the coupling's truncated
+    the condition estimate that certifies an LU for ``"svd"`` costs more
+    than the factorisation (``method="svd"`` gives the coupling's truncated
     pseudo-inverse semantics at about twice the time). The result equals
     coupling each variant separately.
     """

@@ -357,7 +357,7 @@ impl Factorizer {
     /// A plain LU (no condition estimate): `false` when a pivot is exactly
     /// zero or not finite (the caller then uses [`Self::factor_svd`]). For
     /// many solves of well-posed matrices (variant sweeps): at m = 30 the
-    /// 1-norm estimate costs as much as the factorisation itself.
+    /// 1-norm estimate costs about twice the factorisation (8.8 vs 4.6 µs).
     pub fn factor_lu_plain(&mut self, c: MatRef<'_, c64>) -> bool {
         if self.m != self.n || !self.lu_in_place(c) {
             return false;

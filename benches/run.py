@@ -902,7 +902,7 @@ class Bench:
         th = self.threads
         sub = variants[:n_cmp]
         # the numpy peer gets the gathered blocks for free (a careful user would gather once too)
-        base = sens._flex_from_variants(asm, sub, None, ds.interface_dofs)
+        base = sens._flex_from_variants(asm, sub, ds.interface_dofs)
         G = base[0][:, 0, :]                       # (n_cmp, m): the springs are frequency independent
         C, X, Yy, D = base[3].blocks(outs, ins, threads=th)
         eye = np.arange(C.shape[1])

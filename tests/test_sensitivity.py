@@ -187,3 +187,14 @@ def test_sweep_bad_input(ds):
         asm.sweep(outs, ins, G)
     with pytest.raises(ValueError, match="no connection 'GUILL'"):
         asm.sweep(outs, ins, [{"GUILL": fbsfast.Spring(1.0)}])
+
+
+def test_apply_sets_values_and_sweeps_reject_damping(ds):
+    asm = ds.assembly()
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    twice = S.apply(S.apply(asm, {"scale.SARL": 2.0}), {"scale.SARL": 3.0})
+    once = S.apply(asm, {"scale.SARL": 3.0})
+    assert rel_err(twice.couple(outs, ins).data, once.couple(outs, ins).data) <= 1e-13
+    assert twice.sensitivity(outs, ins, ["scale.SARL"]).values[0] == 3.0
+    with pytest.raises(ValueError, match="variant 0: a sweep varies connectors only"):
+        asm.sweep(outs, ins, [{"damping.A": 0.03}])

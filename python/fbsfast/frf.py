@@ -208,6 +208,15 @@ class FRF:
 LINE_RTOL = 1e-5
 
 
+def line_tolerance(a: np.ndarray, b: np.ndarray, spacing_of: np.ndarray | None = None) -> np.ndarray:
+    """How far apart lines ``a`` and ``b`` may be and still be the same
+    line: :data:`LINE_RTOL` relative and 1 % of the smallest line spacing
+    (of ``spacing_of``, default ``a``)."""
+    ref = a if spacing_of is None else spacing_of
+    spacing = np.min(np.diff(ref)) if ref.size > 1 else np.inf
+    return np.minimum(LINE_RTOL * np.maximum(np.abs(a), np.abs(b)), 0.01 * spacing)
+
+
 def check_same_lines(a: np.ndarray, b: np.ndarray, what: str) -> None:
     """Raise, saying where, unless the frequency vectors ``a`` and ``b`` hold
     the same lines: equal, or equal to the precision of the files they come
@@ -216,10 +225,7 @@ def check_same_lines(a: np.ndarray, b: np.ndarray, what: str) -> None:
         return
     if b.shape != a.shape:
         raise ValueError(f"{what}: frequency lines differ ({a.size} vs {b.size} lines)")
-    d = np.abs(a - b)
-    spacing = np.min(np.diff(a)) if a.size > 1 else np.inf
-    tol = np.minimum(LINE_RTOL * np.maximum(np.abs(a), np.abs(b)), 0.01 * spacing)
-    bad = np.flatnonzero(d > tol)
+    bad = np.flatnonzero(np.abs(a - b) > line_tolerance(a, b))
     if bad.size:
         k = int(bad[0])
         raise ValueError(f"{what}: frequency lines differ (first difference at line {k}: {a[k]:.9g} vs "

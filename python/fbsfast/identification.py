@@ -26,8 +26,8 @@ import numpy as np
 
 from . import dofs
 from .assembly import Assembly
-from .frf import FRF, LINE_RTOL
-from .sensitivity import DB, _value, apply, parameters, sensitivity
+from .frf import FRF, line_tolerance
+from .sensitivity import DB, _value, apply, parameters, sensitivity, with_damping
 
 __all__ = ["identify", "Identification"]
 
@@ -113,9 +113,7 @@ def _lines(asm: Assembly, validation: FRF) -> np.ndarray:
     idx = np.clip(np.searchsorted(f, v), 0, f.size - 1)
     lower = np.clip(idx - 1, 0, f.size - 1)
     idx = np.where(np.abs(f[lower] - v) < np.abs(f[idx] - v), lower, idx)
-    spacing = np.min(np.diff(f)) if f.size > 1 else max(abs(f[0]), 1.0)
-    tol = np.maximum(LINE_RTOL * np.abs(v), 0.01 * spacing)
-    bad = np.abs(f[idx] - v) > tol
+    bad = np.abs(f[idx] - v) > line_tolerance(f[idx], v, spacing_of=f)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise ValueError(f"validation line {k} ({v[k]:.9g} Hz) is not a line of the assembly "
@@ -317,13 +315,10 @@ def _models_at(models, params, theta):
     """The modal models with the trial damping (their derivative is taken there)."""
     if not models:
         return models
-    from .modal import ModalModel
-
     out = dict(models)
     for p, t in zip(params, theta):
         if p.kind == "damping":
-            m = models[p.target]
-            out[p.target] = ModalModel(m.freq_hz, m.shapes, m.dofs, damping=float(t))
+            out[p.target] = with_damping(models[p.target], t)
     return out
 
 
@@ -348,14 +343,10 @@ def _bounds(params, x0, bounds):
     return lo, hi
 
 
-def _restrict(asm: Assembly, lines: np.ndarray) -> Assembly:
-    """The assembly on a subset of its lines (FRFs and connectors)."""
-    subs = {}
-    out = Assembly()
-    for name, s in asm._subs.items():
-        f = s.frf
-        subs[name] = FRF._raw(f.freq[lines], f.data[lines], f.outputs, f.inputs, f.quantity)
-        out.add(name, subs[name], negate=s.negate)
-    for c in asm.connections:
-        out.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs, c.connector.restrict(lines), name=c.name)
-    return out
+def _restrict(asm: Assembly, lines: Any) -> Assembly:
+    """The assembly on a subset of its lines (FRFs and connectors); a run of
+    consecutive lines is a slice, so the FRFs are views, not copies."""
+    if lines.size and np.all(np.diff(lines) == 1):
+        lines = slice(int(lines[0]), int(lines[-1]) + 1)
+    return asm.replace(substructures={n: s.frf.lines(lines) for n, s in asm._subs.items()},
+                       connectors={c.name: c.connector.restrict(lines) for c in asm.connections})

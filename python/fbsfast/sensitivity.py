@@ -43,7 +43,7 @@ from .connectors import Bushing, Connector, Rigid, Spring
 from .frf import FRF
 from .linalg import _cond_limit, _method, truncation_args
 
-__all__ = ["Parameter", "parameters", "apply", "sweep", "grid", "Sweep", "sensitivity", "Sensitivity"]
+__all__ = ["Parameter", "parameters", "apply", "with_damping", "sweep", "grid", "Sweep", "sensitivity", "Sensitivity"]
 
 KINDS = ("stiffness", "loss_factor", "scale", "damping")
 DB = 20.0 / np.log(10.0)
@@ -156,28 +156,24 @@ def _spring_values(conn) -> tuple[np.ndarray, np.ndarray]:
     return k, eta
 
 
-def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, Any] | None = None,
-          params: Sequence[Parameter] | None = None) -> Assembly:
-    """A copy of the assembly with the parameters set to ``values``
-    (``{name: value}``); the FRFs are shared, not copied."""
-    params = params if params is not None else parameters(asm, list(values), models)
-    by_conn: dict[str, list[tuple[Parameter, float]]] = {}
-    subs: dict[str, FRF] = {}
-    for p in params:
-        v = _value(p, values[p.name])
-        if p.kind == "damping":
-            m = models[p.target]
-            from .modal import ModalModel
+def with_damping(model: Any, zeta: float) -> Any:
+    """The modal model with one modal viscous ratio ``zeta`` on every mode."""
+    from .modal import ModalModel
 
-            frf = asm._subs[p.target].frf
-            subs[p.target] = ModalModel(m.freq_hz, m.shapes, m.dofs, damping=v).frf(
-                asm.freq, list(frf.outputs), list(frf.inputs), frf.quantity)
-        else:
-            by_conn.setdefault(p.target, []).append((p, v))
+    return ModalModel(model.freq_hz, model.shapes, model.dofs, damping=float(zeta))
+
+
+def _connectors(asm: Assembly, params: Sequence[Parameter], values: Mapping[str, Any]) -> dict[str, Connector]:
+    """The connectors of the connections the (connector) parameters set."""
+    by_conn: dict[str, list[tuple[Parameter, float]]] = {}
+    for p in params:
+        if p.kind != "damping":
+            by_conn.setdefault(p.target, []).append((p, _value(p, values[p.name])))
     offs = _connection_offsets(asm)
     connectors: dict[str, Connector] = {}
     for cname, items in by_conn.items():
         o, conn = offs[cname]
+        base = conn.connector
         if any(p.kind in ("stiffness", "loss_factor") for p, _ in items):
             k, eta = _spring_values(conn)
             for p, v in items:
@@ -186,13 +182,26 @@ def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, An
                     k[sel] = v
                 elif p.kind == "loss_factor":
                     eta[sel] = v
-            connectors[cname] = Spring(k, loss_factor=eta)
-        else:
-            connectors[cname] = conn.connector
+            base = Spring(k, loss_factor=eta)
         for p, v in items:
-            if p.kind == "scale":
-                connectors[cname] = _Scaled(connectors[cname], v)
-    return asm.replace(connectors=connectors, substructures=subs)
+            if p.kind == "scale":  # sets the scale: an earlier one is replaced, not multiplied
+                base = _Scaled(base.base if isinstance(base, _Scaled) else base, v)
+        connectors[cname] = base
+    return connectors
+
+
+def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, Any] | None = None,
+          params: Sequence[Parameter] | None = None) -> Assembly:
+    """A copy of the assembly with the parameters set to ``values``
+    (``{name: value}``); the FRFs are shared, not copied."""
+    params = params if params is not None else parameters(asm, list(values), models)
+    subs: dict[str, FRF] = {}
+    for p in params:
+        if p.kind == "damping":
+            frf = asm._subs[p.target].frf
+            subs[p.target] = with_damping(models[p.target], _value(p, values[p.name])).frf(
+                asm.freq, list(frf.outputs), list(frf.inputs), frf.quantity)
+    return asm.replace(connectors=_connectors(asm, params, values), substructures=subs)
 
 
 def _value(p: Parameter, v: Any) -> float:
@@ -265,8 +274,7 @@ def _solve_options(m: int, method: str, rcond, rtol, atol, rank, trunc, mode, co
     return meth, rt, at, keep, remove, _cond_limit(cond_limit)
 
 
-def sweep(asm: Assembly, outputs, inputs, variants: Any, *, models: Mapping[str, Any] | None = None,
-          method: str = "lu", rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
+def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str = "lu", rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
           trunc: int | None = None, mode: str = "remove", cond_limit: float = 1e8,
           threads: int | None = None) -> Sweep:
     """Couple the same components for ``P`` connector variants in one Rust
@@ -289,26 +297,23 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, models: Mapping[str,
     """
     th = resolve_threads(threads)
     m = sum(len(c.a_dofs) for c in asm.connections)
-    if isinstance(variants, np.ndarray) or (variants is not None and not isinstance(variants, (list, tuple))):
-        G = np.asarray(variants)
-        base = asm.replace(connectors={c.name: Rigid() for c in asm.connections})
-        flex_diag, flex_full, per_line = _flex_array(G, asm.freq.size, m)
-        labels = None
-    else:
+    if isinstance(variants, (list, tuple)):
         variants = list(variants)
         if not variants:
             raise ValueError("no variant given")
-        flex_diag, flex_full, per_line, base = _flex_from_variants(asm, variants, models, m)
-    if any(isinstance(v, Mapping) and any(str(k).startswith("damping.") for k in v) for v in
-           (variants if isinstance(variants, list) else [])):
-        raise ValueError("a sweep varies connectors only: couple damping variants one by one (apply())")
+        flex_diag, flex_full, per_line, base = _flex_from_variants(asm, variants, m)
+        labels = variants
+    else:
+        flex_diag, flex_full, per_line = _flex_array(np.asarray(variants), asm.freq.size, m)
+        base = asm.replace(connectors={c.name: Rigid() for c in asm.connections})
+        labels = None
     C, X, Yy, D = base.blocks(outputs, inputs, threads=th)
     opts = _solve_options(m, method, rcond, rtol, atol, rank, trunc, mode, cond_limit)
     data = _core.sweep(C, X, Yy, D, flex_diag, flex_full, per_line, *opts, th)
     _, out_names = asm._global(outputs, "output", "row")
     _, in_names = asm._global(inputs, "input", "col")
-    labels = variants if isinstance(variants, list) else list(range(data.shape[0]))
-    return Sweep(asm.freq, data, tuple(out_names), tuple(in_names), labels, asm._quantity())
+    return Sweep(asm.freq, data, tuple(out_names), tuple(in_names),
+                 labels if labels is not None else list(range(data.shape[0])), asm._quantity())
 
 
 def _flex_array(G: np.ndarray, nf: int, m: int):
@@ -329,7 +334,7 @@ def _flex_array(G: np.ndarray, nf: int, m: int):
                      f"(P, {nf}, {m}, {m}) or (P, {m}, {m}) for {m} pairs and {nf} lines")
 
 
-def _flex_from_variants(asm: Assembly, variants: list, models, m: int):
+def _flex_from_variants(asm: Assembly, variants: list, m: int):
     """Γ of the varied connections per variant (the others stay in the base)."""
     offs = _connection_offsets(asm)
     per_variant: list[dict[str, Connector]] = []
@@ -341,13 +346,13 @@ def _flex_from_variants(asm: Assembly, variants: list, models, m: int):
             if k not in offs:
                 raise ValueError(f"variant {i}: no connection {k!r}{dofs.closest(k, list(offs))}")
         values = {k: x for k, x in v.items() if not isinstance(x, Connector)}
-        if values:
-            try:
-                changed = apply(asm, values, models=models)
-            except ValueError as e:
-                raise ValueError(f"variant {i}: {e}") from None
-            touched = {p.target for p in parameters(asm, list(values), models)}
-            conns.update({c.name: c.connector for c in changed.connections if c.name in touched})
+        if any(str(k).startswith("damping.") for k in values):
+            raise ValueError(f"variant {i}: a sweep varies connectors only; couple damping variants one by one "
+                             "(apply(..., models=...))")
+        try:
+            conns.update(_connectors(asm, parameters(asm, list(values)), values))
+        except ValueError as e:
+            raise ValueError(f"variant {i}: {e}") from None
         per_variant.append(conns)
     varied = [c.name for c in asm.connections if any(c.name in pv for pv in per_variant)]
     base = asm.replace(connectors={n: Rigid() for n in varied})

@@ -1483,7 +1483,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
                    help=f"smoke test: nf / {QUICK_DIVISOR}, 2 runs, results-quick.json")
-    p.add_argument("--cases", default="1,2,3,5,6,7,8,9,10", help="comma-separated cases among 1-10 (default all; "
+    p.add_argument("--cases", default=",".join(str(c) for c in CASES if c != 4),
+                   help=f"comma-separated cases among 1-{max(CASES)} (default all; "
                    "4, the SVD floor, is added whenever 2 or 3 runs)")
     p.add_argument("--render", action="store_true",
                    help="only re-render --markdown from the results file, run nothing")

@@ -8,6 +8,6 @@ cd "$(dirname "$0")/.."
 
 python3 -m pip install --quiet ".[test]"
 cargo test --release -p fbsfast-core
-# Run pytest from the tests folder so that `import fbsfast` is the installed
-# package (with its compiled core), not the source tree.
+# pytest runs from the repository root: the sources live under python/, so
+# `import fbsfast` is the installed package (with its compiled core).
 python3 -m pytest -q tests "$@"

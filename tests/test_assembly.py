@@ -306,3 +306,17 @@ def test_imposed_motion_psd_equals_a_direct_base_excitation(three_chains):
     Sx = np.full((NF, 1), 1e-6)  # white road displacement PSD
     S = asm.response_psd(out, ["A/A0:+X"], Sx, excitation="motion")
     assert np.allclose(S[:, 0, 0].real, np.abs(want[:, 0]) ** 2 * 1e-6, rtol=1e-9)
+
+
+def test_diagnostics_when_the_first_dof_is_only_an_output():
+    """The interface diagnostics do not need DoF 0 to be both an output and
+    an input (a sensor-only channel first, as measured FRFs often have)."""
+    from fbsfast.datasets import road_noise
+
+    ds = road_noise("S")
+    outs = ["KNUC:+Z"] + [x for x in ds.A.outputs if x != "KNUC:+Z"]
+    A = ds.A.sel(outputs=outs)
+    asm = ds.assembly(A=A)
+    d = asm.diagnostics()
+    ref = ds.assembly().diagnostics()
+    assert np.allclose(d.singular_values, ref.singular_values, rtol=1e-12, atol=0)

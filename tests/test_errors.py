@@ -452,3 +452,9 @@ def test_lu_on_redundant_constraints_falls_back_to_svd(rng):
     Bu2 = np.vstack([Bu, Bu[1]])  # a constraint given twice: a singular interface
     out = fbsfast.lm_fbs([Y_A, Y_B], Bu2, method="lu")
     assert rel_err(out, lm_fbs_ref(blockdiag([Y_A, Y_B]), Bu)) <= 1e-8
+
+
+def test_an_output_too_large_is_a_memory_error_not_a_panic():
+    a = np.broadcast_to(np.eye(2, dtype=complex), (10**12, 2, 2))  # a view: no memory used
+    with pytest.raises(MemoryError):
+        fbsfast.svd(a)

@@ -198,3 +198,19 @@ def test_apply_sets_values_and_sweeps_reject_damping(ds):
     assert twice.sensitivity(outs, ins, ["scale.SARL"]).values[0] == 3.0
     with pytest.raises(ValueError, match="variant 0: a sweep varies connectors only"):
         asm.sweep(outs, ins, [{"damping.A": 0.03}])
+
+
+def test_sweep_with_a_full_matrix_connector_when_lines_equal_pairs(ds):
+    """A frequency-independent full-matrix variant is not read as one value
+    per pair and line, even when the line count equals the pair count."""
+    sub = ds.assembly()
+    lines = slice(0, ds.interface_dofs)  # 12 lines for 12 pairs
+    asm = sub.replace(substructures={n: s.frf.lines(lines) for n, s in sub._subs.items()},
+                      connectors={c.name: c.connector.restrict(lines) for c in sub.connections})
+    K = np.array([[1e6, 2e5, 0], [2e5, 1e6, 1e5], [0, 1e5, 5e5]], complex)
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    sw = asm.sweep(outs, ins, [{"FRLI1": fbsfast.Spring(K)}, {"FRLI1": fbsfast.Spring(2 * K)}])
+    ref = asm.replace(connectors={"FRLI1": fbsfast.Spring(2 * K)}).couple(outs, ins).data
+    assert rel_err(sw.data[1], ref) <= 1e-11
+    with pytest.raises(ValueError, match="ambiguous"):
+        asm.sweep(outs, ins, np.zeros((2, 12, 12)))

@@ -317,21 +317,36 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str = "lu", 
 
 
 def _flex_array(G: np.ndarray, nf: int, m: int):
-    """``(flex_diag, flex_full, per_line)`` core arguments from an array."""
+    """``(flex_diag, flex_full, per_line)`` core arguments from a user's
+    ``interface_flexibility`` array (see :func:`sweep`)."""
     G = np.asarray(G, dtype=complex)
     if not np.all(np.isfinite(G)):
         where = tuple(int(i) for i in np.argwhere(~np.isfinite(G))[0])
         raise ValueError(f"interface_flexibility is not finite at index {where} (variant, …)")
+    if G.ndim == 3 and nf == m and G.shape[1:] == (m, m):
+        raise ValueError(f"interface_flexibility of shape {G.shape} is ambiguous with {nf} lines and {m} pairs: "
+                         f"give (P, 1, {m}) values per pair or (P, 1, {m}, {m}) matrices")
     if G.ndim == 2 and G.shape[1] == m:
-        return _readable(np.broadcast_to(G[:, None, :], (G.shape[0], nf, m))), None, False
-    if G.ndim == 3 and G.shape[1:] == (nf, m):
-        return _readable(G), None, False
+        return _flex_core(G[:, None, :], nf, full=False)
+    if G.ndim == 3 and G.shape[1:] in ((nf, m), (1, m)):
+        return _flex_core(G, nf, full=False)
     if G.ndim == 3 and G.shape[1:] == (m, m):
-        return None, _readable(G), False
-    if G.ndim == 4 and G.shape[1:] == (nf, m, m):
-        return None, np.ascontiguousarray(G).reshape(-1, m, m), True
+        return _flex_core(G[:, None], nf, full=True)
+    if G.ndim == 4 and G.shape[1:] in ((nf, m, m), (1, m, m)):
+        return _flex_core(G, nf, full=True)
     raise ValueError(f"interface_flexibility has shape {G.shape}; expected (P, {nf}, {m}), (P, {m}), "
                      f"(P, {nf}, {m}, {m}) or (P, {m}, {m}) for {m} pairs and {nf} lines")
+
+
+def _flex_core(G: np.ndarray, nf: int, full: bool):
+    """``G`` ``(P, n_l, m[, m])`` with ``n_l`` 1 or ``nf``, as the core's
+    arguments: a constant one is broadcast over the lines (a view)."""
+    P, nl, m = G.shape[:3]
+    if not full:
+        return _readable(np.broadcast_to(G, (P, nf, m))), None, False
+    if nl == 1:
+        return None, _readable(G[:, 0]), False
+    return None, np.ascontiguousarray(G).reshape(-1, m, m), True
 
 
 def _flex_from_variants(asm: Assembly, variants: list, m: int):
@@ -391,9 +406,7 @@ def _flex_from_variants(asm: Assembly, variants: list, m: int):
                     G[v, :, o:o + d, o:o + d] = g
             else:
                 G[v, :, o:o + d] = g
-    if constant:
-        G = G[:, 0]
-    dg, fg, per_line = _flex_array(G, nf, m)
+    dg, fg, per_line = _flex_core(G, nf, full)
     return dg, fg, per_line, base
 
 

@@ -72,12 +72,15 @@ impl Constraint {
         indices: &[usize],
         weights: &[c64],
     ) -> Result<Self> {
-        if indptr.len() != m + 1
+        if m.checked_add(1) != Some(indptr.len())
             || indptr[0] != 0
             || indptr[m] != indices.len()
             || indices.len() != weights.len()
         {
             return Err(FbsError::shape(name, "inconsistent sparse (CSR) arrays"));
+        }
+        if indptr.windows(2).any(|w| w[0] > w[1]) {
+            return Err(FbsError::shape(name, "CSR indptr is not non-decreasing"));
         }
         check_finite(name, weights, 1)?;
         let mut rows = Vec::with_capacity(m);
@@ -197,6 +200,16 @@ mod tests {
 
     fn c(x: f64) -> c64 {
         c64::new(x, 0.0)
+    }
+
+    #[test]
+    fn malformed_csr_is_an_error_not_a_panic() {
+        // indptr ends right but goes down on the way: rows would overrun `indices`
+        let e =
+            Constraint::from_csr("Bu", 2, 2, &[0, 5, 2], &[0, 1], &[c(1.), c(-1.)]).unwrap_err();
+        assert!(e.to_string().contains("non-decreasing"), "{e}");
+        // m + 1 overflows
+        assert!(Constraint::from_csr("Bu", usize::MAX, 2, &[], &[], &[]).is_err());
     }
 
     #[test]

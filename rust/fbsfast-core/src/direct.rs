@@ -49,7 +49,7 @@ const DENSE_FILL: f64 = 0.2;
 const DENSE_BELOW: usize = 48;
 
 fn check_csc(name: &str, a: &Csc<'_>, n: usize) -> Result<()> {
-    if a.col_ptr.len() != n + 1
+    if n.checked_add(1) != Some(a.col_ptr.len())
         || a.col_ptr[0] != 0
         || a.col_ptr[n] != a.row_idx.len()
         || a.row_idx.len() != a.values.len()
@@ -93,6 +93,18 @@ impl Mck {
         c: Option<Csc<'_>>,
         terms: Vec<(Csc<'_>, Vec<c64>)>,
     ) -> Result<Self> {
+        // check every matrix before allocating anything of size n
+        let given = [Some(&m), Some(&k), c.as_ref()];
+        for (name, a) in ["M", "K", "C"]
+            .iter()
+            .zip(given)
+            .filter_map(|(nm, a)| a.map(|a| (nm, a)))
+        {
+            check_csc(name, a, n)?;
+        }
+        for (j, (e, _)) in terms.iter().enumerate() {
+            check_csc(&format!("term {j}"), e, n)?;
+        }
         let zero_ptr = vec![0usize; n + 1];
         let no_c = Csc {
             col_ptr: &zero_ptr,
@@ -104,9 +116,6 @@ impl Mck {
             vec![("M".into(), &m), ("C".into(), &c), ("K".into(), &k)];
         for (j, (e, _)) in terms.iter().enumerate() {
             mats.push((format!("term {j}"), e));
-        }
-        for (name, a) in &mats {
-            check_csc(name, a, n)?;
         }
         let slots = mats.len();
         let mut col_ptr = vec![0usize; n + 1];
@@ -608,6 +617,34 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("1 factors for 2 lines"));
+    }
+
+    #[test]
+    fn a_size_that_does_not_fit_the_matrices_is_checked_before_allocating() {
+        let (kp, ki, kv, mp, mi, mv) = chain(3, 1e3);
+        let k = Csc {
+            col_ptr: &kp,
+            row_idx: &ki,
+            values: &kv,
+        };
+        let m = Csc {
+            col_ptr: &mp,
+            row_idx: &mi,
+            values: &mv,
+        };
+        // n = 10^15 would ask for petabytes if allocated before the check
+        assert!(Mck::new(1_000_000_000_000_000, m, k, None).is_err());
+        let k = Csc {
+            col_ptr: &kp,
+            row_idx: &ki,
+            values: &kv,
+        };
+        let m = Csc {
+            col_ptr: &mp,
+            row_idx: &mi,
+            values: &mv,
+        };
+        assert!(Mck::new(usize::MAX, m, k, None).is_err());
     }
 
     #[test]

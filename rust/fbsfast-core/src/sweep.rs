@@ -253,7 +253,9 @@ pub fn sweep(
 
 /// One factorisation per line: the coupled FRF `D − a y` and the adjoint
 /// blocks `a = x Z` `(n_lines, p, m)`, `b = Z y` `(n_lines, m, q)` with
-/// `Z = Cc⁺` (`Cc` already holding `Γ`).
+/// `Z = Cc⁻¹` (`Cc` already holding `Γ`). A line where the factorisation
+/// keeps fewer than `m` singular values (singular, or truncated by the
+/// options) is an error naming it.
 pub fn adjoints(
     blocks: &Blocks<'_>,
     opts: &SolveOptions,
@@ -276,7 +278,14 @@ pub fn adjoints(
     for_each_line(nf, threads, init, |f, line| {
         blocks.check_line(line)?;
         let c = blocks.cc.line(line);
-        f.factor(c, line)?;
+        // ∂Z = −Z ∂Cc Z holds for an inverse only: a truncated (rank-deficient)
+        // pseudo-inverse has no such derivative, so it is an error here
+        if f.factor(c, line)?.rank < m {
+            return Err(FbsError::Singular {
+                what: "Cc + Γ (sensitivities need an invertible interface matrix)".into(),
+                line,
+            });
+        }
         // SAFETY: each line is handed to exactly one task.
         let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
         for attempt in 0..2 {
@@ -378,6 +387,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn adjoints_refuse_a_singular_line() {
+        let (nf, m, p, q) = (3, 4, 1, 1);
+        let mut bufs = problem(nf, m, p, q, 11);
+        for v in &mut bufs[0][m * m..2 * m * m] {
+            *v = c64::new(0.0, 0.0); // line 1: Cc = 0
+        }
+        let b = blocks(&bufs, nf, m, p, q);
+        let z = c64::new(0.0, 0.0);
+        let (mut yc, mut a, mut bb) = (
+            vec![z; nf * p * q],
+            vec![z; nf * p * m],
+            vec![z; nf * m * q],
+        );
+        let e = adjoints(&b, &SolveOptions::default(), &mut yc, &mut a, &mut bb, 2).unwrap_err();
+        assert_eq!(e.line(), Some(1));
+        assert!(e.to_string().contains("invertible"), "{e}");
     }
 
     #[test]

@@ -49,7 +49,7 @@ pub fn symmetrise<'py>(
     let hv = stack(&h);
     let (pairs, bands) = (pairs_of(&pairs), bands_of(&bands));
     let [nf, r, c] = hv.shape();
-    let out = PyArray3::<c64>::zeros(py, [nf, r, c], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, r, c])?;
     let energy = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
@@ -124,7 +124,7 @@ pub fn smooth<'py>(
     let hv = stack(&h);
     let bands = bands_of(&bands);
     let [nf, r, c] = hv.shape();
-    let out = PyArray3::<c64>::zeros(py, [nf, r, c], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, r, c])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;

@@ -193,3 +193,15 @@ pub fn to_py(e: FbsError) -> PyErr {
         other => PyValueError::new_err(other.to_string()),
     }
 }
+
+/// A zero-filled output array, allocated by numpy: an output too large for
+/// the machine is a Python `MemoryError` (rust-numpy's `zeros` would panic).
+pub fn zeros<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    py: Python<'py>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, numpy::PyArray<T, D>>> {
+    let arr = py
+        .import("numpy")?
+        .call_method1("zeros", (shape.to_vec(), numpy::dtype::<T>(py)))?;
+    Ok(arr.cast_into::<numpy::PyArray<T, D>>()?)
+}

@@ -105,7 +105,7 @@ pub fn lm_fbs<'py>(
     let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
     let cp = problem.coupling(rows, cols)?;
     let (p, q) = cp.out_shape();
-    let out = PyArray3::<c64>::zeros(py, [cp.n_lines(), p, q], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[cp.n_lines(), p, q])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
@@ -139,10 +139,10 @@ pub fn coupling_blocks<'py>(
     let cp = problem.coupling(rows, cols)?;
     let (nf, m) = (cp.n_lines(), cp.n_constraints());
     let (p, q) = cp.out_shape();
-    let c = PyArray3::<c64>::zeros(py, [nf, m, m], false);
-    let x = PyArray3::<c64>::zeros(py, [nf, p, m], false);
-    let y = PyArray3::<c64>::zeros(py, [nf, m, q], false);
-    let d = PyArray3::<c64>::zeros(py, [nf, p, q], false);
+    let c = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, m])?;
+    let x = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, m])?;
+    let y = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, q])?;
+    let d = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
     {
         let (mut cw, mut xw, mut yw, mut dw) =
             (c.readwrite(), x.readwrite(), y.readwrite(), d.readwrite());
@@ -165,7 +165,15 @@ pub fn interface_singular_values<'py>(
     mut problem: Problem<'py>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let cp = problem.coupling(Some(vec![0]), Some(vec![0]))?;
+    // Coupling::new wants one output and one input; any will do (nothing is
+    // coupled): the first DoF that is an output, and the first that is an input
+    let first = |maps: &Option<Vec<Vec<i64>>>| {
+        maps.as_ref()
+            .and_then(|m| m.iter().flatten().position(|&i| i >= 0))
+            .unwrap_or(0)
+    };
+    let (row, col) = (first(&problem.8), first(&problem.9));
+    let cp = problem.coupling(Some(vec![row]), Some(vec![col]))?;
     let (nf, m) = (cp.n_lines(), cp.n_constraints());
     let sv = run_detached(py, || cp.interface_singular_values(threads))?;
     Ok(numpy::PyArray1::from_vec(py, sv).reshape([nf, m])?)

@@ -15,9 +15,7 @@ mod transform;
 
 use convert::{constraint, info_tuple, options, run_detached, stack};
 use fbsfast_core::{c64, linalg};
-use numpy::{
-    PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
-};
+use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -33,12 +31,12 @@ fn svd<'py>(
     let av = stack(&a);
     let [nf, m, n] = av.shape();
     let k = m.min(n);
-    let s = PyArray2::<f64>::zeros(py, [nf, k], false);
+    let s = crate::convert::zeros::<f64, numpy::Ix2>(py, &[nf, k])?;
     let mut s_rw = s.readwrite();
     let s_buf = s_rw.as_slice_mut()?;
     if compute_uv {
-        let u = PyArray3::<c64>::zeros(py, [nf, m, k], false);
-        let vh = PyArray3::<c64>::zeros(py, [nf, k, n], false);
+        let u = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, k])?;
+        let vh = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, k, n])?;
         {
             let mut u_rw = u.readwrite();
             let mut vh_rw = vh.readwrite();
@@ -71,7 +69,7 @@ fn pinv<'py>(
     let opts = options("svd", rtol, atol, keep, remove, f64::INFINITY)?;
     let av = stack(&a);
     let [nf, m, n] = av.shape();
-    let out = PyArray3::<c64>::zeros(py, [nf, n, m], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, n, m])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
@@ -105,7 +103,8 @@ fn kernel<'py>(
 ) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
     let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
     let (xv, cv, yv) = (stack(&x), stack(&c), stack(&y));
-    let out = PyArray3::<c64>::zeros(py, [cv.n_lines(), xv.nrows(), yv.ncols()], false);
+    let out =
+        crate::convert::zeros::<c64, numpy::Ix3>(py, &[cv.n_lines(), xv.nrows(), yv.ncols()])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;

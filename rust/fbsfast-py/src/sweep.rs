@@ -4,7 +4,7 @@ use crate::convert::{options, run_detached, stack};
 use fbsfast_core::c64;
 use fbsfast_core::stack::StackRef;
 use fbsfast_core::sweep::{adjoints as core_adjoints, sweep as core_sweep, Blocks, VariantFlex};
-use numpy::{PyArray3, PyArray4, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyArray4, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
@@ -68,7 +68,7 @@ pub fn sweep<'py>(
         (_, Some(g)) => g.shape()[0],
         _ => 0,
     };
-    let out = PyArray4::<c64>::zeros(py, [n_var, nf, p, q], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix4>(py, &[n_var, nf, p, q])?;
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
@@ -99,9 +99,9 @@ pub fn adjoints<'py>(
     let b: Blocks<'_> = blocks(&cc, &x, &y, &d);
     let [nf, m, _]: [usize; 3] = StackRef::shape(&b.cc);
     let (p, q) = (d.shape()[1], d.shape()[2]);
-    let yc = PyArray3::<c64>::zeros(py, [nf, p, q], false);
-    let a = PyArray3::<c64>::zeros(py, [nf, p, m], false);
-    let bb = PyArray3::<c64>::zeros(py, [nf, m, q], false);
+    let yc = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
+    let a = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, m])?;
+    let bb = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, q])?;
     {
         let (mut yr, mut ar, mut br) = (yc.readwrite(), a.readwrite(), bb.readwrite());
         let (ys, as_, bs) = (yr.as_slice_mut()?, ar.as_slice_mut()?, br.as_slice_mut()?);

@@ -31,7 +31,7 @@ pub fn modal_sum<'py>(
     let dv = stack_diag(&d);
     let nf = dv.n_lines();
     let run = |shapes: Shapes<'_>, p: usize, q: usize| -> PyResult<Bound<'py, PyArray3<c64>>> {
-        let out = PyArray3::<c64>::zeros(py, [nf, p, q], false);
+        let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
         {
             let mut rw = out.readwrite();
             let buf = rw.as_slice_mut()?;
@@ -116,7 +116,7 @@ pub fn mck_receptance<'py>(
     let w: Vec<f64> = omega.as_array().iter().copied().collect();
     let lv = loads.as_ref().map(mat);
     let q = lv.map(|v| v.ncols()).unwrap_or(inputs.len());
-    let out = PyArray3::<c64>::zeros(py, [w.len(), outputs.len(), q], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[w.len(), outputs.len(), q])?;
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;

@@ -57,7 +57,7 @@ pub fn sandwich<'py>(
     let rm = right.as_ref().map(mat);
     let p = lm.map_or(ri.len(), |l| l.nrows()) + rp.len();
     let q = rm.map_or(ci.len(), |r| r.ncols()) + cp.len();
-    let out = PyArray3::<c64>::zeros(py, [yv.n_lines(), p, q], false);
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[yv.n_lines(), p, q])?;
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;

@@ -792,9 +792,10 @@ impl<'a> Coupling<'a> {
         for (b, yb) in self.y.blocks.iter().enumerate() {
             let o = self.y.offsets[b];
             let n = self.y.row_maps[b].len();
-            for i in (0..n).filter(|&i| used_row[o + i]) {
+            // a DoF without a row (column) in its stack is never read
+            for i in (0..n).filter(|&i| used_row[o + i] && self.y.row_maps[b][i] != NONE) {
                 let r = self.y.row_maps[b][i] as usize;
-                for j in (0..n).filter(|&j| used_col[o + j]) {
+                for j in (0..n).filter(|&j| used_col[o + j] && self.y.col_maps[b][j] != NONE) {
                     let c = self.y.col_maps[b][j] as usize;
                     let v = yb.at(line, r, c);
                     if !(v.re.is_finite() && v.im.is_finite())

@@ -182,13 +182,14 @@ fn check_finite(name: &str, data: &[c64], ncols: usize) -> Result<()> {
         .iter()
         .position(|z| !(z.re.is_finite() && z.im.is_finite()))
     {
-        return Err(FbsError::shape(
+        return Err(FbsError::non_finite(
             name,
             format!(
                 "is not finite at row {}, column {}",
                 t / ncols.max(1),
                 t % ncols.max(1)
             ),
+            None,
         ));
     }
     Ok(())

@@ -13,7 +13,8 @@
 use crate::error::{FbsError, Result};
 use crate::parallel::for_each_line;
 use crate::stack::{all_finite, LinesMut};
-use faer::dyn_stack::{MemBuffer, MemStack};
+use crate::workspace;
+use faer::dyn_stack::MemStack;
 use faer::linalg::lu::partial_pivoting::{factor as lu_factor, solve as lu_solve};
 use faer::perm::PermRef;
 use faer::sparse::linalg::lu::{factorize_symbolic_lu, LuSymbolicParams, NumericLu, SymbolicLu};
@@ -257,16 +258,21 @@ impl Mck {
                         format!("must be ({n}, q ≥ 1), got ({}, {})", v.nrows(), v.ncols()),
                     ));
                 }
-                if !all_finite(v) {
-                    return Err(FbsError::shape("loads", "is not finite"));
+                if let Some((i, j, _)) = crate::stack::first_non_finite(v) {
+                    return Err(FbsError::non_finite(
+                        "loads",
+                        format!("is not finite at row {i}, column {j}"),
+                        None,
+                    ));
                 }
                 v.ncols()
             }
         };
         if let Some(k) = omega.iter().position(|w| !w.is_finite()) {
-            return Err(FbsError::shape(
+            return Err(FbsError::non_finite(
                 "freq",
                 format!("is not finite at line {k}"),
+                Some(k),
             ));
         }
         for (j, g) in self.factors.iter().enumerate() {
@@ -280,9 +286,10 @@ impl Mck {
                 .iter()
                 .position(|z| !(z.re.is_finite() && z.im.is_finite()))
             {
-                return Err(FbsError::shape(
+                return Err(FbsError::non_finite(
                     format!("term {j}"),
                     format!("factor is not finite at line {k}"),
+                    Some(k),
                 ));
             }
         }
@@ -311,14 +318,14 @@ impl Mck {
                 lu_solve::solve_in_place_scratch::<usize, c64>(n, q, Par::Seq),
             ]);
             let init = || {
-                (
-                    Mat::<c64>::zeros(n, n),
-                    vec![c64::new(0.0, 0.0); self.nnz()],
-                    vec![0usize; n],
-                    vec![0usize; n],
-                    Mat::<c64>::zeros(n, q),
-                    MemBuffer::new(req),
-                )
+                Ok((
+                    workspace::mat::<c64>(n, n)?,
+                    workspace::cvec(self.nnz())?,
+                    workspace::vec(n, 0usize)?,
+                    workspace::vec(n, 0usize)?,
+                    workspace::mat::<c64>(n, q)?,
+                    workspace::buffer(req)?,
+                ))
             };
             for_each_line(nf, threads, init, |(a, z, perm, perm_inv, rhs, buf), k| {
                 self.dynamic_stiffness(k, omega[k], z);
@@ -366,12 +373,12 @@ impl Mck {
                 sym.solve_in_place_scratch::<c64>(q, Par::Seq),
             ]);
             let init = || {
-                (
+                Ok((
                     NumericLu::<usize, c64>::new(),
-                    vec![c64::new(0.0, 0.0); self.nnz()],
-                    Mat::<c64>::zeros(n, q),
-                    MemBuffer::new(req),
-                )
+                    workspace::cvec(self.nnz())?,
+                    workspace::mat::<c64>(n, q)?,
+                    workspace::buffer(req)?,
+                ))
             };
             for_each_line(nf, threads, init, |(num, z, rhs, buf), k| {
                 self.dynamic_stiffness(k, omega[k], z);
@@ -419,18 +426,18 @@ fn fill_loads(rhs: &mut Mat<c64>, loads: &Loads<'_>) {
 mod tests {
     use super::*;
 
+    /// CSC arrays `(col_ptr, row_idx, values)` of K, then of M.
+    type CscPair = (
+        Vec<usize>,
+        Vec<usize>,
+        Vec<c64>,
+        Vec<usize>,
+        Vec<usize>,
+        Vec<c64>,
+    );
+
     /// A chain of `n` unit masses and springs k, grounded at DoF 0, as CSC.
-    fn chain(
-        n: usize,
-        k: f64,
-    ) -> (
-        Vec<usize>,
-        Vec<usize>,
-        Vec<c64>,
-        Vec<usize>,
-        Vec<usize>,
-        Vec<c64>,
-    ) {
+    fn chain(n: usize, k: f64) -> CscPair {
         let (mut kp, mut ki, mut kv) = (vec![0], vec![], vec![]);
         for j in 0..n {
             for i in j.saturating_sub(1)..(j + 2).min(n) {

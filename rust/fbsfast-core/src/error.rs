@@ -19,15 +19,24 @@ pub struct Position {
 pub enum FbsError {
     /// An argument's shape does not fit the others.
     Shape { arg: String, message: String },
-    /// An input holds NaN or ±Inf.
+    /// An input holds NaN or ±Inf at a position of a stack.
     NonFinite {
         arg: String,
         at: Position,
         value: (f64, f64),
     },
+    /// An input holds NaN or ±Inf where no stack position describes it (a
+    /// variant of a sweep, a load vector, a frequency): `detail` says where.
+    NonFiniteValue {
+        arg: String,
+        detail: String,
+        line: Option<usize>,
+    },
     /// A result came out non-finite although every input was finite
     /// (overflow: the kept singular values span more than f64 can hold).
     Overflow { what: String, line: usize },
+    /// A workspace or buffer could not be allocated (`bytes` asked for).
+    Memory { what: String, bytes: usize },
     /// The SVD iteration did not converge on a line.
     NoConvergence { line: usize },
     /// A matrix that must be inverted is singular on a line.
@@ -43,6 +52,19 @@ impl FbsError {
             message: message.into(),
         }
     }
+    /// A non-finite input value: `detail` completes the sentence "`arg` …",
+    /// e.g. "variant 3 is not finite at line 7".
+    pub fn non_finite(
+        arg: impl Into<String>,
+        detail: impl Into<String>,
+        line: Option<usize>,
+    ) -> Self {
+        FbsError::NonFiniteValue {
+            arg: arg.into(),
+            detail: detail.into(),
+            line,
+        }
+    }
     pub fn option(name: impl Into<String>, message: impl Into<String>) -> Self {
         FbsError::Option {
             name: name.into(),
@@ -53,6 +75,7 @@ impl FbsError {
     pub fn line(&self) -> Option<usize> {
         match self {
             FbsError::NonFinite { at, .. } => Some(at.line),
+            FbsError::NonFiniteValue { line, .. } => *line,
             FbsError::Overflow { line, .. }
             | FbsError::NoConvergence { line }
             | FbsError::Singular { line, .. } => Some(*line),
@@ -77,6 +100,7 @@ impl fmt::Display for FbsError {
                     at.line, at.row, at.col
                 )
             }
+            FbsError::NonFiniteValue { arg, detail, .. } => write!(f, "{arg} {detail}"),
             FbsError::Overflow { what, line } => write!(
                 f,
                 "{what} overflowed to a non-finite value at line {line} although the inputs are \
@@ -87,6 +111,10 @@ impl fmt::Display for FbsError {
             }
             FbsError::Singular { what, line } => write!(f, "{what} is singular at line {line}"),
             FbsError::Option { name, message } => write!(f, "{name}: {message}"),
+            FbsError::Memory { what, bytes } => write!(
+                f,
+                "cannot allocate {bytes} bytes for {what}: the problem is too large for this machine"
+            ),
         }
     }
 }

@@ -15,7 +15,8 @@
 //! the SVD, so no method turns a singular line into NaN.
 
 use crate::error::{FbsError, Result};
-use crate::truncation::{Count, Truncation};
+use crate::truncation::Truncation;
+use crate::workspace;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::lu::partial_pivoting::{
     factor as lu_factor, inverse as lu_inverse, solve as lu_solve,
@@ -138,8 +139,9 @@ pub struct Factorizer {
 
 impl Factorizer {
     /// A workspace for `(m × n)` matrices, applied to at most `max_rhs`
-    /// columns on the right (`Cc⁺ y`) or rows on the left (`x Cc⁺`).
-    pub fn new(m: usize, n: usize, max_rhs: usize, opts: SolveOptions) -> Self {
+    /// columns on the right (`Cc⁺ y`) or rows on the left (`x Cc⁺`);
+    /// [`FbsError::Memory`] if it does not fit in memory.
+    pub fn new(m: usize, n: usize, max_rhs: usize, opts: SolveOptions) -> Result<Self> {
         let k = m.min(n);
         let square = m == n;
         let par = Par::Seq;
@@ -176,27 +178,29 @@ impl Factorizer {
             req.push(lu_inverse::inverse_scratch::<usize, c64>(m, par));
         }
         let lu_dim = if square { m } else { 0 };
-        Self {
+        // the largest buffers first: once they fit, the k-vectors do
+        let (u, v) = (workspace::mat(m, k)?, workspace::mat(n, k)?);
+        Ok(Self {
             m,
             n,
             opts,
-            u: Mat::zeros(m, k),
-            v: Mat::zeros(n, k),
+            u,
+            v,
             s: faer::diag::Diag::zeros(k),
-            sv: vec![0.0; k],
-            inv_s: vec![0.0; k],
+            sv: workspace::vec(k, 0.0)?,
+            inv_s: workspace::vec(k, 0.0)?,
             rank: 0,
-            lu: Mat::zeros(lu_dim, lu_dim),
-            perm: vec![0; lu_dim],
-            perm_inv: vec![0; lu_dim],
-            probe: Mat::zeros(lu_dim, 1),
-            tmp: Mat::zeros(k, max_rhs.max(1)),
-            pinv: Mat::zeros(n, m),
-            scaled_u: Mat::zeros(m, k),
+            lu: workspace::mat(lu_dim, lu_dim)?,
+            perm: workspace::vec(lu_dim, 0)?,
+            perm_inv: workspace::vec(lu_dim, 0)?,
+            probe: workspace::mat(lu_dim, 1)?,
+            tmp: workspace::mat(k, max_rhs.max(1))?,
+            pinv: workspace::mat(n, m)?,
+            scaled_u: workspace::mat(m, k)?,
             last_inv_norm1: f64::NAN,
             factors: Factors::Svd,
-            buf: MemBuffer::new(StackReq::any_of(&req)),
-        }
+            buf: workspace::buffer(StackReq::any_of(&req))?,
+        })
     }
 
     pub fn shape(&self) -> (usize, usize) {
@@ -214,7 +218,18 @@ impl Factorizer {
         self.factors == Factors::Lu
     }
 
-    /// Factor line `line`'s matrix `c` per the options.
+    /// Factor line `line`'s matrix `c` per the options: the policy of every
+    /// coupling and kernel ("LU where certified, else SVD").
+    ///
+    /// - `Svd`: [`Self::factor_pinv`], the truncated pseudo-inverse (an LU
+    ///   stands in where it is certified to give the same answer);
+    /// - `Lu`: LU with its condition estimate; the SVD where a pivot is zero
+    ///   or the estimate is above [`LU_SINGULAR_COND`];
+    /// - `Auto`: LU where the estimate is at most `cond_limit` and the
+    ///   truncation keeps everything, the pseudo-inverse elsewhere.
+    ///
+    /// Apply the factors through [`Self::apply_or_refactor`], which redoes a
+    /// line whose LU result overflows with the SVD.
     pub fn factor(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         debug_assert_eq!(c.shape(), (self.m, self.n));
         match self.opts.method {
@@ -247,12 +262,7 @@ impl Factorizer {
     /// line computes the singular vectors.
     pub fn factor_pinv(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         let k = self.m.min(self.n);
-        let t = self.opts.truncation;
-        let may_keep_all = match t.count {
-            Count::All => true,
-            Count::Keep(r) => r >= k,
-            Count::Remove(r) => r == 0,
-        };
+        let may_keep_all = self.opts.truncation.keeps_every_count(k);
         if self.m == self.n && k > 0 && may_keep_all && !self.opts.singular_values {
             if let Some(info) = self.factor_lu(c) {
                 if self.lu_agrees_with_pinv(info.cond, CERTIFY_MARGIN) {
@@ -353,18 +363,54 @@ impl Factorizer {
         })
     }
 
-    /// `self.lu = LU(c)`; whether every pivot is non-zero and finite.
-    /// A plain LU (no condition estimate): `false` when a pivot is exactly
-    /// zero or not finite (the caller then uses [`Self::factor_svd`]). For
-    /// many solves of well-posed matrices (variant sweeps): at m = 30 the
-    /// 1-norm estimate costs about twice the factorisation (8.8 vs 4.6 µs).
-    pub fn factor_lu_plain(&mut self, c: MatRef<'_, c64>) -> bool {
-        if self.m != self.n || !self.lu_in_place(c) {
-            return false;
+    /// The policy of variant sweeps: with `Method::Lu` a plain LU, without
+    /// the condition estimate (for many solves of well-posed matrices the
+    /// estimate costs more than the factorisation; BENCHMARKS.md case 12),
+    /// the SVD only where a pivot is exactly zero or not finite; any other
+    /// method as [`Self::factor`].
+    pub fn factor_uncertified(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
+        if self.opts.method != Method::Lu {
+            return self.factor(c, line);
         }
-        self.factors = Factors::Lu;
-        self.rank = self.m;
-        true
+        if self.m == self.n && self.lu_in_place(c) {
+            self.factors = Factors::Lu;
+            self.rank = self.m;
+            return Ok(LineInfo {
+                rank: self.m,
+                cond: f64::NAN,
+                used: Used::Lu,
+            });
+        }
+        self.factor_svd(c, line)
+    }
+
+    /// Run `apply` on the current factors (it returns whether every value it
+    /// wrote is finite). Where an LU factorisation gave a non-finite result —
+    /// a tiny but non-zero pivot — the line `c` is refactored by the SVD and
+    /// `apply` runs again; a result that still overflows is an
+    /// [`FbsError::Overflow`] naming `what`. The one home of the LU → SVD
+    /// retry; returns the report of the factors finally used.
+    pub fn apply_or_refactor(
+        &mut self,
+        info: LineInfo,
+        c: MatRef<'_, c64>,
+        line: usize,
+        what: &str,
+        mut apply: impl FnMut(&mut Self) -> Result<bool>,
+    ) -> Result<LineInfo> {
+        if apply(self)? {
+            return Ok(info);
+        }
+        if self.holds_lu() {
+            let info = self.factor_svd(c, line)?;
+            if apply(self)? {
+                return Ok(info);
+            }
+        }
+        Err(FbsError::Overflow {
+            what: what.into(),
+            line,
+        })
     }
 
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
@@ -394,13 +440,8 @@ impl Factorizer {
     fn lu_agrees_with_pinv(&self, cond1: f64, margin: f64) -> bool {
         let t = &self.opts.truncation;
         let m = self.m as f64;
-        let keeps_count = match t.count {
-            Count::All => true,
-            Count::Keep(k) => k >= self.m,
-            Count::Remove(k) => k == 0,
-        };
         let inv_norm1 = self.last_inv_norm1;
-        keeps_count
+        t.keeps_every_count(self.m)
             && cond1.is_finite()
             && margin * (t.atol * m.sqrt() * inv_norm1 + t.rtol * m * cond1) < 1.0
     }

@@ -15,7 +15,9 @@
 //! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points, §4.4);
 //! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
 //! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
-//! - [`parallel`]: the per-line driver and thread pools.
+//! - [`info`]: the per-line report (rank, condition, method, singular values);
+//! - [`parallel`]: the per-line driver and thread pools;
+//! - [`workspace`]: fallible allocation of every per-task buffer.
 
 pub mod conditioning;
 pub mod constraint;
@@ -23,6 +25,7 @@ pub mod coupling;
 pub mod direct;
 pub mod error;
 pub mod factor;
+pub mod info;
 pub mod linalg;
 pub mod parallel;
 pub mod stack;
@@ -31,6 +34,7 @@ pub mod synthesis;
 pub mod transform;
 pub mod truncation;
 pub mod vpt;
+pub mod workspace;
 
 pub use error::{FbsError, Result};
 pub use faer::c64;

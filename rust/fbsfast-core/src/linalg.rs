@@ -11,62 +11,18 @@
 //! written line by line in parallel.
 
 use crate::error::{FbsError, Result};
-use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
+use crate::factor::{Factorizer, SolveOptions};
+pub use crate::info::Info;
 use crate::parallel::for_each_line;
 #[cfg(test)]
 use crate::stack::row_major;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
-use faer::dyn_stack::{MemBuffer, MemStack};
+use crate::workspace;
+use faer::dyn_stack::MemStack;
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
-use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{c64, Accum, Mat, MatMut, Par};
-
-/// Per-line report of a batched pseudo-inverse or coupling.
-#[derive(Clone, Debug, Default)]
-pub struct Info {
-    pub lines: Vec<LineInfo>,
-    /// `(n_lines, k)` singular values, row-major, if they were asked for
-    /// (NaN on lines solved by LU, where no SVD was computed).
-    pub singular_values: Option<Vec<f64>>,
-    pub k: usize,
-}
-
-impl Info {
-    fn new(n_lines: usize, k: usize, with_sv: bool) -> Self {
-        Info {
-            lines: vec![LineInfo::default(); n_lines],
-            singular_values: with_sv.then(|| vec![f64::NAN; n_lines * k]),
-            k,
-        }
-    }
-}
-
-/// Where a line's report goes.
-struct InfoLines<'a> {
-    lines: LinesMut<'a, LineInfo>,
-    sv: Option<LinesMut<'a, f64>>,
-}
-
-impl<'a> InfoLines<'a> {
-    fn new(info: &'a mut Info) -> Self {
-        let n = info.lines.len();
-        InfoLines {
-            lines: LinesMut::new(&mut info.lines, n),
-            sv: info
-                .singular_values
-                .as_deref_mut()
-                .map(|s| LinesMut::new(s, n)),
-        }
-    }
-    /// # Safety: one call per line (see [`LinesMut::line`]).
-    unsafe fn put(&self, line: usize, li: LineInfo, f: &Factorizer) {
-        self.lines.line(line)[0] = li;
-        if let (Some(sv), Used::Svd) = (&self.sv, li.used) {
-            sv.line(line).copy_from_slice(f.singular_values());
-        }
-    }
-}
+use faer::prelude::ReborrowMut;
+use faer::{c64, Accum, Mat, Par};
 
 /// Thin SVD of every line: `s` is `(n_lines, k)`, `u` `(n_lines, m, k)` and
 /// `vh` `(n_lines, k, n)`, all C-contiguous, `k = min(m, n)`.
@@ -109,16 +65,16 @@ pub fn svd(
     let req = faer_svd::svd_scratch::<c64>(m, n, vectors, vectors, Par::Seq, Default::default());
     let init = || {
         let (um, vm) = if compute_uv {
-            (Mat::<c64>::zeros(m, k), Mat::<c64>::zeros(n, k))
+            (workspace::mat(m, k)?, workspace::mat(n, k)?)
         } else {
             (Mat::zeros(0, 0), Mat::zeros(0, 0))
         };
-        (
-            MemBuffer::new(req),
+        Ok((
+            workspace::buffer(req)?,
             faer::diag::Diag::<c64>::zeros(k),
             um,
             vm,
-        )
+        ))
     };
     for_each_line(nf, threads, init, |(buf, sd, um, vm), line| {
         a.check_line_finite("a", line)?;
@@ -172,10 +128,10 @@ pub fn pinv(
             "output buffer does not match the input shape",
         ));
     }
-    let mut info = Info::new(nf, m.min(n), with_sv);
+    let mut info = Info::new(nf, m.min(n), with_sv)?;
     {
         let out_lines = LinesMut::new(out, nf);
-        let info_lines = InfoLines::new(&mut info);
+        let info_lines = info.writer();
         let svd_only = SolveOptions {
             method: crate::factor::Method::Svd,
             singular_values: with_sv,
@@ -187,20 +143,14 @@ pub fn pinv(
             || Factorizer::new(m, n, 1, svd_only),
             |f, line| {
                 a.check_line_finite("a", line)?;
-                let mut li = f.factor_pinv(a.line(line), line)?;
+                let c = a.line(line);
+                let li = f.factor_pinv(c, line)?;
+                // SAFETY: the driver hands out each line once.
                 let dst = unsafe { out_lines.line(line) };
-                f.pinv_into(row_major_mut(dst, n, m));
-                if !all_finite_slice(dst) && f.holds_lu() {
-                    // An inverse that overflows: redo the line from the SVD vectors.
-                    li = f.factor_svd(a.line(line), line)?;
+                let li = f.apply_or_refactor(li, c, line, "the pseudo-inverse", |f| {
                     f.pinv_into(row_major_mut(dst, n, m));
-                }
-                if !all_finite_slice(dst) {
-                    return Err(FbsError::Overflow {
-                        what: "the pseudo-inverse".into(),
-                        line,
-                    });
-                }
+                    Ok(all_finite_slice(dst))
+                })?;
                 unsafe { info_lines.put(line, li, f) };
                 Ok(())
             },
@@ -248,38 +198,44 @@ pub fn kernel(
             "output buffer does not match (n_lines, p, q)",
         ));
     }
-    let mut info = Info::new(nf, m.min(n), with_sv);
+    let mut info = Info::new(nf, m.min(n), with_sv)?;
     {
         let out_lines = LinesMut::new(out, nf);
-        let info_lines = InfoLines::new(&mut info);
+        let info_lines = info.writer();
         // Apply C⁺ to the thinner side: Cc⁺ y (n × q) when q ≤ p, else x Cc⁺ (p × m).
         let right = q <= p;
+        let one = c64::new(1.0, 0.0);
         let init = || {
             let w = if right {
-                Mat::<c64>::zeros(n, q)
+                workspace::mat(n, q)?
             } else {
-                Mat::<c64>::zeros(p, m)
+                workspace::mat(p, m)?
             };
-            (
-                Factorizer::new(
-                    m,
-                    n,
-                    if right { q } else { p },
-                    SolveOptions {
-                        singular_values: with_sv,
-                        ..*opts
-                    },
-                ),
-                w,
-            )
+            let opts = SolveOptions {
+                singular_values: with_sv,
+                ..*opts
+            };
+            Ok((Factorizer::new(m, n, if right { q } else { p }, opts)?, w))
         };
         for_each_line(nf, threads, init, |(f, w), line| {
             x.check_line_finite("x", line)?;
             c.check_line_finite("C", line)?;
             y.check_line_finite("y", line)?;
-            let li = f.factor(c.line(line), line)?;
+            let (cl, xl, yl) = (c.line(line), x.line(line), y.line(line));
+            let li = f.factor(cl, line)?;
+            // SAFETY: the driver hands out each line once.
             let dst = unsafe { out_lines.line(line) };
-            let li = apply_kernel(f, li, c, x, y, right, w.as_mut(), dst, line, p, q)?;
+            let li = f.apply_or_refactor(li, cl, line, "x @ pinv(C) @ y", |f| {
+                let out = row_major_mut(dst, p, q);
+                if right {
+                    f.solve_right(yl, w.rb_mut());
+                    matmul(out, Accum::Replace, xl, w.as_ref(), one, Par::Seq);
+                } else {
+                    f.solve_left(xl, w.rb_mut());
+                    matmul(out, Accum::Replace, w.as_ref(), yl, one, Par::Seq);
+                }
+                Ok(all_finite_slice(dst))
+            })?;
             unsafe { info_lines.put(line, li, f) };
             Ok(())
         })?;
@@ -287,54 +243,10 @@ pub fn kernel(
     Ok(info)
 }
 
-/// `dst = x C⁺ y` with the line already factored; an LU line whose result
-/// overflows is redone with the SVD (a near-singular pivot).
-#[allow(clippy::too_many_arguments)]
-fn apply_kernel(
-    f: &mut Factorizer,
-    li: LineInfo,
-    c: &StackRef<'_>,
-    x: &StackRef<'_>,
-    y: &StackRef<'_>,
-    right: bool,
-    mut w: MatMut<'_, c64>,
-    dst: &mut [c64],
-    line: usize,
-    p: usize,
-    q: usize,
-) -> Result<LineInfo> {
-    let one = c64::new(1.0, 0.0);
-    let mut li = li;
-    for attempt in 0..2 {
-        {
-            let out = row_major_mut(dst, p, q);
-            if right {
-                f.solve_right(y.line(line), w.rb_mut());
-                matmul(out, Accum::Replace, x.line(line), w.rb(), one, Par::Seq);
-            } else {
-                f.solve_left(x.line(line), w.rb_mut());
-                matmul(out, Accum::Replace, w.rb(), y.line(line), one, Par::Seq);
-            }
-        }
-        if all_finite_slice(dst) {
-            return Ok(li);
-        }
-        if attempt == 0 && f.holds_lu() {
-            li = f.factor_svd(c.line(line), line)?;
-        } else {
-            break;
-        }
-    }
-    Err(FbsError::Overflow {
-        what: "x @ pinv(C) @ y".into(),
-        line,
-    })
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::factor::Method;
+    use crate::factor::{Method, Used};
     use crate::truncation::{Count, Truncation};
 
     /// A deterministic pseudo-random complex stack.
@@ -398,7 +310,7 @@ pub(crate) mod tests {
         for l in 0..2 {
             let p = row_major(&out[l * n * m..(l + 1) * n * m], n, m);
             let al = a.line(l);
-            let apa = &al * &p * &al;
+            let apa = al * p * al;
             let err = (0..m)
                 .flat_map(|i| (0..n).map(move |j| (i, j)))
                 .map(|(i, j)| (apa[(i, j)] - al[(i, j)]).norm())
@@ -441,7 +353,7 @@ pub(crate) mod tests {
             kernel(&x, &c, &y, &opts, &mut out, false, 2).unwrap();
             for l in 0..nf {
                 let pl = row_major(&pv[l * m * m..(l + 1) * m * m], m, m);
-                let refm = &x.line(l) * &pl * &y.line(l);
+                let refm = x.line(l) * pl * y.line(l);
                 let ol = row_major(&out[l * p * q..(l + 1) * p * q], p, q);
                 let err = (0..p)
                     .flat_map(|i| (0..q).map(move |j| (i, j)))

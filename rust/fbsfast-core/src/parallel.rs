@@ -80,19 +80,32 @@ impl FirstError {
 }
 
 /// Run `per_line(workspace, line)` for every line in `0..n_lines` on a pool
-/// of `threads` workers. `init` builds one workspace per task.
+/// of `threads` workers. `init` builds one workspace per task; it is called
+/// once before any line is computed, so that a workspace too large for the
+/// machine fails fast with [`FbsError::Memory`] and no work done.
 pub fn for_each_line<W, I, F>(n_lines: usize, threads: usize, init: I, per_line: F) -> Result<()>
 where
-    I: Fn() -> W + Sync,
+    W: Send,
+    I: Fn() -> Result<W> + Sync,
     F: Fn(&mut W, usize) -> Result<()> + Sync,
 {
     if n_lines == 0 {
         return Ok(());
     }
+    // the first task's workspace, built here: its size is every task's
+    let mut first_work = Some(init()?);
+    let first_work = Mutex::new(first_work.take());
     let first = FirstError::new();
     let threads = threads.max(1);
     let run_range = |range: Range<usize>| {
-        let mut work = init();
+        let reuse = first_work.lock().unwrap_or_else(|e| e.into_inner()).take();
+        let mut work = match reuse.map(Ok).unwrap_or_else(&init) {
+            Ok(w) => w,
+            Err(e) => {
+                first.record(range.start, e);
+                return;
+            }
+        };
         for line in range {
             if first.skip(line) {
                 return;
@@ -132,7 +145,7 @@ mod tests {
             for_each_line(
                 101,
                 threads,
-                || (),
+                || Ok(()),
                 |_, k| {
                     hits[k].fetch_add(1, Ordering::Relaxed);
                     Ok(())
@@ -149,7 +162,7 @@ mod tests {
             let r = for_each_line(
                 200,
                 threads,
-                || (),
+                || Ok(()),
                 |_, k| {
                     if k % 37 == 36 {
                         Err(FbsError::NoConvergence { line: k })

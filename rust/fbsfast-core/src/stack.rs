@@ -228,11 +228,7 @@ unsafe impl<T: Send> Sync for LinesMut<'_, T> {}
 
 impl<'a, T> LinesMut<'a, T> {
     pub fn new(data: &'a mut [T], n_lines: usize) -> Self {
-        let line_len = if n_lines == 0 {
-            0
-        } else {
-            data.len() / n_lines
-        };
+        let line_len = data.len().checked_div(n_lines).unwrap_or(0);
         assert_eq!(
             line_len * n_lines,
             data.len(),

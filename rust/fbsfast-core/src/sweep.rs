@@ -21,9 +21,10 @@
 //! line for every parameter.
 
 use crate::error::{FbsError, Result};
-use crate::factor::{Factorizer, Method, SolveOptions};
+use crate::factor::{Factorizer, LineInfo, SolveOptions};
 use crate::parallel::for_each_line;
 use crate::stack::{all_finite, all_finite_slice, row_major_mut, LinesMut, StackRef};
+use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
@@ -109,9 +110,10 @@ impl VariantFlex<'_> {
 }
 
 fn non_finite(variant: usize, line: usize) -> FbsError {
-    FbsError::shape(
+    FbsError::non_finite(
         "interface_flexibility",
         format!("variant {variant} is not finite at line {line} (first offending line)"),
+        Some(line),
     )
 }
 
@@ -155,11 +157,11 @@ struct Work {
     w: Mat<c64>,
 }
 
-/// `dst = D − x C⁺ y` for a factored line, retried with the SVD if an LU
-/// solve overflowed (a near-singular pivot).
+/// `dst = D − x C⁺ y` for the line factored in `wk.f` (its matrix in `wk.c`).
 #[allow(clippy::too_many_arguments)]
 fn coupled_line(
     wk: &mut Work,
+    li: LineInfo,
     b: &Blocks<'_>,
     line: usize,
     right: bool,
@@ -168,29 +170,21 @@ fn coupled_line(
     q: usize,
 ) -> Result<()> {
     let minus = c64::new(-1.0, 0.0);
-    for attempt in 0..2 {
-        {
-            let mut out = row_major_mut(dst, p, q);
-            out.copy_from(b.d.line(line));
-            if right {
-                wk.f.solve_right(b.y.line(line), wk.w.rb_mut());
-                matmul(out, Accum::Add, b.x.line(line), wk.w.rb(), minus, Par::Seq);
-            } else {
-                wk.f.solve_left(b.x.line(line), wk.w.rb_mut());
-                matmul(out, Accum::Add, wk.w.rb(), b.y.line(line), minus, Par::Seq);
-            }
+    let Work { f, c, w } = wk;
+    let what = "D - x @ pinv(Cc + Γ) @ y";
+    f.apply_or_refactor(li, c.as_ref(), line, what, |f| {
+        let mut out = row_major_mut(dst, p, q);
+        out.copy_from(b.d.line(line));
+        if right {
+            f.solve_right(b.y.line(line), w.rb_mut());
+            matmul(out, Accum::Add, b.x.line(line), w.rb(), minus, Par::Seq);
+        } else {
+            f.solve_left(b.x.line(line), w.rb_mut());
+            matmul(out, Accum::Add, w.rb(), b.y.line(line), minus, Par::Seq);
         }
-        if all_finite_slice(dst) {
-            return Ok(());
-        }
-        if attempt == 0 && wk.f.holds_lu() {
-            wk.f.factor_svd(wk.c.as_ref(), line)?;
-        }
-    }
-    Err(FbsError::Overflow {
-        what: "D - x @ pinv(Cc + Γ) @ y".into(),
-        line,
-    })
+        Ok(all_finite_slice(dst))
+    })?;
+    Ok(())
 }
 
 /// Every variant's coupled FRF: `out[v, k] = D_k − x_k (Cc_k + Γ_v,k)⁺ y_k`,
@@ -218,16 +212,17 @@ pub fn sweep(
         return Ok(());
     }
     let right = q <= p;
-    let plain = opts.method == Method::Lu;
     let slots = LinesMut::new(out, n_var * nf);
-    let init = || Work {
-        f: Factorizer::new(m, m, if right { q } else { p }, *opts),
-        c: Mat::zeros(m, m),
-        w: if right {
-            Mat::zeros(m, q)
-        } else {
-            Mat::zeros(p, m)
-        },
+    let init = || {
+        Ok(Work {
+            f: Factorizer::new(m, m, if right { q } else { p }, *opts)?,
+            c: workspace::mat(m, m)?,
+            w: if right {
+                workspace::mat(m, q)?
+            } else {
+                workspace::mat(p, m)?
+            },
+        })
     };
     for_each_line(n_var * nf, threads, init, |wk, t| {
         let (line, v) = (t / n_var, t % n_var);
@@ -236,18 +231,10 @@ pub fn sweep(
         }
         wk.c.copy_from(b.cc.line(line));
         flex.add(wk.c.as_mut(), v, line, nf)?;
-        // A plain LU for method "lu": the sweep's hot loop, where the
-        // condition estimate would cost more than the factorisation.
-        if !(plain && wk.f.factor_lu_plain(wk.c.as_ref())) {
-            if plain {
-                wk.f.factor_svd(wk.c.as_ref(), line)?;
-            } else {
-                wk.f.factor(wk.c.as_ref(), line)?;
-            }
-        }
+        let li = wk.f.factor_uncertified(wk.c.as_ref(), line)?;
         // SAFETY: slot v·nf + line belongs to task t only.
         let dst = unsafe { slots.line(v * nf + line) };
-        coupled_line(wk, b, line, right, dst, p, q)
+        coupled_line(wk, li, b, line, right, dst, p, q)
     })
 }
 
@@ -280,7 +267,8 @@ pub fn adjoints(
         let c = blocks.cc.line(line);
         // ∂Z = −Z ∂Cc Z holds for an inverse only: a truncated (rank-deficient)
         // pseudo-inverse has no such derivative, so it is an error here
-        if f.factor(c, line)?.rank < m {
+        let li = f.factor(c, line)?;
+        if li.rank < m {
             return Err(FbsError::Singular {
                 what: "Cc + Γ (sensitivities need an invertible interface matrix)".into(),
                 line,
@@ -288,31 +276,18 @@ pub fn adjoints(
         }
         // SAFETY: each line is handed to exactly one task.
         let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
-        for attempt in 0..2 {
+        let what = "x @ pinv(Cc) and pinv(Cc) @ y";
+        f.apply_or_refactor(li, c, line, what, |f| {
             f.solve_left(blocks.x.line(line), row_major_mut(aa, p, m));
             f.solve_right(blocks.y.line(line), row_major_mut(ba, m, q));
             let mut out = row_major_mut(ya, p, q);
             out.copy_from(blocks.d.line(line));
             let av: MatRef<'_, c64> = crate::stack::row_major(aa, p, m);
-            matmul(
-                out,
-                Accum::Add,
-                av,
-                blocks.y.line(line),
-                c64::new(-1.0, 0.0),
-                Par::Seq,
-            );
-            if all_finite_slice(ya) && all_finite_slice(aa) && all_finite_slice(ba) {
-                return Ok(());
-            }
-            if attempt == 0 && f.holds_lu() {
-                f.factor_svd(c, line)?;
-            }
-        }
-        Err(FbsError::Overflow {
-            what: "x @ pinv(Cc) and pinv(Cc) @ y".into(),
-            line,
-        })
+            let minus = c64::new(-1.0, 0.0);
+            matmul(out, Accum::Add, av, blocks.y.line(line), minus, Par::Seq);
+            Ok(all_finite_slice(ya) && all_finite_slice(aa) && all_finite_slice(ba))
+        })?;
+        Ok(())
     })
 }
 
@@ -472,6 +447,7 @@ mod tests {
 #[cfg(test)]
 mod timing {
     use super::*;
+    use crate::factor::Method;
     use crate::linalg::tests::random_stack;
 
     /// `cargo test --release -- --ignored sweep_timing --nocapture`
@@ -527,7 +503,7 @@ mod timing {
                 );
             }
             let lu = t.elapsed().as_secs_f64() * 1e6 / n as f64;
-            let mut f = Factorizer::new(m, m, 1, SolveOptions::default());
+            let mut f = Factorizer::new(m, m, 1, SolveOptions::default()).unwrap();
             let t = std::time::Instant::now();
             let mut used_lu = 0;
             for k in 0..n {

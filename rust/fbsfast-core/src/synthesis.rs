@@ -25,8 +25,9 @@
 use crate::error::{FbsError, Position, Result};
 use crate::parallel::for_each_line;
 use crate::stack::{all_finite, LinesMut, StackRef};
+use crate::workspace;
 use faer::linalg::matmul::matmul;
-use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
+use faer::{c64, Accum, MatMut, MatRef, Par};
 
 /// Mode shapes at the outputs and inputs, real or complex.
 pub enum Shapes<'a> {
@@ -81,9 +82,9 @@ pub fn modal_sum(
         Shapes::Complex(l, rm) => {
             let init = || {
                 if scale_left {
-                    Mat::<c64>::zeros(p, r)
+                    workspace::mat::<c64>(p, r)
                 } else {
-                    Mat::<c64>::zeros(r, q)
+                    workspace::mat::<c64>(r, q)
                 }
             };
             for_each_line(nf, threads, init, |t, k| {
@@ -128,11 +129,8 @@ pub fn modal_sum(
         }
         Shapes::Real(l, rm) => {
             let init = || {
-                if scale_left {
-                    (Mat::<f64>::zeros(p, r), Mat::<f64>::zeros(p, r))
-                } else {
-                    (Mat::<f64>::zeros(r, q), Mat::<f64>::zeros(r, q))
-                }
+                let (a, b) = if scale_left { (p, r) } else { (r, q) };
+                Ok((workspace::mat::<f64>(a, b)?, workspace::mat::<f64>(a, b)?))
             };
             for_each_line(nf, threads, init, |(tre, tim), k| {
                 d.check_line_finite("modal receptances", k)?;
@@ -222,6 +220,7 @@ fn check_shapes(shapes: &Shapes<'_>) -> Result<()> {
 mod tests {
     use super::*;
     use crate::linalg::tests::random_stack;
+    use faer::Mat;
 
     #[test]
     fn real_and_complex_shapes_give_the_explicit_sum() {

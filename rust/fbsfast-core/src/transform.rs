@@ -18,6 +18,7 @@
 use crate::error::{FbsError, Position, Result};
 use crate::parallel::for_each_line;
 use crate::stack::{first_non_finite, row_major_mut, LinesMut, StackRef};
+use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
@@ -159,14 +160,14 @@ pub fn transform(
     let left_first = p * ct * (rt + q) <= rt * q * (ct + p);
     let lines = LinesMut::new(out, nf);
     let init = || {
-        let gt = Mat::<c64>::zeros(rt, ct + cp); // Y[rt, ct ∪ cp]
-        let gp = Mat::<c64>::zeros(rp, ct); // Y[rp, ct]
+        let gt = workspace::mat::<c64>(rt, ct + cp)?; // Y[rt, ct ∪ cp]
+        let gp = workspace::mat::<c64>(rp, ct)?; // Y[rp, ct]
         let t = match (rows.op, cols.op) {
-            (Some(_), Some(_)) if left_first => Mat::<c64>::zeros(p, ct),
-            (Some(_), Some(_)) => Mat::<c64>::zeros(rt, q),
+            (Some(_), Some(_)) if left_first => workspace::mat::<c64>(p, ct)?,
+            (Some(_), Some(_)) => workspace::mat::<c64>(rt, q)?,
             _ => Mat::<c64>::zeros(0, 0),
         };
-        (gt, gp, t)
+        Ok((gt, gp, t))
     };
     let all_cols: Vec<usize> = cols
         .transformed

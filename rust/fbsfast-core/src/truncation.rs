@@ -56,6 +56,24 @@ impl Truncation {
         self.atol + self.rtol * smax
     }
 
+    /// How many of `n` singular values the count policy alone keeps.
+    #[inline]
+    pub fn count_kept(&self, n: usize) -> usize {
+        match self.count {
+            Count::All => n,
+            Count::Keep(k) => k.min(n),
+            Count::Remove(k) => n.saturating_sub(k),
+        }
+    }
+
+    /// Whether the count policy keeps all `n` singular values: the one
+    /// "keep everything" rule (an LU solve can then stand in for the
+    /// pseudo-inverse when the values are all above the cut-off too).
+    #[inline]
+    pub fn keeps_every_count(&self, n: usize) -> bool {
+        self.count_kept(n) == n
+    }
+
     /// How many of the singular values `s` (sorted non-increasing) are kept.
     pub fn kept(&self, s: &[f64]) -> usize {
         let n = s.len();
@@ -64,24 +82,14 @@ impl Truncation {
         }
         let cutoff = self.cutoff(s[0]);
         let by_value = s.iter().take_while(|&&x| x > cutoff).count();
-        let by_count = match self.count {
-            Count::All => n,
-            Count::Keep(k) => k.min(n),
-            Count::Remove(k) => n.saturating_sub(k),
-        };
-        by_value.min(by_count)
+        by_value.min(self.count_kept(n))
     }
 
-    /// Whether this rule can drop a singular value of a line whose singular
-    /// values are all within `[σ_max / cond, σ_max]`: used by `method="auto"`
-    /// to know when an LU solve gives the same answer as the pseudo-inverse.
+    /// Whether this rule keeps every singular value of a line whose singular
+    /// values are all within `[σ_max / cond, σ_max]`: when it does, an LU
+    /// solve gives the same answer as the pseudo-inverse.
     pub fn keeps_all_with_cond(&self, n: usize, smax: f64, cond: f64) -> bool {
-        let by_count = match self.count {
-            Count::All => true,
-            Count::Keep(k) => k >= n,
-            Count::Remove(k) => k == 0,
-        };
-        by_count && smax / cond > self.cutoff(smax)
+        self.keeps_every_count(n) && smax / cond > self.cutoff(smax)
     }
 
     /// Reject meaningless thresholds.

@@ -11,6 +11,9 @@ use pyo3::prelude::*;
 
 type PairSpec = (usize, usize, usize, usize);
 
+/// The symmetrised FRFs and the discarded energy `(n_bands, n_pairs)`.
+type Symmetrised<'py> = (Bound<'py, PyArray3<c64>>, Bound<'py, PyArray2<f64>>);
+
 fn pairs_of(spec: &[PairSpec]) -> Vec<Pair> {
     spec.iter()
         .map(|&(r1, c1, r2, c2)| Pair {
@@ -36,7 +39,7 @@ pub fn symmetrise<'py>(
     bands: Vec<(usize, usize)>,
     method: &str,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<Symmetrised<'py>> {
     let method = match method {
         "pca" => Method::Pca,
         "mean" => Method::Mean,
@@ -46,7 +49,7 @@ pub fn symmetrise<'py>(
             )))
         }
     };
-    let hv = stack(&h);
+    let hv = stack("H", &h)?;
     let (pairs, bands) = (pairs_of(&pairs), bands_of(&bands));
     let [nf, r, c] = hv.shape();
     let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, r, c])?;
@@ -76,7 +79,7 @@ pub fn pair_gram<'py>(
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray2<c64>>,
 )> {
-    let hv = stack(&h);
+    let hv = stack("H", &h)?;
     let (pairs, bands) = (pairs_of(&pairs), bands_of(&bands));
     let g = run_detached(py, || core_sym::pair_gram(&hv, &pairs, &bands, threads))?;
     let shape = [bands.len(), pairs.len()];
@@ -121,7 +124,7 @@ pub fn smooth<'py>(
             )))
         }
     };
-    let hv = stack(&h);
+    let hv = stack("H", &h)?;
     let bands = bands_of(&bands);
     let [nf, r, c] = hv.shape();
     let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, r, c])?;

@@ -1,13 +1,21 @@
-//! numpy ↔ core conversions and error mapping.
+//! numpy ↔ core conversions and error mapping: the one place where a numpy
+//! array becomes a strided view of the core.
+//!
+//! Every array argument of every `_core` entry goes through [`stack`],
+//! [`stack_diag`] or [`mat`]: they check what the core cannot — that the
+//! byte strides are whole multiples of the element size and the data is
+//! aligned (a field of a structured array is neither) — so that a direct
+//! `_core` caller can never make the core read between elements.
 
+use faer::MatRef;
 use fbsfast_core::constraint::Constraint;
-use fbsfast_core::factor::{Method, SolveOptions};
-use fbsfast_core::linalg::Info;
 use fbsfast_core::stack::StackRef;
-use fbsfast_core::truncation::{Count, Truncation};
 use fbsfast_core::{c64, FbsError};
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use numpy::{
+    Element, PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray, PyReadonlyArray1,
+    PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyTuple, PyType};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -21,112 +29,120 @@ pub type Csr<'py> = (
     usize,
 );
 
+/// A solved stack and, if asked for, its per-line report.
+pub type Solved<'py> = (Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>);
+
+/// A constraint operator: a dense `(m, n)` array or CSR arrays.
+#[derive(FromPyObject)]
+pub enum Operator<'py> {
+    Dense(PyReadonlyArray2<'py, c64>),
+    Csr(Csr<'py>),
+}
+
+/// The pointer and element strides of an array, after checking that every
+/// byte stride is a whole number of elements and the data is aligned.
+fn parts<T: Element, D: numpy::ndarray::Dimension, const N: usize>(
+    name: &str,
+    a: &PyReadonlyArray<'_, T, D>,
+) -> PyResult<(*const T, [usize; N], [isize; N])> {
+    let item = std::mem::size_of::<T>() as isize;
+    let (shape, bytes) = (a.shape(), a.strides());
+    debug_assert_eq!(shape.len(), N);
+    let ptr = a.data() as *const T;
+    let empty = shape.contains(&0);
+    if !empty && !(ptr as usize).is_multiple_of(std::mem::align_of::<T>()) {
+        return Err(PyValueError::new_err(format!(
+            "{name}: the data is not aligned to its {}-byte elements; pass np.ascontiguousarray({name})",
+            std::mem::size_of::<T>()
+        )));
+    }
+    let mut sh = [0usize; N];
+    let mut st = [0isize; N];
+    for k in 0..N {
+        sh[k] = shape[k];
+        // a stride along an axis of length 0 or 1 is never used
+        if shape[k] > 1 {
+            if bytes[k] % item != 0 {
+                return Err(PyValueError::new_err(format!(
+                    "{name}: byte strides {bytes:?} are not multiples of the {item}-byte element; \
+                     pass np.ascontiguousarray({name})"
+                )));
+            }
+            st[k] = bytes[k] / item;
+        }
+    }
+    Ok((ptr, sh, st))
+}
+
 /// A strided view of a 3-D complex array (no copy).
-pub fn stack<'a>(a: &'a PyReadonlyArray3<'_, c64>) -> StackRef<'a> {
-    let v = a.as_array();
-    let sh = v.shape();
-    let st = v.strides();
-    // SAFETY: the readonly borrow keeps the array alive and unaliased by
-    // writers for 'a; ndarray's pointer and element strides address exactly
-    // the elements of the shape.
-    unsafe { StackRef::from_raw_parts(v.as_ptr(), [sh[0], sh[1], sh[2]], [st[0], st[1], st[2]]) }
+pub fn stack<'a>(name: &str, a: &'a PyReadonlyArray3<'_, c64>) -> PyResult<StackRef<'a>> {
+    let (ptr, shape, strides) = parts::<c64, _, 3>(name, a)?;
+    // SAFETY: the readonly borrow keeps the array alive and unwritten for
+    // 'a; the strides were checked to address whole, aligned elements
+    // within the shape.
+    Ok(unsafe { StackRef::from_raw_parts(ptr, shape, strides) })
 }
 
 /// A `(n_lines, m)` array as an `(n_lines, 1, m)` stack.
-pub fn stack_diag<'a>(a: &'a PyReadonlyArray2<'_, c64>) -> StackRef<'a> {
-    let v = a.as_array();
-    let sh = v.shape();
-    let st = v.strides();
+pub fn stack_diag<'a>(name: &str, a: &'a PyReadonlyArray2<'_, c64>) -> PyResult<StackRef<'a>> {
+    let (ptr, [l, m], [sl, sm]) = parts::<c64, _, 2>(name, a)?;
     // SAFETY: as in `stack`; the middle axis has length 1.
-    unsafe { StackRef::from_raw_parts(v.as_ptr(), [sh[0], 1, sh[1]], [st[0], 0, st[1]]) }
+    Ok(unsafe { StackRef::from_raw_parts(ptr, [l, 1, m], [sl, 0, sm]) })
 }
 
-/// `Bu`/`Bf` from a dense array or CSR arrays, `n` DoFs wide.
-pub fn constraint(
-    name: &str,
-    dense: Option<PyReadonlyArray2<'_, c64>>,
-    csr: Option<Csr<'_>>,
-    n: usize,
-) -> PyResult<Constraint> {
-    let c = match (dense, csr) {
-        (Some(d), None) => {
-            let v = d.as_array();
-            let (m, w) = (v.shape()[0], v.shape()[1]);
-            let data: Vec<c64> = v.iter().copied().collect();
+/// A faer view of a 2-D array (any strides, no copy).
+pub fn mat<'a, T: Element>(name: &str, a: &'a PyReadonlyArray2<'_, T>) -> PyResult<MatRef<'a, T>> {
+    let (ptr, [r, c], [sr, sc]) = parts::<T, _, 2>(name, a)?;
+    // SAFETY: the readonly borrow keeps the array alive and unwritten for 'a.
+    Ok(unsafe { MatRef::from_raw_parts(ptr, r, c, sr, sc) })
+}
+
+/// A 1-D array's values (copied; index lists and small vectors).
+pub fn values<T: Element + Copy>(name: &str, a: &PyReadonlyArray1<'_, T>) -> PyResult<Vec<T>> {
+    let (ptr, [n], [s]) = parts::<T, _, 1>(name, a)?;
+    // SAFETY: checked strides, the readonly borrow is held during the copy.
+    Ok((0..n)
+        .map(|i| unsafe { *ptr.offset(i as isize * s) })
+        .collect())
+}
+
+/// A 1-D array of indices (`i64`), each `>= 0`.
+pub fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
+    values(name, a)?
+        .into_iter()
+        .map(|i| {
+            usize::try_from(i)
+                .map_err(|_| PyValueError::new_err(format!("{name}: negative index {i}")))
+        })
+        .collect()
+}
+
+/// `Bu`/`Bf` from a dense array or CSR arrays.
+pub fn constraint(name: &str, op: &Operator<'_>) -> PyResult<Constraint> {
+    match op {
+        Operator::Dense(d) => {
+            let v = mat(name, d)?;
+            let (m, w) = (v.nrows(), v.ncols());
+            let data: Vec<c64> = (0..m)
+                .flat_map(|i| (0..w).map(move |j| v[(i, j)]))
+                .collect();
             Constraint::from_dense(name, m, w, &data)
         }
-        (None, Some((indptr, indices, data, m, w))) => {
-            let to_usize = |a: &PyReadonlyArray1<'_, i64>, what: &str| -> PyResult<Vec<usize>> {
-                a.as_array()
-                    .iter()
-                    .map(|&i| {
-                        usize::try_from(i).map_err(|_| {
-                            PyValueError::new_err(format!("{name}: negative CSR {what}"))
-                        })
-                    })
-                    .collect()
-            };
-            let ip = to_usize(&indptr, "indptr")?;
-            let ix = to_usize(&indices, "index")?;
-            let dv: Vec<c64> = data.as_array().iter().copied().collect();
-            Constraint::from_csr(name, m, w, &ip, &ix, &dv)
-        }
-        _ => {
-            return Err(PyValueError::new_err(format!(
-                "{name}: give exactly one of a dense or a sparse operator"
-            )))
+        Operator::Csr((indptr, ix, data, m, w)) => {
+            let ip = indices(&format!("{name}: CSR indptr"), indptr)?;
+            let ix = indices(&format!("{name}: CSR index"), ix)?;
+            let dv = values(&format!("{name}: CSR data"), data)?;
+            Constraint::from_csr(name, *m, *w, &ip, &ix, &dv)
         }
     }
-    .map_err(to_py)?;
-    if c.ncols() != n {
-        return Err(PyValueError::new_err(format!(
-            "{name} has {} columns but Y has {n} DoFs (B must be (m, {n}))",
-            c.ncols()
-        )));
-    }
-    Ok(c)
+    .map_err(to_py)
 }
 
-/// Solve options from the flat keyword arguments.
-pub fn options(
-    method: &str,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
-    cond_limit: f64,
-) -> PyResult<SolveOptions> {
-    let method = match method {
-        "svd" => Method::Svd,
-        "lu" => Method::Lu,
-        "auto" => Method::Auto { cond_limit },
-        other => {
-            return Err(PyValueError::new_err(format!(
-                "method must be 'svd', 'lu' or 'auto', got {other:?}"
-            )))
-        }
-    };
-    let count = match (keep, remove) {
-        (None, None) => Count::All,
-        (Some(k), None) => Count::Keep(k),
-        (None, Some(k)) => Count::Remove(k),
-        _ => {
-            return Err(PyValueError::new_err(
-                "give at most one of rank/keep and remove",
-            ))
-        }
-    };
-    let truncation = Truncation { rtol, atol, count };
-    truncation.validate().map_err(to_py)?;
-    Ok(SolveOptions {
-        method,
-        truncation,
-        singular_values: false,
-    })
-}
-
-/// `(rank, cond, used, singular_values)` arrays of an [`Info`].
-pub fn info_tuple<'py>(py: Python<'py>, info: Info) -> PyResult<Bound<'py, PyTuple>> {
+/// The per-line report as `(rank, cond, used, singular_values)` arrays.
+pub fn info_tuple<'py>(
+    py: Python<'py>,
+    info: fbsfast_core::info::Info,
+) -> PyResult<Bound<'py, PyTuple>> {
     let nf = info.lines.len();
     let rank = PyArray1::from_iter(py, info.lines.iter().map(|l| l.rank as i64));
     let cond = PyArray1::from_iter(py, info.lines.iter().map(|l| l.cond));
@@ -163,35 +179,53 @@ pyo3::create_exception!(
     fbsfast,
     NonFiniteError,
     PyValueError,
-    "An input holds NaN or Inf; attributes `arg`, `line`, `row`, `col` say where."
+    "An input holds NaN or Inf; attributes `arg`, `line`, `row`, `col` say where (None where unknown)."
 );
 
-/// A core error as the matching Python exception.
+/// A core error as the matching Python exception: `NonFiniteError` for a
+/// NaN/Inf input, `MemoryError` for a workspace that does not fit,
+/// `numpy.linalg.LinAlgError` for an SVD that did not converge, else
+/// `ValueError`.
 pub fn to_py(e: FbsError) -> PyErr {
+    let message = e.to_string();
     match e {
-        FbsError::NonFinite { ref arg, at, .. } => Python::attach(|py| {
-            let err = NonFiniteError::new_err(e.to_string());
-            let v = err.value(py);
-            let _ = v.setattr("arg", arg.as_str());
-            let _ = v.setattr("line", at.line);
-            let _ = v.setattr("row", at.row);
-            let _ = v.setattr("col", at.col);
-            err
-        }),
+        FbsError::NonFinite { arg, at, .. } => {
+            non_finite(message, &arg, Some(at.line), Some(at.row), Some(at.col))
+        }
+        FbsError::NonFiniteValue { arg, line, .. } => non_finite(message, &arg, line, None, None),
+        FbsError::Memory { .. } => PyMemoryError::new_err(message),
         FbsError::NoConvergence { .. } => Python::attach(|py| {
             match py
                 .import("numpy.linalg")
                 .and_then(|m| m.getattr("LinAlgError"))
             {
                 Ok(t) => match t.cast_into::<PyType>() {
-                    Ok(t) => PyErr::from_type(t, e.to_string()),
-                    Err(_) => PyValueError::new_err(e.to_string()),
+                    Ok(t) => PyErr::from_type(t, message),
+                    Err(_) => PyValueError::new_err(message),
                 },
-                Err(_) => PyValueError::new_err(e.to_string()),
+                Err(_) => PyValueError::new_err(message),
             }
         }),
-        other => PyValueError::new_err(other.to_string()),
+        _ => PyValueError::new_err(message),
     }
+}
+
+fn non_finite(
+    message: String,
+    arg: &str,
+    line: Option<usize>,
+    row: Option<usize>,
+    col: Option<usize>,
+) -> PyErr {
+    Python::attach(|py| {
+        let err = NonFiniteError::new_err(message);
+        let v = err.value(py);
+        let _ = v.setattr("arg", arg);
+        let _ = v.setattr("line", line);
+        let _ = v.setattr("row", row);
+        let _ = v.setattr("col", col);
+        err
+    })
 }
 
 /// A zero-filled output array, allocated by numpy: an output too large for

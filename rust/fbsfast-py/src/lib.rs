@@ -8,14 +8,16 @@
 
 mod conditioning;
 mod convert;
-mod coupling;
+mod options;
+mod problem;
 mod sweep;
 mod synthesis;
 mod transform;
 
-use convert::{constraint, info_tuple, options, run_detached, stack};
+use convert::{info_tuple, run_detached, stack, Solved};
 use fbsfast_core::{c64, linalg};
-use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3};
+use options::Options;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -28,7 +30,7 @@ fn svd<'py>(
     compute_uv: bool,
     threads: usize,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let av = stack(&a);
+    let av = stack("a", &a)?;
     let [nf, m, n] = av.shape();
     let k = m.min(n);
     let s = crate::convert::zeros::<f64, numpy::Ix2>(py, &[nf, k])?;
@@ -54,26 +56,22 @@ fn svd<'py>(
 
 /// Truncated pseudo-inverse of every line; returns `(pinv, info)`.
 #[pyfunction]
-#[pyo3(signature = (a, rtol, atol, keep, remove, return_info, threads))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (a, options, return_info=false))]
 fn pinv<'py>(
     py: Python<'py>,
     a: PyReadonlyArray3<'py, c64>,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
+    options: Options,
     return_info: bool,
-    threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
-    let opts = options("svd", rtol, atol, keep, remove, f64::INFINITY)?;
-    let av = stack(&a);
+) -> PyResult<Solved<'py>> {
+    let av = stack("a", &a)?;
     let [nf, m, n] = av.shape();
     let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, n, m])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || linalg::pinv(&av, &opts, buf, return_info, threads))?
+        run_detached(py, || {
+            linalg::pinv(&av, &options.solve, buf, return_info, options.threads)
+        })?
     };
     let info = if return_info {
         Some(info_tuple(py, info)?)
@@ -85,31 +83,31 @@ fn pinv<'py>(
 
 /// `x @ pinv(C) @ y` for every line; returns `(v, info)`.
 #[pyfunction]
-#[pyo3(signature = (x, c, y, method, rtol, atol, keep, remove, cond_limit, return_info, threads))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (x, c, y, options, return_info=false))]
 fn kernel<'py>(
     py: Python<'py>,
     x: PyReadonlyArray3<'py, c64>,
     c: PyReadonlyArray3<'py, c64>,
     y: PyReadonlyArray3<'py, c64>,
-    method: &str,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
-    cond_limit: f64,
+    options: Options,
     return_info: bool,
-    threads: usize,
-) -> PyResult<(Bound<'py, PyArray3<c64>>, Option<Bound<'py, PyTuple>>)> {
-    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
-    let (xv, cv, yv) = (stack(&x), stack(&c), stack(&y));
+) -> PyResult<Solved<'py>> {
+    let (xv, cv, yv) = (stack("x", &x)?, stack("C", &c)?, stack("y", &y)?);
     let out =
         crate::convert::zeros::<c64, numpy::Ix3>(py, &[cv.n_lines(), xv.nrows(), yv.ncols()])?;
     let info = {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
         run_detached(py, || {
-            linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads)
+            linalg::kernel(
+                &xv,
+                &cv,
+                &yv,
+                &options.solve,
+                buf,
+                return_info,
+                options.threads,
+            )
         })?
     };
     let info = if return_info {
@@ -118,6 +116,27 @@ fn kernel<'py>(
         None
     };
     Ok((out, info))
+}
+
+/// How many singular values per line the truncation of `options` keeps
+/// (the rule of `pinv`, for singular values already at hand): `sv` is
+/// `(n_lines, k)`, non-increasing per line.
+#[pyfunction]
+#[pyo3(signature = (sv, options))]
+fn kept_count<'py>(
+    py: Python<'py>,
+    sv: PyReadonlyArray2<'py, f64>,
+    options: Options,
+) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let s = convert::mat("singular_values", &sv)?;
+    let t = options.solve.truncation;
+    let kept = (0..s.nrows())
+        .map(|i| {
+            let row: Vec<f64> = (0..s.ncols()).map(|j| s[(i, j)]).collect();
+            t.kept(&row) as i64
+        })
+        .collect::<Vec<_>>();
+    Ok(PyArray1::from_vec(py, kept))
 }
 
 /// Logical cores available to this process.
@@ -129,8 +148,7 @@ fn available_threads() -> usize {
 /// Whether a dense `(m, n)` operator would be applied as gathers.
 #[pyfunction]
 fn uses_gathers(b: PyReadonlyArray2<'_, c64>) -> PyResult<bool> {
-    let n = b.shape()[1];
-    Ok(constraint("B", Some(b), None, n)?.is_sparse())
+    Ok(convert::constraint("B", &convert::Operator::Dense(b))?.is_sparse())
 }
 
 /// Test hook: panic inside the numerics, to prove a panic becomes a
@@ -141,7 +159,7 @@ fn _debug_panic(py: Python<'_>) -> PyResult<()> {
         fbsfast_core::parallel::for_each_line(
             8,
             2,
-            || (),
+            || Ok(()),
             |_, line| {
                 if line == 5 {
                     panic!("deliberate test panic on line {line}");
@@ -157,9 +175,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(svd, m)?)?;
     m.add_function(wrap_pyfunction!(pinv, m)?)?;
     m.add_function(wrap_pyfunction!(kernel, m)?)?;
-    m.add_function(wrap_pyfunction!(coupling::lm_fbs, m)?)?;
-    m.add_function(wrap_pyfunction!(coupling::interface_singular_values, m)?)?;
-    m.add_function(wrap_pyfunction!(coupling::coupling_blocks, m)?)?;
+    m.add_function(wrap_pyfunction!(kept_count, m)?)?;
+    m.add_class::<problem::CouplingProblem>()?;
     m.add(
         "NonFiniteError",
         m.py().get_type::<convert::NonFiniteError>(),

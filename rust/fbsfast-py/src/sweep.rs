@@ -1,6 +1,7 @@
 //! Bindings of the connector sweeps and adjoints (sensitivities).
 
-use crate::convert::{options, run_detached, stack};
+use crate::convert::{run_detached, stack};
+use crate::options::Options;
 use fbsfast_core::c64;
 use fbsfast_core::stack::StackRef;
 use fbsfast_core::sweep::{adjoints as core_adjoints, sweep as core_sweep, Blocks, VariantFlex};
@@ -14,20 +15,20 @@ fn blocks<'a>(
     x: &'a PyReadonlyArray3<'_, c64>,
     y: &'a PyReadonlyArray3<'_, c64>,
     d: &'a PyReadonlyArray3<'_, c64>,
-) -> Blocks<'a> {
-    Blocks {
-        cc: stack(cc),
-        x: stack(x),
-        y: stack(y),
-        d: stack(d),
-    }
+) -> PyResult<Blocks<'a>> {
+    Ok(Blocks {
+        cc: stack("Cc", cc)?,
+        x: stack("x", x)?,
+        y: stack("y", y)?,
+        d: stack("D", d)?,
+    })
 }
 
 /// `out[v, k] = D − x (Cc + Γ_v)⁺ y`: `flex_diag` `(P, nf, m)` (any strides,
 /// a zero line stride broadcasts) or `flex_full` `(P·nf, m, m)` /
 /// `(P, m, m)` (`full_per_line` False); returns `(P, nf, p, q)`.
 #[pyfunction]
-#[pyo3(signature = (cc, x, y, d, flex_diag, flex_full, full_per_line, method, rtol, atol, keep, remove, cond_limit, threads))]
+#[pyo3(signature = (cc, x, y, d, flex_diag, flex_full, full_per_line, options))]
 #[allow(clippy::too_many_arguments)]
 pub fn sweep<'py>(
     py: Python<'py>,
@@ -38,20 +39,13 @@ pub fn sweep<'py>(
     flex_diag: Option<PyReadonlyArray3<'py, c64>>,
     flex_full: Option<PyReadonlyArray3<'py, c64>>,
     full_per_line: bool,
-    method: &str,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
-    cond_limit: f64,
-    threads: usize,
+    options: Options,
 ) -> PyResult<Bound<'py, PyArray4<c64>>> {
-    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
-    let b = blocks(&cc, &x, &y, &d);
+    let b = blocks(&cc, &x, &y, &d)?;
     let flex: VariantFlex<'_> = match (&flex_diag, &flex_full) {
-        (Some(g), None) => VariantFlex::Diagonal(stack(g)),
+        (Some(g), None) => VariantFlex::Diagonal(stack("interface_flexibility", g)?),
         (None, Some(g)) => VariantFlex::Full {
-            stack: stack(g),
+            stack: stack("interface_flexibility", g)?,
             per_line: full_per_line,
         },
         _ => {
@@ -72,31 +66,25 @@ pub fn sweep<'py>(
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
-        run_detached(py, || core_sweep(&b, &flex, &opts, buf, threads))?;
+        run_detached(py, || {
+            core_sweep(&b, &flex, &options.solve, buf, options.threads)
+        })?;
     }
     Ok(out)
 }
 
 /// `(Y_C, a, b)` with `a = x Cc⁺`, `b = Cc⁺ y`, `Y_C = D − a y`.
 #[pyfunction]
-#[pyo3(signature = (cc, x, y, d, method, rtol, atol, keep, remove, cond_limit, threads))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (cc, x, y, d, options))]
 pub fn adjoints<'py>(
     py: Python<'py>,
     cc: PyReadonlyArray3<'py, c64>,
     x: PyReadonlyArray3<'py, c64>,
     y: PyReadonlyArray3<'py, c64>,
     d: PyReadonlyArray3<'py, c64>,
-    method: &str,
-    rtol: f64,
-    atol: f64,
-    keep: Option<usize>,
-    remove: Option<usize>,
-    cond_limit: f64,
-    threads: usize,
+    options: Options,
 ) -> PyResult<Bound<'py, PyTuple>> {
-    let opts = options(method, rtol, atol, keep, remove, cond_limit)?;
-    let b: Blocks<'_> = blocks(&cc, &x, &y, &d);
+    let b: Blocks<'_> = blocks(&cc, &x, &y, &d)?;
     let [nf, m, _]: [usize; 3] = StackRef::shape(&b.cc);
     let (p, q) = (d.shape()[1], d.shape()[2]);
     let yc = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
@@ -105,7 +93,9 @@ pub fn adjoints<'py>(
     {
         let (mut yr, mut ar, mut br) = (yc.readwrite(), a.readwrite(), bb.readwrite());
         let (ys, as_, bs) = (yr.as_slice_mut()?, ar.as_slice_mut()?, br.as_slice_mut()?);
-        run_detached(py, || core_adjoints(&b, &opts, ys, as_, bs, threads))?;
+        run_detached(py, || {
+            core_adjoints(&b, &options.solve, ys, as_, bs, options.threads)
+        })?;
     }
     PyTuple::new(py, [yc.into_any(), a.into_any(), bb.into_any()])
 }

@@ -1,22 +1,13 @@
 //! Bindings of the FRF synthesis kernels: modal superposition and the
 //! direct solve of an MCK model.
 
-use crate::convert::{run_detached, stack_diag};
-use faer::MatRef;
+use crate::convert::{indices, mat, run_detached, stack_diag, values};
 use fbsfast_core::c64;
 use fbsfast_core::direct::{Csc, Loads, Mck};
 use fbsfast_core::synthesis::{modal_sum as core_modal_sum, Shapes};
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-
-/// A faer view of a 2-D numpy array (any strides, no copy).
-fn mat<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>) -> MatRef<'a, T> {
-    let v = a.as_array();
-    let (sh, st) = (v.shape(), v.strides());
-    // SAFETY: the readonly borrow keeps the array alive and unwritten for 'a.
-    unsafe { MatRef::from_raw_parts(v.as_ptr(), sh[0], sh[1], st[0], st[1]) }
-}
 
 /// `out[k] = L diag(d[k]) R`: `l` (p, r), `r` (r, q) both real or both complex, `d` (nf, r).
 #[pyfunction]
@@ -28,7 +19,7 @@ pub fn modal_sum<'py>(
     d: PyReadonlyArray2<'py, c64>,
     threads: usize,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
-    let dv = stack_diag(&d);
+    let dv = stack_diag("modal receptances", &d)?;
     let nf = dv.n_lines();
     let run = |shapes: Shapes<'_>, p: usize, q: usize| -> PyResult<Bound<'py, PyArray3<c64>>> {
         let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
@@ -43,7 +34,7 @@ pub fn modal_sum<'py>(
         l.extract::<PyReadonlyArray2<'py, f64>>(),
         r.extract::<PyReadonlyArray2<'py, f64>>(),
     ) {
-        let (lm, rm) = (mat(&lr), mat(&rr));
+        let (lm, rm) = (mat("l", &lr)?, mat("r", &rr)?);
         return run(Shapes::Real(lm, rm), lm.nrows(), rm.ncols());
     }
     match (
@@ -51,7 +42,7 @@ pub fn modal_sum<'py>(
         r.extract::<PyReadonlyArray2<'py, c64>>(),
     ) {
         (Ok(lc), Ok(rc)) => {
-            let (lm, rm) = (mat(&lc), mat(&rc));
+            let (lm, rm) = (mat("l", &lc)?, mat("r", &rc)?);
             run(Shapes::Complex(lm, rm), lm.nrows(), rm.ncols())
         }
         _ => Err(PyValueError::new_err(
@@ -69,19 +60,10 @@ type PyCsc<'py> = (
 
 #[allow(clippy::type_complexity)]
 fn csc_parts(name: &str, a: &PyCsc<'_>) -> PyResult<(Vec<usize>, Vec<usize>, Vec<c64>)> {
-    let idx = |x: &PyReadonlyArray1<'_, i64>| -> PyResult<Vec<usize>> {
-        x.as_array()
-            .iter()
-            .map(|&i| {
-                usize::try_from(i)
-                    .map_err(|_| PyValueError::new_err(format!("{name}: negative sparse index")))
-            })
-            .collect()
-    };
     Ok((
-        idx(&a.0)?,
-        idx(&a.1)?,
-        a.2.as_array().iter().copied().collect(),
+        indices(&format!("{name}: sparse indptr"), &a.0)?,
+        indices(&format!("{name}: sparse index"), &a.1)?,
+        values(name, &a.2)?,
     ))
 }
 
@@ -108,13 +90,13 @@ pub fn mck_receptance<'py>(
     for (j, (e, g)) in terms.iter().flatten().enumerate() {
         term_parts.push((
             csc_parts(&format!("term {j}"), e)?,
-            g.as_array().iter().copied().collect::<Vec<c64>>(),
+            values(&format!("term {j}"), g)?,
         ));
     }
     let (kp, ki, kv) = csc_parts("K", &k)?;
     let cparts = c.as_ref().map(|c| csc_parts("C", c)).transpose()?;
-    let w: Vec<f64> = omega.as_array().iter().copied().collect();
-    let lv = loads.as_ref().map(mat);
+    let w: Vec<f64> = values("freq", &omega)?;
+    let lv = loads.as_ref().map(|l| mat("loads", l)).transpose()?;
     let q = lv.map(|v| v.ncols()).unwrap_or(inputs.len());
     let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[w.len(), outputs.len(), q])?;
     {

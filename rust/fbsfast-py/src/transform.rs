@@ -1,30 +1,12 @@
 //! Binding of the constant-transformation kernel (virtual points, §4.4).
 
-use crate::convert::{run_detached, stack};
-use faer::MatRef;
+use crate::convert::{indices, mat, run_detached, stack};
 use fbsfast_core::c64;
 use fbsfast_core::transform::{transform as core_transform, Side};
 use fbsfast_core::vpt::{Kind, VirtualPoint};
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-
-fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
-    a.as_array()
-        .iter()
-        .map(|&i| {
-            usize::try_from(i)
-                .map_err(|_| PyValueError::new_err(format!("{name}: negative index {i}")))
-        })
-        .collect()
-}
-
-fn mat<'a>(a: &'a PyReadonlyArray2<'_, c64>) -> MatRef<'a, c64> {
-    let v = a.as_array();
-    let (sh, st) = (v.shape(), v.strides());
-    // SAFETY: the readonly borrow keeps the array alive and unwritten for 'a.
-    unsafe { MatRef::from_raw_parts(v.as_ptr(), sh[0], sh[1], st[0], st[1]) }
-}
 
 /// The block transformation of every line:
 /// `[[L Y[rows, cols] R, L Y[rows, cols_passed]], [Y[rows_passed, cols] R, Y[rows_passed, cols_passed]]]`;
@@ -43,7 +25,7 @@ pub fn sandwich<'py>(
     rows_passed: Option<PyReadonlyArray1<'py, i64>>,
     cols_passed: Option<PyReadonlyArray1<'py, i64>>,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
-    let yv = stack(&y);
+    let yv = stack("FRF", &y)?;
     let (ri, ci) = (indices("rows", &rows)?, indices("cols", &cols)?);
     let rp = match &rows_passed {
         Some(a) => indices("rows_passed", a)?,
@@ -53,8 +35,8 @@ pub fn sandwich<'py>(
         Some(a) => indices("cols_passed", a)?,
         None => Vec::new(),
     };
-    let lm = left.as_ref().map(mat);
-    let rm = right.as_ref().map(mat);
+    let lm = left.as_ref().map(|l| mat("left", l)).transpose()?;
+    let rm = right.as_ref().map(|r| mat("right", r)).transpose()?;
     let p = lm.map_or(ri.len(), |l| l.nrows()) + rp.len();
     let q = rm.map_or(ci.len(), |r| r.ncols()) + cp.len();
     let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[yv.n_lines(), p, q])?;
@@ -91,14 +73,17 @@ pub fn rigid_idms<'py>(
     axes: [[f64; 3]; 3],
 ) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
     let rows3 = |name: &str, a: &PyReadonlyArray2<'py, f64>| -> PyResult<Vec<[f64; 3]>> {
-        let v = a.as_array();
+        let v = mat(name, a)?;
         if v.ncols() != 3 {
             return Err(PyValueError::new_err(format!(
-                "{name} must be (n, 3), got {:?}",
-                v.shape()
+                "{name} must be (n, 3), got ({}, {})",
+                v.nrows(),
+                v.ncols()
             )));
         }
-        Ok(v.rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect())
+        Ok((0..v.nrows())
+            .map(|i| [v[(i, 0)], v[(i, 1)], v[(i, 2)]])
+            .collect())
     };
     let (p, e) = (
         rows3("positions", &positions)?,

@@ -82,6 +82,15 @@ pub(crate) fn first_error(a: Option<FbsError>, b: Option<FbsError>) -> Option<Fb
     }
 }
 
+/// `[start, stop)` cut into consecutive blocks of `len` lines (the last one
+/// shorter): the fixed units of a deterministic parallel reduction.
+pub(crate) fn line_blocks(start: usize, stop: usize, len: usize) -> Vec<(usize, usize)> {
+    (start..stop)
+        .step_by(len.max(1))
+        .map(|b| (b, (b + len.max(1)).min(stop)))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -104,13 +113,4 @@ mod tests {
             .contains("empty"));
         assert!(validate_bands(&[], 8).is_err());
     }
-}
-
-/// `[start, stop)` cut into consecutive blocks of `len` lines (the last one
-/// shorter): the fixed units of a deterministic parallel reduction.
-pub(crate) fn line_blocks(start: usize, stop: usize, len: usize) -> Vec<(usize, usize)> {
-    (start..stop)
-        .step_by(len.max(1))
-        .map(|b| (b, (b + len.max(1)).min(stop)))
-        .collect()
 }

@@ -24,6 +24,7 @@ use super::{validate_bands, Band};
 use crate::error::{FbsError, Result};
 use crate::parallel::{for_each_line, pool};
 use crate::stack::{LinesMut, StackRef};
+use crate::workspace;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::evd::{self, ComputeEigenvectors};
 use faer::linalg::matmul::matmul;
@@ -217,7 +218,7 @@ pub fn smooth(
     for_each_line(
         nf,
         threads,
-        || Mat::<c64>::zeros(max_r, w),
+        || workspace::mat::<c64>(max_r, w),
         |t, k| {
             let dst = unsafe { lines.line(k) };
             // The output line viewed like the input (patterns down the columns).

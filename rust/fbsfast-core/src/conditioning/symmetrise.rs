@@ -52,7 +52,8 @@ impl PairGram {
     /// discarded energy fraction `σ₂² / (σ₁² + σ₂²)`.
     pub fn pca_coefficients(&self) -> (c64, c64, f64) {
         let trace = self.aa + self.bb;
-        if !(trace > 0.0) {
+        // (a NaN trace is treated as an empty band too)
+        if trace.is_nan() || trace <= 0.0 {
             return (c64::new(0.5, 0.0), c64::new(0.5, 0.0), 0.0);
         }
         let half_diff = 0.5 * (self.aa - self.bb);
@@ -67,7 +68,7 @@ impl PairGram {
             (self.ab, c64::new(l1 - self.aa, 0.0))
         };
         let norm = (u1.norm_sqr() + u2.norm_sqr()).sqrt();
-        if !(norm > 0.0) {
+        if norm.is_nan() || norm <= 0.0 {
             // aa == bb and ab == 0: no preferred direction; fall back to the mean.
             return (c64::new(0.5, 0.0), c64::new(0.5, 0.0), l2 / trace);
         }
@@ -203,7 +204,7 @@ pub fn symmetrise(
     for_each_line(
         nf,
         threads,
-        || (),
+        || Ok(()),
         |_, k| {
             let dst = unsafe { lines.line(k) };
             let b = band_of[k];

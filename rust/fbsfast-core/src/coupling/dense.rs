@@ -7,10 +7,10 @@
 //! work when `B` has zero columns, this keeps a NaN in an unused entry of
 //! `Y` out of the result (`0 · NaN` is NaN in a product).
 
-use super::BlockDiag;
-use crate::constraint::Constraint;
+use super::Layout;
 use crate::error::Result;
 use crate::stack::StackRef;
+use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::ReborrowMut;
 use faer::{c64, Accum, Mat, MatMut, Par};
@@ -31,6 +31,22 @@ pub(super) struct DenseBlock {
     bu: Mat<c64>,
 }
 
+/// `Bu`, `Bf` as dense matrices with their supports: built once per layout.
+pub(super) struct DenseOperators {
+    bu: Mat<c64>,
+    bf: Mat<c64>,
+    su: Vec<bool>,
+    sf: Vec<bool>,
+}
+
+impl DenseOperators {
+    pub(super) fn new(layout: &Layout) -> Result<Self> {
+        let (bu, bf) = (layout.bu.to_dense(), layout.bf.to_dense());
+        let (su, sf) = (support(&bu), support(&bf));
+        Ok(Self { bu, bf, su, sf })
+    }
+}
+
 /// The dense path of a coupling.
 pub(super) struct DensePlan {
     blocks: Vec<DenseBlock>,
@@ -47,20 +63,17 @@ pub(super) struct DenseWork {
 }
 
 impl DensePlan {
-    /// `owner[g]` is (block, local) of global DoF `g`; block `b` spans `offsets[b]..offsets[b+1]`.
-    /// The plan for `Y` (its DoFs map to stack rows and columns), the
-    /// selected `rows` and `cols`; an error where a needed DoF has no row
-    /// or column in its stack.
+    /// The plan for the layout `y` (its DoFs map to stack rows and
+    /// columns), the selected `rows` and `cols`; an error where a needed DoF
+    /// has no row or column in its stack.
     pub(super) fn new(
-        bu: &Constraint,
-        bf: &Constraint,
-        y: &BlockDiag<'_>,
+        ops: &DenseOperators,
+        y: &Layout,
         rows: &[usize],
         cols: &[usize],
     ) -> Result<Self> {
         let offsets = &y.offsets;
-        let (bu, bf) = (bu.to_dense(), bf.to_dense());
-        let (su, sf) = (support(&bu), support(&bf));
+        let (bu, bf, su, sf) = (&ops.bu, &ops.bf, &ops.su, &ops.sf);
         let nb = offsets.len() - 1;
         let m = bu.nrows();
         let mut blocks = Vec::with_capacity(nb);
@@ -109,28 +122,33 @@ impl DensePlan {
         Ok(DensePlan { blocks, x_rows })
     }
 
-    pub(super) fn work(&self, m: usize) -> DenseWork {
-        let mk = |r: usize, c: usize| Mat::<c64>::zeros(r, c);
-        DenseWork {
-            g1: self
-                .blocks
+    pub(super) fn work(&self, m: usize) -> Result<DenseWork> {
+        let mk = |r: usize, c: usize| workspace::mat(r, c);
+        let b = &self.blocks;
+        Ok(DenseWork {
+            g1: b
                 .iter()
                 .map(|b| mk(b.t_rows.len(), b.f_cols.len()))
-                .collect(),
-            t: self.blocks.iter().map(|b| mk(b.t_rows.len(), m)).collect(),
-            g2: self
-                .blocks
+                .collect::<Result<_>>()?,
+            t: b.iter()
+                .map(|b| mk(b.t_rows.len(), m))
+                .collect::<Result<_>>()?,
+            g2: b
                 .iter()
                 .map(|b| mk(b.n_u, b.q_cols.len()))
-                .collect(),
-            s: self.blocks.iter().map(|b| mk(m, b.q_cols.len())).collect(),
-        }
+                .collect::<Result<_>>()?,
+            s: b.iter()
+                .map(|b| mk(m, b.q_cols.len()))
+                .collect::<Result<_>>()?,
+        })
     }
 
-    /// `Cc = Bu Y Bfᵀ` into `c`; with `xy`, also `x` (p × m) and `y` (m × q), row-major.
+    /// `Cc = Bu Y Bfᵀ` into `c`; with `xy`, also `x` (p × m) and `y` (m × q),
+    /// row-major; block `b` enters with `signs[b]` (−1: negated).
     pub(super) fn gather(
         &self,
         ys: &[StackRef<'_>],
+        signs: &[c64],
         line: usize,
         dw: &mut DenseWork,
         mut c: MatMut<'_, c64>,
@@ -152,7 +170,7 @@ impl DensePlan {
                 Accum::Replace,
                 g1.as_ref(),
                 blk.bf_t.as_ref(),
-                ONE,
+                signs[b],
                 Par::Seq,
             );
             // Cc += Bu[:, u] · T_b[u rows]
@@ -188,7 +206,7 @@ impl DensePlan {
                 Accum::Replace,
                 blk.bu.as_ref(),
                 g2.as_ref(),
-                ONE,
+                signs[b],
                 Par::Seq,
             );
             for (j, &(pos, _)) in blk.q_cols.iter().enumerate() {

@@ -12,22 +12,32 @@
 //! eq. 4.1: `Bu Y Bfᵀ + Γ = H_A[ca,ca] + H_B[cb,cb] + K⁻¹ = Cc`, and every
 //! block of eqs. 4.2–4.6 is `Y[R,Q] − x · Cc⁺ · y` (eq. 4.12) with
 //! `x = (Y Bfᵀ)[R, :]` and `y = (Bu Y)[:, Q]`. Decoupling is the same
-//! expression with a negated admittance block.
+//! expression with a negated admittance block: the [`Layout`] carries the
+//! sign of each block, so a negated FRF is never copied.
 //!
-//! Only the requested rows `R` and columns `Q` are computed, and the block
-//! diagonal is never formed: `Y` is a list of per-substructure stacks read
-//! in place. For signed Boolean (sparse-row) `B`, `Cc`, `x` and `y` are
-//! gathers with signs; a dense `B` is applied with matrix products.
+//! Two levels:
+//!
+//! - a [`Layout`] is built once per assembly: where each global DoF lives
+//!   (block, stack row, stack column), the signs, and `Bu`/`Bf` as per-block
+//!   gathers. It owns everything and borrows no array;
+//! - a [`Coupling`] borrows a layout and the arrays of one call, for the
+//!   requested rows `R` and columns `Q`, and computes.
+//!
+//! Only the requested rows and columns are computed, and the block diagonal
+//! is never formed: `Y` is a list of per-substructure stacks read in place.
+//! For signed Boolean (sparse-row) `B`, `Cc`, `x` and `y` are gathers with
+//! signs; a dense `B` is applied with matrix products.
 
 mod dense;
 
 use crate::constraint::Constraint;
 use crate::error::{FbsError, Position, Result};
-use crate::factor::{Factorizer, LineInfo, SolveOptions, Used};
-use crate::linalg::Info;
+use crate::factor::{Factorizer, LineInfo, SolveOptions};
+use crate::info::Info;
 use crate::parallel::for_each_line;
 use crate::stack::{all_finite_slice, row_major, row_major_mut, LinesMut, StackRef, StridedRow};
-use dense::{DensePlan, DenseWork};
+use crate::workspace;
+use dense::{DenseOperators, DensePlan, DenseWork};
 use faer::linalg::matmul::matmul;
 #[cfg(test)]
 use faer::MatRef;
@@ -36,29 +46,51 @@ use faer::{c64, Accum, Mat, MatMut, Par};
 const ZERO: c64 = c64::new(0.0, 0.0);
 const ONE: c64 = c64::new(1.0, 0.0);
 
-/// `Y = blockdiag(Y_0, Y_1, …)` as a list of stacks, never formed.
-///
-/// Block `b` has a set of DoFs (global DoFs `offsets[b]..offsets[b+1]`);
-/// DoF `l` of the block is row `row_map[l]` and column `col_map[l]` of its
-/// stack, or has no row (no measured output) / no column (no excitation)
-/// there. A square admittance maps DoF `l` to row and column `l`; a measured
-/// FRF with different output and input sets maps each DoF to where it is.
-pub struct BlockDiag<'a> {
-    blocks: Vec<StackRef<'a>>,
-    names: Vec<String>,
-    offsets: Vec<usize>,
-    row_maps: Vec<Vec<u32>>,
-    col_maps: Vec<Vec<u32>>,
-    /// For every global DoF: (block, DoF within the block).
-    owner: Vec<(u32, u32)>,
-}
-
 /// No row / column for this DoF.
 const NONE: u32 = u32::MAX;
 
+/// One substructure of a [`Layout`]: the shape of its stack and where each
+/// of its DoFs is in it.
+///
+/// DoF `l` of the block is row `rows[l]` and column `cols[l]` of its stack,
+/// or has no row (no measured output) / no column (no excitation) there. A
+/// square admittance maps DoF `l` to row and column `l`; a measured FRF with
+/// different output and input sets maps each DoF to where it is.
+#[derive(Clone, Debug)]
+pub struct BlockSpec {
+    /// How error messages call the block (e.g. `"Y[1]"`, a substructure name).
+    pub name: String,
+    /// `(n_lines, rows, cols)` of its stack.
+    pub shape: [usize; 3],
+    pub rows: Vec<Option<usize>>,
+    pub cols: Vec<Option<usize>>,
+    /// The block enters as `−Y` (the residual substructure of a decoupling).
+    pub negated: bool,
+}
+
+impl BlockSpec {
+    /// A square admittance `(n_lines, n, n)`: DoF `l` is row and column `l`.
+    pub fn square(name: impl Into<String>, shape: [usize; 3]) -> Self {
+        let maps: Vec<Option<usize>> = (0..shape[1]).map(Some).collect();
+        Self {
+            name: name.into(),
+            shape,
+            rows: maps.clone(),
+            cols: maps,
+            negated: false,
+        }
+    }
+}
+
+/// Stacks with their [`BlockSpec`]s: the `Y = blockdiag(Y_0, Y_1, …)` of one
+/// call (a convenience for building a [`Layout`] from arrays at hand).
+pub struct BlockDiag<'a> {
+    stacks: Vec<StackRef<'a>>,
+    specs: Vec<BlockSpec>,
+}
+
 impl<'a> BlockDiag<'a> {
-    /// Square admittances; `names[b]` is how error messages call block `b`
-    /// (e.g. `"Y[1]"`).
+    /// Square admittances; `names[b]` is how error messages call block `b`.
     pub fn new(blocks: Vec<StackRef<'a>>, names: Vec<String>) -> Result<Self> {
         for (y, name) in blocks.iter().zip(&names) {
             let [l, r, c] = y.shape();
@@ -69,11 +101,15 @@ impl<'a> BlockDiag<'a> {
                 ));
             }
         }
-        let maps: Vec<Vec<Option<usize>>> = blocks
+        let specs = blocks
             .iter()
-            .map(|y| (0..y.nrows()).map(Some).collect())
+            .zip(names)
+            .map(|(y, n)| BlockSpec::square(n, y.shape()))
             .collect();
-        Self::with_maps(blocks, names, maps.clone(), maps)
+        Ok(Self {
+            stacks: blocks,
+            specs,
+        })
     }
 
     /// Rectangular FRF stacks whose DoFs map to rows (`rows[b][l]`) and
@@ -84,114 +120,40 @@ impl<'a> BlockDiag<'a> {
         rows: Vec<Vec<Option<usize>>>,
         cols: Vec<Vec<Option<usize>>>,
     ) -> Result<Self> {
-        if blocks.is_empty() {
-            return Err(FbsError::shape("Y", "no substructure given"));
+        if names.len() != blocks.len() || rows.len() != blocks.len() || cols.len() != blocks.len() {
+            return Err(FbsError::shape(
+                "Y",
+                "names, row maps and column maps must be given for every block",
+            ));
         }
-        assert!(
-            blocks.len() == names.len() && rows.len() == blocks.len() && cols.len() == blocks.len()
-        );
-        let nf = blocks[0].n_lines();
-        if nf == 0 {
-            return Err(FbsError::shape("Y", "has no frequency lines"));
-        }
-        let mut offsets = vec![0];
-        let mut owner = Vec::new();
-        let (mut row_maps, mut col_maps) = (Vec::new(), Vec::new());
-        for (b, ((y, name), (rm, cm))) in blocks
+        let specs = blocks
             .iter()
-            .zip(&names)
-            .zip(rows.iter().zip(&cols))
-            .enumerate()
-        {
-            let [l, r, c] = y.shape();
-            if l != nf {
-                return Err(FbsError::shape(
-                    name,
-                    format!("has {l} lines but {} has {nf}: all substructures need the same frequency lines", names[0]),
-                ));
-            }
-            let n = rm.len();
-            if n == 0 || r == 0 || c == 0 {
-                return Err(FbsError::shape(name, "has no DoFs"));
-            }
-            if cm.len() != n {
-                return Err(FbsError::shape(
-                    name,
-                    "row and column maps differ in length",
-                ));
-            }
-            let check = |m: &[Option<usize>], len: usize, what: &str| -> Result<Vec<u32>> {
-                m.iter()
-                    .map(|x| match *x {
-                        None => Ok(NONE),
-                        Some(i) if i < len => Ok(i as u32),
-                        Some(i) => Err(FbsError::shape(
-                            name,
-                            format!("{what} map points at {what} {i} of {len}"),
-                        )),
-                    })
-                    .collect()
-            };
-            row_maps.push(check(rm, r, "row")?);
-            col_maps.push(check(cm, c, "column")?);
-            owner.extend((0..n).map(|i| (b as u32, i as u32)));
-            offsets.push(offsets[b] + n);
-        }
+            .zip(names)
+            .zip(rows.into_iter().zip(cols))
+            .map(|((y, name), (rows, cols))| BlockSpec {
+                name,
+                shape: y.shape(),
+                rows,
+                cols,
+                negated: false,
+            })
+            .collect();
         Ok(Self {
-            blocks,
-            names,
-            offsets,
-            row_maps,
-            col_maps,
-            owner,
+            stacks: blocks,
+            specs,
         })
     }
 
-    pub fn n_dofs(&self) -> usize {
-        *self.offsets.last().unwrap()
+    pub fn specs(&self) -> &[BlockSpec] {
+        &self.specs
     }
-    pub fn n_lines(&self) -> usize {
-        self.blocks[0].n_lines()
-    }
-
-    #[inline(always)]
-    fn owner(&self, g: usize) -> (usize, usize) {
-        let (b, l) = self.owner[g];
-        (b as usize, l as usize)
-    }
-
-    /// `(block, stack row)` of global DoF `g`, or an error naming `what`.
-    fn row_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
-        let (b, l) = self.owner(g);
-        match self.row_maps[b][l] {
-            NONE => Err(FbsError::shape(
-                what,
-                format!(
-                    "DoF {g} (DoF {l} of {}) is not an output of its FRF",
-                    self.names[b]
-                ),
-            )),
-            r => Ok((b, r as usize)),
-        }
-    }
-
-    /// `(block, stack column)` of global DoF `g`, or an error naming `what`.
-    fn col_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
-        let (b, l) = self.owner(g);
-        match self.col_maps[b][l] {
-            NONE => Err(FbsError::shape(
-                what,
-                format!(
-                    "DoF {g} (DoF {l} of {}) is not an input of its FRF",
-                    self.names[b]
-                ),
-            )),
-            c => Ok((b, c as usize)),
-        }
+    pub fn stacks(&self) -> &[StackRef<'a>] {
+        &self.stacks
     }
 }
 
 /// The interface flexibility `Γ` added to `Bu Y Bfᵀ` (eq. 4.1's `K⁻¹`).
+#[derive(Clone, Copy)]
 pub enum Flexibility<'a> {
     /// Rigid coupling.
     None,
@@ -217,45 +179,96 @@ struct Run {
 /// Constraint entries of one block: `(constraint, local DoF, weight)`.
 type Entries = Vec<(usize, usize, c64)>;
 
-/// A fully specified coupling problem.
-pub struct Coupling<'a> {
-    y: BlockDiag<'a>,
+/// The layout of a coupling problem, built once and reused by every call:
+/// the blocks' DoF maps and signs, and `Bu`, `Bf` as per-block gathers (or
+/// the dense operators). Owns everything; the arrays come with each call.
+pub struct Layout {
+    specs: Vec<BlockSpec>,
+    /// `+1`, or `−1` for a negated block.
+    signs: Vec<c64>,
+    offsets: Vec<usize>,
+    row_maps: Vec<Vec<u32>>,
+    col_maps: Vec<Vec<u32>>,
+    /// For every global DoF: (block, DoF within the block).
+    owner: Vec<(u32, u32)>,
+    n_lines: usize,
     bu: Constraint,
     bf: Constraint,
-    flex: Flexibility<'a>,
-    rows: Vec<usize>,
-    cols: Vec<usize>,
-    // Index lists, per block, so that each needed row of Y is read once.
-    rows_by_block: Vec<Picked>,
-    row_owner: Vec<(usize, usize)>,
-    col_runs: Vec<Vec<Run>>,
+    /// Sparse path: `Bu`'s entries per block (stack rows), weights times the sign.
     bu_by_block: Vec<Entries>,
-    /// `Bf`'s entries per block as runs: consecutive constraints `k` on
-    /// consecutive DoFs with one weight (a Boolean interface is one run).
+    /// Sparse path: `Bf`'s entries per block as runs (stack columns):
+    /// consecutive constraints on consecutive DoFs with one weight (a
+    /// Boolean interface is one run).
     bf_runs: Vec<Vec<Run>>,
-    dense: Option<DensePlan>,
+    /// Dense path (either operator dense): the operators per block.
+    dense: Option<DenseOperators>,
 }
 
-impl<'a> Coupling<'a> {
-    /// Check every shape and index; `rows`/`cols` default to every DoF.
-    pub fn new(
-        y: BlockDiag<'a>,
-        bu: Constraint,
-        bf: Constraint,
-        flex: Flexibility<'a>,
-        rows: Option<Vec<usize>>,
-        cols: Option<Vec<usize>>,
-    ) -> Result<Self> {
-        let n = y.n_dofs();
-        let nf = y.n_lines();
+impl Layout {
+    /// Check the blocks' maps and the operators (`Bf` defaults to `Bu`).
+    pub fn new(specs: Vec<BlockSpec>, bu: Constraint, bf: Option<Constraint>) -> Result<Self> {
+        if specs.is_empty() {
+            return Err(FbsError::shape("Y", "no substructure given"));
+        }
+        let nf = specs[0].shape[0];
+        if nf == 0 {
+            return Err(FbsError::shape("Y", "has no frequency lines"));
+        }
+        let mut offsets = vec![0];
+        let mut owner = Vec::new();
+        let (mut row_maps, mut col_maps) = (Vec::new(), Vec::new());
+        for (b, spec) in specs.iter().enumerate() {
+            let [l, r, c] = spec.shape;
+            let name = &spec.name;
+            if l != nf {
+                return Err(FbsError::shape(
+                    name,
+                    format!(
+                        "has {l} lines but {} has {nf}: all substructures need the same frequency lines",
+                        specs[0].name
+                    ),
+                ));
+            }
+            let n = spec.rows.len();
+            if n == 0 || r == 0 || c == 0 {
+                return Err(FbsError::shape(name, "has no DoFs"));
+            }
+            if spec.cols.len() != n {
+                return Err(FbsError::shape(
+                    name,
+                    "row and column maps differ in length",
+                ));
+            }
+            if r > NONE as usize || c > NONE as usize || n > NONE as usize {
+                return Err(FbsError::shape(name, "has too many rows or columns"));
+            }
+            let check = |m: &[Option<usize>], len: usize, what: &str| -> Result<Vec<u32>> {
+                m.iter()
+                    .map(|x| match *x {
+                        None => Ok(NONE),
+                        Some(i) if i < len => Ok(i as u32),
+                        Some(i) => Err(FbsError::shape(
+                            name,
+                            format!("{what} map points at {what} {i} of {len}"),
+                        )),
+                    })
+                    .collect()
+            };
+            row_maps.push(check(&spec.rows, r, "row")?);
+            col_maps.push(check(&spec.cols, c, "column")?);
+            owner.extend((0..n).map(|i| (b as u32, i as u32)));
+            offsets.push(offsets[b] + n);
+        }
+        let n = offsets[specs.len()];
+        let bf = bf.unwrap_or_else(|| bu.clone());
         let m = bu.nrows();
-        for (name, b) in [("Bu", &bu), ("Bf", &bf)] {
-            if b.ncols() != n {
+        for (name, op) in [("Bu", &bu), ("Bf", &bf)] {
+            if op.ncols() != n {
                 return Err(FbsError::shape(
                     name,
                     format!(
                         "has {} columns but Y has {n} DoFs (B must be (m, {n}))",
-                        b.ncols()
+                        op.ncols()
                     ),
                 ));
             }
@@ -272,35 +285,178 @@ impl<'a> Coupling<'a> {
                 format!("has {} rows but Bu has {m}", bf.nrows()),
             ));
         }
-        match &flex {
-            Flexibility::None => {}
-            Flexibility::Full(s) => {
-                if s.shape() != [nf, m, m] {
-                    let [a, b, c] = s.shape();
-                    return Err(FbsError::shape(
-                        "interface_flexibility",
-                        format!(
-                            "has shape ({a}, {b}, {c}), expected ({nf}, {m}, {m}) or ({nf}, {m})"
-                        ),
-                    ));
-                }
-            }
-            Flexibility::Diagonal(s) => {
-                if s.shape() != [nf, 1, m] {
-                    let [a, _, c] = s.shape();
-                    return Err(FbsError::shape(
-                        "interface_flexibility",
-                        format!("has shape ({a}, {c}), expected ({nf}, {m}) or ({nf}, {m}, {m})"),
-                    ));
+        let signs = specs
+            .iter()
+            .map(|s| if s.negated { -ONE } else { ONE })
+            .collect();
+        let mut layout = Self {
+            specs,
+            signs,
+            offsets,
+            row_maps,
+            col_maps,
+            owner,
+            n_lines: nf,
+            bu,
+            bf,
+            bu_by_block: Vec::new(),
+            bf_runs: Vec::new(),
+            dense: None,
+        };
+        // Both operators take the same path: dense if either is.
+        if layout.bu.is_sparse() && layout.bf.is_sparse() {
+            layout.bu_by_block = layout.entries_by_block(&layout.bu, "Bu", true)?;
+            let bf_entries = layout.entries_by_block(&layout.bf, "Bf", false)?;
+            layout.bf_runs = bf_entries.iter().map(|e| weighted_runs(e)).collect();
+        } else {
+            layout.dense = Some(DenseOperators::new(&layout)?);
+        }
+        Ok(layout)
+    }
+
+    /// A sparse operator's entries per block, as `(constraint, stack row or
+    /// column, weight)`; `Bu`'s weights carry the block's sign (every product
+    /// with `Y_b` passes through one `Bu_b` or one `x` gather, never both).
+    fn entries_by_block(&self, op: &Constraint, name: &str, as_row: bool) -> Result<Vec<Entries>> {
+        let mut by: Vec<Entries> = vec![Vec::new(); self.specs.len()];
+        if let Constraint::Sparse { rows, .. } = op {
+            for (j, row) in rows.iter().enumerate() {
+                for e in row {
+                    let (blk, l) = if as_row {
+                        self.row_of(e.dof, name)?
+                    } else {
+                        self.col_of(e.dof, name)?
+                    };
+                    let w = if as_row {
+                        e.weight * self.signs[blk]
+                    } else {
+                        e.weight
+                    };
+                    by[blk].push((j, l, w));
                 }
             }
         }
-        let rows = rows.unwrap_or_else(|| (0..n).collect());
-        let cols = cols.unwrap_or_else(|| (0..n).collect());
-        for (name, sel) in [("rows", &rows), ("cols", &cols)] {
-            if sel.is_empty() {
-                return Err(FbsError::shape(name, "is empty"));
+        Ok(by)
+    }
+
+    pub fn n_dofs(&self) -> usize {
+        *self.offsets.last().unwrap()
+    }
+    pub fn n_lines(&self) -> usize {
+        self.n_lines
+    }
+    pub fn n_constraints(&self) -> usize {
+        self.bu.nrows()
+    }
+    pub fn n_blocks(&self) -> usize {
+        self.specs.len()
+    }
+    pub fn specs(&self) -> &[BlockSpec] {
+        &self.specs
+    }
+    pub fn uses_gathers(&self) -> bool {
+        self.dense.is_none()
+    }
+
+    #[inline(always)]
+    fn owner(&self, g: usize) -> (usize, usize) {
+        let (b, l) = self.owner[g];
+        (b as usize, l as usize)
+    }
+
+    /// `(block, stack row)` of global DoF `g`, or an error naming `what`.
+    fn row_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
+        let (b, l) = self.owner(g);
+        match self.row_maps[b][l] {
+            NONE => Err(FbsError::shape(
+                what,
+                format!(
+                    "DoF {g} (DoF {l} of {}) is not an output of its FRF",
+                    self.specs[b].name
+                ),
+            )),
+            r => Ok((b, r as usize)),
+        }
+    }
+
+    /// `(block, stack column)` of global DoF `g`, or an error naming `what`.
+    fn col_of(&self, g: usize, what: &str) -> Result<(usize, usize)> {
+        let (b, l) = self.owner(g);
+        match self.col_maps[b][l] {
+            NONE => Err(FbsError::shape(
+                what,
+                format!(
+                    "DoF {g} (DoF {l} of {}) is not an input of its FRF",
+                    self.specs[b].name
+                ),
+            )),
+            c => Ok((b, c as usize)),
+        }
+    }
+
+    /// Check a flexibility against the layout: `(n_lines, m, m)` or `(n_lines, 1, m)`.
+    pub fn check_flexibility(&self, flex: &Flexibility<'_>) -> Result<()> {
+        let (nf, m) = (self.n_lines, self.n_constraints());
+        match flex {
+            Flexibility::None => Ok(()),
+            Flexibility::Full(s) if s.shape() == [nf, m, m] => Ok(()),
+            Flexibility::Diagonal(s) if s.shape() == [nf, 1, m] => Ok(()),
+            Flexibility::Full(s) => {
+                let [a, b, c] = s.shape();
+                Err(FbsError::shape(
+                    "interface_flexibility",
+                    format!("has shape ({a}, {b}, {c}), expected ({nf}, {m}, {m}) or ({nf}, {m})"),
+                ))
             }
+            Flexibility::Diagonal(s) => {
+                let [a, _, c] = s.shape();
+                Err(FbsError::shape(
+                    "interface_flexibility",
+                    format!("has shape ({a}, {c}), expected ({nf}, {m}) or ({nf}, {m}, {m})"),
+                ))
+            }
+        }
+    }
+
+    /// Check the arrays of a call against the layout.
+    pub fn check_stacks(&self, ys: &[StackRef<'_>]) -> Result<()> {
+        if ys.len() != self.specs.len() {
+            return Err(FbsError::shape(
+                "Y",
+                format!(
+                    "{} arrays given for {} substructures",
+                    ys.len(),
+                    self.specs.len()
+                ),
+            ));
+        }
+        for (y, spec) in ys.iter().zip(&self.specs) {
+            if y.shape() != spec.shape {
+                let ([a, b, c], [d, e, f]) = (y.shape(), spec.shape);
+                return Err(FbsError::shape(
+                    &spec.name,
+                    format!(
+                        "has shape ({a}, {b}, {c}) but the layout was built for ({d}, {e}, {f})"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The coupling of the arrays `ys` (one per block, in the layout's order)
+    /// for global DoFs `rows` (outputs) and `cols` (inputs).
+    pub fn coupling<'a>(
+        &'a self,
+        ys: &[StackRef<'a>],
+        flex: Flexibility<'a>,
+        rows: &[usize],
+        cols: &[usize],
+    ) -> Result<Coupling<'a>> {
+        self.check_stacks(ys)?;
+        self.check_flexibility(&flex)?;
+        let n = self.n_dofs();
+        for (name, sel) in [("rows", rows), ("cols", cols)] {
             if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
                 return Err(FbsError::shape(
                     name,
@@ -308,16 +464,16 @@ impl<'a> Coupling<'a> {
                 ));
             }
         }
-        let nb = y.blocks.len();
+        let nb = self.specs.len();
         // Everything below indexes the stacks: DoFs are mapped to their
         // rows (outputs: R, supp(Bu)) and columns (inputs: Q, supp(Bf)) once.
         let row_owner: Vec<(usize, usize)> = rows
             .iter()
-            .map(|&g| y.row_of(g, "rows"))
+            .map(|&g| self.row_of(g, "rows"))
             .collect::<Result<_>>()?;
         let col_owner: Vec<(usize, usize)> = cols
             .iter()
-            .map(|&g| y.col_of(g, "cols"))
+            .map(|&g| self.col_of(g, "cols"))
             .collect::<Result<_>>()?;
         let group = |owners: &[(usize, usize)]| {
             let mut by: Vec<Picked> = vec![Vec::new(); nb];
@@ -331,62 +487,97 @@ impl<'a> Coupling<'a> {
             .iter()
             .map(|picked| runs(picked))
             .collect();
-        let by_block = |b: &Constraint, name: &str, as_row: bool| -> Result<Vec<Entries>> {
-            let mut by: Vec<Entries> = vec![Vec::new(); nb];
-            if let Constraint::Sparse { rows, .. } = b {
-                for (j, row) in rows.iter().enumerate() {
-                    for e in row {
-                        let (blk, l) = if as_row {
-                            y.row_of(e.dof, name)?
-                        } else {
-                            y.col_of(e.dof, name)?
-                        };
-                        by[blk].push((j, l, e.weight));
-                    }
-                }
-            }
-            Ok(by)
+        let dense = match &self.dense {
+            Some(ops) => Some(DensePlan::new(ops, self, rows, cols)?),
+            None => None,
         };
-        // Both operators take the same path: dense if either is.
-        let dense = if bu.is_sparse() && bf.is_sparse() {
-            None
-        } else {
-            Some(DensePlan::new(&bu, &bf, &y, &rows, &cols)?)
-        };
-        let (bu_by_block, bf_by_block) = if dense.is_none() {
-            (by_block(&bu, "Bu", true)?, by_block(&bf, "Bf", false)?)
-        } else {
-            (vec![Vec::new(); nb], vec![Vec::new(); nb])
-        };
-        let bf_runs = bf_by_block.iter().map(|e| weighted_runs(e)).collect();
-        Ok(Self {
-            y,
-            bu,
-            bf,
+        Ok(Coupling {
+            layout: self,
+            ys: ys.to_vec(),
             flex,
-            rows,
-            cols,
+            p: rows.len(),
+            q: cols.len(),
             rows_by_block,
             row_owner,
             col_runs,
-            bu_by_block,
-            bf_runs,
+            rows: rows.to_vec(),
+            cols: cols.to_vec(),
             dense,
         })
     }
+}
 
+/// A coupling problem of one call: a [`Layout`], the arrays, the selection.
+pub struct Coupling<'a> {
+    layout: &'a Layout,
+    ys: Vec<StackRef<'a>>,
+    flex: Flexibility<'a>,
+    p: usize,
+    q: usize,
+    rows: Vec<usize>,
+    cols: Vec<usize>,
+    // Index lists, per block, so that each needed row of Y is read once.
+    rows_by_block: Vec<Picked>,
+    row_owner: Vec<(usize, usize)>,
+    col_runs: Vec<Vec<Run>>,
+    dense: Option<DensePlan>,
+}
+
+impl<'a> Coupling<'a> {
     pub fn n_lines(&self) -> usize {
-        self.y.n_lines()
+        self.layout.n_lines
     }
     pub fn n_constraints(&self) -> usize {
-        self.bu.nrows()
+        self.layout.n_constraints()
     }
     /// `(p, q)`: the shape of each output line.
     pub fn out_shape(&self) -> (usize, usize) {
-        (self.rows.len(), self.cols.len())
+        (self.p, self.q)
     }
     pub fn uses_gathers(&self) -> bool {
         self.dense.is_none()
+    }
+
+    fn check_selection(&self) -> Result<()> {
+        if self.p == 0 {
+            return Err(FbsError::shape("rows", "is empty"));
+        }
+        if self.q == 0 {
+            return Err(FbsError::shape("cols", "is empty"));
+        }
+        Ok(())
+    }
+
+    /// A task's workspace: the factorizer for `rhs` right-hand sides and the
+    /// gathered blocks, `x` whole or (sparse path) `x_rows` of it, a tile.
+    fn work(
+        &self,
+        opts: SolveOptions,
+        rhs: usize,
+        x_rows: usize,
+        w: (usize, usize),
+    ) -> Result<Work> {
+        let m = self.n_constraints();
+        // the dense path computes x whole
+        let x_rows = if self.dense.is_some() { self.p } else { x_rows };
+        let sizes = [m, m * m, x_rows * m, m * self.q];
+        if sizes.iter().any(|&s| s > isize::MAX as usize / 16) {
+            return Err(FbsError::Memory {
+                what: "the coupling workspace".into(),
+                bytes: usize::MAX,
+            });
+        }
+        Ok(Work {
+            f: Factorizer::new(m, m, rhs, opts)?,
+            b: Bufs {
+                c: workspace::cvec(m * m)?,
+                x: workspace::cvec(x_rows * m)?,
+                tiled_x: x_rows < self.p,
+                yy: workspace::cvec(m * self.q)?,
+                w: workspace::mat(w.0, w.1)?,
+                dense: self.dense.as_ref().map(|d| d.work(m)).transpose()?,
+            },
+        })
     }
 
     /// Couple every line into `out` (`(n_lines, p, q)`, C-contiguous).
@@ -398,6 +589,7 @@ impl<'a> Coupling<'a> {
         threads: usize,
     ) -> Result<Info> {
         opts.truncation.validate()?;
+        self.check_selection()?;
         let nf = self.n_lines();
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
@@ -407,74 +599,48 @@ impl<'a> Coupling<'a> {
                 "output buffer does not match (n_lines, p, q)",
             ));
         }
-        let mut info = Info {
-            lines: vec![LineInfo::default(); nf],
-            singular_values: with_sv.then(|| vec![f64::NAN; nf * m]),
-            k: m,
-        };
+        let mut info = Info::new(nf, m, with_sv)?;
         let right = q <= p;
         // Right-hand kernels need x only row tile by row tile (after the
         // solve): gathered per tile in `assemble`, never in full.
-        let tiled_x = right && self.dense.is_none();
+        let x_rows = if right && self.dense.is_none() {
+            tile_rows(q + m).min(p)
+        } else {
+            p
+        };
+        let opts = SolveOptions {
+            singular_values: with_sv,
+            ..*opts
+        };
         {
             let out_lines = LinesMut::new(out, nf);
-            let info_lines = LinesMut::new(&mut info.lines, nf);
-            let sv_lines = info
-                .singular_values
-                .as_deref_mut()
-                .map(|s| LinesMut::new(s, nf));
-            let init = || Work {
-                f: Factorizer::new(
-                    m,
-                    m,
-                    if right { q } else { p },
-                    SolveOptions {
-                        singular_values: with_sv,
-                        ..*opts
-                    },
-                ),
-                c: vec![ZERO; m * m],
-                x: vec![
-                    ZERO;
-                    if tiled_x {
-                        tile_rows(q + m).min(p) * m
-                    } else {
-                        p * m
-                    }
-                ],
-                tiled_x,
-                yy: vec![ZERO; m * q],
-                w: if right {
-                    Mat::zeros(m, q)
+            let info_lines = info.writer();
+            let init = || {
+                if right {
+                    self.work(opts, q, x_rows, (m, q))
                 } else {
-                    Mat::zeros(p, m)
-                },
-                dense: self.dense.as_ref().map(|d| d.work(m)),
+                    self.work(opts, p, x_rows, (p, m))
+                }
             };
             for_each_line(nf, threads, init, |wk, line| {
+                // SAFETY: the driver hands out each line once.
                 let dst = unsafe { out_lines.line(line) };
                 let li = self.couple_line(wk, line, dst, right)?;
-                unsafe { info_lines.line(line)[0] = li };
-                if let (Some(sv), Used::Svd) = (&sv_lines, li.used) {
-                    unsafe { sv.line(line) }.copy_from_slice(wk.f.singular_values());
-                }
+                unsafe { info_lines.put(line, li, &wk.f) };
                 Ok(())
             })?;
         }
         Ok(info)
     }
 
-    fn couple_line(
-        &self,
-        wk: &mut Work,
-        line: usize,
-        dst: &mut [c64],
-        right: bool,
-    ) -> Result<LineInfo> {
+    /// Gather line `line`'s `Cc + Γ`, `x` (unless tiled) and `y`; an error
+    /// names the first non-finite input value they read.
+    fn gather(&self, wk: &mut Bufs, line: usize) -> Result<()> {
         let m = self.n_constraints();
         match (&self.dense, &mut wk.dense) {
             (Some(plan), Some(dw)) => plan.gather(
-                &self.y.blocks,
+                &self.ys,
+                &self.layout.signs,
                 line,
                 dw,
                 row_major_mut(&mut wk.c, m, m),
@@ -484,51 +650,55 @@ impl<'a> Coupling<'a> {
         }
         self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
         // (a tiled x is checked through the result, like Y[R,Q])
-        if !(all_finite_slice(&wk.c)
+        if all_finite_slice(&wk.c)
             && (wk.tiled_x || all_finite_slice(&wk.x))
-            && all_finite_slice(&wk.yy))
+            && all_finite_slice(&wk.yy)
         {
-            return Err(self.locate_non_finite(line));
+            Ok(())
+        } else {
+            Err(self.locate_non_finite(line))
         }
-        let mut li = wk.f.factor(row_major(&wk.c, m, m), line)?;
-        for attempt in 0..2 {
-            if right {
-                wk.f.solve_right(
-                    row_major(&wk.yy, self.n_constraints(), self.cols.len()),
-                    wk.w.as_mut(),
-                );
-            } else {
-                wk.f.solve_left(
-                    row_major(&wk.x, self.rows.len(), self.n_constraints()),
-                    wk.w.as_mut(),
-                );
-            }
-            if self.assemble(wk, line, dst, right) {
-                return Ok(li);
-            }
-            // Y[R,Q] is checked through the result: a NaN there reaches it.
-            let e = self.locate_non_finite(line);
-            if matches!(e, FbsError::NonFinite { .. }) {
-                return Err(e);
-            }
-            if attempt == 0 && wk.f.holds_lu() {
-                // A tiny but non-zero LU pivot: redo the line with the SVD.
-                li = wk.f.factor_svd(row_major(&wk.c, m, m), line)?;
-            } else {
-                break;
-            }
-        }
-        Err(FbsError::Overflow {
-            what: "the coupled FRF".into(),
-            line,
-        })
+    }
+
+    fn couple_line(
+        &self,
+        wk: &mut Work,
+        line: usize,
+        dst: &mut [c64],
+        right: bool,
+    ) -> Result<LineInfo> {
+        let (m, p, q) = (self.n_constraints(), self.p, self.q);
+        let Work { f, b } = wk;
+        self.gather(b, line)?;
+        // the closure rewrites w and the tiles; Cc stays as gathered
+        let c = std::mem::take(&mut b.c);
+        let cm = row_major(&c, m, m);
+        let li = f.factor(cm, line).and_then(|li| {
+            f.apply_or_refactor(li, cm, line, "the coupled FRF", |f| {
+                if right {
+                    f.solve_right(row_major(&b.yy, m, q), b.w.as_mut());
+                } else {
+                    f.solve_left(row_major(&b.x, p, m), b.w.as_mut());
+                }
+                if self.assemble(b, line, dst, right) {
+                    return Ok(true);
+                }
+                // Y[R,Q] is checked through the result: a NaN there reaches it.
+                match self.locate_non_finite(line) {
+                    e @ FbsError::NonFinite { .. } => Err(e),
+                    _ => Ok(false),
+                }
+            })
+        });
+        b.c = c;
+        li
     }
 
     /// `out = Y[R,Q] − x W` (right) or `Y[R,Q] − W y` (left), by row tiles
     /// small enough that the copy, the product and the finite check of a
     /// tile happen in cache: the output is written to memory once.
     /// Returns whether every value is finite.
-    fn assemble(&self, wk: &mut Work, line: usize, dst: &mut [c64], right: bool) -> bool {
+    fn assemble(&self, wk: &mut Bufs, line: usize, dst: &mut [c64], right: bool) -> bool {
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
         // a tile's x rows share the cache with its output rows
@@ -543,12 +713,7 @@ impl<'a> Coupling<'a> {
                 let x = if wk.tiled_x {
                     // x's rows of this tile, (Y Bfᵀ)[r0..r1, :], straight into cache
                     let xt = &mut wk.x[..(r1 - r0) * m];
-                    xt.fill(ZERO);
-                    for r in r0..r1 {
-                        let (b, lr) = self.row_owner[r];
-                        let d = &mut xt[(r - r0) * m..(r - r0 + 1) * m];
-                        axpy_runs(self.y.blocks[b].row(line, lr), &self.bf_runs[b], d, ONE);
-                    }
+                    self.gather_x_rows(line, r0, r1, xt);
                     row_major(xt, r1 - r0, m)
                 } else {
                     row_major(&wk.x, p, m).subrows(r0, r1 - r0)
@@ -572,29 +737,37 @@ impl<'a> Coupling<'a> {
         true
     }
 
+    /// Rows `r0..r1` of `x = (Y Bfᵀ)[R,:]` into `xt` (sparse path).
+    fn gather_x_rows(&self, line: usize, r0: usize, r1: usize, xt: &mut [c64]) {
+        let m = self.n_constraints();
+        xt.fill(ZERO);
+        for r in r0..r1 {
+            let (b, lr) = self.row_owner[r];
+            let d = &mut xt[(r - r0) * m..(r - r0 + 1) * m];
+            let sign = self.layout.signs[b];
+            axpy_runs(self.ys[b].row(line, lr), &self.layout.bf_runs[b], d, sign);
+        }
+    }
+
     /// `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` and `Cc = Bu Y Bfᵀ` by gathers:
     /// each needed row of Y is read once, in runs of consecutive DoFs.
-    fn gather_sparse(&self, wk: &mut Work, line: usize) {
-        let q = self.cols.len();
-        let m = self.n_constraints();
+    fn gather_sparse(&self, wk: &mut Bufs, line: usize) {
+        let (m, q) = (self.n_constraints(), self.q);
         if !wk.tiled_x {
             wk.x.fill(ZERO);
         }
         wk.yy.fill(ZERO);
         wk.c.fill(ZERO);
-        for (b, yb) in self.y.blocks.iter().enumerate() {
-            let bf_runs = &self.bf_runs[b];
+        let lay = self.layout;
+        for (b, yb) in self.ys.iter().enumerate() {
+            let bf_runs = &lay.bf_runs[b];
             if !bf_runs.is_empty() && !wk.tiled_x {
                 for &(r, lr) in &self.rows_by_block[b] {
-                    axpy_runs(
-                        yb.row(line, lr),
-                        bf_runs,
-                        &mut wk.x[r * m..(r + 1) * m],
-                        ONE,
-                    );
+                    let d = &mut wk.x[r * m..(r + 1) * m];
+                    axpy_runs(yb.row(line, lr), bf_runs, d, lay.signs[b]);
                 }
             }
-            for &(j, la, wa) in &self.bu_by_block[b] {
+            for &(j, la, wa) in &lay.bu_by_block[b] {
                 let row = yb.row(line, la);
                 axpy_runs(row, &self.col_runs[b], &mut wk.yy[j * q..(j + 1) * q], wa);
                 axpy_runs(row, bf_runs, &mut wk.c[j * m..(j + 1) * m], wa);
@@ -602,11 +775,11 @@ impl<'a> Coupling<'a> {
         }
     }
 
-    /// The gathered blocks of the kernel form, line by line: `Cc = Bu Y Bfᵀ
-    /// + Γ` (m × m), `x = (Y Bfᵀ)[R,:]` (p × m), `y = (Bu Y)[:,Q]` (m × q) and
+    /// The gathered blocks of the kernel form, line by line: `Cc = Bu Y Bfᵀ + Γ`
+    /// (m × m), `x = (Y Bfᵀ)[R,:]` (p × m), `y = (Bu Y)[:,Q]` (m × q) and
     /// `Y[R,Q]` (p × q), each `(n_lines, …)` row-major, so that
-    /// `Y_C = Y[R,Q] − x Cc⁺ y` (eq. 4.12). Transfer path analysis works on
-    /// these (interface forces `Cc⁺ y`, path contributions `x_k (Cc⁺ y)_k`).
+    /// `Y_C = Y[R,Q] − x Cc⁺ y` (eq. 4.12). Transfer path analysis and
+    /// connector sweeps work on these.
     pub fn blocks(
         &self,
         c_out: &mut [c64],
@@ -615,6 +788,7 @@ impl<'a> Coupling<'a> {
         d_out: &mut [c64],
         threads: usize,
     ) -> Result<()> {
+        self.check_selection()?;
         let nf = self.n_lines();
         let (p, q) = self.out_shape();
         let m = self.n_constraints();
@@ -634,54 +808,109 @@ impl<'a> Coupling<'a> {
             LinesMut::new(y_out, nf),
             LinesMut::new(d_out, nf),
         );
-        let init = || Work {
-            f: Factorizer::new(1, 1, 1, SolveOptions::default()),
-            c: vec![ZERO; m * m],
-            x: vec![ZERO; p * m],
-            tiled_x: false,
-            yy: vec![ZERO; m * q],
-            w: Mat::zeros(0, 0),
-            dense: self.dense.as_ref().map(|d| d.work(m)),
-        };
+        let init = || self.work(SolveOptions::default(), 1, p, (0, 0));
         for_each_line(nf, threads, init, |wk, line| {
-            match (&self.dense, &mut wk.dense) {
-                (Some(plan), Some(dw)) => plan.gather(
-                    &self.y.blocks,
-                    line,
-                    dw,
-                    row_major_mut(&mut wk.c, m, m),
-                    Some((&mut wk.x, &mut wk.yy)),
-                ),
-                _ => self.gather_sparse(wk, line),
-            }
-            self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
+            let b = &mut wk.b;
+            self.gather(b, line)?;
+            // SAFETY: the driver hands out each line once.
             let d = unsafe { dl.line(line) };
             self.gather_direct_rows(line, 0, p, d);
-            if !(all_finite_slice(&wk.c)
-                && all_finite_slice(&wk.x)
-                && all_finite_slice(&wk.yy)
-                && all_finite_slice(d))
-            {
+            if !all_finite_slice(d) {
                 return Err(self.locate_non_finite(line));
             }
             unsafe {
-                cl.line(line).copy_from_slice(&wk.c);
-                xl.line(line).copy_from_slice(&wk.x);
-                yl.line(line).copy_from_slice(&wk.yy);
+                cl.line(line).copy_from_slice(&b.c);
+                xl.line(line).copy_from_slice(&b.x);
+                yl.line(line).copy_from_slice(&b.yy);
             }
             Ok(())
         })
+    }
+
+    /// The interface forces per unit input, `λ = Cc⁺ y = (Bu Y Bfᵀ + Γ)⁺ (Bu
+    /// Y)[:, Q]` (m × q per line; eqs. 4.7–4.11: `R = −λ` is the force on the
+    /// first substructure of each pair), into `lam` `(n_lines, m, q)`; with
+    /// `terms`, also `x = (Y Bfᵀ)[R,:]` `(n_lines, p, m)` and `Y[R,Q]`
+    /// `(n_lines, p, q)`, so that the coupled FRF is `Y[R,Q] − x λ` and its
+    /// path contributions are the terms of that product.
+    pub fn forces(
+        &self,
+        opts: &SolveOptions,
+        lam: &mut [c64],
+        terms: Option<(&mut [c64], &mut [c64])>,
+        with_sv: bool,
+        threads: usize,
+    ) -> Result<Info> {
+        opts.truncation.validate()?;
+        if self.q == 0 {
+            return Err(FbsError::shape("cols", "is empty"));
+        }
+        let nf = self.n_lines();
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
+        let with_terms = terms.is_some();
+        if lam.len() != nf * m * q {
+            return Err(FbsError::shape(
+                "out",
+                "force buffer does not match (n_lines, m, q)",
+            ));
+        }
+        let (x_out, d_out) = match terms {
+            Some((x, d)) => {
+                if x.len() != nf * p * m || d.len() != nf * p * q {
+                    return Err(FbsError::shape(
+                        "out",
+                        "term buffers do not match the problem",
+                    ));
+                }
+                (Some(LinesMut::new(x, nf)), Some(LinesMut::new(d, nf)))
+            }
+            None => (None, None),
+        };
+        let mut info = Info::new(nf, m, with_sv)?;
+        let opts = SolveOptions {
+            singular_values: with_sv,
+            ..*opts
+        };
+        {
+            let lam_lines = LinesMut::new(lam, nf);
+            let info_lines = info.writer();
+            let x_rows = if with_terms { p } else { 0 };
+            let init = || self.work(opts, q, x_rows, (0, 0));
+            for_each_line(nf, threads, init, |wk, line| {
+                let Work { f, b } = wk;
+                self.gather(b, line)?;
+                let c = row_major(&b.c, m, m);
+                // SAFETY: the driver hands out each line once.
+                let dst = unsafe { lam_lines.line(line) };
+                let li = f.factor(c, line)?;
+                let li = f.apply_or_refactor(li, c, line, "the interface forces", |f| {
+                    f.solve_right(row_major(&b.yy, m, q), row_major_mut(dst, m, q));
+                    Ok(all_finite_slice(dst))
+                })?;
+                if let (Some(xo), Some(dd)) = (&x_out, &d_out) {
+                    let d = unsafe { dd.line(line) };
+                    self.gather_direct_rows(line, 0, p, d);
+                    if !all_finite_slice(d) {
+                        return Err(self.locate_non_finite(line));
+                    }
+                    unsafe { xo.line(line) }.copy_from_slice(&b.x);
+                }
+                unsafe { info_lines.put(line, li, f) };
+                Ok(())
+            })?;
+        }
+        Ok(info)
     }
 
     /// The singular values of `Cc = Bu Y Bfᵀ + Γ` of every line,
     /// `(n_lines, m)` row-major, non-increasing; the coupling itself is not
     /// computed (diagnostics of the interface problem, §4.1–4.2.1).
     pub fn interface_singular_values(&self, threads: usize) -> Result<Vec<f64>> {
-        use faer::dyn_stack::{MemBuffer, MemStack};
         use faer::linalg::svd::{self, ComputeSvdVectors};
         let nf = self.n_lines();
         let m = self.n_constraints();
-        let mut sv = vec![0.0; nf * m];
+        let mut sv = workspace::vec(nf.saturating_mul(m), 0.0)?;
         let lines = LinesMut::new(&mut sv, nf);
         let req = svd::svd_scratch::<c64>(
             m,
@@ -692,29 +921,25 @@ impl<'a> Coupling<'a> {
             Default::default(),
         );
         let init = || {
-            let dw = self.dense.as_ref().map(|d| d.work(m));
-            (
-                vec![ZERO; m * m],
-                dw,
+            Ok((
+                self.work(SolveOptions::default(), 1, 0, (0, 0))?,
                 faer::diag::Diag::<c64>::zeros(m),
-                MemBuffer::new(req),
-            )
+                workspace::buffer(req)?,
+            ))
         };
-        for_each_line(nf, threads, init, |(c, dw, s, buf), line| {
-            self.interface_matrix(line, c, dw);
-            if !all_finite_slice(c) {
-                return Err(self.locate_non_finite(line));
-            }
+        for_each_line(nf, threads, init, |(wk, s, buf), line| {
+            self.gather(&mut wk.b, line)?;
             svd::svd(
-                row_major(c, m, m),
+                row_major(&wk.b.c, m, m),
                 s.as_mut(),
                 None,
                 None,
                 Par::Seq,
-                MemStack::new(buf),
+                faer::dyn_stack::MemStack::new(buf),
                 Default::default(),
             )
             .map_err(|_| FbsError::NoConvergence { line })?;
+            // SAFETY: the driver hands out each line once.
             let out = unsafe { lines.line(line) };
             let sc = s.column_vector();
             for i in 0..m {
@@ -723,30 +948,6 @@ impl<'a> Coupling<'a> {
             Ok(())
         })?;
         Ok(sv)
-    }
-
-    /// `Cc = Bu Y Bfᵀ + Γ` of one line (`dw`: the dense path's buffers).
-    fn interface_matrix(&self, line: usize, cs: &mut [c64], dw: &mut Option<DenseWork>) {
-        let m = self.n_constraints();
-        match (&self.dense, dw) {
-            (Some(plan), Some(dw)) => {
-                plan.gather(&self.y.blocks, line, dw, row_major_mut(cs, m, m), None)
-            }
-            _ => {
-                cs.fill(ZERO);
-                for (b, yb) in self.y.blocks.iter().enumerate() {
-                    for &(j, la, wa) in &self.bu_by_block[b] {
-                        axpy_runs(
-                            yb.row(line, la),
-                            &self.bf_runs[b],
-                            &mut cs[j * m..(j + 1) * m],
-                            wa,
-                        );
-                    }
-                }
-            }
-        }
-        self.add_flexibility(row_major_mut(cs, m, m), line);
     }
 
     fn add_flexibility(&self, mut c: MatMut<'_, c64>, line: usize) {
@@ -767,36 +968,43 @@ impl<'a> Coupling<'a> {
         }
     }
 
-    /// Rows `r0..r1` of `Y[R, Q]` into `dst` (zero across substructures).
+    /// Rows `r0..r1` of `Y[R, Q]` into `dst` (zero across substructures),
+    /// with the blocks' signs.
     fn gather_direct_rows(&self, line: usize, r0: usize, r1: usize, dst: &mut [c64]) {
-        let q = self.cols.len();
-        let multi = self.y.blocks.len() > 1;
+        let q = self.q;
+        let multi = self.ys.len() > 1;
         for r in r0..r1 {
             let (b, lr) = self.row_owner[r];
             let d = &mut dst[(r - r0) * q..(r - r0 + 1) * q];
             if multi {
                 d.fill(ZERO);
             }
-            copy_runs(self.y.blocks[b].row(line, lr), &self.col_runs[b], d);
+            copy_runs(self.ys[b].row(line, lr), &self.col_runs[b], d);
+            if self.layout.signs[b] != ONE {
+                for r in &self.col_runs[b] {
+                    d[r.pos..r.pos + r.len].iter_mut().for_each(|z| *z = -*z);
+                }
+            }
         }
     }
 
     /// Name the first non-finite input value read by `line` (its stack
     /// row and column).
     fn locate_non_finite(&self, line: usize) -> FbsError {
-        let mut used_row = self.bu.support();
-        let mut used_col = self.bf.support();
+        let lay = self.layout;
+        let mut used_row = lay.bu.support();
+        let mut used_col = lay.bf.support();
         self.rows.iter().for_each(|&g| used_row[g] = true);
         self.cols.iter().for_each(|&g| used_col[g] = true);
         let mut first: Option<(usize, usize, usize, c64)> = None;
-        for (b, yb) in self.y.blocks.iter().enumerate() {
-            let o = self.y.offsets[b];
-            let n = self.y.row_maps[b].len();
+        for (b, yb) in self.ys.iter().enumerate() {
+            let o = lay.offsets[b];
+            let n = lay.row_maps[b].len();
             // a DoF without a row (column) in its stack is never read
-            for i in (0..n).filter(|&i| used_row[o + i] && self.y.row_maps[b][i] != NONE) {
-                let r = self.y.row_maps[b][i] as usize;
-                for j in (0..n).filter(|&j| used_col[o + j] && self.y.col_maps[b][j] != NONE) {
-                    let c = self.y.col_maps[b][j] as usize;
+            for i in (0..n).filter(|&i| used_row[o + i] && lay.row_maps[b][i] != NONE) {
+                let r = lay.row_maps[b][i] as usize;
+                for j in (0..n).filter(|&j| used_col[o + j] && lay.col_maps[b][j] != NONE) {
+                    let c = lay.col_maps[b][j] as usize;
                     let v = yb.at(line, r, c);
                     if !(v.re.is_finite() && v.im.is_finite())
                         && first.is_none_or(|f| (f.0, f.1, f.2) > (b, r, c))
@@ -807,7 +1015,7 @@ impl<'a> Coupling<'a> {
             }
             if let Some((b, r, c, v)) = first {
                 return FbsError::NonFinite {
-                    arg: self.y.names[b].clone(),
+                    arg: lay.specs[b].name.clone(),
                     at: Position {
                         line,
                         row: r,
@@ -927,9 +1135,14 @@ fn axpy(d: &mut [c64], s: &[c64], a: c64) {
     }
 }
 
-/// A task's workspace: `x` and `y` are row-major so that gathers stream.
+/// A task's workspace: the factorizer and the gathered blocks.
 struct Work {
     f: Factorizer,
+    b: Bufs,
+}
+
+/// The gathered blocks of a line; `x` and `y` are row-major so that gathers stream.
+struct Bufs {
     /// `Cc`, row-major (m × m).
     c: Vec<c64>,
     /// `x = (Y Bfᵀ)[R,:]` (p × m), or one row tile of it when `tiled_x`.
@@ -960,7 +1173,7 @@ pub(crate) fn reference(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::factor::Method;
+    use crate::factor::{Method, Used};
     use crate::linalg::tests::random_stack;
     use faer::linalg::solvers::DenseSolveCore;
 
@@ -992,6 +1205,11 @@ mod tests {
             b[k * n + na + bb] = -ONE;
         }
         (ya, yb, b)
+    }
+
+    /// `sel`, or every one of `n` DoFs.
+    fn all(sel: &Option<Vec<usize>>, n: usize) -> Vec<usize> {
+        sel.clone().unwrap_or_else(|| (0..n).collect())
     }
 
     fn blockdiag(ya: MatRef<'_, c64>, yb: MatRef<'_, c64>) -> Mat<c64> {
@@ -1046,7 +1264,9 @@ mod tests {
         } else {
             Flexibility::None
         };
-        let cp = Coupling::new(y, bu.clone(), bu, fl, rows.clone(), cols.clone()).unwrap();
+        let lay = Layout::new(y.specs().to_vec(), bu.clone(), Some(bu)).unwrap();
+        let (rs, cs) = (all(&rows, n), all(&cols, n));
+        let cp = lay.coupling(y.stacks(), fl, &rs, &cs).unwrap();
         let (p, q) = cp.out_shape();
         let mut out = vec![ZERO; nf * p * q];
         cp.run(
@@ -1124,16 +1344,15 @@ mod tests {
             } else {
                 Constraint::from_dense("Bu", 2, na + nb, &b).unwrap()
             };
-            let cp = Coupling::new(
-                y,
-                bu.clone(),
-                bu,
-                Flexibility::None,
-                Some(vec![0]),
-                Some(vec![0]),
-            )
-            .unwrap();
-            let sv = cp.interface_singular_values(2).unwrap();
+            let lay = Layout::new(y.specs().to_vec(), bu, None).unwrap();
+            let cp = lay
+                .coupling(y.stacks(), Flexibility::None, &[0], &[0])
+                .unwrap();
+            let sv = lay
+                .coupling(y.stacks(), Flexibility::None, &[], &[])
+                .unwrap()
+                .interface_singular_values(2)
+                .unwrap();
             let mut out = vec![ZERO; nf];
             let info = cp.run(&SolveOptions::default(), &mut out, true, 1).unwrap();
             let want = info.singular_values.unwrap();
@@ -1150,16 +1369,17 @@ mod tests {
             BlockDiag::new(vec![StackRef::from_slice(&ya, [2, 3, 3])], vec!["Y".into()]).unwrap()
         };
         let b = Constraint::from_dense("Bu", 1, 4, &[ONE, ZERO, ZERO, -ONE]).unwrap();
-        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, None, None)
-            .err()
-            .unwrap();
+        let e = Layout::new(mk().specs().to_vec(), b, None).err().unwrap();
         assert!(
             e.to_string().contains("Bu has 4 columns but Y has 3 DoFs")
                 || e.to_string().contains("4 columns"),
             "{e}"
         );
         let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
-        let e = Coupling::new(mk(), b.clone(), b, Flexibility::None, Some(vec![3]), None)
+        let y = mk();
+        let lay = Layout::new(y.specs().to_vec(), b, None).unwrap();
+        let e = lay
+            .coupling(y.stacks(), Flexibility::None, &[3], &[0])
             .err()
             .unwrap();
         assert!(e.to_string().contains("rows"), "{e}");
@@ -1180,15 +1400,15 @@ mod tests {
                 vec!["Y".into()],
             )
             .unwrap();
-            let cp = Coupling::new(
-                y,
+            let lay = Layout::new(
+                y.specs().to_vec(),
                 Constraint::Dense(b.clone()),
-                Constraint::Dense(b.clone()),
-                Flexibility::None,
-                Some(vec![0, 2]),
-                Some(vec![0, 3]),
+                Some(Constraint::Dense(b.clone())),
             )
             .unwrap();
+            let cp = lay
+                .coupling(y.stacks(), Flexibility::None, &[0, 2], &[0, 3])
+                .unwrap();
             let mut out = vec![ZERO; nf * 4];
             cp.run(&SolveOptions::default(), &mut out, false, 1)
                 .map(|_| out)
@@ -1218,7 +1438,11 @@ mod tests {
         let solve = |bm: &[c64], m: usize, method| {
             let y = BlockDiag::new(vec![sa, sb], vec!["Y[0]".into(), "Y[1]".into()]).unwrap();
             let op = Constraint::from_dense("Bu", m, n, bm).unwrap();
-            let cp = Coupling::new(y, op.clone(), op, Flexibility::None, None, None).unwrap();
+            let lay = Layout::new(y.specs().to_vec(), op, None).unwrap();
+            let every: Vec<usize> = (0..n).collect();
+            let cp = lay
+                .coupling(y.stacks(), Flexibility::None, &every, &every)
+                .unwrap();
             let mut out = vec![ZERO; nf * n * n];
             let info = cp
                 .run(
@@ -1266,15 +1490,10 @@ mod tests {
         let cols = vec![2, na + 1];
         let y = BlockDiag::new(vec![sa, sb], vec!["A".into(), "B".into()]).unwrap();
         let op = Constraint::from_dense("Bu", 2, n, &b).unwrap();
-        let cp = Coupling::new(
-            y,
-            op.clone(),
-            op.clone(),
-            Flexibility::None,
-            Some(rows.clone()),
-            Some(cols.clone()),
-        )
-        .unwrap();
+        let lay = Layout::new(y.specs().to_vec(), op.clone(), None).unwrap();
+        let cp = lay
+            .coupling(y.stacks(), Flexibility::None, &rows, &cols)
+            .unwrap();
         let mut want = vec![ZERO; nf * 6];
         cp.run(&SolveOptions::default(), &mut want, false, 1)
             .unwrap();
@@ -1306,15 +1525,10 @@ mod tests {
             vec![map(&ai, na), map(&bi, nb)],
         )
         .unwrap();
-        let cp = Coupling::new(
-            y,
-            op.clone(),
-            op.clone(),
-            Flexibility::None,
-            Some(rows.clone()),
-            Some(cols.clone()),
-        )
-        .unwrap();
+        let lay = Layout::new(y.specs().to_vec(), op.clone(), None).unwrap();
+        let cp = lay
+            .coupling(y.stacks(), Flexibility::None, &rows, &cols)
+            .unwrap();
         let mut got = vec![ZERO; nf * 6];
         cp.run(&SolveOptions::default(), &mut got, false, 2)
             .unwrap();
@@ -1359,16 +1573,11 @@ mod tests {
             vec![map(&ai, na), map(&bi, nb)],
         )
         .unwrap();
-        let e = Coupling::new(
-            y,
-            op.clone(),
-            op,
-            Flexibility::None,
-            Some(vec![2]),
-            Some(cols),
-        )
-        .err()
-        .unwrap();
+        let lay = Layout::new(y.specs().to_vec(), op, None).unwrap();
+        let e = lay
+            .coupling(y.stacks(), Flexibility::None, &[2], &cols)
+            .err()
+            .unwrap();
         assert!(e.to_string().contains("not an output"), "{e}");
     }
 
@@ -1379,7 +1588,10 @@ mod tests {
         let y =
             BlockDiag::new(vec![StackRef::from_slice(&ya, [3, 3, 3])], vec!["Y".into()]).unwrap();
         let b = Constraint::from_dense("Bu", 1, 3, &[ONE, ZERO, -ONE]).unwrap();
-        let cp = Coupling::new(y, b.clone(), b, Flexibility::None, None, None).unwrap();
+        let lay = Layout::new(y.specs().to_vec(), b, None).unwrap();
+        let cp = lay
+            .coupling(y.stacks(), Flexibility::None, &[0, 1, 2], &[0, 1, 2])
+            .unwrap();
         let mut out = vec![ZERO; 27];
         match cp.run(&SolveOptions::default(), &mut out, false, 2) {
             Err(FbsError::NonFinite { arg, at, .. }) => {
@@ -1387,6 +1599,152 @@ mod tests {
                 assert_eq!((at.line, at.row, at.col), (2, 1, 2));
             }
             other => panic!("{other:?}"),
+        }
+    }
+
+    /// `(run, blocks, forces, singular values)` of one layout and data.
+    #[allow(clippy::type_complexity)]
+    fn everything(
+        lay: &Layout,
+        ys: &[StackRef<'_>],
+        dense: bool,
+    ) -> (Vec<c64>, [Vec<c64>; 4], [Vec<c64>; 3], Vec<f64>) {
+        let (rows, cols) = ([0usize, 6, 8, 2], [1usize, 9]);
+        let cp = lay.coupling(ys, Flexibility::None, &rows, &cols).unwrap();
+        assert_eq!(cp.uses_gathers(), !dense);
+        let (nf, m, p, q) = (lay.n_lines(), lay.n_constraints(), rows.len(), cols.len());
+        let mut out = vec![ZERO; nf * p * q];
+        cp.run(&SolveOptions::default(), &mut out, false, 2)
+            .unwrap();
+        let mut bl = [
+            vec![ZERO; nf * m * m],
+            vec![ZERO; nf * p * m],
+            vec![ZERO; nf * m * q],
+            vec![ZERO; nf * p * q],
+        ];
+        {
+            let [c, x, y, d] = &mut bl;
+            cp.blocks(c, x, y, d, 1).unwrap();
+        }
+        let mut fo = [
+            vec![ZERO; nf * m * q],
+            vec![ZERO; nf * p * m],
+            vec![ZERO; nf * p * q],
+        ];
+        {
+            let [l, x, d] = &mut fo;
+            cp.forces(&SolveOptions::default(), l, Some((x, d)), false, 2)
+                .unwrap();
+        }
+        let sv = lay
+            .coupling(ys, Flexibility::None, &[], &[])
+            .unwrap()
+            .interface_singular_values(1)
+            .unwrap();
+        (out, bl, fo, sv)
+    }
+
+    fn max_diff(a: &[c64], b: &[c64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).norm())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_negated_block_is_the_negated_data_without_a_copy() {
+        let (nf, na, nb) = (3, 5, 6);
+        let (ya, yb, b) = problem(nf, na, nb, &[(1, 0), (3, 2), (4, 5)]);
+        let neg: Vec<c64> = yb.iter().map(|z| -z).collect();
+        let n = na + nb;
+        for dense in [false, true] {
+            let op = || {
+                if dense {
+                    Constraint::Dense(Mat::from_fn(3, n, |i, j| b[i * n + j]))
+                } else {
+                    Constraint::from_dense("Bu", 3, n, &b).unwrap()
+                }
+            };
+            let (sa, sb, sn) = (
+                StackRef::from_slice(&ya, [nf, na, na]),
+                StackRef::from_slice(&yb, [nf, nb, nb]),
+                StackRef::from_slice(&neg, [nf, nb, nb]),
+            );
+            let copied = Layout::new(
+                vec![
+                    BlockSpec::square("A", sa.shape()),
+                    BlockSpec::square("B", sb.shape()),
+                ],
+                op(),
+                None,
+            )
+            .unwrap();
+            let mut spec_b = BlockSpec::square("B", sb.shape());
+            spec_b.negated = true;
+            let signed =
+                Layout::new(vec![BlockSpec::square("A", sa.shape()), spec_b], op(), None).unwrap();
+            let want = everything(&copied, &[sa, sn], dense);
+            let got = everything(&signed, &[sa, sb], dense);
+            assert!(max_diff(&got.0, &want.0) < 1e-12, "run, dense={dense}");
+            for k in 0..4 {
+                assert!(
+                    max_diff(&got.1[k], &want.1[k]) < 1e-12,
+                    "blocks[{k}], dense={dense}"
+                );
+            }
+            for k in 0..3 {
+                assert!(
+                    max_diff(&got.2[k], &want.2[k]) < 1e-12,
+                    "forces[{k}], dense={dense}"
+                );
+            }
+            let dsv = got
+                .3
+                .iter()
+                .zip(&want.3)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(dsv < 1e-12, "singular values, dense={dense}");
+        }
+    }
+
+    #[test]
+    fn forces_are_the_kernel_of_the_blocks() {
+        let (nf, na, nb) = (4, 5, 6);
+        let (ya, yb, b) = problem(nf, na, nb, &[(1, 0), (3, 2), (4, 5)]);
+        let n = na + nb;
+        let (sa, sb) = (
+            StackRef::from_slice(&ya, [nf, na, na]),
+            StackRef::from_slice(&yb, [nf, nb, nb]),
+        );
+        let y = BlockDiag::new(vec![sa, sb], vec!["A".into(), "B".into()]).unwrap();
+        let lay = Layout::new(
+            y.specs().to_vec(),
+            Constraint::from_dense("Bu", 3, n, &b).unwrap(),
+            None,
+        )
+        .unwrap();
+        let (out, bl, fo, _) = everything(&lay, y.stacks(), false);
+        let (m, p, q) = (3, 4, 2);
+        assert!(max_diff(&fo[1], &bl[1]) < 1e-15, "x");
+        assert!(max_diff(&fo[2], &bl[3]) < 1e-15, "Y[R,Q]");
+        for l in 0..nf {
+            let c = row_major(&bl[0][l * m * m..(l + 1) * m * m], m, m);
+            let lam =
+                c.partial_piv_lu().inverse() * row_major(&bl[2][l * m * q..(l + 1) * m * q], m, q);
+            let got = row_major(&fo[0][l * m * q..(l + 1) * m * q], m, q);
+            let x = row_major(&fo[1][l * p * m..(l + 1) * p * m], p, m);
+            let yc = row_major(&fo[2][l * p * q..(l + 1) * p * q], p, q) - x * &lam;
+            for i in 0..m {
+                for j in 0..q {
+                    assert!((got[(i, j)] - lam[(i, j)]).norm() < 1e-10);
+                }
+            }
+            for i in 0..p {
+                for j in 0..q {
+                    assert!((yc[(i, j)] - out[l * p * q + i * q + j]).norm() < 1e-10);
+                }
+            }
         }
     }
 }

@@ -32,9 +32,12 @@ def as_array(a: Any, name: str) -> np.ndarray:
     return arr
 
 
-def _readable(arr: np.ndarray) -> np.ndarray:
-    """A view the core can read: aligned, strides a multiple of the item."""
-    if not arr.flags.aligned or any(s % arr.itemsize for s in arr.strides):
+def readable(arr: np.ndarray) -> np.ndarray:
+    """A view the core can read: aligned, strides a multiple of the item
+    (a copy only where they are not, e.g. a field of a structured array)."""
+    if not arr.flags.aligned:
+        return arr.copy(order="C")  # a fresh buffer is aligned (ascontiguousarray may return arr itself)
+    if any(s % arr.itemsize for s in arr.strides):
         return np.ascontiguousarray(arr)
     return arr
 
@@ -55,7 +58,7 @@ def as_stack(a: Any, name: str) -> tuple[np.ndarray, tuple[int, ...]]:
         arr = arr[np.newaxis]
     elif arr.ndim > 3:
         arr = arr.reshape((-1,) + arr.shape[-2:])
-    return _readable(arr), batch
+    return readable(arr), batch
 
 
 def check_finite_small(arr: np.ndarray, name: str) -> None:

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _core
 from ._arrays import as_stack, resolve_threads
+from ._deprecation import renamed_attributes
 
 __all__ = [
     "symmetrise",
@@ -24,12 +25,14 @@ __all__ = [
     "cmif",
     "bands_from_frequencies",
     "SmoothResult",
-    "Reciprocity",
+    "ReciprocityCheck",
+    "line_bands",
 ]
 
 
-def _bands(bands: Any, n_lines: int) -> list[tuple[int, int]]:
-    """``None`` (all lines), ``k`` (k equal bands) or ``[(start, stop), …]``."""
+def line_bands(bands: Any, n_lines: int) -> list[tuple[int, int]]:
+    """Bands of lines as ``[(start, stop), …]`` from ``None`` (all lines),
+    ``k`` (k equal bands) or ``[(start, stop), …]`` (checked)."""
     if bands is None:
         return [(0, n_lines)]
     if isinstance(bands, (int, np.integer)) and not isinstance(bands, bool):
@@ -143,7 +146,7 @@ def symmetrise(
     if method not in ("pca", "mean"):
         raise ValueError(f"method must be 'pca' or 'mean', got {method!r}")
     p = _pairs(pairs, arr.shape[1:])
-    b = _bands(bands, arr.shape[0])
+    b = line_bands(bands, arr.shape[0])
     if not p:
         out, energy = arr.copy(), np.zeros((len(b), 0))
     else:
@@ -227,13 +230,13 @@ def smooth(
         energy = float(energy)
         if not 0.0 < energy <= 1.0:
             raise ValueError(f"energy must be in (0, 1], got {energy}")
-    b = _bands(bands, arr.shape[0])
+    b = line_bands(bands, arr.shape[0])
     out, sv, kept = _core.smooth(arr, b, n_components, energy, axis, resolve_threads(threads))
     return SmoothResult(out, sv, kept, b)
 
 
 @dataclass(frozen=True)
-class Reciprocity:
+class ReciprocityCheck:
     """How reciprocal FRF pairs are, per band and pair ``(n_bands, n_pairs)``.
 
     - ``coherence``: pyFBS's coherence criterion over the band,
@@ -258,13 +261,13 @@ class Reciprocity:
         return [(self.pairs[i], float(c[i])) for i in order]
 
 
-def reciprocity(H: Any, *, pairs: Any = None, bands: Any = None, threads: int | None = None) -> Reciprocity:
-    """Reciprocity indicators of FRF pairs (see :class:`Reciprocity`)."""
+def reciprocity(H: Any, *, pairs: Any = None, bands: Any = None, threads: int | None = None) -> ReciprocityCheck:
+    """Reciprocity indicators of FRF pairs (see :class:`ReciprocityCheck`)."""
     arr, batch = as_stack(H, "H")
     if len(batch) != 1:
         raise ValueError(f"H must be (n_lines, rows, cols), got shape {np.shape(H)}")
     p = _pairs(pairs, arr.shape[1:])
-    b = _bands(bands, arr.shape[0])
+    b = line_bands(bands, arr.shape[0])
     if not p:
         raise ValueError("no pair to assess (a 1 × 1 FRF matrix has no reciprocal pair)")
     aa, bb, ab = _core.pair_gram(arr, p, b, resolve_threads(threads))
@@ -276,7 +279,7 @@ def reciprocity(H: Any, *, pairs: Any = None, bands: Any = None, threads: int | 
         coh = np.where(tot > 0, sum_sq / (2 * tot), 1.0)
         rel = np.where(sum_sq > 0, np.sqrt(diff_sq) / (0.5 * np.sqrt(sum_sq)), np.where(diff_sq > 0, np.inf, 0.0))
         energy = np.where(tot > 0, np.maximum(0.5 * tot - root, 0.0) / tot, 0.0)
-    return Reciprocity(coh, rel, energy, p, b)
+    return ReciprocityCheck(coh, rel, energy, p, b)
 
 
 def cmif(H: Any, *, threads: int | None = None) -> np.ndarray:
@@ -288,3 +291,10 @@ def cmif(H: Any, *, threads: int | None = None) -> np.ndarray:
     if len(batch) != 1:
         raise ValueError(f"H must be (n_lines, outputs, inputs), got shape {np.shape(H)}")
     return svd(arr, compute_uv=False, threads=threads)
+
+
+#: the old private name (used by earlier scripts)
+_bands = line_bands
+
+__getattr__ = renamed_attributes(__name__, {"Reciprocity": ("fbsfast.conditioning.ReciprocityCheck",
+                                                            lambda: ReciprocityCheck)})

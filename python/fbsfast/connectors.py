@@ -78,7 +78,9 @@ class Spring(Connector):
     k: Any
     loss_factor: Any = 0.0
 
-    def _values(self, value: Any, labels: Sequence[str], what: str) -> np.ndarray:
+    def per_pair(self, value: Any, labels: Sequence[str], what: str) -> np.ndarray:
+        """``value`` (one number, one per pair, or a table by direction) as
+        one complex value per pair of ``labels``."""
         d = len(labels)
         if isinstance(value, Mapping):
             table = {str(key).upper().lstrip("+"): v for key, v in value.items()}
@@ -122,7 +124,7 @@ class Spring(Connector):
         K = self._matrix(labels)
         if K is not None:
             return np.broadcast_to(K, (freq.size,) + K.shape)
-        k = self._values(self.k, labels, "Spring k") * (1 + 1j * self._values(self.loss_factor, labels, "loss_factor"))
+        k = self.per_pair(self.k, labels, "Spring k") * (1 + 1j * self.per_pair(self.loss_factor, labels, "loss_factor"))
         if np.any(~np.isfinite(k)) or np.any(k == 0):
             raise ValueError("Spring stiffness must be finite and non-zero (leave a DoF unconnected instead of k = 0)")
         return np.broadcast_to(k, (freq.size, len(labels)))

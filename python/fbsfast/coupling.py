@@ -17,9 +17,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import _core
-from ._arrays import as_array, as_stack, check_finite_small, resolve_threads
+from ._arrays import as_array, as_stack, check_finite_small, readable
 from .info import SolveInfo
-from .linalg import _cond_limit, _method, truncation_args
+from .options import SolveOptions, solve_options
+
+__all__ = ["lm_fbs", "coupling_problem", "signed_boolean"]
 
 
 def lm_fbs(
@@ -30,16 +32,17 @@ def lm_fbs(
     rows: Any = None,
     cols: Any = None,
     interface_flexibility: Any = None,
-    method: str = "svd",
+    method: str | None = None,
     rcond: Any = None,
     rtol: Any = None,
     atol: Any = None,
     rank: int | None = None,
     trunc: int | None = None,
-    mode: str = "remove",
-    cond_limit: float = 1e8,
+    mode: str | None = None,
+    cond_limit: float | None = None,
     return_info: bool = False,
     threads: int | None = None,
+    options: SolveOptions | None = None,
 ):
     """Couple substructures by LM-FBS: ``Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y``.
 
@@ -68,63 +71,53 @@ def lm_fbs(
         (rigid coupling if omitted): ``(n_lines, m, m)`` per line, or
         ``(n_lines, m)`` one value per constraint and line, ``(m,)`` or a
         scalar for every line, ``(1, m, m)`` one matrix for every line.
-    method : {"svd", "lu", "auto"}
-        How ``(Bu Y Bfᵀ + Γ)`` is inverted on each line: truncated SVD
-        pseudo-inverse (eqs. 4.13–4.25), LU solve (fast, no truncation;
-        numerically singular lines fall back to the SVD), or LU where the
-        condition estimate is at most
-        ``cond_limit`` and the truncation keeps everything, SVD elsewhere.
-    rcond, rtol, atol, rank, trunc, mode
-        Truncation of the pseudo-inverse, as in :func:`fbsfast.pinv`.
-    cond_limit : float
-        Condition limit of ``method="auto"``.
+    method, rcond, rtol, atol, rank, trunc, mode, cond_limit, threads
+        How ``(Bu Y Bfᵀ + Γ)`` is inverted on each line (truncated SVD
+        pseudo-inverse, eqs. 4.13–4.25; LU; or LU where certified): see
+        :class:`fbsfast.SolveOptions` for each option and its default.
+    options : SolveOptions, optional
+        The same as one object; the keyword arguments given replace its fields.
     return_info : bool
         Also return a :class:`SolveInfo` of the interface problem per line
         (rank, condition number, singular values, method used).
-    threads : int, optional
-        Worker threads (default: ``FBSFAST_NUM_THREADS`` or every core).
 
     Returns
     -------
     (n_lines, len(rows), len(cols)) complex ndarray, and the SolveInfo if
     ``return_info``.
     """
-    problem, n, m, single_line = _problem(Y, Bu, Bf, interface_flexibility)
-    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
-    out, raw = _core.lm_fbs(
-        problem,
-        _selection(rows, n, "rows"),
-        _selection(cols, n, "cols"),
-        _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc),
-        rt,
-        at,
-        keep,
-        remove,
-        _cond_limit(cond_limit),
-        bool(return_info),
-        resolve_threads(threads),
-    )
+    opts = solve_options(options, method=method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc,
+                         mode=mode, cond_limit=cond_limit, threads=threads)
+    problem, single_line = coupling_problem(Y, Bu, Bf, interface_flexibility=interface_flexibility)
+    n, m = problem.n_dofs, problem.n_constraints
+    every = list(range(n))
+    rows_, cols_ = _selection(rows, n, "rows") or every, _selection(cols, n, "cols") or every
+    out, raw = problem.couple(rows_, cols_, opts.check(m), bool(return_info))
     if single_line:
         out = out[0]
     if return_info:
-        return out, SolveInfo._from_core(raw, m)
+        return out, SolveInfo.from_core(raw, m)
     return out
 
 
-def _problem(Y: Any, Bu: Any, Bf: Any, flexibility: Any) -> tuple[tuple, int, int, bool]:
-    """The coupling problem as the core takes it, ``n`` DoFs, ``m`` constraints."""
+def coupling_problem(Y: Any, Bu: Any, Bf: Any = None, *,
+                     interface_flexibility: Any = None) -> tuple[_core.CouplingProblem, bool]:
+    """The core's :class:`~fbsfast._core.CouplingProblem` of arrays given as
+    :func:`lm_fbs` takes them, and whether ``Y`` was a single line (2-D)."""
     blocks, names, single_line = _blocks(Y)
     n = sum(b.shape[1] for b in blocks)
     nf = blocks[0].shape[0]
     bu = _operator(Bu, "Bu", n)
-    bf = (None, None) if Bf is None else _operator(Bf, "Bf", n)
-    m = bu[0].shape[0] if bu[0] is not None else bu[1][3]
-    if Bf is not None:
-        mf = bf[0].shape[0] if bf[0] is not None else bf[1][3]
-        if mf != m:
-            raise ValueError(f"Bf has {mf} rows but Bu has {m}")
-    flex_full, flex_diag = _flexibility(flexibility, nf, m)
-    return (blocks, names, bu[0], bu[1], bf[0], bf[1], flex_full, flex_diag, None, None), n, m, single_line
+    bf = None if Bf is None else _operator(Bf, "Bf", n)
+    m = _rows(bu)
+    if bf is not None and _rows(bf) != m:
+        raise ValueError(f"Bf has {_rows(bf)} rows but Bu has {m}")
+    flex = _flexibility(interface_flexibility, nf, m)
+    return _core.CouplingProblem(blocks, names, bu, bf, flexibility=flex), single_line
+
+
+def _rows(op: Any) -> int:
+    return op.shape[0] if isinstance(op, np.ndarray) else op[3]
 
 
 def _blocks(Y: Any) -> tuple[list[np.ndarray], list[str], bool]:
@@ -152,7 +145,8 @@ def _blocks(Y: Any) -> tuple[list[np.ndarray], list[str], bool]:
 
 
 def _operator(B: Any, name: str, n: int):
-    """``(dense, csr)`` with one of the two set, as the core takes it."""
+    """A dense ``(m, n)`` complex array or CSR arrays ``(indptr, indices,
+    data, m, n)``, as the core takes an operator."""
     if hasattr(B, "tocsr") and not isinstance(B, np.ndarray):  # scipy.sparse
         csr = B.tocsr()
         csr.sum_duplicates()
@@ -166,7 +160,7 @@ def _operator(B: Any, name: str, n: int):
             raise ValueError(f"{name} has {nn} columns but Y has {n} DoFs ({name} must be (m, {n}))")
         if mm == 0:
             raise ValueError(f"{name} has no rows (no interface constraint)")
-        return None, (csr.indptr.astype(np.int64), csr.indices.astype(np.int64), data, int(mm), int(nn))
+        return (csr.indptr.astype(np.int64), csr.indices.astype(np.int64), data, int(mm), int(nn))
     arr = as_array(B, name)
     if arr.ndim == 1:
         arr = arr[np.newaxis]
@@ -177,34 +171,35 @@ def _operator(B: Any, name: str, n: int):
     if arr.shape[1] != n:
         raise ValueError(f"{name} has {arr.shape[1]} columns but Y has {n} DoFs ({name} must be (m, {n}))")
     check_finite_small(arr, name)
-    return np.ascontiguousarray(arr), None
+    return np.ascontiguousarray(arr)
 
 
-def _flexibility(G: Any, nf: int, m: int):
-    """``(full, diag)``: the interface flexibility as the core takes it."""
+def _flexibility(G: Any, nf: int, m: int) -> np.ndarray | None:
+    """The interface flexibility as the core takes it: ``(nf, m)`` one
+    value per constraint and line, or ``(nf, m, m)``."""
     if G is None:
-        return None, None
+        return None
     g = as_array(G, "interface_flexibility")
     shape = g.shape
     if g.ndim == 0:
-        return None, np.broadcast_to(g, (nf, m))
+        return np.broadcast_to(g, (nf, m))
     if g.ndim == 1:
         if shape != (m,):
             raise ValueError(f"interface_flexibility has shape {shape}, expected ({m},) for {m} constraints")
-        return None, np.broadcast_to(g, (nf, m))
+        return np.broadcast_to(g, (nf, m))
     if g.ndim == 2:
         if shape != (nf, m):
             raise ValueError(
                 f"interface_flexibility has shape {shape}, expected ({nf}, {m}) (one value per line and "
                 f"constraint) or ({nf}, {m}, {m})"
             )
-        return None, g
+        return readable(g)
     if g.ndim == 3:
         if shape == (1, m, m):
             g = np.broadcast_to(g, (nf, m, m))
         elif shape != (nf, m, m):
             raise ValueError(f"interface_flexibility has shape {shape}, expected ({nf}, {m}, {m}) or ({nf}, {m})")
-        return g, None
+        return readable(g)
     raise ValueError(f"interface_flexibility has shape {shape}, expected ({nf}, {m}, {m}) or ({nf}, {m})")
 
 

@@ -98,8 +98,12 @@ class FRF:
 
     # ------------------------------------------------------------ construction
     @classmethod
-    def _raw(cls, freq: np.ndarray, data: np.ndarray, outputs: tuple, inputs: tuple, quantity: str) -> "FRF":
-        """An FRF from already-validated parts (no checks, no copy)."""
+    def from_validated(cls, freq: np.ndarray, data: np.ndarray, outputs: tuple, inputs: tuple,
+                       quantity: str) -> "FRF":
+        """An FRF from parts already in the canonical form — a float
+        ``freq``, complex128 ``(n_lines, n_outputs, n_inputs)`` ``data``,
+        tuples of canonical labels — with no check and no copy: for results
+        fbsfast computed itself (use the constructor for anything else)."""
         self = object.__new__(cls)
         self.freq, self.data, self.outputs, self.inputs, self.quantity = freq, data, outputs, inputs, quantity
         return self
@@ -131,7 +135,7 @@ class FRF:
     @property
     def T(self) -> "FRF":
         """Outputs and inputs swapped (the reciprocal reading; a view)."""
-        return FRF._raw(self.freq, self.data.transpose(0, 2, 1), self.inputs, self.outputs, self.quantity)
+        return FRF.from_validated(self.freq, self.data.transpose(0, 2, 1), self.inputs, self.outputs, self.quantity)
 
     def __repr__(self) -> str:
         return (f"FRF({self.quantity}, {self.n_lines} lines {self.freq[0]:g}–{self.freq[-1]:g} Hz, "
@@ -160,7 +164,7 @@ class FRF:
             ii = self.input_index([inputs] if isinstance(inputs, str) else inputs)
             data = data[:, :, _as_index(ii)]
             ins = tuple(self.inputs[i] for i in ii)
-        return FRF._raw(self.freq, data, outs, ins, self.quantity)
+        return FRF.from_validated(self.freq, data, outs, ins, self.quantity)
 
     def band(self, fmin: float | None = None, fmax: float | None = None) -> "FRF":
         """The lines with ``fmin <= freq <= fmax`` (a view)."""
@@ -175,7 +179,7 @@ class FRF:
         f = self.freq[index]
         if f.ndim != 1 or f.size == 0:
             raise ValueError("the line selection is empty")
-        return FRF._raw(f, self.data[index], self.outputs, self.inputs, self.quantity)
+        return FRF.from_validated(f, self.data[index], self.outputs, self.inputs, self.quantity)
 
     # ------------------------------------------------------------ quantities
     def to(self, quantity: str) -> "FRF":
@@ -192,10 +196,10 @@ class FRF:
         factor = (1j * self.omega) ** k
         motion = np.array([not dofs.parse(x).is_scalar for x in self.outputs])
         scale = np.where(motion[None, :], factor[:, None], 1.0)[:, :, None]
-        return FRF._raw(self.freq, self.data * scale, self.outputs, self.inputs, quantity)
+        return FRF.from_validated(self.freq, self.data * scale, self.outputs, self.inputs, quantity)
 
     def copy(self) -> "FRF":
-        return FRF._raw(self.freq.copy(), self.data.copy(), self.outputs, self.inputs, self.quantity)
+        return FRF.from_validated(self.freq.copy(), self.data.copy(), self.outputs, self.inputs, self.quantity)
 
     def same_lines(self, other: Any, what: str = "FRF") -> None:
         """Raise unless ``other`` has these frequency lines (see :func:`check_same_lines`)."""

@@ -37,7 +37,9 @@ class SolveInfo:
     size: int
 
     @classmethod
-    def _from_core(cls, raw: tuple, size: int, batch: tuple[int, ...] = ()) -> "SolveInfo":
+    def from_core(cls, raw: tuple, size: int, batch: tuple[int, ...] = ()) -> "SolveInfo":
+        """From the core's ``(rank, cond, used, singular_values)`` arrays;
+        ``batch`` restores the leading shape of a stacked input."""
         rank, cond, used, sv = raw
         shape = batch if batch else rank.shape
         if sv is not None:

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 
 from . import _core
-from ._arrays import as_stack, resolve_threads, scalar
+from ._arrays import as_stack, resolve_threads
 from .info import SolveInfo
+from .options import NUMPY_RCOND, SolveOptions, solve_options
 
-#: numpy's default relative cut-off of ``np.linalg.pinv``.
-NUMPY_RCOND = 1e-15
+__all__ = ["svd", "pinv", "kernel", "SVDResult", "NUMPY_RCOND"]
 
 SVDResult = namedtuple("SVDResult", ["U", "S", "Vh"])
 
@@ -60,54 +60,6 @@ def svd(a: Any, full_matrices: bool = False, compute_uv: bool = True, hermitian:
     return SVDResult(u.reshape(batch + u.shape[1:]), s.reshape(batch + s.shape[1:]), vh.reshape(batch + vh.shape[1:]))
 
 
-def truncation_args(
-    rcond: Any = None,
-    rtol: Any = None,
-    atol: Any = None,
-    rank: Any = None,
-    trunc: Any = None,
-    mode: str = "remove",
-    size: int | None = None,
-) -> tuple[float, float, int | None, int | None]:
-    """Map the numpy / scipy / pyFBS truncation options to the core's rule.
-
-    Returns ``(rtol, atol, keep, remove)``: singular values are kept if they
-    are strictly above ``atol + rtol * σ_max`` *and* within the count rule.
-    """
-    if rcond is not None and rtol is not None:
-        raise ValueError("give rcond or rtol, not both (rcond is numpy's legacy name for rtol)")
-    if rcond is not None:
-        rtol = rcond
-    if rtol is None:
-        # numpy's default, unless an absolute threshold alone was asked for.
-        rtol_v = 0.0 if atol is not None else NUMPY_RCOND
-    else:
-        rtol_v = scalar(rtol, "rtol")
-    atol_v = 0.0 if atol is None else scalar(atol, "atol")
-    if rank is not None and trunc is not None:
-        raise ValueError("give rank or trunc, not both")
-    keep = remove = None
-    if mode not in ("remove", "keep"):
-        raise ValueError(f"mode must be 'remove' or 'keep', got {mode!r}")
-    if rank is not None:
-        keep = _count(rank, "rank")
-    elif trunc is not None:
-        t = _count(trunc, "trunc")
-        if mode == "keep":
-            keep = t
-        else:
-            if size is not None and t > size:
-                raise ValueError(f"trunc={t} removes more singular values than the {size} there are")
-            remove = t
-    return rtol_v, atol_v, keep, remove
-
-
-def _count(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)
-
-
 def pinv(
     a: Any,
     rcond: Any = None,
@@ -117,9 +69,10 @@ def pinv(
     atol: Any = None,
     rank: int | None = None,
     trunc: int | None = None,
-    mode: str = "remove",
+    mode: str | None = None,
     return_info: bool = False,
     threads: int | None = None,
+    options: SolveOptions | None = None,
 ):
     """Truncated Moore–Penrose pseudo-inverse of every line (eq. 4.25).
 
@@ -147,6 +100,10 @@ def pinv(
         Also return a :class:`SolveInfo` (rank, condition number and singular
         values per line).
     threads : int, optional
+    options : SolveOptions, optional
+        All of the above as one object (:mod:`fbsfast.options`); the keyword
+        arguments given replace its fields. The pseudo-inverse is always the
+        SVD one (``method`` is not used).
 
     The thresholds always apply, also with ``rank``/``trunc``: an exactly zero
     singular value is never inverted, so a zero line gives a zero
@@ -157,13 +114,16 @@ def pinv(
     (..., N, M) complex ndarray, and the SolveInfo if ``return_info``.
     """
     del hermitian
+    opts = solve_options(options, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
+                         threads=threads)
+    if opts.method != "svd":
+        opts = opts.replace(method="svd")
     arr, batch = as_stack(a, "a")
     size = min(arr.shape[-2:])
-    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, size)
-    out, raw = _core.pinv(arr, rt, at, keep, remove, bool(return_info), resolve_threads(threads))
+    out, raw = _core.pinv(arr, opts.check(size), bool(return_info))
     out = out.reshape(batch + out.shape[1:])
     if return_info:
-        return out, SolveInfo._from_core(raw, size, batch)
+        return out, SolveInfo.from_core(raw, size, batch)
     return out
 
 
@@ -190,11 +150,12 @@ def kernel(
     atol: Any = None,
     rank: int | None = None,
     trunc: int | None = None,
-    mode: str = "remove",
-    method: str = "svd",
-    cond_limit: float = 1e8,
+    mode: str | None = None,
+    method: str | None = None,
+    cond_limit: float | None = None,
     return_info: bool = False,
     threads: int | None = None,
+    options: SolveOptions | None = None,
 ):
     """The coupling kernel ``v = x · C⁺ · y`` of every line (eq. 4.12, 4.25).
 
@@ -221,46 +182,24 @@ def kernel(
     return_info : bool
         Also return a :class:`SolveInfo`.
     threads : int, optional
+    options : SolveOptions, optional
+        All of the above as one object; the keyword arguments given replace
+        its fields.
 
     Returns
     -------
     (n_lines, p, q) complex ndarray, and the SolveInfo if ``return_info``.
     """
+    opts = solve_options(options, method=method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc,
+                         mode=mode, cond_limit=cond_limit, threads=threads)
     xs, bx = as_stack(x, "x")
     cs, bc = as_stack(C, "C")
     ys, by = as_stack(y, "y")
     xs, cs, ys = _broadcast_lines([xs, cs, ys], ["x", "C", "y"])
     size = min(cs.shape[-2:])
-    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, size)
-    limit = _cond_limit(cond_limit)
-    meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
-    out, raw = _core.kernel(xs, cs, ys, meth, rt, at, keep, remove, limit, bool(return_info), resolve_threads(threads))
+    out, raw = _core.kernel(xs, cs, ys, opts.check(size), bool(return_info))
     if not (bx or bc or by):
         out = out[0]
     if return_info:
-        return out, SolveInfo._from_core(raw, size)
+        return out, SolveInfo.from_core(raw, size)
     return out
-
-
-def _method(method: str, **truncation: Any) -> str:
-    """Check ``method``; ``"lu"`` does not truncate, so truncation options
-    given with it are an error rather than silently ignored."""
-    if method not in ("svd", "lu", "auto"):
-        raise ValueError(f"method must be 'svd', 'lu' or 'auto', got {method!r}")
-    given = [k for k, v in truncation.items() if v is not None]
-    if method == "lu" and given:
-        raise ValueError(
-            f"method='lu' solves without truncation, but {', '.join(given)} was given: "
-            "use method='svd' (or 'auto') to truncate the pseudo-inverse"
-        )
-    return method
-
-
-def _cond_limit(value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"cond_limit must be a number >= 1, got {value!r}") from None
-    if not v >= 1.0:
-        raise ValueError(f"cond_limit must be >= 1, got {value!r}")
-    return v

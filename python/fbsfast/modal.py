@@ -36,7 +36,8 @@ def _freq(freq: Any) -> np.ndarray:
     return f
 
 
-def _quantity_factor(omega: np.ndarray, quantity: str) -> np.ndarray:
+def quantity_factor(omega: np.ndarray, quantity: str) -> np.ndarray:
+    """``(iω)^k`` that turns a receptance into ``quantity`` (k = 0, 1, 2)."""
     if quantity not in QUANTITIES:
         raise ValueError(f"quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
     return (1j * omega) ** QUANTITIES[quantity]
@@ -58,7 +59,9 @@ class _Model:
 
     dofs: list[str]
 
-    def _index(self, labels: Any, what: str) -> tuple[np.ndarray, tuple[str, ...]]:
+    def index(self, labels: Any, what: str = "DoF") -> tuple[np.ndarray, tuple[str, ...]]:
+        """Positions of ``labels`` among the model's DoFs (all if None) and
+        the labels; an unknown label is an error naming ``what``."""
         if labels is None:
             return np.arange(len(self.dofs)), tuple(self.dofs)
         labels = [labels] if isinstance(labels, str) else list(labels)
@@ -122,19 +125,19 @@ class ModalModel(_Model):
             threads: int | None = None) -> FRF:
         f = _freq(freq)
         w = 2 * np.pi * f
-        oi, outs = self._index(outputs, "output")
-        ii, ins = self._index(inputs, "input")
+        oi, outs = self.index(outputs, "output")
+        ii, ins = self.index(inputs, "input")
         d = self.damping.modal_receptance(2 * np.pi * self.freq_hz, w)
         bad = ~np.isfinite(d)
         if bad.any():
             k, r = np.argwhere(bad)[0]
             raise ValueError(f"mode {r} ({self.freq_hz[r]:g} Hz) is undamped and line {k} ({f[k]:g} Hz) is at "
                              "its natural frequency: the modal receptance is infinite there")
-        d = np.ascontiguousarray(d * _quantity_factor(w, quantity)[:, None], dtype=complex)
+        d = np.ascontiguousarray(d * quantity_factor(w, quantity)[:, None], dtype=complex)
         L = np.ascontiguousarray(self.shapes[oi])
         R = np.ascontiguousarray(self.shapes[ii].T)
         H = _core.modal_sum(L, R, d, resolve_threads(threads))
-        return FRF._raw(f, H, outs, ins, quantity)
+        return FRF.from_validated(f, H, outs, ins, quantity)
 
 
 class ComplexModalModel(_Model):
@@ -174,16 +177,16 @@ class ComplexModalModel(_Model):
             threads: int | None = None) -> FRF:
         f = _freq(freq)
         w = 2 * np.pi * f
-        oi, outs = self._index(outputs, "output")
-        ii, ins = self._index(inputs, "input")
+        oi, outs = self.index(outputs, "output")
+        ii, ins = self.index(inputs, "input")
         den = self.modal_a[None, :] * (1j * w[:, None] - self.eigenvalues[None, :])
         if np.any(den == 0):
             raise ValueError("a line sits exactly on an undamped pole: the receptance is infinite there")
-        d = np.ascontiguousarray(_quantity_factor(w, quantity)[:, None] / den)
+        d = np.ascontiguousarray(quantity_factor(w, quantity)[:, None] / den)
         L = np.ascontiguousarray(self.shapes[oi])
         R = np.ascontiguousarray(self.shapes[ii].T)
         H = _core.modal_sum(L, R, d, resolve_threads(threads))
-        return FRF._raw(f, H, outs, ins, quantity)
+        return FRF.from_validated(f, H, outs, ins, quantity)
 
 
 def _csc(a: Any, n: int, name: str):
@@ -257,8 +260,8 @@ class MCKModel(_Model):
         dynamic stiffness per line (sparse, in Rust, parallel over lines)."""
         f = _freq(freq)
         w = 2 * np.pi * f
-        oi, outs = self._index(outputs, "output")
-        ii, ins = self._index(inputs, "input")
+        oi, outs = self.index(outputs, "output")
+        ii, ins = self.index(inputs, "input")
         try:
             terms = [(E, np.ascontiguousarray(np.broadcast_to(np.asarray(g(f), dtype=complex), f.shape)))
                      for E, g in self._terms] or None
@@ -271,10 +274,10 @@ class MCKModel(_Model):
                 raise ValueError(f"the dynamic stiffness K − ω²M + iωC is singular at line {k} ({f[k]:g} Hz): "
                                  "an undamped resonance, or a free (rigid-body) model at 0 Hz") from None
             raise
-        fac = _quantity_factor(w, quantity)
+        fac = quantity_factor(w, quantity)
         if quantity != "receptance":
             H *= fac[:, None, None]
-        return FRF._raw(f, H, outs, ins, quantity)
+        return FRF.from_validated(f, H, outs, ins, quantity)
 
     def response(self, freq: Any, outputs: Any, loads: Any, quantity: str = "receptance",
                  threads: int | None = None) -> np.ndarray:
@@ -282,7 +285,7 @@ class MCKModel(_Model):
         ``(n, q)`` (one direct solve per line, eq. 4.40): ``(n_lines, p, q)``."""
         f = _freq(freq)
         w = 2 * np.pi * f
-        oi, _ = self._index(outputs, "output")
+        oi, _ = self.index(outputs, "output")
         L = np.asarray(loads, dtype=complex)
         if L.ndim == 1:
             L = L[:, None]
@@ -293,7 +296,7 @@ class MCKModel(_Model):
         H = _core.mck_receptance(self.n, self._m, self._k, self._c, w, oi.tolist(), [], resolve_threads(threads),
                                  terms, np.ascontiguousarray(L))
         if quantity != "receptance":
-            H *= _quantity_factor(w, quantity)[:, None, None]
+            H *= quantity_factor(w, quantity)[:, None, None]
         return H
 
     # ------------------------------------------------------------ real modes
@@ -362,7 +365,7 @@ class MCKModel(_Model):
     def _with_residual_modes(self, lam: np.ndarray, phi: np.ndarray, labels: list[str]):
         import scipy.linalg as sla
 
-        idx, _ = self._index(labels, "residual DoF")
+        idx, _ = self.index(labels, "residual DoF")
         rigid = lam == 0
         # static flexibility of the elastic part at a near-zero shift, minus the kept modes
         w1 = 1e-3 * np.sqrt(lam[~rigid].min()) if (~rigid).any() else 1.0

@@ -98,7 +98,7 @@ def _fit(modal: FRF, reference: Any, freq_hz: Sequence[float], order: int, model
     coef, *_ = np.linalg.lstsq(V / scale, R.reshape(f.size, -1), rcond=None)
     coef = (coef / scale[:, None]).reshape(order + 1, p, q)
     comp = Compensation(modal, coef, f)
-    corrected = FRF._raw(modal.freq, modal.data + comp.residual(modal.freq), modal.outputs, modal.inputs,
+    corrected = FRF.from_validated(modal.freq, modal.data + comp.residual(modal.freq), modal.outputs, modal.inputs,
                          modal.quantity)
     return Compensation(corrected, coef, f)
 

@@ -41,7 +41,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from . import _core, dofs
-from ._arrays import _readable, resolve_threads
+from ._arrays import readable, resolve_threads
 from .frf import FRF
 
 RIGID = ("X", "Y", "Z", "RX", "RY", "RZ")
@@ -455,12 +455,12 @@ class VPT:
         if isinstance(frf, FRF):
             rows = _positions(frf.outputs, self.channels, "output")
             cols = _positions(frf.inputs, self.impacts, "input")
-            return _readable(frf.data), rows, cols, frf
+            return readable(frf.data), rows, cols, frf
         y = np.asarray(frf)
         if y.ndim != 3 or y.shape[1:] != (len(self.channels), len(self.impacts)):
             raise ValueError(f"FRF array must be (n_lines, {len(self.channels)} channels, {len(self.impacts)} "
                              f"impacts) in table order, got {y.shape}")
-        y = _readable(y.astype(complex, copy=False))
+        y = readable(y.astype(complex, copy=False))
         return y, np.arange(y.shape[1]), np.arange(y.shape[2]), None
 
     def transform(self, frf: Any, *, threads: int | None = None) -> FRF | np.ndarray:
@@ -478,7 +478,7 @@ class VPT:
         out = _sandwich(y, ru, u.T, cf, f.T.T, th, rp, cp)
         if src is None:
             return out
-        return FRF._raw(src.freq, out, tuple(self.output_labels), tuple(self.input_labels), src.quantity)
+        return FRF.from_validated(src.freq, out, tuple(self.output_labels), tuple(self.input_labels), src.quantity)
 
     def consistency(self, frf: Any, *, threads: int | None = None) -> dict[str, "VPConsistency"]:
         """Sensor and impact consistency per virtual point (and the

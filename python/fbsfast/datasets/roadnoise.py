@@ -459,8 +459,8 @@ def _body_frf(mck: MCKModel, c_mic: np.ndarray, freq: np.ndarray, outputs: list[
         sl = slice(lo, min(freq.size, lo + 512))
         data[sl], vol[sl] = block(freq[sl])
     return {
-        "frf": FRF._raw(freq, data, tuple(labels_out), tuple(inputs), "receptance"),
-        "volume": FRF._raw(freq, vol, tuple(outputs), (MIC,), "receptance"),
+        "frf": FRF.from_validated(freq, data, tuple(labels_out), tuple(inputs), "receptance"),
+        "volume": FRF.from_validated(freq, vol, tuple(outputs), (MIC,), "receptance"),
     }
 
 
@@ -505,7 +505,7 @@ def _exact(Ma, Ka, modal_a: ModalModel, la, Mb, Kb, Cb, lb, c_mic, connections, 
             rows.append(np.einsum("r,krq->kq", c_mic[cm], H[:, [pos[f"B/{lb[r]}"] for r in cm], :]))
         else:
             rows.append(H[:, pos[x], :])
-    return FRF._raw(freq, np.stack(rows, axis=1), tuple(outputs), tuple(inputs), "receptance")
+    return FRF.from_validated(freq, np.stack(rows, axis=1), tuple(outputs), tuple(inputs), "receptance")
 
 
 def _noisy(frf: FRF, level: float, rng: np.random.Generator) -> FRF:
@@ -520,4 +520,4 @@ def _noisy(frf: FRF, level: float, rng: np.random.Generator) -> FRF:
     delta = np.triu(level * rng.standard_normal((len(common), len(common))), 1)
     scale = 1 + delta - delta.T
     d[:, np.ix_(oi, ii)[0], np.ix_(oi, ii)[1]] *= scale[None]
-    return FRF._raw(frf.freq, d, frf.outputs, frf.inputs, frf.quantity)
+    return FRF.from_validated(frf.freq, d, frf.outputs, frf.inputs, frf.quantity)

@@ -477,7 +477,7 @@ class LazyFRF:
         return buf[:n].reshape(shape)
 
     def _frf(self, r: range, data: np.ndarray, outputs: tuple, inputs: tuple) -> FRF:
-        return FRF._raw(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity)
+        return FRF.from_validated(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity)
 
     def read(self, lines: slice | None = None, *, out: np.ndarray | None = None) -> FRF:
         """The FRF of ``lines`` (a slice; ``None``: all), complex128 in memory

@@ -9,7 +9,7 @@
 use crate::convert::to_py;
 use fbsfast_core::factor::{Method, SolveOptions};
 use fbsfast_core::truncation::{Count, Truncation};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyAttributeError, PyValueError};
 use pyo3::prelude::*;
 
 /// The options of one call: the core's [`SolveOptions`] and the threads.
@@ -23,11 +23,17 @@ impl<'a, 'py> FromPyObject<'a, 'py> for Options {
     type Error = PyErr;
 
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let py = obj.py();
+        // a property that raises (a bad FBSFAST_NUM_THREADS) keeps its own error
         let get = |name: &str| {
-            obj.getattr(name).map_err(|_| {
-                PyValueError::new_err(format!(
-                    "options must be an fbsfast.SolveOptions (no attribute {name:?})"
-                ))
+            obj.getattr(name).map_err(|e| {
+                if e.is_instance_of::<PyAttributeError>(py) {
+                    PyValueError::new_err(format!(
+                        "options must be an fbsfast.SolveOptions (no attribute {name:?})"
+                    ))
+                } else {
+                    e
+                }
             })
         };
         let method: String = get("method")?.extract()?;

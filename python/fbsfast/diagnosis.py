@@ -17,23 +17,23 @@ import numpy as np
 
 from . import _core
 from ._arrays import resolve_threads
-from .conditioning import Reciprocity, cmif, reciprocity
-from .coupling import _problem
+from .conditioning import ReciprocityCheck, cmif, reciprocity
+from .coupling import coupling_problem
 from .info import SolveInfo
-from .linalg import truncation_args
+from .options import SolveOptions, solve_options
 
-__all__ = ["InterfaceDiagnostics", "TruncationAdvice", "Diagnostics", "interface_diagnostics", "diagnostics"]
+__all__ = ["InterfaceDiagnostics", "TruncationAdvice", "Diagnostics", "interface_diagnostics", "diagnostics",
+           "kept_count"]
 
 
-def kept_count(sv: np.ndarray, rtol: float, atol: float, keep: int | None, remove: int | None) -> np.ndarray:
-    """How many singular values per line the core's truncation rule keeps
-    (``s > atol + rtol·s_max`` and within the count rule; see
-    :func:`fbsfast.pinv`)."""
-    k = sv.shape[-1]
-    cutoff = atol + rtol * sv[..., :1]
-    by_value = np.count_nonzero(sv > cutoff, axis=-1)
-    by_count = k if keep is None and remove is None else (min(keep, k) if keep is not None else max(k - remove, 0))
-    return np.minimum(by_value, by_count)
+def kept_count(sv: np.ndarray, options: SolveOptions | None = None, **kw) -> np.ndarray:
+    """How many of the singular values ``sv`` ``(..., k)`` (non-increasing
+    per line) the truncation of ``options`` keeps: the core's own rule, the
+    one :func:`fbsfast.pinv` applies."""
+    opts = solve_options(options, **kw)
+    s = np.ascontiguousarray(np.asarray(sv, dtype=float))
+    flat = s.reshape(-1, s.shape[-1])
+    return _core.kept_count(flat, opts.check(s.shape[-1])).reshape(s.shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -109,11 +109,12 @@ class InterfaceDiagnostics:
             return np.where(s[:, 0] > 0, s[:, -1] / s[:, 0], 0.0)
 
     def effective_rank(self, rcond: Any = None, *, rtol: Any = None, atol: Any = None,
-                       rank: int | None = None, trunc: int | None = None, mode: str = "remove") -> np.ndarray:
+                       rank: int | None = None, trunc: int | None = None, mode: str | None = None,
+                       options: SolveOptions | None = None) -> np.ndarray:
         """The rank the pseudo-inverse keeps per line with these options
         (same rules and defaults as :func:`fbsfast.pinv`)."""
-        rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, self.size)
-        return kept_count(self.singular_values, rt, at, keep, remove)
+        return kept_count(self.singular_values, options, rcond=rcond, rtol=rtol, atol=atol, rank=rank,
+                          trunc=trunc, mode=mode)
 
     def resonances(self) -> np.ndarray:
         """Lines where ``σ_min/σ_max`` has a local minimum (the assembly's
@@ -125,12 +126,14 @@ class InterfaceDiagnostics:
         return np.flatnonzero(interior) + 1
 
     def advice(self, rcond: Any = None, *, threshold: float = 1e-6, rtol: Any = None, atol: Any = None,
-               rank: int | None = None, trunc: int | None = None, mode: str = "remove") -> TruncationAdvice:
+               rank: int | None = None, trunc: int | None = None, mode: str | None = None,
+               options: SolveOptions | None = None) -> TruncationAdvice:
         """Lines where ``σ_min/σ_max < threshold`` and the rank the given
         truncation keeps on each."""
         ratio = self.ratio
         lines = np.flatnonzero(ratio < threshold)
-        kept = self.effective_rank(rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode)[lines]
+        kept = self.effective_rank(rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
+                                   options=options)[lines]
         res = np.isin(lines, self.resonances())
         freq = None if self.freq is None else self.freq[lines]
         return TruncationAdvice(lines, freq, ratio[lines], kept, self.size, res, float(threshold))
@@ -140,8 +143,8 @@ def interface_diagnostics(Y: Any, Bu: Any, Bf: Any = None, *, interface_flexibil
                           freq: Any = None, threads: int | None = None) -> InterfaceDiagnostics:
     """Singular values of ``Cc = Bu Y Bfᵀ + Γ`` on every line, without
     coupling (arguments as :func:`fbsfast.lm_fbs`)."""
-    problem, _, _, _ = _problem(Y, Bu, Bf, interface_flexibility)
-    sv = _core.interface_singular_values(problem, resolve_threads(threads))
+    problem, _ = coupling_problem(Y, Bu, Bf, interface_flexibility=interface_flexibility)
+    sv = problem.interface_singular_values(resolve_threads(threads))
     f = None if freq is None else np.asarray(freq, dtype=float)
     if f is not None and f.shape != (sv.shape[0],):
         raise ValueError(f"freq has shape {f.shape}, expected ({sv.shape[0]},)")
@@ -154,7 +157,7 @@ class Diagnostics:
     per substructure the reciprocity of its FRF matrix and its CMIF."""
 
     interface: InterfaceDiagnostics
-    reciprocity: list[Reciprocity | None] = field(default_factory=list)
+    reciprocity: list[ReciprocityCheck | None] = field(default_factory=list)
     cmif: list[np.ndarray] = field(default_factory=list)
 
     def __str__(self) -> str:
@@ -180,7 +183,7 @@ def diagnostics(Y: Any, Bu: Any, Bf: Any = None, *, interface_flexibility: Any =
     """Interface singular values, reciprocity and CMIF of a coupling problem."""
     blocks = Y if isinstance(Y, (list, tuple)) else [Y]
     iface = interface_diagnostics(Y, Bu, Bf, interface_flexibility=interface_flexibility, freq=freq, threads=threads)
-    recs: list[Reciprocity | None] = []
+    recs: list[ReciprocityCheck | None] = []
     cms = []
     for y in blocks:
         arr = np.asarray(y)

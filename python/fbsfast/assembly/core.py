@@ -1,24 +1,23 @@
-"""Assemblies of labelled substructures: coupling, decoupling, TPA.
+"""Assemblies of labelled substructures: coupling and decoupling.
 
 ``Assembly`` holds substructures by name (labelled :class:`~fbsfast.FRF`
 objects, measured or synthesised), connections between their DoFs by label
 (rigid, springs, bushings: :mod:`fbsfast.connectors`) and answers, from one
-per-line factorisation of the interface problem:
-
-- coupled FRFs between chosen outputs and inputs (eqs. 4.1–4.6) — only the
-  requested blocks are read and computed, never the full matrix;
-- interface force transmissibility (eqs. 4.7–4.11) and interface forces for
-  an input spectrum;
-- path contributions to an output (eq. 4.4 split by interface DoF and by
-  connection), ranked;
-- operating responses to an input spectrum or an input PSD matrix, and their
-  band RMS.
+per-line factorisation of the interface problem, the coupled FRFs between
+chosen outputs and inputs (eqs. 4.1–4.6) — only the requested blocks are
+read and computed, never the full matrix. Transfer path analysis of the
+coupled model lives in :mod:`fbsfast.assembly.paths`, connector studies in
+:mod:`fbsfast.assembly.sensitivity`, identification in
+:mod:`fbsfast.assembly.identification`; the :class:`Assembly` methods of the
+same names call them.
 
 The coupling is LM-FBS: for the pairs of connected DoFs, ``Bu`` is signed
 Boolean (+1 on the first substructure, −1 on the second; one +1 for a
 connection to ground), ``Bf = Bu``, and ``Γ = K⁻¹`` holds the connectors'
 flexibility. With two substructures this is the thesis' eq. 4.1,
-``Cc = H_A[ca,ca] + H_B[cb,cb] + K⁻¹``.
+``Cc = H_A[ca,ca] + H_B[cb,cb] + K⁻¹``. The core's coupling problem (index
+maps, signs, ``Γ``) is built once per layout and reused by every query
+until a substructure or a connection is added.
 
 Signs: the interface force ``λ_k`` of a pair is the force the connection
 applies on the pair's second DoF (``−λ_k`` on the first); for a spring,
@@ -27,21 +26,24 @@ applies on the pair's second DoF (``−λ_k`` on the first); for a spring,
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from . import _core, dofs
-from ._arrays import _readable, resolve_threads
-from .connectors import Connector, Rigid
-from .frf import FRF, check_same_lines
-from .info import SolveInfo
-from .linalg import _cond_limit, _method, truncation_args
+from .. import _core, dofs
+from .._arrays import readable, resolve_threads
+from ..connectors import Connector, Rigid
+from ..frf import FRF, check_same_lines
+from ..info import SolveInfo
+from ..options import SolveOptions, solve_options
 
-__all__ = ["Assembly", "Connection", "PathContributions", "couple", "decouple", "band_rms"]
+__all__ = ["Assembly", "Connection", "couple", "decouple", "SEP"]
 
 SEP = "/"
+
+#: what a DoF must be for a query: an output (a row of its FRF) or an input (a column)
+KINDS = {"output": "row", "input": "col"}
 
 
 @dataclass
@@ -80,32 +82,23 @@ class _Sub:
                    {x: k for k, x in enumerate(labels)})
 
 
-@dataclass(frozen=True)
-class PathContributions:
-    """Contributions to the response of one output.
+@dataclass
+class _Sub:
+    frf: FRF
+    negate: bool
+    dof_labels: list[str]  # the substructure's DoF set: outputs, then inputs not among them
+    row_map: list[int]     # per DoF: output index or -1
+    col_map: list[int]     # per DoF: input index or -1
+    index: dict[str, int]  # label -> position in dof_labels (thousands of channels: no list scans)
+    offset: int = 0
 
-    ``by_pair`` ``(n_lines, n_pairs)`` and ``by_connection`` ``(n_lines,
-    n_connections)`` sum, with ``direct`` (the output's own response to the
-    inputs when it is on the loaded substructure), to ``total``.
-    ``ranking`` lists the connections by RMS contribution over the lines,
-    largest first: ``(name, rms, share of the sum of the RMS)``.
-    """
-
-    freq: np.ndarray
-    output: str
-    total: np.ndarray
-    direct: np.ndarray
-    by_pair: np.ndarray
-    pair_labels: list[str]
-    by_connection: np.ndarray
-    connection_names: list[str]
-    ranking: list[tuple[str, float, float]] = field(default_factory=list)
-
-    def table(self) -> str:
-        rows = [f"{'rank':>4}  {'connection':<24} {'RMS':>12} {'share':>7}"]
-        for i, (nm, rms, share) in enumerate(self.ranking, 1):
-            rows.append(f"{i:>4}  {nm:<24} {rms:12.4e} {share:7.1%}")
-        return "\n".join(rows)
+    @classmethod
+    def of(cls, frf: FRF, negate: bool) -> "_Sub":
+        o = {x: i for i, x in enumerate(frf.outputs)}
+        labels = list(frf.outputs) + [x for x in frf.inputs if x not in o]
+        i_ = {x: i for i, x in enumerate(frf.inputs)}
+        return cls(frf, negate, labels, [o.get(x, -1) for x in labels], [i_.get(x, -1) for x in labels],
+                   {x: k for k, x in enumerate(labels)})
 
 
 class Assembly:
@@ -124,6 +117,7 @@ class Assembly:
         self._subs: dict[str, _Sub] = {}
         self._connections: list[Connection] = []
         self._freq: np.ndarray | None = None
+        self._problem: _core.CouplingProblem | None = None
 
     # ------------------------------------------------------------ building
     def add(self, name: str, frf: Any, *, negate: bool = False) -> "Assembly":
@@ -132,7 +126,7 @@ class Assembly:
         :meth:`couple_to_hdf5`). ``negate=True`` adds ``−Y``: the residual
         substructure of a decoupling (eq. 4.1 with a negated admittance
         removes it from an assembly)."""
-        from .io import LazyFRF
+        from ..io import LazyFRF
 
         if not isinstance(name, str) or not name or SEP in name:
             raise ValueError(f"substructure name must be a non-empty string without {SEP!r}, got {name!r}")
@@ -148,6 +142,7 @@ class Assembly:
             raise ValueError(f"substructure {name!r} is {frf.quantity}; the others are "
                              f"{next(iter(self._subs.values())).frf.quantity} (convert with .to())")
         self._subs[name] = _Sub.of(frf, negate)
+        self._problem = None
         return self
 
     def connect(self, a: str, a_dofs: Sequence[str] | str, b: str | None = None,
@@ -181,6 +176,7 @@ class Assembly:
         if any(c.name == conn.name for c in self._connections):
             raise ValueError(f"a connection named {conn.name!r} exists already")
         self._connections.append(conn)
+        self._problem = None
         return self
 
     def replace(self, *, connectors: dict[str, Connector] | None = None,
@@ -203,25 +199,12 @@ class Assembly:
                 raise ValueError(f"replacement FRF of {name!r} must have the same outputs and inputs")
             new.add(name, frf, negate=s.negate)
         for c in self._connections:
-            new._connections.append(Connection(c.a, list(c.a_dofs), c.b, list(c.b_dofs),
-                                               connectors.get(c.name, c.connector), c.name))
+            new.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,
+                        connectors.get(c.name, c.connector), name=c.name)
         return new
 
-    def sweep(self, outputs, inputs, variants: Any, **options: Any):
-        """The coupled FRF for many connector variants in one Rust call
-        (:func:`fbsfast.sensitivity.sweep`)."""
-        from .sensitivity import sweep
 
-        return sweep(self, outputs, inputs, variants, **options)
-
-    def sensitivity(self, outputs, inputs, parameters: Sequence[str], **options: Any):
-        """Analytic derivatives of the coupled FRF with respect to connector
-        parameters (:func:`fbsfast.sensitivity.sensitivity`)."""
-        from .sensitivity import sensitivity
-
-        return sensitivity(self, outputs, inputs, parameters, **options)
-
-    # ------------------------------------------------------------ helpers
+    # ------------------------------------------------------------ queries
     def _sub(self, name: str) -> _Sub:
         if name not in self._subs:
             raise ValueError(f"unknown substructure {name!r}{dofs.closest(name, list(self._subs))}")
@@ -240,6 +223,31 @@ class Assembly:
     @property
     def connections(self) -> list[Connection]:
         return list(self._connections)
+
+    def substructure(self, name: str) -> FRF:
+        """The FRF of substructure ``name`` as it was added (not negated)."""
+        return self._sub(name).frf
+
+    def is_negated(self, name: str) -> bool:
+        """Whether substructure ``name`` enters as ``−Y`` (decoupling)."""
+        return self._sub(name).negate
+
+    @property
+    def quantity(self) -> str:
+        """The substructures' quantity (receptance, mobility or accelerance)."""
+        if not self._subs:
+            raise ValueError("the assembly has no substructure")
+        return next(iter(self._subs.values())).frf.quantity
+
+    @property
+    def pair_labels(self) -> list[str]:
+        """One label per interface pair (``connection:a>b``), in constraint order."""
+        return [lab for c in self._connections for lab in c.pair_labels]
+
+    @property
+    def n_pairs(self) -> int:
+        """The number of interface pairs, ``m``: the size of the interface matrix."""
+        return sum(len(c.a_dofs) for c in self._connections)
 
     def _layout(self) -> None:
         o = 0
@@ -270,29 +278,41 @@ class Assembly:
                              f"write it as '{owners[0]}{SEP}{d.label}'")
         return owners[0], d.label
 
-    def _global(self, labels: Iterable[str], what: str, need: str) -> tuple[list[int], list[str]]:
-        """Global DoF numbers and qualified canonical labels; ``need`` is
-        ``"row"`` (an output) or ``"col"`` (an input). A reversed label names
-        the same DoF: results and spectra are in the canonical frame."""
+    def dof_indices(self, labels: Iterable[str] | str, kind: str = "output") -> tuple[list[int], list[str]]:
+        """The global DoF numbers of ``labels`` in the coupling problem and
+        their qualified canonical labels (``sub/NODE:DIR``); ``kind`` is
+        ``"output"`` (each must be an output of its FRF) or ``"input"``. A
+        reversed label names the same DoF: results are in the canonical frame."""
+        if kind not in KINDS:
+            raise ValueError(f"kind must be 'output' or 'input', got {kind!r}")
         self._layout()
         idx, names = [], []
         labels = [labels] if isinstance(labels, str) else list(labels)
         if not labels:
-            raise ValueError(f"no {what} given")
+            raise ValueError(f"no {kind} given")
         for lab in labels:
-            sub, canon = self.resolve(lab, what)
+            sub, canon = self.resolve(lab, kind)
             s = self._subs[sub]
             k = s.index[canon]
-            if need == "row" and s.row_map[k] < 0:
-                raise ValueError(f"{what} {lab!r} is not an output of {sub!r}'s FRF (it is only an input there)")
-            if need == "col" and s.col_map[k] < 0:
-                raise ValueError(f"{what} {lab!r} is not an input of {sub!r}'s FRF (it is only an output there)")
+            if kind == "output" and s.row_map[k] < 0:
+                raise ValueError(f"output {lab!r} is not an output of {sub!r}'s FRF (it is only an input there)")
+            if kind == "input" and s.col_map[k] < 0:
+                raise ValueError(f"input {lab!r} is not an input of {sub!r}'s FRF (it is only an output there)")
             idx.append(s.offset + k)
             names.append(f"{sub}{SEP}{canon}")
         return idx, names
 
-    def _problem(self) -> tuple[tuple, int, int]:
-        """The core's coupling problem: blocks with their DoF maps, Bu, Γ."""
+    # ------------------------------------------------------------ the coupling problem
+    def problem(self) -> _core.CouplingProblem:
+        """The core's coupling problem of this layout: blocks with their DoF
+        maps and signs, the signed Boolean ``Bu`` as CSR, ``Γ`` of the
+        connectors. Built on first use and cached until :meth:`add` or
+        :meth:`connect` changes the layout; the FRFs are held, not copied."""
+        if self._problem is None:
+            self._problem = self._build_problem()
+        return self._problem
+
+    def _build_problem(self) -> _core.CouplingProblem:
         if not self._subs:
             raise ValueError("the assembly has no substructure")
         if not self._connections:
@@ -322,15 +342,15 @@ class Assembly:
         if lazy:
             raise ValueError(f"substructures {lazy} are on disk (LazyFRF): couple them chunk by chunk with "
                              f".couple_to_hdf5(), or read them into memory with .read()")
-        flex = self._flexibility(m)
-        blocks = [_readable(-s.frf.data if s.negate else s.frf.data) for s in self._subs.values()]
-        maps = ([s.row_map for s in self._subs.values()], [s.col_map for s in self._subs.values()])
-        full, diag = flex if flex is not None else (None, None)
-        problem = (blocks, list(self._subs), None, csr, None, None, full, diag, maps[0], maps[1])
-        return problem, n, m
+        subs = list(self._subs.values())
+        return _core.CouplingProblem(
+            [readable(s.frf.data) for s in subs], list(self._subs), csr,
+            row_maps=[s.row_map for s in subs], col_maps=[s.col_map for s in subs],
+            negated=[s.negate for s in subs], flexibility=self._flexibility(m))
 
-    def _flexibility(self, m: int):
-        """``(full, diag)`` Γ of all pairs, or None for a rigid assembly."""
+    def _flexibility(self, m: int) -> np.ndarray | None:
+        """Γ of all pairs: ``(nf, m)`` one value per pair, ``(nf, m, m)``
+        with a full connector, or None for a rigid assembly."""
         nf = self.freq.size
         parts = []
         for c in self._connections:
@@ -345,7 +365,7 @@ class Assembly:
                 if g is not None:
                     diag[:, o:o + d] = g
                 o += d
-            return None, diag
+            return diag
         full = np.zeros((nf, m, m), dtype=np.complex128)
         o = 0
         for c, g in zip(self._connections, parts):
@@ -356,70 +376,77 @@ class Assembly:
                 else:
                     full[:, o:o + d, o:o + d] = g
             o += d
-        return full, None
-
-    def _pair_labels(self) -> list[str]:
-        return [lab for c in self._connections for lab in c.pair_labels]
-
-    # ------------------------------------------------------------ coupling
-    def couple(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *, method: str = "svd",
-               rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
-               trunc: int | None = None, mode: str = "remove", cond_limit: float = 1e8,
-               return_info: bool = False, threads: int | None = None):
-        """The coupled FRF from ``inputs`` to ``outputs`` (labels), a labelled
-        :class:`~fbsfast.FRF` (``sub/NODE:DIR``). Options as
-        :func:`fbsfast.lm_fbs`."""
-        rows, out_names = self._global(outputs, "output", "row")
-        cols, in_names = self._global(inputs, "input", "col")
-        problem, n, m = self._problem()
-        rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
-        meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
-        try:
-            out, raw = _core.lm_fbs(problem, rows, cols, meth, rt, at, keep, remove, _cond_limit(cond_limit),
-                                    bool(return_info), resolve_threads(threads))
-        except _core.NonFiniteError as e:
-            raise self._label_error(e) from None
-        frf = FRF._raw(self.freq, out, tuple(out_names), tuple(in_names), self._quantity())
-        if return_info:
-            return frf, SolveInfo._from_core(raw, m)
-        return frf
-
-    def _quantity(self) -> str:
-        return next(iter(self._subs.values())).frf.quantity
+        return full
 
     def _label_error(self, e: Exception) -> ValueError:
         """A core NaN/Inf error re-told with the substructure's labels."""
         arg, line, row, col = e.arg, e.line, e.row, e.col
         s = self._subs.get(arg)
-        if s is None:
+        if s is None or row is None or col is None:
             return ValueError(str(e.args[0]))
         f = s.frf
         return ValueError(f"substructure {arg!r}: the FRF from input {f.inputs[col]} to output {f.outputs[row]} "
                           f"is not finite at line {line} ({f.freq[line]:g} Hz)")
 
+    def _solve(self, call, *args):
+        """Run a query of the coupling problem, NaN/Inf errors told with labels."""
+        try:
+            return call(*args)
+        except _core.NonFiniteError as e:
+            raise self._label_error(e) from None
+
+    # ------------------------------------------------------------ coupling
+    def couple(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *, method: str | None = None,
+               rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
+               trunc: int | None = None, mode: str | None = None, cond_limit: float | None = None,
+               return_info: bool = False, threads: int | None = None, options: SolveOptions | None = None):
+        """The coupled FRF from ``inputs`` to ``outputs`` (labels), a labelled
+        :class:`~fbsfast.FRF` (``sub/NODE:DIR``). Solve options as
+        :class:`~fbsfast.SolveOptions` (or as keyword arguments)."""
+        rows, out_names = self.dof_indices(outputs, "output")
+        cols, in_names = self.dof_indices(inputs, "input")
+        problem = self.problem()
+        m = problem.n_constraints
+        opts = solve_options(options, method=method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc,
+                             mode=mode, cond_limit=cond_limit, threads=threads).check(m)
+        out, raw = self._solve(problem.couple, rows, cols, opts, bool(return_info))
+        frf = FRF.from_validated(self.freq, out, tuple(out_names), tuple(in_names), self.quantity)
+        if return_info:
+            return frf, SolveInfo.from_core(raw, m)
+        return frf
+
     def diagnostics(self, threads: int | None = None):
         """Singular values of the interface matrix per line
         (:class:`~fbsfast.InterfaceDiagnostics`), without coupling."""
-        from .diagnostics import InterfaceDiagnostics
+        from ..diagnosis import InterfaceDiagnostics
 
-        problem, _, _ = self._problem()
-        try:
-            sv = _core.interface_singular_values(problem, resolve_threads(threads))
-        except _core.NonFiniteError as e:
-            raise self._label_error(e) from None
+        problem = self.problem()
+        sv = self._solve(problem.interface_singular_values, resolve_threads(threads))
         return InterfaceDiagnostics(sv, self.freq)
 
     def blocks(self, outputs, inputs, threads: int | None = None):
         """The gathered per-line blocks of the coupling kernel:
         ``(Cc (nf,m,m), x (nf,p,m), y (nf,m,q), direct (nf,p,q))`` with
         ``Y_C = direct − x Cc⁺ y`` (eq. 4.12)."""
-        rows, _ = self._global(outputs, "output", "row")
-        cols, _ = self._global(inputs, "input", "col")
-        problem, _, _ = self._problem()
-        try:
-            return _core.coupling_blocks(problem, rows, cols, resolve_threads(threads))
-        except _core.NonFiniteError as e:
-            raise self._label_error(e) from None
+        rows, _ = self.dof_indices(outputs, "output")
+        cols, _ = self.dof_indices(inputs, "input")
+        problem = self.problem()
+        return self._solve(problem.blocks, rows, cols, resolve_threads(threads))
+
+    def forces(self, inputs, *, outputs=None, return_info: bool = False, options: SolveOptions | None = None,
+               **kw: Any):
+        """The interface forces per unit input ``λ = Cc⁺ (Bu Y)[:, inputs]``
+        ``(nf, m, q)`` from one factorisation per line (eqs. 4.7–4.11); with
+        ``outputs`` also ``x = (Y Bfᵀ)[outputs, :]`` and the direct part
+        ``Y[outputs, inputs]`` (``Y_C = direct − x λ``: the path terms).
+        Returns ``(λ, x, direct, info)`` (None where not asked)."""
+        cols, _ = self.dof_indices(inputs, "input")
+        rows = None if outputs is None else self.dof_indices(outputs, "output")[0]
+        problem = self.problem()
+        m = problem.n_constraints
+        opts = solve_options(options, **kw).check(m)
+        lam, x, d, raw = self._solve(problem.forces, cols, opts, rows, bool(return_info))
+        return lam, x, d, (SolveInfo.from_core(raw, m) if return_info else None)
 
     def couple_chunks(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
                       chunk_lines: int = 256, lines: slice | None = None, **options: Any):
@@ -433,8 +460,8 @@ class Assembly:
         gives each worker its own). Options as :meth:`couple`."""
         if isinstance(chunk_lines, bool) or not isinstance(chunk_lines, (int, np.integer)) or chunk_lines < 1:
             raise ValueError(f"chunk_lines must be a positive integer, got {chunk_lines!r}")
-        _, out_names = self._global(outputs, "output", "row")
-        _, in_names = self._global(inputs, "input", "col")
+        _, out_names = self.dof_indices(outputs, "output")
+        _, in_names = self.dof_indices(inputs, "input")
         nf = self.freq.size
         lo, hi, st = (lines if lines is not None else slice(None)).indices(nf)
         if st != 1 or hi <= lo:
@@ -480,16 +507,16 @@ class Assembly:
         file appears only when every chunk is written (atomic).
         ``progress(done_lines, total_lines)`` is called after each chunk.
         Options as :meth:`couple`. Returns the path."""
-        from .io import HDF5Writer
+        from ..io import HDF5Writer
 
         if options.get("return_info"):
             raise ValueError("couple_to_hdf5 writes the FRF only: for the per-line info iterate over "
                              "couple_chunks(..., return_info=True)")
         options.pop("return_info", None)
-        _, out_names = self._global(outputs, "output", "row")
-        _, in_names = self._global(inputs, "input", "col")
+        _, out_names = self.dof_indices(outputs, "output")
+        _, in_names = self.dof_indices(inputs, "input")
         nf = self.freq.size
-        with HDF5Writer(path, self.freq, out_names, in_names, self._quantity(), dtype=dtype,
+        with HDF5Writer(path, self.freq, out_names, in_names, self.quantity, dtype=dtype,
                         overwrite=overwrite) as w:
             for sl, frf in self.couple_chunks(out_names, in_names, chunk_lines=chunk_lines, **options):
                 w.write(sl, frf.data)
@@ -497,129 +524,57 @@ class Assembly:
                     progress(sl.stop, nf)
         return path
 
-    # ------------------------------------------------------------ TPA
-    def transmissibility(self, inputs: Sequence[str] | str, *, rtol: Any = None, atol: Any = None,
-                         rank: int | None = None, threads: int | None = None) -> FRF:
-        """Interface force transmissibility (eqs. 4.7–4.11): the force ``λ``
-        in every connected pair per unit input, an FRF whose outputs are the
-        pairs (``connection:a>b``). The thesis' ``R = −Cc⁻¹ H_A[ca, ia]`` is
-        the force on the first substructure, ``−λ``."""
-        cols, in_names = self._global(inputs, "input", "col")
-        C, _, Yy, _ = self.blocks([self._first_output()], in_names, threads)
-        lam = _core_kernel_identity(C, Yy, rtol, atol, rank, threads)
-        return FRF._raw(self.freq, lam, tuple(self._pair_labels()), tuple(in_names), "receptance")
+    # ------------------------------------------------------------ transfer paths (fbsfast.assembly.paths)
+    def transmissibility(self, inputs: Sequence[str] | str, **options: Any) -> FRF:
+        """Interface force transmissibility (:func:`fbsfast.assembly.paths.transmissibility`)."""
+        from .paths import transmissibility
 
-    def interface_forces(self, inputs: Sequence[str] | str, spectrum: Any, **kw) -> np.ndarray:
-        """The force ``λ`` in every pair, ``(n_lines, n_pairs)``, for the input
-        force spectra ``spectrum`` ``(n_lines, n_inputs)``."""
-        T = self.transmissibility(inputs, **kw)
-        f = _spectrum(spectrum, T.data.shape[0], T.data.shape[2])
-        return np.einsum("kmq,kq->km", T.data, f)
+        return transmissibility(self, inputs, **options)
 
-    def path_contributions(self, output: str, inputs: Sequence[str] | str, spectrum: Any, *,
-                           rtol: Any = None, atol: Any = None, rank: int | None = None,
-                           threads: int | None = None) -> PathContributions:
-        """Split the response of ``output`` to the input spectra into the
-        direct part and one contribution per interface pair and connection
-        (eq. 4.4 split by path), ranked by RMS."""
-        C, X, Yy, D = self.blocks([output], inputs, threads)
-        f = _spectrum(spectrum, C.shape[0], Yy.shape[2])
-        lam = np.einsum("kmq,kq->km", _core_kernel_identity(C, Yy, rtol, atol, rank, threads), f)
-        by_pair = -X[:, 0, :] * lam
-        direct = np.einsum("kq,kq->k", D[:, 0, :], f)
-        total = direct + by_pair.sum(axis=1)
-        names = [c.name for c in self._connections]
-        sizes = [len(c.a_dofs) for c in self._connections]
-        by_conn = np.stack([s.sum(axis=1) for s in np.split(by_pair, np.cumsum(sizes)[:-1], axis=1)], axis=1)
-        rms = np.sqrt(np.mean(np.abs(by_conn) ** 2, axis=0))
-        order = np.argsort(-rms)
-        tot = rms.sum() or 1.0
-        ranking = [(names[i], float(rms[i]), float(rms[i] / tot)) for i in order]
-        qual = self._global([output], "output", "row")[1][0]
-        return PathContributions(self.freq, qual, total, direct, by_pair, self._pair_labels(), by_conn, names,
-                                 ranking)
+    def interface_forces(self, inputs: Sequence[str] | str, spectrum: Any, **options: Any) -> np.ndarray:
+        """Interface forces for input spectra (:func:`fbsfast.assembly.paths.interface_forces`)."""
+        from .paths import interface_forces
 
-    # ------------------------------------------------------------ operating responses
-    def response(self, outputs, inputs, spectrum: Any, **kw) -> np.ndarray:
-        """Output spectra ``(n_lines, n_outputs)`` for input spectra
-        ``(n_lines, n_inputs)`` (``Y_C f`` per line)."""
-        H = self.couple(outputs, inputs, **kw).data
-        return np.einsum("kpq,kq->kp", H, _spectrum(spectrum, H.shape[0], H.shape[2]))
+        return interface_forces(self, inputs, spectrum, **options)
 
-    def motion_transmissibility(self, outputs, inputs, **kw) -> FRF:
-        """Outputs per unit *motion* imposed at the inputs (e.g. a road
-        displacement at the tyre patch): ``T = Y_C[o, i] · Y_C[i, i]⁺``, the
-        forces at the inputs that produce that motion, applied. The inputs
-        must also be outputs (their driving-point FRFs are needed)."""
-        Hoi = self.couple(outputs, inputs, **kw)
-        Hii = self.couple(inputs, inputs, **kw)
-        from .linalg import kernel
+    def path_contributions(self, output: str, inputs: Sequence[str] | str, spectrum: Any, **options: Any):
+        """Path contributions to an output (:func:`fbsfast.assembly.paths.path_contributions`)."""
+        from .paths import path_contributions
 
-        q = Hii.data.shape[1]
-        T = kernel(Hoi.data, Hii.data, np.eye(q, dtype=complex), threads=kw.get("threads"))
-        return FRF._raw(self.freq, T, Hoi.outputs, Hoi.inputs, self._quantity())
+        return path_contributions(self, output, inputs, spectrum, **options)
 
-    def response_psd(self, outputs, inputs, psd: Any, *, excitation: str = "force", **kw) -> np.ndarray:
-        """Output PSD matrices ``S_x = H S_in Hᴴ`` per line, ``(n_lines, p,
-        p)``, for an input PSD matrix ``(n_lines, q, q)`` (or ``(n_lines, q)``
-        uncorrelated inputs): forces (``H = Y_C``), or ``excitation="motion"``
-        for imposed motions such as a road displacement PSD at the tyre
-        patches (``H`` = :meth:`motion_transmissibility`)."""
-        if excitation not in ("force", "motion"):
-            raise ValueError(f"excitation must be 'force' or 'motion', got {excitation!r}")
-        H = (self.couple(outputs, inputs, **kw) if excitation == "force"
-             else self.motion_transmissibility(outputs, inputs, **kw)).data
-        nf, p, q = H.shape
-        S = np.asarray(psd, dtype=complex)
-        if S.shape == (nf, q):
-            S = S[:, :, None] * np.eye(q)[None]
-        if S.shape != (nf, q, q):
-            raise ValueError(f"psd has shape {S.shape}, expected ({nf}, {q}, {q}) or ({nf}, {q})")
-        return H @ S @ H.conj().transpose(0, 2, 1)
+    def response(self, outputs, inputs, spectrum: Any, **options: Any) -> np.ndarray:
+        """Output spectra for input spectra (:func:`fbsfast.assembly.paths.response`)."""
+        from .paths import response
 
-    # ------------------------------------------------------------ internals
-    def _first_output(self) -> str:
-        for name, s in self._subs.items():
-            for k, lab in enumerate(s.dof_labels):
-                if s.row_map[k] >= 0:
-                    return f"{name}{SEP}{lab}"
-        raise ValueError("no substructure has an output")
+        return response(self, outputs, inputs, spectrum, **options)
 
+    def motion_transmissibility(self, outputs, inputs, **options: Any) -> FRF:
+        """Outputs per unit imposed motion (:func:`fbsfast.assembly.paths.motion_transmissibility`)."""
+        from .paths import motion_transmissibility
 
+        return motion_transmissibility(self, outputs, inputs, **options)
 
-def _core_kernel_identity(C, Yy, rtol, atol, rank, threads) -> np.ndarray:
-    """``λ = Cc⁺ y`` per line (the kernel with ``x = I``)."""
-    from .linalg import kernel
+    def response_psd(self, outputs, inputs, psd: Any, *, excitation: str = "force", **options: Any) -> np.ndarray:
+        """Output PSD matrices (:func:`fbsfast.assembly.paths.response_psd`)."""
+        from .paths import response_psd
 
-    m = C.shape[1]
-    return kernel(np.eye(m, dtype=complex), C, Yy, rtol=rtol, atol=atol, rank=rank, threads=threads)
+        return response_psd(self, outputs, inputs, psd, excitation=excitation, **options)
 
+    # ------------------------------------------------------------ connector studies (fbsfast.assembly.sensitivity)
+    def sweep(self, outputs, inputs, variants: Any, **options: Any):
+        """The coupled FRF for many connector variants in one Rust call
+        (:func:`fbsfast.sensitivity.sweep`)."""
+        from .sensitivity import sweep
 
-def _spectrum(spectrum: Any, nf: int, q: int) -> np.ndarray:
-    f = np.asarray(spectrum, dtype=complex)
-    if f.ndim == 1 and q == 1 and f.shape == (nf,):
-        f = f[:, None]
-    if f.shape != (nf, q):
-        raise ValueError(f"spectrum has shape {f.shape}, expected (n_lines, n_inputs) = ({nf}, {q})")
-    return f
+        return sweep(self, outputs, inputs, variants, **options)
 
+    def sensitivity(self, outputs, inputs, parameters: Sequence[str], **options: Any):
+        """Analytic derivatives of the coupled FRF with respect to connector
+        parameters (:func:`fbsfast.sensitivity.sensitivity`)."""
+        from .sensitivity import sensitivity
 
-def band_rms(freq: Any, psd: Any, band: tuple[float, float] | None = None) -> np.ndarray:
-    """RMS over a band from a (one-sided) PSD: ``sqrt(∫ S(f) df)``, the
-    trapezoid rule over the lines in ``[f_lo, f_hi]`` (all lines if None).
-    ``psd`` is ``(n_lines, …)``; the result has the trailing shape."""
-    f = np.asarray(freq, dtype=float)
-    S = np.asarray(psd)
-    if S.shape[:1] != f.shape:
-        raise ValueError(f"psd has {S.shape[0] if S.ndim else 0} lines, freq has {f.size}")
-    if np.iscomplexobj(S):
-        if np.abs(S.imag).max(initial=0.0) > 1e-12 * np.abs(S.real).max(initial=1.0):
-            raise ValueError("psd must be real (auto spectra); pass the diagonal of a PSD matrix")
-        S = S.real
-    sel = np.ones(f.size, bool) if band is None else (f >= band[0]) & (f <= band[1])
-    if np.count_nonzero(sel) < 2:
-        raise ValueError(f"band {band} holds fewer than two frequency lines")
-    return np.sqrt(np.trapezoid(S[sel], f[sel], axis=0))
+        return sensitivity(self, outputs, inputs, parameters, **options)
 
 
 def couple(substructures: dict[str, FRF], connections: Sequence[tuple], outputs, inputs, **kw):
@@ -649,5 +604,5 @@ def decouple(assembled: FRF, residual: FRF, interface: Sequence[str] | None, out
     asm.connect("AB", interface, "R", interface)
     out = asm.couple([f"AB{SEP}{x}" for x in ([outputs] if isinstance(outputs, str) else outputs)],
                      [f"AB{SEP}{x}" for x in ([inputs] if isinstance(inputs, str) else inputs)], **kw)
-    return FRF._raw(out.freq, out.data, tuple(x.partition(SEP)[2] for x in out.outputs),
+    return FRF.from_validated(out.freq, out.data, tuple(x.partition(SEP)[2] for x in out.outputs),
                     tuple(x.partition(SEP)[2] for x in out.inputs), out.quantity)

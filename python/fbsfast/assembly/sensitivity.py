@@ -36,12 +36,12 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import _core, dofs
-from ._arrays import _readable, resolve_threads
-from .assembly import SEP, Assembly, band_rms
-from .connectors import Bushing, Connector, Rigid, Spring
-from .frf import FRF
-from .linalg import _cond_limit, _method, truncation_args
+from .. import _core, dofs
+from .._arrays import readable
+from ..connectors import Connector, Rigid, Spring
+from ..frf import FRF
+from ..options import SolveOptions, solve_options
+from .core import Assembly
 
 __all__ = ["Parameter", "parameters", "apply", "with_damping", "sweep", "grid", "Sweep", "sensitivity", "Sensitivity"]
 
@@ -89,7 +89,7 @@ def parameters(asm: Assembly, names: Sequence[str], models: Mapping[str, Any] | 
         if kind == "damping":
             if rest not in asm.substructures:
                 raise ValueError(f"parameter {name!r}: no substructure {rest!r}{dofs.closest(rest, asm.substructures)}")
-            from .modal import ModalModel
+            from ..modal import ModalModel
 
             if not isinstance((models or {}).get(rest), ModalModel):
                 raise ValueError(f"parameter {name!r}: give the component's ModalModel as models={{{rest!r}: model}}"
@@ -151,14 +151,14 @@ class _Scaled(Connector):
 def _spring_values(conn) -> tuple[np.ndarray, np.ndarray]:
     """Per-pair ``k`` (complex allowed) and ``η`` of a Spring connection."""
     s = conn.connector
-    k = s._values(s.k, conn.a_dofs, "Spring k")
-    eta = s._values(s.loss_factor, conn.a_dofs, "loss_factor").real
+    k = s.per_pair(s.k, conn.a_dofs, "Spring k")
+    eta = s.per_pair(s.loss_factor, conn.a_dofs, "loss_factor").real
     return k, eta
 
 
 def with_damping(model: Any, zeta: float) -> Any:
     """The modal model with one modal viscous ratio ``zeta`` on every mode."""
-    from .modal import ModalModel
+    from ..modal import ModalModel
 
     return ModalModel(model.freq_hz, model.shapes, model.dofs, damping=float(zeta))
 
@@ -168,7 +168,7 @@ def _connectors(asm: Assembly, params: Sequence[Parameter], values: Mapping[str,
     by_conn: dict[str, list[tuple[Parameter, float]]] = {}
     for p in params:
         if p.kind != "damping":
-            by_conn.setdefault(p.target, []).append((p, _value(p, values[p.name])))
+            by_conn.setdefault(p.target, []).append((p, checked_value(p, values[p.name])))
     offs = _connection_offsets(asm)
     connectors: dict[str, Connector] = {}
     for cname, items in by_conn.items():
@@ -198,13 +198,15 @@ def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, An
     subs: dict[str, FRF] = {}
     for p in params:
         if p.kind == "damping":
-            frf = asm._subs[p.target].frf
-            subs[p.target] = with_damping(models[p.target], _value(p, values[p.name])).frf(
+            frf = asm.substructure(p.target)
+            subs[p.target] = with_damping(models[p.target], checked_value(p, values[p.name])).frf(
                 asm.freq, list(frf.outputs), list(frf.inputs), frf.quantity)
     return asm.replace(connectors=_connectors(asm, params, values), substructures=subs)
 
 
-def _value(p: Parameter, v: Any) -> float:
+def checked_value(p: Parameter, v: Any) -> float:
+    """``v`` as the value of parameter ``p``: a finite real number in its
+    domain (stiffness and scale > 0, loss factor and damping >= 0, damping < 1)."""
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -250,7 +252,7 @@ class Sweep:
 
     def frf(self, v: int) -> FRF:
         """Variant ``v`` as a labelled FRF."""
-        return FRF._raw(self.freq, self.data[v], self.outputs, self.inputs, self.quantity)
+        return FRF.from_validated(self.freq, self.data[v], self.outputs, self.inputs, self.quantity)
 
     def level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
         """Band RMS level of every FRF in dB (``20 log10``), ``(P, p, q)``."""
@@ -268,15 +270,19 @@ def _band_mask(freq: np.ndarray, band: Any) -> np.ndarray:
     return sel
 
 
-def _solve_options(m: int, method: str, rcond, rtol, atol, rank, trunc, mode, cond_limit):
-    rt, at, keep, remove = truncation_args(rcond, rtol, atol, rank, trunc, mode, m)
-    meth = _method(method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc)
-    return meth, rt, at, keep, remove, _cond_limit(cond_limit)
+def _options(options: SolveOptions | None, method: str | None, **given: Any) -> SolveOptions:
+    """The solve options of a sweep or sensitivity: as every solver, except
+    that without an ``options`` object ``method`` defaults to ``"lu"`` (see
+    :func:`sweep`)."""
+    if options is None and method is None:
+        method = "lu"
+    return solve_options(options, method=method, **given)
 
 
-def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str = "lu", rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
-          trunc: int | None = None, mode: str = "remove", cond_limit: float = 1e8,
-          threads: int | None = None) -> Sweep:
+def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str | None = None, rcond: Any = None,
+          rtol: Any = None, atol: Any = None, rank: int | None = None, trunc: int | None = None,
+          mode: str | None = None, cond_limit: float | None = None, threads: int | None = None,
+          options: SolveOptions | None = None) -> Sweep:
     """Couple the same components for ``P`` connector variants in one Rust
     call, parallel over (variant, line).
 
@@ -287,33 +293,35 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str = "lu", 
     :func:`grid` builds one) or of ``{connection: Connector}`` dicts. The
     connections no variant touches keep their connectors; what does not
     change (the gathered blocks, their flexibility) is computed once.
-    Options as :meth:`Assembly.couple`, except that ``method`` defaults to
-    ``"lu"``: a plain LU per (variant, line) — the SVD only where a pivot is
-    exactly zero or a result overflows — since at tens of interface DoFs
-    the condition estimate that certifies an LU for ``"svd"`` costs more
-    than the factorisation (``method="svd"`` gives the coupling's truncated
-    pseudo-inverse semantics at about twice the time). The result equals
-    coupling each variant separately.
+    Options as :meth:`Assembly.couple` (:class:`~fbsfast.SolveOptions`),
+    except that ``method`` defaults to ``"lu"``: a plain LU per (variant,
+    line) — the SVD only where a pivot is exactly zero or a result
+    overflows — since at tens of interface DoFs the condition estimate that
+    certifies an LU for ``"svd"`` costs more than the factorisation
+    (BENCHMARKS.md, case 12); ``method="svd"`` gives the coupling's
+    truncated pseudo-inverse semantics. The result equals coupling each
+    variant separately.
     """
-    th = resolve_threads(threads)
-    m = sum(len(c.a_dofs) for c in asm.connections)
+    m = asm.n_pairs
+    opts = _options(options, method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
+                    cond_limit=cond_limit, threads=threads).check(m)
+    th = opts.resolved_threads
     if isinstance(variants, (list, tuple)):
         variants = list(variants)
         if not variants:
             raise ValueError("no variant given")
-        flex_diag, flex_full, per_line, base = _flex_from_variants(asm, variants, m)
+        flex_diag, flex_full, per_line, base = variant_flexibility(asm, variants)
         labels = variants
     else:
         flex_diag, flex_full, per_line = _flex_array(np.asarray(variants), asm.freq.size, m)
         base = asm.replace(connectors={c.name: Rigid() for c in asm.connections})
         labels = None
     C, X, Yy, D = base.blocks(outputs, inputs, threads=th)
-    opts = _solve_options(m, method, rcond, rtol, atol, rank, trunc, mode, cond_limit)
-    data = _core.sweep(C, X, Yy, D, flex_diag, flex_full, per_line, *opts, th)
-    _, out_names = asm._global(outputs, "output", "row")
-    _, in_names = asm._global(inputs, "input", "col")
+    data = _core.sweep(C, X, Yy, D, flex_diag, flex_full, per_line, opts)
+    _, out_names = asm.dof_indices(outputs, "output")
+    _, in_names = asm.dof_indices(inputs, "input")
     return Sweep(asm.freq, data, tuple(out_names), tuple(in_names),
-                 labels if labels is not None else list(range(data.shape[0])), asm._quantity())
+                 labels if labels is not None else list(range(data.shape[0])), asm.quantity)
 
 
 def _flex_array(G: np.ndarray, nf: int, m: int):
@@ -343,14 +351,19 @@ def _flex_core(G: np.ndarray, nf: int, full: bool):
     arguments: a constant one is broadcast over the lines (a view)."""
     P, nl, m = G.shape[:3]
     if not full:
-        return _readable(np.broadcast_to(G, (P, nf, m))), None, False
+        return readable(np.broadcast_to(G, (P, nf, m))), None, False
     if nl == 1:
-        return None, _readable(G[:, 0]), False
+        return None, readable(G[:, 0]), False
     return None, np.ascontiguousarray(G).reshape(-1, m, m), True
 
 
-def _flex_from_variants(asm: Assembly, variants: list, m: int):
-    """Γ of the varied connections per variant (the others stay in the base)."""
+def variant_flexibility(asm: Assembly, variants: list):
+    """``(flex_diag, flex_full, per_line, base)``: Γ of the connections the
+    ``variants`` (dicts of parameter values or connectors, as :func:`sweep`
+    takes them) vary, per variant, as the core's sweep takes it, and the
+    base assembly with those connections rigid (the others keep their
+    connectors and stay in the shared blocks)."""
+    m = asm.n_pairs
     offs = _connection_offsets(asm)
     per_variant: list[dict[str, Connector]] = []
     for i, v in enumerate(variants):
@@ -448,9 +461,9 @@ class Sensitivity:
         return DB * num / np.mean(np.abs(Y) ** 2, axis=0)[None]
 
 
-def _adjoints(asm: Assembly, outputs, inputs, th: int, opts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    C, X, Yy, D = asm.blocks(outputs, inputs, threads=th)
-    return _core.adjoints(C, X, Yy, D, *opts, th)
+def _adjoints(asm: Assembly, outputs, inputs, opts: SolveOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    C, X, Yy, D = asm.blocks(outputs, inputs, threads=opts.resolved_threads)
+    return _core.adjoints(C, X, Yy, D, opts)
 
 
 def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int], np.ndarray]:
@@ -476,31 +489,31 @@ def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int
 
 def _component_derivative(asm: Assembly, p: Parameter, models, outputs, inputs, th, a, b) -> np.ndarray:
     """``∂Y_C/∂ζ`` of a modal component: the blocks of ``∂H/∂ζ``."""
-    from .modal import _quantity_factor
+    from ..modal import quantity_factor
 
     model = models[p.target]
-    sub = asm._subs[p.target]
-    frf = sub.frf
+    frf = asm.substructure(p.target)
     zeta = _current_damping(model)
     w = 2 * np.pi * asm.freq
     wr = 2 * np.pi * model.freq_hz
     d = 1.0 / (wr[None] ** 2 - w[:, None] ** 2 + 2j * zeta * wr[None] * w[:, None])
-    dd = -2j * wr[None] * w[:, None] * d**2 * _quantity_factor(w, frf.quantity)[:, None]
-    oi = model._index(list(frf.outputs), "output")[0]
-    ii = model._index(list(frf.inputs), "input")[0]
+    dd = -2j * wr[None] * w[:, None] * d**2 * quantity_factor(w, frf.quantity)[:, None]
+    oi = model.index(list(frf.outputs), "output")[0]
+    ii = model.index(list(frf.inputs), "input")[0]
     dH = _core.modal_sum(np.ascontiguousarray(model.shapes[oi]), np.ascontiguousarray(model.shapes[ii].T),
                          np.ascontiguousarray(dd), th)
     subs = {}
-    for name, s in asm._subs.items():
-        data = dH if name == p.target else np.broadcast_to(np.complex128(0), s.frf.data.shape)
-        subs[name] = FRF._raw(asm.freq, data, s.frf.outputs, s.frf.inputs, s.frf.quantity)
+    for name in asm.substructures:
+        f = asm.substructure(name)
+        data = dH if name == p.target else np.broadcast_to(np.complex128(0), f.data.shape)
+        subs[name] = FRF.from_validated(asm.freq, data, f.outputs, f.inputs, f.quantity)
     twin = asm.replace(connectors={c.name: Rigid() for c in asm.connections}, substructures=subs)
     dC, dX, dY, dD = twin.blocks(outputs, inputs, threads=th)
     return dD - dX @ b - a @ dY + a @ dC @ b
 
 
 def _current_damping(model) -> float:
-    from .damping import ModalViscous
+    from ..damping import ModalViscous
 
     dmp = model.damping
     z = getattr(dmp, "zeta", None)
@@ -510,7 +523,8 @@ def _current_damping(model) -> float:
 
 
 def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, models: Mapping[str, Any] | None = None,
-                log: bool = False, method: str = "lu", threads: int | None = None) -> Sensitivity:
+                log: bool = False, method: str | None = None, threads: int | None = None,
+                options: SolveOptions | None = None) -> Sensitivity:
     """The coupled FRF and its analytic derivatives with respect to connector
     (and component damping) parameters at their current values.
 
@@ -518,13 +532,12 @@ def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, m
     (``∂Y_C/∂θ = a ∂Γ/∂θ b``, see the module docstring). The interface
     matrix must be invertible: a truncated pseudo-inverse has no such
     derivative (use ``method="lu"``, the default, or ``"svd"`` untruncated).
-    ``log=True`` gives ``∂/∂ln θ``.
+    ``log=True`` gives ``∂/∂ln θ``. Solve options as :func:`sweep`.
     """
-    th = resolve_threads(threads)
+    opts = _options(options, method, threads=threads).check(asm.n_pairs)
+    th = opts.resolved_threads
     params = parameters(asm, list(parameters_), models)
-    m = sum(len(c.a_dofs) for c in asm.connections)
-    opts = _solve_options(m, method, None, None, None, None, None, "remove", 1e8)
-    Yc, a, b = _adjoints(asm, outputs, inputs, th, opts)
+    Yc, a, b = _adjoints(asm, outputs, inputs, opts)
     offs = _connection_offsets(asm)
     derivs = np.empty((len(params),) + Yc.shape, complex)
     values = []
@@ -540,9 +553,9 @@ def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, m
     vals = np.array(values)
     if log:
         derivs *= vals[:, None, None, None]
-    _, out_names = asm._global(outputs, "output", "row")
-    _, in_names = asm._global(inputs, "input", "col")
-    frf = FRF._raw(asm.freq, Yc, tuple(out_names), tuple(in_names), asm._quantity())
+    _, out_names = asm.dof_indices(outputs, "output")
+    _, in_names = asm.dof_indices(inputs, "input")
+    frf = FRF.from_validated(asm.freq, Yc, tuple(out_names), tuple(in_names), asm.quantity)
     return Sensitivity(frf, [p.name for p in params], vals, derivs, log)
 
 

@@ -24,10 +24,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from . import dofs
-from .assembly import Assembly
-from .frf import FRF, line_tolerance
-from .sensitivity import DB, _value, apply, parameters, sensitivity, with_damping
+from .. import dofs
+from ..frf import FRF, line_tolerance
+from ..options import SolveOptions
+from .core import Assembly
+from .sensitivity import DB, apply, checked_value, parameters, sensitivity, with_damping
 
 __all__ = ["identify", "Identification"]
 
@@ -69,7 +70,7 @@ class Identification:
         :func:`fbsfast.correlation.target_function`) at the start and at the
         identified values, on the fitted lines: ``(before, after)``.
         ``options`` go to that function (``modulus="db"``, weights, …)."""
-        from .correlation import target_function
+        from ..correlation import target_function
 
         after = self.assembly.couple(self.outputs, self.inputs).data
         lines = _lines(self.assembly, self._validation)
@@ -127,7 +128,8 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
              weights: Any = None, models: Mapping[str, Any] | None = None, log: bool = True,
              multi_start: int = 3, global_search: int = 1024, spread: float = 30.0, seed: int = 0,
              floor: float | None = None,
-             max_nfev: int = 100, threads: int | None = None) -> Identification:
+             max_nfev: int = 100, threads: int | None = None,
+             options: SolveOptions | None = None) -> Identification:
     """Fit connector (and damping) parameters to validation FRFs.
 
     Parameters
@@ -159,6 +161,9 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
         ``multi_start=0`` fits from the given start only. Damping
         parameters are held at their start during the search.
     floor : magnitudes below this are clipped in the log (avoid −∞ on zeros).
+    threads, options : how the couplings are solved, as
+        :func:`fbsfast.sensitivity.sensitivity` (``method`` defaults to ``"lu"``;
+        the interface matrix must be invertible for the analytic Jacobian).
 
     Returns
     -------
@@ -175,8 +180,8 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
     outs = list(validation.outputs) if outputs is None else list(outputs)
     ins = list(validation.inputs) if inputs is None else list(inputs)
     val = validation.sel(outs, ins) if (outputs is not None or inputs is not None) else validation
-    asm._global(outs, "output", "row")  # every validation label must be an assembly DoF
-    asm._global(ins, "input", "col")
+    asm.dof_indices(outs, "output")  # every validation label must be an assembly DoF
+    asm.dof_indices(ins, "input")
     idx = _lines(asm, val)
     sel = np.ones(idx.size, bool) if band is None else (val.freq >= band[0]) & (val.freq <= band[1])
     if not sel.any():
@@ -192,7 +197,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
     if W.shape != target.shape[1:]:
         raise ValueError(f"weights must be ({target.shape[1]}, {target.shape[2]}) (outputs × inputs), got {W.shape}")
 
-    x0 = np.array([_value(p, start[p.name]) for p in params])
+    x0 = np.array([checked_value(p, start[p.name]) for p in params])
     lo, hi = _bounds(params, x0, bounds)
     for n, v, a, b in zip(names, x0, lo, hi):
         if not a <= v <= b:
@@ -212,7 +217,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
             theta = to_t(x)
             trial = apply(work, dict(zip(names, theta)), models=wmodels, params=params)
             sen = sensitivity(trial, outs, ins, names, models=_models_at(wmodels, params, theta), log=log,
-                              threads=threads)
+                              threads=threads, options=options)
             Y = sen.frf.data
             mag = np.maximum(np.abs(Y), fl)
             r = (np.sqrt(W) * DB * (np.log(mag) - lv)).ravel()
@@ -228,7 +233,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
     searched = 0
     if multi_start:
         extra, searched = _global_starts(work, outs, ins, params, x0, lo, hi, lv, W, fl, int(multi_start),
-                                         int(global_search), float(spread), seed, log, wmodels, threads)
+                                         int(global_search), float(spread), seed, log, wmodels, threads, options)
         starts += extra
     runs = []
     for s0 in starts:
@@ -255,7 +260,8 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
         std = sx
         ci = [(float(t - 1.96 * s), float(t + 1.96 * s)) for t, s in zip(theta, sx)]
     final = apply(asm, dict(zip(names, theta)), models=models, params=params)
-    before = apply(work, dict(zip(names, x0)), models=wmodels, params=params).couple(outs, ins).data
+    before = apply(work, dict(zip(names, x0)), models=wmodels, params=params).couple(outs, ins,
+                                                                                       threads=threads).data
     return Identification(
         values={n: float(t) for n, t in zip(names, theta)},
         start={n: float(v) for n, v in zip(names, x0)},
@@ -268,12 +274,13 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
         starts=[{"start": dict(zip(names, map(float, s))), "values": dict(zip(names, map(float, to_t(r.x)))),
                  "cost": float(r.cost), "nfev": int(r.nfev)} for r, _, s in runs],
         success=bool(res.success), message=str(res.message), assembly=final, outputs=outs, inputs=ins,
-        _before=before, _validation=FRF._raw(val.freq[sel], target, tuple(outs), tuple(ins), val.quantity),
+        _before=before, _validation=FRF.from_validated(val.freq[sel], target, tuple(outs), tuple(ins),
+                                                       val.quantity),
     )
 
 
 def _global_starts(work, outs, ins, params, x0, lo, hi, lv, W, fl, n_best, n_samples, spread, seed, log,
-                   models, threads):
+                   models, threads, options):
     """The ``n_best`` lowest-misfit variants of a quasi-random search, all
     coupled by :func:`~fbsfast.sensitivity.sweep` (64 variants per call)."""
     import warnings
@@ -300,7 +307,7 @@ def _global_starts(work, outs, ins, params, x0, lo, hi, lv, W, fl, n_best, n_sam
     cost = np.empty(len(T))
     for s in range(0, len(T), 64):
         variants = [dict(zip(names, t)) for t in T[s:s + 64]]
-        Y = sweep(base, outs, ins, variants, threads=threads).data
+        Y = sweep(base, outs, ins, variants, threads=threads, options=options).data
         r = np.sqrt(W)[None, None] * DB * (np.log(np.maximum(np.abs(Y), fl)) - lv[None])
         cost[s:s + 64] = 0.5 * np.sum(r**2, axis=(1, 2, 3))
     out = []
@@ -348,5 +355,5 @@ def _restrict(asm: Assembly, lines: Any) -> Assembly:
     consecutive lines is a slice, so the FRFs are views, not copies."""
     if lines.size and np.all(np.diff(lines) == 1):
         lines = slice(int(lines[0]), int(lines[-1]) + 1)
-    return asm.replace(substructures={n: s.frf.lines(lines) for n, s in asm._subs.items()},
+    return asm.replace(substructures={n: asm.substructure(n).lines(lines) for n in asm.substructures},
                        connectors={c.name: c.connector.restrict(lines) for c in asm.connections})

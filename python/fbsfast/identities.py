@@ -43,7 +43,7 @@ def displacement_transmissibility(H: FRF, responses: Sequence[str], driven: Sequ
     Hjj = H.sel(driven, driven)
     q = len(Hjj.inputs)
     T = kernel(Hij.data, Hjj.data, np.eye(q, dtype=complex))
-    return FRF._raw(H.freq, T, Hij.outputs, Hjj.inputs, H.quantity)
+    return FRF.from_validated(H.freq, T, Hij.outputs, Hjj.inputs, H.quantity)
 
 
 def blocked_force_transmissibility(H: FRF, fixed: Sequence[str], loaded: Sequence[str]) -> FRF:
@@ -53,14 +53,14 @@ def blocked_force_transmissibility(H: FRF, fixed: Sequence[str], loaded: Sequenc
     Hji = H.sel(fixed, loaded)
     q = len(Hjj.outputs)
     T = -kernel(np.eye(q, dtype=complex), Hjj.data, Hji.data)
-    return FRF._raw(H.freq, T, Hjj.outputs, Hji.inputs, "receptance")
+    return FRF.from_validated(H.freq, T, Hjj.outputs, Hji.inputs, "receptance")
 
 
 def fixed_force_from_free_transmissibility(T_x: FRF) -> FRF:
     """The fixed-interface force transmissibility from the free displacement
     transmissibility of a reciprocal structure (eq. 4.37): ``T_F = −T_xᵀ``,
     outputs the (fixed) driven DoFs, inputs the (loaded) response DoFs."""
-    return FRF._raw(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, "receptance")
+    return FRF.from_validated(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, "receptance")
 
 
 def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_velocity",
@@ -94,4 +94,4 @@ def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_veloci
     # velocity per volume velocity = acceleration per volume acceleration
     target = "mobility" if source == "volume_velocity" else "accelerance"
     per_source = H_motion.to(target).data
-    return FRF._raw(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)
+    return FRF.from_validated(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)

@@ -1,0 +1,109 @@
+"""Where the tasks of a run execute: in this process (``--executor local``)
+or on a dask.distributed cluster (``--executor dask``). Either way the
+driver gathers the results and writes every file; the results are identical."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from .build import build_assembly
+from .run import Run, finish, run_task, tasks_of
+from .spec import Job, JobError, variant_name
+
+__all__ = ["execute_local", "execute_dask"]
+
+
+def _n_lines(job: Job) -> int | None:
+    """The job's line count (loaded only when lines are distributed)."""
+    if not job.spec["job"].get("distribute_lines"):
+        return None
+    return build_assembly(job, job.variants[0]).freq.size
+
+
+def _bar(total: int, desc: str, unit: str, enabled: bool, position: int = 0):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=not enabled, position=position, leave=position == 0)
+
+
+def _throttle() -> None:
+    # testing aid: FBSFAST_JOB_THROTTLE seconds of pause after each variant, so that a
+    # test can interrupt a run between two variants
+    t = os.environ.get("FBSFAST_JOB_THROTTLE")
+    if t:
+        time.sleep(float(t))
+
+
+def execute_local(run: Run, todo: list[int], threads, progress: bool, log) -> int:
+    job = run.job
+    failed = 0
+    try:
+        n_lines = _n_lines(job)
+    except JobError as e:
+        n_lines = None
+        log(f"cannot load the data: {e}")
+    with _bar(len(todo), "variants", "variant", progress) as vbar:
+        for index in todo:
+            tasks = tasks_of(job, index, n_lines)
+            parts, error = [], None
+            with _bar(len(tasks), f"  {variant_name(index)} lines", "chunk", progress and len(tasks) > 1, 1) as lbar:
+                for t in tasks:
+                    try:
+                        parts.append(run_task(job.text, str(job.path), t, threads))
+                    except (JobError, ValueError, np.linalg.LinAlgError) as e:
+                        error = str(e)
+                        break
+                    lbar.update(1)
+            failed += not finish(run, index, parts, error, log)
+            vbar.update(1)
+            _throttle()
+    return failed
+
+
+def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, progress: bool, log) -> int:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise JobError("--executor dask needs dask.distributed: pip install 'fbsfast[dask]'") from None
+    job = run.job
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        n = max(1, min(2, os.cpu_count() or 1))
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    failed = 0
+    try:
+        n_lines = _n_lines(job)
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        per_task_threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        futures, owner = [], {}
+        for index in todo:
+            for t in tasks_of(job, index, n_lines):
+                fut = client.submit(run_task, job.text, str(job.path), t, per_task_threads, pure=False)
+                futures.append(fut)
+                owner[fut.key] = index
+        left = {i: sum(1 for f in futures if owner[f.key] == i) for i in todo}
+        parts: dict[int, list] = {i: [] for i in todo}
+        errors: dict[int, str] = {}
+        with _bar(len(todo), "variants", "variant", progress) as vbar:
+            for fut in as_completed(futures):
+                index = owner[fut.key]
+                try:
+                    parts[index].append(fut.result())
+                except Exception as e:  # a worker's error, re-raised here: recorded, the others go on
+                    errors.setdefault(index, str(e))
+                left[index] -= 1
+                if left[index] == 0:
+                    failed += not finish(run, index, parts.pop(index), errors.get(index), log)
+                    vbar.update(1)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return failed

@@ -1,0 +1,144 @@
+"""``fbsfast info`` and ``fbsfast report``: what a file holds, and plots and
+a table of a run's variants."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .run import MANIFEST
+from .spec import JobError
+
+__all__ = ["describe_file", "report"]
+
+
+def describe_file(path: Any) -> str:
+    """What an FRF file holds: labels, lines, band, quantity."""
+    from .. import io
+
+    p = Path(path)
+    if not p.exists():
+        raise JobError(f"{p}: no such file")
+    try:
+        if p.suffix.lower() in (".h5", ".hdf5"):
+            with io.open_hdf5(p) as f:
+                freq, outs, ins, q, dtype = f.freq, f.outputs, f.inputs, f.quantity, str(f.dtype)
+        else:
+            f = io.read(p)
+            freq, outs, ins, q, dtype = f.freq, f.outputs, f.inputs, f.quantity, str(f.data.dtype)
+    except (ValueError, OSError) as e:
+        raise JobError(f"{p}: cannot read: {e}") from None
+    df = np.diff(freq)
+    step = f"{df[0]:g} Hz" if df.size and np.allclose(df, df[0]) else "non-uniform"
+    show = lambda labels: ", ".join(labels[:8]) + (f", … ({len(labels)} in all)" if len(labels) > 8 else "")  # noqa: E731
+    return "\n".join([
+        f"{p}: {q}, {dtype}",
+        f"  lines:   {freq.size}, {freq[0]:g} – {freq[-1]:g} Hz, step {step}",
+        f"  outputs: {len(outs)}: {show(list(outs))}",
+        f"  inputs:  {len(ins)}: {show(list(ins))}",
+    ])
+
+
+def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | None = None,
+           band: tuple[float, float] | None = None) -> list[Path]:
+    """Plots of chosen FRFs across the variants of a run, overlaid, and a
+    table of the variant parameters with the band RMS of each chosen FRF
+    (dB) and the worst interface condition number: ``report.md`` and
+    ``report.html`` in the run directory. Returns the files written."""
+    import html as _html
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .. import io
+    from ..io import atomic_path
+
+    d = Path(run_dir)
+    mpath = d / MANIFEST
+    if not mpath.exists():
+        raise JobError(f"{d}: no {MANIFEST}: not a run directory of fbsfast couple")
+    try:
+        man = json.loads(mpath.read_text(encoding="utf-8"))
+    except ValueError as e:
+        raise JobError(f"{mpath}: not valid JSON: {e}") from None
+    done = [v for v in man.get("variants", []) if v.get("status") == "done" and v.get("files")]
+    if not done:
+        raise JobError(f"{d}: no finished variant to report")
+    frfs = {}
+    for v in done:
+        f = sorted(v["files"], key=lambda f: ["hdf5", "npz", "uff"].index(f["format"]))[0]
+        try:
+            frfs[v["name"]] = io.read(d / f["path"])
+        except (ValueError, OSError) as e:
+            raise JobError(f"{d / f['path']}: cannot read: {e}") from None
+    first = next(iter(frfs.values()))
+    outs = outputs or list(first.outputs[:2])
+    ins = inputs or list(first.inputs[:1])
+    pairs = [(o, i) for o in outs for i in ins]
+    for o, i in pairs:
+        if o not in first.outputs or i not in first.inputs:
+            raise JobError(f"{d}: the results have no FRF {o} / {i} "
+                           f"(outputs {list(first.outputs)[:6]}…, inputs {list(first.inputs)})")
+    freq = first.freq
+    sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
+    written: list[Path] = []
+    images = []
+    for k, (o, i) in enumerate(pairs):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for name, frf in frfs.items():
+            h = frf.data[:, frf.outputs.index(o), frf.inputs.index(i)]
+            with np.errstate(divide="ignore"):
+                ax.plot(frf.freq, 20 * np.log10(np.abs(h)), lw=0.9, label=name)
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel("|H| [dB]")
+        ax.set_title(f"{o} / {i}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        img = d / f"report_{k + 1}.png"
+        with atomic_path(img, overwrite=True) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+        plt.close(fig)
+        images.append((img.name, f"{o} / {i}"))
+        written.append(img)
+    keys = sorted({k for v in done for k in v["params"]})
+    head = ["variant", *keys, *[f"RMS {o}/{i} [dB]" for o, i in pairs], "max cond", "truncated lines", "time [s]"]
+    rows = []
+    for v in done:
+        frf = frfs[v["name"]]
+        rms = []
+        for o, i in pairs:
+            h = frf.data[sel, frf.outputs.index(o), frf.inputs.index(i)]
+            rms.append(f"{20 * np.log10(np.sqrt(np.mean(np.abs(h) ** 2))):.2f}")
+        c = v.get("cond") or {}
+        rows.append([v["name"], *[str(v["params"].get(k, "")) for k in keys], *rms,
+                     f"{c['max']:.3g}" if c.get("max") is not None else "—", str(c.get("truncated_lines", "—")),
+                     f"{v.get('seconds', 0):.2f}"])
+    failed = [v for v in man["variants"] if v.get("status") == "failed"]
+    title = f"fbsfast run: {man.get('job', {}).get('name', d.name)}"
+    md = [f"# {title}", "", f"Job `{man['job'].get('path')}` (sha256 {man['job'].get('sha256', '')[:12]}…), "
+          f"fbsfast {man.get('fbsfast')}, {len(done)} variants done, {len(failed)} failed"
+          + (f", band {band[0]:g}–{band[1]:g} Hz" if band else "") + ".", "",
+          "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    md.append("")
+    for v in failed:
+        md.append(f"- **{v['name']} failed** {v['params']}: {v.get('error')}")
+    md += ["", *[f"![{cap}]({name})" for name, cap in images], ""]
+    h = [f"<!doctype html><meta charset='utf-8'><title>{_html.escape(title)}</title>",
+         f"<h1>{_html.escape(title)}</h1><p>{_html.escape(md[2])}</p><table border=1 cellpadding=4>",
+         "<tr>" + "".join(f"<th>{_html.escape(x)}</th>" for x in head) + "</tr>"]
+    h += ["<tr>" + "".join(f"<td>{_html.escape(x)}</td>" for x in r) + "</tr>" for r in rows]
+    h.append("</table>")
+    h += [f"<p><b>{_html.escape(v['name'])} failed</b>: {_html.escape(str(v.get('error')))}</p>" for v in failed]
+    h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" for name, cap in images]
+    for name, text in (("report.md", "\n".join(md)), ("report.html", "\n".join(h) + "\n")):
+        with atomic_path(d / name, overwrite=True) as tmp:
+            Path(tmp).write_text(text, encoding="utf-8")
+        written.append(d / name)
+    return written

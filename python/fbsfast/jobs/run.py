@@ -1,0 +1,319 @@
+"""The run of a job: tasks, the run directory and its manifest, resume, the lock.
+
+The unit of work is a *task*: one variant over one range of lines (the whole
+band, or ``chunk_lines`` lines when ``[job] distribute_lines`` is set). The
+same task function runs in this process or on a dask.distributed worker
+(:mod:`.executors`); only the driver writes files. Every result file is
+written atomically and recorded, with its SHA-256, in ``manifest.json``,
+rewritten atomically after every variant: a killed run loses at most the
+variants in progress, and ``--resume`` skips the variants whose files verify.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+import tomllib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .build import build_assembly, cached, solve_options
+from .spec import FORMATS, Job, JobError, parse_job, variant_name
+
+__all__ = ["Task", "run_task", "tasks_of", "Run", "prepare", "write_result", "cond_summary", "preflight", "execute",
+           "sha256_file", "utc_now", "finish", "MANIFEST", "MANIFEST_FORMAT", "RunLock"]
+
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "fbsfast-run/1"
+
+@dataclass
+class Task:
+    variant: int
+    lines: tuple[int, int] | None      # None: every line
+
+
+def run_task(job_text: str, job_path: str, task: Task, threads: int | None) -> dict[str, Any]:
+    """Couple one variant over one range of lines; returns the data, not files.
+
+    Top-level and picklable (dask ships it to its workers): the job is
+    re-parsed from its text, the data loaded (and cached) where it runs.
+    """
+    job = _job_from_text(job_text, job_path)
+    params = job.variants[task.variant]
+    t0 = time.perf_counter()
+    asm = build_assembly(job, params)
+    spec = job.spec["job"]
+    want_info = bool(spec.get("info", True))
+    opts = solve_options(job, params)
+    if threads is not None:
+        opts = opts.replace(threads=threads)
+    nf = asm.freq.size
+    lo, hi = task.lines if task.lines is not None else (0, nf)
+    chunk = int(spec.get("chunk_lines", 1024))
+    try:
+        parts = list(asm.couple_chunks(spec["outputs"], spec["inputs"], chunk_lines=chunk, lines=slice(lo, hi),
+                                       return_info=want_info, options=opts))
+    except ValueError as e:
+        raise JobError(f"{job.path}: {e}") from None
+    if want_info:
+        from ..info import SolveInfo
+
+        frfs = [p[1][0] for p in parts]
+        info = SolveInfo.concatenate([p[1][1] for p in parts])
+        cond, rank = info.cond, info.rank
+    else:
+        frfs = [p[1] for p in parts]
+        cond = rank = None
+    first = frfs[0]
+    return {"variant": task.variant, "lines": (lo, hi), "data": np.concatenate([f.data for f in frfs]),
+            "outputs": list(first.outputs), "inputs": list(first.inputs), "quantity": first.quantity,
+            "freq": asm.freq, "cond": cond, "rank": rank, "size": asm.n_pairs,
+            "seconds": time.perf_counter() - t0}
+
+
+def _job_from_text(text: str, path: str) -> Job:
+    key = ("job", hashlib.sha256(text.encode()).hexdigest(), path)
+    return cached(key, lambda: parse_job(tomllib.loads(text), Path(path), text))
+
+
+def tasks_of(job: Job, variant: int, n_lines: int | None) -> list[Task]:
+    spec = job.spec["job"]
+    if not spec.get("distribute_lines") or n_lines is None:
+        return [Task(variant, None)]
+    step = int(spec.get("chunk_lines", 1024))
+    return [Task(variant, (a, min(n_lines, a + step))) for a in range(0, n_lines, step)]
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@dataclass
+class Run:
+    job: Job
+    out: Path
+    manifest: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.out / MANIFEST
+
+    def save(self) -> None:
+        from ..io import atomic_path
+
+        self.manifest["updated"] = utc_now()
+        text = json.dumps(self.manifest, indent=2, default=_json_default) + "\n"
+        with atomic_path(self.manifest_path, overwrite=True) as tmp:
+            Path(tmp).write_text(text, encoding="utf-8")
+
+    def verified(self, record: dict[str, Any]) -> bool:
+        """A done variant whose every file exists with its recorded checksum."""
+        if record.get("status") != "done" or not record.get("files"):
+            return False
+        for f in record["files"]:
+            p = self.out / f["path"]
+            if not p.exists() or p.stat().st_size != f["bytes"] or sha256_file(p) != f["sha256"]:
+                return False
+        return True
+
+
+def utc_now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def prepare(job: Job, out: Path, resume: bool, force: bool) -> Run:
+    """The run directory: fresh, resumed (same job), or refused."""
+    from .. import __version__
+
+    run = Run(job, out)
+    ours = [variant_name(i) + ext for i in range(len(job.variants)) for ext in FORMATS.values()]
+    if run.manifest_path.exists():
+        try:
+            old = json.loads(run.manifest_path.read_text(encoding="utf-8"))
+            if old.get("format") != MANIFEST_FORMAT:
+                raise ValueError(f"format {old.get('format')!r}")
+        except ValueError as e:
+            if not force:
+                raise JobError(f"{run.manifest_path}: not an fbsfast run manifest ({e}); use --force to start "
+                               f"over") from None
+            old = None
+        if old is not None and not force:
+            if not resume:
+                raise JobError(f"{out} holds a run already: --resume to finish it, --force to start over")
+            if old.get("job", {}).get("sha256") != job.sha256:
+                raise JobError(f"{out} holds a run of another job (or the job file changed since): "
+                               f"--force to start over")
+            run.manifest = old
+            return run
+    elif not force:
+        existing = [n for n in ours if (out / n).exists()]
+        if existing:
+            raise JobError(f"{out} holds result files but no manifest ({', '.join(existing[:3])}"
+                           f"{', …' if len(existing) > 3 else ''}): --force to overwrite them")
+    run.manifest = {
+        "format": MANIFEST_FORMAT,
+        "job": {"path": str(job.path), "name": job.name, "sha256": job.sha256},
+        "fbsfast": __version__,
+        "started": utc_now(),
+        "variants": [{"index": i, "name": variant_name(i), "params": p, "status": "pending", "files": []}
+                     for i, p in enumerate(job.variants)],
+    }
+    run.save()
+    return run
+
+
+def write_result(run: Run, index: int, parts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Join a variant's chunks and write its files (each atomically)."""
+    from .. import io
+    from ..frf import FRF
+
+    parts = sorted(parts, key=lambda p: p["lines"][0])
+    first = parts[0]
+    data = np.concatenate([p["data"] for p in parts]) if len(parts) > 1 else first["data"]
+    frf = FRF.from_validated(first["freq"], data, tuple(first["outputs"]), tuple(first["inputs"]), first["quantity"])
+    files = []
+    for fmt in run.job.spec["job"]["formats"]:
+        path = run.out / (variant_name(index) + FORMATS[fmt])
+        if fmt == "hdf5":
+            io.write_hdf5(path, frf, overwrite=True)
+        elif fmt == "uff":
+            io.write_uff(path, frf, overwrite=True)
+        else:
+            io.write_npz(path, frf, overwrite=True)
+        files.append({"path": path.name, "format": fmt, "sha256": sha256_file(path), "bytes": path.stat().st_size})
+    return files
+
+
+def cond_summary(parts: list[dict[str, Any]]) -> dict[str, Any] | None:
+    if parts[0]["cond"] is None:
+        return None
+    cond = np.concatenate([p["cond"] for p in parts])
+    rank = np.concatenate([p["rank"] for p in parts])
+    finite = cond[np.isfinite(cond)]
+    return {"max": float(finite.max()) if finite.size else None,
+            "median": float(np.median(finite)) if finite.size else None,
+            "singular_lines": int(np.count_nonzero(~np.isfinite(cond))),
+            "truncated_lines": int(np.count_nonzero(rank < parts[0]["size"])),
+            "interface_size": int(parts[0]["size"])}
+
+
+def preflight(job: Job) -> None:
+    """Build the first variant and resolve the outputs and inputs, so that a
+    bad label or an unreadable file stops the job before anything is written."""
+    asm = build_assembly(job, job.variants[0])
+    spec = job.spec["job"]
+    for key in ("outputs", "inputs"):
+        try:
+            asm.dof_indices(spec[key], key[:-1])
+        except ValueError as e:
+            raise JobError(f"{job.path}: key 'job.{key}': {e}") from None
+
+
+def _clean_stale(out: Path, names: list[str]) -> None:
+    """Temporary files a killed run left behind (``atomic_path`` names them
+    ``.NAME.<hex>.tmp``); the finished files are never touched."""
+    for n in names:
+        for tmp in out.glob(f".{n}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+
+
+class RunLock:
+    """One ``fbsfast couple`` per run directory at a time (an flock on
+    ``DIR/.fbsfast-run.lock``, released by the OS if the process dies)."""
+
+    def __init__(self, out: Path):
+        self.path = out / ".fbsfast-run.lock"
+
+    def __enter__(self) -> "RunLock":
+        import fcntl
+
+        self.f = open(self.path, "a+")
+        try:
+            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.f.close()
+            raise JobError(f"{self.path.parent}: another fbsfast couple is running in this directory") from None
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.f.close()
+
+
+def execute(job: Job, out: Any, *, resume: bool = False, force: bool = False, threads: int | None = None,
+            executor: str = "local", scheduler: str | None = None, progress: bool = True,
+            log: Callable[[str], None] = print) -> int:
+    """Run every variant not yet done; returns the number of failed variants."""
+    if executor not in ("local", "dask"):
+        raise JobError(f"unknown executor {executor!r} (local or dask)")
+    preflight(job)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with RunLock(out):
+        run = prepare(job, out, resume, force)
+        _clean_stale(out, [MANIFEST] + [variant_name(i) + e for i in range(len(job.variants))
+                                         for e in FORMATS.values()])
+        return _execute(run, resume, threads, executor, scheduler, progress, log)
+
+
+def _execute(run: Run, resume: bool, threads, executor: str, scheduler, progress: bool, log) -> int:
+    job = run.job
+    records = run.manifest["variants"]
+    todo = []
+    for r in records:
+        if resume and run.verified(r):
+            continue
+        if resume and r.get("status") == "done":
+            log(f"{r['name']}: files do not verify against the manifest: running it again")
+        r.update(status="pending", files=[], error=None)
+        todo.append(r["index"])
+    skipped = len(records) - len(todo)
+    if skipped:
+        log(f"resume: {skipped} of {len(records)} variants verified and kept")
+    run.save()
+    threads = threads or job.spec["job"].get("threads")
+    from .executors import execute_dask, execute_local
+
+    if executor == "local":
+        failed = execute_local(run, todo, threads, progress, log)
+    else:
+        failed = execute_dask(run, todo, threads, scheduler, progress, log)
+    run.manifest["finished"] = utc_now()
+    run.save()
+    return failed
+
+
+def finish(run: Run, index: int, parts: list[dict[str, Any]], error: str | None, log) -> bool:
+    """Record a variant's outcome: write its files (or its error) into the manifest."""
+    rec = run.manifest["variants"][index]
+    if error is None:
+        try:
+            rec["files"] = write_result(run, index, parts)
+        except (OSError, ValueError) as e:
+            error = f"cannot write the result: {e}"
+    if error is None:
+        rec.update(status="done", error=None, seconds=sum(p["seconds"] for p in parts),
+                   cond=cond_summary(parts), finished=utc_now())
+    else:
+        rec.update(status="failed", error=error, files=[], finished=utc_now())
+        log(f"{rec['name']} {rec['params']}: FAILED: {error}")
+    run.save()
+    return error is None

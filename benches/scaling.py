@@ -18,8 +18,9 @@ Used by ``benches/run.py`` (case 9); the figure goes to
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -82,8 +83,8 @@ def run(run_once: Callable[[Callable[[], Any]], tuple[float, float, Any]], repea
             else:
                 shape["nf"] = max(8, BASE["nf"] // div)
             p = problem(shape["nf"], shape["m"], shape["channels"], shape["cols"])
-            fns = {"fbsfast": lambda: p["asm"].couple(p["outs"], p["ins"], threads=threads).data,
-                   "numpy": lambda: hand(p)}
+            fns = {"fbsfast": lambda p=p: p["asm"].couple(p["outs"], p["ins"], threads=threads).data,
+                   "numpy": lambda p=p: hand(p)}
             best = {k: float("inf") for k in fns}
             err = None
             for _ in range(repeat):

@@ -1,13 +1,32 @@
 #!/usr/bin/env bash
-# Run every test of fbsfast on a fresh machine (Rust toolchain, Python >= 3.10
-# with pip): install the package with its test extras (one optimised build),
-# the Rust unit tests of the core (the same release profile, so faer is not
-# compiled twice), then pytest against the installed package.
+# Every check and test of fbsfast on a fresh machine (Rust toolchain, Python >= 3.10
+# with pip). In order:
+#   1. the linters that need no build: cargo fmt --check, ruff check;
+#   2. the package with its test extras (one optimised `release` build of the Rust
+#      core: faer is compiled here, once);
+#   3. stubtest (the type stub of the compiled core against the module itself),
+#      clippy -D warnings (type-checks the workspace; the dependencies are only
+#      checked, not compiled again);
+#   4. the Rust unit tests of the core, `cargo test --release` over both crates: the
+#      same profile and feature set as the wheel, so the release build of step 2 is
+#      reused and only the test harness is compiled;
+#   5. pytest against the installed package.
+# Measured on the 2-core CI machine from a clean clone: about 5 minutes in all
+# (step 2 about 2 minutes, pytest about 1 minute).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+python3 -m pip install --quiet "ruff>=0.8" "mypy>=1.13"
+cargo fmt --all --check
+python3 -m ruff check python tests benches examples
+
 python3 -m pip install --quiet ".[test]"
-cargo test --release -p fbsfast-core
+# stubtest imports the installed module: run it outside the source tree, whose
+# python/fbsfast has no compiled core
+(cd /tmp && python3 -m mypy.stubtest fbsfast._core)
+cargo clippy --release -p fbsfast-core -p fbsfast-py --all-targets -- -D warnings
+
+cargo test --release -p fbsfast-core -p fbsfast-py
 # pytest runs from the repository root: the sources live under python/, so
 # `import fbsfast` is the installed package (with its compiled core).
 python3 -m pytest -q tests "$@"

@@ -5,7 +5,7 @@ import pytest
 
 import fbsfast
 from fbsfast import FRF, Assembly, Bushing, Rigid, Spring
-from fbsfast.examples import chain, dynamic_stiffness, primal_assembly
+from fbsfast.models import chain, dynamic_stiffness, primal_assembly
 
 NF = 300
 FREQ = np.linspace(2.0, 250.0, NF)

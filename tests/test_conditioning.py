@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import fbsfast
-from fbsfast.examples import two_lattices
+from fbsfast.models import two_lattices
 
 TOL = 1e-10
 

@@ -7,7 +7,7 @@ import pytest
 
 from fbsfast import Bushing, Spring
 from fbsfast.datasets import road_noise
-from fbsfast.reciprocal import vibroacoustic_from_volume_source
+from fbsfast.identities import vibroacoustic_from_volume_source
 
 roadnoise = importlib.import_module("fbsfast.datasets.roadnoise")
 

@@ -1,4 +1,4 @@
-"""The 3-D Euler–Bernoulli frame builder :func:`fbsfast.examples.frame`
+"""The 3-D Euler–Bernoulli frame builder :func:`fbsfast.models.frame`
 against closed-form beam theory and plain numpy / scipy references."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from fbsfast.examples import frame
+from fbsfast.models import frame
 
 E, NU, RHO = 2.1e11, 0.3, 7850.0
 G = E / (2 * (1 + NU))

@@ -6,8 +6,8 @@ import pytest
 
 import fbsfast
 from fbsfast import FRF, Assembly, MCKModel, ModalModel, Rayleigh, Structural, residual
-from fbsfast.examples import beam, lattice
-from fbsfast.reciprocal import (
+from fbsfast.models import beam, lattice
+from fbsfast.identities import (
     blocked_force_transmissibility,
     displacement_transmissibility,
     fixed_force_from_free_transmissibility,

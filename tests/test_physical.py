@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import fbsfast
-from fbsfast.examples import two_chains
+from fbsfast.models import two_chains
 from conftest import blockdiag, rel_err
 
 METHODS = ["svd", "lu", "auto"]

@@ -305,7 +305,7 @@ def component(prefix, x0, x1, n_el, offsets, radius, far):
 
 
 def build(prefix, x0, x1, n_el, offsets, radius, far):
-    from fbsfast.examples import frame
+    from fbsfast.models import frame
 
     nodes, elements, names, props, tip, _ = component(prefix, x0, x1, n_el, offsets, radius, far)
     model = frame(nodes, elements, node_names=names, eta=0.02, **{k: np.array(v) for k, v in props.items()})
@@ -319,7 +319,7 @@ OFF_B = [(0.0, -0.045, 0.01), (-0.01, 0.025, 0.03), (0.0, 0.02, -0.04)]
 def assembled():
     """Both rods and both interface blocks in one FE model, sharing the
     interface node: the exact answer."""
-    from fbsfast.examples import frame
+    from fbsfast.models import frame
 
     na, ea, nma, pa, tipa, ia = component("a", 0.0, 0.5, 10, OFF_A, 0.01, 0)
     nb, eb, nmb, pb, tipb, ib = component("b", 0.5, 1.2, 14, OFF_B, 0.008, 14)

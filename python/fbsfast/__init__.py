@@ -84,6 +84,7 @@ __all__ = [
     "Rayleigh",
     "Structural",
     "residual",
+    "io",
     "identities",
     "models",
     "vpt",

@@ -1,12 +1,129 @@
-# Type stubs of the compiled module; the documented API is fbsfast.*
+# Type stubs of the compiled core (rust/fbsfast-py). The documented API is
+# fbsfast.*; these are what it calls. Checked against the module by
+# `python -m mypy.stubtest fbsfast._core` in the test command.
+from typing import final
+
 import numpy as np
 from numpy.typing import NDArray
 
+from fbsfast.options import SolveOptions
+
+__all__ = [
+    "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
+    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "sandwich", "rigid_idms", "available_threads",
+    "uses_gathers", "_debug_panic", "__version__",
+]
+
 __version__: str
 
-def svd(a: NDArray[np.complex128], compute_uv: bool, threads: int) -> NDArray[np.float64] | tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.complex128]]: ...
-def pinv(a: NDArray[np.complex128], rtol: float, atol: float, keep: int | None, remove: int | None, return_info: bool, threads: int) -> tuple[NDArray[np.complex128], tuple | None]: ...
-def kernel(x: NDArray[np.complex128], c: NDArray[np.complex128], y: NDArray[np.complex128], method: str, rtol: float, atol: float, keep: int | None, remove: int | None, cond_limit: float, return_info: bool, threads: int) -> tuple[NDArray[np.complex128], tuple | None]: ...
-def lm_fbs(ys: list[NDArray[np.complex128]], names: list[str], bu_dense: NDArray[np.complex128] | None, bu_csr: tuple | None, bf_dense: NDArray[np.complex128] | None, bf_csr: tuple | None, flex_full: NDArray[np.complex128] | None, flex_diag: NDArray[np.complex128] | None, rows: list[int] | None, cols: list[int] | None, method: str, rtol: float, atol: float, keep: int | None, remove: int | None, cond_limit: float, return_info: bool, threads: int) -> tuple[NDArray[np.complex128], tuple | None]: ...
+_C128 = NDArray[np.complex128]
+_F64 = NDArray[np.float64]
+_I64 = NDArray[np.int64]
+#: ``(rank (nf,) int64, cond (nf,) float64, used (nf,) uint8 0=svd 1=lu, singular_values (nf, k) | None)``
+_RawInfo = tuple[_I64, _F64, NDArray[np.uint8], _F64 | None]
+#: a sparse operator as CSR arrays ``(indptr, indices, data, m, n)``
+_Csr = tuple[_I64, _I64, _C128, int, int]
+
+class NonFiniteError(ValueError):
+    arg: str
+    line: int | None
+    row: int | None
+    col: int | None
+
+@final
+class CouplingProblem:
+    def __new__(
+        cls,
+        blocks: list[_C128],
+        names: list[str],
+        bu: _C128 | _Csr,
+        bf: _C128 | _Csr | None = None,
+        *,
+        row_maps: list[list[int]] | None = None,
+        col_maps: list[list[int]] | None = None,
+        negated: list[bool] | None = None,
+        flexibility: _C128 | None = None,
+    ) -> CouplingProblem: ...
+    @property
+    def n_dofs(self) -> int: ...
+    @property
+    def n_constraints(self) -> int: ...
+    @property
+    def n_lines(self) -> int: ...
+    @property
+    def n_blocks(self) -> int: ...
+    @property
+    def uses_gathers(self) -> bool: ...
+    def couple(
+        self, rows: list[int], cols: list[int], options: SolveOptions, return_info: bool = False
+    ) -> tuple[_C128, _RawInfo | None]: ...
+    def blocks(self, rows: list[int], cols: list[int], threads: int) -> tuple[_C128, _C128, _C128, _C128]: ...
+    def forces(
+        self, cols: list[int], options: SolveOptions, rows: list[int] | None = None, return_info: bool = False
+    ) -> tuple[_C128, _C128 | None, _C128 | None, _RawInfo | None]: ...
+    def interface_singular_values(self, threads: int) -> _F64: ...
+
+def svd(a: _C128, compute_uv: bool, threads: int) -> _F64 | tuple[_C128, _F64, _C128]: ...
+def pinv(a: _C128, options: SolveOptions, return_info: bool = False) -> tuple[_C128, _RawInfo | None]: ...
+def kernel(
+    x: _C128, c: _C128, y: _C128, options: SolveOptions, return_info: bool = False
+) -> tuple[_C128, _RawInfo | None]: ...
+def kept_count(sv: _F64, options: SolveOptions) -> _I64: ...
+def symmetrise(
+    h: _C128, pairs: list[tuple[int, int, int, int]], bands: list[tuple[int, int]], method: str, threads: int
+) -> tuple[_C128, _F64]: ...
+def pair_gram(
+    h: _C128, pairs: list[tuple[int, int, int, int]], bands: list[tuple[int, int]], threads: int
+) -> tuple[_F64, _F64, _C128]: ...
+def smooth(
+    h: _C128,
+    bands: list[tuple[int, int]],
+    n_components: int | None,
+    energy: float | None,
+    axis: str,
+    threads: int,
+) -> tuple[_C128, _F64, _I64]: ...
+def modal_sum(l: _F64 | _C128, r: _F64 | _C128, d: _C128, threads: int) -> _C128: ...  # noqa: E741
+def mck_receptance(
+    n: int,
+    m: tuple[_I64, _I64, _C128],
+    k: tuple[_I64, _I64, _C128],
+    c: tuple[_I64, _I64, _C128] | None,
+    omega: _F64,
+    outputs: list[int],
+    inputs: list[int],
+    threads: int,
+    terms: list[tuple[tuple[_I64, _I64, _C128], _C128]] | None = None,
+    loads: _C128 | None = None,
+) -> _C128: ...
+def sweep(
+    cc: _C128,
+    x: _C128,
+    y: _C128,
+    d: _C128,
+    flex_diag: _C128 | None,
+    flex_full: _C128 | None,
+    full_per_line: bool,
+    options: SolveOptions,
+) -> _C128: ...
+def adjoints(cc: _C128, x: _C128, y: _C128, d: _C128, options: SolveOptions) -> tuple[_C128, _C128, _C128]: ...
+def sandwich(
+    y: _C128,
+    rows: _I64,
+    left: _C128 | None,
+    cols: _I64,
+    right: _C128 | None,
+    threads: int,
+    rows_passed: _I64 | None = None,
+    cols_passed: _I64 | None = None,
+) -> _C128: ...
+def rigid_idms(
+    positions: _F64,
+    directions: _F64,
+    rotational: list[bool],
+    origin: tuple[float, float, float],
+    axes: tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]],
+) -> _F64: ...
 def available_threads() -> int: ...
-def uses_gathers(b: NDArray[np.complex128]) -> bool: ...
+def uses_gathers(b: _C128) -> bool: ...
+def _debug_panic() -> None: ...

@@ -11,7 +11,8 @@ from __future__ import annotations
 import sys
 import types
 import warnings
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 REMOVED_IN = "0.3"
 

@@ -20,8 +20,9 @@ A connector is evaluated on the frequency lines of the assembly by
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +40,7 @@ class Connector:
         """``K`` per line (``(n_lines, d)`` or ``(n_lines, d, d)``), None if rigid."""
         raise NotImplementedError
 
-    def restrict(self, lines: slice) -> "Connector":
+    def restrict(self, lines: slice) -> Connector:
         """The connector on a subset of the lines (for chunked coupling)."""
         return self
 
@@ -124,7 +125,8 @@ class Spring(Connector):
         K = self._matrix(labels)
         if K is not None:
             return np.broadcast_to(K, (freq.size,) + K.shape)
-        k = self.per_pair(self.k, labels, "Spring k") * (1 + 1j * self.per_pair(self.loss_factor, labels, "loss_factor"))
+        eta = self.per_pair(self.loss_factor, labels, "loss_factor")
+        k = self.per_pair(self.k, labels, "Spring k") * (1 + 1j * eta)
         if np.any(~np.isfinite(k)) or np.any(k == 0):
             raise ValueError("Spring stiffness must be finite and non-zero (leave a DoF unconnected instead of k = 0)")
         return np.broadcast_to(k, (freq.size, len(labels)))
@@ -189,7 +191,7 @@ class Bushing(Connector):
         eta = f", loss_factor={self.loss_factor:g}" if self.loss_factor else ""
         return (f"Bushing(K: shape {K.shape}, |K| {mag.min():.3g}..{mag.max():.3g} N/m{lines}{eta})")
 
-    def restrict(self, lines: slice) -> "Bushing":
+    def restrict(self, lines: slice) -> Bushing:
         K = as_array(self.K, "Bushing K")
         return Bushing(K[lines], None if self.freq is None else np.asarray(self.freq, dtype=float)[lines],
                        self.loss_factor)

@@ -30,13 +30,13 @@ reference modes because the rule of §5.1.2 is sequential.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ._arrays import scalar
-
 from .frf import FRF, check_same_lines
 
 __all__ = [
@@ -434,7 +434,7 @@ def mode_pairs(freq_a: Any, phi_a: Any, freq_b: Any, phi_b: Any, *, mac_min: flo
     d_mac_j0 = _ratio(max_j[None, :] - M, max_j[None, :])        # eq. 5.3 without the penalty
     rel = (fb[None, :] - fa[:, None]) / fa[:, None]
     d_freq = np.abs(rel)                                         # eq. 5.5
-    ok = M >= mac_min
+    ok = mac_min <= M
     if freq_tol is not None:
         ok &= d_freq <= freq_tol
 

@@ -12,7 +12,8 @@ signed Boolean ``B`` applied as gathers.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 

@@ -84,7 +84,7 @@ class InterfaceDiagnostics:
     freq: np.ndarray | None = None
 
     @classmethod
-    def from_info(cls, info: SolveInfo, freq: Any = None) -> "InterfaceDiagnostics":
+    def from_info(cls, info: SolveInfo, freq: Any = None) -> InterfaceDiagnostics:
         """From the ``SolveInfo`` of an SVD coupling (``return_info=True``)."""
         if info.singular_values is None or np.isnan(info.singular_values).any():
             raise ValueError("the SolveInfo holds no singular values on every line (use method='svd')")

@@ -13,8 +13,8 @@ labelled, so that every later operation works in one consistent frame.
 from __future__ import annotations
 
 import difflib
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
 

@@ -10,7 +10,8 @@ except to convert the dtype or to flip a reversed sensor's sign.
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class FRF:
     # ------------------------------------------------------------ construction
     @classmethod
     def from_validated(cls, freq: np.ndarray, data: np.ndarray, outputs: tuple, inputs: tuple,
-                       quantity: str) -> "FRF":
+                       quantity: str) -> FRF:
         """An FRF from parts already in the canonical form — a float
         ``freq``, complex128 ``(n_lines, n_outputs, n_inputs)`` ``data``,
         tuples of canonical labels — with no check and no copy: for results
@@ -110,7 +111,7 @@ class FRF:
 
     @classmethod
     def from_sdynpy(cls, freq: Any, data: Any, outputs: Sequence[str], inputs: Sequence[str],
-                    quantity: str = "receptance") -> "FRF":
+                    quantity: str = "receptance") -> FRF:
         """From SDynPy's frequency-last layout ``(outputs, inputs, lines)``."""
         return cls(freq, data, outputs, inputs, quantity, layout="sdynpy")
 
@@ -133,7 +134,7 @@ class FRF:
         return np.moveaxis(self.data, 0, -1)
 
     @property
-    def T(self) -> "FRF":
+    def T(self) -> FRF:
         """Outputs and inputs swapped (the reciprocal reading; a view)."""
         return FRF.from_validated(self.freq, self.data.transpose(0, 2, 1), self.inputs, self.outputs, self.quantity)
 
@@ -148,7 +149,7 @@ class FRF:
     def input_index(self, labels: Iterable[str]) -> np.ndarray:
         return dofs.index_of(self.inputs, labels, "input")
 
-    def sel(self, outputs: Iterable[str] | None = None, inputs: Iterable[str] | None = None) -> "FRF":
+    def sel(self, outputs: Iterable[str] | None = None, inputs: Iterable[str] | None = None) -> FRF:
         """The FRFs of the given output and input labels (in that order).
 
         A reversed label (``-X``) names the same DoF as ``+X``: the result is
@@ -166,15 +167,16 @@ class FRF:
             ins = tuple(self.inputs[i] for i in ii)
         return FRF.from_validated(self.freq, data, outs, ins, self.quantity)
 
-    def band(self, fmin: float | None = None, fmax: float | None = None) -> "FRF":
+    def band(self, fmin: float | None = None, fmax: float | None = None) -> FRF:
         """The lines with ``fmin <= freq <= fmax`` (a view)."""
         lo = 0 if fmin is None else int(np.searchsorted(self.freq, fmin, side="left"))
         hi = self.n_lines if fmax is None else int(np.searchsorted(self.freq, fmax, side="right"))
         if hi <= lo:
-            raise ValueError(f"no frequency line in [{fmin}, {fmax}] Hz (data spans {self.freq[0]:g}–{self.freq[-1]:g} Hz)")
+            raise ValueError(f"no frequency line in [{fmin}, {fmax}] Hz "
+                             f"(data spans {self.freq[0]:g}–{self.freq[-1]:g} Hz)")
         return self.lines(slice(lo, hi))
 
-    def lines(self, index: slice | Sequence[int]) -> "FRF":
+    def lines(self, index: slice | Sequence[int]) -> FRF:
         """A subset of lines by index (a view for a slice)."""
         f = self.freq[index]
         if f.ndim != 1 or f.size == 0:
@@ -182,7 +184,7 @@ class FRF:
         return FRF.from_validated(f, self.data[index], self.outputs, self.inputs, self.quantity)
 
     # ------------------------------------------------------------ quantities
-    def to(self, quantity: str) -> "FRF":
+    def to(self, quantity: str) -> FRF:
         """Convert between receptance, mobility and accelerance: each step
         multiplies motion outputs by ``iω``; scalar outputs (``NODE:S``, e.g.
         a pressure per force) are unchanged."""
@@ -198,7 +200,7 @@ class FRF:
         scale = np.where(motion[None, :], factor[:, None], 1.0)[:, :, None]
         return FRF.from_validated(self.freq, self.data * scale, self.outputs, self.inputs, quantity)
 
-    def copy(self) -> "FRF":
+    def copy(self) -> FRF:
         return FRF.from_validated(self.freq.copy(), self.data.copy(), self.outputs, self.inputs, self.quantity)
 
     def same_lines(self, other: Any, what: str = "FRF") -> None:

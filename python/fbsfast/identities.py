@@ -20,7 +20,7 @@ two ways round measurements that cannot be made directly:
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -94,4 +94,5 @@ def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_veloci
     # velocity per volume velocity = acceleration per volume acceleration
     target = "mobility" if source == "volume_velocity" else "accelerance"
     per_source = H_motion.to(target).data
-    return FRF.from_validated(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs, H_motion.outputs, quantity)
+    return FRF.from_validated(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs,
+                              H_motion.outputs, quantity)

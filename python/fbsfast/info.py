@@ -37,7 +37,7 @@ class SolveInfo:
     size: int
 
     @classmethod
-    def from_core(cls, raw: tuple, size: int, batch: tuple[int, ...] = ()) -> "SolveInfo":
+    def from_core(cls, raw: tuple, size: int, batch: tuple[int, ...] = ()) -> SolveInfo:
         """From the core's ``(rank, cond, used, singular_values)`` arrays;
         ``batch`` restores the leading shape of a stacked input."""
         rank, cond, used, sv = raw
@@ -53,7 +53,7 @@ class SolveInfo:
         )
 
     @classmethod
-    def concatenate(cls, infos: "list[SolveInfo]") -> "SolveInfo":
+    def concatenate(cls, infos: list[SolveInfo]) -> SolveInfo:
         """The info of consecutive chunks of lines, as one (the chunks of
         :meth:`fbsfast.Assembly.couple_chunks`)."""
         if not infos:

@@ -22,7 +22,8 @@ __all__ = ["svd", "pinv", "kernel", "SVDResult", "NUMPY_RCOND"]
 SVDResult = namedtuple("SVDResult", ["U", "S", "Vh"])
 
 
-def svd(a: Any, full_matrices: bool = False, compute_uv: bool = True, hermitian: bool = False, *, threads: int | None = None):
+def svd(a: Any, full_matrices: bool = False, compute_uv: bool = True, hermitian: bool = False, *,
+        threads: int | None = None):
     """Thin SVD of every line, ``a = U @ diag(S) @ Vh`` (eq. 4.13).
 
     The same results as ``np.linalg.svd(a, full_matrices=False)``: singular

@@ -17,7 +17,8 @@ over lines; Python never loops over frequency lines.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -110,7 +111,7 @@ class ModalModel(_Model):
         return (f"ModalModel({self.n_modes} modes {self.freq_hz.min():g}–{self.freq_hz.max():g} Hz, "
                 f"{len(self.dofs)} DoFs, {self.damping})")
 
-    def truncate(self, n_modes: int | None = None, f_max: float | None = None) -> "ModalModel":
+    def truncate(self, n_modes: int | None = None, f_max: float | None = None) -> ModalModel:
         """The lowest ``n_modes`` modes, or those up to ``f_max`` Hz."""
         order = np.argsort(self.freq_hz, kind="stable")
         keep = order if n_modes is None else order[:n_modes]

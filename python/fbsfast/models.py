@@ -301,7 +301,7 @@ def frame(nodes, elements, *, E=2.1e11, G=None, nu=0.3, rho=7850.0, A=np.pi * 1e
         raise ValueError(f"element {k} {tuple(el[k].tolist())}: node index out of range 0..{n - 1}")
     d = X[el[:, 1]] - X[el[:, 0]]
     L = np.linalg.norm(d, axis=1)
-    short = L <= 1e-12 * max(1.0, float(np.ptp(X, axis=0).max()))
+    short = 1e-12 * max(1.0, float(np.ptp(X, axis=0).max())) >= L
     if short.any():
         k = int(np.argmax(short))
         raise ValueError(f"element {k} {tuple(el[k].tolist())} has zero length (its nodes coincide)")

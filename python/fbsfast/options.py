@@ -168,14 +168,14 @@ class SolveOptions:
         """Whether a threshold or count other than numpy's default is set."""
         return any(getattr(self, k) is not None for k in ("rtol", "atol", "rank", "trunc"))
 
-    def check(self, size: int) -> "SolveOptions":
+    def check(self, size: int) -> SolveOptions:
         """Check the options against an interface of ``size`` singular
         values (``trunc`` cannot remove more than there are); returns self."""
         if self.trunc is not None and self.mode == "remove" and self.trunc > size:
             raise OptionError("trunc", f"trunc={self.trunc} removes more singular values than the {size} there are")
         return self
 
-    def replace(self, **changes: Any) -> "SolveOptions":
+    def replace(self, **changes: Any) -> SolveOptions:
         """A copy with some options changed (validated again)."""
         return dataclasses.replace(self, **changes)
 

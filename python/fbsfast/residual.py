@@ -25,8 +25,9 @@ computed at once (numpy), no loop over lines.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -63,7 +64,8 @@ def _reference(reference: Any, modal: FRF, freq_hz: np.ndarray) -> np.ndarray:
     idx = np.searchsorted(ref.freq, freq_hz)
     ok = (idx < ref.freq.size) & np.isclose(ref.freq[np.minimum(idx, ref.freq.size - 1)], freq_hz, rtol=1e-9, atol=0)
     if not ok.all():
-        raise ValueError(f"reference has no line at {freq_hz[~ok][0]:g} Hz (give an FRF on those lines, or an MCKModel)")
+        raise ValueError(f"reference has no line at {freq_hz[~ok][0]:g} Hz "
+                         f"(give an FRF on those lines, or an MCKModel)")
     return ref.data[idx]
 
 
@@ -73,7 +75,8 @@ def _modal_at(modal: FRF, freq_hz: np.ndarray, synth: Any) -> np.ndarray:
     if synth is not None:
         return synth.frf(freq_hz, modal.outputs, modal.inputs, quantity=modal.quantity).data
     idx = np.searchsorted(modal.freq, freq_hz)
-    ok = (idx < modal.freq.size) & np.isclose(modal.freq[np.minimum(idx, modal.freq.size - 1)], freq_hz, rtol=1e-9, atol=0)
+    nearest = modal.freq[np.minimum(idx, modal.freq.size - 1)]
+    ok = (idx < modal.freq.size) & np.isclose(nearest, freq_hz, rtol=1e-9, atol=0)
     if not ok.all():
         raise ValueError(f"the modal FRF has no line at {freq_hz[~ok][0]:g} Hz: pass model= to synthesise it there")
     return modal.data[idx]

@@ -35,8 +35,9 @@ whose group has no virtual point are passed through unchanged.
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -146,7 +147,7 @@ class Channels:
         return len(self.labels)
 
     @classmethod
-    def from_table(cls, table: Any, *, label: str | None = None) -> "Channels":
+    def from_table(cls, table: Any, *, label: str | None = None) -> Channels:
         """From a pyFBS-style table (DataFrame, CSV path, columns mapping or
         list of dicts): ``Position_1..3``, ``Direction_1..3``, ``Grouping``,
         ``Quantity`` (``Angular …`` marks a rotational sensor) and the label
@@ -203,7 +204,8 @@ class VirtualPoint:
         d = tuple(str(x).upper().lstrip("+") for x in self.dofs)
         bad = [x for x in d if x not in RIGID]
         if bad or len(set(d)) != len(d) or not d:
-            raise ValueError(f"virtual point {self.name!r}: dofs must be distinct names among {RIGID}, got {self.dofs!r}")
+            raise ValueError(f"virtual point {self.name!r}: dofs must be distinct names among {RIGID}, "
+                             f"got {self.dofs!r}")
         if self.flexible is not None and self.flexible != "extension" and not callable(self.flexible):
             raise ValueError(f"virtual point {self.name!r}: flexible must be 'extension', a callable or None")
         object.__setattr__(self, "position", p)
@@ -240,7 +242,7 @@ class VirtualPoint:
         return np.hstack([R, extra])
 
     @classmethod
-    def from_table(cls, table: Any, *, flexible: Any = None) -> list["VirtualPoint"]:
+    def from_table(cls, table: Any, *, flexible: Any = None) -> list[VirtualPoint]:
         """Virtual points from a pyFBS VP table: rows grouped by ``Grouping``;
         the position of the group's first row, its axes from the
         ``Direction_*`` of its first three rows (global axes if fewer), its
@@ -345,7 +347,8 @@ def _side(ch: Channels, points: Sequence[VirtualPoint], W: Any, rcond: float, wh
             R = R * np.array([-1.0 if x.startswith('R') else 1.0 for x in p.dofs] + [1.0] * (R.shape[1] - len(p.dofs)))
         Wg = None if Wm is None else Wm[np.ix_(idx, idx)]
         T = _weighted_pinv(R, Wg, rcond, p.name, what, [ch.labels[i] for i in idx])
-        labels = [f"{p.name}:+{x}" for x in p.dofs] + [f"{p.name}:IDM{j + 1}:S" for j in range(R.shape[1] - len(p.dofs))]
+        labels = ([f"{p.name}:+{x}" for x in p.dofs]
+                  + [f"{p.name}:IDM{j + 1}:S" for j in range(R.shape[1] - len(p.dofs))])
         vp_labels += labels
         grouped.append(idx)
         Ts.append(T)
@@ -480,7 +483,7 @@ class VPT:
             return out
         return FRF.from_validated(src.freq, out, tuple(self.output_labels), tuple(self.input_labels), src.quantity)
 
-    def consistency(self, frf: Any, *, threads: int | None = None) -> dict[str, "VPConsistency"]:
+    def consistency(self, frf: Any, *, threads: int | None = None) -> dict[str, VPConsistency]:
         """Sensor and impact consistency per virtual point (and the
         reciprocity of each transformed driving-point block); see
         :class:`VPConsistency`."""

@@ -26,8 +26,9 @@ applies on the pair's second DoF (``−λ_k`` on the first); for a spring,
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class _Sub:
     offset: int = 0
 
     @classmethod
-    def of(cls, frf: FRF, negate: bool) -> "_Sub":
+    def of(cls, frf: FRF, negate: bool) -> _Sub:
         o = {x: i for i, x in enumerate(frf.outputs)}
         labels = list(frf.outputs) + [x for x in frf.inputs if x not in o]
         i_ = {x: i for i, x in enumerate(frf.inputs)}
@@ -93,7 +94,7 @@ class _Sub:
     offset: int = 0
 
     @classmethod
-    def of(cls, frf: FRF, negate: bool) -> "_Sub":
+    def of(cls, frf: FRF, negate: bool) -> _Sub:
         o = {x: i for i, x in enumerate(frf.outputs)}
         labels = list(frf.outputs) + [x for x in frf.inputs if x not in o]
         i_ = {x: i for i, x in enumerate(frf.inputs)}
@@ -120,7 +121,7 @@ class Assembly:
         self._problem: _core.CouplingProblem | None = None
 
     # ------------------------------------------------------------ building
-    def add(self, name: str, frf: Any, *, negate: bool = False) -> "Assembly":
+    def add(self, name: str, frf: Any, *, negate: bool = False) -> Assembly:
         """Add substructure ``name``: an :class:`~fbsfast.FRF`, or a
         :class:`~fbsfast.io.LazyFRF` (an HDF5 file, read chunk by chunk by
         :meth:`couple_to_hdf5`). ``negate=True`` adds ``−Y``: the residual
@@ -147,7 +148,7 @@ class Assembly:
 
     def connect(self, a: str, a_dofs: Sequence[str] | str, b: str | None = None,
                 b_dofs: Sequence[str] | str | None = None, connector: Connector | None = None,
-                name: str | None = None) -> "Assembly":
+                name: str | None = None) -> Assembly:
         """Join DoF ``a_dofs[i]`` of ``a`` to ``b_dofs[i]`` of ``b`` (the same
         labels if omitted), or to the ground if ``b`` is None, through
         ``connector`` (rigid by default)."""
@@ -180,7 +181,7 @@ class Assembly:
         return self
 
     def replace(self, *, connectors: dict[str, Connector] | None = None,
-                substructures: dict[str, Any] | None = None) -> "Assembly":
+                substructures: dict[str, Any] | None = None) -> Assembly:
         """A copy with some connections' connectors and/or substructures'
         FRFs replaced (by name; the same labels). Nothing is copied: the
         FRFs are shared."""

@@ -19,12 +19,12 @@ optimum: ``cov = s² (JᵀJ)⁻¹`` with ``s²`` the residual variance.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from .. import dofs
 from ..frf import FRF, line_tolerance
 from ..options import SolveOptions
 from .core import Assembly
@@ -129,7 +129,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
              multi_start: int = 3, global_search: int = 1024, spread: float = 30.0, seed: int = 0,
              floor: float | None = None,
              max_nfev: int = 100, threads: int | None = None,
-             options: SolveOptions | None = None) -> Identification:
+             options: SolveOptions | None = None, **solve: Any) -> Identification:
     """Fit connector (and damping) parameters to validation FRFs.
 
     Parameters
@@ -161,7 +161,7 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
         ``multi_start=0`` fits from the given start only. Damping
         parameters are held at their start during the search.
     floor : magnitudes below this are clipped in the log (avoid −∞ on zeros).
-    threads, options : how the couplings are solved, as
+    threads, options, **solve : how the couplings are solved, as
         :func:`fbsfast.sensitivity.sensitivity` (``method`` defaults to ``"lu"``;
         the interface matrix must be invertible for the analytic Jacobian).
 
@@ -171,6 +171,10 @@ def identify(asm: Assembly, validation: FRF, start: Mapping[str, float], *,
     """
     from scipy.optimize import least_squares
 
+    from .sensitivity import study_options
+
+    # checked before any work; the sweeps and sensitivities share them
+    options = study_options(options, solve.pop("method", None), threads=threads, **solve).check(asm.n_pairs)
     if not isinstance(validation, FRF):
         raise ValueError(f"validation must be an fbsfast.FRF, got {type(validation).__name__}")
     if not start:

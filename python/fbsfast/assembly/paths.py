@@ -22,8 +22,9 @@ Signs: ``λ_k`` is the force the connection applies on the pair's second DoF
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -31,8 +31,9 @@ Parameters are named like the job file's variants:
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -109,11 +110,13 @@ def parameters(asm: Assembly, names: Sequence[str], models: Mapping[str, Any] | 
         if kind in ("stiffness", "loss_factor"):
             if not isinstance(conn.connector, Spring) or np.ndim(conn.connector.k) == 2:
                 raise ValueError(f"parameter {name!r}: connection {conn_name!r} is a "
-                                 f"{type(conn.connector).__name__}{' with a full matrix' if isinstance(conn.connector, Spring) else ''};"
+                                 f"{type(conn.connector).__name__}"
+                                 f"{' with a full matrix' if isinstance(conn.connector, Spring) else ''};"
                                  f" {kind} parameters need a Spring with one value per pair — use scale.{conn_name}")
         elif direction is not None:
             raise ValueError(f"parameter {name!r}: scale applies to the whole connection (scale.{conn_name})")
-        idx = [o + i for i, lab in enumerate(conn.a_dofs) if direction is None or dofs.parse(lab).direction == direction]
+        idx = [o + i for i, lab in enumerate(conn.a_dofs)
+               if direction is None or dofs.parse(lab).direction == direction]
         if not idx:
             raise ValueError(f"parameter {name!r}: connection {conn_name!r} has no {direction} pair "
                              f"(its pairs: {conn.a_dofs})")
@@ -270,7 +273,7 @@ def _band_mask(freq: np.ndarray, band: Any) -> np.ndarray:
     return sel
 
 
-def _options(options: SolveOptions | None, method: str | None, **given: Any) -> SolveOptions:
+def study_options(options: SolveOptions | None, method: str | None, **given: Any) -> SolveOptions:
     """The solve options of a sweep or sensitivity: as every solver, except
     that without an ``options`` object ``method`` defaults to ``"lu"`` (see
     :func:`sweep`)."""
@@ -303,7 +306,7 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str | None =
     variant separately.
     """
     m = asm.n_pairs
-    opts = _options(options, method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
+    opts = study_options(options, method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
                     cond_limit=cond_limit, threads=threads).check(m)
     th = opts.resolved_threads
     if isinstance(variants, (list, tuple)):
@@ -524,7 +527,7 @@ def _current_damping(model) -> float:
 
 def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, models: Mapping[str, Any] | None = None,
                 log: bool = False, method: str | None = None, threads: int | None = None,
-                options: SolveOptions | None = None) -> Sensitivity:
+                options: SolveOptions | None = None, **solve: Any) -> Sensitivity:
     """The coupled FRF and its analytic derivatives with respect to connector
     (and component damping) parameters at their current values.
 
@@ -532,9 +535,10 @@ def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, m
     (``∂Y_C/∂θ = a ∂Γ/∂θ b``, see the module docstring). The interface
     matrix must be invertible: a truncated pseudo-inverse has no such
     derivative (use ``method="lu"``, the default, or ``"svd"`` untruncated).
-    ``log=True`` gives ``∂/∂ln θ``. Solve options as :func:`sweep`.
+    ``log=True`` gives ``∂/∂ln θ``. Solve options as :func:`sweep` (a
+    truncating option is refused on the default ``method="lu"``).
     """
-    opts = _options(options, method, threads=threads).check(asm.n_pairs)
+    opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
     params = parameters(asm, list(parameters_), models)
     Yc, a, b = _adjoints(asm, outputs, inputs, opts)

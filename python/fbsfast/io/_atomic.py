@@ -11,6 +11,7 @@ untouched or replaced as a whole.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import stat
@@ -137,10 +138,8 @@ class AtomicPath:
             return
         self.done = True
         if self.tmp is not None:
-            try:
+            with contextlib.suppress(FileNotFoundError):
                 os.unlink(self.tmp)
-            except FileNotFoundError:
-                pass
 
 
 def atomic_path(final: PathLike, *, overwrite: bool = True) -> AtomicPath:

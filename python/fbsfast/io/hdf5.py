@@ -46,7 +46,8 @@ complex128. A missing item, a wrong shape or a truncated/corrupt file raises
 from __future__ import annotations
 
 import weakref
-from typing import Any, Iterator, Sequence
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import h5py
 import numpy as np
@@ -55,8 +56,7 @@ from .. import dofs
 from .._arrays import as_array
 from ..frf import FRF, QUANTITIES
 from ._atomic import AtomicPath, atomic_path, refuse_existing
-from ._common import (FORMAT, as_frf, as_path, canonical_labels, check_freq, check_quantity, check_storable,
-                      version)
+from ._common import FORMAT, as_frf, as_path, canonical_labels, check_freq, check_quantity, check_storable, version
 
 __all__ = ["write_hdf5", "open_hdf5", "read_hdf5", "create_hdf5", "HDF5Writer", "LazyFRF"]
 
@@ -217,7 +217,7 @@ class HDF5Writer:
         state = "closed" if self._closed else f"{int(self._written.sum())}/{self.n_lines} lines written"
         return f"HDF5Writer({self._where!r}, {self.shape}, {self.dtype}, {state})"
 
-    def __enter__(self) -> "HDF5Writer":
+    def __enter__(self) -> HDF5Writer:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -411,7 +411,7 @@ class LazyFRF:
         return (f"LazyFRF({self._where!r}, {self.quantity}, {self.n_lines} lines, {len(self.outputs)} outputs × "
                 f"{len(self.inputs)} inputs, {self.dtype}{', closed' if self.closed else ''})")
 
-    def __enter__(self) -> "LazyFRF":
+    def __enter__(self) -> LazyFRF:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:

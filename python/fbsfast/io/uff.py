@@ -251,7 +251,7 @@ def _fix_58b_header(raw: bytes, n_bytes: int) -> bytes:
 
 
 def _check_ascii_abscissa(freq: np.ndarray, where: str) -> None:
-    rounded = np.array([float("%13.5e" % f) for f in freq])
+    rounded = np.array([float(f"{f:13.5e}") for f in freq])
     same = np.flatnonzero(np.diff(rounded) <= 0)
     if same.size:
         k = int(same[0])

@@ -20,8 +20,21 @@ The job file format is documented in ``docs/jobs.md`` and by the example in
 
 from .build import build_assembly, solve_options
 from .report import describe_file, report
-from .run import (MANIFEST, MANIFEST_FORMAT, Run, Task, cond_summary, execute, finish, preflight, prepare, run_task,
-                  sha256_file, tasks_of, write_result)
+from .run import (
+                  MANIFEST,
+                  MANIFEST_FORMAT,
+                  Run,
+                  Task,
+                  cond_summary,
+                  execute,
+                  finish,
+                  preflight,
+                  prepare,
+                  run_task,
+                  sha256_file,
+                  tasks_of,
+                  write_result,
+)
 from .spec import CONNECTORS, FORMATS, SCHEMA, SOLVE_KEYS, Job, JobError, load_job, parse_job, variant_name
 
 __all__ = ["Job", "JobError", "load_job", "parse_job", "variant_name", "build_assembly", "solve_options", "Task",

@@ -4,8 +4,9 @@ variant's parameters, the solve options."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -143,8 +144,10 @@ def build_assembly(job: Job, params: dict[str, Any]) -> Any:
     subs: dict[str, tuple[Any, bool]] = {}
     if "substructures" in spec:
         for name, sub in spec["substructures"].items():
-            frf = getattr(ds, sub["dataset"]) if "dataset" in sub else _read_file(job.base / sub["path"],
-                                                                                    f"{where}: key 'substructures.{name}.path'")
+            if "dataset" in sub:
+                frf = getattr(ds, sub["dataset"])
+            else:
+                frf = _read_file(job.base / sub["path"], f"{where}: key 'substructures.{name}.path'")
             subs[name] = (frf, bool(sub.get("negate", False)))
     else:
         subs = {"A": (ds.A, False), "B": (ds.B, False)}

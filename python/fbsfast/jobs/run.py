@@ -14,13 +14,14 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
+import tomllib
 
 from .build import build_assembly, cached, solve_options
 from .spec import FORMATS, Job, JobError, parse_job, variant_name
@@ -243,7 +244,7 @@ class RunLock:
     def __init__(self, out: Path):
         self.path = out / ".fbsfast-run.lock"
 
-    def __enter__(self) -> "RunLock":
+    def __enter__(self) -> RunLock:
         import fcntl
 
         self.f = open(self.path, "a+")

@@ -14,10 +14,12 @@ from __future__ import annotations
 import hashlib
 import itertools
 import math
-import tomllib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
+
+import tomllib
 
 from .. import dofs as _dofs
 from ..options import OptionError, SolveOptions
@@ -157,16 +159,8 @@ def loss_factor() -> Rule:
 
 
 def solve_problem(key: str, v: Any) -> str | None:
-    """What is wrong with ``v`` as the solve option ``key`` (its TOML type
-    here, its domain by :class:`SolveOptions`), or None."""
-    if key in ("method", "mode"):
-        if not isinstance(v, str):
-            return f"must be a string, got {v!r}"
-    elif key in ("rank", "trunc"):
-        if isinstance(v, bool) or not isinstance(v, int):
-            return f"must be a non-negative integer, got {v!r}"
-    elif not _is_number(v):
-        return f"must be a finite number, got {v!r}"
+    """What is wrong with ``v`` as the solve option ``key``, as
+    :class:`SolveOptions` — the one judge of solve options — says it, or None."""
     try:
         SolveOptions(**{key: v})
     except OptionError as e:

@@ -58,9 +58,12 @@ impl InfoLines<'_> {
     /// # Safety
     /// One call per line (see [`LinesMut::line`]).
     pub unsafe fn put(&self, line: usize, li: LineInfo, f: &Factorizer) {
-        self.lines.line(line)[0] = li;
-        if let (Some(sv), Used::Svd) = (&self.sv, li.used) {
-            sv.line(line).copy_from_slice(f.singular_values());
+        // SAFETY: one call per line (the caller's contract): the slots are disjoint.
+        unsafe {
+            self.lines.line(line)[0] = li;
+            if let (Some(sv), Used::Svd) = (&self.sv, li.used) {
+                sv.line(line).copy_from_slice(f.singular_values());
+            }
         }
     }
 }

@@ -255,7 +255,8 @@ impl<'a, T> LinesMut<'a, T> {
     #[allow(clippy::mut_from_ref)]
     pub unsafe fn line(&self, k: usize) -> &'a mut [T] {
         assert!(k < self.n_lines);
-        std::slice::from_raw_parts_mut(self.ptr.add(k * self.line_len), self.line_len)
+        // SAFETY: k < n_lines (asserted above), the caller hands out each line once.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(k * self.line_len), self.line_len) }
     }
 }
 

@@ -63,9 +63,11 @@ fn parts<T: Element, D: numpy::ndarray::Dimension, const N: usize>(
         // a stride along an axis of length 0 or 1 is never used
         if shape[k] > 1 {
             if bytes[k] % item != 0 {
+                let shown: Vec<String> = bytes.iter().map(|b| b.to_string()).collect();
                 return Err(PyValueError::new_err(format!(
-                    "{name}: byte strides {bytes:?} are not multiples of the {item}-byte element; \
-                     pass np.ascontiguousarray({name})"
+                    "{name}: byte strides ({}) are not multiples of the {item}-byte element; \
+                     pass np.ascontiguousarray({name})",
+                    shown.join(", ")
                 )));
             }
             st[k] = bytes[k] / item;

@@ -1,0 +1,360 @@
+"""The benchmark harness: timing and peak memory of one call, contenders run
+interleaved, the error of every result against the case's reference, and
+the result records (targets, limits) every case fills in.
+
+Timing: ``time.perf_counter`` around the call only. Before every run
+(outside the timing) the garbage collector runs, ``malloc_trim(0)`` hands
+freed heap memory back to the OS and the script pauses 0.25 s so that
+OpenBLAS threads still spinning after the previous contender's call have
+gone to sleep; peak memory is ``/proc/self/clear_refs`` + ``VmHWM`` (else
+2 ms ``VmRSS`` sampling), peak − RSS before the call, result included.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import gc
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+import fbsfast
+
+MB = 1024.0 * 1024.0
+QUICK_DIVISOR = 16
+MEMORY_SLACK_MB = 64.0          # case 2: fbsfast peak <= output + 64 MB
+SLOW_PEER_SECONDS = 20.0        # a numpy peer whose first run takes longer ...
+SLOW_PEER_RUNS = 2              # ... is run at most this many times
+SETTLE_SECONDS = 0.25           # idle pause before every timed run (outside the timing)
+NOISY_SPREAD = 1.3              # flag a contender whose second-best run is 30 % above its best
+MD_BEGIN = "<!-- bench:begin -->"
+MD_END = "<!-- bench:end -->"
+
+# Full-size parameters (``--quick`` divides every nf and the chunk by QUICK_DIVISOR).
+SIZES = {
+    "c1_nf": 4096, "c1_k": 60,
+    "c2_nf": 1024, "c2_nA": 100, "c2_nB": 220, "c2_m": 60,
+    "c3_nf": 4096, "c3_in": 6, "c3_m": 60, "c3_out": 201, "c3_chunk": 256,
+    "c3_peer_repeat": 2,       # the chunked pyFBS peer of case 3 takes ~10 s a run
+    "c5_nf": 4096, "c5_n": 200, "c5_bands": 8,
+    "c6_nf": 4096, "c6_n": 200, "c6_bands": 8, "c6_r": 20,
+    "c7_nf": 4096, "c7_out": 200, "c7_in": 60, "c7_modes": 200,
+    "c8_size": "L",            # the road-noise dataset of case 8 (--quick: S)
+    "c12_size": "M", "c12_variants": 1000, "c12_compare": 100,
+    "c11_nf": 4096, "c11_vps": 4, "c11_sensors": 4, "c11_impacts": 12, "c11_pass_out": 200, "c11_pass_in": 2,
+}
+
+
+
+# ======================================================================================
+# Measuring: time and peak memory
+# ======================================================================================
+
+def status_kb(field_name: str) -> int:
+    """A ``Vm*`` field of /proc/self/status, in kB."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field_name + ":"):
+                return int(line.split()[1])
+    raise KeyError(field_name)
+
+
+try:
+    _LIBC = ctypes.CDLL("libc.so.6")
+except OSError:  # not glibc
+    _LIBC = None
+
+
+def release_memory() -> None:
+    """Collect garbage and hand freed heap memory back to the OS (outside any timing)."""
+    gc.collect()
+    if _LIBC is not None:
+        with contextlib.suppress(AttributeError):
+            _LIBC.malloc_trim(0)
+
+
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _clear_refs_works() -> bool:
+    """Whether writing 5 to clear_refs really resets VmHWM (checked with a 64 MB block)."""
+    if not _reset_peak():
+        return False
+    block = np.ones(8 * 1024 * 1024)  # 64 MB, touched
+    high = status_kb("VmHWM")
+    del block
+    release_memory()
+    if not _reset_peak():
+        return False
+    return status_kb("VmHWM") < high - 32 * 1024
+
+
+class PeakMemory:
+    """Peak resident memory added by a block of code, in MB (``.extra_mb``).
+
+    Resets the kernel's high-water mark (``echo 5 > /proc/self/clear_refs``)
+    and reads ``VmHWM`` afterwards; where that is not possible, a thread
+    samples ``VmRSS`` every 2 ms. The figure is peak − RSS before the block,
+    so it includes the result the block returns.
+    """
+
+    method = "clear_refs"  # set by select_memory_method()
+
+    def __enter__(self) -> PeakMemory:
+        if PeakMemory.method == "clear_refs":
+            _reset_peak()
+            self.before = status_kb("VmRSS")
+        else:
+            self.before = status_kb("VmRSS")
+            self.peak = self.before
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=self._sample, daemon=True)
+            self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.wait(0.002):
+            self.peak = max(self.peak, status_kb("VmRSS"))
+
+    def __exit__(self, *exc: Any) -> None:
+        if PeakMemory.method == "clear_refs":
+            peak = status_kb("VmHWM")
+        else:
+            self._stop.set()
+            self._thread.join()
+            peak = max(self.peak, status_kb("VmRSS"))
+        self.extra_mb = max(0, peak - self.before) / 1024.0
+
+
+def select_memory_method() -> str:
+    PeakMemory.method = "clear_refs" if _clear_refs_works() else "sampling VmRSS every 2 ms"
+    return PeakMemory.method
+
+
+class Timer:
+    """Wall-clock time of a block (``.seconds``), ``time.perf_counter``."""
+
+    def __enter__(self) -> Timer:
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.seconds = time.perf_counter() - self._t0
+
+
+def run_once(fn: Callable[[], Any]) -> tuple[float, float, Any]:
+    """One call: (seconds, peak extra MB, result)."""
+    release_memory()
+    # OpenBLAS worker threads keep spinning for ~0.1 s after a BLAS call; without a pause
+    # they would steal the cores from whichever contender runs next (measured: fbsfast
+    # 20-100 % slower right after a numpy call). Same pause before every contender.
+    time.sleep(SETTLE_SECONDS)
+    with PeakMemory() as mem, Timer() as t:
+        result = fn()
+    return t.seconds, mem.extra_mb, result
+
+
+class Measured(NamedTuple):
+    """What ``measure`` returns: best time, all times, peak extra MB (max over runs), result."""
+
+    best: float
+    times: list[float]
+    peak_mb: float
+    result: Any = None
+
+
+def measure(fn: Callable[[], Any], repeat: int) -> Measured:
+    """Run ``fn`` ``repeat`` times; best time, all times, peak MB, last result."""
+    times, peaks, result = [], [], None
+    for _ in range(repeat):
+        result = None
+        t, mb, result = run_once(fn)
+        times.append(t)
+        peaks.append(mb)
+    return Measured(min(times), times, max(peaks), result)
+
+
+@dataclass
+class Contender:
+    name: str
+    fn: Callable[[], Any] | None
+    kind: str                                   # "fbsfast" or "numpy"
+    note: str = ""
+    max_repeat: int | None = None               # fewer runs for a slow peer
+    to_lines: Callable[[Any], np.ndarray] | None = None   # result -> (nf, r, c) for the check
+    runs: int = 0                               # filled in by interleave
+    measured: Measured | None = None
+    error: float | None = None
+
+    @property
+    def spread(self) -> float | None:
+        """Second-best over best time: how far the runs agree (None for one run)."""
+        t = sorted(self.measured.times)
+        return t[1] / t[0] if len(t) > 1 and t[0] > 0 else None
+
+
+def interleave(case: str, contenders: list[Contender], repeat: int, check: ErrorCheck) -> None:
+    """Run the contenders round-robin (A, B, A, B, ...), ``repeat`` rounds.
+
+    The first result of each contender goes to ``check`` (the reference must
+    come first) and is then dropped, so at most the reference and one other
+    result are alive at a time. A numpy peer whose first run takes longer
+    than SLOW_PEER_SECONDS is capped to SLOW_PEER_RUNS runs.
+    """
+    times: dict[str, list[float]] = {c.name: [] for c in contenders}
+    peaks: dict[str, list[float]] = {c.name: [] for c in contenders}
+    cap = {c.name: min(repeat, c.max_repeat or repeat) for c in contenders}
+    for rnd in range(repeat):
+        for c in contenders:
+            if len(times[c.name]) >= cap[c.name]:
+                continue
+            t, mb, result = run_once(c.fn)
+            times[c.name].append(t)
+            peaks[c.name].append(mb)
+            if rnd == 0:
+                check(c, result)
+                if c.kind != "fbsfast" and t > SLOW_PEER_SECONDS and cap[c.name] > SLOW_PEER_RUNS:
+                    cap[c.name] = SLOW_PEER_RUNS
+                    c.note = _join(c.note, f"{SLOW_PEER_RUNS} runs only (first run took {t:.0f} s)")
+            del result
+            print(f"  [case {case}] round {rnd + 1}/{repeat}  {c.name:<34} {t:9.4f} s  "
+                  f"peak +{mb:8.1f} MB", flush=True)
+    for c in contenders:
+        c.runs = len(times[c.name])
+        c.measured = Measured(min(times[c.name]), times[c.name], max(peaks[c.name]))
+        if c.runs < repeat and c.max_repeat is not None and "runs only" not in c.note:
+            c.note = _join(c.note, f"{c.runs} runs only (slow peer)")
+        c.error = check.errors.get(c.name)
+        c.fn = None          # the closure holds the case's data: let it go with the case
+    check.ref = None
+    release_memory()
+
+
+def _join(a: str, b: str) -> str:
+    return f"{a}; {b}" if a else b
+
+
+# ======================================================================================
+# Correctness
+# ======================================================================================
+
+def max_rel_err(x: np.ndarray, ref: np.ndarray, chunk: int = 32) -> float:
+    """max over lines of ||x_l − ref_l||_F / ||ref_l||_F (lines: the first axis)."""
+    if x.shape != ref.shape:
+        raise ValueError(f"result shape {x.shape} differs from the reference {ref.shape}")
+    worst = 0.0
+    for s in range(0, x.shape[0], chunk):
+        d = np.asarray(x[s:s + chunk]) - np.asarray(ref[s:s + chunk])
+        axes = tuple(range(1, d.ndim))
+        num = np.sqrt(np.sum(np.abs(d) ** 2, axis=axes))
+        den = np.sqrt(np.sum(np.abs(np.asarray(ref[s:s + chunk])) ** 2, axis=axes))
+        rel = np.where(den > 0, num / np.where(den > 0, den, 1.0), num)
+        worst = max(worst, float(np.max(rel)))
+    return worst
+
+
+class ErrorCheck:
+    """Keeps the reference result and the error of every other contender against it."""
+
+    def __init__(self, reference: str):
+        self.reference = reference
+        self.ref: np.ndarray | None = None
+        self.errors: dict[str, float | None] = {}
+
+    def __call__(self, c: Contender, result: Any) -> None:
+        arr = c.to_lines(result) if c.to_lines else result
+        if c.name == self.reference:
+            self.ref = arr
+            self.errors[c.name] = None       # the reference itself
+            return
+        if self.ref is None:
+            raise RuntimeError(f"reference {self.reference!r} must run before {c.name!r}")
+        self.errors[c.name] = max_rel_err(arr, self.ref)
+
+
+
+# ======================================================================================
+# Cases
+# ======================================================================================
+
+@dataclass
+class Target:
+    text: str
+    value: float
+    threshold: float
+    unit: str                     # "x" (speed-up, >=), "MB" (memory, <=) or "s" (time, <=)
+
+    @property
+    def met(self) -> bool:
+        return self.value >= self.threshold if self.unit == "x" else self.value <= self.threshold
+
+    def describe(self) -> str:
+        if self.unit == "x":
+            return f"{self.text}: {self.value:.2f}x (target >= {self.threshold:g}x)"
+        if self.unit == "s":
+            return f"{self.text}: {self.value:.1f} s (target <= {self.threshold:g} s)"
+        return f"{self.text}: {self.value:.1f} MB (target <= {self.threshold:.1f} MB)"
+
+
+@dataclass
+class CaseResult:
+    case: str
+    title: str
+    nf: int
+    params: dict[str, Any]
+    output_bytes: int
+    contenders: list[Contender]
+    reference: str
+    fbsfast_ref: str                 # the fbsfast row the ratios are against
+    targets: list[Target] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    limit: dict[str, Any] | None = None
+
+    def get(self, name: str) -> Contender:
+        return next(c for c in self.contenders if c.name == name)
+
+    def speedup(self, peer: str, fast: str) -> float:
+        return self.get(peer).measured.best / self.get(fast).measured.best
+
+class Bench:
+    """Settings and shared state of one benchmark run."""
+
+    def __init__(self, quick: bool, repeat: int, threads: int | None):
+        self.quick = quick
+        self.repeat = repeat
+        self.threads = threads
+        self.div = QUICK_DIVISOR if quick else 1
+        self.cc_stack: tuple[np.ndarray, str] | None = None   # Cc for the limit (case 4)
+
+    def nf(self, key: str) -> int:
+        return max(1, SIZES[key] // self.div)
+
+    def cores(self) -> int:
+        avail = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        return max(1, min(self.fbsfast_threads(), avail))
+
+    def fbsfast_threads(self) -> int:
+        """The threads fbsfast runs with (``--threads``, else its own default)."""
+        return fbsfast.SolveOptions(threads=self.threads).resolved_threads
+
+
+def attach_limit(res: CaseResult, limit: dict[str, Any]) -> None:
+    """The case-4 floor scaled to this case's lines, shown beside the case."""
+    t = limit["seconds_per_line"] * res.nf / limit["cores"]
+    fb = res.get(res.fbsfast_ref).measured.best
+    res.limit = {**limit, "floor_seconds": t, "lines_per_s": res.nf / t, "fbsfast_over_floor": fb / t}
+    res.notes.append(f"limit row: {limit['seconds_per_line'] * 1e6:.1f} us per line (LAPACK SVD of Cc, "
+                     f"{limit['cc_from']}) x {res.nf} lines / {limit['cores']} cores; "
+                     f"{res.fbsfast_ref} takes {fb / t:.2f}x the floor.")

@@ -349,3 +349,27 @@ def test_too_large_a_workspace_is_a_memory_error_not_an_abort():
     """)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=120)
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-2000:]
+
+
+def test_non_finite_inputs_are_non_finite_errors_in_every_kernel():
+    """A NaN reaching the core is always a NonFiniteError (a ValueError) naming
+    the argument and, where it has one, the line: also in the sweep and the
+    direct solve, which reported it as a plain shape error before."""
+    nf, m = 4, 2
+    eye = np.broadcast_to(np.eye(m, dtype=complex) * 3, (nf, m, m)).copy()
+    x, d = np.ones((nf, 1, m), complex), np.zeros((nf, 1, 1), complex)
+    y = np.ones((nf, m, 1), complex)
+    G = np.zeros((2, nf, m), complex)
+    G[1, 2, 0] = np.nan
+    with pytest.raises(_core.NonFiniteError, match="variant 1 is not finite at line 2") as e:
+        _core.sweep(eye, x, y, d, G, None, False, fbsfast.SolveOptions())
+    assert (e.value.arg, e.value.line, e.value.row) == ("interface_flexibility", 2, None)
+    n = 3
+    ident = (np.arange(n + 1, dtype=np.int64), np.arange(n, dtype=np.int64), np.ones(n, complex))
+    loads = np.ones((n, 1), complex)
+    loads[1, 0] = np.inf
+    with pytest.raises(_core.NonFiniteError, match="loads is not finite at row 1, column 0"):
+        _core.mck_receptance(n, ident, ident, None, np.array([1.0, 2.0]), [0], [0], 1, None, loads)
+    with pytest.raises(_core.NonFiniteError, match="freq is not finite at line 1") as e:
+        _core.mck_receptance(n, ident, ident, None, np.array([1.0, np.nan]), [0], [0], 1)
+    assert e.value.line == 1

@@ -13,7 +13,7 @@ signed Boolean ``B`` applied as gathers.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -23,6 +23,17 @@ from .info import SolveInfo
 from .options import SolveOptions, solve_options
 
 __all__ = ["lm_fbs", "coupling_problem", "signed_boolean"]
+
+
+@overload
+def lm_fbs(Y: Any, Bu: Any, Bf: Any = None, *, return_info: Literal[False] = False,
+           **options: Any) -> np.ndarray: ...
+
+
+@overload
+def lm_fbs(Y: Any, Bu: Any, Bf: Any = None, *, return_info: Literal[True],
+           **options: Any) -> tuple[np.ndarray, SolveInfo]: ...
+
 
 
 def lm_fbs(
@@ -44,7 +55,7 @@ def lm_fbs(
     return_info: bool = False,
     threads: int | None = None,
     options: SolveOptions | None = None,
-):
+) -> np.ndarray | tuple[np.ndarray, SolveInfo]:
     """Couple substructures by LM-FBS: ``Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y``.
 
     For two substructures with a Boolean ``B`` this is eq. 4.1 of the
@@ -236,7 +247,7 @@ def _empty(name: str) -> list[int]:
     raise ValueError(f"{name} is empty")
 
 
-def signed_boolean(pairs: Sequence[tuple[int, int]], n: int) -> np.ndarray:
+def signed_boolean(pairs: Sequence[tuple[int, int | None]], n: int) -> np.ndarray:
     """The ``(m, n)`` signed Boolean matrix of DoF pairs ``(i, j)``: ``u_i − u_j = 0``.
 
     ``j = None`` (or a negative value) connects DoF ``i`` to the ground.

@@ -8,7 +8,7 @@ frequency-first stacks ``(n_lines, rows, cols)``: every line runs in Rust
 from __future__ import annotations
 
 from collections import namedtuple
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -23,7 +23,7 @@ SVDResult = namedtuple("SVDResult", ["U", "S", "Vh"])
 
 
 def svd(a: Any, full_matrices: bool = False, compute_uv: bool = True, hermitian: bool = False, *,
-        threads: int | None = None):
+        threads: int | None = None) -> SVDResult | np.ndarray:
     """Thin SVD of every line, ``a = U @ diag(S) @ Vh`` (eq. 4.13).
 
     The same results as ``np.linalg.svd(a, full_matrices=False)``: singular
@@ -61,6 +61,17 @@ def svd(a: Any, full_matrices: bool = False, compute_uv: bool = True, hermitian:
     return SVDResult(u.reshape(batch + u.shape[1:]), s.reshape(batch + s.shape[1:]), vh.reshape(batch + vh.shape[1:]))
 
 
+@overload
+def pinv(a: Any, rcond: Any = None, hermitian: bool = False, *, return_info: Literal[False] = False,
+         **options: Any) -> np.ndarray: ...
+
+
+@overload
+def pinv(a: Any, rcond: Any = None, hermitian: bool = False, *, return_info: Literal[True],
+         **options: Any) -> tuple[np.ndarray, SolveInfo]: ...
+
+
+
 def pinv(
     a: Any,
     rcond: Any = None,
@@ -74,7 +85,7 @@ def pinv(
     return_info: bool = False,
     threads: int | None = None,
     options: SolveOptions | None = None,
-):
+) -> np.ndarray | tuple[np.ndarray, SolveInfo]:
     """Truncated Moore–Penrose pseudo-inverse of every line (eq. 4.25).
 
     ``A⁺ = V_r Σ_r⁻¹ U_rᴴ`` with the ``r`` kept singular values. With no
@@ -141,6 +152,17 @@ def _broadcast_lines(arrays: list[np.ndarray], names: list[str]) -> list[np.ndar
     return [np.broadcast_to(a, (nf,) + a.shape[1:]) if a.shape[0] == 1 else a for a in arrays]
 
 
+@overload
+def kernel(x: Any, C: Any, y: Any, rcond: Any = None, *, return_info: Literal[False] = False,
+           **options: Any) -> np.ndarray: ...
+
+
+@overload
+def kernel(x: Any, C: Any, y: Any, rcond: Any = None, *, return_info: Literal[True],
+           **options: Any) -> tuple[np.ndarray, SolveInfo]: ...
+
+
+
 def kernel(
     x: Any,
     C: Any,
@@ -157,7 +179,7 @@ def kernel(
     return_info: bool = False,
     threads: int | None = None,
     options: SolveOptions | None = None,
-):
+) -> np.ndarray | tuple[np.ndarray, SolveInfo]:
     """The coupling kernel ``v = x · C⁺ · y`` of every line (eq. 4.12, 4.25).
 
     Equals ``x @ np.linalg.pinv(C) @ y`` without forming ``pinv(C)``: with

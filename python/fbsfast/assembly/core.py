@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -62,25 +62,6 @@ class Connection:
     def pair_labels(self) -> list[str]:
         """``name:a_label>b_label`` for each pair (``>ground`` to the ground)."""
         return [f"{self.name}:{x}>{y if self.b is not None else 'ground'}" for x, y in zip(self.a_dofs, self.b_dofs)]
-
-
-@dataclass
-class _Sub:
-    frf: FRF
-    negate: bool
-    dof_labels: list[str]  # the substructure's DoF set: outputs, then inputs not among them
-    row_map: list[int]     # per DoF: output index or -1
-    col_map: list[int]     # per DoF: input index or -1
-    index: dict[str, int]  # label -> position in dof_labels (thousands of channels: no list scans)
-    offset: int = 0
-
-    @classmethod
-    def of(cls, frf: FRF, negate: bool) -> _Sub:
-        o = {x: i for i, x in enumerate(frf.outputs)}
-        labels = list(frf.outputs) + [x for x in frf.inputs if x not in o]
-        i_ = {x: i for i, x in enumerate(frf.inputs)}
-        return cls(frf, negate, labels, [o.get(x, -1) for x in labels], [i_.get(x, -1) for x in labels],
-                   {x: k for k, x in enumerate(labels)})
 
 
 @dataclass
@@ -397,10 +378,19 @@ class Assembly:
             raise self._label_error(e) from None
 
     # ------------------------------------------------------------ coupling
+    @overload
+    def couple(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
+               return_info: Literal[False] = False, **options: Any) -> FRF: ...
+
+    @overload
+    def couple(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *,
+               return_info: Literal[True], **options: Any) -> tuple[FRF, SolveInfo]: ...
+
     def couple(self, outputs: Sequence[str] | str, inputs: Sequence[str] | str, *, method: str | None = None,
                rcond: Any = None, rtol: Any = None, atol: Any = None, rank: int | None = None,
                trunc: int | None = None, mode: str | None = None, cond_limit: float | None = None,
-               return_info: bool = False, threads: int | None = None, options: SolveOptions | None = None):
+               return_info: bool = False, threads: int | None = None,
+               options: SolveOptions | None = None) -> FRF | tuple[FRF, SolveInfo]:
         """The coupled FRF from ``inputs`` to ``outputs`` (labels), a labelled
         :class:`~fbsfast.FRF` (``sub/NODE:DIR``). Solve options as
         :class:`~fbsfast.SolveOptions` (or as keyword arguments)."""

@@ -156,6 +156,28 @@ pub fn info_tuple<'py>(
     PyTuple::new(py, [rank.into_any(), cond.into_any(), used.into_any(), sv])
 }
 
+/// A fresh `(shape)` complex output filled by `solve` without the GIL, and
+/// the per-line report as a tuple when `return_info`.
+pub fn solved<'py>(
+    py: Python<'py>,
+    shape: [usize; 3],
+    return_info: bool,
+    solve: impl FnOnce(&mut [c64]) -> Result<fbsfast_core::info::Info, FbsError> + Send,
+) -> PyResult<Solved<'py>> {
+    let out = zeros::<c64, numpy::Ix3>(py, &shape)?;
+    let info = {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut()?;
+        run_detached(py, || solve(buf))?
+    };
+    let info = if return_info {
+        Some(info_tuple(py, info)?)
+    } else {
+        None
+    };
+    Ok((out, info))
+}
+
 /// Run the numerics without the GIL; panics become `RuntimeError`.
 pub fn run_detached<T: Send>(
     py: Python<'_>,

@@ -14,7 +14,7 @@ mod sweep;
 mod synthesis;
 mod transform;
 
-use convert::{info_tuple, run_detached, stack, Solved};
+use convert::{run_detached, solved, stack, Solved};
 use fbsfast_core::{c64, linalg};
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3};
 use options::Options;
@@ -65,20 +65,10 @@ fn pinv<'py>(
 ) -> PyResult<Solved<'py>> {
     let av = stack("a", &a)?;
     let [nf, m, n] = av.shape();
-    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, n, m])?;
-    let info = {
-        let mut rw = out.readwrite();
-        let buf = rw.as_slice_mut()?;
-        run_detached(py, || {
-            linalg::pinv(&av, &options.solve, buf, return_info, options.threads)
-        })?
-    };
-    let info = if return_info {
-        Some(info_tuple(py, info)?)
-    } else {
-        None
-    };
-    Ok((out, info))
+    let (opts, threads) = (options.solve, options.threads);
+    solved(py, [nf, n, m], return_info, |buf| {
+        linalg::pinv(&av, &opts, buf, return_info, threads)
+    })
 }
 
 /// `x @ pinv(C) @ y` for every line; returns `(v, info)`.
@@ -93,29 +83,11 @@ fn kernel<'py>(
     return_info: bool,
 ) -> PyResult<Solved<'py>> {
     let (xv, cv, yv) = (stack("x", &x)?, stack("C", &c)?, stack("y", &y)?);
-    let out =
-        crate::convert::zeros::<c64, numpy::Ix3>(py, &[cv.n_lines(), xv.nrows(), yv.ncols()])?;
-    let info = {
-        let mut rw = out.readwrite();
-        let buf = rw.as_slice_mut()?;
-        run_detached(py, || {
-            linalg::kernel(
-                &xv,
-                &cv,
-                &yv,
-                &options.solve,
-                buf,
-                return_info,
-                options.threads,
-            )
-        })?
-    };
-    let info = if return_info {
-        Some(info_tuple(py, info)?)
-    } else {
-        None
-    };
-    Ok((out, info))
+    let (opts, threads) = (options.solve, options.threads);
+    let shape = [cv.n_lines(), xv.nrows(), yv.ncols()];
+    solved(py, shape, return_info, |buf| {
+        linalg::kernel(&xv, &cv, &yv, &opts, buf, return_info, threads)
+    })
 }
 
 /// How many singular values per line the truncation of `options` keeps

@@ -177,26 +177,20 @@ impl CouplingProblem {
         let bu = constraint("Bu", &bu)?;
         let bf = bf.as_ref().map(|b| constraint("Bf", b)).transpose()?;
         let layout = Layout::new(specs, bu, bf).map_err(convert::to_py)?;
+        const GAMMA: &str = "interface_flexibility";
         let flex = match flexibility {
             None => None,
             Some(FlexArg::Full(g)) => {
                 let ro = g.readonly();
-                layout
-                    .check_flexibility(&Flexibility::Full(stack("interface_flexibility", &ro)?))
-                    .map_err(convert::to_py)?;
-                drop(ro);
-                Some(FlexArray::Full(g.unbind()))
+                let view = Flexibility::Full(stack(GAMMA, &ro)?);
+                layout.check_flexibility(&view).map_err(convert::to_py)?;
+                Some(FlexArray::Full(g.clone().unbind()))
             }
             Some(FlexArg::Diagonal(g)) => {
                 let ro = g.readonly();
-                layout
-                    .check_flexibility(&Flexibility::Diagonal(stack_diag(
-                        "interface_flexibility",
-                        &ro,
-                    )?))
-                    .map_err(convert::to_py)?;
-                drop(ro);
-                Some(FlexArray::Diagonal(g.unbind()))
+                let view = Flexibility::Diagonal(stack_diag(GAMMA, &ro)?);
+                layout.check_flexibility(&view).map_err(convert::to_py)?;
+                Some(FlexArray::Diagonal(g.clone().unbind()))
             }
         };
         Ok(Self {
@@ -258,20 +252,10 @@ impl CouplingProblem {
     ) -> PyResult<Solved<'py>> {
         self.with_coupling(py, &rows, &cols, |cp| {
             let (p, q) = cp.out_shape();
-            let out = convert::zeros::<c64, numpy::Ix3>(py, &[cp.n_lines(), p, q])?;
-            let info = {
-                let mut rw = out.readwrite();
-                let buf = rw.as_slice_mut()?;
-                run_detached(py, || {
-                    cp.run(&options.solve, buf, return_info, options.threads)
-                })?
-            };
-            let info = if return_info {
-                Some(info_tuple(py, info)?)
-            } else {
-                None
-            };
-            Ok((out, info))
+            let (opts, threads) = (options.solve, options.threads);
+            convert::solved(py, [cp.n_lines(), p, q], return_info, |buf| {
+                cp.run(&opts, buf, return_info, threads)
+            })
         })
     }
 

@@ -20,11 +20,15 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 import fbsfast
+
+#: the benches folder (case 10 writes its HDF5 files under benches/out)
+HERE = Path(__file__).resolve().parent
 
 MB = 1024.0 * 1024.0
 QUICK_DIVISOR = 16

@@ -38,6 +38,15 @@ Cases
      with B written to HDF5 (complex64) chunk by chunk, coupled with
      ``Assembly.couple_to_hdf5`` reading B a chunk at a time; the peers
      cannot hold it (the table says why); the error against the exact model
+ 11  virtual point transformation (§4.4) of a measured body: 4 virtual points
+     of triaxial sensors and impacts, 200 outputs and 2 inputs passed
+     through, vs pyFBS's dense ``Tu @ Y @ Tf`` and hand numpy
+ 12  connector sweep on road-noise M: 1000 bushing stiffness variants in one
+     Rust call vs a numpy loop of couplings on the gathered blocks
+
+Each case is a module of ``benches/cases/`` (``run(bench)``); the harness
+(``benches/harness.py``: timing, peak memory, interleaving, errors), the data
+(``benches/data.py``) and the output (``benches/report.py``) are shared.
 
 Usage (from the repository root)::
 

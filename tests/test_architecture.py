@@ -96,11 +96,13 @@ def test_every_entry_point_rejects_a_bad_option_with_the_same_message(ds, kw, me
     assert checked >= 14, checked
 
 
-@pytest.mark.parametrize("kw, message", BAD_OPTIONS, ids=[next(iter(k)) for k, _ in BAD_OPTIONS])
+# threads in a job file is the job's own key (job.threads, checked with the other job keys)
+JOB_OPTIONS = [(k, m) for k, m in BAD_OPTIONS if "threads" not in k]
+
+
+@pytest.mark.parametrize("kw, message", JOB_OPTIONS, ids=[next(iter(k)) for k, _ in JOB_OPTIONS])
 def test_a_job_file_rejects_the_same_option_with_the_same_message(tmp_path, kw, message):
     (key, value), = kw.items()
-    if key == "threads":
-        pytest.skip("threads in a job file is the job's own key (job.threads), not a solve option")
     toml = f'[job]\noutputs = ["B/mic:reri:S"]\ninputs = ["A/ti_l:INP:+Z"]\n{key} = {_toml(value)}\n[dataset]\n'
     job = tmp_path / "job.toml"
     job.write_text(toml)

@@ -335,10 +335,11 @@ def test_hdf5_round_trip_and_layout(tmp_path, raw):
     assert np.array_equal(back.freq, frf.freq) and np.array_equal(back.data, frf.data)
     with h5py.File(path, "r") as f:
         g = f["frf"]
-        assert g.attrs["format"] == "fbsfast-frf-1"
-        assert list(g.attrs["outputs"]) == list(frf.outputs)
+        assert g.attrs["format"] == b"fbsfast-frf-2"
+        assert [x.decode() for x in g["outputs"][()]] == list(frf.outputs)
         assert g["data"].dtype == np.complex128 and g["data"].chunks == (10,) + frf.shape[1:]
         assert g["freq"].dtype == np.float64
+        assert all(g[k].fletcher32 for k in ("data", "freq", "outputs", "inputs"))
     assert_unchanged(path, snap)
 
 

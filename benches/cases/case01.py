@@ -1,4 +1,4 @@
-"""Case 1."""
+"""Case 1: ``fbsfast.pinv`` vs ``np.linalg.pinv`` on a (4096, 60, 60) complex stack."""
 
 from __future__ import annotations
 

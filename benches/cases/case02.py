@@ -1,4 +1,5 @@
-"""Case 2."""
+"""Case 2: ``fbsfast.lm_fbs`` full output (nf=1024, n_A=100, n_B=220, m=60) vs the
+pyFBS expression, the SDynPy-style expression and hand-optimised numpy."""
 
 from __future__ import annotations
 

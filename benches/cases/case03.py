@@ -1,4 +1,6 @@
-"""Case 3."""
+"""Case 3: ``fbsfast.lm_fbs`` with ``rows``/``cols`` (nf=4096, 201 outputs x 6 inputs,
+m=60) vs the pyFBS expression in chunks of lines and hand-optimised numpy
+(pinv and solve)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""Case 4."""
+"""Case 4: the floor, one LAPACK SVD of the m x m interface matrix per line (numpy
+``np.linalg.svd`` on the case-3 ``Cc`` stack, one BLAS thread) divided by
+the cores; shown beside cases 2 and 3."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Case 5."""
+"""Case 5: ``fbsfast.symmetrise`` of a (4096, 200, 200) FRF matrix, 8 bands, vs the
+numpy implementation of eqs. 4.30-4.33 and a hand-optimised one."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""Case 6."""
+"""Case 6: ``fbsfast.smooth`` of a (4096, 200, 200) FRF matrix, 8 bands, 20
+components, vs numpy (the SVD of each band's observation matrix, eq. 4.27)
+and hand-optimised numpy (Gram matrix + eigh)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Case 7."""
+"""Case 7: modal FRF synthesis (eq. 4.41), 4096 lines x 200 outputs x 60 inputs x
+200 modes: ``ModalModel.frf`` vs einsum references."""
 
 from __future__ import annotations
 

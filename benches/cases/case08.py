@@ -1,4 +1,7 @@
-"""Case 8."""
+"""Case 8: the road-noise dataset L (4096 lines, 1000 body channels, 60 interface
+DoFs through bushings and K(w) mounts): ``Assembly.couple`` vs the pyFBS and
+SDynPy expressions (chunked) and hand numpy; the error against the exact
+assembled model, the generation times and the limit row."""
 
 from __future__ import annotations
 

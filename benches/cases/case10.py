@@ -1,4 +1,6 @@
-"""Case 10."""
+"""Case 10: the road-noise dataset XL (16384 lines, 120 interface DoFs), B written
+to HDF5 (complex64) and coupled chunk by chunk with
+``Assembly.couple_to_hdf5``; the error against the exact model."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Case 11."""
+"""Case 11: the virtual point transformation (§4.4) of a measured body."""
 
 from __future__ import annotations
 

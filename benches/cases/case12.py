@@ -1,4 +1,4 @@
-"""Case 12."""
+"""Case 12: a connector sweep on road-noise M in one Rust call vs a numpy loop."""
 
 from __future__ import annotations
 

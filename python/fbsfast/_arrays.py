@@ -85,6 +85,9 @@ def resolve_threads(threads: int | None) -> int:
         name = "threads"
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
         raise ValueError(f"{name} must be a positive integer, got {threads!r}")
+    if threads > _core.MAX_THREADS:
+        raise ValueError(f"{name} must be at most {_core.MAX_THREADS} (the worker threads of one call), "
+                         f"got {threads!r}")
     return int(threads)
 
 

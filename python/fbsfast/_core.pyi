@@ -11,10 +11,11 @@ from fbsfast.options import SolveOptions
 __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
     "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "sandwich", "rigid_idms", "available_threads",
-    "uses_gathers", "_debug_panic", "__version__",
+    "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS",
 ]
 
 __version__: str
+MAX_THREADS: int
 
 _C128 = NDArray[np.complex128]
 _F64 = NDArray[np.float64]

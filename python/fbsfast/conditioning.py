@@ -148,10 +148,8 @@ def symmetrise(
         raise ValueError(f"method must be 'pca' or 'mean', got {method!r}")
     p = _pairs(pairs, arr.shape[1:])
     b = line_bands(bands, arr.shape[0])
-    if not p:
-        out, energy = arr.copy(), np.zeros((len(b), 0))
-    else:
-        out, energy = _core.symmetrise(arr, p, b, method, resolve_threads(threads))
+    # no pair (a 1 x 1 matrix): the core copies, and checks the lines as always
+    out, energy = _core.symmetrise(arr, p, b, method, resolve_threads(threads))
     return (out, energy) if return_energy else out
 
 
@@ -272,9 +270,13 @@ def reciprocity(H: Any, *, pairs: Any = None, bands: Any = None, threads: int | 
     if not p:
         raise ValueError("no pair to assess (a 1 × 1 FRF matrix has no reciprocal pair)")
     aa, bb, ab = _core.pair_gram(arr, p, b, resolve_threads(threads))
+    # every indicator is a ratio: work on the Gram sums divided by their trace
+    # (their squares would overflow for FRFs beyond about 1e77)
+    scale = np.where(aa + bb > 0, aa + bb, 1.0)
+    aa, bb, ab = aa / scale, bb / scale, ab / scale
     tot = aa + bb
-    sum_sq = tot + 2 * ab.real  # Σ|a + b|²
-    diff_sq = np.maximum(tot - 2 * ab.real, 0.0)  # Σ|a − b|²
+    sum_sq = tot + 2 * ab.real  # Σ|a + b|² / trace
+    diff_sq = np.maximum(tot - 2 * ab.real, 0.0)  # Σ|a − b|² / trace
     root = np.sqrt((0.5 * (aa - bb)) ** 2 + np.abs(ab) ** 2)
     with np.errstate(invalid="ignore", divide="ignore"):
         coh = np.where(tot > 0, sum_sq / (2 * tot), 1.0)

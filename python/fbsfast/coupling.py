@@ -18,7 +18,7 @@ from typing import Any, Literal, overload
 import numpy as np
 
 from . import _core
-from ._arrays import as_array, as_stack, check_finite_small, readable
+from ._arrays import as_array, as_stack, readable
 from .info import SolveInfo
 from .options import SolveOptions, solve_options
 
@@ -121,10 +121,7 @@ def coupling_problem(Y: Any, Bu: Any, Bf: Any = None, *,
     nf = blocks[0].shape[0]
     bu = _operator(Bu, "Bu", n)
     bf = None if Bf is None else _operator(Bf, "Bf", n)
-    m = _rows(bu)
-    if bf is not None and _rows(bf) != m:
-        raise ValueError(f"Bf has {_rows(bf)} rows but Bu has {m}")
-    flex = _flexibility(interface_flexibility, nf, m)
+    flex = _flexibility(interface_flexibility, nf, _rows(bu))
     return _core.CouplingProblem(blocks, names, bu, bf, flexibility=flex), single_line
 
 
@@ -166,23 +163,14 @@ def _operator(B: Any, name: str, n: int):
         if data.dtype == np.bool_ or not np.issubdtype(data.dtype, np.number):
             raise ValueError(f"{name} must be numeric, got dtype {data.dtype}")
         data = data.astype(np.complex128)
-        check_finite_small(data, name)
         mm, nn = csr.shape
-        if nn != n:
-            raise ValueError(f"{name} has {nn} columns but Y has {n} DoFs ({name} must be (m, {n}))")
-        if mm == 0:
-            raise ValueError(f"{name} has no rows (no interface constraint)")
         return (csr.indptr.astype(np.int64), csr.indices.astype(np.int64), data, int(mm), int(nn))
     arr = as_array(B, name)
     if arr.ndim == 1:
         arr = arr[np.newaxis]
     if arr.ndim != 2:
         raise ValueError(f"{name} must be a matrix (m, {n}), got shape {arr.shape}")
-    if arr.shape[0] == 0:
-        raise ValueError(f"{name} has no rows (no interface constraint)")
-    if arr.shape[1] != n:
-        raise ValueError(f"{name} has {arr.shape[1]} columns but Y has {n} DoFs ({name} must be (m, {n}))")
-    check_finite_small(arr, name)
+    # its width, rows and values are checked by the core (coupling::Layout)
     return np.ascontiguousarray(arr)
 
 
@@ -252,8 +240,17 @@ def signed_boolean(pairs: Sequence[tuple[int, int | None]], n: int) -> np.ndarra
 
     ``j = None`` (or a negative value) connects DoF ``i`` to the ground.
     """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive number of DoFs, got {n!r}")
     B = np.zeros((len(pairs), n))
     for k, (i, j) in enumerate(pairs):
+        for what, d in (("DoF", i), ("paired DoF", j)):
+            if d is None or (what == "paired DoF" and d < 0):
+                continue
+            if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d < n:
+                raise ValueError(f"pair {k}: {what} {d!r} is not one of the {n} DoFs (0 … {n - 1})")
+        if j is not None and j >= 0 and j == i:
+            raise ValueError(f"pair {k} joins DoF {i} to itself")
         B[k, i] = 1.0
         if j is not None and j >= 0:
             B[k, j] = -1.0

@@ -58,7 +58,13 @@ class FRF:
 
     def __init__(self, freq: Any, data: Any, outputs: Sequence[str], inputs: Sequence[str],
                  quantity: str = "receptance", layout: str = "auto"):
-        f = np.asarray(freq, dtype=float)
+        f0 = np.asarray(freq)
+        if np.iscomplexobj(f0):
+            raise ValueError(f"freq must be real frequencies in Hz, got dtype {f0.dtype}")
+        try:
+            f = f0.astype(float)
+        except (TypeError, ValueError):
+            raise ValueError(f"freq must be real frequencies in Hz, got dtype {f0.dtype}") from None
         if f.ndim != 1 or f.size == 0:
             raise ValueError(f"freq must be a non-empty 1-D array of frequencies in Hz, got shape {f.shape}")
         if not np.all(np.isfinite(f)) or f[0] < 0 or np.any(np.diff(f) <= 0):
@@ -67,6 +73,9 @@ class FRF:
             raise ValueError(f"quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
         outs, osign = dofs.canonical(outputs, "output")
         ins, isign = dofs.canonical(inputs, "input")
+        if not outs or not ins:
+            raise ValueError(f"an FRF needs at least one output and one input, got {len(outs)} outputs "
+                             f"and {len(ins)} inputs")
         d = as_array(data, "data")
         if d.ndim != 3:
             raise ValueError(f"data must be 3-D (lines, outputs, inputs) or (outputs, inputs, lines), got {d.shape}")

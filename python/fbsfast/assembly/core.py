@@ -180,11 +180,10 @@ class Assembly:
                                                                                    tuple(s.frf.inputs)):
                 raise ValueError(f"replacement FRF of {name!r} must have the same outputs and inputs")
             new.add(name, frf, negate=s.negate)
-        for c in self._connections:
-            new.connect(c.a, c.a_dofs, c.b, None if c.b is None else c.b_dofs,
-                        connectors.get(c.name, c.connector), name=c.name)
+        # the labels were checked when they were connected: the connections are copied
+        new._connections = [Connection(c.a, list(c.a_dofs), c.b, list(c.b_dofs),
+                                       connectors.get(c.name, c.connector), c.name) for c in self._connections]
         return new
-
 
     # ------------------------------------------------------------ queries
     def _sub(self, name: str) -> _Sub:
@@ -282,6 +281,9 @@ class Assembly:
                 raise ValueError(f"input {lab!r} is not an input of {sub!r}'s FRF (it is only an output there)")
             idx.append(s.offset + k)
             names.append(f"{sub}{SEP}{canon}")
+        if len(set(idx)) != len(idx):
+            dup = next(n for n in names if names.count(n) > 1)
+            raise ValueError(f"{kind} {dup!r} is given twice (a reversed label names the same DoF)")
         return idx, names
 
     # ------------------------------------------------------------ the coupling problem

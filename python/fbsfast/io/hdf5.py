@@ -1,6 +1,6 @@
 """FRFs in HDF5 (through h5py): whole, lazily, or chunk by chunk.
 
-Layout (``format = "fbsfast-frf-1"``)
+Layout (``format = "fbsfast-frf-2"``)
 -------------------------------------
 ::
 
@@ -9,20 +9,28 @@ Layout (``format = "fbsfast-frf-1"``)
                               (h5py's compound {r, i}), chunked along frequency:
                               chunks = (chunk_lines, n_outputs, n_inputs)
         freq                  (n_lines,) float64, Hz, strictly increasing
-        attributes
-            format            "fbsfast-frf-1"
+        outputs, inputs       (n,) fixed-length UTF-8 byte strings: the canonical
+                              DoF labels (``NODE:+DIR``, ``NODE:S``)
+        attributes            (fixed-length byte strings)
+            format            "fbsfast-frf-2"
             quantity          "receptance" | "mobility" | "accelerance"
-            outputs, inputs   1-D arrays of variable-length UTF-8 strings: the
-                              canonical DoF labels (``NODE:+DIR``, ``NODE:S``)
             fbsfast_version   version of the writer
 
 ``data[k, i, j]`` is output ``i`` per input ``j`` at ``freq[k]``. The default
 ``chunk_lines`` makes one chunk about 8 MB (at least one line), so that
-reading a band of lines touches only the chunks that hold it. ``data`` and
-``freq`` carry HDF5's Fletcher-32 checksum filter: a corrupted chunk is
-detected when it is read (``ValueError``) instead of read as numbers. Files are
-created with the HDF5 1.8 object format (``libver="v108"``), which stores
-label lists beyond 64 kB; any HDF5 ≥ 1.8 reads them.
+reading a band of lines touches only the chunks that hold it.
+
+What is protected: files are created with the HDF5 1.10 object format
+(``libver="v110"``), whose superblock, object headers (the attributes
+above) and chunk indexes carry checksums that libhdf5 verifies; the four
+datasets carry HDF5's Fletcher-32 checksum filter, verified chunk by chunk
+when read. Every piece of a file fbsfast writes is therefore covered: a
+changed byte is a ``ValueError`` when that piece is read, never other
+numbers or labels. (Format 1, written before fbsfast 0.2, kept the labels
+in variable-length attributes — the global heap, which HDF5 does not
+checksum: a corrupt heap could make libhdf5 loop. It is still read.)
+Files from other writers are read if they follow this layout; their
+protection is what they were written with.
 
 Writing
 -------
@@ -56,7 +64,7 @@ from .. import dofs
 from .._arrays import as_array
 from ..frf import FRF, QUANTITIES
 from ._atomic import AtomicPath, atomic_path, refuse_existing
-from ._common import FORMAT, as_frf, as_path, canonical_labels, check_freq, check_quantity, check_storable, version
+from ._common import as_frf, as_path, canonical_labels, check_freq, check_quantity, check_storable, version
 
 __all__ = ["write_hdf5", "open_hdf5", "read_hdf5", "create_hdf5", "HDF5Writer", "LazyFRF"]
 
@@ -64,7 +72,20 @@ __all__ = ["write_hdf5", "open_hdf5", "read_hdf5", "create_hdf5", "HDF5Writer", 
 CHUNK_BYTES = 8 << 20
 _MAX_CHUNK_BYTES = (4 << 30) - 1  # HDF5's limit on one chunk
 _DTYPES = (np.dtype(np.complex128), np.dtype(np.complex64))
-_STR = h5py.string_dtype("utf-8")
+#: the layout written; the earlier one (labels in variable-length attributes) is read too
+FORMAT = "fbsfast-frf-2"
+FORMAT_1 = "fbsfast-frf-1"
+
+
+def _fixed(text: str) -> np.bytes_:
+    """A string as a fixed-length attribute (stored in the checksummed
+    object header, not in the unchecksummed global heap)."""
+    return np.bytes_(text.encode("utf-8"))
+
+
+def _label_array(labels: Sequence[str]) -> np.ndarray:
+    raw = [x.encode("utf-8") for x in labels]
+    return np.array(raw, dtype=f"S{max(len(b) for b in raw)}")
 
 
 def _check_dtype(dtype: Any, where: str) -> np.dtype:
@@ -188,13 +209,13 @@ class HDF5Writer:
         tmp = self._atomic.__enter__()
         handle = None
         try:
-            handle = h5py.File(tmp, "w", libver=("v108", "v108"))
+            handle = h5py.File(tmp, "w", libver=("v110", "v110"))
             grp = handle.create_group("frf")
-            grp.attrs["format"] = FORMAT
-            grp.attrs["fbsfast_version"] = version()
-            grp.attrs["quantity"] = self.quantity
-            grp.attrs.create("outputs", list(self.outputs), dtype=_STR)
-            grp.attrs.create("inputs", list(self.inputs), dtype=_STR)
+            grp.attrs["format"] = _fixed(FORMAT)
+            grp.attrs["fbsfast_version"] = _fixed(version())
+            grp.attrs["quantity"] = _fixed(self.quantity)
+            for name, labels in (("outputs", self.outputs), ("inputs", self.inputs)):
+                grp.create_dataset(name, data=_label_array(labels), chunks=True, fletcher32=True)
             grp.create_dataset("freq", data=self.freq, dtype=np.float64, chunks=True, fletcher32=True)
             self._data = grp.create_dataset("data", shape=self.shape, dtype=self.dtype,
                                             chunks=(self.chunk_lines,) + self.shape[1:], fletcher32=True)
@@ -330,18 +351,33 @@ def _attr_text(grp: h5py.Group, name: str, where: str) -> str:
 
 
 def _attr_labels(grp: h5py.Group, name: str, where: str) -> tuple[str, ...]:
+    """Format 1: the labels in a variable-length attribute."""
     if name not in grp.attrs:
         raise ValueError(f"{where}: /frf has no attribute {name!r}")
-    value = grp.attrs[name]
+    return _labels(grp.attrs[name], name, f"/frf attribute {name!r}", where)
+
+
+def _dataset_labels(grp: h5py.Group, name: str, where: str) -> tuple[str, ...]:
+    """Format 2: the labels in a checksummed dataset of byte strings."""
+    ds = _dataset(grp, name, where)
+    if ds.dtype.kind not in "SO":
+        raise ValueError(f"{where}: /frf/{name} must hold strings, got dtype {ds.dtype}")
+    return _labels(ds[()], name, f"/frf/{name}", where)
+
+
+def _labels(value: Any, name: str, what: str, where: str) -> tuple[str, ...]:
     if not isinstance(value, np.ndarray) or value.ndim != 1 or value.size == 0:
-        raise ValueError(f"{where}: /frf attribute {name!r} must be a non-empty 1-D array of labels")
-    labels = tuple(_text(v) for v in value)
+        raise ValueError(f"{where}: {what} must be a non-empty 1-D array of labels")
+    try:
+        labels = tuple(_text(v) for v in value)
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{where}: {what} is not UTF-8 text ({exc.reason})") from None
     if not all(isinstance(v, str) for v in labels):
-        raise ValueError(f"{where}: /frf attribute {name!r} holds non-string values")
-    canon, _ = canonical_labels(labels, name[:-1], f"{where}: /frf attribute {name!r}")
+        raise ValueError(f"{where}: {what} holds non-string values")
+    canon, _ = canonical_labels(labels, name[:-1], f"{where}: {what}")
     if canon != labels:
         bad = next(a for a, b in zip(labels, canon) if a != b)
-        raise ValueError(f"{where}: /frf attribute {name!r}: label {bad!r} is not canonical")
+        raise ValueError(f"{where}: {what}: label {bad!r} is not canonical")
     return labels
 
 
@@ -369,14 +405,15 @@ class LazyFRF:
         if not isinstance(grp, h5py.Group):
             raise ValueError(f"{where}: no group /frf: not an fbsfast FRF file")
         fmt = _attr_text(grp, "format", where)
-        if fmt != FORMAT:
+        if fmt not in (FORMAT, FORMAT_1):
             raise ValueError(f"{where}: /frf attribute 'format' is {fmt!r}, expected {FORMAT!r}")
         self.quantity = _attr_text(grp, "quantity", where)
         if self.quantity not in QUANTITIES:
             raise ValueError(f"{where}: /frf attribute 'quantity' is {self.quantity!r}, not one of "
                              f"{sorted(QUANTITIES)}")
-        self.outputs = _attr_labels(grp, "outputs", where)
-        self.inputs = _attr_labels(grp, "inputs", where)
+        labels = _dataset_labels if fmt == FORMAT else _attr_labels
+        self.outputs = labels(grp, "outputs", where)
+        self.inputs = labels(grp, "inputs", where)
         data = _dataset(grp, "data", where)
         fr = _dataset(grp, "freq", where)
         if data.dtype not in _DTYPES:

@@ -20,7 +20,9 @@ and loads with ``allow_pickle=False``: an archive holding Python objects
 
 from __future__ import annotations
 
+import struct
 import zipfile
+import zlib
 from typing import Any
 
 import numpy as np
@@ -63,6 +65,11 @@ def _unicode(arr: np.ndarray, key: str, where: str, ndim: int) -> Any:
     return str(arr[()]) if ndim == 0 else tuple(str(x) for x in arr.tolist())
 
 
+#: what zipfile, zlib and numpy's npy reader raise on a damaged archive
+_CORRUPT = (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError, RuntimeError, OverflowError,
+            UnicodeDecodeError, struct.error, zlib.error, TypeError, IndexError)
+
+
 def _members(archive: Any, where: str) -> dict[str, np.ndarray]:
     missing = [k for k in _REQUIRED if k not in archive.files]
     if missing:
@@ -76,9 +83,10 @@ def _members(archive: Any, where: str) -> dict[str, np.ndarray]:
                 raise ValueError(f"{where}: '{key}' is an object array (pickled Python objects), "
                                  "which is never unpickled") from None
             raise ValueError(f"{where}: '{key}' cannot be read ({exc})") from None
-        except (OSError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-            raise ValueError(f"{where}: '{key}' cannot be read ({exc}): truncated or corrupt archive") \
-                from None
+        except _CORRUPT as exc:
+            # NotImplementedError: a zip compression method (or version) zipfile cannot read
+            raise ValueError(f"{where}: '{key}' cannot be read ({exc}): truncated, corrupt or an "
+                             "unsupported zip compression") from None
     return arrays
 
 
@@ -88,13 +96,15 @@ def read_npz(path: Any) -> FRF:
     where = str(path)
     if not path.exists():
         raise FileNotFoundError(f"{where}: no such file")
+    if path.is_dir():
+        raise ValueError(f"{where}: a directory, not an npz archive")
     with open(path, "rb") as fh:  # our handle: numpy leaks its own when the zip is bad
         try:
             archive = np.load(fh, allow_pickle=False)
         except ValueError as exc:  # a pickle, or a malformed .npy
             raise ValueError(f"{where}: not an npz archive of arrays ({exc}); pickled content is never "
                              "loaded") from None
-        except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        except _CORRUPT as exc:
             raise ValueError(f"{where}: not a readable npz archive ({exc}): truncated, corrupt or another "
                              "format") from None
         if not isinstance(archive, np.lib.npyio.NpzFile):

@@ -22,13 +22,18 @@ declaring SI units. Every dataset is
 * the exact node names are stored in ID lines 2–5, which are concatenated
   (80 characters each, 320 in all) and hold ::
 
-      fbsfast-uff-1;<response node>;<reference node>;<quantity>;
+      fbsfast-uff-1;<response node>;<reference node>;<quantity>;<k>/<N>;<crc>;
 
   with both names percent-encoded (UTF-8; ``%``, ``;``, blanks, control and
   non-ASCII characters are escaped, so each ID line is plain ASCII without
-  blanks), followed by ``NONE`` lines. A pair of names too long for 320
-  characters is refused (use HDF5). ID line 1 is a readable description,
-  ``"<output> / <input>"``;
+  blanks), followed by ``NONE`` lines. ``k/N`` numbers the dataset among
+  the file's ``N`` FRF datasets and ``crc`` is the CRC-32 (8 hex digits) of
+  what the reader takes from it — the two node names, the two direction
+  codes, the quantity, the ordinate type and the abscissa and ordinate
+  values as stored — so that a truncated file (fewer than ``N`` datasets)
+  or a changed byte is refused on reading. A pair of names too long for
+  320 characters is refused (use HDF5). ID line 1 is a readable
+  description, ``"<output> / <input>"``;
 * records 8–10: abscissa frequency (specific data type 18, ``Hz``);
   ordinate displacement (8, ``m`` or ``rad``), velocity (11, ``m/s``,
   ``rad/s``) or acceleration (12, ``m/s^2``, ``rad/s^2``) for receptance,
@@ -73,7 +78,11 @@ other than SI length and force units is refused (no unit conversion is
 done).
 
 Malformed, truncated or inconsistent files raise ``ValueError`` naming the
-file (pyuff's own exceptions are wrapped). Reading only parses numbers and
+file (pyuff's own exceptions are wrapped). A file fbsfast wrote is checked
+whole: the count ``N`` (also in the units dataset's description,
+``fbsfast N``) and every dataset's checksum must agree. Foreign files carry
+no such record: a truncation at a dataset boundary or a changed digit there
+cannot be detected. Reading only parses numbers and
 text: nothing in the file is executed, and the file is opened read-only.
 """
 
@@ -85,6 +94,7 @@ import os
 import re
 import tempfile
 import warnings
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -166,9 +176,14 @@ def _description(text: str) -> str:
     return s[:80] or "NONE"
 
 
-def _id_lines(rsp: str, ref: str, quantity: str, where: str) -> list[str]:
+#: the place of the checksum in a payload before it is known (same width)
+_CRC_PLACEHOLDER = "crc-tbd-"
+
+
+def _id_lines(rsp: str, ref: str, quantity: str, where: str, k: int = 0, n: int = 0,
+              crc: str = _CRC_PLACEHOLDER) -> list[str]:
     try:
-        payload = f"{TAG};{quote(rsp, safe=_SAFE)};{quote(ref, safe=_SAFE)};{quantity};"
+        payload = f"{TAG};{quote(rsp, safe=_SAFE)};{quote(ref, safe=_SAFE)};{quantity};{k}/{n};{crc};"
     except UnicodeEncodeError as exc:
         raise ValueError(f"{where}: node name {rsp!r} or {ref!r} is not valid Unicode text ({exc.reason})") from None
     chunks = [payload[i:i + 80] for i in range(0, len(payload), 80)]
@@ -185,9 +200,34 @@ def _axis(prefix: str, spec: int, axis: tuple[str, str, tuple[int, int, int]]) -
             f"{prefix}_temp_unit_exp": te, f"{prefix}_axis_lab": lab, f"{prefix}_axis_units_lab": units}
 
 
-def _dataset58(k: int, out: dofs.DoF, inp: dofs.DoF, numbers: dict[str, int], quantity: str,
+def _stored(freq: np.ndarray, column: np.ndarray, binary: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The abscissa and ordinate values a reader gets back: the doubles
+    themselves in 58b, pyuff's ASCII formats (``%13.5e``, ``%20.11e``) parsed."""
+    if binary:
+        return freq, column
+    x = np.array([float(f"{v:13.5e}") for v in freq])
+    re = np.array([float(f"{v:20.11e}") for v in column.real])
+    im = np.array([float(f"{v:20.11e}") for v in column.imag])
+    return x, re + 1j * im
+
+
+def _checksum(rsp: str, ref: str, rdir: int, fdir: int, quantity: str, ordinate: int, x: np.ndarray,
+              y: np.ndarray) -> str:
+    """CRC-32 of what a reader takes from one dataset (see the module docstring)."""
+    head = f"{rsp}\0{ref}\0{rdir}\0{fdir}\0{quantity}\0{ordinate}\0".encode("utf-8", "surrogatepass")
+    crc = zlib.crc32(head)
+    crc = zlib.crc32(np.ascontiguousarray(x, dtype="<f8").tobytes(), crc)
+    crc = zlib.crc32(np.ascontiguousarray(y, dtype="<c16").tobytes(), crc)
+    return f"{crc:08x}"
+
+
+def _dataset58(k: int, n_sets: int, out: dofs.DoF, inp: dofs.DoF, numbers: dict[str, int], quantity: str,
                freq: np.ndarray, column: np.ndarray, binary: bool, where: str) -> dict[str, Any]:
-    ids = _id_lines(out.node, inp.node, quantity, where)
+    ordinate = _PRESSURE if out.is_scalar else _MOTION_TYPE[quantity]
+    x, y = _stored(freq, column, binary)
+    crc = _checksum(out.node, inp.node, _DIR_CODE[out.direction], _DIR_CODE[inp.direction], quantity,
+                    ordinate, x, y)
+    ids = _id_lines(out.node, inp.node, quantity, where, k, n_sets, crc)
     ds: dict[str, Any] = {
         "type": 58, "binary": int(binary),
         "id1": _description(f"{out.label} / {inp.label}"),
@@ -286,9 +326,10 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
     # longest encoded output node with the longest encoded input node
     longest = [max(nodes, key=lambda n: len(quote(n, safe=_SAFE))) for nodes in
                ({d.node for d in outs}, {d.node for d in ins})]
-    _id_lines(longest[0], longest[1], frf.quantity, where)
-    units = pyuff.prepare_164(units_code=1, units_description="SI", temp_mode=1, length=1.0, force=1.0,
-                              temp=1.0, temp_offset=273.15)
+    n_sets = len(outs) * len(ins)
+    _id_lines(longest[0], longest[1], frf.quantity, where, n_sets, n_sets)
+    units = pyuff.prepare_164(units_code=1, units_description=f"fbsfast {n_sets}", temp_mode=1, length=1.0,
+                              force=1.0, temp=1.0, temp_offset=273.15)
     with tempfile.TemporaryDirectory(prefix="fbsfast-uff-") as scratch_dir:
         scratch = os.path.join(scratch_dir, "set.uff")
         with atomic_path(final, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
@@ -298,7 +339,7 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
                 for b, i in enumerate(ins):
                     k += 1
                     column = np.ascontiguousarray(frf.data[:, a, b], dtype=np.complex128)
-                    ds = _dataset58(k, o, i, numbers, frf.quantity, freq, column, binary, where)
+                    ds = _dataset58(k, n_sets, o, i, numbers, frf.quantity, freq, column, binary, where)
                     fh.write(_pyuff_bytes(ds, scratch, f"the dataset of {o.label} / {i.label}"))
             fh.flush()
 
@@ -349,6 +390,7 @@ class _Record:
     input: str
     x: np.ndarray
     y: np.ndarray
+    ids: Any = None  # fbsfast's ID lines (an _Ids), or None for a foreign dataset
 
 
 def _direction(code: Any, k: int, side: str, where: str) -> str:
@@ -363,8 +405,21 @@ def _direction(code: Any, k: int, side: str, where: str) -> str:
     return ("+" if c > 0 else "-") + _CODE_DIR[abs(c)]
 
 
-def _fbsfast_ids(ds: dict[str, Any]) -> tuple[str, str, str] | None:
-    """(response node, reference node, quantity) from fbsfast's ID lines, or None."""
+@dataclass
+class _Ids:
+    """What fbsfast's ID lines say: the node names, the quantity and, in
+    files written since 0.2, the dataset number ``k`` of ``n`` and the checksum."""
+
+    rsp: str
+    ref: str
+    quantity: str
+    k: int | None = None
+    n: int | None = None
+    crc: str | None = None
+
+
+def _fbsfast_ids(ds: dict[str, Any]) -> _Ids | None:
+    """fbsfast's ID lines of a dataset, or None (a foreign dataset)."""
     text = "".join(str(ds.get(key, "")).strip() for key in _ID_LINES)
     if not text.startswith(TAG + ";"):
         return None
@@ -378,7 +433,11 @@ def _fbsfast_ids(ds: dict[str, Any]) -> tuple[str, str, str] | None:
         return None
     if not rsp or not ref:
         return None
-    return rsp, ref, parts[3]
+    ids = _Ids(rsp, ref, parts[3])
+    if len(parts) >= 7:
+        k, _, n = parts[4].partition("/")
+        ids.k, ids.n, ids.crc = (int(k), int(n), parts[5]) if k.isdigit() and n.isdigit() else (-1, -1, "")
+    return ids
 
 
 def _foreign_node(entity: Any, node: Any) -> str:
@@ -427,6 +486,7 @@ def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
         raise ValueError(f"{where}: malformed UFF file ({n_blocks} datasets delimited, pyuff found {n_sets})")
 
     records: list[_Record] = []
+    promised: int | None = None  # the count of FRF datasets a file fbsfast wrote announces
     votes: dict[str, int] = {}
     skipped: dict[int, int] = {}
     for n, t in enumerate(types):
@@ -443,6 +503,9 @@ def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
                              "truncated UFF file") from None
         if t == 164:
             _check_units(ds, k, where)
+            m = re.fullmatch(r"fbsfast (\d+)", str(ds.get("units_description", "")).strip())
+            if m:
+                promised = int(m.group(1))
             continue
         rec = _record(ds, k, where, votes)
         if rec is None:
@@ -451,6 +514,7 @@ def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
             continue
         records.append(rec)
 
+    _check_complete(records, promised, where)
     if not records:
         found = ", ".join(f"{c} × function type {_FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
         raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file"
@@ -515,9 +579,15 @@ def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _R
         raise ValueError(f"{where}: dataset {k}: the ordinates are not numbers")
     payload = _fbsfast_ids(ds)
     if payload is not None:
-        rnode, fnode, pq = payload
+        rnode, fnode, pq = payload.rsp, payload.ref, payload.quantity
         if pq in QUANTITIES:
             votes.setdefault(pq, k)
+        if payload.crc is not None:
+            got = _checksum(rnode, fnode, int(ds.get("rsp_dir", 0)), int(ds.get("ref_dir", 0)), pq,
+                            ds.get("ordinate_spec_data_type", 0), x, y.astype(np.complex128, copy=False))
+            if got != payload.crc:
+                raise ValueError(f"{where}: dataset {k}: its checksum does not match its content "
+                                 f"({got}, recorded {payload.crc}): corrupt UFF file")
     else:
         rnode = _foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"))
         fnode = _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"))
@@ -545,7 +615,28 @@ def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _R
     elif ot != _UNKNOWN:
         raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
                          f"{_type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
-    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False))
+    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False), payload)
+
+
+def _check_complete(records: list[_Record], promised: int | None, where: str) -> None:
+    """A file fbsfast wrote holds every dataset it announces, each once."""
+    counts = {r.ids.n for r in records if r.ids is not None and r.ids.n is not None}
+    if promised is not None:
+        counts.add(promised)
+    if not counts:
+        return  # a foreign file (or one written before 0.2): nothing announced
+    if len(counts) > 1:
+        raise ValueError(f"{where}: its datasets announce different counts {sorted(counts)}: corrupt UFF file")
+    n = counts.pop()
+    numbered = sorted(r.ids.k for r in records if r.ids is not None and r.ids.k is not None)
+    foreign = [r.k for r in records if r.ids is None or r.ids.k is None]
+    if foreign:
+        raise ValueError(f"{where}: dataset {foreign[0]} lacks the fbsfast ID lines the file's other datasets "
+                         "carry: corrupt UFF file")
+    if numbered != list(range(1, n + 1)):
+        raise ValueError(f"{where}: the file announces {n} FRF datasets but holds {len(numbered)}"
+                         f"{' (numbers repeated or out of range)' if len(numbered) >= n else ''}: "
+                         "truncated or corrupt UFF file")
 
 
 def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:

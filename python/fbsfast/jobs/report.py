@@ -3,13 +3,12 @@ a table of a run's variants."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .run import MANIFEST
+from .run import MANIFEST, read_manifest
 from .spec import JobError
 
 __all__ = ["describe_file", "report"]
@@ -63,7 +62,7 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
     if not mpath.exists():
         raise JobError(f"{d}: no {MANIFEST}: not a run directory of fbsfast couple")
     try:
-        man = json.loads(mpath.read_text(encoding="utf-8"))
+        man = read_manifest(d)
     except ValueError as e:
         raise JobError(f"{mpath}: not valid JSON: {e}") from None
     done = [v for v in man.get("variants", []) if v.get("status") == "done" and v.get("files")]

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,10 +29,34 @@ from .build import build_assembly, cached, solve_options
 from .spec import FORMATS, Job, JobError, parse_job, variant_name
 
 __all__ = ["Task", "run_task", "tasks_of", "Run", "prepare", "write_result", "cond_summary", "preflight", "execute",
-           "sha256_file", "utc_now", "finish", "MANIFEST", "MANIFEST_FORMAT", "RunLock"]
+           "sha256_file", "utc_now", "finish", "clear_run", "read_manifest", "JOURNAL", "MANIFEST",
+           "MANIFEST_FORMAT", "RunLock"]
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "fbsfast-run/1"
+#: variant records appended since the manifest was last written (hidden: not a result)
+JOURNAL = ".manifest.journal"
+#: runs of at most this many variants rewrite the manifest after every variant
+SMALL_RUN = 1000
+JOURNAL_COMPACT = 1000
+JOURNAL_SECONDS = 30.0
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """The manifest of a run directory with its journal applied (a last,
+    partly written journal line — a killed run — is ignored)."""
+    man = json.loads((out / MANIFEST).read_text(encoding="utf-8"))
+    journal = out / JOURNAL
+    if journal.exists() and isinstance(man.get("variants"), list):
+        for line in journal.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            i = rec.get("index") if isinstance(rec, dict) else None
+            if isinstance(i, int) and 0 <= i < len(man["variants"]):
+                man["variants"][i] = rec
+    return man
 
 @dataclass
 class Task:
@@ -108,13 +134,41 @@ class Run:
     def manifest_path(self) -> Path:
         return self.out / MANIFEST
 
+    _journal_lines: int = 0
+    _compacted: float = 0.0
+
+    @property
+    def journal_path(self) -> Path:
+        return self.out / JOURNAL
+
     def save(self) -> None:
+        """Write the whole manifest (atomically) and drop the journal it now holds."""
         from ..io import atomic_path
 
         self.manifest["updated"] = utc_now()
         text = json.dumps(self.manifest, indent=2, default=_json_default) + "\n"
         with atomic_path(self.manifest_path, overwrite=True) as tmp:
             Path(tmp).write_text(text, encoding="utf-8")
+        self.journal_path.unlink(missing_ok=True)
+        self._journal_lines, self._compacted = 0, time.monotonic()
+
+    def record(self, index: int) -> None:
+        """Keep variant ``index``'s record: a small run rewrites the manifest;
+        a large one appends the record to the journal (one line, synced) and
+        compacts it into the manifest every ``JOURNAL_COMPACT`` records or
+        ``JOURNAL_SECONDS`` seconds — never a rewrite of a large manifest per
+        variant. :func:`read_manifest` applies the journal."""
+        if len(self.manifest["variants"]) <= SMALL_RUN:
+            self.save()
+            return
+        line = json.dumps(self.manifest["variants"][index], default=_json_default) + "\n"
+        with open(self.journal_path, "a", encoding="utf-8") as f:
+            f.write(line)
+            f.flush()
+            os.fsync(f.fileno())
+        self._journal_lines += 1
+        if self._journal_lines >= JOURNAL_COMPACT or time.monotonic() - self._compacted > JOURNAL_SECONDS:
+            self.save()
 
     def verified(self, record: dict[str, Any]) -> bool:
         """A done variant whose every file exists with its recorded checksum."""
@@ -149,7 +203,7 @@ def prepare(job: Job, out: Path, resume: bool, force: bool) -> Run:
     ours = [variant_name(i) + ext for i in range(len(job.variants)) for ext in FORMATS.values()]
     if run.manifest_path.exists():
         try:
-            old = json.loads(run.manifest_path.read_text(encoding="utf-8"))
+            old = read_manifest(out)
             if old.get("format") != MANIFEST_FORMAT:
                 raise ValueError(f"format {old.get('format')!r}")
         except ValueError as e:
@@ -170,6 +224,8 @@ def prepare(job: Job, out: Path, resume: bool, force: bool) -> Run:
         if existing:
             raise JobError(f"{out} holds result files but no manifest ({', '.join(existing[:3])}"
                            f"{', …' if len(existing) > 3 else ''}): --force to overwrite them")
+    if force:
+        clear_run(out)
     run.manifest = {
         "format": MANIFEST_FORMAT,
         "job": {"path": str(job.path), "name": job.name, "sha256": job.sha256},
@@ -180,6 +236,28 @@ def prepare(job: Job, out: Path, resume: bool, force: bool) -> Run:
     }
     run.save()
     return run
+
+
+#: the files of a run directory that fbsfast owns: the manifest (and its
+#: journal), the variants' results, the report
+_RUN_FILE = re.compile(r"(manifest\.json|\.manifest\.journal|v\d{4,}\.(h5|uff|npz)|report(_\d+\.png|\.md|\.html))\Z")
+
+
+def clear_run(out: Path) -> list[str]:
+    """``--force``: remove what an earlier run left in ``out`` — its manifest
+    first (so that an interruption leaves result files without a manifest,
+    which a later run refuses to trust), then its result and report files.
+    Nothing else in the directory is touched. Returns the names removed."""
+    removed = []
+    for name in (MANIFEST, JOURNAL):
+        if (out / name).exists():
+            (out / name).unlink()
+            removed.append(name)
+    for p in sorted(out.iterdir()) if out.is_dir() else []:
+        if p.is_file() and _RUN_FILE.match(p.name) and p.name not in removed:
+            p.unlink()
+            removed.append(p.name)
+    return removed
 
 
 def write_result(run: Run, index: int, parts: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -316,5 +394,5 @@ def finish(run: Run, index: int, parts: list[dict[str, Any]], error: str | None,
     else:
         rec.update(status="failed", error=error, files=[], finished=utc_now())
         log(f"{rec['name']} {rec['params']}: FAILED: {error}")
-    run.save()
+    run.record(index)
     return error is None

@@ -141,12 +141,16 @@ def stiffness() -> Rule:
         if not vals or not all(_is_number(x) and x > 0 for x in vals):
             raise _bad(where, path, "a positive number, a list of them (one per pair) or a table by direction "
                        "{ X = …, Y = … }", v)
-        if isinstance(v, dict):
-            for d in v:
-                if str(d).upper().lstrip("+") not in _dofs.DIRECTIONS:
-                    raise JobError(f"{where}: key '{path}.{d}': not a direction (X, Y, Z, RX, RY, RZ)")
+        _directions(v, path, where)
         return v
     return rule
+
+
+def _directions(v: Any, path: str, where: str) -> None:
+    if isinstance(v, dict):
+        for d in v:
+            if str(d).upper().lstrip("+") not in _dofs.DIRECTIONS:
+                raise JobError(f"{where}: key '{path}.{d}': not a direction (X, Y, Z, RX, RY, RZ)")
 
 
 def loss_factor() -> Rule:
@@ -154,6 +158,7 @@ def loss_factor() -> Rule:
         vals = list(v.values()) if isinstance(v, dict) else v if isinstance(v, list) else [v]
         if not vals or not all(_is_number(x) and x >= 0 for x in vals):
             raise _bad(where, path, "a number >= 0 (or one per pair / by direction)", v)
+        _directions(v, path, where)
         return v
     return rule
 

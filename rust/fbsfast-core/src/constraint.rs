@@ -185,7 +185,7 @@ fn check_finite(name: &str, data: &[c64], ncols: usize) -> Result<()> {
         return Err(FbsError::non_finite(
             name,
             format!(
-                "is not finite at row {}, column {}",
+                "is not finite at index ({}, {})",
                 t / ncols.max(1),
                 t % ncols.max(1)
             ),

@@ -19,6 +19,9 @@ pub struct Position {
 pub enum FbsError {
     /// An argument's shape does not fit the others.
     Shape { arg: String, message: String },
+    /// An argument does not fit the others, told in a whole sentence that
+    /// names it (e.g. "Bu has 8 columns but Y has 9 DoFs …").
+    Invalid { arg: String, sentence: String },
     /// An input holds NaN or ±Inf at a position of a stack.
     NonFinite {
         arg: String,
@@ -65,6 +68,13 @@ impl FbsError {
             line,
         }
     }
+    /// `arg` does not fit: `rest` completes the sentence "`arg` …".
+    pub fn invalid(arg: &str, rest: impl std::fmt::Display) -> Self {
+        FbsError::Invalid {
+            arg: arg.into(),
+            sentence: format!("{arg} {rest}"),
+        }
+    }
     pub fn option(name: impl Into<String>, message: impl Into<String>) -> Self {
         FbsError::Option {
             name: name.into(),
@@ -88,6 +98,7 @@ impl fmt::Display for FbsError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             FbsError::Shape { arg, message } => write!(f, "{arg}: {message}"),
+            FbsError::Invalid { sentence, .. } => f.write_str(sentence),
             FbsError::NonFinite { arg, at, value } => {
                 let v = if value.1 == 0.0 {
                     format!("{}", value.0)

@@ -15,6 +15,7 @@
 //! the SVD, so no method turns a singular line into NaN.
 
 use crate::error::{FbsError, Result};
+use crate::scaling::Pow2;
 use crate::truncation::Truncation;
 use crate::workspace;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
@@ -119,9 +120,15 @@ pub struct Factorizer {
     u: Mat<c64>,
     v: Mat<c64>,
     s: faer::diag::Diag<c64>,
+    /// The singular values of the line itself (scaled back).
     sv: Vec<f64>,
+    /// `1/σ̂` of the kept values of the matrix decomposed (scaled, see `scale`).
     inv_s: Vec<f64>,
     rank: usize,
+    /// A line far from 1 is decomposed as `Ĉ = 2^e C` ([`crate::scaling`]):
+    /// `Cc⁺ = 2^e Ĉ⁺`; `scaled` holds `Ĉ`.
+    scale: Option<Pow2>,
+    scaled: Mat<c64>,
     // LU factors (square only), in place.
     lu: Mat<c64>,
     perm: Vec<usize>,
@@ -190,6 +197,8 @@ impl Factorizer {
             sv: workspace::vec(k, 0.0)?,
             inv_s: workspace::vec(k, 0.0)?,
             rank: 0,
+            scale: None,
+            scaled: workspace::mat(m, n)?,
             lu: workspace::mat(lu_dim, lu_dim)?,
             perm: workspace::vec(lu_dim, 0)?,
             perm_inv: workspace::vec(lu_dim, 0)?,
@@ -271,9 +280,17 @@ impl Factorizer {
             }
         }
         if self.m == self.n && k > 0 && may_keep_all {
+            self.scale = Pow2::of(c);
+            let src = match self.scale {
+                Some(p) => {
+                    p.scale_into(self.scaled.as_mut(), c);
+                    self.scaled.as_ref()
+                }
+                None => c,
+            };
             let stack = MemStack::new(&mut self.buf);
             svd::svd(
-                c,
+                src,
                 self.s.as_mut(),
                 None,
                 None,
@@ -307,9 +324,17 @@ impl Factorizer {
                 used: Used::Svd,
             });
         }
+        self.scale = Pow2::of(c);
+        let src = match self.scale {
+            Some(p) => {
+                p.scale_into(self.scaled.as_mut(), c);
+                self.scaled.as_ref()
+            }
+            None => c,
+        };
         let stack = MemStack::new(&mut self.buf);
         svd::svd(
-            c,
+            src,
             self.s.as_mut(),
             Some(self.u.as_mut()),
             Some(self.v.as_mut()),
@@ -329,12 +354,13 @@ impl Factorizer {
     fn read_singular_values(&mut self, mut info: LineInfo) -> LineInfo {
         let k = self.m.min(self.n);
         let s = self.s.column_vector();
+        let back = self.scale.map(Pow2::inverse);
         for i in 0..k {
-            self.sv[i] = s[i].re;
+            self.sv[i] = back.map_or(s[i].re, |b| b.apply(s[i].re));
         }
         self.rank = self.opts.truncation.kept(&self.sv);
         for i in 0..self.rank {
-            self.inv_s[i] = 1.0 / self.sv[i];
+            self.inv_s[i] = 1.0 / s[i].re;
         }
         let smin = self.sv[k - 1];
         info.rank = self.rank;
@@ -608,13 +634,16 @@ impl Factorizer {
                     }
                 }
                 matmul(
-                    w,
+                    w.rb_mut(),
                     Accum::Replace,
                     self.v.as_ref().subcols(0, r),
                     t.rb(),
                     c64::new(1.0, 0.0),
                     Par::Seq,
                 );
+                if let Some(p) = self.scale {
+                    p.scale_in_place(w);
+                }
             }
         }
     }
@@ -674,13 +703,16 @@ impl Factorizer {
                     }
                 }
                 matmul(
-                    w,
+                    w.rb_mut(),
                     Accum::Replace,
                     t.rb(),
                     self.u.as_ref().subcols(0, r).adjoint(),
                     c64::new(1.0, 0.0),
                     Par::Seq,
                 );
+                if let Some(p) = self.scale {
+                    p.scale_in_place(w);
+                }
             }
         }
     }
@@ -715,13 +747,16 @@ impl Factorizer {
             }
         }
         matmul(
-            out,
+            out.rb_mut(),
             Accum::Replace,
             self.v.as_ref().subcols(0, r),
             self.scaled_u.as_ref().subcols(0, r).adjoint(),
             c64::new(1.0, 0.0),
             Par::Seq,
         );
+        if let Some(p) = self.scale {
+            p.scale_in_place(out);
+        }
     }
 
     /// `Cc⁺` into the internal buffer.

@@ -17,6 +17,7 @@
 //! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
 //! - [`info`]: the per-line report (rank, condition, method, singular values);
 //! - [`parallel`]: the per-line driver and thread pools;
+//! - [`scaling`]: lines far from 1 scaled by a power of two before an SVD;
 //! - [`workspace`]: fallible allocation of every per-task buffer.
 
 pub mod conditioning;
@@ -28,6 +29,7 @@ pub mod factor;
 pub mod info;
 pub mod linalg;
 pub mod parallel;
+pub mod scaling;
 pub mod stack;
 pub mod sweep;
 pub mod synthesis;

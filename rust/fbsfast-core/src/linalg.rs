@@ -14,6 +14,7 @@ use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 pub use crate::info::Info;
 use crate::parallel::for_each_line;
+use crate::scaling::Pow2;
 #[cfg(test)]
 use crate::stack::row_major;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
@@ -74,9 +75,10 @@ pub fn svd(
             faer::diag::Diag::<c64>::zeros(k),
             um,
             vm,
+            workspace::mat::<c64>(m, n)?,
         ))
     };
-    for_each_line(nf, threads, init, |(buf, sd, um, vm), line| {
+    for_each_line(nf, threads, init, |(buf, sd, um, vm, scaled), line| {
         a.check_line_finite("a", line)?;
         let stack = MemStack::new(buf);
         let (uo, vo) = if compute_uv {
@@ -84,8 +86,17 @@ pub fn svd(
         } else {
             (None, None)
         };
+        // far from 1: decompose 2^e A (exact), scale the singular values back
+        let scale = Pow2::of(a.line(line));
+        let src = match scale {
+            Some(p) => {
+                p.scale_into(scaled.as_mut(), a.line(line));
+                scaled.as_ref()
+            }
+            None => a.line(line),
+        };
         faer_svd::svd(
-            a.line(line),
+            src,
             sd.as_mut(),
             uo,
             vo,
@@ -97,8 +108,9 @@ pub fn svd(
         // SAFETY: the driver hands out each line once.
         let s_line = unsafe { s_out.line(line) };
         let sc = sd.column_vector();
+        let back = scale.map(Pow2::inverse);
         for i in 0..k {
-            s_line[i] = sc[i].re;
+            s_line[i] = back.map_or(sc[i].re, |b| b.apply(sc[i].re));
         }
         if let (Some(u_out), Some(vh_out)) = (&u_out, &vh_out) {
             let mut u_dst = row_major_mut(unsafe { u_out.line(line) }, m, k);

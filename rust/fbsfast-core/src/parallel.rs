@@ -12,38 +12,65 @@
 
 use crate::error::{FbsError, Result};
 use rayon::prelude::*;
-use std::collections::HashMap;
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
-/// A rayon pool with exactly `threads` workers, built once per count.
-pub fn pool(threads: usize) -> Arc<rayon::ThreadPool> {
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
-    let threads = threads.max(1);
+/// The most worker threads a call may ask for (more is an error at the
+/// Python boundary, and clamped here).
+pub const MAX_THREADS: usize = 256;
+
+/// How many pools of different sizes are kept alive at once: a program that
+/// asks for many different counts does not accumulate threads.
+const KEPT_POOLS: usize = 4;
+
+/// A kept pool and its size.
+type Kept = (usize, Arc<rayon::ThreadPool>);
+
+/// A rayon pool with exactly `threads` workers (at most [`MAX_THREADS`]),
+/// reused by every call with that count; the least recently used of more
+/// than [`KEPT_POOLS`] pools is dropped (its threads end with its last use).
+pub fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
+    static POOLS: OnceLock<Mutex<Vec<Kept>>> = OnceLock::new();
+    let threads = threads.clamp(1, MAX_THREADS);
     let mut pools = POOLS
         .get_or_init(Default::default)
         .lock()
         .unwrap_or_else(|e| e.into_inner());
-    pools
-        .entry(threads)
-        .or_insert_with(|| {
-            Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .thread_name(|i| format!("fbsfast-{i}"))
-                    .build()
-                    .expect("cannot start the fbsfast thread pool"),
-            )
-        })
-        .clone()
+    if let Some(i) = pools.iter().position(|(n, _)| *n == threads) {
+        let entry = pools.remove(i);
+        let p = entry.1.clone();
+        pools.push(entry); // most recently used last
+        return Ok(p);
+    }
+    if pools.len() >= KEPT_POOLS {
+        pools.remove(0);
+    }
+    let p = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("fbsfast-{i}"))
+            .build()
+            .map_err(|e| {
+                FbsError::invalid(
+                    "threads",
+                    format!("= {threads}: cannot start the worker threads ({e})"),
+                )
+            })?,
+    );
+    pools.push((threads, p.clone()));
+    Ok(p)
 }
 
-/// The number of logical cores available to this process.
+/// The number of logical cores available to this process (read once: the
+/// standard library reads the cgroup limits on every call).
 pub fn available_threads() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
 }
 
 /// The smallest-line error seen by any task.
@@ -96,7 +123,7 @@ where
     let mut first_work = Some(init()?);
     let first_work = Mutex::new(first_work.take());
     let first = FirstError::new();
-    let threads = threads.max(1);
+    let threads = threads.clamp(1, MAX_THREADS);
     let run_range = |range: Range<usize>| {
         let reuse = first_work.lock().unwrap_or_else(|e| e.into_inner()).take();
         let mut work = match reuse.map(Ok).unwrap_or_else(&init) {
@@ -121,9 +148,9 @@ where
     } else {
         // A few ranges per worker balance uneven lines (SVD iterations vary)
         // while keeping workspace set-up negligible.
-        let n_tasks = (threads * 4).min(n_lines);
+        let n_tasks = threads.saturating_mul(4).min(n_lines);
         let per_task = n_lines.div_ceil(n_tasks);
-        pool(threads).install(|| {
+        pool(threads)?.install(|| {
             (0..n_lines.div_ceil(per_task))
                 .into_par_iter()
                 .for_each(|t| {

@@ -124,7 +124,7 @@ pub fn modal_sum(
                         Par::Seq,
                     );
                 }
-                Ok(())
+                finite_line(unsafe { lines.line(k) }, k)
             })
         }
         Shapes::Real(l, rm) => {
@@ -160,9 +160,22 @@ pub fn modal_sum(
                     matmul(re, Accum::Replace, *l, tre.as_ref(), 1.0, Par::Seq);
                     matmul(im, Accum::Replace, *l, tim.as_ref(), 1.0, Par::Seq);
                 }
-                Ok(())
+                finite_line(unsafe { lines.line(k) }, k)
             })
         }
+    }
+}
+
+/// Finite inputs whose sum overflows (shapes or receptances near the f64
+/// limits) are an error naming the line, never an infinite FRF.
+fn finite_line(dst: &[c64], line: usize) -> Result<()> {
+    if crate::stack::all_finite_slice(dst) {
+        Ok(())
+    } else {
+        Err(FbsError::Overflow {
+            what: "the modal sum".into(),
+            line,
+        })
     }
 }
 

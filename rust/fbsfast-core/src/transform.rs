@@ -218,7 +218,15 @@ pub fn transform(
             left_first,
         );
         apply(pt, None, gp.as_ref(), cols.op, t.as_mut(), left_first);
-        Ok(())
+        // finite inputs whose products overflow: an error, never an infinite FRF
+        if crate::stack::all_finite_slice(unsafe { lines.line(k) }) {
+            Ok(())
+        } else {
+            Err(FbsError::Overflow {
+                what: "the transformed FRF".into(),
+                line: k,
+            })
+        }
     })
 }
 

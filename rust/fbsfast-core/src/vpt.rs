@@ -105,9 +105,10 @@ pub fn rigid_idms(
     let mut out = Vec::with_capacity(6 * n);
     for (i, (p, e)) in positions.iter().zip(directions).enumerate() {
         if !p.iter().chain(e.iter()).all(|v| v.is_finite()) {
-            return Err(FbsError::shape(
+            return Err(FbsError::non_finite(
                 "positions",
-                format!("channel {i} is not finite"),
+                format!("of channel {i} are not finite"),
+                None,
             ));
         }
         let norm = Vector3::from(*e).norm();
@@ -117,7 +118,17 @@ pub fn rigid_idms(
                 format!("channel {i}: direction has norm {norm:.6}, not 1"),
             ));
         }
-        out.extend_from_slice(&vp.rigid_row(*p, *e, kinds[i]));
+        let row = vp.rigid_row(*p, *e, kinds[i]);
+        if !row.iter().all(|v| v.is_finite()) {
+            // finite positions far from the point (≥ 1e154 m): the moment arms overflow
+            return Err(FbsError::invalid(
+                "positions",
+                format!(
+                    "of channel {i} are too far from the virtual point: its rigid row overflows"
+                ),
+            ));
+        }
+        out.extend_from_slice(&row);
     }
     Ok(out)
 }

@@ -23,9 +23,10 @@
 use super::{validate_bands, Band};
 use crate::error::{FbsError, Result};
 use crate::parallel::{for_each_line, pool};
+use crate::scaling::Pow2;
 use crate::stack::{LinesMut, StackRef};
 use crate::workspace;
-use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::dyn_stack::MemStack;
 use faer::linalg::evd::{self, ComputeEigenvectors};
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
@@ -68,6 +69,102 @@ fn oriented<'a>(h: &StackRef<'a>, k: usize, axis: Axis) -> MatRef<'a, c64> {
         Axis::Inputs => h.line(k),
         Axis::Outputs => h.line(k).transpose(),
     }
+}
+
+/// `G = Σ_k H_k H_kᴴ` over `band` (lower triangle), `H_k` multiplied by
+/// `scale` if given: one partial sum per fixed block of lines, added in
+/// block order (independent of the thread count and of rayon's scheduling);
+/// the lines are checked for NaN/Inf on the way.
+fn band_gram(
+    h: &StackRef<'_>,
+    band: &Band,
+    axis: Axis,
+    d: usize,
+    pool: &rayon::ThreadPool,
+    scale: Option<Pow2>,
+) -> Result<Mat<c64>> {
+    let parts: Vec<(Mat<c64>, Option<FbsError>)> = pool.install(|| {
+        super::line_blocks(band.start, band.stop, 8)
+            .into_par_iter()
+            .map(|(b0, b1)| {
+                let mut g = match workspace::mat::<c64>(d, d) {
+                    Ok(g) => g,
+                    Err(e) => return (Mat::zeros(0, 0), Some(e)),
+                };
+                let mut tmp = Mat::<c64>::zeros(0, 0);
+                let mut err = None;
+                for k in b0..b1 {
+                    if let Err(e) = h.check_line_finite("H", k) {
+                        if err.is_none() {
+                            err = Some(e);
+                        }
+                        continue;
+                    }
+                    let mut hk = oriented(h, k, axis);
+                    if let Some(p) = scale {
+                        tmp.resize_with(hk.nrows(), hk.ncols(), |_, _| c64::new(0.0, 0.0));
+                        p.scale_into(tmp.as_mut(), hk);
+                        hk = tmp.as_ref();
+                    }
+                    triangular::matmul(
+                        g.as_mut(),
+                        BlockStructure::TriangularLower,
+                        Accum::Add,
+                        hk,
+                        BlockStructure::Rectangular,
+                        hk.adjoint(),
+                        BlockStructure::Rectangular,
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
+                }
+                (g, err)
+            })
+            .collect()
+    });
+    let mut gram = workspace::mat::<c64>(d, d)?;
+    let mut err = None;
+    for (g, e) in parts {
+        err = super::first_error(err, e);
+        if err.is_none() {
+            gram += g;
+        }
+    }
+    match err {
+        Some(e) => Err(e),
+        None => Ok(gram),
+    }
+}
+
+/// Whether a Gram matrix is finite and its trace not in the underflow
+/// range (where the eigenvalues lose their digits).
+fn gram_in_range(g: &Mat<c64>) -> bool {
+    let mut trace = 0.0;
+    for j in 0..g.ncols() {
+        for i in j..g.nrows() {
+            let z = g[(i, j)];
+            if !(z.re.is_finite() && z.im.is_finite()) {
+                return false;
+            }
+        }
+        trace += g[(j, j)].re;
+    }
+    !(trace > 0.0 && trace < 1e-250)
+}
+
+/// The largest `|re|`, `|im|` of the band's lines.
+fn band_amax(h: &StackRef<'_>, band: &Band) -> f64 {
+    let mut amax = 0.0f64;
+    for k in band.start..band.stop {
+        let l = h.line(k);
+        for j in 0..l.ncols() {
+            for i in 0..l.nrows() {
+                let z = l[(i, j)];
+                amax = amax.max(z.re.abs()).max(z.im.abs());
+            }
+        }
+    }
+    amax
 }
 
 /// Smooth every band of `h` into `out` (`(n_lines, rows, cols)`,
@@ -116,7 +213,7 @@ pub fn smooth(
             }
         }
     }
-    let pool = pool(threads);
+    let pool = pool(threads)?;
     let mut info = SmoothInfo {
         singular_values: Vec::with_capacity(bands.len() * d),
         kept: Vec::new(),
@@ -130,51 +227,20 @@ pub fn smooth(
         Default::default(),
     );
     for band in bands {
-        // G = Σ_k H_k H_kᴴ (lower triangle): one partial sum per fixed block
-        // of lines, added in block order (independent of the thread count and
-        // of rayon's scheduling); the lines are checked for NaN/Inf on the way.
-        let parts: Vec<(Mat<c64>, Option<FbsError>)> = pool.install(|| {
-            super::line_blocks(band.start, band.stop, 8)
-                .into_par_iter()
-                .map(|(b0, b1)| {
-                    let mut g = Mat::<c64>::zeros(d, d);
-                    let mut err = None;
-                    for k in b0..b1 {
-                        if let Err(e) = h.check_line_finite("H", k) {
-                            if err.is_none() {
-                                err = Some(e);
-                            }
-                            continue;
-                        }
-                        let hk = oriented(h, k, axis);
-                        triangular::matmul(
-                            g.as_mut(),
-                            BlockStructure::TriangularLower,
-                            Accum::Add,
-                            hk,
-                            BlockStructure::Rectangular,
-                            hk.adjoint(),
-                            BlockStructure::Rectangular,
-                            c64::new(1.0, 0.0),
-                            Par::Seq,
-                        );
-                    }
-                    (g, err)
-                })
-                .collect()
-        });
-        let mut gram = Mat::<c64>::zeros(d, d);
-        let mut err = None;
-        for (g, e) in parts {
-            gram += g;
-            err = super::first_error(err, e);
-        }
-        if let Some(e) = err {
-            return Err(e);
+        let mut scale = None;
+        let mut gram = band_gram(h, band, axis, d, &pool, None)?;
+        if !gram_in_range(&gram) {
+            // the squares left the floating-point range (values beyond about
+            // 1e±150): accumulate the band scaled by a power of two
+            let amax = band_amax(h, band);
+            scale = Pow2::to_one(amax);
+            if scale.is_some() {
+                gram = band_gram(h, band, axis, d, &pool, scale)?;
+            }
         }
         let mut eig = faer::diag::Diag::<c64>::zeros(d);
-        let mut u = Mat::<c64>::zeros(d, d);
-        let mut buf = MemBuffer::new(evd_req);
+        let mut u = workspace::mat::<c64>(d, d)?;
+        let mut buf = workspace::buffer(evd_req)?;
         evd::self_adjoint_evd(
             gram.as_ref(),
             eig.as_mut(),
@@ -186,7 +252,14 @@ pub fn smooth(
         .map_err(|_| FbsError::NoConvergence { line: band.start })?;
         // Eigenvalues come non-decreasing: reverse to get σ₁ ≥ σ₂ ≥ …
         let ev = eig.column_vector();
-        let sv: Vec<f64> = (0..d).rev().map(|i| ev[i].re.max(0.0).sqrt()).collect();
+        let back = scale.map(Pow2::inverse);
+        let sv: Vec<f64> = (0..d)
+            .rev()
+            .map(|i| {
+                let s = ev[i].re.max(0.0).sqrt();
+                back.map_or(s, |b| b.apply(s))
+            })
+            .collect();
         let r = match components {
             Components::Fixed(r) => r,
             Components::Energy(f) => {

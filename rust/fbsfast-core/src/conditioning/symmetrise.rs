@@ -19,6 +19,7 @@
 use super::{validate_bands, Band};
 use crate::error::{FbsError, Result};
 use crate::parallel::{for_each_line, pool};
+use crate::scaling::Pow2;
 use crate::stack::{LinesMut, StackRef};
 use faer::c64;
 use rayon::prelude::*;
@@ -53,28 +54,32 @@ impl PairGram {
     pub fn pca_coefficients(&self) -> (c64, c64, f64) {
         let trace = self.aa + self.bb;
         // (a NaN trace is treated as an empty band too)
-        if trace.is_nan() || trace <= 0.0 {
+        if trace.is_nan() || trace <= 0.0 || trace.is_infinite() {
             return (c64::new(0.5, 0.0), c64::new(0.5, 0.0), 0.0);
         }
-        let half_diff = 0.5 * (self.aa - self.bb);
-        let root = half_diff.hypot(self.ab.norm());
-        let l1 = 0.5 * trace + root;
-        let l2 = (0.5 * trace - root).max(0.0);
+        // The direction and the energy ratio do not depend on the scale:
+        // work on the Gram matrix divided by its trace, whose entries are at
+        // most 1 (squares of the raw sums over- and underflow).
+        let (aa, bb, ab) = (self.aa / trace, self.bb / trace, self.ab / trace);
+        let half_diff = 0.5 * (aa - bb);
+        let root = half_diff.hypot(ab.norm());
+        let l1 = 0.5 + root;
+        let l2 = (0.5 - root).max(0.0);
         // Leading eigenvector of [[aa, ab], [āb, bb]]: pick the better
         // conditioned of the two equivalent forms.
         let (u1, u2) = if half_diff >= 0.0 {
-            (c64::new(l1 - self.bb, 0.0), self.ab.conj())
+            (c64::new(l1 - bb, 0.0), ab.conj())
         } else {
-            (self.ab, c64::new(l1 - self.aa, 0.0))
+            (ab, c64::new(l1 - aa, 0.0))
         };
         let norm = (u1.norm_sqr() + u2.norm_sqr()).sqrt();
         if norm.is_nan() || norm <= 0.0 {
             // aa == bb and ab == 0: no preferred direction; fall back to the mean.
-            return (c64::new(0.5, 0.0), c64::new(0.5, 0.0), l2 / trace);
+            return (c64::new(0.5, 0.0), c64::new(0.5, 0.0), l2);
         }
         let (u1, u2) = (u1 / norm, u2 / norm);
         let mean = (u1 + u2) * 0.5;
-        (mean * u1.conj(), mean * u2.conj(), l2 / trace)
+        (mean * u1.conj(), mean * u2.conj(), l2)
     }
 }
 
@@ -121,7 +126,7 @@ pub fn pair_gram(
     validate_bands(bands, nf)?;
     let np = pairs.len();
     let mut out = Vec::with_capacity(bands.len() * np);
-    let pool = pool(threads);
+    let pool = pool(threads)?;
     for band in bands {
         // Stream the band line by line (sequential memory) in fixed blocks of
         // lines, one partial sum per block, added in block order: the sums do
@@ -160,6 +165,34 @@ pub fn pair_gram(
         }
         if let Some(e) = sums.1 {
             return Err(e);
+        }
+        // A pair whose squares over- or underflow (values beyond about
+        // 1e±150) is summed again scaled by a power of two: its Gram matrix is
+        // then that of the scaled pair (only its ratios are meaningful).
+        for (g, p) in sums.0.iter_mut().zip(pairs) {
+            let t = g.aa + g.bb;
+            let finite = t.is_finite() && g.ab.re.is_finite() && g.ab.im.is_finite();
+            if finite && !(t > 0.0 && t < 1e-250) {
+                continue;
+            }
+            let mut amax = 0.0f64;
+            for k in band.start..band.stop {
+                for z in [h.at(k, p.a.0, p.a.1), h.at(k, p.b.0, p.b.1)] {
+                    amax = amax.max(z.re.abs()).max(z.im.abs());
+                }
+            }
+            if let Some(s) = Pow2::to_one(amax) {
+                *g = PairGram::default();
+                for k in band.start..band.stop {
+                    let (a, b) = (
+                        s.apply_c(h.at(k, p.a.0, p.a.1)),
+                        s.apply_c(h.at(k, p.b.0, p.b.1)),
+                    );
+                    g.aa += a.norm_sqr();
+                    g.bb += b.norm_sqr();
+                    g.ab += a * b.conj();
+                }
+            }
         }
         out.extend(sums.0);
     }

@@ -35,6 +35,7 @@ use crate::error::{FbsError, Position, Result};
 use crate::factor::{Factorizer, LineInfo, SolveOptions};
 use crate::info::Info;
 use crate::parallel::for_each_line;
+use crate::scaling::Pow2;
 use crate::stack::{all_finite_slice, row_major, row_major_mut, LinesMut, StackRef, StridedRow};
 use crate::workspace;
 use dense::{DenseOperators, DensePlan, DenseWork};
@@ -262,25 +263,24 @@ impl Layout {
         let n = offsets[specs.len()];
         let bf = bf.unwrap_or_else(|| bu.clone());
         let m = bu.nrows();
+        // the one home of these checks (the Python layer only converts types)
         for (name, op) in [("Bu", &bu), ("Bf", &bf)] {
-            if op.ncols() != n {
-                return Err(FbsError::shape(
+            if op.nrows() == 0 {
+                return Err(FbsError::invalid(
                     name,
-                    format!(
-                        "has {} columns but Y has {n} DoFs (B must be (m, {n}))",
-                        op.ncols()
-                    ),
+                    "has no rows (no interface constraint)",
+                ));
+            }
+            if op.ncols() != n {
+                let w = op.ncols();
+                return Err(FbsError::invalid(
+                    name,
+                    format!("has {w} columns but Y has {n} DoFs ({name} must be (m, {n}))"),
                 ));
             }
         }
-        if m == 0 {
-            return Err(FbsError::shape(
-                "Bu",
-                "has no rows (no interface constraint)",
-            ));
-        }
         if bf.nrows() != m {
-            return Err(FbsError::shape(
+            return Err(FbsError::invalid(
                 "Bf",
                 format!("has {} rows but Bu has {m}", bf.nrows()),
             ));
@@ -929,6 +929,11 @@ impl<'a> Coupling<'a> {
         };
         for_each_line(nf, threads, init, |(wk, s, buf), line| {
             self.gather(&mut wk.b, line)?;
+            // far from 1: decompose 2^e Cc (exact, in place), scale back below
+            let scale = Pow2::of(row_major(&wk.b.c, m, m));
+            if let Some(p) = scale {
+                p.scale_in_place(row_major_mut(&mut wk.b.c, m, m));
+            }
             svd::svd(
                 row_major(&wk.b.c, m, m),
                 s.as_mut(),
@@ -942,8 +947,9 @@ impl<'a> Coupling<'a> {
             // SAFETY: the driver hands out each line once.
             let out = unsafe { lines.line(line) };
             let sc = s.column_vector();
+            let back = scale.map(Pow2::inverse);
             for i in 0..m {
-                out[i] = sc[i].re;
+                out[i] = back.map_or(sc[i].re, |b| b.apply(sc[i].re));
             }
             Ok(())
         })?;

@@ -1,0 +1,126 @@
+//! Scaling of a line before an SVD, as LAPACK's `zgesdd` does.
+//!
+//! faer's SVD works in the floating-point range around 1: far below it
+//! (largest modulus under about 1e-150) the squares it forms underflow and
+//! the singular values come out wrong, far above it (over about 1e150) they
+//! overflow and the iteration fails. A line whose largest entry is outside
+//! `[SAFE_SMALL, SAFE_BIG]` is therefore multiplied by a power of two — exact
+//! in binary floating point — that brings it to about 1, decomposed, and its
+//! singular values (and pseudo-inverse) scaled back. Lines inside the range,
+//! i.e. all ordinary FRF data, are decomposed as they are, bit for bit.
+
+use faer::{c64, MatMut, MatRef};
+
+/// Lines with a largest modulus below this are scaled up before an SVD.
+pub const SAFE_SMALL: f64 = 1e-100;
+/// Lines with a largest modulus above this are scaled down before an SVD.
+pub const SAFE_BIG: f64 = 1e100;
+
+/// Multiplication by `2^e`, applied as two factors so that neither over-
+/// nor underflows for any exponent an f64 can need (|e| ≤ 2100).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pow2(pub i32);
+
+impl Pow2 {
+    /// The power of two that brings the largest `|re|`, `|im|` of `c` to
+    /// about 1, if that largest value is outside the safe range (and
+    /// non-zero, finite); None for a line decomposed as it is.
+    pub fn of(c: MatRef<'_, c64>) -> Option<Pow2> {
+        let mut amax = 0.0f64;
+        for j in 0..c.ncols() {
+            for i in 0..c.nrows() {
+                let z = c[(i, j)];
+                amax = amax.max(z.re.abs()).max(z.im.abs());
+            }
+        }
+        Self::for_max(amax)
+    }
+
+    /// The scaling for data whose largest `|re|`, `|im|` is `amax` (see [`Self::of`]).
+    pub fn for_max(amax: f64) -> Option<Pow2> {
+        if !(amax.is_finite() && amax > 0.0) || (SAFE_SMALL..=SAFE_BIG).contains(&amax) {
+            return None;
+        }
+        Some(Pow2(-(amax.log2().round() as i32)))
+    }
+
+    /// The scaling that brings `amax` to about 1, whatever its size (for
+    /// sums of squares, which leave the range far sooner).
+    pub fn to_one(amax: f64) -> Option<Pow2> {
+        (amax.is_finite() && amax > 0.0).then(|| Pow2(-(amax.log2().round() as i32)))
+    }
+
+    /// The inverse scaling, `2^-e`.
+    pub fn inverse(self) -> Pow2 {
+        Pow2(-self.0)
+    }
+
+    fn factors(self) -> (f64, f64) {
+        let a = self.0 / 2;
+        (2f64.powi(a), 2f64.powi(self.0 - a))
+    }
+
+    /// `x · 2^e`.
+    #[inline]
+    pub fn apply(self, x: f64) -> f64 {
+        let (a, b) = self.factors();
+        x * a * b
+    }
+
+    /// `z · 2^e`.
+    #[inline]
+    pub fn apply_c(self, z: c64) -> c64 {
+        let (a, b) = self.factors();
+        z * a * b
+    }
+
+    /// `dst = 2^e · src`.
+    pub fn scale_into(self, mut dst: MatMut<'_, c64>, src: MatRef<'_, c64>) {
+        let (a, b) = self.factors();
+        for j in 0..src.ncols() {
+            for i in 0..src.nrows() {
+                dst[(i, j)] = src[(i, j)] * a * b;
+            }
+        }
+    }
+
+    /// `m *= 2^e`.
+    pub fn scale_in_place(self, mut m: MatMut<'_, c64>) {
+        let (a, b) = self.factors();
+        for j in 0..m.ncols() {
+            for i in 0..m.nrows() {
+                m[(i, j)] = m[(i, j)] * a * b;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    #[test]
+    fn ordinary_lines_are_left_alone_and_extreme_ones_brought_to_one() {
+        let m = Mat::from_fn(2, 2, |i, j| c64::new(1.0 + i as f64, j as f64));
+        assert_eq!(Pow2::of(m.as_ref()), None);
+        for s in [1e-170, 1e-310, 1e160, 1e300] {
+            let t = Mat::from_fn(2, 2, |i, j| m[(i, j)] * s);
+            let p = Pow2::of(t.as_ref()).unwrap();
+            let mut u = Mat::<c64>::zeros(2, 2);
+            p.scale_into(u.as_mut(), t.as_ref());
+            let amax = (0..2)
+                .flat_map(|i| (0..2).map(move |j| (i, j)))
+                .map(|(i, j)| u[(i, j)].re.abs().max(u[(i, j)].im.abs()))
+                .fold(0.0, f64::max);
+            assert!((0.5..=2.0).contains(&amax), "{s}: {amax}");
+            // exact: scaling back gives the input bit for bit (no denormals here)
+            if s > 1e-300 {
+                p.inverse().scale_in_place(u.as_mut());
+                assert_eq!(u, t);
+            }
+        }
+        let zero = Mat::<c64>::zeros(2, 2);
+        assert_eq!(Pow2::of(zero.as_ref()), None);
+    }
+}

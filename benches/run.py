@@ -43,6 +43,8 @@ Cases
      through, vs pyFBS's dense ``Tu @ Y @ Tf`` and hand numpy
  12  connector sweep on road-noise M: 1000 bushing stiffness variants in one
      Rust call vs a numpy loop of couplings on the gathered blocks
+ 13  the cached coupling problem: 20 ``Assembly.couple`` calls on road-noise M
+     on one assembly vs a fresh assembly for every call
 
 Each case is a module of ``benches/cases/`` (``run(bench)``); the harness
 (``benches/harness.py``: timing, peak memory, interleaving, errors), the data

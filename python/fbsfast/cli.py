@@ -89,8 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "noise", 0.0) < 0:
         parser.error("--noise must be >= 0")
-    if getattr(args, "threads", None) is not None and args.threads < 1:
-        parser.error("--threads must be >= 1")
+    from fbsfast import _core
+
+    if getattr(args, "threads", None) is not None and not 1 <= args.threads <= _core.MAX_THREADS:
+        parser.error(f"--threads must be between 1 and {_core.MAX_THREADS}")
     if args.command == "couple" and args.scheduler and args.executor != "dask":
         parser.error("--scheduler needs --executor dask")
     from fbsfast.jobs import JobError

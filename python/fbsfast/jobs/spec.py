@@ -21,6 +21,7 @@ from typing import Any
 
 import tomllib
 
+from .. import _core
 from .. import dofs as _dofs
 from ..options import OptionError, SolveOptions
 
@@ -70,11 +71,13 @@ def boolean() -> Rule:
     return rule
 
 
-def integer(minimum: int = 0) -> Rule:
+def integer(minimum: int = 0, maximum: int | None = None) -> Rule:
     what = "a positive integer" if minimum == 1 else f"an integer >= {minimum}"
+    if maximum is not None:
+        what = f"an integer from {minimum} to {maximum}"
 
     def rule(v, path, where):
-        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        if isinstance(v, bool) or not isinstance(v, int) or v < minimum or (maximum is not None and v > maximum):
             raise _bad(where, path, what, v)
         return v
     return rule
@@ -221,7 +224,7 @@ JOB = Table({
     "info": boolean(),
     "chunk_lines": integer(1),
     "distribute_lines": boolean(),
-    "threads": integer(1),
+    "threads": integer(1, _core.MAX_THREADS),
 }, required=("outputs", "inputs"))
 
 DATASET = Table({

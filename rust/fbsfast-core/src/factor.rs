@@ -266,9 +266,9 @@ impl Factorizer {
     /// SVD vectors. That is known either from an LU with its 1-norm
     /// condition estimate, when bounds with a [`CERTIFY_MARGIN`] prove that no
     /// singular value reaches the cut-off (singular values not wanted), or
-    /// from the singular values themselves (an SVD without vectors, about
-    /// half the cost of one with them). Only a truncated (or rectangular)
-    /// line computes the singular vectors.
+    /// from the singular values themselves (an SVD without vectors, cheaper
+    /// than one with them). Only a truncated (or rectangular) line computes
+    /// the singular vectors.
     pub fn factor_pinv(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         let k = self.m.min(self.n);
         let may_keep_all = self.opts.truncation.keeps_every_count(k);

@@ -21,6 +21,10 @@ cargo fmt --all --check
 python3 -m ruff check python tests benches examples
 
 python3 -m pip install --quiet ".[test]"
+# SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
+# against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
+# If PyPI cannot serve it, that one test skips and says why.
+python3 -m pip install --quiet sdynpy || echo "scripts/test.sh: SDynPy could not be installed; its comparison test will skip"
 # stubtest imports the installed module: run it outside the source tree, whose
 # python/fbsfast has no compiled core
 (cd /tmp && python3 -m mypy.stubtest fbsfast._core)

@@ -188,8 +188,8 @@ def test_bad_models_are_refused_clearly(lat):
         ModalModel([1.0, -5.0, 3.0], phi)
     with pytest.raises(ValueError, match=r"mode 2 is nan"):
         ModalModel([1.0, 2.0, np.nan], phi)
-    with pytest.raises(ValueError, match="below 1"):
-        ModalModel([1.0, 2.0, 3.0], phi, damping=1.2).frf(FREQ)
+    with pytest.raises(ValueError, match="zeta must be finite and >= 0"):
+        ModalModel([1.0, 2.0, 3.0], phi, damping=-0.1).frf(FREQ)
     with pytest.raises(ValueError, match="3 modes but freq_hz has 2"):
         ModalModel([1.0, 2.0], phi)
     with pytest.raises(ValueError, match="4 labels for 3 DoFs"):

@@ -31,3 +31,24 @@ def test_identify_example_script(tmp_path):
                        timeout=300, env=env, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "stiffness.GUIL" in r.stdout and (tmp_path / "before_after.png").stat().st_size > 10_000
+
+
+def test_road_sensitivity_example_script(tmp_path):
+    """The seed-001 study: coupled frequencies, RMS against the assembled
+    model and the sensitivities with their finite-difference check, printed."""
+    import re
+    import subprocess
+    import sys
+
+    script = README.parent / "examples" / "road_sensitivity.py"
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    # every coupled frequency and RMS within 0.1 % of the assembled model's
+    errs = [float(x) for x in re.findall(r"([+-]\d+\.\d{4})$", out, flags=re.M)]
+    assert len(errs) >= 12 and max(abs(e) for e in errs) < 0.1
+    # the three top-ranked sensitivities agree with their central differences to 1e-5
+    rows = re.findall(r"^\s+(\S+)\s+[\d.]+\s+(\S+)\s+(\S+)$", out, flags=re.M)
+    checked = [(float(a), float(b)) for _, a, b in rows]
+    assert len(checked) == 3
+    assert all(abs(a - b) <= 1e-5 * abs(b) for a, b in checked), checked

@@ -214,3 +214,35 @@ def test_sweep_with_a_full_matrix_connector_when_lines_equal_pairs(ds):
     assert rel_err(sw.data[1], ref) <= 1e-11
     with pytest.raises(ValueError, match="ambiguous"):
         asm.sweep(outs, ins, np.zeros((2, 12, 12)))
+
+
+def test_link_damper_and_mass_parameters_equal_central_differences(ds):
+    """``damper.C`` and ``mass.C`` (the ``iω∂C`` and ``−ω²∂M`` terms of
+    eq. 20 of seed 001) beside stiffness and loss factor."""
+    asm = S.apply(ds.assembly(), {"damper.FRLI1": 40.0, "mass.GUIL": 0.3, "damper.GUIL.X": 12.0})
+    conn = {c.name: c.connector for c in asm.connections}
+    assert isinstance(conn["FRLI1"], fbsfast.Spring)
+    # the Spring's stiffness per line is k(1 + iη) + iωc − ω²m
+    w = 2 * np.pi * asm.freq
+    K = conn["GUIL"].stiffness(asm.freq, ["a:+X", "a:+Y", "a:+Z"])
+    k = np.asarray(conn["GUIL"].k)[0]
+    assert np.allclose(K[:, 0], k + 1j * w * 12.0 - w**2 * 0.3)
+    assert np.allclose(K[:, 1], k - w**2 * 0.3)
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    names = ["damper.FRLI1", "mass.GUIL", "damper.GUIL.X", "stiffness.FRLI1"]
+    sen = asm.sensitivity(outs, ins, names)
+    assert list(sen.values) == [40.0, 0.3, 12.0, 1e6]
+    for n, name in enumerate(names):
+        v = sen.values[n]
+        h = 1e-5 * v
+        up = S.apply(asm, {name: v + h}).couple(outs, ins).data
+        dn = S.apply(asm, {name: v - h}).couple(outs, ins).data
+        fd = (up - dn) / (2 * h)
+        assert np.linalg.norm(fd) > 0
+        assert np.linalg.norm(fd - sen.derivatives[n]) / np.linalg.norm(fd) <= 1e-6, name
+    # a sweep over the damper equals coupling each variant
+    sw = asm.sweep(outs, ins, S.grid({"damper.FRLI1": [0.0, 100.0]}))
+    ref = S.apply(asm, {"damper.FRLI1": 100.0}).couple(outs, ins).data
+    assert rel_err(sw.data[1], ref) <= 1e-11
+    with pytest.raises(ValueError, match="must be >= 0"):
+        S.apply(asm, {"mass.GUIL": -1.0})

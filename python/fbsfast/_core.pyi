@@ -96,6 +96,7 @@ def mck_receptance(
     threads: int,
     terms: list[tuple[tuple[_I64, _I64, _C128], _C128]] | None = None,
     loads: _C128 | None = None,
+    projection: _C128 | None = None,
 ) -> _C128: ...
 def sweep(
     cc: _C128,

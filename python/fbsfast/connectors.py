@@ -56,13 +56,10 @@ class Rigid(Connector):
         return None
 
 
-def _direction(label: str) -> str:
-    return dofs.parse(label).direction
-
-
 @dataclass(frozen=True)
 class Spring(Connector):
-    """A stiffness per DoF pair, constant over frequency.
+    """A stiffness per DoF pair, with optional structural and viscous
+    damping and a dynamic mass term.
 
     Parameters
     ----------
@@ -74,30 +71,25 @@ class Spring(Connector):
         Chapter 7.5 with 1e6 N/m axially and no cross coupling).
     loss_factor : float or the same forms as ``k``
         Structural damping ``η``: the stiffness is ``k (1 + iη)``.
+    damper : float or the same forms as ``k``
+        A viscous damper ``c`` [N s/m] in parallel: ``+ iωc``.
+    mass : float or the same forms as ``k``
+        A dynamic mass ``m`` [kg] of the element: ``− ω²m`` (the
+        two-terminal mass term of a link, eq. 20 of ``../seeds/001``; e.g.
+        the effective mass that makes a mount's transfer stiffness fall
+        with frequency). With ``damper`` or ``mass`` the stiffness
+        ``k(1 + iη) + iωc − ω²m`` varies per line; it must not vanish on one.
     """
 
     k: Any
     loss_factor: Any = 0.0
+    damper: Any = 0.0
+    mass: Any = 0.0
 
     def per_pair(self, value: Any, labels: Sequence[str], what: str) -> np.ndarray:
         """``value`` (one number, one per pair, or a table by direction) as
         one complex value per pair of ``labels``."""
-        d = len(labels)
-        if isinstance(value, Mapping):
-            table = {str(key).upper().lstrip("+"): v for key, v in value.items()}
-            out = []
-            for lab in labels:
-                dirn = _direction(lab)
-                if dirn not in table:
-                    raise ValueError(f"{what}: no value for direction {dirn!r} of {lab!r} (given: {sorted(table)})")
-                out.append(table[dirn])
-            return np.asarray(out, dtype=complex)
-        arr = np.asarray(value, dtype=complex)
-        if arr.ndim == 0:
-            return np.full(d, complex(arr))
-        if arr.shape != (d,):
-            raise ValueError(f"{what} has shape {arr.shape}, expected a scalar, ({d},) or a direction mapping")
-        return arr
+        return dofs.per_dof(value, labels, what)
 
     def _matrix(self, labels: Sequence[str]) -> np.ndarray | None:
         """A full ``(d, d)`` stiffness (e.g. a 6 × 6 virtual-point joint), or None."""
@@ -112,6 +104,8 @@ class Spring(Connector):
         eta = np.asarray(self.loss_factor, dtype=float)
         if eta.ndim:
             raise ValueError("with a full stiffness matrix, loss_factor must be one number")
+        if self._dynamic():
+            raise ValueError("damper and mass apply per pair: not with a full stiffness matrix")
         K = K * (1 + 1j * float(eta))
         if not np.all(np.isfinite(K)):
             raise ValueError("Spring stiffness matrix must be finite")
@@ -127,9 +121,29 @@ class Spring(Connector):
             return np.broadcast_to(K, (freq.size,) + K.shape)
         eta = self.per_pair(self.loss_factor, labels, "loss_factor")
         k = self.per_pair(self.k, labels, "Spring k") * (1 + 1j * eta)
-        if np.any(~np.isfinite(k)) or np.any(k == 0):
-            raise ValueError("Spring stiffness must be finite and non-zero (leave a DoF unconnected instead of k = 0)")
-        return np.broadcast_to(k, (freq.size, len(labels)))
+        if not self._dynamic():
+            if np.any(~np.isfinite(k)) or np.any(k == 0):
+                raise ValueError("Spring stiffness must be finite and non-zero "
+                                 "(leave a DoF unconnected instead of k = 0)")
+            return np.broadcast_to(k, (freq.size, len(labels)))
+        c = self.per_pair(self.damper, labels, "Spring damper")
+        m = self.per_pair(self.mass, labels, "Spring mass")
+        for what, v in (("damper", c), ("mass", m)):
+            if np.any(v.imag != 0) or np.any(v.real < 0) or not np.all(np.isfinite(v)):
+                raise ValueError(f"Spring {what} must be real, finite and >= 0")
+        w = 2 * np.pi * np.asarray(freq, dtype=float)[:, None]
+        Z = k[None, :] + 1j * w * c.real[None, :] - w**2 * m.real[None, :]
+        bad = ~np.isfinite(Z) | (Z == 0)
+        if bad.any():
+            line, j = np.argwhere(bad)[0]
+            raise ValueError(f"Spring stiffness k(1 + iη) + iωc − ω²m of pair {labels[j]!r} is zero or not finite "
+                             f"at line {line} ({float(freq[line]):g} Hz)")
+        return Z
+
+    def _dynamic(self) -> bool:
+        """Whether a damper or mass term makes the stiffness vary per line."""
+        return any(np.any(np.asarray(v, dtype=complex) != 0) if not isinstance(v, Mapping)
+                   else any(x != 0 for x in v.values()) for v in (self.damper, self.mass))
 
     def flexibility(self, freq, labels):
         K = self._matrix(labels)
@@ -236,3 +250,38 @@ def mount_stiffness(force: Any, x_source: Any, x_target: Any) -> np.ndarray:
     if zero.any():
         raise ValueError(f"x_source − x_target is zero at line {int(np.argwhere(zero)[0][0])}: K is undefined there")
     return F / rel
+
+
+def blocked_mount_stiffness(force_blocked: Any, x_source: Any, *, rcond: float | None = None) -> np.ndarray:
+    """The stiff-mount method (§4.5, §7.2.4): the mount's **transfer**
+    dynamic stiffness from the force on the blocked target side per source
+    displacement, ``K(ω) = F_t,blocked X_s⁺`` (the direct method of
+    ISO 10846-2).
+
+    For a stiff connection the relative displacement of eq. 4.57 is lost in
+    the noise; holding the target side still instead, the measured transfer
+    FRF *is* the stiffness that carries vibration through the mount (for a
+    mount with internal mass it differs from the driving-point stiffness).
+    ``force_blocked`` and ``x_source`` are ``(n_lines,)`` (one direction),
+    ``(n_lines, d)`` (``d`` uncoupled directions), or ``(n_lines, d, e)``
+    for ``e ≥ d`` independent excitations of a coupled ``d × d`` mount:
+    ``K = F X⁺`` per line, a pseudo-inverse in Rust with ``rcond`` (the
+    "numerical refinement" §4.5 asks for against ill-conditioned
+    excitations). Returns ``(n_lines,)``, ``(n_lines, d)`` or
+    ``(n_lines, d, d)`` — usable as a :class:`Bushing`'s ``K``.
+    """
+    F = as_array(force_blocked, "force_blocked")
+    X = as_array(x_source, "x_source")
+    if F.shape != X.shape:
+        raise ValueError(f"force_blocked {F.shape} and x_source {X.shape} must have the same shape")
+    if F.ndim <= 2:
+        zero = X == 0
+        if zero.any():
+            raise ValueError(f"x_source is zero at line {int(np.argwhere(zero)[0][0])}: K is undefined there")
+        return F / X
+    if F.ndim != 3 or F.shape[2] < F.shape[1]:
+        raise ValueError(f"with excitations, force_blocked and x_source are (n_lines, d, e) with e >= d, got {F.shape}")
+    from .linalg import pinv
+
+    Xp = pinv(np.ascontiguousarray(X, dtype=complex), rcond=rcond)
+    return F @ Xp

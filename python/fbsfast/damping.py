@@ -6,7 +6,10 @@ sums (:mod:`fbsfast.modal`):
 
 - :class:`ModalViscous` — ``1 / (ω_r² − ω² + 2iζ_r ω_r ω)`` (eq. 4.41): one
   ratio, one per mode, a function of the mode's frequency, or a
-  frequency-dependent ``ζ_r(ω)`` per line;
+  frequency-dependent ``ζ_r(ω)`` per line. ``ζ_r ≥ 1`` is allowed: the same
+  expression is the exact receptance of a critically damped or overdamped
+  mode (two real poles), which is how unwanted modes — tyre modes in the
+  road-noise models — are damped out rather than deleted;
 - :class:`Rayleigh` — proportional viscous damping ``C = αM + βK``, i.e.
   ``ζ_r = α/(2ω_r) + βω_r/2``;
 - :class:`Structural` — hysteretic damping ``K(1 + iη)``:
@@ -24,7 +27,7 @@ from typing import Any
 import numpy as np
 
 
-def _per_mode(value: Any, omega_r: np.ndarray, n_lines: int, name: str, upper: float | None) -> np.ndarray:
+def _per_mode(value: Any, omega_r: np.ndarray, n_lines: int, name: str) -> np.ndarray:
     """``value`` as ``(r,)`` or ``(n_lines, r)`` (frequency-dependent)."""
     r = omega_r.size
     if callable(value):
@@ -42,10 +45,20 @@ def _per_mode(value: Any, omega_r: np.ndarray, n_lines: int, name: str, upper: f
                              f"({n_lines}, {r}) per line and mode")
     if not np.all(np.isfinite(v)) or np.any(v < 0):
         raise ValueError(f"{name} must be finite and >= 0")
-    if upper is not None and np.any(v >= upper):
-        raise ValueError(f"{name} must be below {upper:g} (got {v.max():g}): a modal damping ratio >= 1 "
-                         "is not an oscillating mode")
     return v
+
+
+def _select_per_mode(value: Any, keep: np.ndarray, n_modes: int) -> Any:
+    """The modes ``keep`` of a per-mode value (scalars and callables of the
+    modal frequency apply to any set of modes and are kept as they are)."""
+    if callable(value):
+        return value
+    v = np.asarray(value)
+    if v.ndim == 0:
+        return value
+    if v.shape[-1] != n_modes:
+        raise ValueError(f"the damping has {v.shape[-1]} values per line but the model has {n_modes} modes")
+    return v[..., keep]
 
 
 class Damping:
@@ -53,6 +66,12 @@ class Damping:
 
     def modal_receptance(self, omega_r: np.ndarray, omega: np.ndarray) -> np.ndarray:
         raise NotImplementedError
+
+    def select(self, keep: np.ndarray, n_modes: int) -> Damping:
+        """The damping of the modes ``keep`` (indices into the ``n_modes``
+        modes): what :meth:`fbsfast.ModalModel.truncate` uses. A model
+        without per-mode values (Rayleigh, a scalar ratio) is returned as it is."""
+        return self
 
 
 @dataclass(frozen=True)
@@ -67,7 +86,10 @@ class ModalViscous(Damping):
     zeta: Any = 0.025
 
     def ratios(self, omega_r: np.ndarray, n_lines: int) -> np.ndarray:
-        return _per_mode(self.zeta, omega_r, n_lines, "zeta", upper=1.0)
+        return _per_mode(self.zeta, omega_r, n_lines, "zeta")
+
+    def select(self, keep, n_modes):
+        return ModalViscous(_select_per_mode(self.zeta, np.asarray(keep), n_modes))
 
     def modal_receptance(self, omega_r, omega):
         z = self.ratios(omega_r, omega.size)
@@ -101,9 +123,34 @@ class Structural(Damping):
     eta: Any = 0.05
 
     def modal_receptance(self, omega_r, omega):
-        e = _per_mode(self.eta, omega_r, omega.size, "eta", upper=None)
+        e = _per_mode(self.eta, omega_r, omega.size, "eta")
         with np.errstate(divide="ignore", invalid="ignore"):
             return 1.0 / (omega_r**2 * (1 + 1j * e) - omega[:, None] ** 2)
+
+    def select(self, keep, n_modes):
+        return Structural(_select_per_mode(self.eta, np.asarray(keep), n_modes))
+
+
+class Combined(Damping):
+    """Modal viscous ratios and a structural loss factor together:
+    ``d_r = 1 / (ω_r²(1 + iη_r) − ω² + 2iζ_r ω_r ω)`` (what
+    :meth:`fbsfast.MCKModel.modal` gives a model with both ``C`` and ``eta``)."""
+
+    def __init__(self, viscous: ModalViscous, structural: Structural):
+        self.viscous, self.structural = viscous, structural
+
+    def modal_receptance(self, omega_r, omega):
+        z = self.viscous.ratios(omega_r, omega.size)
+        eta = _per_mode(self.structural.eta, omega_r, omega.size, "eta")
+        w = omega[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 1.0 / (omega_r**2 * (1 + 1j * eta) - w**2 + 2j * z * omega_r * w)
+
+    def select(self, keep, n_modes):
+        return Combined(self.viscous.select(keep, n_modes), self.structural.select(keep, n_modes))
+
+    def __repr__(self) -> str:
+        return f"Combined({self.viscous}, {self.structural})"
 
 
 def as_damping(damping: Any) -> Damping:

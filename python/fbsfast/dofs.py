@@ -13,8 +13,9 @@ labelled, so that every later operation works in one consistent frame.
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -101,3 +102,25 @@ def index_of(labels: Sequence[str], wanted: Iterable[str], what: str) -> np.ndar
             raise ValueError(f"unknown {what} {w!r}{closest(d.label, labels)}")
         out.append(i)
     return np.array(out, dtype=np.intp)
+
+
+def per_dof(value: Any, labels: Sequence[str], what: str) -> np.ndarray:
+    """``value`` as one complex number per label: one number for all, one
+    per label (in order), or a table by direction (``{"X": 1e6, "RZ": 2e3}``,
+    looked up with each label's direction)."""
+    d = len(labels)
+    if isinstance(value, Mapping):
+        table = {str(key).upper().lstrip("+"): v for key, v in value.items()}
+        out = []
+        for lab in labels:
+            dirn = parse(lab, what).direction
+            if dirn not in table:
+                raise ValueError(f"{what}: no value for direction {dirn!r} of {lab!r} (given: {sorted(table)})")
+            out.append(table[dirn])
+        return np.asarray(out, dtype=complex)
+    arr = np.asarray(value, dtype=complex)
+    if arr.ndim == 0:
+        return np.full(d, complex(arr))
+    if arr.shape != (d,):
+        raise ValueError(f"{what} has shape {arr.shape}, expected a scalar, ({d},) or a direction mapping")
+    return arr

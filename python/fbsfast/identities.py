@@ -15,7 +15,18 @@ two ways round measurements that cannot be made directly:
   ``p_j / F_i = v_i / Q_j`` (equivalently ``a_i / Q̇_j``, with the volume
   acceleration ``Q̇``) — the road-noise validation set of Chapter 7 (tyre
   patch force → cabin microphone) is measured this way, with a volume source
-  in the cabin.
+  in the cabin. Two forms:
+
+  - *free* (eq. 4.39 as :func:`vibroacoustic_from_volume_source` uses it):
+    ``p_j / F_i |_{Q=0} = v_i / Q_j |_{F=0}``;
+  - *blocked* (eq. 4.39 as §7.4 uses it, :func:`vibroacoustic_blocked`):
+    the force at a **blocked** structural DoF per volume velocity,
+    ``F_i / Q_j |_{x_i=0} = −p_j / v_i |_{Q_j=0}`` — the force cells under a
+    tyre standing on the ground, with the source in the cabin, give the
+    interior pressure per imposed tyre-patch motion;
+
+- **acoustic reciprocity** (eq. 4.38): ``p_i / Q_j = p_j / Q_i``
+  (:func:`acoustic_reciprocal`).
 """
 
 from __future__ import annotations
@@ -33,6 +44,8 @@ __all__ = [
     "blocked_force_transmissibility",
     "fixed_force_from_free_transmissibility",
     "vibroacoustic_from_volume_source",
+    "vibroacoustic_blocked",
+    "acoustic_reciprocal",
 ]
 
 
@@ -63,6 +76,16 @@ def fixed_force_from_free_transmissibility(T_x: FRF) -> FRF:
     return FRF.from_validated(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, "receptance")
 
 
+def _kinds(H: FRF, outputs: str) -> None:
+    """Acoustic sources (scalar labels) as inputs, structural DoFs as outputs."""
+    for lab in H.inputs:
+        if not dofs.parse(lab).is_scalar:
+            raise ValueError(f"the inputs must be the acoustic sources (scalar labels NODE:S), got {lab!r}")
+    for lab in H.outputs:
+        if dofs.parse(lab).is_scalar:
+            raise ValueError(f"the outputs must be {outputs}, got the scalar {lab!r}")
+
+
 def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_velocity",
                                      quantity: str = "receptance", normal: str = "into_fluid") -> FRF:
     """Pressure-per-force FRFs from a reciprocal measurement with an acoustic
@@ -85,14 +108,70 @@ def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_veloci
     sign = 1.0 if normal == "into_fluid" else -1.0
     if source not in ("volume_velocity", "volume_acceleration"):
         raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
-    for lab in H_motion.inputs:
-        if not dofs.parse(lab).is_scalar:
-            raise ValueError(f"the inputs must be the acoustic sources (scalar labels NODE:S), got {lab!r}")
-    for lab in H_motion.outputs:
-        if dofs.parse(lab).is_scalar:
-            raise ValueError(f"the outputs must be structural motions, got the scalar {lab!r}")
+    _kinds(H_motion, "structural motions")
     # velocity per volume velocity = acceleration per volume acceleration
     target = "mobility" if source == "volume_velocity" else "accelerance"
     per_source = H_motion.to(target).data
     return FRF.from_validated(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs,
                               H_motion.outputs, quantity)
+
+
+MOTIONS = {"displacement": -1, "velocity": 0, "acceleration": 1}
+
+
+def vibroacoustic_blocked(F_per_source: FRF, source: str = "volume_velocity", motion: str = "displacement",
+                          force: str = "reaction") -> FRF:
+    """The pressure per imposed structural motion from blocked forces
+    measured with a volume source (eq. 4.39, blocked form, §7.4).
+
+    ``F_per_source``: forces at blocked structural DoFs ``i`` (outputs) per
+    source strength at the acoustic points ``j`` (inputs, scalar labels
+    ``NODE:S``); ``source`` ``"volume_velocity"`` ``Q`` or
+    ``"volume_acceleration"`` ``Q̇``. With the structure held at ``i``
+    (``x_i = 0``) and the fluid free, reciprocity of the coupled system gives
+
+    ``F_i / Q_j |_{x_i=0} = −p_j / v_i |_{Q_j=0}``
+
+    for the **reaction** force the structure exerts on the support (what a
+    force cell under it reads; ``force="applied"``: the force applied to the
+    structure to hold it, ``F_i / Q_j = +p_j / v_i``). The identity is the
+    symmetry of the coupled system's impedance condensed on ``{x_i, V_j}``,
+    so it holds whatever the DoF's orientation to the fluid. Returns ``p_j`` per imposed ``motion`` (``"displacement"``
+    ``x_i``, ``"velocity"`` or ``"acceleration"``) at ``i``: outputs the
+    acoustic points, inputs the structural DoFs — the vibro-acoustic FRFs
+    of a motion-driven road model (the tyre-patch displacement → cabin
+    pressure of §7.4). The data are pressures per motion (not a receptance);
+    the FRF's ``quantity`` is left ``"receptance"``.
+    """
+    if source not in ("volume_velocity", "volume_acceleration"):
+        raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
+    if motion not in MOTIONS:
+        raise ValueError(f"motion must be one of {sorted(MOTIONS)}, got {motion!r}")
+    if force not in ("reaction", "applied"):
+        raise ValueError(f"force must be 'reaction' or 'applied', got {force!r}")
+    _kinds(F_per_source, "the blocked structural DoFs")
+    w = 2 * np.pi * F_per_source.freq
+    F = F_per_source.data
+    if source == "volume_acceleration":  # F/Q = iω · F/Q̇
+        F = F * (1j * w)[:, None, None]
+    sign = -1.0 if force == "reaction" else 1.0
+    p_per_v = sign * F  # p_j / v_i = F_applied / Q_j = −F_reaction / Q_j
+    k = MOTIONS[motion]  # p/x = iω · p/v ; p/a = p/v / (iω)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = p_per_v * ((1j * w) ** (-k))[:, None, None]
+    if not np.all(np.isfinite(p)):
+        raise ValueError(f"pressure per {motion} is undefined at 0 Hz (a line at 0 Hz with motion={motion!r})")
+    return FRF.from_validated(F_per_source.freq, np.ascontiguousarray(p.transpose(0, 2, 1)), F_per_source.inputs,
+                              F_per_source.outputs, "receptance")
+
+
+def acoustic_reciprocal(P_per_Q: FRF) -> FRF:
+    """Acoustic reciprocity (eq. 4.38): ``p_i / Q_j = p_j / Q_i`` — the
+    pressures at the sources' points per unit volume velocity at the
+    microphones (outputs and inputs swapped, both scalar labels)."""
+    for lab in list(P_per_Q.outputs) + list(P_per_Q.inputs):
+        if not dofs.parse(lab).is_scalar:
+            raise ValueError(f"acoustic reciprocity relates pressures and volume sources (scalar labels NODE:S), "
+                             f"got {lab!r}")
+    return FRF.from_validated(P_per_Q.freq, np.ascontiguousarray(P_per_Q.data.transpose(0, 2, 1)),
+                              P_per_Q.inputs, P_per_Q.outputs, P_per_Q.quantity)

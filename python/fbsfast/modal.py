@@ -24,13 +24,14 @@ import numpy as np
 
 from . import _core, dofs
 from ._arrays import resolve_threads
-from .damping import Damping, ModalViscous, Structural, as_damping
+from .damping import Combined, Damping, ModalViscous, Structural, as_damping
 from .frf import FRF, QUANTITIES
 
 __all__ = ["ModalModel", "ComplexModalModel", "MCKModel"]
 
 
-def _freq(freq: Any) -> np.ndarray:
+def frequency_lines(freq: Any) -> np.ndarray:
+    """``freq`` checked: a non-empty 1-D array of finite, non-negative, increasing Hz."""
     f = np.asarray(freq, dtype=float)
     if f.ndim != 1 or f.size == 0 or not np.all(np.isfinite(f)) or f.min() < 0 or np.any(np.diff(f) <= 0):
         raise ValueError("freq must be a non-empty 1-D array of finite, non-negative, increasing frequencies (Hz)")
@@ -119,12 +120,12 @@ class ModalModel(_Model):
             keep = keep[self.freq_hz[keep] <= f_max]
         if keep.size == 0:
             raise ValueError("no mode is left after truncation")
-        damping = self.damping
-        return ModalModel(self.freq_hz[keep], self.shapes[:, keep], self.dofs, damping)
+        return ModalModel(self.freq_hz[keep], self.shapes[:, keep], self.dofs,
+                          self.damping.select(keep, self.n_modes))
 
     def frf(self, freq: Any, outputs: Any = None, inputs: Any = None, quantity: str = "receptance",
             threads: int | None = None) -> FRF:
-        f = _freq(freq)
+        f = frequency_lines(freq)
         w = 2 * np.pi * f
         oi, outs = self.index(outputs, "output")
         ii, ins = self.index(inputs, "input")
@@ -142,21 +143,37 @@ class ModalModel(_Model):
 
 
 class ComplexModalModel(_Model):
-    """Complex (state-space) modes: eigenvalues ``λ_r``, shapes ``ψ_r``
-    (displacement part), modal constants ``a_r`` (``zᵀ A z`` of the
-    state-space vectors), taken over *all* poles — each pole and, for a
-    real model, its conjugate — so that (eqs. 4.42–4.43)
-    ``H(ω) = Σ_r ψ_r ψ_rᵀ / (a_r (iω − λ_r))``."""
+    """Complex (state-space) modes of a generally damped model (eqs. 4.42–4.43).
 
-    def __init__(self, eigenvalues: Any, shapes: Any, modal_a: Any, dofs: Sequence[str] | None = None):
+    ``eigenvalues`` ``λ_r`` (all the poles kept: each oscillating mode's pole
+    and its conjugate, and the real poles of overdamped modes), right
+    ``shapes`` ``ψ_r`` (the displacement part of the state-space vectors
+    ``z_r``), modal constants ``modal_a`` ``a_r`` and, for a non-symmetric
+    model, ``left_shapes`` ``χ_r`` (the displacement part of ``ȳ_r``, the
+    conjugated left vectors, so that ``a_r = y_rᴴ A z_r``):
+
+    ``H(ω) = Σ_r ψ_r χ_rᵀ / (a_r (iω − λ_r))``.
+
+    ``left_shapes=None`` takes ``χ = ψ``: the symmetric case (``M``, ``C``,
+    ``K`` symmetric), where the left vectors are the conjugated right ones and
+    ``a_r = z_rᵀ A z_r``.
+    """
+
+    def __init__(self, eigenvalues: Any, shapes: Any, modal_a: Any, dofs: Sequence[str] | None = None,
+                 left_shapes: Any = None):
         lam = np.asarray(eigenvalues, dtype=complex).ravel()
         psi = np.asarray(shapes, dtype=complex)
+        chi = psi if left_shapes is None else np.asarray(left_shapes, dtype=complex)
         a = np.asarray(modal_a, dtype=complex).ravel()
         if psi.ndim != 2 or psi.shape[1] != lam.size or a.size != lam.size:
             raise ValueError(f"shapes {psi.shape}, eigenvalues {lam.shape} and modal_a {a.shape} do not match")
-        if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(psi)) and np.all(np.isfinite(a))) or np.any(a == 0):
+        if chi.shape != psi.shape:
+            raise ValueError(f"left_shapes have shape {chi.shape}, expected {psi.shape} like the shapes")
+        if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(psi)) and np.all(np.isfinite(chi))
+                and np.all(np.isfinite(a))) or np.any(a == 0):
             raise ValueError("complex modes must be finite with non-zero modal constants")
         self.eigenvalues, self.shapes, self.modal_a = lam, psi, a
+        self.left_shapes = chi
         self.dofs = _labels(dofs, psi.shape[0], "DoF")
 
     @property
@@ -170,13 +187,19 @@ class ComplexModalModel(_Model):
 
     @property
     def damping_ratio(self) -> np.ndarray:
-        """``−Re λ / |λ|`` of the poles."""
+        """``−Re λ / |λ|`` of the poles (1 for a real pole: an overdamped
+        mode's two real poles stand for ``ζ > 1`` together, not one by one)."""
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(np.abs(self.eigenvalues) > 0, -self.eigenvalues.real / np.abs(self.eigenvalues), 1.0)
 
+    @property
+    def real_poles(self) -> np.ndarray:
+        """Mask of the real (non-oscillating, overdamped) poles."""
+        return self.eigenvalues.imag == 0
+
     def frf(self, freq: Any, outputs: Any = None, inputs: Any = None, quantity: str = "receptance",
             threads: int | None = None) -> FRF:
-        f = _freq(freq)
+        f = frequency_lines(freq)
         w = 2 * np.pi * f
         oi, outs = self.index(outputs, "output")
         ii, ins = self.index(inputs, "input")
@@ -185,9 +208,36 @@ class ComplexModalModel(_Model):
             raise ValueError("a line sits exactly on an undamped pole: the receptance is infinite there")
         d = np.ascontiguousarray(quantity_factor(w, quantity)[:, None] / den)
         L = np.ascontiguousarray(self.shapes[oi])
-        R = np.ascontiguousarray(self.shapes[ii].T)
+        R = np.ascontiguousarray(self.left_shapes[ii].T)
         H = _core.modal_sum(L, R, d, resolve_threads(threads))
         return FRF.from_validated(f, H, outs, ins, quantity)
+
+
+def _pole_order(lam: np.ndarray, real_system: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Poles ordered by ``|λ|`` with each conjugate pair adjacent, and the
+    start of every group (a pair, or one real pole) in that order.
+
+    For a real system the poles are real or come in exact conjugate pairs
+    (LAPACK's real QZ); for a complex one (structural damping ``K(1 + iη)``)
+    there are no pairs and every pole is its own group."""
+    if not real_system:
+        order = np.argsort(np.abs(lam), kind="stable")
+        return order, np.arange(order.size)
+    upper = np.flatnonzero(lam.imag > 0)
+    real = np.flatnonzero(lam.imag == 0)
+    lower = np.flatnonzero(lam.imag < 0)
+    if upper.size != lower.size:
+        raise ValueError("the state-space poles of a real model do not come in conjugate pairs")
+    # partner of each upper pole: the lower pole with the conjugate value
+    lo_sorted = lower[np.lexsort((-lam[lower].imag, lam[lower].real))]
+    up_sorted = upper[np.lexsort((lam[upper].imag, lam[upper].real))]
+    if not np.allclose(lam[lo_sorted], np.conj(lam[up_sorted]), rtol=1e-12, atol=0):
+        raise ValueError("the state-space poles of a real model do not come in conjugate pairs")
+    groups = [(abs(lam[u]), [u, lo]) for u, lo in zip(up_sorted, lo_sorted)] + [(abs(lam[r]), [r]) for r in real]
+    groups.sort(key=lambda g: g[0])
+    order = np.array([i for _, g in groups for i in g], dtype=int)
+    starts = np.cumsum([0] + [len(g) for _, g in groups[:-1]])
+    return order, np.asarray(starts, dtype=int)
 
 
 def _csc(a: Any, n: int, name: str):
@@ -209,6 +259,33 @@ def _csc(a: Any, n: int, name: str):
     if not np.all(np.isfinite(data)):
         raise ValueError(f"{name} is not finite")
     return m.indptr.astype(np.int64), m.indices.astype(np.int64), data
+
+
+def check_symmetric(a: Any, name: str, rtol: float = 1e-10) -> None:
+    """Real modes need a symmetric ``M`` and ``K`` (``eigh`` would read one
+    triangle and silently give the modes of another matrix)."""
+    import scipy.sparse as sp
+
+    if sp.issparse(a):
+        d = abs(sp.csr_matrix(a) - sp.csr_matrix(a).T).tocoo()
+        scale = abs(a).max() if a.nnz else 0.0
+        if d.nnz == 0:
+            return
+        k = int(np.argmax(d.data))
+        worst, (i, j) = float(d.data[k]), (int(d.row[k]), int(d.col[k]))
+    else:
+        arr = np.asarray(a)
+        d = np.abs(arr - arr.T)
+        scale = float(np.abs(arr).max())
+        i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+        worst = float(d[i, j])
+    if np.iscomplexobj(a if not sp.issparse(a) else a.data):
+        raise ValueError(f"{name} is complex: real modes need real, symmetric M and K; "
+                         "use complex_modes() (structural damping goes in eta)")
+    if worst > rtol * scale:
+        raise ValueError(f"{name} is not symmetric (|{name}[{i},{j}] − {name}[{j},{i}]| = {worst:.3g}, "
+                         f"max |{name}| = {scale:.3g}): real modes need symmetric M and K; use complex_modes(), "
+                         "which uses left and right eigenvectors")
 
 
 class MCKModel(_Model):
@@ -259,7 +336,7 @@ class MCKModel(_Model):
             threads: int | None = None) -> FRF:
         """Direct receptance (eq. 4.40) at the requested DoFs: one LU of the
         dynamic stiffness per line (sparse, in Rust, parallel over lines)."""
-        f = _freq(freq)
+        f = frequency_lines(freq)
         w = 2 * np.pi * f
         oi, outs = self.index(outputs, "output")
         ii, ins = self.index(inputs, "input")
@@ -269,12 +346,7 @@ class MCKModel(_Model):
             H = _core.mck_receptance(self.n, self._m, self._k, self._c, w, oi.tolist(), ii.tolist(),
                                      resolve_threads(threads), terms)
         except ValueError as e:
-            msg = str(e)
-            if "singular at line" in msg:
-                k = int(msg.rsplit("line", 1)[1])
-                raise ValueError(f"the dynamic stiffness K − ω²M + iωC is singular at line {k} ({f[k]:g} Hz): "
-                                 "an undamped resonance, or a free (rigid-body) model at 0 Hz") from None
-            raise
+            raise singular_line(e, f, "the dynamic stiffness K − ω²M + iωC") from None
         fac = quantity_factor(w, quantity)
         if quantity != "receptance":
             H *= fac[:, None, None]
@@ -284,7 +356,7 @@ class MCKModel(_Model):
                  threads: int | None = None) -> np.ndarray:
         """The response at ``outputs`` to given load vectors ``loads``
         ``(n, q)`` (one direct solve per line, eq. 4.40): ``(n_lines, p, q)``."""
-        f = _freq(freq)
+        f = frequency_lines(freq)
         w = 2 * np.pi * f
         oi, _ = self.index(outputs, "output")
         L = np.asarray(loads, dtype=complex)
@@ -323,6 +395,8 @@ class MCKModel(_Model):
 
         n = self.n
         Kr = self.K
+        check_symmetric(self.M, "M")
+        check_symmetric(self.K, "K")
         if n_modes is None:
             n_modes = n
         if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or not 1 <= n_modes <= n:
@@ -355,9 +429,9 @@ class MCKModel(_Model):
             cr = np.einsum("ir,ir->r", phi, np.asarray(self.C @ phi))  # φᵀCφ (diagonal: proportional part)
             with np.errstate(divide="ignore", invalid="ignore"):
                 z = np.where(w > 0, cr / (2 * np.where(w > 0, w, 1.0)), 0.0)
-            z = np.clip(z, 0.0, 0.999)
+            z = np.maximum(z, 0.0)  # ζ ≥ 1 stays: an overdamped mode's receptance is exact
             if self.eta:
-                return _Combined(ModalViscous(z), Structural(self.eta))
+                return Combined(ModalViscous(z), Structural(self.eta))
             return ModalViscous(z)
         if self.eta:
             return Structural(self.eta)
@@ -384,44 +458,86 @@ class MCKModel(_Model):
 
     # ------------------------------------------------------------ complex modes
     def complex_modes(self, n_modes: int | None = None) -> ComplexModalModel:
-        """State-space modes of the damped model (dense, ``scipy.linalg.eig``):
-        ``(λ A + B) z = 0`` with ``A = [[C, M], [M, 0]]``, ``B = [[K, 0], [0, −M]]``
-        and ``a_r = z_rᵀ A z_r``; the poles closest to the origin, ``2·n_modes``
-        of them (each mode and its conjugate), or all ``2n``."""
+        """State-space modes of the damped model (dense, ``scipy.linalg.eig``)
+        (eqs. 4.42–4.43).
+
+        ``(λ A + B) z = 0`` with ``A = [[C, M], [M, 0]]``,
+        ``B = [[K(1 + iη), 0], [0, −M]]`` for the state ``z = [x; ẋ]`` (solved
+        for ``[x; ẋ/s]``, ``s = √(‖K‖/‖M‖)``, which balances it); the
+        left vectors ``y`` (``yᴴ(λ A + B) = 0``) give ``a_r = y_rᴴ A z_r`` and
+        the receptance ``Σ z_r y_rᴴ / (a_r (iω − λ_r))`` (upper-left block),
+        exact for any ``M``, ``C``, ``K`` — non-symmetric ones included.
+
+        ``n_modes``: keep the ``2·n_modes`` poles closest to the origin, never
+        splitting a conjugate pair (one more pole is kept instead), so the
+        synthesised FRF stays the transform of a real response; an
+        overdamped mode contributes two real poles. Default: all ``2n``.
+        """
         import scipy.linalg as sla
         import scipy.sparse as sp
 
         n = self.n
-        dense = lambda a: a.toarray() if sp.issparse(a) else np.asarray(a, dtype=complex)  # noqa: E731
-        M, K = dense(self.M).astype(complex), dense(self.K).astype(complex) * (1 + 1j * (self.eta or 0.0))
-        C = np.zeros((n, n), complex) if self.C is None else dense(self.C).astype(complex)
-        Z = np.zeros((n, n), complex)
-        A = np.block([[C, M], [M, Z]])
-        B = np.block([[K, Z], [Z, -M]])
-        lam, z = sla.eig(-B, A)
+        if n_modes is not None and (isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer))
+                                    or not 1 <= n_modes <= n):
+            raise ValueError(f"n_modes must be an integer between 1 and {n}, got {n_modes!r}")
+        dense = lambda a: a.toarray() if sp.issparse(a) else np.asarray(a)  # noqa: E731
+        M, K = dense(self.M), dense(self.K)
+        C = np.zeros((n, n)) if self.C is None else dense(self.C)
+        if self.eta:
+            K = K * (1 + 1j * self.eta)
+        real_system = not any(np.iscomplexobj(x) for x in (M, C, K))
+        dtype = float if real_system else complex
+        M, C, K = (np.asarray(x, dtype=dtype) for x in (M, C, K))
+        Z = np.zeros((n, n), dtype)
+        # the state [x; ẋ/s] with s = √(‖K‖/‖M‖) balances the pencil (x and ẋ differ by ~ω): the
+        # upper-left block of the inverse, the receptance, is unchanged, and the non-symmetric
+        # eigenvectors are ~1e4 times more accurate on a stiff model
+        s = float(np.sqrt(np.linalg.norm(K) / np.linalg.norm(M))) or 1.0
+        A = np.block([[C, s * M], [s * M, Z]])
+        B = np.block([[K, Z], [Z, -(s * s) * M]])
+        lam, y, z = sla.eig(-B, A, left=True, right=True)
         if not np.all(np.isfinite(lam)):
             raise ValueError("the state-space eigenproblem has infinite eigenvalues (M singular?)")
-        order = np.argsort(np.abs(lam), kind="stable")
+        order, starts = _pole_order(lam, real_system)
         if n_modes is not None:
-            if not 1 <= n_modes <= n:
-                raise ValueError(f"n_modes must be between 1 and {n}, got {n_modes}")
-            order = order[: 2 * n_modes]
-        lam, z = lam[order], z[:, order]
-        a = np.einsum("ir,ij,jr->r", z, A, z)
-        return ComplexModalModel(lam, z[:n], a, self.dofs)
+            # the groups whose first pole is among the 2·n_modes nearest
+            n_groups = int(np.searchsorted(starts, 2 * n_modes, side="left"))
+            end = starts[n_groups] if n_groups < starts.size else order.size
+            order = order[:end]
+        lam, y, z = lam[order], y[:, order], z[:, order]
+        a = np.einsum("ir,ij,jr->r", y.conj(), A, z)
+        tiny = np.abs(a) <= 1e-13 * np.linalg.norm(y, axis=0) * np.linalg.norm(A) * np.linalg.norm(z, axis=0)
+        if tiny.any():
+            r = int(np.flatnonzero(tiny)[0])
+            raise ValueError(f"pole {lam[r]:.6g} is defective (a repeated pole without independent vectors, "
+                             "e.g. an exactly critically damped mode): its modal constant y^H A z vanishes")
+        return ComplexModalModel(lam, z[:n], a, self.dofs, left_shapes=y[:n].conj())
 
 
-class _Combined(Damping):
-    """Modal viscous ratios and a structural loss factor together."""
+def singular_line(e: ValueError, freq: np.ndarray, what: str) -> ValueError:
+    """The core's "singular at line k" error with the line's frequency and
+    what it means; any other error unchanged."""
+    msg = str(e)
+    if "singular at line" not in msg:
+        return e
+    k = int(msg.rsplit("line", 1)[1])
+    return ValueError(f"{what} is singular at line {k} ({freq[k]:g} Hz): an undamped resonance, "
+                      "or a free (rigid-body) model at 0 Hz")
 
-    def __init__(self, viscous: ModalViscous, structural: Structural):
-        self.viscous, self.structural = viscous, structural
 
-    def modal_receptance(self, omega_r, omega):
-        z = self.viscous.ratios(omega_r, omega.size)
-        eta = np.asarray(self.structural.eta, dtype=float)
-        w = omega[:, None]
-        return 1.0 / (omega_r**2 * (1 + 1j * eta) - w**2 + 2j * z * omega_r * w)
-
-    def __repr__(self) -> str:
-        return f"_Combined({self.viscous}, {self.structural})"
+def projected_receptance(M: Any, K: Any, C: Any, freq: np.ndarray, left: np.ndarray, right: np.ndarray,
+                         threads: int | None = None, what: str = "the dynamic stiffness K − ω²M + iωC") -> np.ndarray:
+    """``left · (K − ω²M + iωC)⁻¹ · right`` per line, ``(n_lines, p, q)``,
+    for a model in generalised coordinates (modal, Craig–Bampton): one LU
+    per line in Rust (dense when the matrices are), the products with
+    ``left`` ``(p, n)`` and ``right`` ``(n, q)`` done there too, so nothing
+    of size ``n`` per line comes back. ``K`` may be complex (``K + iK_E``)."""
+    n = np.shape(M)[0]
+    w = 2 * np.pi * np.asarray(freq, dtype=float)
+    try:
+        return _core.mck_receptance(n, _csc(M, n, "M"), _csc(K, n, "K"), None if C is None else _csc(C, n, "C"),
+                                    w, [], [], resolve_threads(threads), None,
+                                    np.ascontiguousarray(right, dtype=complex),
+                                    np.ascontiguousarray(left, dtype=complex))
+    except ValueError as e:
+        raise singular_line(e, freq, what) from None

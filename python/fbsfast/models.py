@@ -397,3 +397,99 @@ def frame(nodes, elements, *, E=2.1e11, G=None, nu=0.3, rho=7850.0, A=np.pi * 1e
                              f"got {damping!r}")
     labels = [f"{name}:{dr}" for name in names for dr in FRAME_DIRECTIONS]
     return MCKModel(M, K, C=C, eta=eta, dofs=labels)
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A vehicle for road-input studies (``../seeds/001``, §4–5), in
+    components for :mod:`fbsfast.cms`: ``components`` (name → MCKModel),
+    ``interfaces`` (name → interface DoFs), the suspension ``links`` as
+    ``(name, a, b, stiffness, damper, mass)``, the wheels' contact DoFs per
+    track ``tracks`` (``{"left": (front, rear), "right": …}``, with large
+    masses ``input_mass`` that impose the road motion), the ``seat`` output
+    and the ``wheelbase`` [m]."""
+
+    components: dict
+    interfaces: dict
+    links: list
+    tracks: dict
+    seat: str
+    outputs: list
+    wheelbase: float
+    input_mass: float
+
+
+def vehicle(*, wheelbase: float = 2.8, track: float = 1.5, body_mass: float = 1100.0,
+            hub_mass: float = 40.0, seat_mass: float = 80.0, input_mass: float = 1e9, seed: int = 0) -> Vehicle:
+    """A full-vehicle model in three components — the **body** (a steel
+    ladder frame of 3-D beams with its lumped trim mass and a seat on a
+    cushion spring), the **front** and the **rear** axle (hubs on tyres,
+    an anti-roll bar between them, and the contact patches loaded by the
+    large masses of the road input, eq. 22) — joined by four suspension
+    links (spring, damper and a spring mass) between hub and body, ``Z``.
+
+    The body has ~120 DoFs (bounce ~1.3 Hz, frame bending and torsion in
+    the 10–60 Hz range), each axle 4 (wheel hop ~10 Hz). ``seed`` perturbs
+    the left/right stiffnesses slightly so that no mode is repeated."""
+    import scipy.sparse as sp
+
+    from .modal import MCKModel
+
+    rng = np.random.default_rng(seed)
+    half = track / 2
+    xs = np.linspace(-0.4, wheelbase + 0.4, 10)  # the axles at nodes 1 (x = 0) and 8 (x = wheelbase)
+    nodes = [(x, y, 0.0) for y in (half, -half) for x in xs]
+    names = [f"{side}{i}" for side in ("L", "R") for i in range(xs.size)]
+    n_x = xs.size
+    elements = [(s * n_x + i, s * n_x + i + 1) for s in (0, 1) for i in range(n_x - 1)]
+    elements += [(i, n_x + i) for i in (0, 3, 5, 7, 9)]  # cross members
+    fr = frame(nodes, elements, E=2.1e11, rho=7850.0, A=1.2e-3, Iy=2.5e-6, Iz=4.0e-6, J=3.0e-6,
+               node_names=names)
+    n = fr.n
+    Mb = sp.lil_matrix(fr.M)
+    Kb = sp.lil_matrix(fr.K)
+    per_node = body_mass / len(nodes)
+    for k in range(len(nodes)):
+        for d in range(3):
+            Mb[6 * k + d, 6 * k + d] += per_node
+    # the seat: one Z DoF on a cushion (k, c) above the driver's node (L3)
+    drv = 6 * names.index("L3") + 2
+    ks, cs = 4.0e4, 350.0
+    M = sp.lil_matrix((n + 1, n + 1))
+    K = sp.lil_matrix((n + 1, n + 1))
+    C = sp.lil_matrix((n + 1, n + 1))
+    M[:n, :n] = Mb
+    K[:n, :n] = Kb
+    M[n, n] = seat_mass
+    for (i, j), v in (((drv, drv), ks), ((n, n), ks), ((drv, n), -ks), ((n, drv), -ks)):
+        K[i, j] += v
+        C[i, j] += v * cs / ks
+    # light proportional damping of the frame (0.5 % near 30 Hz)
+    C[:n, :n] = C[:n, :n] + 1e-5 * Kb.tocsc()
+    body = MCKModel(sp.csc_matrix(M), sp.csc_matrix(K), C=sp.csc_matrix(C), dofs=fr.dofs + ["seat:+Z"])
+    front, rear = int(np.argmin(np.abs(xs))), int(np.argmin(np.abs(xs - wheelbase)))
+    attach = {"front": (f"L{front}", f"R{front}"), "rear": (f"L{rear}", f"R{rear}")}
+
+    def axle(k_tyre: float, k_bar: float) -> MCKModel:
+        # DoFs: hub_l, hub_r, patch_l, patch_r (Z)
+        kt = k_tyre * (1 + 0.02 * rng.standard_normal(2))
+        Ka = np.zeros((4, 4))
+        for h, p, k in ((0, 2, kt[0]), (1, 3, kt[1])):
+            Ka[np.ix_([h, p], [h, p])] += k * np.array([[1, -1], [-1, 1]])
+        Ka[np.ix_([0, 1], [0, 1])] += k_bar * np.array([[1, -1], [-1, 1]])
+        Ca = 0.002 * Ka  # tyre hysteresis as light viscous damping
+        Ma = np.diag([hub_mass, hub_mass, input_mass, input_mass])
+        return MCKModel(Ma, Ka, C=Ca, dofs=["hub_l:+Z", "hub_r:+Z", "patch_l:+Z", "patch_r:+Z"])
+
+    comps = {"body": body, "front": axle(2.2e5, 1.5e4), "rear": axle(2.0e5, 0.8e4)}
+    interfaces = {"body": [f"{a}:+Z" for pair in attach.values() for a in pair],
+                  "front": ["hub_l:+Z", "hub_r:+Z"], "rear": ["hub_l:+Z", "hub_r:+Z"]}
+    links = []
+    for axle_name, (left, right), ks_, cs_ in (("front", attach["front"], 3.0e4, 2.2e3),
+                                               ("rear", attach["rear"], 3.4e4, 2.0e3)):
+        for side, node in (("l", left), ("r", right)):
+            k = ks_ * (1 + 0.03 * rng.standard_normal())
+            links.append((f"{axle_name}_{side}", f"body/{node}:+Z", f"{axle_name}/hub_{side}:+Z", k, cs_, 3.0))
+    tracks = {"left": ("front/patch_l:+Z", "rear/patch_l:+Z"), "right": ("front/patch_r:+Z", "rear/patch_r:+Z")}
+    outputs = ["body/seat:+Z", "body/L3:+Z", "body/R7:+Z", "front/hub_l:+Z"]
+    return Vehicle(comps, interfaces, links, tracks, "body/seat:+Z", outputs, wheelbase, input_mass)

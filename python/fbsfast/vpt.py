@@ -607,4 +607,60 @@ def rigid_frf(vpt: VPT, Q: Any) -> np.ndarray:
     return y
 
 
-__all__ = ["Channels", "VirtualPoint", "VPT", "VPConsistency", "rigid_frf"]
+@dataclass(frozen=True)
+class ForceCells:
+    """Force cells under a contact patch and the resultant load they give
+    at a point (§7.4: three cells in a triangle under the tyre give ``Fz``
+    and the moment ``RX`` at the patch).
+
+    ``cells``: the cells as :class:`Channels` (FRF labels of the measured
+    forces, positions, unit directions); ``point``: a :class:`VirtualPoint`
+    whose ``dofs`` are the resultant components wanted (e.g. ``("Z",
+    "RX")``). The resultant is the transpose of the rigid IDMs — the load
+    power-conjugate to the point's rigid motion,
+
+    ``F = Σ_c e_c f_c``,  ``M = Σ_c (r_c − r₀) × e_c f_c``  (in the point's axes),
+
+    the same transformation the VPT applies to forces, here to *measured*
+    forces. Only measured components contribute: ask for resultant DoFs
+    the cells determine (Z forces give ``Z``, ``RX``, ``RY``; ``X`` forces
+    ``X``, ``RY``, ``RZ``). :meth:`transform` applies it to an FRF whose
+    outputs (or, with reciprocity, eq. 4.37, inputs) are the cell forces.
+    """
+
+    cells: Channels
+    point: VirtualPoint
+
+    def matrix(self) -> np.ndarray:
+        """``Rᵀ`` ``(len(point.dofs), n_cells)``: resultant = ``Rᵀ f``."""
+        R = self.point.idm(self.cells, np.arange(len(self.cells)))
+        if np.any(self.cells.rotational):
+            raise ValueError("force cells measure forces: no channel may be rotational")
+        zero = np.flatnonzero(np.all(np.abs(R) < 1e-12, axis=0))
+        if zero.size:
+            raise ValueError(f"no cell contributes to {self.point.name}:+{self.point.dofs[zero[0]]} "
+                             "(a component the cells do not measure)")
+        return R.T
+
+    @property
+    def labels(self) -> list[str]:
+        """The resultant's labels ``point:+Z`` …"""
+        return [f"{self.point.name}:+{d}" for d in self.point.dofs]
+
+    def transform(self, frf: FRF, side: str = "outputs") -> FRF:
+        """The FRF with the cell forces on ``side`` replaced by the resultant."""
+        if side not in ("outputs", "inputs"):
+            raise ValueError(f"side must be 'outputs' or 'inputs', got {side!r}")
+        if not isinstance(frf, FRF):
+            raise ValueError("transform needs an fbsfast.FRF labelled with the cells")
+        labels = frf.outputs if side == "outputs" else frf.inputs
+        idx = dofs.index_of(list(labels), list(self.cells.labels), "force cell")
+        T = self.matrix()
+        if side == "outputs":
+            data = np.einsum("dc,kcq->kdq", T, frf.data[:, idx, :])
+            return FRF.from_validated(frf.freq, data, tuple(self.labels), frf.inputs, frf.quantity)
+        data = np.einsum("kpc,dc->kpd", frf.data[:, :, idx], T)
+        return FRF.from_validated(frf.freq, data, frf.outputs, tuple(self.labels), frf.quantity)
+
+
+__all__ = ["Channels", "VirtualPoint", "VPT", "VPConsistency", "rigid_frf", "ForceCells"]

@@ -344,6 +344,8 @@ def _bounds(params, x0, bounds):
             a, b = v * 1e-3, v * 1e3
         elif p.kind == "loss_factor":
             a, b = 1e-6, 1.0
+        elif p.kind in ("damper", "mass"):
+            a, b = (v * 1e-3, v * 1e3) if v > 0 else (0.0, 1.0)
         else:
             a, b = 1e-4, 0.5
         lo[i], hi[i] = a, b

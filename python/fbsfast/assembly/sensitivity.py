@@ -22,6 +22,10 @@ Parameters are named like the job file's variants:
   :class:`~fbsfast.Spring` connection ``C``; ``stiffness.C.X`` of its
   ``X`` pair only (``K = k (1 + iη)``);
 - ``loss_factor.C`` / ``loss_factor.C.X`` — the structural loss factor ``η``;
+- ``damper.C`` / ``mass.C`` (``.X``) — the viscous damper ``c`` and the
+  dynamic mass ``m`` of a Spring: ``K = k(1 + iη) + iωc − ω²m``, so
+  ``∂K/∂c = iω`` and ``∂K/∂m = −ω²`` (the ``iω∂C`` and ``−ω²∂M`` terms of
+  eq. 20 of ``../seeds/001``);
 - ``scale.C`` — a factor ``s`` on the whole stiffness of any connection
   (a ``K(ω)`` bushing, a full matrix): ``K = s K₀``;
 - ``damping.S`` — one modal viscous damping ratio for every mode of the
@@ -46,7 +50,9 @@ from .core import Assembly
 
 __all__ = ["Parameter", "parameters", "apply", "with_damping", "sweep", "grid", "Sweep", "sensitivity", "Sensitivity"]
 
-KINDS = ("stiffness", "loss_factor", "scale", "damping")
+KINDS = ("stiffness", "loss_factor", "damper", "mass", "scale", "damping")
+#: the kinds that set one value per pair of a Spring
+SPRING_KINDS = ("stiffness", "loss_factor", "damper", "mass")
 DB = 20.0 / np.log(10.0)
 
 
@@ -107,7 +113,7 @@ def parameters(asm: Assembly, names: Sequence[str], models: Mapping[str, Any] | 
                 raise ValueError(f"parameter {name!r} matches no connection{dofs.closest(f'{kind}.{rest}', known)}"
                                  f" (connections: {', '.join(offs)})")
         o, conn = offs[conn_name]
-        if kind in ("stiffness", "loss_factor"):
+        if kind in SPRING_KINDS:
             if not isinstance(conn.connector, Spring) or np.ndim(conn.connector.k) == 2:
                 raise ValueError(f"parameter {name!r}: connection {conn_name!r} is a "
                                  f"{type(conn.connector).__name__}"
@@ -151,12 +157,14 @@ class _Scaled(Connector):
         return _Scaled(self.base.restrict(lines), self.s)
 
 
-def _spring_values(conn) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pair ``k`` (complex allowed) and ``η`` of a Spring connection."""
+def _spring_values(conn) -> dict[str, np.ndarray]:
+    """Per-pair values of a Spring connection: ``stiffness`` ``k`` (complex
+    allowed), ``loss_factor`` ``η``, ``damper`` ``c``, ``mass`` ``m``."""
     s = conn.connector
-    k = s.per_pair(s.k, conn.a_dofs, "Spring k")
-    eta = s.per_pair(s.loss_factor, conn.a_dofs, "loss_factor").real
-    return k, eta
+    return {"stiffness": s.per_pair(s.k, conn.a_dofs, "Spring k"),
+            "loss_factor": s.per_pair(s.loss_factor, conn.a_dofs, "loss_factor").real,
+            "damper": s.per_pair(s.damper, conn.a_dofs, "Spring damper").real,
+            "mass": s.per_pair(s.mass, conn.a_dofs, "Spring mass").real}
 
 
 def with_damping(model: Any, zeta: float) -> Any:
@@ -177,15 +185,13 @@ def _connectors(asm: Assembly, params: Sequence[Parameter], values: Mapping[str,
     for cname, items in by_conn.items():
         o, conn = offs[cname]
         base = conn.connector
-        if any(p.kind in ("stiffness", "loss_factor") for p, _ in items):
-            k, eta = _spring_values(conn)
+        if any(p.kind in SPRING_KINDS for p, _ in items):
+            vals = _spring_values(conn)
             for p, v in items:
-                sel = [j - o for j in p.pairs]
-                if p.kind == "stiffness":
-                    k[sel] = v
-                elif p.kind == "loss_factor":
-                    eta[sel] = v
-            base = Spring(k, loss_factor=eta)
+                if p.kind in SPRING_KINDS:
+                    vals[p.kind][[j - o for j in p.pairs]] = v
+            base = Spring(vals["stiffness"], loss_factor=vals["loss_factor"], damper=vals["damper"],
+                          mass=vals["mass"])
         for p, v in items:
             if p.kind == "scale":  # sets the scale: an earlier one is replaced, not multiplied
                 base = _Scaled(base.base if isinstance(base, _Scaled) else base, v)
@@ -209,7 +215,8 @@ def apply(asm: Assembly, values: Mapping[str, float], *, models: Mapping[str, An
 
 def checked_value(p: Parameter, v: Any) -> float:
     """``v`` as the value of parameter ``p``: a finite real number in its
-    domain (stiffness and scale > 0, loss factor and damping >= 0, damping < 1)."""
+    domain (stiffness and scale > 0; loss factor, damper, mass and damping
+    >= 0; a damping ratio >= 1 is an overdamped mode, allowed)."""
     try:
         x = float(v)
     except (TypeError, ValueError):
@@ -218,10 +225,8 @@ def checked_value(p: Parameter, v: Any) -> float:
         raise ValueError(f"parameter {p.name!r}: value {v!r} is not finite")
     if p.kind in ("stiffness", "scale") and x <= 0:
         raise ValueError(f"parameter {p.name!r} must be > 0, got {x:g}")
-    if p.kind in ("loss_factor", "damping") and x < 0:
+    if p.kind in ("loss_factor", "damper", "mass", "damping") and x < 0:
         raise ValueError(f"parameter {p.name!r} must be >= 0, got {x:g}")
-    if p.kind == "damping" and x >= 1:
-        raise ValueError(f"parameter {p.name!r}: a modal damping ratio must be below 1, got {x:g}")
     return x
 
 
@@ -474,14 +479,15 @@ def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int
     ``(n_lines, d, d)`` for a scaled full connector (on the connection's pairs)."""
     o, conn = offs[p.target]
     freq = asm.freq
-    if p.kind in ("stiffness", "loss_factor"):
-        k, eta = _spring_values(conn)
+    if p.kind in SPRING_KINDS:
+        v = _spring_values(conn)
         sel = [j - o for j in p.pairs]
-        K = k[sel] * (1 + 1j * eta[sel])
-        G = 1.0 / K
-        dK = (1 + 1j * eta[sel]) if p.kind == "stiffness" else 1j * k[sel]
-        dG = -G * dK * G
-        return list(p.pairs), np.broadcast_to(dG, (freq.size, len(sel)))
+        k, eta, c, m = (v[x][sel] for x in SPRING_KINDS)
+        w = 2 * np.pi * freq[:, None]
+        K = k * (1 + 1j * eta) + 1j * w * c - w**2 * m  # (n_lines, d)
+        dK = {"stiffness": np.broadcast_to(1 + 1j * eta, K.shape), "loss_factor": np.broadcast_to(1j * k, K.shape),
+              "damper": np.broadcast_to(1j * w, K.shape), "mass": np.broadcast_to(-(w**2), K.shape)}[p.kind]
+        return list(p.pairs), -dK / K**2  # ∂Γ = −Γ ∂K Γ
     # scale: Γ = Γ₀ / s  ⇒  ∂Γ/∂s = −Γ / s
     s = conn.connector.s if isinstance(conn.connector, _Scaled) else 1.0
     G = conn.connector.flexibility(freq, conn.a_dofs)
@@ -563,12 +569,16 @@ def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, m
     return Sensitivity(frf, [p.name for p in params], vals, derivs, log)
 
 
+def parameter_value(asm: Assembly, p: Parameter) -> float:
+    """The current value of parameter ``p`` in the assembly (a connector's)."""
+    return _parameter_value(p, _connection_offsets(asm))
+
+
 def _parameter_value(p: Parameter, offs) -> float:
     o, conn = offs[p.target]
     if p.kind == "scale":
         return conn.connector.s if isinstance(conn.connector, _Scaled) else 1.0
-    k, eta = _spring_values(conn)
-    v = (k if p.kind == "stiffness" else eta)[[j - o for j in p.pairs]]
+    v = _spring_values(conn)[p.kind][[j - o for j in p.pairs]]
     if not np.allclose(v, v[0]):
         raise ValueError(f"parameter {p.name!r}: the pairs of {p.target!r} have different values {v}; "
                          f"give one parameter per direction ({p.kind}.{p.target}.X …)")

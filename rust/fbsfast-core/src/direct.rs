@@ -16,11 +16,12 @@ use crate::stack::{all_finite, LinesMut};
 use crate::workspace;
 use faer::dyn_stack::MemStack;
 use faer::linalg::lu::partial_pivoting::{factor as lu_factor, solve as lu_solve};
+use faer::linalg::matmul::matmul;
 use faer::perm::PermRef;
 use faer::sparse::linalg::lu::{factorize_symbolic_lu, LuSymbolicParams, NumericLu, SymbolicLu};
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{c64, Conj, Mat, MatRef, Par};
+use faer::{c64, Accum, Conj, Mat, MatRef, Par};
 
 /// One sparse matrix in compressed-column form (square `n × n`).
 pub struct Csc<'a> {
@@ -165,8 +166,8 @@ impl Mck {
         if !this.dense() {
             let sym =
                 SymbolicSparseColMatRef::new_checked(n, n, &this.col_ptr, None, &this.row_idx);
-            // Supernodal: on FE patterns (3 DoFs per node, 2-D meshes) it is about
-            // three times faster than the simplicial variant faer picks by default.
+            // Supernodal: on FE patterns (3 DoFs per node, 2-D meshes) it beats the
+            // simplicial variant faer picks by default (measured when this was chosen).
             let params = LuSymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
                 ..Default::default()
@@ -219,20 +220,27 @@ impl Mck {
         out: &mut [c64],
         threads: usize,
     ) -> Result<()> {
-        self.response(omega, outputs, Loads::Unit(inputs), out, threads)
+        self.response(
+            omega,
+            Outputs::Rows(outputs),
+            Loads::Unit(inputs),
+            out,
+            threads,
+        )
     }
 
-    /// The response at `outputs` to each column of `loads` (unit loads at
-    /// DoFs, or given load vectors `n × q`), into `out` (`(n_lines, p, q)`).
+    /// The response at `outputs` (DoFs, or combinations `P x` of them) to
+    /// each column of `loads` (unit loads at DoFs, or given load vectors
+    /// `n × q`), into `out` (`(n_lines, p, q)`): `P Z(ω)⁻¹ L` per line.
     pub fn response(
         &self,
         omega: &[f64],
-        outputs: &[usize],
+        outputs: Outputs<'_>,
         loads: Loads<'_>,
         out: &mut [c64],
         threads: usize,
     ) -> Result<()> {
-        let (n, p, nf) = (self.n, outputs.len(), omega.len());
+        let (n, nf) = (self.n, omega.len());
         let check = |name: &str, sel: &[usize]| -> Result<()> {
             if let Some(&bad) = sel.iter().find(|&&g| g >= n) {
                 return Err(FbsError::shape(
@@ -245,26 +253,35 @@ impl Mck {
             }
             Ok(())
         };
-        check("outputs", outputs)?;
+        let p = match outputs {
+            Outputs::Rows(rows) => {
+                check("outputs", rows)?;
+                rows.len()
+            }
+            Outputs::Project(pm) => {
+                check_dense(
+                    "projection",
+                    pm,
+                    pm.nrows() >= 1 && pm.ncols() == n,
+                    "(p ≥ 1, {n})",
+                    n,
+                )?;
+                pm.nrows()
+            }
+        };
         let q = match loads {
             Loads::Unit(inputs) => {
                 check("inputs", inputs)?;
                 inputs.len()
             }
             Loads::Vectors(v) => {
-                if v.nrows() != n || v.ncols() == 0 {
-                    return Err(FbsError::shape(
-                        "loads",
-                        format!("must be ({n}, q ≥ 1), got ({}, {})", v.nrows(), v.ncols()),
-                    ));
-                }
-                if let Some((i, j, _)) = crate::stack::first_non_finite(v) {
-                    return Err(FbsError::non_finite(
-                        "loads",
-                        format!("is not finite at row {i}, column {j}"),
-                        None,
-                    ));
-                }
+                check_dense(
+                    "loads",
+                    v,
+                    v.nrows() == n && v.ncols() >= 1,
+                    "({n}, q ≥ 1)",
+                    n,
+                )?;
                 v.ncols()
             }
         };
@@ -304,13 +321,37 @@ impl Mck {
             what: "the dynamic stiffness K − ω²M + iωC".into(),
             line: k,
         };
-        let write = |rhs: &Mat<c64>, k: usize| {
+        // `proj` is a per-thread p × q buffer, used by `Outputs::Project` only
+        let write = |rhs: &Mat<c64>, proj: &mut Mat<c64>, k: usize| {
             let dst = unsafe { lines.line(k) };
-            for (a, &o) in outputs.iter().enumerate() {
-                for b in 0..q {
-                    dst[a * q + b] = rhs[(o, b)];
+            match outputs {
+                Outputs::Rows(rows) => {
+                    for (a, &o) in rows.iter().enumerate() {
+                        for b in 0..q {
+                            dst[a * q + b] = rhs[(o, b)];
+                        }
+                    }
+                }
+                Outputs::Project(pm) => {
+                    matmul(
+                        proj.as_mut(),
+                        Accum::Replace,
+                        pm,
+                        rhs.as_ref(),
+                        c64::new(1.0, 0.0),
+                        Par::Seq,
+                    );
+                    for a in 0..p {
+                        for b in 0..q {
+                            dst[a * q + b] = proj[(a, b)];
+                        }
+                    }
                 }
             }
+        };
+        let proj_dims = match outputs {
+            Outputs::Rows(_) => (0, 0),
+            Outputs::Project(_) => (p, q),
         };
         if self.dense() {
             let req = faer::dyn_stack::StackReq::any_of(&[
@@ -325,47 +366,53 @@ impl Mck {
                     workspace::vec(n, 0usize)?,
                     workspace::mat::<c64>(n, q)?,
                     workspace::buffer(req)?,
+                    workspace::mat::<c64>(proj_dims.0, proj_dims.1)?,
                 ))
             };
-            for_each_line(nf, threads, init, |(a, z, perm, perm_inv, rhs, buf), k| {
-                self.dynamic_stiffness(k, omega[k], z);
-                a.fill(c64::new(0.0, 0.0));
-                for j in 0..n {
-                    for t in self.col_ptr[j]..self.col_ptr[j + 1] {
-                        a[(self.row_idx[t], j)] = z[t];
+            for_each_line(
+                nf,
+                threads,
+                init,
+                |(a, z, perm, perm_inv, rhs, buf, proj), k| {
+                    self.dynamic_stiffness(k, omega[k], z);
+                    a.fill(c64::new(0.0, 0.0));
+                    for j in 0..n {
+                        for t in self.col_ptr[j]..self.col_ptr[j + 1] {
+                            a[(self.row_idx[t], j)] = z[t];
+                        }
                     }
-                }
-                lu_factor::lu_in_place(
-                    a.as_mut(),
-                    perm,
-                    perm_inv,
-                    Par::Seq,
-                    MemStack::new(buf),
-                    Default::default(),
-                );
-                if (0..n).any(|i| {
-                    let d = a[(i, i)];
-                    !(d.re != 0.0 || d.im != 0.0)
-                }) {
-                    return Err(singular(k));
-                }
-                fill_loads(rhs, &loads);
-                let pr = unsafe { PermRef::new_unchecked(perm, perm_inv, n) };
-                lu_solve::solve_in_place_with_conj(
-                    a.as_ref(),
-                    a.as_ref(),
-                    pr,
-                    Conj::No,
-                    rhs.as_mut(),
-                    Par::Seq,
-                    MemStack::new(buf),
-                );
-                if !all_finite(rhs.as_ref()) {
-                    return Err(singular(k));
-                }
-                write(rhs, k);
-                Ok(())
-            })
+                    lu_factor::lu_in_place(
+                        a.as_mut(),
+                        perm,
+                        perm_inv,
+                        Par::Seq,
+                        MemStack::new(buf),
+                        Default::default(),
+                    );
+                    if (0..n).any(|i| {
+                        let d = a[(i, i)];
+                        !(d.re != 0.0 || d.im != 0.0)
+                    }) {
+                        return Err(singular(k));
+                    }
+                    fill_loads(rhs, &loads);
+                    let pr = unsafe { PermRef::new_unchecked(perm, perm_inv, n) };
+                    lu_solve::solve_in_place_with_conj(
+                        a.as_ref(),
+                        a.as_ref(),
+                        pr,
+                        Conj::No,
+                        rhs.as_mut(),
+                        Par::Seq,
+                        MemStack::new(buf),
+                    );
+                    if !all_finite(rhs.as_ref()) {
+                        return Err(singular(k));
+                    }
+                    write(rhs, proj, k);
+                    Ok(())
+                },
+            )
         } else {
             let sym = self.symbolic.as_ref().expect("symbolic factorisation");
             let req = faer::dyn_stack::StackReq::any_of(&[
@@ -378,9 +425,10 @@ impl Mck {
                     workspace::cvec(self.nnz())?,
                     workspace::mat::<c64>(n, q)?,
                     workspace::buffer(req)?,
+                    workspace::mat::<c64>(proj_dims.0, proj_dims.1)?,
                 ))
             };
-            for_each_line(nf, threads, init, |(num, z, rhs, buf), k| {
+            for_each_line(nf, threads, init, |(num, z, rhs, buf, proj), k| {
                 self.dynamic_stiffness(k, omega[k], z);
                 let pattern =
                     SymbolicSparseColMatRef::new_checked(n, n, &self.col_ptr, None, &self.row_idx);
@@ -393,11 +441,45 @@ impl Mck {
                 if !all_finite(rhs.as_ref()) {
                     return Err(singular(k));
                 }
-                write(rhs, k);
+                write(rhs, proj, k);
                 Ok(())
             })
         }
     }
+}
+
+/// The rows of a direct solve's result.
+#[derive(Clone, Copy)]
+pub enum Outputs<'a> {
+    /// The response at these DoFs.
+    Rows(&'a [usize]),
+    /// Combinations `P x` of the DoFs (`p × n`): e.g. the mode shapes at
+    /// physical DoFs when the model is in generalised (modal) coordinates.
+    Project(MatRef<'a, c64>),
+}
+
+/// A dense argument (loads, projection): the shape `ok` (else an error
+/// saying it must be `want`, with `{n}` filled in) and finite entries.
+fn check_dense(name: &str, m: MatRef<'_, c64>, ok: bool, want: &str, n: usize) -> Result<()> {
+    if !ok {
+        return Err(FbsError::shape(
+            name,
+            format!(
+                "must be {}, got ({}, {})",
+                want.replace("{n}", &n.to_string()),
+                m.nrows(),
+                m.ncols()
+            ),
+        ));
+    }
+    if let Some((i, j, _)) = crate::stack::first_non_finite(m) {
+        return Err(FbsError::non_finite(
+            name,
+            format!("is not finite at row {i}, column {j}"),
+            None,
+        ));
+    }
+    Ok(())
 }
 
 /// The right-hand sides of a direct solve.
@@ -478,30 +560,28 @@ mod tests {
         a.partial_piv_lu().inverse()
     }
 
+    /// The chain with a stiffness-proportional damper `C = 1e-4 K`.
+    fn damped_chain(n: usize) -> Mck {
+        let (mp, mi, mv, kp, ki, kv) = chain(n, 1e4);
+        let cv: Vec<c64> = kv.iter().map(|x| x * 1e-4).collect();
+        let csc = |col_ptr, row_idx, values| Csc {
+            col_ptr,
+            row_idx,
+            values,
+        };
+        Mck::new(
+            n,
+            csc(&mp, &mi, &mv),
+            csc(&kp, &ki, &kv),
+            Some(csc(&kp, &ki, &cv)),
+        )
+        .unwrap()
+    }
+
     #[test]
     fn sparse_and_dense_paths_equal_the_inverse() {
         for n in [10, 200] {
-            let (mp, mi, mv, kp, ki, kv) = chain(n, 1e4);
-            let cv: Vec<c64> = kv.iter().map(|x| x * 1e-4).collect();
-            let mck = Mck::new(
-                n,
-                Csc {
-                    col_ptr: &mp,
-                    row_idx: &mi,
-                    values: &mv,
-                },
-                Csc {
-                    col_ptr: &kp,
-                    row_idx: &ki,
-                    values: &kv,
-                },
-                Some(Csc {
-                    col_ptr: &kp,
-                    row_idx: &ki,
-                    values: &cv,
-                }),
-            )
-            .unwrap();
+            let mck = damped_chain(n);
             assert_eq!(mck.dense(), n < DENSE_BELOW);
             let omega = [3.0, 50.0, 120.0];
             let (outs, ins) = (vec![0, n - 1, n / 2], vec![n / 3, 0]);
@@ -519,6 +599,51 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_projection_of_the_outputs_equals_p_times_the_rows() {
+        // P Z⁻¹ L on both paths equals P times the full inverse times L
+        for n in [10, 200] {
+            let mck = damped_chain(n);
+            let pm = Mat::<c64>::from_fn(3, n, |i, j| {
+                c64::new(((i + 1) * (j + 2) % 7) as f64 - 3.0, (i * j % 5) as f64)
+            });
+            let lm = Mat::<c64>::from_fn(n, 2, |i, j| c64::new((i % 3) as f64, (j + i % 2) as f64));
+            let omega = [3.0, 77.0];
+            let mut out = vec![c64::new(0.0, 0.0); 2 * 3 * 2];
+            mck.response(
+                &omega,
+                Outputs::Project(pm.as_ref()),
+                Loads::Vectors(lm.as_ref()),
+                &mut out,
+                2,
+            )
+            .unwrap();
+            for (k, &w) in omega.iter().enumerate() {
+                let want = &pm * dense_ref(n, &mck, w) * &lm;
+                for a in 0..3 {
+                    for b in 0..2 {
+                        let g = out[k * 6 + a * 2 + b];
+                        let e = want[(a, b)];
+                        assert!(
+                            (g - e).norm() < 1e-9 * e.norm().max(1e-12),
+                            "n={n}: {g} vs {e}"
+                        );
+                    }
+                }
+            }
+            let bad = Mat::<c64>::zeros(3, n + 1);
+            assert!(mck
+                .response(
+                    &omega,
+                    Outputs::Project(bad.as_ref()),
+                    Loads::Unit(&[0]),
+                    &mut out[..6],
+                    1
+                )
+                .is_err());
         }
     }
 

@@ -3,7 +3,7 @@
 
 use crate::convert::{indices, mat, run_detached, stack_diag, values};
 use fbsfast_core::c64;
-use fbsfast_core::direct::{Csc, Loads, Mck};
+use fbsfast_core::direct::{Csc, Loads, Mck, Outputs};
 use fbsfast_core::synthesis::{modal_sum as core_modal_sum, Shapes};
 use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyValueError;
@@ -70,7 +70,7 @@ fn csc_parts(name: &str, a: &PyCsc<'_>) -> PyResult<(Vec<usize>, Vec<usize>, Vec
 /// Receptance `(nf, p, q)` of `K − ω²M + iωC + Σ g_j(ω) E_j` at rows
 /// `outputs`, columns `inputs`; `terms` are `(E_j as CSC, g_j per line)`.
 #[pyfunction]
-#[pyo3(signature = (n, m, k, c, omega, outputs, inputs, threads, terms=None, loads=None))]
+#[pyo3(signature = (n, m, k, c, omega, outputs, inputs, threads, terms=None, loads=None, projection=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn mck_receptance<'py>(
     py: Python<'py>,
@@ -84,6 +84,7 @@ pub fn mck_receptance<'py>(
     threads: usize,
     terms: Option<Vec<(PyCsc<'py>, PyReadonlyArray1<'py, c64>)>>,
     loads: Option<PyReadonlyArray2<'py, c64>>,
+    projection: Option<PyReadonlyArray2<'py, c64>>,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
     let (mp, mi, mv) = csc_parts("M", &m)?;
     let mut term_parts = Vec::new();
@@ -98,7 +99,17 @@ pub fn mck_receptance<'py>(
     let w: Vec<f64> = values("freq", &omega)?;
     let lv = loads.as_ref().map(|l| mat("loads", l)).transpose()?;
     let q = lv.map(|v| v.ncols()).unwrap_or(inputs.len());
-    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[w.len(), outputs.len(), q])?;
+    let pv = projection
+        .as_ref()
+        .map(|p| mat("projection", p))
+        .transpose()?;
+    if pv.is_some() && !outputs.is_empty() {
+        return Err(PyValueError::new_err(
+            "give outputs or a projection, not both",
+        ));
+    }
+    let p = pv.map(|v| v.nrows()).unwrap_or(outputs.len());
+    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[w.len(), p, q])?;
     {
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
@@ -140,7 +151,11 @@ pub fn mck_receptance<'py>(
                 Some(v) => Loads::Vectors(v),
                 None => Loads::Unit(&inputs),
             };
-            model.response(&w, &outputs, l, buf, threads)
+            let o = match pv {
+                Some(v) => Outputs::Project(v),
+                None => Outputs::Rows(&outputs),
+            };
+            model.response(&w, o, l, buf, threads)
         })?;
     }
     Ok(out)

@@ -1,0 +1,21 @@
+"""Component mode synthesis that feeds FBS and sensitivity studies.
+
+- :mod:`~fbsfast.cms.components`, :mod:`~fbsfast.cms.links`,
+  :mod:`~fbsfast.cms.coupling` — fictitious-mass modal coupling
+  (``../seeds/001``, eqs. 1–21, 27): components' normal modes computed with
+  masses loading their interfaces, coupled through soft, structural and rigid
+  links; the coupled modes and FRFs, and their sensitivities to link
+  stiffness, loss factor, damper and mass and to component natural
+  frequencies, from one LU per line;
+- :mod:`~fbsfast.cms.craig_bampton` — Craig–Bampton reduction (Ch. 2.5):
+  boundary DoFs plus fixed-interface modes, the reduced model's FRFs usable
+  in :class:`~fbsfast.Assembly`.
+"""
+
+from .components import Component, fictitious_mass_matrix
+from .coupling import CoupledModes, ModalCoupling
+from .craig_bampton import CraigBampton, craig_bampton
+from .links import LINK_PARAMETERS, Link
+
+__all__ = ["Component", "fictitious_mass_matrix", "Link", "LINK_PARAMETERS", "ModalCoupling", "CoupledModes",
+           "CraigBampton", "craig_bampton"]

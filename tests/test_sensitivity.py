@@ -246,3 +246,16 @@ def test_link_damper_and_mass_parameters_equal_central_differences(ds):
     assert rel_err(sw.data[1], ref) <= 1e-11
     with pytest.raises(ValueError, match="must be >= 0"):
         S.apply(asm, {"mass.GUIL": -1.0})
+
+
+def test_identify_recovers_a_link_damper(ds):
+    """``identify`` with a ``damper.C`` parameter beside a stiffness: the
+    validation test is the assembly with the true damper; start 3x off."""
+    asm0 = S.apply(ds.assembly(), {"damper.FRLI1": 1.0})
+    truth = S.apply(asm0, {"damper.FRLI1": 300.0})
+    outs, ins = ds.compared_outputs, ds.compared_inputs
+    validation = truth.couple(outs, ins)
+    fit = identify(asm0, validation, {"damper.FRLI1": 900.0, "stiffness.GUIL": 3e5}, band=(5.0, 400.0),
+                   multi_start=0)
+    assert abs(fit.values["damper.FRLI1"] / 300.0 - 1) < 1e-3, fit.values
+    assert abs(fit.values["stiffness.GUIL"] / 1e5 - 1) < 1e-3, fit.values

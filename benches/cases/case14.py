@@ -100,6 +100,20 @@ def run(bench: Bench) -> CaseResult:
 
     contenders.append(Contender("fbsfast synthesis + Assembly.couple, 200 free modes each", fbs_from_modes,
                                 "fbsfast", "ModalModel.frf of both components, then LM-FBS"))
+    # per core: fbsfast on one thread against numpy on one BLAS thread, 200 modes
+    from threadpoolctl import threadpool_limits
+
+    mc200 = systems[200]
+    numpy200 = contenders[0].fn
+
+    def numpy_one_thread():
+        with threadpool_limits(limits=1, user_api="blas"):
+            return numpy200()
+
+    contenders.append(Contender("numpy modal coupling, 200 modes, 1 BLAS thread", numpy_one_thread, "numpy",
+                                "the same, threadpoolctl limits=1"))
+    contenders.append(Contender("fbsfast ModalCoupling.frf, 200 modes, threads=1",
+                                lambda: mc200.frf(freq, outs, ins, threads=1).data, "fbsfast", "one core"))
     check = ErrorCheck(contenders[0].name)
     interleave("14", contenders, bench.repeat, check)
     res = CaseResult("14", f"fictitious-mass modal coupling of two {A.n}-DoF frames, {nf} lines, "
@@ -117,4 +131,24 @@ def run(bench: Bench) -> CaseResult:
     res.notes.append(f"FBS of the exact component FRFs: {e:.2e} against the assembled model (exact up to rounding)")
     res.notes.append("the error column compares every route with the numpy modal coupling at 200 modes: the "
                      "20-mode and FBS rows differ from it by their truncation, not by rounding")
+    # the floor: the LU flops of the 400 x 400 complex W per line at a measured large complex GEMM rate
+    import time
+
+    g = np.random.default_rng(0).standard_normal((1024, 1024)) * (1 + 1j)
+    rates = {}
+    for label, lim in (("1 thread", 1), ("all cores", None)):
+        with threadpool_limits(limits=lim, user_api="blas"):
+            g @ g
+            t0 = time.perf_counter()
+            for _ in range(3):
+                g @ g
+            rates[label] = 3 * 8 * 1024**3 / (time.perf_counter() - t0)  # real flops/s
+    n = mc200.n
+    flops = nf * 8 / 3 * n**3  # complex LU of W per line, in real flops (the solves and products are O(n^2))
+    fb1 = res.get("fbsfast ModalCoupling.frf, 200 modes, threads=1").measured.best
+    fbn = res.get("fbsfast ModalCoupling.frf, 200 modes each").measured.best
+    res.notes.append(f"floor: {flops / 1e9:.0f} Gflop of LU ({n} x {n} complex per line) at the complex GEMM rate "
+                     f"({rates['1 thread'] / 1e9:.1f} Gflop/s on 1 thread, {rates['all cores'] / 1e9:.1f} on all "
+                     f"cores): {flops / rates['1 thread']:.2f} s / {flops / rates['all cores']:.2f} s; fbsfast takes "
+                     f"{fb1 / (flops / rates['1 thread']):.1f}x / {fbn / (flops / rates['all cores']):.1f}x that")
     return res

@@ -134,12 +134,16 @@ pub struct Factorizer {
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
     probe: Mat<c64>,
+    probe_tmp: Vec<c64>,
+    probe_tmp_re: Vec<f64>,
     // Intermediates of x·V_r and U_rᴴ·y, and the explicit Cc⁺ when applying
     // it to many vectors is cheaper than applying the factors twice.
     tmp: Mat<c64>,
     pinv: Mat<c64>,
     scaled_u: Mat<c64>,
     last_inv_norm1: f64,
+    /// Largest over smallest pivot modulus of the last LU (an upper estimate).
+    pivot_ratio: f64,
     factors: Factors,
     buf: MemBuffer,
 }
@@ -203,10 +207,13 @@ impl Factorizer {
             perm: workspace::vec(lu_dim, 0)?,
             perm_inv: workspace::vec(lu_dim, 0)?,
             probe: workspace::mat(lu_dim, 1)?,
+            probe_tmp: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
+            probe_tmp_re: workspace::vec(lu_dim, 0.0)?,
             tmp: workspace::mat(k, max_rhs.max(1))?,
             pinv: workspace::mat(n, m)?,
             scaled_u: workspace::mat(m, k)?,
             last_inv_norm1: f64::NAN,
+            pivot_ratio: f64::NAN,
             factors: Factors::Svd,
             buf: workspace::buffer(StackReq::any_of(&req))?,
         })
@@ -232,8 +239,9 @@ impl Factorizer {
     ///
     /// - `Svd`: [`Self::factor_pinv`], the truncated pseudo-inverse (an LU
     ///   stands in where it is certified to give the same answer);
-    /// - `Lu`: LU with its condition estimate; the SVD where a pivot is zero
-    ///   or the estimate is above [`LU_SINGULAR_COND`];
+    /// - `Lu`: [`Self::factor_lu_plain`], LU with singularity detection from
+    ///   its pivots; where the report is asked for, with its condition
+    ///   estimate as well, the SVD also where that is above [`LU_SINGULAR_COND`];
     /// - `Auto`: LU where the estimate is at most `cond_limit` and the
     ///   truncation keeps everything, the pseudo-inverse elsewhere.
     ///
@@ -244,6 +252,9 @@ impl Factorizer {
         match self.opts.method {
             Method::Svd => self.factor_pinv(c, line),
             _ if self.m != self.n => self.factor_pinv(c, line),
+            // Without a report only singularity matters: the pivots tell it,
+            // and the condition estimate (as costly as the LU at m = 60) is skipped.
+            Method::Lu if !self.opts.singular_values => self.factor_lu_plain(c, line),
             Method::Lu => match self.factor_lu(c) {
                 Some(info) if info.cond <= LU_SINGULAR_COND => Ok(info),
                 _ => self.factor_pinv(c, line),
@@ -375,7 +386,7 @@ impl Factorizer {
     /// LU of a square `c` with its 1-norm condition estimate; `None` if a
     /// pivot is exactly zero or not finite.
     fn factor_lu(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
-        let norm1 = norm1(c);
+        let norm1 = norm1_with(c, &mut self.probe_tmp_re);
         if !self.lu_in_place(c) {
             return None;
         }
@@ -389,16 +400,26 @@ impl Factorizer {
         })
     }
 
-    /// The policy of variant sweeps: with `Method::Lu` a plain LU, without
-    /// the condition estimate (for many solves of well-posed matrices the
-    /// estimate costs more than the factorisation; BENCHMARKS.md case 12),
-    /// the SVD only where a pivot is exactly zero or not finite; any other
-    /// method as [`Self::factor`].
+    /// The policy of variant sweeps: with `Method::Lu` always
+    /// [`Self::factor_lu_plain`] (also where a report is asked for: for many
+    /// solves of well-posed matrices the condition estimate costs more than
+    /// the factorisation; BENCHMARKS.md case 12); any other method as
+    /// [`Self::factor`].
     pub fn factor_uncertified(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
         if self.opts.method != Method::Lu {
             return self.factor(c, line);
         }
-        if self.m == self.n && self.lu_in_place(c) {
+        self.factor_lu_plain(c, line)
+    }
+
+    /// An LU without a condition estimate; the SVD where the line is
+    /// numerically singular by its pivots: one zero or not finite, or the
+    /// largest pivot modulus more than [`LU_SINGULAR_COND`] times the
+    /// smallest (a pivot at rounding level of the others: the redundant
+    /// constraints of a doubly connected DoF give one). The reported `cond`
+    /// is NaN: not estimated.
+    pub fn factor_lu_plain(&mut self, c: MatRef<'_, c64>, line: usize) -> Result<LineInfo> {
+        if self.m == self.n && self.lu_in_place(c) && self.pivot_ratio <= LU_SINGULAR_COND {
             self.factors = Factors::Lu;
             self.rank = self.m;
             return Ok(LineInfo {
@@ -439,6 +460,8 @@ impl Factorizer {
         })
     }
 
+    /// LU of `c` into the workspace; whether every pivot is non-zero and
+    /// finite. Records the ratio of the largest to the smallest pivot modulus.
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
         self.lu.copy_from(c);
         let stack = MemStack::new(&mut self.buf);
@@ -450,11 +473,16 @@ impl Factorizer {
             stack,
             Default::default(),
         );
-        (0..self.m).all(|i| {
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for i in 0..self.m {
             let d = self.lu[(i, i)];
             let a = d.re.abs().max(d.im.abs());
-            a > 0.0 && a.is_finite()
-        })
+            lo = lo.min(a);
+            hi = hi.max(a);
+        }
+        // max(|re|, |im|) is within √2 of the modulus
+        self.pivot_ratio = hi / lo * std::f64::consts::SQRT_2;
+        lo > 0.0 && hi.is_finite()
     }
 
     /// Whether the LU answer equals the truncated pseudo-inverse's.
@@ -524,32 +552,19 @@ impl Factorizer {
         est.max(alt)
     }
 
+    /// `probe ← C⁻¹ probe` (or `C⁻ᴴ probe`) from the packed factors of
+    /// `P C = L U`, one vector: plain column sweeps over the factors, which
+    /// for one right-hand side cost a fraction of a general triangular
+    /// solve's set-up (the estimate does five to seven of them per line).
     fn lu_solve_probe(&mut self, adjoint: bool) {
-        let stack = MemStack::new(&mut self.buf);
-        // SAFETY: perm/perm_inv were written by lu_in_place as inverse permutations.
-        let perm = unsafe { PermRef::new_unchecked(&self.perm, &self.perm_inv, self.m) };
-        let lu = self.lu.as_ref();
-        if adjoint {
-            lu_solve::solve_transpose_in_place_with_conj(
-                lu,
-                lu,
-                perm,
-                Conj::Yes,
-                self.probe.as_mut(),
-                Par::Seq,
-                stack,
-            );
-        } else {
-            lu_solve::solve_in_place_with_conj(
-                lu,
-                lu,
-                perm,
-                Conj::No,
-                self.probe.as_mut(),
-                Par::Seq,
-                stack,
-            );
-        }
+        let b = self.probe.col_as_slice_mut(0);
+        solve_vec(
+            self.lu.as_ref(),
+            &self.perm,
+            &mut self.probe_tmp,
+            b,
+            adjoint,
+        );
     }
 
     fn probe_norm1(&self) -> f64 {
@@ -767,10 +782,145 @@ impl Factorizer {
     }
 }
 
+/// `b ← C⁻¹ b` (or `C⁻ᴴ b`) for one vector from the packed factors `lu`
+/// of `P C = L U` (`t`: scratch of the same length), compiled for the
+/// widest vector unit the processor has.
+fn solve_vec(lu: MatRef<'_, c64>, perm: &[usize], t: &mut [c64], b: &mut [c64], adjoint: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the features were detected at run time.
+        return unsafe { solve_vec_avx2(lu, perm, t, b, adjoint) };
+    }
+    solve_vec_generic(lu, perm, t, b, adjoint)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn solve_vec_avx2(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    t: &mut [c64],
+    b: &mut [c64],
+    adjoint: bool,
+) {
+    solve_vec_generic(lu, perm, t, b, adjoint)
+}
+
+#[inline(always)]
+fn solve_vec_generic(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    t: &mut [c64],
+    b: &mut [c64],
+    adjoint: bool,
+) {
+    let n = b.len();
+    let col = |j: usize| -> &[c64] {
+        // SAFETY: the factors are a column-major n × n matrix (unit row stride).
+        unsafe { std::slice::from_raw_parts(lu.ptr_at(0, j), n) }
+    };
+    if !adjoint {
+        // L U x = P b
+        for i in 0..n {
+            t[i] = b[perm[i]];
+        }
+        for j in 0..n {
+            let z = t[j];
+            axpy_neg(&mut t[j + 1..n], &col(j)[j + 1..n], z);
+        }
+        for j in (0..n).rev() {
+            let c = col(j);
+            let z = t[j] / c[j];
+            t[j] = z;
+            axpy_neg(&mut t[..j], &c[..j], z);
+        }
+        b.copy_from_slice(&t[..n]);
+    } else {
+        // Cᴴ = Uᴴ Lᴴ P: Uᴴ w = b, Lᴴ v = w, x = Pᵀ v
+        for j in 0..n {
+            let c = col(j);
+            let dot = dot_conj(&c[..j], &b[..j]);
+            b[j] = (b[j] - dot) / c[j].conj();
+        }
+        for j in (0..n).rev() {
+            let dot = dot_conj(&col(j)[j + 1..n], &b[j + 1..n]);
+            b[j] -= dot;
+        }
+        for i in 0..n {
+            t[perm[i]] = b[i];
+        }
+        b.copy_from_slice(&t[..n]);
+    }
+}
+
+/// `t -= a · z`, in real arithmetic on the interleaved parts so that it
+/// vectorises.
+#[inline(always)]
+fn axpy_neg(t: &mut [c64], a: &[c64], z: c64) {
+    for (ti, ai) in t.iter_mut().zip(a) {
+        ti.re -= ai.re * z.re - ai.im * z.im;
+        ti.im -= ai.re * z.im + ai.im * z.re;
+    }
+}
+
+/// `Σ conj(a_i) b_i` with four partial sums (a sequential float sum does
+/// not vectorise).
+#[inline(always)]
+fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
+    let (mut re, mut im) = ([0.0f64; 4], [0.0f64; 4]);
+    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for k in 0..4 {
+            re[k] += x[k].re * y[k].re + x[k].im * y[k].im;
+            im[k] += x[k].re * y[k].im - x[k].im * y[k].re;
+        }
+    }
+    let mut out = c64::new(re.iter().sum(), im.iter().sum());
+    for (x, y) in ar.iter().zip(br) {
+        out += x.conj() * y;
+    }
+    out
+}
+
 /// The 1-norm (largest column sum of moduli) of a matrix.
+///
+/// Summed along the unit stride with `√(re² + im²)` (vectorised); only a
+/// result that over- or underflows is summed again with [`modulus`].
 pub fn norm1(c: MatRef<'_, c64>) -> f64 {
-    (0..c.ncols())
-        .map(|j| (0..c.nrows()).map(|i| modulus(c[(i, j)])).sum::<f64>())
+    norm1_with(c, &mut vec![0.0; c.ncols()])
+}
+
+/// [`norm1`] with the caller's scratch of at least `c.ncols()` column sums.
+pub fn norm1_with(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
+    let (m, n) = c.shape();
+    let quick = |z: &c64| (z.re * z.re + z.im * z.im).sqrt();
+    let fast = if c.col_stride() == 1 && m > 0 {
+        // row-major: accumulate the column sums row by row
+        let sums = &mut sums[..n];
+        sums.fill(0.0);
+        for i in 0..m {
+            // SAFETY: row i of a matrix with unit column stride is n consecutive values.
+            let row = unsafe { std::slice::from_raw_parts(c.ptr_at(i, 0), n) };
+            sums.iter_mut().zip(row).for_each(|(s, z)| *s += quick(z));
+        }
+        sums.iter().copied().fold(0.0, f64::max)
+    } else if c.row_stride() == 1 && n > 0 {
+        (0..n)
+            .map(|j| {
+                // SAFETY: column j of a matrix with unit row stride is m consecutive values.
+                let col = unsafe { std::slice::from_raw_parts(c.ptr_at(0, j), m) };
+                col.iter().map(quick).sum::<f64>()
+            })
+            .fold(0.0, f64::max)
+    } else {
+        f64::NAN
+    };
+    if fast.is_normal() && fast < f64::MAX / 4.0 && fast > 1e-150 {
+        return fast;
+    }
+    (0..n)
+        .map(|j| (0..m).map(|i| modulus(c[(i, j)])).sum::<f64>())
         .fold(0.0, f64::max)
 }
 
@@ -783,5 +933,218 @@ pub fn modulus(z: c64) -> f64 {
         s.sqrt()
     } else {
         z.norm()
+    }
+}
+
+#[cfg(test)]
+mod probe {
+    use super::*;
+    use faer::Mat;
+
+    fn rand_mat(m: usize, n: usize, seed: u64) -> Mat<c64> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / (1u64 << 53) as f64 - 0.5
+        };
+        Mat::from_fn(m, n, |_, _| c64::new(next(), next()))
+    }
+
+    fn dense_inverse(a: &Mat<c64>) -> Mat<c64> {
+        let n = a.nrows();
+        let mut f = Factorizer::new(n, n, n, SolveOptions::default()).unwrap();
+        assert!(f.lu_in_place(a.as_ref()));
+        f.factors = Factors::Lu;
+        let eye = Mat::<c64>::from_fn(n, n, |i, j| c64::new((i == j) as u8 as f64, 0.0));
+        let mut inv = Mat::<c64>::zeros(n, n);
+        f.solve_right(eye.as_ref(), inv.as_mut());
+        inv
+    }
+
+    #[test]
+    fn probe_solves_match_the_inverse() {
+        for n in [1usize, 2, 7, 31] {
+            let a = rand_mat(n, n, n as u64 + 3);
+            let inv = dense_inverse(&a);
+            let mut f = Factorizer::new(n, n, 1, SolveOptions::default()).unwrap();
+            assert!(f.lu_in_place(a.as_ref()));
+            let b = rand_mat(n, 1, 7);
+            for adjoint in [false, true] {
+                f.probe
+                    .col_as_slice_mut(0)
+                    .copy_from_slice(b.col_as_slice(0));
+                f.lu_solve_probe(adjoint);
+                let op = if adjoint {
+                    inv.adjoint().to_owned()
+                } else {
+                    inv.clone()
+                };
+                let want = &op * &b;
+                let err = (0..n)
+                    .map(|i| (f.probe[(i, 0)] - want[(i, 0)]).norm())
+                    .fold(0.0, f64::max);
+                assert!(
+                    err < 1e-10 * want.norm_max().max(1.0),
+                    "n {n} adjoint {adjoint}: {err}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn condition_estimate_brackets_the_true_norm() {
+        for (k, n) in [(0u64, 5usize), (1, 30), (2, 60), (3, 61)] {
+            let mut a = rand_mat(n, n, 100 + k);
+            // a graded, ill-conditioned variant as well
+            for scale in [1.0f64, 1e-6] {
+                for j in 0..n {
+                    for i in 0..n {
+                        a[(i, j)] *= c64::new(scale.powf(j as f64 / n as f64), 0.0);
+                    }
+                }
+                let exact = norm1(a.as_ref()) * norm1(dense_inverse(&a).as_ref());
+                let mut f = Factorizer::new(n, n, 1, SolveOptions::default()).unwrap();
+                let est = f.factor_lu(a.as_ref()).unwrap().cond;
+                assert!(
+                    est <= exact * (1.0 + 1e-9),
+                    "n {n}: estimate {est} above {exact}"
+                );
+                assert!(
+                    est >= exact / 10.0,
+                    "n {n}: estimate {est} far below {exact}"
+                );
+                assert_eq!(norm1(a.as_ref()), {
+                    let mut sums = vec![0.0; n];
+                    norm1_with(a.as_ref().transpose().transpose(), &mut sums)
+                });
+            }
+        }
+    }
+
+    /// Where the time of a small-interface line goes (issue 17):
+    /// `cargo test --release -p fbsfast-core small_lu_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn small_lu_timing() {
+        for m in [30usize, 60, 120] {
+            let q = 6;
+            let lines: Vec<Mat<c64>> = (0..64).map(|k| rand_mat(m, m, k as u64)).collect();
+            let y = rand_mat(m, q, 99);
+            let x = rand_mat(201, m, 98);
+            let mut w = Mat::<c64>::zeros(m, q);
+            let mut out = Mat::<c64>::zeros(201, q);
+            let n = (2_000_000 / (m * m)).max(200);
+            let time = |f: &mut dyn FnMut(usize)| {
+                let t = std::time::Instant::now();
+                for k in 0..n {
+                    f(k);
+                }
+                t.elapsed().as_secs_f64() * 1e6 / n as f64
+            };
+            for (name, method) in [("lu", Method::Lu), ("svd", Method::Svd)] {
+                let opts = SolveOptions {
+                    method,
+                    ..Default::default()
+                };
+                let mut f = Factorizer::new(m, m, q, opts).unwrap();
+                let t_factor = time(&mut |k| {
+                    f.factor(lines[k % 64].as_ref(), k).unwrap();
+                });
+                let t_lu = time(&mut |k| {
+                    f.lu_in_place(lines[k % 64].as_ref());
+                });
+                let t_est = time(&mut |_| {
+                    f.inv_norm1_estimate();
+                });
+                let t_probe = time(&mut |_| {
+                    f.probe.fill(c64::new(1.0, 0.0));
+                    f.lu_solve_probe(false);
+                });
+                let t_probe_adj = time(&mut |_| {
+                    f.probe.fill(c64::new(1.0, 0.0));
+                    f.lu_solve_probe(true);
+                });
+                let t_norm = time(&mut |k| {
+                    std::hint::black_box(norm1(lines[k % 64].as_ref()));
+                });
+                println!("m={m}: one probe solve {t_probe:.2} us, adjoint {t_probe_adj:.2}, norm1 {t_norm:.2}");
+                let t_solve = time(&mut |_| {
+                    f.solve_right(y.as_ref(), w.as_mut());
+                });
+                let t_mm = time(&mut |_| {
+                    matmul(
+                        out.as_mut(),
+                        Accum::Add,
+                        x.as_ref(),
+                        w.as_ref(),
+                        c64::new(-1.0, 0.0),
+                        Par::Seq,
+                    );
+                });
+                println!(
+                    "m={m} {name}: factor {t_factor:.1} us (lu {t_lu:.1}, estimate {t_est:.1}), solve {t_solve:.1}, 201xm x m x6 product {t_mm:.1}"
+                );
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod probe_gather {
+    use faer::c64;
+
+    /// `cargo test --release -p fbsfast-core gather_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn gather_timing() {
+        let (nf, n, no, m) = (1024usize, 261usize, 201usize, 60usize);
+        let big: Vec<c64> = (0..nf * n * n).map(|i| c64::new(i as f64, 1.0)).collect();
+        let contig: Vec<c64> = (0..nf * no * m).map(|i| c64::new(i as f64, 1.0)).collect();
+        let mut dst = vec![c64::new(0.0, 0.0); no * m];
+        let mut acc = 0.0;
+        for pass in 0..2 {
+            let t = std::time::Instant::now();
+            for l in 0..nf {
+                let base = l * n * n;
+                for r in 0..no {
+                    let s = &big[base + r * n + no..base + r * n + n];
+                    dst[r * m..(r + 1) * m].copy_from_slice(s);
+                }
+                acc += dst[7].re;
+            }
+            let strided = t.elapsed().as_secs_f64() * 1e6 / nf as f64;
+            let t = std::time::Instant::now();
+            for l in 0..nf {
+                let base = l * n * n;
+                for r in 0..no {
+                    #[cfg(target_arch = "x86_64")]
+                    if r + 6 < no {
+                        let p = big[base + (r + 6) * n + no..].as_ptr() as *const i8;
+                        for cl in (0..m * 16).step_by(64) {
+                            unsafe {
+                                core::arch::x86_64::_mm_prefetch::<
+                                    { core::arch::x86_64::_MM_HINT_T0 },
+                                >(p.add(cl))
+                            };
+                        }
+                    }
+                    let s = &big[base + r * n + no..base + r * n + n];
+                    dst[r * m..(r + 1) * m].copy_from_slice(s);
+                }
+                acc += dst[7].re;
+            }
+            let pref = t.elapsed().as_secs_f64() * 1e6 / nf as f64;
+            let t = std::time::Instant::now();
+            for l in 0..nf {
+                dst.copy_from_slice(&contig[l * no * m..(l + 1) * no * m]);
+                acc += dst[7].re;
+            }
+            let cont = t.elapsed().as_secs_f64() * 1e6 / nf as f64;
+            println!("pass {pass}: strided {strided:.1} us/line, with prefetch {pref:.1}, contiguous {cont:.1} ({acc})");
+        }
     }
 }

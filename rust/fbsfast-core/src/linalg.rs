@@ -459,7 +459,8 @@ pub(crate) mod tests {
             method: Method::Lu,
             ..Default::default()
         };
-        let info = kernel(&e, &c, &e, &opts, &mut inv, false, 1).unwrap();
+        // the estimate is made where the report is asked for (with_sv)
+        let info = kernel(&e, &c, &e, &opts, &mut inv, true, 1).unwrap();
         let exact = crate::factor::norm1(c.line(0)) * crate::factor::norm1(row_major(&inv, m, m));
         let est = info.lines[0].cond;
         // Hager–Higham is a lower bound, almost always within a factor 3.

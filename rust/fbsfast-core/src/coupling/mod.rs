@@ -201,6 +201,8 @@ pub struct Layout {
     /// consecutive constraints on consecutive DoFs with one weight (a
     /// Boolean interface is one run).
     bf_runs: Vec<Vec<Run>>,
+    /// Per block, the spans of local columns its `Bf` runs read (prefetched).
+    bf_spans: Vec<Vec<(usize, usize)>>,
     /// Dense path (either operator dense): the operators per block.
     dense: Option<DenseOperators>,
 }
@@ -301,6 +303,7 @@ impl Layout {
             bf,
             bu_by_block: Vec::new(),
             bf_runs: Vec::new(),
+            bf_spans: Vec::new(),
             dense: None,
         };
         // Both operators take the same path: dense if either is.
@@ -308,6 +311,11 @@ impl Layout {
             layout.bu_by_block = layout.entries_by_block(&layout.bu, "Bu", true)?;
             let bf_entries = layout.entries_by_block(&layout.bf, "Bf", false)?;
             layout.bf_runs = bf_entries.iter().map(|e| weighted_runs(e)).collect();
+            layout.bf_spans = layout
+                .bf_runs
+                .iter()
+                .map(|runs| prefetch_spans(runs))
+                .collect();
         } else {
             layout.dense = Some(DenseOperators::new(&layout)?);
         }
@@ -637,23 +645,23 @@ impl<'a> Coupling<'a> {
     /// names the first non-finite input value they read.
     fn gather(&self, wk: &mut Bufs, line: usize) -> Result<()> {
         let m = self.n_constraints();
-        match (&self.dense, &mut wk.dense) {
-            (Some(plan), Some(dw)) => plan.gather(
-                &self.ys,
-                &self.layout.signs,
-                line,
-                dw,
-                row_major_mut(&mut wk.c, m, m),
-                Some((&mut wk.x, &mut wk.yy)),
-            ),
+        let x_finite = match (&self.dense, &mut wk.dense) {
+            (Some(plan), Some(dw)) => {
+                plan.gather(
+                    &self.ys,
+                    &self.layout.signs,
+                    line,
+                    dw,
+                    row_major_mut(&mut wk.c, m, m),
+                    Some((&mut wk.x, &mut wk.yy)),
+                );
+                all_finite_slice(&wk.x)
+            }
+            // (a tiled x is checked through the result, like Y[R,Q])
             _ => self.gather_sparse(wk, line),
-        }
+        };
         self.add_flexibility(row_major_mut(&mut wk.c, m, m), line);
-        // (a tiled x is checked through the result, like Y[R,Q])
-        if all_finite_slice(&wk.c)
-            && (wk.tiled_x || all_finite_slice(&wk.x))
-            && all_finite_slice(&wk.yy)
-        {
+        if x_finite && all_finite_slice(&wk.c) && all_finite_slice(&wk.yy) {
             Ok(())
         } else {
             Err(self.locate_non_finite(line))
@@ -751,28 +759,58 @@ impl<'a> Coupling<'a> {
 
     /// `x = (Y Bfᵀ)[R,:]`, `y = (Bu Y)[:,Q]` and `Cc = Bu Y Bfᵀ` by gathers:
     /// each needed row of Y is read once, in runs of consecutive DoFs.
-    fn gather_sparse(&self, wk: &mut Bufs, line: usize) {
+    /// Returns whether every value of `x` is finite (checked row by row
+    /// while it is in cache; `Cc` and `y` are checked by the caller).
+    ///
+    /// The rows are short pieces of long rows of `Y` (a 60-DoF interface of
+    /// a 261-DoF block reads 960 of every 4176 bytes), each on its own page:
+    /// the hardware prefetcher hardly starts on them, so the rows a few
+    /// steps ahead are prefetched by hand.
+    fn gather_sparse(&self, wk: &mut Bufs, line: usize) -> bool {
         let (m, q) = (self.n_constraints(), self.q);
-        if !wk.tiled_x {
-            wk.x.fill(ZERO);
-        }
         wk.yy.fill(ZERO);
         wk.c.fill(ZERO);
         let lay = self.layout;
+        let mut finite = true;
         for (b, yb) in self.ys.iter().enumerate() {
             let bf_runs = &lay.bf_runs[b];
-            if !bf_runs.is_empty() && !wk.tiled_x {
-                for &(r, lr) in &self.rows_by_block[b] {
-                    let d = &mut wk.x[r * m..(r + 1) * m];
-                    axpy_runs(yb.row(line, lr), bf_runs, d, lay.signs[b]);
-                }
+            let bf_span = &lay.bf_spans[b];
+            let bu = &lay.bu_by_block[b];
+            for &(_, la, _) in bu.iter().take(PREFETCH_ROWS) {
+                prefetch_span(yb.row(line, la), bf_span);
             }
-            for &(j, la, wa) in &lay.bu_by_block[b] {
+            for (k, &(j, la, wa)) in bu.iter().enumerate() {
+                if let Some(&(_, next, _)) = bu.get(k + PREFETCH_ROWS) {
+                    prefetch_span(yb.row(line, next), bf_span);
+                }
                 let row = yb.row(line, la);
                 axpy_runs(row, &self.col_runs[b], &mut wk.yy[j * q..(j + 1) * q], wa);
                 axpy_runs(row, bf_runs, &mut wk.c[j * m..(j + 1) * m], wa);
             }
+            if wk.tiled_x {
+                continue;
+            }
+            if bf_runs.is_empty() {
+                for &(r, _) in &self.rows_by_block[b] {
+                    wk.x[r * m..(r + 1) * m].fill(ZERO);
+                }
+                continue;
+            }
+            let rows = &self.rows_by_block[b];
+            for &(_, lr) in rows.iter().take(PREFETCH_ROWS) {
+                prefetch_span(yb.row(line, lr), bf_span);
+            }
+            for (k, &(r, lr)) in rows.iter().enumerate() {
+                if let Some(&(_, next)) = rows.get(k + PREFETCH_ROWS) {
+                    prefetch_span(yb.row(line, next), bf_span);
+                }
+                let d = &mut wk.x[r * m..(r + 1) * m];
+                d.fill(ZERO);
+                axpy_runs(yb.row(line, lr), bf_runs, d, lay.signs[b]);
+                finite &= all_finite_slice(d);
+            }
         }
+        finite
     }
 
     /// The gathered blocks of the kernel form, line by line: `Cc = Bu Y Bfᵀ + Γ`
@@ -1139,6 +1177,51 @@ fn axpy(d: &mut [c64], s: &[c64], a: c64) {
     } else {
         d.iter_mut().zip(s).for_each(|(d, s)| *d += a * s);
     }
+}
+
+/// How many rows ahead the gathers prefetch: enough to cover the memory
+/// latency with the copy of the rows in between.
+const PREFETCH_ROWS: usize = 4;
+
+/// Ask for the cache lines of `row[span.0..span.1]` (a hint: no effect on
+/// results, nothing on targets without a prefetch instruction).
+#[inline(always)]
+fn prefetch_span(row: StridedRow<'_>, spans: &[(usize, usize)]) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(src) = row.as_slice() {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        for &(lo, hi) in spans {
+            let (lo, hi) = (lo.min(src.len()), hi.min(src.len()));
+            if lo >= hi {
+                continue;
+            }
+            let bytes = (hi - lo) * std::mem::size_of::<c64>();
+            let base = src[lo..].as_ptr() as *const i8;
+            // SAFETY: every address prefetched lies within src[lo..hi]
+            // (a prefetch never faults, but stay in bounds all the same).
+            for off in (0..bytes).step_by(64) {
+                unsafe { _mm_prefetch::<_MM_HINT_T0>(base.add(off)) };
+            }
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(base.add(bytes - 1)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (row, spans);
+}
+
+/// The runs' local columns as a few spans to prefetch: runs closer than
+/// a cache line or two are merged.
+fn prefetch_spans(runs: &[Run]) -> Vec<(usize, usize)> {
+    let mut cols: Vec<(usize, usize)> = runs.iter().map(|r| (r.local, r.local + r.len)).collect();
+    cols.sort_unstable();
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for (lo, hi) in cols {
+        match out.last_mut() {
+            Some(last) if lo <= last.1 + 8 => last.1 = last.1.max(hi),
+            _ => out.push((lo, hi)),
+        }
+    }
+    out
 }
 
 /// A task's workspace: the factorizer and the gathered blocks.

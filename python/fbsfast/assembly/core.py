@@ -35,7 +35,7 @@ import numpy as np
 from .. import _core, dofs
 from .._arrays import readable, resolve_threads
 from ..connectors import Connector, Rigid
-from ..frf import FRF, check_same_lines
+from ..frf import FRF, LINE_RTOL, QUANTITIES, check_rtol, check_same_lines
 from ..info import SolveInfo
 from ..options import SolveOptions, solve_options
 
@@ -92,34 +92,80 @@ class Assembly:
     >>> Yc = asm.couple(outputs=["B/mic:S"], inputs=["A/ti:+Z"])
 
     DoFs are named ``substructure/NODE:DIR``; the plain ``NODE:DIR`` is
-    accepted where it is unique among the substructures.
+    accepted where it is unique among the substructures. A reversed label
+    (``A/1:-X``) names the same DoF as ``A/1:+X``: results are labelled and
+    given in the canonical (``+``) frame; use :meth:`FRF.values
+    <fbsfast.FRF.values>` for the numbers along the directions asked.
+
+    Parameters
+    ----------
+    freq_rtol : float, default :data:`fbsfast.frf.LINE_RTOL` (1e-5)
+        How far the frequency lines of two substructures may differ and
+        still be the same lines: ``|f_a - f_b| <= min(freq_rtol * |f|,
+        0.01 * line spacing)`` on every line (the first substructure's lines
+        are used). 1e-5 covers the 6 significant digits of UFF ASCII files;
+        0 demands equal lines. Must be in [0, 0.01).
+
+    Partial substructures (an FRF with a ``present`` mask, e.g. an
+    incomplete UFF matrix) are accepted: a query that needs a missing entry
+    (the interface block, or the requested outputs/inputs against the
+    interface) raises a ``ValueError`` naming it; entries it does not need
+    are never read.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, freq_rtol: float = LINE_RTOL) -> None:
+        self.freq_rtol = check_rtol(freq_rtol, "Assembly: freq_rtol")
         self._subs: dict[str, _Sub] = {}
         self._connections: list[Connection] = []
         self._freq: np.ndarray | None = None
         self._problem: _core.CouplingProblem | None = None
 
     # ------------------------------------------------------------ building
-    def add(self, name: str, frf: Any, *, negate: bool = False) -> Assembly:
-        """Add substructure ``name``: an :class:`~fbsfast.FRF`, or a
-        :class:`~fbsfast.io.LazyFRF` (an HDF5 file, read chunk by chunk by
-        :meth:`couple_to_hdf5`). ``negate=True`` adds ``−Y``: the residual
-        substructure of a decoupling (eq. 4.1 with a negated admittance
-        removes it from an assembly)."""
+    def add(self, name: str, frf: Any, *, negate: bool = False, outputs: Sequence[str] | None = None,
+            inputs: Sequence[str] | None = None, freq: Any = None, quantity: str | None = None,
+            present: Any = None) -> Assembly:
+        """Add substructure ``name``.
+
+        Parameters
+        ----------
+        name : str
+            The substructure's name (no ``/``).
+        frf : FRF, LazyFRF or array_like
+            An :class:`~fbsfast.FRF`; a :class:`~fbsfast.io.LazyFRF` (an
+            HDF5 file, read chunk by chunk by :meth:`couple_to_hdf5`); or a
+            plain array ``(n_lines, n_outputs, n_inputs)`` (pyFBS layout)
+            with ``outputs``, ``inputs`` and ``freq`` given.
+        negate : bool
+            Add ``−Y``: the residual substructure of a decoupling (eq. 4.1
+            with a negated admittance removes it from an assembly).
+        outputs, inputs : sequence of str
+            The array's DoF labels (only with an array).
+        freq : array_like
+            The array's frequencies in Hz (only with an array).
+        quantity : str, optional
+            The array's quantity (default ``"receptance"``; only with an array).
+        present : (n_outputs, n_inputs) bool array, optional
+            Which entries of the array were measured (only with an array).
+        """
         from ..io import LazyFRF
 
         if not isinstance(name, str) or not name or SEP in name:
             raise ValueError(f"substructure name must be a non-empty string without {SEP!r}, got {name!r}")
         if name in self._subs:
             raise ValueError(f"substructure {name!r} is already in the assembly")
-        if not isinstance(frf, (FRF, LazyFRF)):
-            raise ValueError(f"substructure {name!r} must be an fbsfast.FRF or LazyFRF, got {type(frf).__name__}")
+        extra = {k: v for k, v in (("outputs", outputs), ("inputs", inputs), ("freq", freq),
+                                   ("quantity", quantity), ("present", present)) if v is not None}
+        if isinstance(frf, (FRF, LazyFRF)):
+            if extra:
+                raise ValueError(f"substructure {name!r}: {', '.join(extra)} given with an {type(frf).__name__}, "
+                                 "which carries its own; they are only for a plain array")
+        else:
+            frf = _array_frf(name, frf, outputs, inputs, freq, quantity, present)
         if self._freq is None:
             self._freq = frf.freq
         else:
-            check_same_lines(self._freq, frf.freq, f"substructure {name!r} against {next(iter(self._subs))!r}")
+            check_same_lines(self._freq, frf.freq, f"substructure {name!r} against {next(iter(self._subs))!r}",
+                             rtol=self.freq_rtol)
         if self._subs and frf.quantity != next(iter(self._subs.values())).frf.quantity:
             raise ValueError(f"substructure {name!r} is {frf.quantity}; the others are "
                              f"{next(iter(self._subs.values())).frf.quantity} (convert with .to())")
@@ -173,7 +219,7 @@ class Assembly:
                 raise ValueError(f"no connection {name!r}{dofs.closest(name, [c.name for c in self._connections])}")
         for name in substructures:
             self._sub(name)
-        new = Assembly()
+        new = Assembly(freq_rtol=self.freq_rtol)
         for name, s in self._subs.items():
             frf = substructures.get(name, s.frf)
             if name in substructures and (tuple(frf.outputs), tuple(frf.inputs)) != (tuple(s.frf.outputs),
@@ -286,6 +332,31 @@ class Assembly:
             raise ValueError(f"{kind} {dup!r} is given twice (a reversed label names the same DoF)")
         return idx, names
 
+    def interface_dofs(self, name: str) -> list[str]:
+        """The canonical labels of substructure ``name``'s connected DoFs, in
+        connection order (each once)."""
+        self._sub(name)
+        labs = [lab for c in self._connections for sub, ls in ((c.a, c.a_dofs), (c.b, c.b_dofs))
+                if sub == name for lab in ls]
+        return list(dict.fromkeys(labs))
+
+    def require_entries(self, outputs: Sequence[str] = (), inputs: Sequence[str] = ()) -> None:
+        """Raise a ``ValueError`` naming the entry if a query of ``outputs``
+        and ``inputs`` (qualified labels, as :meth:`dof_indices` gives them)
+        needs an FRF entry that a partial substructure lacks. Per
+        substructure the query reads ``Y[o ∪ c, i ∪ c]``: its requested
+        outputs ``o`` and inputs ``i`` and its interface DoFs ``c``."""
+        for name, s in self._subs.items():
+            if not isinstance(s.frf, FRF) or s.frf.present is None:
+                continue
+            iface = self.interface_dofs(name)
+            outs = [x.partition(SEP)[2] for x in outputs if x.partition(SEP)[0] == name]
+            ins = [x.partition(SEP)[2] for x in inputs if x.partition(SEP)[0] == name]
+            rows = list(dict.fromkeys(outs + iface))
+            cols = list(dict.fromkeys(ins + iface))
+            if rows and cols:
+                s.frf.require(rows, cols, what=f"substructure {name!r}")
+
     # ------------------------------------------------------------ the coupling problem
     def problem(self) -> _core.CouplingProblem:
         """The core's coupling problem of this layout: blocks with their DoF
@@ -293,6 +364,7 @@ class Assembly:
         connectors. Built on first use and cached until :meth:`add` or
         :meth:`connect` changes the layout; the FRFs are held, not copied."""
         if self._problem is None:
+            self.require_entries()  # the interface block of every partial substructure
             self._problem = self._build_problem()
         return self._problem
 
@@ -399,6 +471,7 @@ class Assembly:
         rows, out_names = self.dof_indices(outputs, "output")
         cols, in_names = self.dof_indices(inputs, "input")
         problem = self.problem()
+        self.require_entries(out_names, in_names)
         m = problem.n_constraints
         opts = solve_options(options, method=method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc,
                              mode=mode, cond_limit=cond_limit, threads=threads).check(m)
@@ -421,9 +494,10 @@ class Assembly:
         """The gathered per-line blocks of the coupling kernel:
         ``(Cc (nf,m,m), x (nf,p,m), y (nf,m,q), direct (nf,p,q))`` with
         ``Y_C = direct − x Cc⁺ y`` (eq. 4.12)."""
-        rows, _ = self.dof_indices(outputs, "output")
-        cols, _ = self.dof_indices(inputs, "input")
+        rows, out_names = self.dof_indices(outputs, "output")
+        cols, in_names = self.dof_indices(inputs, "input")
         problem = self.problem()
+        self.require_entries(out_names, in_names)
         return self._solve(problem.blocks, rows, cols, resolve_threads(threads))
 
     def forces(self, inputs, *, outputs=None, return_info: bool = False, options: SolveOptions | None = None,
@@ -433,9 +507,10 @@ class Assembly:
         ``outputs`` also ``x = (Y Bfᵀ)[outputs, :]`` and the direct part
         ``Y[outputs, inputs]`` (``Y_C = direct − x λ``: the path terms).
         Returns ``(λ, x, direct, info)`` (None where not asked)."""
-        cols, _ = self.dof_indices(inputs, "input")
-        rows = None if outputs is None else self.dof_indices(outputs, "output")[0]
+        cols, in_names = self.dof_indices(inputs, "input")
+        rows, out_names = (None, []) if outputs is None else self.dof_indices(outputs, "output")
         problem = self.problem()
+        self.require_entries(out_names, in_names)
         m = problem.n_constraints
         opts = solve_options(options, **kw).check(m)
         lam, x, d, raw = self._solve(problem.forces, cols, opts, rows, bool(return_info))
@@ -478,7 +553,7 @@ class Assembly:
                 buffers[name] = np.empty((step, no, ni), dtype=np.complex128)
         for a in range(lo, hi, step):
             sl = slice(a, min(hi, a + step))
-            chunk = Assembly()
+            chunk = Assembly(freq_rtol=self.freq_rtol)
             for name, s in self._subs.items():
                 outs, ins = need[name]
                 if isinstance(s.frf, FRF):
@@ -568,6 +643,39 @@ class Assembly:
         from .sensitivity import sensitivity
 
         return sensitivity(self, outputs, inputs, parameters, **options)
+
+
+def _array_frf(name: str, data: Any, outputs: Any, inputs: Any, freq: Any, quantity: str | None,
+               present: Any) -> FRF:
+    """A substructure given as a plain ``(n_lines, n_outputs, n_inputs)`` array with its labels."""
+    what = f"substructure {name!r}"
+    missing = [k for k, v in (("outputs", outputs), ("inputs", inputs), ("freq", freq)) if v is None]
+    if missing:
+        raise ValueError(f"{what}: a plain array needs {', '.join(missing)}= (its labels and frequencies), "
+                         f"or pass an fbsfast.FRF; got {type(data).__name__} without them")
+    for key, labels in (("outputs", outputs), ("inputs", inputs)):
+        if isinstance(labels, str):
+            raise ValueError(f"{what}: {key} must be a sequence of labels, not one string {labels!r}")
+    q = "receptance" if quantity is None else quantity
+    if q not in QUANTITIES:
+        raise ValueError(f"{what}: quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
+    try:
+        arr = np.asarray(data)
+    except Exception as exc:
+        raise ValueError(f"{what}: data is not an array ({exc})") from None
+    if arr.dtype == object or not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"{what}: data must be a numeric array, got dtype {arr.dtype}")
+    outs, ins = list(outputs), list(inputs)
+    f = np.asarray(freq)
+    expected = (f.size if f.ndim == 1 else -1, len(outs), len(ins))
+    if arr.ndim != 3 or arr.shape != expected:
+        raise ValueError(f"{what}: data has shape {arr.shape}, expected (lines, outputs, inputs) = {expected} "
+                         f"from {f.size if f.ndim == 1 else f.shape} frequencies, {len(outs)} outputs and "
+                         f"{len(ins)} inputs")
+    try:
+        return FRF(f, arr, outs, ins, q, layout="pyfbs", present=present)
+    except ValueError as exc:
+        raise ValueError(f"{what}: {exc}") from None
 
 
 def couple(substructures: dict[str, FRF], connections: Sequence[tuple], outputs, inputs, **kw):

@@ -75,6 +75,10 @@ _DTYPES = (np.dtype(np.complex128), np.dtype(np.complex64))
 #: the layout written; the earlier one (labels in variable-length attributes) is read too
 FORMAT = "fbsfast-frf-2"
 FORMAT_1 = "fbsfast-frf-1"
+#: format 2 with a ``present`` mask (a partial FRF)
+FORMAT_3 = "fbsfast-frf-3"
+#: what a reader reports for a file without a ``format`` attribute
+MINIMAL = "minimal"
 
 
 def _fixed(text: str) -> np.bytes_:
@@ -183,11 +187,14 @@ class HDF5Writer:
     freq, outputs, inputs, quantity : as for :class:`fbsfast.FRF`.
     dtype : ``np.complex128`` (default) or ``np.complex64``.
     chunk_lines : lines per HDF5 chunk; default about 8 MB per chunk.
+    present : ``(n_outputs, n_inputs)`` bool mask of a partial FRF (the
+        file is then format ``fbsfast-frf-3``, which readers before it refuse
+        instead of taking the zeros of the missing entries for data).
     """
 
     def __init__(self, path: Any, freq: Any, outputs: Sequence[str], inputs: Sequence[str],
                  quantity: str = "receptance", *, dtype: Any = np.complex128, chunk_lines: int | None = None,
-                 overwrite: bool = False):
+                 overwrite: bool = False, present: Any = None):
         final = refuse_existing(as_path(path), overwrite)
         self.path = final
         where = self._where = str(final)
@@ -203,6 +210,14 @@ class HDF5Writer:
         self.chunk_lines = _chunk_lines(chunk_lines, self.shape, self.dtype.itemsize, where)
         neg = (osign < 0).any() or (isign < 0).any()
         self._signs = (osign[:, None] * isign[None, :]).astype(np.float64) if neg else None
+        mask = None
+        if present is not None:
+            mask = np.asarray(present)
+            if mask.dtype != np.bool_ or mask.shape != self.shape[1:]:
+                raise ValueError(f"{where}: present must be a bool array of shape (outputs, inputs) = "
+                                 f"{self.shape[1:]}, got {mask.dtype} {mask.shape}")
+            if mask.all():
+                mask = None
         self._written = np.zeros(self.freq.size, dtype=bool)
         self._closed = False
         self._atomic = atomic_path(final, overwrite=overwrite)
@@ -211,12 +226,14 @@ class HDF5Writer:
         try:
             handle = h5py.File(tmp, "w", libver=("v110", "v110"))
             grp = handle.create_group("frf")
-            grp.attrs["format"] = _fixed(FORMAT)
+            grp.attrs["format"] = _fixed(FORMAT if mask is None else FORMAT_3)
             grp.attrs["fbsfast_version"] = _fixed(version())
             grp.attrs["quantity"] = _fixed(self.quantity)
             for name, labels in (("outputs", self.outputs), ("inputs", self.inputs)):
                 grp.create_dataset(name, data=_label_array(labels), chunks=True, fletcher32=True)
             grp.create_dataset("freq", data=self.freq, dtype=np.float64, chunks=True, fletcher32=True)
+            if mask is not None:
+                grp.create_dataset("present", data=mask.astype(np.uint8), chunks=True, fletcher32=True)
             self._data = grp.create_dataset("data", shape=self.shape, dtype=self.dtype,
                                             chunks=(self.chunk_lines,) + self.shape[1:], fletcher32=True)
         except BaseException:
@@ -320,7 +337,7 @@ def write_hdf5(path: Any, frf: FRF, *, dtype: Any = np.complex128, chunk_lines: 
     """Write ``frf`` in the layout of the module documentation, atomically."""
     frf = as_frf(frf)
     with HDF5Writer(path, frf.freq, frf.outputs, frf.inputs, frf.quantity, dtype=dtype,
-                    chunk_lines=chunk_lines, overwrite=overwrite) as w:
+                    chunk_lines=chunk_lines, overwrite=overwrite, present=frf.present) as w:
         step = w.chunk_lines
         for a in range(0, frf.n_lines, step):
             sl = slice(a, min(a + step, frf.n_lines))
@@ -336,6 +353,8 @@ def write_hdf5(path: Any, frf: FRF, *, dtype: Any = np.complex128, chunk_lines: 
 def _text(value: Any) -> Any:
     if isinstance(value, (bytes, np.bytes_)):
         return bytes(value).decode("utf-8")
+    if isinstance(value, np.str_):
+        return str(value)
     if isinstance(value, np.ndarray) and value.ndim == 0:
         return _text(value[()])
     return value
@@ -365,7 +384,7 @@ def _dataset_labels(grp: h5py.Group, name: str, where: str) -> tuple[str, ...]:
     return _labels(ds[()], name, f"/frf/{name}", where)
 
 
-def _labels(value: Any, name: str, what: str, where: str) -> tuple[str, ...]:
+def _labels(value: Any, name: str, what: str, where: str, canonical: bool = True) -> tuple[str, ...]:
     if not isinstance(value, np.ndarray) or value.ndim != 1 or value.size == 0:
         raise ValueError(f"{where}: {what} must be a non-empty 1-D array of labels")
     try:
@@ -374,6 +393,8 @@ def _labels(value: Any, name: str, what: str, where: str) -> tuple[str, ...]:
         raise ValueError(f"{where}: {what} is not UTF-8 text ({exc.reason})") from None
     if not all(isinstance(v, str) for v in labels):
         raise ValueError(f"{where}: {what} holds non-string values")
+    if not canonical:
+        return labels
     canon, _ = canonical_labels(labels, name[:-1], f"{where}: {what}")
     if canon != labels:
         bad = next(a for a, b in zip(labels, canon) if a != b)
@@ -381,13 +402,26 @@ def _labels(value: Any, name: str, what: str, where: str) -> tuple[str, ...]:
     return labels
 
 
-def _dataset(grp: h5py.Group, name: str, where: str) -> h5py.Dataset:
+def _dataset(grp: h5py.Group, name: str, where: str, prefix: str = "/frf/") -> h5py.Dataset:
     if name not in grp:
-        raise ValueError(f"{where}: no dataset /frf/{name}")
+        raise ValueError(f"{where}: no dataset {prefix}{name}")
     obj = grp[name]
     if not isinstance(obj, h5py.Dataset):
-        raise ValueError(f"{where}: /frf/{name} is not a dataset")
+        raise ValueError(f"{where}: {prefix}{name} is not a dataset")
     return obj
+
+
+def _optional_text(grp: h5py.Group, name: str, prefix: str, where: str) -> str | None:
+    """A text attribute (or 0-d string dataset) ``name`` of ``grp``, or None."""
+    if name in grp.attrs:
+        value = _text(grp.attrs[name])
+    elif name in grp and isinstance(grp[name], h5py.Dataset) and grp[name].ndim == 0:
+        value = _text(grp[name][()])
+    else:
+        return None
+    if not isinstance(value, str):
+        raise ValueError(f"{where}: {prefix} {name!r} is not a string")
+    return value
 
 
 class LazyFRF:
@@ -398,38 +432,110 @@ class LazyFRF:
     chunk), ``path``. Use as a context manager, or call :meth:`close`.
     """
 
-    def __init__(self, handle: h5py.File, where: str):
+    def __init__(self, handle: h5py.File, where: str, quantity: str | None = None):
         self._file: h5py.File | None = handle
         self._where = where
+        self._signs: tuple[np.ndarray, np.ndarray] | None = None
         grp = handle.get("frf")
-        if not isinstance(grp, h5py.Group):
-            raise ValueError(f"{where}: no group /frf: not an fbsfast FRF file")
+        if isinstance(grp, h5py.Group) and "format" in grp.attrs:
+            self._fbsfast(grp, where, quantity)
+        elif isinstance(grp, h5py.Group):
+            self._minimal(grp, "/frf/", "data", where, quantity)
+        elif isinstance(grp, h5py.Dataset):
+            self._minimal(handle, "/", "frf", where, quantity)
+        else:
+            have = ", ".join(sorted(handle.keys())) or "nothing"
+            raise ValueError(f"{where}: no FRF found: no group /frf (the fbsfast layout) and no root dataset "
+                             f"frf (the minimal layout: root datasets freq, frf, outputs, inputs; see "
+                             f"docs/files.md); the file's root holds {have}")
+        self.chunk_lines = int(self._data.chunks[0]) if self._data.chunks else default_chunk_lines(*self.shape)
+
+    def _fbsfast(self, grp: h5py.Group, where: str, quantity: str | None) -> None:
+        """The layouts fbsfast writes (``format`` = fbsfast-frf-1/2/3)."""
         fmt = _attr_text(grp, "format", where)
-        if fmt not in (FORMAT, FORMAT_1):
-            raise ValueError(f"{where}: /frf attribute 'format' is {fmt!r}, expected {FORMAT!r}")
+        if fmt not in (FORMAT, FORMAT_1, FORMAT_3):
+            raise ValueError(f"{where}: /frf attribute 'format' is {fmt!r}, expected {FORMAT!r} (or "
+                             f"{FORMAT_1!r}, {FORMAT_3!r}; or no 'format' for the minimal layout)")
+        self.format = fmt
         self.quantity = _attr_text(grp, "quantity", where)
         if self.quantity not in QUANTITIES:
             raise ValueError(f"{where}: /frf attribute 'quantity' is {self.quantity!r}, not one of "
                              f"{sorted(QUANTITIES)}")
-        labels = _dataset_labels if fmt == FORMAT else _attr_labels
+        if quantity is not None and quantity != self.quantity:
+            raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {self.quantity}")
+        labels = _attr_labels if fmt == FORMAT_1 else _dataset_labels
         self.outputs = labels(grp, "outputs", where)
         self.inputs = labels(grp, "inputs", where)
         data = _dataset(grp, "data", where)
-        fr = _dataset(grp, "freq", where)
         if data.dtype not in _DTYPES:
             raise ValueError(f"{where}: /frf/data has dtype {data.dtype}, expected complex128 or complex64")
+        self._finish(grp, "/frf/", data, _dataset(grp, "freq", where), where, fmt == FORMAT_3)
+
+    def _minimal(self, grp: h5py.Group, prefix: str, data_name: str, where: str, quantity: str | None) -> None:
+        """The minimal layout: ``freq``, ``frf`` (root) or ``data`` (in /frf),
+        ``outputs``, ``inputs``; ``quantity`` and ``present`` optional."""
+        self.format = MINIMAL
+        names = ("freq", data_name, "outputs", "inputs")
+        missing = [n for n in names if n not in grp]
+        if missing:
+            raise ValueError(f"{where}: minimal FRF layout under {prefix}: missing dataset(s) "
+                             f"{', '.join(prefix + n for n in missing)} (needed: "
+                             f"{', '.join(prefix + n for n in names)}; see docs/files.md)")
+        q = _optional_text(grp, "quantity", prefix, where)
+        if q is None and quantity is None:
+            raise ValueError(f"{where}: the file does not record the quantity: add the attribute 'quantity' "
+                             f"(receptance, mobility or accelerance) to {prefix.rstrip('/') or '/'}, or pass "
+                             "quantity= to read()")
+        if q is not None and quantity is not None and q != quantity:
+            raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {q!r}")
+        self.quantity = q if q is not None else str(quantity)
+        if self.quantity not in QUANTITIES:
+            raise ValueError(f"{where}: {prefix} attribute 'quantity' is {self.quantity!r}, not one of "
+                             f"{sorted(QUANTITIES)}")
+        raw = []
+        for name in ("outputs", "inputs"):
+            ds = _dataset(grp, name, where, prefix)
+            if ds.dtype.kind not in "SOU":
+                raise ValueError(f"{where}: {prefix}{name} must hold strings (labels NODE:DIR), got dtype {ds.dtype}")
+            raw.append(_labels(ds[()], name, f"{prefix}{name}", where, canonical=False))
+        (self.outputs, osign), (self.inputs, isign) = (
+            canonical_labels(raw[0], "output", f"{where}: {prefix}outputs"),
+            canonical_labels(raw[1], "input", f"{where}: {prefix}inputs"))
+        if (osign < 0).any() or (isign < 0).any():
+            self._signs = (osign.astype(np.float64), isign.astype(np.float64))
+        data = _dataset(grp, data_name, where, prefix)
+        if data.dtype not in _DTYPES and data.dtype.kind not in "fiu":
+            raise ValueError(f"{where}: {prefix}{data_name} has dtype {data.dtype}, expected complex (h5py "
+                             "writes numpy complex128/complex64) or real numbers")
+        self._finish(grp, prefix, data, _dataset(grp, "freq", where, prefix), where, "present" in grp,
+                     data_name)
+
+    def _finish(self, grp: h5py.Group, prefix: str, data: h5py.Dataset, fr: h5py.Dataset, where: str,
+                masked: bool, data_name: str = "data") -> None:
         if fr.ndim != 1 or fr.dtype.kind not in "fiu":
-            raise ValueError(f"{where}: /frf/freq must be a 1-D array of numbers, got shape {fr.shape}, "
+            raise ValueError(f"{where}: {prefix}freq must be a 1-D array of numbers, got shape {fr.shape}, "
                              f"dtype {fr.dtype}")
         expected = (fr.shape[0], len(self.outputs), len(self.inputs))
         if data.shape != expected:
-            raise ValueError(f"{where}: /frf/data has shape {data.shape}, expected (lines, outputs, inputs) = "
-                             f"{expected} from /frf/freq and the label attributes")
-        self.freq = check_freq(fr[()], f"{where}: /frf/freq")
+            hint = ""
+            if data.shape == expected[1:] + expected[:1]:
+                hint = " — that is SDynPy's (outputs, inputs, lines): store np.moveaxis(Y, -1, 0)"
+            raise ValueError(f"{where}: {prefix}{data_name} has shape {data.shape}, expected (lines, outputs, "
+                             f"inputs) = {expected} from {prefix}freq, {prefix}outputs and {prefix}inputs{hint}")
+        self.freq = check_freq(fr[()], f"{where}: {prefix}freq")
+        self.present: np.ndarray | None = None
+        if masked:
+            ds = _dataset(grp, "present", where, prefix)
+            m = ds[()]
+            if ds.shape != expected[1:] or not (m.dtype == np.bool_ or (m.dtype.kind in "iu" and
+                                                                        np.isin(m, (0, 1)).all())):
+                raise ValueError(f"{where}: {prefix}present must be a bool (or 0/1) array of shape (outputs, "
+                                 f"inputs) = {expected[1:]}, got {ds.dtype} {ds.shape}")
+            m = m.astype(bool)
+            self.present = None if m.all() else m
         self._data = data
         self.dtype = data.dtype
         self.shape: tuple[int, int, int] = expected
-        self.chunk_lines = int(data.chunks[0]) if data.chunks else default_chunk_lines(*expected)
 
     # ------------------------------------------------------------------
     @property
@@ -481,7 +587,12 @@ class LazyFRF:
             raise ValueError(f"{self._where}: out must be a C-contiguous complex128 array of shape {shape}, "
                              f"got {got}")
         try:
-            if isinstance(osel, slice) and isinstance(isel, slice):
+            if self.dtype not in _DTYPES:  # real numbers of the minimal layout
+                if isinstance(osel, slice) or isinstance(isel, slice):
+                    out[...] = self._data[sl, osel, isel]
+                else:
+                    out[...] = self._data[sl, osel, :][:, :, ii]
+            elif isinstance(osel, slice) and isinstance(isel, slice):
                 if self.dtype == np.complex128:
                     self._data.read_direct(out, source_sel=np.s_[sl, osel, isel])
                 else:
@@ -500,8 +611,11 @@ class LazyFRF:
                     sub = r[a:a + step]
                     out[a:a + len(sub)] = self._data[_as_slice(sub), osel, :][:, :, ii]
         except (OSError, RuntimeError, KeyError) as exc:
-            raise ValueError(f"{self._where}: cannot read /frf/data lines {r.start}:{r.stop}:{r.step}: {exc} "
+            raise ValueError(f"{self._where}: cannot read the FRF data lines {r.start}:{r.stop}:{r.step}: {exc} "
                              "(truncated or corrupt file)") from None
+        if self._signs is not None:  # reversed labels of a minimal layout, into the canonical frame
+            so, si = self._signs
+            out *= (so if oi is None else so[oi])[None, :, None] * (si if ii is None else si[ii])[None, None, :]
         return out
 
     def _stored_buffer(self, shape: tuple[int, int, int]) -> np.ndarray:
@@ -513,8 +627,14 @@ class LazyFRF:
             buf = self._raw = np.empty(n, dtype=self.dtype)
         return buf[:n].reshape(shape)
 
-    def _frf(self, r: range, data: np.ndarray, outputs: tuple, inputs: tuple) -> FRF:
-        return FRF.from_validated(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity)
+    def _frf(self, r: range, data: np.ndarray, outputs: tuple, inputs: tuple, oi: np.ndarray | None = None,
+             ii: np.ndarray | None = None) -> FRF:
+        mask = self.present
+        if mask is not None:
+            mask = mask[np.ix_(np.arange(mask.shape[0]) if oi is None else oi,
+                               np.arange(mask.shape[1]) if ii is None else ii)]
+            data[:, ~mask] = 0  # missing entries hold 0
+        return FRF.from_validated(self.freq[_as_slice(r)].copy(), data, outputs, inputs, self.quantity, mask)
 
     def read(self, lines: slice | None = None, *, out: np.ndarray | None = None) -> FRF:
         """The FRF of ``lines`` (a slice; ``None``: all), complex128 in memory
@@ -545,7 +665,7 @@ class LazyFRF:
                 raise ValueError(f"{self._where}: {exc}") from None
             sels.append((idx, tuple(known[i] for i in idx), req))
         (oi, outs, oreq), (ii, ins, ireq) = sels
-        block = self._frf(r, self._read(r, oi, ii, out), outs, ins)
+        block = self._frf(r, self._read(r, oi, ii, out), outs, ins, oi, ii)
         if oreq is None and ireq is None:
             return block
         return block.sel(oreq, ireq)
@@ -567,8 +687,10 @@ class LazyFRF:
             yield sl, self.read(sl)
 
 
-def open_hdf5(path: Any) -> LazyFRF:
-    """Open an FRF file read-only and check its layout; a :class:`LazyFRF`."""
+def open_hdf5(path: Any, *, quantity: str | None = None) -> LazyFRF:
+    """Open an FRF file read-only and check its layout; a :class:`LazyFRF`.
+    ``quantity``: for a minimal-layout file that does not record it (if the
+    file records one, they must agree)."""
     path = as_path(path)
     where = str(path)
     if not path.exists():
@@ -578,7 +700,7 @@ def open_hdf5(path: Any) -> LazyFRF:
     except OSError as exc:
         raise ValueError(f"{where}: not a readable HDF5 file ({exc}): truncated, corrupt or not HDF5") from None
     try:
-        return LazyFRF(handle, where)
+        return LazyFRF(handle, where, quantity)
     except (OSError, RuntimeError, KeyError) as exc:
         handle.close()
         raise ValueError(f"{where}: corrupt HDF5 file ({exc})") from None
@@ -587,7 +709,8 @@ def open_hdf5(path: Any) -> LazyFRF:
         raise
 
 
-def read_hdf5(path: Any, lines: slice | None = None) -> FRF:
-    """Read an FRF file (or the lines ``lines``) into memory."""
-    with open_hdf5(path) as lazy:
+def read_hdf5(path: Any, lines: slice | None = None, *, quantity: str | None = None) -> FRF:
+    """Read an FRF file (or the lines ``lines``) into memory (``quantity``:
+    see :func:`open_hdf5`)."""
+    with open_hdf5(path, quantity=quantity) as lazy:
         return lazy.read(lines)

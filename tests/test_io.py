@@ -303,7 +303,8 @@ def test_uff_incomplete_matrix_and_duplicates(tmp_path):
     y = np.ones(5, dtype=complex)
     path = tmp_path / "holes.uff"
     pyuff_write(path, [foreign_58(1, 1, 5, 1, y, x), foreign_58(1, 1, 6, 1, y, x), foreign_58(2, 1, 5, 1, y, x)])
-    _check_refused(path, r"incomplete.*output 2:\+X / input 6:\+X")
+    # read as a partial FRF by default (tests/test_files.py); refused on request
+    _check_refused(path, r"incomplete.*output 2:\+X / input 6:\+X \(3 of the 4 pairs", missing="error")
     dup = tmp_path / "dup.uff"
     pyuff_write(dup, [foreign_58(1, 1, 5, 1, y, x), foreign_58(1, 1, 5, 1, y, x)])
     _check_refused(dup, r"appears twice \(datasets 1 and 2\)")

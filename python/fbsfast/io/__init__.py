@@ -24,14 +24,19 @@ from typing import Any
 
 from ..frf import FRF
 from ._atomic import atomic_path
-from ._common import as_path
+from ._common import FileScan, as_path
 from .hdf5 import HDF5Writer, LazyFRF, create_hdf5, open_hdf5, read_hdf5, write_hdf5
-from .npz import read_npz, write_npz
-from .uff import read_uff, write_uff
+from .npz import read_npz, scan_npz, write_npz
+from .uff import read_uff, scan_uff, snap_to_grid, write_uff
 
 __all__ = [
     "read",
     "write",
+    "scan",
+    "FileScan",
+    "scan_uff",
+    "scan_npz",
+    "snap_to_grid",
     "read_uff",
     "write_uff",
     "open_hdf5",
@@ -58,7 +63,9 @@ def _kind(path: Path) -> str:
 
 def read(path: Any, **kwargs: Any) -> FRF:
     """Read an FRF file, choosing the format by suffix. Keyword arguments go
-    to :func:`read_uff` (``quantity``) or :meth:`LazyFRF.read` (``lines``)."""
+    to :func:`read_uff` (``quantity``, ``entity``, ``missing``,
+    ``snap_freq``), :func:`read_hdf5` (``lines``, ``quantity``) or
+    :func:`read_npz` (``quantity``). The layouts are in ``docs/files.md``."""
     p = as_path(path)
     kind = _kind(p)
     if kind == "uff":
@@ -66,6 +73,26 @@ def read(path: Any, **kwargs: Any) -> FRF:
     if kind == "hdf5":
         return read_hdf5(p, **kwargs)
     return read_npz(p, **kwargs)
+
+
+def scan(path: Any, **kwargs: Any) -> FileScan:
+    """The labels, frequency axis, quantity and entry count of an FRF file
+    (a :class:`FileScan`) from its metadata, without reading the FRF data:
+    UFF (:func:`scan_uff`: the dataset headers only; ``entity``,
+    ``snap_freq``), HDF5 (the labels and frequency datasets; ``quantity``)
+    or npz (every member but the data; ``quantity``)."""
+    p = as_path(path)
+    kind = _kind(p)
+    if kind == "uff":
+        return scan_uff(p, **kwargs)
+    if kind == "npz":
+        return scan_npz(p, **kwargs)
+    import numpy as np
+
+    with open_hdf5(p, **kwargs) as lazy:
+        present = np.ones(lazy.shape[1:], dtype=bool) if lazy.present is None else lazy.present.copy()
+        return FileScan(str(p), "hdf5", lazy.outputs, lazy.inputs, lazy.freq, lazy.quantity, present,
+                        int(present.sum()))
 
 
 def write(path: Any, frf: FRF, **kwargs: Any) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -101,3 +102,49 @@ def first_nonfinite(data: np.ndarray) -> tuple[int, int, int] | None:
         return None
     k, i, j = np.argwhere(bad)[0]
     return int(k), int(i), int(j)
+
+
+@dataclass(frozen=True)
+class FileScan:
+    """What :func:`fbsfast.io.scan` learns of an FRF file from its metadata,
+    without reading the FRF data.
+
+    Attributes
+    ----------
+    path : str
+    format : str
+        ``"uff"``, ``"hdf5"`` or ``"npz"``.
+    outputs, inputs : tuple of str
+        The labels :func:`fbsfast.io.read` would give (canonical).
+    freq : (n_lines,) float64
+        The frequency axis (snapped to its grid as :func:`read_uff` does).
+    quantity : str or None
+        None when the file does not record it.
+    present : (n_outputs, n_inputs) bool
+        Which output × input entries the file holds.
+    n_datasets : int
+        UFF: the FRF datasets 58 found; other formats: the entries present.
+    """
+
+    path: str
+    format: str
+    outputs: tuple[str, ...]
+    inputs: tuple[str, ...]
+    freq: np.ndarray
+    quantity: str | None
+    present: np.ndarray
+    n_datasets: int
+
+    @property
+    def n_lines(self) -> int:
+        return int(self.freq.size)
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.present.all())
+
+    def __repr__(self) -> str:
+        f = self.freq
+        return (f"FileScan({self.path!r}, {self.format}, {self.quantity}, {f.size} lines {f[0]:g}–{f[-1]:g} Hz, "
+                f"{len(self.outputs)} outputs × {len(self.inputs)} inputs, {self.n_datasets} datasets"
+                f"{'' if self.complete else ', partial'})")

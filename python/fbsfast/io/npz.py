@@ -11,11 +11,17 @@ An archive written by :func:`write_npz` (``np.savez``, or
 ``quantity``       0-d unicode: ``receptance``, ``mobility`` or ``accelerance``
 ``format``         0-d unicode ``fbsfast-frf-1``
 ``fbsfast_version`` 0-d unicode
+``present``        ``(n_outputs, n_inputs)`` bool, only for a partial FRF
 =================  ===========================================================
 
-:func:`read_npz` needs the first five (``format``, if present, must match)
-and loads with ``allow_pickle=False``: an archive holding Python objects
-(object arrays) is refused with a ``ValueError``, never unpickled.
+:func:`read_npz` needs ``freq``, ``outputs``, ``inputs`` and the data as
+``data`` or ``frf`` (the minimal layout a user writes with ``np.savez``;
+see ``docs/files.md``); ``quantity`` may be left out when ``quantity=`` is
+passed; ``format``, if present, must match; labels may be unicode or byte
+strings and may be reversed (``1:-X``: negated on reading); the data may be
+real or complex. It loads with ``allow_pickle=False``: an archive holding
+Python objects (object arrays) is refused with a ``ValueError``, never
+unpickled.
 """
 
 from __future__ import annotations
@@ -29,11 +35,12 @@ import numpy as np
 
 from ..frf import FRF
 from ._atomic import atomic_path, refuse_existing
-from ._common import FORMAT, as_frf, as_path, canonical_labels, check_storable, version
+from ._common import FORMAT, FileScan, as_frf, as_path, canonical_labels, check_storable, version
 
-__all__ = ["read_npz", "write_npz"]
+__all__ = ["read_npz", "write_npz", "scan_npz"]
 
-_REQUIRED = ("freq", "data", "outputs", "inputs", "quantity")
+_REQUIRED = ("freq", "outputs", "inputs")
+_OPTIONAL = ("quantity", "format", "present")
 
 
 def write_npz(path: Any, frf: FRF, *, overwrite: bool = False, compressed: bool = False) -> None:
@@ -42,7 +49,8 @@ def write_npz(path: Any, frf: FRF, *, overwrite: bool = False, compressed: bool 
     frf = as_frf(frf)
     final = refuse_existing(as_path(path), overwrite)
     check_storable(frf.outputs + frf.inputs, str(final))
-    arrays = {
+    arrays = {} if frf.present is None else {"present": np.array(frf.present, dtype=bool)}
+    arrays |= {
         "format": np.array(FORMAT),
         "fbsfast_version": np.array(version()),
         "quantity": np.array(frf.quantity),
@@ -58,6 +66,11 @@ def write_npz(path: Any, frf: FRF, *, overwrite: bool = False, compressed: bool 
 
 
 def _unicode(arr: np.ndarray, key: str, where: str, ndim: int) -> Any:
+    if arr.dtype.kind == "S" and arr.ndim == ndim:  # byte strings (np.array([b"1:+X"]), h5py habits)
+        try:
+            arr = np.char.decode(arr, "utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{where}: '{key}' is not UTF-8 text ({exc.reason})") from None
     if arr.dtype.kind != "U" or arr.ndim != ndim:
         shape = "a 0-d" if ndim == 0 else "a 1-D"
         raise ValueError(f"{where}: '{key}' must be {shape} unicode array, got dtype {arr.dtype}, "
@@ -70,12 +83,17 @@ _CORRUPT = (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError
             UnicodeDecodeError, struct.error, zlib.error, TypeError, IndexError)
 
 
-def _members(archive: Any, where: str) -> dict[str, np.ndarray]:
+def _members(archive: Any, where: str, with_data: bool = True) -> dict[str, np.ndarray]:
     missing = [k for k in _REQUIRED if k not in archive.files]
+    data_key = "data" if "data" in archive.files else "frf" if "frf" in archive.files else None
+    if data_key is None:
+        missing.append("data (or frf)")
     if missing:
-        raise ValueError(f"{where}: the archive lacks {', '.join(repr(m) for m in missing)}")
+        raise ValueError(f"{where}: the archive lacks {', '.join(repr(m) for m in missing)} (an FRF archive "
+                         f"holds freq, data or frf, outputs, inputs and quantity; it holds "
+                         f"{', '.join(archive.files) or 'nothing'}; see docs/files.md)")
     arrays = {}
-    for key in _REQUIRED + (("format",) if "format" in archive.files else ()):
+    for key in _REQUIRED + ((data_key,) if with_data else ()) + tuple(k for k in _OPTIONAL if k in archive.files):
         try:
             arrays[key] = archive[key]
         except ValueError as exc:
@@ -87,11 +105,12 @@ def _members(archive: Any, where: str) -> dict[str, np.ndarray]:
             # NotImplementedError: a zip compression method (or version) zipfile cannot read
             raise ValueError(f"{where}: '{key}' cannot be read ({exc}): truncated, corrupt or an "
                              "unsupported zip compression") from None
+    if with_data:
+        arrays["data"] = arrays.pop(data_key)
     return arrays
 
 
-def read_npz(path: Any) -> FRF:
-    """Read an archive written by :func:`write_npz` (never unpickling)."""
+def _load(path: Any, with_data: bool = True) -> tuple[str, dict[str, np.ndarray]]:
     path = as_path(path)
     where = str(path)
     if not path.exists():
@@ -110,17 +129,55 @@ def read_npz(path: Any) -> FRF:
         if not isinstance(archive, np.lib.npyio.NpzFile):
             raise ValueError(f"{where}: a single .npy array, not an npz archive")
         with archive:
-            arrays = _members(archive, where)
+            arrays = _members(archive, where, with_data)
+    return where, arrays
+
+
+def _metadata(arrays: dict[str, np.ndarray], where: str, quantity: str | None):
     if "format" in arrays:
         fmt = _unicode(arrays["format"], "format", where, 0)
         if fmt != FORMAT:
             raise ValueError(f"{where}: 'format' is {fmt!r}, expected {FORMAT!r}")
-    quantity = _unicode(arrays["quantity"], "quantity", where, 0)
+    if "quantity" in arrays:
+        q = _unicode(arrays["quantity"], "quantity", where, 0)
+        if quantity is not None and quantity != q:
+            raise ValueError(f"{where}: quantity={quantity!r} was given but the archive holds {q!r}")
+        quantity = q
+    elif quantity is None:
+        raise ValueError(f"{where}: the archive does not record the quantity: add quantity='receptance' (or "
+                         "mobility, accelerance) to it, or pass quantity= to read()")
+    present = arrays.get("present")
+    if present is not None and (present.dtype != np.bool_ or present.ndim != 2):
+        raise ValueError(f"{where}: 'present' must be a 2-D bool array (outputs, inputs), got dtype "
+                         f"{present.dtype}, shape {present.shape}")
     outputs = _unicode(arrays["outputs"], "outputs", where, 1)
     inputs = _unicode(arrays["inputs"], "inputs", where, 1)
     canonical_labels(outputs, "output", where)  # label errors as ValueError naming the file
     canonical_labels(inputs, "input", where)
+    return quantity, outputs, inputs, present
+
+
+def read_npz(path: Any, *, quantity: str | None = None) -> FRF:
+    """Read an archive written by :func:`write_npz` or by a user in the
+    minimal layout (never unpickling). ``quantity``: for an archive that
+    does not record it (if it does, they must agree)."""
+    where, arrays = _load(path)
+    quantity, outputs, inputs, present = _metadata(arrays, where, quantity)
     try:
-        return FRF(arrays["freq"], arrays["data"], outputs, inputs, quantity, layout="pyfbs")
+        return FRF(arrays["freq"], arrays["data"], outputs, inputs, quantity, layout="pyfbs", present=present)
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
+
+
+def scan_npz(path: Any, *, quantity: str | None = None) -> FileScan:
+    """The labels, frequencies and quantity of an npz archive, without
+    loading its data (a :class:`~fbsfast.io.FileScan`)."""
+    where, arrays = _load(path, with_data=False)
+    quantity, outputs, inputs, present = _metadata(arrays, where, quantity)
+    if arrays["freq"].dtype.kind not in "fiu":
+        raise ValueError(f"{where}: 'freq' must hold numbers, got dtype {arrays['freq'].dtype}")
+    outs, _ = canonical_labels(outputs, "output", where)
+    ins, _ = canonical_labels(inputs, "input", where)
+    mask = np.ones((len(outs), len(ins)), dtype=bool) if present is None else present.copy()
+    return FileScan(where, "npz", outs, ins, np.asarray(arrays["freq"], dtype=np.float64), quantity, mask,
+                    int(mask.sum()))

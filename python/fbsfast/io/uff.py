@@ -106,9 +106,9 @@ import pyuff
 from .. import dofs
 from ..frf import FRF, QUANTITIES
 from ._atomic import atomic_path, refuse_existing
-from ._common import as_frf, as_path, check_quantity, first_nonfinite, root_cause
+from ._common import FileScan, as_frf, as_path, check_quantity, first_nonfinite, root_cause
 
-__all__ = ["read_uff", "write_uff"]
+__all__ = ["read_uff", "write_uff", "scan_uff", "snap_to_grid"]
 
 #: marker at the start of ID line 2 of the datasets written by fbsfast
 TAG = "fbsfast-uff-1"
@@ -306,7 +306,8 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
 
     See the module documentation for the layout, the label ↔ node mapping
     and the precision of the ASCII form. An existing ``path`` raises
-    ``FileExistsError`` unless ``overwrite=True``.
+    ``FileExistsError`` unless ``overwrite=True``. A partial FRF (``present``
+    mask) is written without its missing entries.
     """
     frf = as_frf(frf)
     final = refuse_existing(as_path(path), overwrite)
@@ -326,7 +327,8 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
     # longest encoded output node with the longest encoded input node
     longest = [max(nodes, key=lambda n: len(quote(n, safe=_SAFE))) for nodes in
                ({d.node for d in outs}, {d.node for d in ins})]
-    n_sets = len(outs) * len(ins)
+    present = np.ones((len(outs), len(ins)), dtype=bool) if frf.present is None else frf.present
+    n_sets = int(present.sum())  # a partial FRF: only its measured entries are written
     _id_lines(longest[0], longest[1], frf.quantity, where, n_sets, n_sets)
     units = pyuff.prepare_164(units_code=1, units_description=f"fbsfast {n_sets}", temp_mode=1, length=1.0,
                               force=1.0, temp=1.0, temp_offset=273.15)
@@ -337,6 +339,8 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
             k = 0
             for a, o in enumerate(outs):
                 for b, i in enumerate(ins):
+                    if not present[a, b]:
+                        continue
                     k += 1
                     column = np.ascontiguousarray(frf.data[:, a, b], dtype=np.complex128)
                     ds = _dataset58(k, n_sets, o, i, numbers, frf.quantity, freq, column, binary, where)
@@ -363,24 +367,29 @@ def _scan_blocks(path: Path) -> int:
     if size == 0:
         raise ValueError(f"{path}: empty file, not a UFF file")
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        tags = []
-        i = mm.find(_TAG_BYTES)
-        while i != -1:
-            j = i + 6
-            if j == size or mm[j] in (10, 13) or (i + 80 < size and mm[j:i + 80] == b" " * 74):
-                tags.append(i)
-            i = mm.find(_TAG_BYTES, i + 1)
-        if not tags:
-            raise ValueError(f"{path}: no UFF dataset found (no '    -1' delimiter records): not a UFF file")
-        if len(tags) % 2:
-            raise ValueError(f"{path}: the file ends inside the dataset that starts at byte {tags[-1]} "
-                             "(no closing '    -1' record): truncated or malformed UFF file")
-        gaps = [(0, tags[0])] + [(tags[k] + 6, tags[k + 1]) for k in range(1, len(tags) - 1, 2)]
-        gaps.append((tags[-1] + 6, size))
-        for a, b in gaps:
-            if mm[a:b].strip(_FILLER):
-                raise ValueError(f"{path}: unexpected text outside any dataset at byte {a}: malformed UFF file")
-    return len(tags) // 2
+        return len(_block_tags(mm, size, path)) // 2
+
+
+def _block_tags(mm: Any, size: int, path: Path) -> list[int]:
+    """The byte offsets of the ``    -1`` delimiters, checked as pyuff pairs them."""
+    tags = []
+    i = mm.find(_TAG_BYTES)
+    while i != -1:
+        j = i + 6
+        if j == size or mm[j] in (10, 13) or (i + 80 < size and mm[j:i + 80] == b" " * 74):
+            tags.append(i)
+        i = mm.find(_TAG_BYTES, i + 1)
+    if not tags:
+        raise ValueError(f"{path}: no UFF dataset found (no '    -1' delimiter records): not a UFF file")
+    if len(tags) % 2:
+        raise ValueError(f"{path}: the file ends inside the dataset that starts at byte {tags[-1]} "
+                         "(no closing '    -1' record): truncated or malformed UFF file")
+    gaps = [(0, tags[0])] + [(tags[k] + 6, tags[k + 1]) for k in range(1, len(tags) - 1, 2)]
+    gaps.append((tags[-1] + 6, size))
+    for a, b in gaps:
+        if mm[a:b].strip(_FILLER):
+            raise ValueError(f"{path}: unexpected text outside any dataset at byte {a}: malformed UFF file")
+    return tags
 
 
 @dataclass
@@ -391,6 +400,7 @@ class _Record:
     x: np.ndarray
     y: np.ndarray
     ids: Any = None  # fbsfast's ID lines (an _Ids), or None for a foreign dataset
+    binary: bool = False
 
 
 def _direction(code: Any, k: int, side: str, where: str) -> str:
@@ -440,9 +450,18 @@ def _fbsfast_ids(ds: dict[str, Any]) -> _Ids | None:
     return ids
 
 
-def _foreign_node(entity: Any, node: Any) -> str:
+#: what read_uff(entity=...) does with a foreign dataset's entity name
+ENTITY_MODES = ("keep", "drop")
+
+
+def _check_choice(value: Any, name: str, choices: tuple[str, ...], where: str) -> None:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{where}: {name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+
+
+def _foreign_node(entity: Any, node: Any, mode: str = "keep") -> str:
     ent = str(entity if entity is not None else "").strip()
-    if not ent or ent.upper() == "NONE":
+    if mode == "drop" or not ent or ent.upper() == "NONE":
         return str(node)
     return f"{ent}:{node}"
 
@@ -460,17 +479,36 @@ def _check_units(ds: dict[str, Any], k: int, where: str) -> None:
             "file to SI (m, N)")
 
 
-def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
+def read_uff(path: Any, *, quantity: str | None = None, entity: str = "keep", missing: str = "mask",
+             snap_freq: bool = True) -> FRF:
     """Read every FRF dataset 58 (ASCII or 58b) of a UFF file into one FRF.
 
-    ``quantity`` declares the quantity when the file does not record it
-    (ordinate data type 0); if the file records one, they must agree. See the
-    module documentation for the label rules and the checks.
+    Parameters
+    ----------
+    path : the file.
+    quantity : the quantity when the file does not record it (ordinate data
+        type 0); if the file records one, they must agree.
+    entity : ``"keep"`` (default) or ``"drop"``: what a foreign dataset's
+        entity name (record 6) becomes. ``"keep"``: part of the node name,
+        ``"<entity>:<node>:<dir>"`` (``NONE`` and blank names are left out:
+        ``"<node>:<dir>"``); ``"drop"``: always ``"<node>:<dir>"`` — two
+        datasets that then name the same DoF pair are an error naming both.
+        Datasets fbsfast wrote carry their exact node names and ignore it.
+    missing : ``"mask"`` (default) or ``"error"``: an incomplete output ×
+        input matrix becomes a partial FRF (``present`` mask, 0 in the
+        missing entries), or is refused naming the first missing pair.
+    snap_freq : put the abscissa back on its uniform grid when every value
+        is within the rounding of the file's written precision (see
+        :func:`snap_to_grid`); ``False`` keeps the values as read.
+
+    See the module documentation for the label rules and the checks.
     """
     path = as_path(path)
     where = str(path)
     if quantity is not None:
         check_quantity(quantity, where)
+    _check_choice(entity, "entity", ENTITY_MODES, where)
+    _check_choice(missing, "missing", ("mask", "error"), where)
     if not path.is_file():
         if not path.exists():
             raise FileNotFoundError(f"{where}: no such file")
@@ -507,7 +545,7 @@ def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
             if m:
                 promised = int(m.group(1))
             continue
-        rec = _record(ds, k, where, votes)
+        rec = _record(ds, k, where, votes, entity)
         if rec is None:
             ft = ds.get("func_type")
             skipped[ft] = skipped.get(ft, 0) + 1
@@ -542,27 +580,73 @@ def read_uff(path: Any, *, quantity: str | None = None) -> FRF:
         b = in_pos.setdefault(r.input, len(in_pos))
         if (a, b) in seen:
             raise ValueError(f"{where}: output {r.output} / input {r.input} appears twice (datasets "
-                             f"{seen[(a, b)]} and {r.k})")
+                             f"{seen[(a, b)]} and {r.k})"
+                             + (" — with entity='drop' two entity names may give one label; use entity='keep'"
+                                if entity == "drop" else ""))
         seen[(a, b)] = r.k
     outputs, inputs = list(out_pos), list(in_pos)
-    if len(seen) != len(outputs) * len(inputs):
-        for a, o in enumerate(outputs):
-            for b, i in enumerate(inputs):
-                if (a, b) not in seen:
-                    raise ValueError(
-                        f"{where}: incomplete FRF matrix: no dataset for output {o} / input {i} "
-                        f"({len(seen)} of {len(outputs)} outputs × {len(inputs)} inputs present)")
-    data = np.empty((x0.size, len(outputs), len(inputs)), dtype=np.complex128)
+    present = np.zeros((len(outputs), len(inputs)), dtype=bool)
+    for a, b in seen:
+        present[a, b] = True
+    if missing == "error" and not present.all():
+        a, b = np.argwhere(~present)[0]
+        raise ValueError(
+            f"{where}: incomplete FRF matrix: no dataset for output {outputs[a]} / input {inputs[b]} "
+            f"({len(seen)} of the {present.size} pairs of {len(outputs)} outputs × {len(inputs)} inputs "
+            "present; missing='mask' reads it as a partial FRF)")
+    data = np.zeros((x0.size, len(outputs), len(inputs)), dtype=np.complex128)
     for r in records:
         data[:, out_pos[r.output], in_pos[r.input]] = r.y
+    binary = bool(records[0].binary)
     records.clear()
+    if snap_freq and not binary:
+        x0 = snap_to_grid(x0, 6)
     try:
-        return FRF(x0, data, outputs, inputs, q, layout="pyfbs")
+        return FRF(x0, data, outputs, inputs, q, layout="pyfbs", present=None if present.all() else present)
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
 
 
-def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _Record | None:
+def snap_to_grid(x: np.ndarray, digits: int = 6) -> np.ndarray:
+    """``x`` put back on its uniform grid when the file's rounding explains
+    the difference, else ``x`` unchanged.
+
+    ``digits`` is the number of significant digits the abscissa was written
+    with (UFF ASCII: ``E13.5``, 6 digits). A grid ``x0 + k·step`` explains
+    ``x`` when every value is within half a unit of its last written digit
+    (``0.5·10^(e−digits+1)`` for a value ``d.ddddd·10^e``) of the grid. The
+    step tried first is the least-squares one rounded to the fewest
+    significant digits (1 … 15) that still explains every value — so an axis
+    written from ``0.25·k`` reads back as exactly that — and ``x0`` is the
+    first value as written (a grid origin has few digits), else the
+    least-squares one.
+    """
+    n = x.size
+    if n < 3:
+        return x
+    with np.errstate(divide="ignore"):
+        expo = np.floor(np.log10(np.abs(x)))
+    half = np.where(x == 0, 0.0, 0.5 * 10.0 ** (np.where(np.isfinite(expo), expo, 0) - digits + 1))
+    tol = half * (1 + 1e-9) + 1e-300
+    k = np.arange(n, dtype=np.float64)
+    step, origin = np.polyfit(k, x, 1)
+    if not step > 0:
+        return x
+
+    def explains(x0: float, dx: float) -> np.ndarray | None:
+        g = x0 + dx * k
+        return g if np.all(np.abs(g - x) <= tol) else None
+
+    for x0 in (float(x[0]), float(origin)):
+        for d in range(1, 16):
+            g = explains(x0, float(f"{step:.{d - 1}e}"))
+            if g is not None:
+                return g
+    g = explains(float(origin), float(step))
+    return x if g is None else g
+
+
+def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str = "keep") -> _Record | None:
     """One FRF dataset 58, checked; None for another function type."""
     if ds.get("func_type") != 4:
         return None
@@ -589,8 +673,8 @@ def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _R
                 raise ValueError(f"{where}: dataset {k}: its checksum does not match its content "
                                  f"({got}, recorded {payload.crc}): corrupt UFF file")
     else:
-        rnode = _foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"))
-        fnode = _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"))
+        rnode = _foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"), entity)
+        fnode = _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"), entity)
     rdir = _direction(ds.get("rsp_dir"), k, "response", where)
     fdir = _direction(ds.get("ref_dir"), k, "reference", where)
     output, inp = f"{rnode}:{rdir}", f"{fnode}:{fdir}"
@@ -615,7 +699,7 @@ def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int]) -> _R
     elif ot != _UNKNOWN:
         raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
                          f"{_type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
-    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False), payload)
+    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False), payload, bool(ds.get("binary")))
 
 
 def _check_complete(records: list[_Record], promised: int | None, where: str) -> None:
@@ -653,3 +737,142 @@ def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
         raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
                          "unknown): pass quantity='receptance', 'mobility' or 'accelerance'")
     return quantity
+
+
+# ---------------------------------------------------------------------------
+# scanning: the metadata only
+# ---------------------------------------------------------------------------
+
+#: ASCII header records of a dataset 58 (the type line, records 1-11)
+_HEADER_LINES = 12
+
+
+def _int(field: bytes, what: str, k: int, where: str) -> int:
+    try:
+        return int(field)
+    except ValueError:
+        raise ValueError(f"{where}: dataset {k}: {what} {field.decode('latin-1').strip()!r} is not an integer "
+                         "— malformed UFF file") from None
+
+
+def _float(field: bytes, what: str, k: int, where: str) -> float:
+    try:
+        return float(field.replace(b"D", b"E").replace(b"d", b"e"))
+    except ValueError:
+        raise ValueError(f"{where}: dataset {k}: {what} {field.decode('latin-1').strip()!r} is not a number "
+                         "— malformed UFF file") from None
+
+
+def _header(mm: Any, start: int, end: int) -> tuple[list[bytes], int]:
+    """The type line and records 1-11 of the dataset at ``start`` (its
+    ``    -1`` record), and the offset where its data begins."""
+    pos = mm.find(b"\n", start, end) + 1  # past the opening '    -1'
+    lines = []
+    for _ in range(_HEADER_LINES):
+        nl = mm.find(b"\n", pos, end)
+        if nl == -1:
+            break
+        lines.append(bytes(mm[pos:nl]).rstrip(b"\r"))
+        pos = nl + 1
+    return lines, pos
+
+
+def _abscissa_values(mm: Any, lines: list[bytes], data_start: int, end: int, k: int, where: str) -> np.ndarray:
+    """The abscissa of one dataset 58: from record 7 (even spacing) or its data block."""
+    r7 = lines[7]
+    ord_type = _int(r7[0:10], "ordinate data type", k, where)
+    n = _int(r7[10:20], "number of points", k, where)
+    even = _int(r7[20:30], "abscissa spacing", k, where)
+    if n < 1:
+        raise ValueError(f"{where}: dataset {k}: {n} points — malformed UFF file")
+    if even:
+        x0 = _float(r7[30:43], "abscissa minimum", k, where)
+        dx = _float(r7[43:56], "abscissa increment", k, where)
+        return x0 + dx * np.arange(n)
+    per = 2 + (ord_type in (5, 6))  # x, re[, im]
+    if lines[0][6:7] == b"b":  # 58b: IEEE numbers, byte order in the type line
+        fields = lines[0][7:].split()
+        little = not fields or fields[0] != b"2"
+        size = 4 if ord_type in (2, 5) else 8
+        dt = np.dtype(("<" if little else ">") + ("f4" if size == 4 else "f8"))
+        raw = mm[data_start:data_start + n * per * size]
+        if len(raw) != n * per * size:
+            raise ValueError(f"{where}: dataset {k}: the binary data block is truncated")
+        vals = np.frombuffer(raw, dtype=dt)
+    else:
+        text = bytes(mm[data_start:end]).replace(b"D", b"E")
+        vals = np.array(text.split()[:n * per + 1][:n * per], dtype=np.float64)
+        if vals.size != n * per:
+            raise ValueError(f"{where}: dataset {k}: {vals.size // per} of {n} points in the data block — "
+                             "truncated UFF file")
+    return vals[0::per].astype(np.float64)
+
+
+def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> FileScan:
+    """The labels, frequency axis, quantity and dataset count of a UFF file
+    from the dataset headers alone (records 1-11), without parsing the FRF
+    data: the abscissa comes from record 7 (even spacing) or from the first
+    FRF dataset's data block (uneven). Labels, ``entity`` and ``snap_freq``
+    follow :func:`read_uff`; nothing is checked beyond the headers (no
+    checksums: :func:`read_uff` does that)."""
+    path = as_path(path)
+    where = str(path)
+    _check_choice(entity, "entity", ENTITY_MODES, where)
+    if not path.is_file():
+        if not path.exists():
+            raise FileNotFoundError(f"{where}: no such file")
+        raise ValueError(f"{where}: not a regular file")
+    size = path.stat().st_size
+    if size == 0:
+        raise ValueError(f"{where}: empty file, not a UFF file")
+    out_pos: dict[str, int] = {}
+    in_pos: dict[str, int] = {}
+    seen: set[tuple[int, int]] = set()
+    votes: dict[str, int] = {}
+    freq = None
+    binary = False
+    n_frf = 0
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        tags = _block_tags(mm, size, path)
+        for n in range(0, len(tags), 2):
+            k = n // 2 + 1
+            start, end = tags[n], tags[n + 1]
+            lines, data_start = _header(mm, start, end)
+            if not lines or lines[0][:6].strip() != b"58":
+                continue
+            if len(lines) < _HEADER_LINES:
+                raise ValueError(f"{where}: dataset {k} (58) has fewer than 11 header records — malformed UFF file")
+            r6 = lines[6].ljust(80)
+            if _int(r6[0:5], "function type", k, where) != 4:
+                continue
+            n_frf += 1
+            ids = _fbsfast_ids({key: lines[1 + i].decode("latin-1") for i, key in enumerate(_ID_LINES)})
+            rdir = _direction(_int(r6[51:55], "response direction", k, where), k, "response", where)
+            fdir = _direction(_int(r6[76:80], "reference direction", k, where), k, "reference", where)
+            if ids is not None:
+                rnode, fnode = ids.rsp, ids.ref
+                if ids.quantity in QUANTITIES:
+                    votes.setdefault(ids.quantity, k)
+            else:
+                rnode = _foreign_node(r6[31:41].decode("latin-1"), _int(r6[41:51], "response node", k, where),
+                                      entity)
+                fnode = _foreign_node(r6[56:66].decode("latin-1"), _int(r6[66:76], "reference node", k, where),
+                                      entity)
+            ot = _int(lines[9][0:10], "ordinate data type", k, where)
+            if rdir != dofs.SCALAR and ot in _TYPE_QUANTITY:
+                votes.setdefault(_TYPE_QUANTITY[ot], k)
+            a = out_pos.setdefault(dofs.parse(f"{rnode}:{rdir}").label, len(out_pos))
+            b = in_pos.setdefault(dofs.parse(f"{fnode}:{fdir}").label, len(in_pos))
+            seen.add((a, b))
+            if freq is None:
+                binary = lines[0][6:7] == b"b"
+                freq = _abscissa_values(mm, lines, data_start, end, k, where)
+    if freq is None:
+        raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file")
+    present = np.zeros((len(out_pos), len(in_pos)), dtype=bool)
+    for a, b in seen:
+        present[a, b] = True
+    if snap_freq and not binary:
+        freq = snap_to_grid(freq, 6)
+    quantity = next(iter(votes)) if len(votes) == 1 else None
+    return FileScan(where, "uff", tuple(out_pos), tuple(in_pos), freq, quantity, present, n_frf)

@@ -7,7 +7,14 @@ UFF 58 / 58b           :func:`read_uff`                       :func:`write_uff` 
 HDF5 (fbsfast-frf-1)   :func:`open_hdf5` → :class:`LazyFRF`,  :func:`write_hdf5`,
                        :func:`read_hdf5`                      :class:`HDF5Writer` (chunk by chunk)
 npz                    :func:`read_npz`                       :func:`write_npz`
+SDynPy npz (``.save``) :func:`read_sdynpy_npz`                :func:`write_sdynpy_npz`
+SDynPy objects         :func:`from_sdynpy`                    :func:`to_sdynpy`
+pyFBS array + tables   :func:`from_pyfbs`                     :func:`to_pyfbs`
 =====================  =====================================  ==================================
+
+:func:`scan` reads a file's labels, frequency axis and entry count without
+its data (UFF: the dataset headers only). The layouts a user can write
+with h5py or numpy alone are in ``docs/files.md``.
 
 :func:`read` and :func:`write` choose by the suffix: ``.uff .unv .58`` (UFF),
 ``.h5 .hdf5`` (HDF5), ``.npz``. Every writer writes a hidden temporary file
@@ -27,6 +34,7 @@ from ._atomic import atomic_path
 from ._common import FileScan, as_path
 from .hdf5 import HDF5Writer, LazyFRF, create_hdf5, open_hdf5, read_hdf5, write_hdf5
 from .npz import read_npz, scan_npz, write_npz
+from .peers import from_pyfbs, from_sdynpy, is_sdynpy_npz, read_sdynpy_npz, to_pyfbs, to_sdynpy, write_sdynpy_npz
 from .uff import read_uff, scan_uff, snap_to_grid, write_uff
 
 __all__ = [
@@ -37,6 +45,13 @@ __all__ = [
     "scan_uff",
     "scan_npz",
     "snap_to_grid",
+    "from_sdynpy",
+    "to_sdynpy",
+    "read_sdynpy_npz",
+    "write_sdynpy_npz",
+    "is_sdynpy_npz",
+    "from_pyfbs",
+    "to_pyfbs",
     "read_uff",
     "write_uff",
     "open_hdf5",
@@ -72,6 +87,8 @@ def read(path: Any, **kwargs: Any) -> FRF:
         return read_uff(p, **kwargs)
     if kind == "hdf5":
         return read_hdf5(p, **kwargs)
+    if is_sdynpy_npz(p):
+        return read_sdynpy_npz(p, **kwargs)
     return read_npz(p, **kwargs)
 
 

@@ -25,6 +25,10 @@ python3 -m pip install --quiet ".[test]"
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.
 python3 -m pip install --quiet sdynpy || echo "scripts/test.sh: SDynPy could not be installed; its comparison test will skip"
+# pyFBS, whose channel/impact tables tests/test_files.py converts with pyFBS's own
+# generate_channels_from_sensors: without its dependencies (a 3-D viewer stack the
+# conversion does not touch); if it cannot be installed, that test skips and says why.
+python3 -m pip install --quiet --no-deps pyFBS || echo "scripts/test.sh: pyFBS could not be installed; its table test will skip"
 # stubtest imports the installed module: run it outside the source tree, whose
 # python/fbsfast has no compiled core
 (cd /tmp && python3 -m mypy.stubtest fbsfast._core)

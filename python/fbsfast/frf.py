@@ -170,7 +170,8 @@ class FRF:
 
     def __repr__(self) -> str:
         return (f"FRF({self.quantity}, {self.n_lines} lines {self.freq[0]:g}–{self.freq[-1]:g} Hz, "
-                f"{len(self.outputs)} outputs × {len(self.inputs)} inputs)")
+                f"{len(self.outputs)} outputs × {len(self.inputs)} inputs"
+                f"{'' if self.present is None else f', {int((~self.present).sum())} entries missing'})")
 
     # ------------------------------------------------------------ selection
     def output_index(self, labels: Iterable[str]) -> np.ndarray:

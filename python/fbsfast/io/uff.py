@@ -57,15 +57,22 @@ function types (coherence, spectra…) are skipped. Labels:
 
 * a dataset written by fbsfast (ID lines 2–5 as above) gets back its exact
   node names and the direction of record 6;
-* any other dataset: ``"<node>:<dir>"`` when the entity name is empty or
-  ``NONE``, else ``"<entity>:<node>:<dir>"`` (the node number is kept: many
-  programs use one entity name, e.g. the test name, for every node). A
+* any other dataset, with ``entity="keep"`` (the default): ``"<node>:<dir>"``
+  when the entity name is empty or ``NONE``, else ``"<entity>:<node>:<dir>"``
+  (the node number is kept: many programs use one entity name, e.g. the test
+  name, for every node); with ``entity="drop"``: always ``"<node>:<dir>"``. A
   negative direction code (a reversed sensor) gives ``NODE:-DIR``, which
   :class:`fbsfast.FRF` canonicalises by negating the data.
 
 Outputs are the distinct response labels in file order, inputs the distinct
-reference labels; every output × input pair must be present exactly once, and
-every dataset must have the same abscissa. The quantity comes from the
+reference labels; every output × input pair may be present once (a pair
+given twice is an error); missing pairs make a partial FRF (``present``
+mask, zeros in the missing entries; ``missing="error"`` refuses them), and
+every dataset must have the same abscissa. An ASCII abscissa is put back on
+its uniform grid when the E13.5 rounding explains the difference
+(:func:`snap_to_grid`; ``snap_freq=False`` keeps it as read).
+:func:`scan_uff` reads the labels and the axis from the dataset headers
+without parsing the data. The quantity comes from the
 ordinate specific data type of the motion outputs: 8 receptance, 11 mobility,
 12 acceleration. Scalar outputs (direction 0: pressure 15 or any other
 non-motion type) do not vote — a file with pressure *and* displacement

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import struct
+import zipfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +15,11 @@ import numpy as np
 
 from .. import dofs
 from ..frf import FRF, QUANTITIES
+
+#: what zipfile, zlib and numpy's npy reader raise on a damaged archive
+#: (NotImplementedError: a zip compression method or version zipfile cannot read)
+CORRUPT_ZIP = (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError, RuntimeError, OverflowError,
+               UnicodeDecodeError, struct.error, zlib.error, TypeError, IndexError)
 
 #: the ``format`` tag of the HDF5 and npz layouts
 FORMAT = "fbsfast-frf-1"

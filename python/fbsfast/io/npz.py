@@ -26,16 +26,13 @@ unpickled.
 
 from __future__ import annotations
 
-import struct
-import zipfile
-import zlib
 from typing import Any
 
 import numpy as np
 
 from ..frf import FRF
 from ._atomic import atomic_path, refuse_existing
-from ._common import FORMAT, FileScan, as_frf, as_path, canonical_labels, check_storable, version
+from ._common import CORRUPT_ZIP, FORMAT, FileScan, as_frf, as_path, canonical_labels, check_storable, version
 
 __all__ = ["read_npz", "write_npz", "scan_npz"]
 
@@ -78,9 +75,7 @@ def _unicode(arr: np.ndarray, key: str, where: str, ndim: int) -> Any:
     return str(arr[()]) if ndim == 0 else tuple(str(x) for x in arr.tolist())
 
 
-#: what zipfile, zlib and numpy's npy reader raise on a damaged archive
-_CORRUPT = (OSError, EOFError, zipfile.BadZipFile, KeyError, NotImplementedError, RuntimeError, OverflowError,
-            UnicodeDecodeError, struct.error, zlib.error, TypeError, IndexError)
+_CORRUPT = CORRUPT_ZIP
 
 
 def _members(archive: Any, where: str, with_data: bool = True) -> dict[str, np.ndarray]:

@@ -51,7 +51,7 @@ import numpy as np
 from .. import dofs
 from ..frf import FRF, QUANTITIES
 from ._atomic import atomic_path, refuse_existing
-from ._common import as_frf, as_path, check_quantity
+from ._common import CORRUPT_ZIP, as_frf, as_path, check_quantity
 
 __all__ = ["from_sdynpy", "to_sdynpy", "read_sdynpy_npz", "write_sdynpy_npz", "is_sdynpy_npz",
            "from_pyfbs", "to_pyfbs"]
@@ -169,7 +169,7 @@ def is_sdynpy_npz(path: Any) -> bool:
     try:
         with zipfile.ZipFile(as_path(path)) as z:
             return sorted(z.namelist()) == ["data.npy", "function_type.npy"]
-    except (OSError, zipfile.BadZipFile):
+    except (*CORRUPT_ZIP, ValueError):  # not a readable zip: the npz reader says why
         return False
 
 
@@ -195,8 +195,8 @@ def read_sdynpy_npz(path: Any, *, quantity: str | None = None) -> FRF:
         if where in str(exc):
             raise
         raise ValueError(f"{where}: not an SDynPy archive of arrays ({exc})") from None
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise ValueError(f"{where}: not a readable npz archive ({exc})") from None
+    except CORRUPT_ZIP as exc:
+        raise ValueError(f"{where}: not a readable npz archive ({exc}): truncated or corrupt") from None
     names = data.dtype.names or ()
     if not {"abscissa", "ordinate", "coordinate"} <= set(names):
         raise ValueError(f"{where}: 'data' lacks the SDynPy fields abscissa, ordinate, coordinate "

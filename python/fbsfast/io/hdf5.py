@@ -30,7 +30,17 @@ numbers or labels. (Format 1, written before fbsfast 0.2, kept the labels
 in variable-length attributes — the global heap, which HDF5 does not
 checksum: a corrupt heap could make libhdf5 loop. It is still read.)
 Files from other writers are read if they follow this layout; their
-protection is what they were written with.
+protection is what they were written with. Format 3 (``fbsfast-frf-3``) is
+format 2 with a ``present`` dataset, ``(n_outputs, n_inputs)`` uint8, the
+mask of a partial FRF (readers before it refuse it rather than take the
+zeros of the missing entries for data).
+
+The minimal layout (what a user writes with h5py alone; see
+``docs/files.md``): root datasets ``freq``, ``frf``, ``outputs``, ``inputs``
+— or the same in a group ``/frf`` with the array named ``data`` and no
+``format`` attribute — with the attribute ``quantity`` (or ``quantity=``
+given to the reader) and an optional ``present``; labels as any strings
+(reversed ones negated on reading), the data complex or real.
 
 Writing
 -------

@@ -7,7 +7,14 @@ UFF 58 / 58b           :func:`read_uff`                       :func:`write_uff` 
 HDF5 (fbsfast-frf-1)   :func:`open_hdf5` → :class:`LazyFRF`,  :func:`write_hdf5`,
                        :func:`read_hdf5`                      :class:`HDF5Writer` (chunk by chunk)
 npz                    :func:`read_npz`                       :func:`write_npz`
+SDynPy npz (``.save``) :func:`read_sdynpy_npz`                :func:`write_sdynpy_npz`
+SDynPy objects         :func:`from_sdynpy`                    :func:`to_sdynpy`
+pyFBS array + tables   :func:`from_pyfbs`                     :func:`to_pyfbs`
 =====================  =====================================  ==================================
+
+:func:`scan` reads a file's labels, frequency axis and entry count without
+its data (UFF: the dataset headers only). The layouts a user can write
+with h5py or numpy alone are in ``docs/files.md``.
 
 :func:`read` and :func:`write` choose by the suffix: ``.uff .unv .58`` (UFF),
 ``.h5 .hdf5`` (HDF5), ``.npz``. Every writer writes a hidden temporary file
@@ -24,14 +31,27 @@ from typing import Any
 
 from ..frf import FRF
 from ._atomic import atomic_path
-from ._common import as_path
+from ._common import FileScan, as_path
 from .hdf5 import HDF5Writer, LazyFRF, create_hdf5, open_hdf5, read_hdf5, write_hdf5
-from .npz import read_npz, write_npz
-from .uff import read_uff, write_uff
+from .npz import read_npz, scan_npz, write_npz
+from .peers import from_pyfbs, from_sdynpy, is_sdynpy_npz, read_sdynpy_npz, to_pyfbs, to_sdynpy, write_sdynpy_npz
+from .uff import read_uff, scan_uff, snap_to_grid, write_uff
 
 __all__ = [
     "read",
     "write",
+    "scan",
+    "FileScan",
+    "scan_uff",
+    "scan_npz",
+    "snap_to_grid",
+    "from_sdynpy",
+    "to_sdynpy",
+    "read_sdynpy_npz",
+    "write_sdynpy_npz",
+    "is_sdynpy_npz",
+    "from_pyfbs",
+    "to_pyfbs",
     "read_uff",
     "write_uff",
     "open_hdf5",
@@ -58,14 +78,38 @@ def _kind(path: Path) -> str:
 
 def read(path: Any, **kwargs: Any) -> FRF:
     """Read an FRF file, choosing the format by suffix. Keyword arguments go
-    to :func:`read_uff` (``quantity``) or :meth:`LazyFRF.read` (``lines``)."""
+    to :func:`read_uff` (``quantity``, ``entity``, ``missing``,
+    ``snap_freq``), :func:`read_hdf5` (``lines``, ``quantity``) or
+    :func:`read_npz` (``quantity``). The layouts are in ``docs/files.md``."""
     p = as_path(path)
     kind = _kind(p)
     if kind == "uff":
         return read_uff(p, **kwargs)
     if kind == "hdf5":
         return read_hdf5(p, **kwargs)
+    if is_sdynpy_npz(p):
+        return read_sdynpy_npz(p, **kwargs)
     return read_npz(p, **kwargs)
+
+
+def scan(path: Any, **kwargs: Any) -> FileScan:
+    """The labels, frequency axis, quantity and entry count of an FRF file
+    (a :class:`FileScan`) from its metadata, without reading the FRF data:
+    UFF (:func:`scan_uff`: the dataset headers only; ``entity``,
+    ``snap_freq``), HDF5 (the labels and frequency datasets; ``quantity``)
+    or npz (every member but the data; ``quantity``)."""
+    p = as_path(path)
+    kind = _kind(p)
+    if kind == "uff":
+        return scan_uff(p, **kwargs)
+    if kind == "npz":
+        return scan_npz(p, **kwargs)
+    import numpy as np
+
+    with open_hdf5(p, **kwargs) as lazy:
+        present = np.ones(lazy.shape[1:], dtype=bool) if lazy.present is None else lazy.present.copy()
+        return FileScan(str(p), "hdf5", lazy.outputs, lazy.inputs, lazy.freq, lazy.quantity, present,
+                        int(present.sum()))
 
 
 def write(path: Any, frf: FRF, **kwargs: Any) -> None:

@@ -8,15 +8,16 @@ from pathlib import Path
 
 
 def demo(args: argparse.Namespace) -> int:
-    from fbsfast.demo import print_table, run
+    from fbsfast.demo import print_table, run, verdict
 
     r = run(args.size, args.out, seed=args.seed, noise=args.noise, plots=not args.no_plots,
-            progress=not args.quiet)
+            progress=not args.quiet, tolerance_db=args.tolerance_db)
     print_table(r)
-    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {len(r['files'])} PNG files)")
-    ok = r["noise"] > 0 or r["max_rel_err"] < 1e-8
-    print("OK" if ok else "FAILED: the coupling does not reproduce the exact assembly")
-    return 0 if ok else 1
+    pngs = sum(f.endswith(".png") for f in r["files"])
+    view = ", model_3d.html (3-D view)" if "model_3d.html" in r["files"] else ""
+    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files{view})")
+    print(verdict(r))
+    return 0 if r["check"]["ok"] else 1
 
 
 def couple(args: argparse.Namespace) -> int:
@@ -58,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="fbsfast-demo", help="output folder (default ./fbsfast-demo)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", type=float, default=0.0, help="measurement-like noise level (default 0)")
+    p.add_argument("--tolerance-db", type=float, default=3.0,
+                   help="with --noise: the worst dB error allowed after conditioning (default 3 dB)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=demo)

@@ -46,7 +46,7 @@ from ..connectors import Bushing, Connector, Spring
 from ..frf import FRF
 from ..modal import MCKModel, ModalModel
 
-__all__ = ["road_noise", "RoadNoise", "SIZES"]
+__all__ = ["road_noise", "RoadNoise", "SIZES", "geometry", "Geometry"]
 
 #: lines × body channels × interface DoFs
 SIZES = {
@@ -151,13 +151,15 @@ def _rigid_point(offset: np.ndarray) -> np.ndarray:
 
 
 def _suspension(points: list[str], rng: np.random.Generator):
-    """A: knuckle, tyre ring, patch, links. Returns (M, K, labels, link positions)."""
+    """A: knuckle, tyre ring, patch, links. Returns (M, K, labels, link
+    positions, node positions) in A's frame (the hub 0.3 m above the patch)."""
     b = _Builder()
     knuckle = [b.dof(f"KNUC:{d}") for d in ("+X", "+Y", "+Z", "+RX", "+RY", "+RZ")]
     for i in knuckle[:3]:
         b.mdiag[i] = 12.0
     inertia = {knuckle[3]: 0.11, knuckle[4]: 0.16, knuckle[5]: 0.11}
     hub = np.array([0.0, 0.0, 0.30])
+    nodes = {"KNUC": hub, "ti_l:INP": np.zeros(3)}
     # tyre ring in the wheel plane (x, z) around the hub: 16 nodes, 6 kg of tread and belt
     n_ring = 16
     ang = 2 * np.pi * np.arange(n_ring) / n_ring
@@ -165,6 +167,7 @@ def _suspension(points: list[str], rng: np.random.Generator):
     for k, a in enumerate(ang):
         ids = b.node(f"ti_l:R{k}", 6.0 / n_ring, DIRS)
         ring.append((ids, np.array([0.3 * np.sin(a), 0.0, 0.3 - 0.3 * np.cos(a)])))
+        nodes[f"ti_l:R{k}"] = ring[-1][1]
     for k, (ids, pos) in enumerate(ring):
         # sidewall: radial, tangential and lateral springs to the rim (the knuckle)
         k_side = _rod(pos - hub, 2.2e5 * (1 + 0.1 * rng.uniform(-1, 1)), 4.0e4)
@@ -195,8 +198,9 @@ def _suspension(points: list[str], rng: np.random.Generator):
         k_ax = 3.0e4 if kind == "mount" else 2.0e7  # a strut's coil spring, or a stiff rod
         b.spring(_rigid_point(root - hub), np.eye(3), knuckle, ids, _rod(tip - root, k_ax, 2.0e5))
         positions[name] = tip
+        nodes[name] = tip
     M, K = b.matrices(inertia)
-    return M, K, b.labels, positions
+    return M, K, b.labels, positions, nodes
 
 
 def _body(nx: int, ny: int, rng: np.random.Generator):
@@ -256,6 +260,7 @@ class RoadNoise:
     body_channels: list[str] = field(default_factory=list)
     models: dict[str, Any] = field(default_factory=dict)
     noise: float = 0.0
+    geometry: Geometry | None = None
 
     @property
     def interface_dofs(self) -> int:
@@ -276,6 +281,58 @@ class RoadNoise:
     @property
     def compared_inputs(self) -> list[str]:
         return list(self.exact.inputs)
+
+
+#: where A's frame sits in the vehicle frame: the body's attachment search
+#: looks 0.5 m off the link tips in x and y (:func:`_attachments`), and the
+#: suspension hangs 0.8 m below the body panel
+A_OFFSET = np.array([0.5, 0.5, -0.8])
+#: the cabin microphone, above the middle of the body panel [m]
+MIC_POSITION = np.array([0.9, 0.7, 0.5])
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Where the dataset's nodes are, in one vehicle frame [m].
+
+    ``positions`` maps ``"A/NODE"`` and ``"B/NODE"`` (the node part of the
+    DoF labels, e.g. ``"A/FRLI1"``, ``"B/BODY3_2"``, ``"B/mic:reri"``) to
+    ``(x, y, z)``; ``connections`` lists ``(name, "A/NODE", "B/NODE")``, one
+    per bushing or mount.
+    """
+
+    positions: dict[str, np.ndarray]
+    connections: list[tuple[str, str, str]]
+
+    def position(self, label: str) -> np.ndarray:
+        """The position of a DoF label ``sub/NODE:DIR`` (or a node ``sub/NODE``)."""
+        key = label if label in self.positions else label.rsplit(":", 1)[0]
+        if key not in self.positions:
+            raise ValueError(f"no position for {label!r} in the road-noise geometry "
+                             f"(nodes like {list(self.positions)[:4]})")
+        return self.positions[key]
+
+
+def _geometry(a_nodes: dict[str, np.ndarray], body_pos: dict, attach: dict[str, str]) -> Geometry:
+    pos = {f"A/{n}": np.asarray(x, dtype=float) + A_OFFSET for n, x in a_nodes.items()}
+    pos.update({f"B/BODY{i}_{j}": np.asarray(x, dtype=float) for (i, j), x in body_pos.items()})
+    pos[f"B/{MIC.rsplit(':', 1)[0]}"] = MIC_POSITION.copy()
+    return Geometry(pos, [(p, f"A/{p}", f"B/{b}") for p, b in attach.items()])
+
+
+def geometry(size: str = "S") -> Geometry:
+    """The node positions and connection points of :func:`road_noise` at
+    ``size`` without generating its FRFs (cheap: no solve). The geometry does
+    not depend on the seed."""
+    if size not in SIZES:
+        raise ValueError(f"size must be one of {list(SIZES)}, got {size!r}")
+    _lines, n_channels, n_iface = SIZES[size]
+    points = _points(n_iface // 3)
+    rng = np.random.default_rng(0)  # the stiffness scatter; the positions do not use it
+    _m, _k, _l, tips, a_nodes = _suspension(points, rng)
+    nx, ny = _body_grid(n_channels, len(points))
+    body_pos = _body(nx, ny, rng)[4]
+    return _geometry(a_nodes, body_pos, _attachments(points, tips, body_pos))
 
 
 def _body_grid(n_channels: int, n_points: int) -> tuple[int, int]:
@@ -313,7 +370,8 @@ def road_noise(size: str = "S", seed: int = 0, noise: float = 0.0, *, path: Any 
     compared outputs — the microphone, link and strut outputs, a few body
     channels — and the two tyre-patch inputs), ``B_volume_source`` (body
     motion per volume velocity at the microphone, the reciprocal
-    measurement), ``timings`` (s).
+    measurement), ``timings`` (s), ``geometry`` (node positions in the
+    vehicle frame, :class:`Geometry`; also :func:`geometry` without the FRFs).
     """
     if size not in SIZES:
         raise ValueError(f"size must be one of {list(SIZES)}, got {size!r}")
@@ -330,7 +388,7 @@ def road_noise(size: str = "S", seed: int = 0, noise: float = 0.0, *, path: Any 
     points = _points(n_points)
 
     # --- A: suspension and tyre, modal damping on every mode
-    Ma, Ka, la, positions = _suspension(points, rng)
+    Ma, Ka, la, positions, a_nodes = _suspension(points, rng)
     mck_a = MCKModel(Ma, Ka, dofs=la)
     modal_a = mck_a.modal(damping=ZETA_A)
     a_iface = [f"{p}:{d}" for p in points for d in DIRS]
@@ -390,7 +448,7 @@ def road_noise(size: str = "S", seed: int = 0, noise: float = 0.0, *, path: Any 
             B = _noisy(B, noise, rng)
     t["total"] = time.perf_counter() - t0
     return RoadNoise(size, freq, A, B, connections, exact, B_volume, t, channels,
-                     {"A": mck_a, "A_modal": modal_a, "B": mck_b}, float(noise))
+                     {"A": mck_a, "A_modal": modal_a, "B": mck_b}, float(noise), _geometry(a_nodes, pos, attach))
 
 
 def _attachments(points: list[str], tips: dict[str, np.ndarray], body_pos: dict) -> dict[str, str]:

@@ -1,0 +1,329 @@
+"""Plots an NVH engineer reads without asking: ``fbsfast.plots``.
+
+Every FRF magnitude is in dB with its reference, ``20 log10(|H| / 1 unit)``
+— ``dB re 1 m/N`` for a receptance, ``m/s/N`` for a mobility, ``m/s²/N``
+for an accelerance, ``Pa/N`` for a pressure (a scalar output ``NODE:S``),
+``rad/N`` or ``/N·m`` for rotations and moments — the unit derived from the
+FRF's ``quantity`` and the direction of its output and input labels
+(:mod:`fbsfast.dofs`). Wherever a reference exists (the exact assembly, a
+validation measurement) an error panel shows ``20 log10|H| − 20 log10|H_ref|``
+in dB under the curves. Singular values of the interface matrix are drawn
+by index (a legend for a few, a colour map with a colour bar for many) with
+the truncation threshold, and a band is marked where a figure's metric uses
+one.
+
+Used by ``fbsfast demo``, ``fbsfast report`` and
+:meth:`fbsfast.assembly.Identification.plot`. matplotlib is imported lazily
+with the Agg backend (no display needed); every function returns the
+:class:`matplotlib.figure.Figure` — its axes carry the labels, so tests read
+them — and writes a PNG atomically when given ``path``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from . import dofs
+
+__all__ = ["unit", "db_label", "to_db", "save", "frf_figure", "singular_values_figure", "path_figure", "variant_legend",
+           "variants_figure", "identification_figure", "conditioning_figure"]
+
+#: the motion per quantity of a translational output (the input a force)
+_MOTION = {"receptance": "m", "mobility": "m/s", "accelerance": "m/s²"}
+_ROTATION = {"receptance": "rad", "mobility": "rad/s", "accelerance": "rad/s²"}
+#: what a scalar output ``NODE:S`` measures: fbsfast's scalars are sound pressures
+SCALAR_UNIT = "Pa"
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def unit(quantity: str, output: str | None = None, input: str | None = None) -> str:
+    """The unit of an FRF ``output / input``, e.g. ``"m/N"``, ``"Pa/N"``,
+    ``"m/s²/N"``, ``"rad/(N·m)"``.
+
+    Parameters
+    ----------
+    quantity : {"receptance", "mobility", "accelerance"}
+        The FRF's quantity (:attr:`fbsfast.FRF.quantity`).
+    output, input : str, optional
+        DoF labels (``sub/NODE:DIR`` or ``NODE:DIR``): a scalar output
+        (``:S``) is a pressure in Pa whatever the quantity; a rotation
+        (``RX`` …) is an angle, an applied rotation input a moment in N·m.
+        Without labels: a translation per force.
+    """
+    if quantity not in _MOTION:
+        raise ValueError(f"quantity must be one of {sorted(_MOTION)}, got {quantity!r}")
+    num = _MOTION[quantity]
+    if output is not None:
+        d = dofs.parse(output, "output")
+        num = SCALAR_UNIT if d.is_scalar else _ROTATION[quantity] if d.is_rotation else num
+    den = "N"
+    if input is not None:
+        d = dofs.parse(input, "input")
+        den = "(N·m)" if d.is_rotation else "N" if not d.is_scalar else "(m³/s)"
+    return f"{num}/{den}"
+
+
+def db_label(quantity: str, output: str | None = None, input: str | None = None, what: str = "|H|") -> str:
+    """An axis label ``"|H| [dB re 1 m/N]"`` (see :func:`unit`)."""
+    return f"{what} [dB re 1 {unit(quantity, output, input)}]"
+
+
+def to_db(h: Any) -> np.ndarray:
+    """``20 log10 |h|`` (−inf at zero, without a warning)."""
+    with np.errstate(divide="ignore"):
+        return 20 * np.log10(np.abs(np.asarray(h)))
+
+
+def save(fig: Any, path: Any, dpi: int = 110) -> None:
+    """Write ``fig`` as a PNG atomically (a temporary file renamed when complete)."""
+    from pathlib import Path
+
+    from .io import atomic_path
+
+    with atomic_path(Path(path), overwrite=True) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+
+
+def _finish(fig: Any, path: Any, close: bool) -> Any:
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path)
+    if close:
+        _pyplot().close(fig)
+    return fig
+
+
+def _mark_band(axes: Sequence[Any], band: tuple[float, float] | None) -> None:
+    if band is None:
+        return
+    for k, ax in enumerate(axes):
+        ax.axvspan(band[0], band[1], color="tab:green", alpha=0.08, lw=0,
+                   label=f"band {band[0]:g}–{band[1]:g} Hz" if k == 0 else None)
+
+
+def frf_figure(freq: Any, curves: Mapping[str, Any], *, quantity: str = "receptance", output: str | None = None,
+               input: str | None = None, reference: Any = None, reference_label: str = "reference",
+               phase: bool = True, title: str | None = None, band: tuple[float, float] | None = None,
+               path: Any = None, close: bool = False) -> Any:
+    """Magnitude (dB with its reference), phase, and — with ``reference`` —
+    the error of every curve against it in dB.
+
+    Parameters
+    ----------
+    freq : (n,) array_like, Hz
+    curves : {legend: (n,) complex array}
+        The FRFs to draw (e.g. ``{"fbsfast coupling": h}``).
+    quantity, output, input : what the FRF is (the unit of the dB axis, :func:`unit`).
+    reference : (n,) complex array, optional
+        The exact or measured FRF: drawn thick underneath, and the error
+        panel ``20 log10|h| − 20 log10|h_ref|`` added.
+    phase : draw the phase panel.
+    band : (f_lo, f_hi), optional — shaded on every panel.
+    path : write a PNG there (atomically); ``close`` the figure afterwards.
+
+    Returns
+    -------
+    matplotlib.figure.Figure, axes in order magnitude, [phase], [error].
+    """
+    plt = _pyplot()
+    f = np.asarray(freq, dtype=float)
+    panels = ["mag"] + (["phase"] if phase else []) + (["err"] if reference is not None else [])
+    ratios = {"mag": 2.2, "phase": 1.0, "err": 1.2}
+    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(8.5, 2.2 + 1.6 * len(panels)),
+                             gridspec_kw={"height_ratios": [ratios[p] for p in panels]}, squeeze=False)
+    ax = dict(zip(panels, axes[:, 0]))
+    colours = ["tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:green", "tab:brown"]
+    if reference is not None:
+        ref = np.asarray(reference)
+        ax["mag"].plot(f, to_db(ref), color="0.15", lw=2.4, label=reference_label, zorder=2)
+        if phase:
+            ax["phase"].plot(f, np.degrees(np.angle(ref)), color="0.15", lw=2.4, zorder=2)
+    for k, (name, h) in enumerate(curves.items()):
+        c = colours[k % len(colours)]
+        h = np.asarray(h)
+        ax["mag"].plot(f, to_db(h), color=c, lw=1.0, ls="--" if reference is not None else "-", label=name,
+                       zorder=3)
+        if phase:
+            ax["phase"].plot(f, np.degrees(np.angle(h)), color=c, lw=1.0, ls="--" if reference is not None else "-",
+                             zorder=3)
+        if reference is not None:
+            with np.errstate(invalid="ignore"):
+                ax["err"].plot(f, to_db(h) - to_db(ref), color=c, lw=0.9, label=f"{name} − {reference_label}")
+    ax["mag"].set_ylabel(db_label(quantity, output, input))
+    if title is None and output is not None and input is not None:
+        title = f"{output} / {input}"
+    if title:
+        ax["mag"].set_title(title)
+    if phase:
+        ax["phase"].set_ylabel("phase [°]")
+        ax["phase"].set_yticks([-180, -90, 0, 90, 180])
+    if reference is not None:
+        ax["err"].axhline(0.0, color="0.5", lw=0.6)
+        ax["err"].set_ylabel(f"error [dB]\n(vs {reference_label})")
+        ax["err"].legend(loc="best", fontsize=7)
+    _mark_band(list(ax.values()), band)
+    ax["mag"].legend(loc="best", fontsize=8)
+    for a in ax.values():
+        a.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("frequency [Hz]")
+    return _finish(fig, path, close)
+
+
+def singular_values_figure(freq: Any, singular_values: Any, *, rtol: float | None = None,
+                           unit_label: str = "m/N", title: str | None = None, max_legend: int = 10,
+                           path: Any = None, close: bool = False) -> Any:
+    """The singular values ``σ₁ ≥ σ₂ ≥ …`` of the interface matrix per line,
+    one curve per index — a legend ``σ₁ … σₖ`` for up to ``max_legend``
+    indices, else a colour map by index with a colour bar — and, with
+    ``rtol``, the truncation threshold ``rtol · σ₁`` (singular values under
+    it are dropped by the pseudo-inverse).
+
+    ``unit_label`` is the unit of the interface matrix ``Bu Y Bfᵀ + Γ`` (that
+    of the substructure FRFs at the interface, m/N for receptances).
+    """
+    plt = _pyplot()
+    from matplotlib import cm, colors
+
+    f = np.asarray(freq, dtype=float)
+    s = np.asarray(singular_values, dtype=float)
+    if s.ndim != 2 or s.shape[0] != f.size:
+        raise ValueError(f"singular_values must be (n_lines, k) with n_lines = {f.size}, got {s.shape}")
+    k = s.shape[1]
+    fig, ax = plt.subplots(figsize=(8.5, 4.4))
+    cmap = plt.get_cmap("viridis")
+    norm = colors.Normalize(vmin=1, vmax=max(k, 2))
+    for i in range(k):
+        ax.semilogy(f, s[:, i], lw=0.8, color=cmap(norm(i + 1)) if k > max_legend else f"C{i}",
+                    label=f"σ{i + 1}" if k <= max_legend else None)
+    if rtol is not None:
+        ax.semilogy(f, rtol * s[:, 0], color="k", ls="--", lw=1.4,
+                    label=f"truncation threshold rtol·σ1 (rtol={rtol:g})")
+    if k > max_legend:
+        sm = cm.ScalarMappable(norm=norm, cmap=cmap)
+        sm.set_array([])
+        cb = fig.colorbar(sm, ax=ax, pad=0.01)
+        cb.set_label("singular value index i (1 = largest)")
+    if k <= max_legend or rtol is not None:
+        ax.legend(loc="lower left", fontsize=7, ncol=2 if k <= max_legend else 1)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"σi of the interface matrix Cc [{unit_label}]")
+    ax.set_title(title or f"interface matrix ({k} constraints): dips of min σ mark the assembly's resonances",
+                 fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    return _finish(fig, path, close)
+
+
+def path_figure(ranking: Sequence[tuple[str, float, float]], *, band: tuple[float, float], output: str,
+                input: str, quantity: str = "receptance", n: int = 15, path: Any = None, close: bool = False) -> Any:
+    """A bar chart of the path-contribution ranking ``[(connection, rms,
+    share), …]`` (largest first) to ``output`` per unit ``input``: the RMS
+    over ``band`` (Hz, stated in the title and the axis) in the FRF's unit."""
+    plt = _pyplot()
+    rows = list(ranking)[:n][::-1]
+    fig, ax = plt.subplots(figsize=(8.5, 0.35 * len(rows) + 1.8))
+    bars = ax.barh([r[0] for r in rows], [r[1] for r in rows], color="tab:blue")
+    for b, r in zip(bars, rows):
+        ax.text(b.get_width(), b.get_y() + b.get_height() / 2, f" {r[2]:.0%}", va="center", fontsize=7)
+    u = unit(quantity, output, input)
+    ax.set_xlabel(f"RMS contribution over {band[0]:g}–{band[1]:g} Hz [{u}]")
+    ax.set_title(f"path contributions to {output} per unit {input}, band {band[0]:g}–{band[1]:g} Hz", fontsize=9)
+    ax.grid(alpha=0.3, axis="x")
+    return _finish(fig, path, close)
+
+
+def variants_figure(freq: Any, curves: Mapping[str, Any], *, quantity: str = "receptance", output: str,
+                    input: str, band: tuple[float, float] | None = None, path: Any = None,
+                    close: bool = False) -> Any:
+    """FRFs of several variants overlaid, in dB with its reference; the
+    legends are the variants' parameter values (``curves`` is ``{legend:
+    h}``, see :func:`variant_legend`)."""
+    plt = _pyplot()
+    f = np.asarray(freq, dtype=float)
+    fig, ax = plt.subplots(figsize=(8.5, 4.6))
+    n = len(curves)
+    cmap = plt.get_cmap("viridis" if n > 10 else "tab10")
+    for k, (name, h) in enumerate(curves.items()):
+        ax.plot(f, to_db(h), lw=0.9, label=name, color=cmap(k / max(n - 1, 1)) if n > 10 else cmap(k))
+    _mark_band([ax], band)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(db_label(quantity, output, input))
+    ax.set_title(f"{output} / {input}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6.5, ncol=1 if n <= 6 else 2, loc="best")
+    return _finish(fig, path, close)
+
+
+def variant_legend(params: Mapping[str, Any], name: str | None = None) -> str:
+    """``"stiffness.GUIL=5e+04, loss_factor=0.1"`` (prefixed ``name:`` when given)."""
+    def fmt(v: Any) -> str:
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    text = ", ".join(f"{k}={fmt(v)}" for k, v in params.items()) or "(base)"
+    return f"{name}: {text}" if name else text
+
+
+def identification_figure(freq: Any, validation: Any, before: Any, after: Any, *, quantity: str = "receptance",
+                          output: str | None = None, input: str | None = None,
+                          values: Mapping[str, float] | None = None,
+                          band: tuple[float, float] | None = None, path: Any = None, close: bool = False) -> Any:
+    """Before/after of an identification in dB: the validation FRF (thick,
+    black, drawn on top with a white halo so the fits cannot hide it), the
+    start and the identified couplings, and their error against the
+    validation in dB."""
+    fig = frf_figure(freq, {"start": before, "identified": after}, quantity=quantity, output=output, input=input,
+                     reference=validation, reference_label="validation", phase=False, band=band,
+                     title=None if output is None else f"identification: {output} / {input}")
+    ax = fig.axes[0]
+    import matplotlib.patheffects as pe
+
+    ln = ax.plot(np.asarray(freq, float), to_db(validation), color="k", lw=1.6, zorder=4,
+                 path_effects=[pe.Stroke(linewidth=3.2, foreground="w"), pe.Normal()])[0]
+    ln.set_label("_validation (on top)")
+    if values:
+        ax.text(0.01, 0.02, "identified: " + ", ".join(f"{k} = {v:.4g}" for k, v in values.items()),
+                transform=ax.transAxes, fontsize=7, va="bottom")
+    return _finish(fig, path, close)
+
+
+def conditioning_figure(freq: Any, errors: Mapping[str, Any], *, tolerance_db: float | None = None,
+                        ratio: Any = None, rtol: float | None = None, path: Any = None, close: bool = False) -> Any:
+    """The error against the exact answer of each conditioning step, per
+    line: the worst ``|20 log10|H| − 20 log10|H_exact||`` over the compared
+    FRFs (dB), the tolerance, and — with ``ratio`` — ``σmin/σmax`` of the
+    interface matrix with the truncation ``rtol``, where the noise is
+    amplified."""
+    plt = _pyplot()
+    f = np.asarray(freq, dtype=float)
+    n = 2 if ratio is not None else 1
+    fig, axes = plt.subplots(n, 1, sharex=True, figsize=(8.5, 3.4 + 2.2 * (n - 1)), squeeze=False,
+                             gridspec_kw={"height_ratios": [2, 1][:n]})
+    ax = axes[0, 0]
+    for k, (name, e) in enumerate(errors.items()):
+        ax.semilogy(f, np.maximum(np.asarray(e, float), 1e-6), lw=0.9, color=f"C{k}", label=name)
+    if tolerance_db is not None:
+        ax.axhline(tolerance_db, color="k", ls="--", lw=1.2, label=f"tolerance {tolerance_db:g} dB")
+    ax.set_ylabel("worst error vs exact [dB]")
+    ax.set_title("coupled FRFs from noisy data against the exact assembly, per conditioning step", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3, which="both")
+    if ratio is not None:
+        a2 = axes[1, 0]
+        a2.semilogy(f, np.asarray(ratio, float), color="0.2", lw=0.9, label="σmin/σmax of Cc")
+        if rtol is not None:
+            a2.axhline(rtol, color="tab:red", ls="--", lw=1.2, label=f"truncation rtol = {rtol:.2g}")
+        a2.set_ylabel("σmin/σmax [–]")
+        a2.legend(fontsize=7, loc="lower right")
+        a2.grid(alpha=0.3, which="both")
+    axes[-1, 0].set_xlabel("frequency [Hz]")
+    return _finish(fig, path, close)

@@ -31,11 +31,11 @@ def test_demo_on_the_S_dataset(form, tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     assert elapsed < 60
     text = res.stdout
-    assert "OK" in text and "FAILED" not in text
+    assert "OK: the coupling reproduces the exact assembly" in text and "FAILED" not in text
     assert "B/mic:reri:S" in text and "A/ti_l:INP:+RX" in text and "lines/s" in text
     files = sorted(p.name for p in out.iterdir())
     for name in ["report.md", "report.html", "interface_singular_values.png", "path_contributions.png",
-                 "frf_mic_reri_S__ti_l_INP_Z.png", "frf_FRLI1_X__ti_l_INP_RX.png"]:
+                 "frf_mic_reri_S__ti_l_INP_Z.png", "frf_FRLI1_X__ti_l_INP_RX.png", "model_3d.html"]:
         assert name in files, files
         assert (out / name).stat().st_size > 0
     report = (out / "report.md").read_text()
@@ -44,11 +44,31 @@ def test_demo_on_the_S_dataset(form, tmp_path):
     assert not [f for f in files if f.startswith(".")]
 
 
-def test_demo_with_noise_reports_errors_but_succeeds(tmp_path):
+def test_noisy_demo_that_misses_its_tolerance_does_not_say_ok(tmp_path):
     res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.02",
                "--no-plots", "--quiet"])
+    assert res.returncode == 1, res.stdout + res.stderr
+    lines = res.stdout.splitlines()
+    assert not [x for x in lines if x.startswith("OK")] and "OK:" not in res.stdout
+    assert "TOLERANCE NOT MET" in res.stdout
+    assert "after conditioning <= 3 dB" in res.stdout                     # the tolerance is stated
+    assert "Why:" in res.stdout and "ill-conditioned" in res.stdout and "What to do:" in res.stdout
+    for step in ("raw", "symmetrised", "+ PCA smoothing", "+ truncation rtol="):
+        assert step in res.stdout
+
+
+def test_noisy_demo_within_a_stated_tolerance_says_ok(tmp_path):
+    res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.001",
+               "--tolerance-db", "200", "--no-plots", "--quiet"])
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "OK" in res.stdout
+    assert "OK: after conditioning the worst error is" in res.stdout and "<= 200 dB" in res.stdout
+
+
+def test_version():
+    import fbsfast
+
+    res = run([sys.executable, "-m", "fbsfast.cli", "--version"])
+    assert res.returncode == 0 and res.stdout.strip() == f"fbsfast {fbsfast.__version__}"
 
 
 @pytest.mark.parametrize(

@@ -158,7 +158,11 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert [v["status"] for v in man["variants"]] == ["done", "pending", "pending", "pending"]
     assert sorted(p.name for p in run.iterdir() if not p.name.startswith(".")) == \
         ["manifest.json", "v0001.h5", "v0001.uff"]
+    # the killed run's lock file stays, naming it; its flock died with it: stale, and taken over
+    lock = run / ".fbsfast-run.lock"
+    assert lock.read_text().strip() == str(proc.pid)
     assert main(["couple", str(job), "--out", str(run), "--quiet", "--resume"]) == 0
+    assert not lock.exists()
     names = sorted(p.name for p in run.iterdir() if not p.name.startswith(".fbsfast-run"))
     assert names == sorted(p.name for p in full.iterdir() if not p.name.startswith(".fbsfast-run"))
     assert not [n for n in names if n.endswith(".tmp")]
@@ -334,3 +338,65 @@ def test_the_example_job_parses_and_names_real_connections():
 
 def test_job_errors_are_value_errors():
     assert issubclass(JobError, ValueError)
+
+
+def test_default_run_directory_is_in_the_working_directory(tmp_path, monkeypatch):
+    """``fbsfast couple src/job.toml`` writes ./job/, not src/job/ (a source tree stays clean)."""
+    src = tmp_path / "src"
+    src.mkdir()
+    job = write_job(src)
+    cwd = tmp_path / "work"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    assert main(["couple", str(job), "--quiet"]) == 0
+    assert (cwd / "job" / "manifest.json").exists()
+    assert sorted(p.name for p in src.iterdir()) == ["job.toml"]
+    assert not (cwd / "job" / ".fbsfast-run.lock").exists()
+
+
+def test_the_lock_is_removed_on_error_and_refuses_a_second_run(tmp_path, capsys):
+    from fbsfast.jobs.run import RunLock
+
+    job = write_job(tmp_path)
+    run = tmp_path / "run"
+    assert main(["couple", str(job), "--out", str(run), "--quiet"]) == 0
+    lock = run / ".fbsfast-run.lock"
+    assert not lock.exists()
+    capsys.readouterr()
+    assert main(["couple", str(job), "--out", str(run), "--quiet"]) == 2      # refused inside the lock
+    assert "holds a run already" in capsys.readouterr().err
+    assert not lock.exists()
+    with RunLock(run):                                                       # a run in progress
+        assert lock.read_text().strip() == str(os.getpid())
+        assert main(["couple", str(job), "--out", str(run), "--quiet", "--resume"]) == 2
+        err = capsys.readouterr().err
+        assert "another fbsfast couple is running" in err and str(os.getpid()) in err
+        assert lock.exists()                                                 # the refused run leaves it alone
+    assert not lock.exists()
+
+
+def test_the_lock_is_removed_on_ctrl_c(tmp_path):
+    job = write_job(tmp_path)
+    run = tmp_path / "run"
+    env = dict(os.environ, FBSFAST_JOB_THROTTLE="30")
+    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.cli", "couple", str(job), "--out", str(run), "--quiet"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    lock = run / ".fbsfast-run.lock"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            m = run / "manifest.json"
+            if m.exists() and json.loads(m.read_text())["variants"][0]["status"] == "done":
+                break
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the first variant did not finish in time")
+        assert lock.exists()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(30) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "interrupted" in proc.stderr.read().decode()
+    assert not lock.exists()

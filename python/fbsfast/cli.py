@@ -24,7 +24,8 @@ def couple(args: argparse.Namespace) -> int:
     from fbsfast.jobs import execute, load_job
 
     job = load_job(args.job)
-    out = Path(args.out) if args.out else Path(job.path).with_suffix("")
+    # outputs land where the command runs, never next to the job file (which may sit in a source tree)
+    out = Path(args.out) if args.out else Path.cwd() / Path(job.path).stem
     n = len(job.variants)
     print(f"{job.name}: {n} variant{'s' if n != 1 else ''} -> {out} ({args.executor})")
     failed = execute(job, out, resume=args.resume, force=args.force, threads=args.threads,
@@ -51,7 +52,10 @@ def report(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from fbsfast import __version__
+
     parser = argparse.ArgumentParser(prog="fbsfast", description="Fast FRF based substructuring.")
+    parser.add_argument("--version", action="version", version=f"fbsfast {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="couple a generated road-noise vehicle, compare with its exact assembly, "
                                      "write plots and a report")
@@ -67,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("couple", help="run every variant of a TOML job file (resumable)")
     p.add_argument("job", help="the job file (TOML); see examples/roadnoise_job.toml")
-    p.add_argument("--out", default=None, help="run directory (default: the job file's name without .toml)")
+    p.add_argument("--out", default=None,
+                   help="run directory (default: ./<job file name without .toml> in the current directory)")
     p.add_argument("--resume", action="store_true", help="keep the variants whose files verify, run the rest")
     p.add_argument("--force", action="store_true", help="start over in a directory that holds a run or results")
     p.add_argument("--threads", type=int, default=None, help="fbsfast threads per coupling")

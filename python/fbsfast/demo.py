@@ -196,7 +196,7 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
     final_asm = asm
     if noise > 0:
         bands = max(1, ds.freq.size // BAND_LINES)
-        As, Bs = conditioned(ds, smooth_energy=None, bands=bands)
+        As, Bs, _ = conditioned(ds, smooth_energy=None, bands=bands)
         coupled["symmetrised"] = ds.assembly(As, Bs).couple(outs, ins)
         energy = 1.0 - 0.1 * noise**2  # relative noise ε carries about ε² of the energy: keep 1 − ε²/10
         Am, Bm, cond_info = conditioned(ds, smooth_energy=energy, bands=bands)

@@ -79,33 +79,21 @@ class Identification:
                      for h in (self._before, after[lines]))
 
     def plot(self, path: Any = None, *, output: str | None = None, input: str | None = None):
-        """Before/after plot of one output/input (default the first):
-        validation, start and identified coupled FRFs in dB. Written to
-        ``path`` (PNG) if given; returns the matplotlib figure."""
-        import matplotlib
-
-        if path is not None:
-            matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        """Before/after plot of one output/input (default the first), in dB
+        re the FRF's unit (:mod:`fbsfast.plots`): the validation FRF on top,
+        the start and identified couplings, and their error against the
+        validation in dB, on the fitted lines. Written to ``path`` (PNG,
+        atomically) if given; returns the matplotlib figure."""
+        from ..plots import identification_figure
 
         o = self.outputs.index(output) if output is not None else 0
         i = self.inputs.index(input) if input is not None else 0
         val = self._validation
-        after = self.assembly.couple([self.outputs[o]], [self.inputs[i]])
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        for frf, lab, st in ((val.data[:, o, i], "validation", "k-"), (self._before[:, o, i], "start", "C1--"),
-                             (after.data[:, 0, 0], "identified", "C0-")):
-            ax.semilogy(val.freq if frf.size == val.freq.size else self.assembly.freq, np.abs(frf), st, label=lab,
-                        lw=1.2)
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel(f"|{self.outputs[o]} / {self.inputs[i]}|")
-        ax.set_title("identification: " + ", ".join(f"{k} = {v:.4g}" for k, v in self.values.items()), fontsize=8)
-        ax.legend()
-        fig.tight_layout()
-        if path is not None:
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-        return fig
+        lines = _lines(self.assembly, val)
+        after = self.assembly.couple([self.outputs[o]], [self.inputs[i]]).data[lines, 0, 0]
+        return identification_figure(val.freq, val.data[:, o, i], self._before[:, o, i], after,
+                                     quantity=val.quantity, output=self.outputs[o], input=self.inputs[i],
+                                     values=self.values, path=path, close=path is not None)
 
 
 def _lines(asm: Assembly, validation: FRF) -> np.ndarray:

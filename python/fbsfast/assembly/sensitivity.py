@@ -258,6 +258,12 @@ class Sweep:
     def __len__(self) -> int:
         return self.data.shape[0]
 
+    def __repr__(self) -> str:
+        f = self.freq
+        band = f"{f[0]:g}–{f[-1]:g} Hz" if f.size else "no lines"
+        return (f"Sweep({len(self)} variants, {f.size} lines {band}, {len(self.outputs)} outputs × "
+                f"{len(self.inputs)} inputs, {self.quantity})")
+
     def frf(self, v: int) -> FRF:
         """Variant ``v`` as a labelled FRF."""
         return FRF.from_validated(self.freq, self.data[v], self.outputs, self.inputs, self.quantity)

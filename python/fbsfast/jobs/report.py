@@ -49,11 +49,6 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
     ``report.html`` in the run directory. Returns the files written."""
     import html as _html
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from .. import io
     from ..io import atomic_path
 
@@ -85,27 +80,24 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
                            f"(outputs {list(first.outputs)[:6]}…, inputs {list(first.inputs)})")
     freq = first.freq
     sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
+    from .. import plots
+
     written: list[Path] = []
     images = []
+    keys = sorted({k for v in done for k in v["params"]})
+    legends = {v["name"]: plots.variant_legend({k: v["params"][k] for k in keys if k in v["params"]}, v["name"])
+               for v in done}
     for k, (o, i) in enumerate(pairs):
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for name, frf in frfs.items():
-            h = frf.data[:, frf.outputs.index(o), frf.inputs.index(i)]
-            with np.errstate(divide="ignore"):
-                ax.plot(frf.freq, 20 * np.log10(np.abs(h)), lw=0.9, label=name)
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("|H| [dB]")
-        ax.set_title(f"{o} / {i}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=2)
-        fig.tight_layout()
+        curves = {legends[name]: frf.data[:, frf.outputs.index(o), frf.inputs.index(i)] for name, frf in frfs.items()}
         img = d / f"report_{k + 1}.png"
-        with atomic_path(img, overwrite=True) as tmp:
-            fig.savefig(tmp, dpi=100, format="png")
-        plt.close(fig)
+        plots.variants_figure(freq, curves, quantity=first.quantity, output=o, input=i, band=band, path=img,
+                              close=True)
         images.append((img.name, f"{o} / {i}"))
         written.append(img)
-    keys = sorted({k for v in done for k in v["params"]})
+    view = _model_view(d, man, outs, ins)
+    if view is not None:
+        images.append((view.name, "3-D view of the model"))
+        written.append(view)
     head = ["variant", *keys, *[f"RMS {o}/{i} [dB]" for o, i in pairs], "max cond", "truncated lines", "time [s]"]
     rows = []
     for v in done:
@@ -128,16 +120,55 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
     md.append("")
     for v in failed:
         md.append(f"- **{v['name']} failed** {v['params']}: {v.get('error')}")
-    md += ["", *[f"![{cap}]({name})" for name, cap in images], ""]
+    md += ["", *[f"![{cap}]({name})" if name.endswith(".png") else f"[{cap}]({name})" for name, cap in images], ""]
     h = [f"<!doctype html><meta charset='utf-8'><title>{_html.escape(title)}</title>",
          f"<h1>{_html.escape(title)}</h1><p>{_html.escape(md[2])}</p><table border=1 cellpadding=4>",
          "<tr>" + "".join(f"<th>{_html.escape(x)}</th>" for x in head) + "</tr>"]
     h += ["<tr>" + "".join(f"<td>{_html.escape(x)}</td>" for x in r) + "</tr>" for r in rows]
     h.append("</table>")
     h += [f"<p><b>{_html.escape(v['name'])} failed</b>: {_html.escape(str(v.get('error')))}</p>" for v in failed]
-    h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" for name, cap in images]
+    h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" if name.endswith(".png") else
+          f"<h3><a href='{name}'>{_html.escape(cap)}</a></h3>" for name, cap in images]
     for name, text in (("report.md", "\n".join(md)), ("report.html", "\n".join(h) + "\n")):
         with atomic_path(d / name, overwrite=True) as tmp:
             Path(tmp).write_text(text, encoding="utf-8")
         written.append(d / name)
     return written
+
+
+def _model_view(d: Path, man: dict[str, Any], outputs: list[str], inputs: list[str]) -> Path | None:
+    """``model_3d.html`` for a run of the generated road-noise vehicle (the
+    only data whose geometry fbsfast knows): the plotted outputs as channels,
+    the inputs as impacts, the connections. None without plotly or geometry."""
+    import tomllib
+
+    job_path = Path(man.get("job", {}).get("path", ""))
+    try:
+        spec = tomllib.loads(job_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    ds = spec.get("dataset")
+    if not isinstance(ds, dict) or ds.get("generator", "road_noise") != "road_noise":
+        return None
+    try:
+        from .. import view3d
+        from ..datasets import geometry
+    except ImportError:
+        return None
+    try:
+        g = geometry(str(ds.get("size", "S")))
+        path = d / "model_3d.html"
+        view3d.roadnoise_view(g, path, outputs=[o for o in outputs if _has(g, o)],
+                              inputs=[i for i in inputs if _has(g, i)],
+                              title=f"{man.get('job', {}).get('name', d.name)}: channels, impacts, connections")
+    except ImportError:
+        return None
+    return path
+
+
+def _has(g: Any, label: str) -> bool:
+    try:
+        g.position(label)
+    except ValueError:
+        return False
+    return True

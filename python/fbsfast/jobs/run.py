@@ -240,7 +240,8 @@ def prepare(job: Job, out: Path, resume: bool, force: bool) -> Run:
 
 #: the files of a run directory that fbsfast owns: the manifest (and its
 #: journal), the variants' results, the report
-_RUN_FILE = re.compile(r"(manifest\.json|\.manifest\.journal|v\d{4,}\.(h5|uff|npz)|report(_\d+\.png|\.md|\.html))\Z")
+_RUN_FILE = re.compile(r"(manifest\.json|\.manifest\.journal|v\d{4,}\.(h5|uff|npz)"
+                       r"|report(_\d+\.png|\.md|\.html)|model_3d\.html)\Z")
 
 
 def clear_run(out: Path) -> list[str]:
@@ -316,25 +317,64 @@ def _clean_stale(out: Path, names: list[str]) -> None:
 
 
 class RunLock:
-    """One ``fbsfast couple`` per run directory at a time (an flock on
-    ``DIR/.fbsfast-run.lock``, released by the OS if the process dies)."""
+    """One ``fbsfast couple`` per run directory at a time: an flock on
+    ``DIR/.fbsfast-run.lock``, released by the OS if the process dies.
 
-    def __init__(self, out: Path):
-        self.path = out / ".fbsfast-run.lock"
+    The lock file holds the owner's process id and is removed when the run
+    ends — normally, on an error or on Ctrl-C. A file left by a killed
+    process is stale: its flock died with the process, so the next run takes
+    it over (and says so when ``log`` is given). Removal is race-free: the
+    file is unlinked while still locked, and a run that locked a file which
+    has since been unlinked (or replaced) drops it and tries again.
+    """
+
+    NAME = ".fbsfast-run.lock"
+
+    def __init__(self, out: Path, log: Callable[[str], None] | None = None):
+        self.path = out / self.NAME
+        self.log = log
+        self.stale_pid: int | None = None
 
     def __enter__(self) -> RunLock:
         import fcntl
 
-        self.f = open(self.path, "a+")
-        try:
-            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self.f.close()
-            raise JobError(f"{self.path.parent}: another fbsfast couple is running in this directory") from None
-        return self
+        for _ in range(100):
+            f = open(self.path, "a+")
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.seek(0)
+                holder = f.read().strip()
+                f.close()
+                who = f" (process {holder})" if holder.isdigit() else ""
+                raise JobError(f"{self.path.parent}: another fbsfast couple is running in this directory{who}") \
+                    from None
+            try:
+                same = os.fstat(f.fileno()).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # its owner removed it between our open and our lock: take the new one
+                f.close()
+                continue
+            f.seek(0)
+            old = f.read().strip()
+            if old.isdigit() and int(old) != os.getpid():
+                self.stale_pid = int(old)
+                if self.log is not None:
+                    self.log(f"{self.path}: stale lock of process {old} (no longer running): taken over")
+            f.seek(0)
+            f.truncate()
+            f.write(f"{os.getpid()}\n")
+            f.flush()
+            self.f = f
+            return self
+        raise JobError(f"{self.path}: could not take the lock (the file keeps being replaced)")
 
     def __exit__(self, *exc: Any) -> None:
-        self.f.close()
+        try:
+            self.path.unlink(missing_ok=True)  # still locked: no other run holds this file
+        finally:
+            self.f.close()
 
 
 def execute(job: Job, out: Any, *, resume: bool = False, force: bool = False, threads: int | None = None,
@@ -346,7 +386,7 @@ def execute(job: Job, out: Any, *, resume: bool = False, force: bool = False, th
     preflight(job)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    with RunLock(out):
+    with RunLock(out, log):
         run = prepare(job, out, resume, force)
         _clean_stale(out, [MANIFEST] + [variant_name(i) + e for i in range(len(job.variants))
                                          for e in FORMATS.values()])

@@ -21,6 +21,7 @@ cargo fmt --all --check
 python3 -m ruff check python tests benches examples
 
 python3 -m pip install --quiet ".[test]"
+command -v chromium || (apt-get update -qq && apt-get install -y -qq chromium)  # tests/test_view3d.py renders the 3-D view
 # SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.

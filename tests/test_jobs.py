@@ -324,6 +324,14 @@ def test_info_and_report(tmp_path, capsys):
     md = (run / "report.md").read_text()
     assert md.count("| v000") == 4 and "stiffness.GUIL" in md and "RMS B/mic:reri:S/A/ti_l:INP:+Z" in md
     assert (run / "report_1.png").stat().st_size > 1000 and (run / "report.html").stat().st_size > 500
+    # the plot's legends hold each variant's parameter values, its axis the unit and dB reference
+    from fbsfast import plots
+    from fbsfast.jobs.run import read_manifest
+    man = read_manifest(run)
+    legends = [plots.variant_legend({k: v["params"][k] for k in sorted(v["params"])}, v["name"])
+               for v in man["variants"]]
+    assert legends[0].startswith("v0001: ") and "stiffness.GUIL=5e+04" in legends[0] and "loss_factor=0" in legends[0]
+    assert (run / "model_3d.html").stat().st_size > 1_000_000 and "model_3d.html" in md
     assert main(["report", str(run), "--outputs", "B/nope:+X"]) == 2
     assert "no FRF B/nope:+X" in capsys.readouterr().err
     assert main(["info", str(tmp_path / "nope.h5")]) == 2

@@ -52,7 +52,7 @@ def _xyz(points: Mapping[str, Any], what: str) -> tuple[list[str], np.ndarray]:
 
 def _scatter(go: Any, name: str, labels: Sequence[str], xyz: np.ndarray, *, color: str, size: float,
              symbol: str, text: Sequence[str] | None = None) -> Any:
-    return go.Scatter3d(x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], mode="markers", name=name,
+    return go.Scatter3d(x=xyz[:, 0].tolist(), y=xyz[:, 1].tolist(), z=xyz[:, 2].tolist(), mode="markers", name=name,
                         marker={"size": size, "color": color, "symbol": symbol, "line": {"width": 0}},
                         text=list(text if text is not None else labels), hoverinfo="text+name")
 
@@ -87,6 +87,7 @@ def model_view(*, channels: Any = None, impacts: Any = None, virtual_points: Any
     go = _plotly()
     from .vpt import Channels, VirtualPoint
 
+    # coordinates go in as lists, so that the page's JSON holds plain numbers (not base64 typed arrays)
     traces = []
     for sub, pts in (nodes or {}).items():
         labels, xyz = _xyz(pts, f"nodes of {sub}")
@@ -100,7 +101,7 @@ def model_view(*, channels: Any = None, impacts: Any = None, virtual_points: Any
             labels, xyz = list(obj.labels), obj.positions
             tips = xyz + 0.06 * obj.directions
             xs, ys, zs = [], [], []
-            for a, b in zip(xyz, tips):
+            for a, b in zip(xyz.tolist(), tips.tolist()):
                 xs += [a[0], b[0], None]
                 ys += [a[1], b[1], None]
                 zs += [a[2], b[2], None]
@@ -123,9 +124,9 @@ def model_view(*, channels: Any = None, impacts: Any = None, virtual_points: Any
         mid, text, value = [], [], []
         for name, a, b in connections:
             a, b = np.asarray(a, float), np.asarray(b, float)
-            xs += [a[0], b[0], None]
-            ys += [a[1], b[1], None]
-            zs += [a[2], b[2], None]
+            xs += [float(a[0]), float(b[0]), None]
+            ys += [float(a[1]), float(b[1]), None]
+            zs += [float(a[2]), float(b[2]), None]
             mid.append((a + b) / 2)
             rms, sh = share.get(name, (float("nan"), 0.0))
             rank = [r[0] for r in ranking].index(name) + 1 if name in share else None
@@ -138,11 +139,13 @@ def model_view(*, channels: Any = None, impacts: Any = None, virtual_points: Any
         name = "connections"
         if ranking:
             v = np.array(value)
-            marker = {"size": 5 + 25 * np.sqrt(v / max(float(v.max()), 1e-300)), "color": v, "colorscale": "Inferno",
+            marker = {"size": (5 + 25 * np.sqrt(v / max(float(v.max()), 1e-300))).tolist(), "color": v.tolist(),
+                      "colorscale": "Inferno",
                       "cmin": 0.0, "cmax": float(v.max()) if v.size else 1.0, "showscale": True,
                       "colorbar": {"title": {"text": f"{ranking_title} share"}, "tickformat": ".0%"}}
             name = f"connections by {ranking_title}"
-        traces.append(go.Scatter3d(x=m[:, 0], y=m[:, 1], z=m[:, 2], mode="markers", name=name, marker=marker,
+        traces.append(go.Scatter3d(x=m[:, 0].tolist(), y=m[:, 1].tolist(), z=m[:, 2].tolist(), mode="markers",
+                                   name=name, marker=marker,
                                    text=text, hoverinfo="text"))
     fig = go.Figure(data=traces)
     fig.update_layout(title={"text": title}, legend={"itemsizing": "constant"},

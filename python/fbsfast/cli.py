@@ -8,22 +8,24 @@ from pathlib import Path
 
 
 def demo(args: argparse.Namespace) -> int:
-    from fbsfast.demo import print_table, run
+    from fbsfast.demo import print_table, run, verdict
 
     r = run(args.size, args.out, seed=args.seed, noise=args.noise, plots=not args.no_plots,
-            progress=not args.quiet)
+            progress=not args.quiet, tolerance_db=args.tolerance_db)
     print_table(r)
-    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {len(r['files'])} PNG files)")
-    ok = r["noise"] > 0 or r["max_rel_err"] < 1e-8
-    print("OK" if ok else "FAILED: the coupling does not reproduce the exact assembly")
-    return 0 if ok else 1
+    pngs = sum(f.endswith(".png") for f in r["files"])
+    view = ", model_3d.html (3-D view)" if "model_3d.html" in r["files"] else ""
+    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files{view})")
+    print(verdict(r))
+    return 0 if r["check"]["ok"] else 1
 
 
 def couple(args: argparse.Namespace) -> int:
     from fbsfast.jobs import execute, load_job
 
     job = load_job(args.job)
-    out = Path(args.out) if args.out else Path(job.path).with_suffix("")
+    # outputs land where the command runs, never next to the job file (which may sit in a source tree)
+    out = Path(args.out) if args.out else Path.cwd() / Path(job.path).stem
     n = len(job.variants)
     print(f"{job.name}: {n} variant{'s' if n != 1 else ''} -> {out} ({args.executor})")
     failed = execute(job, out, resume=args.resume, force=args.force, threads=args.threads,
@@ -50,7 +52,10 @@ def report(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from fbsfast import __version__
+
     parser = argparse.ArgumentParser(prog="fbsfast", description="Fast FRF based substructuring.")
+    parser.add_argument("--version", action="version", version=f"fbsfast {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="couple a generated road-noise vehicle, compare with its exact assembly, "
                                      "write plots and a report")
@@ -58,13 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="fbsfast-demo", help="output folder (default ./fbsfast-demo)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", type=float, default=0.0, help="measurement-like noise level (default 0)")
+    p.add_argument("--tolerance-db", type=float, default=3.0,
+                   help="with --noise: the worst dB error allowed after conditioning (default 3 dB)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=demo)
 
     p = sub.add_parser("couple", help="run every variant of a TOML job file (resumable)")
     p.add_argument("job", help="the job file (TOML); see examples/roadnoise_job.toml")
-    p.add_argument("--out", default=None, help="run directory (default: the job file's name without .toml)")
+    p.add_argument("--out", default=None,
+                   help="run directory (default: ./<job file name without .toml> in the current directory)")
     p.add_argument("--resume", action="store_true", help="keep the variants whose files verify, run the rest")
     p.add_argument("--force", action="store_true", help="start over in a directory that holds a run or results")
     p.add_argument("--threads", type=int, default=None, help="fbsfast threads per coupling")

@@ -690,8 +690,8 @@ def target_function(freq_ref: Any = None, phi_ref: Any = None, freq_model: Any =
     ``scaling="rms"`` gives ``sqrt(Σ/n)``, the root mean square, which does not
     shrink with the number of modes or lines. Implementation choices: the
     phase difference is wrapped to [−π, π] (so it is at most 1/2 after the
-    division by 2π); ``modulus="linear"`` compares |H| as in eq. 5.10,
-    ``"db"`` compares 20·log10|H| instead. A reference mode without a partner
+    division by 2π); ``modulus="linear"`` compares ``|H|`` as in eq. 5.10,
+    ``"db"`` compares ``20·log10|H|`` instead. A reference mode without a partner
     (possible only with ``mac_min > 0`` or ``freq_tol``) counts as MAC 0 in
     ΔMAC and is left out of the Δfreq sum; ``n_modes`` is always the number
     of reference modes.

@@ -117,13 +117,15 @@ def pinv(
         arguments given replace its fields. The pseudo-inverse is always the
         SVD one (``method`` is not used).
 
-    The thresholds always apply, also with ``rank``/``trunc``: an exactly zero
-    singular value is never inverted, so a zero line gives a zero
-    pseudo-inverse and rank 0, never NaN.
-
     Returns
     -------
     (..., N, M) complex ndarray, and the SolveInfo if ``return_info``.
+
+    Notes
+    -----
+    The thresholds always apply, also with ``rank``/``trunc``: an exactly zero
+    singular value is never inverted, so a zero line gives a zero
+    pseudo-inverse and rank 0, never NaN.
     """
     del hermitian
     opts = solve_options(options, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,

@@ -412,9 +412,12 @@ class VPT:
 
     Attributes
     ----------
-    Ru, Rf : dict VP name -> IDM matrix; Tu, Tf : dict VP name -> ``T_u``
-    ``(dofs, channels)`` and ``T_f`` ``(impacts, dofs)``; ``output_labels``,
-    ``input_labels``: the labels of :meth:`transform`'s result.
+    Ru, Rf : dict
+        VP name -> IDM matrix.
+    Tu, Tf : dict
+        VP name -> ``T_u`` ``(dofs, channels)`` and ``T_f`` ``(impacts, dofs)``.
+    output_labels, input_labels : list of str
+        The labels of :meth:`transform`'s result.
     """
 
     def __init__(self, channels: Any, impacts: Any, points: Any, impact_points: Any = None, *,

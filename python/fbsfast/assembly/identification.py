@@ -8,6 +8,8 @@ factors, a stiffness scale of a ``K(ω)`` mount, the modal damping of a
 component) that minimise the log-magnitude misfit between coupled and
 validation FRFs over a band,
 
+::
+
     r(θ) = w · (20 log10 |Y_C(θ)| − 20 log10 |Y_val|)     (every output, input, line)
 
 with scipy's trust-region least squares, the analytic Jacobian of

@@ -1,4 +1,8 @@
-"""Identify the bushing stiffnesses of the generated road-noise vehicle from
+"""
+Identifying bushings from a validation test
+===========================================
+
+Identify the bushing stiffnesses of the generated road-noise vehicle from
 its "validation test" (Ch. 7.5), starting 10x off, and write a before/after
 plot. Run: ``python examples/identify_bushings.py [--noise 0.02] [--out DIR]``.
 """

@@ -1,5 +1,10 @@
-"""The study of ``../shared/seeds/001`` (Sensitivity of vehicle system
-vibrations to subsystem structural variations) on fbsfast's vehicle model:
+"""
+Road input: modal coupling and RMS sensitivities
+=================================================
+
+The study of the vehicle-sensitivity paper (*Sensitivity of Vehicle System
+Vibrations to Subsystem Structural Variations*; see the references page of
+the documentation) on fbsfast's vehicle model:
 
 1. the body, front and rear axle computed as components with fictitious
    masses at their interfaces (modes up to 100 Hz, as the paper's Table 3);

@@ -153,7 +153,7 @@ def svd_pinv(a, keep) -> np.ndarray:
 
 
 def kept_count(s, rtol=None, atol=None, rank=None, trunc=None, mode="remove") -> np.ndarray:
-    """The documented truncation rule (docs/api.md), written independently:
+    """The documented truncation rule (docs/concepts.md), written independently:
     keep ``s > atol + rtol·s_max`` and at most the count rule's number."""
     s = np.asarray(s)
     k = s.shape[-1]

@@ -75,7 +75,7 @@ class Spring(Connector):
         A viscous damper ``c`` [N s/m] in parallel: ``+ iωc``.
     mass : float or the same forms as ``k``
         A dynamic mass ``m`` [kg] of the element: ``− ω²m`` (the
-        two-terminal mass term of a link, eq. 20 of ``../seeds/001``; e.g.
+        two-terminal mass term of a link, eq. 20 of the vehicle-sensitivity paper; e.g.
         the effective mass that makes a mount's transfer stiffness fall
         with frequency). With ``damper`` or ``mass`` the stiffness
         ``k(1 + iη) + iωc − ω²m`` varies per line; it must not vanish on one.

@@ -1,6 +1,6 @@
 """Correlation of models with tests: MAC, mode pair table, target function.
 
-Chapter 5 of the thesis (``seeds/000_…``, "A connecting stiffness
+Chapter 5 of the thesis (Zanarini 2003, "A connecting stiffness
 optimisation procedure") updates the connections of an assembly by
 minimising a target function that compares the test (EMA, the *reference*)
 with the FE / coupled model: frequency differences, MAC values and FRF

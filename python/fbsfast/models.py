@@ -401,7 +401,7 @@ def frame(nodes, elements, *, E=2.1e11, G=None, nu=0.3, rho=7850.0, A=np.pi * 1e
 
 @dataclass(frozen=True)
 class Vehicle:
-    """A vehicle for road-input studies (``../seeds/001``, §4–5), in
+    """A vehicle for road-input studies (the vehicle-sensitivity paper, §4–5), in
     components for :mod:`fbsfast.cms`: ``components`` (name → MCKModel),
     ``interfaces`` (name → interface DoFs), the suspension ``links`` as
     ``(name, a, b, stiffness, damper, mass)``, the wheels' contact DoFs per

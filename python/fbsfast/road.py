@@ -1,5 +1,7 @@
 """Random road excitation: ISO 8608 profiles, the front/rear time delay,
-response PSD and RMS and their sensitivities (``../seeds/001``, eqs. 22–26).
+response PSD and RMS and their sensitivities (eqs. 22–26 of the
+vehicle-sensitivity paper, "Sensitivity of Vehicle System Vibrations to
+Subsystem Structural Variations").
 
 A vehicle at speed ``v`` on a road of class A–H sees at each wheel the
 profile's displacement PSD ``G_d(n) = G_d(n₀)(n/n₀)^{−w}`` (ISO 8608,

@@ -1,6 +1,6 @@
 """Connector parameters: variant sweeps and analytic sensitivities of a
 coupled FRF (Ch. 7.5; the stiffness/damping sensitivities of
-``../seeds/001``).
+the vehicle-sensitivity paper).
 
 The coupled FRF in kernel form (eq. 4.12 with eq. 4.1's ``K⁻¹``) is, per line,
 ``Y_C = D − x (Cc + Γ)⁻¹ y`` with ``Γ = K⁻¹`` the connectors' flexibility.
@@ -25,7 +25,7 @@ Parameters are named like the job file's variants:
 - ``damper.C`` / ``mass.C`` (``.X``) — the viscous damper ``c`` and the
   dynamic mass ``m`` of a Spring: ``K = k(1 + iη) + iωc − ω²m``, so
   ``∂K/∂c = iω`` and ``∂K/∂m = −ω²`` (the ``iω∂C`` and ``−ω²∂M`` terms of
-  eq. 20 of ``../seeds/001``);
+  eq. 20 of the vehicle-sensitivity paper);
 - ``scale.C`` — a factor ``s`` on the whole stiffness of any connection
   (a ``K(ω)`` bushing, a full matrix): ``K = s K₀``;
 - ``damping.S`` — one modal viscous damping ratio for every mode of the

@@ -2,7 +2,8 @@
 
 - :mod:`~fbsfast.cms.components`, :mod:`~fbsfast.cms.links`,
   :mod:`~fbsfast.cms.coupling` — fictitious-mass modal coupling
-  (``../seeds/001``, eqs. 1–21, 27): components' normal modes computed with
+  (eqs. 1–21, 27 of the vehicle-sensitivity paper, "Sensitivity of Vehicle
+  System Vibrations to Subsystem Structural Variations"): components' normal modes computed with
   masses loading their interfaces, coupled through soft, structural and rigid
   links; the coupled modes and FRFs, and their sensitivities to link
   stiffness, loss factor, damper and mass and to component natural

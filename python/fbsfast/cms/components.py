@@ -1,5 +1,5 @@
 """Components of a modal coupling: normal modes computed with fictitious
-masses loading the interface (``../seeds/001``, eqs. 2–6, 11, 27).
+masses loading the interface (the vehicle-sensitivity paper, eqs. 2–6, 11, 27).
 
 With masses ``M_F`` added at the interface DoFs while the component's modes
 are computed, the modes carry the near-interface deformation that the

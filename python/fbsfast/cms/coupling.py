@@ -1,4 +1,4 @@
-"""Fictitious-mass modal coupling (``../seeds/001``, eqs. 1, 5–15).
+"""Fictitious-mass modal coupling (the vehicle-sensitivity paper, eqs. 1, 5–15).
 
 The generalised coordinates are the components' modal coordinates and the
 links' inner DoFs, ``ξ = [ξ_A, ξ_B, …, u_S]`` (eq. 6), and every discrete

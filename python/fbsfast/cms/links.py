@@ -1,4 +1,4 @@
-"""Links between components (``../seeds/001``, §2: rigid, soft and
+"""Links between components (the vehicle-sensitivity paper, §2: rigid, soft and
 structural links).
 
 A :class:`Link` is a small discrete model over DoFs of the components

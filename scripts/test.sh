@@ -10,17 +10,33 @@
 #   4. the Rust unit tests of the core, `cargo test --release` over both crates: the
 #      same profile and feature set as the wheel, so the release build of step 2 is
 #      reused and only the test harness is compiled;
-#   5. pytest against the installed package.
+#   5. pytest against the installed package;
+#   6. the documentation (docs/): Sphinx with -W, which also runs examples/.
 # Measured on the 2-core CI machine from a clean clone: about 5 minutes in all
 # (step 2 about 2 minutes, pytest about 1 minute).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# One build of the Rust dependencies for steps 2-4. Cargo reuses a compiled
+# crate only when its fingerprint matches: same target directory, profile,
+# features, RUSTFLAGS and, for the build scripts that declare them
+# (pyo3-build-config: `rerun-if-env-changed`), the same environment.
+# - the target directory: pinned here, so the PEP 517 build that pip runs
+#   (maturin, in pip's build environment) writes to the same ./target that
+#   clippy and `cargo test` read, wherever pip builds from;
+# - the environment: maturin runs cargo with the PYO3_* variables below; without
+#   them the later cargo commands re-run pyo3-build-config and rebuild every
+#   crate above it. Set to the values maturin gives them, for every step.
+export CARGO_TARGET_DIR="$PWD/target"
+PYO3_PYTHON="$(python3 -c 'import sys; print(sys.executable)')"
+PYO3_ENVIRONMENT_SIGNATURE="$(python3 -c "import platform, struct, sys; print('%s-%d.%d-%dbit' % (platform.python_implementation().lower(), *sys.version_info[:2], struct.calcsize('P') * 8))")"
+export PYO3_PYTHON PYO3_ENVIRONMENT_SIGNATURE PYTHON_SYS_EXECUTABLE="$PYO3_PYTHON" PYO3_BUILD_EXTENSION_MODULE=1
+
 python3 -m pip install --quiet "ruff>=0.8" "mypy>=1.13"
 cargo fmt --all --check
 python3 -m ruff check python tests benches examples
 
-python3 -m pip install --quiet ".[test]"
+python3 -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
 # SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.
@@ -34,3 +50,5 @@ cargo test --release -p fbsfast-core -p fbsfast-py
 # pytest runs from the repository root: the sources live under python/, so
 # `import fbsfast` is the installed package (with its compiled core).
 python3 -m pytest -q tests "$@"
+# the documentation, warning-free; its build runs examples/ (about a minute on 2 cores)
+python3 -m sphinx -W --keep-going -q -b html docs docs/_build/html

@@ -325,6 +325,7 @@ class CaseResult:
     targets: list[Target] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     limit: dict[str, Any] | None = None
+    threads: dict[str, Any] | None = None
 
     def get(self, name: str) -> Contender:
         return next(c for c in self.contenders if c.name == name)
@@ -341,6 +342,13 @@ class Bench:
         self.threads = threads
         self.div = QUICK_DIVISOR if quick else 1
         self.cc_stack: tuple[np.ndarray, str] | None = None   # Cc for the limit (case 4)
+        self._gemm: dict[int, float] = {}
+
+    def gemm_rate(self, threads: int) -> float:
+        """:func:`gemm_rate`, measured once per run and thread count."""
+        if threads not in self._gemm:
+            self._gemm[threads] = gemm_rate(threads)
+        return self._gemm[threads]
 
     def nf(self, key: str) -> int:
         return max(1, SIZES[key] // self.div)
@@ -355,10 +363,95 @@ class Bench:
 
 
 def attach_limit(res: CaseResult, limit: dict[str, Any]) -> None:
-    """The case-4 floor scaled to this case's lines, shown beside the case."""
+    """The case-4 figure (one LAPACK SVD per line / cores) beside a case, for
+    reference: fbsfast does not compute an SVD on a certified line, so this
+    is not a floor; :func:`attach_roofline` gives the floor."""
     t = limit["seconds_per_line"] * res.nf / limit["cores"]
     fb = res.get(res.fbsfast_ref).measured.best
-    res.limit = {**limit, "floor_seconds": t, "lines_per_s": res.nf / t, "fbsfast_over_floor": fb / t}
-    res.notes.append(f"limit row: {limit['seconds_per_line'] * 1e6:.1f} us per line (LAPACK SVD of Cc, "
-                     f"{limit['cc_from']}) x {res.nf} lines / {limit['cores']} cores; "
-                     f"{res.fbsfast_ref} takes {fb / t:.2f}x the floor.")
+    res.notes.append(f"one LAPACK SVD of Cc per line ({limit['cc_from']}) / {limit['cores']} cores would take "
+                     f"{t:.4f} s; {res.fbsfast_ref} takes {fb / t:.2f}x that (not a floor: no SVD is needed "
+                     "where an LU is certified).")
+
+
+# ======================================================================================
+# The roofline: the least time the work can take on this machine
+# ======================================================================================
+
+@dataclass
+class Work:
+    """What a case's answer needs at the least, whoever computes it: the bytes
+    that must be read and written (inputs used, output written once) and the
+    real floating-point operations (a complex multiply-add is 8)."""
+    bytes: float
+    flops: float
+    what: str
+
+
+GEMM_N = 1024                  # the complex matmul whose rate is the compute roof
+COPY_CAP_BYTES = 1 << 30       # the copy that measures bandwidth moves at most this much
+
+
+def _best(fn: Callable[[], Any], k: int = 3) -> float:
+    t = []
+    for _ in range(k):
+        t0 = time.perf_counter()
+        fn()
+        t.append(time.perf_counter() - t0)
+    return min(t)
+
+
+def copy_bandwidth(nbytes: float) -> float:
+    """Bytes per second of a numpy copy moving ``nbytes`` (half read, half
+    written; at most :data:`COPY_CAP_BYTES`), into a buffer touched before."""
+    n = int(max(1 << 20, min(nbytes, COPY_CAP_BYTES)) // 32)       # complex128 elements per side
+    src = np.ones(n, dtype=np.complex128)
+    dst = np.empty_like(src)
+    dst[:] = 0
+    t = _best(lambda: np.copyto(dst, src))
+    return 32.0 * n / t
+
+
+def gemm_rate(threads: int) -> float:
+    """Real flop/s of a large complex matmul (numpy's BLAS zgemm, ``threads``
+    BLAS threads): the compute roof."""
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((GEMM_N, GEMM_N)) + 1j * rng.standard_normal((GEMM_N, GEMM_N))
+    b = a.T.copy()
+    with threadpool_limits(limits=threads, user_api="blas"):
+        a @ b
+        t = _best(lambda: a @ b)
+    return 8.0 * GEMM_N**3 / t
+
+
+def attach_roofline(res: CaseResult, bench: Bench, work: Work) -> None:
+    """The limit row of a case: ``max(bytes / copy bandwidth, flops / GEMM rate
+    on the cores fbsfast ran on)``, measured in this run, and fbsfast's time
+    as a multiple of it."""
+    cores = bench.cores()
+    bw = copy_bandwidth(work.bytes)
+    rate = bench.gemm_rate(cores)
+    t_mem, t_flop = work.bytes / bw, work.flops / rate
+    floor = max(t_mem, t_flop)
+    fb = res.get(res.fbsfast_ref).measured.best
+    res.limit = {"kind": "roofline", "bytes": work.bytes, "flops": work.flops, "what": work.what,
+                 "copy_GBps": bw / 1e9, "gemm_Gflops": rate / 1e9, "cores": cores,
+                 "memory_s": t_mem, "compute_s": t_flop, "floor_seconds": floor,
+                 "lines_per_s": res.nf / floor, "fbsfast_over_floor": fb / floor,
+                 "bound": "memory" if t_mem >= t_flop else "compute"}
+    res.notes.append(f"limit row (roofline, {work.what}): max({work.bytes / 1e6:,.0f} MB / {bw / 1e9:.1f} GB/s "
+                     f"numpy copy = {t_mem:.4f} s, {work.flops / 1e9:,.2f} Gflop / {rate / 1e9:.1f} Gflop/s "
+                     f"zgemm on {cores} cores = {t_flop:.4f} s); {res.fbsfast_ref} takes {fb / floor:.2f}x the "
+                     "floor.")
+
+
+def attach_threads(res: CaseResult, many: str, one: str, bench: Bench) -> None:
+    """Parallel efficiency of the fbsfast row ``many`` (all threads) against
+    the same call with one thread (row ``one``): ``t1 / (cores · tN)``."""
+    cores = bench.cores()
+    t1, tn = res.get(one).measured.best, res.get(many).measured.best
+    res.threads = {"row": many, "one_thread_s": t1, "all_threads_s": tn, "cores": cores,
+                   "speedup": t1 / tn, "efficiency": t1 / (cores * tn)}
+    res.notes.append(f"threads: {many} takes {t1:.4f} s on one thread, {tn:.4f} s on {cores}: "
+                     f"{t1 / tn:.2f}x, parallel efficiency {t1 / (cores * tn):.0%}.")

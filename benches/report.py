@@ -101,11 +101,38 @@ def table_rows(case: dict[str, Any]) -> list[list[str]]:
         rows.append([c["name"], _fmt_t(b), _fmt_rate(c["lines_per_s"]), f"{b / fb:.2f}", f"{c['peak_extra_mb']:.1f}",
                      err, str(c["runs"])])
     lim = case.get("limit")
-    if lim is not None and "lines_per_s" in lim:
+    if lim is not None and lim.get("kind") == "roofline":
         t = lim["floor_seconds"]
-        rows.append(["limit (LAPACK SVD of Cc x lines / cores)", _fmt_t(t), _fmt_rate(lim["lines_per_s"]),
+        rows.append([f"limit: roofline ({lim['bound']}-bound)", _fmt_t(t), _fmt_rate(lim["lines_per_s"]),
                      f"{t / fb:.2f}", "—", "—", "—"])
     return rows
+
+
+def floors_table(doc: dict[str, Any]) -> list[str]:
+    """One row per case with a roofline or a thread comparison: fbsfast against
+    its floor, and its parallel efficiency."""
+    rows = []
+    for key, case in doc["cases"].items():
+        lim, th = case.get("limit") or {}, case.get("threads") or {}
+        if lim.get("kind") != "roofline" and not th:
+            continue
+        fb = next(c for c in case["contenders"] if c["name"] == case["ratios_against"])["best_s"]
+        rows.append([key, case["ratios_against"], _fmt_t(fb),
+                     _fmt_t(lim["floor_seconds"]) if lim else "—",
+                     lim.get("bound", "—"),
+                     f"{lim['fbsfast_over_floor']:.2f}" if lim else "—",
+                     _fmt_t(th["one_thread_s"]) if th else "—",
+                     f"{th['speedup']:.2f}x / {th['efficiency']:.0%}" if th else "—"])
+    if not rows:
+        return []
+    head = ["case", "fbsfast row", "time (s)", "floor (s)", "bound", "time / floor", "1 thread (s)",
+            "speed-up / efficiency"]
+    return ["### Floors and threads", "",
+            "The floor of every case is measured in the same run: `max(bytes that must be read and written / "
+            "numpy copy bandwidth, real flops needed / zgemm rate on the cores used)` (each case's note says "
+            "what it counts). The last columns compare the fbsfast row with the same call on one thread.", "",
+            "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|",
+            *("| " + " | ".join(r) + " |" for r in rows), ""]
 
 
 HEADER = ["contender", "time (s)", "lines/s", "t / t_fbsfast", "peak extra MB", "max rel err", "runs"]
@@ -153,6 +180,7 @@ def case_json(res: CaseResult) -> dict[str, Any]:
             for c in res.contenders
         ],
         "limit": res.limit,
+        "threads": res.threads,
         "targets": [{"text": t.text, "value": t.value, "threshold": t.threshold, "unit": t.unit, "met": t.met}
                     for t in res.targets],
         "notes": res.notes,
@@ -219,6 +247,7 @@ def markdown_block(doc: dict[str, Any]) -> str:
         f"(column `runs`); peak extra memory by {info['memory_method']}._",
         "",
     ]
+    out += floors_table(doc)
     scaling_done = "scaling" not in doc
     for key, case in doc["cases"].items():
         if not scaling_done and int(key) > 9:        # case 9 (scaling) in its place

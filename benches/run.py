@@ -45,6 +45,16 @@ Cases
      Rust call vs a numpy loop of couplings on the gathered blocks
  13  the cached coupling problem: 20 ``Assembly.couple`` calls on road-noise M
      on one assembly vs a fresh assembly for every call
+ 14  fictitious-mass modal coupling of two frames (seed 001): ModalCoupling.frf
+     against numpy, FBS with the FRFs given and synthesised from modes
+ 15  per core: the small-interface solve (m = 30 / 60 / 120) on one thread
+     against numpy on one BLAS thread given contiguous blocks, both cores,
+     and the SVD path on a rank-deficient stack against zgesdd
+
+Every case ends with its limit row, the roofline measured in the same run:
+max(bytes read and written / numpy copy bandwidth, real flops / zgemm rate
+on the cores used); the main cases also time the fbsfast row on one thread
+(parallel efficiency), summed up in the "Floors and threads" table.
 
 Each case is a module of ``benches/cases/`` (``run(bench)``); the harness
 (``benches/harness.py``: timing, peak memory, interleaving, errors), the data

@@ -6,7 +6,18 @@ import numpy as np
 
 import fbsfast
 from data import random_complex
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    attach_threads,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -16,6 +27,7 @@ def run(bench: Bench) -> CaseResult:
     cs = [
         Contender("np.linalg.pinv(a)", lambda: np.linalg.pinv(a), "numpy"),
         Contender("fbsfast.pinv(a)", lambda: fbsfast.pinv(a, threads=th), "fbsfast"),
+        Contender("fbsfast.pinv(a), threads=1", lambda: fbsfast.pinv(a, threads=1), "fbsfast", "one core"),
         Contender("fbsfast.pinv(a, return_info=True)", lambda: fbsfast.pinv(a, return_info=True, threads=th)[0],
                   "fbsfast", "every line's singular values computed and reported"),
     ]
@@ -23,6 +35,10 @@ def run(bench: Bench) -> CaseResult:
     interleave("1", cs, bench.repeat, check)
     res = CaseResult("1", f"pinv of a ({nf}, {k}, {k}) random complex stack", nf,
                      {"nf": nf, "k": k}, nf * k * k * 16, cs, cs[0].name, cs[1].name)
+    # an SVD with vectors (Golub-Van Loan: 21k^3 real flops, x4 complex) and V S^-1 U^H (8k^3)
+    attach_roofline(res, bench, Work(2 * nf * k * k * 16, nf * (84 + 8) * k**3,
+                                     "read a, write pinv(a); a complex SVD with vectors + one product per line"))
+    attach_threads(res, cs[1].name, "fbsfast.pinv(a), threads=1", bench)
     res.targets.append(Target("fbsfast.pinv >= 1.5x faster than np.linalg.pinv",
                               res.speedup(cs[0].name, cs[1].name), 1.5, "x"))
     return res

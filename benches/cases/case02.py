@@ -7,7 +7,20 @@ import numpy as np
 
 import fbsfast
 from data import blockdiag, interface_matrix, random_symmetric
-from harness import MB, MEMORY_SLACK_MB, SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    MB,
+    MEMORY_SLACK_MB,
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    attach_threads,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -57,6 +70,8 @@ def run(bench: Bench) -> CaseResult:
                   to_lines=lambda r: np.moveaxis(r, -1, 0)),
         Contender("fbsfast.lm_fbs lu", lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, method="lu", threads=th),
                   "fbsfast"),
+        Contender("fbsfast.lm_fbs svd, threads=1", lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, threads=1), "fbsfast",
+                  "one core"),
         Contender("fbsfast.lm_fbs svd, return_info",
                   lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, return_info=True, threads=th)[0], "fbsfast",
                   "every line's singular values computed and reported"),
@@ -69,6 +84,11 @@ def run(bench: Bench) -> CaseResult:
     res = CaseResult("2", f"lm_fbs full output (nf={nf}, n_A={nA}, n_B={nB}, m={m})", nf,
                      {"nf": nf, "n_A": nA, "n_B": nB, "m": m, "n": n}, out_bytes, cs,
                      cs[0].name, "fbsfast.lm_fbs svd")
+    # Y_A, Y_B read once, the output written once; an LU of Cc (8/3 m^3), Cc^-1 (Bu Y) (8 m^2 n), x (...) (8 n^2 m)
+    attach_roofline(res, bench, Work(nf * 16 * (nA * nA + nB * nB + n * n),
+                                     nf * (8 / 3 * m**3 + 8 * m * m * n + 8 * n * n * m),
+                                     "read Y_A, Y_B, write Y_C; LU of Cc, one solve, one n x m x n product per line"))
+    attach_threads(res, "fbsfast.lm_fbs svd", "fbsfast.lm_fbs svd, threads=1", bench)
     res.targets.append(Target("fbsfast svd >= 8x faster than the pyFBS expression",
                               res.speedup("pyFBS expression", "fbsfast.lm_fbs svd"), 8.0, "x"))
     for meth in ("svd", "lu"):

@@ -8,7 +8,18 @@ import numpy as np
 
 import fbsfast
 from data import blockdiag, case3_data, interface_matrix, mem_available_bytes
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    attach_threads,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -66,6 +77,9 @@ def run(bench: Bench) -> CaseResult:
                   lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, method="lu", threads=th),
                   "fbsfast"),
         Contender("(b) hand-optimised, solve", hand_solve, "numpy", "gathers, solve(Cc, y), one matmul"),
+        Contender("fbsfast.lm_fbs lu, threads=1",
+                  lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, method="lu", threads=1),
+                  "fbsfast", "one core"),
         Contender("fbsfast.lm_fbs svd, return_info",
                   lambda: fbsfast.lm_fbs([Y_A, Y_B], Bu, rows=rows, cols=cols, return_info=True, threads=th)[0],
                   "fbsfast", "every line's singular values computed and reported"),
@@ -79,6 +93,12 @@ def run(bench: Bench) -> CaseResult:
                      {"nf": nf, "n_A": d["nA"], "n_B": d["nB"], "m": d["m"], "n": n,
                       "rows": int(rows.size), "cols": int(cols.size), "chunk_lines": chunk},
                      int(out_bytes), cs, cs[0].name, "fbsfast.lm_fbs svd")
+    p, q, m = rows.size, cols.size, d["m"]
+    attach_roofline(res, bench, Work(nf * 16 * (p * m + 2 * m * m + m * q + p * q),
+                                     nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),
+                                     "read x = Y_B[ob, cb], Y_A[ca, ca], Y_B[cb, cb], y = Y_A[ca, ia], write Y_C; "
+                                     "LU of Cc, one solve, one p x m x q product per line"))
+    attach_threads(res, "fbsfast.lm_fbs lu", "fbsfast.lm_fbs lu, threads=1", bench)
     res.targets += [
         Target("fbsfast svd >= 50x faster than (a) chunked pyFBS",
                res.speedup(cs[0].name, "fbsfast.lm_fbs svd"), 50.0, "x"),

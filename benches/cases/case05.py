@@ -7,7 +7,17 @@ import numpy as np
 
 import fbsfast
 from data import random_complex
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -63,6 +73,9 @@ def run(bench: Bench) -> CaseResult:
     res = CaseResult("5", f"symmetrise a ({nf}, {n}, {n}) FRF matrix, {nb} bands, {iu.size} pairs", nf,
                      {"nf": nf, "n": n, "bands": nb, "pairs": int(iu.size)}, nf * n * n * 16, cs,
                      cs[0].name, "fbsfast.symmetrise")
+    # read H, write it: the 2 x 2 Gram matrix of each pair on each line (3 complex products) is all the arithmetic
+    attach_roofline(res, bench, Work(2 * nf * n * n * 16, nf * iu.size * 3 * 8,
+                                     "read H, write the symmetrised H; a 2 x 2 Gram matrix per pair and line"))
     res.targets.append(Target("fbsfast.symmetrise >= 3x faster than the numpy implementation",
                               res.speedup(cs[0].name, "fbsfast.symmetrise"), 3.0, "x"))
     return res

@@ -8,7 +8,17 @@ import numpy as np
 
 import fbsfast
 from data import random_complex
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -53,6 +63,9 @@ def run(bench: Bench) -> CaseResult:
     res = CaseResult("6", f"smooth a ({nf}, {n}, {n}) FRF matrix, {nb} bands, {r} components", nf,
                      {"nf": nf, "n": n, "bands": nb, "components": r}, nf * n * n * 16, cs,
                      cs[0].name, "fbsfast.smooth")
+    # read H, write it; the band's n x n Gram matrix (8 n^3 per line) and the projection (2 x 8 n^2 r per line)
+    attach_roofline(res, bench, Work(2 * nf * n * n * 16, nf * (8 * n**3 + 16 * n * n * r),
+                                     "read H, write the smoothed H; the Gram matrix and the rank-r projection"))
     res.targets.append(Target("fbsfast.smooth >= 3x faster than the numpy implementation",
                               res.speedup(cs[0].name, "fbsfast.smooth"), 3.0, "x"))
     return res

@@ -6,7 +6,18 @@ from __future__ import annotations
 import numpy as np
 
 import fbsfast
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    attach_threads,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -30,6 +41,8 @@ def run(bench: Bench) -> CaseResult:
                   "np.einsum('or,kr,ir->koi', phi_o, d, phi_i) on precomputed modal receptances"),
         Contender("fbsfast ModalModel.frf", lambda: model.frf(freq, outs, ins, threads=th).data, "fbsfast",
                   "includes computing the modal receptances"),
+        Contender("fbsfast ModalModel.frf, threads=1", lambda: model.frf(freq, outs, ins, threads=1).data,
+                  "fbsfast", "one core"),
         Contender("numpy einsum optimize=True", lambda: np.einsum("or,kr,ir->koi", L, d, R, optimize=True),
                   "numpy", "einsum's BLAS contraction path"),
     ]
@@ -38,6 +51,10 @@ def run(bench: Bench) -> CaseResult:
     res = CaseResult("7", f"modal synthesis, {nf} lines x {p} outputs x {q} inputs x {r} modes", nf,
                      {"nf": nf, "outputs": p, "inputs": q, "modes": r}, nf * p * q * 16, cs, cs[0].name,
                      "fbsfast ModalModel.frf")
+    # write the output once; a complex multiply-add per (line, output, input, mode)
+    attach_roofline(res, bench, Work(nf * p * q * 16, 8.0 * nf * p * q * r,
+                                     "write H; one complex multiply-add per line, output, input and mode"))
+    attach_threads(res, "fbsfast ModalModel.frf", "fbsfast ModalModel.frf, threads=1", bench)
     res.targets.append(Target("fbsfast synthesis >= 5x faster than the einsum reference",
                               res.speedup(cs[0].name, "fbsfast ModalModel.frf"), 5.0, "x"))
     return res

@@ -18,7 +18,10 @@ from harness import (
     Contender,
     ErrorCheck,
     Target,
+    Work,
     attach_limit,
+    attach_roofline,
+    attach_threads,
     interleave,
     max_rel_err,
     release_memory,
@@ -105,6 +108,8 @@ def run(bench: Bench) -> CaseResult:
                   max_repeat=SIZES["c3_peer_repeat"]),
         Contender("fbsfast Assembly.couple lu", lambda: asm.couple(outs, ins, method="lu", threads=th).data,
                   "fbsfast"),
+        Contender("fbsfast Assembly.couple svd, threads=1", lambda: asm.couple(outs, ins, threads=1).data, "fbsfast",
+                  "one core"),
         Contender("(c) hand-optimised, pinv", lambda: hand(lambda C, y: np.linalg.pinv(C) @ y), "numpy",
                   "signed gathers, pinv(Cc + Gamma), two matmuls, only the wanted columns"),
         Contender("(c) hand-optimised, solve", lambda: hand(np.linalg.solve), "numpy",
@@ -145,7 +150,14 @@ def run(bench: Bench) -> CaseResult:
     if res.get(cs[0].name).runs < bench.repeat:
         res.notes.append(f"(a), (b) are run {res.get(cs[0].name).runs} times (slow peers), the others "
                          f"{bench.repeat}.")
-    # the limit: one LAPACK SVD of this data's interface matrix per line / cores
+    # the floor: x (every output row's interface columns), Cc's blocks, y, the output; LU + solve + product
+    p_, q_ = len(outs), len(ins)
+    attach_roofline(res, bench, Work(nf * 16 * (p_ * m + 2 * m * m + m * q_ + p_ * q_ + m),
+                                     nf * (8 / 3 * m**3 + 8 * m * m * q_ + 8 * p_ * m * q_),
+                                     "read x, Cc's blocks, y and Gamma, write Y_C; LU of Cc + Gamma, one solve, "
+                                     "one p x m x q product per line"))
+    attach_threads(res, "fbsfast Assembly.couple svd", "fbsfast Assembly.couple svd, threads=1", bench)
+    # for reference: one LAPACK SVD of this data's interface matrix per line / cores
     Cc = A.data[:, ao[:, None], ai] + B.data[:, bo[:, None], bi]
     Cc[:, diag, diag] += G
     with threadpool_limits(limits=1, user_api="blas"):

@@ -10,7 +10,18 @@ import numpy as np
 
 import fbsfast
 from data import machine_mem_gb
-from harness import HERE, Bench, CaseResult, Contender, ErrorCheck, PeakMemory, interleave, max_rel_err
+from harness import (
+    HERE,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    PeakMemory,
+    Work,
+    attach_roofline,
+    interleave,
+    max_rel_err,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -66,6 +77,14 @@ def run(bench: Bench) -> CaseResult:
         f"{machine_mem_gb():.0f} GB machine; chunked by lines they are the case-8 expressions (case 8 gives "
         f"their speed per line).",
     ]
+    # the floor: B's columns on the interface and the output rows read from disk (complex64), A read, the
+    # result written; an LU, a solve and a product per line. The HDF5 page cache holds B after the first run,
+    # so the bandwidth is that of memory.
+    p, q = len(outs), len(ins)
+    attach_roofline(res, bench, Work(nf * (8 * b_rows * m + 16 * (2 * m * m + m * q + p * q)),
+                                     nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),
+                                     "read B's interface columns (complex64), Cc's blocks, y; write Y_C; "
+                                     "LU, solve, product per line"))
     ds = asm = coupled = None  # free the data (the timed closure keeps the names)
     target.unlink(missing_ok=True)
     return res

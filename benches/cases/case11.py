@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from data import random_complex
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    interleave,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -68,6 +78,11 @@ def run(bench: Bench) -> CaseResult:
                      f"{n_i} impacts) + {p_out} outputs / {p_in} inputs passed through", nf,
                      {"nf": nf, "vps": n_vp, "channels": len(ch), "impacts": len(imp)},
                      nf * Tu.shape[0] * Tf.shape[1] * 16, cs, cs[0].name, "fbsfast VPT.transform")
+    no, ni = Tu.shape[0], Tf.shape[1]
+    attach_roofline(res, bench, Work(nf * 16 * (Y.shape[1] * Y.shape[2] + no * ni),
+                                     nf * 8 * (Tu_g.shape[0] * g_o * g_i + Tu_g.shape[0] * g_i * Tf_g.shape[1]
+                                               + Tu_g.shape[0] * g_o * p_in + p_out * g_i * Tf_g.shape[1]),
+                                     "read Y, write the transformed Y; the block products Tu Y Tf"))
     res.targets.append(Target("fbsfast VPT >= 3x faster than pyFBS's dense Tu @ Y @ Tf",
                               res.speedup(cs[0].name, "fbsfast VPT.transform"), 3.0, "x"))
     return res

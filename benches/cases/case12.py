@@ -5,7 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 import fbsfast
-from harness import SIZES, Bench, CaseResult, Contender, ErrorCheck, Target, interleave, measure
+from harness import (
+    SIZES,
+    Bench,
+    CaseResult,
+    Contender,
+    ErrorCheck,
+    Target,
+    Work,
+    attach_roofline,
+    interleave,
+    measure,
+)
 
 
 def run(bench: Bench) -> CaseResult:
@@ -58,6 +69,12 @@ def run(bench: Bench) -> CaseResult:
                      "(lines/s = variant-lines per second)", nf * n_cmp,
                      {"size": size, "variants": n_cmp, "springs": len(springs)},
                      n_cmp * nf * 2 * 16, cs, cs[0].name, "fbsfast sweep (one call)")
+    m_ = C.shape[1]
+    p_, q_ = D.shape[1], D.shape[2]
+    attach_roofline(res, bench, Work(16 * (nf * (m_ * m_ + p_ * m_ + m_ * q_ + p_ * q_) + n_cmp * nf * p_ * q_),
+                                     n_cmp * nf * (8 / 3 * m_**3 + 8 * m_ * m_ * q_ + 8 * p_ * m_ * q_),
+                                     "the blocks read once, every variant's output written; an LU, a solve and a "
+                                     "product per variant and line"))
     full = measure(lambda: sens.sweep(asm, outs, ins, variants, threads=th).data, 1)
     res.notes.append(f"all {P} variants in one sweep: {full.best:.1f} s "
                      f"({P * nf / full.best:,.0f} variant-lines/s), peak +{full.peak_mb:.0f} MB")

@@ -5,7 +5,7 @@ assembly each time (the problem built for every call, as fbsfast 0.1 did)."""
 
 from __future__ import annotations
 
-from harness import Bench, CaseResult, Contender, ErrorCheck, interleave
+from harness import Bench, CaseResult, Contender, ErrorCheck, Work, attach_roofline, interleave
 
 CALLS = 20
 
@@ -44,6 +44,10 @@ def run(bench: Bench) -> CaseResult:
                      f"{len(outs)} outputs x {len(ins)} inputs, {ds.interface_dofs} interface DoFs)", nf * CALLS,
                      {"size": size, "nf": nf, "calls": CALLS}, nf * len(outs) * len(ins) * 16, cs, cs[0].name,
                      cs[1].name)
+    m, p, q = ds.interface_dofs, len(outs), len(ins)
+    attach_roofline(res, bench, Work(CALLS * nf * 16 * (p * m + 2 * m * m + m * q + p * q + m),
+                                     CALLS * nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),
+                                     "per call: read x, Cc's blocks, y and Gamma, write Y_C; LU, solve, product"))
     per = {c.name: c.measured.best / CALLS * 1e3 for c in cs}
     res.notes.append(f"per call: {per[cs[0].name]:.1f} ms rebuilt, {per[cs[1].name]:.1f} ms cached; "
                      f"lines/s counts every call's lines.")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 import fbsfast
-from harness import Bench, CaseResult, Contender, ErrorCheck, interleave
+from harness import Bench, CaseResult, Contender, ErrorCheck, Work, attach_roofline, attach_threads, interleave
 
 NF = 4096
 CHUNK = 64
@@ -131,24 +131,10 @@ def run(bench: Bench) -> CaseResult:
     res.notes.append(f"FBS of the exact component FRFs: {e:.2e} against the assembled model (exact up to rounding)")
     res.notes.append("the error column compares every route with the numpy modal coupling at 200 modes: the "
                      "20-mode and FBS rows differ from it by their truncation, not by rounding")
-    # the floor: the LU flops of the 400 x 400 complex W per line at a measured large complex GEMM rate
-    import time
-
-    g = np.random.default_rng(0).standard_normal((1024, 1024)) * (1 + 1j)
-    rates = {}
-    for label, lim in (("1 thread", 1), ("all cores", None)):
-        with threadpool_limits(limits=lim, user_api="blas"):
-            g @ g
-            t0 = time.perf_counter()
-            for _ in range(3):
-                g @ g
-            rates[label] = 3 * 8 * 1024**3 / (time.perf_counter() - t0)  # real flops/s
+    # the floor: the LU of the n x n complex modal system per line (the solves and products are O(n^2))
     n = mc200.n
-    flops = nf * 8 / 3 * n**3  # complex LU of W per line, in real flops (the solves and products are O(n^2))
-    fb1 = res.get("fbsfast ModalCoupling.frf, 200 modes, threads=1").measured.best
-    fbn = res.get("fbsfast ModalCoupling.frf, 200 modes each").measured.best
-    res.notes.append(f"floor: {flops / 1e9:.0f} Gflop of LU ({n} x {n} complex per line) at the complex GEMM rate "
-                     f"({rates['1 thread'] / 1e9:.1f} Gflop/s on 1 thread, {rates['all cores'] / 1e9:.1f} on all "
-                     f"cores): {flops / rates['1 thread']:.2f} s / {flops / rates['all cores']:.2f} s; fbsfast takes "
-                     f"{fb1 / (flops / rates['1 thread']):.1f}x / {fbn / (flops / rates['all cores']):.1f}x that")
+    attach_roofline(res, bench, Work(nf * len(outs) * len(ins) * 16, nf * 8 / 3 * n**3,
+                                     f"an LU of the {n} x {n} complex coupled modal system per line"))
+    attach_threads(res, "fbsfast ModalCoupling.frf, 200 modes each", "fbsfast ModalCoupling.frf, 200 modes, threads=1",
+                   bench)
     return res

@@ -9,54 +9,79 @@ import numpy as np
 
 from fbsfast import conditioning
 from fbsfast.datasets import road_noise
-from fbsfast.demo import TOLERANCE_DB, run
+from fbsfast.demo import FLOOR_STEP, TOLERANCE_DB, level_error_db, run
 
 
-def errors(Y, exact):
-    with np.errstate(divide="ignore"):
-        e = np.abs(20 * np.log10(np.abs(Y)) - 20 * np.log10(np.abs(exact)))
+def errors(Y, exact, freq, tol=TOLERANCE_DB):
+    """The level error, written out here: |Y − exact| over the exact FRF's RMS
+    level in the third octave around each line, as 20 log10(1 + ratio)."""
+    level = np.empty(exact.shape)
+    for k, fk in enumerate(freq):
+        band = (freq >= fk / 2 ** (1 / 6)) & (freq <= fk * 2 ** (1 / 6))
+        level[k] = np.sqrt(np.mean(np.abs(exact[band]) ** 2, axis=0))
+    e = 20 * np.log10(1 + np.abs(Y - exact) / level)
+    within = np.mean([e[k].max() <= tol for k in range(Y.shape[0])])
     rel = max(np.linalg.norm(Y[k] - exact[k]) / np.linalg.norm(exact[k]) for k in range(Y.shape[0]))
-    return e.max(), np.median(e), np.percentile(e, 95), rel
+    return e.max(), np.percentile(e, 95), np.median(e), within, rel
 
 
-def test_noisy_table_recomputed_from_the_exact_answer(tmp_path, capsys):
+def test_noisy_table_recomputed_from_the_exact_answer(tmp_path):
     r = run("S", tmp_path, noise=0.01, plots=False, progress=False)
     ds = road_noise("S", seed=0, noise=0.01)                 # the same data, generated again
-    exact = ds.exact.data
-    # the raw step: coupled here by hand
+    ds0 = road_noise("S", seed=0, noise=0.0)                 # and without noise
+    exact, f = ds.exact.data, ds.freq
+    assert np.allclose(ds0.exact.data, exact)                # the exact answer is the noiseless model's
     raw = ds.assembly().couple(ds.compared_outputs, ds.compared_inputs).data
-    # the symmetrised step: the interface blocks (connection DoFs) of A and B made reciprocal per 64-line band
-    subs = {}
-    for sub, frf, side in (("A", ds.A, 1), ("B", ds.B, 3)):
+    # the interface blocks (connection DoFs) of A and B: symmetrised per 64-line band, or exact (the noise floor)
+    sym_subs, floor_subs = {}, {}
+    for sub, frf, frf0, side in (("A", ds.A, ds0.A, 1), ("B", ds.B, ds0.B, 3)):
         labels = [d for c in ds.connections for d in c[side]]
         oi = [frf.outputs.index(x) for x in labels]
         ii = [frf.inputs.index(x) for x in labels]
+        ix = np.ix_(np.arange(f.size), oi, ii)
         d = frf.data.copy()
-        ix = np.ix_(np.arange(d.shape[0]), oi, ii)
-        d[ix] = conditioning.symmetrise(d[ix], bands=ds.freq.size // 64)
-        subs[sub] = type(frf)(frf.freq, d, frf.outputs, frf.inputs, frf.quantity)
-    sym = ds.assembly(subs["A"], subs["B"]).couple(ds.compared_outputs, ds.compared_inputs).data
+        d[ix] = conditioning.symmetrise(d[ix], bands=f.size // 64)
+        sym_subs[sub] = type(frf)(frf.freq, d, frf.outputs, frf.inputs, frf.quantity)
+        d = frf.data.copy()
+        d[ix] = frf0.data[ix]
+        floor_subs[sub] = type(frf)(frf.freq, d, frf.outputs, frf.inputs, frf.quantity)
+    sym = ds.assembly(sym_subs["A"], sym_subs["B"]).couple(ds.compared_outputs, ds.compared_inputs).data
+    floor = ds.assembly(floor_subs["A"], floor_subs["B"]).couple(ds.compared_outputs, ds.compared_inputs).data
     names = [s["step"] for s in r["steps"]]
     assert names[:3] == ["raw", "symmetrised", "+ PCA smoothing"] and names[3].startswith("+ truncation rtol=")
-    expected = {"raw": errors(raw, exact), "symmetrised": errors(sym, exact)}
+    assert names[4].startswith("symmetrised + truncation")
+    expected = {"raw": errors(raw, exact, f), "symmetrised": errors(sym, exact, f),
+                FLOOR_STEP: errors(floor, exact, f)}
     for name in names[2:]:                                   # smoothed/truncated: their FRFs against the exact answer
-        expected[name] = errors(r["coupled"][name].data, exact)
+        expected[name] = errors(r["coupled"][name].data, exact, f)
     assert np.allclose(r["coupled"]["raw"].data, raw) and np.allclose(r["coupled"]["symmetrised"].data, sym)
+    assert np.allclose(r["floor_coupled"].data, floor)
     md = (tmp_path / "report.md").read_text()
-    for s in r["steps"]:
-        mx, med, p95, rel = expected[s["step"]]
+    for s in r["steps"] + [r["floor"]]:
+        mx, p95, med, within, rel = expected[s["step"]]
         assert np.isclose(s["max_db"], mx) and np.isclose(s["median_db"], med) and np.isclose(s["p95_db"], p95)
-        assert np.isclose(s["max_rel"], rel)
+        assert np.isclose(s["max_rel"], rel) and np.isclose(s["within"], within)
         # the report's row shows these numbers
-        assert f"| {s['step']} | {mx:.2f} | {med:.3f} | {p95:.3f} | {rel:.2e} |" in md
-    # the verdict follows the stated tolerance
-    final = expected[names[-1]][0]
+        assert f"| {s['step']} | {mx:.2f} | {p95:.3f} | {med:.3f} | {within:.1%} | {rel:.2e} |" in md
+    # the verdict follows the stated tolerance, on the thesis' full conditioning
+    final = expected[names[3]][0]
     assert r["check"]["ok"] == (final <= TOLERANCE_DB)
     assert f"<= {TOLERANCE_DB:g} dB" in r["check"]["tolerance"] and r["check"]["tolerance"] in md
     if not r["check"]["ok"]:
         assert "Tolerance not met" in md and "**OK**" not in md and "Why:" in md and "What to do:" in md
-    # the raw step differs from the exact answer by more than rounding: the noise is there
-    assert expected["raw"][3] > 1e-3
+        assert f"{expected[FLOOR_STEP][0]:.1f} dB" in r["check"]["text"]     # the floor is what it reports
+    # the noise is there: the raw step differs from the exact answer by more than rounding, the floor less
+    assert expected["raw"][4] > 1e-3 and expected[FLOOR_STEP][1] < expected["raw"][1]
+
+
+def test_level_error_ignores_an_antiresonance():
+    f = np.linspace(1.0, 100.0, 200)
+    exact = np.ones((200, 1, 1), dtype=complex)
+    exact[100] = 1e-6                                         # an antiresonance line
+    Y = exact + 0.01                                          # an error of 1 % of the level everywhere
+    e = level_error_db(Y, exact, f)
+    assert np.allclose(e, 20 * np.log10(1.01), rtol=0.05) and e[100] < 0.1  # plain dB error: ~80 dB at line 100
+    assert np.isclose(np.median(level_error_db(exact * 1.41, exact, f)), 20 * np.log10(1.41))
 
 
 def test_noiseless_demo_report_and_3d_view(tmp_path):

@@ -113,5 +113,5 @@ def test_conditioning_figure_draws_the_tolerance():
     f = np.linspace(1, 10, 20)
     fig = plots.conditioning_figure(f, {"raw": np.full(20, 5.0)}, tolerance_db=3, ratio=np.full(20, 1e-3), rtol=1e-2)
     ax, a2 = fig.axes
-    assert "tolerance 3 dB" in legend_texts(ax) and ax.get_ylabel() == "worst error vs exact [dB]"
+    assert "tolerance 3 dB" in legend_texts(ax) and ax.get_ylabel() == "worst level error vs exact [dB]"
     assert "σmin/σmax" in a2.get_ylabel() and "truncation rtol = 0.01" in legend_texts(a2)

@@ -11,12 +11,26 @@ view and a Markdown / HTML report in the output folder.
 
 With ``noise > 0`` the demo tells Chapter 4's story: the noisy FRFs are
 coupled as measured, then after symmetrisation of the interface blocks
-(eqs. 4.30–4.33), PCA smoothing (eqs. 4.26–4.29) and a truncation of the
-interface matrix's pseudo-inverse at the noise level (§4.1), and the error
-of every step against the exact answer is tabulated. The check is stated:
-:data:`NOISELESS_RTOL` on the relative error without noise,
-``tolerance_db`` (default :data:`TOLERANCE_DB`) on the worst dB error of
-the final step with noise; the result says why when it does not hold.
+(eqs. 4.30–4.33), PCA smoothing of them (eqs. 4.26–4.29, the rank per band
+set by the noise level) and a truncation of the interface matrix's
+pseudo-inverse at the noise level (§4.1, eq. 4.25); the truncation alone
+on the symmetrised FRFs is shown too. Every step is compared with the
+exact answer and with the **noise floor**: the coupling of the noisy FRFs
+with their interface blocks replaced by the exact (noiseless) ones — what a
+perfect conditioning of the interface could reach, since the noise on the
+other entries (the direct term and the ``x``, ``y`` rows and columns of
+eq. 4.12) is beyond any interface conditioning.
+
+The error measure is the **level error** (:func:`level_error_db`): the
+error relative to the exact FRF's RMS level over the third octave around
+each line, in dB, ``20 log10(1 + |H − H_exact| / L_⅓oct)`` — the dB
+deviation that error causes on a line at the local level, so that an
+antiresonance (a tiny exact value) does not make a small error look huge.
+
+The check is stated: :data:`NOISELESS_RTOL` on the relative error without
+noise, ``tolerance_db`` (default :data:`TOLERANCE_DB`) on the worst level
+error of every compared FRF on every line after the thesis' conditioning
+with noise; the result says why when it does not hold.
 """
 from __future__ import annotations
 
@@ -46,8 +60,9 @@ def _write_text(path: Path, text: str) -> None:
 
 #: the check without noise: the coupling reproduces the exact assembly to rounding
 NOISELESS_RTOL = 1e-8
-#: the check with noise: the worst dB error of every compared FRF on every line
-#: after conditioning (3 dB: a factor √2 in magnitude, a road-noise target's resolution)
+#: the check with noise: the worst level error (:func:`level_error_db`) of every
+#: compared FRF on every line after conditioning (3 dB: an error of 41 % of the
+#: local level, a road-noise target's resolution)
 TOLERANCE_DB = 3.0
 #: lines per conditioning band (symmetrisation and smoothing)
 BAND_LINES = 64
@@ -58,7 +73,7 @@ def _name(o: str, i: str) -> str:
 
 
 def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, steps: dict | None,
-           tolerance_db: float | None) -> list[str]:
+           tolerance_db: float | None, floor: Any = None) -> list[str]:
     from . import plots, view3d
 
     files = []
@@ -81,7 +96,8 @@ def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, 
                       quantity=Yc.quantity, path=out / "path_contributions.png", close=True)
     files.append("path_contributions.png")
     if steps:
-        errors = {k: np.max(_err_db(v.data, ds.exact.data), axis=(1, 2)) for k, v in steps.items()}
+        errors = {k: np.max(level_error_db(v.data, ds.exact.data, f), axis=(1, 2))
+                  for k, v in {**steps, **({FLOOR_STEP: floor} if floor is not None else {})}.items()}
         plots.conditioning_figure(f, errors, tolerance_db=tolerance_db, ratio=diag.ratio, rtol=rtol,
                                   path=out / "conditioning_errors.png", close=True)
         files.append("conditioning_errors.png")
@@ -100,13 +116,37 @@ def _err_db(Y: np.ndarray, exact: np.ndarray) -> np.ndarray:
     return np.abs(db(Y) - db(exact))
 
 
-def error_summary(Y: np.ndarray, exact: np.ndarray) -> dict[str, float]:
+def third_octave_level(exact: np.ndarray, freq: np.ndarray) -> np.ndarray:
+    """The RMS of ``|exact|`` over the third octave ``[f·2^(−1/6), f·2^(1/6)]``
+    around every line, per FRF (same shape as ``exact``)."""
+    f = np.asarray(freq, dtype=float)
+    lo = np.searchsorted(f, f * 2 ** (-1 / 6), side="left")
+    hi = np.searchsorted(f, f * 2 ** (1 / 6), side="right")
+    a = np.abs(exact) ** 2
+    # per line, not by cumulative sums: the levels span many decades (1/ω² at the lowest lines)
+    return np.sqrt(np.stack([a[i:j].mean(axis=0) for i, j in zip(lo, hi)]))
+
+
+def level_error_db(Y: np.ndarray, exact: np.ndarray, freq: np.ndarray) -> np.ndarray:
+    """The level error ``20 log10(1 + |Y − exact| / L)`` per line and FRF, with
+    ``L`` the exact FRF's third-octave RMS level (:func:`third_octave_level`):
+    0 dB for no error, 3 dB for an error of 41 % of the local level, 6 dB for
+    one as large as the level; an antiresonance does not inflate it."""
+    return 20 * np.log10(1 + np.abs(Y - exact) / third_octave_level(exact, freq))
+
+
+def error_summary(Y: np.ndarray, exact: np.ndarray, freq: np.ndarray,
+                  tolerance_db: float = TOLERANCE_DB) -> dict[str, float]:
     """The errors of coupled FRFs ``Y`` against the exact ones, over every
-    line and compared FRF: max, median and 95th percentile of the dB error,
-    and the largest per-line relative (Frobenius) error."""
-    e = _err_db(Y, exact)
+    line and compared FRF: max, median and 95th percentile of the level
+    error (:func:`level_error_db`), the fraction of lines whose every FRF is
+    within ``tolerance_db``, and the largest per-line relative (Frobenius)
+    error."""
+    e = level_error_db(Y, exact, freq)
     rel = np.linalg.norm(Y - exact, axis=(1, 2)) / np.linalg.norm(exact, axis=(1, 2))
+    worst = e.max(axis=(1, 2))
     return {"max_db": float(e.max()), "median_db": float(np.median(e)), "p95_db": float(np.percentile(e, 95)),
+            "within": float(np.mean(worst <= tolerance_db)), "worst_freq": float(freq[int(np.argmax(worst))]),
             "max_rel": float(rel.max())}
 
 
@@ -117,12 +157,26 @@ def _interface_blocks(ds: Any, sub: str) -> tuple[list[int], list[int]]:
     return [frf.outputs.index(x) for x in labels], [frf.inputs.index(x) for x in labels]
 
 
-def conditioned(ds: Any, *, smooth_energy: float | None, bands: int) -> tuple[Any, Any, dict]:
+def noise_rank(block: np.ndarray, noise: float) -> int:
+    """The PCA components of a band's FRF block ``(lines, rows, cols)`` above
+    the noise: the observation matrix ``[… {H_j(ω_k)} …]`` (eq. 4.26, rows ×
+    lines·cols) perturbed entry by entry by a relative ``ε`` has a noise
+    matrix of spectral norm at most about ``ε (max row norm + max column
+    norm)``; the singular values above it are kept (at least one)."""
+    M = np.transpose(block, (1, 0, 2)).reshape(block.shape[1], -1)
+    s = np.linalg.svd(M, compute_uv=False)
+    a2 = np.abs(M) ** 2
+    thr = noise * (np.sqrt(a2.sum(axis=1)).max() + np.sqrt(a2.sum(axis=0)).max())
+    return max(1, int(np.count_nonzero(s > thr)))
+
+
+def conditioned(ds: Any, *, smooth_noise: float | None, bands: int) -> tuple[Any, Any, dict]:
     """A and B with their interface blocks (the square blocks the interface
     matrix is built from) symmetrised (PCA per band, eqs. 4.30–4.33) and,
-    with ``smooth_energy``, PCA-smoothed (eqs. 4.26–4.29, the components
-    reaching that energy fraction kept per band). Returns (A, B, info)."""
-    from .conditioning import smooth, symmetrise
+    with ``smooth_noise`` (the relative noise ``ε``), PCA-smoothed
+    (eqs. 4.26–4.29): per band, the components above the noise
+    (:func:`noise_rank`) kept. Returns (A, B, info)."""
+    from .conditioning import line_bands, smooth, symmetrise
     from .frf import FRF
 
     out, info = [], {}
@@ -132,13 +186,32 @@ def conditioned(ds: Any, *, smooth_energy: float | None, bands: int) -> tuple[An
         ix = np.ix_(np.arange(d.shape[0]), oi, ii)
         block, energy = symmetrise(d[ix], bands=bands, return_energy=True)
         info[f"{sub} discarded reciprocity energy (median)"] = float(np.median(energy))
-        if smooth_energy is not None:
-            r = smooth(block, energy=smooth_energy, bands=bands)
-            block = r.H
-            info[f"{sub} components kept per band"] = (int(r.kept.min()), int(r.kept.max()), len(oi))
+        if smooth_noise is not None:
+            kept = []
+            for a, b in line_bands(bands, d.shape[0]):
+                k = noise_rank(block[a:b], smooth_noise)
+                block[a:b] = smooth(block[a:b], k).H
+                kept.append(k)
+            info[f"{sub} PCA components kept per band (min, median, max of)"] = (
+                int(min(kept)), int(np.median(kept)), int(max(kept)), len(oi))
         d[ix] = block
         out.append(FRF.from_validated(frf.freq, d, frf.outputs, frf.inputs, frf.quantity))
     return out[0], out[1], info
+
+
+def with_exact_interface(ds: Any, ds0: Any) -> tuple[Any, Any]:
+    """The noisy A and B of ``ds`` with their interface blocks taken from the
+    noiseless ``ds0`` (the same model): the noise floor's substructures."""
+    from .frf import FRF
+
+    out = []
+    for sub, frf, frf0 in (("A", ds.A, ds0.A), ("B", ds.B, ds0.B)):
+        oi, ii = _interface_blocks(ds, sub)
+        d = frf.data.copy()
+        ix = np.ix_(np.arange(d.shape[0]), oi, ii)
+        d[ix] = frf0.data[ix]
+        out.append(FRF.from_validated(frf.freq, d, frf.outputs, frf.inputs, frf.quantity))
+    return out[0], out[1]
 
 
 def truncation_rtol(noise: float, n_constraints: int) -> float:
@@ -194,17 +267,22 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
     rtol = None
     cond_info: dict[str, Any] = {}
     final_asm = asm
+    floor = None
     if noise > 0:
         bands = max(1, ds.freq.size // BAND_LINES)
-        As, Bs, _ = conditioned(ds, smooth_energy=None, bands=bands)
-        coupled["symmetrised"] = ds.assembly(As, Bs).couple(outs, ins)
-        energy = 1.0 - 0.1 * noise**2  # relative noise ε carries about ε² of the energy: keep 1 − ε²/10
-        Am, Bm, cond_info = conditioned(ds, smooth_energy=energy, bands=bands)
+        # the noise floor: the same noisy FRFs with exact interface blocks (the same model without noise)
+        ds0 = road_noise(size, seed=seed, noise=0.0)
+        floor = ds.assembly(*with_exact_interface(ds, ds0)).couple(outs, ins)
+        rtol = truncation_rtol(noise, asm.n_pairs)
+        As, Bs, _ = conditioned(ds, smooth_noise=None, bands=bands)
+        symmetrised = ds.assembly(As, Bs)
+        coupled["symmetrised"] = symmetrised.couple(outs, ins)
+        Am, Bm, cond_info = conditioned(ds, smooth_noise=noise, bands=bands)
         smoothed = ds.assembly(Am, Bm)
         coupled["+ PCA smoothing"] = smoothed.couple(outs, ins)
-        rtol = truncation_rtol(noise, asm.n_pairs)
         coupled[f"+ truncation rtol={rtol:.2g}"] = smoothed.couple(outs, ins, rtol=rtol)
-        cond_info["smoothing energy kept"] = energy
+        coupled[f"symmetrised + truncation (no smoothing) rtol={rtol:.2g}"] = symmetrised.couple(outs, ins,
+                                                                                               rtol=rtol)
         cond_info["bands"] = f"{bands} bands of {BAND_LINES} lines"
         final_asm = smoothed
     step(names[2])
@@ -219,17 +297,21 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
         for b, i in enumerate(Yc.inputs):
             e = err_db[:, a, b]
             rows.append((o, i, float(e.max()), float(np.median(e))))
-    steps = [{"step": k, **error_summary(v.data, ds.exact.data)} for k, v in coupled.items()]
-    check = _check(ds, coupled, steps, diag, advice, noise, rtol, tolerance_db)
+    steps = [{"step": k, **error_summary(v.data, ds.exact.data, ds.freq, tolerance_db)} for k, v in coupled.items()]
+    floor_summary = None
+    if floor is not None:
+        floor_summary = {"step": FLOOR_STEP, **error_summary(floor.data, ds.exact.data, ds.freq, tolerance_db)}
+    check = _check(ds, coupled, steps, floor_summary, diag, advice, noise, rtol, tolerance_db)
     files = _plots(out, ds, Yc, diag, pc, rtol, coupled if noise > 0 else None,
-                   tolerance_db if noise > 0 else None) if plots else []
+                   tolerance_db if noise > 0 else None, floor) if plots else []
     n = ds.freq.size
     result = {
         "size": size, "lines": n, "body_channels": len(ds.body_channels), "interface_dofs": ds.interface_dofs,
         "noise": noise, "generate_s": t_gen, "couple_s": t_couple, "lines_per_s": n / t_couple,
         "max_rel_err": steps[0]["max_rel"], "rows": rows, "ranking": pc.ranking, "timings": ds.timings,
         "files": files, "fbsfast": fbsfast.__version__, "steps": steps, "check": check, "rtol": rtol,
-        "conditioning": cond_info, "coupled": coupled, "seed": seed,
+        "conditioning": cond_info, "coupled": coupled, "seed": seed, "floor": floor_summary,
+        "floor_coupled": floor, "tolerance_db": tolerance_db,
         "band": (float(ds.freq[0]), float(ds.freq[-1])),
     }
     _report(out, result)
@@ -239,8 +321,18 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
     return result
 
 
-def _check(ds: Any, coupled: dict, steps: list[dict], diag: Any, advice: Any, noise: float, rtol: float | None,
-           tolerance_db: float) -> dict[str, Any]:
+#: the noise floor's row in the table
+FLOOR_STEP = "noise floor (interface blocks exact)"
+
+
+def final_step(steps: list[dict]) -> dict:
+    """The step the verdict judges: the thesis' full conditioning
+    (symmetrised, smoothed and truncated)."""
+    return next(st for st in steps if st["step"].startswith("+ truncation"))
+
+
+def _check(ds: Any, coupled: dict, steps: list[dict], floor: dict | None, diag: Any, advice: Any, noise: float,
+           rtol: float | None, tolerance_db: float) -> dict[str, Any]:
     """The verdict, with the reason and the remedy when it fails."""
     if noise == 0:
         worst = steps[0]["max_rel"]
@@ -249,50 +341,64 @@ def _check(ds: Any, coupled: dict, steps: list[dict], diag: Any, advice: Any, no
         text = (f"the coupling reproduces the exact assembly: {worst:.1e} < {NOISELESS_RTOL:g}" if ok else
                 f"the coupling does not reproduce the exact assembly: {worst:.1e} >= {NOISELESS_RTOL:g}")
         return {"ok": ok, "tolerance": tol, "text": text}
-    final = steps[-1]
-    tol = (f"worst dB error of every compared FRF on every line after conditioning <= {tolerance_db:g} dB "
-           f"(noise {noise:g} relative)")
-    name, Y = list(coupled.items())[-1]
-    e = _err_db(Y.data, ds.exact.data)
+    final = final_step(steps)
+    raw = steps[0]
+    tol = (f"worst level error (error / exact third-octave level, in dB) of every compared FRF on every line "
+           f"after conditioning <= {tolerance_db:g} dB (noise {noise:g} relative)")
+    Y = coupled[final["step"]]
+    e = level_error_db(Y.data, ds.exact.data, ds.freq)
     k, a, b = np.unravel_index(int(np.argmax(e)), e.shape)
-    within = float(np.mean(np.max(e, axis=(1, 2)) <= tolerance_db))
     if final["max_db"] <= tolerance_db:
-        return {"ok": True, "tolerance": tol, "within": within,
-                "text": f"after conditioning the worst error is {final['max_db']:.2f} dB <= {tolerance_db:g} dB"}
+        return {"ok": True, "tolerance": tol, "within": final["within"],
+                "text": f"after conditioning the worst level error is {final['max_db']:.2f} dB <= {tolerance_db:g} dB"}
     ratio = diag.ratio
-    res = diag.resonances()
-    near = res[np.argmin(np.abs(res - k))] if res.size else k
     n_flag = len(advice) if advice is not None else 0
     n_trunc = int(np.count_nonzero(advice.kept < advice.size)) if advice is not None else 0
-    text = (
-        f"the worst error after conditioning is {final['max_db']:.1f} dB > {tolerance_db:g} dB "
-        f"({Y.outputs[a]} / {Y.inputs[b]} at {ds.freq[k]:.2f} Hz; raw {steps[0]['max_db']:.1f} dB); "
-        f"{within:.0%} of the lines are within the tolerance, the median error is {final['median_db']:.2f} dB.\n"
-        f"Why: the coupled FRFs invert the interface matrix Cc = Bu Y Bf^T + Γ (eq. 4.12), which is "
-        f"ill-conditioned near the assembly's resonances: there σmin/σmax = {ratio[k]:.1e} "
-        f"(median {np.median(ratio):.1e} over the band; nearest local minimum at {ds.freq[near]:.2f} Hz), "
-        f"so a relative noise of {noise:g} in the substructure FRFs is amplified by up to "
-        f"1/(σmin/σmax) ≈ {1 / max(ratio[k], 1e-300):.0e}. Symmetrisation and PCA smoothing remove the "
-        f"non-reciprocal and the uncorrelated part of the noise, not the part inside the signal subspace; "
-        f"the truncation at rtol = {rtol:.2g} (the noise level over √m) flagged {n_flag} lines and dropped "
-        f"singular values on {n_trunc} of them.\n"
-        "What to do: lower the noise where Cc is ill-conditioned (more averages, better coherence at the "
-        "interface driving points), measure the interface FRFs reciprocally (both directions) so the "
-        "symmetrisation has something to average, smooth in narrower bands around those resonances, "
-        "truncate harder there (a larger rtol, or a rank), or judge those lines with their error bars "
-        "(see conditioning_errors.png and interface_singular_values.png)."
-    )
-    return {"ok": False, "tolerance": tol, "within": within, "text": text, "worst_line": int(k),
-            "worst_freq": float(ds.freq[k])}
+    by = {st["step"]: st for st in steps}
+    sym = by["symmetrised"]
+    smo = by["+ PCA smoothing"]
+    trunc_only = next(st for st in steps if st["step"].startswith("symmetrised + truncation"))
+    lines = [
+        f"the worst level error after conditioning is {final['max_db']:.1f} dB > {tolerance_db:g} dB "
+        f"({Y.outputs[a]} / {Y.inputs[b]} at {ds.freq[k]:.2f} Hz); {final['within']:.1%} of the lines are within "
+        f"the tolerance (raw {raw['within']:.1%}), the 95th percentile is {final['p95_db']:.2f} dB "
+        f"(raw {raw['p95_db']:.2f} dB).",
+        f"Why: the noise floor — the noisy FRFs coupled with exact interface blocks, the best any conditioning "
+        f"of the interface can do — already reaches {floor['max_db']:.1f} dB (at {floor['worst_freq']:.2f} Hz) with "
+        f"{floor['within']:.1%} of the lines within the tolerance (a reference, not a bound on single lines): the relative noise {noise:g} on the direct "
+        f"term and on the x, y rows and columns of eq. 4.12 stays in the result. "
+        f"At the lowest lines the coupled response is the small difference of the free-free substructures' "
+        f"large rigid-body terms, so {noise:g} of those terms exceeds the result itself; at the lowest line σmin/σmax of the "
+        f"interface matrix Cc = Bu Y Bf^T + Γ is {ratio[0]:.1e} (median {np.median(ratio):.1e} over the band), its "
+        f"small singular values are the bushings' flexibility Γ, physics below the noise of the rigid-body part.",
+        f"Step by step: symmetrisation (eqs. 4.30–4.33): 95th percentile "
+        f"{raw['p95_db']:.2f} → {sym['p95_db']:.2f} dB, {raw['within']:.1%} → {sym['within']:.1%} of the lines. "
+        f"PCA smoothing (eqs. 4.26–4.29) of the square interface blocks gives {smo['p95_db']:.2f} dB "
+        f"({smo['within']:.1%}): within a band of {BAND_LINES} lines those blocks are of (nearly) full rank — "
+        f"the body's dense modes and the residuals of the others — so a component dropped is signal as "
+        f"much as noise (the thesis, §4.2.2.3: smoothing helps little without explicit modal behaviour). "
+        f"The truncation at rtol = {rtol:.2g} (the noise level over √m; {n_flag} lines flagged, singular values "
+        f"dropped on {n_trunc}) gives {final['p95_db']:.2f} dB after smoothing and {trunc_only['p95_db']:.2f} dB "
+        f"({trunc_only['within']:.1%}, worst {trunc_only['max_db']:.1f} dB) on the symmetrised FRFs alone.",
+        "What to do: lower the noise on the FRFs (more averages, better coherence), above all at the lowest "
+        "lines and on the transfer FRFs to the outputs (no conditioning of the interface removes it there); "
+        "measure the interface FRFs reciprocally so the symmetrisation has something to average; smooth only "
+        "where the band's blocks are of low rank; judge the lines below the noise floor with their error bars "
+        "(see conditioning_errors.png and interface_singular_values.png).",
+    ]
+    return {"ok": False, "tolerance": tol, "within": final["within"], "text": "\n".join(lines),
+            "worst_line": int(k), "worst_freq": float(ds.freq[k])}
 
 
 def step_rows(r: dict) -> list[list[str]]:
-    """The conditioning table: one row per step (its errors against the exact answer)."""
-    return [[st["step"], f"{st['max_db']:.2f}", f"{st['median_db']:.3f}", f"{st['p95_db']:.3f}",
-             f"{st['max_rel']:.2e}"] for st in r["steps"]]
+    """The conditioning table: one row per step (its errors against the exact
+    answer), the noise floor last."""
+    rows = r["steps"] + ([r["floor"]] if r.get("floor") else [])
+    return [[st["step"], f"{st['max_db']:.2f}", f"{st['p95_db']:.3f}", f"{st['median_db']:.3f}",
+             f"{st['within']:.1%}", f"{st['max_rel']:.2e}"] for st in rows]
 
 
-STEP_HEAD = ["step", "max dB error", "median dB error", "95th pct dB error", "max rel. error"]
+STEP_HEAD = ["step", "max level error dB", "95th pct dB", "median dB", "lines within tol.", "max rel. error"]
 
 
 def _report(out: Path, r: dict) -> None:
@@ -314,7 +420,10 @@ def _report(out: Path, r: dict) -> None:
         md += ["## Conditioning steps against the exact answer", "",
                "| " + " | ".join(STEP_HEAD) + " |", "|---|" + "---:|" * (len(STEP_HEAD) - 1)]
         md += ["| " + " | ".join(row) + " |" for row in step_rows(r)]
-        md += [""] + [f"- {k}: {v}" for k, v in r["conditioning"].items()] + [""]
+        md += ["", f"Level error: |H − H_exact| relative to the exact FRF's third-octave RMS level, in dB "
+               f"(20 log10(1 + error/level)); lines within tol.: the lines where every compared FRF is within "
+               f"{r['tolerance_db']:g} dB. The noise floor couples the noisy FRFs with exact interface blocks.", ""]
+        md += [f"- {k}: {v}" for k, v in r["conditioning"].items()] + [""]
         md += [("**OK**: " if r["check"]["ok"] else "**Tolerance not met**: ")
                + r["check"]["text"].replace("\n", "\n\n"), ""]
     md += ["## Raw coupling against the exact assembly", "",

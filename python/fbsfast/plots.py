@@ -299,8 +299,9 @@ def identification_figure(freq: Any, validation: Any, before: Any, after: Any, *
 def conditioning_figure(freq: Any, errors: Mapping[str, Any], *, tolerance_db: float | None = None,
                         ratio: Any = None, rtol: float | None = None, path: Any = None, close: bool = False) -> Any:
     """The error against the exact answer of each conditioning step, per
-    line: the worst ``|20 log10|H| − 20 log10|H_exact||`` over the compared
-    FRFs (dB), the tolerance, and — with ``ratio`` — ``σmin/σmax`` of the
+    line: the worst error over the compared FRFs in dB (the demo gives its
+    level error, ``20 log10(1 + |H − H_exact| / L)`` with ``L`` the exact
+    FRF's third-octave level), the tolerance, and — with ``ratio`` — ``σmin/σmax`` of the
     interface matrix with the truncation ``rtol``, where the noise is
     amplified."""
     plt = _pyplot()
@@ -313,7 +314,7 @@ def conditioning_figure(freq: Any, errors: Mapping[str, Any], *, tolerance_db: f
         ax.semilogy(f, np.maximum(np.asarray(e, float), 1e-6), lw=0.9, color=f"C{k}", label=name)
     if tolerance_db is not None:
         ax.axhline(tolerance_db, color="k", ls="--", lw=1.2, label=f"tolerance {tolerance_db:g} dB")
-    ax.set_ylabel("worst error vs exact [dB]")
+    ax.set_ylabel("worst level error vs exact [dB]")
     ax.set_title("coupled FRFs from noisy data against the exact assembly, per conditioning step", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     ax.grid(alpha=0.3, which="both")

@@ -52,8 +52,9 @@ def test_noisy_demo_that_misses_its_tolerance_does_not_say_ok(tmp_path):
     assert not [x for x in lines if x.startswith("OK")] and "OK:" not in res.stdout
     assert "TOLERANCE NOT MET" in res.stdout
     assert "after conditioning <= 3 dB" in res.stdout                     # the tolerance is stated
-    assert "Why:" in res.stdout and "ill-conditioned" in res.stdout and "What to do:" in res.stdout
-    for step in ("raw", "symmetrised", "+ PCA smoothing", "+ truncation rtol="):
+    assert "Why:" in res.stdout and "noise floor" in res.stdout and "What to do:" in res.stdout
+    for step in ("raw", "symmetrised", "+ PCA smoothing", "+ truncation rtol=", "symmetrised + truncation",
+                 "noise floor (interface blocks exact)", "lines within tol."):
         assert step in res.stdout
 
 
@@ -61,7 +62,7 @@ def test_noisy_demo_within_a_stated_tolerance_says_ok(tmp_path):
     res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.001",
                "--tolerance-db", "200", "--no-plots", "--quiet"])
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "OK: after conditioning the worst error is" in res.stdout and "<= 200 dB" in res.stdout
+    assert "OK: after conditioning the worst level error is" in res.stdout and "<= 200 dB" in res.stdout
 
 
 def test_version():

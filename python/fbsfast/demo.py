@@ -365,10 +365,12 @@ def _check(ds: Any, coupled: dict, steps: list[dict], floor: dict | None, diag: 
         f"(raw {raw['p95_db']:.2f} dB).",
         f"Why: the noise floor — the noisy FRFs coupled with exact interface blocks, the best any conditioning "
         f"of the interface can do — already reaches {floor['max_db']:.1f} dB (at {floor['worst_freq']:.2f} Hz) with "
-        f"{floor['within']:.1%} of the lines within the tolerance (a reference, not a bound on single lines): the relative noise {noise:g} on the direct "
+        f"{floor['within']:.1%} of the lines within the tolerance (a reference, not a bound on single lines): "
+        f"the relative noise {noise:g} on the direct "
         f"term and on the x, y rows and columns of eq. 4.12 stays in the result. "
         f"At the lowest lines the coupled response is the small difference of the free-free substructures' "
-        f"large rigid-body terms, so {noise:g} of those terms exceeds the result itself; at the lowest line σmin/σmax of the "
+        f"large rigid-body terms, so {noise:g} of those terms exceeds the result itself; "
+        f"at the lowest line σmin/σmax of the "
         f"interface matrix Cc = Bu Y Bf^T + Γ is {ratio[0]:.1e} (median {np.median(ratio):.1e} over the band), its "
         f"small singular values are the bushings' flexibility Γ, physics below the noise of the rigid-body part.",
         f"Step by step: symmetrisation (eqs. 4.30–4.33): 95th percentile "

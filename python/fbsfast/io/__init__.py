@@ -1,16 +1,16 @@
 """Reading and writing FRFs: UFF dataset 58, HDF5, npz.
 
-=====================  =====================================  ==================================
-format                 read                                   write
-=====================  =====================================  ==================================
-UFF 58 / 58b           :func:`read_uff`                       :func:`write_uff` (``binary=``)
-HDF5 (fbsfast-frf-1)   :func:`open_hdf5` → :class:`LazyFRF`,  :func:`write_hdf5`,
-                       :func:`read_hdf5`                      :class:`HDF5Writer` (chunk by chunk)
-npz                    :func:`read_npz`                       :func:`write_npz`
-SDynPy npz (``.save``) :func:`read_sdynpy_npz`                :func:`write_sdynpy_npz`
-SDynPy objects         :func:`from_sdynpy`                    :func:`to_sdynpy`
-pyFBS array + tables   :func:`from_pyfbs`                     :func:`to_pyfbs`
-=====================  =====================================  ==================================
+========================  =====================================  ====================================
+format                    read                                   write
+========================  =====================================  ====================================
+UFF 58 / 58b              :func:`read_uff`                       :func:`write_uff` (``binary=``)
+HDF5 (fbsfast-frf-1)      :func:`open_hdf5` → :class:`LazyFRF`,  :func:`write_hdf5`,
+                          :func:`read_hdf5`                      :class:`HDF5Writer` (chunk by chunk)
+npz                       :func:`read_npz`                       :func:`write_npz`
+SDynPy npz (``.save``)    :func:`read_sdynpy_npz`                :func:`write_sdynpy_npz`
+SDynPy objects            :func:`from_sdynpy`                    :func:`to_sdynpy`
+pyFBS array + tables      :func:`from_pyfbs`                     :func:`to_pyfbs`
+========================  =====================================  ====================================
 
 :func:`scan` reads a file's labels, frequency axis and entry count without
 its data (UFF: the dataset headers only). The layouts a user can write

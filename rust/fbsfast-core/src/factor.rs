@@ -144,6 +144,8 @@ pub struct Factorizer {
     last_inv_norm1: f64,
     /// Largest over smallest pivot modulus of the last LU (an upper estimate).
     pivot_ratio: f64,
+    /// The smallest `max(|re|, |im|)` of a pivot of the last LU.
+    min_pivot: f64,
     factors: Factors,
     buf: MemBuffer,
 }
@@ -214,6 +216,7 @@ impl Factorizer {
             scaled_u: workspace::mat(m, k)?,
             last_inv_norm1: f64::NAN,
             pivot_ratio: f64::NAN,
+            min_pivot: f64::NAN,
             factors: Factors::Svd,
             buf: workspace::buffer(StackReq::any_of(&req))?,
         })
@@ -284,9 +287,32 @@ impl Factorizer {
         let k = self.m.min(self.n);
         let may_keep_all = self.opts.truncation.keeps_every_count(k);
         if self.m == self.n && k > 0 && may_keep_all && !self.opts.singular_values {
-            if let Some(info) = self.factor_lu(c) {
-                if self.lu_agrees_with_pinv(info.cond, CERTIFY_MARGIN) {
-                    return Ok(info);
+            let t = self.opts.truncation;
+            let mf = self.m as f64;
+            let norm1 = norm1_with(c, &mut self.probe_tmp_re);
+            if self.lu_in_place(c) {
+                // A line that will be truncated goes to the SVD with vectors at
+                // once, without the estimate or a values-only SVD. The pivots
+                // bound κ₂ from below: σ_max ≥ ‖C‖₁/√m, and with |l_ij| ≤ 1,
+                // σ_min ≤ ‖L‖₂ min|u_ii| ≤ m · √2 · (min of max(|re|, |im|)).
+                let pivots_bound =
+                    norm1 / (mf.sqrt() * mf * std::f64::consts::SQRT_2 * self.min_pivot);
+                if t.truncates_with_cond_at_least(pivots_bound) {
+                    return self.factor_svd(c, line);
+                }
+                self.factors = Factors::Lu;
+                self.rank = self.m;
+                let cond = norm1 * self.inv_norm1_estimate();
+                if self.lu_agrees_with_pinv(cond, CERTIFY_MARGIN) {
+                    return Ok(LineInfo {
+                        rank: self.m,
+                        cond,
+                        used: Used::Lu,
+                    });
+                }
+                // the estimate is a lower bound of κ₁, and κ₂ ≥ κ₁ / m
+                if t.truncates_with_cond_at_least(cond / mf) {
+                    return self.factor_svd(c, line);
                 }
             }
         }
@@ -482,6 +508,7 @@ impl Factorizer {
         }
         // max(|re|, |im|) is within √2 of the modulus
         self.pivot_ratio = hi / lo * std::f64::consts::SQRT_2;
+        self.min_pivot = lo;
         lo > 0.0 && hi.is_finite()
     }
 

@@ -92,6 +92,13 @@ impl Truncation {
         self.keeps_every_count(n) && smax / cond > self.cutoff(smax)
     }
 
+    /// Whether this rule certainly drops a singular value of a line whose
+    /// 2-norm condition number is at least `cond_lower`: then
+    /// `σ_min ≤ σ_max / cond_lower < rtol · σ_max ≤ cutoff`.
+    pub fn truncates_with_cond_at_least(&self, cond_lower: f64) -> bool {
+        cond_lower.is_finite() && self.rtol * cond_lower > 1.0
+    }
+
     /// Reject meaningless thresholds.
     pub fn validate(&self) -> crate::error::Result<()> {
         use crate::error::FbsError;

@@ -563,6 +563,7 @@ impl<'a> Coupling<'a> {
         opts: SolveOptions,
         rhs: usize,
         x_rows: usize,
+        tiled: bool,
         w: (usize, usize),
     ) -> Result<Work> {
         let m = self.n_constraints();
@@ -580,7 +581,8 @@ impl<'a> Coupling<'a> {
             b: Bufs {
                 c: workspace::cvec(m * m)?,
                 x: workspace::cvec(x_rows * m)?,
-                tiled_x: x_rows < self.p,
+                tiled_x: self.dense.is_none() && (tiled || x_rows < self.p),
+                prefetch_x: tiled && x_rows > 0,
                 yy: workspace::cvec(m * self.q)?,
                 w: workspace::mat(w.0, w.1)?,
                 dense: self.dense.as_ref().map(|d| d.work(m)).transpose()?,
@@ -611,11 +613,8 @@ impl<'a> Coupling<'a> {
         let right = q <= p;
         // Right-hand kernels need x only row tile by row tile (after the
         // solve): gathered per tile in `assemble`, never in full.
-        let x_rows = if right && self.dense.is_none() {
-            tile_rows(q + m).min(p)
-        } else {
-            p
-        };
+        let tiled = right && self.dense.is_none();
+        let x_rows = if tiled { tile_rows(q + m).min(p) } else { p };
         let opts = SolveOptions {
             singular_values: with_sv,
             ..*opts
@@ -625,9 +624,9 @@ impl<'a> Coupling<'a> {
             let info_lines = info.writer();
             let init = || {
                 if right {
-                    self.work(opts, q, x_rows, (m, q))
+                    self.work(opts, q, x_rows, tiled, (m, q))
                 } else {
-                    self.work(opts, p, x_rows, (p, m))
+                    self.work(opts, p, x_rows, false, (p, m))
                 }
             };
             for_each_line(nf, threads, init, |wk, line| {
@@ -788,6 +787,14 @@ impl<'a> Coupling<'a> {
                 axpy_runs(row, bf_runs, &mut wk.c[j * m..(j + 1) * m], wa);
             }
             if wk.tiled_x {
+                if !wk.prefetch_x {
+                    continue;
+                }
+                // x is read after the factorisation: ask for its rows now, into
+                // L2, so that they arrive while the LU computes
+                for &(_, lr) in &self.rows_by_block[b] {
+                    prefetch_span_l2(yb.row(line, lr), bf_span);
+                }
                 continue;
             }
             if bf_runs.is_empty() {
@@ -846,7 +853,7 @@ impl<'a> Coupling<'a> {
             LinesMut::new(y_out, nf),
             LinesMut::new(d_out, nf),
         );
-        let init = || self.work(SolveOptions::default(), 1, p, (0, 0));
+        let init = || self.work(SolveOptions::default(), 1, p, false, (0, 0));
         for_each_line(nf, threads, init, |wk, line| {
             let b = &mut wk.b;
             self.gather(b, line)?;
@@ -914,7 +921,7 @@ impl<'a> Coupling<'a> {
             let lam_lines = LinesMut::new(lam, nf);
             let info_lines = info.writer();
             let x_rows = if with_terms { p } else { 0 };
-            let init = || self.work(opts, q, x_rows, (0, 0));
+            let init = || self.work(opts, q, x_rows, false, (0, 0));
             for_each_line(nf, threads, init, |wk, line| {
                 let Work { f, b } = wk;
                 self.gather(b, line)?;
@@ -960,7 +967,7 @@ impl<'a> Coupling<'a> {
         );
         let init = || {
             Ok((
-                self.work(SolveOptions::default(), 1, 0, (0, 0))?,
+                self.work(SolveOptions::default(), 1, 0, false, (0, 0))?,
                 faer::diag::Diag::<c64>::zeros(m),
                 workspace::buffer(req)?,
             ))
@@ -1209,6 +1216,32 @@ fn prefetch_span(row: StridedRow<'_>, spans: &[(usize, usize)]) {
     let _ = (row, spans);
 }
 
+/// As [`prefetch_span`], into the second-level cache only: of `row[span.0..span.1]` (a hint: no effect on
+/// results, nothing on targets without a prefetch instruction).
+#[inline(always)]
+fn prefetch_span_l2(row: StridedRow<'_>, spans: &[(usize, usize)]) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(src) = row.as_slice() {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T2};
+        for &(lo, hi) in spans {
+            let (lo, hi) = (lo.min(src.len()), hi.min(src.len()));
+            if lo >= hi {
+                continue;
+            }
+            let bytes = (hi - lo) * std::mem::size_of::<c64>();
+            let base = src[lo..].as_ptr() as *const i8;
+            // SAFETY: every address prefetched lies within src[lo..hi]
+            // (a prefetch never faults, but stay in bounds all the same).
+            for off in (0..bytes).step_by(64) {
+                unsafe { _mm_prefetch::<_MM_HINT_T2>(base.add(off)) };
+            }
+            unsafe { _mm_prefetch::<_MM_HINT_T2>(base.add(bytes - 1)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (row, spans);
+}
+
 /// The runs' local columns as a few spans to prefetch: runs closer than
 /// a cache line or two are merged.
 fn prefetch_spans(runs: &[Run]) -> Vec<(usize, usize)> {
@@ -1237,6 +1270,8 @@ struct Bufs {
     /// `x = (Y Bfᵀ)[R,:]` (p × m), or one row tile of it when `tiled_x`.
     x: Vec<c64>,
     tiled_x: bool,
+    /// The tiles' rows are prefetched into L2 before the factorisation.
+    prefetch_x: bool,
     yy: Vec<c64>,
     w: Mat<c64>,
     dense: Option<DenseWork>,

@@ -35,9 +35,11 @@ def run(bench: Bench) -> CaseResult:
     interleave("1", cs, bench.repeat, check)
     res = CaseResult("1", f"pinv of a ({nf}, {k}, {k}) random complex stack", nf,
                      {"nf": nf, "k": k}, nf * k * k * 16, cs, cs[0].name, cs[1].name)
-    # an SVD with vectors (Golub-Van Loan: 21k^3 real flops, x4 complex) and V S^-1 U^H (8k^3)
-    attach_roofline(res, bench, Work(2 * nf * k * k * 16, nf * (84 + 8) * k**3,
-                                     "read a, write pinv(a); a complex SVD with vectors + one product per line"))
+    # a lower bound of the SVD: the Householder bidiagonalisation every SVD starts with (8/3 k^3 real
+    # flops, x4 complex), then V S^-1 U^H (8 k^3)
+    attach_roofline(res, bench, Work(2 * nf * k * k * 16, nf * (32 / 3 + 8) * k**3,
+                                     "read a, write pinv(a); a complex bidiagonalisation + one product per line "
+                                     "(a lower bound of any SVD route)"))
     attach_threads(res, cs[1].name, "fbsfast.pinv(a), threads=1", bench)
     res.targets.append(Target("fbsfast.pinv >= 1.5x faster than np.linalg.pinv",
                               res.speedup(cs[0].name, cs[1].name), 1.5, "x"))

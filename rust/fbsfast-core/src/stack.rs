@@ -186,10 +186,26 @@ pub fn all_finite(m: MatRef<'_, c64>) -> bool {
     } else {
         m.transpose()
     };
-    (0..m.ncols()).all(|j| {
+    let (rows, cols) = m.shape();
+    if rows == 0 || cols == 0 {
+        return true;
+    }
+    if m.row_stride() == 1 {
+        // SAFETY: with a unit row stride, column j is `rows` consecutive values;
+        // with a column stride of `rows` as well, the whole matrix is.
+        if m.col_stride() == rows as isize {
+            return all_finite_slice(unsafe {
+                std::slice::from_raw_parts(m.as_ptr(), rows * cols)
+            });
+        }
+        return (0..cols).all(|j| {
+            all_finite_slice(unsafe { std::slice::from_raw_parts(m.ptr_at(0, j), rows) })
+        });
+    }
+    (0..cols).all(|j| {
         let col = m.col(j);
         let mut ok = true;
-        for i in 0..m.nrows() {
+        for i in 0..rows {
             let v = col[i];
             ok &= is_finite_bits(v.re) & is_finite_bits(v.im);
         }

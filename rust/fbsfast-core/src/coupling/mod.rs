@@ -582,7 +582,9 @@ impl<'a> Coupling<'a> {
                 c: workspace::cvec(m * m)?,
                 x: workspace::cvec(x_rows * m)?,
                 tiled_x: self.dense.is_none() && (tiled || x_rows < self.p),
-                prefetch_x: tiled && x_rows > 0,
+                // (a few hundred kB at most: more would stall on the queue of
+                // outstanding misses and push the factors out of cache)
+                prefetch_x: tiled && x_rows > 0 && self.p * m * 16 <= PREFETCH_X_BYTES,
                 yy: workspace::cvec(m * self.q)?,
                 w: workspace::mat(w.0, w.1)?,
                 dense: self.dense.as_ref().map(|d| d.work(m)).transpose()?,
@@ -1189,6 +1191,9 @@ fn axpy(d: &mut [c64], s: &[c64], a: c64) {
 /// How many rows ahead the gathers prefetch: enough to cover the memory
 /// latency with the copy of the rows in between.
 const PREFETCH_ROWS: usize = 4;
+
+/// The largest `x` whose rows are prefetched into L2 before the factorisation.
+const PREFETCH_X_BYTES: usize = 256 * 1024;
 
 /// Ask for the cache lines of `row[span.0..span.1]` (a hint: no effect on
 /// results, nothing on targets without a prefetch instruction).

@@ -5,7 +5,6 @@ and its line tolerance, reversed labels, SDynPy and pyFBS layouts."""
 
 import os
 import re
-import time
 import warnings
 from pathlib import Path
 
@@ -276,16 +275,26 @@ def test_scan_matches_read_and_skips_the_data(tmp_path):
     for binary in (False, True):
         path = tmp_path / f"s{int(binary)}.uff"
         fio.write_uff(path, frf.sel(["1:+X", "2:+Y", "3:+Z", "4:S"], ["1:+X", "2:+Y"]), binary=binary)
-        t0 = time.perf_counter()
         s = fio.scan(path)
-        t_scan = time.perf_counter() - t0
-        t0 = time.perf_counter()
         r = fio.read(path)
-        t_read = time.perf_counter() - t0
         assert (s.outputs, s.inputs, s.quantity, s.n_datasets) == (r.outputs, r.inputs, r.quantity, 8)
         np.testing.assert_array_equal(s.freq, r.freq)
         assert s.complete and s.n_lines == 300
-        assert t_scan < t_read
+    # the scan never parses the data records: garbage in the last dataset's ordinates
+    # breaks a read, not a scan
+    path = tmp_path / "s0.uff"
+    lines = path.read_text().splitlines(keepends=True)
+    starts = [i for i in range(len(lines) - 1) if lines[i].strip() == "-1" and lines[i + 1].strip() == "58"]
+    first_data = starts[-1] + 2 + 11
+    end = next(i for i in range(first_data, len(lines)) if lines[i].strip() == "-1")
+    for i in range(first_data, end):
+        lines[i] = "".join("x" if c.isdigit() else c for c in lines[i])
+    bad = tmp_path / "garbage.uff"
+    bad.write_text("".join(lines))
+    scanned = fio.scan(bad)
+    assert (scanned.outputs, scanned.inputs, scanned.n_datasets) == (r.outputs, r.inputs, 8)
+    with pytest.raises(ValueError):
+        fio.read(bad)
 
 
 # ---------------------------------------------------------------------------

@@ -260,9 +260,13 @@ def test_thread_pools_are_reused_and_bounded():
     code = textwrap.dedent("""
         import time, numpy as np, fbsfast
         from pathlib import Path
+        def name(t):
+            try:
+                return (t / "comm").read_text().strip()
+            except OSError:      # the thread exited between the listing and the read
+                return ""
         def count():
-            return sum(1 for t in Path("/proc/self/task").iterdir()
-                       if (t / "comm").read_text().strip().startswith("fbsfast-"))
+            return sum(1 for t in Path("/proc/self/task").iterdir() if name(t).startswith("fbsfast-"))
         a = np.ones((8, 3, 3), complex) + np.eye(3)
         for t in range(1, 41):
             fbsfast.pinv(a, threads=t)

@@ -778,11 +778,11 @@ impl<'a> Coupling<'a> {
             let bf_span = &lay.bf_spans[b];
             let bu = &lay.bu_by_block[b];
             for &(_, la, _) in bu.iter().take(PREFETCH_ROWS) {
-                prefetch_span(yb.row(line, la), bf_span);
+                prefetch_span(yb.row(line, la), bf_span, Cache::L1);
             }
             for (k, &(j, la, wa)) in bu.iter().enumerate() {
                 if let Some(&(_, next, _)) = bu.get(k + PREFETCH_ROWS) {
-                    prefetch_span(yb.row(line, next), bf_span);
+                    prefetch_span(yb.row(line, next), bf_span, Cache::L1);
                 }
                 let row = yb.row(line, la);
                 axpy_runs(row, &self.col_runs[b], &mut wk.yy[j * q..(j + 1) * q], wa);
@@ -795,7 +795,7 @@ impl<'a> Coupling<'a> {
                 // x is read after the factorisation: ask for its rows now, into
                 // L2, so that they arrive while the LU computes
                 for &(_, lr) in &self.rows_by_block[b] {
-                    prefetch_span_l2(yb.row(line, lr), bf_span);
+                    prefetch_span(yb.row(line, lr), bf_span, Cache::L2);
                 }
                 continue;
             }
@@ -807,11 +807,11 @@ impl<'a> Coupling<'a> {
             }
             let rows = &self.rows_by_block[b];
             for &(_, lr) in rows.iter().take(PREFETCH_ROWS) {
-                prefetch_span(yb.row(line, lr), bf_span);
+                prefetch_span(yb.row(line, lr), bf_span, Cache::L1);
             }
             for (k, &(r, lr)) in rows.iter().enumerate() {
                 if let Some(&(_, next)) = rows.get(k + PREFETCH_ROWS) {
-                    prefetch_span(yb.row(line, next), bf_span);
+                    prefetch_span(yb.row(line, next), bf_span, Cache::L1);
                 }
                 let d = &mut wk.x[r * m..(r + 1) * m];
                 d.fill(ZERO);
@@ -1195,39 +1195,22 @@ const PREFETCH_ROWS: usize = 4;
 /// The largest `x` whose rows are prefetched into L2 before the factorisation.
 const PREFETCH_X_BYTES: usize = 256 * 1024;
 
-/// Ask for the cache lines of `row[span.0..span.1]` (a hint: no effect on
-/// results, nothing on targets without a prefetch instruction).
-#[inline(always)]
-fn prefetch_span(row: StridedRow<'_>, spans: &[(usize, usize)]) {
-    #[cfg(target_arch = "x86_64")]
-    if let Some(src) = row.as_slice() {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        for &(lo, hi) in spans {
-            let (lo, hi) = (lo.min(src.len()), hi.min(src.len()));
-            if lo >= hi {
-                continue;
-            }
-            let bytes = (hi - lo) * std::mem::size_of::<c64>();
-            let base = src[lo..].as_ptr() as *const i8;
-            // SAFETY: every address prefetched lies within src[lo..hi]
-            // (a prefetch never faults, but stay in bounds all the same).
-            for off in (0..bytes).step_by(64) {
-                unsafe { _mm_prefetch::<_MM_HINT_T0>(base.add(off)) };
-            }
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(base.add(bytes - 1)) };
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = (row, spans);
+/// Which cache a prefetch fills.
+#[derive(Clone, Copy)]
+enum Cache {
+    /// Every level (the rows about to be read).
+    L1,
+    /// The second level only (rows read after the factorisation).
+    L2,
 }
 
-/// As [`prefetch_span`], into the second-level cache only: of `row[span.0..span.1]` (a hint: no effect on
-/// results, nothing on targets without a prefetch instruction).
+/// Ask for the cache lines of `row[lo..hi]` for every span (a hint: no
+/// effect on results, nothing on targets without a prefetch instruction).
 #[inline(always)]
-fn prefetch_span_l2(row: StridedRow<'_>, spans: &[(usize, usize)]) {
+fn prefetch_span(row: StridedRow<'_>, spans: &[(usize, usize)], cache: Cache) {
     #[cfg(target_arch = "x86_64")]
     if let Some(src) = row.as_slice() {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T2};
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0, _MM_HINT_T2};
         for &(lo, hi) in spans {
             let (lo, hi) = (lo.min(src.len()), hi.min(src.len()));
             if lo >= hi {
@@ -1237,14 +1220,18 @@ fn prefetch_span_l2(row: StridedRow<'_>, spans: &[(usize, usize)]) {
             let base = src[lo..].as_ptr() as *const i8;
             // SAFETY: every address prefetched lies within src[lo..hi]
             // (a prefetch never faults, but stay in bounds all the same).
-            for off in (0..bytes).step_by(64) {
-                unsafe { _mm_prefetch::<_MM_HINT_T2>(base.add(off)) };
-            }
-            unsafe { _mm_prefetch::<_MM_HINT_T2>(base.add(bytes - 1)) };
+            let at = |off: usize| unsafe {
+                match cache {
+                    Cache::L1 => _mm_prefetch::<_MM_HINT_T0>(base.add(off)),
+                    Cache::L2 => _mm_prefetch::<_MM_HINT_T2>(base.add(off)),
+                }
+            };
+            (0..bytes).step_by(64).for_each(at);
+            at(bytes - 1);
         }
     }
     #[cfg(not(target_arch = "x86_64"))]
-    let _ = (row, spans);
+    let _ = (row, spans, cache);
 }
 
 /// The runs' local columns as a few spans to prefetch: runs closer than

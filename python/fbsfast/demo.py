@@ -123,8 +123,13 @@ def third_octave_level(exact: np.ndarray, freq: np.ndarray) -> np.ndarray:
     lo = np.searchsorted(f, f * 2 ** (-1 / 6), side="left")
     hi = np.searchsorted(f, f * 2 ** (1 / 6), side="right")
     a = np.abs(exact) ** 2
-    # per line, not by cumulative sums: the levels span many decades (1/ω² at the lowest lines)
-    return np.sqrt(np.stack([a[i:j].mean(axis=0) for i, j in zip(lo, hi)]))
+    # each window summed on its own (np.add.reduceat over the (lo, hi) pairs), not as a
+    # difference of cumulative sums: the levels span many decades (1/ω² at the lowest lines)
+    a = np.concatenate([a, np.zeros((1,) + a.shape[1:])])       # hi may be the line count
+    idx = np.empty(2 * lo.size, dtype=np.intp)
+    idx[0::2], idx[1::2] = lo, hi
+    sums = np.add.reduceat(a, idx, axis=0)[0::2]
+    return np.sqrt(sums / (hi - lo).reshape((-1,) + (1,) * (a.ndim - 1)))
 
 
 def level_error_db(Y: np.ndarray, exact: np.ndarray, freq: np.ndarray) -> np.ndarray:

@@ -34,7 +34,6 @@ whose group has no virtual point are passed through unchanged.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +42,7 @@ import numpy as np
 
 from . import _core, dofs
 from ._arrays import readable, resolve_threads
+from ._tables import records
 from .frf import FRF
 
 RIGID = ("X", "Y", "Z", "RX", "RY", "RZ")
@@ -53,28 +53,6 @@ UNIT_TOL = 1e-6
 
 
 # --------------------------------------------------------------------- tables
-def _records(table: Any, what: str) -> list[dict[str, Any]]:
-    """Rows of a DataFrame, a mapping of columns, a list of dicts or a CSV path."""
-    if isinstance(table, (str, bytes)) or hasattr(table, "__fspath__"):
-        try:
-            with open(table, newline="", encoding="utf-8-sig") as fh:
-                return [dict(r) for r in csv.DictReader(fh)]
-        except OSError as exc:
-            raise ValueError(f"{what}: cannot read {table!r}: {exc.strerror or exc}") from None
-    if hasattr(table, "to_dict") and hasattr(table, "columns"):  # pandas DataFrame, duck-typed
-        return list(table.to_dict("records"))
-    if isinstance(table, Mapping):
-        cols = {k: list(v) for k, v in table.items()}
-        n = {len(v) for v in cols.values()}
-        if len(n) > 1:
-            raise ValueError(f"{what}: columns have different lengths {sorted(n)}")
-        return [{k: v[i] for k, v in cols.items()} for i in range(n.pop() if n else 0)]
-    rows = list(table)
-    if not all(isinstance(r, Mapping) for r in rows):
-        raise ValueError(f"{what}: expected a DataFrame, a CSV path, a mapping of columns or a list of dicts")
-    return [dict(r) for r in rows]
-
-
 def _vector(row: Mapping[str, Any], key: str, what: str, i: int) -> np.ndarray:
     try:
         v = np.array([float(row[f"{key}_{k}"]) for k in (1, 2, 3)])
@@ -153,7 +131,7 @@ class Channels:
         ``Quantity`` (``Angular …`` marks a rotational sensor) and the label
         from the column ``label`` (default ``Label`` if present, else
         ``Name``; a name that is not ``NODE:DIR`` becomes ``NAME:S``)."""
-        rows = _records(table, "channel table")
+        rows = records(table, "channel table")
         if not rows:
             raise ValueError("channel table is empty")
         key = label or ("Label" if "Label" in rows[0] else "Name")
@@ -248,7 +226,7 @@ class VirtualPoint:
         ``Direction_*`` of its first three rows (global axes if fewer), its
         DoFs from ``Description`` (``ux`` … ``tz`` or ``fx`` … ``mz``); the
         name from a ``Node`` column, else ``VP<Grouping>``."""
-        rows = _records(table, "virtual point table")
+        rows = records(table, "virtual point table")
         groups: dict[str, list[dict[str, Any]]] = {}
         for i, r in enumerate(rows):
             g = _group(r.get("Grouping"))

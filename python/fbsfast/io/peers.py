@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from .. import dofs
+from .._tables import records
 from ..frf import FRF, QUANTITIES
 from ._atomic import atomic_path, refuse_existing
 from ._common import CORRUPT_ZIP, as_frf, as_path, check_quantity
@@ -240,21 +241,6 @@ _PYFBS_COLUMNS = ("Name", "Description", "Quantity", "Grouping", "Position_1", "
 _AXES = np.eye(3)
 
 
-def _rows(table: Any, what: str) -> list[dict[str, Any]]:
-    if hasattr(table, "to_dict") and hasattr(table, "columns"):
-        return list(table.to_dict("records"))
-    if isinstance(table, Mapping):
-        cols = {k: list(v) for k, v in table.items()}
-        n = {len(v) for v in cols.values()}
-        if len(n) > 1:
-            raise ValueError(f"{what}: columns have different lengths {sorted(n)}")
-        return [{k: v[i] for k, v in cols.items()} for i in range(n.pop() if n else 0)]
-    rows = list(table)
-    if not all(isinstance(r, Mapping) for r in rows):
-        raise ValueError(f"{what}: expected a pandas DataFrame, a mapping of columns or a list of dicts")
-    return [dict(r) for r in rows]
-
-
 def _row_label(row: Mapping[str, Any], i: int, what: str) -> str:
     if "Name" not in row:
         raise ValueError(f"{what} row {i}: no 'Name' column (have {sorted(row)})")
@@ -288,8 +274,8 @@ def from_pyfbs(freq: Any, Y: Any, channels: Any, impacts: Any, *, quantity: str)
     measured FRFs are usually accelerances)."""
     where = "from_pyfbs"
     check_quantity(quantity, where)
-    outs = [_row_label(r, i, f"{where}: channel table") for i, r in enumerate(_rows(channels, "channel table"))]
-    ins = [_row_label(r, i, f"{where}: impact table") for i, r in enumerate(_rows(impacts, "impact table"))]
+    outs = [_row_label(r, i, f"{where}: channel table") for i, r in enumerate(records(channels, "channel table"))]
+    ins = [_row_label(r, i, f"{where}: impact table") for i, r in enumerate(records(impacts, "impact table"))]
     arr = np.asarray(Y)
     f = np.asarray(freq)
     if arr.ndim != 3 or arr.shape != (f.size, len(outs), len(ins)):

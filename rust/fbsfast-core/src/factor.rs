@@ -289,8 +289,7 @@ impl Factorizer {
         if self.m == self.n && k > 0 && may_keep_all && !self.opts.singular_values {
             let t = self.opts.truncation;
             let mf = self.m as f64;
-            let norm1 = norm1_with(c, &mut self.probe_tmp_re);
-            if self.lu_in_place(c) {
+            if let Some(norm1) = self.lu_with_norm1(c) {
                 // A line that will be truncated goes to the SVD with vectors at
                 // once, without the estimate or a values-only SVD. The pivots
                 // bound κ₂ from below: σ_max ≥ ‖C‖₁/√m, and with |l_ij| ≤ 1,
@@ -300,18 +299,12 @@ impl Factorizer {
                 if t.truncates_with_cond_at_least(pivots_bound) {
                     return self.factor_svd(c, line);
                 }
-                self.factors = Factors::Lu;
-                self.rank = self.m;
-                let cond = norm1 * self.inv_norm1_estimate();
-                if self.lu_agrees_with_pinv(cond, CERTIFY_MARGIN) {
-                    return Ok(LineInfo {
-                        rank: self.m,
-                        cond,
-                        used: Used::Lu,
-                    });
+                let info = self.estimated(norm1);
+                if self.lu_agrees_with_pinv(info.cond, CERTIFY_MARGIN) {
+                    return Ok(info);
                 }
                 // the estimate is a lower bound of κ₁, and κ₂ ≥ κ₁ / m
-                if t.truncates_with_cond_at_least(cond / mf) {
+                if t.truncates_with_cond_at_least(info.cond / mf) {
                     return self.factor_svd(c, line);
                 }
             }
@@ -412,18 +405,29 @@ impl Factorizer {
     /// LU of a square `c` with its 1-norm condition estimate; `None` if a
     /// pivot is exactly zero or not finite.
     fn factor_lu(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
+        let norm1 = self.lu_with_norm1(c)?;
+        Some(self.estimated(norm1))
+    }
+
+    /// LU of `c` held as the current factors, and `‖c‖₁`; `None` if a pivot
+    /// is exactly zero or not finite.
+    fn lu_with_norm1(&mut self, c: MatRef<'_, c64>) -> Option<f64> {
         let norm1 = norm1_with(c, &mut self.probe_tmp_re);
         if !self.lu_in_place(c) {
             return None;
         }
         self.factors = Factors::Lu;
         self.rank = self.m;
-        let cond = norm1 * self.inv_norm1_estimate();
-        Some(LineInfo {
+        Some(norm1)
+    }
+
+    /// The report of the LU line held, with its 1-norm condition estimate.
+    fn estimated(&mut self, norm1: f64) -> LineInfo {
+        LineInfo {
             rank: self.m,
-            cond,
+            cond: norm1 * self.inv_norm1_estimate(),
             used: Used::Lu,
-        })
+        }
     }
 
     /// The policy of variant sweeps: with `Method::Lu` always

@@ -111,8 +111,19 @@ def test_monte_carlo_is_reproducible_and_common_random_numbers_agree(ds):
     a = U.monte_carlo(asm, OUTS[:1], INS, unc, n=400, seed=5, threads=1, keep_samples=True)
     b = U.monte_carlo(asm, OUTS[:1], INS, unc, n=400, seed=5, threads=2, keep_samples=True)
     assert np.array_equal(a.samples, b.samples)
-    c = U.monte_carlo(asm, OUTS[:1], INS, unc, n=400, seed=5, chunk_samples=7)
-    assert c.samples is None and not np.allclose(c.std, a.std, rtol=1e-12, atol=0)  # other chunks, other draws
+    c = U.monte_carlo(asm, OUTS[:1], INS, unc, n=400, seed=6)
+    assert c.samples is None and not np.allclose(c.std, a.std, rtol=1e-12, atol=0)  # another seed, other draws
+    # the statistics computed in the core are those of its samples
+    mag = np.abs(a.samples)
+    assert np.allclose(a.mean, a.samples.mean(axis=0), rtol=1e-12, atol=0)
+    assert np.allclose(a.std, np.sqrt(np.mean(np.abs(a.samples - a.mean) ** 2, axis=0)), rtol=1e-10, atol=0)
+    assert np.allclose(a.magnitude_std, mag.std(axis=0), rtol=1e-9, atol=0)
+    assert np.allclose(a.percentiles, np.percentile(mag, a.q, axis=0), rtol=1e-12, atol=0)
+    # each line's samples are its own: the first 5 lines alone give the same draws
+    e = U.monte_carlo(_lines(ds, slice(300, 305)), OUTS[:1], INS,
+                      {"B": U.FRFUncertainty.relative(_lines(ds, slice(300, 305)).substructure("B"), 0.01)},
+                      n=400, seed=5, keep_samples=True)
+    assert np.array_equal(e.samples, a.samples[:, :5])
     d = U.monte_carlo(asm, OUTS[:1], INS, unc, n=4000, seed=5, common_random_numbers=True)
     lin = U.propagate(asm, OUTS[:1], INS, unc)
     assert np.max(np.abs(d.std / lin.std - 1)) < 0.05

@@ -1,6 +1,7 @@
 # Type stubs of the compiled core (rust/fbsfast-py). The documented API is
 # fbsfast.*; these are what it calls. Checked against the module by
 # `python -m mypy.stubtest fbsfast._core` in the test command.
+from collections.abc import Sequence
 from typing import final
 
 import numpy as np
@@ -11,8 +12,8 @@ from fbsfast.tpa import Regularisation
 
 __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
-    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "sandwich", "rigid_idms", "available_threads",
-    "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
+    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "monte_carlo", "sandwich", "rigid_idms",
+    "available_threads", "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
 ]
 
 __version__: str
@@ -110,6 +111,21 @@ def sweep(
     options: SolveOptions,
 ) -> _C128: ...
 def adjoints(cc: _C128, x: _C128, y: _C128, d: _C128, options: SolveOptions) -> tuple[_C128, _C128, _C128]: ...
+def monte_carlo(
+    cc: _C128,
+    x: _C128,
+    y: _C128,
+    d: _C128,
+    parts: Sequence[
+        tuple[_I64, _I64, _F64, _I64, _I64, _F64, _F64 | None, _C128 | None, _F64 | None, _F64 | None]
+    ],
+    n: int,
+    seed: int,
+    common_random_numbers: bool,
+    levels: Sequence[float],
+    keep_samples: bool,
+    options: SolveOptions,
+) -> tuple[_C128, _F64, _F64, _F64, _C128 | None]: ...
 def sandwich(
     y: _C128,
     rows: _I64,

@@ -49,17 +49,17 @@ case ``var f_k = Σ_j |X_kj|² (var u_j + Σ_l var H_jl |f_l|²) +
 for a circular error).
 
 **Monte Carlo** (:func:`monte_carlo`): ``n`` complex Gaussian perturbations
-of the uncertain FRFs' needed entries, coupled in chunks of samples stacked
-along the line axis: the perturbed blocks of the interface problem are
-gathered by the core (an assembly of the perturbations with rigid joints,
-``Assembly.blocks``) and solved by one :func:`fbsfast.kernel` call per
-chunk; mean, standard deviation and percentiles of ``|Y_C|`` per line.
+of the uncertain FRFs' needed entries, in one Rust call
+(``fbsfast-core``'s ``montecarlo``): each perturbation enters the blocks of
+the interface problem ``[[D, x], [y, Cc]]`` through the signed Boolean maps
+of its substructure, each (sample, line) is factored like a coupling line,
+and mean, standard deviation and percentiles of ``|Y_C|`` are computed per
+line in the core; each (sample, line) draws from its own seeded stream.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -69,7 +69,6 @@ from . import _core, dofs
 from ._arrays import readable
 from .assembly import Assembly
 from .assembly.sensitivity import study_options
-from .connectors import Rigid
 from .frf import FRF
 from .linalg import kernel
 from .operating import Operating
@@ -79,8 +78,6 @@ __all__ = ["FRFUncertainty", "Propagated", "MonteCarlo", "ForceUncertainty", "pr
            "propagate_blocked_forces", "monte_carlo", "h1_variance"]
 
 SEP = "/"
-#: the fixed number of random streams a chunk's draw is split into (results do not depend on ``threads``)
-STREAMS = 8
 
 
 def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
@@ -513,55 +510,55 @@ def propagate_blocked_forces(frf: FRF, responses: Operating, *, frf_uncertainty:
 
 
 # ------------------------------------------------------------------ Monte Carlo
-def _fill_normal(out: np.ndarray, seq: np.random.SeedSequence, threads: int) -> None:
-    """Fill a float64 array with standard normals from ``STREAMS`` child
-    streams of ``seq`` (in threads: numpy fills without the GIL); the
-    numbers do not depend on ``threads``."""
-    flat = out.reshape(-1)
-    edges = np.linspace(0, flat.size, STREAMS + 1).astype(np.int64)
-    gens = [np.random.Generator(np.random.SFC64(s)) for s in seq.spawn(STREAMS)]
+def _maps(part: _Part, p: int, q: int, sign: float) -> tuple[np.ndarray, ...]:
+    """The part's rows and columns as CSR maps into ``G = [[D, x], [y, Cc]]``
+    (rows: the ``p`` outputs then the constraints; columns: the ``q`` inputs
+    then the constraints); the sign of a decoupled part on the rows."""
+    rows = np.concatenate([part.E_o, part.B_r], axis=0) * sign     # (p + m, r)
+    cols = np.concatenate([part.E_i.T, part.B_c], axis=0)          # (q + m, c)
 
-    def fill(k: int) -> None:
-        if edges[k + 1] > edges[k]:
-            gens[k].standard_normal(out=flat[edges[k]:edges[k + 1]])
+    def csr(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = a.T                                                     # one row per entry of the block
+        nz = t != 0
+        ptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int64)
+        to = np.nonzero(nz)[1].astype(np.int64)
+        return ptr, to, np.ascontiguousarray(t[nz], dtype=float)
 
-    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-        list(pool.map(fill, range(STREAMS)))
+    return (*csr(rows), *csr(cols))
 
 
 def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str] | str,
                 uncertainty: Mapping[str, Any], n: int = 1000, seed: int | None = 0, *,
-                q: Sequence[float] = (2.5, 50.0, 97.5), chunk_samples: int | None = None,
-                memory: float = 1.0e9, common_random_numbers: bool = False, keep_samples: bool = False,
-                method: str | None = None, threads: int | None = None, options: SolveOptions | None = None,
-                **solve: Any) -> MonteCarlo:
+                q: Sequence[float] = (2.5, 50.0, 97.5), common_random_numbers: bool = False,
+                keep_samples: bool = False, method: str | None = None, threads: int | None = None,
+                options: SolveOptions | None = None, **solve: Any) -> MonteCarlo:
     """Monte Carlo statistics of the coupled FRF under the FRF errors of
-    ``uncertainty`` (as :func:`propagate`).
+    ``uncertainty`` (as :func:`propagate`), in one Rust call.
 
     Each sample perturbs every needed entry of each uncertain substructure
     (its rows at the outputs and interface, columns at the inputs and
     interface) by an independent complex circular Gaussian of variance
-    ``E|δH|²``. Chunks of samples are stacked along the line axis: the
-    core gathers the perturbed blocks of the interface problem for the
-    whole chunk (``Assembly.blocks`` of the perturbations, rigid joints)
-    and one :func:`fbsfast.kernel` call solves every (sample, line).
+    ``E|δH|²``: the perturbation enters the blocks of the interface problem
+    through the same signed Boolean maps as the FRF itself, and each
+    (sample, line) is solved like a coupling line. A task is one line with
+    all its samples, so mean, standard deviations and percentiles are
+    computed in the core without holding the samples (``n × n_lines × p ×
+    q``) unless ``keep_samples``.
 
     Parameters
     ----------
     n : int
-        Samples.
+        Samples (≥ 2).
     seed : int or None
-        The random stream (the same seed, ``n`` and chunk size give the
-        same samples whatever ``threads``).
+        The random streams: sample ``s`` of line ``k`` has its own stream
+        keyed by ``(seed, s, k)`` — the results do not depend on
+        ``threads``. None draws a fresh seed.
     q : percent levels of the percentiles of ``|Y|``.
-    chunk_samples : int, optional
-        Samples per chunk (default: as many as ``memory`` bytes of work
-        arrays allow; it depends only on the problem's sizes).
     common_random_numbers : bool
-        Draw one perturbation pattern per sample and scale it by each
-        line's σ (common random numbers across lines): each line's samples
-        are still exact and independent, but the lines' Monte Carlo errors
-        are correlated; ``n_lines`` times fewer random numbers.
+        One random pattern per sample for every line (keyed by ``(seed,
+        s)``), scaled by each line's σ: each line's statistics are still
+        exact, but the lines' Monte Carlo errors are correlated (smooth
+        bands across frequency).
     keep_samples : keep the samples ``(n, n_lines, p, q)`` in the result.
     method, threads, options, **solve
         Solve options (``method="lu"`` by default).
@@ -573,66 +570,25 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
     levels = tuple(float(x) for x in q)
     if any(not 0 <= x <= 100 for x in levels):
         raise ValueError(f"percentile levels q must be in [0, 100], got {levels}")
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0])
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed must be an integer in [0, 2**64) or None, got {seed!r}")
     t0 = time.perf_counter()
     unc = _checked(asm, uncertainty)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
-    th = opts.resolved_threads
     nominal = asm.couple(out_names, in_names, options=opts)
-    C, X, Yy, D = asm.blocks(out_names, in_names, threads=th)
-    nf, p, m = X.shape
-    qn = Yy.shape[2]
-    # every substructure's part of the query (the perturbation assembly holds them all)
-    parts = {pt.name: pt for pt in _parts(asm, out_names, in_names, asm.substructures)}
-    sig = {name: np.sqrt(_gathered(unc[name], parts[name])) / np.sqrt(2.0) for name in unc}
-    per_sample = 16 * nf * (sum(len(parts[s].rows) * len(parts[s].cols) for s in unc) + 2 * m * m
-                            + 2 * (p * m + m * qn + p * qn))
-    if chunk_samples is None:
-        chunk = int(max(1, min(n, memory // max(per_sample, 1))))
-    else:
-        if isinstance(chunk_samples, bool) or not isinstance(chunk_samples, (int, np.integer)) or chunk_samples < 1:
-            raise ValueError(f"chunk_samples must be a positive integer, got {chunk_samples!r}")
-        chunk = min(int(chunk_samples), n)
-    samples = np.empty((n, nf, p, qn), dtype=complex)
-    root = np.random.SeedSequence(seed)
-    zero_shapes = {name: (len(pt.rows), len(pt.cols)) for name, pt in parts.items()}
-    for s0 in range(0, n, chunk):
-        sc = min(chunk, n - s0)
-        seq = root.spawn(1)[0]   # the chunk's stream: the next child of the seed
-        N = sc * nf
-        fake = np.arange(1.0, N + 1.0)
-        twin = Assembly(freq_rtol=0.0)
-        for name, pt in parts.items():
-            if not pt.rows or not pt.cols:
-                continue
-            r, c = zero_shapes[name]
-            if name in unc:
-                if common_random_numbers:
-                    z = np.empty((sc, 1, r, c), dtype=complex)
-                    _fill_normal(z.view(np.float64), seq, th)
-                    d = z * sig[name][None]
-                else:
-                    d = np.empty((sc, nf, r, c), dtype=complex)
-                    _fill_normal(d.view(np.float64), seq, th)
-                    d *= sig[name][None]
-                data = d.reshape(N, r, c)
-            else:
-                data = np.broadcast_to(np.complex128(0), (N, r, c))
-            twin.add(name, FRF.from_validated(fake, data, tuple(pt.rows), tuple(pt.cols), asm.quantity),
-                     negate=asm.is_negated(name))
-        for cn in asm.connections:
-            twin.connect(cn.a, cn.a_dofs, cn.b, None if cn.b is None else cn.b_dofs, Rigid(), name=cn.name)
-        dC, dX, dY, dD = twin.blocks(out_names, in_names, threads=th)   # the perturbed blocks' changes (Rust)
-        # the perturbed blocks, in place over the chunk (broadcast adds: glue)
-        dC.reshape(sc, nf, m, m)[...] += C[None]
-        dX.reshape(sc, nf, p, m)[...] += X[None]
-        dY.reshape(sc, nf, m, qn)[...] += Yy[None]
-        v = kernel(dX, dC, dY, options=opts)
-        samples[s0:s0 + sc] = (dD.reshape(sc, nf, p, qn) + D[None]) - v.reshape(sc, nf, p, qn)
-        del twin, dC, dX, dY, dD, v
-    mean = samples.mean(axis=0)
-    std = np.sqrt(np.mean(np.abs(samples - mean[None]) ** 2, axis=0))
-    mag = np.abs(samples)
-    pct = np.percentile(mag, levels, axis=0)
-    return MonteCarlo(nominal, mean, std, mag.std(axis=0), pct, levels, int(n), time.perf_counter() - t0,
-                      samples if keep_samples else None)
+    C, X, Yy, D = asm.blocks(out_names, in_names, threads=opts.resolved_threads)
+    p, qn = D.shape[1:]
+    parts = []
+    for part in _parts(asm, out_names, in_names, list(unc)):
+        if not part.rows or not part.cols:
+            continue
+        sign = -1.0 if asm.is_negated(part.name) else 1.0
+        std = np.ascontiguousarray(np.sqrt(_gathered(unc[part.name], part)))
+        parts.append((*_maps(part, p, qn, sign), std, None, None, None))
+    mean, std, mstd, pct, samples = _core.monte_carlo(C, X, Yy, D, parts, int(n), int(seed),
+                                                      bool(common_random_numbers), list(levels),
+                                                      bool(keep_samples), opts)
+    return MonteCarlo(nominal, mean, std, mstd, pct, levels, int(n), time.perf_counter() - t0, samples)

@@ -15,6 +15,7 @@
 //! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points, §4.4);
 //! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
 //! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
+//! - [`montecarlo`]: Monte Carlo of a coupled FRF under random FRF errors (confidence bands);
 //! - [`regularisation`]: filter factors (TSVD, Tikhonov) and their choice per line (GCV, L-curve, discrepancy);
 //! - [`inverse`]: blocked / interface / pseudo-forces from operating spectra or CSDs (component TPA);
 //! - [`info`]: the per-line report (rank, condition, method, singular values);
@@ -31,6 +32,7 @@ pub mod factor;
 pub mod info;
 pub mod inverse;
 pub mod linalg;
+pub mod montecarlo;
 pub mod parallel;
 pub mod regularisation;
 pub mod scaling;

@@ -127,7 +127,7 @@ pub struct Blocks<'a> {
 
 impl Blocks<'_> {
     /// `(n_lines, m, p, q)` after checking that the blocks fit together.
-    fn dims(&self) -> Result<(usize, usize, usize, usize)> {
+    pub(crate) fn dims(&self) -> Result<(usize, usize, usize, usize)> {
         let [nf, m, m2] = self.cc.shape();
         let [nx, p, mx] = self.x.shape();
         let [ny, my, q] = self.y.shape();
@@ -143,7 +143,7 @@ impl Blocks<'_> {
         Ok((nf, m, p, q))
     }
 
-    fn check_line(&self, line: usize) -> Result<()> {
+    pub(crate) fn check_line(&self, line: usize) -> Result<()> {
         self.cc.check_line_finite("Cc", line)?;
         self.x.check_line_finite("x", line)?;
         self.y.check_line_finite("y", line)?;

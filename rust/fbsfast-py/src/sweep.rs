@@ -1,11 +1,18 @@
-//! Bindings of the connector sweeps and adjoints (sensitivities).
+//! Bindings of the connector sweeps, adjoints (sensitivities) and the
+//! Monte Carlo of FRF errors.
 
-use crate::convert::{run_detached, stack};
+use crate::convert::{indices, run_detached, stack, values};
 use crate::options::Options;
 use fbsfast_core::c64;
+use fbsfast_core::montecarlo::{
+    monte_carlo as core_monte_carlo, Map, Request, Statistics, Uncertain,
+};
 use fbsfast_core::stack::StackRef;
 use fbsfast_core::sweep::{adjoints as core_adjoints, sweep as core_sweep, Blocks, VariantFlex};
-use numpy::{PyArray4, PyArrayMethods, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    PyArray4, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
@@ -98,4 +105,134 @@ pub fn adjoints<'py>(
         })?;
     }
     PyTuple::new(py, [yc.into_any(), a.into_any(), bb.into_any()])
+}
+
+/// One uncertain block from Python: `(row_ptr, row_to, row_w, col_ptr,
+/// col_to, col_w, std, nominal, row_gain, col_gain)` (the last four
+/// optional, C-contiguous).
+type UncertainArgs<'py> = (
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, f64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, f64>,
+    Option<PyReadonlyArray3<'py, f64>>,
+    Option<PyReadonlyArray3<'py, c64>>,
+    Option<PyReadonlyArray2<'py, f64>>,
+    Option<PyReadonlyArray2<'py, f64>>,
+);
+
+fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    name: &str,
+    a: &'a Option<numpy::PyReadonlyArray<'_, T, D>>,
+) -> PyResult<Option<&'a [T]>> {
+    a.as_ref()
+        .map(|v| {
+            v.as_slice()
+                .map_err(|_| PyValueError::new_err(format!("{name} must be C-contiguous")))
+        })
+        .transpose()
+}
+
+/// Monte Carlo statistics of `D − x Cc⁺ y` under the FRF errors of
+/// `parts`: returns `(mean, std, magnitude_std, percentiles, samples)`
+/// (`samples` None unless `keep_samples`).
+#[pyfunction]
+#[pyo3(signature = (cc, x, y, d, parts, n, seed, common_random_numbers, levels, keep_samples, options))]
+#[allow(clippy::too_many_arguments)]
+pub fn monte_carlo<'py>(
+    py: Python<'py>,
+    cc: PyReadonlyArray3<'py, c64>,
+    x: PyReadonlyArray3<'py, c64>,
+    y: PyReadonlyArray3<'py, c64>,
+    d: PyReadonlyArray3<'py, c64>,
+    parts: Vec<UncertainArgs<'py>>,
+    n: usize,
+    seed: u64,
+    common_random_numbers: bool,
+    levels: Vec<f64>,
+    keep_samples: bool,
+    options: Options,
+) -> PyResult<Bound<'py, PyTuple>> {
+    let b = blocks(&cc, &x, &y, &d)?;
+    let map = |ptr: &PyReadonlyArray1<'_, i64>,
+               to: &PyReadonlyArray1<'_, i64>,
+               w: &PyReadonlyArray1<'_, f64>,
+               what: &str|
+     -> PyResult<Map> {
+        Ok(Map {
+            ptr: indices(&format!("{what}_ptr"), ptr)?,
+            to: indices(&format!("{what}_to"), to)?,
+            w: values(&format!("{what}_w"), w)?,
+        })
+    };
+    let mut unc = Vec::with_capacity(parts.len());
+    for p in &parts {
+        unc.push(Uncertain {
+            rows: map(&p.0, &p.1, &p.2, "row")?,
+            cols: map(&p.3, &p.4, &p.5, "col")?,
+            std: contiguous("std", &p.6)?,
+            nominal: contiguous("nominal", &p.7)?,
+            row_gain: contiguous("row_gain", &p.8)?,
+            col_gain: contiguous("col_gain", &p.9)?,
+        });
+    }
+    let nf = cc.shape()[0];
+    let (pp, q) = (d.shape()[1], d.shape()[2]);
+    let nl = levels.len();
+    let mean = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, pp, q])?;
+    let std = crate::convert::zeros::<f64, numpy::Ix3>(py, &[nf, pp, q])?;
+    let mstd = crate::convert::zeros::<f64, numpy::Ix3>(py, &[nf, pp, q])?;
+    let pct = crate::convert::zeros::<f64, numpy::Ix4>(py, &[nl, nf, pp, q])?;
+    let samples = if keep_samples {
+        Some(crate::convert::zeros::<c64, numpy::Ix4>(
+            py,
+            &[n, nf, pp, q],
+        )?)
+    } else {
+        None
+    };
+    {
+        let (mut mr, mut sr, mut msr, mut pr) = (
+            mean.readwrite(),
+            std.readwrite(),
+            mstd.readwrite(),
+            pct.readwrite(),
+        );
+        let mut smr = samples.as_ref().map(|s| s.readwrite());
+        let out = Statistics {
+            mean: mr.as_slice_mut()?,
+            std: sr.as_slice_mut()?,
+            magnitude_std: msr.as_slice_mut()?,
+            percentiles: pr.as_slice_mut()?,
+            samples: match smr.as_mut() {
+                Some(s) => Some(s.as_slice_mut()?),
+                None => None,
+            },
+        };
+        let req = Request {
+            n_samples: n,
+            seed,
+            common_random_numbers,
+            levels: &levels,
+        };
+        run_detached(py, || {
+            core_monte_carlo(&b, &unc, &req, &options.solve, out, options.threads)
+        })?;
+    }
+    let smp = match samples {
+        Some(s) => s.into_any(),
+        None => py.None().into_bound(py),
+    };
+    PyTuple::new(
+        py,
+        [
+            mean.into_any(),
+            std.into_any(),
+            mstd.into_any(),
+            pct.into_any(),
+            smp,
+        ],
+    )
 }

@@ -267,8 +267,10 @@ def test_pinv_return_info(rng):
     np.testing.assert_array_equal(info.truncated, info.rank < 4)
     np.testing.assert_allclose(info.kept_cond, s[:, 0] / s[np.arange(7), info.rank - 1], rtol=1e-10)
     assert "7 lines" in repr(info) and "1 truncated" in repr(info)
-    # the pseudo-inverse is the same with and without the info
-    assert np.array_equal(p, fbsfast.pinv(a, rtol=1e-5))
+    # the pseudo-inverse is the same with and without the info (to rounding: without it, full-rank
+    # lines are certified and applied through their thin QR instead of the SVD)
+    fast = fbsfast.pinv(a, rtol=1e-5)
+    assert np.max(np.abs(p - fast)) <= 1e-12 * np.max(np.abs(p))
     # batched input: info arrays take the batch shape
     _, info4 = fbsfast.pinv(a[:6].reshape(2, 3, 6, 4), return_info=True)
     assert info4.rank.shape == (2, 3) and info4.singular_values.shape == (2, 3, 4)

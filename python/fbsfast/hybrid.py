@@ -66,9 +66,11 @@ from typing import Any
 
 import numpy as np
 
-from . import dofs
+from . import _core, dofs
+from ._arrays import readable
 from .frf import FRF
 from .linalg import kernel
+from .options import SolveOptions, solve_options
 
 __all__ = ["KINDS", "semm", "expand", "consistency", "ConsistencyReport", "serep"]
 
@@ -210,24 +212,26 @@ def _block(Y: np.ndarray, rows: np.ndarray | None, cols: np.ndarray | None) -> n
     return Y
 
 
-def _mix(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, D: np.ndarray, kind: str, sw: np.ndarray | None,
+def _mix(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, ov: np.ndarray, kind: str, sw: np.ndarray | None,
          red_comp: int, red_eq: int, rows: np.ndarray | None, cols: np.ndarray | None,
          threads: int | None) -> np.ndarray:
-    """``Y_SEMM[rows, cols]`` (None: all) by two kernel calls per type (see the module text)."""
-    if kind == "basic":
-        rem = Y[:, ob][:, :, ib]
-        right = _block(Y[:, ob], None, cols)
-        if sw is not None:                            # the rows of the channel equations, by √w
-            rem, D, right = rem * sw[:, :, None], D * sw[:, :, None], right * sw[:, :, None]
-        a = kernel(_block(Y, rows, ib), rem, D, threads=threads)                # Y_par[r, b_i] Y_rem⁺ D
-        corr = kernel(a, rem, right, threads=threads)                           # ... Y_rem⁺ Y_par[b_o, c]
-    else:
-        comp = Y[:, ob, :]                                                      # compatibility operator
-        dp = kernel(D, Y[:, :, ib], _block(Y, None, cols), **_opts(red_eq, threads))   # D Y_par[:, b_i]⁺ Y_par
-        if sw is not None:
-            comp, dp = comp * sw[:, :, None], dp * sw[:, :, None]
-        corr = kernel(_block(Y, rows, None), comp, dp, **_opts(red_comp, threads))
-    return np.subtract(_block(Y, rows, cols), corr, out=corr)
+    """``Y_SEMM[rows, cols]`` (None: all) in one fused Rust pass over the
+    lines (``fbsfast-core``'s ``hybrid``): the operators are formed per line
+    from ``Y`` itself, ``D = Y[b_o, b_i] − Y_ov`` included."""
+    nf, no, ni = Y.shape
+    rows = np.arange(no) if rows is None else np.asarray(rows)
+    cols = np.arange(ni) if cols is None else np.asarray(cols)
+
+    def opts(red: int) -> SolveOptions:
+        return solve_options(None, trunc=red or None, mode="remove" if red else None, threads=threads)
+
+    w = None if sw is None else np.ascontiguousarray(sw, dtype=float)
+    return _core.semm(readable(Y), readable(ov), _idx(ob), _idx(ib), _idx(rows), _idx(cols),
+                      "basic" if kind == "basic" else "fully-extend", w, opts(red_comp), opts(red_eq))
+
+
+def _idx(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int64)
 
 
 def _check_reductions(kind: str, rc: int, re: int, n_bo: int, n_bi: int, Y: np.ndarray) -> None:
@@ -303,8 +307,7 @@ def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: 
     sw = _root_weights(weights, num.n_lines, ov.outputs)
     Y = num.data
     _check_reductions(kind, rc, re, ob.size, ib.size, Y)
-    D = Y[:, ob][:, :, ib] - ov.data
-    out = _mix(Y, ob, ib, D, kind, sw, rc, re, None, None, threads)
+    out = _mix(Y, ob, ib, ov.data, kind, sw, rc, re, None, None, threads)
     return FRF.from_validated(num.freq, out, num.outputs, num.inputs, num.quantity)
 
 
@@ -446,7 +449,7 @@ def _leave_one_out(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, meas: np.ndarr
         row = ob[j:j + 1]
         if kind == "basic":
             s = None if sw is None else sw[:, keep]
-            pred[:, j, :] = _mix(Y, ob[keep], ib, D[:, keep], kind, s, 0, 0, row, ib, threads)[:, 0, :]
+            pred[:, j, :] = _mix(Y, ob[keep], ib, meas[:, keep], kind, s, 0, 0, row, ib, threads)[:, 0, :]
         else:
             corr = kernel(Y[:, row, :], comp[:, keep], dp[:, keep], **_opts(rc, threads))
             pred[:, j, :] = Y[:, ob[j], ib] - corr[:, 0, :]

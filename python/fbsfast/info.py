@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_METHODS = np.array(["svd", "lu"])
+_METHODS = np.array(["svd", "lu", "qr"])
 
 
 @dataclass(frozen=True)
@@ -21,10 +21,13 @@ class SolveInfo:
     cond : (n_lines,) float
         Condition number of the interface matrix: ``σ_max / σ_min`` (2-norm)
         on SVD lines, the 1-norm estimate (Hager–Higham, as LAPACK's
-        ``zgecon``) on LU lines; ``inf`` for a singular line.
+        ``zgecon``) on LU lines (of ``R`` on QR lines); ``inf`` for a
+        singular line.
     method : (n_lines,) str
-        ``"svd"`` or ``"lu"``: how the line was solved (``method="auto"``
-        and ``"lu"`` fall back to the SVD on singular lines).
+        ``"svd"``, ``"lu"`` or ``"qr"``: how the line was solved
+        (``method="auto"`` and ``"lu"`` fall back to the SVD on singular
+        lines; a full-rank rectangular line certified to keep every
+        singular value is applied through its thin QR).
     singular_values : (n_lines, k) float or None
         All singular values per line, non-increasing; NaN rows on LU lines,
         where no SVD was computed.

@@ -13,17 +13,29 @@
 //! LAPACK's `zgecon`) shows that the pseudo-inverse would keep every singular
 //! value, and the SVD otherwise. An exactly singular LU always falls back to
 //! the SVD, so no method turns a singular line into NaN.
+//!
+//! A rectangular `Cc` of full rank has `Cc⁺ = R⁻¹ Qᴴ` from the thin QR
+//! `Cc = Q R` (tall; `Cc⁺ = Q R⁻ᴴ` from `Cc ᴴ = Q R` when wide). Where the
+//! 1-norm condition estimate of `R` certifies that the truncation keeps
+//! every singular value (the LU rule with the dimension `min(m, n)`), the
+//! pseudo-inverse is applied through `Q` and `R`: a few times cheaper than
+//! the SVD vectors, and the same answer to rounding.
 
 use crate::error::{FbsError, Result};
 use crate::scaling::Pow2;
 use crate::truncation::Truncation;
 use crate::workspace;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::householder;
 use faer::linalg::lu::partial_pivoting::{
     factor as lu_factor, inverse as lu_inverse, solve as lu_solve,
 };
 use faer::linalg::matmul::matmul;
+use faer::linalg::qr::no_pivoting::factor as qr_factor;
 use faer::linalg::svd::{self, ComputeSvdVectors};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
 use faer::perm::PermRef;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Conj, Mat, MatMut, MatRef, Par};
@@ -71,11 +83,14 @@ pub const CERTIFY_MARGIN: f64 = 100.0;
 pub const LU_SINGULAR_COND: f64 = 0.01 / f64::EPSILON;
 
 /// How a line was solved, as reported: `Svd` is the (truncated) SVD
-/// pseudo-inverse with every singular value known, `Lu` an LU solve.
+/// pseudo-inverse with every singular value known, `Lu` an LU solve, `Qr`
+/// the pseudo-inverse of a certified full-rank rectangular line by its QR.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Used {
     Svd = 0,
     Lu = 1,
+    /// A certified thin QR of a rectangular line.
+    Qr = 2,
 }
 
 /// Which factors the workspace holds for the current line.
@@ -85,6 +100,8 @@ enum Factors {
     Lu,
     /// Thin SVD vectors: the truncated pseudo-inverse is applied.
     Svd,
+    /// Thin QR of a rectangular matrix (of `Cᴴ` when wide): `Q` formed, `R`.
+    Qr,
 }
 
 /// What is reported per line.
@@ -146,6 +163,12 @@ pub struct Factorizer {
     pivot_ratio: f64,
     /// The smallest `max(|re|, |im|)` of a pivot of the last LU.
     min_pivot: f64,
+    // QR factors (rectangular only): the Householder form of `C` (tall) or
+    // `Cᴴ` (wide), its block factor, the thin `Q` formed and `R`.
+    qr: Mat<c64>,
+    qr_block: Mat<c64>,
+    q: Mat<c64>,
+    r: Mat<c64>,
     factors: Factors,
     buf: MemBuffer,
 }
@@ -190,6 +213,27 @@ impl Factorizer {
             ));
             req.push(lu_inverse::inverse_scratch::<usize, c64>(m, par));
         }
+        let big = if square { 0 } else { m.max(n) };
+        let qk = if square { 0 } else { k };
+        let bs = if square || k == 0 {
+            1
+        } else {
+            qr_factor::recommended_block_size::<c64>(big, k).max(1)
+        };
+        if !square {
+            req.push(qr_factor::qr_in_place_scratch::<c64>(
+                big,
+                k,
+                bs,
+                par,
+                Default::default(),
+            ));
+            req.push(
+                householder::apply_block_householder_sequence_on_the_left_in_place_scratch::<c64>(
+                    big, bs, k,
+                ),
+            );
+        }
         let lu_dim = if square { m } else { 0 };
         // the largest buffers first: once they fit, the k-vectors do
         let (u, v) = (workspace::mat(m, k)?, workspace::mat(n, k)?);
@@ -217,6 +261,10 @@ impl Factorizer {
             last_inv_norm1: f64::NAN,
             pivot_ratio: f64::NAN,
             min_pivot: f64::NAN,
+            qr: workspace::mat(big, qk)?,
+            qr_block: workspace::mat(if square { 0 } else { bs }, qk)?,
+            q: workspace::mat(big, qk)?,
+            r: workspace::mat(qk, qk)?,
             factors: Factors::Svd,
             buf: workspace::buffer(StackReq::any_of(&req))?,
         })
@@ -231,10 +279,10 @@ impl Factorizer {
         &self.sv
     }
 
-    /// Whether the current line is applied through an LU factorisation
-    /// (the fallback of an overflowing result is then the SVD).
+    /// Whether the current line is applied through an LU or QR
+    /// factorisation (the fallback of an overflowing result is then the SVD).
     pub fn holds_lu(&self) -> bool {
-        self.factors == Factors::Lu
+        self.factors != Factors::Svd
     }
 
     /// Factor line `line`'s matrix `c` per the options: the policy of every
@@ -309,6 +357,11 @@ impl Factorizer {
                 }
             }
         }
+        if self.m != self.n && k > 0 && may_keep_all && !self.opts.singular_values {
+            if let Some(info) = self.factor_qr(c) {
+                return Ok(info);
+            }
+        }
         if self.m == self.n && k > 0 && may_keep_all {
             self.scale = Pow2::of(c);
             let src = match self.scale {
@@ -340,6 +393,69 @@ impl Factorizer {
             }
         }
         self.factor_svd(c, line)
+    }
+
+    /// Thin QR of a rectangular `c` (of `cᴴ` when wide) with `Q` formed,
+    /// held as the factors where `R`'s 1-norm condition estimate certifies
+    /// that the truncation keeps every singular value (`σ(C) = σ(R)`; the
+    /// rule of [`Self::lu_agrees_with_pinv`] with `k = min(m, n)` and the
+    /// [`CERTIFY_MARGIN`]); `None` otherwise (the SVD decides).
+    fn factor_qr(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
+        let (m, n) = (self.m, self.n);
+        let k = m.min(n);
+        if m > n {
+            self.qr.copy_from(c);
+        } else {
+            self.qr.copy_from(c.adjoint());
+        }
+        let stack = MemStack::new(&mut self.buf);
+        qr_factor::qr_in_place(
+            self.qr.as_mut(),
+            self.qr_block.as_mut(),
+            Par::Seq,
+            stack,
+            Default::default(),
+        );
+        for j in 0..k {
+            for i in 0..k {
+                self.r[(i, j)] = if i <= j {
+                    self.qr[(i, j)]
+                } else {
+                    c64::new(0.0, 0.0)
+                };
+            }
+        }
+        let (norm1, inv_norm1) = triangular_norms1(self.r.as_ref());
+        let cond1 = norm1 * inv_norm1;
+        let t = &self.opts.truncation;
+        let kf = k as f64;
+        let certified = cond1.is_finite()
+            && t.keeps_every_count(k)
+            && CERTIFY_MARGIN * (t.atol * kf.sqrt() * inv_norm1 + t.rtol * kf * cond1) < 1.0;
+        if !certified {
+            return None;
+        }
+        // the thin Q, formed once: applying it is then a GEMM
+        self.q.fill(c64::new(0.0, 0.0));
+        for i in 0..k {
+            self.q[(i, i)] = c64::new(1.0, 0.0);
+        }
+        householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
+            self.qr.as_ref(),
+            self.qr_block.as_ref(),
+            Conj::No,
+            self.q.as_mut(),
+            Par::Seq,
+            MemStack::new(&mut self.buf),
+        );
+        self.factors = Factors::Qr;
+        self.rank = k;
+        self.scale = None;
+        Some(LineInfo {
+            rank: k,
+            cond: cond1,
+            used: Used::Qr,
+        })
     }
 
     /// Thin SVD of `c` with its vectors and the truncation of eq. 4.25.
@@ -645,6 +761,32 @@ impl Factorizer {
                     stack,
                 );
             }
+            Factors::Qr if self.m > self.n => {
+                // R⁻¹ (Qᴴ y)
+                matmul(
+                    w.rb_mut(),
+                    Accum::Replace,
+                    self.q.as_ref().adjoint(),
+                    y,
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
+                solve_upper_triangular_in_place(self.r.as_ref(), w, Par::Seq);
+            }
+            Factors::Qr => {
+                // Q (R⁻ᴴ y)
+                let mut t = self.tmp.as_mut().submatrix_mut(0, 0, self.m, q);
+                t.copy_from(y);
+                solve_lower_triangular_in_place(self.r.as_ref().adjoint(), t.rb_mut(), Par::Seq);
+                matmul(
+                    w,
+                    Accum::Replace,
+                    self.q.as_ref(),
+                    t.rb(),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
+            }
             Factors::Svd => {
                 let r = self.rank;
                 if r == 0 {
@@ -713,6 +855,36 @@ impl Factorizer {
                     stack,
                 );
             }
+            Factors::Qr if self.m > self.n => {
+                // (x R⁻¹) Qᴴ: t R = x is Rᵀ tᵀ = xᵀ
+                let mut t = self.tmp.as_mut().submatrix_mut(0, 0, self.n, p);
+                t.copy_from(x.transpose());
+                solve_lower_triangular_in_place(self.r.as_ref().transpose(), t.rb_mut(), Par::Seq);
+                matmul(
+                    w,
+                    Accum::Replace,
+                    t.rb().transpose(),
+                    self.q.as_ref().adjoint(),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
+            }
+            Factors::Qr => {
+                // (x Q) R⁻ᴴ: w Rᴴ = s is conj(R) wᵀ = sᵀ
+                matmul(
+                    w.rb_mut(),
+                    Accum::Replace,
+                    x,
+                    self.q.as_ref(),
+                    c64::new(1.0, 0.0),
+                    Par::Seq,
+                );
+                solve_upper_triangular_in_place(
+                    self.r.as_ref().conjugate(),
+                    w.transpose_mut(),
+                    Par::Seq,
+                );
+            }
             Factors::Svd => {
                 let r = self.rank;
                 if r == 0 {
@@ -779,6 +951,22 @@ impl Factorizer {
                 Par::Seq,
                 stack,
             );
+            return;
+        }
+        if self.factors == Factors::Qr {
+            if self.m > self.n {
+                // R⁻¹ Qᴴ
+                out.copy_from(self.q.as_ref().adjoint());
+                solve_upper_triangular_in_place(self.r.as_ref(), out, Par::Seq);
+            } else {
+                // Q R⁻ᴴ
+                out.copy_from(self.q.as_ref());
+                solve_upper_triangular_in_place(
+                    self.r.as_ref().conjugate(),
+                    out.transpose_mut(),
+                    Par::Seq,
+                );
+            }
             return;
         }
         if r == 0 {
@@ -912,6 +1100,71 @@ fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
         out += x.conj() * y;
     }
     out
+}
+
+/// `κ₁(R) = ‖R‖₁ ‖R⁻¹‖₁`, the inverse's norm by Hager's estimator (Higham,
+/// *Accuracy and Stability*, Alg. 15.4): a few triangular solves of `n²`.
+pub fn triangular_cond1(r: MatRef<'_, c64>) -> f64 {
+    let (norm1, inv1) = triangular_norms1(r);
+    norm1 * inv1
+}
+
+/// `(‖R‖₁, ‖R⁻¹‖₁)` of an upper triangular `R`, the second by Hager's
+/// estimator (see [`triangular_cond1`]); `‖R⁻¹‖₁ = ∞` for a zero pivot.
+pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
+    let n = r.nrows();
+    if n == 0 {
+        return (1.0, 1.0);
+    }
+    let norm1 = (0..n)
+        .map(|j| (0..=j).map(|i| r[(i, j)].norm()).sum::<f64>())
+        .fold(0.0, f64::max);
+    if (0..n).any(|i| r[(i, i)].norm() == 0.0) {
+        return (norm1, f64::INFINITY);
+    }
+    let mut x = Mat::<c64>::from_fn(n, 1, |_, _| c64::new(1.0 / n as f64, 0.0));
+    let mut est = 0.0f64;
+    let mut last_j = usize::MAX;
+    for _ in 0..5 {
+        let mut y = x.clone();
+        solve_upper_triangular_in_place(r, y.as_mut(), Par::Seq);
+        let y1: f64 = (0..n).map(|i| y[(i, 0)].norm()).sum();
+        if !y1.is_finite() {
+            return (norm1, f64::INFINITY);
+        }
+        if y1 <= est {
+            break;
+        }
+        est = y1;
+        let mut z = Mat::<c64>::from_fn(n, 1, |i, _| {
+            let v = y[(i, 0)];
+            let a = v.norm();
+            if a > 0.0 {
+                v / a
+            } else {
+                c64::new(1.0, 0.0)
+            }
+        });
+        solve_lower_triangular_in_place(r.adjoint(), z.as_mut(), Par::Seq);
+        let (j, zmax) = (0..n)
+            .map(|i| (i, z[(i, 0)].norm()))
+            .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
+        let ztx: f64 = (0..n).map(|i| (z[(i, 0)].conj() * x[(i, 0)]).re).sum();
+        if zmax <= ztx || j == last_j {
+            break;
+        }
+        last_j = j;
+        x.fill(c64::new(0.0, 0.0));
+        x[(j, 0)] = c64::new(1.0, 0.0);
+    }
+    // Higham's alternative vector guards against the estimator's worst cases
+    let mut alt = Mat::<c64>::from_fn(n, 1, |i, _| {
+        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
+        c64::new(sign * (1.0 + i as f64 / (n.max(2) - 1) as f64), 0.0)
+    });
+    solve_upper_triangular_in_place(r, alt.as_mut(), Par::Seq);
+    let alt1: f64 = (0..n).map(|i| alt[(i, 0)].norm()).sum::<f64>() * 2.0 / (3.0 * n as f64);
+    (norm1, est.max(alt1))
 }
 
 /// The 1-norm (largest column sum of moduli) of a matrix.

@@ -16,6 +16,7 @@
 //! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
 //! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
 //! - [`montecarlo`]: Monte Carlo of a coupled FRF under random FRF errors (confidence bands);
+//! - [`hybrid`]: System Equivalent Model Mixing (SEMM), fused per line;
 //! - [`regularisation`]: filter factors (TSVD, Tikhonov) and their choice per line (GCV, L-curve, discrepancy);
 //! - [`inverse`]: blocked / interface / pseudo-forces from operating spectra or CSDs (component TPA);
 //! - [`info`]: the per-line report (rank, condition, method, singular values);
@@ -29,6 +30,7 @@ pub mod coupling;
 pub mod direct;
 pub mod error;
 pub mod factor;
+pub mod hybrid;
 pub mod info;
 pub mod inverse;
 pub mod linalg;

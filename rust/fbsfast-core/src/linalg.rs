@@ -399,6 +399,51 @@ pub(crate) mod tests {
         assert!(max_abs_diff(&a, &b) < 1e-10);
     }
 
+    /// Full-rank rectangular lines go through a certified thin QR: the
+    /// same answer as the SVD pseudo-inverse, tall and wide, applied from
+    /// either side; a rank-deficient line still takes the SVD.
+    #[test]
+    fn rectangular_lines_by_qr_match_the_svd() {
+        for (m, n) in [(9usize, 4usize), (4, 9)] {
+            let nf = 3;
+            let mut cd = random_stack([nf, m, n], 21);
+            // line 2: rank 2 (rows or columns repeated)
+            for i in 0..m {
+                for j in 2..n {
+                    cd[(2 * m + i) * n + j] = cd[(2 * m + i) * n + j % 2];
+                }
+            }
+            let c = StackRef::from_slice(&cd, [nf, m, n]);
+            for (p, q) in [(2usize, 7usize), (7, 2)] {
+                let xd = random_stack([nf, p, n], 22);
+                let yd = random_stack([nf, m, q], 23);
+                let x = StackRef::from_slice(&xd, [nf, p, n]);
+                let y = StackRef::from_slice(&yd, [nf, m, q]);
+                let mut fast = vec![c64::new(0.0, 0.0); nf * p * q];
+                let mut slow = fast.clone();
+                // without the singular values asked for, the QR stands in
+                let info =
+                    kernel(&x, &c, &y, &SolveOptions::default(), &mut fast, false, 2).unwrap();
+                kernel(&x, &c, &y, &SolveOptions::default(), &mut slow, true, 1).unwrap();
+                assert_eq!(info.lines[0].used, Used::Qr, "{m}x{n}");
+                assert_eq!(info.lines[2].used, Used::Svd, "{m}x{n}");
+                assert_eq!(info.lines[2].rank, 2);
+                let scale = slow.iter().map(|z| z.norm()).fold(0.0, f64::max);
+                assert!(
+                    max_abs_diff(&fast, &slow) < 1e-12 * scale,
+                    "{m}x{n} {p}x{q}"
+                );
+            }
+            // the explicit pseudo-inverse too
+            let mut a = vec![c64::new(0.0, 0.0); nf * n * m];
+            let mut b = a.clone();
+            pinv(&c, &SolveOptions::default(), &mut a, false, 1).unwrap();
+            pinv(&c, &SolveOptions::default(), &mut b, true, 1).unwrap();
+            let scale = b.iter().map(|z| z.norm()).fold(0.0, f64::max);
+            assert!(max_abs_diff(&a, &b) < 1e-12 * scale, "pinv {m}x{n}");
+        }
+    }
+
     #[test]
     fn auto_falls_back_to_svd_on_singular_lines() {
         let m = 4;

@@ -8,6 +8,7 @@
 
 mod conditioning;
 mod convert;
+mod hybrid;
 mod inverse;
 mod options;
 mod problem;
@@ -162,6 +163,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(sweep::adjoints, m)?)?;
     m.add_function(wrap_pyfunction!(sweep::monte_carlo, m)?)?;
+    m.add_function(wrap_pyfunction!(hybrid::semm, m)?)?;
     m.add_function(wrap_pyfunction!(transform::sandwich, m)?)?;
     m.add_function(wrap_pyfunction!(transform::rigid_idms, m)?)?;
     m.add_function(wrap_pyfunction!(inverse::identify_forces, m)?)?;

@@ -153,63 +153,7 @@ pub(super) fn certified(kappa1: f64, n: usize, rtol: f64) -> bool {
     kappa1.is_finite() && 10.0 * n as f64 * kappa1 < limit
 }
 
-/// `κ₁(R) = ‖R‖₁ ‖R⁻¹‖₁`, the inverse's norm by Hager's estimator (Higham,
-/// *Accuracy and Stability*, Alg. 15.4): a few triangular solves of `n²`.
-pub(super) fn triangular_cond1(r: MatRef<'_, c64>) -> f64 {
-    let n = r.nrows();
-    if n == 0 {
-        return 1.0;
-    }
-    let norm1 = (0..n)
-        .map(|j| (0..=j).map(|i| r[(i, j)].norm()).sum::<f64>())
-        .fold(0.0, f64::max);
-    if (0..n).any(|i| r[(i, i)].norm() == 0.0) {
-        return f64::INFINITY;
-    }
-    let mut x = Mat::<c64>::from_fn(n, 1, |_, _| c64::new(1.0 / n as f64, 0.0));
-    let mut est = 0.0f64;
-    let mut last_j = usize::MAX;
-    for _ in 0..5 {
-        let mut y = x.clone();
-        solve_upper_triangular_in_place(r, y.as_mut(), Par::Seq);
-        let y1: f64 = (0..n).map(|i| y[(i, 0)].norm()).sum();
-        if !y1.is_finite() {
-            return f64::INFINITY;
-        }
-        if y1 <= est {
-            break;
-        }
-        est = y1;
-        let mut z = Mat::<c64>::from_fn(n, 1, |i, _| {
-            let v = y[(i, 0)];
-            let a = v.norm();
-            if a > 0.0 {
-                v / a
-            } else {
-                c64::new(1.0, 0.0)
-            }
-        });
-        solve_lower_triangular_in_place(r.adjoint(), z.as_mut(), Par::Seq);
-        let (j, zmax) = (0..n)
-            .map(|i| (i, z[(i, 0)].norm()))
-            .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
-        let ztx: f64 = (0..n).map(|i| (z[(i, 0)].conj() * x[(i, 0)]).re).sum();
-        if zmax <= ztx || j == last_j {
-            break;
-        }
-        last_j = j;
-        x.fill(c64::new(0.0, 0.0));
-        x[(j, 0)] = c64::new(1.0, 0.0);
-    }
-    // Higham's alternative vector guards against the estimator's worst cases
-    let mut alt = Mat::<c64>::from_fn(n, 1, |i, _| {
-        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-        c64::new(sign * (1.0 + i as f64 / (n.max(2) - 1) as f64), 0.0)
-    });
-    solve_upper_triangular_in_place(r, alt.as_mut(), Par::Seq);
-    let alt1: f64 = (0..n).map(|i| alt[(i, 0)].norm()).sum::<f64>() * 2.0 / (3.0 * n as f64);
-    norm1 * est.max(alt1)
-}
+pub(super) use crate::factor::triangular_cond1;
 
 /// The certified QR answer: `f = R⁻¹ Qᴴ u`, or `S_ff = R⁻¹ (QᴴSQ)₁₁ R⁻ᴴ`,
 /// scaled back; returns `‖f‖` (or `√tr S_ff`).

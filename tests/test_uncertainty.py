@@ -221,3 +221,173 @@ def test_frf_figure_draws_the_band(ds):
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+# ------------------------------------------------------------------ lazy relative model, chunks, covariance, gains
+def test_a_relative_model_is_lazy_and_propagates_as_its_variance(ds, monkeypatch):
+    asm = _lines(ds, slice(40, 60))
+    B = asm.substructure("B")
+    lazy = U.FRFUncertainty.relative(B, 0.01)
+    a = U.propagate(asm, OUTS, INS, {"B": lazy})
+    eager = U.FRFUncertainty((0.01 * np.abs(B.data)) ** 2)
+    b = U.propagate(asm, OUTS, INS, {"B": eager})
+    assert np.allclose(a.std, b.std, rtol=1e-12, atol=0)
+    assert np.array_equal(lazy.variance, eager.variance) and not lazy.variance.flags.writeable
+    # the line chunks and the sorted-row views do not change the result (one line per chunk)
+    monkeypatch.setattr(U, "CHUNK_BYTES", 1)
+    c = U.propagate(asm, OUTS, INS, {"B": lazy})
+    assert np.allclose(c.std, a.std, rtol=1e-12, atol=0)
+    assert not np.any(a.std == 0)
+
+
+def test_a_relative_model_allocates_no_full_size_variance():
+    import tracemalloc
+
+    rng = np.random.default_rng(0)
+    nf, n_b = 200, 800                                          # a body with many response channels
+    freq = np.linspace(10.0, 200.0, nf)
+    la, lb = [f"a{k}:+X" for k in range(3)], [f"b{k}:+X" for k in range(n_b)]
+    HA = _circular(rng, (nf, 3, 3)) + 3 * np.eye(3)
+    HB = _circular(rng, (nf, n_b, 3))
+    asm = (fbsfast.Assembly().add("A", HA, outputs=la, inputs=la, freq=freq)
+           .add("B", HB, outputs=lb, inputs=lb[:3], freq=freq).connect("A", la[:1], "B", lb[:1]))
+    B = asm.substructure("B")
+    full = B.data.size * 8                                      # bytes of a full-size variance
+    tracemalloc.start()
+    lazy = U.FRFUncertainty.relative(B, 0.01)
+    a = U.propagate(asm, ["B/b500:+X"], ["A/a1:+X"], {"B": lazy})
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # the model keeps the FRF and the level; the propagation reads only its rows and columns
+    assert peak < 0.1 * full, (peak, full)
+    b = U.propagate(asm, ["B/b500:+X"], ["A/a1:+X"], {"B": U.FRFUncertainty((0.01 * np.abs(HB)) ** 2)})
+    assert np.allclose(a.std, b.std, rtol=1e-12, atol=0)
+
+
+def test_the_covariance_matches_the_monte_carlo_sample_covariance(ds):
+    asm = _lines(ds, slice(120, 130))
+    unc = {"A": U.FRFUncertainty.relative(asm.substructure("A"), 0.003),
+           "B": U.FRFUncertainty.relative(asm.substructure("B"), 0.004)}
+    lin = U.propagate(asm, OUTS, INS, unc, covariance=True)
+    nf, p, q = lin.std.shape
+    C = lin.covariance
+    assert C.shape == (nf, p * q, p * q)
+    assert np.allclose(C, np.conj(C.transpose(0, 2, 1)), rtol=0, atol=1e-14 * np.abs(C).max())   # Hermitian
+    assert np.allclose(np.einsum("nii->ni", C).real.reshape(nf, p, q), lin.std**2, rtol=1e-12)
+    assert np.allclose(U.propagate(asm, OUTS, INS, unc).std, lin.std, rtol=1e-12)
+    n = 6000
+    mc = U.monte_carlo(asm, OUTS, INS, unc, n=n, seed=11, keep_samples=True)
+    y = mc.samples.reshape(n, nf, p * q)
+    d = y - y.mean(axis=0)
+    S = np.einsum("sna,snb->nab", d, d.conj()) / n
+    s = np.sqrt(np.einsum("nii->ni", S).real)
+    err = np.abs(S - C) / (s[:, :, None] * s[:, None, :])
+    # the sample covariance's standard error is ≤ √2 σ_a σ_b / √n
+    assert err.max() < 6 / np.sqrt(n), err.max() * np.sqrt(n)
+    # the entries are strongly correlated (the same interface errors reach all of them)
+    rho = np.abs(lin.correlation())
+    assert rho[:, 0, 1].max() > 0.5
+
+
+def _numpy_coupled_samples(asm, outs, ins, draws):
+    """Test-side reference: Y_C of perturbed FRFs (n, n_lines, ·, ·) per sample by fbsfast.lm_fbs on
+    the samples stacked along the line axis (two chains joined at A's last and B's first DoF)."""
+    YA, YB = draws["A"], draws["B"]
+    n, nf, na, _ = YA.shape
+    nb = YB.shape[2]
+    Bu = np.zeros((1, na + nb))
+    Bu[0, na - 1], Bu[0, na] = 1.0, -1.0
+    Y = fbsfast.lm_fbs([YA.reshape(n * nf, na, na), YB.reshape(n * nf, nb, nb)], Bu, method="lu")
+    pos = {f"A/{k}:+X": k for k in range(na)} | {f"B/{k}:+X": na + k for k in range(nb)}
+    r = [pos[x] for x in outs]
+    c = [pos[x] for x in ins]
+    return Y[:, r][:, :, c].reshape(n, nf, len(r), len(c))
+
+
+def _circular(rng, shape):
+    return (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) / np.sqrt(2.0)
+
+
+def test_gain_errors_propagate_with_their_correlation_as_a_numpy_monte_carlo():
+    asm = _chains(n_lines=400)
+    sl = slice(40, 400, 9)                          # 40 lines
+    asm = (fbsfast.Assembly().add("A", asm.substructure("A").lines(sl)).add("B", asm.substructure("B").lines(sl))
+           .connect("A", ["3:+X"], "B", ["0:+X"]))
+    HA, HB = asm.substructure("A").data, asm.substructure("B").data
+    nf = HA.shape[0]
+    sA_out = np.array([0.01, 0.02, 0.005, 0.015])                      # per sensor of A
+    sB_in = np.linspace(0.004, 0.02, nf)[:, None] * np.array([1.0, 0.5, 2.0, 1.0, 0.7])   # per line and input of B
+    uA = U.FRFUncertainty.relative(asm.substructure("A"), 0.002, output_gain=sA_out)
+    uB = U.FRFUncertainty.gain(asm.substructure("B"), inputs=sB_in)
+    assert uA.has_gains and uB.has_gains and np.allclose(uB.input_gain, sB_in)
+    outs, ins = ["A/0:+X", "B/3:+X"], ["A/1:+X", "B/4:+X"]
+    lin = U.propagate(asm, outs, ins, {"A": uA, "B": uB}, covariance=True)
+    rng = np.random.default_rng(4)
+    n = 4000
+    eA = _circular(rng, (n, nf, 4)) * sA_out                        # one gain error per (sample, line, sensor)
+    dA = np.sqrt(uA.variance) * _circular(rng, (n,) + HA.shape)      # the independent part
+    eB = _circular(rng, (n, nf, 5)) * sB_in                         # one per (sample, line, input)
+    draws = {"A": HA[None] * (1 + eA[:, :, :, None]) + dA, "B": HB[None] * (1 + eB[:, :, None, :])}
+    y = _numpy_coupled_samples(asm, outs, ins, draws)
+    assert np.allclose(_numpy_coupled_samples(asm, outs, ins, {"A": HA[None], "B": HB[None]})[0],
+                       lin.frf.data, rtol=1e-10)
+    d = y - y.mean(axis=0)
+    ref = np.sqrt(np.mean(np.abs(d) ** 2, axis=0))
+    ratio = lin.std / ref
+    se = 1 / (2 * np.sqrt(n))
+    assert np.max(np.abs(ratio - 1)) < 5 * se, (ratio.min(), ratio.max())
+    assert abs(np.median(ratio) - 1) < 1.5 * se
+    p, q = lin.std.shape[1:]
+    dd = d.reshape(n, nf, p * q)
+    S = np.einsum("sna,snb->nab", dd, dd.conj()) / n
+    s = np.sqrt(np.einsum("nii->ni", S).real)
+    assert np.max(np.abs(S - lin.covariance) / (s[:, :, None] * s[:, None, :])) < 6 / np.sqrt(n)
+    # the gains matter: without them the std is smaller, and a wrong correlation model would not match
+    plain = U.propagate(asm, outs, ins, {"A": U.FRFUncertainty.relative(asm.substructure("A"), 0.002)})
+    assert np.median(plain.std / lin.std) < 0.5
+    marg = U.FRFUncertainty(uA.marginal_variance)                # same entry variances, independent
+    indep = U.propagate(asm, outs, ins, {"A": marg, "B": U.FRFUncertainty(uB.marginal_variance)})
+    assert np.max(np.abs(indep.std / ref - 1)) > 10 * se
+
+
+def test_gain_errors_in_the_interface_forces_match_a_numpy_monte_carlo():
+    asm = _chains(n_lines=60)
+    ins = ["A/0:+X", "B/2:+X"]
+    HA, HB = asm.substructure("A").data, asm.substructure("B").data
+    uA = U.FRFUncertainty.gain(asm.substructure("A"), outputs=[0.01, 0.01, 0.02, 0.03], inputs=[0.02, 0, 0, 0.01])
+    uB = U.FRFUncertainty.relative(asm.substructure("B"), 0.003, output_gain=[0.02, 0, 0.01, 0, 0])
+    lam, sd = U.propagate_forces(asm, ins, {"A": uA, "B": uB})
+    rng = np.random.default_rng(1)
+    n = 4000
+    oA, iA = _circular(rng, (n, 60, 4)) * uA.output_gain, _circular(rng, (n, 60, 4)) * uA.input_gain
+    oB = _circular(rng, (n, 60, 5)) * uB.output_gain
+    dA = HA[None] * (1 + oA[:, :, :, None]) * (1 + iA[:, :, None, :])
+    dB = HB[None] * (1 + oB[:, :, :, None]) + np.sqrt(uB.variance) * _circular(rng, (n,) + HB.shape)
+    C = dA[:, :, -1, -1] + dB[:, :, 0, 0]
+    draws = np.stack([dA[:, :, -1, 0], -dB[:, :, 0, 2]], axis=2) / C[:, :, None]
+    ref = np.sqrt(np.mean(np.abs(draws - draws.mean(0)) ** 2, axis=0))
+    assert np.max(np.abs(sd[:, 0, :] / ref - 1)) < 5 / (2 * np.sqrt(n)) + 0.01
+
+
+def test_bad_gain_input_is_named(ds):
+    asm = _lines(ds, slice(0, 4))
+    B = asm.substructure("B")
+    nf, no, ni = B.data.shape
+    with pytest.raises(ValueError, match=rf"output_gain has shape \(3,\); it must be \({no},\) or \({nf}, {no}\)"):
+        U.FRFUncertainty.gain(B, outputs=[0.01, 0.02, 0.03])
+    with pytest.raises(ValueError, match=r"input_gain must be finite and >= 0; it is -0.1 at \(line, channel\) \(0, 2\)"):
+        U.FRFUncertainty.relative(B, 0.01, input_gain=np.where(np.arange(ni) == 2, -0.1, 0.01))
+    with pytest.raises(ValueError, match="give frf= with output_gain"):
+        U.FRFUncertainty(np.ones(B.data.shape), output_gain=np.ones(no))
+    with pytest.raises(ValueError, match="give outputs= and/or inputs="):
+        U.FRFUncertainty.gain(B)
+    with pytest.raises(ValueError, match=r"variance has shape \(4, 2, 2\); frf has"):
+        U.FRFUncertainty(np.ones((4, 2, 2)), frf=B)
+    with pytest.raises(ValueError, match="level must be a finite"):
+        U.FRFUncertainty.relative(B, -0.01)
+    g = U.FRFUncertainty.gain(B, outputs=np.full(no, 0.01))
+    assert np.all(g.variance == 0) and "gains=output" in repr(g)
+    with pytest.raises(ValueError, match="has gain errors, which this function does not sample"):
+        U.monte_carlo(asm, OUTS, INS, {"B": g}, n=10)
+    with pytest.raises(ValueError, match="no covariance"):
+        U.propagate(asm, OUTS, INS, {"B": g}).correlation()

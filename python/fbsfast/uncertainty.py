@@ -112,43 +112,128 @@ def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
     return (1.0 - g) / (n_averages * g) * np.abs(H) ** 2
 
 
-@dataclass(frozen=True)
-class FRFUncertainty:
-    """The random error of a measured FRF: ``variance`` ``E|δH|²``
-    ``(n_lines, n_out, n_in)`` per line and entry (real, ≥ 0), of a complex
-    circular error independent between entries and lines.
+def _gain(value: Any, n_lines: int, n: int, what: str) -> np.ndarray | None:
+    """A per-channel gain std as ``(1 | n_lines, n)`` (real, ≥ 0, finite), squared."""
+    if value is None:
+        return None
+    s = np.asarray(value)
+    if np.iscomplexobj(s):
+        raise ValueError(f"{what} must be real (a relative standard deviation), got complex values")
+    try:
+        s = np.array(s, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a numeric array, got {type(value).__name__}") from None
+    if s.ndim == 1:
+        s = s[None]
+    if s.ndim != 2 or s.shape[1] != n or s.shape[0] not in (1, n_lines):
+        raise ValueError(f"{what} has shape {np.shape(value)}; it must be ({n},) or ({n_lines}, {n}) "
+                         "(one relative std per channel, or per line and channel)")
+    bad = ~np.isfinite(s) | (s < 0)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{what} must be finite and >= 0; it is {float(s[idx]):g} at (line, channel) {idx}")
+    s2 = s**2
+    s2.setflags(write=False)
+    return s2
 
-    Build it from a variance, from a standard deviation
-    (:meth:`from_std`), from the coherence of an H1 estimate
-    (:meth:`from_coherence`) or as a relative level (:meth:`relative`).
+
+def _validated_variance(variance: Any) -> np.ndarray:
+    v = np.asarray(variance)
+    if np.iscomplexobj(v):
+        if np.any(v.imag != 0):
+            raise ValueError("variance must be real (E|δH|²), got complex values")
+        v = v.real
+    try:
+        v = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"variance must be a numeric array, got {type(variance).__name__}") from None
+    if v.ndim != 3:
+        raise ValueError(f"variance must have shape (n_lines, n_outputs, n_inputs), got {v.shape}")
+    nan = np.isnan(v)
+    if nan.any():
+        idx = tuple(int(i) for i in np.argwhere(nan)[0])
+        raise ValueError(f"variance is NaN at (line, output, input) {idx}")
+    if np.any(np.isinf(v)):
+        idx = tuple(int(i) for i in np.argwhere(np.isinf(v))[0])
+        raise ValueError(f"variance is infinite at (line, output, input) {idx}")
+    if np.any(v < 0):
+        idx = tuple(int(i) for i in np.argwhere(v < 0)[0])
+        raise ValueError(f"variance is negative ({v[idx]:g}) at (line, output, input) {idx}")
+    v.setflags(write=False)
+    return v
+
+
+class FRFUncertainty:
+    """The random error of a measured FRF ``H`` ``(n_lines, n_out, n_in)``:
+    an independent part and, optionally, gain (calibration) errors.
+
+    - **Independent part**: ``variance`` ``E|δH|²`` per line and entry
+      (real, ≥ 0) of a complex circular error independent between entries
+      and lines.
+    - **Gain errors** (correlated within a line): ``output_gain`` — one
+      relative complex circular error ``ε_j`` per output channel (sensor)
+      and line, of standard deviation ``s_j``, common to the channel's whole
+      row: ``δH[j, l] = H[j, l] ε_j``; ``input_gain`` — one per input
+      (force gauge, hammer tip), common to its column:
+      ``δH[j, l] = H[j, l] ε_l``. Each is independent of the other and of
+      the independent part, between channels and between lines; the nominal
+      ``frf`` is the ``H`` they multiply.
+
+    Parameters
+    ----------
+    variance : (n_lines, n_out, n_in) array_like, optional
+        ``E|δH|²`` of the independent part; ``None``: no independent part
+        (then ``frf`` is required).
+    output_gain : (n_out,) or (n_lines, n_out) array_like, optional
+        Relative standard deviation ``s_j`` of each output channel's gain
+        error (``0.02``: 2 %).
+    input_gain : (n_in,) or (n_lines, n_in) array_like, optional
+        Of each input's gain error.
+    frf : FRF or (n_lines, n_out, n_in) array_like, optional
+        The nominal FRF; required with gain errors (normally the measured
+        FRF the uncertainty belongs to).
+
+    Build it from a variance, from a standard deviation (:meth:`from_std`),
+    from the coherence of an H1 estimate (:meth:`from_coherence`), as a
+    relative level (:meth:`relative`, which keeps the FRF and the level and
+    computes variances only where they are read) or from gain errors alone
+    (:meth:`gain`).
     """
 
-    variance: np.ndarray
+    __slots__ = ("_var", "_H", "_level", "_out_gain2", "_in_gain2", "_shape", "_cache")
 
-    def __post_init__(self) -> None:
-        v = np.asarray(self.variance)
-        if np.iscomplexobj(v):
-            if np.any(v.imag != 0):
-                raise ValueError("variance must be real (E|δH|²), got complex values")
-            v = v.real
-        try:
-            v = np.array(v, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"variance must be a numeric array, got {type(self.variance).__name__}") from None
-        if v.ndim != 3:
-            raise ValueError(f"variance must have shape (n_lines, n_outputs, n_inputs), got {v.shape}")
-        nan = np.isnan(v)
-        if nan.any():
-            idx = tuple(int(i) for i in np.argwhere(nan)[0])
-            raise ValueError(f"variance is NaN at (line, output, input) {idx}")
-        if np.any(np.isinf(v)):
-            idx = tuple(int(i) for i in np.argwhere(np.isinf(v))[0])
-            raise ValueError(f"variance is infinite at (line, output, input) {idx}")
-        if np.any(v < 0):
-            idx = tuple(int(i) for i in np.argwhere(v < 0)[0])
-            raise ValueError(f"variance is negative ({v[idx]:g}) at (line, output, input) {idx}")
-        v.setflags(write=False)
-        object.__setattr__(self, "variance", v)
+    def __init__(self, variance: Any = None, output_gain: Any = None, input_gain: Any = None, *,
+                 frf: Any = None) -> None:
+        H = None
+        if frf is not None:
+            H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
+            if H.ndim != 3:
+                raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+        v = None if variance is None else _validated_variance(variance)
+        if v is None and H is None:
+            raise ValueError("give a variance (the independent part) or the nominal frf with gain errors")
+        if v is not None and H is not None and v.shape != H.shape:
+            raise ValueError(f"variance has shape {v.shape}; frf has {H.shape} (lines, outputs, inputs)")
+        shape = v.shape if v is not None else H.shape
+        if H is None and (output_gain is not None or input_gain is not None):
+            raise ValueError("gain errors multiply the nominal FRF: give frf= with output_gain/input_gain")
+        self._init(v, H, None, _gain(output_gain, shape[0], shape[1], "output_gain"),
+                   _gain(input_gain, shape[0], shape[2], "input_gain"))
+
+    def _init(self, var, H, level, out2, in2) -> None:
+        self._var = var
+        self._H = H
+        self._level = level
+        self._out_gain2 = out2
+        self._in_gain2 = in2
+        self._shape = tuple(int(n) for n in (var.shape if var is not None else H.shape))
+        self._cache = None
+
+    def __repr__(self) -> str:
+        kind = ("relative" if self._level is not None else "variance" if self._var is not None else "none")
+        gains = [g for g, s in (("output", self._out_gain2), ("input", self._in_gain2)) if s is not None]
+        return (f"FRFUncertainty(shape={self._shape}, independent={kind}"
+                + (f", gains={'+'.join(gains)}" if gains else "") + ")")
 
     @classmethod
     def from_std(cls, std: Any) -> FRFUncertainty:
@@ -165,21 +250,105 @@ class FRFUncertainty:
         return cls(h1_variance(frf, coherence, n_averages))
 
     @classmethod
-    def relative(cls, frf: Any, level: float) -> FRFUncertainty:
-        """A relative error of standard deviation ``level · |H|``."""
+    def relative(cls, frf: Any, level: float, *, output_gain: Any = None,
+                 input_gain: Any = None) -> FRFUncertainty:
+        """A relative independent error of standard deviation ``level · |H|``
+        (and optional gain errors, as the constructor).
+
+        Lazy: the FRF and the level are kept; a propagation computes the
+        variance of only the entries it reads, and :attr:`variance` is
+        computed on first access.
+        """
         H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
-        if not (np.isfinite(level) and level >= 0):
+        if H.ndim != 3:
+            raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+        if isinstance(level, bool) or not isinstance(level, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(level) and level >= 0):
             raise ValueError(f"level must be a finite relative standard deviation >= 0, got {level!r}")
-        return cls((float(level) * np.abs(H)) ** 2)
+        u = cls.__new__(cls)
+        u._init(None, H, float(level), _gain(output_gain, H.shape[0], H.shape[1], "output_gain"),
+                _gain(input_gain, H.shape[0], H.shape[2], "input_gain"))
+        return u
+
+    @classmethod
+    def gain(cls, frf: Any, outputs: Any = None, inputs: Any = None) -> FRFUncertainty:
+        """Gain (calibration) errors only: relative standard deviations per
+        output channel (``outputs``) and per input (``inputs``), each
+        ``(n,)`` or ``(n_lines, n)``; no independent part."""
+        if outputs is None and inputs is None:
+            raise ValueError("give outputs= and/or inputs= (the gains' relative standard deviations)")
+        return cls(None, outputs, inputs, frf=frf)
+
+    # ---------------------------------------------------------- the model
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self._shape  # type: ignore[return-value]
+
+    @property
+    def has_gains(self) -> bool:
+        """Whether gain errors (correlated within a line) are part of the model."""
+        return self._out_gain2 is not None or self._in_gain2 is not None
+
+    @property
+    def variance(self) -> np.ndarray:
+        """``E|δH|²`` of the independent part per line and entry (computed
+        on first access for a relative model; zeros without one)."""
+        if self._var is not None:
+            return self._var
+        if self._cache is None:
+            v = (self._level * np.abs(self._H)) ** 2 if self._level is not None else np.zeros(self._shape)
+            v.setflags(write=False)
+            self._cache = v
+        return self._cache
 
     @property
     def std(self) -> np.ndarray:
-        """``σ = √(E|δH|²)`` per line and entry."""
+        """``σ = √(E|δH|²)`` of the independent part per line and entry."""
         return np.sqrt(self.variance)
 
     @property
-    def shape(self) -> tuple[int, int, int]:
-        return self.variance.shape  # type: ignore[return-value]
+    def output_gain(self) -> np.ndarray | None:
+        """The output channels' relative gain std ``(n_lines, n_out)`` (or ``None``)."""
+        g = self._out_gain2
+        return None if g is None else np.broadcast_to(np.sqrt(g), (self._shape[0], self._shape[1]))
+
+    @property
+    def input_gain(self) -> np.ndarray | None:
+        """The inputs' relative gain std ``(n_lines, n_in)`` (or ``None``)."""
+        g = self._in_gain2
+        return None if g is None else np.broadcast_to(np.sqrt(g), (self._shape[0], self._shape[2]))
+
+    @property
+    def marginal_variance(self) -> np.ndarray:
+        """``E|δH|²`` of each entry with everything: the independent part
+        plus ``|H|² (s_j² + s_l²)`` of the gains (the entries' covariance
+        is not in it)."""
+        v = np.array(self.variance)
+        if self.has_gains:
+            s2 = np.zeros(self._shape)
+            if self._out_gain2 is not None:
+                s2 += self._out_gain2[:, :, None]
+            if self._in_gain2 is not None:
+                s2 += self._in_gain2[:, None, :]
+            v += s2 * np.abs(self._H) ** 2
+        return v
+
+    def _independent(self, lines: slice, ri: Any, ci: Any) -> tuple[str, np.ndarray] | None:
+        """The independent part on a block: ``("variance", V)`` ``(n, r, c)``
+        or ``("relative", Hf²)`` ``(n, r, 2c)`` (the squared real and
+        imaginary parts of ``level·H``, interleaved), or ``None``."""
+        if self._var is not None:
+            return "variance", _block(self._var, lines, ri, ci)
+        if self._level is None or self._level == 0.0:
+            return None
+        h = _block(self._H, lines, ri, ci)
+        try:
+            f = h.view(np.float64)
+        except ValueError:           # a view whose last axis is strided
+            f = np.ascontiguousarray(h).view(np.float64)
+        f = np.square(f)
+        f *= self._level**2
+        return "relative", f
 
 
 # ------------------------------------------------------------------ results
@@ -191,10 +360,23 @@ class Propagated:
 
     frf: FRF
     std: np.ndarray
+    #: ``E[δy δyᴴ]`` ``(n_lines, p·q, p·q)`` of the flattened outputs × inputs
+    #: (index ``o·q + i``), complex Hermitian; ``None`` unless requested
+    covariance: np.ndarray | None = None
 
     @property
     def variance(self) -> np.ndarray:
         return self.std**2
+
+    def correlation(self) -> np.ndarray:
+        """The correlation coefficients ``cov_ab / (σ_a σ_b)`` ``(n_lines, p·q, p·q)``
+        (needs ``covariance=True``; 0 where a σ is 0)."""
+        if self.covariance is None:
+            raise ValueError("no covariance: propagate with covariance=True")
+        s = self.std.reshape(self.std.shape[0], -1)
+        d = s[:, :, None] * s[:, None, :]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(d > 0, self.covariance / np.where(d > 0, d, 1.0), 0.0)
 
     @property
     def magnitude_std(self) -> np.ndarray:
@@ -269,7 +451,9 @@ class _Part:
     B_c: np.ndarray   # (m, c): on the columns
 
 
-def _checked(asm: Assembly, uncertainty: Any) -> dict[str, FRFUncertainty]:
+def _checked(asm: Assembly, uncertainty: Any, gains: bool = False) -> dict[str, FRFUncertainty]:
+    """The uncertainty dict, validated against the assembly (``gains``:
+    whether the caller propagates gain errors; if not, they are refused)."""
     if not isinstance(uncertainty, Mapping) or not uncertainty:
         raise ValueError("uncertainty must be a non-empty dict {substructure: FRFUncertainty}, "
                          f"got {type(uncertainty).__name__}")
@@ -286,6 +470,9 @@ def _checked(asm: Assembly, uncertainty: Any) -> dict[str, FRFUncertainty]:
         if u.shape != shape:
             raise ValueError(f"uncertainty of {name!r} has shape {u.shape}; its FRF has {shape} "
                              "(lines, outputs, inputs)")
+        if u.has_gains and not gains:
+            raise ValueError(f"uncertainty of {name!r} has gain errors, which this function does not sample; "
+                             "use propagate (first order) or an uncertainty without output_gain/input_gain")
         out[name] = u
     return out
 
@@ -329,8 +516,12 @@ def _parts(asm: Assembly, out_names: Sequence[str], in_names: Sequence[str], whi
 
 
 def _gathered(u: FRFUncertainty, part: _Part) -> np.ndarray:
-    """The variances of a part's entries ``(n_lines, r, c)`` (numpy gather: glue)."""
-    return u.variance[:, part.row_pos][:, :, part.col_pos]
+    """The independent variances of a part's entries ``(n_lines, r, c)`` (numpy gather: glue)."""
+    if u._var is not None:
+        return u._var[:, part.row_pos][:, :, part.col_pos]
+    if u._level is None:
+        return np.zeros((u.shape[0], len(part.row_pos), len(part.col_pos)))
+    return (u._level * np.abs(u._H[:, part.row_pos][:, :, part.col_pos])) ** 2
 
 
 def _c(a: np.ndarray) -> np.ndarray:
@@ -341,6 +532,100 @@ def _sandwich_variance(L2: np.ndarray, var: np.ndarray, R2: np.ndarray, threads:
     """``|L|² var |R|²`` per line: two per-line products in Rust."""
     t = _core.predict(_c(var), _c(R2), False, threads)
     return _core.predict(_c(L2), t, False, threads).real
+
+
+def _block(X: np.ndarray, lines: slice, ri: Any, ci: Any) -> np.ndarray:
+    """``X[lines][:, ri][:, :, ci]``: a view where ``ri`` and ``ci`` are slices."""
+    if isinstance(ri, slice) or isinstance(ci, slice):
+        return X[lines, ri, ci]
+    return X[lines][:, ri][:, :, ci]
+
+
+def _axis(pos: Sequence[int]) -> tuple[np.ndarray, Any]:
+    """The order that sorts FRF positions and the index of the sorted ones:
+    a slice where they are a contiguous range (the gather is then a view)."""
+    p = np.asarray(pos, dtype=np.intp)
+    order = np.argsort(p, kind="stable")
+    s = p[order]
+    if s.size and s[-1] - s[0] + 1 == s.size:
+        return order, slice(int(s[0]), int(s[-1]) + 1)
+    return order, s
+
+
+def _left(A: np.ndarray, cov: bool) -> np.ndarray:
+    """``|A|²`` ``(n, p, k)``, or ``A_ok conj(A_o'k)`` ``(n, p², k)`` for a covariance."""
+    if not cov:
+        return np.square(A.real) + np.square(A.imag)
+    n, p, k = A.shape
+    return (A[:, :, None, :] * A.conj()[:, None, :, :]).reshape(n, p * p, k)
+
+
+def _right(B: np.ndarray, cov: bool) -> np.ndarray:
+    """``|B|²`` ``(n, k, q)``, or ``B_li conj(B_li')`` ``(n, k, q²)`` for a covariance."""
+    if not cov:
+        return np.square(B.real) + np.square(B.imag)
+    n, k, q = B.shape
+    return (B[:, :, :, None] * B.conj()[:, :, None, :]).reshape(n, k, q * q)
+
+
+def _real_times(V: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``V @ M`` for a real ``V``: a complex ``M`` is multiplied as its
+    interleaved real view (no complex copy of ``V``)."""
+    if not np.iscomplexobj(M):
+        return V @ M
+    return (V @ np.ascontiguousarray(M).view(np.float64)).view(np.complex128)
+
+
+#: bytes of one line-chunk's gathered block in :func:`_moments` (cache-sized work arrays)
+CHUNK_BYTES = 2_000_000
+
+
+def _moments(u: FRFUncertainty, part: _Part, Lf: np.ndarray, R: np.ndarray, cov: bool) -> np.ndarray:
+    """The second moments of ``δ = Lf δH R`` for one substructure's error
+    ``δH`` on a part's rows and columns: the variance ``(n_lines, p, q)``
+    or the covariance ``(n_lines, p·q, p·q)`` (``cov``).
+
+    Independent part: ``Σ_kl |L_ok|² var_kl |R_li|²`` (covariance:
+    ``Σ_kl L_ok R_li var_kl conj(L_o'k R_li')``); output gains
+    ``Σ_j s_j² |L_oj|² |(H R)_ji|²``; input gains
+    ``Σ_l s_l² |(L H)_ol|² |R_li|²``. Rows and columns are sorted so that
+    contiguous FRF positions are read as views, and the lines are taken in
+    cache-sized chunks: real batched GEMMs over the stacked lines, a
+    memory-bound glue (numpy) whose cost is reading the block once.
+    """
+    nf, p, r = Lf.shape
+    c, q = R.shape[1:]
+    ro, ri = _axis(part.row_pos)
+    co, ci = _axis(part.col_pos)
+    Lf = Lf[:, :, ro]
+    R = R[:, co, :]
+    rows = np.asarray(part.row_pos, dtype=np.intp)[ro]
+    cols = np.asarray(part.col_pos, dtype=np.intp)[co]
+    s2o = None if u._out_gain2 is None else u._out_gain2[:, rows]
+    s2i = None if u._in_gain2 is None else u._in_gain2[:, cols]
+    P, K = (p * p, q * q) if cov else (p, q)
+    out = np.zeros((nf, P, K), dtype=complex if cov else float)
+    step = max(1, min(nf, CHUNK_BYTES // max(16 * r * c, 1)))
+    for a in range(0, nf, step):
+        sl = slice(a, min(nf, a + step))
+        Lc, Rc = Lf[sl], R[sl]
+        PL, QR = _left(Lc, cov), _right(Rc, cov)
+        acc = out[sl]
+        ind = u._independent(sl, ri, ci)
+        if ind is not None:
+            kind, V = ind
+            acc += PL @ _real_times(V, QR if kind == "variance" else np.repeat(QR, 2, axis=1))
+        if s2o is not None or s2i is not None:
+            Hc = _block(u._H, sl, ri, ci)
+            if s2o is not None:
+                g = s2o if s2o.shape[0] == 1 else s2o[sl]
+                acc += PL @ (g[:, :, None] * _right(Hc @ Rc, cov))
+            if s2i is not None:
+                g = s2i if s2i.shape[0] == 1 else s2i[sl]
+                acc += (_left(Lc @ Hc, cov) * g[:, None, :]) @ QR
+    if cov:
+        out = out.reshape(nf, p, p, q, q).transpose(0, 1, 3, 2, 4).reshape(nf, p * q, p * q)
+    return out
 
 
 def _right_factor(part: _Part, b: np.ndarray) -> np.ndarray:
@@ -358,10 +643,11 @@ def _names(asm: Assembly, outputs, inputs) -> tuple[list[str], list[str]]:
 
 # ------------------------------------------------------------------ linear propagation
 def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str] | str,
-              uncertainty: Mapping[str, Any], *, method: str | None = None, threads: int | None = None,
-              options: SolveOptions | None = None, **solve: Any) -> Propagated:
-    """First-order standard deviation of the coupled FRF from ``inputs`` to
-    ``outputs`` (labels, as :meth:`Assembly.couple`).
+              uncertainty: Mapping[str, Any], *, covariance: bool = False, method: str | None = None,
+              threads: int | None = None, options: SolveOptions | None = None, **solve: Any) -> Propagated:
+    """First-order standard deviation (and, on request, covariance) of the
+    coupled FRF from ``inputs`` to ``outputs`` (labels, as
+    :meth:`Assembly.couple`).
 
     Parameters
     ----------
@@ -369,7 +655,12 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
     outputs, inputs : labels
     uncertainty : {substructure: FRFUncertainty or variance array}
         The uncertain substructures (the others are exact); each variance
-        has its FRF's shape.
+        has its FRF's shape. Gain errors (:class:`FRFUncertainty`
+        ``output_gain``/``input_gain``) are propagated with their
+        correlation.
+    covariance : bool
+        Also return the per-line covariance ``E[δy δyᴴ]`` of the flattened
+        outputs × inputs ``(n_lines, p·q, p·q)`` (complex Hermitian).
     method, threads, options, **solve
         Solve options as :func:`fbsfast.sensitivity.sensitivity`
         (``method="lu"`` by default): the interface matrix must be
@@ -378,23 +669,28 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
     Returns
     -------
     Propagated
-        ``frf`` (the nominal coupling) and ``std`` ``(n_lines, p, q)``.
+        ``frf`` (the nominal coupling), ``std`` ``(n_lines, p, q)`` and
+        ``covariance`` (or ``None``).
     """
-    unc = _checked(asm, uncertainty)
+    unc = _checked(asm, uncertainty, gains=True)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
     C, X, Yy, D = asm.blocks(out_names, in_names, threads=th)
     Yc, a, b = _core.adjoints(C, X, Yy, D, opts)              # one factorisation per line
     nf, p, m = a.shape
-    var = np.zeros(Yc.shape)
+    q = b.shape[2]
+    acc = np.zeros((nf, p * q, p * q), dtype=complex) if covariance else np.zeros((nf, p, q))
     for part in _parts(asm, out_names, in_names, list(unc)):
         # L[o, r] = E_o − a B_r: one GEMM over the stacked lines (glue)
         L = part.E_o[None] - (a.reshape(nf * p, m) @ part.B_r).reshape(nf, p, -1)
         R = _right_factor(part, b)
-        var += _sandwich_variance(np.abs(L) ** 2, _gathered(unc[part.name], part), np.abs(R) ** 2, th)
+        acc += _moments(unc[part.name], part, L, R, covariance)
     frf = FRF.from_validated(asm.freq, Yc, tuple(out_names), tuple(in_names), asm.quantity)
-    return Propagated(frf, np.sqrt(var))
+    if not covariance:
+        return Propagated(frf, np.sqrt(acc))
+    var = np.maximum(np.einsum("nii->ni", acc).real, 0.0).reshape(nf, p, q)
+    return Propagated(frf, np.sqrt(var), acc)
 
 
 def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Mapping[str, Any], *,
@@ -403,8 +699,9 @@ def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Ma
     """The interface forces per unit input ``λ = Z (B Y)[:, inputs]``
     ``(n_lines, m, q)`` (:meth:`Assembly.forces`, the interface force
     transmissibility) and their first-order standard deviation, from
-    ``δλ = Z B δY R``. Options as :func:`propagate`. Returns ``(λ, std)``."""
-    unc = _checked(asm, uncertainty)
+    ``δλ = Z B δY R`` (gain errors included). Options as :func:`propagate`.
+    Returns ``(λ, std)``."""
+    unc = _checked(asm, uncertainty, gains=True)
     _, in_names = asm.dof_indices(inputs, "input")
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
@@ -422,8 +719,7 @@ def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Ma
     o = 0
     for part, w in zip(parts, widths):
         R = _right_factor(part, b)
-        var += _sandwich_variance(np.abs(ZB[:, :, o:o + w]) ** 2, _gathered(unc[part.name], part), np.abs(R) ** 2,
-                                  th)
+        var += _moments(unc[part.name], part, ZB[:, :, o:o + w], R, False)
         o += w
     return b, np.sqrt(var)
 
@@ -497,6 +793,8 @@ def propagate_blocked_forces(frf: FRF, responses: Operating, *, frf_uncertainty:
         var += _core.predict(X2, _c(vu), False, th).real
     if frf_uncertainty is not None:
         u = frf_uncertainty if isinstance(frf_uncertainty, FRFUncertainty) else FRFUncertainty(frf_uncertainty)
+        if u.has_gains:
+            raise ValueError("frf_uncertainty has gain errors; blocked forces propagate the independent part only")
         if u.shape != frf.data.shape:
             raise ValueError(f"frf_uncertainty has shape {u.shape}; the FRF has {frf.data.shape}")
         op = {x: k for k, x in enumerate(frf.outputs)}

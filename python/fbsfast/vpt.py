@@ -494,6 +494,21 @@ def _right(m: np.ndarray, side: _Side, threads: int) -> np.ndarray:
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=2)
 
 
+def _operator(side: _Side, n_channels: int) -> np.ndarray:
+    """``[T scattered on the grouped channels; a 1 per passed channel]`` (per line where ``T`` is)."""
+    nv = len(side.vp_labels)
+    shape = (nv + len(side.passed), n_channels)
+    A = np.zeros(shape if not side.per_line else (side.n_lines,) + shape, dtype=complex)
+    if side.per_line:
+        for name, (r, c) in side.blocks.items():
+            A[:, r, side.grouped[c]] = side.T_lines[name]
+    else:
+        A[:nv, side.grouped] = side.T
+    for k, ch in enumerate(side.passed):
+        A[..., nv + k, ch] = 1.0
+    return A
+
+
 def _transposed(T: np.ndarray) -> np.ndarray:
     """``Tᵀ`` of a matrix, or of every matrix of a stack."""
     return T.T if T.ndim == 2 else np.swapaxes(T, 1, 2)
@@ -605,6 +620,15 @@ class VPT:
         self._f.check_lines(y.shape[0], None, "Wf")
         y = readable(y.astype(complex, copy=False))
         return y, np.arange(y.shape[1]), np.arange(y.shape[2]), None
+
+    def operators(self) -> tuple[np.ndarray, np.ndarray]:
+        """The transformation as two matrices in table order, ``(A_u, A_f)``
+        with ``transform(Y) = A_u Y A_fᵀ`` for ``Y`` ``(channels, impacts)``:
+        ``A_u`` ``(len(output_labels), len(channels))`` holds ``T_u`` of
+        every virtual point and a 1 per passed-through channel (``A_f`` the
+        same with ``T_fᵀ``); with per-line weights, stacks ``(n_lines, ·, ·)``
+        (for a linear propagation, :func:`fbsfast.uncertainty.propagate_vpt`)."""
+        return _operator(self._u, len(self.channels)), _operator(self._f, len(self.impacts))
 
     def transform(self, frf: Any, *, threads: int | None = None) -> FRF | np.ndarray:
         """``Y_qm = T_u Y T_f`` on every line: the FRF at the virtual points'

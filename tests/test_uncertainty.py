@@ -10,6 +10,7 @@ import pytest
 import fbsfast
 from fbsfast import models
 from fbsfast import uncertainty as U
+from fbsfast.assembly import paths
 from fbsfast.datasets import road_noise
 
 OUTS = ["B/mic:reri:S", "A/FRLI1:+X"]
@@ -391,3 +392,210 @@ def test_bad_gain_input_is_named(ds):
         U.monte_carlo(asm, OUTS, INS, {"B": g}, n=10)
     with pytest.raises(ValueError, match="no covariance"):
         U.propagate(asm, OUTS, INS, {"B": g}).correlation()
+
+
+# ------------------------------------------------------------------ the rest of the chain
+def _two_pair_chains(n_lines=40):
+    """Two chains joined by two connections (A 3 – B 0, A 2 – B 1): two interface pairs."""
+    tc = models.two_chains(n_lines=400)
+    sl = slice(30, 400, 400 // n_lines)
+    la = [f"{k}:+X" for k in range(4)]
+    lb = [f"{k}:+X" for k in range(5)]
+    asm = (fbsfast.Assembly().add("A", tc.Y_A[sl], outputs=la, inputs=la, freq=tc.freq[sl])
+           .add("B", tc.Y_B[sl], outputs=lb, inputs=lb, freq=tc.freq[sl]))
+    return asm.connect("A", ["3:+X"], "B", ["0:+X"], name="c1").connect("A", ["2:+X"], "B", ["1:+X"], name="c2")
+
+
+def _perturbed(asm, unc, n, rng):
+    """Test-side draws of both FRFs: independent part and gains, (n, n_lines, ·, ·)."""
+    out = {}
+    for name in "AB":
+        H = asm.substructure(name).data
+        u = unc[name]
+        d = np.broadcast_to(H[None], (n,) + H.shape)
+        if u.output_gain is not None:
+            d = d * (1 + _circular(rng, (n,) + H.shape[:2]) * u.output_gain)[..., None]
+        if u.input_gain is not None:
+            d = d * (1 + _circular(rng, (n, H.shape[0], H.shape[2])) * u.input_gain)[:, :, None, :]
+        out[name] = d + np.sqrt(u.variance) * _circular(rng, (n,) + H.shape)
+    return out
+
+
+def _blockdiag(draws):
+    YA, YB = draws["A"], draws["B"]
+    n, nf = YA.shape[:2]
+    Y = np.zeros((n, nf, 9, 9), dtype=complex)
+    Y[:, :, :4, :4], Y[:, :, 4:, 4:] = YA, YB
+    return Y
+
+
+def _ratio_ok(lin, ref, n, k=5.0):
+    se = 1 / (2 * np.sqrt(n))
+    r = lin / ref
+    assert np.max(np.abs(r - 1)) < k * se, (r.min(), r.max())
+
+
+@pytest.fixture(scope="module")
+def chain_unc():
+    asm = _two_pair_chains()
+    unc = {"A": U.FRFUncertainty.relative(asm.substructure("A"), 0.003, output_gain=[0.01, 0.0, 0.005, 0.01]),
+           "B": U.FRFUncertainty.relative(asm.substructure("B"), 0.002, input_gain=np.full(5, 0.008))}
+    return asm, unc
+
+
+def test_motion_and_force_transmissibility_match_a_numpy_monte_carlo(chain_unc):
+    asm, unc = chain_unc
+    outs, ins = ["A/0:+X", "A/1:+X"], ["B/3:+X", "B/4:+X"]
+    lin = U.propagate_transmissibility(asm, ins, unc, kind="motion", outputs=outs, covariance=True)
+    assert np.allclose(lin.frf.data, paths.motion_transmissibility(asm, outs, ins).data, rtol=1e-10)
+    n = 4000
+    Y = _blockdiag(_perturbed(asm, unc, n, np.random.default_rng(8)))
+    Bm = np.zeros((2, 9))
+    Bm[0, 3], Bm[0, 4], Bm[1, 2], Bm[1, 5] = 1, -1, 1, -1
+    Yb = Y @ Bm.T
+    Yc = Y - Yb @ np.linalg.solve(Bm @ Yb, Bm @ Y)           # LM-FBS per sample and line (test side)
+    io, ii = [0, 1], [7, 8]
+    T = Yc[:, :, io][:, :, :, ii] @ np.linalg.inv(Yc[:, :, ii][:, :, :, ii])
+    ref = np.sqrt(np.mean(np.abs(T - T.mean(0)) ** 2, axis=0))
+    # T divides by the driving points Y_C[i, i]: where their relative error is not small (a driving-point
+    # antiresonance: 82 % at 20.5 Hz here) the linearisation does not hold (measured lin/MC = 0.59 there)
+    rel = (U.propagate(asm, ins, ins, unc).std / np.abs(asm.couple(ins, ins).data)).max(axis=(1, 2))
+    small = rel < 0.1
+    assert small.sum() >= 35 and (~small).sum() >= 1
+    _ratio_ok(lin.std[small], ref[small], n)
+    assert np.min(lin.std[~small] / ref[~small]) < 0.8
+    assert lin.covariance.shape == (T.shape[1], 4, 4)
+    # the rows share the FRF errors: treating δY_C[o, i] and δY_C[i, i] as independent is wrong here
+    Y_oi = U.propagate(asm, outs, ins, unc).std
+    assert not np.allclose(lin.std, Y_oi / np.abs(np.diagonal(asm.couple(ins, ins).data, axis1=1, axis2=2))[:, None],
+                           rtol=0.05)
+    # the interface force transmissibility
+    fl = U.propagate_transmissibility(asm, ins, unc, covariance=True)
+    lam = np.linalg.solve(Bm @ Yb, Bm @ Y[:, :, :, ii])
+    _ratio_ok(fl.std, np.sqrt(np.mean(np.abs(lam - lam.mean(0)) ** 2, axis=0)), n)
+    assert np.allclose(fl.std, U.propagate_forces(asm, ins, unc)[1], rtol=1e-10)
+    assert fl.frf.outputs == tuple(asm.pair_labels)
+
+
+def test_response_psd_std_matches_a_numpy_monte_carlo(chain_unc):
+    asm, unc = chain_unc
+    outs, ins = ["A/0:+X", "B/2:+X"], ["A/1:+X", "B/4:+X"]
+    nf = asm.freq.size
+    rng = np.random.default_rng(3)
+    G = _circular(rng, (nf, 2, 2))
+    S_in = G @ np.conj(G.transpose(0, 2, 1)) + np.eye(2)        # a Hermitian input PSD per line
+    res = U.propagate_response_psd(asm, outs, ins, S_in, unc, covariance=True)
+    assert np.allclose(res.value, paths.response_psd(asm, outs, ins, S_in), rtol=1e-12)
+    n = 4000
+    Y = _blockdiag(_perturbed(asm, unc, n, np.random.default_rng(9)))
+    Bm = np.zeros((2, 9))
+    Bm[0, 3], Bm[0, 4], Bm[1, 2], Bm[1, 5] = 1, -1, 1, -1
+    Yb = Y @ Bm.T
+    Yc = Y - Yb @ np.linalg.solve(Bm @ Yb, Bm @ Y)
+    H = Yc[:, :, [0, 6]][:, :, :, [1, 8]]
+    S = H @ S_in[None] @ np.conj(np.swapaxes(H, -1, -2))
+    _ratio_ok(res.std, np.sqrt(np.mean(np.abs(S - S.mean(0)) ** 2, axis=0)), n)
+    assert not res.circular and np.all(np.diagonal(res.std, axis1=1, axis2=2) > 0)
+    lo, hi = res.band(2)
+    assert np.all(lo <= np.abs(res.value)) and np.all(hi >= np.abs(res.value))
+    with pytest.raises(ValueError, match=r"psd has shape \(3, 2\)"):
+        U.propagate_response_psd(asm, outs, ins, np.ones((3, 2)), unc)
+    with pytest.raises(ValueError, match="excitation must be"):
+        U.propagate_response_psd(asm, outs, ins, S_in, unc, excitation="base")
+
+
+def test_path_contributions_std_matches_a_numpy_monte_carlo(chain_unc):
+    asm, unc = chain_unc
+    out, ins = "A/0:+X", ["A/1:+X", "B/4:+X"]
+    nf = asm.freq.size
+    f = _circular(np.random.default_rng(5), (nf, 2))
+    res = U.propagate_contributions(asm, out, ins, f, unc)
+    pc = res.contributions
+    n = 4000
+    Y = _blockdiag(_perturbed(asm, unc, n, np.random.default_rng(10)))
+    Bm = np.zeros((2, 9))
+    Bm[0, 3], Bm[0, 4], Bm[1, 2], Bm[1, 5] = 1, -1, 1, -1
+    Yb = Y @ Bm.T
+    lam = np.linalg.solve(Bm @ Yb, Bm @ Y[:, :, :, [1, 8]])  # (n, nf, 2 pairs, 2 inputs)
+
+    def split(Y, Yb, lam):
+        by_pair = -Yb[:, :, 0, :] * np.einsum("snkq,nq->snk", lam, f)      # −(Y Bᵀ)[o, k] (λ f)_k
+        direct = np.einsum("snq,nq->sn", Y[:, :, 0, [1, 8]], f)
+        return by_pair, direct, direct + by_pair.sum(axis=2)
+
+    by_pair, direct, total = split(Y, Yb, lam)
+    # the nominal decomposition is the reference's (signs and pairs)
+    Y0 = _blockdiag({"A": asm.substructure("A").data[None], "B": asm.substructure("B").data[None]})
+    Yb0 = Y0 @ Bm.T
+    p0, d0, t0 = split(Y0, Yb0, np.linalg.solve(Bm @ Yb0, Bm @ Y0[:, :, :, [1, 8]]))
+    assert np.allclose(pc.by_pair, p0[0], rtol=1e-10) and np.allclose(pc.total, t0[0], rtol=1e-10)
+
+    def sd(a):
+        return np.sqrt(np.mean(np.abs(a - a.mean(0)) ** 2, axis=0))
+
+    _ratio_ok(res.by_pair_std, sd(by_pair), n)
+    _ratio_ok(res.by_connection_std, sd(by_pair), n)            # one pair per connection here
+    _ratio_ok(res.total_std, sd(total), n)
+    _ratio_ok(res.direct_std, sd(direct), n)
+    # the total is Y_C f: its std is the coupled FRF's covariance seen through f
+    P = U.propagate(asm, [out], ins, unc, covariance=True)
+    assert np.allclose(res.total_std ** 2, np.einsum("na,nab,nb->n", f, P.covariance[:, :, :], f.conj()).real,
+                       rtol=1e-9)
+    # the pairs are correlated: the total's std is not the root sum of squares of the parts
+    rss = np.sqrt(res.direct_std ** 2 + (res.by_pair_std ** 2).sum(axis=1))
+    assert np.max(np.abs(res.total_std / rss - 1)) > 0.1
+
+
+@pytest.mark.parametrize("per_line", [False, True])
+def test_vpt_std_is_the_transformation_of_the_frf_errors(per_line):
+    from test_vpt import rotation, triax
+
+    from fbsfast import vpt as V
+
+    rng = np.random.default_rng(6)
+    origin = np.array([0.3, -0.2, 0.1])
+    labels, pos, dirs = triax(origin + 0.05 * rng.standard_normal((4, 3)))
+    ch = V.Channels(tuple(labels) + ("far:+Z",), np.vstack([pos, [1.0, 1, 1]]), np.vstack([dirs, [0, 0, 1.0]]),
+                    ("A",) * 12 + (None,))
+    idir = rng.standard_normal((9, 3))
+    imp = V.Channels(tuple(f"I{i}:S" for i in range(9)), origin + 0.05 * rng.standard_normal((9, 3)),
+                     idir / np.linalg.norm(idir, axis=1)[:, None], ("A",) * 9)
+    nf = 12
+    Wu = rng.uniform(0.5, 2.0, (nf, 13)) if per_line else None
+    T = V.VPT(ch, imp, V.VirtualPoint("VP", origin, rotation(rng), group="A"), Wu=Wu)
+    assert T.per_line == per_line
+    H = _circular(rng, (nf, 13, 9))
+    frf = fbsfast.FRF(np.arange(1.0, nf + 1), H, ch.labels, imp.labels)
+    Au, Af = T.operators()
+    Au, Af = (np.broadcast_to(A, (nf,) + A.shape[-2:]) for A in (Au, Af))
+    assert np.allclose(np.einsum("nij,njk,nlk->nil", Au, H, Af), T.transform(frf).data, rtol=1e-12)
+    u = U.FRFUncertainty.relative(frf, 0.01, output_gain=np.linspace(0, 0.02, 13))
+    lin = U.propagate_vpt(T, frf, u, covariance=True)
+    n = 4000
+    d = H[None] * (1 + _circular(rng, (n, nf, 13)) * u.output_gain)[..., None] \
+        + np.sqrt(u.variance) * _circular(rng, (n,) + H.shape)
+    y = np.array([T.transform(dk) for dk in d])                 # exactly linear: the MC is the exact std
+    _ratio_ok(lin.std, np.sqrt(np.mean(np.abs(y - y.mean(0)) ** 2, axis=0)), n)
+    assert np.allclose(np.einsum("nii->ni", lin.covariance).real.reshape(lin.std.shape), lin.std ** 2)
+    with pytest.raises(ValueError, match=r"uncertainty has shape \(12, 13, 8\)"):
+        U.propagate_vpt(T, frf, np.ones((nf, 13, 8)))
+    with pytest.raises(ValueError, match="vpt must be an fbsfast.VPT"):
+        U.propagate_vpt(object(), frf, u)
+
+
+def test_bad_input_of_the_chain_is_named(chain_unc):
+    asm, unc = chain_unc
+    with pytest.raises(ValueError, match="kind must be 'force' or 'motion'"):
+        U.propagate_transmissibility(asm, ["B/4:+X"], unc, kind="road")
+    with pytest.raises(ValueError, match="needs outputs"):
+        U.propagate_transmissibility(asm, ["B/4:+X"], unc, kind="motion")
+    with pytest.raises(ValueError, match="give no outputs"):
+        U.propagate_transmissibility(asm, ["B/4:+X"], unc, outputs=["A/0:+X"])
+    with pytest.raises(ValueError, match="unknown output"):
+        U.propagate_contributions(asm, "A/9:+X", ["B/4:+X"], np.ones((asm.freq.size, 1)), unc)
+    with pytest.raises(ValueError, match="unknown substructure 'C'"):
+        U.propagate_response_psd(asm, ["A/0:+X"], ["B/4:+X"], np.ones((asm.freq.size, 1)), {"C": unc["A"]})
+    with pytest.raises(ValueError, match="gain errors; blocked forces"):
+        frf = asm.substructure("A")
+        U.propagate_blocked_forces(frf, fbsfast.Operating(frf.freq, np.ones((frf.n_lines, 4, 1)), frf.outputs),
+                                   frf_uncertainty=unc["A"])

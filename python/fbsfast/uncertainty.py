@@ -819,7 +819,7 @@ class Spread:
 
 @dataclass(frozen=True)
 class ContributionSpread:
-    """Path contributions (:class:`fbsfast.PathContributions`) and the
+    """Path contributions (:class:`fbsfast.assembly.PathContributions`) and the
     first-order std of each: ``total_std``, ``direct_std`` ``(n_lines,)``,
     ``by_pair_std`` ``(n_lines, n_pairs)``, ``by_connection_std``
     ``(n_lines, n_connections)`` (complex circular errors: a band is
@@ -867,8 +867,8 @@ def propagate_transmissibility(asm: Assembly, inputs: Sequence[str] | str, uncer
     :mod:`fbsfast.assembly.paths`.
 
     ``kind="force"``: the interface force transmissibility
-    (:func:`fbsfast.transmissibility`, outputs the pairs), ``δλ = Z B δY R``.
-    ``kind="motion"``: :func:`fbsfast.motion_transmissibility`
+    (:func:`fbsfast.assembly.paths.transmissibility`, outputs the pairs), ``δλ = Z B δY R``.
+    ``kind="motion"``: :func:`fbsfast.assembly.paths.motion_transmissibility`
     ``T = Y_C[o, i] Y_C[i, i]⁻¹`` of ``outputs`` per unit motion at the
     ``inputs``; the rows share the FRF errors, so ``δT = (δY_C[o, i] −
     T δY_C[i, i]) Y_C[i, i]⁻¹`` is taken through the joint covariance of
@@ -917,7 +917,7 @@ def propagate_response_psd(asm: Assembly, outputs: Sequence[str] | str, inputs: 
                            method: str | None = None, threads: int | None = None,
                            options: SolveOptions | None = None, **solve: Any) -> Spread:
     """First-order std of the response PSD matrices ``S = H S_in Hᴴ``
-    (:func:`fbsfast.response_psd`; ``H = Y_C``, or the motion
+    (:func:`fbsfast.assembly.paths.response_psd`; ``H = Y_C``, or the motion
     transmissibility for ``excitation="motion"``), the input PSD ``psd``
     ``(n_lines, q, q)`` or ``(n_lines, q)`` held exact.
 
@@ -985,7 +985,7 @@ def propagate_contributions(asm: Assembly, output: str, inputs: Sequence[str] | 
                             uncertainty: Mapping[str, Any], *, method: str | None = None,
                             threads: int | None = None, options: SolveOptions | None = None,
                             **solve: Any) -> ContributionSpread:
-    """Path contributions to ``output`` (:func:`fbsfast.path_contributions`)
+    """Path contributions to ``output`` (:func:`fbsfast.assembly.paths.path_contributions`)
     for the input spectra ``spectrum`` ``(n_lines, q)`` (exact) and the
     first-order std of each contribution, of each connection's sum, of the
     direct part and of the total.

@@ -599,3 +599,26 @@ def test_bad_input_of_the_chain_is_named(chain_unc):
         frf = asm.substructure("A")
         U.propagate_blocked_forces(frf, fbsfast.Operating(frf.freq, np.ones((frf.n_lines, 4, 1)), frf.outputs),
                                    frf_uncertainty=unc["A"])
+
+
+def test_contributions_figure_draws_the_spread(chain_unc):
+    pytest.importorskip("matplotlib")
+    from fbsfast import plots
+
+    asm, unc = chain_unc
+    f = np.ones((asm.freq.size, 1))
+    res = U.propagate_contributions(asm, "A/0:+X", ["B/4:+X"], f, unc)
+    pc = res.contributions
+    curves = {"total": pc.total, **{n: pc.by_connection[:, k] for k, n in enumerate(pc.connection_names)}}
+    sds = {"total": res.total_std, **{n: res.by_connection_std[:, k] for k, n in enumerate(pc.connection_names)}}
+    fig = plots.contributions_figure(asm.freq, curves, std=sds, output="A/0:+X")
+    bands = [c for c in fig.axes[0].collections if c.get_label().endswith("±2σ")]
+    assert len(bands) == 3
+    y = bands[0].get_paths()[0].vertices[:, 1]
+    lo, hi = plots.band_edges(pc.total, res.total_std, 2)
+    assert np.isclose(y.max(), plots.to_db(hi).max()) and np.isclose(y.min(), plots.to_db(lo).min())
+    with pytest.raises(ValueError, match="not contributions"):
+        plots.contributions_figure(asm.freq, curves, std={"c9": res.total_std})
+    import matplotlib.pyplot as plt
+
+    plt.close("all")

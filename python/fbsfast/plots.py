@@ -28,9 +28,10 @@ import numpy as np
 
 from . import dofs
 
-__all__ = ["unit", "db_label", "to_db", "save", "frf_figure", "singular_values_figure", "path_figure", "variant_legend",
-           "variants_figure", "identification_figure", "conditioning_figure", "inversion_figure", "forces_figure",
-           "validation_figure", "spectra_figure", "ranking_figure", "signal_unit", "band_edges"]
+__all__ = ["unit", "db_label", "to_db", "save", "frf_figure", "singular_values_figure", "path_figure",
+           "variant_legend", "contributions_figure", "variants_figure", "identification_figure",
+           "conditioning_figure", "inversion_figure", "forces_figure", "validation_figure", "spectra_figure",
+           "ranking_figure", "signal_unit", "band_edges"]
 
 #: the motion per quantity of a translational output (the input a force)
 _MOTION = {"receptance": "m", "mobility": "m/s", "accelerance": "m/s²"}
@@ -266,6 +267,46 @@ def path_figure(ranking: Sequence[tuple[str, float, float]], *, band: tuple[floa
     ax.set_xlabel(f"RMS contribution over {band[0]:g}–{band[1]:g} Hz [{u}]")
     ax.set_title(f"path contributions to {output} per unit {input}, band {band[0]:g}–{band[1]:g} Hz", fontsize=9)
     ax.grid(alpha=0.3, axis="x")
+    return _finish(fig, path, close)
+
+
+def contributions_figure(freq: Any, contributions: Mapping[str, Any], *, std: Mapping[str, Any] | None = None,
+                         n_std: float = 2.0, quantity: str = "displacement", output: str | None = None,
+                         title: str | None = None, band: tuple[float, float] | None = None, path: Any = None,
+                         close: bool = False) -> Any:
+    """Path contributions (complex spectra per line, e.g. the connections'
+    of :func:`fbsfast.uncertainty.propagate_contributions` and the total)
+    in dB of the output's unit, each with its confidence band
+    ``|c| ± n_std σ/√2`` where ``std`` gives its σ (the lower edge clipped
+    at 1e-6 |c|)."""
+    plt = _pyplot()
+    f = np.asarray(freq, dtype=float)
+    unknown = sorted(set(std or {}) - set(contributions))
+    if unknown:
+        raise ValueError(f"std given for {unknown}, which are not contributions ({list(contributions)})")
+    fig, ax = plt.subplots(figsize=(8.5, 4.2))
+    colours = ["0.15", "tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:green", "tab:brown"]
+    for k, (name, c) in enumerate(contributions.items()):
+        c = np.asarray(c)
+        if c.shape != f.shape:
+            raise ValueError(f"contribution {name!r} has shape {c.shape}; freq has {f.shape}")
+        col = colours[k % len(colours)]
+        ax.plot(f, to_db(c), color=col, lw=1.0, label=name, zorder=3)
+        if std is not None and name in std:
+            sd = np.asarray(std[name], dtype=float)
+            if sd.shape != c.shape or np.any(~np.isfinite(sd)) or np.any(sd < 0):
+                raise ValueError(f"std of {name!r} must be finite, >= 0 and of the contribution's shape {c.shape}, "
+                                 f"got shape {sd.shape}")
+            lo, hi = band_edges(c, sd, n_std)
+            ax.fill_between(f, to_db(lo), to_db(hi), color=col, alpha=0.2, lw=0, label=f"{name} ±{n_std:g}σ",
+                            zorder=1)
+    u = signal_unit(quantity, output)
+    ax.set_ylabel(f"{output + ' ' if output else ''}[dB re 1 {u}]")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_title(title or f"path contributions{' to ' + output if output else ''}", fontsize=9)
+    _mark_band([ax], band)
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(alpha=0.3)
     return _finish(fig, path, close)
 
 

@@ -39,6 +39,42 @@ where ``σ`` is small against the distance of ``B Y Bᵀ + Γ`` from
 singularity (lightly damped coupled resonances): :func:`monte_carlo` shows
 where it does not.
 
+**Gain errors** (correlated within a line, :class:`FRFUncertainty`
+``output_gain``/``input_gain``): one complex circular factor ``ε_j`` per
+output channel (sensor calibration) and line with ``δH[j, l] = H[j, l] ε_j``
+along its whole row, or ``ε_l`` per input along its column, independent of
+the rest. Then ``δY_C = L diag(ε) H R`` (rows) and ``(L H) diag(ε) R``
+(columns), so ``var += Σ_j s_j² |L_oj|² |(H R)_ji|²`` and
+``Σ_l s_l² |(L H)_ol|² |R_li|²``.
+
+**Covariance** (``propagate(..., covariance=True)``): ``E[δy δyᴴ]`` of the
+flattened outputs × inputs ``a = (o, i)`` from the same ``L``, ``R``:
+``cov[a, b] = Σ_S Σ_kl L_ok R_li var_kl conj(L_o'k R_li')`` (and the gain
+terms alike), as ``P = L_ok conj(L_o'k)`` and ``Q = R_li conj(R_li')``
+products over the stacked lines. The sandwich runs in numpy on real
+batched GEMMs over cache-sized line chunks, the rows/columns read as views
+where their FRF positions are contiguous (memory-bound glue: its cost is
+reading the block once); a :meth:`FRFUncertainty.relative` model keeps the
+FRF and the level, so only the entries read get a variance.
+
+**The rest of the chain** (first order, from the covariance of ``δY_C``
+or the same ``L``/``R`` — one factorisation per line):
+
+- transmissibilities (:func:`propagate_transmissibility`): the interface
+  force transmissibility ``δλ = Z B δY R``; the motion transmissibility
+  ``T = Y_C[o, i] Y_C[i, i]⁻¹``, ``δT = (δY_C[o, i] − T δY_C[i, i])
+  Y_C[i, i]⁻¹`` through the joint covariance of the rows ``o ∪ i`` (they
+  share the FRF errors): ``cov T = J C Jᴴ``;
+- response PSD (:func:`propagate_response_psd`): ``δS = δH S_in Hᴴ +
+  H S_in δHᴴ``, with ``z = vec δH`` circular ``cov S = J₁ C J₁ᴴ + J₂ C̄ J₂ᴴ``;
+- path contributions (:func:`propagate_contributions`): ``c_k = −x_k
+  (λ f)_k``, ``δc_k = −(δY[o, :] B_kᵀ (λ f)_k + x_k (Z B)_k δY R f)``, a
+  linear form ``Σ_jl G_kjl δY_jl`` per substructure; connections and the
+  total sum their pairs' ``G`` (so their std carries the correlation);
+- virtual points (:func:`propagate_vpt`): ``Y_q = A_u Y A_fᵀ`` with the
+  fixed transformations (:meth:`fbsfast.VPT.operators`, per line with
+  per-line weights): ``var Y_q = |A_u|² var |A_f|²ᵀ``.
+
 **Blocked forces** (:func:`propagate_blocked_forces`, :mod:`fbsfast.tpa`):
 ``f = X u`` with ``X`` the regularised pseudo-inverse of ``H`` at its chosen
 parameter; ``δf = X (δu − δH f) + G δHᴴ r`` with the residual

@@ -360,6 +360,11 @@ def test_gain_errors_propagate_with_their_correlation_as_a_numpy_monte_carlo():
     marg = U.FRFUncertainty(uA.marginal_variance)                # same entry variances, independent
     indep = U.propagate(asm, outs, ins, {"A": marg, "B": U.FRFUncertainty(uB.marginal_variance)})
     assert np.max(np.abs(indep.std / ref - 1)) > 10 * se
+    # the core's Monte Carlo samples the gains too: its std agrees with the numpy one within both MC errors
+    mc = U.monte_carlo(asm, outs, ins, {"A": uA, "B": uB}, n=n, seed=2)
+    assert np.max(np.abs(mc.std / ref - 1)) < 5 * np.sqrt(2) * se, (mc.std / ref).min()
+    mc_indep = U.monte_carlo(asm, outs, ins, {"A": marg, "B": U.FRFUncertainty(uB.marginal_variance)}, n=n, seed=2)
+    assert np.max(np.abs(mc_indep.std / ref - 1)) > 10 * se
 
 
 def test_gain_errors_in_the_interface_forces_match_a_numpy_monte_carlo():
@@ -399,8 +404,9 @@ def test_bad_gain_input_is_named(ds):
         U.FRFUncertainty.relative(B, -0.01)
     g = U.FRFUncertainty.gain(B, outputs=np.full(no, 0.01))
     assert np.all(g.variance == 0) and "gains=output" in repr(g)
-    with pytest.raises(ValueError, match="has gain errors, which this function does not sample"):
-        U.monte_carlo(asm, OUTS, INS, {"B": g}, n=10)
+    with pytest.raises(ValueError, match="frf_uncertainty has gain errors; blocked forces propagate"):
+        U.propagate_blocked_forces(B, fbsfast.Operating(B.freq, np.ones((B.n_lines, no, 1)), B.outputs),
+                                   frf_uncertainty=g)
     with pytest.raises(ValueError, match="no covariance"):
         U.propagate(asm, OUTS, INS, {"B": g}).correlation()
 

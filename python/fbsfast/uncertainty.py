@@ -1134,7 +1134,9 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
     Each sample perturbs every needed entry of each uncertain substructure
     (its rows at the outputs and interface, columns at the inputs and
     interface) by an independent complex circular Gaussian of variance
-    ``E|δH|²``: the perturbation enters the blocks of the interface problem
+    ``E|δH|²`` and, where the model has gain errors, by ``H[j, l] (ε_j +
+    ε_l)`` with one circular Gaussian gain error per output channel and per
+    input (the row's or column's common factor): the perturbation enters the blocks of the interface problem
     through the same signed Boolean maps as the FRF itself, and each
     (sample, line) is solved like a coupling line. A task is one line with
     all its samples, so mean, standard deviations and percentiles are
@@ -1171,7 +1173,7 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
         raise ValueError(f"seed must be an integer in [0, 2**64) or None, got {seed!r}")
     t0 = time.perf_counter()
-    unc = _checked(asm, uncertainty)
+    unc = _checked(asm, uncertainty, gains=True)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     nominal = asm.couple(out_names, in_names, options=opts)
@@ -1182,8 +1184,17 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
         if not part.rows or not part.cols:
             continue
         sign = -1.0 if asm.is_negated(part.name) else 1.0
-        std = np.ascontiguousarray(np.sqrt(_gathered(unc[part.name], part)))
-        parts.append((*_maps(part, p, qn, sign), std, None, None, None))
+        u = unc[part.name]
+        independent = u._var is not None or u._level is not None
+        std = np.ascontiguousarray(np.sqrt(_gathered(u, part))) if independent else None
+        H = rg = cg = None
+        if u.has_gains:    # the gains multiply the model's nominal FRF at the part's entries
+            H = np.ascontiguousarray(u._H[:, part.row_pos][:, :, part.col_pos], dtype=complex)
+            if u._out_gain2 is not None:
+                rg = np.ascontiguousarray(u.output_gain[:, part.row_pos], dtype=float)
+            if u._in_gain2 is not None:
+                cg = np.ascontiguousarray(u.input_gain[:, part.col_pos], dtype=float)
+        parts.append((*_maps(part, p, qn, sign), std, H, rg, cg))
     mean, std, mstd, pct, samples = _core.monte_carlo(C, X, Yy, D, parts, int(n), int(seed),
                                                       bool(common_random_numbers), list(levels),
                                                       bool(keep_samples), opts)

@@ -169,6 +169,11 @@ pub struct Factorizer {
     qr_block: Mat<c64>,
     q: Mat<c64>,
     r: Mat<c64>,
+    /// Whether `q` holds the thin `Q` of the current line (formed on first
+    /// need: a few right-hand sides are cheaper through the reflectors).
+    q_formed: bool,
+    /// `Qᴴ y` of a tall line applied through the reflectors.
+    qy: Mat<c64>,
     factors: Factors,
     buf: MemBuffer,
 }
@@ -233,6 +238,11 @@ impl Factorizer {
                     big, bs, k,
                 ),
             );
+            req.push(
+                householder::apply_block_householder_sequence_transpose_on_the_left_in_place_scratch::<
+                    c64,
+                >(big, bs, max_rhs.max(1)),
+            );
         }
         let lu_dim = if square { m } else { 0 };
         // the largest buffers first: once they fit, the k-vectors do
@@ -265,6 +275,8 @@ impl Factorizer {
             qr_block: workspace::mat(if square { 0 } else { bs }, qk)?,
             q: workspace::mat(big, qk)?,
             r: workspace::mat(qk, qk)?,
+            q_formed: false,
+            qy: workspace::mat(if m > n { m } else { 0 }, max_rhs.max(1))?,
             factors: Factors::Svd,
             buf: workspace::buffer(StackReq::any_of(&req))?,
         })
@@ -435,7 +447,24 @@ impl Factorizer {
         if !certified {
             return None;
         }
-        // the thin Q, formed once: applying it is then a GEMM
+        self.q_formed = false;
+        self.factors = Factors::Qr;
+        self.rank = k;
+        self.scale = None;
+        Some(LineInfo {
+            rank: k,
+            cond: cond1,
+            used: Used::Qr,
+        })
+    }
+
+    /// The thin `Q` of the current QR line, formed once (a Householder
+    /// product of `k` columns): applying it is then a GEMM.
+    fn form_q(&mut self) {
+        if self.q_formed {
+            return;
+        }
+        let k = self.m.min(self.n);
         self.q.fill(c64::new(0.0, 0.0));
         for i in 0..k {
             self.q[(i, i)] = c64::new(1.0, 0.0);
@@ -448,14 +477,7 @@ impl Factorizer {
             Par::Seq,
             MemStack::new(&mut self.buf),
         );
-        self.factors = Factors::Qr;
-        self.rank = k;
-        self.scale = None;
-        Some(LineInfo {
-            rank: k,
-            cond: cond1,
-            used: Used::Qr,
-        })
+        self.q_formed = true;
     }
 
     /// Thin SVD of `c` with its vectors and the truncation of eq. 4.25.
@@ -761,8 +783,24 @@ impl Factorizer {
                     stack,
                 );
             }
+            Factors::Qr if self.m > self.n && !self.q_formed && self.reflect_right(q) => {
+                // R⁻¹ (Qᴴ y), Qᴴ y by the reflectors themselves
+                let mut t = self.qy.as_mut().subcols_mut(0, q);
+                t.copy_from(y);
+                householder::apply_block_householder_sequence_transpose_on_the_left_in_place_with_conj(
+                    self.qr.as_ref(),
+                    self.qr_block.as_ref(),
+                    Conj::Yes,
+                    t.rb_mut(),
+                    Par::Seq,
+                    MemStack::new(&mut self.buf),
+                );
+                w.copy_from(t.rb().subrows(0, self.n));
+                solve_upper_triangular_in_place(self.r.as_ref(), w, Par::Seq);
+            }
             Factors::Qr if self.m > self.n => {
                 // R⁻¹ (Qᴴ y)
+                self.form_q();
                 matmul(
                     w.rb_mut(),
                     Accum::Replace,
@@ -775,6 +813,7 @@ impl Factorizer {
             }
             Factors::Qr => {
                 // Q (R⁻ᴴ y)
+                self.form_q();
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, self.m, q);
                 t.copy_from(y);
                 solve_lower_triangular_in_place(self.r.as_ref().adjoint(), t.rb_mut(), Par::Seq);
@@ -836,6 +875,14 @@ impl Factorizer {
         }
     }
 
+    /// Whether `Qᴴ y` for `q` columns of a tall QR line is cheaper through
+    /// the reflectors (about `(2m − n) n q` multiply-adds) than by forming
+    /// `Q` (`(m − n/3) n²`) and a GEMM (`m n q`).
+    fn reflect_right(&self, q: usize) -> bool {
+        let (m, n, q) = (self.m as f64, self.n as f64, q as f64);
+        (2.0 * m - n) * n * q < (m - n / 3.0) * n * n + m * n * q
+    }
+
     /// `w = x Cc⁺` (for `Cc` m × n: `x` is p × n, `w` is p × m).
     pub fn solve_left(&mut self, x: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
         let p = x.nrows();
@@ -857,6 +904,7 @@ impl Factorizer {
             }
             Factors::Qr if self.m > self.n => {
                 // (x R⁻¹) Qᴴ: t R = x is Rᵀ tᵀ = xᵀ
+                self.form_q();
                 let mut t = self.tmp.as_mut().submatrix_mut(0, 0, self.n, p);
                 t.copy_from(x.transpose());
                 solve_lower_triangular_in_place(self.r.as_ref().transpose(), t.rb_mut(), Par::Seq);
@@ -871,6 +919,7 @@ impl Factorizer {
             }
             Factors::Qr => {
                 // (x Q) R⁻ᴴ: w Rᴴ = s is conj(R) wᵀ = sᵀ
+                self.form_q();
                 matmul(
                     w.rb_mut(),
                     Accum::Replace,
@@ -954,6 +1003,7 @@ impl Factorizer {
             return;
         }
         if self.factors == Factors::Qr {
+            self.form_q();
             if self.m > self.n {
                 // R⁻¹ Qᴴ
                 out.copy_from(self.q.as_ref().adjoint());

@@ -25,7 +25,7 @@ use crate::parallel::for_each_line;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
 use crate::workspace;
 use faer::linalg::matmul::matmul;
-use faer::prelude::Reborrow;
+use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, Par};
 
 /// The SEMM type.
@@ -62,6 +62,8 @@ struct Work {
     /// the whole line.
     yr: Mat<c64>,
     yc: Mat<c64>,
+    /// The positions among `cols` of the columns solved for.
+    rest: Vec<usize>,
 }
 
 fn every(idx: &[usize], n: usize) -> bool {
@@ -144,7 +146,12 @@ pub fn semm(
     // the compatibility operator: Y[b_o, :] (fully extended) or Y_rem
     let an = if full { ni } else { nm };
     let lines = LinesMut::new(out, nf);
-    let (rows_all, cols_all) = (every(at.rows, no), every(at.cols, ni));
+    let rows_all = every(at.rows, no);
+    // the impact index of each parent column (usize::MAX: not an impact)
+    let mut impact_of = vec![usize::MAX; ni];
+    for (k, &c) in ib.iter().enumerate() {
+        impact_of[c] = k;
+    }
     let yr_shape = match (full, rows_all) {
         (true, true) => (0, 0),
         (true, false) => (nr, ni),
@@ -166,7 +173,8 @@ pub fn semm(
             b: workspace::mat(nm, ncol)?,
             p: workspace::mat(nr, nm)?,
             yr: workspace::mat(yr_shape.0, yr_shape.1)?,
-            yc: workspace::mat(if full && !cols_all { no } else { 0 }, ncol)?,
+            yc: workspace::mat(if full { no } else { 0 }, ncol)?,
+            rest: workspace::vec(ncol, 0usize)?,
         })
     };
     let one = c64::new(1.0, 0.0);
@@ -208,6 +216,7 @@ pub fn semm(
             p,
             yr,
             yc,
+            rest,
         } = w;
         fc.apply_or_refactor(li, a.as_ref(), line, what, |f| {
             f.solve_right(d.as_ref(), x.as_mut());
@@ -223,21 +232,50 @@ pub fn semm(
                 }
             }
             let li = fe.factor(e.as_ref(), line)?;
-            let q = if cols_all {
-                yl
-            } else {
-                for (j, &c) in at.cols.iter().enumerate() {
-                    for r in 0..no {
-                        yc[(r, j)] = yl[(r, c)];
-                    }
+            // Y[:, b_i] is the operator itself: where nothing is truncated,
+            // its columns of E⁺ Y are exactly the identity's, and only the
+            // other columns are solved for
+            let exact = li.rank == nm;
+            let mut n_rest = 0;
+            for (j, &c) in at.cols.iter().enumerate() {
+                if exact && impact_of[c] != usize::MAX {
+                    continue;
                 }
-                yc.as_ref()
-            };
+                rest[n_rest] = j;
+                for r in 0..no {
+                    yc[(r, n_rest)] = yl[(r, c)];
+                }
+                n_rest += 1;
+            }
+            let q = yc.as_ref().subcols(0, n_rest);
+            let mut br = b.as_mut().subcols_mut(0, n_rest);
             fe.apply_or_refactor(li, e.as_ref(), line, what, |f| {
-                f.solve_right(q, b.as_mut());
-                Ok(b.col_iter()
+                f.solve_right(q, br.rb_mut());
+                Ok(br
+                    .rb()
+                    .col_iter()
                     .all(|c| c.iter().all(|z| z.re.is_finite() && z.im.is_finite())))
             })?;
+            // spread the solved columns to their places (from the right: a
+            // column never moves left), the identity's in between
+            for t in (0..n_rest).rev() {
+                let j = rest[t];
+                if j != t {
+                    for i in 0..nm {
+                        b[(i, j)] = b[(i, t)];
+                    }
+                }
+            }
+            if exact {
+                for (j, &c) in at.cols.iter().enumerate() {
+                    let k = impact_of[c];
+                    if k != usize::MAX {
+                        for i in 0..nm {
+                            b[(i, j)] = c64::new(if i == k { 1.0 } else { 0.0 }, 0.0);
+                        }
+                    }
+                }
+            }
         } else {
             for (k, &r) in ob.iter().enumerate() {
                 let gk = g(k);

@@ -64,6 +64,8 @@ struct Work {
     yc: Mat<c64>,
     /// The positions among `cols` of the columns solved for.
     rest: Vec<usize>,
+    /// `P B` of those columns.
+    pb: Mat<c64>,
 }
 
 fn every(idx: &[usize], n: usize) -> bool {
@@ -146,7 +148,7 @@ pub fn semm(
     // the compatibility operator: Y[b_o, :] (fully extended) or Y_rem
     let an = if full { ni } else { nm };
     let lines = LinesMut::new(out, nf);
-    let rows_all = every(at.rows, no);
+    let (rows_all, cols_all) = (every(at.rows, no), every(at.cols, ni));
     // the impact index of each parent column (usize::MAX: not an impact)
     let mut impact_of = vec![usize::MAX; ni];
     for (k, &c) in ib.iter().enumerate() {
@@ -175,6 +177,7 @@ pub fn semm(
             yr: workspace::mat(yr_shape.0, yr_shape.1)?,
             yc: workspace::mat(if full { no } else { 0 }, ncol)?,
             rest: workspace::vec(ncol, 0usize)?,
+            pb: workspace::mat(if full { nr } else { 0 }, ncol)?,
         })
     };
     let one = c64::new(1.0, 0.0);
@@ -217,12 +220,15 @@ pub fn semm(
             yr,
             yc,
             rest,
+            pb,
         } = w;
         fc.apply_or_refactor(li, a.as_ref(), line, what, |f| {
             f.solve_right(d.as_ref(), x.as_mut());
             Ok(x.col_iter()
                 .all(|c| c.iter().all(|z| z.re.is_finite() && z.im.is_finite())))
         })?;
+        // (columns solved, whether the impacts' columns are the identity's)
+        let mut split = None;
         // B = E⁺ Q: the equilibrium operator Y[:, b_i] applied to Y[:, cols]
         // (fully extended), or Y_rem⁺ (√w Y[b_o, cols]) (basic)
         if let Some(fe) = fe {
@@ -256,26 +262,7 @@ pub fn semm(
                     .col_iter()
                     .all(|c| c.iter().all(|z| z.re.is_finite() && z.im.is_finite())))
             })?;
-            // spread the solved columns to their places (from the right: a
-            // column never moves left), the identity's in between
-            for t in (0..n_rest).rev() {
-                let j = rest[t];
-                if j != t {
-                    for i in 0..nm {
-                        b[(i, j)] = b[(i, t)];
-                    }
-                }
-            }
-            if exact {
-                for (j, &c) in at.cols.iter().enumerate() {
-                    let k = impact_of[c];
-                    if k != usize::MAX {
-                        for i in 0..nm {
-                            b[(i, j)] = c64::new(if i == k { 1.0 } else { 0.0 }, 0.0);
-                        }
-                    }
-                }
-            }
+            split = Some((n_rest, exact));
         } else {
             for (k, &r) in ob.iter().enumerate() {
                 let gk = g(k);
@@ -306,12 +293,46 @@ pub fn semm(
         // SAFETY: the driver hands out each line once.
         let dst = unsafe { lines.line(line) };
         let mut o = row_major_mut(dst, nr, ncol);
-        for (i, &r) in at.rows.iter().enumerate() {
-            for (j, &c) in at.cols.iter().enumerate() {
-                o[(i, j)] = yl[(r, c)];
+        if rows_all && cols_all {
+            o.copy_from(yl);
+        } else {
+            for (i, &r) in at.rows.iter().enumerate() {
+                for (j, &c) in at.cols.iter().enumerate() {
+                    o[(i, j)] = yl[(r, c)];
+                }
             }
         }
-        matmul(o, Accum::Add, p.rb(), b.rb(), -one, Par::Seq);
+        match split {
+            Some((n_rest, exact)) => {
+                // Y − P B with B's solved columns compact in b and, where
+                // exact, the impacts' columns of B the identity's: P itself
+                let mut t = pb.as_mut().subcols_mut(0, n_rest);
+                matmul(
+                    t.rb_mut(),
+                    Accum::Replace,
+                    p.rb(),
+                    b.rb().subcols(0, n_rest),
+                    one,
+                    Par::Seq,
+                );
+                for (k, &j) in rest[..n_rest].iter().enumerate() {
+                    for i in 0..nr {
+                        o[(i, j)] -= t[(i, k)];
+                    }
+                }
+                if exact {
+                    for (j, &c) in at.cols.iter().enumerate() {
+                        let k = impact_of[c];
+                        if k != usize::MAX {
+                            for i in 0..nr {
+                                o[(i, j)] -= p[(i, k)];
+                            }
+                        }
+                    }
+                }
+            }
+            None => matmul(o, Accum::Add, p.rb(), b.rb(), -one, Par::Seq),
+        }
         if !all_finite_slice(dst) {
             return Err(FbsError::Overflow {
                 what: what.into(),

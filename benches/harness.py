@@ -296,23 +296,30 @@ class ErrorCheck:
 # Cases
 # ======================================================================================
 
+def describe_target(text: str, value: float, threshold: float, unit: str) -> str:
+    """One target as the report writes it (the one home of its format)."""
+    if unit == "x":
+        return f"{text}: {value:.2f}x (target >= {threshold:g}x)"
+    if unit == "x_max":
+        return f"{text}: {value:.2f}x (target <= {threshold:g}x)"
+    if unit == "s":
+        return f"{text}: {value:.1f} s (target <= {threshold:g} s)"
+    return f"{text}: {value:.1f} MB (target <= {threshold:.1f} MB)"
+
+
 @dataclass
 class Target:
     text: str
     value: float
     threshold: float
-    unit: str                     # "x" (speed-up, >=), "MB" (memory, <=) or "s" (time, <=)
+    unit: str                     # "x" (speed-up, >=), "x_max" (cost ratio, <=), "MB" (memory, <=), "s" (time, <=)
 
     @property
     def met(self) -> bool:
         return self.value >= self.threshold if self.unit == "x" else self.value <= self.threshold
 
     def describe(self) -> str:
-        if self.unit == "x":
-            return f"{self.text}: {self.value:.2f}x (target >= {self.threshold:g}x)"
-        if self.unit == "s":
-            return f"{self.text}: {self.value:.1f} s (target <= {self.threshold:g} s)"
-        return f"{self.text}: {self.value:.1f} MB (target <= {self.threshold:.1f} MB)"
+        return describe_target(self.text, self.value, self.threshold, self.unit)
 
 
 @dataclass

@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_info
 import fbsfast
 import scaling as scaling_mod
 from env import OPENBLAS_OVERRIDES, REEXEC_MARKER
-from harness import MB, MD_BEGIN, MD_END, NOISY_SPREAD, Bench, CaseResult, PeakMemory
+from harness import MB, MD_BEGIN, MD_END, NOISY_SPREAD, Bench, CaseResult, PeakMemory, describe_target
 
 HERE = Path(__file__).resolve().parent
 SCALING_PNG = "scaling.png"
@@ -276,9 +276,7 @@ def markdown_block(doc: dict[str, Any]) -> str:
             if c["spread"] is not None and c["spread"] > NOISY_SPREAD:
                 out.append(f"- noisy: {c['name']}: second-best run {c['spread']:.2f}x the best")
         for t in case["targets"]:
-            desc = (f"{t['text']}: {t['value']:.2f}x (target >= {t['threshold']:g}x)" if t["unit"] == "x" else
-                    f"{t['text']}: {t['value']:.1f} s (target <= {t['threshold']:g} s)" if t["unit"] == "s" else
-                    f"{t['text']}: {t['value']:.1f} MB (target <= {t['threshold']:.1f} MB)")
+            desc = describe_target(t["text"], t["value"], t["threshold"], t["unit"])
             out.append(f"- {'**met**' if t['met'] else '**MISSED**'}: {desc}")
         for n in case["notes"]:
             out.append(f"- {n}")

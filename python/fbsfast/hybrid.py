@@ -33,9 +33,14 @@ With ``D = Y_rem − Y_ov`` and ``A⁺`` the Moore–Penrose pseudo-inverse, per
   every line: the weakest directions of each operator, where the inverse
   amplifies the overlay's noise most, are left out of the fit.
 
-Every pseudo-inverse product is one call of the Rust coupling kernel
-``x · C⁺ · y`` (:func:`fbsfast.kernel`), parallel over lines; Python only
-gathers the blocks and subtracts.
+One fused Rust pass over the lines computes ``Y_SEMM`` (``fbsfast-core``'s
+``hybrid`` module): per line the operators and ``D`` are formed from ``Y`` in
+the task's workspace (no gathered copies in memory), each pseudo-inverse is
+applied through the kernels' factorisation policy — a certified thin QR for
+a full-rank rectangular operator (the same answer as the SVD pseudo-inverse
+to rounding), the truncated SVD otherwise — and the products run through the
+thin impact side: ``(Y · Y[b_o, :]⁺ D) · (Y[:, b_i]⁺ Y)``, whose columns at
+the impacts are exactly the identity's where nothing is truncated.
 
 Per-line channel *weights* ``w`` (``(n_lines, n_channels)``, ≥ 0) scale the
 compatibility equations' rows by ``√w``: ``(√W C)⁺ √W D`` is the weighted

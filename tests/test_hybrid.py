@@ -348,3 +348,27 @@ def test_basic_semm_is_the_lm_fbs_coupling_of_parent_removed_and_overlay(fe):
     Bu = np.block([[P, -eye, zero], [np.zeros((nb, N)), eye, -eye]])
     coupled = fbsfast.lm_fbs([num.data, -rem, ov.data], Bu, rtol=1e-13)[:, :N, :N]
     assert _rel(hybrid.semm(num, ov, kind="basic").data, coupled) < 1e-10
+
+
+def test_the_core_semm_names_bad_positions_and_weights():
+    """A direct ``_core.semm`` caller gets errors naming the argument, never a panic."""
+    from fbsfast import _core
+    from fbsfast.options import SolveOptions
+
+    rng = np.random.default_rng(3)
+    Y = rng.standard_normal((4, 6, 5)) + 1j * rng.standard_normal((4, 6, 5))
+    ov = Y[:, :3, :2].copy()
+    idx = np.arange
+    opts = SolveOptions()
+    with pytest.raises(ValueError, match="channels"):
+        _core.semm(Y, ov, np.array([0, 1, 9]), idx(2), idx(6), idx(5), "fully-extend", None, opts, opts)
+    with pytest.raises(ValueError, match="overlay"):
+        _core.semm(Y, ov[:, :2], idx(3), idx(2), idx(6), idx(5), "fully-extend", None, opts, opts)
+    with pytest.raises(ValueError, match="weights"):
+        _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "basic", -np.ones((4, 3)), opts, opts)
+    with pytest.raises(ValueError, match="kind"):
+        _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "extended", None, opts, opts)
+    bad = Y.copy()
+    bad[2, 1, 1] = np.nan
+    with pytest.raises(ValueError, match="line 2"):
+        _core.semm(bad, ov, idx(3), idx(2), idx(6), idx(5), "fully-extend", None, opts, opts)

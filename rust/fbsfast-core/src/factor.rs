@@ -26,6 +26,9 @@ use crate::scaling::Pow2;
 use crate::truncation::Truncation;
 use crate::workspace;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::{
+    cholesky_in_place, cholesky_in_place_scratch, LltRegularization,
+};
 use faer::linalg::householder;
 use faer::linalg::lu::partial_pivoting::{
     factor as lu_factor, inverse as lu_inverse, solve as lu_solve,
@@ -77,6 +80,12 @@ impl Default for SolveOptions {
 /// value, on top of the norm-equivalence bounds: it covers a condition
 /// estimate up to 100 times below the true 1-norm condition number.
 pub const CERTIFY_MARGIN: f64 = 100.0;
+
+/// The largest `10 n κ̂₁(R₁)` for which a line of `method="pinv"` is
+/// factored by CholeskyQR2 (two Cholesky QR passes, Yamamoto et al., ETNA
+/// 44, 2015: orthogonal to rounding for `κ(H) ≲ ε^{-1/2}`; this bound keeps
+/// a wide margin below it). Above it the Householder QR runs.
+pub const CHOLQR2_COND: f64 = 1e6;
 
 /// `Method::Lu` treats a line as numerically singular, and uses the SVD,
 /// above this 1-norm condition estimate (about `0.01 / ε`).
@@ -174,6 +183,11 @@ pub struct Factorizer {
     q_formed: bool,
     /// `Qᴴ y` of a tall line applied through the reflectors.
     qy: Mat<c64>,
+    /// The two Cholesky factors of CholeskyQR2 (tall lines, `m ≥ 3n`) and
+    /// their product.
+    l1: Mat<c64>,
+    l2: Mat<c64>,
+    l12: Mat<c64>,
     factors: Factors,
     buf: MemBuffer,
 }
@@ -243,8 +257,10 @@ impl Factorizer {
                     c64,
                 >(big, bs, max_rhs.max(1)),
             );
+            req.push(cholesky_in_place_scratch::<c64>(k, par, Default::default()));
         }
         let lu_dim = if square { m } else { 0 };
+        let chol = if m >= 3 * n { n } else { 0 };
         // the largest buffers first: once they fit, the k-vectors do
         let (u, v) = (workspace::mat(m, k)?, workspace::mat(n, k)?);
         Ok(Self {
@@ -277,6 +293,9 @@ impl Factorizer {
             r: workspace::mat(qk, qk)?,
             q_formed: false,
             qy: workspace::mat(if m > n { m } else { 0 }, max_rhs.max(1))?,
+            l1: workspace::mat(chol, chol)?,
+            l2: workspace::mat(chol, chol)?,
+            l12: workspace::mat(chol, chol)?,
             factors: Factors::Svd,
             buf: workspace::buffer(StackReq::any_of(&req))?,
         })
@@ -415,6 +434,11 @@ impl Factorizer {
     fn factor_qr(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
         let (m, n) = (self.m, self.n);
         let k = m.min(n);
+        if m >= 3 * n {
+            if let Some(info) = self.factor_cholqr2(c) {
+                return Some(info);
+            }
+        }
         if m > n {
             self.qr.copy_from(c);
         } else {
@@ -438,15 +462,10 @@ impl Factorizer {
             }
         }
         let (norm1, inv_norm1) = triangular_norms1(self.r.as_ref());
-        let cond1 = norm1 * inv_norm1;
-        let t = &self.opts.truncation;
-        let kf = k as f64;
-        let certified = cond1.is_finite()
-            && t.keeps_every_count(k)
-            && CERTIFY_MARGIN * (t.atol * kf.sqrt() * inv_norm1 + t.rtol * kf * cond1) < 1.0;
-        if !certified {
+        if !self.qr_keeps_all(k, norm1, inv_norm1) {
             return None;
         }
+        let cond1 = norm1 * inv_norm1;
         self.q_formed = false;
         self.factors = Factors::Qr;
         self.rank = k;
@@ -454,6 +473,99 @@ impl Factorizer {
         Some(LineInfo {
             rank: k,
             cond: cond1,
+            used: Used::Qr,
+        })
+    }
+
+    /// Whether the truncation keeps every singular value of a line whose
+    /// triangular factor has the 1-norms `norm1`, `inv_norm1` (the rule of
+    /// [`Self::lu_agrees_with_pinv`] with `k` and the [`CERTIFY_MARGIN`]).
+    fn qr_keeps_all(&self, k: usize, norm1: f64, inv_norm1: f64) -> bool {
+        let t = &self.opts.truncation;
+        let kf = k as f64;
+        let cond1 = norm1 * inv_norm1;
+        cond1.is_finite()
+            && t.keeps_every_count(k)
+            && CERTIFY_MARGIN * (t.atol * kf.sqrt() * inv_norm1 + t.rtol * kf * cond1) < 1.0
+    }
+
+    /// CholeskyQR2 of a tall `c` (Yamamoto et al., ETNA 44, 2015): `G = CᴴC
+    /// = L₁L₁ᴴ`, `Q₁ = C L₁⁻ᴴ`, `Q₁ᴴQ₁ = L₂L₂ᴴ`, `Q = Q₁ L₂⁻ᴴ`, `R = L₂ᴴL₁ᴴ`:
+    /// GEMMs and two small Cholesky factors instead of Householder
+    /// reflections, `Q` formed on the way; where `R₁ = L₁ᴴ` is certified by
+    /// [`CHOLQR2_COND`] (orthogonal to rounding) and the truncation keeps
+    /// everything. `None`: the Householder QR decides.
+    fn factor_cholqr2(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
+        let n = self.n;
+        let one = c64::new(1.0, 0.0);
+        let reg0 = LltRegularization {
+            dynamic_regularization_delta: 0.0,
+            dynamic_regularization_epsilon: 0.0,
+        };
+        matmul(
+            self.l1.as_mut(),
+            Accum::Replace,
+            c.adjoint(),
+            c,
+            one,
+            Par::Seq,
+        );
+        let stack = MemStack::new(&mut self.buf);
+        cholesky_in_place(self.l1.as_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
+        zero_strict_upper(self.l1.as_mut());
+        self.r.copy_from(self.l1.as_ref().adjoint());
+        let (n1, inv1) = triangular_norms1(self.r.as_ref());
+        let kappa1 = n1 * inv1;
+        let certified = kappa1.is_finite()
+            && 10.0 * n as f64 * kappa1 <= CHOLQR2_COND
+            && self.qr_keeps_all(n, n1, inv1);
+        if !certified {
+            return None;
+        }
+        // Q₁ L₁ᴴ = C is conj(L₁) Q₁ᵀ = Cᵀ
+        self.q.copy_from(c);
+        solve_lower_triangular_in_place(
+            self.l1.as_ref().conjugate(),
+            self.q.as_mut().transpose_mut(),
+            Par::Seq,
+        );
+        matmul(
+            self.l2.as_mut(),
+            Accum::Replace,
+            self.q.as_ref().adjoint(),
+            self.q.as_ref(),
+            one,
+            Par::Seq,
+        );
+        let stack = MemStack::new(&mut self.buf);
+        cholesky_in_place(self.l2.as_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
+        zero_strict_upper(self.l2.as_mut());
+        solve_lower_triangular_in_place(
+            self.l2.as_ref().conjugate(),
+            self.q.as_mut().transpose_mut(),
+            Par::Seq,
+        );
+        // R = L₂ᴴ L₁ᴴ = (L₁ L₂)ᴴ
+        matmul(
+            self.l12.as_mut(),
+            Accum::Replace,
+            self.l1.as_ref(),
+            self.l2.as_ref(),
+            one,
+            Par::Seq,
+        );
+        self.r.copy_from(self.l12.as_ref().adjoint());
+        let (n1, inv1) = triangular_norms1(self.r.as_ref());
+        if !self.qr_keeps_all(n, n1, inv1) {
+            return None;
+        }
+        self.q_formed = true;
+        self.factors = Factors::Qr;
+        self.rank = n;
+        self.scale = None;
+        Some(LineInfo {
+            rank: n,
+            cond: n1 * inv1,
             used: Used::Qr,
         })
     }
@@ -1215,6 +1327,15 @@ pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
     solve_upper_triangular_in_place(r, alt.as_mut(), Par::Seq);
     let alt1: f64 = (0..n).map(|i| alt[(i, 0)].norm()).sum::<f64>() * 2.0 / (3.0 * n as f64);
     (norm1, est.max(alt1))
+}
+
+/// Zero the strictly upper part of a (Cholesky) factor faer leaves unspecified.
+fn zero_strict_upper(mut l: MatMut<'_, c64>) {
+    for j in 1..l.ncols() {
+        for i in 0..j.min(l.nrows()) {
+            l[(i, j)] = c64::new(0.0, 0.0);
+        }
+    }
 }
 
 /// The 1-norm (largest column sum of moduli) of a matrix.

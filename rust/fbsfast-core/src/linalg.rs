@@ -404,9 +404,18 @@ pub(crate) mod tests {
     /// either side; a rank-deficient line still takes the SVD.
     #[test]
     fn rectangular_lines_by_qr_match_the_svd() {
-        for (m, n) in [(9usize, 4usize), (4, 9)] {
-            let nf = 3;
+        // 16 × 4: CholeskyQR2 (m ≥ 3n); 9 × 4 and 4 × 9: Householder
+        for (m, n) in [(9usize, 4usize), (4, 9), (16, 4)] {
+            let nf = 4;
             let mut cd = random_stack([nf, m, n], 21);
+            // line 3: graded columns (κ ≈ 1e6): past CholeskyQR2's bound, still certified for the QR
+            if m > n {
+                for i in 0..m {
+                    for j in 0..n {
+                        cd[(3 * m + i) * n + j] *= 10f64.powi(-2 * j as i32);
+                    }
+                }
+            }
             // line 2: rank 2 (rows or columns repeated)
             for i in 0..m {
                 for j in 2..n {
@@ -426,6 +435,7 @@ pub(crate) mod tests {
                     kernel(&x, &c, &y, &SolveOptions::default(), &mut fast, false, 2).unwrap();
                 kernel(&x, &c, &y, &SolveOptions::default(), &mut slow, true, 1).unwrap();
                 assert_eq!(info.lines[0].used, Used::Qr, "{m}x{n}");
+                assert_eq!(info.lines[3].used, Used::Qr, "{m}x{n} graded");
                 assert_eq!(info.lines[2].used, Used::Svd, "{m}x{n}");
                 assert_eq!(info.lines[2].rank, 2);
                 let scale = slow.iter().map(|z| z.norm()).fold(0.0, f64::max);

@@ -3,11 +3,7 @@
 
 use super::*;
 
-/// The largest `10 n κ̂₁(R₁)` for which a line of `method="pinv"` is
-/// factored by CholeskyQR2 (two Cholesky QR passes, Yamamoto et al., ETNA
-/// 44, 2015: orthogonal to rounding for `κ(H) ≲ ε^{-1/2}`; this bound keeps
-/// a wide margin below it). Above it the Householder QR runs.
-pub const CHOLQR2_COND: f64 = 1e6;
+pub use crate::factor::CHOLQR2_COND;
 
 /// `method="pinv"` on a well-conditioned tall line by CholeskyQR2: `G =
 /// HᴴH = L₁L₁ᴴ`, `Q₁ᴴ = L₁⁻¹Hᴴ`, `Q₁ᴴQ₁ = L₂L₂ᴴ`, `Qᴴ = L₂⁻¹Q₁ᴴ`, `R = L₂ᴴL₁ᴴ`

@@ -90,3 +90,7 @@ def test_noiseless_demo_report_and_3d_view(tmp_path):
     assert "model_3d.html" in r["files"] and (tmp_path / "model_3d.html").stat().st_size > 1_000_000
     md = (tmp_path / "report.md").read_text()
     assert re.search(r"band 0\.\d+–500 Hz", md) and "[3-D view of the model](model_3d.html)" in md
+    # the confidence bands: an assumed 1 % error on noiseless data, coupled FRFs and path contributions
+    assert r["band_level"] == 0.01 and "1.0% relative random error" in md and "assumed" in md
+    assert "path_contributions_bands.png" in r["files"]
+    assert (tmp_path / "path_contributions_bands.png").stat().st_size > 10_000

@@ -66,14 +66,36 @@ NOISELESS_RTOL = 1e-8
 TOLERANCE_DB = 3.0
 #: lines per conditioning band (symmetrisation and smoothing)
 BAND_LINES = 64
+#: the relative FRF error of the confidence bands of a noiseless demo (a
+#: noisy one uses its own noise level: the generator's error model)
+BAND_ERROR = 0.01
+#: connections drawn with their spread in the path-contribution bands
+BAND_PATHS = 5
 
 
 def _name(o: str, i: str) -> str:
     return f"frf_{o.split('/')[1].replace(':', '_')}__{i.split('/')[1].replace(':', '_')}.png".replace("+", "")
 
 
+def _bands(asm: Any, outs: list[str], ins: list[str], level: float) -> tuple[Any, Any] | None:
+    """First-order ±2σ bands of the coupled FRFs and of the path contributions for a relative
+    error ``level`` of every substructure's FRF (:mod:`fbsfast.uncertainty`); None (with a note)
+    where a line's interface matrix is singular: there is no first-order band."""
+    from . import uncertainty
+
+    unc = {n: uncertainty.FRFUncertainty.relative(asm.substructure(n), level) for n in asm.substructures}
+    try:
+        lin = uncertainty.propagate(asm, outs, ins, unc)
+        spread = uncertainty.propagate_contributions(asm, PATH_OUTPUT, [PATH_INPUT],
+                                                     np.ones((asm.freq.size, 1)), unc)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        print(f"fbsfast demo: no confidence bands ({exc})")
+        return None
+    return lin, spread
+
+
 def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, steps: dict | None,
-           tolerance_db: float | None, floor: Any = None) -> list[str]:
+           tolerance_db: float | None, floor: Any = None, bands: tuple[Any, Any] | None = None) -> list[str]:
     from . import plots, view3d
 
     files = []
@@ -85,9 +107,11 @@ def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, 
         curves = {"fbsfast coupling": Yc.data[:, a, b]}
         if steps:
             curves = {f"coupled: {k}": v.data[:, a, b] for k, v in steps.items()}
+        # the ±2σ band of the raw coupling (the first curve)
+        std = None if bands is None else {next(iter(curves)): bands[0].std[:, a, b]}
         name = _name(o, i)
         plots.frf_figure(f, curves, quantity=Yc.quantity, output=o, input=i, reference=ds.exact.data[:, a, b],
-                         reference_label="exact assembly", path=out / name, close=True)
+                         reference_label="exact assembly", path=out / name, close=True, std=std)
         files.append(name)
     plots.singular_values_figure(f, diag.singular_values, rtol=rtol, path=out / "interface_singular_values.png",
                                  close=True)
@@ -95,6 +119,17 @@ def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, 
     plots.path_figure(pc.ranking, band=(float(f[0]), float(f[-1])), output=pc.output, input=PATH_INPUT,
                       quantity=Yc.quantity, path=out / "path_contributions.png", close=True)
     files.append("path_contributions.png")
+    if bands is not None:
+        sp = bands[1]
+        c = sp.contributions
+        top = [nm for nm, _, _ in c.ranking[:BAND_PATHS]]
+        curves = {"total": c.total, **{nm: c.by_connection[:, c.connection_names.index(nm)] for nm in top}}
+        stds = {"total": sp.total_std,
+                **{nm: sp.by_connection_std[:, c.connection_names.index(nm)] for nm in top}}
+        plots.contributions_figure(f, curves, std=stds, quantity=Yc.quantity, output=pc.output,
+                                   title=f"path contributions to {pc.output} with ±2σ spread",
+                                   path=out / "path_contributions_bands.png", close=True)
+        files.append("path_contributions_bands.png")
     if steps:
         errors = {k: np.max(level_error_db(v.data, ds.exact.data, f), axis=(1, 2))
                   for k, v in {**steps, **({FLOOR_STEP: floor} if floor is not None else {})}.items()}
@@ -295,6 +330,8 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
     advice = diag.advice(threshold=rtol, rtol=rtol) if rtol is not None else None
     step(names[3])
     pc = asm.path_contributions(PATH_OUTPUT, [PATH_INPUT], np.ones((ds.freq.size, 1)))
+    band_level = noise if noise > 0 else BAND_ERROR
+    bands = _bands(asm, list(outs), list(ins), band_level) if plots else None
     step(names[4])
     err_db = _err_db(Yc.data, ds.exact.data)
     rows = []
@@ -308,7 +345,7 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
         floor_summary = {"step": FLOOR_STEP, **error_summary(floor.data, ds.exact.data, ds.freq, tolerance_db)}
     check = _check(ds, coupled, steps, floor_summary, diag, advice, noise, rtol, tolerance_db)
     files = _plots(out, ds, Yc, diag, pc, rtol, coupled if noise > 0 else None,
-                   tolerance_db if noise > 0 else None, floor) if plots else []
+                   tolerance_db if noise > 0 else None, floor, bands) if plots else []
     n = ds.freq.size
     result = {
         "size": size, "lines": n, "body_channels": len(ds.body_channels), "interface_dofs": ds.interface_dofs,
@@ -318,6 +355,7 @@ def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float 
         "conditioning": cond_info, "coupled": coupled, "seed": seed, "floor": floor_summary,
         "floor_coupled": floor, "tolerance_db": tolerance_db,
         "band": (float(ds.freq[0]), float(ds.freq[-1])),
+        "band_level": band_level if bands is not None else None,
     }
     _report(out, result)
     step(names[5])
@@ -439,6 +477,10 @@ def _report(out: Path, r: dict) -> None:
     md += ["", f"## Path contributions to {PATH_OUTPUT} (unit force at {PATH_INPUT}), band {band}", "",
            "| rank | connection | RMS | share |", "|---:|---|---:|---:|"]
     md += [f"| {k} | {nm} | {rms:.3e} | {share:.1%} |" for k, (nm, rms, share) in enumerate(r["ranking"][:10], 1)]
+    if r.get("band_level") is not None:
+        md += ["", f"Confidence bands: ±2σ (first order, `fbsfast.uncertainty`) of the raw coupling and of the path "
+               f"contributions for a {r['band_level']:.1%} relative random error of every FRF"
+               + (" (the generator's noise model)." if r["noise"] > 0 else " (assumed: the data are noiseless).")]
     md += [""] + [f"![{f}]({f})" if f.endswith(".png") else f"[3-D view of the model]({f})" for f in r["files"]]
     _write_text(out / "report.md", "\n".join(md) + "\n")
     e = html.escape

@@ -161,6 +161,10 @@ def run(bench: Bench) -> CaseResult:
     peer = min((k for k in (PYFBS, PYFBS_SMALL) if k in per_line), key=lambda k: per_line[k], default=ref)
     res.targets.append(Target(f"{FB} (every line) vs {peer} (per line)", per_line[peer] / per_line[FB], TARGET,
                               "x"))
+    if PYFBS in best:
+        # the same data: pyFBS and fbsfast on the same first lines (pyFBS cannot hold the full case)
+        res.targets.append(Target(f"{FB_SUB} vs {PYFBS} (the same {nl} lines)", best[PYFBS] / best[FB_SUB], TARGET,
+                                  "x"))
     out_mb = res.output_bytes / MB
     peak = res.get(FB).measured.peak_mb
     gathers = nf * 16 * (N_CH * N_IN + N_OUT * N_IMP + N_CH * N_IMP + N_CH * N_IN) / MB

@@ -12,7 +12,7 @@ from fbsfast.tpa import Regularisation
 
 __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
-    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "monte_carlo", "sandwich", "rigid_idms",
+    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "monte_carlo", "semm", "sandwich", "rigid_idms",
     "available_threads", "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
 ]
 
@@ -111,6 +111,18 @@ def sweep(
     options: SolveOptions,
 ) -> _C128: ...
 def adjoints(cc: _C128, x: _C128, y: _C128, d: _C128, options: SolveOptions) -> tuple[_C128, _C128, _C128]: ...
+def semm(
+    y: _C128,
+    overlay: _C128,
+    channels: _I64,
+    impacts: _I64,
+    rows: _I64,
+    cols: _I64,
+    kind: str,
+    root_weights: _F64 | None,
+    comp: SolveOptions,
+    eq: SolveOptions,
+) -> _C128: ...
 def monte_carlo(
     cc: _C128,
     x: _C128,

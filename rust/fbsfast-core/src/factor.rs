@@ -444,23 +444,12 @@ impl Factorizer {
         } else {
             self.qr.copy_from(c.adjoint());
         }
-        let stack = MemStack::new(&mut self.buf);
-        qr_factor::qr_in_place(
+        householder_qr(
             self.qr.as_mut(),
             self.qr_block.as_mut(),
-            Par::Seq,
-            stack,
-            Default::default(),
+            self.r.as_mut(),
+            MemStack::new(&mut self.buf),
         );
-        for j in 0..k {
-            for i in 0..k {
-                self.r[(i, j)] = if i <= j {
-                    self.qr[(i, j)]
-                } else {
-                    c64::new(0.0, 0.0)
-                };
-            }
-        }
         let (norm1, inv_norm1) = triangular_norms1(self.r.as_ref());
         if !self.qr_keeps_all(k, norm1, inv_norm1) {
             return None;
@@ -576,17 +565,10 @@ impl Factorizer {
         if self.q_formed {
             return;
         }
-        let k = self.m.min(self.n);
-        self.q.fill(c64::new(0.0, 0.0));
-        for i in 0..k {
-            self.q[(i, i)] = c64::new(1.0, 0.0);
-        }
-        householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
+        thin_q(
             self.qr.as_ref(),
             self.qr_block.as_ref(),
-            Conj::No,
             self.q.as_mut(),
-            Par::Seq,
             MemStack::new(&mut self.buf),
         );
         self.q_formed = true;
@@ -1327,6 +1309,51 @@ pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
     solve_upper_triangular_in_place(r, alt.as_mut(), Par::Seq);
     let alt1: f64 = (0..n).map(|i| alt[(i, 0)].norm()).sum::<f64>() * 2.0 / (3.0 * n as f64);
     (norm1, est.max(alt1))
+}
+
+/// Householder QR of a tall `a` (`m × n`, `m ≥ n`) in place (faer's
+/// blocked form, `block` its `bs × n` factor), with `R` copied into `r`
+/// (`n × n`, zeros below the diagonal).
+pub fn householder_qr(
+    mut a: MatMut<'_, c64>,
+    block: MatMut<'_, c64>,
+    mut r: MatMut<'_, c64>,
+    stack: &mut MemStack,
+) {
+    qr_factor::qr_in_place(a.rb_mut(), block, Par::Seq, stack, Default::default());
+    let n = r.ncols();
+    for j in 0..n {
+        for i in 0..n {
+            r[(i, j)] = if i <= j {
+                a[(i, j)]
+            } else {
+                c64::new(0.0, 0.0)
+            };
+        }
+    }
+}
+
+/// The thin `Q` (`m × n`) of a Householder QR held as `basis` and `block`
+/// (a Householder product of `n` columns: applying it is then a GEMM,
+/// several times faster than applying the reflectors to many columns).
+pub fn thin_q(
+    basis: MatRef<'_, c64>,
+    block: MatRef<'_, c64>,
+    mut q: MatMut<'_, c64>,
+    stack: &mut MemStack,
+) {
+    q.fill(c64::new(0.0, 0.0));
+    for i in 0..q.ncols() {
+        q[(i, i)] = c64::new(1.0, 0.0);
+    }
+    householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
+        basis,
+        block,
+        Conj::No,
+        q,
+        Par::Seq,
+        stack,
+    );
 }
 
 /// Zero the strictly upper part of a (Cholesky) factor faer leaves unspecified.

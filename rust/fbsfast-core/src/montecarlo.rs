@@ -452,6 +452,9 @@ mod tests {
         }
     }
 
+    /// mean, std, magnitude std, percentiles, samples
+    type Run = (Vec<c64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<c64>);
+
     struct Case {
         bufs: [Vec<c64>; 4],
         nf: usize,
@@ -481,13 +484,7 @@ mod tests {
         }
     }
 
-    fn run(
-        cs: &Case,
-        parts: &[Uncertain<'_>],
-        n: usize,
-        crn: bool,
-        threads: usize,
-    ) -> (Vec<c64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<c64>) {
+    fn run(cs: &Case, parts: &[Uncertain<'_>], n: usize, crn: bool, threads: usize) -> Run {
         let (nf, m, p, q) = (cs.nf, cs.m, cs.p, cs.q);
         let b = Blocks {
             cc: StackRef::from_slice(&cs.bufs[0], [nf, m, m]),

@@ -28,6 +28,7 @@
 //!   estimate refused, of `H` itself elsewhere).
 
 use crate::error::{FbsError, Result};
+use crate::factor::{householder_qr, thin_q};
 use crate::parallel::for_each_line;
 use crate::regularisation::{Choice, Filter, LineChoice, Regularisation, Spectrum};
 use crate::scaling::Pow2;
@@ -46,7 +47,7 @@ use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{c64, Accum, Conj, Mat, MatMut, MatRef, Par};
+use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
 
 mod gram;
 #[cfg(test)]
@@ -263,7 +264,6 @@ pub fn identify(
             gd: vec![0.0; gn],
         })
     };
-    let one = c64::new(1.0, 0.0);
     for_each_line(nf, threads, init, |w, line| {
         h.check_line_finite("frf", line)?;
         u.check_line_finite("responses", line)?;
@@ -311,37 +311,11 @@ pub fn identify(
                 }
             }
             let stack = MemStack::new(&mut w.buf);
-            qr_factor::qr_in_place(
-                w.hl.as_mut(),
-                w.qc.as_mut(),
-                Par::Seq,
-                stack,
-                Default::default(),
-            );
-            for j in 0..n {
-                for i in 0..n {
-                    w.rr[(i, j)] = if i <= j {
-                        w.hl[(i, j)]
-                    } else {
-                        c64::new(0.0, 0.0)
-                    };
-                }
-            }
-            // the thin Q formed once (a Householder product of n columns), then
-            // z = Qᴴ u (spectra) or Qᴴ S Q (CSD) by GEMMs, several times faster
-            // than applying the reflectors to the c (or m) columns
-            w.qm.fill(c64::new(0.0, 0.0));
-            for i in 0..n {
-                w.qm[(i, i)] = one;
-            }
-            householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
-                w.hl.as_ref(),
-                w.qc.as_ref(),
-                Conj::No,
-                w.qm.as_mut(),
-                Par::Seq,
-                stack,
-            );
+            householder_qr(w.hl.as_mut(), w.qc.as_mut(), w.rr.as_mut(), stack);
+            // the thin Q formed once, then z = Qᴴ u (spectra) or Qᴴ S Q (CSD)
+            // by GEMMs, several times faster than applying the reflectors to
+            // the c (or m) columns
+            thin_q(w.hl.as_ref(), w.qc.as_ref(), w.qm.as_mut(), stack);
             gemm(w.z.as_mut(), w.qm.as_ref().adjoint(), uv);
             if csd {
                 gemm(w.zz.as_mut(), w.z.as_ref(), w.qm.as_ref());

@@ -4,6 +4,7 @@ mod timing {
     use super::super::qr::zero_upper;
     use super::super::*;
     use crate::regularisation::Filter;
+    use faer::Conj;
     use std::time::Instant;
 
     /// `x ← Qᴴ x` with `Q` the Householder sequence of a QR in place.

@@ -252,48 +252,21 @@ fn non_finite(
     })
 }
 
-/// Outputs at least this large are allocated by Rust (see [`zeros`]).
-const RUST_ALLOCATED_BYTES: usize = 4 << 20;
-
-/// A zero-filled output array: an output too large for the machine is a
-/// Python `MemoryError` (rust-numpy's `zeros` would panic).
+/// A zero-filled output array, allocated by numpy: an output too large for
+/// the machine is a Python `MemoryError` (rust-numpy's `zeros` would panic).
 ///
-/// Small outputs come from `numpy.zeros`. Large ones are zero-filled by the
-/// allocator (`calloc`: pages mapped lazily, on the first write of the
-/// parallel tasks) and handed to numpy, which owns them from then on: numpy's
-/// own allocation of a large array asks the kernel for transparent huge
-/// pages (`madvise`), whose faults cost about 2 s per GB (against 0.5 s for
-/// 4 KiB pages) on the virtual machines that back them lazily (measured on
-/// the SEMM output of benchmark case 17).
+/// numpy asks the kernel for transparent huge pages on large arrays. On this
+/// project's 2-core VM that is 10–25 % faster for the pseudo-inverse, the
+/// coupling and the symmetrisation (fewer faults and TLB misses) but 30 %
+/// slower for SEMM's 3 GB outputs (huge-page faults with compaction after the
+/// data generation); measured 2026-12-15, alternating builds. numpy's
+/// allocation stays the one rule.
 pub fn zeros<'py, T: numpy::Element, D: numpy::ndarray::Dimension>(
     py: Python<'py>,
     shape: &[usize],
 ) -> PyResult<Bound<'py, numpy::PyArray<T, D>>> {
-    let n = shape.iter().try_fold(1usize, |a, &b| a.checked_mul(b));
-    let layout = n.and_then(|n| std::alloc::Layout::array::<T>(n).ok());
-    let arr = match (n, layout) {
-        (Some(n), Some(layout)) if layout.size() >= RUST_ALLOCATED_BYTES => {
-            // SAFETY: a non-zero layout of `n` elements; the numeric element
-            // types of the bindings (c64, f64, i64, u8, bool) are valid as
-            // all-zero bytes, and the buffer is handed to a Vec with the same
-            // layout, which numpy then owns.
-            let v = unsafe {
-                let ptr = std::alloc::alloc_zeroed(layout) as *mut T;
-                if ptr.is_null() {
-                    return Err(PyMemoryError::new_err(format!(
-                        "cannot allocate an output of {} bytes",
-                        layout.size()
-                    )));
-                }
-                Vec::from_raw_parts(ptr, n, n)
-            };
-            numpy::PyArray1::from_vec(py, v)
-                .into_any()
-                .call_method1("reshape", (shape.to_vec(),))?
-        }
-        _ => py
-            .import("numpy")?
-            .call_method1("zeros", (shape.to_vec(), numpy::dtype::<T>(py)))?,
-    };
+    let arr = py
+        .import("numpy")?
+        .call_method1("zeros", (shape.to_vec(), numpy::dtype::<T>(py)))?;
     Ok(arr.cast_into::<numpy::PyArray<T, D>>()?)
 }

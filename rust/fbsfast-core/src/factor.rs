@@ -183,8 +183,9 @@ pub struct Factorizer {
     q_formed: bool,
     /// `Qᴴ y` of a tall line applied through the reflectors.
     qy: Mat<c64>,
-    /// The two Cholesky factors of CholeskyQR2 (tall lines, `m ≥ 3n`) and
-    /// their product.
+    /// The two Cholesky factors of CholeskyQR2 (tall lines, `m ≥ 3n`),
+    /// their product, and `Qᴴ` as CholeskyQR2 forms it.
+    qh: Mat<c64>,
     l1: Mat<c64>,
     l2: Mat<c64>,
     l12: Mat<c64>,
@@ -293,6 +294,7 @@ impl Factorizer {
             r: workspace::mat(qk, qk)?,
             q_formed: false,
             qy: workspace::mat(if m > n { m } else { 0 }, max_rhs.max(1))?,
+            qh: workspace::mat(chol, if chol > 0 { m } else { 0 })?,
             l1: workspace::mat(chol, chol)?,
             l2: workspace::mat(chol, chol)?,
             l12: workspace::mat(chol, chol)?,
@@ -470,12 +472,7 @@ impl Factorizer {
     /// triangular factor has the 1-norms `norm1`, `inv_norm1` (the rule of
     /// [`Self::lu_agrees_with_pinv`] with `k` and the [`CERTIFY_MARGIN`]).
     fn qr_keeps_all(&self, k: usize, norm1: f64, inv_norm1: f64) -> bool {
-        let t = &self.opts.truncation;
-        let kf = k as f64;
-        let cond1 = norm1 * inv_norm1;
-        cond1.is_finite()
-            && t.keeps_every_count(k)
-            && CERTIFY_MARGIN * (t.atol * kf.sqrt() * inv_norm1 + t.rtol * kf * cond1) < 1.0
+        self_keeps_all(&self.opts, k, norm1, inv_norm1)
     }
 
     /// CholeskyQR2 of a tall `c` (Yamamoto et al., ETNA 44, 2015): `G = CᴴC
@@ -487,53 +484,23 @@ impl Factorizer {
     fn factor_cholqr2(&mut self, c: MatRef<'_, c64>) -> Option<LineInfo> {
         let n = self.n;
         let one = c64::new(1.0, 0.0);
-        let reg0 = LltRegularization {
-            dynamic_regularization_delta: 0.0,
-            dynamic_regularization_epsilon: 0.0,
-        };
-        matmul(
-            self.l1.as_mut(),
-            Accum::Replace,
-            c.adjoint(),
+        let mut qh = std::mem::replace(&mut self.qh, Mat::zeros(0, 0));
+        let mut r1 = std::mem::replace(&mut self.l12, Mat::zeros(0, 0));
+        let done = cholqr2(
             c,
-            one,
-            Par::Seq,
-        );
-        let stack = MemStack::new(&mut self.buf);
-        cholesky_in_place(self.l1.as_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
-        zero_strict_upper(self.l1.as_mut());
-        self.r.copy_from(self.l1.as_ref().adjoint());
-        let (n1, inv1) = triangular_norms1(self.r.as_ref());
-        let kappa1 = n1 * inv1;
-        let certified = kappa1.is_finite()
-            && 10.0 * n as f64 * kappa1 <= CHOLQR2_COND
-            && self.qr_keeps_all(n, n1, inv1);
-        if !certified {
-            return None;
-        }
-        // Q₁ L₁ᴴ = C is conj(L₁) Q₁ᵀ = Cᵀ
-        self.q.copy_from(c);
-        solve_lower_triangular_in_place(
-            self.l1.as_ref().conjugate(),
-            self.q.as_mut().transpose_mut(),
-            Par::Seq,
-        );
-        matmul(
+            self.l1.as_mut(),
             self.l2.as_mut(),
-            Accum::Replace,
-            self.q.as_ref().adjoint(),
-            self.q.as_ref(),
-            one,
-            Par::Seq,
+            qh.as_mut(),
+            r1.as_mut(),
+            MemStack::new(&mut self.buf),
+            |n1, inv1| self_keeps_all(&self.opts, n, n1, inv1),
         );
-        let stack = MemStack::new(&mut self.buf);
-        cholesky_in_place(self.l2.as_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
-        zero_strict_upper(self.l2.as_mut());
-        solve_lower_triangular_in_place(
-            self.l2.as_ref().conjugate(),
-            self.q.as_mut().transpose_mut(),
-            Par::Seq,
-        );
+        if done.is_some() {
+            self.q.copy_from(qh.as_ref().adjoint());
+        }
+        self.qh = qh;
+        self.l12 = r1;
+        done?;
         // R = L₂ᴴ L₁ᴴ = (L₁ L₂)ᴴ
         matmul(
             self.l12.as_mut(),
@@ -1311,6 +1278,67 @@ pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
     (norm1, est.max(alt1))
 }
 
+/// The rule of [`Factorizer::qr_keeps_all`] on the options alone (usable
+/// while the factorizer's buffers are borrowed).
+fn self_keeps_all(opts: &SolveOptions, k: usize, norm1: f64, inv_norm1: f64) -> bool {
+    let t = &opts.truncation;
+    let kf = k as f64;
+    let cond1 = norm1 * inv_norm1;
+    cond1.is_finite()
+        && t.keeps_every_count(k)
+        && CERTIFY_MARGIN * (t.atol * kf.sqrt() * inv_norm1 + t.rtol * kf * cond1) < 1.0
+}
+
+/// CholeskyQR2 of a tall `a` (`m × n`; Yamamoto et al., ETNA 44, 2015):
+/// `G = AᴴA = L₁L₁ᴴ`, `Q₁ᴴ = L₁⁻¹Aᴴ`, `Q₁ᴴQ₁ = L₂L₂ᴴ`, `Qᴴ = L₂⁻¹Q₁ᴴ` into
+/// `qh` (`n × m`), the factors in `l1`, `l2` (`R = L₂ᴴL₁ᴴ`): GEMMs and two
+/// small Cholesky factors instead of Householder reflections. After the
+/// first factor, `R₁ = L₁ᴴ` (written into `r1`, its condition that of `A`
+/// to rounding) must pass [`CHOLQR2_COND`] — orthogonality to rounding —
+/// and the caller's `accept(‖R₁‖₁, ‖R₁⁻¹‖₁)`. Returns `κ̂₁(R₁)`, or `None`
+/// where a factor fails or a check refuses (nothing usable written). The
+/// one CholeskyQR2 of the kernels and of the force inversion.
+#[allow(clippy::too_many_arguments)]
+pub fn cholqr2(
+    a: MatRef<'_, c64>,
+    mut l1: MatMut<'_, c64>,
+    mut l2: MatMut<'_, c64>,
+    mut qh: MatMut<'_, c64>,
+    mut r1: MatMut<'_, c64>,
+    stack: &mut MemStack,
+    accept: impl FnOnce(f64, f64) -> bool,
+) -> Option<f64> {
+    let n = a.ncols();
+    let one = c64::new(1.0, 0.0);
+    let reg0 = LltRegularization {
+        dynamic_regularization_delta: 0.0,
+        dynamic_regularization_epsilon: 0.0,
+    };
+    matmul(l1.rb_mut(), Accum::Replace, a.adjoint(), a, one, Par::Seq);
+    cholesky_in_place(l1.rb_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
+    zero_strict_upper(l1.rb_mut());
+    r1.copy_from(l1.rb().adjoint());
+    let (n1, inv1) = triangular_norms1(r1.rb());
+    let kappa1 = n1 * inv1;
+    if !(kappa1.is_finite() && 10.0 * n as f64 * kappa1 <= CHOLQR2_COND && accept(n1, inv1)) {
+        return None;
+    }
+    qh.copy_from(a.adjoint());
+    solve_lower_triangular_in_place(l1.rb(), qh.rb_mut(), Par::Seq);
+    matmul(
+        l2.rb_mut(),
+        Accum::Replace,
+        qh.rb(),
+        qh.rb().adjoint(),
+        one,
+        Par::Seq,
+    );
+    cholesky_in_place(l2.rb_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
+    zero_strict_upper(l2.rb_mut());
+    solve_lower_triangular_in_place(l2.rb(), qh.rb_mut(), Par::Seq);
+    Some(kappa1)
+}
+
 /// Householder QR of a tall `a` (`m × n`, `m ≥ n`) in place (faer's
 /// blocked form, `block` its `bs × n` factor), with `R` copied into `r`
 /// (`n × n`, zeros below the diagonal).
@@ -1357,7 +1385,7 @@ pub fn thin_q(
 }
 
 /// Zero the strictly upper part of a (Cholesky) factor faer leaves unspecified.
-fn zero_strict_upper(mut l: MatMut<'_, c64>) {
+pub fn zero_strict_upper(mut l: MatMut<'_, c64>) {
     for j in 1..l.ncols() {
         for i in 0..j.min(l.nrows()) {
             l[(i, j)] = c64::new(0.0, 0.0);

@@ -36,16 +36,12 @@ use crate::stack::{row_major_mut, LinesMut, StackRef};
 use crate::workspace;
 use faer::dyn_stack::MemStack;
 use faer::dyn_stack::StackReq;
-use faer::linalg::cholesky::llt::factor::{
-    cholesky_in_place, cholesky_in_place_scratch as cholesky_scratch, LltRegularization,
-};
+use faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch as cholesky_scratch;
 use faer::linalg::householder;
 use faer::linalg::matmul::matmul;
 use faer::linalg::qr::no_pivoting::factor as qr_factor;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
+use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
 

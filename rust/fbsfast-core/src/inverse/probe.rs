@@ -1,9 +1,11 @@
 //! Timing probes (ignored tests): `cargo test --release -p fbsfast-core inverse_timing -- --ignored --nocapture`.
 
 mod timing {
-    use super::super::qr::zero_upper;
     use super::super::*;
+    use crate::factor::zero_strict_upper as zero_upper;
     use crate::regularisation::Filter;
+    use faer::linalg::cholesky::llt::factor::{cholesky_in_place, LltRegularization};
+    use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
     use faer::Conj;
     use std::time::Instant;
 

@@ -3,6 +3,7 @@
 
 use super::*;
 
+use crate::factor::cholqr2;
 pub use crate::factor::CHOLQR2_COND;
 
 /// `method="pinv"` on a well-conditioned tall line by CholeskyQR2: `G =
@@ -21,49 +22,17 @@ pub(super) fn cholqr2_line(
     forces: Option<&mut [c64]>,
 ) -> bool {
     let (m, n) = (w.hl.nrows(), w.hl.ncols());
-    let reg0 = LltRegularization {
-        dynamic_regularization_delta: 0.0,
-        dynamic_regularization_epsilon: 0.0,
-    };
-    gemm(w.l1.as_mut(), w.hl.as_ref().adjoint(), w.hl.as_ref());
-    if cholesky_in_place(
+    let Some(kappa1) = cholqr2(
+        w.hl.as_ref(),
         w.l1.as_mut(),
-        reg0,
-        Par::Seq,
-        MemStack::new(&mut w.buf),
-        Default::default(),
-    )
-    .is_err()
-    {
-        return false;
-    }
-    zero_upper(w.l1.as_mut());
-    // κ₁ of R₁ = L₁ᴴ (upper triangular, as the estimator takes it)
-    w.rr.copy_from(w.l1.as_ref().adjoint());
-    let kappa1 = triangular_cond1(w.rr.as_ref());
-    if !(kappa1.is_finite()
-        && 10.0 * n as f64 * kappa1 <= CHOLQR2_COND
-        && certified(kappa1, n, rtol))
-    {
-        return false;
-    }
-    // Q₁ᴴ = L₁⁻¹ Hᴴ, then the second pass on Q₁
-    w.qh.copy_from(w.hl.as_ref().adjoint());
-    solve_lower_triangular_in_place(w.l1.as_ref(), w.qh.as_mut(), Par::Seq);
-    gemm(w.l2.as_mut(), w.qh.as_ref(), w.qh.as_ref().adjoint());
-    if cholesky_in_place(
         w.l2.as_mut(),
-        reg0,
-        Par::Seq,
+        w.qh.as_mut(),
+        w.rr.as_mut(),
         MemStack::new(&mut w.buf),
-        Default::default(),
-    )
-    .is_err()
-    {
+        |n1, inv1| certified(n1 * inv1, n, rtol),
+    ) else {
         return false;
-    }
-    zero_upper(w.l2.as_mut());
-    solve_lower_triangular_in_place(w.l2.as_ref(), w.qh.as_mut(), Par::Seq);
+    };
     // f = R⁻¹ Qᴴ u with R⁻¹ = L₁⁻ᴴ L₂⁻ᴴ; H was scaled by 2^e: R⁻¹ = 2^e R_s⁻¹
     let up = back.map_or(1.0, |b| 1.0 / b.apply(1.0));
     let (residual, norm);
@@ -123,15 +92,6 @@ pub(super) fn cholqr2_line(
     }
     write_certified(report, n, residual, norm, kappa1);
     true
-}
-
-/// Zero the strict upper triangle (a Cholesky factor in place leaves `G` there).
-pub(super) fn zero_upper(mut l: MatMut<'_, c64>) {
-    for j in 1..l.ncols() {
-        for i in 0..j.min(l.nrows()) {
-            l[(i, j)] = c64::new(0.0, 0.0);
-        }
-    }
 }
 
 /// The largest 1-norm condition of `R` (upper triangular) that still

@@ -21,13 +21,13 @@ class SolveInfo:
     cond : (n_lines,) float
         Condition number of the interface matrix: ``σ_max / σ_min`` (2-norm)
         on SVD lines, the 1-norm estimate (Hager–Higham, as LAPACK's
-        ``zgecon``) on LU lines (of ``R`` on QR lines); ``inf`` for a
-        singular line.
+        ``zgecon``) on LU lines; ``inf`` for a singular line.
     method : (n_lines,) str
-        ``"svd"``, ``"lu"`` or ``"qr"``: how the line was solved
-        (``method="auto"`` and ``"lu"`` fall back to the SVD on singular
-        lines; a full-rank rectangular line certified to keep every
-        singular value is applied through its thin QR).
+        ``"svd"`` or ``"lu"``: how the line was solved (``method="auto"``
+        and ``"lu"`` fall back to the SVD on singular lines). The core's
+        ``"qr"`` (a certified full-rank rectangular line applied through its
+        thin QR) does not appear here: asking for the info computes every
+        singular value, so those lines take the SVD.
     singular_values : (n_lines, k) float or None
         All singular values per line, non-increasing; NaN rows on LU lines,
         where no SVD was computed.
@@ -94,10 +94,12 @@ class SolveInfo:
         n = self.rank.size
         n_trunc = int(np.count_nonzero(self.truncated))
         n_lu = int(np.count_nonzero(self.method == "lu"))
+        n_qr = int(np.count_nonzero(self.method == "qr"))
         finite = self.cond[np.isfinite(self.cond)]
         worst = f"{finite.max():.3g}" if finite.size else "n/a"
         n_sing = int(np.count_nonzero(np.isinf(self.cond)))
         return (
             f"SolveInfo({n} lines, size {self.size}: {n_trunc} truncated, {n_lu} by LU, "
-            f"{n_sing} singular, worst finite cond {worst})"
+            + (f"{n_qr} by QR, " if n_qr else "")
+            + f"{n_sing} singular, worst finite cond {worst})"
         )

@@ -485,9 +485,8 @@ class _Part:
     B_c: np.ndarray   # (m, c): on the columns
 
 
-def _checked(asm: Assembly, uncertainty: Any, gains: bool = False) -> dict[str, FRFUncertainty]:
-    """The uncertainty dict, validated against the assembly (``gains``:
-    whether the caller propagates gain errors; if not, they are refused)."""
+def _checked(asm: Assembly, uncertainty: Any) -> dict[str, FRFUncertainty]:
+    """The uncertainty dict, validated against the assembly."""
     if not isinstance(uncertainty, Mapping) or not uncertainty:
         raise ValueError("uncertainty must be a non-empty dict {substructure: FRFUncertainty}, "
                          f"got {type(uncertainty).__name__}")
@@ -504,9 +503,6 @@ def _checked(asm: Assembly, uncertainty: Any, gains: bool = False) -> dict[str, 
         if u.shape != shape:
             raise ValueError(f"uncertainty of {name!r} has shape {u.shape}; its FRF has {shape} "
                              "(lines, outputs, inputs)")
-        if u.has_gains and not gains:
-            raise ValueError(f"uncertainty of {name!r} has gain errors, which this function does not sample; "
-                             "use propagate (first order) or an uncertainty without output_gain/input_gain")
         out[name] = u
     return out
 
@@ -706,7 +702,7 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
         ``frf`` (the nominal coupling), ``std`` ``(n_lines, p, q)`` and
         ``covariance`` (or ``None``).
     """
-    unc = _checked(asm, uncertainty, gains=True)
+    unc = _checked(asm, uncertainty)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
@@ -735,7 +731,7 @@ def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Ma
     transmissibility) and their first-order standard deviation, from
     ``δλ = Z B δY R`` (gain errors included). Options as :func:`propagate`.
     Returns ``(λ, std)``."""
-    unc = _checked(asm, uncertainty, gains=True)
+    unc = _checked(asm, uncertainty)
     _, in_names = asm.dof_indices(inputs, "input")
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     lam, var = _force_moments(asm, in_names, unc, opts, False)
@@ -910,7 +906,7 @@ def propagate_transmissibility(asm: Assembly, inputs: Sequence[str] | str, uncer
     ``J = (S_o − T S_i) ⊗ Y_C[i, i]⁻ᵀ`` per line (``Y_C[i, i]`` must be
     invertible). Options as :func:`propagate`.
     """
-    unc = _checked(asm, uncertainty, gains=True)
+    unc = _checked(asm, uncertainty)
     if kind not in ("force", "motion"):
         raise ValueError(f"kind must be 'force' or 'motion', got {kind!r}")
     _, in_names = asm.dof_indices(inputs, "input")
@@ -1034,7 +1030,7 @@ def propagate_contributions(asm: Assembly, output: str, inputs: Sequence[str] | 
     """
     from .assembly.paths import path_contributions
 
-    unc = _checked(asm, uncertainty, gains=True)
+    unc = _checked(asm, uncertainty)
     qual = asm.dof_indices([output], "output")[1][0]
     _, in_names = asm.dof_indices(inputs, "input")
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
@@ -1173,7 +1169,7 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
         raise ValueError(f"seed must be an integer in [0, 2**64) or None, got {seed!r}")
     t0 = time.perf_counter()
-    unc = _checked(asm, uncertainty, gains=True)
+    unc = _checked(asm, uncertainty)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     nominal = asm.couple(out_names, in_names, options=opts)

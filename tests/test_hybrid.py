@@ -303,6 +303,14 @@ def test_expand_is_the_hybrid_at_the_wanted_dofs(fe):
     e = hybrid.expand(num, ov, want)
     assert e.outputs == tuple(want) and e.inputs == ov.inputs
     assert np.array_equal(e.data, hybrid.semm(num, ov).sel(want, ov.inputs).data)
+    # computed on those rows only (by the core), basic SEMM too, a reversed label naming the same DoF
+    flipped = [w.replace("+", "-") for w in want[:1]] + want[1:]
+    b = hybrid.expand(num, ov, flipped, kind="basic")
+    assert b.outputs == tuple(want)
+    ref = hybrid.semm(num, ov, kind="basic").sel(want, ov.inputs).data
+    assert np.max(np.abs(b.data - ref)) <= 1e-12 * np.max(np.abs(ref))
+    with pytest.raises(TypeError, match="unexpected keyword"):
+        hybrid.expand(num, ov, want, bogus=1)
 
 
 def test_serep_recovers_shapes_in_the_model_space_and_equals_pyfbs(fe):

@@ -304,6 +304,14 @@ def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: 
         finite (the line and channel named), or a truncation larger than
         the operator.
     """
+    return _hybrid(numerical, overlay, kind, red_comp, red_eq, weights, outputs, inputs, semm_type, threads)
+
+
+def _hybrid(numerical: Any, overlay: Any, kind: str, red_comp: Any, red_eq: Any, weights: Any, outputs: Any,
+            inputs: Any, semm_type: str | None, threads: int | None, want_rows: Sequence[str] | None = None,
+            want_cols: Sequence[str] | None = None) -> FRF:
+    """:func:`semm` on the rows ``want_rows`` × columns ``want_cols`` of the
+    hybrid model only (None: all) — the core computes no other entry."""
     kind = _kind(kind, semm_type)
     rc, re = _reductions(kind, red_comp, red_eq)
     ov = _overlay(overlay)
@@ -312,8 +320,13 @@ def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: 
     sw = _root_weights(weights, num.n_lines, ov.outputs)
     Y = num.data
     _check_reductions(kind, rc, re, ob.size, ib.size, Y)
-    out = _mix(Y, ob, ib, ov.data, kind, sw, rc, re, None, None, threads)
-    return FRF.from_validated(num.freq, out, num.outputs, num.inputs, num.quantity)
+    rows = None if want_rows is None else num.output_index(want_rows)
+    cols = None if want_cols is None else num.input_index(want_cols)
+    out = _mix(Y, ob, ib, ov.data, kind, sw, rc, re, rows, cols, threads)
+    # the labels as FRF.sel gives them (canonical: a reversed label names the same DoF)
+    outs = num.outputs if rows is None else tuple(num.outputs[i] for i in rows)
+    ins = num.inputs if cols is None else tuple(num.inputs[i] for i in cols)
+    return FRF.from_validated(num.freq, out, outs, ins, num.quantity)
 
 
 def expand(numerical: Any, measured: FRF, outputs: Any = None, *, kind: str = "fully-extend", **options: Any) -> FRF:
@@ -345,8 +358,14 @@ def expand(numerical: Any, measured: FRF, outputs: Any = None, *, kind: str = "f
         ``outputs`` × the measured inputs.
     """
     mo, mi = options.pop("model_outputs", None), options.pop("model_inputs", None)
-    hybrid = semm(numerical, measured, kind=kind, outputs=mo, inputs=mi, **options)
-    return hybrid.sel(outputs=outputs, inputs=measured.inputs)
+    unknown = set(options) - {"weights", "red_comp", "red_eq", "threads", "semm_type"}
+    if unknown:
+        raise TypeError(f"expand() got unexpected keyword arguments {sorted(unknown)}")
+    ov = _overlay(measured)
+    want = None if outputs is None else [outputs] if isinstance(outputs, str) else list(outputs)
+    # only the wanted rows × the measured inputs are computed (by the core)
+    return _hybrid(numerical, ov, kind, options.get("red_comp", 0), options.get("red_eq", 0), options.get("weights"),
+                   mo, mi, options.get("semm_type"), options.get("threads"), want, list(ov.inputs))
 
 
 # --------------------------------------------------------------------- consistency

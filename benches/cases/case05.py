@@ -16,6 +16,7 @@ from harness import (
     Target,
     Work,
     attach_roofline,
+    attach_threads,
     interleave,
 )
 
@@ -65,6 +66,8 @@ def run(bench: Bench) -> CaseResult:
         Contender("numpy, SVD per pair", numpy_svd, "numpy",
                   f"np.linalg.svd of the (pairs, 2, n_band) stack per band, {nb} bands"),
         Contender("fbsfast.symmetrise", lambda: fbsfast.symmetrise(H, bands=nb, threads=th), "fbsfast"),
+        Contender("fbsfast.symmetrise, threads=1", lambda: fbsfast.symmetrise(H, bands=nb, threads=1), "fbsfast",
+                  "one core"),
         Contender("hand-optimised numpy, 2x2 Gram", numpy_gram, "numpy",
                   "closed-form principal direction of each pair's 2 x 2 Gram matrix"),
     ]
@@ -76,6 +79,7 @@ def run(bench: Bench) -> CaseResult:
     # read H, write it: the 2 x 2 Gram matrix of each pair on each line (3 complex products) is all the arithmetic
     attach_roofline(res, bench, Work(2 * nf * n * n * 16, nf * iu.size * 3 * 8,
                                      "read H, write the symmetrised H; a 2 x 2 Gram matrix per pair and line"))
+    attach_threads(res, "fbsfast.symmetrise", "fbsfast.symmetrise, threads=1", bench)
     res.targets.append(Target("fbsfast.symmetrise >= 3x faster than the numpy implementation",
                               res.speedup(cs[0].name, "fbsfast.symmetrise"), 3.0, "x"))
     return res

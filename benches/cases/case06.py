@@ -17,6 +17,7 @@ from harness import (
     Target,
     Work,
     attach_roofline,
+    attach_threads,
     interleave,
 )
 
@@ -55,6 +56,8 @@ def run(bench: Bench) -> CaseResult:
         Contender("numpy, SVD per band", numpy_svd, "numpy",
                   f"np.linalg.svd of each band's ({n}, {n} x n_band) matrix, {nb} bands, r = {r}"),
         Contender("fbsfast.smooth", lambda: fbsfast.smooth(H, r, bands=nb, threads=th).H, "fbsfast"),
+        Contender("fbsfast.smooth, threads=1", lambda: fbsfast.smooth(H, r, bands=nb, threads=1).H, "fbsfast",
+                  "one core"),
         Contender("hand-optimised numpy, Gram + eigh", numpy_gram, "numpy",
                   "O Oᴴ by BLAS, eigh, projection"),
     ]
@@ -66,6 +69,7 @@ def run(bench: Bench) -> CaseResult:
     # read H, write it; the band's n x n Gram matrix (8 n^3 per line) and the projection (2 x 8 n^2 r per line)
     attach_roofline(res, bench, Work(2 * nf * n * n * 16, nf * (8 * n**3 + 16 * n * n * r),
                                      "read H, write the smoothed H; the Gram matrix and the rank-r projection"))
+    attach_threads(res, "fbsfast.smooth", "fbsfast.smooth, threads=1", bench)
     res.targets.append(Target("fbsfast.smooth >= 3x faster than the numpy implementation",
                               res.speedup(cs[0].name, "fbsfast.smooth"), 3.0, "x"))
     return res

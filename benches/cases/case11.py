@@ -14,6 +14,7 @@ from harness import (
     Target,
     Work,
     attach_roofline,
+    attach_threads,
     interleave,
 )
 
@@ -70,6 +71,7 @@ def run(bench: Bench) -> CaseResult:
                   "dense Tu, Tf with identity blocks for the passed-through channels, as pyFBS builds them"),
         Contender("fbsfast VPT.transform", lambda: V.transform(Y, threads=th), "fbsfast",
                   "block products in Rust, passed-through channels gathered"),
+        Contender("fbsfast VPT.transform, threads=1", lambda: V.transform(Y, threads=1), "fbsfast", "one core"),
         Contender("hand-optimised numpy (blocks)", hand, "numpy", "the four blocks, BLAS matmuls"),
     ]
     check = ErrorCheck(cs[0].name)
@@ -83,6 +85,7 @@ def run(bench: Bench) -> CaseResult:
                                      nf * 8 * (Tu_g.shape[0] * g_o * g_i + Tu_g.shape[0] * g_i * Tf_g.shape[1]
                                                + Tu_g.shape[0] * g_o * p_in + p_out * g_i * Tf_g.shape[1]),
                                      "read Y, write the transformed Y; the block products Tu Y Tf"))
+    attach_threads(res, "fbsfast VPT.transform", "fbsfast VPT.transform, threads=1", bench)
     res.targets.append(Target("fbsfast VPT >= 3x faster than pyFBS's dense Tu @ Y @ Tf",
                               res.speedup(cs[0].name, "fbsfast VPT.transform"), 3.0, "x"))
     return res

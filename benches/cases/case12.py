@@ -14,6 +14,7 @@ from harness import (
     Target,
     Work,
     attach_roofline,
+    attach_threads,
     interleave,
     measure,
 )
@@ -58,6 +59,8 @@ def run(bench: Bench) -> CaseResult:
                   "D - x @ np.linalg.solve(Cc + Γ_v, y) per variant, blocks gathered once beforehand"),
         Contender("fbsfast sweep (one call)", lambda: sens.sweep(asm, outs, ins, sub, threads=th).data,
                   "fbsfast", "parameters to Γ, blocks gathered once, (variant, line) tasks in Rust"),
+        Contender("fbsfast sweep (one call), threads=1", lambda: sens.sweep(asm, outs, ins, sub, threads=1).data,
+                  "fbsfast", "one core"),
         Contender("Python loop over fbsfast couple", fbsfast_loop, "fbsfast",
                   "apply() + Assembly.couple(method='lu') per variant"),
     ]
@@ -75,6 +78,7 @@ def run(bench: Bench) -> CaseResult:
                                      n_cmp * nf * (8 / 3 * m_**3 + 8 * m_ * m_ * q_ + 8 * p_ * m_ * q_),
                                      "the blocks read once, every variant's output written; an LU, a solve and a "
                                      "product per variant and line"))
+    attach_threads(res, "fbsfast sweep (one call)", "fbsfast sweep (one call), threads=1", bench)
     full = measure(lambda: sens.sweep(asm, outs, ins, variants, threads=th).data, 1)
     res.notes.append(f"all {P} variants in one sweep: {full.best:.1f} s "
                      f"({P * nf / full.best:,.0f} variant-lines/s), peak +{full.peak_mb:.0f} MB")

@@ -5,7 +5,7 @@ assembly each time (the problem built for every call, as fbsfast 0.1 did)."""
 
 from __future__ import annotations
 
-from harness import Bench, CaseResult, Contender, ErrorCheck, Work, attach_roofline, interleave
+from harness import Bench, CaseResult, Contender, ErrorCheck, Work, attach_roofline, attach_threads, interleave
 
 CALLS = 20
 
@@ -20,10 +20,10 @@ def run(bench: Bench) -> CaseResult:
     th = bench.threads
     asm = ds.assembly()
 
-    def cached():
+    def cached(threads=th):
         out = None
         for _ in range(CALLS):
-            out = asm.couple(outs, ins, threads=th).data
+            out = asm.couple(outs, ins, threads=threads).data
         return out
 
     def rebuilt():
@@ -36,6 +36,7 @@ def run(bench: Bench) -> CaseResult:
         Contender(f"{CALLS} x couple, a fresh assembly each", rebuilt, "fbsfast",
                   "the coupling problem (maps, Bu, Gamma of the connectors) built for every call"),
         Contender(f"{CALLS} x couple, one assembly", cached, "fbsfast", "the problem built once, then reused"),
+        Contender(f"{CALLS} x couple, one assembly, threads=1", lambda: cached(1), "fbsfast", "one core"),
     ]
     check = ErrorCheck(cs[0].name)
     interleave("13", cs, bench.repeat, check)
@@ -48,6 +49,7 @@ def run(bench: Bench) -> CaseResult:
     attach_roofline(res, bench, Work(CALLS * nf * 16 * (p * m + 2 * m * m + m * q + p * q + m),
                                      CALLS * nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),
                                      "per call: read x, Cc's blocks, y and Gamma, write Y_C; LU, solve, product"))
+    attach_threads(res, cs[1].name, cs[2].name, bench)
     per = {c.name: c.measured.best / CALLS * 1e3 for c in cs}
     res.notes.append(f"per call: {per[cs[0].name]:.1f} ms rebuilt, {per[cs[1].name]:.1f} ms cached; "
                      f"lines/s counts every call's lines.")

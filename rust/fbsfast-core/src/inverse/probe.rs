@@ -1,7 +1,14 @@
 //! Timing probes (ignored tests): `cargo test --release -p fbsfast-core inverse_timing -- --ignored --nocapture`.
 
+/// An `m × n` matrix from the crate's test generator.
+fn random_mat(m: usize, n: usize, seed: u64) -> faer::Mat<faer::c64> {
+    let v = crate::linalg::tests::random_stack([1, m, n], seed);
+    faer::Mat::from_fn(m, n, |i, j| v[i * n + j])
+}
+
 mod timing {
     use super::super::*;
+    use super::random_mat;
     use crate::factor::zero_strict_upper as zero_upper;
     use crate::regularisation::Filter;
     use faer::linalg::cholesky::llt::factor::{cholesky_in_place, LltRegularization};
@@ -36,15 +43,8 @@ mod timing {
     #[ignore]
     fn inverse_timing() {
         let (m, n, c, reps) = (120, 48, 200, 200);
-        let mut seed = 3u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let h = Mat::<c64>::from_fn(m, n, |_, _| c64::new(rnd(), rnd()));
-        let u = Mat::<c64>::from_fn(m, c, |_, _| c64::new(rnd(), rnd()));
+        let h = random_mat(m, n, 3);
+        let u = random_mat(m, c, 4);
         for bs in [4usize, 8, 16, 24, 48] {
             let mut a = h.clone();
             let mut qc = Mat::<c64>::zeros(bs, n);
@@ -75,9 +75,10 @@ mod timing {
             let t_ap = t.elapsed().as_secs_f64() / reps as f64 * 1e6;
             println!("bs {bs}: QR {t_qr:.0} us, Q^H u {t_ap:.0} us");
         }
+        let full = random_mat(n, n, 5);
         let r = Mat::<c64>::from_fn(n, n, |i, j| {
             if i <= j {
-                c64::new(rnd(), rnd())
+                full[(i, j)]
             } else {
                 c64::new(0.0, 0.0)
             }
@@ -248,15 +249,8 @@ mod profile {
     #[ignore]
     fn identify_profile() {
         let (nf, m, n, c) = (64, 120, 48, 200);
-        let mut seed = 5u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let h: Vec<c64> = (0..nf * m * n).map(|_| c64::new(rnd(), rnd())).collect();
-        let u: Vec<c64> = (0..nf * m * c).map(|_| c64::new(rnd(), rnd())).collect();
+        let h = crate::linalg::tests::random_stack([nf, m, n], 5);
+        let u = crate::linalg::tests::random_stack([nf, m, c], 6);
         let mut f = vec![c64::new(0.0, 0.0); nf * n * c];
         let mut rep = vec![0.0; nf * REPORT_COLUMNS.len()];
         let choice = match std::env::var("FBS_PROFILE").as_deref() {

@@ -5,17 +5,10 @@ mod basics {
     use crate::regularisation::{Filter, Grid};
     use crate::stack::row_major;
 
-    fn rnd(seed: &mut u64) -> f64 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        ((*seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-    }
-
+    /// A random stack from the crate's test generator, the seed advanced per call.
     fn data(nf: usize, m: usize, n: usize, seed: &mut u64) -> Vec<c64> {
-        (0..nf * m * n)
-            .map(|_| c64::new(rnd(seed), rnd(seed)))
-            .collect()
+        *seed += 1;
+        crate::linalg::tests::random_stack([nf, m, n], *seed)
     }
 
     #[test]
@@ -68,15 +61,8 @@ mod csd {
     #[test]
     fn csd_is_the_spectra_outer_product() {
         let (nf, m, n, c) = (4, 12, 5, 7);
-        let mut seed = 11u64;
-        let mut rnd = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let h: Vec<c64> = (0..nf * m * n).map(|_| c64::new(rnd(), rnd())).collect();
-        let u: Vec<c64> = (0..nf * m * c).map(|_| c64::new(rnd(), rnd())).collect();
+        let h = crate::linalg::tests::random_stack([nf, m, n], 11);
+        let u = crate::linalg::tests::random_stack([nf, m, c], 12);
         let mut s = vec![c64::new(0.0, 0.0); nf * m * m];
         for k in 0..nf {
             let uk = row_major(&u[k * m * c..(k + 1) * m * c], m, c);

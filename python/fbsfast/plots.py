@@ -122,6 +122,19 @@ def band_edges(h: Any, std: Any, k: float = 2.0) -> tuple[np.ndarray, np.ndarray
     return np.maximum(m - d, 1e-6 * m), m + d
 
 
+def _draw_band(ax: Any, f: np.ndarray, h: np.ndarray, std: Any, name: str, what: str, colour: Any, n_std: float,
+               alpha: float) -> None:
+    """Fill the ±``n_std`` σ band of curve ``h`` (:func:`band_edges`) on ``ax``, after
+    checking its std (finite, ≥ 0, the curve's shape)."""
+    sd = np.asarray(std, dtype=float)
+    if sd.shape != h.shape or np.any(~np.isfinite(sd)) or np.any(sd < 0):
+        raise ValueError(f"std of {name!r} must be finite, >= 0 and of the {what}'s shape {h.shape}, "
+                         f"got shape {sd.shape}")
+    lo, hi = band_edges(h, sd, n_std)
+    ax.fill_between(f, to_db(lo), to_db(hi), color=colour, alpha=alpha, lw=0, label=f"{name} ±{n_std:g}σ",
+                    zorder=1)
+
+
 def frf_figure(freq: Any, curves: Mapping[str, Any], *, quantity: str = "receptance", output: str | None = None,
                input: str | None = None, reference: Any = None, reference_label: str = "reference",
                phase: bool = True, title: str | None = None, band: tuple[float, float] | None = None,
@@ -175,13 +188,7 @@ def frf_figure(freq: Any, curves: Mapping[str, Any], *, quantity: str = "recepta
         ax["mag"].plot(f, to_db(h), color=c, lw=1.0, ls="--" if reference is not None else "-", label=name,
                        zorder=3)
         if std is not None and name in std:
-            sd = np.asarray(std[name], dtype=float)
-            if sd.shape != h.shape or np.any(~np.isfinite(sd)) or np.any(sd < 0):
-                raise ValueError(f"std of {name!r} must be finite, >= 0 and of the curve's shape {h.shape}, "
-                                 f"got shape {sd.shape}")
-            lo, hi = band_edges(h, sd, n_std)
-            ax["mag"].fill_between(f, to_db(lo), to_db(hi), color=c, alpha=0.25, lw=0, label=f"{name} ±{n_std:g}σ",
-                                   zorder=1)
+            _draw_band(ax["mag"], f, h, std[name], name, "curve", c, n_std, 0.25)
         if phase:
             ax["phase"].plot(f, np.degrees(np.angle(h)), color=c, lw=1.0, ls="--" if reference is not None else "-",
                              zorder=3)
@@ -293,13 +300,7 @@ def contributions_figure(freq: Any, contributions: Mapping[str, Any], *, std: Ma
         col = colours[k % len(colours)]
         ax.plot(f, to_db(c), color=col, lw=1.0, label=name, zorder=3)
         if std is not None and name in std:
-            sd = np.asarray(std[name], dtype=float)
-            if sd.shape != c.shape or np.any(~np.isfinite(sd)) or np.any(sd < 0):
-                raise ValueError(f"std of {name!r} must be finite, >= 0 and of the contribution's shape {c.shape}, "
-                                 f"got shape {sd.shape}")
-            lo, hi = band_edges(c, sd, n_std)
-            ax.fill_between(f, to_db(lo), to_db(hi), color=col, alpha=0.2, lw=0, label=f"{name} ±{n_std:g}σ",
-                            zorder=1)
+            _draw_band(ax, f, c, std[name], name, "contribution", col, n_std, 0.2)
     u = signal_unit(quantity, output)
     ax.set_ylabel(f"{output + ' ' if output else ''}[dB re 1 {u}]")
     ax.set_xlabel("frequency [Hz]")

@@ -296,6 +296,17 @@ class ErrorCheck:
 # Cases
 # ======================================================================================
 
+def one_blas_thread(fn: Callable[[], Any]) -> Callable[[], Any]:
+    """``fn`` run with numpy's BLAS limited to one thread (threadpoolctl): the
+    per-core reference row of a case."""
+    from threadpoolctl import threadpool_limits
+
+    def run() -> Any:
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn()
+    return run
+
+
 def describe_target(text: str, value: float, threshold: float, unit: str) -> str:
     """One target as the report writes it (the one home of its format)."""
     if unit == "x":

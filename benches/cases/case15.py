@@ -14,7 +14,6 @@ line) against LAPACK ``zgesdd`` + the products, per core.
 from __future__ import annotations
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 import fbsfast
 from data import random_symmetric
@@ -27,6 +26,7 @@ from harness import (
     Work,
     attach_roofline,
     interleave,
+    one_blas_thread,
     release_memory,
 )
 
@@ -46,12 +46,6 @@ def _data(nf: int, m: int, seed: int) -> dict:
             "YAcc": YA[:, NI:, NI:].copy(), "YAci": YA[:, NI:, :NI].copy()}
 
 
-def _one_blas(fn):
-    def run():
-        with threadpool_limits(limits=1, user_api="blas"):
-            return fn()
-    return run
-
 
 def _size(bench: Bench, nf: int, m: int) -> tuple[list[Contender], dict]:
     d = _data(nf, m, seed=m)
@@ -60,7 +54,7 @@ def _size(bench: Bench, nf: int, m: int) -> tuple[list[Contender], dict]:
     th = bench.threads
     cs = [
         Contender(f"m={m}: numpy solve + matmul, 1 BLAS thread",
-                  _one_blas(lambda: YBoc @ np.linalg.solve(YAcc + YBcc, YAci)), "numpy",
+                  one_blas_thread(lambda: YBoc @ np.linalg.solve(YAcc + YBcc, YAci)), "numpy",
                   "contiguous blocks made before the timing"),
         Contender(f"m={m}: fbsfast lm_fbs lu, threads=1",
                   lambda: fbsfast.lm_fbs([YA, YB], Bu, rows=rows, cols=cols, method="lu", threads=1), "fbsfast",
@@ -69,7 +63,7 @@ def _size(bench: Bench, nf: int, m: int) -> tuple[list[Contender], dict]:
                   lambda: fbsfast.lm_fbs([YA, YB], Bu, rows=rows, cols=cols, threads=1), "fbsfast",
                   "the certified LU (no line needs truncation)"),
         Contender(f"m={m}: fbsfast kernel lu, threads=1",
-                  _one_blas(lambda: fbsfast.kernel(YBoc, YAcc + YBcc, YAci, method="lu", threads=1)), "fbsfast",
+                  one_blas_thread(lambda: fbsfast.kernel(YBoc, YAcc + YBcc, YAci, method="lu", threads=1)), "fbsfast",
                   "the same contiguous blocks as numpy (the sum Cc in the timing, as numpy's)"),
         Contender(f"m={m}: fbsfast lm_fbs lu, all threads",
                   lambda: fbsfast.lm_fbs([YA, YB], Bu, rows=rows, cols=cols, method="lu", threads=th), "fbsfast"),
@@ -94,7 +88,7 @@ def _rank_deficient(bench: Bench, nf: int) -> tuple[list[Contender], int, int]:
         return x @ (np.conj(np.swapaxes(vh, 1, 2)) @ (inv[:, :, None] * (np.conj(np.swapaxes(u, 1, 2)) @ y)))
 
     cs = [
-        Contender("rank 50 of 60: numpy zgesdd + products, 1 BLAS thread", _one_blas(lapack), "numpy",
+        Contender("rank 50 of 60: numpy zgesdd + products, 1 BLAS thread", one_blas_thread(lapack), "numpy",
                   "np.linalg.svd, truncation at rtol 1e-10, x V S^-1 U^H y"),
         Contender("rank 50 of 60: fbsfast kernel svd, threads=1",
                   lambda: fbsfast.kernel(x, C, y, rtol=rtol, threads=1), "fbsfast"),

@@ -26,7 +26,6 @@ import sys
 import warnings
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 import fbsfast
 from fbsfast import tpa
@@ -46,6 +45,7 @@ from harness import (
     attach_threads,
     interleave,
     max_rel_err,
+    one_blas_thread,
     release_memory,
 )
 
@@ -126,12 +126,6 @@ class _Check(ErrorCheck):
             self.errors[c.name] = None
 
 
-def _one_blas(fn):
-    def run():
-        with threadpool_limits(limits=1, user_api="blas"):
-            return fn()
-    return run
-
 
 def _values(r: tpa.Forces) -> np.ndarray:
     return r.values
@@ -158,7 +152,7 @@ def _spectra(bench: Bench, d: dict, frf: fbsfast.FRF, op: fbsfast.Operating) -> 
     cs = [
         Contender(NP_ALL, lambda: np.linalg.pinv(H) @ u, "numpy",
                   "np.linalg.pinv(H) @ u: SVD, truncation at numpy's rcond 1e-15, all BLAS threads"),
-        Contender(NP_ONE, _one_blas(lambda: np.linalg.pinv(H) @ u), "numpy", "the same, threadpoolctl limits=1"),
+        Contender(NP_ONE, one_blas_thread(lambda: np.linalg.pinv(H) @ u), "numpy", "the same, threadpoolctl limits=1"),
         Contender(FB_PINV, bf(method="pinv", threads=th), "fbsfast", "tpa.blocked_forces, FRF + Operating in",
                   to_lines=_values),
         Contender(FB_PINV1, bf(method="pinv", threads=1), "fbsfast", "one core", to_lines=_values),

@@ -1,8 +1,8 @@
 """Case 17: SEMM, fully extended (issue 15).
 
 4096 lines, a numerical model of 500 response DoFs x 100 excitation DoFs,
-an overlay of 120 channels x 40 impacts: ``fbsfast.hybrid.semm`` (two
-calls of the Rust coupling kernel) against pyFBS 1.0.7's
+an overlay of 120 channels x 40 impacts: ``fbsfast.hybrid.semm`` (one
+fused Rust pass per line) against pyFBS 1.0.7's
 ``pyfbs.expansion.semm.semm(..., semm_type="fully-extend")`` and the numpy
 transcription of eq. 31, ``Y − Y pinv(Y[b_o, :]) (Y_rem − Y_ov)
 pinv(Y[:, b_i]) Y``.
@@ -41,6 +41,7 @@ from harness import (
     attach_threads,
     interleave,
     max_rel_err,
+    one_blas_thread,
 )
 
 NF, N_OUT, N_IN, N_CH, N_IMP, MODES = 4096, 500, 100, 120, 40, 200
@@ -52,7 +53,7 @@ LABELS = [f"n{i}:+Z" for i in range(N_OUT)]
 
 PYFBS = "pyFBS semm fully-extend"
 PYFBS_SMALL = f"pyFBS semm fully-extend, {SMALL} lines"
-NUMPY = "numpy eq. 31"
+NUMPY, NUMPY1 = "numpy eq. 31", "numpy eq. 31, 1 BLAS thread"
 FB, FB1, FB_SUB = "fbsfast hybrid.semm", "fbsfast hybrid.semm, threads=1", "fbsfast hybrid.semm, subset"
 
 
@@ -138,10 +139,13 @@ def run(bench: Bench) -> CaseResult:
         Contender(NUMPY, lambda: _numpy(Ys, ob, ib, Yovs), "numpy",
                   f"the same expression in numpy (np.linalg.pinv, left-to-right products) on the first {nl} lines; "
                   "scaled per line", work=work),
+        Contender(NUMPY1, one_blas_thread(lambda: _numpy(Ys, ob, ib, Yovs)), "numpy",
+                  "the same on one BLAS thread (threadpoolctl limits=1): the per-core reference", work=work),
         Contender(FB_SUB, lambda: hybrid.semm(num_s, ov_s, threads=th), "fbsfast",
                   f"the first {nl} lines", to_lines=lambda r: r.data, work=work),
         Contender(FB, lambda: hybrid.semm(num, ov, threads=th), "fbsfast",
-                  "every line: two kernel calls (x C⁺ y), the compatibility and equilibrium operators' SVDs",
+                  "every line: one fused pass, certified QR of the compatibility and equilibrium operators "
+                  "(SVD where refused)",
                   to_lines=head),
         Contender(FB1, lambda: hybrid.semm(num, ov, threads=1), "fbsfast", "one core", to_lines=head),
     ]
@@ -154,7 +158,7 @@ def run(bench: Bench) -> CaseResult:
                       "modes": MODES, "subset": nl, "noise": NOISE},
                      nf * N_OUT * N_IN * 16, cs, ref, FB)
     best = {c.name: c.measured.best for c in cs}
-    per_line = {k: v / (nl if k in (PYFBS, NUMPY, FB_SUB) else min(SMALL, nl) if k == PYFBS_SMALL else nf)
+    per_line = {k: v / (nl if k in (PYFBS, NUMPY, NUMPY1, FB_SUB) else min(SMALL, nl) if k == PYFBS_SMALL else nf)
                 for k, v in best.items()}
     # the target against the peer's best time per line: pyFBS's per-line cost grows with the stack it is
     # given (its 500 x 500 intermediate per line), so its small subset is its best case
@@ -179,17 +183,21 @@ def run(bench: Bench) -> CaseResult:
     if PYFBS in best:
         res.notes.append(f"per line {FB} is {per_line[PYFBS] / per_line[FB]:.1f}x pyFBS and "
                          f"{per_line[NUMPY] / per_line[FB]:.1f}x numpy; pyFBS over numpy (its copies and the "
-                         f"reordering): {per_line[PYFBS] / per_line[NUMPY]:.2f}x.")
+                         f"reordering): {per_line[PYFBS] / per_line[NUMPY]:.2f}x. Per core: {FB1} is "
+                         f"{per_line[NUMPY1] / per_line[FB1]:.1f}x numpy on one BLAS thread.")
     else:
         res.notes.append(why)
-    # the floor: read the parent and the overlay, write the result; SVDs of the compatibility operator
-    # (N_CH x N_IN) and the equilibrium operator (N_OUT x N_IMP), the products of the two kernel calls
-    m, n = N_CH, N_IN
-    svd_c = (4 * m * n**2 + 22 * n**3) * 4 if m >= n else (4 * n * m**2 + 22 * m**3) * 4
-    svd_e = (4 * N_OUT * N_IMP**2 + 22 * N_IMP**3) * 4
-    prods = 8 * (N_CH * N_IMP * N_OUT + N_CH * N_OUT * N_IN + N_OUT * N_IN * min(N_CH, N_IN) * 2)
-    attach_roofline(res, bench, Work(nf * 16 * (2 * N_OUT * N_IN + N_CH * N_IMP), nf * (svd_c + svd_e + prods),
-                                     "read Y and Y_ov, write Y_SEMM; per line the SVDs of Y[b_o, :] and Y[:, b_i] "
-                                     "(R-SVD order, x4 complex) and the kernel products"))
+    # the floor: read the parent and the overlay, write the result; per line (complex multiply-adds, x8 flops) a
+    # Householder QR of the compatibility operator (N_CH x N_IN) and of the equilibrium operator (N_OUT x N_IMP),
+    # X = Y[b_o, :]⁺ D, P = Y X, and E⁺ Y and P (E⁺ Y) on the columns that are not impacts
+    def qr(m, n):
+        return m * n * n - n**3 / 3
+
+    rest = N_IN - N_IMP
+    cmacs = (qr(N_CH, N_IN) + qr(N_OUT, N_IMP) + N_CH * N_IN * N_IMP + N_OUT * N_IN * N_IMP
+             + 2 * N_OUT * N_IMP * rest)
+    attach_roofline(res, bench, Work(nf * 16 * (2 * N_OUT * N_IN + N_CH * N_IMP), nf * 8 * cmacs,
+                                     "read Y and Y_ov, write Y_SEMM; per line the QRs of Y[b_o, :] and Y[:, b_i], "
+                                     "Y[b_o, :]⁺ D, Y X, and E⁺ Y and P E⁺ Y off the impacts' columns"))
     attach_threads(res, FB, FB1, bench)
     return res

@@ -38,6 +38,7 @@ from harness import (
     attach_roofline,
     attach_threads,
     interleave,
+    one_blas_thread,
     release_memory,
 )
 
@@ -51,6 +52,7 @@ TARGET_LINEAR, TARGET_MC = 3.0, 30.0
 COUPLE, COUPLE1 = "fbsfast Assembly.couple (lu)", "fbsfast Assembly.couple (lu), threads=1"
 LINEAR, LINEAR1 = "fbsfast uncertainty.propagate", "fbsfast uncertainty.propagate, threads=1"
 NUMPY_LINEAR = "numpy first-order propagation (blocks given)"
+NUMPY_LINEAR1 = "numpy first-order propagation (blocks given), 1 BLAS thread"
 MC, MC1 = f"fbsfast monte_carlo, {N_MC} samples (M)", f"fbsfast monte_carlo, {N_MC} samples (M), threads=1"
 NUMPY_MC = f"numpy Monte Carlo, {N_MC} samples (M, {MC_SUB} lines)"
 
@@ -103,6 +105,7 @@ def _linear_part(bench: Bench, size: str, check_fns: dict) -> tuple[list[Contend
     ref_std = U.propagate(asm, OUTS, INS, unc, threads=th).std
     check_fns[LINEAR] = lambda r: (r.std, ref_std)
     check_fns[NUMPY_LINEAR] = lambda r: (r, ref_std)
+    check_fns[NUMPY_LINEAR1] = lambda r: (r, ref_std)
     cs = [
         Contender(COUPLE, lambda: asm.couple(OUTS, INS, method="lu", threads=th), "fbsfast",
                   f"the coupling alone ({size}: {nf} lines, interface {asm.n_pairs})"),
@@ -113,6 +116,8 @@ def _linear_part(bench: Bench, size: str, check_fns: dict) -> tuple[list[Contend
         Contender(NUMPY_LINEAR, lambda: _numpy_linear(C, X, Yy, var, part), "numpy",
                   "blocks and variances given (gathered before the timing), two batched np.linalg.solve, "
                   "stacked matmuls"),
+        Contender(NUMPY_LINEAR1, one_blas_thread(lambda: _numpy_linear(C, X, Yy, var, part)), "numpy",
+                  "the same on one BLAS thread (threadpoolctl limits=1): the per-core reference"),
     ]
     return cs, nf, asm.n_pairs, gen
 
@@ -222,7 +227,8 @@ def run(bench: Bench) -> CaseResult:
     res.targets.append(Target(f"{LINEAR} / {COUPLE} (cost of the propagation in couplings)",
                               best[LINEAR] / best[COUPLE], TARGET_LINEAR, "x_max"))
     res.targets.append(Target(f"{MC}", best[MC], TARGET_MC, "s"))
-    res.notes.append(f"per core: propagate {best[LINEAR1] / best[COUPLE1]:.2f} couplings on one thread; "
+    res.notes.append(f"per core: propagate {best[LINEAR1] / best[COUPLE1]:.2f} couplings on one thread, "
+                     f"{best[NUMPY_LINEAR1] / best[LINEAR1]:.2f}x numpy on one BLAS thread; "
                      f"Monte Carlo {best[MC1] / (N_MC * nfm) * 1e6:.1f} us per (sample, line) on one core; "
                      f"numpy Monte Carlo {best[NUMPY_MC] / (N_MC * n_sub) * 1e6:.1f} us per (sample, line) "
                      f"({best[NUMPY_MC] / n_sub * nfm / best[MC]:.1f}x fbsfast's time at the full {nfm} lines).")

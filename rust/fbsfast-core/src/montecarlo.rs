@@ -272,12 +272,12 @@ pub fn monte_carlo(
     let (nf, m, p, q) = b.dims()?;
     let n = req.n_samples;
     if n < 2 {
-        return Err(FbsError::invalid("n", "at least 2 samples are needed"));
+        return Err(FbsError::invalid("n", "must be at least 2 (samples)"));
     }
     if let Some(l) = req.levels.iter().find(|l| !(0.0..=100.0).contains(*l)) {
         return Err(FbsError::invalid(
             "q",
-            format!("percentile levels must be in [0, 100], got {l}"),
+            format!("(percentile levels) must be in [0, 100], got {l}"),
         ));
     }
     for (k, u) in parts.iter().enumerate() {

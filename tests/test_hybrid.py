@@ -380,3 +380,12 @@ def test_the_core_semm_names_bad_positions_and_weights():
     bad[2, 1, 1] = np.nan
     with pytest.raises(ValueError, match="line 2"):
         _core.semm(bad, ov, idx(3), idx(2), idx(6), idx(5), "fully-extend", None, opts, opts)
+    # a NaN or Inf anywhere in Y names Y and its position, whichever part of the
+    # model it feeds: the output covers Y (checked only where a line fails) or not
+    for kind in ("fully-extend", "basic"):
+        for pos, value in (((2, 1, 1), np.nan), ((3, 5, 4), np.inf), ((0, 4, 0), complex(0, -np.inf))):
+            bad = Y.copy()
+            bad[pos] = value
+            for rows, cols in ((idx(6), idx(5)), (np.array([0, 2]), np.array([1])), (idx(6), np.array([4, 0]))):
+                with pytest.raises(ValueError, match=rf"numerical.*line {pos[0]}.*row {pos[1]}.*col(umn)? {pos[2]}"):
+                    _core.semm(bad, ov, idx(3), idx(2), rows, cols, kind, None, opts, opts)

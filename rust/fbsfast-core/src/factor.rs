@@ -33,7 +33,7 @@ use faer::linalg::householder;
 use faer::linalg::lu::partial_pivoting::{
     factor as lu_factor, inverse as lu_inverse, solve as lu_solve,
 };
-use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::{matmul, matmul_with_conj};
 use faer::linalg::qr::no_pivoting::factor as qr_factor;
 use faer::linalg::svd::{self, ComputeSvdVectors};
 use faer::linalg::triangular_solve::{
@@ -181,6 +181,10 @@ pub struct Factorizer {
     /// Whether `q` holds the thin `Q` of the current line (formed on first
     /// need: a few right-hand sides are cheaper through the reflectors).
     q_formed: bool,
+    /// Whether the thin `Q` of the current (tall) line is held as `Qᴴ` in
+    /// `qh` instead, as CholeskyQR2 forms it: every tall product reads `Qᴴ`,
+    /// so it is not transposed into `q`.
+    q_in_qh: bool,
     /// `Qᴴ y` of a tall line applied through the reflectors.
     qy: Mat<c64>,
     /// The two Cholesky factors of CholeskyQR2 (tall lines, `m ≥ 3n`),
@@ -293,6 +297,7 @@ impl Factorizer {
             q: workspace::mat(big, qk)?,
             r: workspace::mat(qk, qk)?,
             q_formed: false,
+            q_in_qh: false,
             qy: workspace::mat(if m > n { m } else { 0 }, max_rhs.max(1))?,
             qh: workspace::mat(chol, if chol > 0 { m } else { 0 })?,
             l1: workspace::mat(chol, chol)?,
@@ -458,6 +463,7 @@ impl Factorizer {
         }
         let cond1 = norm1 * inv_norm1;
         self.q_formed = false;
+        self.q_in_qh = false;
         self.factors = Factors::Qr;
         self.rank = k;
         self.scale = None;
@@ -495,9 +501,6 @@ impl Factorizer {
             MemStack::new(&mut self.buf),
             |n1, inv1| self_keeps_all(&self.opts, n, n1, inv1),
         );
-        if done.is_some() {
-            self.q.copy_from(qh.as_ref().adjoint());
-        }
         self.qh = qh;
         self.l12 = r1;
         done?;
@@ -516,6 +519,7 @@ impl Factorizer {
             return None;
         }
         self.q_formed = true;
+        self.q_in_qh = true;
         self.factors = Factors::Qr;
         self.rank = n;
         self.scale = None;
@@ -532,6 +536,7 @@ impl Factorizer {
         if self.q_formed {
             return;
         }
+        debug_assert!(!self.q_in_qh);
         thin_q(
             self.qr.as_ref(),
             self.qr_block.as_ref(),
@@ -539,6 +544,18 @@ impl Factorizer {
             MemStack::new(&mut self.buf),
         );
         self.q_formed = true;
+    }
+
+    /// `Qᴴ` of the current tall QR line (formed if need be): where
+    /// CholeskyQR2 left it, or the adjoint of the formed `Q`. Returned as a
+    /// matrix and whether it is to be conjugated (`Qᴴ = conj(Qᵀ)`), for
+    /// `matmul_with_conj`.
+    fn q_adjoint(&mut self) -> (MatRef<'_, c64>, Conj) {
+        if self.q_in_qh {
+            return (self.qh.as_ref(), Conj::No);
+        }
+        self.form_q();
+        (self.q.as_ref().transpose(), Conj::Yes)
     }
 
     /// Thin SVD of `c` with its vectors and the truncation of eq. 4.25.
@@ -861,12 +878,14 @@ impl Factorizer {
             }
             Factors::Qr if self.m > self.n => {
                 // R⁻¹ (Qᴴ y)
-                self.form_q();
-                matmul(
+                let (qa, conj) = self.q_adjoint();
+                matmul_with_conj(
                     w.rb_mut(),
                     Accum::Replace,
-                    self.q.as_ref().adjoint(),
+                    qa,
+                    conj,
                     y,
+                    Conj::No,
                     c64::new(1.0, 0.0),
                     Par::Seq,
                 );
@@ -965,18 +984,22 @@ impl Factorizer {
             }
             Factors::Qr if self.m > self.n => {
                 // (x R⁻¹) Qᴴ: t R = x is Rᵀ tᵀ = xᵀ
-                self.form_q();
-                let mut t = self.tmp.as_mut().submatrix_mut(0, 0, self.n, p);
+                let mut tmp = std::mem::replace(&mut self.tmp, Mat::zeros(0, 0));
+                let mut t = tmp.as_mut().submatrix_mut(0, 0, self.n, p);
                 t.copy_from(x.transpose());
                 solve_lower_triangular_in_place(self.r.as_ref().transpose(), t.rb_mut(), Par::Seq);
-                matmul(
+                let (qa, conj) = self.q_adjoint();
+                matmul_with_conj(
                     w,
                     Accum::Replace,
                     t.rb().transpose(),
-                    self.q.as_ref().adjoint(),
+                    Conj::No,
+                    qa,
+                    conj,
                     c64::new(1.0, 0.0),
                     Par::Seq,
                 );
+                self.tmp = tmp;
             }
             Factors::Qr => {
                 // (x Q) R⁻ᴴ: w Rᴴ = s is conj(R) wᵀ = sᵀ
@@ -1064,13 +1087,16 @@ impl Factorizer {
             return;
         }
         if self.factors == Factors::Qr {
-            self.form_q();
             if self.m > self.n {
                 // R⁻¹ Qᴴ
-                out.copy_from(self.q.as_ref().adjoint());
+                match self.q_adjoint() {
+                    (qa, Conj::No) => out.copy_from(qa),
+                    (qa, Conj::Yes) => out.copy_from(qa.conjugate()),
+                }
                 solve_upper_triangular_in_place(self.r.as_ref(), out, Par::Seq);
             } else {
                 // Q R⁻ᴴ
+                self.form_q();
                 out.copy_from(self.q.as_ref());
                 solve_upper_triangular_in_place(
                     self.r.as_ref().conjugate(),
@@ -1309,12 +1335,12 @@ pub fn cholqr2(
     accept: impl FnOnce(f64, f64) -> bool,
 ) -> Option<f64> {
     let n = a.ncols();
-    let one = c64::new(1.0, 0.0);
     let reg0 = LltRegularization {
         dynamic_regularization_delta: 0.0,
         dynamic_regularization_epsilon: 0.0,
     };
-    matmul(l1.rb_mut(), Accum::Replace, a.adjoint(), a, one, Par::Seq);
+    // the Grams' lower halves only: the Cholesky factor reads no more
+    lower_gram(l1.rb_mut(), a.adjoint());
     cholesky_in_place(l1.rb_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
     zero_strict_upper(l1.rb_mut());
     r1.copy_from(l1.rb().adjoint());
@@ -1325,18 +1351,28 @@ pub fn cholqr2(
     }
     qh.copy_from(a.adjoint());
     solve_lower_triangular_in_place(l1.rb(), qh.rb_mut(), Par::Seq);
-    matmul(
-        l2.rb_mut(),
-        Accum::Replace,
-        qh.rb(),
-        qh.rb().adjoint(),
-        one,
-        Par::Seq,
-    );
+    lower_gram(l2.rb_mut(), qh.rb());
     cholesky_in_place(l2.rb_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
     zero_strict_upper(l2.rb_mut());
     solve_lower_triangular_in_place(l2.rb(), qh.rb_mut(), Par::Seq);
     Some(kappa1)
+}
+
+/// The lower half (diagonal included) of `g = h hᴴ`; the strict upper
+/// half is left as it was.
+fn lower_gram<H: faer::traits::Conjugate<Canonical = c64>>(g: MatMut<'_, c64>, h: MatRef<'_, H>) {
+    use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
+    tri_matmul(
+        g,
+        BlockStructure::TriangularLower,
+        Accum::Replace,
+        h,
+        BlockStructure::Rectangular,
+        h.adjoint(),
+        BlockStructure::Rectangular,
+        c64::new(1.0, 0.0),
+        Par::Seq,
+    );
 }
 
 /// Householder QR of a tall `a` (`m × n`, `m ≥ n`) in place (faer's

@@ -22,11 +22,11 @@
 use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 use crate::parallel::for_each_line;
-use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
+use crate::stack::{all_finite, all_finite_slice, row_major_mut, LinesMut, StackRef};
 use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{c64, Accum, Mat, Par};
+use faer::{c64, Accum, Mat, MatMut, Par};
 
 /// The SEMM type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,19 +53,22 @@ struct Work {
     eq: Option<Factorizer>,
     a: Mat<c64>,
     d: Mat<c64>,
-    e: Mat<c64>,
+    /// `Y[:, b_i]` (fully extended), row-major: held transposed, `|b_i| × n_o`,
+    /// so that one pass over `Y`'s rows writes it contiguously.
+    e_t: Mat<c64>,
     qm: Mat<c64>,
     x: Mat<c64>,
     b: Mat<c64>,
-    p: Mat<c64>,
-    /// `Y[rows, :]` (or `Y[rows, b_i]`) and `Y[:, cols]` where they are not
-    /// the whole line.
+    /// `P`, row-major (held transposed): its rows are read with the output's.
+    p_t: Mat<c64>,
+    /// `Y[rows, :]` (or `Y[rows, b_i]`) where the rows are not the whole line.
     yr: Mat<c64>,
-    yc: Mat<c64>,
+    /// The columns of `Y[:, cols]` solved for, row-major (held transposed).
+    yc_t: Mat<c64>,
     /// The positions among `cols` of the columns solved for.
     rest: Vec<usize>,
-    /// `P B` of those columns.
-    pb: Mat<c64>,
+    /// `P B` of those columns, row-major (held transposed).
+    pb_t: Mat<c64>,
 }
 
 fn every(idx: &[usize], n: usize) -> bool {
@@ -159,6 +162,17 @@ pub fn semm(
         (true, false) => (nr, ni),
         (false, _) => (nr, nm),
     };
+    // the output's columns that are impacts: (position in cols, impact index)
+    let impact_cols: Vec<(usize, usize)> = at
+        .cols
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| impact_of[c] != usize::MAX)
+        .map(|(j, &c)| (j, impact_of[c]))
+        .collect();
+    // Every entry of Y reaches the output (Y − …): a non-finite input then
+    // shows in the output, and Y's own check runs only where something failed.
+    let covered = rows_all && cols_all;
     let init = || {
         Ok(Work {
             comp: Factorizer::new(nc, an, nm.max(ncol), *comp)?,
@@ -169,42 +183,97 @@ pub fn semm(
             },
             a: workspace::mat(nc, an)?,
             d: workspace::mat(nc, nm)?,
-            e: workspace::mat(if full { no } else { 0 }, nm)?,
+            e_t: workspace::mat(nm, if full { no } else { 0 })?,
             qm: workspace::mat(if full { 0 } else { nc }, ncol)?,
             x: workspace::mat(an, nm)?,
             b: workspace::mat(nm, ncol)?,
-            p: workspace::mat(nr, nm)?,
+            p_t: workspace::mat(nm, nr)?,
             yr: workspace::mat(yr_shape.0, yr_shape.1)?,
-            yc: workspace::mat(if full { no } else { 0 }, ncol)?,
+            yc_t: workspace::mat(ncol, if full { no } else { 0 })?,
             rest: workspace::vec(ncol, 0usize)?,
-            pb: workspace::mat(if full { nr } else { 0 }, ncol)?,
+            pb_t: workspace::mat(if full { ncol } else { 0 }, nr)?,
         })
     };
-    let one = c64::new(1.0, 0.0);
+    let ctx = Context {
+        y,
+        overlay,
+        at,
+        full,
+        rows_all,
+        cols_all,
+        impact_of: &impact_of,
+        impact_cols: &impact_cols,
+        root_weights,
+        nc,
+    };
     for_each_line(nf, threads, init, |w, line| {
-        y.check_line_finite("numerical", line)?;
         overlay.check_line_finite("overlay", line)?;
+        if !covered {
+            y.check_line_finite("numerical", line)?;
+        }
+        // SAFETY: the driver hands out each line once.
+        let dst = unsafe { lines.line(line) };
+        let done = ctx.line(w, line, dst);
+        if covered && !matches!(done, Ok(true)) {
+            // a failure of a line with a NaN or Inf in Y names Y
+            y.check_line_finite("numerical", line)?;
+        }
+        match done? {
+            true => Ok(()),
+            false => Err(FbsError::Overflow {
+                what: WHAT.into(),
+                line,
+            }),
+        }
+    })
+}
+
+const WHAT: &str = "the SEMM correction";
+
+/// What every line of one SEMM call shares.
+struct Context<'a> {
+    y: &'a StackRef<'a>,
+    overlay: &'a StackRef<'a>,
+    at: &'a Positions<'a>,
+    full: bool,
+    rows_all: bool,
+    cols_all: bool,
+    impact_of: &'a [usize],
+    impact_cols: &'a [(usize, usize)],
+    root_weights: Option<&'a [f64]>,
+    nc: usize,
+}
+
+impl Context<'_> {
+    /// Line `line` of the hybrid model into `dst` (`|rows| × |cols|`, C
+    /// order); whether every value written is finite.
+    fn line(&self, w: &mut Work, line: usize, dst: &mut [c64]) -> Result<bool> {
+        let (y, at, full, nc) = (self.y, self.at, self.full, self.nc);
+        let (ob, ib) = (at.channels, at.impacts);
+        let [_, no, ni] = y.shape();
+        let (nr, ncol) = (at.rows.len(), at.cols.len());
+        let one = c64::new(1.0, 0.0);
         let yl = y.line(line);
-        let ovl = overlay.line(line);
-        let sw = root_weights.map(|r| &r[line * nc..(line + 1) * nc]);
+        let ovl = self.overlay.line(line);
+        let sw = self.root_weights.map(|r| &r[line * nc..(line + 1) * nc]);
         let g = |k: usize| sw.map_or(1.0, |s| s[k]);
         // the compatibility equations (rows by √w) and D = Y[b_o, b_i] − Y_ov
         for (k, &r) in ob.iter().enumerate() {
             let gk = g(k);
+            let row = y.row(line, r);
             for (j, &c) in ib.iter().enumerate() {
-                w.d[(k, j)] = (yl[(r, c)] - ovl[(k, j)]) * gk;
+                w.d[(k, j)] = (row.get(c) - ovl[(k, j)]) * gk;
             }
             if full {
                 for c in 0..ni {
-                    w.a[(k, c)] = yl[(r, c)] * gk;
+                    w.a[(k, c)] = row.get(c) * gk;
                 }
             } else {
                 for (j, &c) in ib.iter().enumerate() {
-                    w.a[(k, j)] = yl[(r, c)] * gk;
+                    w.a[(k, j)] = row.get(c) * gk;
                 }
             }
         }
-        let what = "the SEMM correction";
         // X = A⁺ D
         let li = w.comp.factor(w.a.as_ref(), line)?;
         let Work {
@@ -212,133 +281,142 @@ pub fn semm(
             eq: fe,
             a,
             d,
-            e,
+            e_t,
             qm,
             x,
             b,
-            p,
+            p_t,
             yr,
-            yc,
+            yc_t,
             rest,
-            pb,
+            pb_t,
         } = w;
-        fc.apply_or_refactor(li, a.as_ref(), line, what, |f| {
+        fc.apply_or_refactor(li, a.as_ref(), line, WHAT, |f| {
             f.solve_right(d.as_ref(), x.as_mut());
-            Ok(x.col_iter()
-                .all(|c| c.iter().all(|z| z.re.is_finite() && z.im.is_finite())))
+            Ok(all_finite(x.as_ref()))
         })?;
-        // (columns solved, whether the impacts' columns are the identity's)
-        let mut split = None;
-        // B = E⁺ Q: the equilibrium operator Y[:, b_i] applied to Y[:, cols]
-        // (fully extended), or Y_rem⁺ (√w Y[b_o, cols]) (basic)
-        if let Some(fe) = fe {
-            for (j, &c) in ib.iter().enumerate() {
-                for r in 0..no {
-                    e[(r, j)] = yl[(r, c)];
-                }
-            }
-            let li = fe.factor(e.as_ref(), line)?;
-            // Y[:, b_i] is the operator itself: where nothing is truncated,
-            // its columns of E⁺ Y are exactly the identity's, and only the
-            // other columns are solved for
-            let exact = li.rank == nm;
-            let mut n_rest = 0;
-            for (j, &c) in at.cols.iter().enumerate() {
-                if exact && impact_of[c] != usize::MAX {
-                    continue;
-                }
-                rest[n_rest] = j;
-                for r in 0..no {
-                    yc[(r, n_rest)] = yl[(r, c)];
-                }
-                n_rest += 1;
-            }
-            let q = yc.as_ref().subcols(0, n_rest);
-            let mut br = b.as_mut().subcols_mut(0, n_rest);
-            fe.apply_or_refactor(li, e.as_ref(), line, what, |f| {
-                f.solve_right(q, br.rb_mut());
-                Ok(br
-                    .rb()
-                    .col_iter()
-                    .all(|c| c.iter().all(|z| z.re.is_finite() && z.im.is_finite())))
-            })?;
-            split = Some((n_rest, exact));
-        } else {
-            for (k, &r) in ob.iter().enumerate() {
-                let gk = g(k);
-                for (j, &c) in at.cols.iter().enumerate() {
-                    qm[(k, j)] = yl[(r, c)] * gk;
-                }
-            }
-            fc.solve_right(qm.as_ref(), b.as_mut());
-        }
         // P = Y[rows, :] X (fully extended) or Y[rows, b_i] X (basic)
-        let left = if full && rows_all {
+        let left = if full && self.rows_all {
             yl
         } else {
             for (i, &r) in at.rows.iter().enumerate() {
+                let row = y.row(line, r);
                 if full {
                     for c in 0..ni {
-                        yr[(i, c)] = yl[(r, c)];
+                        yr[(i, c)] = row.get(c);
                     }
                 } else {
                     for (k, &c) in ib.iter().enumerate() {
-                        yr[(i, k)] = yl[(r, c)];
+                        yr[(i, k)] = row.get(c);
                     }
                 }
             }
             yr.as_ref()
         };
-        matmul(p.as_mut(), Accum::Replace, left, x.as_ref(), one, Par::Seq);
-        // SAFETY: the driver hands out each line once.
-        let dst = unsafe { lines.line(line) };
-        let mut o = row_major_mut(dst, nr, ncol);
-        if rows_all && cols_all {
-            o.copy_from(yl);
-        } else {
-            for (i, &r) in at.rows.iter().enumerate() {
+        let mut p = p_t.as_mut().transpose_mut();
+        matmul(p.rb_mut(), Accum::Replace, left, x.as_ref(), one, Par::Seq);
+        let Some(fe) = fe else {
+            // basic: B = Y_rem⁺ (√w Y[b_o, cols]), Y_SEMM = Y − P B
+            for (k, &r) in ob.iter().enumerate() {
+                let gk = g(k);
+                let row = y.row(line, r);
                 for (j, &c) in at.cols.iter().enumerate() {
-                    o[(i, j)] = yl[(r, c)];
+                    qm[(k, j)] = row.get(c) * gk;
+                }
+            }
+            fc.solve_right(qm.as_ref(), b.as_mut());
+            let mut o = row_major_mut(dst, nr, ncol);
+            self.copy_rows(line, &mut o);
+            matmul(o, Accum::Add, p.rb(), b.as_ref(), -one, Par::Seq);
+            return Ok(all_finite_slice(dst));
+        };
+        // fully extended: B = E⁺ Y[:, cols], E = Y[:, b_i]. One pass over Y's
+        // rows gathers E and the columns of Y[:, cols] that are not impacts.
+        let mut n_rest = 0;
+        for (j, &c) in at.cols.iter().enumerate() {
+            if self.impact_of[c] == usize::MAX {
+                rest[n_rest] = j;
+                n_rest += 1;
+            }
+        }
+        for r in 0..no {
+            let row = y.row(line, r);
+            for (j, &c) in ib.iter().enumerate() {
+                e_t[(j, r)] = row.get(c);
+            }
+            for (k, &j) in rest[..n_rest].iter().enumerate() {
+                yc_t[(k, r)] = row.get(at.cols[j]);
+            }
+        }
+        let e = e_t.as_ref().transpose();
+        let li = fe.factor(e, line)?;
+        // Y[:, b_i] is the operator itself: where nothing is truncated, its
+        // columns of E⁺ Y are exactly the identity's and are not solved for;
+        // otherwise they are (their Y columns are E's).
+        let exact = li.rank == ib.len();
+        if !exact {
+            for &(j, k) in self.impact_cols {
+                rest[n_rest] = j;
+                yc_t.row_mut(n_rest).copy_from(e_t.row(k));
+                n_rest += 1;
+            }
+        }
+        let q = yc_t.as_ref().subrows(0, n_rest).transpose();
+        let mut br = b.as_mut().subcols_mut(0, n_rest);
+        fe.apply_or_refactor(li, e, line, WHAT, |f| {
+            f.solve_right(q, br.rb_mut());
+            Ok(all_finite(br.rb()))
+        })?;
+        // T = P B of the columns solved for, row-major
+        matmul(
+            pb_t.as_mut().subrows_mut(0, n_rest).transpose_mut(),
+            Accum::Replace,
+            p.rb(),
+            b.as_ref().subcols(0, n_rest),
+            one,
+            Par::Seq,
+        );
+        // Y_SEMM = Y − T (solved columns) − P (impacts' columns, where
+        // exact): one pass over the output's rows
+        let mut finite = true;
+        for (i, orow) in dst.chunks_exact_mut(ncol.max(1)).take(nr).enumerate() {
+            self.copy_row(line, at.rows[i], orow);
+            let t = &pb_t.col_as_slice(i)[..n_rest];
+            for (&j, &v) in rest[..n_rest].iter().zip(t) {
+                orow[j] -= v;
+            }
+            if exact {
+                let pi = p_t.col_as_slice(i);
+                for &(j, k) in self.impact_cols {
+                    orow[j] -= pi[k];
+                }
+            }
+            finite &= all_finite_slice(orow);
+        }
+        Ok(finite)
+    }
+
+    /// `Y[r, cols]` into `orow`.
+    fn copy_row(&self, line: usize, r: usize, orow: &mut [c64]) {
+        let row = self.y.row(line, r);
+        match row.as_slice() {
+            Some(s) if self.cols_all => orow.copy_from_slice(s),
+            _ => {
+                for (o, &c) in orow.iter_mut().zip(self.at.cols) {
+                    *o = row.get(c);
                 }
             }
         }
-        match split {
-            Some((n_rest, exact)) => {
-                // Y − P B with B's solved columns compact in b and, where
-                // exact, the impacts' columns of B the identity's: P itself
-                let mut t = pb.as_mut().subcols_mut(0, n_rest);
-                matmul(
-                    t.rb_mut(),
-                    Accum::Replace,
-                    p.rb(),
-                    b.rb().subcols(0, n_rest),
-                    one,
-                    Par::Seq,
-                );
-                for (k, &j) in rest[..n_rest].iter().enumerate() {
-                    for i in 0..nr {
-                        o[(i, j)] -= t[(i, k)];
-                    }
-                }
-                if exact {
-                    for (j, &c) in at.cols.iter().enumerate() {
-                        let k = impact_of[c];
-                        if k != usize::MAX {
-                            for i in 0..nr {
-                                o[(i, j)] -= p[(i, k)];
-                            }
-                        }
-                    }
-                }
+    }
+
+    /// `Y[rows, cols]` into the row-major `o`.
+    fn copy_rows(&self, line: usize, o: &mut MatMut<'_, c64>) {
+        let ncol = self.at.cols.len();
+        for (i, &r) in self.at.rows.iter().enumerate() {
+            let row = self.y.row(line, r);
+            for j in 0..ncol {
+                o[(i, j)] = row.get(self.at.cols[j]);
             }
-            None => matmul(o, Accum::Add, p.rb(), b.rb(), -one, Par::Seq),
         }
-        if !all_finite_slice(dst) {
-            return Err(FbsError::Overflow {
-                what: what.into(),
-                line,
-            });
-        }
-        Ok(())
-    })
+    }
 }

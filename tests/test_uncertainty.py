@@ -4,6 +4,8 @@ blocked and interface forces, bad input, the confidence band of the plot."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -639,3 +641,43 @@ def test_contributions_figure_draws_the_spread(chain_unc):
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+def test_assembly_adjoints_read_the_blocks_in_place(ds):
+    """``Assembly.adjoints`` (the blocks read in place, what ``propagate`` uses) equals the adjoints of
+    the gathered blocks and the coupling, on any thread count; a NaN names its label; a singular
+    interface is refused, as for the gathered form."""
+    from fbsfast import _core
+    from fbsfast.options import SolveOptions
+
+    asm = _lines(ds, slice(40, 72))
+    outs = OUTS + ["A/ti_l:INP:+Z"]
+    opts = SolveOptions(method="lu", threads=1)
+    C, X, Yy, D = asm.blocks(outs, INS)
+    want = _core.adjoints(C, X, Yy, D, opts)
+    for th in (1, 2):
+        got = asm.adjoints(outs, INS, SolveOptions(method="lu", threads=th))
+        for g, w, name in zip(got, want, ("Y_C", "a", "b")):
+            assert np.max(np.abs(g - w)) <= 1e-13 * np.max(np.abs(w)), name
+    assert np.allclose(got[0], asm.couple(outs, INS, method="lu").data, rtol=1e-12, atol=0)
+    # a = x C⁻¹, b = C⁻¹ y from the blocks, by numpy
+    assert np.allclose(got[1], np.linalg.solve(C.transpose(0, 2, 1), X.transpose(0, 2, 1)).transpose(0, 2, 1),
+                       rtol=1e-10, atol=1e-14 * np.abs(got[1]).max())
+    assert np.allclose(got[2], np.linalg.solve(C, Yy), rtol=1e-10, atol=1e-14 * np.abs(got[2]).max())
+    # a NaN in B's data is named with its label, as by the coupling
+    bad = _lines(ds, slice(40, 72))
+    B = bad.substructure("B")
+    data = B.data.copy()
+    iface = bad.interface_dofs("B")[0]
+    data[5, B.output_index([iface])[0], B.input_index([iface])[0]] = np.nan
+    bad2 = fbsfast.Assembly().add("A", bad.substructure("A")).add(
+        "B", fbsfast.FRF(B.freq, data, B.outputs, B.inputs))
+    for a, ad, b_, bd, c, name in ds.connections:
+        bad2.connect(a, ad, b_, bd, c.restrict(slice(40, 72)), name=name)
+    with pytest.raises(ValueError, match=rf"'B'.*{re.escape(iface)}.*not finite at line 5"):
+        bad2.adjoints(outs, INS, opts)
+    # a singular interface (two connections of the same DoF pair) is refused
+    chains = _chains(n_lines=8)
+    twice = chains.connect("A", ["0:+X"], "B", ["1:+X"]).connect("A", ["0:+X"], "B", ["1:+X"])
+    with pytest.raises(Exception, match="invertible"):
+        twice.adjoints(["A/1:+X"], ["B/4:+X"], SolveOptions(method="svd", rtol=1e-10))

@@ -26,7 +26,7 @@ certain), the first-order change is ``δY_C = L δY R`` with
 inputs are needed: ``L[o, :] = E_o − a B`` and ``R[:, i] = E_i − Bᵀ b``
 with the adjoint products ``a = (Y Bᵀ)[o, :] Z`` and ``b = Z (B Y)[:, i]``
 that :mod:`fbsfast.sensitivity` uses — one factorisation per line
-(``fbsfast._core.adjoints``). For independent entries
+(``Assembly.adjoints``, the blocks read in place). For independent entries
 
 ``var Y_C[o, i] = Σ_S Σ_kl |L_ok|² var_S(k, l) |R_li|²``
 
@@ -705,9 +705,7 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
     unc = _checked(asm, uncertainty)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
-    th = opts.resolved_threads
-    C, X, Yy, D = asm.blocks(out_names, in_names, threads=th)
-    Yc, a, b = _core.adjoints(C, X, Yy, D, opts)              # one factorisation per line
+    Yc, a, b = asm.adjoints(out_names, in_names, opts)       # one factorisation per line, blocks in place
     nf, p, m = a.shape
     q = b.shape[2]
     acc = np.zeros((nf, p * q, p * q), dtype=complex) if covariance else np.zeros((nf, p, q))

@@ -500,6 +500,19 @@ class Assembly:
         self.require_entries(out_names, in_names)
         return self._solve(problem.blocks, rows, cols, resolve_threads(threads))
 
+    def adjoints(self, outputs, inputs, options: SolveOptions):
+        """The coupled FRF data with its adjoint factors from one
+        factorisation per line, the blocks read in place:
+        ``(Y_C (nf,p,q), a = x Cc⁻¹ (nf,p,m), b = Cc⁻¹ y (nf,m,q))``, so that
+        ``∂Y_C = −a ∂Cc b`` (eq. 4.12 differentiated). The interface matrix
+        must be invertible on every line (a truncated pseudo-inverse has no
+        such derivative). ``options`` are checked :class:`SolveOptions`."""
+        rows, out_names = self.dof_indices(outputs, "output")
+        cols, in_names = self.dof_indices(inputs, "input")
+        problem = self.problem()
+        self.require_entries(out_names, in_names)
+        return self._solve(problem.adjoints, rows, cols, options)
+
     def forces(self, inputs, *, outputs=None, return_info: bool = False, options: SolveOptions | None = None,
                **kw: Any):
         """The interface forces per unit input ``λ = Cc⁺ (Bu Y)[:, inputs]``

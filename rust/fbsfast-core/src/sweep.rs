@@ -243,6 +243,29 @@ pub fn sweep(
 /// `Z = Cc⁻¹` (`Cc` already holding `Γ`). A line where the factorisation
 /// keeps fewer than `m` singular values (singular, or truncated by the
 /// options) is an error naming it.
+/// What an adjoint computation's overflow error names.
+pub(crate) const ADJOINTS: &str = "x @ inv(Cc) and inv(Cc) @ y";
+
+/// Line `line`'s `Cc + Γ` factored for the adjoints `a = x Cc⁻¹`, `b = Cc⁻¹
+/// y`: `∂Z = −Z ∂Cc Z` holds for an inverse only, and a truncated
+/// (rank-deficient) pseudo-inverse has no such derivative, so a line that
+/// needs one is an [`FbsError::Singular`]. The one rule of every adjoint
+/// computation (gathered blocks here, in place in [`crate::coupling`]).
+pub(crate) fn factor_invertible(
+    f: &mut Factorizer,
+    c: MatRef<'_, c64>,
+    line: usize,
+) -> Result<LineInfo> {
+    let li = f.factor(c, line)?;
+    if li.rank < c.nrows() {
+        return Err(FbsError::Singular {
+            what: "Cc + Γ (sensitivities and adjoints need an invertible interface matrix)".into(),
+            line,
+        });
+    }
+    Ok(li)
+}
+
 pub fn adjoints(
     blocks: &Blocks<'_>,
     opts: &SolveOptions,
@@ -265,19 +288,10 @@ pub fn adjoints(
     for_each_line(nf, threads, init, |f, line| {
         blocks.check_line(line)?;
         let c = blocks.cc.line(line);
-        // ∂Z = −Z ∂Cc Z holds for an inverse only: a truncated (rank-deficient)
-        // pseudo-inverse has no such derivative, so it is an error here
-        let li = f.factor(c, line)?;
-        if li.rank < m {
-            return Err(FbsError::Singular {
-                what: "Cc + Γ (sensitivities need an invertible interface matrix)".into(),
-                line,
-            });
-        }
+        let li = factor_invertible(f, c, line)?;
         // SAFETY: each line is handed to exactly one task.
         let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
-        let what = "x @ pinv(Cc) and pinv(Cc) @ y";
-        f.apply_or_refactor(li, c, line, what, |f| {
+        f.apply_or_refactor(li, c, line, ADJOINTS, |f| {
             f.solve_left(blocks.x.line(line), row_major_mut(aa, p, m));
             f.solve_right(blocks.y.line(line), row_major_mut(ba, m, q));
             let mut out = row_major_mut(ya, p, q);

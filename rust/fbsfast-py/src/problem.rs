@@ -51,6 +51,12 @@ type Quad<'py> = (
     Bound<'py, PyArray3<c64>>,
 );
 
+type Triple<'py> = (
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray3<c64>>,
+    Bound<'py, PyArray3<c64>>,
+);
+
 /// An LM-FBS coupling problem `Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y` (eqs. 4.1–4.6):
 /// substructure FRF stacks, their DoF maps and signs, `Bu`/`Bf`, `Γ`.
 #[pyclass(frozen, module = "fbsfast._core")]
@@ -288,6 +294,35 @@ impl CouplingProblem {
                 run_detached(py, || cp.blocks(cb, xb, yb, db, threads))?;
             }
             Ok((c, x, y, d))
+        })
+    }
+
+    /// `(Y_C, a, b)`: the coupled FRF `Y[rows, cols] − a y` and its adjoint
+    /// factors `a = x Cc⁻¹` `(nf, p, m)`, `b = Cc⁻¹ y` `(nf, m, q)` from one
+    /// factorisation per line, the blocks read in place (an invertible
+    /// interface matrix is required).
+    #[pyo3(signature = (rows, cols, options))]
+    fn adjoints<'py>(
+        &self,
+        py: Python<'py>,
+        rows: Vec<usize>,
+        cols: Vec<usize>,
+        options: Options,
+    ) -> PyResult<Triple<'py>> {
+        self.with_coupling(py, &rows, &cols, |cp| {
+            let (nf, m) = (cp.n_lines(), cp.n_constraints());
+            let (p, q) = cp.out_shape();
+            let yc = convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
+            let a = convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, m])?;
+            let b = convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, q])?;
+            {
+                let (mut yw, mut aw, mut bw) = (yc.readwrite(), a.readwrite(), b.readwrite());
+                let (yb, ab, bb) = (yw.as_slice_mut()?, aw.as_slice_mut()?, bw.as_slice_mut()?);
+                run_detached(py, || {
+                    cp.adjoints(&options.solve, yb, ab, bb, options.threads)
+                })?;
+            }
+            Ok((yc, a, b))
         })
     }
 

@@ -874,6 +874,72 @@ impl<'a> Coupling<'a> {
         })
     }
 
+    /// The coupled FRF with its adjoint factors, from one factorisation per
+    /// line and the blocks read in place: `Y_C = Y[R,Q] − a y` `(n_lines, p,
+    /// q)`, `a = x Cc⁻¹` `(n_lines, p, m)` and `b = Cc⁻¹ y` `(n_lines, m,
+    /// q)`, so that `∂Y_C = −a ∂Cc b` (what first-order uncertainty
+    /// propagation and sensitivities need; the blocks are never gathered into
+    /// memory). The interface matrix must be invertible: a truncated
+    /// pseudo-inverse has no such derivative, and a line that needs one is an
+    /// [`FbsError::Singular`] — the rule of [`crate::sweep::adjoints`] on
+    /// gathered blocks.
+    pub fn adjoints(
+        &self,
+        opts: &SolveOptions,
+        yc: &mut [c64],
+        a: &mut [c64],
+        b: &mut [c64],
+        threads: usize,
+    ) -> Result<()> {
+        opts.truncation.validate()?;
+        self.check_selection()?;
+        let nf = self.n_lines();
+        let (p, q) = self.out_shape();
+        let m = self.n_constraints();
+        if yc.len() != nf * p * q || a.len() != nf * p * m || b.len() != nf * m * q {
+            return Err(FbsError::shape(
+                "out",
+                "adjoint buffers do not match the problem",
+            ));
+        }
+        let (yl, al, bl) = (
+            LinesMut::new(yc, nf),
+            LinesMut::new(a, nf),
+            LinesMut::new(b, nf),
+        );
+        let init = || self.work(*opts, p.max(q), p, false, (0, 0));
+        for_each_line(nf, threads, init, |wk, line| {
+            let Work { f, b: bufs } = wk;
+            self.gather(bufs, line)?;
+            let c = row_major(&bufs.c, m, m);
+            let li = crate::sweep::factor_invertible(f, c, line)?;
+            // SAFETY: the driver hands out each line once.
+            let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
+            f.apply_or_refactor(li, c, line, crate::sweep::ADJOINTS, |f| {
+                f.solve_left(row_major(&bufs.x, p, m), row_major_mut(aa, p, m));
+                f.solve_right(row_major(&bufs.yy, m, q), row_major_mut(ba, m, q));
+                self.gather_direct_rows(line, 0, p, ya);
+                matmul(
+                    row_major_mut(ya, p, q),
+                    Accum::Add,
+                    row_major(aa, p, m),
+                    row_major(&bufs.yy, m, q),
+                    -ONE,
+                    Par::Seq,
+                );
+                if all_finite_slice(ya) && all_finite_slice(aa) && all_finite_slice(ba) {
+                    return Ok(true);
+                }
+                // Y[R,Q] is checked through the result: a NaN there reaches it.
+                match self.locate_non_finite(line) {
+                    e @ FbsError::NonFinite { .. } => Err(e),
+                    _ => Ok(false),
+                }
+            })?;
+            Ok(())
+        })
+    }
+
     /// The interface forces per unit input, `λ = Cc⁺ y = (Bu Y Bfᵀ + Γ)⁺ (Bu
     /// Y)[:, Q]` (m × q per line; eqs. 4.7–4.11: `R = −λ` is the force on the
     /// first substructure of each pair), into `lam` `(n_lines, m, q)`; with
@@ -1861,6 +1927,88 @@ mod tests {
                     assert!((yc[(i, j)] - out[l * p * q + i * q + j]).norm() < 1e-10);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn adjoints_in_place_equal_the_adjoints_of_the_gathered_blocks() {
+        let (nf, na, nb) = (4, 5, 6);
+        let (ya, yb, b) = problem(nf, na, nb, &[(1, 0), (3, 2), (4, 5)]);
+        let n = na + nb;
+        let (sa, sb) = (
+            StackRef::from_slice(&ya, [nf, na, na]),
+            StackRef::from_slice(&yb, [nf, nb, nb]),
+        );
+        let (rows, cols) = ([0usize, 6, 8, 2], [1usize, 9]);
+        let (m, p, q) = (3, rows.len(), cols.len());
+        for dense in [false, true] {
+            let bu = if dense {
+                Constraint::Dense(Mat::from_fn(3, n, |i, j| b[i * n + j]))
+            } else {
+                Constraint::from_dense("Bu", 3, n, &b).unwrap()
+            };
+            let specs = vec![
+                BlockSpec::square("A", sa.shape()),
+                BlockSpec::square("B", sb.shape()),
+            ];
+            let lay = Layout::new(specs, bu, None).unwrap();
+            let cp = lay
+                .coupling(&[sa, sb], Flexibility::None, &rows, &cols)
+                .unwrap();
+            let mut bl = [
+                vec![ZERO; nf * m * m],
+                vec![ZERO; nf * p * m],
+                vec![ZERO; nf * m * q],
+                vec![ZERO; nf * p * q],
+            ];
+            {
+                let [c, x, y, d] = &mut bl;
+                cp.blocks(c, x, y, d, 1).unwrap();
+            }
+            let gathered = crate::sweep::Blocks {
+                cc: StackRef::from_slice(&bl[0], [nf, m, m]),
+                x: StackRef::from_slice(&bl[1], [nf, p, m]),
+                y: StackRef::from_slice(&bl[2], [nf, m, q]),
+                d: StackRef::from_slice(&bl[3], [nf, p, q]),
+            };
+            let opts = SolveOptions {
+                method: Method::Lu,
+                ..Default::default()
+            };
+            let mut want = [
+                vec![ZERO; nf * p * q],
+                vec![ZERO; nf * p * m],
+                vec![ZERO; nf * m * q],
+            ];
+            {
+                let [yc, a, bb] = &mut want;
+                crate::sweep::adjoints(&gathered, &opts, yc, a, bb, 1).unwrap();
+            }
+            let mut coupled = vec![ZERO; nf * p * q];
+            cp.run(&opts, &mut coupled, false, 1).unwrap();
+            for threads in [1, 3] {
+                let mut got = [
+                    vec![ZERO; nf * p * q],
+                    vec![ZERO; nf * p * m],
+                    vec![ZERO; nf * m * q],
+                ];
+                {
+                    let [yc, a, bb] = &mut got;
+                    cp.adjoints(&opts, yc, a, bb, threads).unwrap();
+                }
+                for (k, what) in ["Y_C", "a", "b"].iter().enumerate() {
+                    let err = max_diff(&got[k], &want[k]);
+                    assert!(
+                        err < 1e-13,
+                        "{what}, dense={dense}, threads={threads}: {err}"
+                    );
+                }
+                assert!(max_diff(&got[0], &coupled) < 1e-12, "Y_C is the coupling");
+            }
+            // wrong buffers are an error, not a panic
+            let mut short = vec![ZERO; 1];
+            let (mut a, mut bb) = (vec![ZERO; nf * p * m], vec![ZERO; nf * m * q]);
+            assert!(cp.adjoints(&opts, &mut short, &mut a, &mut bb, 1).is_err());
         }
     }
 }

@@ -22,6 +22,7 @@
 //! the SVD vectors, and the same answer to rounding.
 
 use crate::error::{FbsError, Result};
+pub use crate::householder::{householder_qr, thin_q};
 use crate::scaling::Pow2;
 use crate::truncation::Truncation;
 use crate::workspace;
@@ -242,7 +243,7 @@ impl Factorizer {
         let bs = if square || k == 0 {
             1
         } else {
-            qr_factor::recommended_block_size::<c64>(big, k).max(1)
+            crate::householder::block_size(k)
         };
         if !square {
             req.push(qr_factor::qr_in_place_scratch::<c64>(
@@ -1212,7 +1213,7 @@ fn solve_vec_generic(
 /// `t -= a · z`, in real arithmetic on the interleaved parts so that it
 /// vectorises.
 #[inline(always)]
-fn axpy_neg(t: &mut [c64], a: &[c64], z: c64) {
+pub(crate) fn axpy_neg(t: &mut [c64], a: &[c64], z: c64) {
     for (ti, ai) in t.iter_mut().zip(a) {
         ti.re -= ai.re * z.re - ai.im * z.im;
         ti.im -= ai.re * z.im + ai.im * z.re;
@@ -1222,7 +1223,7 @@ fn axpy_neg(t: &mut [c64], a: &[c64], z: c64) {
 /// `Σ conj(a_i) b_i` with four partial sums (a sequential float sum does
 /// not vectorise).
 #[inline(always)]
-fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
+pub(crate) fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
     let (mut re, mut im) = ([0.0f64; 4], [0.0f64; 4]);
     let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
     let (ar, br) = (ac.remainder(), bc.remainder());
@@ -1372,51 +1373,6 @@ fn lower_gram<H: faer::traits::Conjugate<Canonical = c64>>(g: MatMut<'_, c64>, h
         BlockStructure::Rectangular,
         c64::new(1.0, 0.0),
         Par::Seq,
-    );
-}
-
-/// Householder QR of a tall `a` (`m × n`, `m ≥ n`) in place (faer's
-/// blocked form, `block` its `bs × n` factor), with `R` copied into `r`
-/// (`n × n`, zeros below the diagonal).
-pub fn householder_qr(
-    mut a: MatMut<'_, c64>,
-    block: MatMut<'_, c64>,
-    mut r: MatMut<'_, c64>,
-    stack: &mut MemStack,
-) {
-    qr_factor::qr_in_place(a.rb_mut(), block, Par::Seq, stack, Default::default());
-    let n = r.ncols();
-    for j in 0..n {
-        for i in 0..n {
-            r[(i, j)] = if i <= j {
-                a[(i, j)]
-            } else {
-                c64::new(0.0, 0.0)
-            };
-        }
-    }
-}
-
-/// The thin `Q` (`m × n`) of a Householder QR held as `basis` and `block`
-/// (a Householder product of `n` columns: applying it is then a GEMM,
-/// several times faster than applying the reflectors to many columns).
-pub fn thin_q(
-    basis: MatRef<'_, c64>,
-    block: MatRef<'_, c64>,
-    mut q: MatMut<'_, c64>,
-    stack: &mut MemStack,
-) {
-    q.fill(c64::new(0.0, 0.0));
-    for i in 0..q.ncols() {
-        q[(i, i)] = c64::new(1.0, 0.0);
-    }
-    householder::apply_block_householder_sequence_on_the_left_in_place_with_conj(
-        basis,
-        block,
-        Conj::No,
-        q,
-        Par::Seq,
-        stack,
     );
 }
 

@@ -30,6 +30,7 @@ pub mod coupling;
 pub mod direct;
 pub mod error;
 pub mod factor;
+pub mod householder;
 pub mod hybrid;
 pub mod info;
 pub mod inverse;

@@ -195,7 +195,7 @@ pub fn identify(
     let tall = m >= n && !gram;
     let gn = if gram { n } else { 0 };
     let bs = if tall {
-        qr_factor::recommended_block_size::<c64>(m, n).max(1)
+        crate::householder::block_size(m.min(n))
     } else {
         1
     };

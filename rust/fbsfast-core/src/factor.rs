@@ -37,6 +37,7 @@ use faer::linalg::lu::partial_pivoting::{
 use faer::linalg::matmul::{matmul, matmul_with_conj};
 use faer::linalg::qr::no_pivoting::factor as qr_factor;
 use faer::linalg::svd::{self, ComputeSvdVectors};
+use faer::linalg::triangular_inverse::invert_lower_triangular;
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
@@ -191,6 +192,9 @@ pub struct Factorizer {
     /// The two Cholesky factors of CholeskyQR2 (tall lines, `m ≥ 3n`),
     /// their product, and `Qᴴ` as CholeskyQR2 forms it.
     qh: Mat<c64>,
+    /// CholeskyQR2's scratch: `Q₁ᴴ` and `L₂⁻¹`.
+    q1h: Mat<c64>,
+    inv_l2: Mat<c64>,
     l1: Mat<c64>,
     l2: Mat<c64>,
     l12: Mat<c64>,
@@ -301,6 +305,8 @@ impl Factorizer {
             q_in_qh: false,
             qy: workspace::mat(if m > n { m } else { 0 }, max_rhs.max(1))?,
             qh: workspace::mat(chol, if chol > 0 { m } else { 0 })?,
+            q1h: workspace::mat(chol, if chol > 0 { m } else { 0 })?,
+            inv_l2: workspace::mat(chol, chol)?,
             l1: workspace::mat(chol, chol)?,
             l2: workspace::mat(chol, chol)?,
             l12: workspace::mat(chol, chol)?,
@@ -499,6 +505,7 @@ impl Factorizer {
             self.l2.as_mut(),
             qh.as_mut(),
             r1.as_mut(),
+            (self.q1h.as_mut(), self.inv_l2.as_mut()),
             MemStack::new(&mut self.buf),
             |n1, inv1| self_keeps_all(&self.opts, n, n1, inv1),
         );
@@ -1254,19 +1261,25 @@ pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
     if n == 0 {
         return (1.0, 1.0);
     }
+    // (moduli by `modulus`: a plain square root where no part over- or underflows)
     let norm1 = (0..n)
-        .map(|j| (0..=j).map(|i| r[(i, j)].norm()).sum::<f64>())
+        .map(|j| (0..=j).map(|i| modulus(r[(i, j)])).sum::<f64>())
         .fold(0.0, f64::max);
-    if (0..n).any(|i| r[(i, i)].norm() == 0.0) {
+    if (0..n).any(|i| r[(i, i)] == c64::new(0.0, 0.0)) {
         return (norm1, f64::INFINITY);
     }
-    let mut x = Mat::<c64>::from_fn(n, 1, |_, _| c64::new(1.0 / n as f64, 0.0));
+    // one buffer for the estimator's vectors x, y, z and the alternative
+    let mut w = Mat::<c64>::zeros(n, 4);
+    let norm1_of = |v: faer::ColRef<'_, c64>| v.iter().map(|&z| modulus(z)).sum::<f64>();
+    w.col_mut(0).fill(c64::new(1.0 / n as f64, 0.0));
     let mut est = 0.0f64;
     let mut last_j = usize::MAX;
     for _ in 0..5 {
-        let mut y = x.clone();
-        solve_upper_triangular_in_place(r, y.as_mut(), Par::Seq);
-        let y1: f64 = (0..n).map(|i| y[(i, 0)].norm()).sum();
+        let (x, mut rest) = w.as_mut().split_at_col_mut(1);
+        let (mut y, mut z) = rest.rb_mut().split_at_col_mut(1);
+        y.copy_from(x.rb());
+        solve_upper_triangular_in_place(r, y.rb_mut(), Par::Seq);
+        let y1 = norm1_of(y.rb().col(0));
         if !y1.is_finite() {
             return (norm1, f64::INFINITY);
         }
@@ -1274,34 +1287,33 @@ pub fn triangular_norms1(r: MatRef<'_, c64>) -> (f64, f64) {
             break;
         }
         est = y1;
-        let mut z = Mat::<c64>::from_fn(n, 1, |i, _| {
+        let mut z = z.rb_mut().subcols_mut(0, 1);
+        for i in 0..n {
             let v = y[(i, 0)];
-            let a = v.norm();
-            if a > 0.0 {
-                v / a
-            } else {
-                c64::new(1.0, 0.0)
-            }
-        });
-        solve_lower_triangular_in_place(r.adjoint(), z.as_mut(), Par::Seq);
+            let a = modulus(v);
+            z[(i, 0)] = if a > 0.0 { v / a } else { c64::new(1.0, 0.0) };
+        }
+        solve_lower_triangular_in_place(r.adjoint(), z.rb_mut(), Par::Seq);
         let (j, zmax) = (0..n)
-            .map(|i| (i, z[(i, 0)].norm()))
+            .map(|i| (i, modulus(z[(i, 0)])))
             .fold((0, -1.0), |a, b| if b.1 > a.1 { b } else { a });
         let ztx: f64 = (0..n).map(|i| (z[(i, 0)].conj() * x[(i, 0)]).re).sum();
         if zmax <= ztx || j == last_j {
             break;
         }
         last_j = j;
+        let mut x = x;
         x.fill(c64::new(0.0, 0.0));
         x[(j, 0)] = c64::new(1.0, 0.0);
     }
     // Higham's alternative vector guards against the estimator's worst cases
-    let mut alt = Mat::<c64>::from_fn(n, 1, |i, _| {
+    let mut alt = w.as_mut().subcols_mut(3, 1);
+    for i in 0..n {
         let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-        c64::new(sign * (1.0 + i as f64 / (n.max(2) - 1) as f64), 0.0)
-    });
-    solve_upper_triangular_in_place(r, alt.as_mut(), Par::Seq);
-    let alt1: f64 = (0..n).map(|i| alt[(i, 0)].norm()).sum::<f64>() * 2.0 / (3.0 * n as f64);
+        alt[(i, 0)] = c64::new(sign * (1.0 + i as f64 / (n.max(2) - 1) as f64), 0.0);
+    }
+    solve_upper_triangular_in_place(r, alt.rb_mut(), Par::Seq);
+    let alt1 = norm1_of(alt.rb().col(0)) * 2.0 / (3.0 * n as f64);
     (norm1, est.max(alt1))
 }
 
@@ -1323,18 +1335,21 @@ fn self_keeps_all(opts: &SolveOptions, k: usize, norm1: f64, inv_norm1: f64) -> 
 /// first factor, `R₁ = L₁ᴴ` (written into `r1`, its condition that of `A`
 /// to rounding) must pass [`CHOLQR2_COND`] — orthogonality to rounding —
 /// and the caller's `accept(‖R₁‖₁, ‖R₁⁻¹‖₁)`. Returns `κ̂₁(R₁)`, or `None`
-/// where a factor fails or a check refuses (nothing usable written). The
-/// one CholeskyQR2 of the kernels and of the force inversion.
+/// where a factor fails or a check refuses (nothing usable written).
+/// `scratch`: an `n × m` and an `n × n` buffer. The one CholeskyQR2 of the
+/// kernels and of the force inversion.
 #[allow(clippy::too_many_arguments)]
 pub fn cholqr2(
     a: MatRef<'_, c64>,
     mut l1: MatMut<'_, c64>,
     mut l2: MatMut<'_, c64>,
-    mut qh: MatMut<'_, c64>,
+    qh: MatMut<'_, c64>,
     mut r1: MatMut<'_, c64>,
+    scratch: (MatMut<'_, c64>, MatMut<'_, c64>),
     stack: &mut MemStack,
     accept: impl FnOnce(f64, f64) -> bool,
 ) -> Option<f64> {
+    let one = c64::new(1.0, 0.0);
     let n = a.ncols();
     let reg0 = LltRegularization {
         dynamic_regularization_delta: 0.0,
@@ -1350,12 +1365,19 @@ pub fn cholqr2(
     if !(kappa1.is_finite() && 10.0 * n as f64 * kappa1 <= CHOLQR2_COND && accept(n1, inv1)) {
         return None;
     }
-    qh.copy_from(a.adjoint());
-    solve_lower_triangular_in_place(l1.rb(), qh.rb_mut(), Par::Seq);
-    lower_gram(l2.rb_mut(), qh.rb());
+    // Q₁ᴴ = L₁⁻¹ Aᴴ by a triangular solve: backward stable, which the
+    // second pass needs of the first
+    let (mut q1, mut inv_l2) = scratch;
+    q1.copy_from(a.adjoint());
+    solve_lower_triangular_in_place(l1.rb(), q1.rb_mut(), Par::Seq);
+    lower_gram(l2.rb_mut(), q1.rb());
     cholesky_in_place(l2.rb_mut(), reg0, Par::Seq, stack, Default::default()).ok()?;
     zero_strict_upper(l2.rb_mut());
-    solve_lower_triangular_in_place(l2.rb(), qh.rb_mut(), Par::Seq);
+    // Qᴴ = L₂⁻¹ Q₁ᴴ: L₂ is the identity to O(κ²ε), so its explicit inverse
+    // and a GEMM (several times the triangular solve's rate) lose nothing
+    invert_lower_triangular(inv_l2.rb_mut(), l2.rb(), Par::Seq);
+    zero_strict_upper(inv_l2.rb_mut());
+    matmul(qh, Accum::Replace, inv_l2.rb(), q1.rb(), one, Par::Seq);
     Some(kappa1)
 }
 

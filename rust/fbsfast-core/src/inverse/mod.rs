@@ -232,6 +232,8 @@ pub fn identify(
             rr: workspace::mat(if tall { n } else { 0 }, n)?,
             qm: workspace::mat(if tall { m } else { 0 }, n)?,
             qh: workspace::mat(if tall { n } else { 0 }, m)?,
+            q1h: workspace::mat(if tall { n } else { 0 }, m)?,
+            inv_l2: workspace::mat(if tall { n } else { 0 }, if tall { n } else { 0 })?,
             l1: workspace::mat(if tall { n } else { 0 }, n)?,
             l2: workspace::mat(if tall { n } else { 0 }, n)?,
             z: workspace::mat(if tall { n } else { 0 }, cz)?,
@@ -512,6 +514,9 @@ struct Work {
     rr: Mat<c64>,
     qm: Mat<c64>,
     qh: Mat<c64>,
+    /// CholeskyQR2's scratch (`Q₁ᴴ`, `L₂⁻¹`).
+    q1h: Mat<c64>,
+    inv_l2: Mat<c64>,
     l1: Mat<c64>,
     l2: Mat<c64>,
     z: Mat<c64>,

@@ -28,6 +28,7 @@ pub(super) fn cholqr2_line(
         w.l2.as_mut(),
         w.qh.as_mut(),
         w.rr.as_mut(),
+        (w.q1h.as_mut(), w.inv_l2.as_mut()),
         MemStack::new(&mut w.buf),
         |n1, inv1| certified(n1 * inv1, n, rtol),
     ) else {

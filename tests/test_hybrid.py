@@ -376,6 +376,13 @@ def test_the_core_semm_names_bad_positions_and_weights():
         _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "basic", -np.ones((4, 3)), opts, opts)
     with pytest.raises(ValueError, match="kind"):
         _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "extended", None, opts, opts)
+    with pytest.raises(ValueError, match="root_weights must be C-contiguous"):
+        _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "basic", np.ones((3, 4)).T, opts, opts)
+    with pytest.raises(ValueError, match="out has shape"):
+        _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "basic", None, opts, opts, np.zeros((4, 6, 4), complex))
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _core.semm(Y, ov, idx(3), idx(2), idx(6), idx(5), "basic", None, opts, opts,
+                   np.zeros((5, 6, 4), complex).transpose(2, 1, 0))
     bad = Y.copy()
     bad[2, 1, 1] = np.nan
     with pytest.raises(ValueError, match="line 2"):
@@ -389,3 +396,29 @@ def test_the_core_semm_names_bad_positions_and_weights():
             for rows, cols in ((idx(6), idx(5)), (np.array([0, 2]), np.array([1])), (idx(6), np.array([4, 0]))):
                 with pytest.raises(ValueError, match=rf"numerical.*line {pos[0]}.*row {pos[1]}.*col(umn)? {pos[2]}"):
                     _core.semm(bad, ov, idx(3), idx(2), rows, cols, kind, None, opts, opts)
+
+
+@pytest.mark.parametrize("kind", ["basic", "fully-extend"])
+def test_out_is_written_in_place_and_checked(fe, kind):
+    """``out=`` gives the same hybrid model written into the caller's array (held by the result, no
+    copy), for the whole model and for a subset (``expand``'s path); a wrong array is a clear error."""
+    num, ov = fe["num"], fe["ov"]
+    want = hybrid.semm(num, ov, kind=kind)
+    out = np.full(want.data.shape, np.nan + 0j)
+    got = hybrid.semm(num, ov, kind=kind, out=out)
+    assert got.data is out and np.array_equal(out, want.data)
+    again = hybrid.semm(num, ov, kind=kind, weights=np.full(len(ov.outputs), 2.0), out=out)
+    assert np.array_equal(again.data, want.data)            # constant weights: the same, reused buffer
+    for bad, err, match in ((np.zeros(want.data.shape), ValueError, "complex128"),
+                            (np.zeros(want.data.shape[:2] + (3,), complex), ValueError, "shape"),
+                            (np.zeros(want.data.shape[::-1], complex).transpose(2, 1, 0), ValueError,
+                             "C-contiguous"),
+                            (list(out), TypeError, "numpy array")):
+        with pytest.raises(err, match=match):
+            hybrid.semm(num, ov, kind=kind, out=bad)
+    ro = np.zeros_like(out)
+    ro.flags.writeable = False
+    with pytest.raises(ValueError, match="writeable"):
+        hybrid.semm(num, ov, kind=kind, out=ro)
+    with pytest.raises(ValueError, match="shares memory"):
+        hybrid.semm(num, ov, kind=kind, out=num.data)

@@ -15,7 +15,10 @@ numpy are timed on the first 256 lines and their rows are scaled to the full
 case per line; pyFBS also on the first 64, where its per-line time is
 lower (its cost grows faster than the lines: the 500 x 500 product per line
 is 1 GB at 256 lines), and the target is against its better per-line time.
-fbsfast runs the full case (and the 256-line subset, for the error check).
+fbsfast runs the full case (and the 256-line subset, for the error check),
+and the full case once more into one output array allocated before the
+timing (``out=``): a fresh 3 GB result costs its page faults, which on
+these VMs (about 2.5 s per never-touched GB) are a large part of the call.
 
 The data: a modal model (80 modes, 5 % of the modes' shapes perturbed and
 the frequencies shifted up to 3 %) for the "measurement", with 1 % noise; the
@@ -55,6 +58,7 @@ PYFBS = "pyFBS semm fully-extend"
 PYFBS_SMALL = f"pyFBS semm fully-extend, {SMALL} lines"
 NUMPY, NUMPY1 = "numpy eq. 31", "numpy eq. 31, 1 BLAS thread"
 FB, FB1, FB_SUB = "fbsfast hybrid.semm", "fbsfast hybrid.semm, threads=1", "fbsfast hybrid.semm, subset"
+FB_OUT = "fbsfast hybrid.semm, out= reused"
 
 
 def _data(nf: int, seed: int = 17):
@@ -119,6 +123,8 @@ def run(bench: Bench) -> CaseResult:
     def head(r):                                     # the first nl lines of a full row, for the check
         return r.data[:nl]
 
+    # out='s buffer, its pages faulted in before the timing
+    buf = np.ones((nf, N_OUT, N_IN), dtype=complex)
     cs: list[Contender] = []
     why = ""
     try:
@@ -148,6 +154,9 @@ def run(bench: Bench) -> CaseResult:
                   "(SVD where refused)",
                   to_lines=head),
         Contender(FB1, lambda: hybrid.semm(num, ov, threads=1), "fbsfast", "one core", to_lines=head),
+        Contender(FB_OUT, lambda: hybrid.semm(num, ov, threads=th, out=buf), "fbsfast",
+                  "every line into one output array allocated and touched before the timing (out=): the "
+                  "same call without a fresh 3 GB result (its page faults)", to_lines=head),
     ]
     check = _Check(cs[0].name)
     interleave("17", cs, bench.repeat, check)
@@ -163,6 +172,11 @@ def run(bench: Bench) -> CaseResult:
     # the target against the peer's best time per line: pyFBS's per-line cost grows with the stack it is
     # given (its 500 x 500 intermediate per line), so its small subset is its best case
     peer = min((k for k in (PYFBS, PYFBS_SMALL) if k in per_line), key=lambda k: per_line[k], default=ref)
+    res_note_out = (f"{FB_OUT}: {per_line[FB_OUT] * 1e6:,.0f} us per line, "
+                    f"{per_line[peer] / per_line[FB_OUT]:.2f}x {peer} per line, against "
+                    f"{per_line[FB] * 1e6:,.0f} us for {FB}: the difference is the fresh 3 GB result's first "
+                    "touch (page faults; on this VM never-touched memory costs about 2.5 s per GB, reused "
+                    "memory 0.13 s per GB)")
     res.targets.append(Target(f"{FB} (every line) vs {peer} (per line)", per_line[peer] / per_line[FB], TARGET,
                               "x"))
     if PYFBS in best:
@@ -180,6 +194,7 @@ def run(bench: Bench) -> CaseResult:
         + f" (pyFBS and numpy on their subsets: their peaks grow with the lines, x{NF / nl:g} at the full "
           f"{NF} lines).")
     res.notes.append("us per line: " + "; ".join(f"{k} {v * 1e6:,.0f}" for k, v in per_line.items()))
+    res.notes.append(res_note_out)
     if PYFBS in best:
         res.notes.append(f"per line {FB} is {per_line[PYFBS] / per_line[FB]:.1f}x pyFBS and "
                          f"{per_line[NUMPY] / per_line[FB]:.1f}x numpy; pyFBS over numpy (its copies and the "

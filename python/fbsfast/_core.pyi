@@ -123,6 +123,7 @@ def semm(
     root_weights: _F64 | None,
     comp: SolveOptions,
     eq: SolveOptions,
+    out: _C128 | None = None,
 ) -> _C128: ...
 def monte_carlo(
     cc: _C128,

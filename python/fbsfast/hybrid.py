@@ -217,9 +217,26 @@ def _block(Y: np.ndarray, rows: np.ndarray | None, cols: np.ndarray | None) -> n
     return Y
 
 
+def _check_out(out: Any, shape: tuple[int, int, int], inputs: tuple) -> None:
+    """An ``out=`` array must be a writeable, C-contiguous complex128 array of ``shape`` sharing no
+    memory with the inputs: a clear error names what is wrong."""
+    if out is None:
+        return
+    if not isinstance(out, np.ndarray):
+        raise TypeError(f"out must be a numpy array, got {type(out).__name__}")
+    if out.dtype != np.complex128:
+        raise ValueError(f"out must be complex128, got {out.dtype}")
+    if out.shape != shape:
+        raise ValueError(f"out has shape {out.shape}; the hybrid model is {shape}")
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError("out must be C-contiguous and writeable")
+    if any(x is not None and np.may_share_memory(out, x) for x in inputs):
+        raise ValueError("out shares memory with an input (the numerical model, the overlay or the weights)")
+
+
 def _mix(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, ov: np.ndarray, kind: str, sw: np.ndarray | None,
          red_comp: int, red_eq: int, rows: np.ndarray | None, cols: np.ndarray | None,
-         threads: int | None) -> np.ndarray:
+         threads: int | None, out: np.ndarray | None = None) -> np.ndarray:
     """``Y_SEMM[rows, cols]`` (None: all) in one fused Rust pass over the
     lines (``fbsfast-core``'s ``hybrid``): the operators are formed per line
     from ``Y`` itself, ``D = Y[b_o, b_i] − Y_ov`` included."""
@@ -232,7 +249,7 @@ def _mix(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, ov: np.ndarray, kind: st
 
     w = None if sw is None else np.ascontiguousarray(sw, dtype=float)
     return _core.semm(readable(Y), readable(ov), _idx(ob), _idx(ib), _idx(rows), _idx(cols),
-                      "basic" if kind == "basic" else "fully-extend", w, opts(red_comp), opts(red_eq))
+                      "basic" if kind == "basic" else "fully-extend", w, opts(red_comp), opts(red_eq), out)
 
 
 def _idx(a: np.ndarray) -> np.ndarray:
@@ -254,7 +271,7 @@ def _check_reductions(kind: str, rc: int, re: int, n_bo: int, n_bi: int, Y: np.n
 # --------------------------------------------------------------------- SEMM
 def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: int = 0, red_eq: int = 0,
          weights: Any = None, outputs: Any = None, inputs: Any = None, semm_type: str | None = None,
-         threads: int | None = None) -> FRF:
+         threads: int | None = None, out: np.ndarray | None = None) -> FRF:
     """System Equivalent Model Mixing: the hybrid FRF of a numerical model and a measured overlay.
 
     Parameters
@@ -288,6 +305,13 @@ def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: 
         pyFBS's name for ``kind``.
     threads : int, optional
         Worker threads of the kernels.
+    out : ndarray, optional
+        A C-contiguous complex128 array of the result's shape
+        ``(n_lines, n_outputs, n_inputs)`` to write the hybrid model into,
+        as numpy's ``out=``: repeated SEMMs of a large model (weight or
+        overlay studies) then reuse one buffer instead of new memory every
+        call. The returned FRF holds it (no copy). It must not share memory
+        with the inputs.
 
     Returns
     -------
@@ -304,12 +328,12 @@ def semm(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", red_comp: 
         finite (the line and channel named), or a truncation larger than
         the operator.
     """
-    return _hybrid(numerical, overlay, kind, red_comp, red_eq, weights, outputs, inputs, semm_type, threads)
+    return _hybrid(numerical, overlay, kind, red_comp, red_eq, weights, outputs, inputs, semm_type, threads, out=out)
 
 
 def _hybrid(numerical: Any, overlay: Any, kind: str, red_comp: Any, red_eq: Any, weights: Any, outputs: Any,
             inputs: Any, semm_type: str | None, threads: int | None, want_rows: Sequence[str] | None = None,
-            want_cols: Sequence[str] | None = None) -> FRF:
+            want_cols: Sequence[str] | None = None, out: np.ndarray | None = None) -> FRF:
     """:func:`semm` on the rows ``want_rows`` × columns ``want_cols`` of the
     hybrid model only (None: all) — the core computes no other entry."""
     kind = _kind(kind, semm_type)
@@ -322,7 +346,9 @@ def _hybrid(numerical: Any, overlay: Any, kind: str, red_comp: Any, red_eq: Any,
     _check_reductions(kind, rc, re, ob.size, ib.size, Y)
     rows = None if want_rows is None else num.output_index(want_rows)
     cols = None if want_cols is None else num.input_index(want_cols)
-    out = _mix(Y, ob, ib, ov.data, kind, sw, rc, re, rows, cols, threads)
+    shape = (Y.shape[0], Y.shape[1] if rows is None else len(rows), Y.shape[2] if cols is None else len(cols))
+    _check_out(out, shape, (Y, ov.data, sw))
+    out = _mix(Y, ob, ib, ov.data, kind, sw, rc, re, rows, cols, threads, out)
     # the labels as FRF.sel gives them (canonical: a reversed label names the same DoF)
     outs = num.outputs if rows is None else tuple(num.outputs[i] for i in rows)
     ins = num.inputs if cols is None else tuple(num.inputs[i] for i in cols)

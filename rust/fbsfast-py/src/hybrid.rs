@@ -4,15 +4,20 @@ use crate::convert::{indices, run_detached, stack};
 use crate::options::Options;
 use fbsfast_core::c64;
 use fbsfast_core::hybrid::{semm as core_semm, Kind, Positions};
-use numpy::{PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{
+    PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 /// The hybrid model `Y_SEMM[rows, cols]` `(n_lines, |rows|, |cols|)` of
 /// `kind` "basic" or "fully-extend" (truncating `eq`/`comp` options give
 /// the SVD-filtered type); `root_weights` `(n_lines, |channels|)` is `√w`.
+/// `out`: a C-contiguous array of that shape written in place (and
+/// returned) instead of a new one.
 #[pyfunction]
-#[pyo3(signature = (y, overlay, channels, impacts, rows, cols, kind, root_weights, comp, eq))]
+#[pyo3(signature = (y, overlay, channels, impacts, rows, cols, kind, root_weights, comp, eq, out=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn semm<'py>(
     py: Python<'py>,
@@ -26,6 +31,7 @@ pub fn semm<'py>(
     root_weights: Option<PyReadonlyArray2<'py, f64>>,
     comp: Options,
     eq: Options,
+    out: Option<Bound<'py, PyArray3<c64>>>,
 ) -> PyResult<Bound<'py, PyArray3<c64>>> {
     let kind = match kind {
         "basic" => Kind::Basic,
@@ -43,17 +49,39 @@ pub fn semm<'py>(
     );
     let (ri, ci) = (indices("rows", &rows)?, indices("cols", &cols)?);
     let sw = match &root_weights {
-        Some(w) => Some(
+        Some(w) if w.is_c_contiguous() => Some(
             w.as_slice()
                 .map_err(|_| PyValueError::new_err("root_weights must be C-contiguous"))?,
         ),
+        Some(_) => return Err(PyValueError::new_err("root_weights must be C-contiguous")),
         None => None,
     };
     let nf = yv.shape()[0];
-    let out = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, ri.len(), ci.len()])?;
+    let shape = [nf, ri.len(), ci.len()];
+    let out = match out {
+        Some(o) => {
+            if o.shape() != shape {
+                return Err(PyValueError::new_err(format!(
+                    "out has shape {:?}; the hybrid model is {shape:?}",
+                    o.shape()
+                )));
+            }
+            // (an F-contiguous array is "contiguous" to as_slice_mut: the C
+            // order the core writes must be checked here)
+            if !o.is_c_contiguous() {
+                return Err(PyValueError::new_err("out must be C-contiguous"));
+            }
+            o
+        }
+        None => crate::convert::zeros::<c64, numpy::Ix3>(py, &shape)?,
+    };
     {
-        let mut rw = out.readwrite();
-        let buf = rw.as_slice_mut()?;
+        let mut rw = out
+            .try_readwrite()
+            .map_err(|_| PyValueError::new_err("out is not writeable or is in use"))?;
+        let buf = rw
+            .as_slice_mut()
+            .map_err(|_| PyValueError::new_err("out must be C-contiguous"))?;
         let at = Positions {
             channels: &ch,
             impacts: &im,

@@ -127,10 +127,15 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     name: &str,
     a: &'a Option<numpy::PyReadonlyArray<'_, T, D>>,
 ) -> PyResult<Option<&'a [T]>> {
+    // (as_slice also takes an F-contiguous array, whose order the core would misread)
+    let err = || PyValueError::new_err(format!("{name} must be C-contiguous"));
     a.as_ref()
         .map(|v| {
-            v.as_slice()
-                .map_err(|_| PyValueError::new_err(format!("{name} must be C-contiguous")))
+            if v.is_c_contiguous() {
+                v.as_slice().map_err(|_| err())
+            } else {
+                Err(err())
+            }
         })
         .transpose()
 }

@@ -179,6 +179,8 @@ def run(bench: Bench) -> CaseResult:
                     "memory 0.13 s per GB)")
     res.targets.append(Target(f"{FB} (every line) vs {peer} (per line)", per_line[peer] / per_line[FB], TARGET,
                               "x"))
+    res.targets.append(Target(f"{FB_OUT} (every line, no fresh result) vs {peer} (per line)",
+                              per_line[peer] / per_line[FB_OUT], TARGET, "x"))
     if PYFBS in best:
         # the same data: pyFBS and fbsfast on the same first lines (pyFBS cannot hold the full case)
         res.targets.append(Target(f"{FB_SUB} vs {PYFBS} (the same {nl} lines)", best[PYFBS] / best[FB_SUB], TARGET,

@@ -1417,6 +1417,25 @@ pub fn norm1(c: MatRef<'_, c64>) -> f64 {
 
 /// [`norm1`] with the caller's scratch of at least `c.ncols()` column sums.
 pub fn norm1_with(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the features are present.
+        return unsafe { norm1_avx2(c, sums) };
+    }
+    norm1_generic(c, sums)
+}
+
+/// [`norm1_with`] compiled with AVX2: the square roots four at a time (the
+/// generic build takes them two at a time, a third of the certified path's
+/// cost at m = 60).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn norm1_avx2(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
+    norm1_generic(c, sums)
+}
+
+#[inline(always)]
+fn norm1_generic(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
     let (m, n) = c.shape();
     let quick = |z: &c64| (z.re * z.re + z.im * z.im).sqrt();
     let fast = if c.col_stride() == 1 && m > 0 {
@@ -1434,7 +1453,16 @@ pub fn norm1_with(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
             .map(|j| {
                 // SAFETY: column j of a matrix with unit row stride is m consecutive values.
                 let col = unsafe { std::slice::from_raw_parts(c.ptr_at(0, j), m) };
-                col.iter().map(quick).sum::<f64>()
+                // four partial sums: a sequential float sum does not vectorise
+                let mut acc = [0.0f64; 4];
+                let chunks = col.chunks_exact(4);
+                let rest: f64 = chunks.remainder().iter().map(quick).sum();
+                for ch in chunks {
+                    for k in 0..4 {
+                        acc[k] += quick(&ch[k]);
+                    }
+                }
+                acc.iter().sum::<f64>() + rest
             })
             .fold(0.0, f64::max)
     } else {

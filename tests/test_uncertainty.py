@@ -681,3 +681,28 @@ def test_assembly_adjoints_read_the_blocks_in_place(ds):
     twice = chains.connect("A", ["0:+X"], "B", ["1:+X"]).connect("A", ["0:+X"], "B", ["1:+X"])
     with pytest.raises(Exception, match="invertible"):
         twice.adjoints(["A/1:+X"], ["B/4:+X"], SolveOptions(method="svd", rtol=1e-10))
+
+
+def test_core_monte_carlo_refuses_arrays_in_fortran_order(ds, monkeypatch):
+    """A direct ``_core.monte_carlo`` caller handing an F-ordered array (which the core would read in C
+    order) gets an error naming it, not silently wrong statistics."""
+    from fbsfast import _core
+
+    asm = _lines(ds, slice(0, 4))
+    unc = {"B": U.FRFUncertainty.relative(asm.substructure("B"), 0.01)}
+    seen = {}
+    real = _core.monte_carlo
+
+    def spy(*args):
+        seen["args"] = args
+        return real(*args)
+
+    monkeypatch.setattr(_core, "monte_carlo", spy)
+    U.monte_carlo(asm, OUTS[:1], INS, unc, n=10, seed=1)
+    C, X, Yy, D, parts, *rest = seen["args"]
+    part = list(parts[0])
+    std = part[6]
+    assert std.ndim == 3 and std.shape[1] > 1 and std.shape[2] > 1
+    part[6] = np.asfortranarray(std)                      # the same values, the other order
+    with pytest.raises(ValueError, match="std must be C-contiguous"):
+        real(C, X, Yy, D, [tuple(part)], *rest)

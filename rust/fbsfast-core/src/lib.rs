@@ -8,7 +8,8 @@
 //! computed by the same sequential faer code whatever the thread count.
 //!
 //! - [`truncation`]: which singular values a pseudo-inverse keeps (eqs. 4.23–4.25);
-//! - [`factor`]: SVD or LU of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
+//! - [`factor`]: SVD, LU or QR of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
+//! - [`householder`]: the blocked Householder QR of a tall line (faer's format, plain norms);
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
 //! - [`constraint`]: signed Boolean / dense `B` as gathers;
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);

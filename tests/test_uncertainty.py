@@ -656,7 +656,7 @@ def test_assembly_adjoints_read_the_blocks_in_place(ds):
     C, X, Yy, D = asm.blocks(outs, INS)
     want = _core.adjoints(C, X, Yy, D, opts)
     for th in (1, 2):
-        got = asm.adjoints(outs, INS, SolveOptions(method="lu", threads=th))
+        got = asm.adjoints(outs, INS, method="lu", threads=th)
         for g, w, name in zip(got, want, ("Y_C", "a", "b")):
             assert np.max(np.abs(g - w)) <= 1e-13 * np.max(np.abs(w)), name
     assert np.allclose(got[0], asm.couple(outs, INS, method="lu").data, rtol=1e-12, atol=0)
@@ -675,12 +675,12 @@ def test_assembly_adjoints_read_the_blocks_in_place(ds):
     for a, ad, b_, bd, c, name in ds.connections:
         bad2.connect(a, ad, b_, bd, c.restrict(slice(40, 72)), name=name)
     with pytest.raises(ValueError, match=rf"'B'.*{re.escape(iface)}.*not finite at line 5"):
-        bad2.adjoints(outs, INS, opts)
+        bad2.adjoints(outs, INS, options=opts)
     # a singular interface (two connections of the same DoF pair) is refused
     chains = _chains(n_lines=8)
     twice = chains.connect("A", ["0:+X"], "B", ["1:+X"]).connect("A", ["0:+X"], "B", ["1:+X"])
     with pytest.raises(Exception, match="invertible"):
-        twice.adjoints(["A/1:+X"], ["B/4:+X"], SolveOptions(method="svd", rtol=1e-10))
+        twice.adjoints(["A/1:+X"], ["B/4:+X"], method="svd", rtol=1e-10)
 
 
 def test_core_monte_carlo_refuses_arrays_in_fortran_order(ds, monkeypatch):

@@ -172,11 +172,13 @@ def run(bench: Bench) -> CaseResult:
     # the target against the peer's best time per line: pyFBS's per-line cost grows with the stack it is
     # given (its 500 x 500 intermediate per line), so its small subset is its best case
     peer = min((k for k in (PYFBS, PYFBS_SMALL) if k in per_line), key=lambda k: per_line[k], default=ref)
+    out_gb = nf * N_OUT * N_IN * 16 / 1e9
+    extra = best[FB] - best[FB_OUT]
     res_note_out = (f"{FB_OUT}: {per_line[FB_OUT] * 1e6:,.0f} us per line, "
                     f"{per_line[peer] / per_line[FB_OUT]:.2f}x {peer} per line, against "
-                    f"{per_line[FB] * 1e6:,.0f} us for {FB}: the difference is the fresh 3 GB result's first "
-                    "touch (page faults; on this VM never-touched memory costs about 2.5 s per GB, reused "
-                    "memory 0.13 s per GB)")
+                    f"{per_line[FB] * 1e6:,.0f} us for {FB}: the fresh {out_gb:.1f} GB result costs "
+                    f"{extra:.2f} s more ({extra / out_gb:.2f} s per GB on {bench.cores()} threads), its first "
+                    "touch (page faults)")
     res.targets.append(Target(f"{FB} (every line) vs {peer} (per line)", per_line[peer] / per_line[FB], TARGET,
                               "x"))
     res.targets.append(Target(f"{FB_OUT} (every line, no fresh result) vs {peer} (per line)",

@@ -705,7 +705,7 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
     unc = _checked(asm, uncertainty)
     out_names, in_names = _names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
-    Yc, a, b = asm.adjoints(out_names, in_names, opts)       # one factorisation per line, blocks in place
+    Yc, a, b = asm.adjoints(out_names, in_names, options=opts)       # one factorisation per line, blocks in place
     nf, p, m = a.shape
     q = b.shape[2]
     acc = np.zeros((nf, p * q, p * q), dtype=complex) if covariance else np.zeros((nf, p, q))

@@ -500,18 +500,19 @@ class Assembly:
         self.require_entries(out_names, in_names)
         return self._solve(problem.blocks, rows, cols, resolve_threads(threads))
 
-    def adjoints(self, outputs, inputs, options: SolveOptions):
+    def adjoints(self, outputs, inputs, *, options: SolveOptions | None = None, **kw: Any):
         """The coupled FRF data with its adjoint factors from one
         factorisation per line, the blocks read in place:
         ``(Y_C (nf,p,q), a = x Cc⁻¹ (nf,p,m), b = Cc⁻¹ y (nf,m,q))``, so that
         ``∂Y_C = −a ∂Cc b`` (eq. 4.12 differentiated). The interface matrix
         must be invertible on every line (a truncated pseudo-inverse has no
-        such derivative). ``options`` are checked :class:`SolveOptions`."""
+        such derivative). Solve options as :meth:`couple`."""
         rows, out_names = self.dof_indices(outputs, "output")
         cols, in_names = self.dof_indices(inputs, "input")
         problem = self.problem()
         self.require_entries(out_names, in_names)
-        return self._solve(problem.adjoints, rows, cols, options)
+        opts = solve_options(options, **kw).check(problem.n_constraints)
+        return self._solve(problem.adjoints, rows, cols, opts)
 
     def forces(self, inputs, *, outputs=None, return_info: bool = False, options: SolveOptions | None = None,
                **kw: Any):

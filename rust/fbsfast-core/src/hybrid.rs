@@ -26,7 +26,7 @@ use crate::stack::{all_finite, all_finite_slice, row_major_mut, LinesMut, StackR
 use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::{Reborrow, ReborrowMut};
-use faer::{c64, Accum, Mat, MatMut, Par};
+use faer::{c64, Accum, Mat, Par};
 
 /// The SEMM type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -325,8 +325,10 @@ impl Context<'_> {
                 }
             }
             fc.solve_right(qm.as_ref(), b.as_mut());
-            let mut o = row_major_mut(dst, nr, ncol);
-            self.copy_rows(line, &mut o);
+            for (orow, &r) in dst.chunks_exact_mut(ncol.max(1)).zip(at.rows) {
+                self.copy_row(line, r, orow);
+            }
+            let o = row_major_mut(dst, nr, ncol);
             matmul(o, Accum::Add, p.rb(), b.as_ref(), -one, Par::Seq);
             return Ok(all_finite_slice(dst));
         };
@@ -405,17 +407,6 @@ impl Context<'_> {
                 for (o, &c) in orow.iter_mut().zip(self.at.cols) {
                     *o = row.get(c);
                 }
-            }
-        }
-    }
-
-    /// `Y[rows, cols]` into the row-major `o`.
-    fn copy_rows(&self, line: usize, o: &mut MatMut<'_, c64>) {
-        let ncol = self.at.cols.len();
-        for (i, &r) in self.at.rows.iter().enumerate() {
-            let row = self.y.row(line, r);
-            for j in 0..ncol {
-                o[(i, j)] = row.get(self.at.cols[j]);
             }
         }
     }

@@ -203,6 +203,10 @@ pub struct Layout {
     bf_runs: Vec<Vec<Run>>,
     /// Per block, the spans of local columns its `Bf` runs read (prefetched).
     bf_spans: Vec<Vec<(usize, usize)>>,
+    /// Per block whose `Bf` is one run over every constraint (a Boolean
+    /// interface): its first local column and the run's weight times the
+    /// block's sign. Rows of `x` from such a block are a view of `Y`.
+    bf_whole: Vec<Option<(usize, c64)>>,
     /// Dense path (either operator dense): the operators per block.
     dense: Option<DenseOperators>,
 }
@@ -304,6 +308,7 @@ impl Layout {
             bu_by_block: Vec::new(),
             bf_runs: Vec::new(),
             bf_spans: Vec::new(),
+            bf_whole: Vec::new(),
             dense: None,
         };
         // Both operators take the same path: dense if either is.
@@ -315,6 +320,12 @@ impl Layout {
                 .bf_runs
                 .iter()
                 .map(|runs| prefetch_spans(runs))
+                .collect();
+            layout.bf_whole = (layout.bf_runs.iter().zip(&layout.signs))
+                .map(|(runs, &sign)| match runs.as_slice() {
+                    [r] if r.pos == 0 && r.len == m => Some((r.local, sign * r.weight)),
+                    _ => None,
+                })
                 .collect();
         } else {
             layout.dense = Some(DenseOperators::new(&layout)?);
@@ -491,6 +502,7 @@ impl Layout {
             by
         };
         let rows_by_block = group(&row_owner);
+        let x_view = x_views(&row_owner, &self.bf_whole);
         let col_runs = group(&col_owner)
             .iter()
             .map(|picked| runs(picked))
@@ -507,6 +519,7 @@ impl Layout {
             q: cols.len(),
             rows_by_block,
             row_owner,
+            x_view,
             col_runs,
             rows: rows.to_vec(),
             cols: cols.to_vec(),
@@ -527,6 +540,9 @@ pub struct Coupling<'a> {
     // Index lists, per block, so that each needed row of Y is read once.
     rows_by_block: Vec<Picked>,
     row_owner: Vec<(usize, usize)>,
+    /// Per output row, how many rows from it on are a view of one block's
+    /// `Y` (see [`x_views`]); 0 where `x` must be gathered.
+    x_view: Vec<usize>,
     col_runs: Vec<Vec<Run>>,
     dense: Option<DensePlan>,
 }
@@ -714,8 +730,40 @@ impl<'a> Coupling<'a> {
         let tile = tile_rows(if wk.tiled_x { q + m } else { q });
         let mut r0 = 0;
         while r0 < p {
-            let r1 = (r0 + tile).min(p);
+            let mut r1 = (r0 + tile).min(p);
+            let (b, lr) = self.row_owner[r0];
+            // a view of at least a micro-kernel's height of rows (or the rest)
+            let view = self.x_view[r0];
+            let in_place = right && wk.tiled_x && (view >= r1 - r0 || view >= 24);
+            if in_place {
+                r1 = r1.min(r0 + view);
+            }
             let d = &mut dst[r0 * q..r1 * q];
+            if in_place {
+                // x's rows of this tile are a block of Y: a view, no copy;
+                // and Y[R,Q] = 0 when no input lies in that block
+                let (l0, a) = self.layout.bf_whole[b].expect("x_view implies bf_whole");
+                let x = self.ys[b].line(line).submatrix(lr, l0, r1 - r0, m);
+                let acc = if self.col_runs[b].is_empty() {
+                    Accum::Replace
+                } else {
+                    self.gather_direct_rows(line, r0, r1, d);
+                    Accum::Add
+                };
+                matmul(
+                    row_major_mut(d, r1 - r0, q),
+                    acc,
+                    x,
+                    wk.w.as_ref(),
+                    -a,
+                    Par::Seq,
+                );
+                if !all_finite_slice(d) {
+                    return false;
+                }
+                r0 = r1;
+                continue;
+            }
             self.gather_direct_rows(line, r0, r1, d);
             let out = row_major_mut(d, r1 - r0, q);
             if right {
@@ -1156,6 +1204,23 @@ impl<'a> Coupling<'a> {
     }
 }
 
+/// Per output row `r`, the number of rows `r, r+1, …` whose `x` rows are
+/// one view of a stack: the same block, consecutive stack rows, and a
+/// block whose `Bf` is one whole run (`bf_whole`). 0 where `x` is gathered.
+fn x_views(row_owner: &[(usize, usize)], bf_whole: &[Option<(usize, c64)>]) -> Vec<usize> {
+    let mut out = vec![0; row_owner.len()];
+    for r in (0..row_owner.len()).rev() {
+        let (b, lr) = row_owner[r];
+        if bf_whole.get(b).is_some_and(|w| w.is_some()) {
+            out[r] = 1 + match row_owner.get(r + 1) {
+                Some(&(nb, nl)) if nb == b && nl == lr + 1 => out[r + 1],
+                _ => 0,
+            };
+        }
+    }
+    out
+}
+
 /// Rows of a tile of `width` complex values per row: about 256 KiB (in L2
 /// with the operands), in multiples of 24 rows, the height of faer's
 /// complex GEMM micro-kernel.
@@ -1478,6 +1543,85 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// A Boolean interface on consecutive DoFs: `x`'s rows are read as a
+    /// view of `Y` (the path of `x_views`), also for a negated block, a
+    /// weighted `Bf` run, rows that cross from one block to the other and
+    /// inputs in either block; against the dense reference.
+    #[test]
+    fn interface_rows_read_in_place_match_dense_reference() {
+        let (nf, na, nb) = (3, 30, 40);
+        let pairs: Vec<(usize, usize)> = (0..4).map(|k| (2 + k, 1 + k)).collect();
+        let (ya, yb, b) = problem(nf, na, nb, &pairs);
+        let (n, m) = (na + nb, pairs.len());
+        let sa = StackRef::from_slice(&ya, [nf, na, na]);
+        let sb = StackRef::from_slice(&yb, [nf, nb, nb]);
+        let y = BlockDiag::new(vec![sa, sb], vec!["A".into(), "B".into()]).unwrap();
+        // Bf: Bu with B's entries scaled by 2 (one weighted run per block)
+        let bf: Vec<c64> = (0..m * n)
+            .map(|t| if t % n >= na { b[t] * 2.0 } else { b[t] })
+            .collect();
+        // B's rows only (one view); A's then B's (a view each); a short
+        // run of A's rows first (gathered); reversed rows (gathered)
+        let cases: [(Vec<usize>, Vec<usize>); 4] = [
+            ((na + 5..n).collect(), vec![0, 1]),
+            ((0..n).collect(), vec![0, na + 7, na + 30]),
+            ((20..n).collect(), vec![na + 1, 3]),
+            ((na..n).rev().collect(), (0..na).collect()),
+        ];
+        for negated in [false, true] {
+            let mut specs = y.specs().to_vec();
+            specs[1].negated = negated;
+            let bu = Constraint::from_dense("Bu", m, n, &b).unwrap();
+            let bfc = Constraint::from_dense("Bf", m, n, &bf).unwrap();
+            let lay = Layout::new(specs, bu, Some(bfc)).unwrap();
+            let s = if negated { -ONE } else { ONE };
+            for (rows, cols) in &cases {
+                let cp = lay
+                    .coupling(y.stacks(), Flexibility::None, rows, cols)
+                    .unwrap();
+                let (p, q) = cp.out_shape();
+                for threads in [1, 2] {
+                    // (NaN-filled: every entry must be written)
+                    let mut out = vec![c64::new(f64::NAN, 0.0); nf * p * q];
+                    let opts = SolveOptions {
+                        method: Method::Lu,
+                        ..Default::default()
+                    };
+                    cp.run(&opts, &mut out, false, threads).unwrap();
+                    for l in 0..nf {
+                        let yb_l = Mat::from_fn(nb, nb, |i, j| s * sb.line(l)[(i, j)]);
+                        let yfull = blockdiag(sa.line(l), yb_l.as_ref());
+                        let r = reference(
+                            yfull.as_ref(),
+                            row_major(&b, m, n),
+                            row_major(&bf, m, n),
+                            None,
+                        );
+                        for (i, &gi) in rows.iter().enumerate() {
+                            for (j, &gj) in cols.iter().enumerate() {
+                                let d = (out[l * p * q + i * q + j] - r[(gi, gj)]).norm();
+                                assert!(
+                                    d < 1e-9 * (1.0 + r[(gi, gj)].norm()),
+                                    "negated={negated} line {l} ({gi},{gj}): {d}"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn x_views_count_rows_of_one_block_in_order() {
+        let owner = [(1, 4), (1, 5), (1, 6), (0, 0), (1, 7), (1, 9), (1, 10)];
+        assert_eq!(
+            x_views(&owner, &[None, Some((0, ONE))]),
+            vec![3, 2, 1, 0, 1, 2, 1]
+        );
+        assert_eq!(x_views(&owner, &[None, None]), vec![0; 7]);
     }
 
     #[test]

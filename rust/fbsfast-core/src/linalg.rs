@@ -494,6 +494,68 @@ pub(crate) mod tests {
         assert!(sv[m..].iter().all(|v| v.is_finite()));
     }
 
+    /// pinv and kernel write every entry of their output on every path (LU,
+    /// QR of a tall or wide line, truncated SVD, a zero line): the Python
+    /// layer hands them uninitialised arrays. NaN-filled and zero-filled
+    /// outputs give the same result.
+    #[test]
+    fn pinv_and_kernel_write_every_output_entry() {
+        let nan = c64::new(f64::NAN, f64::NAN);
+        for (m, n) in [(6, 6), (7, 4), (4, 7)] {
+            let nf = 3;
+            let mut a = random_stack([nf, m, n], 31);
+            // line 1 of rank 2 (truncated by the SVD), line 2 zero
+            let (u, v) = (random_stack([1, m, 2], 32), random_stack([1, 2, n], 33));
+            for i in 0..m {
+                for j in 0..n {
+                    a[m * n + i * n + j] = (0..2).map(|k| u[i * 2 + k] * v[k * n + j]).sum();
+                    a[2 * m * n + i * n + j] = c64::new(0.0, 0.0);
+                }
+            }
+            let av = StackRef::from_slice(&a, [nf, m, n]);
+            let (p, q) = (5, 3);
+            let x = random_stack([nf, p, n], 34);
+            let y = random_stack([nf, m, q], 35);
+            let (xv, yv) = (
+                StackRef::from_slice(&x, [nf, p, n]),
+                StackRef::from_slice(&y, [nf, m, q]),
+            );
+            for method in [Method::Svd, Method::Lu, Method::Auto { cond_limit: 1e8 }] {
+                let opts = SolveOptions {
+                    method,
+                    truncation: Truncation {
+                        rtol: 1e-10,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                };
+                let run_pinv = |fill: c64| {
+                    let mut out = vec![fill; nf * n * m];
+                    pinv(&av, &opts, &mut out, false, 2).unwrap();
+                    out
+                };
+                let run_kernel = |fill: c64| {
+                    let mut out = vec![fill; nf * p * q];
+                    kernel(&xv, &av, &yv, &opts, &mut out, false, 2).unwrap();
+                    out
+                };
+                let zero = c64::new(0.0, 0.0);
+                assert_eq!(
+                    run_pinv(nan).iter().filter(|z| z.re.is_nan()).count(),
+                    0,
+                    "pinv {m}x{n} {method:?}"
+                );
+                assert_eq!(max_abs_diff(&run_pinv(nan), &run_pinv(zero)), 0.0);
+                assert_eq!(
+                    run_kernel(nan).iter().filter(|z| z.re.is_nan()).count(),
+                    0,
+                    "kernel {m}x{n} {method:?}"
+                );
+                assert_eq!(max_abs_diff(&run_kernel(nan), &run_kernel(zero)), 0.0);
+            }
+        }
+    }
+
     #[test]
     fn condition_estimate_is_close_to_the_true_one_norm_condition() {
         let m = 8;

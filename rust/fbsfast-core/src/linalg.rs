@@ -230,9 +230,10 @@ pub fn kernel(
             Ok((Factorizer::new(m, n, if right { q } else { p }, opts)?, w))
         };
         for_each_line(nf, threads, init, |(f, w), line| {
-            x.check_line_finite("x", line)?;
+            // C is checked before its factorisation; x and y (the bulk of
+            // the bytes) through the result, which any non-finite value of
+            // theirs reaches: no second pass over them
             c.check_line_finite("C", line)?;
-            y.check_line_finite("y", line)?;
             let (cl, xl, yl) = (c.line(line), x.line(line), y.line(line));
             let li = f.factor(cl, line)?;
             // SAFETY: the driver hands out each line once.
@@ -246,7 +247,12 @@ pub fn kernel(
                     f.solve_left(xl, w.rb_mut());
                     matmul(out, Accum::Replace, w.as_ref(), yl, one, Par::Seq);
                 }
-                Ok(all_finite_slice(dst))
+                let finite = all_finite_slice(dst);
+                if !finite {
+                    x.check_line_finite("x", line)?;
+                    y.check_line_finite("y", line)?;
+                }
+                Ok(finite)
             })?;
             unsafe { info_lines.put(line, li, f) };
             Ok(())

@@ -21,6 +21,7 @@
 //! pseudo-inverse is applied through `Q` and `R`: a few times cheaper than
 //! the SVD vectors, and the same answer to rounding.
 
+use crate::cvec;
 use crate::error::{FbsError, Result};
 pub use crate::householder::{householder_qr, thin_q};
 use crate::scaling::Pow2;
@@ -1146,6 +1147,25 @@ impl Factorizer {
     }
 }
 
+/// The complex vector kernels for a caller compiled with AVX2 + FMA
+/// (`AVX2`) or not: [`cvec::axpy_neg`] and [`cvec::dot_conj`] or their
+/// AVX2 forms.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+pub(crate) fn cvec_kernels<const AVX2: bool>(
+) -> (fn(&mut [c64], &[c64], c64), fn(&[c64], &[c64]) -> c64) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 is true only in functions compiled with AVX2 + FMA
+        // and called after the features were detected.
+        return (
+            |t, a, z| unsafe { cvec::axpy_neg_avx2(t, a, z) },
+            |a, b| unsafe { cvec::dot_conj_avx2(a, b) },
+        );
+    }
+    (cvec::axpy_neg, cvec::dot_conj)
+}
+
 /// `b ← C⁻¹ b` (or `C⁻ᴴ b`) for one vector from the packed factors `lu`
 /// of `P C = L U` (`t`: scratch of the same length), compiled for the
 /// widest vector unit the processor has.
@@ -1155,7 +1175,7 @@ fn solve_vec(lu: MatRef<'_, c64>, perm: &[usize], t: &mut [c64], b: &mut [c64], 
         // SAFETY: the features were detected at run time.
         return unsafe { solve_vec_avx2(lu, perm, t, b, adjoint) };
     }
-    solve_vec_generic(lu, perm, t, b, adjoint)
+    solve_vec_generic::<false>(lu, perm, t, b, adjoint)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1167,17 +1187,19 @@ unsafe fn solve_vec_avx2(
     b: &mut [c64],
     adjoint: bool,
 ) {
-    solve_vec_generic(lu, perm, t, b, adjoint)
+    solve_vec_generic::<true>(lu, perm, t, b, adjoint)
 }
 
+/// `AVX2`: the caller is compiled with AVX2 + FMA (only [`solve_vec_avx2`]).
 #[inline(always)]
-fn solve_vec_generic(
+fn solve_vec_generic<const AVX2: bool>(
     lu: MatRef<'_, c64>,
     perm: &[usize],
     t: &mut [c64],
     b: &mut [c64],
     adjoint: bool,
 ) {
+    let (axpy_neg, dot_conj) = cvec_kernels::<AVX2>();
     let n = b.len();
     let col = |j: usize| -> &[c64] {
         // SAFETY: the factors are a column-major n × n matrix (unit row stride).
@@ -1215,36 +1237,6 @@ fn solve_vec_generic(
         }
         b.copy_from_slice(&t[..n]);
     }
-}
-
-/// `t -= a · z`, in real arithmetic on the interleaved parts so that it
-/// vectorises.
-#[inline(always)]
-pub(crate) fn axpy_neg(t: &mut [c64], a: &[c64], z: c64) {
-    for (ti, ai) in t.iter_mut().zip(a) {
-        ti.re -= ai.re * z.re - ai.im * z.im;
-        ti.im -= ai.re * z.im + ai.im * z.re;
-    }
-}
-
-/// `Σ conj(a_i) b_i` with four partial sums (a sequential float sum does
-/// not vectorise).
-#[inline(always)]
-pub(crate) fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
-    let (mut re, mut im) = ([0.0f64; 4], [0.0f64; 4]);
-    let (ac, bc) = (a.chunks_exact(4), b.chunks_exact(4));
-    let (ar, br) = (ac.remainder(), bc.remainder());
-    for (x, y) in ac.zip(bc) {
-        for k in 0..4 {
-            re[k] += x[k].re * y[k].re + x[k].im * y[k].im;
-            im[k] += x[k].re * y[k].im - x[k].im * y[k].re;
-        }
-    }
-    let mut out = c64::new(re.iter().sum(), im.iter().sum());
-    for (x, y) in ar.iter().zip(br) {
-        out += x.conj() * y;
-    }
-    out
 }
 
 /// `κ₁(R) = ‖R‖₁ ‖R⁻¹‖₁`, the inverse's norm by Hager's estimator (Higham,

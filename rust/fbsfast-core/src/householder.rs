@@ -153,17 +153,18 @@ fn reflect(a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
         // SAFETY: the features are present.
         return unsafe { reflect_avx2(a, j, end) };
     }
-    reflect_generic(a, j, end)
+    reflect_generic::<false>(a, j, end)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn reflect_avx2(a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
-    reflect_generic(a, j, end)
+    reflect_generic::<true>(a, j, end)
 }
 
 #[inline(always)]
-fn reflect_generic(mut a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
+fn reflect_generic<const AVX2: bool>(mut a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
+    let (axpy_neg, dot_conj) = crate::factor::cvec_kernels::<AVX2>();
     let m = a.nrows();
     let cs = a.col_stride();
     let base = a.rb_mut().as_ptr_mut();
@@ -207,9 +208,9 @@ fn reflect_generic(mut a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
         // x ← x − v (vᴴ x) / τ
         let y = col(c);
         let (yh, yt) = y[j..].split_first_mut().expect("j < m");
-        let k = -(*yh + crate::factor::dot_conj(v, yt)) / tau;
+        let k = -(*yh + dot_conj(v, yt)) / tau;
         *yh += k;
-        crate::factor::axpy_neg(yt, v, -k);
+        axpy_neg(yt, v, -k);
     }
     tau
 }

@@ -10,6 +10,7 @@
 //! - [`truncation`]: which singular values a pseudo-inverse keeps (eqs. 4.23–4.25);
 //! - [`factor`]: SVD, LU or QR of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
 //! - [`householder`]: the blocked Householder QR of a tall line (faer's format, plain norms);
+//! - `cvec`: the complex vector kernels of one-vector sweeps (`t −= a·z`, `Σ conj(a)·b`; AVX2 forms);
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
 //! - [`constraint`]: signed Boolean / dense `B` as gathers;
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
@@ -28,6 +29,7 @@
 pub mod conditioning;
 pub mod constraint;
 pub mod coupling;
+pub(crate) mod cvec;
 pub mod direct;
 pub mod error;
 pub mod factor;

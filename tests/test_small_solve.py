@@ -149,6 +149,11 @@ def test_targeted_coupling_from_the_full_blocks_matches_numpy(m: int, method: st
     yb_t = np.ascontiguousarray(np.swapaxes(yb, 1, 2)).swapaxes(1, 2)
     got_t = fbsfast.lm_fbs([ya[:, ::-1, ::-1][:, ::-1, ::-1], yb_t], bu, rows=rows, cols=cols, method=method)
     np.testing.assert_array_equal(got, got_t)
+    # negative strides: x's rows are then a view of Y_B read backwards
+    yb_r = np.ascontiguousarray(yb[:, ::-1, ::-1])[:, ::-1, ::-1]
+    assert yb_r.strides[1] < 0 and yb_r.strides[2] < 0
+    got_r = fbsfast.lm_fbs([ya, yb_r], bu, rows=rows, cols=cols, method=method)
+    assert np.max(_rel(got_r, ref)) < 1e-10
 
 
 def test_a_nan_in_a_prefetched_row_is_still_named() -> None:

@@ -955,7 +955,10 @@ impl<'a> Coupling<'a> {
             LinesMut::new(a, nf),
             LinesMut::new(b, nf),
         );
-        let init = || self.work(*opts, p.max(q), p, false, (0, 0));
+        // x's rows all one view of Y (a Boolean interface): read in place,
+        // checked through `a`, which any non-finite value of x reaches
+        let x_in_place = self.dense.is_none() && self.x_view.first() == Some(&p);
+        let init = || self.work(*opts, p.max(q), p, x_in_place, (0, 0));
         for_each_line(nf, threads, init, |wk, line| {
             let Work { f, b: bufs } = wk;
             self.gather(bufs, line)?;
@@ -963,8 +966,18 @@ impl<'a> Coupling<'a> {
             let li = crate::sweep::factor_invertible(f, c, line)?;
             // SAFETY: the driver hands out each line once.
             let (ya, aa, ba) = unsafe { (yl.line(line), al.line(line), bl.line(line)) };
+            let (xb, xl0) = self.row_owner[0];
             f.apply_or_refactor(li, c, line, crate::sweep::ADJOINTS, |f| {
-                f.solve_left(row_major(&bufs.x, p, m), row_major_mut(aa, p, m));
+                if x_in_place {
+                    let (l0, w) = self.layout.bf_whole[xb].expect("x_view implies bf_whole");
+                    let x = self.ys[xb].line(line).submatrix(xl0, l0, p, m);
+                    f.solve_left(x, row_major_mut(aa, p, m));
+                    if w != ONE {
+                        aa.iter_mut().for_each(|z| *z *= w);
+                    }
+                } else {
+                    f.solve_left(row_major(&bufs.x, p, m), row_major_mut(aa, p, m));
+                }
                 f.solve_right(row_major(&bufs.yy, m, q), row_major_mut(ba, m, q));
                 self.gather_direct_rows(line, 0, p, ya);
                 matmul(
@@ -1590,21 +1603,36 @@ mod tests {
                         ..Default::default()
                     };
                     cp.run(&opts, &mut out, false, threads).unwrap();
+                    // the adjoints read x in place too: a = x Cc⁻¹, Y_C again
+                    let nan = c64::new(f64::NAN, 0.0);
+                    let (mut yc, mut a) = (vec![nan; nf * p * q], vec![nan; nf * p * m]);
+                    let mut bq = vec![nan; nf * m * q];
+                    cp.adjoints(&opts, &mut yc, &mut a, &mut bq, threads)
+                        .unwrap();
                     for l in 0..nf {
                         let yb_l = Mat::from_fn(nb, nb, |i, j| s * sb.line(l)[(i, j)]);
                         let yfull = blockdiag(sa.line(l), yb_l.as_ref());
-                        let r = reference(
-                            yfull.as_ref(),
-                            row_major(&b, m, n),
-                            row_major(&bf, m, n),
-                            None,
-                        );
+                        let (bum, bfm) = (row_major(&b, m, n), row_major(&bf, m, n));
+                        let r = reference(yfull.as_ref(), bum, bfm, None);
+                        let ybf = &yfull * bfm.transpose();
+                        let cinv = (bum * &ybf).as_ref().partial_piv_lu().inverse();
+                        let a_ref = &ybf * &cinv;
                         for (i, &gi) in rows.iter().enumerate() {
                             for (j, &gj) in cols.iter().enumerate() {
-                                let d = (out[l * p * q + i * q + j] - r[(gi, gj)]).norm();
+                                let want = r[(gi, gj)];
+                                let d = (out[l * p * q + i * q + j] - want).norm();
+                                let e = (yc[l * p * q + i * q + j] - want).norm();
                                 assert!(
-                                    d < 1e-9 * (1.0 + r[(gi, gj)].norm()),
-                                    "negated={negated} line {l} ({gi},{gj}): {d}"
+                                    d.max(e) < 1e-9 * (1.0 + want.norm()),
+                                    "negated={negated} line {l} ({gi},{gj}): {d} {e}"
+                                );
+                            }
+                            for k in 0..m {
+                                let want = a_ref[(gi, k)];
+                                let d = (a[l * p * m + i * m + k] - want).norm();
+                                assert!(
+                                    d < 1e-9 * (1.0 + want.norm()),
+                                    "a line {l} ({gi},{k}): {d}"
                                 );
                             }
                         }

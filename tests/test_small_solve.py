@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 import fbsfast
+from fbsfast.coupling import coupling_problem
+from fbsfast.options import solve_options
 
 
 def _rng(seed: int) -> np.random.Generator:
@@ -162,3 +164,14 @@ def test_a_nan_in_a_prefetched_row_is_still_named() -> None:
     yb[5, 7, 41 + 3] = np.nan                    # an x entry: output row 7, interface column 3
     with pytest.raises(fbsfast.NonFiniteError, match="line 5"):
         fbsfast.lm_fbs([ya, yb], bu, rows=rows, cols=cols, method="lu")
+
+
+def test_a_nan_in_x_read_in_place_by_the_adjoints_is_named() -> None:
+    """Assembly.adjoints reads x = Y_B[outputs, interface] as a view (no gather,
+    no check before): a NaN there reaches a = x Cc⁻¹ and is located."""
+    ya, yb, bu, rows, cols, _ = _coupling(20, seed=2)
+    yb = yb.copy()
+    yb[3, 9, 41 + 5] = np.nan
+    problem, _ = coupling_problem([ya, yb], bu)
+    with pytest.raises(fbsfast.NonFiniteError, match="line 3, row 9, column 46"):
+        problem.adjoints(list(rows), list(cols), solve_options(None, method="lu").check(20))

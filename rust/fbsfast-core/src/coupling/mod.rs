@@ -732,9 +732,8 @@ impl<'a> Coupling<'a> {
         while r0 < p {
             let mut r1 = (r0 + tile).min(p);
             let (b, lr) = self.row_owner[r0];
-            // a view of at least a micro-kernel's height of rows (or the rest)
             let view = self.x_view[r0];
-            let in_place = right && wk.tiled_x && (view >= r1 - r0 || view >= 24);
+            let in_place = right && wk.tiled_x && (view >= r1 - r0 || view >= MIN_VIEW_ROWS);
             if in_place {
                 r1 = r1.min(r0 + view);
             }
@@ -1233,6 +1232,11 @@ fn x_views(row_owner: &[(usize, usize)], bf_whole: &[Option<(usize, c64)>]) -> V
     }
     out
 }
+
+/// The fewest rows of `x` multiplied as a view of `Y` (unless they are all
+/// the tile has): the height of faer's complex GEMM micro-kernel; shorter
+/// runs are gathered into the tile with their neighbours.
+const MIN_VIEW_ROWS: usize = 24;
 
 /// Rows of a tile of `width` complex values per row: about 256 KiB (in L2
 /// with the operands), in multiples of 24 rows, the height of faer's

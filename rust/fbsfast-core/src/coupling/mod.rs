@@ -1960,6 +1960,21 @@ mod tests {
         }
     }
 
+    /// `Coupling::blocks` of every line: `[Cc, x, y, Y[R,Q]]`.
+    fn gathered_blocks(cp: &Coupling<'_>) -> [Vec<c64>; 4] {
+        let (nf, m) = (cp.n_lines(), cp.n_constraints());
+        let (p, q) = cp.out_shape();
+        let mut bl = [
+            vec![ZERO; nf * m * m],
+            vec![ZERO; nf * p * m],
+            vec![ZERO; nf * m * q],
+            vec![ZERO; nf * p * q],
+        ];
+        let [c, x, y, d] = &mut bl;
+        cp.blocks(c, x, y, d, 1).unwrap();
+        bl
+    }
+
     /// `(run, blocks, forces, singular values)` of one layout and data.
     #[allow(clippy::type_complexity)]
     fn everything(
@@ -1974,16 +1989,7 @@ mod tests {
         let mut out = vec![ZERO; nf * p * q];
         cp.run(&SolveOptions::default(), &mut out, false, 2)
             .unwrap();
-        let mut bl = [
-            vec![ZERO; nf * m * m],
-            vec![ZERO; nf * p * m],
-            vec![ZERO; nf * m * q],
-            vec![ZERO; nf * p * q],
-        ];
-        {
-            let [c, x, y, d] = &mut bl;
-            cp.blocks(c, x, y, d, 1).unwrap();
-        }
+        let bl = gathered_blocks(&cp);
         let mut fo = [
             vec![ZERO; nf * m * q],
             vec![ZERO; nf * p * m],
@@ -2131,16 +2137,7 @@ mod tests {
             let cp = lay
                 .coupling(&[sa, sb], Flexibility::None, &rows, &cols)
                 .unwrap();
-            let mut bl = [
-                vec![ZERO; nf * m * m],
-                vec![ZERO; nf * p * m],
-                vec![ZERO; nf * m * q],
-                vec![ZERO; nf * p * q],
-            ];
-            {
-                let [c, x, y, d] = &mut bl;
-                cp.blocks(c, x, y, d, 1).unwrap();
-            }
+            let bl = gathered_blocks(&cp);
             let gathered = crate::sweep::Blocks {
                 cc: StackRef::from_slice(&bl[0], [nf, m, m]),
                 x: StackRef::from_slice(&bl[1], [nf, p, m]),

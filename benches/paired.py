@@ -127,9 +127,9 @@ def main() -> None:
     modules = {"old": load_core(args.old), "new": fbsfast._core}
     th = args.threads
     if args.what == "semm":
-        from case17 import _data
+        from case17 import semm_data
         nf = 128
-        num, ov = _data(nf)
+        num, ov = semm_data(nf)
         times = pairs(modules, [fbsfast.hybrid],
                       lambda: fbsfast.hybrid.semm(num, ov, semm_type="fully-extend", threads=th), args.reps)
         report(f"semm fully-extend threads={th}", times, nf)

@@ -61,7 +61,9 @@ FB, FB1, FB_SUB = "fbsfast hybrid.semm", "fbsfast hybrid.semm, threads=1", "fbsf
 FB_OUT = "fbsfast hybrid.semm, out= reused"
 
 
-def _data(nf: int, seed: int = 17):
+def semm_data(nf: int, seed: int = 17):
+    """The numerical model and the overlay of this case on ``nf`` lines (also the
+    SEMM data of ``benches/paired.py``)."""
     rng = np.random.default_rng(seed)
     f_max = 1000.0
     freq = np.linspace(2.0, f_max, nf)
@@ -113,7 +115,7 @@ class _Check(ErrorCheck):
 def run(bench: Bench) -> CaseResult:
     nf = max(SUB, NF // bench.div)
     th = bench.threads
-    num, ov = _data(nf)
+    num, ov = semm_data(nf)
     nl = min(SUB, nf)
     num_s, ov_s = num.lines(slice(0, nl)), ov.lines(slice(0, nl))
     Ys, Yovs = np.ascontiguousarray(num_s.data), np.ascontiguousarray(ov_s.data)

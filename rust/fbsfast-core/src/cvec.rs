@@ -11,6 +11,76 @@
 
 use faer::c64;
 
+/// The portable kernels (any processor).
+pub(crate) const PORTABLE: u8 = 0;
+/// The AVX2 + FMA kernels (256-bit, two complex values per register).
+pub(crate) const AVX2: u8 = 1;
+
+/// The widest kernel level the processor runs (detected once, then cached
+/// by the standard library).
+///
+/// There is no AVX-512 level: on the project's Xeon a 512-bit FMA issues at
+/// the rate of a 256-bit one, yet AVX-512 forms of these kernels (four values
+/// per register, masked tails) were slower on the short sweeps of small
+/// matrices (measured 2026-12-15: LU 35 against 29 µs at m = 60, the
+/// six-column solve 38 against 13 µs, a probe solve 2.5 against 2.0 µs).
+#[inline]
+pub(crate) fn level() -> u8 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        return AVX2;
+    }
+    PORTABLE
+}
+
+/// [`axpy_neg`], or its AVX2 form in a caller compiled for that
+/// level (`L`): a direct call, so that the kernel inlines into the caller's
+/// loop (through a function pointer each short sweep paid a call).
+#[inline(always)]
+pub(crate) fn axpy_neg_for<const L: u8>(t: &mut [c64], a: &[c64], z: c64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: a level above PORTABLE is passed only by functions
+        // compiled with its features and called after `level()` found them.
+        if L == AVX2 {
+            return unsafe { axpy_neg_avx2(t, a, z) };
+        }
+    }
+    axpy_neg(t, a, z)
+}
+
+/// [`dot_conj`], or its AVX2 form (see [`axpy_neg_for`]).
+#[inline(always)]
+pub(crate) fn dot_conj_for<const L: u8>(a: &[c64], b: &[c64]) -> c64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: as in `axpy_neg_for`.
+        if L == AVX2 {
+            return unsafe { dot_conj_avx2(a, b) };
+        }
+    }
+    dot_conj(a, b)
+}
+
+/// `1 / z` without the under- or overflow of `|z|²` (`num_complex`'s
+/// division squares the parts: a `z` near `1e-300` would give `∞`, one
+/// near `1e160` would give 0).
+#[inline(always)]
+pub(crate) fn recip(z: c64) -> c64 {
+    let s = z.re.abs().max(z.im.abs());
+    let w = c64::new(z.re / s, z.im / s);
+    w.conj() / (w.norm_sqr() * s)
+}
+
+/// `a / b` without the under- or overflow of `|b|²` (see [`recip`]): both
+/// scaled by `max(|re b|, |im b|)` first.
+#[inline(always)]
+pub(crate) fn div(a: c64, b: c64) -> c64 {
+    let s = b.re.abs().max(b.im.abs());
+    let (a, w) = (c64::new(a.re / s, a.im / s), c64::new(b.re / s, b.im / s));
+    a * w.conj() / w.norm_sqr()
+}
+
 /// `t −= a · z`, in real arithmetic on the interleaved parts so that it
 /// vectorises.
 #[inline(always)]
@@ -41,8 +111,8 @@ pub(crate) fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
     out
 }
 
-/// [`axpy_neg`] with AVX2 + FMA: `a·z = a·re(z) ∓ swap(a)·im(z)` by one
-/// `fmaddsub` on the interleaved parts.
+/// [`axpy_neg`] with AVX2 + FMA, two FMAs per two values on the
+/// interleaved parts: `t − a·re(z)`, then `+ swap(a)·(im z, −im z)`.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
@@ -52,19 +122,34 @@ pub(crate) fn dot_conj(a: &[c64], b: &[c64]) -> c64 {
 pub(crate) unsafe fn axpy_neg_avx2(t: &mut [c64], a: &[c64], z: c64) {
     use std::arch::x86_64::*;
     let n = t.len().min(a.len());
-    let (zr, zi) = (_mm256_set1_pd(z.re), _mm256_set1_pd(z.im));
+    // lanes (re, im): re −= a.re·zr − a.im·zi, im −= a.im·zr + a.re·zi
+    let zr = _mm256_set1_pd(z.re);
+    let zi = _mm256_set_pd(-z.im, z.im, -z.im, z.im);
     let (tp, ap) = (t.as_mut_ptr() as *mut f64, a.as_ptr() as *const f64);
     let mut i = 0;
-    while i + 2 <= n {
-        // SAFETY: values i, i+1 < n of both slices: doubles 2i..2i+4.
+    while i + 4 <= n {
+        // SAFETY: values i..i+4 < n of both slices: doubles 2i..2i+8.
         unsafe {
-            let av = _mm256_loadu_pd(ap.add(2 * i));
-            // [a.im·zi, a.re·zi] per value; even lanes a.re·zr − a.im·zi,
-            // odd lanes a.im·zr + a.re·zi: the product a·z
-            let p = _mm256_mul_pd(_mm256_permute_pd::<0b0101>(av), zi);
-            let prod = _mm256_fmaddsub_pd(av, zr, p);
-            let tv = _mm256_loadu_pd(tp.add(2 * i));
-            _mm256_storeu_pd(tp.add(2 * i), _mm256_sub_pd(tv, prod));
+            let (a0, a1) = (
+                _mm256_loadu_pd(ap.add(2 * i)),
+                _mm256_loadu_pd(ap.add(2 * i + 4)),
+            );
+            let t0 = _mm256_fnmadd_pd(a0, zr, _mm256_loadu_pd(tp.add(2 * i)));
+            let t1 = _mm256_fnmadd_pd(a1, zr, _mm256_loadu_pd(tp.add(2 * i + 4)));
+            let t0 = _mm256_fmadd_pd(_mm256_permute_pd::<0b0101>(a0), zi, t0);
+            let t1 = _mm256_fmadd_pd(_mm256_permute_pd::<0b0101>(a1), zi, t1);
+            _mm256_storeu_pd(tp.add(2 * i), t0);
+            _mm256_storeu_pd(tp.add(2 * i + 4), t1);
+        }
+        i += 4;
+    }
+    if i + 2 <= n {
+        // SAFETY: values i, i+1 < n.
+        unsafe {
+            let a0 = _mm256_loadu_pd(ap.add(2 * i));
+            let t0 = _mm256_fnmadd_pd(a0, zr, _mm256_loadu_pd(tp.add(2 * i)));
+            let t0 = _mm256_fmadd_pd(_mm256_permute_pd::<0b0101>(a0), zi, t0);
+            _mm256_storeu_pd(tp.add(2 * i), t0);
         }
         i += 2;
     }
@@ -127,16 +212,31 @@ mod tests {
     use super::*;
     use crate::linalg::tests::random_stack;
 
-    /// The AVX2 forms equal the portable ones for every length up to 11
+    /// `recip` and `div` hold where `|z|²` under- or overflows.
+    #[test]
+    fn division_survives_extreme_magnitudes() {
+        for scale in [1e-300, 1e-160, 1.0, 1e160, 1e300] {
+            let b = c64::new(0.6, -0.8) * scale;
+            let r = recip(b);
+            assert!(
+                (r * b - c64::new(1.0, 0.0)).norm() < 1e-15,
+                "recip at {scale}"
+            );
+            let a = c64::new(-1.5, 2.0) * scale;
+            assert!((div(a, b) - c64::new(-1.5, 2.0) / c64::new(0.6, -0.8)).norm() < 1e-14);
+        }
+    }
+
+    /// The AVX2 forms equal the portable ones for every length up to 19
     /// (the vector loops' tails included).
     #[test]
     fn the_avx2_kernels_equal_the_portable_ones() {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            let (a, b) = (random_stack([1, 1, 11], 1), random_stack([1, 1, 11], 2));
+            let (a, b) = (random_stack([1, 1, 19], 1), random_stack([1, 1, 19], 2));
             let z = c64::new(0.7, -1.3);
-            for n in 0..=11 {
+            for n in 0..=19 {
                 let (mut t1, mut t2) = (b[..n].to_vec(), b[..n].to_vec());
                 axpy_neg(&mut t1, &a[..n], z);
                 // SAFETY: the features are present.

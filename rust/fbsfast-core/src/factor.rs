@@ -165,6 +165,9 @@ pub struct Factorizer {
     probe: Mat<c64>,
     probe_tmp: Vec<c64>,
     probe_tmp_re: Vec<f64>,
+    /// The right-hand sides of a few-column LU solve, as rows
+    /// ([`crate::small_lu::solve`]).
+    rhs_rows: Vec<c64>,
     // Intermediates of x·V_r and U_rᴴ·y, and the explicit Cc⁺ when applying
     // it to many vectors is cheaper than applying the factors twice.
     tmp: Mat<c64>,
@@ -292,6 +295,10 @@ impl Factorizer {
             probe: workspace::mat(lu_dim, 1)?,
             probe_tmp: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
             probe_tmp_re: workspace::vec(lu_dim, 0.0)?,
+            rhs_rows: workspace::vec(
+                lu_dim * (max_rhs.min(crate::small_lu::MAX_RHS) + 1),
+                c64::new(0.0, 0.0),
+            )?,
             tmp: workspace::mat(k, max_rhs.max(1))?,
             pinv: workspace::mat(n, m)?,
             scaled_u: workspace::mat(m, k)?,
@@ -719,15 +726,19 @@ impl Factorizer {
     /// finite. Records the ratio of the largest to the smallest pivot modulus.
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
         self.lu.copy_from(c);
-        let stack = MemStack::new(&mut self.buf);
-        lu_factor::lu_in_place(
-            self.lu.as_mut(),
-            &mut self.perm,
-            &mut self.perm_inv,
-            Par::Seq,
-            stack,
-            Default::default(),
-        );
+        if self.m <= crate::small_lu::MAX_DIM {
+            crate::small_lu::lu_in_place(self.lu.as_mut(), &mut self.perm, &mut self.perm_inv);
+        } else {
+            let stack = MemStack::new(&mut self.buf);
+            lu_factor::lu_in_place(
+                self.lu.as_mut(),
+                &mut self.perm,
+                &mut self.perm_inv,
+                Par::Seq,
+                stack,
+                Default::default(),
+            );
+        }
         let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
         for i in 0..self.m {
             let d = self.lu[(i, i)];
@@ -856,6 +867,9 @@ impl Factorizer {
     pub fn solve_right(&mut self, y: MatRef<'_, c64>, mut w: MatMut<'_, c64>) {
         let q = y.ncols();
         match self.factors {
+            Factors::Lu if q <= crate::small_lu::MAX_RHS => {
+                crate::small_lu::solve(self.lu.as_ref(), &self.perm, y, w, &mut self.rhs_rows);
+            }
             Factors::Lu => {
                 w.copy_from(y);
                 let stack = MemStack::new(&mut self.buf);
@@ -1147,35 +1161,16 @@ impl Factorizer {
     }
 }
 
-/// The complex vector kernels for a caller compiled with AVX2 + FMA
-/// (`AVX2`) or not: [`cvec::axpy_neg`] and [`cvec::dot_conj`] or their
-/// AVX2 forms.
-#[inline(always)]
-#[allow(clippy::type_complexity)]
-pub(crate) fn cvec_kernels<const AVX2: bool>(
-) -> (fn(&mut [c64], &[c64], c64), fn(&[c64], &[c64]) -> c64) {
-    #[cfg(target_arch = "x86_64")]
-    if AVX2 {
-        // SAFETY: AVX2 is true only in functions compiled with AVX2 + FMA
-        // and called after the features were detected.
-        return (
-            |t, a, z| unsafe { cvec::axpy_neg_avx2(t, a, z) },
-            |a, b| unsafe { cvec::dot_conj_avx2(a, b) },
-        );
-    }
-    (cvec::axpy_neg, cvec::dot_conj)
-}
-
 /// `b ← C⁻¹ b` (or `C⁻ᴴ b`) for one vector from the packed factors `lu`
 /// of `P C = L U` (`t`: scratch of the same length), compiled for the
 /// widest vector unit the processor has.
 fn solve_vec(lu: MatRef<'_, c64>, perm: &[usize], t: &mut [c64], b: &mut [c64], adjoint: bool) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if cvec::level() == cvec::AVX2 {
         // SAFETY: the features were detected at run time.
         return unsafe { solve_vec_avx2(lu, perm, t, b, adjoint) };
     }
-    solve_vec_generic::<false>(lu, perm, t, b, adjoint)
+    solve_vec_generic::<{ cvec::PORTABLE }>(lu, perm, t, b, adjoint)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1187,19 +1182,18 @@ unsafe fn solve_vec_avx2(
     b: &mut [c64],
     adjoint: bool,
 ) {
-    solve_vec_generic::<true>(lu, perm, t, b, adjoint)
+    solve_vec_generic::<{ cvec::AVX2 }>(lu, perm, t, b, adjoint)
 }
 
-/// `AVX2`: the caller is compiled with AVX2 + FMA (only [`solve_vec_avx2`]).
+/// `L`: the kernel level the caller is compiled for ([`cvec::level`]).
 #[inline(always)]
-fn solve_vec_generic<const AVX2: bool>(
+fn solve_vec_generic<const L: u8>(
     lu: MatRef<'_, c64>,
     perm: &[usize],
     t: &mut [c64],
     b: &mut [c64],
     adjoint: bool,
 ) {
-    let (axpy_neg, dot_conj) = cvec_kernels::<AVX2>();
     let n = b.len();
     let col = |j: usize| -> &[c64] {
         // SAFETY: the factors are a column-major n × n matrix (unit row stride).
@@ -1212,24 +1206,24 @@ fn solve_vec_generic<const AVX2: bool>(
         }
         for j in 0..n {
             let z = t[j];
-            axpy_neg(&mut t[j + 1..n], &col(j)[j + 1..n], z);
+            cvec::axpy_neg_for::<L>(&mut t[j + 1..n], &col(j)[j + 1..n], z);
         }
         for j in (0..n).rev() {
             let c = col(j);
-            let z = t[j] / c[j];
+            let z = cvec::div(t[j], c[j]);
             t[j] = z;
-            axpy_neg(&mut t[..j], &c[..j], z);
+            cvec::axpy_neg_for::<L>(&mut t[..j], &c[..j], z);
         }
         b.copy_from_slice(&t[..n]);
     } else {
         // Cᴴ = Uᴴ Lᴴ P: Uᴴ w = b, Lᴴ v = w, x = Pᵀ v
         for j in 0..n {
             let c = col(j);
-            let dot = dot_conj(&c[..j], &b[..j]);
-            b[j] = (b[j] - dot) / c[j].conj();
+            let dot = cvec::dot_conj_for::<L>(&c[..j], &b[..j]);
+            b[j] = cvec::div(b[j] - dot, c[j].conj());
         }
         for j in (0..n).rev() {
-            let dot = dot_conj(&col(j)[j + 1..n], &b[j + 1..n]);
+            let dot = cvec::dot_conj_for::<L>(&col(j)[j + 1..n], &b[j + 1..n]);
             b[j] -= dot;
         }
         for i in 0..n {
@@ -1616,6 +1610,19 @@ mod probe {
                     std::hint::black_box(norm1(lines[k % 64].as_ref()));
                 });
                 println!("m={m}: one probe solve {t_probe:.2} us, adjoint {t_probe_adj:.2}, norm1 {t_norm:.2}");
+                let mut lu = Mat::<c64>::zeros(m, m);
+                let (mut perm, mut inv) = (vec![0usize; m], vec![0usize; m]);
+                let t_small = time(&mut |k| {
+                    lu.copy_from(lines[k % 64].as_ref());
+                    crate::small_lu::lu_in_place(lu.as_mut(), &mut perm, &mut inv);
+                });
+                let mut rows = vec![c64::new(0.0, 0.0); m * q];
+                let t_small_solve = time(&mut |_| {
+                    crate::small_lu::solve(lu.as_ref(), &perm, y.as_ref(), w.as_mut(), &mut rows);
+                });
+                println!(
+                    "m={m}: small LU {t_small:.1} us, its {q}-column solve {t_small_solve:.1}"
+                );
                 let t_solve = time(&mut |_| {
                     f.solve_right(y.as_ref(), w.as_mut());
                 });
@@ -1629,6 +1636,19 @@ mod probe {
                         Par::Seq,
                     );
                 });
+                let xt = rand_mat(m, 201, 97);
+                let mut outt = Mat::<c64>::zeros(q, 201);
+                let t_mm_rm = time(&mut |_| {
+                    matmul(
+                        outt.as_mut().transpose_mut(),
+                        Accum::Add,
+                        xt.as_ref().transpose(),
+                        w.as_ref(),
+                        c64::new(-1.0, 0.0),
+                        Par::Seq,
+                    );
+                });
+                println!("m={m}: product with row-major x and output (as in the coupling) {t_mm_rm:.1} us");
                 println!(
                     "m={m} {name}: factor {t_factor:.1} us (lu {t_lu:.1}, estimate {t_est:.1}), solve {t_solve:.1}, 201xm x m x6 product {t_mm:.1}"
                 );

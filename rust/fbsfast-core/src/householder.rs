@@ -18,6 +18,7 @@
 //! Here a column's norm is one plain sum of squares, and the robust norm
 //! runs only where that sum could have under- or overflowed.
 
+use crate::cvec;
 use faer::dyn_stack::MemStack;
 use faer::linalg::householder;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
@@ -149,22 +150,21 @@ fn blocked_qr(mut a: MatMut<'_, c64>, mut block: MatMut<'_, c64>, stack: &mut Me
 /// (`∞` for an identity reflector: a zero column below the diagonal).
 fn reflect(a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if cvec::level() == cvec::AVX2 {
         // SAFETY: the features are present.
         return unsafe { reflect_avx2(a, j, end) };
     }
-    reflect_generic::<false>(a, j, end)
+    reflect_generic::<{ cvec::PORTABLE }>(a, j, end)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn reflect_avx2(a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
-    reflect_generic::<true>(a, j, end)
+    reflect_generic::<{ cvec::AVX2 }>(a, j, end)
 }
 
 #[inline(always)]
-fn reflect_generic<const AVX2: bool>(mut a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
-    let (axpy_neg, dot_conj) = crate::factor::cvec_kernels::<AVX2>();
+fn reflect_generic<const L: u8>(mut a: MatMut<'_, c64>, j: usize, end: usize) -> f64 {
     let m = a.nrows();
     let cs = a.col_stride();
     let base = a.rb_mut().as_ptr_mut();
@@ -196,7 +196,7 @@ fn reflect_generic<const AVX2: bool>(mut a: MatMut<'_, c64>, j: usize, end: usiz
         c64::new(1.0, 0.0)
     };
     let signed = sign * norm;
-    let hwb_inv = recip(*head + signed);
+    let hwb_inv = cvec::recip(*head + signed);
     for t in tail.iter_mut() {
         *t *= hwb_inv;
     }
@@ -208,20 +208,11 @@ fn reflect_generic<const AVX2: bool>(mut a: MatMut<'_, c64>, j: usize, end: usiz
         // x ← x − v (vᴴ x) / τ
         let y = col(c);
         let (yh, yt) = y[j..].split_first_mut().expect("j < m");
-        let k = -(*yh + dot_conj(v, yt)) / tau;
+        let k = -(*yh + cvec::dot_conj_for::<L>(v, yt)) / tau;
         *yh += k;
-        axpy_neg(yt, v, -k);
+        cvec::axpy_neg_for::<L>(yt, v, -k);
     }
     tau
-}
-
-/// `1 / z` without the under- or overflow of `|z|²` (`num_complex`'s
-/// `inv` squares the parts: a `z` near `1e-300` would give `∞`).
-#[inline(always)]
-fn recip(z: c64) -> c64 {
-    let s = z.re.abs().max(z.im.abs());
-    let w = c64::new(z.re / s, z.im / s);
-    w.conj() / (w.norm_sqr() * s)
 }
 
 /// `Σ |x_i|²` with four partial sums (vectorises).

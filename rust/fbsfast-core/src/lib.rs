@@ -9,6 +9,7 @@
 //!
 //! - [`truncation`]: which singular values a pseudo-inverse keeps (eqs. 4.23–4.25);
 //! - [`factor`]: SVD, LU or QR of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
+//! - [`small_lu`]: the unblocked LU of a small interface matrix and its few-column solve (LAPACK's packed form);
 //! - [`householder`]: the blocked Householder QR of a tall line (faer's format, plain norms);
 //! - `cvec`: the complex vector kernels of one-vector sweeps (`t −= a·z`, `Σ conj(a)·b`; AVX2 forms);
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
@@ -42,6 +43,7 @@ pub mod montecarlo;
 pub mod parallel;
 pub mod regularisation;
 pub mod scaling;
+pub mod small_lu;
 pub mod stack;
 pub mod sweep;
 pub mod synthesis;

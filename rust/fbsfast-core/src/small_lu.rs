@@ -1,0 +1,497 @@
+//! Partial-pivoting LU of a small square complex matrix and its solve with a
+//! few right-hand sides: `P C = L U` in LAPACK's packed form (`zgetf2`,
+//! `zgetrs`), the format faer's LU writes, so that every other use of the
+//! factors (the probe solves of the condition estimate, `x Cc⁻¹`, the
+//! inverse) reads them unchanged.
+//!
+//! At the interface sizes of a coupling (tens of DoFs, a few input columns)
+//! faer's recursive LU and its triangular solve, set up for large matrices,
+//! spend more in their blocking than in arithmetic (12 µs for an LU at
+//! m = 30, 6.5 µs for a six-column solve; 0.25 and 0.15 complex
+//! multiply-adds per cycle). Here the LU is the unblocked right-looking one:
+//! per pivot, one sweep of `t −= l·z` over each trailing column (contiguous,
+//! in L1 at these sizes); the solve keeps the right-hand sides as rows
+//! (`q` values side by side) so that each update is one short row sweep.
+//! Both run on [`cvec::axpy_neg`] (AVX2 + FMA where the processor has it).
+
+use crate::cvec;
+use faer::{c64, MatMut, MatRef};
+
+/// The largest `m` factored here ([`crate::factor::Factorizer`] hands larger
+/// matrices to faer's blocked LU, whose GEMM updates win above it).
+pub const MAX_DIM: usize = 48;
+
+/// The most right-hand sides [`crate::factor::Factorizer`] solves here
+/// (more go to faer's blocked triangular solve).
+pub const MAX_RHS: usize = 8;
+
+/// `|re| + |im|`, LAPACK's pivot measure (`dcabs1`).
+#[inline(always)]
+fn abs1(z: c64) -> f64 {
+    z.re.abs() + z.im.abs()
+}
+
+/// Factor the square `a` (unit row stride) in place as `P a = L U`: `L`
+/// unit lower below the diagonal, `U` on and above it; `perm[i]` is the row
+/// of the original `a` now at row `i`, `perm_inv` its inverse. A zero pivot
+/// is left in place (the factorisation goes on, as `zgetf2` does); the
+/// caller reads the pivots.
+pub fn lu_in_place(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
+    #[cfg(target_arch = "x86_64")]
+    if cvec::level() == cvec::AVX2 {
+        // SAFETY: the features were detected at run time.
+        return unsafe { lu_avx2(a, perm, perm_inv) };
+    }
+    lu_generic::<{ cvec::PORTABLE }>(a, perm, perm_inv)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lu_avx2(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
+    lu_generic::<{ cvec::AVX2 }>(a, perm, perm_inv)
+}
+
+/// `L`: the kernel level the caller is compiled for ([`cvec::level`]).
+#[inline(always)]
+fn lu_generic<const L: u8>(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
+    let n = a.nrows();
+    assert!(a.ncols() == n && perm.len() == n && perm_inv.len() == n);
+    assert!(n <= 1 || a.row_stride() == 1, "columns must be contiguous");
+    for (i, p) in perm.iter_mut().enumerate() {
+        *p = i;
+    }
+    let cs = a.col_stride();
+    let base = a.as_ptr_mut();
+    // SAFETY (every `col`): column j of an n × n matrix with unit row stride
+    // is n contiguous values at base + j·cs; two columns borrowed at once
+    // are always distinct.
+    let col = |j: usize| unsafe { std::slice::from_raw_parts_mut(base.offset(j as isize * cs), n) };
+    for k in 0..n {
+        let p = {
+            let ck = col(k);
+            let mut p = k;
+            let mut best = abs1(ck[k]);
+            for (i, &z) in ck.iter().enumerate().skip(k + 1) {
+                let v = abs1(z);
+                if v > best {
+                    best = v;
+                    p = i;
+                }
+            }
+            p
+        };
+        if p != k {
+            for j in 0..n {
+                col(j).swap(k, p);
+            }
+            perm.swap(k, p);
+        }
+        let ck = col(k);
+        let piv = ck[k];
+        if piv == c64::new(0.0, 0.0) {
+            continue;
+        }
+        let below = &mut ck[k + 1..];
+        if piv.re.abs().max(piv.im.abs()) >= 4.0 / f64::MAX {
+            let r = cvec::recip(piv);
+            for z in below.iter_mut() {
+                *z *= r;
+            }
+        } else {
+            // 1/piv would overflow
+            for z in below.iter_mut() {
+                *z = cvec::div(*z, piv);
+            }
+        }
+        let l: &[c64] = below;
+        // two trailing columns per sweep: each value of l loaded once for both
+        let mut j = k + 1;
+        while j + 2 <= n {
+            let (c0, c1) = (col(j), col(j + 1));
+            let (z0, z1) = (c0[k], c1[k]);
+            axpy2_neg::<L>(&mut c0[k + 1..], &mut c1[k + 1..], l, z0, z1);
+            j += 2;
+        }
+        if j < n {
+            let cj = col(j);
+            let z = cj[k];
+            cvec::axpy_neg_for::<L>(&mut cj[k + 1..], l, z);
+        }
+    }
+    for (i, &p) in perm.iter().enumerate() {
+        perm_inv[p] = i;
+    }
+}
+
+/// `t0 −= a·z0` and `t1 −= a·z1` in one sweep of `a`.
+#[inline(always)]
+fn axpy2_neg<const L: u8>(t0: &mut [c64], t1: &mut [c64], a: &[c64], z0: c64, z1: c64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: a level above PORTABLE only in callers compiled for it.
+        if L == cvec::AVX2 {
+            return unsafe { axpy2_neg_avx2(t0, t1, a, z0, z1) };
+        }
+    }
+    cvec::axpy_neg_for::<{ cvec::PORTABLE }>(t0, a, z0);
+    cvec::axpy_neg_for::<{ cvec::PORTABLE }>(t1, a, z1);
+}
+
+/// [`axpy2_neg`] with AVX2 + FMA (the two-FMA form of
+/// [`cvec::axpy_neg_avx2`], the swapped `a` shared by both columns).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn axpy2_neg_avx2(t0: &mut [c64], t1: &mut [c64], a: &[c64], z0: c64, z1: c64) {
+    use std::arch::x86_64::*;
+    let n = a.len();
+    assert!(t0.len() == n && t1.len() == n);
+    let (r0, r1) = (_mm256_set1_pd(z0.re), _mm256_set1_pd(z1.re));
+    let i0 = _mm256_set_pd(-z0.im, z0.im, -z0.im, z0.im);
+    let i1 = _mm256_set_pd(-z1.im, z1.im, -z1.im, z1.im);
+    let (p0, p1, ap) = (
+        t0.as_mut_ptr() as *mut f64,
+        t1.as_mut_ptr() as *mut f64,
+        a.as_ptr() as *const f64,
+    );
+    let mut i = 0;
+    while i + 2 <= n {
+        // SAFETY: values i, i+1 < n of the three slices.
+        unsafe {
+            let av = _mm256_loadu_pd(ap.add(2 * i));
+            let sw = _mm256_permute_pd::<0b0101>(av);
+            let u0 = _mm256_fnmadd_pd(av, r0, _mm256_loadu_pd(p0.add(2 * i)));
+            let u1 = _mm256_fnmadd_pd(av, r1, _mm256_loadu_pd(p1.add(2 * i)));
+            _mm256_storeu_pd(p0.add(2 * i), _mm256_fmadd_pd(sw, i0, u0));
+            _mm256_storeu_pd(p1.add(2 * i), _mm256_fmadd_pd(sw, i1, u1));
+        }
+        i += 2;
+    }
+    if i < n {
+        t0[i] -= a[i] * z0;
+        t1[i] -= a[i] * z1;
+    }
+}
+
+/// `w ← C⁻¹ y` from the packed factors `lu` of `P C = L U` (`lu` with unit
+/// row stride, `y` and `w` `m × q` of any strides); `rows`: scratch of at
+/// least `m·q` values (`q` rounded up to even), which holds the right-hand
+/// sides as rows.
+pub fn solve(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    y: MatRef<'_, c64>,
+    w: MatMut<'_, c64>,
+    rows: &mut [c64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if cvec::level() == cvec::AVX2 {
+        // SAFETY: the features were detected at run time.
+        return unsafe { solve_avx2(lu, perm, y, w, rows) };
+    }
+    solve_generic::<{ cvec::PORTABLE }>(lu, perm, y, w, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn solve_avx2(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    y: MatRef<'_, c64>,
+    w: MatMut<'_, c64>,
+    rows: &mut [c64],
+) {
+    solve_generic::<{ cvec::AVX2 }>(lu, perm, y, w, rows)
+}
+
+/// `L`: the kernel level the caller is compiled for ([`cvec::level`]).
+#[inline(always)]
+fn solve_generic<const L: u8>(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    y: MatRef<'_, c64>,
+    mut w: MatMut<'_, c64>,
+    rows: &mut [c64],
+) {
+    let (n, q) = (lu.nrows(), y.ncols());
+    assert!(y.nrows() == n && w.nrows() == n && w.ncols() == q && rows.len() >= n * q);
+    assert!(n <= 1 || lu.row_stride() == 1, "columns must be contiguous");
+    if q == 0 {
+        return;
+    }
+    // rows of an even width in registers: the padding stays zero
+    let by_registers = L == cvec::AVX2 && q <= MAX_REGISTER_RHS;
+    let qp = if by_registers {
+        q.next_multiple_of(2)
+    } else {
+        q
+    };
+    assert!(
+        rows.len() >= n * qp,
+        "rows: scratch of n × q (q rounded up to even)"
+    );
+    let x = &mut rows[..n * qp];
+    for i in 0..n {
+        for j in 0..q {
+            x[i * qp + j] = y[(perm[i], j)];
+        }
+        x[i * qp + q..(i + 1) * qp].fill(c64::new(0.0, 0.0));
+    }
+    #[cfg(target_arch = "x86_64")]
+    if by_registers {
+        // SAFETY: L == AVX2 only in callers compiled for AVX2 + FMA; x holds
+        // n rows of qp values.
+        unsafe {
+            match qp / 2 {
+                1 => solve_rows_avx2::<1>(lu, x),
+                2 => solve_rows_avx2::<2>(lu, x),
+                3 => solve_rows_avx2::<3>(lu, x),
+                _ => solve_rows_avx2::<4>(lu, x),
+            }
+        }
+    } else {
+        solve_rows(lu, x, q);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    solve_rows(lu, x, q);
+    for i in 0..n {
+        for j in 0..q {
+            w[(i, j)] = x[i * qp + j];
+        }
+    }
+}
+
+/// The most right-hand sides [`solve`] holds in registers (four AVX2
+/// registers of two values, and their swapped parts).
+const MAX_REGISTER_RHS: usize = 8;
+
+/// `x ← U⁻¹ L⁻¹ x` for `x` `n` rows of `q` values (the right-hand sides as
+/// rows), portable: row `k`, final, updates the rows below (`L`), then,
+/// divided by `u_kk`, the rows above (`U`).
+fn solve_rows(lu: MatRef<'_, c64>, x: &mut [c64], q: usize) {
+    let n = lu.nrows();
+    let col = |j: usize| -> &[c64] {
+        // SAFETY: column j of the n × n factors, unit row stride.
+        unsafe { std::slice::from_raw_parts(lu.ptr_at(0, j), n) }
+    };
+    for k in 0..n {
+        let (done, rest) = x.split_at_mut((k + 1) * q);
+        let xk = &done[k * q..];
+        for (i, &l) in col(k).iter().enumerate().skip(k + 1) {
+            let r = (i - k - 1) * q;
+            cvec::axpy_neg_for::<{ cvec::PORTABLE }>(&mut rest[r..r + q], xk, l);
+        }
+    }
+    for k in (0..n).rev() {
+        let c = col(k);
+        let (above, from_k) = x.split_at_mut(k * q);
+        let xk = &mut from_k[..q];
+        let r = cvec::recip(c[k]);
+        for z in xk.iter_mut() {
+            *z *= r;
+        }
+        for (i, &u) in c[..k].iter().enumerate() {
+            cvec::axpy_neg_for::<{ cvec::PORTABLE }>(&mut above[i * q..(i + 1) * q], xk, u);
+        }
+    }
+}
+
+/// [`solve_rows`] with AVX2 + FMA for rows of `2C` values: row `k` and its
+/// swapped parts stay in `2C` registers while it updates every other row
+/// (two FMAs per two values, the [`cvec::axpy_neg_avx2`] form).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `x` holds `n` rows of `2C` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn solve_rows_avx2<const C: usize>(lu: MatRef<'_, c64>, x: &mut [c64]) {
+    use std::arch::x86_64::*;
+    let n = lu.nrows();
+    let w = 2 * C;
+    assert!(x.len() >= n * w);
+    let xp = x.as_mut_ptr() as *mut f64;
+    let alt = _mm256_set_pd(-1.0, 1.0, -1.0, 1.0);
+    // SAFETY (every block): rows i, k < n of x (n·2C values) and entries
+    // of the n × n factors (unit row stride).
+    let update = |k: usize, rows: std::ops::Range<usize>| unsafe {
+        let col = lu.ptr_at(0, k) as *const f64;
+        let mut a = [_mm256_setzero_pd(); C];
+        let mut sw = [_mm256_setzero_pd(); C];
+        for c in 0..C {
+            a[c] = _mm256_loadu_pd(xp.add(2 * (k * w + 2 * c)));
+            sw[c] = _mm256_permute_pd::<0b0101>(a[c]);
+        }
+        for i in rows {
+            let lr = _mm256_broadcast_sd(&*col.add(2 * i));
+            let li = _mm256_mul_pd(_mm256_broadcast_sd(&*col.add(2 * i + 1)), alt);
+            for c in 0..C {
+                let p = xp.add(2 * (i * w + 2 * c));
+                let t = _mm256_fnmadd_pd(a[c], lr, _mm256_loadu_pd(p));
+                _mm256_storeu_pd(p, _mm256_fmadd_pd(sw[c], li, t));
+            }
+        }
+    };
+    for k in 0..n {
+        update(k, k + 1..n);
+    }
+    for k in (0..n).rev() {
+        let r = cvec::recip(lu[(k, k)]);
+        for z in &mut x[k * w..(k + 1) * w] {
+            *z *= r;
+        }
+        update(k, 0..k);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use faer::Mat;
+
+    pub(super) fn rand_mat(m: usize, n: usize, seed: u64) -> Mat<c64> {
+        let mut s = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let mut next = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        Mat::from_fn(m, n, |_, _| c64::new(next(), next()))
+    }
+
+    fn rel(a: MatRef<'_, c64>, b: MatRef<'_, c64>) -> f64 {
+        (a - b).norm_l2() / b.norm_l2()
+    }
+
+    /// `P C = L U` holds, with `L` unit lower and `|l_ij| ≤ √2` (partial
+    /// pivoting by `|re| + |im|`, which is within √2 of the modulus), on
+    /// both code paths.
+    #[test]
+    fn factors_reproduce_the_matrix() {
+        let sizes = [1usize, 2, 3, 7, 30, 61].map(|n| (n, 1.0));
+        // magnitudes where |z|² under- or overflows (the pivots' reciprocals)
+        let extreme = [(2usize, 1e160), (5, 1e-160), (4, 1e-300), (3, 1e300)];
+        for (n, scale) in sizes.into_iter().chain(extreme) {
+            let c = rand_mat(n, n, n as u64) * faer::Scale(c64::new(scale, 0.0));
+            for avx2 in [false, true] {
+                let mut lu = c.clone();
+                let (mut perm, mut inv) = (vec![0; n], vec![0; n]);
+                if avx2 {
+                    lu_in_place(lu.as_mut(), &mut perm, &mut inv);
+                } else {
+                    lu_generic::<{ cvec::PORTABLE }>(lu.as_mut(), &mut perm, &mut inv);
+                }
+                let l = Mat::from_fn(n, n, |i, j| match i.cmp(&j) {
+                    std::cmp::Ordering::Greater => lu[(i, j)],
+                    std::cmp::Ordering::Equal => c64::new(1.0, 0.0),
+                    _ => c64::new(0.0, 0.0),
+                });
+                let u = Mat::from_fn(n, n, |i, j| {
+                    if i <= j {
+                        lu[(i, j)]
+                    } else {
+                        c64::new(0.0, 0.0)
+                    }
+                });
+                let pc = Mat::from_fn(n, n, |i, j| c[(perm[i], j)]);
+                assert!(
+                    rel((&l * &u).as_ref(), pc.as_ref()) < 1e-14,
+                    "n = {n}, scale {scale}"
+                );
+                for i in 0..n {
+                    assert_eq!(inv[perm[i]], i);
+                    for j in 0..i {
+                        assert!(l[(i, j)].norm() <= std::f64::consts::SQRT_2 + 1e-12);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The solve equals faer's on the same factors (and `C w = y`), for 1 to
+    /// 9 right-hand sides and a strided `y`, on both code paths.
+    #[test]
+    fn solve_matches_the_dense_solution() {
+        for n in [1usize, 5, 30, 64] {
+            let c = rand_mat(n, n, 7 + n as u64);
+            let mut lu = c.clone();
+            let (mut perm, mut inv) = (vec![0; n], vec![0; n]);
+            lu_in_place(lu.as_mut(), &mut perm, &mut inv);
+            for q in [1usize, 2, 6, 9] {
+                // rows of a transposed matrix: a y with row stride q
+                let yt = rand_mat(q, n, 3);
+                let y = yt.as_ref().transpose();
+                let mut rows = vec![c64::new(0.0, 0.0); n * q.next_multiple_of(2)];
+                for avx2 in [false, true] {
+                    let mut w = Mat::<c64>::from_fn(n, q, |_, _| c64::new(f64::NAN, 0.0));
+                    if avx2 {
+                        solve(lu.as_ref(), &perm, y, w.as_mut(), &mut rows);
+                    } else {
+                        solve_generic::<{ cvec::PORTABLE }>(
+                            lu.as_ref(),
+                            &perm,
+                            y,
+                            w.as_mut(),
+                            &mut rows,
+                        );
+                    }
+                    assert!(rel((&c * &w).as_ref(), y) < 1e-12, "n = {n}, q = {q}");
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod probe {
+    use super::*;
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::lu::partial_pivoting::factor as lu_factor;
+    use faer::{Mat, Par};
+
+    /// Where this LU stops beating faer's (the choice of [`MAX_DIM`]):
+    /// `cargo test --release -p fbsfast-core crossover_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn crossover_timing() {
+        for m in [16usize, 24, 32, 40, 48, 56, 64, 72, 80, 96] {
+            let lines: Vec<Mat<c64>> = (0..32).map(|k| super::tests::rand_mat(m, m, k)).collect();
+            let mut lu = Mat::<c64>::zeros(m, m);
+            let (mut perm, mut inv) = (vec![0usize; m], vec![0usize; m]);
+            let mut buf = MemBuffer::new(lu_factor::lu_in_place_scratch::<usize, c64>(
+                m,
+                m,
+                Par::Seq,
+                Default::default(),
+            ));
+            let n = (4_000_000 / (m * m * m / 8 + 1)).clamp(200, 20_000);
+            let mut time = |small: bool| {
+                let t = std::time::Instant::now();
+                for k in 0..n {
+                    lu.copy_from(lines[k % 32].as_ref());
+                    if small {
+                        lu_in_place(lu.as_mut(), &mut perm, &mut inv);
+                    } else {
+                        lu_factor::lu_in_place(
+                            lu.as_mut(),
+                            &mut perm,
+                            &mut inv,
+                            Par::Seq,
+                            MemStack::new(&mut buf),
+                            Default::default(),
+                        );
+                    }
+                }
+                t.elapsed().as_secs_f64() * 1e6 / n as f64
+            };
+            let (f1, s1, f2, s2) = (time(false), time(true), time(false), time(true));
+            println!(
+                "m={m}: faer {:.2} us, small {:.2} us",
+                f1.min(f2),
+                s1.min(s2)
+            );
+        }
+    }
+}

@@ -81,6 +81,20 @@ pub(crate) fn div(a: c64, b: c64) -> c64 {
     a * w.conj() / w.norm_sqr()
 }
 
+/// `t ← t · z`, or its AVX2 form in a caller compiled for that level (see
+/// [`axpy_neg_for`]).
+#[inline(always)]
+pub(crate) fn scale_for<const L: u8>(t: &mut [c64], z: c64) {
+    #[cfg(target_arch = "x86_64")]
+    if L == AVX2 {
+        // SAFETY: as in `axpy_neg_for`.
+        return unsafe { scale_avx2(t, z) };
+    }
+    for ti in t.iter_mut() {
+        *ti *= z;
+    }
+}
+
 /// `t −= a · z`, in real arithmetic on the interleaved parts so that it
 /// vectorises.
 #[inline(always)]
@@ -155,6 +169,39 @@ pub(crate) unsafe fn axpy_neg_avx2(t: &mut [c64], a: &[c64], z: c64) {
     }
     if i < n {
         t[i] -= a[i] * z;
+    }
+}
+
+/// `t ← t · z` with AVX2 + FMA: `t·re(z) ∓ swap(t)·im(z)`, one multiply and
+/// one FMA per two values.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) unsafe fn scale_avx2(t: &mut [c64], z: c64) {
+    use std::arch::x86_64::*;
+    let n = t.len();
+    let zr = _mm256_set1_pd(z.re);
+    // lanes (re, im): re = t.re·zr − t.im·zi, im = t.im·zr + t.re·zi
+    let zi = _mm256_set_pd(z.im, -z.im, z.im, -z.im);
+    let tp = t.as_mut_ptr() as *mut f64;
+    let mut i = 0;
+    while i + 2 <= n {
+        // SAFETY: values i, i+1 < n.
+        unsafe {
+            let v = _mm256_loadu_pd(tp.add(2 * i));
+            let u = _mm256_mul_pd(v, zr);
+            _mm256_storeu_pd(
+                tp.add(2 * i),
+                _mm256_fmadd_pd(_mm256_permute_pd::<0b0101>(v), zi, u),
+            );
+        }
+        i += 2;
+    }
+    if i < n {
+        t[i] *= z;
     }
 }
 
@@ -243,6 +290,13 @@ mod tests {
                 unsafe { axpy_neg_avx2(&mut t2, &a[..n], z) };
                 for (u, v) in t1.iter().zip(&t2) {
                     assert!((u - v).norm() < 1e-14, "axpy n = {n}");
+                }
+                let (mut s1, mut s2) = (b[..n].to_vec(), b[..n].to_vec());
+                scale_for::<PORTABLE>(&mut s1, z);
+                // SAFETY: the features are present.
+                unsafe { scale_avx2(&mut s2, z) };
+                for (u, v) in s1.iter().zip(&s2) {
+                    assert!((u - v).norm() < 1e-14, "scale n = {n}");
                 }
                 let want: c64 = a[..n].iter().zip(&b[..n]).map(|(x, y)| x.conj() * y).sum();
                 let d1 = dot_conj(&a[..n], &b[..n]);

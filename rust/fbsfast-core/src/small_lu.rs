@@ -15,11 +15,14 @@
 //! Both run on [`cvec::axpy_neg`] (AVX2 + FMA where the processor has it).
 
 use crate::cvec;
-use faer::{c64, MatMut, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place;
+use faer::prelude::{Reborrow, ReborrowMut};
+use faer::{c64, Accum, MatMut, MatRef, Par};
 
 /// The largest `m` factored here ([`crate::factor::Factorizer`] hands larger
 /// matrices to faer's blocked LU, whose GEMM updates win above it).
-pub const MAX_DIM: usize = 48;
+pub const MAX_DIM: usize = 160;
 
 /// The most right-hand sides [`crate::factor::Factorizer`] solves here
 /// (more go to faer's blocked triangular solve).
@@ -36,37 +39,107 @@ fn abs1(z: c64) -> f64 {
 /// of the original `a` now at row `i`, `perm_inv` its inverse. A zero pivot
 /// is left in place (the factorisation goes on, as `zgetf2` does); the
 /// caller reads the pivots.
-pub fn lu_in_place(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
-    #[cfg(target_arch = "x86_64")]
-    if cvec::level() == cvec::AVX2 {
-        // SAFETY: the features were detected at run time.
-        return unsafe { lu_avx2(a, perm, perm_inv) };
+///
+/// Up to [`PANEL_VALUES`] values the whole matrix is one unblocked panel;
+/// above, the columns are split in two recursively (Toledo's recursive LU,
+/// as faer's and LAPACK's `zgetrf2`): the left half factored, the right
+/// half updated by a triangular solve and one GEMM (faer's), then factored.
+pub fn lu_in_place(mut a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
+    let n = a.nrows();
+    assert!(a.ncols() == n && perm.len() == n && perm_inv.len() == n);
+    assert!(n <= 1 || a.row_stride() == 1, "columns must be contiguous");
+    // the row interchanges of each step (LAPACK's ipiv), then the permutation
+    let ipiv = perm_inv;
+    recursive_lu(a.rb_mut(), ipiv);
+    for (i, p) in perm.iter_mut().enumerate() {
+        *p = i;
     }
-    lu_generic::<{ cvec::PORTABLE }>(a, perm, perm_inv)
+    for (k, &p) in ipiv.iter().enumerate() {
+        perm.swap(k, p);
+    }
+    for (i, &p) in perm.iter().enumerate() {
+        ipiv[p] = i;
+    }
+}
+
+/// The most values (rows × columns) of a panel factored unblocked: a
+/// panel that stays in L1 (48 kB) while its columns are swept once per
+/// pivot.
+const PANEL_VALUES: usize = 32 * 32;
+
+/// `P a = L U` of the `r × c` panel `a` (`r ≥ c`) in place; `ipiv[k]`: the
+/// row (of this panel) swapped with row `k` at step `k`.
+fn recursive_lu(a: MatMut<'_, c64>, ipiv: &mut [usize]) {
+    let (r, c) = (a.nrows(), a.ncols());
+    if r * c <= PANEL_VALUES || c <= 2 {
+        #[cfg(target_arch = "x86_64")]
+        if cvec::level() == cvec::AVX2 {
+            // SAFETY: the features were detected at run time.
+            return unsafe { panel_avx2(a, ipiv) };
+        }
+        return panel_generic::<{ cvec::PORTABLE }>(a, ipiv);
+    }
+    let c1 = c / 2;
+    let (mut left, mut right) = a.split_at_col_mut(c1);
+    recursive_lu(left.rb_mut(), &mut ipiv[..c1]);
+    swap_rows(right.rb_mut(), &ipiv[..c1]);
+    {
+        let (l11, l21) = left.rb().split_at_row(c1);
+        let (mut a12, a22) = right.rb_mut().split_at_row_mut(c1);
+        solve_unit_lower_triangular_in_place(l11, a12.rb_mut(), Par::Seq);
+        matmul(
+            a22,
+            Accum::Add,
+            l21,
+            a12.rb(),
+            c64::new(-1.0, 0.0),
+            Par::Seq,
+        );
+    }
+    let (_, a22) = right.split_at_row_mut(c1);
+    recursive_lu(a22, &mut ipiv[c1..]);
+    let (_, l21) = left.split_at_row_mut(c1);
+    swap_rows(l21, &ipiv[c1..]);
+    for p in &mut ipiv[c1..] {
+        *p += c1;
+    }
+}
+
+/// Apply the interchanges `k ↔ ipiv[k]` in order to the rows of `a`.
+fn swap_rows(mut a: MatMut<'_, c64>, ipiv: &[usize]) {
+    for (k, &p) in ipiv.iter().enumerate() {
+        if p != k {
+            for j in 0..a.ncols() {
+                let t = a[(k, j)];
+                a[(k, j)] = a[(p, j)];
+                a[(p, j)] = t;
+            }
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn lu_avx2(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
-    lu_generic::<{ cvec::AVX2 }>(a, perm, perm_inv)
+unsafe fn panel_avx2(a: MatMut<'_, c64>, ipiv: &mut [usize]) {
+    panel_generic::<{ cvec::AVX2 }>(a, ipiv)
 }
 
-/// `L`: the kernel level the caller is compiled for ([`cvec::level`]).
+/// The unblocked LU of an `r × c` panel (`r ≥ c`, unit row stride): per
+/// pivot, the interchange within the panel, the column below it scaled,
+/// and `t −= l·z` over each later column. `L`: the kernel level the caller
+/// is compiled for ([`cvec::level`]).
 #[inline(always)]
-fn lu_generic<const L: u8>(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mut [usize]) {
-    let n = a.nrows();
-    assert!(a.ncols() == n && perm.len() == n && perm_inv.len() == n);
-    assert!(n <= 1 || a.row_stride() == 1, "columns must be contiguous");
-    for (i, p) in perm.iter_mut().enumerate() {
-        *p = i;
-    }
+fn panel_generic<const L: u8>(a: MatMut<'_, c64>, ipiv: &mut [usize]) {
+    let (r, c) = (a.nrows(), a.ncols());
+    assert!(r >= c && ipiv.len() == c);
+    assert!(r <= 1 || a.row_stride() == 1, "columns must be contiguous");
     let cs = a.col_stride();
     let base = a.as_ptr_mut();
-    // SAFETY (every `col`): column j of an n × n matrix with unit row stride
-    // is n contiguous values at base + j·cs; two columns borrowed at once
-    // are always distinct.
-    let col = |j: usize| unsafe { std::slice::from_raw_parts_mut(base.offset(j as isize * cs), n) };
-    for k in 0..n {
+    // SAFETY (every `col`): column j < c of an r-row matrix with unit row
+    // stride is r contiguous values at base + j·cs; two columns borrowed at
+    // once are always distinct.
+    let col = |j: usize| unsafe { std::slice::from_raw_parts_mut(base.offset(j as isize * cs), r) };
+    for k in 0..c {
         let p = {
             let ck = col(k);
             let mut p = k;
@@ -80,11 +153,11 @@ fn lu_generic<const L: u8>(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mu
             }
             p
         };
+        ipiv[k] = p;
         if p != k {
-            for j in 0..n {
+            for j in 0..c {
                 col(j).swap(k, p);
             }
-            perm.swap(k, p);
         }
         let ck = col(k);
         let piv = ck[k];
@@ -93,83 +166,100 @@ fn lu_generic<const L: u8>(a: MatMut<'_, c64>, perm: &mut [usize], perm_inv: &mu
         }
         let below = &mut ck[k + 1..];
         if piv.re.abs().max(piv.im.abs()) >= 4.0 / f64::MAX {
-            let r = cvec::recip(piv);
-            for z in below.iter_mut() {
-                *z *= r;
-            }
+            cvec::scale_for::<L>(below, cvec::recip(piv));
         } else {
             // 1/piv would overflow
             for z in below.iter_mut() {
                 *z = cvec::div(*z, piv);
             }
         }
-        let l: &[c64] = below;
-        // two trailing columns per sweep: each value of l loaded once for both
+        let l = below.as_ptr();
+        let len = r - k - 1;
+        // four (then two, one) later columns per sweep of l
+        let at = |j: usize| col(j)[k + 1..].as_mut_ptr();
+        let z = |j: usize| col(j)[k];
         let mut j = k + 1;
-        while j + 2 <= n {
-            let (c0, c1) = (col(j), col(j + 1));
-            let (z0, z1) = (c0[k], c1[k]);
-            axpy2_neg::<L>(&mut c0[k + 1..], &mut c1[k + 1..], l, z0, z1);
+        // SAFETY (the sweeps): columns j.. > k of the panel, `len` values
+        // below row k each, distinct from l (column k) and from each other.
+        while j + 4 <= c {
+            let cols = [at(j), at(j + 1), at(j + 2), at(j + 3)];
+            unsafe { sweep::<L, 4>(cols, l, [z(j), z(j + 1), z(j + 2), z(j + 3)], len) };
+            j += 4;
+        }
+        if j + 2 <= c {
+            unsafe { sweep::<L, 2>([at(j), at(j + 1)], l, [z(j), z(j + 1)], len) };
             j += 2;
         }
-        if j < n {
-            let cj = col(j);
-            let z = cj[k];
-            cvec::axpy_neg_for::<L>(&mut cj[k + 1..], l, z);
+        if j < c {
+            unsafe { sweep::<L, 1>([at(j)], l, [z(j)], len) };
         }
-    }
-    for (i, &p) in perm.iter().enumerate() {
-        perm_inv[p] = i;
     }
 }
 
-/// `t0 −= a·z0` and `t1 −= a·z1` in one sweep of `a`.
+/// `t_j −= a·z_j` for the `N` columns `t_j` (each `len` values) in one
+/// sweep of `a`: each value of `a` loaded once for all of them.
+///
+/// # Safety
+/// `a` and every `t_j` hold `len` values; no `t_j` overlaps `a` or another.
 #[inline(always)]
-fn axpy2_neg<const L: u8>(t0: &mut [c64], t1: &mut [c64], a: &[c64], z0: c64, z1: c64) {
+unsafe fn sweep<const L: u8, const N: usize>(
+    t: [*mut c64; N],
+    a: *const c64,
+    z: [c64; N],
+    len: usize,
+) {
     #[cfg(target_arch = "x86_64")]
-    {
-        // SAFETY: a level above PORTABLE only in callers compiled for it.
-        if L == cvec::AVX2 {
-            return unsafe { axpy2_neg_avx2(t0, t1, a, z0, z1) };
-        }
+    if L == cvec::AVX2 {
+        // SAFETY: L == AVX2 only in callers compiled for AVX2 + FMA; the
+        // slices as the caller promises.
+        return unsafe { sweep_avx2::<N>(t, a, z, len) };
     }
-    cvec::axpy_neg_for::<{ cvec::PORTABLE }>(t0, a, z0);
-    cvec::axpy_neg_for::<{ cvec::PORTABLE }>(t1, a, z1);
+    for j in 0..N {
+        // SAFETY: as the caller promises.
+        let (tj, aj) = unsafe {
+            (
+                std::slice::from_raw_parts_mut(t[j], len),
+                std::slice::from_raw_parts(a, len),
+            )
+        };
+        cvec::axpy_neg_for::<{ cvec::PORTABLE }>(tj, aj, z[j]);
+    }
 }
 
-/// [`axpy2_neg`] with AVX2 + FMA (the two-FMA form of
-/// [`cvec::axpy_neg_avx2`], the swapped `a` shared by both columns).
+/// [`sweep`] with AVX2 + FMA (the two-FMA form of
+/// [`cvec::axpy_neg_avx2`], the swapped `a` shared by every column).
+///
+/// # Safety
+/// As [`sweep`]; the CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
-unsafe fn axpy2_neg_avx2(t0: &mut [c64], t1: &mut [c64], a: &[c64], z0: c64, z1: c64) {
+unsafe fn sweep_avx2<const N: usize>(t: [*mut c64; N], a: *const c64, z: [c64; N], len: usize) {
     use std::arch::x86_64::*;
-    let n = a.len();
-    assert!(t0.len() == n && t1.len() == n);
-    let (r0, r1) = (_mm256_set1_pd(z0.re), _mm256_set1_pd(z1.re));
-    let i0 = _mm256_set_pd(-z0.im, z0.im, -z0.im, z0.im);
-    let i1 = _mm256_set_pd(-z1.im, z1.im, -z1.im, z1.im);
-    let (p0, p1, ap) = (
-        t0.as_mut_ptr() as *mut f64,
-        t1.as_mut_ptr() as *mut f64,
-        a.as_ptr() as *const f64,
-    );
+    let zr = z.map(|z| _mm256_set1_pd(z.re));
+    let zi = z.map(|z| _mm256_set_pd(-z.im, z.im, -z.im, z.im));
+    let tp = t.map(|t| t as *mut f64);
+    let ap = a as *const f64;
     let mut i = 0;
-    while i + 2 <= n {
-        // SAFETY: values i, i+1 < n of the three slices.
+    // SAFETY (both blocks): values i (and i + 1) < len of every slice.
+    while i + 2 <= len {
         unsafe {
             let av = _mm256_loadu_pd(ap.add(2 * i));
             let sw = _mm256_permute_pd::<0b0101>(av);
-            let u0 = _mm256_fnmadd_pd(av, r0, _mm256_loadu_pd(p0.add(2 * i)));
-            let u1 = _mm256_fnmadd_pd(av, r1, _mm256_loadu_pd(p1.add(2 * i)));
-            _mm256_storeu_pd(p0.add(2 * i), _mm256_fmadd_pd(sw, i0, u0));
-            _mm256_storeu_pd(p1.add(2 * i), _mm256_fmadd_pd(sw, i1, u1));
+            for j in 0..N {
+                let p = tp[j].add(2 * i);
+                let u = _mm256_fnmadd_pd(av, zr[j], _mm256_loadu_pd(p));
+                _mm256_storeu_pd(p, _mm256_fmadd_pd(sw, zi[j], u));
+            }
         }
         i += 2;
     }
-    if i < n {
-        t0[i] -= a[i] * z0;
-        t1[i] -= a[i] * z1;
+    if i < len {
+        unsafe {
+            for j in 0..N {
+                *t[j].add(i) -= *a.add(i) * z[j];
+            }
+        }
     }
 }
 
@@ -365,12 +455,27 @@ mod tests {
         (a - b).norm_l2() / b.norm_l2()
     }
 
+    /// The portable kernels, unblocked on the whole matrix.
+    fn portable_lu(a: MatMut<'_, c64>, perm: &mut [usize], inv: &mut [usize]) {
+        let n = a.nrows();
+        panel_generic::<{ cvec::PORTABLE }>(a, inv);
+        for (i, p) in perm.iter_mut().enumerate() {
+            *p = i;
+        }
+        for k in 0..n {
+            perm.swap(k, inv[k]);
+        }
+        for (i, &p) in perm.iter().enumerate() {
+            inv[p] = i;
+        }
+    }
+
     /// `P C = L U` holds, with `L` unit lower and `|l_ij| ≤ √2` (partial
     /// pivoting by `|re| + |im|`, which is within √2 of the modulus), on
     /// both code paths.
     #[test]
     fn factors_reproduce_the_matrix() {
-        let sizes = [1usize, 2, 3, 7, 30, 61].map(|n| (n, 1.0));
+        let sizes = [1usize, 2, 3, 7, 30, 61, 97, 130].map(|n| (n, 1.0));
         // magnitudes where |z|² under- or overflows (the pivots' reciprocals)
         let extreme = [(2usize, 1e160), (5, 1e-160), (4, 1e-300), (3, 1e300)];
         for (n, scale) in sizes.into_iter().chain(extreme) {
@@ -381,7 +486,7 @@ mod tests {
                 if avx2 {
                     lu_in_place(lu.as_mut(), &mut perm, &mut inv);
                 } else {
-                    lu_generic::<{ cvec::PORTABLE }>(lu.as_mut(), &mut perm, &mut inv);
+                    portable_lu(lu.as_mut(), &mut perm, &mut inv);
                 }
                 let l = Mat::from_fn(n, n, |i, j| match i.cmp(&j) {
                     std::cmp::Ordering::Greater => lu[(i, j)],
@@ -456,7 +561,7 @@ mod probe {
     #[test]
     #[ignore]
     fn crossover_timing() {
-        for m in [16usize, 24, 32, 40, 48, 56, 64, 72, 80, 96] {
+        for m in [16usize, 24, 32, 40, 48, 56, 64, 80, 96, 120, 160] {
             let lines: Vec<Mat<c64>> = (0..32).map(|k| super::tests::rand_mat(m, m, k)).collect();
             let mut lu = Mat::<c64>::zeros(m, m);
             let (mut perm, mut inv) = (vec![0usize; m], vec![0usize; m]);

@@ -457,13 +457,12 @@ mod tests {
 
     /// The portable kernels, unblocked on the whole matrix.
     fn portable_lu(a: MatMut<'_, c64>, perm: &mut [usize], inv: &mut [usize]) {
-        let n = a.nrows();
         panel_generic::<{ cvec::PORTABLE }>(a, inv);
         for (i, p) in perm.iter_mut().enumerate() {
             *p = i;
         }
-        for k in 0..n {
-            perm.swap(k, inv[k]);
+        for (k, &p) in inv.iter().enumerate() {
+            perm.swap(k, p);
         }
         for (i, &p) in perm.iter().enumerate() {
             inv[p] = i;

@@ -479,6 +479,7 @@ mod tests {
         let extreme = [(2usize, 1e160), (5, 1e-160), (4, 1e-300), (3, 1e300)];
         for (n, scale) in sizes.into_iter().chain(extreme) {
             let c = rand_mat(n, n, n as u64) * faer::Scale(c64::new(scale, 0.0));
+            let mut factors = Vec::new();
             for avx2 in [false, true] {
                 let mut lu = c.clone();
                 let (mut perm, mut inv) = (vec![0; n], vec![0; n]);
@@ -504,6 +505,7 @@ mod tests {
                     rel((&l * &u).as_ref(), pc.as_ref()) < 1e-14,
                     "n = {n}, scale {scale}"
                 );
+                factors.push((lu.clone(), perm.clone()));
                 for i in 0..n {
                     assert_eq!(inv[perm[i]], i);
                     for j in 0..i {
@@ -511,6 +513,11 @@ mod tests {
                     }
                 }
             }
+            // the lane grouping (and the blocking above the panel size)
+            // changes rounding only: the same pivots, factors equal to 1e-12
+            let ((l0, p0), (l1, p1)) = (&factors[0], &factors[1]);
+            assert_eq!(p0, p1, "n = {n}: pivots");
+            assert!(rel(l1.as_ref(), l0.as_ref()) < 1e-12, "n = {n}: factors");
         }
     }
 

@@ -1610,19 +1610,6 @@ mod probe {
                     std::hint::black_box(norm1(lines[k % 64].as_ref()));
                 });
                 println!("m={m}: one probe solve {t_probe:.2} us, adjoint {t_probe_adj:.2}, norm1 {t_norm:.2}");
-                let mut lu = Mat::<c64>::zeros(m, m);
-                let (mut perm, mut inv) = (vec![0usize; m], vec![0usize; m]);
-                let t_small = time(&mut |k| {
-                    lu.copy_from(lines[k % 64].as_ref());
-                    crate::small_lu::lu_in_place(lu.as_mut(), &mut perm, &mut inv);
-                });
-                let mut rows = vec![c64::new(0.0, 0.0); m * q];
-                let t_small_solve = time(&mut |_| {
-                    crate::small_lu::solve(lu.as_ref(), &perm, y.as_ref(), w.as_mut(), &mut rows);
-                });
-                println!(
-                    "m={m}: small LU {t_small:.1} us, its {q}-column solve {t_small_solve:.1}"
-                );
                 let t_solve = time(&mut |_| {
                     f.solve_right(y.as_ref(), w.as_mut());
                 });
@@ -1650,7 +1637,7 @@ mod probe {
                 });
                 println!("m={m}: product with row-major x and output (as in the coupling) {t_mm_rm:.1} us");
                 println!(
-                    "m={m} {name}: factor {t_factor:.1} us (lu {t_lu:.1}, estimate {t_est:.1}), solve {t_solve:.1}, 201xm x m x6 product {t_mm:.1}"
+                    "m={m} {name}: factor {t_factor:.1} us (lu {t_lu:.1}, estimate {t_est:.1}), {q}-column solve {t_solve:.1}, 201xm x m x{q} product {t_mm:.1}"
                 );
             }
         }

@@ -168,6 +168,9 @@ pub struct Factorizer {
     /// The right-hand sides of a few-column LU solve, as rows
     /// ([`crate::small_lu::solve`]).
     rhs_rows: Vec<c64>,
+    /// `1 / u_ii` of the LU held: the probe solves multiply by it (a
+    /// division that does not overflow costs six).
+    diag_inv: Vec<c64>,
     // Intermediates of x·V_r and U_rᴴ·y, and the explicit Cc⁺ when applying
     // it to many vectors is cheaper than applying the factors twice.
     tmp: Mat<c64>,
@@ -295,6 +298,7 @@ impl Factorizer {
             probe: workspace::mat(lu_dim, 1)?,
             probe_tmp: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
             probe_tmp_re: workspace::vec(lu_dim, 0.0)?,
+            diag_inv: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
             rhs_rows: workspace::vec(
                 lu_dim * (max_rhs.min(crate::small_lu::MAX_RHS) + 1),
                 c64::new(0.0, 0.0),
@@ -745,6 +749,7 @@ impl Factorizer {
             let a = d.re.abs().max(d.im.abs());
             lo = lo.min(a);
             hi = hi.max(a);
+            self.diag_inv[i] = cvec::recip(d);
         }
         // max(|re|, |im|) is within √2 of the modulus
         self.pivot_ratio = hi / lo * std::f64::consts::SQRT_2;
@@ -828,6 +833,7 @@ impl Factorizer {
         solve_vec(
             self.lu.as_ref(),
             &self.perm,
+            &self.diag_inv,
             &mut self.probe_tmp,
             b,
             adjoint,
@@ -1162,15 +1168,22 @@ impl Factorizer {
 }
 
 /// `b ← C⁻¹ b` (or `C⁻ᴴ b`) for one vector from the packed factors `lu`
-/// of `P C = L U` (`t`: scratch of the same length), compiled for the
-/// widest vector unit the processor has.
-fn solve_vec(lu: MatRef<'_, c64>, perm: &[usize], t: &mut [c64], b: &mut [c64], adjoint: bool) {
+/// of `P C = L U` and `1/u_ii` (`dinv`; `t`: scratch of the same length),
+/// compiled for the widest vector unit the processor has.
+fn solve_vec(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    dinv: &[c64],
+    t: &mut [c64],
+    b: &mut [c64],
+    adjoint: bool,
+) {
     #[cfg(target_arch = "x86_64")]
     if cvec::level() == cvec::AVX2 {
         // SAFETY: the features were detected at run time.
-        return unsafe { solve_vec_avx2(lu, perm, t, b, adjoint) };
+        return unsafe { solve_vec_avx2(lu, perm, dinv, t, b, adjoint) };
     }
-    solve_vec_generic::<{ cvec::PORTABLE }>(lu, perm, t, b, adjoint)
+    solve_vec_generic::<{ cvec::PORTABLE }>(lu, perm, dinv, t, b, adjoint)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1178,11 +1191,12 @@ fn solve_vec(lu: MatRef<'_, c64>, perm: &[usize], t: &mut [c64], b: &mut [c64], 
 unsafe fn solve_vec_avx2(
     lu: MatRef<'_, c64>,
     perm: &[usize],
+    dinv: &[c64],
     t: &mut [c64],
     b: &mut [c64],
     adjoint: bool,
 ) {
-    solve_vec_generic::<{ cvec::AVX2 }>(lu, perm, t, b, adjoint)
+    solve_vec_generic::<{ cvec::AVX2 }>(lu, perm, dinv, t, b, adjoint)
 }
 
 /// `L`: the kernel level the caller is compiled for ([`cvec::level`]).
@@ -1190,6 +1204,7 @@ unsafe fn solve_vec_avx2(
 fn solve_vec_generic<const L: u8>(
     lu: MatRef<'_, c64>,
     perm: &[usize],
+    dinv: &[c64],
     t: &mut [c64],
     b: &mut [c64],
     adjoint: bool,
@@ -1210,7 +1225,7 @@ fn solve_vec_generic<const L: u8>(
         }
         for j in (0..n).rev() {
             let c = col(j);
-            let z = cvec::div(t[j], c[j]);
+            let z = t[j] * dinv[j];
             t[j] = z;
             cvec::axpy_neg_for::<L>(&mut t[..j], &c[..j], z);
         }
@@ -1220,7 +1235,7 @@ fn solve_vec_generic<const L: u8>(
         for j in 0..n {
             let c = col(j);
             let dot = cvec::dot_conj_for::<L>(&c[..j], &b[..j]);
-            b[j] = cvec::div(b[j] - dot, c[j].conj());
+            b[j] = (b[j] - dot) * dinv[j].conj();
         }
         for j in (0..n).rev() {
             let dot = cvec::dot_conj_for::<L>(&col(j)[j + 1..n], &b[j + 1..n]);

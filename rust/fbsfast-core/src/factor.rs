@@ -1518,6 +1518,57 @@ mod probe {
         inv
     }
 
+    /// Every use of the LU factors — `Cc⁻¹ y` (few and many columns),
+    /// `x Cc⁻¹`, the probe solves and the inverse — equals faer's own LU
+    /// inverse, on both sides of the size where the factorisation passes from
+    /// `small_lu` (unblocked, then recursive) to faer's LU.
+    #[test]
+    fn lu_factors_serve_every_solve_across_the_small_lu_cutover() {
+        use faer::linalg::solvers::DenseSolveCore;
+        let cut = crate::small_lu::MAX_DIM;
+        for n in [5usize, 33, 100, cut, cut + 1, cut + 9] {
+            let a = rand_mat(n, n, n as u64 + 11);
+            let inv = a.partial_piv_lu().inverse();
+            let opts = SolveOptions {
+                method: Method::Lu,
+                ..Default::default()
+            };
+            let mut f = Factorizer::new(n, n, 12, opts).unwrap();
+            f.factor(a.as_ref(), 0).unwrap();
+            assert!(f.holds_lu(), "n {n}");
+            let close = |got: MatRef<'_, c64>, want: &Mat<c64>, what: &str| {
+                let err = (got - want).norm_l2() / want.norm_l2();
+                assert!(err < 1e-11, "n {n} {what}: {err:e}");
+            };
+            for q in [1usize, 6, 12] {
+                let y = rand_mat(n, q, 5);
+                let mut w = Mat::<c64>::zeros(n, q);
+                f.solve_right(y.as_ref(), w.as_mut());
+                close(w.as_ref(), &(&inv * &y), "solve_right");
+                let x = rand_mat(q, n, 6);
+                let mut w = Mat::<c64>::zeros(q, n);
+                f.solve_left(x.as_ref(), w.as_mut());
+                close(w.as_ref(), &(&x * &inv), "solve_left");
+            }
+            let b = rand_mat(n, 1, 7);
+            for adjoint in [false, true] {
+                f.probe
+                    .col_as_slice_mut(0)
+                    .copy_from_slice(b.col_as_slice(0));
+                f.lu_solve_probe(adjoint);
+                let want = if adjoint {
+                    inv.adjoint() * &b
+                } else {
+                    &inv * &b
+                };
+                close(f.probe.as_ref(), &want, "probe");
+            }
+            let mut p = Mat::<c64>::zeros(n, n);
+            f.pinv_into(p.as_mut());
+            close(p.as_ref(), &inv, "inverse");
+        }
+    }
+
     #[test]
     fn probe_solves_match_the_inverse() {
         for n in [1usize, 2, 7, 31] {

@@ -1,13 +1,16 @@
-//! Complex vector kernels of the one-vector sweeps: the LU probe solves of
-//! the condition estimate (Hager–Higham) and the Householder reflections.
+//! Complex vector kernels of the sweeps over a factorisation: the LU probe
+//! solves of the condition estimate (Hager–Higham), the Householder
+//! reflections, and the small LU and its solve ([`crate::small_lu`]).
 //!
-//! `t −= a·z` and `Σ conj(aᵢ)·bᵢ` on interleaved `(re, im)` data, each in a
-//! portable form and an AVX2 + FMA form. The portable form leaves the
-//! compiler to vectorise the complex product, which it does by splitting and
-//! re-interleaving the parts (three shuffles per two values); the AVX2 form
-//! keeps them interleaved: one in-lane swap and one `fmaddsub` per two
-//! values. The callers compiled with AVX2 + FMA (after run-time detection)
-//! call the `_avx2` forms.
+//! `t −= a·z`, `t ← t·z` and `Σ conj(aᵢ)·bᵢ` on interleaved `(re, im)` data,
+//! each in a portable form and an AVX2 + FMA form. The portable form leaves
+//! the compiler to vectorise the complex product, which it does by splitting
+//! and re-interleaving the parts (three shuffles per two values); the AVX2
+//! form keeps them interleaved: one in-lane swap and two FMAs per two
+//! values. A caller compiled for a level ([`level`]) passes it as a const
+//! parameter to the `_for` forms, which call the kernel directly so that it
+//! inlines into the caller's loop. Also here: `1/z` and `a/b` without the
+//! under- or overflow of `|z|²`.
 
 use faer::c64;
 

@@ -11,7 +11,7 @@
 //! - [`factor`]: SVD, LU or QR of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
 //! - [`small_lu`]: the unblocked LU of a small interface matrix and its few-column solve (LAPACK's packed form);
 //! - [`householder`]: the blocked Householder QR of a tall line (faer's format, plain norms);
-//! - `cvec`: the complex vector kernels of one-vector sweeps (`t −= a·z`, `Σ conj(a)·b`; AVX2 forms);
+//! - `cvec`: the complex vector kernels of the sweeps (`t −= a·z`, `t·z`, `Σ conj(a)·b`; AVX2 forms; overflow-safe `1/z`);
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
 //! - [`constraint`]: signed Boolean / dense `B` as gathers;
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);

@@ -29,7 +29,7 @@ type Kept = (usize, Arc<rayon::ThreadPool>);
 
 /// A rayon pool with exactly `threads` workers (at most [`MAX_THREADS`]),
 /// reused by every call with that count; the least recently used of more
-/// than [`KEPT_POOLS`] pools is dropped (its threads end with its last use).
+/// than `KEPT_POOLS` pools is dropped (its threads end with its last use).
 pub fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>> {
     static POOLS: OnceLock<Mutex<Vec<Kept>>> = OnceLock::new();
     let threads = threads.clamp(1, MAX_THREADS);

@@ -12,7 +12,7 @@
 //! per pivot, one sweep of `t −= l·z` over each trailing column (contiguous,
 //! in L1 at these sizes); the solve keeps the right-hand sides as rows
 //! (`q` values side by side) so that each update is one short row sweep.
-//! Both run on [`cvec::axpy_neg`] (AVX2 + FMA where the processor has it).
+//! Both run on the complex sweeps of `cvec` (AVX2 + FMA where the processor has them).
 
 use crate::cvec;
 use faer::linalg::matmul::matmul;
@@ -40,7 +40,7 @@ fn abs1(z: c64) -> f64 {
 /// is left in place (the factorisation goes on, as `zgetf2` does); the
 /// caller reads the pivots.
 ///
-/// Up to [`PANEL_VALUES`] values the whole matrix is one unblocked panel;
+/// Up to `PANEL_VALUES` (32 × 32) values the whole matrix is one unblocked panel;
 /// above, the columns are split in two recursively (Toledo's recursive LU,
 /// as faer's and LAPACK's `zgetrf2`): the left half factored, the right
 /// half updated by a triangular solve and one GEMM (faer's), then factored.

@@ -189,7 +189,7 @@ fn coupled_line(
 
 /// Every variant's coupled FRF: `out[v, k] = D_k − x_k (Cc_k + Γ_v,k)⁺ y_k`,
 /// `out` C-contiguous `(P, n_lines, p, q)`. Tasks run line-major (the
-/// variants of one line share its blocks in cache). With [`Method::Lu`]
+/// variants of one line share its blocks in cache). With [`Method::Lu`](crate::factor::Method::Lu)
 /// each matrix gets a plain LU (the SVD only where a pivot is exactly zero
 /// or a result overflows); the other methods apply as in the coupling.
 pub fn sweep(

@@ -65,6 +65,18 @@ pub(crate) fn dot_conj_for<const L: u8>(a: &[c64], b: &[c64]) -> c64 {
     dot_conj(a, b)
 }
 
+/// `|z|` without `hypot`'s cost (ten times slower), falling back to it
+/// only where `re² + im²` over- or underflows.
+#[inline(always)]
+pub fn modulus(z: c64) -> f64 {
+    let s = z.re * z.re + z.im * z.im;
+    if s.is_normal() {
+        s.sqrt()
+    } else {
+        z.norm()
+    }
+}
+
 /// `1 / z` without the under- or overflow of `|z|²` (`num_complex`'s
 /// division squares the parts: a `z` near `1e-300` would give `∞`, one
 /// near `1e160` would give 0).

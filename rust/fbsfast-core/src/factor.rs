@@ -1477,17 +1477,8 @@ fn norm1_generic(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// `|z|` without `hypot`'s cost (ten times slower), falling back to it
-/// only where `re² + im²` over- or underflows.
-#[inline(always)]
-pub fn modulus(z: c64) -> f64 {
-    let s = z.re * z.re + z.im * z.im;
-    if s.is_normal() {
-        s.sqrt()
-    } else {
-        z.norm()
-    }
-}
+/// (Defined with the other complex scalar helpers, in `cvec`.)
+pub use crate::cvec::modulus;
 
 #[cfg(test)]
 mod probe {

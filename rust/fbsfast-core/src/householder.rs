@@ -181,7 +181,7 @@ fn reflect_generic<const L: u8>(mut a: MatMut<'_, c64>, j: usize, end: usize) ->
     } else {
         faer::ColRef::from_slice(tail).norm_l2()
     };
-    let mut head_norm = crate::factor::modulus(*head);
+    let mut head_norm = cvec::modulus(*head);
     if head_norm < f64::MIN_POSITIVE {
         *head = c64::new(0.0, 0.0);
         head_norm = 0.0;
@@ -201,7 +201,7 @@ fn reflect_generic<const L: u8>(mut a: MatMut<'_, c64>, j: usize, end: usize) ->
         *t *= hwb_inv;
     }
     *head = -signed;
-    let g = tail_norm * crate::factor::modulus(hwb_inv);
+    let g = tail_norm * cvec::modulus(hwb_inv);
     let tau = 0.5 * (1.0 + g * g);
     let v: &[c64] = tail;
     for c in j + 1..end {

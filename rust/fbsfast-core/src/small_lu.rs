@@ -1,18 +1,26 @@
 //! Partial-pivoting LU of a small square complex matrix and its solve with a
-//! few right-hand sides: `P C = L U` in LAPACK's packed form (`zgetf2`,
+//! few right-hand sides: `P C = L U` in LAPACK's packed form (`zgetrf`,
 //! `zgetrs`), the format faer's LU writes, so that every other use of the
 //! factors (the probe solves of the condition estimate, `x Cc⁻¹`, the
 //! inverse) reads them unchanged.
 //!
 //! At the interface sizes of a coupling (tens of DoFs, a few input columns)
-//! faer's recursive LU and its triangular solve, set up for large matrices,
-//! spend more in their blocking than in arithmetic (12 µs for an LU at
-//! m = 30, 6.5 µs for a six-column solve; 0.25 and 0.15 complex
-//! multiply-adds per cycle). Here the LU is the unblocked right-looking one:
-//! per pivot, one sweep of `t −= l·z` over each trailing column (contiguous,
-//! in L1 at these sizes); the solve keeps the right-hand sides as rows
-//! (`q` values side by side) so that each update is one short row sweep.
-//! Both run on the complex sweeps of `cvec` (AVX2 + FMA where the processor has them).
+//! faer's LU and its triangular solve, set up for large matrices, spend much
+//! of their time in blocking. Here:
+//! - the LU's base case is the unblocked right-looking panel: per pivot, the
+//!   interchange, the column scaled, and one sweep of `t −= l·z` that updates
+//!   four later columns per pass of `l` (in L1 at these sizes); above
+//!   32 × 32 values the columns are split in two recursively, the right half
+//!   updated by faer's triangular solve and GEMM. Against faer's LU
+//!   (measured 2026-12-15, the `crossover_timing` probe): 1.5× at m = 24,
+//!   1.37× at 32–48, 1.2× at 64–96, 1.14× at 120, 1.08× at 160;
+//! - the solve keeps the right-hand sides as rows (`q` values side by side),
+//!   the pivot row and its swapped parts in registers while it updates the
+//!   others: six columns in 1.8 / 6.0 / 20.5 µs at m = 30 / 60 / 120 (faer's
+//!   3.4 / 7.6 / 21).
+//!
+//! Both run on the complex sweeps of `cvec` (AVX2 + FMA where the processor
+//! has them).
 
 use crate::cvec;
 use faer::linalg::matmul::matmul;
@@ -20,8 +28,9 @@ use faer::linalg::triangular_solve::solve_unit_lower_triangular_in_place;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, MatMut, MatRef, Par};
 
-/// The largest `m` factored here ([`crate::factor::Factorizer`] hands larger
-/// matrices to faer's blocked LU, whose GEMM updates win above it).
+/// The largest `m` that [`crate::factor::Factorizer`] factors here (larger
+/// interfaces go to faer's LU; at m = 160 this one is still 1.08× faster,
+/// above it is not measured).
 pub const MAX_DIM: usize = 160;
 
 /// The most right-hand sides [`crate::factor::Factorizer`] solves here

@@ -1219,9 +1219,12 @@ fn solve_vec_generic<const L: u8>(
         for i in 0..n {
             t[i] = b[perm[i]];
         }
+        // (the estimate's unit vectors start with zeros: nothing to sweep)
         for j in 0..n {
             let z = t[j];
-            cvec::axpy_neg_for::<L>(&mut t[j + 1..n], &col(j)[j + 1..n], z);
+            if z != c64::new(0.0, 0.0) {
+                cvec::axpy_neg_for::<L>(&mut t[j + 1..n], &col(j)[j + 1..n], z);
+            }
         }
         for j in (0..n).rev() {
             let c = col(j);

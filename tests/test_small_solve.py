@@ -61,7 +61,8 @@ def _mixed_stack(m: int, seed: int = 0) -> np.ndarray:
     return np.stack(lines)
 
 
-@pytest.mark.parametrize("m", [1, 2, 7, 30, 61])
+# 61, 100: the recursive small LU; 161: faer's LU (above small_lu::MAX_DIM = 160)
+@pytest.mark.parametrize("m", [1, 2, 7, 30, 61, 100, 161])
 @pytest.mark.parametrize("rtol", [1e-15, 1e-10, 1e-6])
 def test_svd_method_matches_numpy_pinv_on_every_kind_of_line(m: int, rtol: float) -> None:
     c = _mixed_stack(m, seed=m)
@@ -83,7 +84,7 @@ def test_svd_method_matches_numpy_pinv_on_every_kind_of_line(m: int, rtol: float
     assert np.all(err <= 1e-12 * np.maximum(kept_cond, 1.0) + 1e-13), (err.max(), kept_cond[np.argmax(err)])
 
 
-@pytest.mark.parametrize("m", [5, 30, 60, 120])
+@pytest.mark.parametrize("m", [5, 30, 60, 120, 160, 161])
 def test_lu_method_matches_numpy_solve_on_well_posed_lines(m: int) -> None:
     rng = _rng(m)
     nf = 24
@@ -115,12 +116,13 @@ def test_lu_method_takes_the_svd_on_numerically_singular_lines() -> None:
     assert np.all(info.rank < m)
 
 
+@pytest.mark.parametrize("m", [40, 100])
 @pytest.mark.parametrize("method", ["svd", "lu", "auto"])
-def test_results_do_not_depend_on_the_thread_count(method: str) -> None:
-    c = _mixed_stack(40, seed=9)
+def test_results_do_not_depend_on_the_thread_count(method: str, m: int) -> None:
+    c = _mixed_stack(m, seed=9)
     rng = _rng(10)
     nf = c.shape[0]
-    x, y = _complex(rng, nf, 17, 40), _complex(rng, nf, 40, 3)
+    x, y = _complex(rng, nf, 17, m), _complex(rng, nf, m, 3)
     opts = {} if method == "lu" else {"rtol": 1e-10}
     one = fbsfast.kernel(x, c, y, method=method, threads=1, **opts)
     two = fbsfast.kernel(x, c, y, method=method, threads=2, **opts)

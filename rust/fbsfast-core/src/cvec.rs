@@ -294,8 +294,7 @@ mod tests {
     #[test]
     fn the_avx2_kernels_equal_the_portable_ones() {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
+        if level() == AVX2 {
             let (a, b) = (random_stack([1, 1, 19], 1), random_stack([1, 1, 19], 2));
             let z = c64::new(0.7, -1.3);
             for n in 0..=19 {

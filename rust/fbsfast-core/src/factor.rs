@@ -1422,7 +1422,7 @@ pub fn norm1(c: MatRef<'_, c64>) -> f64 {
 /// [`norm1`] with the caller's scratch of at least `c.ncols()` column sums.
 pub fn norm1_with(c: MatRef<'_, c64>, sums: &mut [f64]) -> f64 {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if cvec::level() == cvec::AVX2 {
         // SAFETY: the features are present.
         return unsafe { norm1_avx2(c, sums) };
     }
@@ -1501,28 +1501,24 @@ mod probe {
         Mat::from_fn(m, n, |_, _| c64::new(next(), next()))
     }
 
+    /// The inverse by faer's own LU: a reference independent of the
+    /// factorizer (and of `small_lu`) under test.
     fn dense_inverse(a: &Mat<c64>) -> Mat<c64> {
-        let n = a.nrows();
-        let mut f = Factorizer::new(n, n, n, SolveOptions::default()).unwrap();
-        assert!(f.lu_in_place(a.as_ref()));
-        f.factors = Factors::Lu;
-        let eye = Mat::<c64>::from_fn(n, n, |i, j| c64::new((i == j) as u8 as f64, 0.0));
-        let mut inv = Mat::<c64>::zeros(n, n);
-        f.solve_right(eye.as_ref(), inv.as_mut());
-        inv
+        use faer::linalg::solvers::DenseSolveCore;
+        a.partial_piv_lu().inverse()
     }
 
     /// Every use of the LU factors — `Cc⁻¹ y` (few and many columns),
-    /// `x Cc⁻¹`, the probe solves and the inverse — equals faer's own LU
-    /// inverse, on both sides of the size where the factorisation passes from
-    /// `small_lu` (unblocked, then recursive) to faer's LU.
+    /// `x Cc⁻¹` and the inverse (the probe solves: the next test) — equals
+    /// faer's own LU inverse, on both sides of the size where the
+    /// factorisation passes from `small_lu` (unblocked, then recursive) to
+    /// faer's LU.
     #[test]
     fn lu_factors_serve_every_solve_across_the_small_lu_cutover() {
-        use faer::linalg::solvers::DenseSolveCore;
         let cut = crate::small_lu::MAX_DIM;
         for n in [5usize, 33, 100, cut, cut + 1, cut + 9] {
             let a = rand_mat(n, n, n as u64 + 11);
-            let inv = a.partial_piv_lu().inverse();
+            let inv = dense_inverse(&a);
             let opts = SolveOptions {
                 method: Method::Lu,
                 ..Default::default()
@@ -1544,19 +1540,6 @@ mod probe {
                 f.solve_left(x.as_ref(), w.as_mut());
                 close(w.as_ref(), &(&x * &inv), "solve_left");
             }
-            let b = rand_mat(n, 1, 7);
-            for adjoint in [false, true] {
-                f.probe
-                    .col_as_slice_mut(0)
-                    .copy_from_slice(b.col_as_slice(0));
-                f.lu_solve_probe(adjoint);
-                let want = if adjoint {
-                    inv.adjoint() * &b
-                } else {
-                    &inv * &b
-                };
-                close(f.probe.as_ref(), &want, "probe");
-            }
             let mut p = Mat::<c64>::zeros(n, n);
             f.pinv_into(p.as_mut());
             close(p.as_ref(), &inv, "inverse");
@@ -1565,7 +1548,8 @@ mod probe {
 
     #[test]
     fn probe_solves_match_the_inverse() {
-        for n in [1usize, 2, 7, 31] {
+        // 100: the recursive small LU; MAX_DIM + 1: faer's LU
+        for n in [1usize, 2, 7, 31, 100, crate::small_lu::MAX_DIM + 1] {
             let a = rand_mat(n, n, n as u64 + 3);
             let inv = dense_inverse(&a);
             let mut f = Factorizer::new(n, n, 1, SolveOptions::default()).unwrap();

@@ -331,8 +331,11 @@ mod tests {
                     // (an empty tail, the last column of a square matrix, is τ = ∞ in both)
                     let fin = |z: c64| z.re.is_finite() && z.im.is_finite();
                     let (mut dh, mut nh) = (0.0f64, 0.0f64);
+                    // each block's T is upper triangular: what lies below its
+                    // diagonal is scratch, which faer's recursion fills with
+                    // sub-block factors depending on its blocking thresholds
                     for jj in 0..n {
-                        for ii in 0..bs {
+                        for ii in 0..=(jj % bs) {
                             let (x, y) = (hb[(ii, jj)], hf[(ii, jj)]);
                             assert_eq!(fin(x), fin(y), "the same identity reflectors");
                             if fin(x) {

@@ -117,8 +117,12 @@ def test_fictitious_masses_converge_faster_than_free_interface_modes():
     errs_free = [worst(nm, 0.0) for nm in (8, 12, 16)]
     errs_fm = [worst(nm, mf) for nm in (8, 12, 16, 24, 32)]
     assert errs_fm[0] < 0.2 * errs_free[0], (errs_fm, errs_free)  # far better with few modes
-    assert all(b < a for a, b in zip(errs_fm, errs_fm[1:])), errs_fm  # converging
-    assert errs_fm[-1] < 1e-6, errs_fm
+    # converging, down to the floor of the reference itself: eigh of the stiff
+    # (k = 1e9) assembled model resolves the frequencies to about 1e-7, below
+    # which the last errors differ by the BLAS's rounding alone
+    floor = 1e-6
+    assert all(b < a or b < floor for a, b in zip(errs_fm, errs_fm[1:])), errs_fm
+    assert errs_fm[-1] < floor, errs_fm
     # FRFs converge as modes are added too (in-band, against the direct solve of the assembled model)
     ref = MCKModel(Mr, Kr, C=1e-5 * sla.block_diag(A.K.toarray(), B.K.toarray()))
     f = np.linspace(5.0, 300.0, 120)

@@ -260,7 +260,10 @@ def test_pinv_return_info(rng):
     assert info.rank.shape == (7,) and info.cond.shape == (7,) and info.method.shape == (7,)
     np.testing.assert_array_equal(info.rank, np.sum(s > 1e-5 * s[:, :1], axis=-1))
     assert info.rank[2] == 3 and np.sum(info.rank == 4) == 6
-    np.testing.assert_allclose(info.cond, s[:, 0] / s[:, -1], rtol=1e-10)
+    # the singular values are exact to 1e-12 of the largest (below): the ratio
+    # to the smallest, to 1e-12 of itself times the condition number
+    cond = s[:, 0] / s[:, -1]
+    assert np.all(np.abs(info.cond - cond) <= 1e-12 * cond**2), (info.cond, cond)
     assert info.singular_values.shape == (7, 4)
     assert np.max(np.abs(info.singular_values - s) / s[:, :1]) <= 1e-12
     assert list(info.method) == ["svd"] * 7

@@ -69,7 +69,12 @@ def test_sparse_fe_direct_solve_and_modal_synthesis_on_a_beam():
     o, i = ["b0:+Z", "b15:+Z", "b30:+RY"], ["b0:+Z", "b7:+RY"]
     direct = b.frf(f, o, i)
     mm = b.modal(b.n)  # all modes (dense eigh)
-    assert rel(mm.frf(f, o, i).data, direct.data) < 1e-8
+    # both sides are exact to rounding times the stiffness' spread over the band:
+    # eps (f_max / f_line)^2, the direct solve's condition at the lowest line
+    # (near the rigid-body modes) and the low modes' error from eigh alike
+    tol = 10 * np.finfo(float).eps * (mm.freq_hz.max() / f.min()) ** 2
+    assert tol < 1e-5
+    assert rel(mm.frf(f, o, i).data, direct.data) < tol
     sp = b.modal(12)  # a few modes by shift-invert Lanczos, rigid-body modes included
     assert np.sum(sp.freq_hz == 0) == 2
     assert np.allclose(sp.freq_hz, mm.freq_hz[:12], rtol=1e-8, atol=1e-6)

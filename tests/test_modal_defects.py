@@ -141,7 +141,8 @@ def test_n_modes_keeps_conjugate_pairs_together():
     kept = one.eigenvalues
     # never half a pair: every complex pole's conjugate is kept with it
     for p in kept[kept.imag != 0]:
-        assert np.any(kept == np.conj(p))
+        # (a pair from the complex eigensolver is conjugate to rounding)
+        assert np.any(np.abs(kept - np.conj(p)) <= 1e-12 * np.abs(p))
     # and the poles kept are the nearest the origin (one more when a pair would be split)
     nearest = np.sort(np.abs(lam))[: kept.size]
     np.testing.assert_allclose(np.sort(np.abs(kept)), nearest)

@@ -397,7 +397,9 @@ fn solve_rows(lu: MatRef<'_, c64>, x: &mut [c64], q: usize) {
 
 /// [`solve_rows`] with AVX2 + FMA for rows of `2C` values: row `k` and its
 /// swapped parts stay in `2C` registers while it updates every other row
-/// (two FMAs per two values, the [`cvec::axpy_neg_avx2`] form).
+/// (two FMAs per two values, the [`cvec::axpy_neg_avx2`] form); up to six
+/// values a row, rows `k` and `k + 1` together (the rows they update are
+/// loaded and stored once for both).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA; `x` holds `n` rows of `2C` values.
@@ -430,6 +432,67 @@ unsafe fn solve_rows_avx2<const C: usize>(lu: MatRef<'_, c64>, x: &mut [c64]) {
             }
         }
     };
+    if C <= 3 {
+        // two pivot rows per sweep: half the loads and stores of the rows
+        // updated, four FMAs per register between a load and a store (1.2×
+        // on the Zen 3 VM at m = 60 and 120, six columns; four registers of
+        // rows would need 16 for the pivot rows alone)
+        let update2 = |k: usize, rows: std::ops::Range<usize>| unsafe {
+            let col0 = lu.ptr_at(0, k) as *const f64;
+            let col1 = lu.ptr_at(0, k + 1) as *const f64;
+            let mut a0 = [_mm256_setzero_pd(); C];
+            let mut s0 = [_mm256_setzero_pd(); C];
+            let mut a1 = [_mm256_setzero_pd(); C];
+            let mut s1 = [_mm256_setzero_pd(); C];
+            for c in 0..C {
+                a0[c] = _mm256_loadu_pd(xp.add(2 * (k * w + 2 * c)));
+                s0[c] = _mm256_permute_pd::<0b0101>(a0[c]);
+                a1[c] = _mm256_loadu_pd(xp.add(2 * ((k + 1) * w + 2 * c)));
+                s1[c] = _mm256_permute_pd::<0b0101>(a1[c]);
+            }
+            for i in rows {
+                let lr0 = _mm256_broadcast_sd(&*col0.add(2 * i));
+                let li0 = _mm256_mul_pd(_mm256_broadcast_sd(&*col0.add(2 * i + 1)), alt);
+                let lr1 = _mm256_broadcast_sd(&*col1.add(2 * i));
+                let li1 = _mm256_mul_pd(_mm256_broadcast_sd(&*col1.add(2 * i + 1)), alt);
+                for c in 0..C {
+                    let p = xp.add(2 * (i * w + 2 * c));
+                    let t = _mm256_fnmadd_pd(a0[c], lr0, _mm256_loadu_pd(p));
+                    let t = _mm256_fmadd_pd(s0[c], li0, t);
+                    let t = _mm256_fnmadd_pd(a1[c], lr1, t);
+                    _mm256_storeu_pd(p, _mm256_fmadd_pd(s1[c], li1, t));
+                }
+            }
+        };
+        let mut k = 0;
+        while k + 1 < n {
+            update(k, k + 1..k + 2);
+            update2(k, k + 2..n);
+            k += 2;
+        }
+        if k < n {
+            update(k, k + 1..n);
+        }
+        let scale = |x: &mut [c64], k: usize| {
+            let r = cvec::recip(lu[(k, k)]);
+            for z in &mut x[k * w..(k + 1) * w] {
+                *z *= r;
+            }
+        };
+        let mut k = n;
+        while k >= 2 {
+            // rows k − 1 and k − 2 final, then both update the rows above
+            scale(x, k - 1);
+            update(k - 1, k - 2..k - 1);
+            scale(x, k - 2);
+            update2(k - 2, 0..k - 2);
+            k -= 2;
+        }
+        if k == 1 {
+            scale(x, 0);
+        }
+        return;
+    }
     for k in 0..n {
         update(k, k + 1..n);
     }
@@ -534,12 +597,13 @@ mod tests {
     /// 9 right-hand sides and a strided `y`, on both code paths.
     #[test]
     fn solve_matches_the_dense_solution() {
-        for n in [1usize, 5, 30, 64] {
+        // odd and even sizes: the sweeps take the pivot rows two at a time
+        for n in [1usize, 2, 3, 5, 30, 31, 64] {
             let c = rand_mat(n, n, 7 + n as u64);
             let mut lu = c.clone();
             let (mut perm, mut inv) = (vec![0; n], vec![0; n]);
             lu_in_place(lu.as_mut(), &mut perm, &mut inv);
-            for q in [1usize, 2, 6, 9] {
+            for q in 1usize..=9 {
                 // rows of a transposed matrix: a y with row stride q
                 let yt = rand_mat(q, n, 3);
                 let y = yt.as_ref().transpose();
@@ -570,6 +634,59 @@ mod probe {
     use faer::dyn_stack::{MemBuffer, MemStack};
     use faer::linalg::lu::partial_pivoting::factor as lu_factor;
     use faer::{Mat, Par};
+
+    /// `cargo test --release -p fbsfast-core solve_timing -- --ignored --nocapture`:
+    /// the few-column solve against faer's (the factors of one LU).
+    #[test]
+    #[ignore]
+    fn solve_timing() {
+        use faer::linalg::lu::partial_pivoting::solve as lu_solve;
+        use faer::perm::PermRef;
+        for m in [30usize, 60, 120] {
+            for q in [2usize, 6] {
+                let mut lu = super::tests::rand_mat(m, m, 3);
+                let (mut perm, mut inv) = (vec![0usize; m], vec![0usize; m]);
+                lu_in_place(lu.as_mut(), &mut perm, &mut inv);
+                let y = super::tests::rand_mat(m, q, 5);
+                let mut w = Mat::<c64>::zeros(m, q);
+                let mut rows = vec![c64::new(0.0, 0.0); m * 8];
+                let mut buf = MemBuffer::new(lu_solve::solve_in_place_scratch::<usize, c64>(
+                    m,
+                    q,
+                    Par::Seq,
+                ));
+                let n = 20_000 / m;
+                let mut time = |small: bool| {
+                    let t = std::time::Instant::now();
+                    for _ in 0..n {
+                        if small {
+                            solve(lu.as_ref(), &perm, y.as_ref(), w.as_mut(), &mut rows);
+                        } else {
+                            w.copy_from(y.as_ref());
+                            // SAFETY: perm and inv are inverse permutations of 0..m.
+                            let p = unsafe { PermRef::new_unchecked(&perm, &inv, m) };
+                            lu_solve::solve_in_place_with_conj(
+                                lu.as_ref(),
+                                lu.as_ref(),
+                                p,
+                                faer::Conj::No,
+                                w.as_mut(),
+                                Par::Seq,
+                                MemStack::new(&mut buf),
+                            );
+                        }
+                    }
+                    t.elapsed().as_secs_f64() * 1e6 / n as f64
+                };
+                let (f1, s1, f2, s2) = (time(false), time(true), time(false), time(true));
+                println!(
+                    "m={m} q={q}: faer {:.2} us, small {:.2} us",
+                    f1.min(f2),
+                    s1.min(s2)
+                );
+            }
+        }
+    }
 
     /// Where this LU stops beating faer's (the choice of [`MAX_DIM`]):
     /// `cargo test --release -p fbsfast-core crossover_timing -- --ignored --nocapture`

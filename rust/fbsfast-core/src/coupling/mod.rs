@@ -600,7 +600,11 @@ impl<'a> Coupling<'a> {
                 tiled_x: self.dense.is_none() && (tiled || x_rows < self.p),
                 // (a few hundred kB at most: more would stall on the queue of
                 // outstanding misses and push the factors out of cache)
-                prefetch_x: tiled && x_rows > 0 && self.p * m * 16 <= PREFETCH_X_BYTES,
+                // (narrow rows are gathered, each a few rows after its prefetch)
+                prefetch_x: tiled
+                    && x_rows > 0
+                    && m >= MIN_VIEW_WIDTH
+                    && self.p * m * 16 <= PREFETCH_X_BYTES,
                 yy: workspace::cvec(m * self.q)?,
                 w: workspace::mat(w.0, w.1)?,
                 dense: self.dense.as_ref().map(|d| d.work(m)).transpose()?,
@@ -733,7 +737,10 @@ impl<'a> Coupling<'a> {
             let mut r1 = (r0 + tile).min(p);
             let (b, lr) = self.row_owner[r0];
             let view = self.x_view[r0];
-            let in_place = right && wk.tiled_x && (view >= r1 - r0 || view >= MIN_VIEW_ROWS);
+            let in_place = right
+                && wk.tiled_x
+                && m >= MIN_VIEW_WIDTH
+                && (view >= r1 - r0 || view >= MIN_VIEW_ROWS);
             if in_place {
                 r1 = r1.min(r0 + view);
             }
@@ -793,11 +800,23 @@ impl<'a> Coupling<'a> {
         true
     }
 
-    /// Rows `r0..r1` of `x = (Y Bfᵀ)[R,:]` into `xt` (sparse path).
+    /// Rows `r0..r1` of `x = (Y Bfᵀ)[R,:]` into `xt` (sparse path), each
+    /// row prefetched a few rows ahead.
     fn gather_x_rows(&self, line: usize, r0: usize, r1: usize, xt: &mut [c64]) {
         let m = self.n_constraints();
+        let ahead = |r: usize| {
+            if let Some(&(b, lr)) = self.row_owner.get(r) {
+                prefetch_span(
+                    self.ys[b].row(line, lr),
+                    &self.layout.bf_spans[b],
+                    Cache::L1,
+                );
+            }
+        };
         xt.fill(ZERO);
+        (r0..r0 + PREFETCH_ROWS).for_each(ahead);
         for r in r0..r1 {
+            ahead(r + PREFETCH_ROWS);
             let (b, lr) = self.row_owner[r];
             let d = &mut xt[(r - r0) * m..(r - r0 + 1) * m];
             let sign = self.layout.signs[b];
@@ -1238,6 +1257,15 @@ fn x_views(row_owner: &[(usize, usize)], bf_whole: &[Option<(usize, c64)>]) -> V
 /// runs are gathered into the tile with their neighbours.
 const MIN_VIEW_ROWS: usize = 24;
 
+/// The narrowest rows of `x` multiplied as a view of `Y`. Narrower rows are
+/// short pieces of long rows (30 values: 7.5 cache lines of a 3.7 kB row),
+/// which faer's GEMM reads one at a time, waiting on each; gathered into
+/// the tile, each prefetched a few rows ahead (and no burst before the LU),
+/// they arrive while the previous rows are copied. On the 2-core Zen 3 VM,
+/// `lm_fbs` one thread, 201 × m × 6: gathered 1.28× the view at m = 30,
+/// 1.11× at 40; the view 1.05× at 48 and at 60.
+const MIN_VIEW_WIDTH: usize = 44;
+
 /// Rows of a tile of `width` complex values per row: about 256 KiB (in L2
 /// with the operands), in multiples of 24 rows, the height of faer's
 /// complex GEMM micro-kernel.
@@ -1568,8 +1596,15 @@ mod tests {
     /// inputs in either block; against the dense reference.
     #[test]
     fn interface_rows_read_in_place_match_dense_reference() {
-        let (nf, na, nb) = (3, 30, 40);
-        let pairs: Vec<(usize, usize)> = (0..4).map(|k| (2 + k, 1 + k)).collect();
+        // narrow interfaces gather x; from MIN_VIEW_WIDTH it is read in place
+        for width in [4, MIN_VIEW_WIDTH + 2] {
+            rows_read_in_place_match_dense_reference(width);
+        }
+    }
+
+    fn rows_read_in_place_match_dense_reference(width: usize) {
+        let (nf, na, nb) = (3, 60, 70);
+        let pairs: Vec<(usize, usize)> = (0..width).map(|k| (2 + k, 1 + k)).collect();
         let (ya, yb, b) = problem(nf, na, nb, &pairs);
         let (n, m) = (na + nb, pairs.len());
         let sa = StackRef::from_slice(&ya, [nf, na, na]);

@@ -432,6 +432,13 @@ unsafe fn solve_rows_avx2<const C: usize>(lu: MatRef<'_, c64>, x: &mut [c64]) {
             }
         }
     };
+    // row k final: divided by u_kk
+    let scale = |x: &mut [c64], k: usize| {
+        let r = cvec::recip(lu[(k, k)]);
+        for z in &mut x[k * w..(k + 1) * w] {
+            *z *= r;
+        }
+    };
     if C <= 3 {
         // two pivot rows per sweep: half the loads and stores of the rows
         // updated, four FMAs per register between a load and a store (1.2×
@@ -473,12 +480,6 @@ unsafe fn solve_rows_avx2<const C: usize>(lu: MatRef<'_, c64>, x: &mut [c64]) {
         if k < n {
             update(k, k + 1..n);
         }
-        let scale = |x: &mut [c64], k: usize| {
-            let r = cvec::recip(lu[(k, k)]);
-            for z in &mut x[k * w..(k + 1) * w] {
-                *z *= r;
-            }
-        };
         let mut k = n;
         while k >= 2 {
             // rows k − 1 and k − 2 final, then both update the rows above
@@ -497,10 +498,7 @@ unsafe fn solve_rows_avx2<const C: usize>(lu: MatRef<'_, c64>, x: &mut [c64]) {
         update(k, k + 1..n);
     }
     for k in (0..n).rev() {
-        let r = cvec::recip(lu[(k, k)]);
-        for z in &mut x[k * w..(k + 1) * w] {
-            *z *= r;
-        }
+        scale(x, k);
         update(k, 0..k);
     }
 }

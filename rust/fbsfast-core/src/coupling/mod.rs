@@ -599,11 +599,11 @@ impl<'a> Coupling<'a> {
                 x: workspace::cvec(x_rows * m)?,
                 tiled_x: self.dense.is_none() && (tiled || x_rows < self.p),
                 // (a few hundred kB at most: more would stall on the queue of
-                // outstanding misses and push the factors out of cache)
-                // (narrow rows are gathered, each a few rows after its prefetch)
+                // outstanding misses and push the factors out of cache; narrow
+                // rows are gathered instead, each a few rows after its prefetch)
                 prefetch_x: tiled
                     && x_rows > 0
-                    && m >= MIN_VIEW_WIDTH
+                    && self.views_x()
                     && self.p * m * 16 <= PREFETCH_X_BYTES,
                 yy: workspace::cvec(m * self.q)?,
                 w: workspace::mat(w.0, w.1)?,
@@ -737,10 +737,8 @@ impl<'a> Coupling<'a> {
             let mut r1 = (r0 + tile).min(p);
             let (b, lr) = self.row_owner[r0];
             let view = self.x_view[r0];
-            let in_place = right
-                && wk.tiled_x
-                && m >= MIN_VIEW_WIDTH
-                && (view >= r1 - r0 || view >= MIN_VIEW_ROWS);
+            let in_place =
+                right && wk.tiled_x && self.views_x() && (view >= r1 - r0 || view >= MIN_VIEW_ROWS);
             if in_place {
                 r1 = r1.min(r0 + view);
             }
@@ -798,6 +796,12 @@ impl<'a> Coupling<'a> {
             r0 = r1;
         }
         true
+    }
+
+    /// Whether rows of `x` that are a block of `Y` are multiplied in place
+    /// (wide enough: [`MIN_VIEW_WIDTH`]) rather than gathered into the tile.
+    fn views_x(&self) -> bool {
+        self.n_constraints() >= MIN_VIEW_WIDTH
     }
 
     /// Rows `r0..r1` of `x = (Y Bfᵀ)[R,:]` into `xt` (sparse path), each
@@ -1263,7 +1267,7 @@ const MIN_VIEW_ROWS: usize = 24;
 /// the tile, each prefetched a few rows ahead (and no burst before the LU),
 /// they arrive while the previous rows are copied. On the 2-core Zen 3 VM,
 /// `lm_fbs` one thread, 201 × m × 6: gathered 1.28× the view at m = 30,
-/// 1.11× at 40; the view 1.05× at 48 and at 60.
+/// 1.11× at 40; the view 1.05× at 48 and 1.04–1.09× at 60.
 const MIN_VIEW_WIDTH: usize = 44;
 
 /// Rows of a tile of `width` complex values per row: about 256 KiB (in L2

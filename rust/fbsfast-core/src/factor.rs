@@ -94,6 +94,72 @@ pub const CHOLQR2_COND: f64 = 1e6;
 /// above this 1-norm condition estimate (about `0.01 / ε`).
 pub const LU_SINGULAR_COND: f64 = 0.01 / f64::EPSILON;
 
+/// How far the estimate of `‖C⁻¹‖₁` goes ([`Factorizer::inv_norm1_estimate`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Estimate {
+    /// Reported to the user: zlacn2's five iterations at most.
+    Report,
+    /// The certificate that an LU gives the pseudo-inverse: one iteration of
+    /// Hager's estimator (three sweeps of the factors, the alternating vector
+    /// solved with the first). One iteration is usually the converged
+    /// estimate (Higham, *Accuracy and Stability*, §15.3), and the
+    /// certificate's [`CERTIFY_MARGIN`] covers an estimate 100 times low.
+    Certificate,
+}
+
+impl Estimate {
+    fn iterations(self) -> usize {
+        match self {
+            Estimate::Report => 5,
+            Estimate::Certificate => 2,
+        }
+    }
+}
+
+/// `‖C‖₁` bracketed without square roots: the column sums of `|re| + |im|`
+/// (the 1-norm of `C` as a real `2m × n` matrix) are at least the moduli's
+/// and at most `√2` times them, so `hi` is that largest sum and `lo = hi/√2`.
+/// On Zen 3 the square roots of [`norm1`] cost 5 µs at m = 60 and 23 µs at
+/// m = 120, as much as the rest of the certificate.
+#[derive(Clone, Copy, Debug)]
+struct Norm1Bounds {
+    lo: f64,
+    hi: f64,
+}
+
+impl Norm1Bounds {
+    /// Of a matrix with unit row stride (the LU's copy of a line).
+    fn of(c: MatRef<'_, c64>) -> Self {
+        let (m, n) = c.shape();
+        let mut hi = 0.0f64;
+        for j in 0..n {
+            let col: &[f64] = if m == 0 {
+                &[]
+            } else {
+                assert!(m == 1 || c.row_stride() == 1);
+                // SAFETY: column j of a matrix with unit row stride is m
+                // consecutive values, 2m consecutive f64.
+                unsafe { std::slice::from_raw_parts(c.ptr_at(0, j) as *const f64, 2 * m) }
+            };
+            // sixteen partial sums: four vector additions in flight, not one
+            // (an addition's latency would bound the loop)
+            let mut acc = [0.0f64; 16];
+            let chunks = col.chunks_exact(16);
+            let rest: f64 = chunks.remainder().iter().map(|v| v.abs()).sum();
+            for ch in chunks {
+                for k in 0..16 {
+                    acc[k] += ch[k].abs();
+                }
+            }
+            hi = hi.max(acc.iter().sum::<f64>() + rest);
+        }
+        Norm1Bounds {
+            lo: hi / std::f64::consts::SQRT_2,
+            hi,
+        }
+    }
+}
+
 /// How a line was solved, as reported: `Svd` is the (truncated) SVD
 /// pseudo-inverse with every singular value known, `Lu` an LU solve, `Qr`
 /// the pseudo-inverse of a certified full-rank rectangular line by its QR.
@@ -295,8 +361,8 @@ impl Factorizer {
             lu: workspace::mat(lu_dim, lu_dim)?,
             perm: workspace::vec(lu_dim, 0)?,
             perm_inv: workspace::vec(lu_dim, 0)?,
-            probe: workspace::mat(lu_dim, 1)?,
-            probe_tmp: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
+            probe: workspace::mat(lu_dim, 2)?,
+            probe_tmp: workspace::vec(2 * lu_dim, c64::new(0.0, 0.0))?,
             probe_tmp_re: workspace::vec(lu_dim, 0.0)?,
             diag_inv: workspace::vec(lu_dim, c64::new(0.0, 0.0))?,
             rhs_rows: workspace::vec(
@@ -394,22 +460,29 @@ impl Factorizer {
         if self.m == self.n && k > 0 && may_keep_all && !self.opts.singular_values {
             let t = self.opts.truncation;
             let mf = self.m as f64;
-            if let Some(norm1) = self.lu_with_norm1(c) {
+            if let Some(norm1) = self.lu_with_norm1_bounds(c) {
                 // A line that will be truncated goes to the SVD with vectors at
                 // once, without the estimate or a values-only SVD. The pivots
                 // bound κ₂ from below: σ_max ≥ ‖C‖₁/√m, and with |l_ij| ≤ 1,
                 // σ_min ≤ ‖L‖₂ min|u_ii| ≤ m · √2 · (min of max(|re|, |im|)).
                 let pivots_bound =
-                    norm1 / (mf.sqrt() * mf * std::f64::consts::SQRT_2 * self.min_pivot);
+                    norm1.lo / (mf.sqrt() * mf * std::f64::consts::SQRT_2 * self.min_pivot);
                 if t.truncates_with_cond_at_least(pivots_bound) {
                     return self.factor_svd(c, line);
                 }
-                let info = self.estimated(norm1);
+                let inv_norm1 = self.inv_norm1_estimate(Estimate::Certificate);
+                // κ₁ from above for the certificate (to the estimate's accuracy) ...
+                let info = LineInfo {
+                    rank: self.m,
+                    cond: norm1.hi * inv_norm1,
+                    used: Used::Lu,
+                };
                 if self.lu_agrees_with_pinv(info.cond, CERTIFY_MARGIN) {
                     return Ok(info);
                 }
-                // the estimate is a lower bound of κ₁, and κ₂ ≥ κ₁ / m
-                if t.truncates_with_cond_at_least(info.cond / mf) {
+                // ... and from below to send a truncated line on: the estimate
+                // is a lower bound of ‖C⁻¹‖₁, and κ₂ ≥ κ₁ / m
+                if t.truncates_with_cond_at_least(norm1.lo * inv_norm1 / mf) {
                     return self.factor_svd(c, line);
                 }
             }
@@ -657,11 +730,25 @@ impl Factorizer {
         Some(norm1)
     }
 
+    /// LU of `c` held as the current factors, and `‖c‖₁` bracketed without
+    /// square roots ([`Norm1Bounds`], taken from the copy the LU factors);
+    /// `None` if a pivot is exactly zero or not finite.
+    fn lu_with_norm1_bounds(&mut self, c: MatRef<'_, c64>) -> Option<Norm1Bounds> {
+        self.lu.copy_from(c);
+        let norm1 = Norm1Bounds::of(self.lu.as_ref());
+        if !self.factor_held_lu() {
+            return None;
+        }
+        self.factors = Factors::Lu;
+        self.rank = self.m;
+        Some(norm1)
+    }
+
     /// The report of the LU line held, with its 1-norm condition estimate.
     fn estimated(&mut self, norm1: f64) -> LineInfo {
         LineInfo {
             rank: self.m,
-            cond: norm1 * self.inv_norm1_estimate(),
+            cond: norm1 * self.inv_norm1_estimate(Estimate::Report),
             used: Used::Lu,
         }
     }
@@ -730,6 +817,11 @@ impl Factorizer {
     /// finite. Records the ratio of the largest to the smallest pivot modulus.
     fn lu_in_place(&mut self, c: MatRef<'_, c64>) -> bool {
         self.lu.copy_from(c);
+        self.factor_held_lu()
+    }
+
+    /// [`Self::lu_in_place`] of the matrix already copied into `lu`.
+    fn factor_held_lu(&mut self) -> bool {
         if self.m <= crate::small_lu::MAX_DIM {
             crate::small_lu::lu_in_place(self.lu.as_mut(), &mut self.perm, &mut self.perm_inv);
         } else {
@@ -772,38 +864,48 @@ impl Factorizer {
             && margin * (t.atol * m.sqrt() * inv_norm1 + t.rtol * m * cond1) < 1.0
     }
 
-    /// Hager–Higham estimate of ‖C⁻¹‖₁ from the LU factors (LAPACK zlacn2).
-    fn inv_norm1_estimate(&mut self) -> f64 {
+    /// Hager–Higham estimate of ‖C⁻¹‖₁ from the LU factors (LAPACK zlacn2),
+    /// as far as `how` asks.
+    fn inv_norm1_estimate(&mut self, how: Estimate) -> f64 {
         let n = self.m;
         let est = if n == 1 {
             1.0 / modulus(self.lu[(0, 0)])
         } else {
-            self.hager_higham()
+            self.hager_higham(how.iterations())
         };
         self.last_inv_norm1 = est;
         est
     }
 
-    fn hager_higham(&mut self) -> f64 {
+    /// Hager's estimator (Higham, *Accuracy and Stability*, Alg. 15.4) with
+    /// at most `iterations` iterations and zlacn2's alternating vector, which
+    /// guards against a poor local maximum. The alternating vector is solved
+    /// with the first probe, in one sweep of the factors.
+    fn hager_higham(&mut self, iterations: usize) -> f64 {
         let n = self.m;
         let nf = n as f64;
         for i in 0..n {
+            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
             self.probe[(i, 0)] = c64::new(1.0 / nf, 0.0);
+            self.probe[(i, 1)] = c64::new(sign * (1.0 + i as f64 / (nf - 1.0)), 0.0);
         }
-        self.lu_solve_probe(false);
+        self.lu_solve_probe_pair();
+        let alt = 2.0 * (0..n).map(|i| modulus(self.probe[(i, 1)])).sum::<f64>() / (3.0 * nf);
         let mut est = self.probe_norm1();
         self.probe_to_signs();
         self.lu_solve_probe(true);
         let mut j = self.probe_argmax();
-        for _iter in 2..=5 {
+        for iter in 2..=iterations {
             for i in 0..n {
                 self.probe[(i, 0)] = c64::new(if i == j { 1.0 } else { 0.0 }, 0.0);
             }
             self.lu_solve_probe(false);
-            let old = est;
-            est = self.probe_norm1();
-            if est <= old {
-                est = old;
+            let new = self.probe_norm1();
+            if new <= est {
+                break;
+            }
+            est = new;
+            if iter == iterations {
                 break;
             }
             self.probe_to_signs();
@@ -814,13 +916,6 @@ impl Factorizer {
                 break;
             }
         }
-        // The alternating test vector guards against a poor local maximum.
-        for i in 0..n {
-            let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-            self.probe[(i, 0)] = c64::new(sign * (1.0 + i as f64 / (nf - 1.0)), 0.0);
-        }
-        self.lu_solve_probe(false);
-        let alt = 2.0 * self.probe_norm1() / (3.0 * nf);
         est.max(alt)
     }
 
@@ -837,6 +932,24 @@ impl Factorizer {
             &mut self.probe_tmp,
             b,
             adjoint,
+        );
+    }
+
+    /// Both columns of `probe` ← `C⁻¹ probe`, in one sweep of the factors.
+    fn lu_solve_probe_pair(&mut self) {
+        let (first, second) = self.probe.as_mut().split_at_col_mut(1);
+        let (Some(b0), Some(b1)) = (
+            first.col_mut(0).try_as_col_major_mut(),
+            second.col_mut(0).try_as_col_major_mut(),
+        ) else {
+            unreachable!("the columns of a faer Mat are contiguous")
+        };
+        solve_vec_pair(
+            self.lu.as_ref(),
+            &self.perm,
+            &self.diag_inv,
+            &mut self.probe_tmp,
+            [b0.as_slice_mut(), b1.as_slice_mut()],
         );
     }
 
@@ -1251,6 +1364,74 @@ fn solve_vec_generic<const L: u8>(
     }
 }
 
+/// `b ← C⁻¹ b` for two vectors at once ([`solve_vec`]'s forward sweeps):
+/// each column of the factors is read from L2 once, for the first vector,
+/// and from L1 for the second. `t`: scratch of twice the length.
+fn solve_vec_pair(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    dinv: &[c64],
+    t: &mut [c64],
+    b: [&mut [c64]; 2],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if cvec::level() == cvec::AVX2 {
+        // SAFETY: the features were detected at run time.
+        return unsafe { solve_vec_pair_avx2(lu, perm, dinv, t, b) };
+    }
+    solve_vec_pair_generic::<{ cvec::PORTABLE }>(lu, perm, dinv, t, b)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn solve_vec_pair_avx2(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    dinv: &[c64],
+    t: &mut [c64],
+    b: [&mut [c64]; 2],
+) {
+    solve_vec_pair_generic::<{ cvec::AVX2 }>(lu, perm, dinv, t, b)
+}
+
+#[inline(always)]
+fn solve_vec_pair_generic<const L: u8>(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    dinv: &[c64],
+    t: &mut [c64],
+    b: [&mut [c64]; 2],
+) {
+    let n = b[0].len();
+    assert!(b[1].len() == n && t.len() >= 2 * n && dinv.len() >= n && perm.len() >= n);
+    let col = |j: usize| -> &[c64] {
+        // SAFETY: the factors are a column-major n × n matrix (unit row stride).
+        unsafe { std::slice::from_raw_parts(lu.ptr_at(0, j), n) }
+    };
+    let (t0, t1) = t[..2 * n].split_at_mut(n);
+    for i in 0..n {
+        t0[i] = b[0][perm[i]];
+        t1[i] = b[1][perm[i]];
+    }
+    // L U x = P b
+    for j in 0..n {
+        let c = &col(j)[j + 1..n];
+        let (z0, z1) = (t0[j], t1[j]);
+        cvec::axpy_neg_for::<L>(&mut t0[j + 1..n], c, z0);
+        cvec::axpy_neg_for::<L>(&mut t1[j + 1..n], c, z1);
+    }
+    for j in (0..n).rev() {
+        let c = &col(j)[..j];
+        let (z0, z1) = (t0[j] * dinv[j], t1[j] * dinv[j]);
+        t0[j] = z0;
+        t1[j] = z1;
+        cvec::axpy_neg_for::<L>(&mut t0[..j], c, z0);
+        cvec::axpy_neg_for::<L>(&mut t1[..j], c, z1);
+    }
+    b[0].copy_from_slice(t0);
+    b[1].copy_from_slice(t1);
+}
+
 /// `κ₁(R) = ‖R‖₁ ‖R⁻¹‖₁`, the inverse's norm by Hager's estimator (Higham,
 /// *Accuracy and Stability*, Alg. 15.4): a few triangular solves of `n²`.
 pub fn triangular_cond1(r: MatRef<'_, c64>) -> f64 {
@@ -1603,7 +1784,126 @@ mod probe {
                     let mut sums = vec![0.0; n];
                     norm1_with(a.as_ref().transpose().transpose(), &mut sums)
                 });
+                // the certificate's one-iteration estimate of ‖C⁻¹‖₁: a lower
+                // bound, not far below, never above the five-iteration one
+                let inv_exact = norm1(dense_inverse(&a).as_ref());
+                let report = f.inv_norm1_estimate(Estimate::Report);
+                let cert = f.inv_norm1_estimate(Estimate::Certificate);
+                assert!(
+                    cert <= report && report <= inv_exact * (1.0 + 1e-9),
+                    "n {n}: certificate {cert}, report {report}, exact {inv_exact}"
+                );
+                assert!(
+                    cert >= inv_exact / 10.0,
+                    "n {n}: certificate {cert} far below {inv_exact}"
+                );
             }
+        }
+    }
+
+    /// `‖C‖₁ ∈ [lo, hi]` with `hi ≤ √2 ‖C‖₁`, at both ends: real entries
+    /// (`hi` exact), entries of equal real and imaginary parts (`lo` exact).
+    #[test]
+    fn norm1_bounds_bracket_the_norm() {
+        for n in [1usize, 3, 8, 17, 60] {
+            let a = rand_mat(n, n, 40 + n as u64);
+            let real = Mat::<c64>::from_fn(n, n, |i, j| c64::new(a[(i, j)].re, 0.0));
+            let diag = Mat::<c64>::from_fn(n, n, |i, j| c64::new(a[(i, j)].re, a[(i, j)].re));
+            for (what, c) in [("random", &a), ("real", &real), ("re = im", &diag)] {
+                let exact = norm1(c.as_ref());
+                let b = Norm1Bounds::of(c.as_ref());
+                let tol = 1e-14 * exact;
+                assert!(
+                    b.lo <= exact + tol && exact <= b.hi + tol,
+                    "n {n} {what}: {} ≤ {exact} ≤ {}",
+                    b.lo,
+                    b.hi
+                );
+                assert!(b.hi <= std::f64::consts::SQRT_2 * exact + tol);
+                match what {
+                    "real" => assert!((b.hi - exact).abs() <= tol, "n {n}: {} vs {exact}", b.hi),
+                    "re = im" => assert!((b.lo - exact).abs() <= tol, "n {n}: {} vs {exact}", b.lo),
+                    _ => {}
+                }
+            }
+        }
+    }
+
+    /// The pair solve of the estimate's first sweep is two single solves.
+    #[test]
+    fn probe_pair_solve_is_two_single_solves() {
+        for n in [1usize, 2, 5, 30, 33] {
+            let a = rand_mat(n, n, 60 + n as u64);
+            let mut f = Factorizer::new(n, n, 1, SolveOptions::default()).unwrap();
+            assert!(f.lu_in_place(a.as_ref()));
+            let b = rand_mat(n, 2, 61);
+            let mut want = b.clone();
+            for k in 0..2 {
+                f.probe
+                    .col_as_slice_mut(0)
+                    .copy_from_slice(b.col_as_slice(k));
+                f.lu_solve_probe(false);
+                want.col_as_slice_mut(k)
+                    .copy_from_slice(f.probe.col_as_slice(0));
+            }
+            f.probe.copy_from(&b);
+            f.lu_solve_probe_pair();
+            let err = (&f.probe - &want).norm_max();
+            assert!(err <= 1e-12 * want.norm_max(), "n {n}: {err}");
+        }
+    }
+
+    /// The certificate's pieces on one hot matrix, best of 30 batches (the
+    /// VM's slow phases do not last a batch):
+    /// `cargo test --release -p fbsfast-core certificate_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn certificate_timing() {
+        for m in [30usize, 60, 120] {
+            let a = rand_mat(m, m, 7);
+            let mut f = Factorizer::new(m, m, 6, SolveOptions::default()).unwrap();
+            assert!(f.lu_in_place(a.as_ref()));
+            let reps = (400_000 / (m * m)).max(20);
+            let best = |f: &mut Factorizer, g: &mut dyn FnMut(&mut Factorizer)| {
+                (0..30)
+                    .map(|_| {
+                        let t = std::time::Instant::now();
+                        for _ in 0..reps {
+                            g(f);
+                        }
+                        t.elapsed().as_secs_f64() * 1e6 / reps as f64
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let one = best(&mut f, &mut |f| {
+                f.probe.fill(c64::new(1.0, 0.0));
+                f.lu_solve_probe(false);
+            });
+            let adj = best(&mut f, &mut |f| {
+                f.probe.fill(c64::new(1.0, 0.0));
+                f.lu_solve_probe(true);
+            });
+            let pair = best(&mut f, &mut |f| {
+                f.probe.fill(c64::new(1.0, 0.0));
+                f.lu_solve_probe_pair();
+            });
+            let cert = best(&mut f, &mut |f| {
+                std::hint::black_box(f.inv_norm1_estimate(Estimate::Certificate));
+            });
+            let report = best(&mut f, &mut |f| {
+                std::hint::black_box(f.inv_norm1_estimate(Estimate::Report));
+            });
+            let bounds = best(&mut f, &mut |f| {
+                std::hint::black_box(Norm1Bounds::of(f.lu.as_ref()));
+            });
+            let exact = best(&mut f, &mut |f| {
+                std::hint::black_box(norm1_with(f.lu.as_ref(), &mut f.probe_tmp_re));
+            });
+            println!(
+                "m={m}: probe solve {one:.2} us, adjoint {adj:.2}, pair {pair:.2}; \
+                 estimate: certificate {cert:.2}, report {report:.2}; \
+                 ‖C‖₁ bounds {bounds:.2}, exact {exact:.2}"
+            );
         }
     }
 
@@ -1640,8 +1940,17 @@ mod probe {
                     f.lu_in_place(lines[k % 64].as_ref());
                 });
                 let t_est = time(&mut |_| {
-                    f.inv_norm1_estimate();
+                    f.inv_norm1_estimate(Estimate::Report);
                 });
+                let t_cert = time(&mut |_| {
+                    f.inv_norm1_estimate(Estimate::Certificate);
+                });
+                let t_bounds = time(&mut |k| {
+                    std::hint::black_box(Norm1Bounds::of(lines[k % 64].as_ref()));
+                });
+                println!(
+                    "m={m}: certificate's estimate {t_cert:.2} us, norm1 bounds {t_bounds:.2} us"
+                );
                 let t_probe = time(&mut |_| {
                     f.probe.fill(c64::new(1.0, 0.0));
                     f.lu_solve_probe(false);

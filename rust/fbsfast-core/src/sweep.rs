@@ -489,7 +489,7 @@ mod timing {
         }
         // where the time of one line goes: faer's LU alone, then the certified
         // factorisation (LU + 1-norm condition estimate), at m = 30 and 60
-        for m in [30usize, 60] {
+        for m in [30usize, 60, 120] {
             let bufs = super::tests::problem(64, m, 1, 1, 9);
             let cc = StackRef::from_slice(&bufs[0], [64, m, m]);
             let mut a = Mat::<c64>::zeros(m, m);
@@ -525,8 +525,19 @@ mod timing {
                 used_lu += (li.used == crate::factor::Used::Lu) as usize;
             }
             let cert = t.elapsed().as_secs_f64() * 1e6 / n as f64;
+            let plain_opts = SolveOptions {
+                method: Method::Lu,
+                ..Default::default()
+            };
+            let mut f = Factorizer::new(m, m, 1, plain_opts).unwrap();
+            let t = std::time::Instant::now();
+            for k in 0..n {
+                f.factor(cc.line(k % 64), k).unwrap();
+            }
+            let plain = t.elapsed().as_secs_f64() * 1e6 / n as f64;
             println!(
-                "m = {m}: faer LU {lu:.2} us, certified LU {cert:.2} us ({used_lu} of {n} by LU)"
+                "m = {m}: faer LU {lu:.2} us, fbsfast LU {plain:.2} us, certified LU {cert:.2} us \
+                 ({used_lu} of {n} by LU)"
             );
         }
     }

@@ -207,6 +207,10 @@ pub struct Layout {
     /// interface): its first local column and the run's weight times the
     /// block's sign. Rows of `x` from such a block are a view of `Y`.
     bf_whole: Vec<Option<(usize, c64)>>,
+    /// Sparse path: the first block with `Bu` entries, where it writes every
+    /// row of `Cc` once and its `Bf` is whole (a Boolean interface): its
+    /// rows are written into `Cc`, not added to zeros.
+    cc_first: Option<usize>,
     /// Dense path (either operator dense): the operators per block.
     dense: Option<DenseOperators>,
 }
@@ -309,6 +313,7 @@ impl Layout {
             bf_runs: Vec::new(),
             bf_spans: Vec::new(),
             bf_whole: Vec::new(),
+            cc_first: None,
             dense: None,
         };
         // Both operators take the same path: dense if either is.
@@ -327,6 +332,19 @@ impl Layout {
                     _ => None,
                 })
                 .collect();
+            layout.cc_first = layout
+                .bu_by_block
+                .iter()
+                .position(|e| !e.is_empty())
+                .filter(|&b| {
+                    let mut seen = vec![false; m];
+                    let entries = &layout.bu_by_block[b];
+                    layout.bf_whole[b].is_some()
+                        && entries.len() == m
+                        && entries
+                            .iter()
+                            .all(|&(j, _, _)| !std::mem::replace(&mut seen[j], true))
+                });
         } else {
             layout.dense = Some(DenseOperators::new(&layout)?);
         }
@@ -817,14 +835,26 @@ impl<'a> Coupling<'a> {
                 );
             }
         };
-        xt.fill(ZERO);
         (r0..r0 + PREFETCH_ROWS).for_each(ahead);
         for r in r0..r1 {
             ahead(r + PREFETCH_ROWS);
             let (b, lr) = self.row_owner[r];
             let d = &mut xt[(r - r0) * m..(r - r0 + 1) * m];
-            let sign = self.layout.signs[b];
-            axpy_runs(self.ys[b].row(line, lr), &self.layout.bf_runs[b], d, sign);
+            self.x_row(self.ys[b].row(line, lr), b, d);
+        }
+    }
+
+    /// One row of `x = (Y Bfᵀ)[R,:]` from the row `row` of block `b`:
+    /// written at once where `Bf` is whole on that block (one pass over
+    /// `d`), else zeroed and summed run by run.
+    #[inline]
+    fn x_row(&self, row: StridedRow<'_>, b: usize, d: &mut [c64]) {
+        let lay = self.layout;
+        if let Some((l0, a)) = lay.bf_whole[b] {
+            scaled_copy(row, l0, d, a);
+        } else {
+            d.fill(ZERO);
+            axpy_runs(row, &lay.bf_runs[b], d, lay.signs[b]);
         }
     }
 
@@ -840,8 +870,10 @@ impl<'a> Coupling<'a> {
     fn gather_sparse(&self, wk: &mut Bufs, line: usize) -> bool {
         let (m, q) = (self.n_constraints(), self.q);
         wk.yy.fill(ZERO);
-        wk.c.fill(ZERO);
         let lay = self.layout;
+        if lay.cc_first.is_none() {
+            wk.c.fill(ZERO);
+        }
         let mut finite = true;
         for (b, yb) in self.ys.iter().enumerate() {
             let bf_runs = &lay.bf_runs[b];
@@ -856,7 +888,12 @@ impl<'a> Coupling<'a> {
                 }
                 let row = yb.row(line, la);
                 axpy_runs(row, &self.col_runs[b], &mut wk.yy[j * q..(j + 1) * q], wa);
-                axpy_runs(row, bf_runs, &mut wk.c[j * m..(j + 1) * m], wa);
+                let d = &mut wk.c[j * m..(j + 1) * m];
+                match bf_runs.as_slice() {
+                    // (wa holds the block's sign, the run's weight does not)
+                    [r] if lay.cc_first == Some(b) => scaled_copy(row, r.local, d, wa * r.weight),
+                    _ => axpy_runs(row, bf_runs, d, wa),
+                }
             }
             if wk.tiled_x {
                 if !wk.prefetch_x {
@@ -884,8 +921,7 @@ impl<'a> Coupling<'a> {
                     prefetch_span(yb.row(line, next), bf_span, Cache::L1);
                 }
                 let d = &mut wk.x[r * m..(r + 1) * m];
-                d.fill(ZERO);
-                axpy_runs(yb.row(line, lr), bf_runs, d, lay.signs[b]);
+                self.x_row(yb.row(line, lr), b, d);
                 finite &= all_finite_slice(d);
             }
         }
@@ -1365,6 +1401,29 @@ fn axpy(d: &mut [c64], s: &[c64], a: c64) {
         d.iter_mut().zip(s).for_each(|(d, s)| *d += s * a);
     } else {
         d.iter_mut().zip(s).for_each(|(d, s)| *d += a * s);
+    }
+}
+
+/// `d = a · row[l0..l0 + d.len()]`, the signed-Boolean weights ±1 without
+/// products.
+#[inline]
+fn scaled_copy(row: StridedRow<'_>, l0: usize, d: &mut [c64], a: c64) {
+    let n = d.len();
+    match row.as_slice() {
+        Some(src) => {
+            let s = &src[l0..l0 + n];
+            if a == ONE {
+                d.copy_from_slice(s);
+            } else if a == -ONE {
+                d.iter_mut().zip(s).for_each(|(d, s)| *d = -s);
+            } else {
+                d.iter_mut().zip(s).for_each(|(d, s)| *d = a * s);
+            }
+        }
+        None => d
+            .iter_mut()
+            .enumerate()
+            .for_each(|(t, d)| *d = a * row.get(l0 + t)),
     }
 }
 
@@ -2057,21 +2116,48 @@ mod tests {
     #[test]
     fn a_negated_block_is_the_negated_data_without_a_copy() {
         let (nf, na, nb) = (3, 5, 6);
-        let (ya, yb, b) = problem(nf, na, nb, &[(1, 0), (3, 2), (4, 5)]);
-        let neg: Vec<c64> = yb.iter().map(|z| -z).collect();
+        // scattered interface DoFs (Cc summed from zeros), and consecutive
+        // ones (the first block's rows written into Cc: `cc_first`)
+        for (pairs, whole) in [
+            (&[(1, 0), (3, 2), (4, 5)][..], false),
+            (&[(3, 0), (4, 1)][..], true),
+        ] {
+            for negated in [0usize, 1] {
+                negated_block_case(nf, na, nb, pairs, whole, negated);
+            }
+        }
+    }
+
+    fn negated_block_case(
+        nf: usize,
+        na: usize,
+        nb: usize,
+        pairs: &[(usize, usize)],
+        whole: bool,
+        negated: usize,
+    ) {
+        let mi = pairs.len();
+        let (ya, yb, b) = problem(nf, na, nb, pairs);
+        let (nega, negb): (Vec<c64>, Vec<c64>) = (
+            ya.iter().map(|z| -z).collect(),
+            yb.iter().map(|z| -z).collect(),
+        );
         let n = na + nb;
         for dense in [false, true] {
             let op = || {
                 if dense {
-                    Constraint::Dense(Mat::from_fn(3, n, |i, j| b[i * n + j]))
+                    Constraint::Dense(Mat::from_fn(mi, n, |i, j| b[i * n + j]))
                 } else {
-                    Constraint::from_dense("Bu", 3, n, &b).unwrap()
+                    Constraint::from_dense("Bu", mi, n, &b).unwrap()
                 }
             };
-            let (sa, sb, sn) = (
+            let (sa, sb) = (
                 StackRef::from_slice(&ya, [nf, na, na]),
                 StackRef::from_slice(&yb, [nf, nb, nb]),
-                StackRef::from_slice(&neg, [nf, nb, nb]),
+            );
+            let (sna, snb) = (
+                StackRef::from_slice(&nega, [nf, na, na]),
+                StackRef::from_slice(&negb, [nf, nb, nb]),
             );
             let copied = Layout::new(
                 vec![
@@ -2082,23 +2168,30 @@ mod tests {
                 None,
             )
             .unwrap();
-            let mut spec_b = BlockSpec::square("B", sb.shape());
-            spec_b.negated = true;
-            let signed =
-                Layout::new(vec![BlockSpec::square("A", sa.shape()), spec_b], op(), None).unwrap();
-            let want = everything(&copied, &[sa, sn], dense);
+            let mut specs = vec![
+                BlockSpec::square("A", sa.shape()),
+                BlockSpec::square("B", sb.shape()),
+            ];
+            specs[negated].negated = true;
+            let signed = Layout::new(specs, op(), None).unwrap();
+            if !dense {
+                assert_eq!(signed.cc_first.is_some(), whole, "pairs {pairs:?}");
+            }
+            let given = if negated == 0 { [sna, sb] } else { [sa, snb] };
+            let want = everything(&copied, &given, dense);
             let got = everything(&signed, &[sa, sb], dense);
-            assert!(max_diff(&got.0, &want.0) < 1e-12, "run, dense={dense}");
+            let case = format!("dense={dense}, negated block {negated}, pairs {pairs:?}");
+            assert!(max_diff(&got.0, &want.0) < 1e-12, "run, {case}");
             for k in 0..4 {
                 assert!(
                     max_diff(&got.1[k], &want.1[k]) < 1e-12,
-                    "blocks[{k}], dense={dense}"
+                    "blocks[{k}], {case}"
                 );
             }
             for k in 0..3 {
                 assert!(
                     max_diff(&got.2[k], &want.2[k]) < 1e-12,
-                    "forces[{k}], dense={dense}"
+                    "forces[{k}], {case}"
                 );
             }
             let dsv = got
@@ -2107,7 +2200,7 @@ mod tests {
                 .zip(&want.3)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
-            assert!(dsv < 1e-12, "singular values, dense={dense}");
+            assert!(dsv < 1e-12, "singular values, {case}");
         }
     }
 

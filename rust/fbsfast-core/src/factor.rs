@@ -1899,6 +1899,15 @@ mod probe {
             let exact = best(&mut f, &mut |f| {
                 std::hint::black_box(norm1_with(f.lu.as_ref(), &mut f.probe_tmp_re));
             });
+            // the coupling's Cc is row-major: its copy into the factors transposes
+            let rm = a.transpose().to_owned();
+            let transposing = best(&mut f, &mut |f| {
+                f.lu.copy_from(rm.as_ref().transpose());
+            });
+            let straight = best(&mut f, &mut |f| {
+                f.lu.copy_from(a.as_ref());
+            });
+            println!("m={m}: copy into the factors: from row-major {transposing:.2} us, column-major {straight:.2}");
             println!(
                 "m={m}: probe solve {one:.2} us, adjoint {adj:.2}, pair {pair:.2}; \
                  estimate: certificate {cert:.2}, report {report:.2}; \

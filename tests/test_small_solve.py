@@ -84,6 +84,35 @@ def test_svd_method_matches_numpy_pinv_on_every_kind_of_line(m: int, rtol: float
     assert np.all(err <= 1e-12 * np.maximum(kept_cond, 1.0) + 1e-13), (err.max(), kept_cond[np.argmax(err)])
 
 
+@pytest.mark.parametrize("m", [5, 30, 60])
+def test_the_certificate_keeps_no_line_the_truncation_cuts(m: int) -> None:
+    """One singular value sweeps through every cut-off (1 down to 1e-16 in 120
+    lines), the others between 1 and 0.1: the certified LU of ``method="svd"``
+    (one iteration of Hager's estimator, ``‖C‖₁`` bounded by ``|re| + |im|``)
+    must hand every line the truncation cuts to the SVD. A line it wrongly kept
+    would be off by O(1), far above the rounding of the kept condition number."""
+    rng = _rng(7 + m)
+    nf = 120
+    lines = []
+    for e in np.linspace(0, 16, nf):
+        u, _ = np.linalg.qr(_complex(rng, m, m))
+        v, _ = np.linalg.qr(_complex(rng, m, m))
+        sv = np.append(np.logspace(0, -1, m - 1), 10.0 ** -e)
+        lines.append((u * sv) @ v.conj().T)
+    c = np.stack(lines)
+    x, y = _complex(rng, nf, 7, m), _complex(rng, nf, m, 3)
+    s = np.linalg.svd(c, compute_uv=False)
+    for rtol in (1e-15 * m, 1e-12, 1e-8, 1e-4):
+        got = fbsfast.kernel(x, c, y, method="svd", rtol=rtol)
+        ref = _pinv_kernel(x, c, y, rtol)
+        ratio = s / (rtol * s[:, :1])
+        posed = np.all((ratio > 3.0) | (ratio < 1 / 3.0), axis=1)
+        kept_cond = np.array([s_[0] / s_[s_ > rtol * s_[0]][-1] for s_ in s])
+        err = _rel(got, ref)
+        assert posed.sum() >= nf - 10
+        assert np.all(err[posed] <= 1e-13 * m * kept_cond[posed]), (rtol, err[posed].max())
+
+
 @pytest.mark.parametrize("m", [5, 30, 60, 120, 160, 161])
 def test_lu_method_matches_numpy_solve_on_well_posed_lines(m: int) -> None:
     rng = _rng(m)

@@ -721,27 +721,32 @@ impl Factorizer {
     /// LU of `c` held as the current factors, and `‖c‖₁`; `None` if a pivot
     /// is exactly zero or not finite.
     fn lu_with_norm1(&mut self, c: MatRef<'_, c64>) -> Option<f64> {
-        let norm1 = norm1_with(c, &mut self.probe_tmp_re);
-        if !self.lu_in_place(c) {
-            return None;
-        }
-        self.factors = Factors::Lu;
-        self.rank = self.m;
-        Some(norm1)
+        self.lu_with(c, norm1_with)
     }
 
     /// LU of `c` held as the current factors, and `‖c‖₁` bracketed without
-    /// square roots ([`Norm1Bounds`], taken from the copy the LU factors);
-    /// `None` if a pivot is exactly zero or not finite.
+    /// square roots ([`Norm1Bounds`]); `None` if a pivot is exactly zero or
+    /// not finite.
     fn lu_with_norm1_bounds(&mut self, c: MatRef<'_, c64>) -> Option<Norm1Bounds> {
+        self.lu_with(c, |lu, _| Norm1Bounds::of(lu))
+    }
+
+    /// `c` copied into the factors, `norm` of that copy (with scratch of
+    /// `2m` values), then the LU held as the current factors; `None` if a
+    /// pivot is exactly zero or not finite.
+    fn lu_with<T>(
+        &mut self,
+        c: MatRef<'_, c64>,
+        norm: impl FnOnce(MatRef<'_, c64>, &mut [f64]) -> T,
+    ) -> Option<T> {
         self.lu.copy_from(c);
-        let norm1 = Norm1Bounds::of(self.lu.as_ref());
+        let value = norm(self.lu.as_ref(), &mut self.probe_tmp_re);
         if !self.factor_held_lu() {
             return None;
         }
         self.factors = Factors::Lu;
         self.rank = self.m;
-        Some(norm1)
+        Some(value)
     }
 
     /// The report of the LU line held, with its 1-norm condition estimate.
@@ -1328,24 +1333,7 @@ fn solve_vec_generic<const L: u8>(
         unsafe { std::slice::from_raw_parts(lu.ptr_at(0, j), n) }
     };
     if !adjoint {
-        // L U x = P b
-        for i in 0..n {
-            t[i] = b[perm[i]];
-        }
-        // (the estimate's unit vectors start with zeros: nothing to sweep)
-        for j in 0..n {
-            let z = t[j];
-            if z != c64::new(0.0, 0.0) {
-                cvec::axpy_neg_for::<L>(&mut t[j + 1..n], &col(j)[j + 1..n], z);
-            }
-        }
-        for j in (0..n).rev() {
-            let c = col(j);
-            let z = t[j] * dinv[j];
-            t[j] = z;
-            cvec::axpy_neg_for::<L>(&mut t[..j], &c[..j], z);
-        }
-        b.copy_from_slice(&t[..n]);
+        forward_sweeps::<L, 1>(lu, perm, dinv, [&mut t[..n]], [b]);
     } else {
         // Cᴴ = Uᴴ Lᴴ P: Uᴴ w = b, Lᴴ v = w, x = Pᵀ v
         for j in 0..n {
@@ -1403,33 +1391,59 @@ fn solve_vec_pair_generic<const L: u8>(
     b: [&mut [c64]; 2],
 ) {
     let n = b[0].len();
-    assert!(b[1].len() == n && t.len() >= 2 * n && dinv.len() >= n && perm.len() >= n);
+    let (t0, t1) = t[..2 * n].split_at_mut(n);
+    forward_sweeps::<L, 2>(lu, perm, dinv, [t0, t1], b);
+}
+
+/// `b_k ← C⁻¹ b_k = U⁻¹ L⁻¹ P b_k` for `N` vectors from the packed factors
+/// (`dinv`: `1/u_ii`; `t`: scratch of the same length per vector), column
+/// sweeps: each column of the factors serves every vector while it is in
+/// L1. A column whose multipliers are all zero is skipped (the estimate's
+/// unit vectors start with zeros: nothing to sweep).
+#[inline(always)]
+fn forward_sweeps<const L: u8, const N: usize>(
+    lu: MatRef<'_, c64>,
+    perm: &[usize],
+    dinv: &[c64],
+    t: [&mut [c64]; N],
+    b: [&mut [c64]; N],
+) {
+    let n = b[0].len();
+    assert!(dinv.len() >= n && perm.len() >= n);
+    assert!(b.iter().all(|b| b.len() == n) && t.iter().all(|t| t.len() == n));
     let col = |j: usize| -> &[c64] {
         // SAFETY: the factors are a column-major n × n matrix (unit row stride).
         unsafe { std::slice::from_raw_parts(lu.ptr_at(0, j), n) }
     };
-    let (t0, t1) = t[..2 * n].split_at_mut(n);
-    for i in 0..n {
-        t0[i] = b[0][perm[i]];
-        t1[i] = b[1][perm[i]];
+    let zero = c64::new(0.0, 0.0);
+    let mut t = t;
+    for (t, b) in t.iter_mut().zip(&b) {
+        for i in 0..n {
+            t[i] = b[perm[i]];
+        }
     }
     // L U x = P b
     for j in 0..n {
         let c = &col(j)[j + 1..n];
-        let (z0, z1) = (t0[j], t1[j]);
-        cvec::axpy_neg_for::<L>(&mut t0[j + 1..n], c, z0);
-        cvec::axpy_neg_for::<L>(&mut t1[j + 1..n], c, z1);
+        let z: [c64; N] = std::array::from_fn(|k| t[k][j]);
+        if z.iter().all(|&z| z == zero) {
+            continue;
+        }
+        for (t, &z) in t.iter_mut().zip(&z) {
+            cvec::axpy_neg_for::<L>(&mut t[j + 1..n], c, z);
+        }
     }
     for j in (0..n).rev() {
         let c = &col(j)[..j];
-        let (z0, z1) = (t0[j] * dinv[j], t1[j] * dinv[j]);
-        t0[j] = z0;
-        t1[j] = z1;
-        cvec::axpy_neg_for::<L>(&mut t0[..j], c, z0);
-        cvec::axpy_neg_for::<L>(&mut t1[..j], c, z1);
+        for t in t.iter_mut() {
+            let z = t[j] * dinv[j];
+            t[j] = z;
+            cvec::axpy_neg_for::<L>(&mut t[..j], c, z);
+        }
     }
-    b[0].copy_from_slice(t0);
-    b[1].copy_from_slice(t1);
+    for (t, b) in t.iter().zip(b) {
+        b.copy_from_slice(t);
+    }
 }
 
 /// `κ₁(R) = ‖R‖₁ ‖R⁻¹‖₁`, the inverse's norm by Hager's estimator (Higham,
@@ -2058,6 +2072,118 @@ mod probe_gather {
             }
             let cont = t.elapsed().as_secs_f64() * 1e6 / nf as f64;
             println!("pass {pass}: strided {strided:.1} us/line, with prefetch {pref:.1}, contiguous {cont:.1} ({acc})");
+        }
+    }
+
+    /// Whether prefetched rows of `x` arrive while the line computes, and
+    /// how they must be asked for (BENCHMARKS.md, issue 17): case 15's `x`
+    /// (201 pieces of m values at a stride of m + 201) copied once per line
+    /// over 1024 lines, (a) alone, without and with a prefetch four rows
+    /// ahead; (b) at m = 60, after an FMA loop on L1 data, its cache lines
+    /// asked for before the loop in one burst, or spread over the loop's
+    /// 200 steps (15 lines a step) or 40 steps (75 a step); a second copy
+    /// reads them from L2.
+    /// `cargo test --release -p fbsfast-core prefetch_pacing_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore]
+    fn prefetch_pacing_timing() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+            let (nf, no) = (1024usize, 201usize);
+            let pf = |p: *const c64| unsafe { _mm_prefetch::<_MM_HINT_T0>(p as *const i8) };
+            for m in [30usize, 60, 120] {
+                let n = m + no;
+                let big = vec![c64::new(1.0, 2.0); nf * n * n];
+                let mut dst = vec![c64::new(0.0, 0.0); no * m];
+                let piece = |l: usize, r: usize| &big[l * n * n + r * n + no..][..m];
+                let copy = |l: usize, dst: &mut [c64]| {
+                    for r in 0..no {
+                        dst[r * m..(r + 1) * m].copy_from_slice(piece(l, r));
+                    }
+                };
+                // (a) the strided copy alone
+                let mut alone = [f64::INFINITY; 2];
+                for _pass in 0..3 {
+                    for (v, best) in alone.iter_mut().enumerate() {
+                        let t = std::time::Instant::now();
+                        for l in 0..nf {
+                            for r in 0..no {
+                                if v == 1 && r + 4 < no {
+                                    let p = piece(l, r + 4);
+                                    (0..m).step_by(4).for_each(|k| pf(&p[k]));
+                                }
+                                dst[r * m..(r + 1) * m].copy_from_slice(piece(l, r));
+                            }
+                        }
+                        *best = best.min(t.elapsed().as_secs_f64() * 1e6 / nf as f64);
+                    }
+                }
+                let gbs = |us: f64| (no * m * 16) as f64 / us / 1e3;
+                println!(
+                    "m={m}: strided copy {:.1} us ({:.1} GB/s), prefetch 4 rows ahead {:.1} us ({:.1} GB/s)",
+                    alone[0],
+                    gbs(alone[0]),
+                    alone[1],
+                    gbs(alone[1])
+                );
+                if m != 60 {
+                    continue;
+                }
+                // (b) the copy after compute, the lines asked for in different ways
+                let lines: Vec<(usize, usize)> = (0..no)
+                    .flat_map(|r| (0..m).step_by(4).map(move |k| (r, k)))
+                    .collect();
+                let mut acc = [1.0f64; 8];
+                for (what, steps) in [
+                    ("none", 0usize),
+                    ("burst", 1),
+                    ("200 steps", 200),
+                    ("40 steps", 40),
+                ] {
+                    let (mut work, mut after, mut again) = (0.0, 0.0, 0.0);
+                    for l in 0..nf {
+                        let t0 = std::time::Instant::now();
+                        if steps == 1 {
+                            lines.iter().for_each(|&(r, k)| pf(&piece(l, r)[k]));
+                        }
+                        let per = if steps > 1 {
+                            lines.len().div_ceil(steps)
+                        } else {
+                            0
+                        };
+                        for step in 0..200 {
+                            for _ in 0..40 {
+                                for a in acc.iter_mut() {
+                                    *a = a.mul_add(0.999_999, 1e-9);
+                                }
+                            }
+                            if per > 0 && step < steps {
+                                let from = step * per;
+                                for &(r, k) in lines.iter().skip(from).take(per) {
+                                    pf(&piece(l, r)[k]);
+                                }
+                            }
+                        }
+                        let t1 = std::time::Instant::now();
+                        copy(l, &mut dst);
+                        let t2 = std::time::Instant::now();
+                        copy(l, &mut dst);
+                        let t3 = std::time::Instant::now();
+                        work += (t1 - t0).as_secs_f64();
+                        after += (t2 - t1).as_secs_f64();
+                        again += (t3 - t2).as_secs_f64();
+                    }
+                    let us = |t: f64| t * 1e6 / nf as f64;
+                    println!(
+                        "m=60, prefetch {what}: compute {:.1} us, copy after {:.1} us, again (L2) {:.1} us ({:.1})",
+                        us(work),
+                        us(after),
+                        us(again),
+                        acc[0] + dst[7].re
+                    );
+                }
+            }
         }
     }
 }

@@ -42,7 +42,7 @@ import fbsfast.coupling  # noqa: E402
 import fbsfast.hybrid  # noqa: E402
 import fbsfast.linalg  # noqa: E402
 from data import random_symmetric  # noqa: E402
-from fbsfast.options import solve_options  # noqa: E402
+from fbsfast.data.options import solve_options  # noqa: E402
 
 
 def load_core(path: str) -> types.ModuleType:

@@ -27,9 +27,9 @@ import time
 
 import numpy as np
 
-from fbsfast.cms import Component, Link, ModalCoupling
 from fbsfast.models import vehicle
-from fbsfast.road import iso8608, road_response, track_inputs
+from fbsfast.models.cms import Component, Link, ModalCoupling
+from fbsfast.models.road import iso8608, road_response, track_inputs
 
 
 def build(f_max: float = 100.0) -> tuple:

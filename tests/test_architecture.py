@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import fbsfast
-import fbsfast.jobs
+import fbsfast.app.jobs
 from fbsfast import _core
 from fbsfast.datasets import road_noise
 
@@ -106,8 +106,8 @@ def test_a_job_file_rejects_the_same_option_with_the_same_message(tmp_path, kw, 
     toml = f'[job]\noutputs = ["B/mic:reri:S"]\ninputs = ["A/ti_l:INP:+Z"]\n{key} = {_toml(value)}\n[dataset]\n'
     job = tmp_path / "job.toml"
     job.write_text(toml)
-    with pytest.raises(fbsfast.jobs.JobError) as e:
-        fbsfast.jobs.load_job(job)
+    with pytest.raises(fbsfast.app.jobs.JobError) as e:
+        fbsfast.app.jobs.load_job(job)
     assert f"key 'job.{key}'" in str(e.value) and message in str(e.value)
 
 
@@ -138,7 +138,7 @@ def test_options_object_and_keywords_give_the_same_coupling(ds):
 
 def test_kept_count_is_the_core_rule():
     sv = np.array([[10.0, 5.0, 1.0, 1e-13, 0.0], [1.0, 1.0, 1.0, 1.0, 1.0]])
-    k = fbsfast.diagnosis.kept_count
+    k = fbsfast.coupling.diagnosis.kept_count
     assert k(sv).tolist() == [4, 5]
     assert k(sv, rtol=0.2).tolist() == [2, 5]
     assert k(sv, trunc=1).tolist() == [4, 4]
@@ -255,7 +255,7 @@ def test_no_module_reaches_into_another_modules_private_names():
 
 def test_the_private_access_check_can_fail(tmp_path):
     probe = ROOT / "benches" / "_probe_private_access.py"
-    probe.write_text("import fbsfast\nasm = fbsfast.Assembly()\nx = asm._subs\nfrom fbsfast.frf import _as_index\n")
+    probe.write_text("import fbsfast\nasm = fbsfast.Assembly()\nx = asm._subs\nfrom fbsfast.data.frf import _as_index\n")
     try:
         v = _violations(probe)
     finally:
@@ -269,8 +269,8 @@ def test_the_private_access_check_can_fail(tmp_path):
 
 @pytest.mark.parametrize("old, new, name", [
     ("fbsfast.examples", "fbsfast.models", "chain"),
-    ("fbsfast.reciprocal", "fbsfast.identities", "displacement_transmissibility"),
-    ("fbsfast.diagnostics", "fbsfast.diagnosis", "InterfaceDiagnostics"),
+    ("fbsfast.reciprocal", "fbsfast.coupling.identities", "displacement_transmissibility"),
+    ("fbsfast.diagnostics", "fbsfast.coupling.diagnosis", "InterfaceDiagnostics"),
 ])
 def test_renamed_modules_import_with_a_deprecation_warning(old, new, name):
     code = textwrap.dedent(f"""
@@ -297,13 +297,13 @@ def test_renamed_attributes_warn():
     with pytest.warns(DeprecationWarning, match="ReciprocityCheck"):
         cls = fbsfast.Reciprocity
     assert cls is fbsfast.ReciprocityCheck
-    with pytest.warns(DeprecationWarning, match="fbsfast.conditioning.ReciprocityCheck"):
-        assert fbsfast.conditioning.Reciprocity is fbsfast.ReciprocityCheck
+    with pytest.warns(DeprecationWarning, match="fbsfast.coupling.conditioning.ReciprocityCheck"):
+        assert fbsfast.coupling.conditioning.Reciprocity is fbsfast.ReciprocityCheck
     with warnings.catch_warnings():
         warnings.simplefilter("error")   # the documented short names: no warning
         s = importlib.import_module("fbsfast.sensitivity")
-        assert s is fbsfast.assembly.sensitivity
-        assert importlib.import_module("fbsfast.identification") is fbsfast.assembly.identification
+        assert s is fbsfast.coupling.sensitivity
+        assert importlib.import_module("fbsfast.identification") is fbsfast.coupling.identification
 
 
 # ---------------------------------------------------------------------------

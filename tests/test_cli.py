@@ -17,7 +17,7 @@ def run(cmd, timeout=120):
 
 
 # The module form always; the console script too where it is installed on PATH.
-FORMS = {"module": [sys.executable, "-m", "fbsfast.cli"]}
+FORMS = {"module": [sys.executable, "-m", "fbsfast.app.cli"]}
 if shutil.which("fbsfast") is not None:
     FORMS["console_script"] = [shutil.which("fbsfast")]
 
@@ -45,7 +45,7 @@ def test_demo_on_the_S_dataset(form, tmp_path):
 
 
 def test_noisy_demo_that_misses_its_tolerance_does_not_say_ok(tmp_path):
-    res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.02",
+    res = run([sys.executable, "-m", "fbsfast.app.cli", "demo", "--out", str(tmp_path), "--noise", "0.02",
                "--no-plots", "--quiet"])
     assert res.returncode == 1, res.stdout + res.stderr
     lines = res.stdout.splitlines()
@@ -59,7 +59,7 @@ def test_noisy_demo_that_misses_its_tolerance_does_not_say_ok(tmp_path):
 
 
 def test_noisy_demo_within_a_stated_tolerance_says_ok(tmp_path):
-    res = run([sys.executable, "-m", "fbsfast.cli", "demo", "--out", str(tmp_path), "--noise", "0.001",
+    res = run([sys.executable, "-m", "fbsfast.app.cli", "demo", "--out", str(tmp_path), "--noise", "0.001",
                "--tolerance-db", "200", "--no-plots", "--quiet"])
     assert res.returncode == 0, res.stdout + res.stderr
     assert "OK: after conditioning the worst level error is" in res.stdout and "<= 200 dB" in res.stdout
@@ -68,7 +68,7 @@ def test_noisy_demo_within_a_stated_tolerance_says_ok(tmp_path):
 def test_version():
     import fbsfast
 
-    res = run([sys.executable, "-m", "fbsfast.cli", "--version"])
+    res = run([sys.executable, "-m", "fbsfast.app.cli", "--version"])
     assert res.returncode == 0 and res.stdout.strip() == f"fbsfast {fbsfast.__version__}"
 
 
@@ -82,6 +82,6 @@ def test_version():
     ],
 )
 def test_bad_command_lines(args, code, msg):
-    res = run([sys.executable, "-m", "fbsfast.cli", *args])
+    res = run([sys.executable, "-m", "fbsfast.app.cli", *args])
     assert res.returncode == code
     assert msg in res.stderr

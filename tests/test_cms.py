@@ -8,9 +8,9 @@ import pytest
 import scipy.linalg as sla
 
 from fbsfast import MCKModel
-from fbsfast.cms import Component, Link, ModalCoupling
+from fbsfast.models.cms import Component, Link, ModalCoupling
 from fbsfast.models import beam, lattice, vehicle
-from fbsfast.road import iso8608, road_response, track_inputs
+from fbsfast.models.road import iso8608, road_response, track_inputs
 
 FREQ = np.linspace(2.0, 150.0, 200)
 

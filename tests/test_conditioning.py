@@ -68,7 +68,7 @@ def test_symmetrise_matches_numpy(method, bands):
     H = crandn(rng, nf, n, n)
     H = H + 0.3 * H.transpose(0, 2, 1)  # partly reciprocal
     out, energy = fbsfast.symmetrise(H, bands=bands, method=method, return_energy=True)
-    b = fbsfast.conditioning._bands(bands, nf)
+    b = fbsfast.coupling.conditioning._bands(bands, nf)
     ref, ref_e = symmetrise_ref(H, all_pairs(n), b, method)
     assert rel(out, ref) < TOL
     assert np.allclose(energy, ref_e, rtol=1e-9, atol=1e-12)
@@ -96,7 +96,7 @@ def test_symmetrise_explicit_pairs_on_a_rectangular_matrix():
     pairs = [((0, 4), (2, 1)), ((1, 3), (0, 0))]
     out = fbsfast.symmetrise(H, pairs=pairs, bands=2)
     flat = [(0, 4, 2, 1), (1, 3, 0, 0)]
-    ref, _ = symmetrise_ref(H, flat, fbsfast.conditioning._bands(2, 30))
+    ref, _ = symmetrise_ref(H, flat, fbsfast.coupling.conditioning._bands(2, 30))
     assert rel(out, ref) < TOL
     out2 = fbsfast.symmetrise(H[:, :3, :3], pairs=[(0, 2)])
     ref2, _ = symmetrise_ref(H[:, :3, :3], [(0, 2, 2, 0)], [(0, 30)])
@@ -127,7 +127,7 @@ def test_smooth_matches_numpy(axis, bands):
     S = A[None] @ C if axis == "inputs" else (A[None] @ C).transpose(0, 2, 1)
     H = S + 1e-3 * crandn(rng, nf, p, q)
     res = fbsfast.smooth(H, r, bands=bands, axis=axis)
-    b = fbsfast.conditioning._bands(bands, nf)
+    b = fbsfast.coupling.conditioning._bands(bands, nf)
     ref, svs = smooth_ref(H, r, b, axis)
     assert rel(res.H, ref) < TOL
     for got, want in zip(res.singular_values, svs):

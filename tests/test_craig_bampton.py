@@ -8,7 +8,7 @@ import pytest
 import scipy.linalg as sla
 
 from fbsfast import Assembly, MCKModel
-from fbsfast.cms import craig_bampton
+from fbsfast.models.cms import craig_bampton
 from fbsfast.models import lattice
 
 FREQ = np.linspace(2.0, 200.0, 150)

@@ -7,9 +7,9 @@ import re
 
 import numpy as np
 
-from fbsfast import conditioning
+from fbsfast.coupling import conditioning
 from fbsfast.datasets import road_noise
-from fbsfast.demo import FLOOR_STEP, TOLERANCE_DB, level_error_db, run
+from fbsfast.app.demo import FLOOR_STEP, TOLERANCE_DB, level_error_db, run
 
 
 def errors(Y, exact, freq, tol=TOLERANCE_DB):

@@ -13,12 +13,12 @@ import pytest
 
 from fbsfast import tpa
 from fbsfast.datasets import road_noise
-from fbsfast.demo_tpa import MIC, N_CASES, NOISELESS_DB, TOLERANCE_DB, run
+from fbsfast.app.demo_tpa import MIC, N_CASES, NOISELESS_DB, TOLERANCE_DB, run
 
 
 def cli(*args, timeout=180):
     env = dict(os.environ, FBSFAST_NUM_THREADS="2", MPLBACKEND="Agg")
-    return subprocess.run([sys.executable, "-m", "fbsfast.cli", "demo", "--tpa", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "fbsfast.app.cli", "demo", "--tpa", *args], capture_output=True,
                           text=True, timeout=timeout, env=env)
 
 

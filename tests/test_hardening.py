@@ -18,7 +18,7 @@ import scipy.sparse
 import fbsfast
 from fbsfast import _core
 from fbsfast import io as fio
-from fbsfast.cli import main
+from fbsfast.app.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -343,7 +343,7 @@ def test_a_grid_too_large_is_refused_before_it_is_built(tmp_path, capsys):
 
 
 def test_a_large_run_appends_to_a_journal_instead_of_rewriting_the_manifest(tmp_path, monkeypatch):
-    from fbsfast.jobs import run as jrun
+    from fbsfast.app.jobs import run as jrun
 
     monkeypatch.setattr(jrun, "SMALL_RUN", 2)       # a "large" run of 4 variants
     monkeypatch.setattr(jrun, "JOURNAL_COMPACT", 10)
@@ -419,7 +419,7 @@ def _toml_table(base: dict, key: str | None = None, value: str | None = None) ->
 
 def _schema_cases():
     """Every key of every job table × a wrong type and a misspelling."""
-    from fbsfast.jobs.spec import SCHEMA
+    from fbsfast.app.jobs.spec import SCHEMA
 
     job = {"outputs": '["B/mic:reri:S"]', "inputs": '["A/ti_l:INP:+Z"]'}
     conn = {"a": '"A"', "a_dofs": '["FRLI1:+X"]'}

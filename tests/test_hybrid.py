@@ -361,7 +361,7 @@ def test_basic_semm_is_the_lm_fbs_coupling_of_parent_removed_and_overlay(fe):
 def test_the_core_semm_names_bad_positions_and_weights():
     """A direct ``_core.semm`` caller gets errors naming the argument, never a panic."""
     from fbsfast import _core
-    from fbsfast.options import SolveOptions
+    from fbsfast.data.options import SolveOptions
 
     rng = np.random.default_rng(3)
     Y = rng.standard_normal((4, 6, 5)) + 1j * rng.standard_normal((4, 6, 5))

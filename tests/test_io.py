@@ -20,7 +20,7 @@ import pytest
 import pyuff
 
 import fbsfast.io as fio
-from fbsfast.frf import FRF
+from fbsfast.data.frf import FRF
 
 # UFF ASCII precision (the format, as pyuff writes it): the abscissa is E13.5
 # (6 significant digits, relative error <= 5e-6) and the ordinates E20.11

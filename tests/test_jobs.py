@@ -20,9 +20,9 @@ import pytest
 
 import fbsfast
 from fbsfast import io as fio
-from fbsfast.cli import main
+from fbsfast.app.cli import main
 from fbsfast.datasets import road_noise
-from fbsfast.jobs import JobError, load_job
+from fbsfast.app.jobs import JobError, load_job
 
 OUTS = ["B/mic:reri:S", "A/FRLI1:+X"]
 INS = ["A/ti_l:INP:+Z", "A/ti_l:INP:+RX"]
@@ -91,7 +91,7 @@ def test_a_2x2_job_equals_the_api_and_records_everything(tmp_path, capsys):
             frf = fio.read(run / f["path"])
             assert frf.outputs == tuple(OUTS) and frf.inputs == tuple(INS)
             assert np.array_equal(frf.data, ref)          # the same computation: identical
-            assert fbsfast.jobs.sha256_file(run / f["path"]) == f["sha256"]
+            assert fbsfast.app.jobs.sha256_file(run / f["path"]) == f["sha256"]
     # the variants differ from each other (the parameters are applied)
     r = results(run)
     assert not np.allclose(r["v0001"], r["v0002"]) and not np.allclose(r["v0001"], r["v0003"])
@@ -132,7 +132,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert main(["couple", str(job), "--out", str(full), "--quiet"]) == 0
     run = tmp_path / "killed"
     env = dict(os.environ, FBSFAST_JOB_THROTTLE="30")     # a long pause after each variant
-    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.cli", "couple", str(job), "--out", str(run), "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.app.cli", "couple", str(job), "--out", str(run), "--quiet"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
@@ -326,7 +326,7 @@ def test_info_and_report(tmp_path, capsys):
     assert (run / "report_1.png").stat().st_size > 1000 and (run / "report.html").stat().st_size > 500
     # the plot's legends hold each variant's parameter values, its axis the unit and dB reference
     from fbsfast import plots
-    from fbsfast.jobs.run import read_manifest
+    from fbsfast.app.jobs.run import read_manifest
     man = read_manifest(run)
     legends = [plots.variant_legend({k: v["params"][k] for k in sorted(v["params"])}, v["name"])
                for v in man["variants"]]
@@ -341,7 +341,7 @@ def test_info_and_report(tmp_path, capsys):
 def test_the_example_job_parses_and_names_real_connections():
     job = load_job(Path(__file__).parents[1] / "examples" / "roadnoise_job.toml")
     assert len(job.variants) == 6
-    fbsfast.jobs.preflight(job)                              # every label and parameter resolves
+    fbsfast.app.jobs.preflight(job)                              # every label and parameter resolves
 
 
 def test_job_errors_are_value_errors():
@@ -363,7 +363,7 @@ def test_default_run_directory_is_in_the_working_directory(tmp_path, monkeypatch
 
 
 def test_the_lock_is_removed_on_error_and_refuses_a_second_run(tmp_path, capsys):
-    from fbsfast.jobs.run import RunLock
+    from fbsfast.app.jobs.run import RunLock
 
     job = write_job(tmp_path)
     run = tmp_path / "run"
@@ -389,7 +389,7 @@ def test_the_lock_is_removed_on_ctrl_c(tmp_path):
     env = dict(os.environ, FBSFAST_JOB_THROTTLE="30")
     # a harness that starts the tests in the background has SIGINT ignored, and an ignored SIGINT is
     # inherited (Python then installs no KeyboardInterrupt handler): the child gets the default back
-    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.cli", "couple", str(job), "--out", str(run), "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.app.cli", "couple", str(job), "--out", str(run), "--quiet"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lock = run / ".fbsfast-run.lock"

@@ -24,9 +24,9 @@ import pytest
 import fbsfast
 from fbsfast import io as fio
 from fbsfast import tpa
-from fbsfast.cli import main
-from fbsfast.jobs import load_job
-from fbsfast.operating import Operating
+from fbsfast.app.cli import main
+from fbsfast.app.jobs import load_job
+from fbsfast.data.operating import Operating
 
 EXAMPLE = Path(__file__).parents[1] / "examples" / "tpa_job.toml"
 IFACE = [f"m{j}:{x}" for j in (1, 2) for x in ("+X", "+Y", "+Z")]
@@ -151,7 +151,7 @@ def test_the_example_job_equals_the_api(tmp_path, capsys):
                                                                 "transfer_body_b.contributions.json"]
     for v in man["variants"]:
         for f in v["files"]:
-            assert fbsfast.jobs.sha256_file(run / f["path"]) == f["sha256"]
+            assert fbsfast.app.jobs.sha256_file(run / f["path"]) == f["sha256"]
     s = man["variants"][0]["summary"]
     assert s["forces"] == 6 and s["indicators"] == 10 and s["validation"]["median_consistency"] > 0.999999
     assert not [p for p in run.iterdir() if p.name.endswith(".tmp")]
@@ -273,7 +273,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert main(["couple", str(job), "--out", str(full), "--quiet"]) == 0
     run = tmp_path / "killed"
     env = dict(os.environ, FBSFAST_JOB_THROTTLE="30")     # a long pause after each variant
-    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.cli", "couple", str(job), "--out", str(run), "--quiet"],
+    proc = subprocess.Popen([sys.executable, "-m", "fbsfast.app.cli", "couple", str(job), "--out", str(run), "--quiet"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
@@ -387,7 +387,7 @@ def test_the_example_job_parses_and_resolves(tmp_path):
     assert job.kind == "tpa" and job.names == ["forces", "new_body", "body_b"]
     write_data(tmp_path)
     shutil.copy(EXAMPLE, tmp_path / "tpa_job.toml")
-    fbsfast.jobs.preflight(load_job(tmp_path / "tpa_job.toml"))     # every file and label resolves
+    fbsfast.app.jobs.preflight(load_job(tmp_path / "tpa_job.toml"))     # every file and label resolves
 
 
 def test_the_documented_job_is_the_example():
@@ -403,7 +403,7 @@ def test_the_documented_job_is_the_example():
 def test_info_describes_operating_files(tmp_path, capsys):
     """`fbsfast info` on operating data (responses, identified forces)."""
     import fbsfast.io
-    from fbsfast.cli import main
+    from fbsfast.app.cli import main
 
     freq = np.linspace(1.0, 10.0, 5)
     op = fbsfast.Operating(freq, np.ones((5, 2, 3)), ["a:+X", "b:+Y"], ["r1", "r2", "r3"], quantity="force")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from fbsfast import FRF, Bushing
-from fbsfast.connectors import blocked_mount_stiffness, mount_stiffness
+from fbsfast.models.connectors import blocked_mount_stiffness, mount_stiffness
 from fbsfast.identities import acoustic_reciprocal, vibroacoustic_blocked
 from fbsfast.vpt import Channels, ForceCells, VirtualPoint
 

@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from fbsfast import MCKModel, ModalModel, ModalViscous, Structural
-from fbsfast.damping import Combined
+from fbsfast.models.damping import Combined
 from fbsfast.models import lattice
 
 FREQ = np.linspace(1.0, 120.0, 240)

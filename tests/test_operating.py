@@ -14,7 +14,7 @@ import pytest
 import pyuff
 
 import fbsfast.io as fio
-from fbsfast.operating import Operating
+from fbsfast.data.operating import Operating
 
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "files.md"
 CHANNELS = ["knuckle:+Z", "7:-Y", "mic:S"]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from fbsfast import MCKModel
-from fbsfast.cms import Component, Link, ModalCoupling
+from fbsfast.models.cms import Component, Link, ModalCoupling
 from fbsfast.correlation import target_function
 from fbsfast.datasets import road_noise
 from fbsfast.models import lattice
-from fbsfast.optimisation import optimise_connections
+from fbsfast.coupling.optimisation import optimise_connections
 from fbsfast import sensitivity as S
 
 TRUE = {"stiffness.J1": 2.0e5, "stiffness.J2": 6.0e4, "stiffness.J3": 1.5e5}

@@ -8,9 +8,9 @@ import importlib
 import numpy as np
 import pytest
 
-from fbsfast.operating import Operating
+from fbsfast.data.operating import Operating
 from fbsfast.datasets import BodyModification, OperatingRun, operating_run, road_noise
-from fbsfast.road import iso8608
+from fbsfast.models.road import iso8608
 
 roadnoise = importlib.import_module("fbsfast.datasets.roadnoise")
 

@@ -263,7 +263,7 @@ def test_identify_recovers_a_link_damper(ds):
 
 def test_sweep_repr_summarises():
     import numpy as np
-    from fbsfast.assembly.sensitivity import Sweep
+    from fbsfast.coupling.sensitivity import Sweep
 
     sw = Sweep(np.linspace(1, 500, 4096), np.zeros((3, 4096, 2, 1), complex), ("a:+X", "b:+X"), ("c:+X",), [{}] * 3)
     assert repr(sw) == "Sweep(3 variants, 4096 lines 1–500 Hz, 2 outputs × 1 inputs, receptance)"

@@ -11,7 +11,7 @@ import pytest
 
 import fbsfast
 from fbsfast.coupling import coupling_problem
-from fbsfast.options import solve_options
+from fbsfast.data.options import solve_options
 
 
 def _rng(seed: int) -> np.random.Generator:

@@ -12,7 +12,7 @@ import pytest
 import fbsfast
 from fbsfast import models
 from fbsfast import uncertainty as U
-from fbsfast.assembly import paths
+from fbsfast.coupling import paths
 from fbsfast.datasets import road_noise
 
 OUTS = ["B/mic:reri:S", "A/FRLI1:+X"]
@@ -648,7 +648,7 @@ def test_assembly_adjoints_read_the_blocks_in_place(ds):
     the gathered blocks and the coupling, on any thread count; a NaN names its label; a singular
     interface is refused, as for the gathered form."""
     from fbsfast import _core
-    from fbsfast.options import SolveOptions
+    from fbsfast.data.options import SolveOptions
 
     asm = _lines(ds, slice(40, 72))
     outs = OUTS + ["A/ti_l:INP:+Z"]

@@ -1,4 +1,4 @@
-"""``fbsfast.view3d``: one self-contained HTML file with the model's traces,
+"""``fbsfast.app.view3d``: one self-contained HTML file with the model's traces,
 and a headless browser renders it without a JavaScript error."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import pytest
 
 pytest.importorskip("plotly")
 
-from fbsfast import view3d
+from fbsfast.app import view3d
 from fbsfast.datasets import geometry
 from fbsfast.vpt import Channels, VirtualPoint
 

@@ -28,7 +28,7 @@ def run(bench: Bench) -> CaseResult:
     for s0 in range(0, nf, 128):      # partly reciprocal FRFs: H + 0.9 Hᵀ
         r = random_complex(rng, (min(nf, s0 + 128) - s0, n, n))
         np.add(r, 0.9 * r.transpose(0, 2, 1), out=H[s0:s0 + r.shape[0]])
-    bands = fbsfast.conditioning.line_bands(nb, nf)
+    bands = fbsfast.coupling.conditioning.line_bands(nb, nf)
     iu, ju = np.triu_indices(n, 1)
     th = bench.threads
 

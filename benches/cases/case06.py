@@ -28,7 +28,7 @@ def run(bench: Bench) -> CaseResult:
     H = np.empty((nf, n, n), dtype=np.complex128)
     for s0 in range(0, nf, 128):
         H[s0:s0 + 128] = random_complex(rng, (min(nf, s0 + 128) - s0, n, n))
-    bands = fbsfast.conditioning.line_bands(nb, nf)
+    bands = fbsfast.coupling.conditioning.line_bands(nb, nf)
     th = bench.threads
 
     def project(out, a, b, U):

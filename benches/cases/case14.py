@@ -32,7 +32,7 @@ def plate(nx: int, ny: int, name: str):
 
 
 def run(bench: Bench) -> CaseResult:
-    from fbsfast.cms import Component, Link, ModalCoupling
+    from fbsfast.models.cms import Component, Link, ModalCoupling
 
     nf = max(64, NF // bench.div)
     th = bench.threads

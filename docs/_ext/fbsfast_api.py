@@ -19,38 +19,48 @@ from pathlib import Path
 
 from sphinx.errors import ExtensionError
 
-# (public name, one line for the index) in reading order
+# (public name, one line for the index), layer by layer from the bottom (docs/architecture.md)
 MODULES = [
-    ("fbsfast.options", "the solve options as one validated object"),
-    ("fbsfast.info", "per-line information about a solve"),
+    # data
+    ("fbsfast.data", "labelled data and the options of a solve"),
+    ("fbsfast.data.frf", "labelled FRFs"),
+    ("fbsfast.data.operating", "operating data: labelled spectra and cross-spectral densities"),
+    ("fbsfast.data.dofs", "DoF labels"),
+    ("fbsfast.data.options", "the solve options as one validated object"),
+    ("fbsfast.data.info", "per-line information about a solve"),
+    ("fbsfast.weighting", "frequency-dependent channel weights for the VPT and the force inversion"),
+    ("fbsfast.data.bands", "band integrals and RMS of spectra"),
+    # io | linalg
+    ("fbsfast.io", "UFF 58, HDF5 and npz files"),
     ("fbsfast.linalg", "batched SVD, pseudo-inverse and the coupling kernel"),
-    ("fbsfast.coupling", "LM-FBS coupling and decoupling on arrays"),
-    ("fbsfast.frf", "labelled FRFs"),
-    ("fbsfast.dofs", "DoF labels"),
-    ("fbsfast.connectors", "rigid joints, springs, bushings and mounts"),
-    ("fbsfast.assembly", "assemblies of labelled substructures"),
-    ("fbsfast.assembly.paths", "transfer paths of the coupled model"),
+    # models
+    ("fbsfast.models", "models that produce FRFs"),
+    ("fbsfast.models.modal", "FRF synthesis from modes and from M, C, K"),
+    ("fbsfast.models.damping", "damping models"),
+    ("fbsfast.residual", "compensation of truncated modes"),
+    ("fbsfast.models.connectors", "rigid joints, springs, bushings and mounts"),
+    ("fbsfast.models.cms", "fictitious-mass modal coupling and Craig-Bampton"),
+    ("fbsfast.models.road", "random road input"),
+    ("fbsfast.models.examples", "small exact models"),
+    # coupling
+    ("fbsfast.coupling", "coupling: assemblies, LM-FBS and the studies of one coupled model"),
+    ("fbsfast.coupling.lmfbs", "LM-FBS coupling and decoupling on arrays"),
+    ("fbsfast.coupling.assembly", "assemblies of labelled substructures"),
+    ("fbsfast.coupling.paths", "transfer paths of the coupled model"),
     ("fbsfast.sensitivity", "connector variant sweeps and analytic sensitivities"),
     ("fbsfast.identification", "identification of connectors from a validation test"),
-    ("fbsfast.conditioning", "symmetrisation, smoothing, reciprocity checks, CMIF"),
-    ("fbsfast.diagnosis", "singular values of the interface problem, truncation advice"),
+    ("fbsfast.coupling.optimisation", "connection-stiffness optimisation"),
+    ("fbsfast.coupling.conditioning", "symmetrisation, smoothing, reciprocity checks, CMIF"),
+    ("fbsfast.coupling.diagnosis", "singular values of the interface problem, truncation advice"),
     ("fbsfast.vpt", "virtual point transformation"),
-    ("fbsfast.operating", "operating data: labelled spectra and cross-spectral densities"),
-    ("fbsfast.tpa", "component TPA: blocked forces from operating data, validation, transfer"),
-    ("fbsfast.weighting", "frequency-dependent channel weights for the VPT and the force inversion"),
-    ("fbsfast.uncertainty", "FRF errors propagated to coupled results and blocked forces; Monte Carlo"),
-    ("fbsfast.hybrid", "hybrid models: SEMM, leave-one-channel-out consistency, expansion, SEREP"),
-    ("fbsfast.modal", "FRF synthesis from modes and from M, C, K"),
-    ("fbsfast.damping", "damping models"),
-    ("fbsfast.residual", "compensation of truncated modes"),
     ("fbsfast.identities", "transmissibility and vibro-acoustic reciprocity identities"),
     ("fbsfast.correlation", "MAC, mode pair table, target function"),
-    ("fbsfast.cms", "fictitious-mass modal coupling and Craig-Bampton"),
-    ("fbsfast.road", "random road input"),
-    ("fbsfast.optimisation", "connection-stiffness optimisation"),
-    ("fbsfast.io", "UFF 58, HDF5 and npz files"),
+    # workflows
+    ("fbsfast.tpa", "component TPA: blocked forces from operating data, validation, transfer"),
+    ("fbsfast.hybrid", "hybrid models: SEMM, leave-one-channel-out consistency, expansion, SEREP"),
+    ("fbsfast.uncertainty", "FRF errors propagated to coupled results and blocked forces; Monte Carlo"),
+    # datasets
     ("fbsfast.datasets", "the generated road-noise vehicle"),
-    ("fbsfast.models", "small exact models"),
 ]
 
 

@@ -6,62 +6,133 @@ a numpy API: batched SVD and truncated pseudo-inverse, the coupling kernel
 ``Y − Y Bfᵀ (Bu Y Bfᵀ + Γ)⁺ Bu Y`` (eqs. 4.1–4.6), on frequency-first stacks
 ``(n_lines, rows, cols)`` of complex FRFs. Python never loops over lines.
 
-The layers, from the bottom:
+The layers, from the top; each imports only from the layers below it (an
+import-linter contract in ``pyproject.toml`` holds them, and
+``tests/test_layers.py`` checks that no module hides an import of its own
+package inside a function or closes an import circle):
 
+- :mod:`fbsfast.app` — the command line, batch jobs, demos, the 3-D view;
+- :mod:`fbsfast.datasets` — the generated road-noise vehicle;
+- workflows — :mod:`fbsfast.uncertainty` above :mod:`fbsfast.tpa` and
+  :mod:`fbsfast.hybrid`;
+- :mod:`fbsfast.coupling` — Assembly and its queries, LM-FBS, conditioning,
+  diagnosis, VPT, identities, correlation, sensitivity, identification,
+  optimisation;
+- :mod:`fbsfast.models` — modal and MCK models, damping, residuals,
+  connectors, CMS, road input, the small exact models;
+- :mod:`fbsfast.plots` — the figures (matplotlib imported when one is drawn);
+- :mod:`fbsfast.io` (files) beside :mod:`fbsfast.linalg` (batched SVD,
+  pseudo-inverse, the kernel);
+- :mod:`fbsfast.data` — FRF, Operating, DoF labels, SolveOptions, SolveInfo,
+  channel weights;
 - ``fbsfast._core`` — the compiled Rust core (``rust/fbsfast-py`` over
-  ``rust/fbsfast-core``);
-- numerics on arrays: :mod:`.options` (:class:`SolveOptions`), :mod:`.linalg`
-  (``svd``, ``pinv``, ``kernel``), :mod:`.coupling` (``lm_fbs``),
-  :mod:`.conditioning`, :mod:`.diagnosis`, :mod:`.modal`, :mod:`.vpt`;
-- labelled data: :mod:`.frf`, :mod:`.dofs`, :mod:`.connectors`, :mod:`.io`;
-- assemblies: :mod:`.assembly` (coupling, transfer paths, sensitivities,
-  identification);
-- applications: :mod:`.jobs` (``fbsfast couple``), :mod:`.datasets`,
-  :mod:`.demo`, :mod:`.cli`.
+  ``rust/fbsfast-core``).
+
+The public names below are re-exported here; the modules' old flat paths
+(``fbsfast.frf``, ``fbsfast.assembly``, ``fbsfast.jobs``, …) import for one
+release with a ``DeprecationWarning`` (:mod:`fbsfast.data._deprecation`).
 """
 
 import sys as _sys
 
 from ._core import NonFiniteError, __version__
-from .options import OptionError, SolveOptions
-from .assembly import Assembly, Connection, PathContributions, band_rms, couple, decouple
-from .conditioning import ReciprocityCheck, SmoothResult, bands_from_frequencies, cmif, reciprocity, smooth, symmetrise
-from .connectors import Bushing, Connector, Mount, Rigid, Spring, mount_stiffness
-from .coupling import lm_fbs, signed_boolean
-from .diagnosis import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
-from .frf import FRF
-from .damping import Damping, ModalViscous, Rayleigh, Structural
-from .modal import ComplexModalModel, MCKModel, ModalModel
-from . import residual  # noqa: E402  (truncated-mode compensation)
-from . import identities  # noqa: E402  (transmissibility and vibro-acoustic reciprocity identities)
+from .data import FRF, Operating, OptionError, SolveInfo, SolveOptions, band_rms, weighting
+from . import data
+from .data import _deprecation
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
-from . import correlation  # noqa: E402  (Ch. 5: MAC, mode pair table, target function)
-from . import models  # noqa: E402  (small exact models: chains, lattices, beams, frames)
-from .assembly import identification, sensitivity  # noqa: E402  (connector studies)
-from .assembly.identification import Identification, identify  # noqa: E402
-from . import vpt  # noqa: E402  (virtual points: rotations from translational sensors)
-from .vpt import VPT, Channels, VirtualPoint  # noqa: E402
-from .operating import Operating  # noqa: E402
-from . import tpa  # noqa: E402  (component TPA: blocked forces from operating data)
-from . import weighting  # noqa: E402  (frequency-dependent channel weights)
-from . import uncertainty  # noqa: E402  (confidence bands: FRF errors propagated, Monte Carlo)
-from . import hybrid  # noqa: E402  (hybrid models: SEMM, expansion, SEREP)
-from .info import SolveInfo
 from .linalg import SVDResult, kernel, pinv, svd
-from . import _deprecation  # noqa: E402
+from . import plots
+from . import models  # noqa: E402  (models; the small exact models' names re-exported)
+from .models import (
+    Bushing,
+    ComplexModalModel,
+    Connector,
+    Damping,
+    MCKModel,
+    ModalModel,
+    ModalViscous,
+    Mount,
+    Rayleigh,
+    Rigid,
+    Spring,
+    Structural,
+    mount_stiffness,
+    residual,
+)
+from . import coupling
+from .coupling import Assembly, Connection, PathContributions, couple, decouple, lm_fbs, signed_boolean
+from .coupling import correlation, identification, identities, sensitivity, vpt
+from .coupling.conditioning import (
+    ReciprocityCheck,
+    SmoothResult,
+    bands_from_frequencies,
+    cmif,
+    reciprocity,
+    smooth,
+    symmetrise,
+)
+from .coupling.diagnosis import Diagnostics, InterfaceDiagnostics, TruncationAdvice, diagnostics, interface_diagnostics
+from .coupling.identification import Identification, identify
+from .coupling.vpt import VPT, Channels, VirtualPoint
+from . import tpa  # noqa: E402  (component TPA: blocked forces from operating data)
+from . import hybrid  # noqa: E402  (hybrid models: SEMM, expansion, SEREP)
+from . import uncertainty  # noqa: E402  (confidence bands: FRF errors propagated, Monte Carlo)
+from . import datasets
+from . import app
 
-# the modules users import by their short names: ``import fbsfast.sensitivity``
-_sys.modules[__name__ + ".sensitivity"] = sensitivity
-_sys.modules[__name__ + ".identification"] = identification
-# renamed in 0.2 (the old names collided): importable for one release, with a warning
-_deprecation.alias_module(__name__ + ".reciprocal", identities)
-_deprecation.alias_module(__name__ + ".examples", models)
-_deprecation.alias_module(__name__ + ".diagnostics", _sys.modules[__name__ + ".diagnosis"])
+# the public modules users import by their short names (``import fbsfast.sensitivity``): no warning
+for _short, _module in {"sensitivity": sensitivity, "identification": identification, "identities": identities,
+                        "correlation": correlation, "vpt": vpt, "weighting": weighting, "residual": residual}.items():
+    _sys.modules[f"{__name__}.{_short}"] = _module
+
+# moved in 0.2 to the layered tree (old path -> new module): importable for one release, with a warning
+MOVED = {
+    "frf": "data.frf",
+    "dofs": "data.dofs",
+    "operating": "data.operating",
+    "options": "data.options",
+    "info": "data.info",
+    "modal": "models.modal",
+    "damping": "models.damping",
+    "connectors": "models.connectors",
+    "road": "models.road",
+    "cms": "models.cms",
+    "cms.components": "models.cms.components",
+    "cms.links": "models.cms.links",
+    "cms.craig_bampton": "models.cms.craig_bampton",
+    "cms.coupling": "models.cms.modal_coupling",
+    "conditioning": "coupling.conditioning",
+    "diagnosis": "coupling.diagnosis",
+    "optimisation": "coupling.optimisation",
+    "assembly": "coupling",
+    "assembly.core": "coupling.assembly",
+    "assembly.paths": "coupling.paths",
+    "assembly.sensitivity": "coupling.sensitivity",
+    "assembly.identification": "coupling.identification",
+    "cli": "app.cli",
+    "demo": "app.demo",
+    "demo_tpa": "app.demo_tpa",
+    "view3d": "app.view3d",
+    "jobs": "app.jobs",
+    "jobs.build": "app.jobs.build",
+    "jobs.executors": "app.jobs.executors",
+    "jobs.report": "app.jobs.report",
+    "jobs.run": "app.jobs.run",
+    "jobs.spec": "app.jobs.spec",
+    "jobs.tpa": "app.jobs.tpa",
+    # renamed in 0.2 (the old names collided)
+    "reciprocal": "coupling.identities",
+    "examples": "models.examples",
+    "diagnostics": "coupling.diagnosis",
+}
+_deprecation.alias_modules(__name__, MOVED)
 __getattr__ = _deprecation.renamed_attributes(__name__, {
+    **_deprecation.moved_attributes(__name__, MOVED, keep={"diagnostics", "reciprocal", "examples"}),
     "Reciprocity": ("fbsfast.ReciprocityCheck", lambda: ReciprocityCheck),
     "reciprocal": ("fbsfast.identities", lambda: identities),
     "examples": ("fbsfast.models", lambda: models),
 })
+del _short, _module
 
 __all__ = [
     "__version__",
@@ -106,6 +177,11 @@ __all__ = [
     "weighting",
     "uncertainty",
     "hybrid",
+    "data",
+    "plots",
+    "coupling",
+    "datasets",
+    "app",
     "svd",
     "pinv",
     "kernel",

@@ -13,9 +13,9 @@ from typing import Any, Literal, overload
 import numpy as np
 
 from . import _core
-from ._arrays import as_stack, resolve_threads
-from .info import SolveInfo
-from .options import NUMPY_RCOND, SolveOptions, solve_options
+from .data._arrays import as_stack, resolve_threads
+from .data.info import SolveInfo
+from .data.options import NUMPY_RCOND, SolveOptions, solve_options
 
 __all__ = ["svd", "pinv", "kernel", "SVDResult", "NUMPY_RCOND"]
 
@@ -113,7 +113,7 @@ def pinv(
         values per line).
     threads : int, optional
     options : SolveOptions, optional
-        All of the above as one object (:mod:`fbsfast.options`); the keyword
+        All of the above as one object (:mod:`fbsfast.data.options`); the keyword
         arguments given replace its fields. The pseudo-inverse is always the
         SVD one (``method`` is not used).
 

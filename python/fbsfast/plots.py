@@ -5,7 +5,7 @@ Every FRF magnitude is in dB with its reference, ``20 log10(|H| / 1 unit)``
 for an accelerance, ``Pa/N`` for a pressure (a scalar output ``NODE:S``),
 ``rad/N`` or ``/N·m`` for rotations and moments — the unit derived from the
 FRF's ``quantity`` and the direction of its output and input labels
-(:mod:`fbsfast.dofs`). Wherever a reference exists (the exact assembly, a
+(:mod:`fbsfast.data.dofs`). Wherever a reference exists (the exact assembly, a
 validation measurement) an error panel shows ``20 log10|H| − 20 log10|H_ref|``
 in dB under the curves. Singular values of the interface matrix are drawn
 by index (a legend for a few, a colour map with a colour bar for many) with
@@ -13,7 +13,7 @@ the truncation threshold, and a band is marked where a figure's metric uses
 one.
 
 Used by ``fbsfast demo``, ``fbsfast report`` and
-:meth:`fbsfast.assembly.Identification.plot`. matplotlib is imported lazily
+:meth:`fbsfast.coupling.Identification.plot`. matplotlib is imported lazily
 with the Agg backend (no display needed); every function returns the
 :class:`matplotlib.figure.Figure` — its axes carry the labels, so tests read
 them — and writes a PNG atomically when given ``path``.
@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from . import dofs
+from .data import dofs
+from .io import atomic_path
 
 __all__ = ["unit", "db_label", "to_db", "save", "frf_figure", "singular_values_figure", "path_figure",
            "variant_legend", "contributions_figure", "variants_figure", "identification_figure",
@@ -91,7 +92,6 @@ def save(fig: Any, path: Any, dpi: int = 110) -> None:
     """Write ``fig`` as a PNG atomically (a temporary file renamed when complete)."""
     from pathlib import Path
 
-    from .io import atomic_path
 
     with atomic_path(Path(path), overwrite=True) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
@@ -407,7 +407,7 @@ _SIGNAL = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s²", "for
 
 def signal_unit(quantity: str, label: str | None = None) -> str:
     """The unit of an operating channel: ``quantity`` of
-    :class:`~fbsfast.operating.Operating` and the channel's direction (a
+    :class:`~fbsfast.data.operating.Operating` and the channel's direction (a
     scalar ``:S`` is a pressure in Pa, a rotation an angle, a force on a
     rotation a moment)."""
     d = dofs.parse(label, "channel") if label is not None else None
@@ -459,7 +459,7 @@ def forces_figure(forces: Any, *, labels: Sequence[str] | None = None, reference
                   title: str | None = None, path: Any = None, close: bool = False) -> Any:
     """Identified force levels per line (dB re 1 N or N·m; mean power over
     cases, or the auto-spectrum) for a few force DoFs, against ``reference``
-    (an :class:`~fbsfast.operating.Operating` of the exact forces) with the
+    (an :class:`~fbsfast.data.operating.Operating` of the exact forces) with the
     error in dB underneath."""
     plt = _pyplot()
     op = forces.data

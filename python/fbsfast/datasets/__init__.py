@@ -1,16 +1,7 @@
 """Generated datasets with exact answers: :func:`road_noise` and its
 operating run (:func:`operating_run`, :meth:`RoadNoise.operating`)."""
 
-from .roadnoise import (
-    SIZES,
-    BodyModification,
-    Geometry,
-    OperatingRun,
-    RoadNoise,
-    geometry,
-    operating_run,
-    road_noise,
-)
+from .roadnoise import SIZES, BodyModification, Geometry, OperatingRun, RoadNoise, geometry, operating_run, road_noise
 
 __all__ = ["road_noise", "RoadNoise", "SIZES", "geometry", "Geometry", "operating_run", "OperatingRun",
            "BodyModification"]

@@ -48,11 +48,14 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..assembly import Assembly
-from ..connectors import Bushing, Connector, Spring
-from ..frf import FRF
-from ..modal import MCKModel, ModalModel
-from ..operating import Operating
+from ..coupling.assembly import Assembly
+from ..data.frf import FRF
+from ..data.operating import Operating
+from ..io import HDF5Writer, open_hdf5
+from ..models.connectors import Bushing, Connector, Spring
+from ..models.modal import MCKModel, ModalModel
+from ..models.road import iso8608
+from ..uncertainty import FRFUncertainty
 
 __all__ = ["road_noise", "RoadNoise", "SIZES", "geometry", "Geometry", "operating_run", "OperatingRun",
            "BodyModification"]
@@ -503,7 +506,6 @@ def road_noise(size: str = "S", seed: int = 0, noise: float = 0.0, *, path: Any 
 
 def _h1_body(frf: FRF, n_averages: int, snr_db: float, rng: np.random.Generator) -> dict[str, Any]:
     """An H1-like noisy body with its known variance model (see :func:`road_noise`)."""
-    from ..uncertainty import FRFUncertainty
 
     H = frf.data
     floor = 10 ** (-snr_db / 20) * np.sqrt(np.mean(np.abs(H) ** 2, axis=(0, 2), keepdims=True))  # (1, n_out, 1)
@@ -543,7 +545,6 @@ def _body_frf(mck: MCKModel, c_mic: np.ndarray, freq: np.ndarray, outputs: list[
     same factorisation, one more load column — the reciprocal measurement:
     body motion per volume velocity ``Q`` of a source at the microphone (it
     loads the panels with ``κ a V = −c V``, ``V = Q/(iω)``)."""
-    from ..io import HDF5Writer, open_hdf5
 
     dof_pos = {x: k for k, x in enumerate(mck.dofs)}
     idx_out = [dof_pos[x] for x in outputs]
@@ -828,7 +829,7 @@ def operating_run(ds: RoadNoise, n_cases: int = 8, road_class: str | float = "C"
 
     **Road and patch loads.** The road profile under each track has the
     ISO 8608 displacement PSD ``G(f)`` at ``speed``
-    (:func:`fbsfast.road.iso8608`); the left and right tracks are partially
+    (:func:`fbsfast.models.road.iso8608`); the left and right tracks are partially
     coherent, ``γ(f) = exp(−2 n t)`` with the wavenumber ``n = f/v`` and the
     track width ``t = 1.5 m``. The patch force is ``F_z = k_c z_L``
     (contact stiffness ``k_c = 2e5 N/m``, the road displacement imposed on
@@ -838,7 +839,7 @@ def operating_run(ds: RoadNoise, n_cases: int = 8, road_class: str | float = "C"
     ``√(G Δf)`` per line (seeded); ``patch_csd`` is the exact expected CSD
     per Hz. Only one (rear-left) wheel is modelled, so there is no
     front/rear time delay; where two axles are modelled,
-    :func:`fbsfast.road.track_frf` adds it (``e^{−iωτ}``, eq. 22 there).
+    :func:`fbsfast.models.road.track_frf` adds it (``e^{−iωτ}``, eq. 22 there).
 
     **Source, receiver, interface.** As in vehicle practice the source is
     the tyre, the suspension *and the connectors* (bushings and mounts); the
@@ -886,7 +887,6 @@ def operating_run(ds: RoadNoise, n_cases: int = 8, road_class: str | float = "C"
     -------
     OperatingRun
     """
-    from ..road import iso8608
 
     if ds.size == "XL":
         raise ValueError("ds: an operating run needs the body in memory; use size 'S', 'M' or 'L' (not 'XL')")

@@ -12,7 +12,7 @@ SDynPy objects            :func:`from_sdynpy`                    :func:`to_sdynp
 pyFBS array + tables      :func:`from_pyfbs`                     :func:`to_pyfbs`
 ========================  =====================================  ====================================
 
-Operating data (:class:`fbsfast.operating.Operating`: spectra or CSDs):
+Operating data (:class:`fbsfast.data.operating.Operating`: spectra or CSDs):
 
 ========================  =====================================  ====================================
 format                    read                                   write
@@ -42,8 +42,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..frf import FRF
-from ..operating import Operating
+import numpy as np
+
+from ..data.frf import FRF
+from ..data.operating import Operating
 from ._atomic import atomic_path
 from ._common import FileScan, as_path
 from .hdf5 import (
@@ -135,8 +137,6 @@ def scan(path: Any, **kwargs: Any) -> FileScan:
         return scan_uff(p, **kwargs)
     if kind == "npz":
         return scan_npz(p, **kwargs)
-    import numpy as np
-
     with open_hdf5(p, **kwargs) as lazy:
         present = np.ones(lazy.shape[1:], dtype=bool) if lazy.present is None else lazy.present.copy()
         return FileScan(str(p), "hdf5", lazy.outputs, lazy.inputs, lazy.freq, lazy.quantity, present,

@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import dofs
-from ..frf import FRF, QUANTITIES
-from ..operating import KINDS as OPERATING_KINDS
-from ..operating import QUANTITIES as OPERATING_QUANTITIES
-from ..operating import Operating
+from .._core import __version__
+from ..data import dofs
+from ..data.frf import FRF, QUANTITIES
+from ..data.operating import KINDS as OPERATING_KINDS
+from ..data.operating import QUANTITIES as OPERATING_QUANTITIES
+from ..data.operating import Operating
 
 #: what zipfile, zlib and numpy's npy reader raise on a damaged archive
 #: (NotImplementedError: a zip compression method or version zipfile cannot read)
@@ -31,10 +32,6 @@ OPERATING_FORMAT = "fbsfast-operating-1"
 
 
 def version() -> str:
-    try:
-        from .._core import __version__
-    except Exception:  # pragma: no cover - the compiled module is always there when installed
-        return "unknown"
     return str(__version__)
 
 
@@ -50,7 +47,7 @@ def as_frf(frf: Any) -> FRF:
 
 def as_operating(op: Any) -> Operating:
     if not isinstance(op, Operating):
-        raise TypeError(f"expected an fbsfast.operating.Operating, got {type(op).__name__}")
+        raise TypeError(f"expected an fbsfast.data.operating.Operating, got {type(op).__name__}")
     return op
 
 
@@ -65,7 +62,7 @@ def check_operating_meta(kind: Any, quantity: Any, where: str) -> tuple[str, str
 
 def make_operating(where: str, freq: Any, data: Any, channels: Sequence[str], cases: Sequence[str] | None,
                    kind: str, quantity: str) -> Operating:
-    """An :class:`~fbsfast.operating.Operating` from what a file holds; its
+    """An :class:`~fbsfast.data.operating.Operating` from what a file holds; its
     validation errors (shape, NaN, not Hermitian, labels) name the file."""
     kind, quantity = check_operating_meta(kind, quantity, where)
     try:

@@ -74,10 +74,10 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .. import dofs
-from .._arrays import as_array
-from ..frf import FRF, QUANTITIES
-from ..operating import Operating
+from ..data import dofs
+from ..data._arrays import as_array
+from ..data.frf import FRF, QUANTITIES
+from ..data.operating import Operating
 from ._atomic import AtomicPath, atomic_path, refuse_existing
 from ._common import (
     OPERATING_FORMAT,
@@ -753,7 +753,7 @@ _OP = "/operating/"
 
 
 def write_operating_hdf5(path: Any, op: Operating, *, dtype: Any = np.complex128, overwrite: bool = False) -> None:
-    """Write operating spectra or a CSD (:class:`~fbsfast.operating.Operating`)
+    """Write operating spectra or a CSD (:class:`~fbsfast.data.operating.Operating`)
     to the group ``/operating`` of a new HDF5 file, atomically.
 
     Layout (``format = "fbsfast-operating-1"``)::

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from ..frf import FRF
-from ..operating import Operating
+from ..data.frf import FRF
+from ..data.operating import Operating
 from ._atomic import atomic_path, refuse_existing
 from ._common import (
     CORRUPT_ZIP,

@@ -48,9 +48,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import dofs
-from .._tables import records
-from ..frf import FRF, QUANTITIES
+from ..data import dofs
+from ..data._tables import records
+from ..data.frf import FRF, QUANTITIES
 from ._atomic import atomic_path, refuse_existing
 from ._common import CORRUPT_ZIP, as_frf, as_path, check_quantity
 

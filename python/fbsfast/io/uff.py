@@ -118,10 +118,10 @@ from urllib.parse import quote, unquote
 import numpy as np
 import pyuff
 
-from .. import dofs
-from ..frf import FRF, QUANTITIES
-from ..operating import QUANTITIES as OPERATING_QUANTITIES
-from ..operating import Operating
+from ..data import dofs
+from ..data.frf import FRF, QUANTITIES
+from ..data.operating import QUANTITIES as OPERATING_QUANTITIES
+from ..data.operating import Operating
 from ._atomic import atomic_path, refuse_existing
 from ._common import (
     FileScan,

@@ -1,0 +1,136 @@
+"""Command line: ``fbsfast demo``, ``fbsfast couple`` (coupling and TPA jobs), ``fbsfast info``,
+``fbsfast report``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .. import _core
+from .._core import __version__
+from . import demo as coupling_demo
+from . import demo_tpa
+from .jobs import report as make_report
+from .jobs.executors import execute
+from .jobs.report import describe_file
+from .jobs.spec import JobError, load_job
+
+
+def demo(args: argparse.Namespace) -> int:
+    print_table, run, verdict = (demo_tpa.print_table, demo_tpa.run, demo_tpa.verdict) if args.tpa else (
+        coupling_demo.print_table, coupling_demo.run, coupling_demo.verdict)
+
+    r = run(args.size, args.out, seed=args.seed, noise=args.noise, plots=not args.no_plots,
+            progress=not args.quiet, tolerance_db=args.tolerance_db)
+    print_table(r)
+    pngs = sum(f.endswith(".png") for f in r["files"])
+    if args.tpa:
+        print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files)")
+        print(verdict(r))
+        return 0 if r["check"]["ok"] else 1
+    view = ", model_3d.html (3-D view)" if "model_3d.html" in r["files"] else ""
+    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files{view})")
+    print(verdict(r))
+    return 0 if r["check"]["ok"] else 1
+
+
+def couple(args: argparse.Namespace) -> int:
+
+    job = load_job(args.job)
+    # outputs land where the command runs, never next to the job file (which may sit in a source tree)
+    out = Path(args.out) if args.out else Path.cwd() / Path(job.path).stem
+    n = len(job.variants)
+    what = (f"TPA, forces + {n - 1} transfer{'s' if n != 2 else ''}" if job.kind == "tpa" else
+            f"{n} variant{'s' if n != 1 else ''}")
+    print(f"{job.name}: {what} -> {out} ({args.executor})")
+    failed = execute(job, out, resume=args.resume, force=args.force, threads=args.threads,
+                     executor=args.executor, scheduler=args.scheduler, progress=not args.quiet)
+    print(f"{n - failed} of {n} variants done, {failed} failed; manifest: {out / 'manifest.json'}")
+    return 0 if failed == 0 else 1
+
+
+def info(args: argparse.Namespace) -> int:
+
+    for f in args.files:
+        print(describe_file(f))
+    return 0
+
+
+def report(args: argparse.Namespace) -> int:
+
+    band = tuple(args.band) if args.band else None
+    files = make_report(args.run_dir, args.outputs, args.inputs, band)
+    print("written: " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+
+    parser = argparse.ArgumentParser(prog="fbsfast", description="Fast FRF based substructuring.")
+    parser.add_argument("--version", action="version", version=f"fbsfast {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("demo", help="couple a generated road-noise vehicle, compare with its exact assembly, "
+                                     "write plots and a report")
+    p.add_argument("--size", choices=["S", "M", "L"], default="S", help="dataset size (default S)")
+    p.add_argument("--out", default="fbsfast-demo", help="output folder (default ./fbsfast-demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise", type=float, default=0.0, help="measurement-like noise level (default 0)")
+    p.add_argument("--tolerance-db", type=float, default=3.0,
+                   help="with --noise: the worst dB error allowed after conditioning; with --tpa --noise: the "
+                        "median transfer error allowed at the targets (default 3 dB)")
+    p.add_argument("--tpa", action="store_true",
+                   help="component TPA instead: blocked forces in situ from an operating run, on-board validation, "
+                        "transfer to a modified body, path ranking, each against the exact answer")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG files")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=demo)
+
+    p = sub.add_parser("couple", help="run every variant of a TOML job file (resumable): a coupling study, or "
+                                       "with a [tpa] table blocked forces and their transfers")
+    p.add_argument("job", help="the job file (TOML); see examples/roadnoise_job.toml and examples/tpa_job.toml")
+    p.add_argument("--out", default=None,
+                   help="run directory (default: ./<job file name without .toml> in the current directory)")
+    p.add_argument("--resume", action="store_true", help="keep the variants whose files verify, run the rest")
+    p.add_argument("--force", action="store_true", help="start over in a directory that holds a run or results")
+    p.add_argument("--threads", type=int, default=None, help="fbsfast threads per coupling")
+    p.add_argument("--executor", choices=["local", "dask"], default="local")
+    p.add_argument("--scheduler", default=None,
+                   help="dask scheduler address (default with --executor dask: a LocalCluster)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=couple)
+
+    p = sub.add_parser("info", help="what an FRF file (UFF 58, HDF5, npz) holds")
+    p.add_argument("files", nargs="+")
+    p.set_defaults(func=info)
+
+    p = sub.add_parser("report", help="plots and a table of a run's variants (report.md, report.html); a TPA run: "
+                                       "its forces, validation and transfers")
+    p.add_argument("run_dir")
+    p.add_argument("--outputs", nargs="+", default=None, help="output labels to plot (default: the first two)")
+    p.add_argument("--inputs", nargs="+", default=None, help="input labels to plot (default: the first)")
+    p.add_argument("--band", nargs=2, type=float, default=None, metavar=("F_LO", "F_HI"),
+                   help="band of the RMS metric in Hz (default: every line)")
+    p.set_defaults(func=report)
+
+    args = parser.parse_args(argv)
+    if getattr(args, "noise", 0.0) < 0:
+        parser.error("--noise must be >= 0")
+
+    if getattr(args, "threads", None) is not None and not 1 <= args.threads <= _core.MAX_THREADS:
+        parser.error(f"--threads must be between 1 and {_core.MAX_THREADS}")
+    if args.command == "couple" and args.scheduler and args.executor != "dask":
+        parser.error("--scheduler needs --executor dask")
+
+    try:
+        return args.func(args)
+    except JobError as e:
+        print(f"fbsfast {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fbsfast {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,261 @@
+"""``fbsfast info`` and ``fbsfast report``: what a file holds, and plots and
+a table of a run's variants."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ... import io, plots
+from ...datasets import geometry
+from ...io import atomic_path
+from .. import view3d
+from .run import MANIFEST, read_manifest
+from .spec import JobError
+from .tpa import VALIDATION, load_forces, transfer_files
+
+__all__ = ["describe_file", "report", "tpa_report"]
+
+
+def describe_file(path: Any) -> str:
+    """What an FRF file holds: labels, lines, band, quantity."""
+
+    p = Path(path)
+    if not p.exists():
+        raise JobError(f"{p}: no such file")
+    try:
+        if p.suffix.lower() in (".h5", ".hdf5"):
+            with io.open_hdf5(p) as f:
+                freq, outs, ins, q, dtype = f.freq, f.outputs, f.inputs, f.quantity, str(f.dtype)
+        else:
+            f = io.read(p)
+            freq, outs, ins, q, dtype = f.freq, f.outputs, f.inputs, f.quantity, str(f.data.dtype)
+    except (ValueError, OSError) as e:
+        try:  # operating data (responses, identified forces) instead of an FRF
+            op = io.read_operating(p)
+        except (ValueError, OSError):
+            raise JobError(f"{p}: cannot read: {e}") from None
+        return _describe_operating(p, op)
+    df = np.diff(freq)
+    step = f"{df[0]:g} Hz" if df.size and np.allclose(df, df[0]) else "non-uniform"
+    show = lambda labels: ", ".join(labels[:8]) + (f", … ({len(labels)} in all)" if len(labels) > 8 else "")  # noqa: E731
+    return "\n".join([
+        f"{p}: {q}, {dtype}",
+        f"  lines:   {freq.size}, {freq[0]:g} – {freq[-1]:g} Hz, step {step}",
+        f"  outputs: {len(outs)}: {show(list(outs))}",
+        f"  inputs:  {len(ins)}: {show(list(ins))}",
+    ])
+
+
+def _describe_operating(p: Path, op: Any) -> str:
+    cases = ", ".join(op.cases[:4]) + (", …" if op.n_cases > 4 else "")
+    what = "CSD" if op.is_csd else f"spectra, {op.n_cases} cases ({cases})"
+    show = ", ".join(op.channels[:8]) + (f", … ({op.n_channels} in all)" if op.n_channels > 8 else "")
+    return "\n".join([
+        f"{p}: operating data, {what}, {op.quantity}, {op.data.dtype}",
+        f"  lines:    {op.n_lines}, {op.freq[0]:g} – {op.freq[-1]:g} Hz",
+        f"  channels: {op.n_channels}: {show}",
+    ])
+
+
+def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | None = None,
+           band: tuple[float, float] | None = None) -> list[Path]:
+    """Plots of chosen FRFs across the variants of a run, overlaid, and a
+    table of the variant parameters with the band RMS of each chosen FRF
+    (dB) and the worst interface condition number: ``report.md`` and
+    ``report.html`` in the run directory. Returns the files written."""
+    import html as _html
+
+
+    d = Path(run_dir)
+    mpath = d / MANIFEST
+    if not mpath.exists():
+        raise JobError(f"{d}: no {MANIFEST}: not a run directory of fbsfast couple")
+    try:
+        man = read_manifest(d)
+    except ValueError as e:
+        raise JobError(f"{mpath}: not valid JSON: {e}") from None
+    done = [v for v in man.get("variants", []) if v.get("status") == "done" and v.get("files")]
+    if not done:
+        raise JobError(f"{d}: no finished variant to report")
+    if man.get("kind") == "tpa":
+        return tpa_report(d, man)
+    frfs = {}
+    for v in done:
+        f = sorted(v["files"], key=lambda f: ["hdf5", "npz", "uff"].index(f["format"]))[0]
+        try:
+            frfs[v["name"]] = io.read(d / f["path"])
+        except (ValueError, OSError) as e:
+            raise JobError(f"{d / f['path']}: cannot read: {e}") from None
+    first = next(iter(frfs.values()))
+    outs = outputs or list(first.outputs[:2])
+    ins = inputs or list(first.inputs[:1])
+    pairs = [(o, i) for o in outs for i in ins]
+    for o, i in pairs:
+        if o not in first.outputs or i not in first.inputs:
+            raise JobError(f"{d}: the results have no FRF {o} / {i} "
+                           f"(outputs {list(first.outputs)[:6]}…, inputs {list(first.inputs)})")
+    freq = first.freq
+    sel = np.ones(freq.size, bool) if band is None else (freq >= band[0]) & (freq <= band[1])
+
+    written: list[Path] = []
+    images = []
+    keys = sorted({k for v in done for k in v["params"]})
+    legends = {v["name"]: plots.variant_legend({k: v["params"][k] for k in keys if k in v["params"]}, v["name"])
+               for v in done}
+    for k, (o, i) in enumerate(pairs):
+        curves = {legends[name]: frf.data[:, frf.outputs.index(o), frf.inputs.index(i)] for name, frf in frfs.items()}
+        img = d / f"report_{k + 1}.png"
+        plots.variants_figure(freq, curves, quantity=first.quantity, output=o, input=i, band=band, path=img,
+                              close=True)
+        images.append((img.name, f"{o} / {i}"))
+        written.append(img)
+    view = _model_view(d, man, outs, ins)
+    if view is not None:
+        images.append((view.name, "3-D view of the model"))
+        written.append(view)
+    head = ["variant", *keys, *[f"RMS {o}/{i} [dB]" for o, i in pairs], "max cond", "truncated lines", "time [s]"]
+    rows = []
+    for v in done:
+        frf = frfs[v["name"]]
+        rms = []
+        for o, i in pairs:
+            h = frf.data[sel, frf.outputs.index(o), frf.inputs.index(i)]
+            rms.append(f"{20 * np.log10(np.sqrt(np.mean(np.abs(h) ** 2))):.2f}")
+        c = v.get("cond") or {}
+        rows.append([v["name"], *[str(v["params"].get(k, "")) for k in keys], *rms,
+                     f"{c['max']:.3g}" if c.get("max") is not None else "—", str(c.get("truncated_lines", "—")),
+                     f"{v.get('seconds', 0):.2f}"])
+    failed = [v for v in man["variants"] if v.get("status") == "failed"]
+    title = f"fbsfast run: {man.get('job', {}).get('name', d.name)}"
+    md = [f"# {title}", "", f"Job `{man['job'].get('path')}` (sha256 {man['job'].get('sha256', '')[:12]}…), "
+          f"fbsfast {man.get('fbsfast')}, {len(done)} variants done, {len(failed)} failed"
+          + (f", band {band[0]:g}–{band[1]:g} Hz" if band else "") + ".", "",
+          "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    md.append("")
+    for v in failed:
+        md.append(f"- **{v['name']} failed** {v['params']}: {v.get('error')}")
+    md += ["", *[f"![{cap}]({name})" if name.endswith(".png") else f"[{cap}]({name})" for name, cap in images], ""]
+    h = [f"<!doctype html><meta charset='utf-8'><title>{_html.escape(title)}</title>",
+         f"<h1>{_html.escape(title)}</h1><p>{_html.escape(md[2])}</p><table border=1 cellpadding=4>",
+         "<tr>" + "".join(f"<th>{_html.escape(x)}</th>" for x in head) + "</tr>"]
+    h += ["<tr>" + "".join(f"<td>{_html.escape(x)}</td>" for x in r) + "</tr>" for r in rows]
+    h.append("</table>")
+    h += [f"<p><b>{_html.escape(v['name'])} failed</b>: {_html.escape(str(v.get('error')))}</p>" for v in failed]
+    h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" if name.endswith(".png") else
+          f"<h3><a href='{name}'>{_html.escape(cap)}</a></h3>" for name, cap in images]
+    for name, text in (("report.md", "\n".join(md)), ("report.html", "\n".join(h) + "\n")):
+        with atomic_path(d / name, overwrite=True) as tmp:
+            Path(tmp).write_text(text, encoding="utf-8")
+        written.append(d / name)
+    return written
+
+
+def _model_view(d: Path, man: dict[str, Any], outputs: list[str], inputs: list[str]) -> Path | None:
+    """``model_3d.html`` for a run of the generated road-noise vehicle (the
+    only data whose geometry fbsfast knows): the plotted outputs as channels,
+    the inputs as impacts, the connections. None without plotly or geometry."""
+    import tomllib
+
+    job_path = Path(man.get("job", {}).get("path", ""))
+    try:
+        spec = tomllib.loads(job_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    ds = spec.get("dataset")
+    if not isinstance(ds, dict) or ds.get("generator", "road_noise") != "road_noise":
+        return None
+    try:
+        g = geometry(str(ds.get("size", "S")))
+        path = d / "model_3d.html"
+        view3d.roadnoise_view(g, path, outputs=[o for o in outputs if _has(g, o)],
+                              inputs=[i for i in inputs if _has(g, i)],
+                              title=f"{man.get('job', {}).get('name', d.name)}: channels, impacts, connections")
+    except ImportError:
+        return None
+    return path
+
+
+def _has(g: Any, label: str) -> bool:
+    try:
+        g.position(label)
+    except ValueError:
+        return False
+    return True
+
+
+def tpa_report(d: Path, man: dict[str, Any]) -> list[Path]:
+    """``report.md``, ``report.html`` and ``report_1.png`` (the inversion per
+    line) of a TPA run: the forces and their validation, per band, and per
+    transfer the band RMS of each target and its largest paths."""
+    import html as _html
+    import json
+
+
+    variants = man.get("variants", [])
+    forces = variants[0] if variants else {}
+    title = f"fbsfast TPA run: {man.get('job', {}).get('name', d.name)}"
+    transfers = variants[1:]
+    n_done = sum(v.get("status") == "done" for v in transfers)
+    md = [f"# {title}", "", f"Job `{man['job'].get('path')}` (sha256 {man['job'].get('sha256', '')[:12]}…), "
+          f"fbsfast {man.get('fbsfast')}; forces {forces.get('status')}, {n_done} of {len(transfers)} transfers "
+          f"done.", ""]
+    written: list[Path] = []
+    images = []
+    s = forces.get("summary") or {}
+    if forces.get("status") == "done":
+        c = s.get("cond") or {}
+        v = s.get("validation") or {}
+        md += ["## Blocked forces", "",
+               "| lines | forces | indicators | kind | method / choice | median cond | max cond | median level error "
+               "[dB] | median consistency |", "|" + "---|" * 9,
+               f"| {s.get('lines')} | {s.get('forces')} | {s.get('indicators')} | {s.get('kind')} | "
+               f"{s.get('method')} / {s.get('choice')} | {_num(c.get('median'))} | {_num(c.get('max'))} | "
+               f"{_num(v.get('median_abs_level_error_db'))} | {_num(v.get('median_consistency'))} |", ""]
+        if (d / VALIDATION).exists():
+            val = json.loads((d / VALIDATION).read_text(encoding="utf-8"))
+            centres = val["bands"]["centres_hz"]
+            md += ["Level error per band [dB] (predicted / measured at the validation channels):", "",
+                   "| channel | " + " | ".join(f"{x:g} Hz" for x in centres) + " |", "|" + "---|" * (len(centres) + 1)]
+            md += [f"| {ch} | " + " | ".join(_num(x) for x in errs) + " |"
+                   for ch, errs in val["bands"]["level_error_db"].items()]
+            md.append("")
+        try:
+            img = d / "report_1.png"
+            plots.inversion_figure(load_forces(d).info, title="the inversion per line", path=img, close=True)
+            images.append((img.name, "the inversion per line"))
+            written.append(img)
+        except (ImportError, JobError):
+            pass
+    elif forces:
+        md += [f"- **forces failed**: {forces.get('error')}", ""]
+    if transfers:
+        md += ["## Transfers", "", "| transfer | target | RMS | largest paths (share of the band power) |",
+               "|---|---|---|---|"]
+        for t in transfers:
+            if t.get("status") != "done":
+                md.append(f"| {t['name']} | — | — | {t.get('status')}: {t.get('error') or ''} |")
+                continue
+            ranking = json.loads((d / transfer_files(t["name"])[1]).read_text(encoding="utf-8"))["ranking"]
+            rms = (t.get("summary") or {}).get("rms", {})
+            for target, r in ranking.items():
+                top = ", ".join(f"{n} {100 * share:.0f} %" for n, share in r["dof"][:3])
+                md.append(f"| {t['name']} | {target} | {_num(rms.get(target))} | {top} |")
+        md.append("")
+    md += [f"![{cap}]({name})" for name, cap in images] + [""]
+    body = "\n".join(md)
+    h = [f"<!doctype html><meta charset='utf-8'><title>{_html.escape(title)}</title>",
+         f"<pre>{_html.escape(body)}</pre>"]
+    h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" for name, cap in images]
+    for name, text in (("report.md", body), ("report.html", "\n".join(h) + "\n")):
+        with atomic_path(d / name, overwrite=True) as tmp:
+            Path(tmp).write_text(text, encoding="utf-8")
+        written.append(d / name)
+    return written
+
+
+def _num(x: Any) -> str:
+    return "—" if x is None else f"{x:.3g}"

@@ -1,0 +1,43 @@
+"""Models that produce FRFs: the layer above the data and the files.
+
+- :mod:`.modal` — :class:`ModalModel`, :class:`ComplexModalModel` and
+  :class:`MCKModel`: FRF synthesis from modes and from M, C, K (eqs. 4.40–4.43);
+- :mod:`.damping` — damping models; :mod:`.residual` — compensation of
+  truncated modes (eqs. 4.44–4.55);
+- :mod:`.connectors` — rigid joints, springs, bushings and mounts (eq. 4.57);
+- :mod:`.cms` — fictitious-mass modal coupling and Craig–Bampton (Ch. 2.5);
+- :mod:`.road` — random road input (ISO 8608);
+- :mod:`.examples` — small built-in models with exact coupled answers
+  (chains, lattices, beams, frames): their names are re-exported here, so
+  ``fbsfast.models.two_chains`` keeps working.
+"""
+
+from . import cms, connectors, damping, examples, modal, residual, road
+from .connectors import Bushing, Connector, Mount, Rigid, Spring, mount_stiffness
+from .damping import Damping, ModalViscous, Rayleigh, Structural
+from .examples import (
+    TwoChains,
+    TwoLattices,
+    Vehicle,
+    beam,
+    chain,
+    dynamic_stiffness,
+    frame,
+    lattice,
+    primal_assembly,
+    receptance,
+    two_chains,
+    two_lattices,
+    vehicle,
+)
+from .modal import ComplexModalModel, MCKModel, ModalModel
+
+__all__ = [
+    # the small exact models (fbsfast.models.examples)
+    "chain", "dynamic_stiffness", "receptance", "TwoChains", "two_chains", "lattice", "primal_assembly",
+    "TwoLattices", "two_lattices", "beam", "frame", "Vehicle", "vehicle",
+    # models and their parts
+    "ModalModel", "ComplexModalModel", "MCKModel", "Damping", "ModalViscous", "Rayleigh", "Structural",
+    "Connector", "Rigid", "Spring", "Bushing", "Mount", "mount_stiffness",
+    "modal", "damping", "residual", "connectors", "cms", "road", "examples",
+]

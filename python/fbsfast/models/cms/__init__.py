@@ -1,0 +1,22 @@
+"""Component mode synthesis that feeds FBS and sensitivity studies.
+
+- :mod:`~fbsfast.models.cms.components`, :mod:`~fbsfast.models.cms.links`,
+  :mod:`~fbsfast.models.cms.modal_coupling` — fictitious-mass modal coupling
+  (eqs. 1–21, 27 of the vehicle-sensitivity paper, "Sensitivity of Vehicle
+  System Vibrations to Subsystem Structural Variations"): components' normal modes computed with
+  masses loading their interfaces, coupled through soft, structural and rigid
+  links; the coupled modes and FRFs, and their sensitivities to link
+  stiffness, loss factor, damper and mass and to component natural
+  frequencies, from one LU per line;
+- :mod:`~fbsfast.models.cms.craig_bampton` — Craig–Bampton reduction (Ch. 2.5):
+  boundary DoFs plus fixed-interface modes, the reduced model's FRFs usable
+  in :class:`~fbsfast.Assembly`.
+"""
+
+from .components import Component, fictitious_mass_matrix
+from .craig_bampton import CraigBampton, craig_bampton
+from .links import LINK_PARAMETERS, Link
+from .modal_coupling import CoupledModes, ModalCoupling
+
+__all__ = ["Component", "fictitious_mass_matrix", "Link", "LINK_PARAMETERS", "ModalCoupling", "CoupledModes",
+           "CraigBampton", "craig_bampton"]

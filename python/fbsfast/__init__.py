@@ -41,7 +41,7 @@ from . import data
 from .data import _deprecation
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
 from .linalg import SVDResult, kernel, pinv, svd
-from . import plots
+from . import plots as plots  # the figures (no API page: drawn by the objects' .plot methods)
 from . import models  # noqa: E402  (models; the small exact models' names re-exported)
 from .models import (
     Bushing,
@@ -78,7 +78,7 @@ from . import tpa  # noqa: E402  (component TPA: blocked forces from operating d
 from . import hybrid  # noqa: E402  (hybrid models: SEMM, expansion, SEREP)
 from . import uncertainty  # noqa: E402  (confidence bands: FRF errors propagated, Monte Carlo)
 from . import datasets
-from . import app
+from . import app as app  # the command line, jobs, demos (below nothing)
 
 # the public modules users import by their short names (``import fbsfast.sensitivity``): no warning
 for _short, _module in {"sensitivity": sensitivity, "identification": identification, "identities": identities,
@@ -178,10 +178,8 @@ __all__ = [
     "uncertainty",
     "hybrid",
     "data",
-    "plots",
     "coupling",
     "datasets",
-    "app",
     "svd",
     "pinv",
     "kernel",

@@ -39,50 +39,40 @@ def _dataset(ds_spec: dict[str, Any]) -> Any:
     return cached(("road_noise", size, seed, noise), lambda: road_noise(size, seed=seed, noise=noise))
 
 
-def _read_file(path: Path, where: str) -> Any:
+def _cached_read(kind: str, path: Path, where: str, read: Callable[[Path], Any]) -> Any:
+    """``read(path)`` once per file version (its mtime and size key the cache); a
+    missing or unreadable file is a :class:`JobError` naming the key ``where``."""
 
     def load():
         if not path.exists():
             raise JobError(f"{where}: file {str(path)!r} does not exist")
         try:
-            if path.suffix.lower() in (".h5", ".hdf5"):
-                return io.open_hdf5(path)           # read lazily, chunk by chunk
-            return io.read(path)
+            return read(path)
         except (ValueError, OSError) as e:
             raise JobError(f"{where}: cannot read {str(path)!r}: {e}") from None
 
     st = path.stat() if path.exists() else None
-    return cached(("file", str(path), st.st_mtime_ns if st else 0, st.st_size if st else 0), load)
+    return cached((kind, str(path), st.st_mtime_ns if st else 0, st.st_size if st else 0), load)
+
+
+def _read_any(path: Path) -> Any:
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        return io.open_hdf5(path)           # read lazily, chunk by chunk
+    return io.read(path)
+
+
+def _read_file(path: Path, where: str) -> Any:
+    return _cached_read("file", path, where, _read_any)
 
 
 def read_frf(path: Path, where: str) -> Any:
     """A whole :class:`~fbsfast.FRF` file in memory (any format; cached)."""
-
-    def load():
-        if not path.exists():
-            raise JobError(f"{where}: file {str(path)!r} does not exist")
-        try:
-            return io.read(path)
-        except (ValueError, OSError) as e:
-            raise JobError(f"{where}: cannot read {str(path)!r}: {e}") from None
-
-    st = path.stat() if path.exists() else None
-    return cached(("frf", str(path), st.st_mtime_ns if st else 0, st.st_size if st else 0), load)
+    return _cached_read("frf", path, where, io.read)
 
 
 def read_responses(path: Path, where: str) -> Any:
     """An operating file (:func:`fbsfast.io.read_operating`: spectra or a CSD; cached)."""
-
-    def load():
-        if not path.exists():
-            raise JobError(f"{where}: file {str(path)!r} does not exist")
-        try:
-            return io.read_operating(path)
-        except (ValueError, OSError) as e:
-            raise JobError(f"{where}: cannot read {str(path)!r}: {e}") from None
-
-    st = path.stat() if path.exists() else None
-    return cached(("operating", str(path), st.st_mtime_ns if st else 0, st.st_size if st else 0), load)
+    return _cached_read("operating", path, where, io.read_operating)
 
 
 def _bushing_file(path: Path, where: str, freq: np.ndarray) -> Any:

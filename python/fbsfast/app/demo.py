@@ -525,11 +525,20 @@ def print_table(r: dict) -> None:
     print(f"largest per-line relative error against the exact assembly: {r['max_rel_err']:.1e}")
     if r["noise"] > 0:
         print(f"\nnoise {r['noise']:g}: each conditioning step against the exact answer")
-        widths = [max(len(h), *(len(row[c]) for row in step_rows(r))) for c, h in enumerate(STEP_HEAD)]
-        print("  ".join(h.ljust(w) if c == 0 else h.rjust(w) for c, (h, w) in enumerate(zip(STEP_HEAD, widths))))
-        for row in step_rows(r):
-            print("  ".join(x.ljust(w) if c == 0 else x.rjust(w) for c, (x, w) in enumerate(zip(row, widths))))
+        print_rows(STEP_HEAD, step_rows(r))
     print(f"\ncheck: {r['check']['tolerance']}")
+
+
+def print_rows(head: list[str], rows: list[list[str]], rule: bool = False) -> None:
+    """A text table: the first column left-aligned, the others right-aligned;
+    ``rule``: a line of dashes under the head."""
+    widths = [max(len(h), *(len(row[c]) for row in rows)) for c, h in enumerate(head)]
+    line = "  ".join(h.ljust(w) if c == 0 else h.rjust(w) for c, (h, w) in enumerate(zip(head, widths)))
+    print(line)
+    if rule:
+        print("-" * len(line))
+    for row in rows:
+        print("  ".join(x.ljust(w) if c == 0 else x.rjust(w) for c, (x, w) in enumerate(zip(row, widths))))
 
 
 def verdict(r: dict) -> str:

@@ -49,7 +49,7 @@ from ..data.operating import Operating
 from ..datasets import road_noise
 from ..io import atomic_path
 from ..tpa import Validation
-from .demo import TOLERANCE_DB
+from .demo import TOLERANCE_DB, print_rows, verdict
 
 __all__ = ["run", "print_table", "verdict", "band_edges", "level_db", "NOISELESS_DB", "TOLERANCE_DB", "MIC",
            "N_BANDS", "N_CASES", "RANKING_BAND"]
@@ -443,32 +443,14 @@ def _report(out: Path, r: dict) -> None:
     _write_text(out / "report.html", "\n".join(page) + "\n")
 
 
-def _print_rows(head: list[str], rows: list[list[str]]) -> None:
-    widths = [max(len(h), *(len(row[c]) for row in rows)) for c, h in enumerate(head)]
-    line = "  ".join(h.ljust(w) if c == 0 else h.rjust(w) for c, (h, w) in enumerate(zip(head, widths)))
-    print(line)
-    print("-" * len(line))
-    for row in rows:
-        print("  ".join(x.ljust(w) if c == 0 else x.rjust(w) for c, (x, w) in enumerate(zip(row, widths))))
-
-
 def print_table(r: dict) -> None:
     """The demo's tables on stdout: the figures, the bands, the ranking, the times."""
     print(f"fbsfast {r['fbsfast']} demo --tpa — road-noise dataset {r['size']}: {_head(r)}\n")
-    _print_rows(["quantity", "value"], figure_rows(r))
+    print_rows(["quantity", "value"], figure_rows(r), rule=True)
     print()
-    _print_rows(BAND_HEAD, band_rows(r))
+    print_rows(BAND_HEAD, band_rows(r), rule=True)
     top = ", ".join(f"{n} {s:.0%} (exact {x:.0%})" for n, s, _, x in r["ranking"][:3])
     lo, hi = r["ranking_band"]
     print(f"\npath ranking at {MIC} on B′, {lo:g}–{hi:g} Hz: {top}")
     print(f"time of each step: {_step_times(r)}")
     print(f"\ncheck: {r['check']['tolerance']}")
-
-
-def verdict(r: dict) -> str:
-    """``"OK: …"`` when the stated tolerance holds, else what failed, why
-    and what to do (never the word OK)."""
-    c = r["check"]
-    if c["ok"]:
-        return f"OK: {c['text']}"
-    return ("FAILED: " if r["noise"] == 0 else "TOLERANCE NOT MET: ") + c["text"]

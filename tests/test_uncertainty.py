@@ -248,7 +248,7 @@ def test_a_relative_model_is_lazy_and_propagates_as_its_variance(ds, monkeypatch
     assert np.allclose(a.std, b.std, rtol=1e-12, atol=0)
     assert np.array_equal(lazy.variance, eager.variance) and not lazy.variance.flags.writeable
     # the line chunks and the sorted-row views do not change the result (one line per chunk)
-    monkeypatch.setattr(U, "CHUNK_BYTES", 1)
+    monkeypatch.setattr("fbsfast.uncertainty._frf_uncertainty.CHUNK_BYTES", 1)   # where the moments read it
     c = U.propagate(asm, OUTS, INS, {"B": lazy})
     assert np.allclose(c.std, a.std, rtol=1e-12, atol=0)
     assert not np.any(a.std == 0)

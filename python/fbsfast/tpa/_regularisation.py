@@ -1,0 +1,245 @@
+"""How each line's pseudo-inverse is regularised: the options
+(:class:`Regularisation`), the one judge of an identification's keywords
+(:func:`regularisation`) and the choice of one parameter per band."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..data._arrays import resolve_threads
+
+METHODS = ("pinv", "tsvd", "tikhonov")
+CHOICES = ("gcv", "lcurve", "discrepancy", "fixed")
+#: the Tikhonov grid of a band choice starts here (λ / σ_max)
+BAND_GRID_MIN = 1e-10
+
+
+@dataclass(frozen=True)
+class Regularisation:
+    """How each line's pseudo-inverse is regularised; validated once.
+
+    Parameters
+    ----------
+    method : {"pinv", "tsvd", "tikhonov"}
+        ``"pinv"``: numpy's ``pinv`` (singular values above ``rcond·σ_max``);
+        ``"tsvd"``: keep the ``r`` largest singular values; ``"tikhonov"``:
+        minimise ``‖H f − u‖² + λ²‖f‖²`` (filter factors ``σ²/(σ² + λ²)``).
+    choice : {"gcv", "lcurve", "discrepancy", "fixed"}, optional
+        How ``r`` or ``λ`` is found per line: generalised cross-validation
+        (default), the L-curve corner, the discrepancy principle (needs the
+        noise level), or given (``"fixed"``, implied by a given parameter).
+    rcond : float
+        ``method="pinv"``'s relative cut-off (numpy's default 1e-15).
+    tau : float
+        Discrepancy safety factor: the residual may reach ``τ ‖noise‖``.
+    bands : int or sequence of float, optional
+        Choose one parameter per band instead of per line: an int is lines
+        per band, a sequence the band edges in Hz. The band's criterion is
+        the sum of its lines' (GCV) or of their curves (L-curve,
+        discrepancy); ``λ`` is shared relative to each line's ``σ_max``.
+    grid_min, grid_points : float, int
+        The Tikhonov search: ``grid_points`` values of ``λ`` log-spaced up
+        to ``σ_max``, from ``grid_min·σ_max`` (0: four decades below the
+        line's smallest singular value; bands: 1e-10).
+    threads : int, optional
+        Worker threads (default all cores, ``FBSFAST_NUM_THREADS``).
+    """
+
+    method: str = "pinv"
+    choice: str | None = None
+    rcond: float = 1e-15
+    tau: float = 1.0
+    bands: Any = None
+    grid_min: float = 0.0
+    grid_points: int = 200
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.choice is not None and self.choice not in CHOICES:
+            raise ValueError(f"choice must be one of {CHOICES} or None, got {self.choice!r}")
+        if self.method == "pinv" and self.choice not in (None, "fixed"):
+            raise ValueError(f"method='pinv' has no parameter to choose (choice={self.choice!r}): use "
+                             "method='tsvd' or 'tikhonov'")
+        for name in ("rcond", "tau", "grid_min"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) \
+                    or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.grid_min >= 1:
+            raise ValueError(f"grid_min must be < 1 (a fraction of sigma_max), got {self.grid_min!r}")
+        if isinstance(self.grid_points, bool) or not isinstance(self.grid_points, (int, np.integer)) \
+                or self.grid_points < 2:
+            raise ValueError(f"grid_points must be an integer >= 2, got {self.grid_points!r}")
+        if self.bands is not None:
+            b = self.bands
+            if isinstance(b, (int, np.integer)) and not isinstance(b, bool):
+                if b < 1:
+                    raise ValueError(f"bands as lines per band must be >= 1, got {b!r}")
+            else:
+                e = np.asarray(b, dtype=float)
+                if e.ndim != 1 or e.size < 2 or not np.all(np.isfinite(e)) or np.any(np.diff(e) <= 0):
+                    raise ValueError("bands must be lines per band (int) or increasing band edges in Hz")
+                object.__setattr__(self, "bands", tuple(float(x) for x in e))
+            if self.method == "pinv":
+                raise ValueError("bands choose a parameter per band: use method='tsvd' or 'tikhonov'")
+        resolve_threads(self.threads)
+
+    @property
+    def resolved_choice(self) -> str:
+        """The choice in effect (``"fixed"`` for ``pinv``)."""
+        if self.method == "pinv":
+            return "fixed"
+        return self.choice or "gcv"
+
+    @property
+    def resolved_threads(self) -> int:
+        return resolve_threads(self.threads)
+
+
+def _regularisation(options: Regularisation | None, method: str | None, choice: str | None, rcond: Any,
+                    bands: Any, tau: Any, threads: int | None, fixed: bool) -> Regularisation:
+    base = options if options is not None else Regularisation()
+    kw: dict[str, Any] = {}
+    if method is not None:
+        kw["method"] = method
+    if choice is not None:
+        kw["choice"] = choice
+    elif fixed:
+        kw["choice"] = "fixed"
+    for name, v in (("rcond", rcond), ("bands", bands), ("tau", tau), ("threads", threads)):
+        if v is not None:
+            kw[name] = v
+    return Regularisation(**{**base.__dict__, **kw})
+
+
+#: the keywords of :func:`regularisation` (and of every identification function, and of a job's ``[tpa]`` table)
+KEYWORDS = ("method", "choice", "lam", "rank", "rcond", "tau", "bands", "noise", "relative_noise", "grid_min",
+            "grid_points")
+
+
+def _parameter_values(value: Any, name: str) -> None:
+    """``lam``/``rank``/``noise``: a number >= 0 or a sequence of them (the
+    length is checked against the lines where the data is)."""
+    a = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
+    ok = len(a) > 0 and all(not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
+                            and np.isfinite(x) and x >= 0 for x in np.ravel(np.asarray(a, dtype=object)))
+    if not ok:
+        raise ValueError(f"{name} must be a number >= 0 or one per line, got {value!r}")
+    if name == "rank" and not all(float(x) == round(float(x)) and x >= 1 for x in np.ravel(np.asarray(a, object))):
+        raise ValueError("rank must be a positive integer (or one per line)")
+
+
+def regularisation(options: Regularisation | None = None, *, method: str | None = None, choice: str | None = None,
+                   lam: Any = None, rank: Any = None, rcond: Any = None, tau: Any = None, bands: Any = None,
+                   noise: Any = None, relative_noise: Any = None, grid_min: Any = None, grid_points: Any = None,
+                   threads: int | None = None) -> Regularisation:
+    """The :class:`Regularisation` that the keywords of an identification
+    (:func:`identify_forces`) ask for, every rule among them checked — the
+    one place that judges them, for the API and for job files.
+
+    ``lam`` implies ``method="tikhonov"`` and ``rank`` ``method="tsvd"``
+    (``choice="fixed"``; not both, and not with another method);
+    ``choice="fixed"`` needs one of them; ``noise`` or ``relative_noise``
+    (one, not both) go with ``choice="discrepancy"`` only. Keywords left
+    None keep the fields of ``options``. Raises ``ValueError`` naming the
+    keyword.
+    """
+    if options is not None and not isinstance(options, Regularisation):
+        raise ValueError(f"options must be an fbsfast.tpa.Regularisation, got {type(options).__name__}")
+    if lam is not None and rank is not None:
+        raise ValueError("give lam (Tikhonov) or rank (TSVD), not both")
+    if lam is not None:
+        _parameter_values(lam, "lam")
+        method = method or "tikhonov"
+        if method != "tikhonov":
+            raise ValueError(f"lam is Tikhonov's parameter; method={method!r}")
+    if rank is not None:
+        _parameter_values(rank, "rank")
+        method = method or "tsvd"
+        if method != "tsvd":
+            raise ValueError(f"rank is the TSVD's parameter; method={method!r}")
+    reg = _regularisation(options, method, choice, rcond, bands, tau, threads,
+                          fixed=lam is not None or rank is not None)
+    if grid_min is not None or grid_points is not None:
+        kw = {k: v for k, v in (("grid_min", grid_min), ("grid_points", grid_points)) if v is not None}
+        reg = Regularisation(**{**reg.__dict__, **kw})
+    if reg.resolved_choice == "fixed" and reg.method != "pinv" and lam is None and rank is None:
+        raise ValueError(f"choice='fixed' needs {'lam' if reg.method == 'tikhonov' else 'rank'}=")
+    if reg.resolved_choice == "discrepancy":
+        if (noise is None) == (relative_noise is None):
+            raise ValueError("choice='discrepancy' needs the noise level: give noise= (absolute standard deviation "
+                             "of the responses) or relative_noise= (a fraction of each entry), not both")
+        if noise is not None:
+            _parameter_values(noise, "noise")
+    elif noise is not None or relative_noise is not None:
+        raise ValueError("noise/relative_noise are for choice='discrepancy'")
+    return reg
+
+
+# ---------------------------------------------------------------------- one parameter per band
+
+
+def band_index(freq: np.ndarray, bands: Any) -> np.ndarray:
+    if isinstance(bands, (int, np.integer)):
+        return np.arange(freq.size) // int(bands)
+    edges = np.asarray(bands, dtype=float)
+    idx = np.clip(np.digitize(freq, edges) - 1, 0, edges.size - 2)
+    return np.unique(idx, return_inverse=True)[1]
+
+
+def band_parameters(curves: np.ndarray, rep: np.ndarray, band: np.ndarray, reg: Regularisation, m: int,
+                     target: np.ndarray | None) -> np.ndarray:
+    """One parameter per band from the per-line curves ``(n_lines, 3, n_grid)``
+    (ρ², η², Σφ on the common grid), spread back to the lines: ``λ =
+    t σ_max`` (Tikhonov) or a rank (TSVD)."""
+    rho2, eta2, dof = curves[:, 0], curves[:, 1], curves[:, 2]
+    nb = int(band.max()) + 1
+    choice = reg.resolved_choice
+
+    def band_sum(a: np.ndarray) -> np.ndarray:
+        out = np.zeros((nb,) + a.shape[1:])
+        np.add.at(out, band, a)
+        return out
+
+    if choice == "gcv":
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = m - dof
+            g = np.where(t > 1e-12 * m, rho2 / t**2, np.inf)
+        j = np.argmin(band_sum(g), axis=1)
+    elif choice == "discrepancy":
+        ok = band_sum(rho2) <= band_sum(target[:, None] ** 2)
+        if reg.method == "tikhonov":  # the largest λ within the target
+            j = np.where(ok.any(axis=1), ok.shape[1] - 1 - np.argmax(ok[:, ::-1], axis=1), 0)
+        else:  # the smallest rank within it
+            j = np.where(ok.any(axis=1), np.argmax(ok, axis=1), ok.shape[1] - 1)
+    elif choice == "lcurve":
+        x = 0.5 * np.log(np.maximum(band_sum(rho2), np.finfo(float).tiny))
+        y = 0.5 * np.log(np.maximum(band_sum(eta2), np.finfo(float).tiny))
+        j = np.array([_menger_corner(x[b], y[b], reg.method == "tikhonov") for b in range(nb)])
+    else:
+        raise ValueError(f"choice {choice!r} cannot be made per band")
+    jl = j[band]
+    if reg.method == "tikhonov":
+        grid = np.geomspace(reg.grid_min or BAND_GRID_MIN, 1.0, curves.shape[2])
+        return grid[jl] * rep[:, 6]
+    return (jl + 1).astype(float)
+
+
+def _menger_corner(x: np.ndarray, y: np.ndarray, tikhonov: bool) -> int:
+    """The point of largest Menger curvature of a discrete L-curve (the
+    corner bends towards the origin)."""
+    p0, p1, p2 = np.s_[:-2], np.s_[1:-1], np.s_[2:]
+    cross = (x[p1] - x[p0]) * (y[p2] - y[p1]) - (y[p1] - y[p0]) * (x[p2] - x[p1])
+    d = (np.hypot(x[p1] - x[p0], y[p1] - y[p0]) * np.hypot(x[p2] - x[p1], y[p2] - y[p1])
+         * np.hypot(x[p2] - x[p0], y[p2] - y[p0]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # TSVD: ρ falls as the rank grows (clockwise corner); Tikhonov: ρ grows with λ
+        k = np.where(d > 0, (2.0 if tikhonov else -2.0) * cross / d, -np.inf)
+    if not np.isfinite(k).any():
+        return int(x.size - 1)
+    return int(np.argmax(k)) + 1

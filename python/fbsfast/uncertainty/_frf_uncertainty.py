@@ -1,0 +1,438 @@
+"""The random error of a measured FRF (:class:`FRFUncertainty`,
+:func:`h1_variance`) and what the propagation and the Monte Carlo read of it:
+the second moments of its linear images on a part's entries
+(:func:`moments`, :func:`linear_variance`) and the entries a sample perturbs
+(:func:`sampled_entries`). They read the model's own representation (a
+variance, or the FRF and a relative level kept lazy; the squared gains), so
+they live with it."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..data.frf import FRF
+
+if TYPE_CHECKING:  # annotations only: ._parts imports this module
+    from ._parts import Part
+
+
+def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
+    """``E|δH|² = (1 − γ²) / (n_d γ²) |H|²`` of an H1 estimate (Bendat &
+    Piersol, *Random Data*, 4th ed., 2010, Table 9.6: ``var|Ĥ| ≈ (1 − γ²) /
+    (2 n_d γ²) |H|²``, the phase error of the same size).
+
+    Parameters
+    ----------
+    frf : FRF or (n_lines, n_out, n_in) array_like
+    coherence : array_like
+        Ordinary (or multiple) coherence ``γ²`` in (0, 1], broadcastable to
+        the FRF's shape (e.g. ``(n_lines, n_out, 1)`` per output channel).
+    n_averages : int
+        The number of averages ``n_d`` (≥ 1).
+    """
+    H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
+    if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) or n_averages < 1:
+        raise ValueError(f"n_averages must be a positive integer, got {n_averages!r}")
+    g = np.asarray(coherence, dtype=float)
+    try:
+        g = np.broadcast_to(g, H.shape)
+    except ValueError:
+        raise ValueError(f"coherence has shape {g.shape}; it must broadcast to the FRF's {H.shape}") from None
+    bad = ~np.isfinite(g) | (g <= 0) | (g > 1)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"coherence must be in (0, 1]; it is {g[idx]!r} at (line, output, input) {idx}")
+    return (1.0 - g) / (n_averages * g) * np.abs(H) ** 2
+
+
+def _gain(value: Any, n_lines: int, n: int, what: str) -> np.ndarray | None:
+    """A per-channel gain std as ``(1 | n_lines, n)`` (real, ≥ 0, finite), squared."""
+    if value is None:
+        return None
+    s = np.asarray(value)
+    if np.iscomplexobj(s):
+        raise ValueError(f"{what} must be real (a relative standard deviation), got complex values")
+    try:
+        s = np.array(s, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be a numeric array, got {type(value).__name__}") from None
+    if s.ndim == 1:
+        s = s[None]
+    if s.ndim != 2 or s.shape[1] != n or s.shape[0] not in (1, n_lines):
+        raise ValueError(f"{what} has shape {np.shape(value)}; it must be ({n},) or ({n_lines}, {n}) "
+                         "(one relative std per channel, or per line and channel)")
+    bad = ~np.isfinite(s) | (s < 0)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise ValueError(f"{what} must be finite and >= 0; it is {float(s[idx]):g} at (line, channel) {idx}")
+    s2 = s**2
+    s2.setflags(write=False)
+    return s2
+
+
+def _validated_variance(variance: Any) -> np.ndarray:
+    v = np.asarray(variance)
+    if np.iscomplexobj(v):
+        if np.any(v.imag != 0):
+            raise ValueError("variance must be real (E|δH|²), got complex values")
+        v = v.real
+    try:
+        v = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"variance must be a numeric array, got {type(variance).__name__}") from None
+    if v.ndim != 3:
+        raise ValueError(f"variance must have shape (n_lines, n_outputs, n_inputs), got {v.shape}")
+    nan = np.isnan(v)
+    if nan.any():
+        idx = tuple(int(i) for i in np.argwhere(nan)[0])
+        raise ValueError(f"variance is NaN at (line, output, input) {idx}")
+    if np.any(np.isinf(v)):
+        idx = tuple(int(i) for i in np.argwhere(np.isinf(v))[0])
+        raise ValueError(f"variance is infinite at (line, output, input) {idx}")
+    if np.any(v < 0):
+        idx = tuple(int(i) for i in np.argwhere(v < 0)[0])
+        raise ValueError(f"variance is negative ({v[idx]:g}) at (line, output, input) {idx}")
+    v.setflags(write=False)
+    return v
+
+
+class FRFUncertainty:
+    """The random error of a measured FRF ``H`` ``(n_lines, n_out, n_in)``:
+    an independent part and, optionally, gain (calibration) errors.
+
+    - **Independent part**: ``variance`` ``E|δH|²`` per line and entry
+      (real, ≥ 0) of a complex circular error independent between entries
+      and lines.
+    - **Gain errors** (correlated within a line): ``output_gain`` — one
+      relative complex circular error ``ε_j`` per output channel (sensor)
+      and line, of standard deviation ``s_j``, common to the channel's whole
+      row: ``δH[j, l] = H[j, l] ε_j``; ``input_gain`` — one per input
+      (force gauge, hammer tip), common to its column:
+      ``δH[j, l] = H[j, l] ε_l``. Each is independent of the other and of
+      the independent part, between channels and between lines; the nominal
+      ``frf`` is the ``H`` they multiply.
+
+    Parameters
+    ----------
+    variance : (n_lines, n_out, n_in) array_like, optional
+        ``E|δH|²`` of the independent part; ``None``: no independent part
+        (then ``frf`` is required).
+    output_gain : (n_out,) or (n_lines, n_out) array_like, optional
+        Relative standard deviation ``s_j`` of each output channel's gain
+        error (``0.02``: 2 %).
+    input_gain : (n_in,) or (n_lines, n_in) array_like, optional
+        Of each input's gain error.
+    frf : FRF or (n_lines, n_out, n_in) array_like, optional
+        The nominal FRF; required with gain errors (normally the measured
+        FRF the uncertainty belongs to).
+
+    Build it from a variance, from a standard deviation (:meth:`from_std`),
+    from the coherence of an H1 estimate (:meth:`from_coherence`), as a
+    relative level (:meth:`relative`, which keeps the FRF and the level and
+    computes variances only where they are read) or from gain errors alone
+    (:meth:`gain`).
+    """
+
+    __slots__ = ("_var", "_H", "_level", "_out_gain2", "_in_gain2", "_shape", "_cache")
+
+    def __init__(self, variance: Any = None, output_gain: Any = None, input_gain: Any = None, *,
+                 frf: Any = None) -> None:
+        H = None
+        if frf is not None:
+            H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
+            if H.ndim != 3:
+                raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+        v = None if variance is None else _validated_variance(variance)
+        if v is None and H is None:
+            raise ValueError("give a variance (the independent part) or the nominal frf with gain errors")
+        if v is not None and H is not None and v.shape != H.shape:
+            raise ValueError(f"variance has shape {v.shape}; frf has {H.shape} (lines, outputs, inputs)")
+        shape = v.shape if v is not None else H.shape
+        if H is None and (output_gain is not None or input_gain is not None):
+            raise ValueError("gain errors multiply the nominal FRF: give frf= with output_gain/input_gain")
+        self._init(v, H, None, _gain(output_gain, shape[0], shape[1], "output_gain"),
+                   _gain(input_gain, shape[0], shape[2], "input_gain"))
+
+    def _init(self, var, H, level, out2, in2) -> None:
+        self._var = var
+        self._H = H
+        self._level = level
+        self._out_gain2 = out2
+        self._in_gain2 = in2
+        self._shape = tuple(int(n) for n in (var.shape if var is not None else H.shape))
+        self._cache = None
+
+    def __repr__(self) -> str:
+        kind = ("relative" if self._level is not None else "variance" if self._var is not None else "none")
+        gains = [g for g, s in (("output", self._out_gain2), ("input", self._in_gain2)) if s is not None]
+        return (f"FRFUncertainty(shape={self._shape}, independent={kind}"
+                + (f", gains={'+'.join(gains)}" if gains else "") + ")")
+
+    @classmethod
+    def from_std(cls, std: Any) -> FRFUncertainty:
+        """From the standard deviation ``σ = √(E|δH|²)`` (≥ 0)."""
+        s = np.asarray(std, dtype=float)
+        if np.any(s < 0):
+            idx = tuple(int(i) for i in np.argwhere(s < 0)[0])
+            raise ValueError(f"std is negative at (line, output, input) {idx}")
+        return cls(s**2)
+
+    @classmethod
+    def from_coherence(cls, frf: Any, coherence: Any, n_averages: int) -> FRFUncertainty:
+        """Of an H1 estimate: ``E|δH|² = (1 − γ²)/(n_d γ²) |H|²`` (see :func:`h1_variance`)."""
+        return cls(h1_variance(frf, coherence, n_averages))
+
+    @classmethod
+    def relative(cls, frf: Any, level: float, *, output_gain: Any = None,
+                 input_gain: Any = None) -> FRFUncertainty:
+        """A relative independent error of standard deviation ``level · |H|``
+        (and optional gain errors, as the constructor).
+
+        Lazy: the FRF and the level are kept; a propagation computes the
+        variance of only the entries it reads, and :attr:`variance` is
+        computed on first access.
+        """
+        H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
+        if H.ndim != 3:
+            raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+        if isinstance(level, bool) or not isinstance(level, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(level) and level >= 0):
+            raise ValueError(f"level must be a finite relative standard deviation >= 0, got {level!r}")
+        u = cls.__new__(cls)
+        u._init(None, H, float(level), _gain(output_gain, H.shape[0], H.shape[1], "output_gain"),
+                _gain(input_gain, H.shape[0], H.shape[2], "input_gain"))
+        return u
+
+    @classmethod
+    def gain(cls, frf: Any, outputs: Any = None, inputs: Any = None) -> FRFUncertainty:
+        """Gain (calibration) errors only: relative standard deviations per
+        output channel (``outputs``) and per input (``inputs``), each
+        ``(n,)`` or ``(n_lines, n)``; no independent part."""
+        if outputs is None and inputs is None:
+            raise ValueError("give outputs= and/or inputs= (the gains' relative standard deviations)")
+        return cls(None, outputs, inputs, frf=frf)
+
+    # ---------------------------------------------------------- the model
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self._shape  # type: ignore[return-value]
+
+    @property
+    def has_gains(self) -> bool:
+        """Whether gain errors (correlated within a line) are part of the model."""
+        return self._out_gain2 is not None or self._in_gain2 is not None
+
+    @property
+    def variance(self) -> np.ndarray:
+        """``E|δH|²`` of the independent part per line and entry (computed
+        on first access for a relative model; zeros without one)."""
+        if self._var is not None:
+            return self._var
+        if self._cache is None:
+            v = (self._level * np.abs(self._H)) ** 2 if self._level is not None else np.zeros(self._shape)
+            v.setflags(write=False)
+            self._cache = v
+        return self._cache
+
+    @property
+    def std(self) -> np.ndarray:
+        """``σ = √(E|δH|²)`` of the independent part per line and entry."""
+        return np.sqrt(self.variance)
+
+    @property
+    def output_gain(self) -> np.ndarray | None:
+        """The output channels' relative gain std ``(n_lines, n_out)`` (or ``None``)."""
+        g = self._out_gain2
+        return None if g is None else np.broadcast_to(np.sqrt(g), (self._shape[0], self._shape[1]))
+
+    @property
+    def input_gain(self) -> np.ndarray | None:
+        """The inputs' relative gain std ``(n_lines, n_in)`` (or ``None``)."""
+        g = self._in_gain2
+        return None if g is None else np.broadcast_to(np.sqrt(g), (self._shape[0], self._shape[2]))
+
+    @property
+    def marginal_variance(self) -> np.ndarray:
+        """``E|δH|²`` of each entry with everything: the independent part
+        plus ``|H|² (s_j² + s_l²)`` of the gains (the entries' covariance
+        is not in it)."""
+        v = np.array(self.variance)
+        if self.has_gains:
+            s2 = np.zeros(self._shape)
+            if self._out_gain2 is not None:
+                s2 += self._out_gain2[:, :, None]
+            if self._in_gain2 is not None:
+                s2 += self._in_gain2[:, None, :]
+            v += s2 * np.abs(self._H) ** 2
+        return v
+
+    def _independent(self, lines: slice, ri: Any, ci: Any) -> tuple[str, np.ndarray] | None:
+        """The independent part on a block: ``("variance", V)`` ``(n, r, c)``
+        or ``("relative", Hf²)`` ``(n, r, 2c)`` (the squared real and
+        imaginary parts of ``level·H``, interleaved), or ``None``."""
+        if self._var is not None:
+            return "variance", _block(self._var, lines, ri, ci)
+        if self._level is None or self._level == 0.0:
+            return None
+        h = _block(self._H, lines, ri, ci)
+        try:
+            f = h.view(np.float64)
+        except ValueError:           # a view whose last axis is strided
+            f = np.ascontiguousarray(h).view(np.float64)
+        f = np.square(f)
+        f *= self._level**2
+        return "relative", f
+
+
+# ------------------------------------------------------------------ the moments of its linear images
+def _block(X: np.ndarray, lines: slice, ri: Any, ci: Any) -> np.ndarray:
+    """``X[lines][:, ri][:, :, ci]``: a view where ``ri`` and ``ci`` are slices."""
+    if isinstance(ri, slice) or isinstance(ci, slice):
+        return X[lines, ri, ci]
+    return X[lines][:, ri][:, :, ci]
+
+
+def _axis(pos: Sequence[int]) -> tuple[np.ndarray, Any]:
+    """The order that sorts FRF positions and the index of the sorted ones:
+    a slice where they are a contiguous range (the gather is then a view)."""
+    p = np.asarray(pos, dtype=np.intp)
+    order = np.argsort(p, kind="stable")
+    s = p[order]
+    if s.size and s[-1] - s[0] + 1 == s.size:
+        return order, slice(int(s[0]), int(s[-1]) + 1)
+    return order, s
+
+
+def _left(A: np.ndarray, cov: bool) -> np.ndarray:
+    """``|A|²`` ``(n, p, k)``, or ``A_ok conj(A_o'k)`` ``(n, p², k)`` for a covariance."""
+    if not cov:
+        return np.square(A.real) + np.square(A.imag)
+    n, p, k = A.shape
+    return (A[:, :, None, :] * A.conj()[:, None, :, :]).reshape(n, p * p, k)
+
+
+def _right(B: np.ndarray, cov: bool) -> np.ndarray:
+    """``|B|²`` ``(n, k, q)``, or ``B_li conj(B_li')`` ``(n, k, q²)`` for a covariance."""
+    if not cov:
+        return np.square(B.real) + np.square(B.imag)
+    n, k, q = B.shape
+    return (B[:, :, :, None] * B.conj()[:, :, None, :]).reshape(n, k, q * q)
+
+
+def _real_times(V: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``V @ M`` for a real ``V``: a complex ``M`` is multiplied as its
+    interleaved real view (no complex copy of ``V``)."""
+    if not np.iscomplexobj(M):
+        return V @ M
+    return (V @ np.ascontiguousarray(M).view(np.float64)).view(np.complex128)
+
+
+#: bytes of one line-chunk's gathered block in :func:`moments` (cache-sized work arrays)
+CHUNK_BYTES = 2_000_000
+
+
+def moments(u: FRFUncertainty, part: Part, Lf: np.ndarray, R: np.ndarray, cov: bool) -> np.ndarray:
+    """The second moments of ``δ = Lf δH R`` for one substructure's error
+    ``δH`` on a part's rows and columns: the variance ``(n_lines, p, q)``
+    or the covariance ``(n_lines, p·q, p·q)`` (``cov``).
+
+    Independent part: ``Σ_kl |L_ok|² var_kl |R_li|²`` (covariance:
+    ``Σ_kl L_ok R_li var_kl conj(L_o'k R_li')``); output gains
+    ``Σ_j s_j² |L_oj|² |(H R)_ji|²``; input gains
+    ``Σ_l s_l² |(L H)_ol|² |R_li|²``. Rows and columns are sorted so that
+    contiguous FRF positions are read as views, and the lines are taken in
+    cache-sized chunks: real batched GEMMs over the stacked lines, a
+    memory-bound glue (numpy) whose cost is reading the block once.
+    """
+    nf, p, r = Lf.shape
+    c, q = R.shape[1:]
+    ro, ri = _axis(part.row_pos)
+    co, ci = _axis(part.col_pos)
+    Lf = Lf[:, :, ro]
+    R = R[:, co, :]
+    rows = np.asarray(part.row_pos, dtype=np.intp)[ro]
+    cols = np.asarray(part.col_pos, dtype=np.intp)[co]
+    s2o = None if u._out_gain2 is None else u._out_gain2[:, rows]
+    s2i = None if u._in_gain2 is None else u._in_gain2[:, cols]
+    P, K = (p * p, q * q) if cov else (p, q)
+    out = np.zeros((nf, P, K), dtype=complex if cov else float)
+    step = max(1, min(nf, CHUNK_BYTES // max(16 * r * c, 1)))
+    for a in range(0, nf, step):
+        sl = slice(a, min(nf, a + step))
+        Lc, Rc = Lf[sl], R[sl]
+        PL, QR = _left(Lc, cov), _right(Rc, cov)
+        acc = out[sl]
+        ind = u._independent(sl, ri, ci)
+        if ind is not None:
+            kind, V = ind
+            acc += PL @ _real_times(V, QR if kind == "variance" else np.repeat(QR, 2, axis=1))
+        if s2o is not None or s2i is not None:
+            Hc = _block(u._H, sl, ri, ci)
+            if s2o is not None:
+                g = s2o if s2o.shape[0] == 1 else s2o[sl]
+                acc += PL @ (g[:, :, None] * _right(Hc @ Rc, cov))
+            if s2i is not None:
+                g = s2i if s2i.shape[0] == 1 else s2i[sl]
+                acc += (_left(Lc @ Hc, cov) * g[:, None, :]) @ QR
+    if cov:
+        out = out.reshape(nf, p, p, q, q).transpose(0, 1, 3, 2, 4).reshape(nf, p * q, p * q)
+    return out
+
+
+def linear_variance(u: FRFUncertainty, part: Part, G: np.ndarray, lines: slice) -> np.ndarray:
+    """``E|Σ_jl G_kjl δH_jl|²`` ``(n, K)`` for the lines ``lines`` and
+    coefficients ``G`` ``(n, K, r, c)`` on a part's rows and columns (the
+    independent part and the gains)."""
+    ro, ri = _axis(part.row_pos)
+    co, ci = _axis(part.col_pos)
+    G = G[:, :, ro][:, :, :, co]
+    out = np.zeros(G.shape[:2])
+    ind = u._independent(lines, ri, ci)
+    if ind is not None:
+        kind, V = ind
+        if kind == "relative":
+            V = V[..., 0::2] + V[..., 1::2]
+        out += np.einsum("nkjl,njl->nk", np.square(G.real) + np.square(G.imag), V)
+    if u.has_gains:
+        Hc = _block(u._H, lines, ri, ci)
+        rows = np.asarray(part.row_pos, dtype=np.intp)[ro]
+        cols = np.asarray(part.col_pos, dtype=np.intp)[co]
+        if u._out_gain2 is not None:
+            s2 = u._out_gain2[:, rows]
+            g = np.einsum("nkjl,njl->nkj", G, Hc)
+            out += np.einsum("nkj,nj->nk", np.abs(g) ** 2, s2 if s2.shape[0] == 1 else s2[lines])
+        if u._in_gain2 is not None:
+            s2 = u._in_gain2[:, cols]
+            g = np.einsum("nkjl,njl->nkl", G, Hc)
+            out += np.einsum("nkl,nl->nk", np.abs(g) ** 2, s2 if s2.shape[0] == 1 else s2[lines])
+    return out
+
+
+# ------------------------------------------------------------------ the entries a Monte Carlo sample perturbs
+def _gathered(u: FRFUncertainty, part: Part) -> np.ndarray:
+    """The independent variances of a part's entries ``(n_lines, r, c)`` (numpy gather: glue)."""
+    if u._var is not None:
+        return u._var[:, part.row_pos][:, :, part.col_pos]
+    if u._level is None:
+        return np.zeros((u.shape[0], len(part.row_pos), len(part.col_pos)))
+    return (u._level * np.abs(u._H[:, part.row_pos][:, :, part.col_pos])) ** 2
+
+
+def sampled_entries(u: FRFUncertainty, part: Part) -> tuple[np.ndarray | None, ...]:
+    """What :func:`monte_carlo` perturbs on a part's entries: the standard
+    deviation of the independent part there (None without one) and, where
+    the model has gain errors, the nominal FRF there and the gains' standard
+    deviations on the part's rows and columns (each None where absent)."""
+    independent = u._var is not None or u._level is not None
+    std = np.ascontiguousarray(np.sqrt(_gathered(u, part))) if independent else None
+    H = rg = cg = None
+    if u.has_gains:    # the gains multiply the model's nominal FRF at the part's entries
+        H = np.ascontiguousarray(u._H[:, part.row_pos][:, :, part.col_pos], dtype=complex)
+        if u._out_gain2 is not None:
+            rg = np.ascontiguousarray(u.output_gain[:, part.row_pos], dtype=float)
+        if u._in_gain2 is not None:
+            cg = np.ascontiguousarray(u.input_gain[:, part.col_pos], dtype=float)
+    return std, H, rg, cg

@@ -59,6 +59,11 @@ def load_core(path: str) -> types.ModuleType:
     return mod
 
 
+def home(func: Callable[..., Any]) -> types.ModuleType:
+    """The module that defines ``func``: the one whose ``_core`` it calls."""
+    return sys.modules[func.__module__]
+
+
 def pairs(modules: dict[str, Any], users: list[Any], call: Callable[[], Any], reps: int) -> dict[str, list[float]]:
     """Time ``call`` with each core in turn, ``reps`` times; ``users`` are the
     fbsfast modules whose ``_core`` is swapped."""
@@ -99,13 +104,13 @@ def small(modules: dict[str, Any], what: str, m: int, th: int, reps: int) -> Non
     nf, ya, yb, bu, rows, cols = small_solve(m)
     if what == "lm_fbs":
         for method in ("lu", "svd"):
-            times = pairs(modules, [fbsfast.coupling], lambda method=method: fbsfast.lm_fbs(
+            times = pairs(modules, [home(fbsfast.lm_fbs)], lambda method=method: fbsfast.lm_fbs(
                 [ya, yb], bu, rows=rows, cols=cols, method=method, threads=th), reps)
             report(f"m={m} lm_fbs {method} threads={th}", times, nf)
     elif what == "kernel":
         no, ni = len(rows), len(cols)
         x, c, y = yb[:, :no, no:].copy(), ya[:, ni:, ni:] + yb[:, no:, no:], ya[:, ni:, :ni].copy()
-        times = pairs(modules, [fbsfast.linalg], lambda: fbsfast.kernel(x, c, y, method="lu", threads=th), reps)
+        times = pairs(modules, [home(fbsfast.kernel)], lambda: fbsfast.kernel(x, c, y, method="lu", threads=th), reps)
         report(f"m={m} kernel lu threads={th}", times, nf)
     else:
         opts = solve_options(None, method="lu", threads=th).check(m)
@@ -113,7 +118,7 @@ def small(modules: dict[str, Any], what: str, m: int, th: int, reps: int) -> Non
         def adjoints() -> Any:
             problem, _ = fbsfast.coupling.coupling_problem([ya, yb], bu)
             return problem.adjoints(list(rows), list(cols), opts)
-        times = pairs(modules, [fbsfast.coupling], adjoints, reps)
+        times = pairs(modules, [home(fbsfast.coupling.coupling_problem)], adjoints, reps)
         report(f"m={m} adjoints lu threads={th}", times, nf)
 
 
@@ -130,7 +135,7 @@ def main() -> None:
         from case17 import semm_data
         nf = 128
         num, ov = semm_data(nf)
-        times = pairs(modules, [fbsfast.hybrid],
+        times = pairs(modules, [home(fbsfast.hybrid.semm)],
                       lambda: fbsfast.hybrid.semm(num, ov, semm_type="fully-extend", threads=th), args.reps)
         report(f"semm fully-extend threads={th}", times, nf)
         return

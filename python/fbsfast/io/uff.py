@@ -1,4 +1,19 @@
-"""Universal File Format, dataset 58 (function at nodal DoF), through pyuff.
+"""Universal File Format, dataset 58 (function at nodal DoF): FRFs and operating data.
+
+What this file holds: the FRF reader and writer (function type 4), the
+operating-data reader and writer (spectra, function type 12; CSDs, 2, 3 and
+9) and the header scan of an FRF file, each an assembler on the record codec
+of :mod:`fbsfast.io._uff58`. The codec reads, checks and writes one dataset
+58 (the record lines: ID lines 2-5, record 6 nodes and directions, record 7
+the abscissa spacing and point count, records 8-11 the specific data types,
+the ASCII or 58b data) and walks a file's records once for every reader;
+here is what a function type means: which records a reader takes, the
+quantity of each (ordinate and denominator specific data types of records
+9-10, fbsfast's ID lines), the checks on them, and how the records make an
+:class:`~fbsfast.FRF` (output × input) or an
+:class:`~fbsfast.data.operating.Operating` (channel × case, or channel ×
+channel). Written through pyuff, read through pyuff (the scan reads the
+headers itself).
 
 Writing — :func:`write_uff`
 ---------------------------
@@ -103,26 +118,17 @@ text: nothing in the file is executed, and the file is opened read-only.
 
 from __future__ import annotations
 
-import gc
-import mmap
-import os
-import re
-import tempfile
-import warnings
-import zlib
-from dataclasses import dataclass
-from pathlib import Path
+import contextlib
 from typing import Any
-from urllib.parse import quote, unquote
+from urllib.parse import quote
 
 import numpy as np
-import pyuff
 
 from ..data import dofs
 from ..data.frf import FRF, QUANTITIES
 from ..data.operating import QUANTITIES as OPERATING_QUANTITIES
 from ..data.operating import Operating
-from ._atomic import atomic_path, refuse_existing
+from ._atomic import refuse_existing
 from ._common import (
     FileScan,
     as_frf,
@@ -131,27 +137,65 @@ from ._common import (
     check_quantity,
     first_nonfinite,
     make_operating,
-    root_cause,
+)
+from ._uff58 import (
+    CRC_PLACEHOLDER,
+    DIR_CODE,
+    ENTITY_MODES,
+    FORCE,
+    FUNC_NAMES,
+    NO_AXIS,
+    PRESSURE,
+    REACTION_FORCE,
+    SAFE,
+    UNKNOWN,
+    Axis,
+    Found,
+    Ids,
+    Kind,
+    Record,
+    canonical,
+    check_abscissa,
+    check_ascii_abscissa,
+    check_choice,
+    check_crc,
+    crc,
+    dataset58,
+    direction,
+    dof_fields,
+    foreign_node,
+    node_numbers,
+    pack_ids,
+    pairs,
+    read_records,
+    scan_records,
+    snap_to_grid,
+    stored,
+    type_name,
+    unpack_ids,
+    values,
+    write_file,
 )
 
 __all__ = ["read_uff", "write_uff", "scan_uff", "snap_to_grid", "read_operating_uff", "write_operating_uff"]
 
 #: marker at the start of ID line 2 of the datasets written by fbsfast
 TAG = "fbsfast-uff-1"
+#: marker at the start of ID line 2 of the operating datasets written by fbsfast
+OPERATING_TAG = "fbsfast-uff-op-1"
 
-_DIR_CODE = {"X": 1, "Y": 2, "Z": 3, "RX": 4, "RY": 5, "RZ": 6, dofs.SCALAR: 0}
-_CODE_DIR = {v: k for k, v in _DIR_CODE.items()}
+_FRF = 4
+_SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD = 12, 2, 3, 9
+_OP_FUNCS = (_SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD)
 
-# specific data types (records 8-11)
-_FREQUENCY, _FORCE, _REACTION_FORCE, _PRESSURE, _UNKNOWN = 18, 13, 9, 15, 0
+# the ordinate specific data type (record 9) of each FRF quantity, and back
 _MOTION_TYPE = {"receptance": 8, "mobility": 11, "accelerance": 12}
 _TYPE_QUANTITY = {v: k for k, v in _MOTION_TYPE.items()}
-_TYPE_NAMES = {0: "unknown", 1: "general", 2: "stress", 3: "strain", 5: "temperature", 6: "heat flux",
-               8: "displacement", 9: "reaction force", 11: "velocity", 12: "acceleration",
-               13: "excitation force", 15: "pressure", 16: "mass", 17: "time", 18: "frequency",
-               19: "rpm", 20: "order"}
-_FUNC_NAMES = {0: "general", 1: "time response", 2: "auto spectrum", 3: "cross spectrum", 4: "FRF",
-               5: "transmissibility", 6: "coherence", 9: "PSD", 12: "spectrum"}
+#: ordinate specific data type of each operating quantity ("mixed": 0, unknown)
+_OP_ORDINATE = {"displacement": 8, "velocity": 11, "acceleration": 12, "force": FORCE, "pressure": PRESSURE,
+                "mixed": UNKNOWN}
+_ORDINATE_OP = {8: "displacement", 11: "velocity", 12: "acceleration", FORCE: "force", REACTION_FORCE: "force",
+                PRESSURE: "pressure"}
 
 # axis label, units label, (length, force, temperature) exponents: translation / rotation
 _MOTION_AXIS = {
@@ -159,183 +203,44 @@ _MOTION_AXIS = {
     "mobility": (("Velocity", "m/s", (1, 0, 0)), ("Angular velocity", "rad/s", (0, 0, 0))),
     "accelerance": (("Acceleration", "m/s^2", (1, 0, 0)), ("Angular acceleration", "rad/s^2", (0, 0, 0))),
 }
-_PRESSURE_AXIS = ("Pressure", "Pa", (-2, 1, 0))
-_FORCE_AXIS = (("Force", "N", (0, 1, 0)), ("Moment", "N m", (1, 1, 0)))
+_MOTION_AXIS_OF = {"displacement": "receptance", "velocity": "mobility", "acceleration": "accelerance"}
+_PRESSURE_AXIS: Axis = ("Pressure", "Pa", (-2, 1, 0))
+_FORCE_AXIS: tuple[Axis, Axis] = (("Force", "N", (0, 1, 0)), ("Moment", "N m", (1, 1, 0)))
 
-#: a node name that is its own UFF node number
-_INT_NODE = re.compile(r"(?:0|[1-9][0-9]{0,8})\Z")
-#: kept literal in the ID-line encoding of node names (besides [A-Za-z0-9_.~-])
-_SAFE = "!#$&'()*+,/:<=>?@[]^`{|}\"\\"
-_ID_LINES = ("id2", "id3", "id4", "id5")
+
+def _longest(names: Any) -> str:
+    """The name that takes the most room in the ID lines once encoded."""
+    return max(names, key=lambda n: len(quote(n, safe=SAFE)))
 
 
 # ---------------------------------------------------------------------------
-# writing
+# FRFs: writing
 # ---------------------------------------------------------------------------
-
-
-def _node_numbers(names: list[str]) -> dict[str, int]:
-    used = {int(n) for n in names if _INT_NODE.match(n)}
-    out: dict[str, int] = {}
-    nxt = 1
-    for n in names:
-        if n in out:
-            continue
-        if _INT_NODE.match(n):
-            out[n] = int(n)
-        else:
-            while nxt in used:
-                nxt += 1
-            out[n] = nxt
-            used.add(nxt)
-    return out
-
-
-def _entity_name(node: str) -> str:
-    if _INT_NODE.match(node):
-        return "NONE"
-    return "".join(c if 33 <= ord(c) < 127 else "_" for c in node)[:10]
-
-
-def _description(text: str) -> str:
-    s = " ".join("".join(c if 32 <= ord(c) < 127 else "?" for c in text).split())
-    return s[:80] or "NONE"
-
-
-#: the place of the checksum in a payload before it is known (same width)
-_CRC_PLACEHOLDER = "crc-tbd-"
 
 
 def _id_lines(rsp: str, ref: str, quantity: str, where: str, k: int = 0, n: int = 0,
-              crc: str = _CRC_PLACEHOLDER) -> list[str]:
-    return _pack_ids(TAG, (rsp, ref), (quantity, f"{k}/{n}", crc), f"node names {rsp!r} and {ref!r}", where)
-
-
-def _pack_ids(tag: str, names: tuple[str, ...], fields: tuple[str, ...], what: str, where: str) -> list[str]:
-    """``tag;<names percent-encoded>;<fields>;`` cut into the 4 ID lines 2-5
-    (80 characters each, ``NONE`` for the unused ones)."""
-    try:
-        payload = ";".join((tag,) + tuple(quote(x, safe=_SAFE) for x in names) + fields) + ";"
-    except UnicodeEncodeError as exc:
-        raise ValueError(f"{where}: {what}: not valid Unicode text ({exc.reason})") from None
-    chunks = [payload[i:i + 80] for i in range(0, len(payload), 80)]
-    if len(chunks) > len(_ID_LINES):
-        raise ValueError(
-            f"{where}: {what} are too long for the 4 UFF ID lines (320 characters "
-            f"once encoded, {len(payload)} needed); shorten them or write HDF5")
-    return chunks + ["NONE"] * (len(_ID_LINES) - len(chunks))
-
-
-def _axis(prefix: str, spec: int, axis: tuple[str, str, tuple[int, int, int]]) -> dict[str, Any]:
-    lab, units, (le, fe, te) = axis
-    return {f"{prefix}_spec_data_type": spec, f"{prefix}_len_unit_exp": le, f"{prefix}_force_unit_exp": fe,
-            f"{prefix}_temp_unit_exp": te, f"{prefix}_axis_lab": lab, f"{prefix}_axis_units_lab": units}
-
-
-def _stored(freq: np.ndarray, column: np.ndarray, binary: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The abscissa and ordinate values a reader gets back: the doubles
-    themselves in 58b, pyuff's ASCII formats (``%13.5e``, ``%20.11e``) parsed."""
-    if binary:
-        return freq, column
-    x = np.array([float(f"{v:13.5e}") for v in freq])
-    re = np.array([float(f"{v:20.11e}") for v in column.real])
-    im = np.array([float(f"{v:20.11e}") for v in column.imag])
-    return x, re + 1j * im
+              crc_: str = CRC_PLACEHOLDER) -> list[str]:
+    return pack_ids(TAG, (rsp, ref), (quantity, f"{k}/{n}", crc_), f"node names {rsp!r} and {ref!r}", where)
 
 
 def _checksum(rsp: str, ref: str, rdir: int, fdir: int, quantity: str, ordinate: int, x: np.ndarray,
               y: np.ndarray) -> str:
     """CRC-32 of what a reader takes from one dataset (see the module docstring)."""
-    return _crc((rsp, ref, rdir, fdir, quantity, ordinate), x, y)
-
-
-def _crc(head_fields: tuple[Any, ...], x: np.ndarray, y: np.ndarray) -> str:
-    """CRC-32 (8 hex digits) of ``head_fields`` (NUL-terminated text) and the stored values."""
-    head = "".join(f"{v}\0" for v in head_fields).encode("utf-8", "surrogatepass")
-    crc = zlib.crc32(head)
-    crc = zlib.crc32(np.ascontiguousarray(x, dtype="<f8").tobytes(), crc)
-    crc = zlib.crc32(np.ascontiguousarray(y, dtype="<c16").tobytes(), crc)
-    return f"{crc:08x}"
+    return crc((rsp, ref, rdir, fdir, quantity, ordinate), x, y)
 
 
 def _dataset58(k: int, n_sets: int, out: dofs.DoF, inp: dofs.DoF, numbers: dict[str, int], quantity: str,
                freq: np.ndarray, column: np.ndarray, binary: bool, where: str) -> dict[str, Any]:
-    ordinate = _PRESSURE if out.is_scalar else _MOTION_TYPE[quantity]
-    x, y = _stored(freq, column, binary)
-    crc = _checksum(out.node, inp.node, _DIR_CODE[out.direction], _DIR_CODE[inp.direction], quantity,
-                    ordinate, x, y)
-    ids = _id_lines(out.node, inp.node, quantity, where, k, n_sets, crc)
-    ds: dict[str, Any] = {
-        "type": 58, "binary": int(binary),
-        "id1": _description(f"{out.label} / {inp.label}"),
-        **dict(zip(_ID_LINES, ids)),
-        "func_type": 4, "func_id": k, "ver_num": 0, "load_case_id": 0,
-        "rsp_ent_name": _entity_name(out.node), "rsp_node": numbers[out.node], "rsp_dir": _DIR_CODE[out.direction],
-        "ref_ent_name": _entity_name(inp.node), "ref_node": numbers[inp.node], "ref_dir": _DIR_CODE[inp.direction],
-        "ord_data_type": 6, "abscissa_spacing": 0, "z_axis_value": 0.0,
-        **_axis("abscissa", _FREQUENCY, ("Frequency", "Hz", (0, 0, 0))),
-        **(_axis("ordinate", _PRESSURE, _PRESSURE_AXIS) if out.is_scalar else
-           _axis("ordinate", _MOTION_TYPE[quantity], _MOTION_AXIS[quantity][out.is_rotation])),
-        **_axis("orddenom", _FORCE, _FORCE_AXIS[inp.is_rotation]),
-        **_axis("z_axis", _UNKNOWN, ("NONE", "NONE", (0, 0, 0))),
-        "x": freq, "data": column,
-    }
-    return ds
-
-
-def _pyuff_bytes(ds: dict[str, Any], scratch: str, what: str) -> bytes:
-    """One dataset as written by pyuff (to a scratch file: pyuff writes by name)."""
-    if os.path.exists(scratch):
-        os.unlink(scratch)
-    try:
-        with warnings.catch_warnings():
-            # pyuff's 58b writer leaves its last file handle to the garbage
-            # collector (a ResourceWarning, an error under -W error)
-            warnings.simplefilter("ignore", ResourceWarning)
-            # mode="add" on a fresh file: pyuff's "overwrite" mode truncates the
-            # header of a binary dataset when it reopens the file for the data.
-            pyuff.UFF(scratch).write_sets([ds], mode="add")
-            with open(scratch, "rb") as fh:
-                raw = fh.read()
-            if not _complete(raw):  # that handle not yet flushed and closed
-                gc.collect()
-                with open(scratch, "rb") as fh:
-                    raw = fh.read()
-    except Exception as exc:
-        raise ValueError(f"pyuff could not write {what}: {root_cause(exc)}") from exc
-    if not _complete(raw):
-        raise ValueError(f"pyuff wrote an incomplete dataset for {what}")
-    if ds.get("binary"):
-        raw = _fix_58b_header(raw, 24 * len(ds["data"]))
-    return raw
-
-
-def _complete(raw: bytes) -> bool:
-    return raw.rstrip(b"\r\n").endswith(b"    -1")
-
-
-def _fix_58b_header(raw: bytes, n_bytes: int) -> bytes:
-    """pyuff writes ``n_bytes`` = 8 × points in the 58b identifier record,
-    but complex uneven data holds 3 doubles per point: put the true count."""
-    first, ident, rest = raw.split(b"\n", 2)
-    fields = ident[7:].split()
-    if not ident.startswith(b"    58b") or len(fields) != 8:
-        raise ValueError(f"unexpected 58b identifier record from pyuff: {ident!r}")
-    bo, fp, n_ascii = (int(x) for x in fields[:3])
-    eol = b"\r" if ident.endswith(b"\r") else b""  # text mode on Windows
-    ident = b"%6ib%6i%6i%12i%12i%6i%6i%12i%12i" % (58, bo, fp, n_ascii, n_bytes, 0, 0, 0, 0) + eol
-    return b"\n".join((first, ident, rest))
-
-
-def _check_ascii_abscissa(freq: np.ndarray, where: str) -> None:
-    rounded = np.array([float(f"{f:13.5e}") for f in freq])
-    same = np.flatnonzero(np.diff(rounded) <= 0)
-    if same.size:
-        k = int(same[0])
-        raise ValueError(
-            f"{where}: frequency lines {k} and {k + 1} ({freq[k]!r} and {freq[k + 1]!r} Hz) coincide once "
-            "rounded to the 6 significant digits of the UFF ASCII abscissa (E13.5); write binary=True "
-            "(exact doubles) or HDF5")
+    ordinate = PRESSURE if out.is_scalar else _MOTION_TYPE[quantity]
+    x, y = stored(freq, column, binary)
+    crc_ = _checksum(out.node, inp.node, DIR_CODE[out.direction], DIR_CODE[inp.direction], quantity,
+                     ordinate, x, y)
+    return dataset58(
+        k=k, func=_FRF, binary=binary, text=f"{out.label} / {inp.label}",
+        ids=_id_lines(out.node, inp.node, quantity, where, k, n_sets, crc_), load_case=0,
+        rsp=dof_fields(out, numbers), ref=dof_fields(inp, numbers),
+        ordinate=(ordinate, _PRESSURE_AXIS if out.is_scalar else _MOTION_AXIS[quantity][out.is_rotation]),
+        denominator=(FORCE, _FORCE_AXIS[inp.is_rotation]), x=freq, y=column)
 
 
 def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = False) -> None:
@@ -356,205 +261,94 @@ def write_uff(path: Any, frf: FRF, *, binary: bool = False, overwrite: bool = Fa
         raise ValueError(f"{where}: non-finite FRF value at line {k}, output {frf.outputs[i]!r}, input "
                          f"{frf.inputs[j]!r}; UFF writing (pyuff) would silently replace it by a number")
     if not binary:
-        _check_ascii_abscissa(freq, where)
+        check_ascii_abscissa(freq, where)
     outs = [dofs.parse(x) for x in frf.outputs]
     ins = [dofs.parse(x) for x in frf.inputs]
-    numbers = _node_numbers([d.node for d in outs + ins])
-    # refuse names too long for the ID lines before writing anything: the
-    # longest encoded output node with the longest encoded input node
-    longest = [max(nodes, key=lambda n: len(quote(n, safe=_SAFE))) for nodes in
-               ({d.node for d in outs}, {d.node for d in ins})]
+    numbers = node_numbers([d.node for d in outs + ins])
     present = np.ones((len(outs), len(ins)), dtype=bool) if frf.present is None else frf.present
     n_sets = int(present.sum())  # a partial FRF: only its measured entries are written
-    _id_lines(longest[0], longest[1], frf.quantity, where, n_sets, n_sets)
-    units = pyuff.prepare_164(units_code=1, units_description=f"fbsfast {n_sets}", temp_mode=1, length=1.0,
-                              force=1.0, temp=1.0, temp_offset=273.15)
-    with tempfile.TemporaryDirectory(prefix="fbsfast-uff-") as scratch_dir:
-        scratch = os.path.join(scratch_dir, "set.uff")
-        with atomic_path(final, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
-            fh.write(_pyuff_bytes(units, scratch, "the units dataset 164"))
-            k = 0
-            for a, o in enumerate(outs):
-                for b, i in enumerate(ins):
-                    if not present[a, b]:
-                        continue
-                    k += 1
-                    column = np.ascontiguousarray(frf.data[:, a, b], dtype=np.complex128)
-                    ds = _dataset58(k, n_sets, o, i, numbers, frf.quantity, freq, column, binary, where)
-                    fh.write(_pyuff_bytes(ds, scratch, f"the dataset of {o.label} / {i.label}"))
-            fh.flush()
+    # refuse names too long for the ID lines before writing anything: the
+    # longest encoded output node with the longest encoded input node
+    _id_lines(_longest({d.node for d in outs}), _longest({d.node for d in ins}), frf.quantity, where, n_sets,
+              n_sets)
+    entries = [(a, b) for a in range(len(outs)) for b in range(len(ins)) if present[a, b]]
+
+    def datasets() -> Any:
+        for k, (a, b) in enumerate(entries, start=1):
+            o, i = outs[a], ins[b]
+            column = np.ascontiguousarray(frf.data[:, a, b], dtype=np.complex128)
+            ds = _dataset58(k, n_sets, o, i, numbers, frf.quantity, freq, column, binary, where)
+            yield ds, f"the dataset of {o.label} / {i.label}"
+
+    write_file(final, overwrite, _FRF_KIND.count, n_sets, datasets())
 
 
 # ---------------------------------------------------------------------------
-# reading
+# FRFs: reading
 # ---------------------------------------------------------------------------
 
-_TAG_BYTES = b"    -1"
-_FILLER = b" \t\r\n\x00\x1a"
+
+def _frf_ids(ds: Any) -> Ids | None:
+    """fbsfast's ID lines of an FRF dataset (names: response, reference node), or None (a foreign dataset)."""
+    ids = unpack_ids(ds, TAG, 2)
+    return ids if ids is not None and all(ids.names) else None
 
 
-def _scan_blocks(path: Path) -> int:
-    """Check the dataset delimiters the way pyuff finds them; return the count.
+def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str = "keep") -> Record:
+    """One FRF dataset 58, checked."""
+    x, y = values(ds, k, where)
+    payload = _frf_ids(ds)
+    if payload is not None:
+        (rnode, fnode), pq = payload.names, payload.quantity
+        if pq in QUANTITIES:
+            votes.setdefault(pq, k)
+        if payload.crc is not None:
+            check_crc(_checksum(rnode, fnode, int(ds.get("rsp_dir", 0)), int(ds.get("ref_dir", 0)), pq,
+                                ds.get("ordinate_spec_data_type", 0), x, y), payload, k, where)
+    else:
+        rnode = foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"), entity)
+        fnode = foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"), entity)
+    rdir = direction(ds.get("rsp_dir"), k, "response", where)
+    fdir = direction(ds.get("ref_dir"), k, "reference", where)
+    output, inp = f"{rnode}:{rdir}", f"{fnode}:{fdir}"
 
-    pyuff pairs the ``    -1`` records two by two and silently drops an
-    unpaired last one — the dataset a truncated file ends in. Here an
-    unpaired record, or text outside every dataset, is an error.
-    """
-    size = path.stat().st_size
-    if size == 0:
-        raise ValueError(f"{path}: empty file, not a UFF file")
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        return len(_block_tags(mm, size, path)) // 2
-
-
-def _block_tags(mm: Any, size: int, path: Path) -> list[int]:
-    """The byte offsets of the ``    -1`` delimiters, checked as pyuff pairs them."""
-    tags = []
-    i = mm.find(_TAG_BYTES)
-    while i != -1:
-        j = i + 6
-        if j == size or mm[j] in (10, 13) or (i + 80 < size and mm[j:i + 80] == b" " * 74):
-            tags.append(i)
-        i = mm.find(_TAG_BYTES, i + 1)
-    if not tags:
-        raise ValueError(f"{path}: no UFF dataset found (no '    -1' delimiter records): not a UFF file")
-    if len(tags) % 2:
-        raise ValueError(f"{path}: the file ends inside the dataset that starts at byte {tags[-1]} "
-                         "(no closing '    -1' record): truncated or malformed UFF file")
-    gaps = [(0, tags[0])] + [(tags[k] + 6, tags[k + 1]) for k in range(1, len(tags) - 1, 2)]
-    gaps.append((tags[-1] + 6, size))
-    for a, b in gaps:
-        if mm[a:b].strip(_FILLER):
-            raise ValueError(f"{path}: unexpected text outside any dataset at byte {a}: malformed UFF file")
-    return tags
-
-
-def _open_sets(path: Path, where: str) -> tuple[Any, list[int]]:
-    """pyuff's reader of a regular file whose dataset delimiters were checked, and its dataset types."""
-    if not path.is_file():
-        if not path.exists():
-            raise FileNotFoundError(f"{where}: no such file")
-        raise ValueError(f"{where}: not a regular file")
-    n_blocks = _scan_blocks(path)
-    try:
-        uff = pyuff.UFF(where)
-        n_sets = int(uff.get_n_sets())
-        types = [int(t) for t in uff.get_set_types()]
-    except Exception as exc:
-        raise ValueError(f"{where}: not a readable UFF file ({root_cause(exc)})") from None
-    if n_sets != n_blocks or len(types) != n_sets:
-        raise ValueError(f"{where}: malformed UFF file ({n_blocks} datasets delimited, pyuff found {n_sets})")
-    return uff, types
+    check_abscissa(ds, k, f"{output} / {inp}", where)
+    den = ds.get("orddenom_spec_data_type", 0)
+    if den not in (UNKNOWN, FORCE, REACTION_FORCE):
+        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate denominator is "
+                         f"{type_name(den)}, not a force (13): not a receptance, mobility or accelerance")
+    ot = ds.get("ordinate_spec_data_type", 0)
+    if rdir == dofs.SCALAR:
+        if ot in _TYPE_QUANTITY:
+            raise ValueError(
+                f"{where}: dataset {k} ({output} / {inp}): a scalar response (direction 0) with a motion "
+                f"ordinate, {type_name(ot)}; fbsfast keeps scalar outputs (NODE:S) for non-motion "
+                "quantities such as pressure — give the response a direction")
+    elif ot in _TYPE_QUANTITY:
+        votes.setdefault(_TYPE_QUANTITY[ot], k)
+    elif ot != UNKNOWN:
+        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
+                         f"{type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
+    return Record(k, _FRF, output, inp, x, y, payload, bool(ds.get("binary")))
 
 
-def _read_set(uff: Any, n: int, t: int, where: str) -> dict[str, Any]:
-    try:
-        return uff.read_sets(n)
-    except Exception as exc:
-        raise ValueError(f"{where}: dataset {n + 1} ({t}) cannot be read: {root_cause(exc)} — malformed or "
-                         "truncated UFF file") from None
+_FRF_KIND = Kind("FRF", (_FRF,), "fbsfast", "FRF (dataset 58 with function type 4)", _frf_record)
 
 
-def _same_abscissa(records: list[Any], where: str) -> np.ndarray:
-    """The abscissa every record shares (records with ``x``, ``k``, ``output``, ``input``)."""
-    x0 = records[0].x
-    for r in records[1:]:
-        if r.x.shape != x0.shape or not np.array_equal(r.x, x0):
-            if r.x.shape != x0.shape:
-                diff = f"{r.x.size} values instead of {x0.size}"
-            else:
-                j = int(np.flatnonzero(r.x != x0)[0])
-                diff = f"first difference at line {j}: {r.x[j]!r} vs {x0[j]!r} Hz"
-            raise ValueError(f"{where}: dataset {r.k} ({r.output} / {r.input}) does not have the abscissa of "
-                             f"dataset {records[0].k}: {diff}")
-    return x0
-
-
-@dataclass
-class _Record:
-    k: int  # 1-based dataset number in the file
-    output: str
-    input: str
-    x: np.ndarray
-    y: np.ndarray
-    ids: Any = None  # fbsfast's ID lines (an _Ids), or None for a foreign dataset
-    binary: bool = False
-
-
-def _direction(code: Any, k: int, side: str, where: str) -> str:
-    try:
-        c = int(code)
-    except (TypeError, ValueError):
-        c = None
-    if c is None or not -6 <= c <= 6:
-        raise ValueError(f"{where}: dataset {k}: {side} direction {code!r} is not a UFF direction code (-6…6)")
-    if c == 0:
-        return dofs.SCALAR
-    return ("+" if c > 0 else "-") + _CODE_DIR[abs(c)]
-
-
-@dataclass
-class _Ids:
-    """What fbsfast's ID lines say: the node names, the quantity and, in
-    files written since 0.2, the dataset number ``k`` of ``n`` and the checksum."""
-
-    rsp: str
-    ref: str
-    quantity: str
-    k: int | None = None
-    n: int | None = None
-    crc: str | None = None
-
-
-def _fbsfast_ids(ds: dict[str, Any]) -> _Ids | None:
-    """fbsfast's ID lines of a dataset, or None (a foreign dataset)."""
-    text = "".join(str(ds.get(key, "")).strip() for key in _ID_LINES)
-    if not text.startswith(TAG + ";"):
-        return None
-    parts = text.split(";")
-    if len(parts) < 5:
-        return None
-    try:
-        rsp = unquote(parts[1], errors="strict")
-        ref = unquote(parts[2], errors="strict")
-    except UnicodeDecodeError:
-        return None
-    if not rsp or not ref:
-        return None
-    ids = _Ids(rsp, ref, parts[3])
-    if len(parts) >= 7:
-        k, _, n = parts[4].partition("/")
-        ids.k, ids.n, ids.crc = (int(k), int(n), parts[5]) if k.isdigit() and n.isdigit() else (-1, -1, "")
-    return ids
-
-
-#: what read_uff(entity=...) does with a foreign dataset's entity name
-ENTITY_MODES = ("keep", "drop")
-
-
-def _check_choice(value: Any, name: str, choices: tuple[str, ...], where: str) -> None:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{where}: {name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
-
-
-def _foreign_node(entity: Any, node: Any, mode: str = "keep") -> str:
-    ent = str(entity if entity is not None else "").strip()
-    if mode == "drop" or not ent or ent.upper() == "NONE":
-        return str(node)
-    return f"{ent}:{node}"
-
-
-def _type_name(t: Any) -> str:
-    return f"{t} ({_TYPE_NAMES[t]})" if t in _TYPE_NAMES else str(t)
-
-
-def _check_units(ds: dict[str, Any], k: int, where: str) -> None:
-    length, force = ds.get("length", 1.0), ds.get("force", 1.0)
-    if length != 1.0 or force != 1.0:
-        raise ValueError(
-            f"{where}: dataset {k} (164, units) declares non-SI units {ds.get('units_description', '')!r} "
-            f"(length factor {length}, force factor {force}); fbsfast does not convert units: convert the "
-            "file to SI (m, N)")
+def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
+    if len(votes) > 1:
+        (qa, ka), (qb, kb) = sorted(votes.items(), key=lambda kv: kv[1])[:2]
+        raise ValueError(f"{where}: mixed quantities: dataset {ka} is {qa}, dataset {kb} is {qb}")
+    if votes:
+        (q, k), = votes.items()
+        if quantity is not None and quantity != q:
+            raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {q} "
+                             f"(dataset {k})")
+        return q
+    if quantity is None:
+        raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
+                         "unknown): pass quantity='receptance', 'mobility' or 'accelerance'")
+    return quantity
 
 
 def read_uff(path: Any, *, quantity: str | None = None, entity: str = "keep", missing: str = "mask",
@@ -585,285 +379,40 @@ def read_uff(path: Any, *, quantity: str | None = None, entity: str = "keep", mi
     where = str(path)
     if quantity is not None:
         check_quantity(quantity, where)
-    _check_choice(entity, "entity", ENTITY_MODES, where)
-    _check_choice(missing, "missing", ("mask", "error"), where)
-    uff, types = _open_sets(path, where)
+    check_choice(entity, "entity", ENTITY_MODES, where)
+    check_choice(missing, "missing", ("mask", "error"), where)
+    return read_records(path, _FRF_KIND, lambda found: _assemble_frf(found, quantity, entity, missing),
+                        entity=entity, snap=snap_freq)
 
-    records: list[_Record] = []
-    promised: int | None = None  # the count of FRF datasets a file fbsfast wrote announces
-    votes: dict[str, int] = {}
-    skipped: dict[int, int] = {}
-    for n, t in enumerate(types):
-        k = n + 1
-        if t == 0:
-            raise ValueError(f"{where}: dataset {k} has no valid dataset number in its first record: "
-                             "malformed UFF file")
-        if t not in (58, 164):
-            continue
-        ds = _read_set(uff, n, t, where)
-        if t == 164:
-            _check_units(ds, k, where)
-            m = re.fullmatch(r"fbsfast (\d+)", str(ds.get("units_description", "")).strip())
-            if m:
-                promised = int(m.group(1))
-            continue
-        rec = _record(ds, k, where, votes, entity)
-        if rec is None:
-            ft = ds.get("func_type")
-            skipped[ft] = skipped.get(ft, 0) + 1
-            continue
-        records.append(rec)
 
-    _check_complete(records, promised, where)
-    if not records:
-        found = ", ".join(f"{c} × function type {_FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
-        raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file"
-                         + (f"; found {found}" if found else ""))
-    q = _quantity(votes, quantity, where)
-
-    x0 = _same_abscissa(records, where)  # the abscissa, shared by every dataset
-
-    # the output x input matrix: complete, each pair once
-    out_pos: dict[str, int] = {}
-    in_pos: dict[str, int] = {}
-    seen: dict[tuple[int, int], int] = {}
-    for r in records:
-        a = out_pos.setdefault(r.output, len(out_pos))
-        b = in_pos.setdefault(r.input, len(in_pos))
-        if (a, b) in seen:
-            raise ValueError(f"{where}: output {r.output} / input {r.input} appears twice (datasets "
-                             f"{seen[(a, b)]} and {r.k})"
-                             + (" — with entity='drop' two entity names may give one label; use entity='keep'"
-                                if entity == "drop" else ""))
-        seen[(a, b)] = r.k
-    outputs, inputs = list(out_pos), list(in_pos)
-    present = np.zeros((len(outputs), len(inputs)), dtype=bool)
-    for a, b in seen:
-        present[a, b] = True
+def _assemble_frf(found: Found, quantity: str | None, entity: str, missing: str) -> FRF:
+    """The output × input FRF of the records: each pair once, a missing pair masked (or refused)."""
+    where = found.where
+    q = _quantity(found.votes, quantity, where)
+    x0 = found.abscissa()  # the abscissa, shared by every dataset
+    hint = " — with entity='drop' two entity names may give one label; use entity='keep'" if entity == "drop" else ""
+    m = pairs(found.records, lambda r: ((r.output, 1.0), (r.input, 1.0)),
+              lambda first, r, a, b: f"{where}: output {a} / input {b} appears twice (datasets {first} and "
+                                     f"{r.k})" + hint)
+    outputs, inputs = m.rows, m.cols
+    present = m.present()
     if missing == "error" and not present.all():
         a, b = np.argwhere(~present)[0]
         raise ValueError(
             f"{where}: incomplete FRF matrix: no dataset for output {outputs[a]} / input {inputs[b]} "
-            f"({len(seen)} of the {present.size} pairs of {len(outputs)} outputs × {len(inputs)} inputs "
+            f"({len(m.seen)} of the {present.size} pairs of {len(outputs)} outputs × {len(inputs)} inputs "
             "present; missing='mask' reads it as a partial FRF)")
-    data = np.zeros((x0.size, len(outputs), len(inputs)), dtype=np.complex128)
-    for r in records:
-        data[:, out_pos[r.output], in_pos[r.input]] = r.y
-    binary = bool(records[0].binary)
-    records.clear()
-    if snap_freq and not binary:
-        x0 = snap_to_grid(x0, 6)
+    data = m.take(x0.size)
+    found.records.clear()
     try:
         return FRF(x0, data, outputs, inputs, q, layout="pyfbs", present=None if present.all() else present)
     except ValueError as exc:
         raise ValueError(f"{where}: {exc}") from None
 
 
-def snap_to_grid(x: np.ndarray, digits: int = 6) -> np.ndarray:
-    """``x`` put back on its uniform grid when the file's rounding explains
-    the difference, else ``x`` unchanged.
-
-    ``digits`` is the number of significant digits the abscissa was written
-    with (UFF ASCII: ``E13.5``, 6 digits). A grid ``x0 + k·step`` explains
-    ``x`` when every value is within half a unit of its last written digit
-    (``0.5·10^(e−digits+1)`` for a value ``d.ddddd·10^e``) of the grid. The
-    step tried first is the least-squares one rounded to the fewest
-    significant digits (1 … 15) that still explains every value — so an axis
-    written from ``0.25·k`` reads back as exactly that — and ``x0`` is the
-    first value as written (a grid origin has few digits), else the
-    least-squares one.
-    """
-    n = x.size
-    if n < 3:
-        return x
-    with np.errstate(divide="ignore"):
-        expo = np.floor(np.log10(np.abs(x)))
-    half = np.where(x == 0, 0.0, 0.5 * 10.0 ** (np.where(np.isfinite(expo), expo, 0) - digits + 1))
-    tol = half * (1 + 1e-9) + 1e-300
-    k = np.arange(n, dtype=np.float64)
-    step, origin = np.polyfit(k, x, 1)
-    if not step > 0:
-        return x
-
-    def explains(x0: float, dx: float) -> np.ndarray | None:
-        g = x0 + dx * k
-        return g if np.all(np.abs(g - x) <= tol) else None
-
-    for x0 in (float(x[0]), float(origin)):
-        for d in range(1, 16):
-            g = explains(x0, float(f"{step:.{d - 1}e}"))
-            if g is not None:
-                return g
-    g = explains(float(origin), float(step))
-    return x if g is None else g
-
-
-def _record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str = "keep") -> _Record | None:
-    """One FRF dataset 58, checked; None for another function type."""
-    if ds.get("func_type") != 4:
-        return None
-    x, y = _values(ds, k, where)
-    payload = _fbsfast_ids(ds)
-    if payload is not None:
-        rnode, fnode, pq = payload.rsp, payload.ref, payload.quantity
-        if pq in QUANTITIES:
-            votes.setdefault(pq, k)
-        if payload.crc is not None:
-            got = _checksum(rnode, fnode, int(ds.get("rsp_dir", 0)), int(ds.get("ref_dir", 0)), pq,
-                            ds.get("ordinate_spec_data_type", 0), x, y.astype(np.complex128, copy=False))
-            if got != payload.crc:
-                raise ValueError(f"{where}: dataset {k}: its checksum does not match its content "
-                                 f"({got}, recorded {payload.crc}): corrupt UFF file")
-    else:
-        rnode = _foreign_node(ds.get("rsp_ent_name"), ds.get("rsp_node"), entity)
-        fnode = _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"), entity)
-    rdir = _direction(ds.get("rsp_dir"), k, "response", where)
-    fdir = _direction(ds.get("ref_dir"), k, "reference", where)
-    output, inp = f"{rnode}:{rdir}", f"{fnode}:{fdir}"
-
-    ab = ds.get("abscissa_spec_data_type", 0)
-    if ab not in (_UNKNOWN, _FREQUENCY):
-        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the abscissa is {_type_name(ab)}, "
-                         "not frequency (18)")
-    den = ds.get("orddenom_spec_data_type", 0)
-    if den not in (_UNKNOWN, _FORCE, _REACTION_FORCE):
-        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate denominator is "
-                         f"{_type_name(den)}, not a force (13): not a receptance, mobility or accelerance")
-    ot = ds.get("ordinate_spec_data_type", 0)
-    if rdir == dofs.SCALAR:
-        if ot in _TYPE_QUANTITY:
-            raise ValueError(
-                f"{where}: dataset {k} ({output} / {inp}): a scalar response (direction 0) with a motion "
-                f"ordinate, {_type_name(ot)}; fbsfast keeps scalar outputs (NODE:S) for non-motion "
-                "quantities such as pressure — give the response a direction")
-    elif ot in _TYPE_QUANTITY:
-        votes.setdefault(_TYPE_QUANTITY[ot], k)
-    elif ot != _UNKNOWN:
-        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
-                         f"{_type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
-    return _Record(k, output, inp, x, y.astype(np.complex128, copy=False), payload, bool(ds.get("binary")))
-
-
-def _values(ds: dict[str, Any], k: int, where: str) -> tuple[np.ndarray, np.ndarray]:
-    """The abscissa and ordinates of one dataset 58, checked against its header."""
-    if ds.get("binary") and ds.get("fp_format") in (1, 3):
-        raise ValueError(f"{where}: dataset {k}: binary floating-point format {ds.get('fp_format')} "
-                         "(1 DEC VMS, 3 IBM) is not supported, only IEEE 754 (2)")
-    x = np.asarray(ds.get("x"), dtype=np.float64)
-    y = np.asarray(ds.get("data"))
-    n = ds.get("num_pts")
-    if x.ndim != 1 or y.ndim != 1 or x.size != y.size or (n is not None and n != y.size) or y.size == 0:
-        raise ValueError(f"{where}: dataset {k}: its header announces {n} values but {y.size} ordinates and "
-                         f"{x.size} abscissae were read — malformed or truncated UFF file")
-    if not np.issubdtype(y.dtype, np.number):
-        raise ValueError(f"{where}: dataset {k}: the ordinates are not numbers")
-    return x, y
-
-
-def _check_complete(records: list[Any], promised: int | None, where: str, what: str = "FRF") -> None:
-    """A file fbsfast wrote holds every dataset it announces, each once."""
-    counts = {r.ids.n for r in records if r.ids is not None and r.ids.n is not None}
-    if promised is not None:
-        counts.add(promised)
-    if not counts:
-        return  # a foreign file (or one written before 0.2): nothing announced
-    if len(counts) > 1:
-        raise ValueError(f"{where}: its datasets announce different counts {sorted(counts)}: corrupt UFF file")
-    n = counts.pop()
-    numbered = sorted(r.ids.k for r in records if r.ids is not None and r.ids.k is not None)
-    foreign = [r.k for r in records if r.ids is None or r.ids.k is None]
-    if foreign:
-        raise ValueError(f"{where}: dataset {foreign[0]} lacks the fbsfast ID lines the file's other datasets "
-                         "carry: corrupt UFF file")
-    if numbered != list(range(1, n + 1)):
-        raise ValueError(f"{where}: the file announces {n} {what} datasets but holds {len(numbered)}"
-                         f"{' (numbers repeated or out of range)' if len(numbered) >= n else ''}: "
-                         "truncated or corrupt UFF file")
-
-
-def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
-    if len(votes) > 1:
-        (qa, ka), (qb, kb) = sorted(votes.items(), key=lambda kv: kv[1])[:2]
-        raise ValueError(f"{where}: mixed quantities: dataset {ka} is {qa}, dataset {kb} is {qb}")
-    if votes:
-        (q, k), = votes.items()
-        if quantity is not None and quantity != q:
-            raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {q} "
-                             f"(dataset {k})")
-        return q
-    if quantity is None:
-        raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
-                         "unknown): pass quantity='receptance', 'mobility' or 'accelerance'")
-    return quantity
-
-
 # ---------------------------------------------------------------------------
-# scanning: the metadata only
+# FRFs: scanning the headers
 # ---------------------------------------------------------------------------
-
-#: ASCII header records of a dataset 58 (the type line, records 1-11)
-_HEADER_LINES = 12
-
-
-def _int(field: bytes, what: str, k: int, where: str) -> int:
-    try:
-        return int(field)
-    except ValueError:
-        raise ValueError(f"{where}: dataset {k}: {what} {field.decode('latin-1').strip()!r} is not an integer "
-                         "— malformed UFF file") from None
-
-
-def _float(field: bytes, what: str, k: int, where: str) -> float:
-    try:
-        return float(field.replace(b"D", b"E").replace(b"d", b"e"))
-    except ValueError:
-        raise ValueError(f"{where}: dataset {k}: {what} {field.decode('latin-1').strip()!r} is not a number "
-                         "— malformed UFF file") from None
-
-
-def _header(mm: Any, start: int, end: int) -> tuple[list[bytes], int]:
-    """The type line and records 1-11 of the dataset at ``start`` (its
-    ``    -1`` record), and the offset where its data begins."""
-    pos = mm.find(b"\n", start, end) + 1  # past the opening '    -1'
-    lines = []
-    for _ in range(_HEADER_LINES):
-        nl = mm.find(b"\n", pos, end)
-        if nl == -1:
-            break
-        lines.append(bytes(mm[pos:nl]).rstrip(b"\r"))
-        pos = nl + 1
-    return lines, pos
-
-
-def _abscissa_values(mm: Any, lines: list[bytes], data_start: int, end: int, k: int, where: str) -> np.ndarray:
-    """The abscissa of one dataset 58: from record 7 (even spacing) or its data block."""
-    r7 = lines[7]
-    ord_type = _int(r7[0:10], "ordinate data type", k, where)
-    n = _int(r7[10:20], "number of points", k, where)
-    even = _int(r7[20:30], "abscissa spacing", k, where)
-    if n < 1:
-        raise ValueError(f"{where}: dataset {k}: {n} points — malformed UFF file")
-    if even:
-        x0 = _float(r7[30:43], "abscissa minimum", k, where)
-        dx = _float(r7[43:56], "abscissa increment", k, where)
-        return x0 + dx * np.arange(n)
-    per = 2 + (ord_type in (5, 6))  # x, re[, im]
-    if lines[0][6:7] == b"b":  # 58b: IEEE numbers, byte order in the type line
-        fields = lines[0][7:].split()
-        little = not fields or fields[0] != b"2"
-        size = 4 if ord_type in (2, 5) else 8
-        dt = np.dtype(("<" if little else ">") + ("f4" if size == 4 else "f8"))
-        raw = mm[data_start:data_start + n * per * size]
-        if len(raw) != n * per * size:
-            raise ValueError(f"{where}: dataset {k}: the binary data block is truncated")
-        vals = np.frombuffer(raw, dtype=dt)
-    else:
-        text = bytes(mm[data_start:end]).replace(b"D", b"E")
-        vals = np.array(text.split()[:n * per + 1][:n * per], dtype=np.float64)
-        if vals.size != n * per:
-            raise ValueError(f"{where}: dataset {k}: {vals.size // per} of {n} points in the data block — "
-                             "truncated UFF file")
-    return vals[0::per].astype(np.float64)
 
 
 def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> FileScan:
@@ -875,14 +424,7 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> File
     checksums: :func:`read_uff` does that)."""
     path = as_path(path)
     where = str(path)
-    _check_choice(entity, "entity", ENTITY_MODES, where)
-    if not path.is_file():
-        if not path.exists():
-            raise FileNotFoundError(f"{where}: no such file")
-        raise ValueError(f"{where}: not a regular file")
-    size = path.stat().st_size
-    if size == 0:
-        raise ValueError(f"{where}: empty file, not a UFF file")
+    check_choice(entity, "entity", ENTITY_MODES, where)
     out_pos: dict[str, int] = {}
     in_pos: dict[str, int] = {}
     seen: set[tuple[int, int]] = set()
@@ -890,41 +432,28 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> File
     freq = None
     binary = False
     n_frf = 0
-    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-        tags = _block_tags(mm, size, path)
-        for n in range(0, len(tags), 2):
-            k = n // 2 + 1
-            start, end = tags[n], tags[n + 1]
-            lines, data_start = _header(mm, start, end)
-            if not lines or lines[0][:6].strip() != b"58":
-                continue
-            if len(lines) < _HEADER_LINES:
-                raise ValueError(f"{where}: dataset {k} (58) has fewer than 11 header records — malformed UFF file")
-            r6 = lines[6].ljust(80)
-            if _int(r6[0:5], "function type", k, where) != 4:
+    with contextlib.closing(scan_records(path, where)) as headers:
+        for h in headers:
+            if h.func() != _FRF:
                 continue
             n_frf += 1
-            ids = _fbsfast_ids({key: lines[1 + i].decode("latin-1") for i, key in enumerate(_ID_LINES)})
-            rdir = _direction(_int(r6[51:55], "response direction", k, where), k, "response", where)
-            fdir = _direction(_int(r6[76:80], "reference direction", k, where), k, "reference", where)
+            ids = _frf_ids(h.id_lines())
+            rdir, fdir = h.direction("rsp"), h.direction("ref")
             if ids is not None:
-                rnode, fnode = ids.rsp, ids.ref
+                rnode, fnode = ids.names
                 if ids.quantity in QUANTITIES:
-                    votes.setdefault(ids.quantity, k)
+                    votes.setdefault(ids.quantity, h.k)
             else:
-                rnode = _foreign_node(r6[31:41].decode("latin-1"), _int(r6[41:51], "response node", k, where),
-                                      entity)
-                fnode = _foreign_node(r6[56:66].decode("latin-1"), _int(r6[66:76], "reference node", k, where),
-                                      entity)
-            ot = _int(lines[9][0:10], "ordinate data type", k, where)
+                rnode, fnode = h.node("rsp", entity), h.node("ref", entity)
+            ot = h.ordinate_type()
             if rdir != dofs.SCALAR and ot in _TYPE_QUANTITY:
-                votes.setdefault(_TYPE_QUANTITY[ot], k)
+                votes.setdefault(_TYPE_QUANTITY[ot], h.k)
             a = out_pos.setdefault(dofs.parse(f"{rnode}:{rdir}").label, len(out_pos))
             b = in_pos.setdefault(dofs.parse(f"{fnode}:{fdir}").label, len(in_pos))
             seen.add((a, b))
             if freq is None:
-                binary = lines[0][6:7] == b"b"
-                freq = _abscissa_values(mm, lines, data_start, end, k, where)
+                binary = h.binary
+                freq = h.abscissa()
     if freq is None:
         raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file")
     present = np.zeros((len(out_pos), len(in_pos)), dtype=bool)
@@ -937,67 +466,41 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> File
 
 
 # ---------------------------------------------------------------------------
-# operating data: spectra (function type 12) and CSDs (2 auto, 3 cross)
+# operating data: spectra (function type 12) and CSDs (2 auto, 3 cross, 9 PSD)
 # ---------------------------------------------------------------------------
 
-#: marker at the start of ID line 2 of the operating datasets written by fbsfast
-OPERATING_TAG = "fbsfast-uff-op-1"
-_SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD = 12, 2, 3, 9
-_OP_FUNCS = (_SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD)
-#: function types pyuff's writer takes (others are written as 0 and patched)
-_PYUFF_FUNCS = (0, 1, 2, 3, 4, 6, 9)
-#: ordinate specific data type of each operating quantity ("mixed": 0, unknown)
-_OP_ORDINATE = {"displacement": 8, "velocity": 11, "acceleration": 12, "force": _FORCE, "pressure": _PRESSURE,
-                "mixed": _UNKNOWN}
-_ORDINATE_OP = {8: "displacement", 11: "velocity", 12: "acceleration", _FORCE: "force", _REACTION_FORCE: "force",
-                _PRESSURE: "pressure"}
-_NO_AXIS = ("NONE", "NONE", (0, 0, 0))
 
-
-def _op_axis(quantity: str, d: dofs.DoF) -> tuple[str, str, tuple[int, int, int]]:
+def _op_axis(quantity: str, d: dofs.DoF) -> Axis:
     if quantity in _MOTION_AXIS_OF:
         return _MOTION_AXIS[_MOTION_AXIS_OF[quantity]][d.is_rotation]
     if quantity == "force":
         return _FORCE_AXIS[d.is_rotation]
     if quantity == "pressure":
         return _PRESSURE_AXIS
-    return _NO_AXIS
+    return NO_AXIS
 
 
-_MOTION_AXIS_OF = {"displacement": "receptance", "velocity": "mobility", "acceleration": "accelerance"}
-
-
-def _op_ordinate(quantity: str, a: dofs.DoF, b: dofs.DoF | None) -> dict[str, Any]:
-    """Records 9-10 of a spectrum of ``a`` (``b`` None) or a cross-spectrum
+def _op_ordinate(quantity: str, a: dofs.DoF, b: dofs.DoF | None) -> tuple[int, Axis]:
+    """Record 9 of a spectrum of ``a`` (``b`` None) or a cross-spectrum
     of ``a`` and ``b``: the units of ``a`` (times those of ``b``)."""
     lab, units, exps = _op_axis(quantity, a)
     if b is not None:
         lab2, units2, exps2 = _op_axis(quantity, b)
         if units != "NONE":
             units = f"{units}*{units2}"
-        exps = tuple(x + y for x, y in zip(exps, exps2))
-    return _axis("ordinate", _OP_ORDINATE[quantity], (lab, units, exps))
+        exps = (exps[0] + exps2[0], exps[1] + exps2[1], exps[2] + exps2[2])
+    return _OP_ORDINATE[quantity], (lab, units, exps)
 
 
 def _op_checksum(kind: str, node: str, other: str, rdir: int, fdir: int, quantity: str, func: int, ordinate: int,
                  x: np.ndarray, y: np.ndarray) -> str:
-    return _crc((OPERATING_TAG, kind, node, other, rdir, fdir, quantity, func, ordinate), x, y)
+    return crc((OPERATING_TAG, kind, node, other, rdir, fdir, quantity, func, ordinate), x, y)
 
 
 def _op_id_lines(kind: str, node: str, other: str, quantity: str, where: str, k: int, n: int,
-                 crc: str = _CRC_PLACEHOLDER) -> list[str]:
+                 crc_: str = CRC_PLACEHOLDER) -> list[str]:
     what = f"node names {node!r} and {other!r}" if kind == "csd" else f"node name {node!r} and case name {other!r}"
-    return _pack_ids(OPERATING_TAG, (kind, node, other), (quantity, f"{k}/{n}", crc), what, where)
-
-
-def _set_func_type(raw: bytes, func: int) -> bytes:
-    """Put ``func`` into field 1 of record 6 (pyuff's writer refuses some
-    function types, e.g. 12 spectrum: those datasets are written as 0)."""
-    lines = raw.split(b"\n")
-    if len(lines) < 8 or lines[0].strip() != b"-1" or not lines[1].lstrip().startswith(b"58"):
-        raise ValueError("unexpected dataset 58 layout from pyuff")
-    lines[7] = b"%5i" % func + lines[7][5:]
-    return b"\n".join(lines)
+    return pack_ids(OPERATING_TAG, (kind, node, other), (quantity, f"{k}/{n}", crc_), what, where)
 
 
 def write_operating_uff(path: Any, op: Operating, *, binary: bool = False, overwrite: bool = False) -> None:
@@ -1031,33 +534,24 @@ def write_operating_uff(path: Any, op: Operating, *, binary: bool = False, overw
         raise ValueError(f"{where}: non-finite value at line {k}, channel {op.channels[i]!r}; UFF writing "
                          "(pyuff) would silently replace it by a number")
     if not binary:
-        _check_ascii_abscissa(freq, where)
+        check_ascii_abscissa(freq, where)
     chans = [dofs.parse(c) for c in op.channels]
-    numbers = _node_numbers([d.node for d in chans])
+    numbers = node_numbers([d.node for d in chans])
     if op.is_csd:
         entries = [(i, j) for i in range(op.n_channels) for j in range(i, op.n_channels)]
     else:
         entries = [(i, j) for i in range(op.n_channels) for j in range(op.n_cases)]
     n_sets = len(entries)
     # names too long for the ID lines are refused before anything is written
-    longest = max((d.node for d in chans), key=lambda n: len(quote(n, safe=_SAFE)))
-    other = longest if op.is_csd else max(op.cases, key=lambda n: len(quote(n, safe=_SAFE)))
-    _op_id_lines(op.kind, longest, other, op.quantity, where, n_sets, n_sets)
-    units = pyuff.prepare_164(units_code=1, units_description=f"fbsfast-operating {n_sets}", temp_mode=1,
-                              length=1.0, force=1.0, temp=1.0, temp_offset=273.15)
-    with tempfile.TemporaryDirectory(prefix="fbsfast-uff-") as scratch_dir:
-        scratch = os.path.join(scratch_dir, "set.uff")
-        with atomic_path(final, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
-            fh.write(_pyuff_bytes(units, scratch, "the units dataset 164"))
-            for k, (i, j) in enumerate(entries, start=1):
-                column = np.ascontiguousarray(op.data[:, i, j], dtype=np.complex128)
-                ds, what = _op_dataset58(k, n_sets, op, chans, numbers, i, j, freq, column, binary, where)
-                raw = _pyuff_bytes(ds, scratch, what)
-                func = _SPECTRUM if not op.is_csd else (_AUTO_SPECTRUM if i == j else _CROSS_SPECTRUM)
-                if func not in _PYUFF_FUNCS:
-                    raw = _set_func_type(raw, func)
-                fh.write(raw)
-            fh.flush()
+    longest = _longest(d.node for d in chans)
+    _op_id_lines(op.kind, longest, longest if op.is_csd else _longest(op.cases), op.quantity, where, n_sets, n_sets)
+
+    def datasets() -> Any:
+        for k, (i, j) in enumerate(entries, start=1):
+            column = np.ascontiguousarray(op.data[:, i, j], dtype=np.complex128)
+            yield _op_dataset58(k, n_sets, op, chans, numbers, i, j, freq, column, binary, where)
+
+    write_file(final, overwrite, _OP_KIND.count, n_sets, datasets())
 
 
 def _op_dataset58(k: int, n_sets: int, op: Operating, chans: list[dofs.DoF], numbers: dict[str, int], i: int,
@@ -1065,100 +559,68 @@ def _op_dataset58(k: int, n_sets: int, op: Operating, chans: list[dofs.DoF], num
                   where: str) -> tuple[dict[str, Any], str]:
     a = chans[i]
     b = chans[j] if op.is_csd else None
-    if op.is_csd:
+    if b is not None:
         func = _AUTO_SPECTRUM if i == j else _CROSS_SPECTRUM
         other, what, case_id = b.node, f"the CSD entry {a.label} / {b.label}", 0
-        desc = f"CSD {a.label} / {b.label}"
-        ref = {"ref_ent_name": _entity_name(b.node), "ref_node": numbers[b.node], "ref_dir": _DIR_CODE[b.direction]}
+        text = f"CSD {a.label} / {b.label}"
+        ref = dof_fields(b, numbers)
     else:
         func = _SPECTRUM
         other, what, case_id = op.cases[j], f"the spectrum of {a.label}, case {op.cases[j]!r}", j
-        desc = f"{a.label} spectrum, case {op.cases[j]}"
-        ref = {"ref_ent_name": "NONE", "ref_node": 0, "ref_dir": 0}
+        text = f"{a.label} spectrum, case {op.cases[j]}"
+        ref = ("NONE", 0, 0)
     ordinate = _op_ordinate(op.quantity, a, b)
-    x, y = _stored(freq, column, binary)
-    rdir, fdir = _DIR_CODE[a.direction], ref["ref_dir"]
-    crc = _op_checksum(op.kind, a.node, other, rdir, fdir, op.quantity, func,
-                       ordinate["ordinate_spec_data_type"], x, y)
-    ids = _op_id_lines(op.kind, a.node, other, op.quantity, where, k, n_sets, crc)
-    ds: dict[str, Any] = {
-        "type": 58, "binary": int(binary), "id1": _description(desc), **dict(zip(_ID_LINES, ids)),
-        "func_type": func if func in _PYUFF_FUNCS else 0, "func_id": k, "ver_num": 0, "load_case_id": case_id,
-        "rsp_ent_name": _entity_name(a.node), "rsp_node": numbers[a.node], "rsp_dir": rdir, **ref,
-        "ord_data_type": 6, "abscissa_spacing": 0, "z_axis_value": 0.0,
-        **_axis("abscissa", _FREQUENCY, ("Frequency", "Hz", (0, 0, 0))),
-        **ordinate,
-        **_axis("orddenom", _UNKNOWN, _NO_AXIS),
-        **_axis("z_axis", _UNKNOWN, _NO_AXIS),
-        "x": freq, "data": column,
-    }
+    x, y = stored(freq, column, binary)
+    rdir = DIR_CODE[a.direction]
+    crc_ = _op_checksum(op.kind, a.node, other, rdir, ref[2], op.quantity, func, ordinate[0], x, y)
+    ds = dataset58(k=k, func=func, binary=binary, text=text,
+                   ids=_op_id_lines(op.kind, a.node, other, op.quantity, where, k, n_sets, crc_),
+                   load_case=case_id, rsp=dof_fields(a, numbers), ref=ref, ordinate=ordinate,
+                   denominator=(UNKNOWN, NO_AXIS), x=freq, y=column)
     return ds, what
 
 
-@dataclass
-class _OpRecord:
-    k: int  # 1-based dataset number in the file
-    func: int
-    output: str  # the channel (the response)
-    input: str  # the reference channel (CSD) or the case name (spectra)
-    x: np.ndarray
-    y: np.ndarray
-    ids: Any = None  # an _Ids (node names in rsp/ref), or None for a foreign dataset
-    binary: bool = False
+def _op_ids(ds: dict[str, Any]) -> Ids | None:
+    """fbsfast's operating ID lines of a dataset (names: kind, node, the
+    reference node or case), or None (foreign)."""
+    ids = unpack_ids(ds, OPERATING_TAG, 3)
+    return ids if ids is not None and ids.crc is not None else None
 
 
-def _op_ids(ds: dict[str, Any]) -> tuple[str, _Ids] | None:
-    """The kind and fbsfast's operating ID lines of a dataset, or None (foreign)."""
-    text = "".join(str(ds.get(key, "")).strip() for key in _ID_LINES)
-    if not text.startswith(OPERATING_TAG + ";"):
-        return None
-    parts = text.split(";")
-    if len(parts) < 8:
-        return None
-    try:
-        kind, node, other = (unquote(x, errors="strict") for x in parts[1:4])
-    except UnicodeDecodeError:
-        return None
-    k, _, n = parts[5].partition("/")
-    ids = _Ids(node, other, parts[4], *((int(k), int(n), parts[6]) if k.isdigit() and n.isdigit() else (-1, -1, "")))
-    return kind, ids
-
-
-def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str) -> _OpRecord:
+def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str) -> Record:
+    """One operating dataset 58 (spectrum, auto- or cross-spectrum, PSD),
+    checked: a spectrum's input is its case, a CSD entry's its reference DoF."""
     func = int(ds.get("func_type", 0))
-    x, y = _values(ds, k, where)
-    y = y.astype(np.complex128, copy=False)
-    rdir = _direction(ds.get("rsp_dir"), k, "response", where)
-    found = _op_ids(ds)
-    if found is not None:
-        kind, ids = found
+    x, y = values(ds, k, where)
+    rdir = direction(ds.get("rsp_dir"), k, "response", where)
+    ids = _op_ids(ds)
+    if ids is not None:
+        kind, node, other = ids.names
         if kind != ("spectra" if func == _SPECTRUM else "csd"):
-            raise ValueError(f"{where}: dataset {k}: function type {_FUNC_NAMES.get(func, func)} but its ID lines "
+            raise ValueError(f"{where}: dataset {k}: function type {FUNC_NAMES.get(func, func)} but its ID lines "
                              f"say {kind!r}: corrupt UFF file")
-        got = _op_checksum(kind, ids.rsp, ids.ref, int(ds.get("rsp_dir", 0)), int(ds.get("ref_dir", 0)),
-                           ids.quantity, func, ds.get("ordinate_spec_data_type", 0), x, y)
-        if got != ids.crc:
-            raise ValueError(f"{where}: dataset {k}: its checksum does not match its content ({got}, recorded "
-                             f"{ids.crc}): corrupt UFF file")
+        check_crc(_op_checksum(kind, node, other, int(ds.get("rsp_dir", 0)), int(ds.get("ref_dir", 0)),
+                               ids.quantity, func, ds.get("ordinate_spec_data_type", 0), x, y), ids, k, where)
         votes.setdefault(ids.quantity, k)
-        output = f"{ids.rsp}:{rdir}"
-        other = ids.ref
+        output = f"{node}:{rdir}"
     else:
-        ids = None
-        output = f"{_foreign_node(ds.get('rsp_ent_name'), ds.get('rsp_node'), entity)}:{rdir}"
         other = None
+        output = f"{foreign_node(ds.get('rsp_ent_name'), ds.get('rsp_node'), entity)}:{rdir}"
         ot = ds.get("ordinate_spec_data_type", 0)
         if ot in _ORDINATE_OP:
             votes.setdefault(_ORDINATE_OP[ot], k)
-    ab = ds.get("abscissa_spec_data_type", 0)
-    if ab not in (_UNKNOWN, _FREQUENCY):
-        raise ValueError(f"{where}: dataset {k} ({output}): the abscissa is {_type_name(ab)}, not frequency (18)")
+    check_abscissa(ds, k, output, where)
     if func == _SPECTRUM:
         case = other if other is not None else f"case{int(ds.get('load_case_id', 0))}"
-        return _OpRecord(k, func, output, case, x, y, ids, bool(ds.get("binary")))
-    fdir = _direction(ds.get("ref_dir"), k, "reference", where)
-    ref_node = other if other is not None else _foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"), entity)
-    return _OpRecord(k, func, output, f"{ref_node}:{fdir}", x, y, ids, bool(ds.get("binary")))
+        return Record(k, func, output, case, x, y, ids, bool(ds.get("binary")))
+    fdir = direction(ds.get("ref_dir"), k, "reference", where)
+    ref_node = other if other is not None else foreign_node(ds.get("ref_ent_name"), ds.get("ref_node"), entity)
+    return Record(k, func, output, f"{ref_node}:{fdir}", x, y, ids, bool(ds.get("binary")))
+
+
+_OP_KIND = Kind("operating", _OP_FUNCS, "fbsfast-operating",
+                "operating data (dataset 58 with function type 12 spectrum, 2 auto-spectrum, 3 cross-spectrum or "
+                "9 PSD)", _op_record)
 
 
 def _op_quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
@@ -1173,14 +635,6 @@ def _op_quantity(votes: dict[str, int], quantity: str | None, where: str) -> str
     if quantity is not None and quantity != q:
         raise ValueError(f"{where}: quantity={quantity!r} was given but the file holds {q}")
     return q
-
-
-def _canonical(label: str, where: str, k: int) -> tuple[str, float]:
-    try:
-        d = dofs.parse(label)
-    except (ValueError, IndexError) as exc:
-        raise ValueError(f"{where}: dataset {k}: label {label!r}: {exc}") from None
-    return d.label, float(d.sign)
 
 
 def read_operating_uff(path: Any, *, quantity: str | None = None, entity: str = "keep",
@@ -1203,104 +657,59 @@ def read_operating_uff(path: Any, *, quantity: str | None = None, entity: str = 
     """
     path = as_path(path)
     where = str(path)
-    _check_choice(entity, "entity", ENTITY_MODES, where)
-    uff, types = _open_sets(path, where)
-    records: list[_OpRecord] = []
-    promised: int | None = None
-    votes: dict[str, int] = {}
-    skipped: dict[Any, int] = {}
-    for n, t in enumerate(types):
-        k = n + 1
-        if t == 0:
-            raise ValueError(f"{where}: dataset {k} has no valid dataset number in its first record: "
-                             "malformed UFF file")
-        if t not in (58, 164):
-            continue
-        ds = _read_set(uff, n, t, where)
-        if t == 164:
-            _check_units(ds, k, where)
-            m = re.fullmatch(r"fbsfast-operating (\d+)", str(ds.get("units_description", "")).strip())
-            if m:
-                promised = int(m.group(1))
-            continue
-        if ds.get("func_type") not in _OP_FUNCS:
-            skipped[ds.get("func_type")] = skipped.get(ds.get("func_type"), 0) + 1
-            continue
-        records.append(_op_record(ds, k, where, votes, entity))
-    _check_complete(records, promised, where, "operating")
-    if not records:
-        found = ", ".join(f"{c} × function type {_FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
-        raise ValueError(f"{where}: no operating data (dataset 58 with function type 12 spectrum, 2 auto-spectrum, "
-                         "3 cross-spectrum or 9 PSD) in the file" + (f"; found {found}" if found else ""))
-    spectra = [r for r in records if r.func == _SPECTRUM]
-    if spectra and len(spectra) != len(records):
-        other = next(r for r in records if r.func != _SPECTRUM)
+    check_choice(entity, "entity", ENTITY_MODES, where)
+    return read_records(path, _OP_KIND, lambda found: _assemble_operating(found, quantity), entity=entity,
+                        snap=snap_freq)
+
+
+def _assemble_operating(found: Found, quantity: str | None) -> Operating:
+    """Spectra (channel × case) or a CSD (channel × channel) of the records: never both."""
+    where, groups = found.where, found.by_func()
+    spectra = groups.get(_SPECTRUM, [])
+    if spectra and len(groups) > 1:
+        other = next(r for r in found.records if r.func != _SPECTRUM)
         raise ValueError(f"{where}: the file holds both spectra (dataset {spectra[0].k}) and CSD entries (dataset "
-                         f"{other.k}, {_FUNC_NAMES[other.func]}); write them to separate files")
+                         f"{other.k}, {FUNC_NAMES[other.func]}); write them to separate files")
     kind = "spectra" if spectra else "csd"
-    q = _op_quantity(votes, quantity, where)
-    x0 = _same_abscissa(records, where)
-    binary = records[0].binary
-    data = _op_spectra(records, where, x0.size) if kind == "spectra" else _op_csd(records, where, x0.size)
-    channels, cases, values = data
-    records.clear()
-    if snap_freq and not binary:
-        x0 = snap_to_grid(x0, 6)
-    return make_operating(where, x0, values, channels, None if kind == "csd" else cases, kind, q)
+    q = _op_quantity(found.votes, quantity, where)
+    x0 = found.abscissa()
+    channels, cases, data = (_op_spectra if spectra else _op_csd)(found.records, where, x0.size)
+    found.records.clear()
+    return make_operating(where, x0, data, channels, None if kind == "csd" else cases, kind, q)
 
 
-def _op_spectra(records: list[_OpRecord], where: str, n_lines: int) -> tuple[list[str], list[str], np.ndarray]:
-    ch_pos: dict[str, int] = {}
-    case_pos: dict[str, int] = {}
-    seen: dict[tuple[int, int], int] = {}
-    placed = []
-    for r in records:
-        label, sign = _canonical(r.output, where, r.k)
-        a = ch_pos.setdefault(label, len(ch_pos))
-        b = case_pos.setdefault(r.input, len(case_pos))
-        if (a, b) in seen:
-            raise ValueError(f"{where}: the spectrum of channel {label}, case {r.input!r} appears twice (datasets "
-                             f"{seen[(a, b)]} and {r.k})")
-        seen[(a, b)] = r.k
-        placed.append((a, b, sign, r.y))
-    channels, cases = list(ch_pos), list(case_pos)
-    if len(seen) != len(channels) * len(cases):
-        a, b = next((a, b) for a in range(len(channels)) for b in range(len(cases)) if (a, b) not in seen)
+def _op_spectra(records: list[Record], where: str, n_lines: int) -> tuple[list[str], list[str], np.ndarray]:
+    m = pairs(records, lambda r: (canonical(r.output, where, r.k), (r.input, 1.0)),
+              lambda first, r, a, b: f"{where}: the spectrum of channel {a}, case {b!r} appears twice (datasets "
+                                     f"{first} and {r.k})")
+    channels, cases = m.rows, m.cols
+    if len(m.seen) != len(channels) * len(cases):
+        a, b = next((a, b) for a in range(len(channels)) for b in range(len(cases)) if (a, b) not in m.seen)
         raise ValueError(f"{where}: incomplete spectra: no dataset for channel {channels[a]}, case {cases[b]!r} "
-                         f"({len(seen)} of {len(channels)} channels × {len(cases)} cases present)")
-    data = np.zeros((n_lines, len(channels), len(cases)), dtype=np.complex128)
-    for a, b, sign, y in placed:
-        data[:, a, b] = sign * y
-    return channels, cases, data
+                         f"({len(m.seen)} of {len(channels)} channels × {len(cases)} cases present)")
+    return channels, cases, m.take(n_lines)
 
 
-def _op_csd(records: list[_OpRecord], where: str, n_lines: int) -> tuple[list[str], list[str], np.ndarray]:
-    pos: dict[str, int] = {}
-    seen: dict[tuple[int, int], int] = {}
-    placed = []
-    for r in records:
-        (a_lab, sa), (b_lab, sb) = _canonical(r.output, where, r.k), _canonical(r.input, where, r.k)
-        a = pos.setdefault(a_lab, len(pos))
-        b = pos.setdefault(b_lab, len(pos))
-        if r.func in (_AUTO_SPECTRUM, _PSD) and a != b:
-            raise ValueError(f"{where}: dataset {r.k}: an {_FUNC_NAMES[r.func]} of response {a_lab} with another "
-                             f"reference, {b_lab}")
-        if (a, b) in seen:
-            raise ValueError(f"{where}: the CSD entry {a_lab} / {b_lab} appears twice (datasets {seen[(a, b)]} and "
-                             f"{r.k})")
-        seen[(a, b)] = r.k
-        placed.append((a, b, sa * sb, r.y))
-    channels = list(pos)
-    n = len(channels)
-    data = np.zeros((n_lines, n, n), dtype=np.complex128)
-    for a, b, sign, y in placed:
-        data[:, a, b] = sign * y
+def _csd_labels(r: Record, where: str) -> tuple[tuple[str, float], tuple[str, float]]:
+    a, b = canonical(r.output, where, r.k), canonical(r.input, where, r.k)
+    if r.func in (_AUTO_SPECTRUM, _PSD) and a[0] != b[0]:
+        raise ValueError(f"{where}: dataset {r.k}: an {FUNC_NAMES[r.func]} of response {a[0]} with another "
+                         f"reference, {b[0]}")
+    return a, b
+
+
+def _op_csd(records: list[Record], where: str, n_lines: int) -> tuple[list[str], list[str], np.ndarray]:
+    m = pairs(records, lambda r: _csd_labels(r, where),
+              lambda first, r, a, b: f"{where}: the CSD entry {a} / {b} appears twice (datasets {first} and "
+                                     f"{r.k})", square=True)
+    channels, n = m.rows, len(m.rows)
+    data = m.take(n_lines)
     for a in range(n):
         for b in range(n):
-            if (a, b) in seen:
+            if (a, b) in m.seen:
                 continue
-            if (b, a) not in seen:
+            if (b, a) not in m.seen:
                 raise ValueError(f"{where}: incomplete CSD: no dataset for the entry {channels[a]} / {channels[b]} "
-                                 f"nor for {channels[b]} / {channels[a]} ({len(seen)} datasets for {n} channels)")
+                                 f"nor for {channels[b]} / {channels[a]} ({len(m.seen)} datasets for {n} channels)")
             data[:, a, b] = data[:, b, a].conj()
     return channels, [], data

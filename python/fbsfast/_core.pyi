@@ -7,7 +7,7 @@ from typing import final
 import numpy as np
 from numpy.typing import NDArray
 
-from fbsfast.options import SolveOptions
+from fbsfast.data.options import SolveOptions
 from fbsfast.tpa import Regularisation
 
 __all__ = [

@@ -62,6 +62,7 @@ import time
 import warnings
 
 import numpy as np
+import peers
 
 __all__ = [
     "available",
@@ -90,6 +91,10 @@ def available() -> tuple[bool, str]:
     tuple of (bool, str)
         ``(True, version string)`` or ``(False, the reason)``.
     """
+    for peer in ("sdynpy", "forcefinder"):     # probed in a subprocess first: SDynPy can crash at import
+        ok, why = peers.probe(peer)
+        if not ok:
+            return False, f"{why}; scripts/test.sh installs it"
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # SDynPy imports Qt; no display here
     try:
         import forcefinder  # noqa: F401

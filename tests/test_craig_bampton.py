@@ -4,6 +4,7 @@ components coupled in an Assembly against the assembled model, and against
 SDynPy's own ``System.reduce_craig_bampton`` on the same matrices."""
 
 import numpy as np
+import peers
 import pytest
 import scipy.linalg as sla
 
@@ -86,6 +87,7 @@ def test_two_reduced_components_couple_to_the_assembled_model_in_band():
 def sdynpy_system():
     import os
 
+    peers.require("sdynpy", "scripts/test.sh installs it from PyPI")   # probed in a subprocess first
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # SDynPy imports Qt; no display here
     try:
         from sdynpy.core.sdynpy_system import System

@@ -4,11 +4,11 @@ are shown only: they need a peer that is not a dependency, e.g. pyFBS)."""
 
 from __future__ import annotations
 
-import os
 import re
 from pathlib import Path
 
 import matplotlib
+import peers
 import pytest
 
 matplotlib.use("Agg")
@@ -41,7 +41,7 @@ def test_coming_from_pyfbs():
 
 
 def test_coming_from_sdynpy():
-    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")        # SDynPy imports Qt; no display here
+    peers.require("sdynpy", "scripts/test.sh installs it from PyPI")   # probed in a subprocess first
     try:
         import sdynpy  # noqa: F401
     except Exception as exc:  # pragma: no cover - depends on the environment

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import peers
 import pytest
 import pyuff
 
@@ -366,8 +367,7 @@ def test_reversed_labels_name_the_dof_and_values_gives_the_sign():
 
 
 def sdynpy():
-    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # SDynPy imports Qt; no display here
-    return pytest.importorskip("sdynpy", reason="SDynPy is installed by scripts/test.sh, not by the test extra")
+    return peers.require("sdynpy", "SDynPy is installed by scripts/test.sh, not by the test extra")
 
 
 def test_sdynpy_objects_and_archives(tmp_path):
@@ -407,7 +407,7 @@ def test_sdynpy_objects_and_archives(tmp_path):
 
 def test_pyfbs_tables_both_ways():
     pd = pytest.importorskip("pandas")
-    pyfbs = pytest.importorskip("pyfbs", reason="pyFBS is not installed (pip install pyFBS --no-deps)")
+    pyfbs = peers.require("pyfbs", "pyFBS is installed by scripts/test.sh (pip install pyFBS --no-deps)")
     sensors = pd.DataFrame({"Name": ["S1", "S2"], "Description": ["a", "b"], "Quantity": [None, None],
                             "Grouping": [1, 2], "Position_1": [0.0, 1.0], "Position_2": [0.0, 0.0],
                             "Position_3": [0.0, 0.0], "Orientation_1": [0.0, 0.0], "Orientation_2": [0.0, 0.0],

@@ -5,6 +5,7 @@ modified model, weights, the leave-one-channel-out check, expansion, SEREP."""
 from __future__ import annotations
 
 import numpy as np
+import peers
 import pytest
 
 import fbsfast
@@ -49,6 +50,7 @@ def fe():
 # ------------------------------------------------------------------ pyFBS
 def _pyfbs_semm():
     pytest.importorskip("pandas", reason="pyFBS's semm needs pandas for its channel/impact tables")
+    peers.require("pyfbs.expansion.semm", "pip install pyfbs==1.0.7 --no-deps")   # probed in a subprocess first
     try:
         from pyfbs.expansion.semm import semm
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -329,6 +331,7 @@ def test_serep_recovers_shapes_in_the_model_space_and_equals_pyfbs(fe):
     same = hybrid.serep(phi, CH, x)                       # indices instead of labels
     assert np.abs(same - out).max() < 1e-14 * np.abs(out).max()
     pytest.importorskip("pandas", reason="pyFBS's serep needs pandas for its channel tables")
+    peers.require("pyfbs.expansion.serep", "pip install pyfbs==1.0.7 --no-deps")   # probed in a subprocess first
     try:
         from pyfbs.expansion.serep import serep as pserep
     except ImportError as exc:  # pragma: no cover

@@ -8,6 +8,7 @@ the truncated pseudo-inverse of its in-situ / matrix-inverse notebooks)."""
 import os
 
 import numpy as np
+import peers
 import pytest
 
 import forcefinder_reference as ffr
@@ -90,7 +91,7 @@ def test_forcefinder_lcurve_choice_is_reported_against_ours(forcefinder):
 
 
 def test_pyfbs_truncated_pinv_in_situ():
-    pyfbs_utility = pytest.importorskip("pyfbs.utility", reason="pyFBS is not installed (pip install pyFBS --no-deps)")
+    pyfbs_utility = peers.require("pyfbs.utility", "pyFBS is installed by scripts/test.sh (pip install pyFBS --no-deps)")
     freq, H, u, Y, op = _data(seed=5)
     n = H.shape[2]
     for trunc in (0, 2):

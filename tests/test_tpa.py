@@ -442,3 +442,140 @@ def test_the_core_refuses_a_non_finite_parameter():
     lam[3] = np.nan
     with pytest.raises(ValueError, match="line 3"):
         fbsfast._core.identify_forces(H, u, False, reg, lam)
+
+
+# ---------------------------------------------------------------------------
+# one home for the regularisation choice: per line and per band in the core
+# ---------------------------------------------------------------------------
+
+def _band_reference(H, u, band, method, choice, target=None, n_grid=200, t_min=1e-10):
+    """The band choice in numpy (Hansen's formulas on each line's SVD): the
+    per-line parameter each band's criterion picks — GCV summed over the
+    band's lines, the discrepancy and the L-curve (largest Menger curvature)
+    of the band's summed curves; a TSVD's L-curve is the rank above the
+    Tikhonov corner's λ."""
+    U, s, Vh = np.linalg.svd(H, full_matrices=False)
+    beta = np.conj(np.swapaxes(U, 1, 2)) @ u
+    p = np.sum(np.abs(beta) ** 2, axis=2)                         # (nl, k)
+    outside = np.maximum(np.sum(np.abs(u) ** 2, axis=(1, 2)) - p.sum(axis=1), 0.0)
+    nl, m, k = H.shape[0], H.shape[1], s.shape[1]
+    tikh = method == "tikhonov" or choice == "lcurve"
+    if tikh:
+        t = np.geomspace(t_min, 1.0, n_grid)
+        lam = t[None, :, None] * s[:, :1, None]                     # (nl, g, 1)
+        phi = s[:, None, :] ** 2 / (s[:, None, :] ** 2 + lam ** 2)  # (nl, g, k)
+    else:
+        phi = (np.arange(k)[None, None, :] < np.arange(1, k + 1)[None, :, None]).astype(float)
+        phi = np.broadcast_to(phi, (nl, k, k))
+    rho2 = outside[:, None] + np.sum((1 - phi) ** 2 * p[:, None, :], axis=2)
+    eta2 = np.sum(phi ** 2 * (p / s ** 2)[:, None, :], axis=2)
+    dof = phi.sum(axis=2)
+    nb = band.max() + 1
+
+    def total(a):
+        return np.array([a[band == b].sum(axis=0) for b in range(nb)])
+
+    if choice == "gcv":
+        j = np.argmin(total(rho2 / (m - dof) ** 2), axis=1)
+    elif choice == "discrepancy":
+        ok = total(rho2) <= total(target[:, None] ** 2)
+        j = np.array([(np.flatnonzero(o)[-1] if tikh else np.flatnonzero(o)[0]) if o.any() else (0 if tikh else ok.shape[1] - 1)
+                      for o in ok])
+    else:
+        x, y = 0.5 * np.log(total(rho2)), 0.5 * np.log(total(eta2))
+        j = []
+        for xb, yb in zip(x, y):
+            a, b_, c = np.s_[:-2], np.s_[1:-1], np.s_[2:]
+            cross = (xb[b_] - xb[a]) * (yb[c] - yb[b_]) - (yb[b_] - yb[a]) * (xb[c] - xb[b_])
+            l0, l1 = np.hypot(xb[b_] - xb[a], yb[b_] - yb[a]), np.hypot(xb[c] - xb[b_], yb[c] - yb[b_])
+            d = l0 * l1 * np.hypot(xb[c] - xb[a], yb[c] - yb[a])
+            floor = 1e-6 * max(np.ptp(xb), np.ptp(yb))      # nearly coinciding points: rounding, not a corner
+            kappa = np.where((l0 > floor) & (l1 > floor) & (d > 0), 2 * cross / np.where(d > 0, d, 1), -np.inf)
+            j.append(int(np.argmax(kappa)) + 1)
+        j = np.array(j)
+    if tikh:
+        lam_line = t[j[band]] * s[:, 0]
+        if method == "tikhonov":
+            return lam_line
+        return np.clip(np.sum(s > lam_line[:, None], axis=1), 1, k)   # the rank above the corner's λ
+    return (j[band] + 1).astype(float)
+
+
+@pytest.mark.parametrize("method, choice", [("tikhonov", "gcv"), ("tikhonov", "lcurve"), ("tikhonov", "discrepancy"),
+                                            ("tsvd", "gcv"), ("tsvd", "lcurve"), ("tsvd", "discrepancy")])
+def test_a_band_choice_is_made_in_the_core_as_numpy_makes_it(method, choice):
+    """``bands=`` in one core call: each band's parameter equals the numpy
+    reduction of its lines' curves, and the forces equal a fixed-parameter
+    solve with it. A TSVD's L-curve takes the rank above the Tikhonov
+    corner's λ per band as it does per line (it took the corner of the
+    discrete TSVD curve per band before)."""
+    freq, H, f, u, outs, ins, rng = _problem(nl=24, m=12, n=6, c=3, decay=5)
+    noisy = u + 1e-3 * _complex(rng, *u.shape)
+    band = np.arange(freq.size) // 6
+    kw = {}
+    target = None
+    if choice == "discrepancy":
+        kw["noise"] = 1e-3 * np.sqrt(2)        # the std of each complex entry: 1e-3 per part
+        target = np.sqrt(u.shape[2] * u.shape[1] * kw["noise"] ** 2) * np.ones(freq.size)   # τ ‖e‖ per line (τ = 1)
+    F = tpa.blocked_forces(FRF(freq, H, outs, ins), Operating(freq, noisy, outs), method=method, choice=choice,
+                           bands=6, **kw)
+    want = _band_reference(H, noisy, band, method, choice, target)
+    got = F.info.parameter if method == "tikhonov" else F.info.rank
+    assert np.array_equal(F.info.bands, band)
+    if method == "tikhonov":
+        assert np.allclose(got, want, rtol=1e-9, atol=0), (got, want)
+        fixed = tpa.blocked_forces(FRF(freq, H, outs, ins), Operating(freq, noisy, outs), lam=want)
+    else:
+        assert np.array_equal(got, want.astype(int)), (got, want)
+        fixed = tpa.blocked_forces(FRF(freq, H, outs, ins), Operating(freq, noisy, outs), rank=want)
+    assert np.allclose(F.values, fixed.values, rtol=1e-10, atol=1e-12 * np.abs(fixed.values).max())
+
+
+def test_the_tsvd_lcurve_is_one_rule_per_line_and_per_band():
+    """Per line and per band a TSVD's L-curve keeps the singular values above
+    the Tikhonov corner's λ: the band's rank is what the Tikhonov band
+    choice's λ leaves of each line."""
+    freq, H, f, u, outs, ins, rng = _problem(nl=24, m=12, n=6, c=3, decay=6)
+    noisy = u + 1e-4 * _complex(rng, *u.shape)
+    sys_, op = FRF(freq, H, outs, ins), Operating(freq, noisy, outs)
+    tik = tpa.blocked_forces(sys_, op, method="tikhonov", choice="lcurve", bands=4)
+    tsvd = tpa.blocked_forces(sys_, op, method="tsvd", choice="lcurve", bands=4)
+    s = np.linalg.svd(H, compute_uv=False)
+    above = np.clip(np.sum(s > tik.info.parameter[:, None], axis=1), 1, H.shape[2])
+    assert np.array_equal(tsvd.info.rank, above)
+    # per line: the same rule at each line's own corner
+    one = tpa.blocked_forces(sys_, op, method="tikhonov", choice="lcurve")
+    per_line = tpa.blocked_forces(sys_, op, method="tsvd", choice="lcurve")
+    assert np.array_equal(per_line.info.rank, np.clip(np.sum(s > one.info.parameter[:, None], axis=1), 1, H.shape[2]))
+
+
+def test_the_regularisation_carries_its_parameter_and_noise():
+    freq, H, f, u, outs, ins, rng = _problem()
+    noisy = u + 0.01 * _complex(rng, *u.shape)
+    sys_, op = FRF(freq, H, outs, ins), Operating(freq, noisy, outs)
+    lam = np.linspace(0.01, 0.1, freq.size)
+    opts = tpa.Regularisation(method="tikhonov", choice="fixed", lam=lam)
+    assert isinstance(opts.lam, tuple) and hash(opts) == hash(tpa.Regularisation(method="tikhonov", choice="fixed",
+                                                                                  lam=tuple(lam)))
+    a = tpa.blocked_forces(sys_, op, options=opts)
+    b = tpa.blocked_forces(sys_, op, lam=lam)
+    assert np.array_equal(a.values, b.values) and np.allclose(a.info.parameter, lam, rtol=1e-12)
+    assert tpa.regularisation(method="tsvd", rank=3).rank == 3
+    d = tpa.regularisation(method="tikhonov", choice="discrepancy", noise=0.01)
+    assert d.noise == 0.01 and d.relative_noise is None
+    assert np.array_equal(tpa.blocked_forces(sys_, op, options=d).values,
+                          tpa.blocked_forces(sys_, op, method="tikhonov", choice="discrepancy", noise=0.01).values)
+    with pytest.raises(ValueError, match="lam must be a number >= 0"):
+        tpa.Regularisation(method="tikhonov", choice="fixed", lam=-1.0)
+
+
+def test_the_core_report_is_a_named_record():
+    freq, H, f, u, outs, ins, rng = _problem()
+    reg = tpa.Regularisation(method="tikhonov", choice="fixed")
+    forces, rep = fbsfast._core.identify_forces(H, u, False, reg, np.zeros(freq.size))
+    assert tuple(rep) == tpa.REPORT and all(v.shape == (freq.size,) for v in rep.values())
+    assert np.allclose(rep["sigma_max"], np.linalg.svd(H, compute_uv=False)[:, 0], rtol=1e-12)
+    assert np.allclose(forces, np.linalg.pinv(H) @ u, rtol=1e-9, atol=0)
+    with pytest.raises(ValueError, match="band"):
+        fbsfast._core.identify_forces(H, u, False, tpa.Regularisation(method="tsvd", choice="gcv"), None,
+                                      np.zeros(3, np.int64))

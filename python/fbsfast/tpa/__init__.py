@@ -39,7 +39,6 @@ band in dB, and a consistency indicator. :meth:`Forces.predict` and
 
 # `NAME as NAME`: the modules' constants, reachable here as before but outside __all__ (the jobs read REPORT)
 from ._inversion import blocked_forces, free_velocity, identify_forces, interface_forces, pseudo_forces
-from ._regularisation import BAND_GRID_MIN as BAND_GRID_MIN
 from ._regularisation import CHOICES as CHOICES
 from ._regularisation import KEYWORDS, Regularisation, regularisation
 from ._regularisation import METHODS as METHODS

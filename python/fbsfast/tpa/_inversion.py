@@ -15,7 +15,7 @@ from ..data import weighting
 from ..data._arrays import readable
 from ..data.frf import FRF
 from ..data.operating import RESPONSE_OF, Operating
-from ._regularisation import BAND_GRID_MIN, Regularisation, band_index, band_parameters, regularisation
+from ._regularisation import Regularisation, band_index, regularisation
 from ._results import Forces, InversionInfo
 
 
@@ -180,28 +180,20 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
     w = weighting.for_channels(weights, list(H.outputs), freq=frf.freq, what="weights")
     h, ud, wn = _weighted(h, ud, csd, w, frf.freq, n, reg.method, H.outputs)
     given = None
-    if lam is not None:
-        given = _per_line(lam, nl, "lam")
-    elif rank is not None:
-        given = _per_line(rank, nl, "rank")
+    if reg.lam is not None:
+        given = _per_line(reg.lam, nl, "lam")
+    elif reg.rank is not None:
+        given = _per_line(reg.rank, nl, "rank")
         if np.any(given != np.round(given)) or np.any(given < 1):
             raise ValueError("rank must be a positive integer (or one per line)")
     elif reg.resolved_choice == "discrepancy":
-        given = _noise_target(noise, relative_noise, ud, csd, reg.tau, wn)
+        given = _noise_target(reg.noise, reg.relative_noise, ud, csd, reg.tau, wn)
     band = None
     if reg.bands is not None and reg.resolved_choice != "fixed":
         band = band_index(frf.freq, reg.bands)
-        k = min(m, n)
-        n_grid = reg.grid_points if reg.method == "tikhonov" else k
-        grid_reg = Regularisation(**{**reg.__dict__, "grid_min": reg.grid_min or BAND_GRID_MIN})
-        _f, rep0, curves = _core.identify_forces(h, ud, csd, grid_reg, given, False, n_grid)
-        given_b = band_parameters(curves, rep0, band, grid_reg, m, given)
-        fixed = Regularisation(**{**reg.__dict__, "choice": "fixed", "bands": None})
-        f, rep, _c = _core.identify_forces(h, ud, csd, fixed, given_b, True, 0)
-        info = InversionInfo.from_report(frf.freq, rep, reg, band)
-    else:
-        f, rep, _c = _core.identify_forces(h, ud, csd, reg, given, True, 0)
-        info = InversionInfo.from_report(frf.freq, rep, reg, None)
+    # one core call: with bands the parameter of each band is chosen there from its lines' curves
+    f, rep = _core.identify_forces(h, ud, csd, reg, given, band)
+    info = InversionInfo.from_report(frf.freq, rep, reg, band)
     data = Operating.from_validated(frf.freq, f, tuple(fl), u.cases, u.kind, "force")
     out = Forces(data, kind, tuple(ind), info, None, responses.quantity)
     if val:

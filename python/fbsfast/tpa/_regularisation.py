@@ -1,6 +1,8 @@
 """How each line's pseudo-inverse is regularised: the options
-(:class:`Regularisation`), the one judge of an identification's keywords
-(:func:`regularisation`) and the choice of one parameter per band."""
+(:class:`Regularisation`, with the fixed parameter or the noise level it
+needs) and the one judge of an identification's keywords
+(:func:`regularisation`). The choice itself — per line or per band — is made
+in the core (``fbsfast_core::regularisation``), in one call."""
 
 from __future__ import annotations
 
@@ -13,8 +15,6 @@ from ..data._arrays import resolve_threads
 
 METHODS = ("pinv", "tsvd", "tikhonov")
 CHOICES = ("gcv", "lcurve", "discrepancy", "fixed")
-#: the Tikhonov grid of a band choice starts here (λ / σ_max)
-BAND_GRID_MIN = 1e-10
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,12 @@ class Regularisation:
         line's smallest singular value; bands: 1e-10).
     threads : int, optional
         Worker threads (default all cores, ``FBSFAST_NUM_THREADS``).
+    lam, rank : number or sequence (one per line), optional
+        The fixed Tikhonov ``λ`` or TSVD rank of ``choice="fixed"``.
+    noise, relative_noise : optional
+        The noise level of the responses for ``choice="discrepancy"``: the
+        standard deviation of each entry (a number, per line, or per line and
+        channel), or a fraction of each entry.
     """
 
     method: str = "pinv"
@@ -56,6 +62,10 @@ class Regularisation:
     grid_min: float = 0.0
     grid_points: int = 200
     threads: int | None = None
+    lam: Any = None
+    rank: Any = None
+    noise: Any = None
+    relative_noise: Any = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -88,6 +98,18 @@ class Regularisation:
             if self.method == "pinv":
                 raise ValueError("bands choose a parameter per band: use method='tsvd' or 'tikhonov'")
         resolve_threads(self.threads)
+        for name in ("lam", "rank", "noise"):
+            v = getattr(self, name)
+            if v is not None:
+                _parameter_values(v, name)
+                if isinstance(v, (list, tuple, np.ndarray)):   # held as a tuple: the options stay hashable
+                    a = np.asarray(v, dtype=float)
+                    object.__setattr__(self, name, a.tolist() if a.ndim > 1 else tuple(a.tolist()))
+        if self.relative_noise is not None:
+            r = self.relative_noise
+            if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not np.isfinite(r) \
+                    or r < 0:
+                raise ValueError(f"relative_noise must be >= 0, got {r!r}")
 
     @property
     def resolved_choice(self) -> str:
@@ -168,6 +190,15 @@ def regularisation(options: Regularisation | None = None, *, method: str | None 
     if grid_min is not None or grid_points is not None:
         kw = {k: v for k, v in (("grid_min", grid_min), ("grid_points", grid_points)) if v is not None}
         reg = Regularisation(**{**reg.__dict__, **kw})
+    kept = {k: v for k, v in (("lam", lam), ("rank", rank), ("noise", noise), ("relative_noise", relative_noise))
+            if v is not None}
+    if kept:
+        reg = Regularisation(**{**reg.__dict__, "lam": None, "rank": None, "noise": None, "relative_noise": None,
+                                **kept})
+    lam = reg.lam if lam is None else lam
+    rank = reg.rank if rank is None else rank
+    noise = reg.noise if noise is None else noise
+    relative_noise = reg.relative_noise if relative_noise is None else relative_noise
     if reg.resolved_choice == "fixed" and reg.method != "pinv" and lam is None and rank is None:
         raise ValueError(f"choice='fixed' needs {'lam' if reg.method == 'tikhonov' else 'rank'}=")
     if reg.resolved_choice == "discrepancy":
@@ -185,61 +216,10 @@ def regularisation(options: Regularisation | None = None, *, method: str | None 
 
 
 def band_index(freq: np.ndarray, bands: Any) -> np.ndarray:
+    """The band of each line (``0..n_bands``): ``bands`` lines per band, or
+    the band edges in Hz (lines outside go to the nearest band)."""
     if isinstance(bands, (int, np.integer)):
         return np.arange(freq.size) // int(bands)
     edges = np.asarray(bands, dtype=float)
     idx = np.clip(np.digitize(freq, edges) - 1, 0, edges.size - 2)
     return np.unique(idx, return_inverse=True)[1]
-
-
-def band_parameters(curves: np.ndarray, rep: np.ndarray, band: np.ndarray, reg: Regularisation, m: int,
-                     target: np.ndarray | None) -> np.ndarray:
-    """One parameter per band from the per-line curves ``(n_lines, 3, n_grid)``
-    (ρ², η², Σφ on the common grid), spread back to the lines: ``λ =
-    t σ_max`` (Tikhonov) or a rank (TSVD)."""
-    rho2, eta2, dof = curves[:, 0], curves[:, 1], curves[:, 2]
-    nb = int(band.max()) + 1
-    choice = reg.resolved_choice
-
-    def band_sum(a: np.ndarray) -> np.ndarray:
-        out = np.zeros((nb,) + a.shape[1:])
-        np.add.at(out, band, a)
-        return out
-
-    if choice == "gcv":
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = m - dof
-            g = np.where(t > 1e-12 * m, rho2 / t**2, np.inf)
-        j = np.argmin(band_sum(g), axis=1)
-    elif choice == "discrepancy":
-        ok = band_sum(rho2) <= band_sum(target[:, None] ** 2)
-        if reg.method == "tikhonov":  # the largest λ within the target
-            j = np.where(ok.any(axis=1), ok.shape[1] - 1 - np.argmax(ok[:, ::-1], axis=1), 0)
-        else:  # the smallest rank within it
-            j = np.where(ok.any(axis=1), np.argmax(ok, axis=1), ok.shape[1] - 1)
-    elif choice == "lcurve":
-        x = 0.5 * np.log(np.maximum(band_sum(rho2), np.finfo(float).tiny))
-        y = 0.5 * np.log(np.maximum(band_sum(eta2), np.finfo(float).tiny))
-        j = np.array([_menger_corner(x[b], y[b], reg.method == "tikhonov") for b in range(nb)])
-    else:
-        raise ValueError(f"choice {choice!r} cannot be made per band")
-    jl = j[band]
-    if reg.method == "tikhonov":
-        grid = np.geomspace(reg.grid_min or BAND_GRID_MIN, 1.0, curves.shape[2])
-        return grid[jl] * rep[:, 6]
-    return (jl + 1).astype(float)
-
-
-def _menger_corner(x: np.ndarray, y: np.ndarray, tikhonov: bool) -> int:
-    """The point of largest Menger curvature of a discrete L-curve (the
-    corner bends towards the origin)."""
-    p0, p1, p2 = np.s_[:-2], np.s_[1:-1], np.s_[2:]
-    cross = (x[p1] - x[p0]) * (y[p2] - y[p1]) - (y[p1] - y[p0]) * (x[p2] - x[p1])
-    d = (np.hypot(x[p1] - x[p0], y[p1] - y[p0]) * np.hypot(x[p2] - x[p1], y[p2] - y[p1])
-         * np.hypot(x[p2] - x[p0], y[p2] - y[p0]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # TSVD: ρ falls as the rank grows (clockwise corner); Tikhonov: ρ grows with λ
-        k = np.where(d > 0, (2.0 if tikhonov else -2.0) * cross / d, -np.inf)
-    if not np.isfinite(k).any():
-        return int(x.size - 1)
-    return int(np.argmax(k)) + 1

@@ -5,7 +5,7 @@ of the inversion (:class:`InversionInfo`), :class:`Validation` and
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,9 +61,10 @@ class InversionInfo:
     bands: np.ndarray | None = None
 
     @classmethod
-    def from_report(cls, freq: np.ndarray, rep: np.ndarray, reg: Regularisation, bands: np.ndarray | None,
-                    choice: str | None = None) -> InversionInfo:
-        cols = {name: rep[:, j].copy() for j, name in enumerate(REPORT)}
+    def from_report(cls, freq: np.ndarray, rep: Mapping[str, np.ndarray], reg: Regularisation,
+                    bands: np.ndarray | None, choice: str | None = None) -> InversionInfo:
+        """From the core's per-line report, a record of arrays named by :data:`REPORT`."""
+        cols = {name: np.asarray(rep[name]) for name in REPORT}
         cols["rank"] = cols["rank"].astype(np.int64)
         cols["solver"] = np.asarray(SOLVERS)[cols["solver"].astype(np.int64)]
         return cls(freq, **cols, method=reg.method, choice=choice or reg.resolved_choice, bands=bands)

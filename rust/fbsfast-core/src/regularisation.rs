@@ -48,7 +48,18 @@ pub enum Choice {
     LCurve,
     /// Residual norm within the target given per line (`τ δ`).
     Discrepancy,
+    /// The singular values above the `λ` given per line, at least one (a
+    /// Tikhonov `λ` for a Tikhonov filter): the TSVD rank at a Tikhonov
+    /// parameter, which is how a TSVD takes the L-curve corner, per line and
+    /// per band alike.
+    Above,
 }
+
+/// A discrete L-curve's points closer than this fraction of its extent are not a corner ([`menger_corner`]).
+pub const MENGER_FLOOR: f64 = 1e-6;
+
+/// The Tikhonov grid of a band choice starts here when none is given (`λ / σ_max`).
+pub const BAND_GRID_MIN: f64 = 1e-10;
 
 /// The Tikhonov parameters searched, relative to each line's `σ_max`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -241,6 +252,13 @@ impl Spectrum<'_> {
         self.s.iter().take_while(|&&v| v > lam && v > 0.0).count()
     }
 
+    /// The TSVD rank at the Tikhonov parameter `lam`: the singular values
+    /// above it, at least one (of the usable ones).
+    fn rank_above(&self, lam: f64) -> usize {
+        let usable = self.usable();
+        self.tikhonov_rank(lam).clamp(1.min(usable), usable)
+    }
+
     /// Choose the parameter of this line. `given` is the fixed parameter
     /// (`Choice::Fixed`) or the residual target `τ δ` (`Choice::Discrepancy`).
     pub fn choose(&self, reg: &Regularisation, given: f64) -> LineChoice {
@@ -256,7 +274,11 @@ impl Spectrum<'_> {
                 let r = (given.max(0.0) as usize).min(usable);
                 self.report(r as f64, self.tsvd(r), r, f64::NAN)
             }
-            (Filter::Tikhonov, Choice::Fixed) => {
+            (Filter::Tsvd, Choice::Above) => {
+                let r = self.rank_above(given.max(0.0));
+                self.report(r as f64, self.tsvd(r), r, f64::NAN)
+            }
+            (Filter::Tikhonov, Choice::Fixed | Choice::Above) => {
                 let lam = given.max(0.0);
                 self.report(lam, self.tikhonov(lam), self.tikhonov_rank(lam), f64::NAN)
             }
@@ -295,7 +317,7 @@ impl Spectrum<'_> {
                 // where noise puts them; Hansen, Rank-Deficient and Discrete
                 // Ill-Posed Problems, §7.5)
                 let (lam, k) = self.tikhonov_corner(&reg.grid);
-                let r = self.tikhonov_rank(lam).clamp(1.min(usable), usable);
+                let r = self.rank_above(lam);
                 self.report(r as f64, self.tsvd(r), r, k)
             }
             (Filter::Tsvd, Choice::Discrepancy) => {
@@ -399,6 +421,184 @@ impl Spectrum<'_> {
     }
 }
 
+/// The per-line criterion curves of a band choice: `(ρ², η², Σφ)` on a
+/// common grid, `(n_lines, 3, n_grid)` row-major, with each line's `σ_max`.
+#[derive(Clone, Copy, Debug)]
+pub struct BandCurves<'a> {
+    pub curves: &'a [f64],
+    pub n_grid: usize,
+    pub sigma_max: &'a [f64],
+}
+
+/// How a band choice searches: the rule of the pass that writes the curves
+/// (a TSVD's L-curve reads the Tikhonov curve: its corner `λ`, then the rank
+/// above it, the per-line rule), and its grid.
+pub fn band_search(reg: &Regularisation, rank_max: usize) -> (Regularisation, usize) {
+    let tikhonov_curves = reg.filter == Filter::Tikhonov || reg.choice == Choice::LCurve;
+    let min_ratio = if reg.grid.min_ratio > 0.0 {
+        reg.grid.min_ratio
+    } else {
+        BAND_GRID_MIN
+    };
+    let search = Regularisation {
+        filter: if tikhonov_curves {
+            Filter::Tikhonov
+        } else {
+            Filter::Tsvd
+        },
+        choice: reg.choice,
+        grid: Grid {
+            min_ratio,
+            n: reg.grid.n,
+        },
+    };
+    let n_grid = if tikhonov_curves {
+        reg.grid.n.max(2)
+    } else {
+        rank_max.max(1)
+    };
+    (search, n_grid)
+}
+
+/// One parameter per band from the per-line curves, spread back to the
+/// lines: returns the rule and the per-line parameter of the pass that
+/// solves (`λ = t σ_max` of each line for a Tikhonov filter and for a
+/// TSVD's L-curve, else a rank). The band's criterion is the sum of its
+/// lines' GCV functions, or the L-curve / discrepancy of the summed curves.
+/// `band[line]` is the band of each line, `m` the indicator count, `target`
+/// the per-line residual target `τ δ` of a discrepancy choice.
+pub fn band_parameters(
+    reg: &Regularisation,
+    search: &Regularisation,
+    curves: &BandCurves<'_>,
+    band: &[usize],
+    m: usize,
+    target: Option<&[f64]>,
+) -> (Regularisation, Vec<f64>) {
+    let ng = curves.n_grid;
+    let nb = band.iter().copied().max().map_or(0, |b| b + 1);
+    let mut sums = vec![0.0; nb * 3 * ng];
+    let mut gcv = vec![0.0; nb * ng];
+    let mut target2 = vec![0.0; nb];
+    for (line, &b) in band.iter().enumerate() {
+        let c = &curves.curves[line * 3 * ng..(line + 1) * 3 * ng];
+        let (rho2, eta2, dof) = (&c[..ng], &c[ng..2 * ng], &c[2 * ng..]);
+        let dst = &mut sums[b * 3 * ng..(b + 1) * 3 * ng];
+        for j in 0..ng {
+            dst[j] += rho2[j];
+            dst[ng + j] += eta2[j];
+            let t = m as f64 - dof[j];
+            gcv[b * ng + j] += if t > 1e-12 * m as f64 {
+                rho2[j] / (t * t)
+            } else {
+                f64::INFINITY
+            };
+        }
+        if let Some(t) = target {
+            target2[b] += t[line] * t[line];
+        }
+    }
+    let tikhonov = search.filter == Filter::Tikhonov;
+    let chosen: Vec<usize> = (0..nb)
+        .map(|b| {
+            let rho2 = &sums[b * 3 * ng..b * 3 * ng + ng];
+            let eta2 = &sums[b * 3 * ng + ng..b * 3 * ng + 2 * ng];
+            match reg.choice {
+                Choice::Discrepancy => {
+                    let ok = |j: &usize| rho2[*j] <= target2[b];
+                    if tikhonov {
+                        // the largest λ within the target
+                        (0..ng).rev().find(ok).unwrap_or(0)
+                    } else {
+                        // the smallest rank within it
+                        (0..ng).find(ok).unwrap_or(ng - 1)
+                    }
+                }
+                Choice::LCurve => {
+                    let log = |v: f64| 0.5 * v.max(f64::MIN_POSITIVE).ln();
+                    let x: Vec<f64> = rho2.iter().map(|&v| log(v)).collect();
+                    let y: Vec<f64> = eta2.iter().map(|&v| log(v)).collect();
+                    menger_corner(&x, &y)
+                }
+                // GCV (the other choices do not reach a band search)
+                _ => {
+                    let g = &gcv[b * ng..(b + 1) * ng];
+                    (0..ng)
+                        .min_by(|&i, &j| {
+                            let (a, c) = (g[i], g[j]);
+                            a.partial_cmp(&c).unwrap_or(if a.is_nan() {
+                                std::cmp::Ordering::Greater
+                            } else {
+                                std::cmp::Ordering::Less
+                            })
+                        })
+                        .unwrap_or(0)
+                }
+            }
+        })
+        .collect();
+    let ratios = log_space(search.grid.min_ratio.max(f64::MIN_POSITIVE), 1.0, ng);
+    let values = band
+        .iter()
+        .enumerate()
+        .map(|(line, &b)| {
+            if tikhonov {
+                ratios[chosen[b]] * curves.sigma_max[line]
+            } else {
+                (chosen[b] + 1) as f64
+            }
+        })
+        .collect();
+    let choice = if reg.filter == Filter::Tsvd && tikhonov {
+        Choice::Above
+    } else {
+        Choice::Fixed
+    };
+    let solve = Regularisation {
+        filter: reg.filter,
+        choice,
+        grid: reg.grid,
+    };
+    (solve, values)
+}
+
+/// The point of largest Menger curvature of a discrete L-curve
+/// `(log ρ, log η)` traced with growing `λ` (the corner bends towards the
+/// origin); the last point where no curvature is finite. Points closer than
+/// [`MENGER_FLOOR`] of the curve's extent to a neighbour are passed over:
+/// where the curve is flat (λ far below every σ, or far above) the three
+/// points nearly coincide and their curvature is rounding, not shape.
+pub fn menger_corner(x: &[f64], y: &[f64]) -> usize {
+    let n = x.len();
+    let span = |v: &[f64]| {
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| {
+                (a.min(t), b.max(t))
+            });
+        hi - lo
+    };
+    let floor = MENGER_FLOOR * span(x).max(span(y));
+    let mut best = (f64::NEG_INFINITY, None);
+    for j in 1..n.saturating_sub(1) {
+        let (dx0, dy0) = (x[j] - x[j - 1], y[j] - y[j - 1]);
+        let (dx1, dy1) = (x[j + 1] - x[j], y[j + 1] - y[j]);
+        let (dx2, dy2) = (x[j + 1] - x[j - 1], y[j + 1] - y[j - 1]);
+        let cross = dx0 * dy1 - dy0 * dx1;
+        let (a, b, c) = (dx0.hypot(dy0), dx1.hypot(dy1), dx2.hypot(dy2));
+        let d = a * b * c;
+        let k = if a > floor && b > floor && d > 0.0 {
+            2.0 * cross / d
+        } else {
+            f64::NEG_INFINITY
+        };
+        if k.is_finite() && k > best.0 {
+            best = (k, Some(j));
+        }
+    }
+    best.1.unwrap_or(n.saturating_sub(1))
+}
+
 /// `n` log-spaced values from `lo` to `hi` (both included).
 pub fn log_space(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     if n == 1 || lo >= hi {
@@ -461,5 +661,74 @@ mod tests {
             grid: Grid::default(),
         };
         assert_eq!(sp.choose(&reg, 0.0).rank, 2);
+    }
+
+    #[test]
+    fn the_rank_above_a_lambda_is_the_tsvd_lcurve_rule() {
+        let s = [10.0, 3.0, 1.0, 0.1, 0.01];
+        let p = [5.0, 2.0, 1.0, 0.5, 0.2];
+        let sp = spectrum(&s, &p);
+        let above = |lam: f64| {
+            let reg = Regularisation {
+                filter: Filter::Tsvd,
+                choice: Choice::Above,
+                grid: Grid::default(),
+            };
+            sp.choose(&reg, lam).rank
+        };
+        assert_eq!(above(2.0), 2);
+        assert_eq!(above(0.5), 3);
+        assert_eq!(above(100.0), 1); // at least one
+                                     // per line, the L-curve's rank is the rank above its Tikhonov corner
+        let lc = Regularisation {
+            filter: Filter::Tsvd,
+            choice: Choice::LCurve,
+            grid: Grid::default(),
+        };
+        let (lam, _) = sp.tikhonov_corner(&lc.grid);
+        assert_eq!(sp.choose(&lc, 0.0).rank, above(lam));
+    }
+
+    #[test]
+    fn the_menger_corner_is_the_bend_not_the_rounding_of_a_flat_end() {
+        // an L: flat in x for small λ (with rounding-level wiggles), then flat in y
+        let mut x = Vec::new();
+        let mut y = Vec::new();
+        for j in 0..20 {
+            x.push(1.0 + 1e-13 * ((j * 7919) % 13) as f64);
+            y.push(10.0 - 0.5 * j as f64);
+        }
+        for j in 1..20 {
+            x.push(1.0 + 0.5 * j as f64);
+            y.push(0.5);
+        }
+        assert_eq!(menger_corner(&x, &y), 19);
+    }
+
+    #[test]
+    fn a_band_choice_sums_its_lines() {
+        // two lines, one band each and then one band for both: GCV of the sum
+        let (ng, m) = (3, 4);
+        // (rho2, eta2, dof) per line on a 3-point rank grid
+        let curves = [
+            4.0, 1.0, 0.5, /* eta2 */ 1.0, 2.0, 3.0, /* dof */ 1.0, 2.0, 3.0, //
+            4.0, 3.0, 2.9, /* eta2 */ 1.0, 2.0, 3.0, /* dof */ 1.0, 2.0, 3.0,
+        ];
+        let reg = Regularisation {
+            filter: Filter::Tsvd,
+            choice: Choice::Gcv,
+            grid: Grid::default(),
+        };
+        let bc = BandCurves {
+            curves: &curves,
+            n_grid: ng,
+            sigma_max: &[1.0, 1.0],
+        };
+        // per line: G = rho2 / (m - dof)^2
+        let (_, own) = band_parameters(&reg, &reg, &bc, &[0, 1], m, None);
+        assert_eq!(own, vec![2.0, 1.0]); // 4/9, 1/4, 1/2 and 4/9, 3/4, 2.9
+        let (solve, shared) = band_parameters(&reg, &reg, &bc, &[0, 0], m, None);
+        assert_eq!(shared, vec![1.0, 1.0]); // 8/9, 4/4, 3.4
+        assert_eq!(solve.choice, Choice::Fixed);
     }
 }

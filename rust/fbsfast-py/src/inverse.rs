@@ -1,14 +1,15 @@
 //! Bindings of inverse source identification (component TPA): the
 //! regularised per-line inversion and the prediction through paths.
 
-use crate::convert::{run_detached, stack, values, zeros};
+use crate::convert::{indices, run_detached, stack, values, zeros};
 use crate::options::option_attr;
 use fbsfast_core::c64;
 use fbsfast_core::inverse::{self, Outputs, Responses, REPORT_COLUMNS};
 use fbsfast_core::regularisation::{Choice, Filter, Grid, Regularisation};
-use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3};
+use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
 /// The regularisation of one call, read from `fbsfast.tpa.Regularisation`
 /// (validated there; the meaningless values are refused here again).
@@ -79,17 +80,14 @@ impl<'a, 'py> FromPyObject<'a, 'py> for RegOptions {
     }
 }
 
-type Identified<'py> = (
-    Option<Bound<'py, PyArray3<c64>>>,
-    Bound<'py, PyArray2<f64>>,
-    Option<Bound<'py, PyArray3<f64>>>,
-);
+type Identified<'py> = (Bound<'py, PyArray3<c64>>, Bound<'py, PyDict>);
 
-/// Regularised `H⁺ u` (or `H⁺ S H⁺ᴴ` with `csd`) of every line; returns
-/// `(forces or None, report (n_lines, 8), curves (n_lines, 3, n_grid) or None)`.
+/// Regularised `H⁺ u` (or `H⁺ S H⁺ᴴ` with `csd`) of every line; with `band`
+/// (the band of each line) one parameter per band, chosen in the core.
+/// Returns `(forces, report)`: the report a dict of per-line arrays named
+/// by `REPORT_COLUMNS`.
 #[pyfunction]
-#[pyo3(signature = (h, responses, csd, options, given=None, solve=true, curves=0))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (h, responses, csd, options, given=None, band=None))]
 pub fn identify_forces<'py>(
     py: Python<'py>,
     h: PyReadonlyArray3<'py, c64>,
@@ -97,53 +95,49 @@ pub fn identify_forces<'py>(
     csd: bool,
     options: RegOptions,
     given: Option<PyReadonlyArray1<'py, f64>>,
-    solve: bool,
-    curves: usize,
+    band: Option<PyReadonlyArray1<'py, i64>>,
 ) -> PyResult<Identified<'py>> {
     let hv = stack("frf", &h)?;
     let uv = stack("responses", &responses)?;
     let [nf, _m, n] = hv.shape();
     let c = if csd { n } else { uv.shape()[2] };
     let g = given.as_ref().map(|g| values("parameter", g)).transpose()?;
-    let forces = if solve {
-        Some(zeros::<c64, numpy::Ix3>(py, &[nf, n, c])?)
-    } else {
-        None
-    };
-    let report = zeros::<f64, numpy::Ix2>(py, &[nf, REPORT_COLUMNS.len()])?;
-    let curve_arr = if curves > 0 {
-        Some(zeros::<f64, numpy::Ix3>(py, &[nf, 3, curves])?)
-    } else {
-        None
-    };
+    let band = band.as_ref().map(|b| indices("band", b)).transpose()?;
+    let forces = zeros::<c64, numpy::Ix3>(py, &[nf, n, c])?;
+    let nc = REPORT_COLUMNS.len();
+    let mut report = vec![0.0; nf * nc];
     {
-        let mut f_rw = forces.as_ref().map(|f| f.readwrite());
-        let mut r_rw = report.readwrite();
-        let mut c_rw = curve_arr.as_ref().map(|c| c.readwrite());
-        let f_buf = f_rw.as_mut().map(|f| f.as_slice_mut()).transpose()?;
-        let r_buf = r_rw.as_slice_mut()?;
-        let c_buf = c_rw.as_mut().map(|c| c.as_slice_mut()).transpose()?;
+        let mut f_rw = forces.readwrite();
+        let f_buf = f_rw.as_slice_mut()?;
         let resp = if csd {
             Responses::Csd(uv)
         } else {
             Responses::Spectra(uv)
         };
-        run_detached(py, || {
-            inverse::identify(
+        let out = Outputs {
+            forces: Some(f_buf),
+            report: &mut report,
+            curves: None,
+        };
+        run_detached(py, || match &band {
+            Some(b) => inverse::identify_in_bands(
                 &hv,
                 &resp,
                 &options.reg,
                 g.as_deref(),
-                Outputs {
-                    forces: f_buf,
-                    report: r_buf,
-                    curves: c_buf,
-                },
+                b,
+                out,
                 options.threads,
-            )
+            ),
+            None => inverse::identify(&hv, &resp, &options.reg, g.as_deref(), out, options.threads),
         })?;
     }
-    Ok((forces, report, curve_arr))
+    let named = PyDict::new(py);
+    for (j, name) in REPORT_COLUMNS.iter().enumerate() {
+        let column: Vec<f64> = report.iter().skip(j).step_by(nc).copied().collect();
+        named.set_item(*name, PyArray1::from_vec(py, column))?;
+    }
+    Ok((forces, named))
 }
 
 /// `Y f` per line, or `Y S Yᴴ` with `csd`.

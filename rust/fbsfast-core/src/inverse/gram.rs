@@ -93,6 +93,13 @@ pub(super) fn gram_line(
             }
         }
     };
+    // the curves of a band choice read every parameter of their grid: each
+    // must be resolved, not only the line's own choice
+    let floor = match (&curves, reg.filter) {
+        (None, _) => floor,
+        (Some(_), Filter::Tikhonov) => floor.min(reg.grid.min_ratio.max(f64::MIN_POSITIVE) * s1),
+        (Some(_), Filter::Tsvd) => floor.min(w.gs[n - 1]),
+    };
     let resolved =
         l1 > 0.0 && floor > 0.0 && 10.0 * f64::EPSILON * (s1 / floor).powi(2) <= GRAM_TOL;
     if !resolved {

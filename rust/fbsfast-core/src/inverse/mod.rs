@@ -45,6 +45,7 @@ use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
 
+mod bands;
 mod gram;
 #[cfg(test)]
 mod probe;
@@ -52,6 +53,7 @@ mod qr;
 #[cfg(test)]
 mod tests;
 
+pub use bands::identify_in_bands;
 use gram::gram_line;
 pub use gram::GRAM_TOL;
 pub use qr::CHOLQR2_COND;
@@ -129,7 +131,10 @@ pub fn identify(
             format!("a CSD must be (n_lines, {m}, {m}), got ({nf}, {mu}, {c})"),
         ));
     }
-    let needs_given = matches!(reg.choice, Choice::Fixed | Choice::Discrepancy);
+    let needs_given = matches!(
+        reg.choice,
+        Choice::Fixed | Choice::Discrepancy | Choice::Above
+    );
     if let Some(k) = given.and_then(|g| g.iter().position(|v| !(v.is_finite() && *v >= 0.0))) {
         return Err(FbsError::invalid(
             "parameter",
@@ -554,7 +559,9 @@ impl Units {
 
     /// A given parameter in the scaled units: `λ` scales, a rank or a residual target does not.
     fn given(self, reg: &Regularisation, given: f64) -> f64 {
-        if reg.filter == Filter::Tikhonov && reg.choice == Choice::Fixed {
+        if (reg.filter == Filter::Tikhonov && reg.choice == Choice::Fixed)
+            || reg.choice == Choice::Above
+        {
             given * self.up
         } else {
             given

@@ -93,15 +93,15 @@ pub(super) fn gram_line(
             }
         }
     };
-    // the curves of a band choice read every parameter of their grid: each
-    // must be resolved, not only the line's own choice
-    let floor = match (&curves, reg.filter) {
-        (None, _) => floor,
-        (Some(_), Filter::Tikhonov) => floor.min(reg.grid.min_ratio.max(f64::MIN_POSITIVE) * s1),
-        (Some(_), Filter::Tsvd) => floor.min(w.gs[n - 1]),
-    };
-    let resolved =
-        l1 > 0.0 && floor > 0.0 && 10.0 * f64::EPSILON * (s1 / floor).powi(2) <= GRAM_TOL;
+    // the curves of a band choice read every parameter of their grid, down to
+    // far below the line's own choice: there every singular value counts, and
+    // each must be resolved by the squared form (the test of the report's σ_min)
+    let smin = w.gs[n - 1];
+    let resolved_min = smin * smin > 1e3 * f64::EPSILON * s1 * s1;
+    let resolved = l1 > 0.0
+        && floor > 0.0
+        && 10.0 * f64::EPSILON * (s1 / floor).powi(2) <= GRAM_TOL
+        && (curves.is_none() || resolved_min);
     if !resolved {
         return Ok(false);
     }
@@ -112,9 +112,7 @@ pub(super) fn gram_line(
         sp.curves(reg, rho2, eta2, dof);
         eta2.iter_mut().for_each(|e| *e *= units.up * units.up);
     }
-    // singular values below √ε σ₁ are not resolved by the squared form
-    let smin = w.gs[n - 1];
-    let resolved_min = smin * smin > 1e3 * f64::EPSILON * s1 * s1;
+    // singular values below √ε σ₁ are not resolved by the squared form (`resolved_min`)
     units.write_report(report, reg, &chosen, &w.gs);
     if !resolved_min {
         report[7] = f64::NAN;

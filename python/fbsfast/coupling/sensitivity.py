@@ -478,11 +478,6 @@ class Sensitivity:
         return DB * num / np.mean(np.abs(Y) ** 2, axis=0)[None]
 
 
-def _adjoints(asm: Assembly, outputs, inputs, opts: SolveOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    C, X, Yy, D = asm.blocks(outputs, inputs, threads=opts.resolved_threads)
-    return _core.adjoints(C, X, Yy, D, opts)
-
-
 def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int], np.ndarray]:
     """``(pairs, ∂Γ/∂θ)``: ``(n_lines, d)`` for diagonal parameters or
     ``(n_lines, d, d)`` for a scaled full connector (on the connection's pairs)."""
@@ -554,7 +549,7 @@ def sensitivity(asm: Assembly, outputs, inputs, parameters_: Sequence[str], *, m
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
     params = parameters(asm, list(parameters_), models)
-    Yc, a, b = _adjoints(asm, outputs, inputs, opts)
+    Yc, a, b = asm.adjoints(outputs, inputs, options=opts)   # the problem's blocks read in place
     offs = _connection_offsets(asm)
     derivs = np.empty((len(params),) + Yc.shape, complex)
     values = []

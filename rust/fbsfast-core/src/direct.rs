@@ -508,6 +508,15 @@ fn fill_loads(rhs: &mut Mat<c64>, loads: &Loads<'_>) {
 mod tests {
     use super::*;
 
+    /// A CSC view of `(col_ptr, row_idx, values)`.
+    fn csc<'a>(col_ptr: &'a [usize], row_idx: &'a [usize], values: &'a [c64]) -> Csc<'a> {
+        Csc {
+            col_ptr,
+            row_idx,
+            values,
+        }
+    }
+
     /// CSC arrays `(col_ptr, row_idx, values)` of K, then of M.
     type CscPair = (
         Vec<usize>,
@@ -663,25 +672,10 @@ mod tests {
         let g = vec![c64::new(500.0, 20.0), c64::new(900.0, 80.0)];
         let with = Mck::with_terms(
             n,
-            Csc {
-                col_ptr: &mp,
-                row_idx: &mi,
-                values: &mv,
-            },
-            Csc {
-                col_ptr: &kp,
-                row_idx: &ki,
-                values: &kv,
-            },
+            csc(&mp, &mi, &mv),
+            csc(&kp, &ki, &kv),
             None,
-            vec![(
-                Csc {
-                    col_ptr: &ep,
-                    row_idx: &ei,
-                    values: &ev,
-                },
-                g.clone(),
-            )],
+            vec![(csc(&ep, &ei, &ev), g.clone())],
         )
         .unwrap();
         let mut out = vec![c64::new(0.0, 0.0); 2 * n * n];
@@ -697,21 +691,7 @@ mod tests {
                     }
                 }
             }
-            let plain = Mck::new(
-                n,
-                Csc {
-                    col_ptr: &mp,
-                    row_idx: &mi,
-                    values: &mv,
-                },
-                Csc {
-                    col_ptr: &kp,
-                    row_idx: &ki,
-                    values: &kk,
-                },
-                None,
-            )
-            .unwrap();
+            let plain = Mck::new(n, csc(&mp, &mi, &mv), csc(&kp, &ki, &kk), None).unwrap();
             let mut want = vec![c64::new(0.0, 0.0); n * n];
             plain.receptance(&[w], &all, &all, &mut want, 1).unwrap();
             for t in 0..n * n {
@@ -723,25 +703,10 @@ mod tests {
         // a factor per line is required
         let bad = Mck::with_terms(
             n,
-            Csc {
-                col_ptr: &mp,
-                row_idx: &mi,
-                values: &mv,
-            },
-            Csc {
-                col_ptr: &kp,
-                row_idx: &ki,
-                values: &kv,
-            },
+            csc(&mp, &mi, &mv),
+            csc(&kp, &ki, &kv),
             None,
-            vec![(
-                Csc {
-                    col_ptr: &ep,
-                    row_idx: &ei,
-                    values: &ev,
-                },
-                vec![c64::new(1.0, 0.0)],
-            )],
+            vec![(csc(&ep, &ei, &ev), vec![c64::new(1.0, 0.0)])],
         )
         .unwrap();
         assert!(bad
@@ -754,28 +719,12 @@ mod tests {
     #[test]
     fn a_size_that_does_not_fit_the_matrices_is_checked_before_allocating() {
         let (kp, ki, kv, mp, mi, mv) = chain(3, 1e3);
-        let k = Csc {
-            col_ptr: &kp,
-            row_idx: &ki,
-            values: &kv,
-        };
-        let m = Csc {
-            col_ptr: &mp,
-            row_idx: &mi,
-            values: &mv,
-        };
+        let k = csc(&kp, &ki, &kv);
+        let m = csc(&mp, &mi, &mv);
         // n = 10^15 would ask for petabytes if allocated before the check
         assert!(Mck::new(1_000_000_000_000_000, m, k, None).is_err());
-        let k = Csc {
-            col_ptr: &kp,
-            row_idx: &ki,
-            values: &kv,
-        };
-        let m = Csc {
-            col_ptr: &mp,
-            row_idx: &mi,
-            values: &mv,
-        };
+        let k = csc(&kp, &ki, &kv);
+        let m = csc(&mp, &mi, &mv);
         assert!(Mck::new(usize::MAX, m, k, None).is_err());
     }
 
@@ -793,21 +742,7 @@ mod tests {
             }
             kp.push(ki.len());
         }
-        let mck = Mck::new(
-            n,
-            Csc {
-                col_ptr: &mp,
-                row_idx: &mi,
-                values: &mv,
-            },
-            Csc {
-                col_ptr: &kp,
-                row_idx: &ki,
-                values: &kv,
-            },
-            None,
-        )
-        .unwrap();
+        let mck = Mck::new(n, csc(&mp, &mi, &mv), csc(&kp, &ki, &kv), None).unwrap();
         let mut out = vec![c64::new(0.0, 0.0); 2];
         let e = mck
             .receptance(&[1.37, 0.0], &[0], &[1], &mut out, 1)

@@ -105,25 +105,13 @@ pub fn modal_sum(
                     }
                 }
                 let dst = crate::stack::row_major_mut(unsafe { lines.line(k) }, p, q);
-                if scale_left {
-                    matmul(
-                        dst,
-                        Accum::Replace,
-                        t.as_ref(),
-                        *rm,
-                        c64::new(1.0, 0.0),
-                        Par::Seq,
-                    );
+                // (diag(d) Lᵀ) R or L (diag(d) R): the scaled side is the smaller one
+                let (a, b) = if scale_left {
+                    (t.as_ref(), *rm)
                 } else {
-                    matmul(
-                        dst,
-                        Accum::Replace,
-                        *l,
-                        t.as_ref(),
-                        c64::new(1.0, 0.0),
-                        Par::Seq,
-                    );
-                }
+                    (*l, t.as_ref())
+                };
+                matmul(dst, Accum::Replace, a, b, c64::new(1.0, 0.0), Par::Seq);
                 finite_line(unsafe { lines.line(k) }, k)
             })
         }
@@ -153,12 +141,9 @@ pub fn modal_sum(
                     }
                 }
                 let (re, im) = split_complex(unsafe { lines.line(k) }, p, q);
-                if scale_left {
-                    matmul(re, Accum::Replace, tre.as_ref(), *rm, 1.0, Par::Seq);
-                    matmul(im, Accum::Replace, tim.as_ref(), *rm, 1.0, Par::Seq);
-                } else {
-                    matmul(re, Accum::Replace, *l, tre.as_ref(), 1.0, Par::Seq);
-                    matmul(im, Accum::Replace, *l, tim.as_ref(), 1.0, Par::Seq);
+                for (dst, t) in [(re, tre.as_ref()), (im, tim.as_ref())] {
+                    let (a, b) = if scale_left { (t, *rm) } else { (*l, t) };
+                    matmul(dst, Accum::Replace, a, b, 1.0, Par::Seq);
                 }
                 finite_line(unsafe { lines.line(k) }, k)
             })
@@ -232,6 +217,19 @@ fn check_shapes(shapes: &Shapes<'_>) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `out[k] = L diag(d_k) R` on every line, entry by entry.
+    fn assert_modal_sum(out: &[c64], l: MatRef<'_, c64>, dd: &[c64], rm: MatRef<'_, c64>) {
+        let (p, r, q) = (l.nrows(), l.ncols(), rm.ncols());
+        for k in 0..dd.len() / r {
+            for i in 0..p {
+                for j in 0..q {
+                    let want: c64 = (0..r).map(|m| l[(i, m)] * dd[k * r + m] * rm[(m, j)]).sum();
+                    assert!((out[k * p * q + i * q + j] - want).norm() < 1e-12);
+                }
+            }
+        }
+    }
     use crate::linalg::tests::random_stack;
     use faer::Mat;
 
@@ -258,27 +256,9 @@ mod tests {
                 1,
             )
             .unwrap();
-            for k in 0..nf {
-                for i in 0..pp {
-                    for j in 0..qq {
-                        let want: c64 = (0..r)
-                            .map(|m| l2[(i, m)] * dd[k * r + m] * r2[(m, j)])
-                            .sum();
-                        assert!((out_c[k * pp * qq + i * qq + j] - want).norm() < 1e-12);
-                    }
-                }
-            }
+            assert_modal_sum(&out_c, l2.as_ref(), &dd, r2.as_ref());
         }
-        for k in 0..nf {
-            for i in 0..p {
-                for j in 0..q {
-                    let want: c64 = (0..r)
-                        .map(|m| lc[(i, m)] * dd[k * r + m] * rc[(m, j)])
-                        .sum();
-                    assert!((out_r[k * p * q + i * q + j] - want).norm() < 1e-12);
-                }
-            }
-        }
+        assert_modal_sum(&out_r, lc.as_ref(), &dd, rc.as_ref());
     }
 
     #[test]

@@ -716,18 +716,24 @@ class LazyFRF:
             yield sl, self.read(sl)
 
 
-def open_hdf5(path: Any, *, quantity: str | None = None) -> LazyFRF:
-    """Open an FRF file read-only and check its layout; a :class:`LazyFRF`.
-    ``quantity``: for a minimal-layout file that does not record it (if the
-    file records one, they must agree)."""
+def _open_readonly(path: Any) -> tuple[Any, str]:
+    """The file opened read-only with the name errors give it; a missing file
+    is ``FileNotFoundError``, one h5py cannot open a ``ValueError``."""
     path = as_path(path)
     where = str(path)
     if not path.exists():
         raise FileNotFoundError(f"{where}: no such file")
     try:
-        handle = h5py.File(path, "r")
+        return h5py.File(path, "r"), where
     except OSError as exc:
         raise ValueError(f"{where}: not a readable HDF5 file ({exc}): truncated, corrupt or not HDF5") from None
+
+
+def open_hdf5(path: Any, *, quantity: str | None = None) -> LazyFRF:
+    """Open an FRF file read-only and check its layout; a :class:`LazyFRF`.
+    ``quantity``: for a minimal-layout file that does not record it (if the
+    file records one, they must agree)."""
+    handle, where = _open_readonly(path)
     try:
         return LazyFRF(handle, where, quantity)
     except (OSError, RuntimeError, KeyError) as exc:
@@ -863,14 +869,7 @@ def read_operating_hdf5(path: Any) -> Operating:
     ``docs/files.md``). Always complex128 in memory. A missing item, a wrong
     shape, a non-Hermitian CSD or a truncated/corrupt file raises
     ``ValueError`` naming the file."""
-    path = as_path(path)
-    where = str(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{where}: no such file")
-    try:
-        handle = h5py.File(path, "r")
-    except OSError as exc:
-        raise ValueError(f"{where}: not a readable HDF5 file ({exc}): truncated, corrupt or not HDF5") from None
+    handle, where = _open_readonly(path)
     try:
         with handle:
             return _read_operating(handle, where)

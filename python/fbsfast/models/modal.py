@@ -39,6 +39,13 @@ def frequency_lines(freq: Any) -> np.ndarray:
     return f
 
 
+def _query(model: Any, freq: Any, outputs: Any, inputs: Any) -> tuple[np.ndarray, np.ndarray, tuple, tuple]:
+    """What a synthesis is asked: the checked lines (Hz), ``ω``, and the
+    ``(indices, labels)`` of the outputs and of the inputs."""
+    f = frequency_lines(freq)
+    return f, 2 * np.pi * f, model.index(outputs, "output"), model.index(inputs, "input")
+
+
 def quantity_factor(omega: np.ndarray, quantity: str) -> np.ndarray:
     """``(iω)^k`` that turns a receptance into ``quantity`` (k = 0, 1, 2)."""
     if quantity not in QUANTITIES:
@@ -126,10 +133,7 @@ class ModalModel(_Model):
 
     def frf(self, freq: Any, outputs: Any = None, inputs: Any = None, quantity: str = "receptance",
             threads: int | None = None) -> FRF:
-        f = frequency_lines(freq)
-        w = 2 * np.pi * f
-        oi, outs = self.index(outputs, "output")
-        ii, ins = self.index(inputs, "input")
+        f, w, (oi, outs), (ii, ins) = _query(self, freq, outputs, inputs)
         d = self.damping.modal_receptance(2 * np.pi * self.freq_hz, w)
         bad = ~np.isfinite(d)
         if bad.any():
@@ -200,10 +204,7 @@ class ComplexModalModel(_Model):
 
     def frf(self, freq: Any, outputs: Any = None, inputs: Any = None, quantity: str = "receptance",
             threads: int | None = None) -> FRF:
-        f = frequency_lines(freq)
-        w = 2 * np.pi * f
-        oi, outs = self.index(outputs, "output")
-        ii, ins = self.index(inputs, "input")
+        f, w, (oi, outs), (ii, ins) = _query(self, freq, outputs, inputs)
         den = self.modal_a[None, :] * (1j * w[:, None] - self.eigenvalues[None, :])
         if np.any(den == 0):
             raise ValueError("a line sits exactly on an undamped pole: the receptance is infinite there")
@@ -337,10 +338,7 @@ class MCKModel(_Model):
             threads: int | None = None) -> FRF:
         """Direct receptance (eq. 4.40) at the requested DoFs: one LU of the
         dynamic stiffness per line (sparse, in Rust, parallel over lines)."""
-        f = frequency_lines(freq)
-        w = 2 * np.pi * f
-        oi, outs = self.index(outputs, "output")
-        ii, ins = self.index(inputs, "input")
+        f, w, (oi, outs), (ii, ins) = _query(self, freq, outputs, inputs)
         try:
             terms = [(E, np.ascontiguousarray(np.broadcast_to(np.asarray(g(f), dtype=complex), f.shape)))
                      for E, g in self._terms] or None

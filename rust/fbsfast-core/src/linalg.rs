@@ -283,7 +283,8 @@ pub(crate) mod tests {
             .collect()
     }
 
-    fn max_abs_diff(a: &[c64], b: &[c64]) -> f64 {
+    /// The largest modulus of an entrywise difference.
+    pub(crate) fn max_abs_diff(a: &[c64], b: &[c64]) -> f64 {
         a.iter()
             .zip(b)
             .map(|(x, y)| (x - y).norm())

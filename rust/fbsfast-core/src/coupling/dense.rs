@@ -7,7 +7,7 @@
 //! work when `B` has zero columns, this keeps a NaN in an unused entry of
 //! `Y` out of the result (`0 · NaN` is NaN in a product).
 
-use super::Layout;
+use super::layout::{Axis, Layout};
 use crate::error::Result;
 use crate::stack::StackRef;
 use crate::workspace;
@@ -97,16 +97,19 @@ impl DensePlan {
             let f_dofs: Vec<usize> = (o..e).filter(|&g| sf[g]).collect();
             let t_rows = t_dofs
                 .iter()
-                .map(|&g| y.row_of(g, if su[g] { "Bu" } else { "rows" }).map(|x| x.1))
+                .map(|&g| {
+                    y.place(Axis::Row, g, if su[g] { "Bu" } else { "rows" })
+                        .map(|x| x.1)
+                })
                 .collect::<Result<Vec<_>>>()?;
             let f_cols = f_dofs
                 .iter()
-                .map(|&g| y.col_of(g, "Bf").map(|x| x.1))
+                .map(|&g| y.place(Axis::Col, g, "Bf").map(|x| x.1))
                 .collect::<Result<Vec<_>>>()?;
             let mut q_cols = Vec::new();
             for (p, &g) in cols.iter().enumerate() {
                 if (o..e).contains(&g) {
-                    q_cols.push((p, y.col_of(g, "cols")?.1));
+                    q_cols.push((p, y.place(Axis::Col, g, "cols")?.1));
                 }
             }
             blocks.push(DenseBlock {

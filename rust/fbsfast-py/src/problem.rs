@@ -3,6 +3,8 @@
 //! The [`Layout`] (index maps, signs, `Bu`/`Bf` as gathers) is built when
 //! the object is made; the arrays are held by reference (never copied, a
 //! negated block is a sign) and viewed afresh, without copies, by each call.
+//! `uses_gathers` tells, for a dense operator alone, whether a problem would
+//! apply it as gathers.
 
 use crate::convert::{
     self, constraint, info_tuple, run_detached, stack, stack_diag, Operator, Solved,
@@ -405,4 +407,10 @@ impl CouplingProblem {
             numpy::PyArray1::from_vec(py, sv).reshape([nf, m])
         })
     }
+}
+
+/// Whether a dense `(m, n)` operator would be applied as gathers.
+#[pyfunction]
+pub fn uses_gathers(b: PyReadonlyArray2<'_, c64>) -> PyResult<bool> {
+    Ok(convert::constraint("B", &convert::Operator::Dense(b))?.is_sparse())
 }

@@ -684,25 +684,62 @@ def test_assembly_adjoints_read_the_blocks_in_place(ds):
 
 
 def test_core_monte_carlo_refuses_arrays_in_fortran_order(ds, monkeypatch):
-    """A direct ``_core.monte_carlo`` caller handing an F-ordered array (which the core would read in C
-    order) gets an error naming it, not silently wrong statistics."""
-    from fbsfast import _core
-
+    """A direct caller of the core's Monte Carlo (``CouplingProblem.monte_carlo``) handing an F-ordered
+    array (which the core would read in C order) gets an error naming it, not silently wrong statistics."""
     asm = _lines(ds, slice(0, 4))
     unc = {"B": U.FRFUncertainty.relative(asm.substructure("B"), 0.01)}
     seen = {}
-    real = _core.monte_carlo
+    real = type(asm).sampled_statistics
 
-    def spy(*args):
+    def spy(self, *args):
         seen["args"] = args
-        return real(*args)
+        return real(self, *args)
 
-    monkeypatch.setattr(_core, "monte_carlo", spy)
+    monkeypatch.setattr(type(asm), "sampled_statistics", spy)
     U.monte_carlo(asm, OUTS[:1], INS, unc, n=10, seed=1)
-    C, X, Yy, D, parts, *rest = seen["args"]
+    outs, ins, parts, *rest = seen["args"]
     part = list(parts[0])
     std = part[6]
     assert std.ndim == 3 and std.shape[1] > 1 and std.shape[2] > 1
     part[6] = np.asfortranarray(std)                      # the same values, the other order
+    rows, _ = asm.dof_indices(outs, "output")
+    cols, _ = asm.dof_indices(ins, "input")
     with pytest.raises(ValueError, match="std must be C-contiguous"):
-        real(C, X, Yy, D, [tuple(part)], *rest)
+        asm.problem().monte_carlo(rows, cols, [tuple(part)], *rest)
+
+
+def test_sweeps_and_monte_carlo_read_the_problem_in_place(ds, monkeypatch):
+    """The sweep and the Monte Carlo ask the frozen coupling problem, which
+    reads each line's blocks in place: no ``Cc, x, y, D`` stacks are gathered
+    to numpy (``Assembly.blocks`` is never called) and the answers equal the
+    gathered-block kernels' on the same data."""
+    from fbsfast import _core
+
+    asm = _lines(ds, slice(0, 6))
+    spring = next(c.name for c in asm.connections if isinstance(c.connector, fbsfast.Spring))
+    unc = {"B": U.FRFUncertainty.relative(asm.substructure("B"), 0.01)}
+    variants = [{f"stiffness.{spring}": k} for k in (1e5, 1e6)]
+    C, X, Yy, D = asm.blocks(OUTS, INS)          # the reference's gathered stacks, taken before
+    # the Monte Carlo's reference: the gathered-block kernel on the same parts and seed
+    seen = {}
+    real = type(asm).sampled_statistics
+
+    def spy(self, *args):
+        seen["args"] = args
+        return real(self, *args)
+
+    def no_gather(self, *a, **k):
+        raise AssertionError("blocks gathered to numpy")
+
+    monkeypatch.setattr(type(asm), "sampled_statistics", spy)
+    monkeypatch.setattr(type(asm), "blocks", no_gather)
+    sw = asm.sweep(OUTS, INS, variants, method="lu")
+    mc = U.monte_carlo(asm, OUTS, INS, unc, n=16, seed=3)
+    monkeypatch.undo()
+    for v, var in enumerate(variants):
+        one = asm.replace(connectors={spring: fbsfast.Spring(var[f"stiffness.{spring}"])}).couple(OUTS, INS)
+        assert np.allclose(sw.data[v], one.data, rtol=1e-10, atol=0)
+    _outs, _ins, parts, *rest = seen["args"]
+    mean, std, *_ = _core.monte_carlo(C, X, Yy, D, parts, *rest)
+    assert np.allclose(mc.mean.data if hasattr(mc.mean, "data") else mc.mean, mean, rtol=1e-12, atol=0)
+    assert np.allclose(mc.std.data if hasattr(mc.std, "data") else mc.std, std, rtol=1e-12, atol=0)

@@ -62,6 +62,29 @@ class CouplingProblem:
     ) -> tuple[_C128, _RawInfo | None]: ...
     def blocks(self, rows: list[int], cols: list[int], threads: int) -> tuple[_C128, _C128, _C128, _C128]: ...
     def adjoints(self, rows: list[int], cols: list[int], options: SolveOptions) -> tuple[_C128, _C128, _C128]: ...
+    def sweep(
+        self,
+        rows: list[int],
+        cols: list[int],
+        flex_diag: _C128 | None,
+        flex_full: _C128 | None,
+        full_per_line: bool,
+        options: SolveOptions,
+    ) -> _C128: ...
+    def monte_carlo(
+        self,
+        rows: list[int],
+        cols: list[int],
+        parts: Sequence[
+            tuple[_I64, _I64, _F64, _I64, _I64, _F64, _F64 | None, _C128 | None, _F64 | None, _F64 | None]
+        ],
+        n: int,
+        seed: int,
+        common_random_numbers: bool,
+        levels: Sequence[float],
+        keep_samples: bool,
+        options: SolveOptions,
+    ) -> tuple[_C128, _F64, _F64, _F64, _C128 | None]: ...
     def forces(
         self, cols: list[int], options: SolveOptions, rows: list[int] | None = None, return_info: bool = False
     ) -> tuple[_C128, _C128 | None, _C128 | None, _RawInfo | None]: ...

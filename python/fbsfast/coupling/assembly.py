@@ -524,6 +524,30 @@ class Assembly:
         opts = solve_options(options, **kw).check(problem.n_constraints)
         return self._solve(problem.adjoints, rows, cols, opts)
 
+    def coupled_variants(self, outputs, inputs, flex_diag, flex_full, per_line: bool, options: SolveOptions):
+        """Every connector variant's coupled FRF data ``(P, nf, p, q)``,
+        ``Y[R,Q] − x (Cc + Γ_v)⁺ y`` with the blocks read in place, line by
+        line (``Cc`` with this assembly's own connectors): the one core call
+        of :func:`fbsfast.sensitivity.sweep`."""
+        rows, out_names = self.dof_indices(outputs, "output")
+        cols, in_names = self.dof_indices(inputs, "input")
+        problem = self.problem()
+        self.require_entries(out_names, in_names)
+        return self._solve(problem.sweep, rows, cols, flex_diag, flex_full, per_line, options)
+
+    def sampled_statistics(self, outputs, inputs, parts, n: int, seed: int, common_random_numbers: bool,
+                           levels, keep_samples: bool, options: SolveOptions):
+        """The Monte Carlo statistics of the coupled FRF under the FRF errors
+        ``parts``, the blocks read in place line by line: ``(mean, std,
+        magnitude_std, percentiles, samples)`` (the one core call of
+        :func:`fbsfast.uncertainty.monte_carlo`)."""
+        rows, out_names = self.dof_indices(outputs, "output")
+        cols, in_names = self.dof_indices(inputs, "input")
+        problem = self.problem()
+        self.require_entries(out_names, in_names)
+        return self._solve(problem.monte_carlo, rows, cols, parts, n, seed, common_random_numbers, levels,
+                           keep_samples, options)
+
     def forces(self, inputs, *, outputs=None, return_info: bool = False, options: SolveOptions | None = None,
                **kw: Any):
         """The interface forces per unit input ``λ = Cc⁺ (Bu Y)[:, inputs]``

@@ -322,7 +322,6 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str | None =
     m = asm.n_pairs
     opts = study_options(options, method, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
                     cond_limit=cond_limit, threads=threads).check(m)
-    th = opts.resolved_threads
     if isinstance(variants, (list, tuple)):
         variants = list(variants)
         if not variants:
@@ -333,8 +332,7 @@ def sweep(asm: Assembly, outputs, inputs, variants: Any, *, method: str | None =
         flex_diag, flex_full, per_line = _flex_array(np.asarray(variants), asm.freq.size, m)
         base = asm.replace(connectors={c.name: Rigid() for c in asm.connections})
         labels = None
-    C, X, Yy, D = base.blocks(outputs, inputs, threads=th)
-    data = _core.sweep(C, X, Yy, D, flex_diag, flex_full, per_line, opts)
+    data = base.coupled_variants(outputs, inputs, flex_diag, flex_full, per_line, opts)   # blocks read in place
     _, out_names = asm.dof_indices(outputs, "output")
     _, in_names = asm.dof_indices(inputs, "input")
     return Sweep(asm.freq, data, tuple(out_names), tuple(in_names),

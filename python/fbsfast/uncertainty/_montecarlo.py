@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 
-from .. import _core
 from ..coupling.assembly import Assembly
 from ..coupling.sensitivity import study_options
 from ..data.frf import FRF
@@ -115,8 +114,7 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
     out_names, in_names = query_names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     nominal = asm.couple(out_names, in_names, options=opts)
-    C, X, Yy, D = asm.blocks(out_names, in_names, threads=opts.resolved_threads)
-    p, qn = D.shape[1:]
+    p, qn = len(out_names), len(in_names)
     parts = []
     for part in query_parts(asm, out_names, in_names, list(unc)):
         if not part.rows or not part.cols:
@@ -124,7 +122,8 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
         sign = -1.0 if asm.is_negated(part.name) else 1.0
         std, H, rg, cg = sampled_entries(unc[part.name], part)
         parts.append((*_maps(part, p, qn, sign), std, H, rg, cg))
-    mean, std, mstd, pct, samples = _core.monte_carlo(C, X, Yy, D, parts, int(n), int(seed),
-                                                      bool(common_random_numbers), list(levels),
-                                                      bool(keep_samples), opts)
+    # one core call, the blocks read in place line by line
+    mean, std, mstd, pct, samples = asm.sampled_statistics(out_names, in_names, parts, int(n), int(seed),
+                                                           bool(common_random_numbers), list(levels),
+                                                           bool(keep_samples), opts)
     return MonteCarlo(nominal, mean, std, mstd, pct, levels, int(n), time.perf_counter() - t0, samples)

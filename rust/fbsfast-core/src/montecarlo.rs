@@ -38,7 +38,7 @@ use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 use crate::parallel::for_each_line;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut};
-use crate::sweep::Blocks;
+use crate::sweep::{LineBlocks, LineSource};
 use crate::workspace;
 use faer::linalg::matmul::matmul;
 use faer::prelude::ReborrowMut;
@@ -214,8 +214,11 @@ pub struct Statistics<'a> {
     pub samples: Option<&'a mut [c64]>,
 }
 
-struct Work {
+struct Work<S> {
     f: Factorizer,
+    /// The line's blocks as read, once per line.
+    base: LineBlocks,
+    scratch: S,
     /// `G = [[D, x], [y, Cc]]`, column-major, leading dimension `p + m`.
     g: Vec<c64>,
     w: Mat<c64>,
@@ -260,8 +263,8 @@ fn percentile(sorted: &[f64], level: f64) -> f64 {
 }
 
 /// Monte Carlo statistics of `Y_C` per line (see the module docs).
-pub fn monte_carlo(
-    b: &Blocks<'_>,
+pub fn monte_carlo<S: LineSource>(
+    src: &S,
     parts: &[Uncertain<'_>],
     req: &Request<'_>,
     opts: &SolveOptions,
@@ -269,7 +272,7 @@ pub fn monte_carlo(
     threads: usize,
 ) -> Result<()> {
     opts.truncation.validate()?;
-    let (nf, m, p, q) = b.dims()?;
+    let (nf, m, p, q) = src.dims()?;
     let n = req.n_samples;
     if n < 2 {
         return Err(FbsError::invalid("n", "must be at least 2 (samples)"));
@@ -315,6 +318,8 @@ pub fn monte_carlo(
     let init = || {
         Ok(Work {
             f: Factorizer::new(m, m, if right { q } else { p }, *opts)?,
+            base: LineBlocks::new(m, p, q)?,
+            scratch: src.scratch()?,
             g: workspace::cvec(ld * (q + m))?,
             w: if right {
                 workspace::mat(m, q)?
@@ -330,7 +335,7 @@ pub fn monte_carlo(
     let minus = c64::new(-1.0, 0.0);
     let zero = c64::new(0.0, 0.0);
     for_each_line(nf, threads, init, |wk, line| {
-        b.check_line(line)?;
+        wk.base.read(src, &mut wk.scratch, line)?;
         // SAFETY: the driver hands out each line once; the sample slots
         // s·nf + line are this line's only.
         let (mean_l, std_l, mstd_l) = unsafe { (mean.line(line), std.line(line), mstd.line(line)) };
@@ -340,13 +345,20 @@ pub fn monte_carlo(
         let mut mag_mean = vec![0.0; pq];
         for s in 0..n {
             let Work {
-                f, g, w, y, mag, z, ..
+                f,
+                base: b,
+                g,
+                w,
+                y,
+                mag,
+                z,
+                ..
             } = wk;
             let mut gm = MatMut::from_column_major_slice_mut(g, ld, q + m);
-            gm.rb_mut().get_mut(..p, ..q).copy_from(b.d.line(line));
-            gm.rb_mut().get_mut(..p, q..).copy_from(b.x.line(line));
-            gm.rb_mut().get_mut(p.., ..q).copy_from(b.y.line(line));
-            gm.rb_mut().get_mut(p.., q..).copy_from(b.cc.line(line));
+            gm.rb_mut().get_mut(..p, ..q).copy_from(b.d.as_ref());
+            gm.rb_mut().get_mut(..p, q..).copy_from(b.x.as_ref());
+            gm.rb_mut().get_mut(p.., ..q).copy_from(b.y.as_ref());
+            gm.rb_mut().get_mut(p.., q..).copy_from(b.cc.as_ref());
             let mut rng = stream(req.seed, s, (!req.common_random_numbers).then_some(line));
             for (u, sc) in parts.iter().zip(&scatters) {
                 let (r, c) = (u.rows.len(), u.cols.len());
@@ -443,6 +455,7 @@ mod tests {
     use super::*;
     use crate::linalg::tests::random_stack;
     use crate::stack::StackRef;
+    use crate::sweep::Blocks;
 
     fn identity_map(n: usize, offset: usize) -> Map {
         Map {

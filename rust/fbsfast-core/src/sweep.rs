@@ -8,10 +8,11 @@
 //! ```
 //!
 //! When only the connectors change — a sweep over bushing stiffnesses or
-//! loss factors — `Cc`, `x`, `y` and `D` are the same for every variant:
-//! they are gathered once (by [`crate::coupling::Coupling::blocks`]) and
-//! [`sweep`] solves `(Cc + Γ_v)` for every (variant, line) pair in
-//! parallel, reading the shared blocks in place.
+//! loss factors — `Cc`, `x`, `y` and `D` are the same for every variant: a
+//! line's are read once from their [`LineSource`] — the coupling problem
+//! itself ([`crate::coupling::Coupling`], the substructures' FRFs read in
+//! place) or stacks gathered before ([`Blocks`]) — and [`sweep`] solves
+//! `(Cc + Γ_v)` for each variant of that line, lines in parallel.
 //!
 //! [`adjoints`] factors each line once and returns `a = x Z` and `b = Z y`
 //! (`Z = (Cc + Γ)⁻¹`) with the coupled FRF `D − a y`: the derivative of
@@ -151,36 +152,123 @@ impl Blocks<'_> {
     }
 }
 
-struct Work {
+/// Where the blocks of each line come from: the coupling problem itself
+/// ([`crate::coupling::Coupling`]: gathered from the substructures' FRFs,
+/// line by line, into a per-thread scratch) or stacks gathered before
+/// ([`Blocks`]). The sweeps, the adjoints and the Monte Carlo read a line
+/// through it once.
+pub trait LineSource: Sync {
+    /// Per-thread memory of a gather.
+    type Scratch: Send;
+    /// `(n_lines, m, p, q)`, the shapes checked.
+    fn dims(&self) -> Result<(usize, usize, usize, usize)>;
+    /// One thread's scratch.
+    fn scratch(&self) -> Result<Self::Scratch>;
+    /// Line `line`'s `Cc` (m × m), `x` (p × m), `y` (m × q) and `D` (p × q)
+    /// into the given matrices; a non-finite value is an error naming it.
+    fn fill(
+        &self,
+        scratch: &mut Self::Scratch,
+        line: usize,
+        blocks: [MatMut<'_, c64>; 4],
+    ) -> Result<()>;
+}
+
+impl LineSource for Blocks<'_> {
+    type Scratch = ();
+
+    fn dims(&self) -> Result<(usize, usize, usize, usize)> {
+        Blocks::dims(self)
+    }
+
+    fn scratch(&self) -> Result<()> {
+        Ok(())
+    }
+
+    fn fill(
+        &self,
+        _: &mut (),
+        line: usize,
+        [mut c, mut x, mut y, mut d]: [MatMut<'_, c64>; 4],
+    ) -> Result<()> {
+        self.check_line(line)?;
+        c.copy_from(self.cc.line(line));
+        x.copy_from(self.x.line(line));
+        y.copy_from(self.y.line(line));
+        d.copy_from(self.d.line(line));
+        Ok(())
+    }
+}
+
+/// One line's blocks, as read from a [`LineSource`].
+pub(crate) struct LineBlocks {
+    pub(crate) cc: Mat<c64>,
+    pub(crate) x: Mat<c64>,
+    pub(crate) y: Mat<c64>,
+    pub(crate) d: Mat<c64>,
+}
+
+impl LineBlocks {
+    pub(crate) fn new(m: usize, p: usize, q: usize) -> Result<Self> {
+        Ok(Self {
+            cc: workspace::mat(m, m)?,
+            x: workspace::mat(p, m)?,
+            y: workspace::mat(m, q)?,
+            d: workspace::mat(p, q)?,
+        })
+    }
+
+    pub(crate) fn read<S: LineSource>(
+        &mut self,
+        src: &S,
+        scratch: &mut S::Scratch,
+        line: usize,
+    ) -> Result<()> {
+        src.fill(
+            scratch,
+            line,
+            [
+                self.cc.as_mut(),
+                self.x.as_mut(),
+                self.y.as_mut(),
+                self.d.as_mut(),
+            ],
+        )
+    }
+}
+
+struct Work<S> {
     f: Factorizer,
     c: Mat<c64>,
     w: Mat<c64>,
+    line: LineBlocks,
+    scratch: S,
 }
 
-/// `dst = D − x C⁺ y` for the line factored in `wk.f` (its matrix in `wk.c`).
-#[allow(clippy::too_many_arguments)]
-fn coupled_line(
-    wk: &mut Work,
+/// `dst = D − x C⁺ y` for the line factored in `wk.f` (its matrix in `wk.c`,
+/// its blocks in `wk.line`).
+fn coupled_line<S>(
+    wk: &mut Work<S>,
     li: LineInfo,
-    b: &Blocks<'_>,
     line: usize,
     right: bool,
     dst: &mut [c64],
-    p: usize,
-    q: usize,
 ) -> Result<()> {
     let minus = c64::new(-1.0, 0.0);
-    let Work { f, c, w } = wk;
+    let Work {
+        f, c, w, line: b, ..
+    } = wk;
+    let (p, q) = (b.d.nrows(), b.d.ncols());
     let what = "D - x @ pinv(Cc + Γ) @ y";
     f.apply_or_refactor(li, c.as_ref(), line, what, |f| {
         let mut out = row_major_mut(dst, p, q);
-        out.copy_from(b.d.line(line));
+        out.copy_from(b.d.as_ref());
         if right {
-            f.solve_right(b.y.line(line), w.rb_mut());
-            matmul(out, Accum::Add, b.x.line(line), w.rb(), minus, Par::Seq);
+            f.solve_right(b.y.as_ref(), w.rb_mut());
+            matmul(out, Accum::Add, b.x.as_ref(), w.rb(), minus, Par::Seq);
         } else {
-            f.solve_left(b.x.line(line), w.rb_mut());
-            matmul(out, Accum::Add, w.rb(), b.y.line(line), minus, Par::Seq);
+            f.solve_left(b.x.as_ref(), w.rb_mut());
+            matmul(out, Accum::Add, w.rb(), b.y.as_ref(), minus, Par::Seq);
         }
         Ok(all_finite_slice(dst))
     })?;
@@ -188,19 +276,20 @@ fn coupled_line(
 }
 
 /// Every variant's coupled FRF: `out[v, k] = D_k − x_k (Cc_k + Γ_v,k)⁺ y_k`,
-/// `out` C-contiguous `(P, n_lines, p, q)`. Tasks run line-major (the
-/// variants of one line share its blocks in cache). With [`Method::Lu`](crate::factor::Method::Lu)
+/// `out` C-contiguous `(P, n_lines, p, q)`, the blocks read from `src`. A
+/// task is a line: its blocks are read once and every variant is solved on
+/// them (they stay in cache). With [`Method::Lu`](crate::factor::Method::Lu)
 /// each matrix gets a plain LU (the SVD only where a pivot is exactly zero
 /// or a result overflows); the other methods apply as in the coupling.
-pub fn sweep(
-    b: &Blocks<'_>,
+pub fn sweep<S: LineSource>(
+    src: &S,
     flex: &VariantFlex<'_>,
     opts: &SolveOptions,
     out: &mut [c64],
     threads: usize,
 ) -> Result<()> {
     opts.truncation.validate()?;
-    let (nf, m, p, q) = b.dims()?;
+    let (nf, m, p, q) = src.dims()?;
     let n_var = flex.check(nf, m)?;
     if out.len() != n_var * nf * p * q {
         return Err(FbsError::shape(
@@ -222,19 +311,22 @@ pub fn sweep(
             } else {
                 workspace::mat(p, m)?
             },
+            line: LineBlocks::new(m, p, q)?,
+            scratch: src.scratch()?,
         })
     };
-    for_each_line(n_var * nf, threads, init, |wk, t| {
-        let (line, v) = (t / n_var, t % n_var);
-        if v == 0 {
-            b.check_line(line)?;
+    // a task a line: its blocks read once, every variant solved on them
+    for_each_line(nf, threads, init, |wk, line| {
+        wk.line.read(src, &mut wk.scratch, line)?;
+        for v in 0..n_var {
+            wk.c.copy_from(wk.line.cc.as_ref());
+            flex.add(wk.c.as_mut(), v, line, nf)?;
+            let li = wk.f.factor_uncertified(wk.c.as_ref(), line)?;
+            // SAFETY: slot v·nf + line belongs to this line's task only.
+            let dst = unsafe { slots.line(v * nf + line) };
+            coupled_line(wk, li, line, right, dst)?;
         }
-        wk.c.copy_from(b.cc.line(line));
-        flex.add(wk.c.as_mut(), v, line, nf)?;
-        let li = wk.f.factor_uncertified(wk.c.as_ref(), line)?;
-        // SAFETY: slot v·nf + line belongs to task t only.
-        let dst = unsafe { slots.line(v * nf + line) };
-        coupled_line(wk, li, b, line, right, dst, p, q)
+        Ok(())
     })
 }
 

@@ -13,7 +13,7 @@ use crate::options::Options;
 use fbsfast_core::c64;
 use fbsfast_core::coupling::{BlockSpec, Coupling, Flexibility, Layout};
 use fbsfast_core::stack::StackRef;
-use numpy::{PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{PyArray2, PyArray3, PyArray4, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
@@ -325,6 +325,59 @@ impl CouplingProblem {
                 })?;
             }
             Ok((yc, a, b))
+        })
+    }
+
+    /// Every variant's coupled FRF `Y[rows, cols] − x (Cc + Γ_v)⁺ y` `(P, nf,
+    /// p, q)`, the blocks read in place line by line (`Cc` with this
+    /// problem's own `Γ`; `flex_diag` / `flex_full` as `_core.sweep`).
+    #[pyo3(signature = (rows, cols, flex_diag, flex_full, full_per_line, options))]
+    #[allow(clippy::too_many_arguments)]
+    fn sweep<'py>(
+        &self,
+        py: Python<'py>,
+        rows: Vec<usize>,
+        cols: Vec<usize>,
+        flex_diag: Option<PyReadonlyArray3<'py, c64>>,
+        flex_full: Option<PyReadonlyArray3<'py, c64>>,
+        full_per_line: bool,
+        options: Options,
+    ) -> PyResult<Bound<'py, PyArray4<c64>>> {
+        self.with_coupling(py, &rows, &cols, |cp| {
+            crate::sweep::run_sweep(py, cp, flex_diag, flex_full, full_per_line, options)
+        })
+    }
+
+    /// Monte Carlo statistics of `Y[rows, cols]` coupled under the FRF
+    /// errors of `parts` (as `_core.monte_carlo`), the blocks read in place
+    /// line by line: `(mean, std, magnitude_std, percentiles, samples)`.
+    #[pyo3(signature = (rows, cols, parts, n, seed, common_random_numbers, levels, keep_samples, options))]
+    #[allow(clippy::too_many_arguments)]
+    fn monte_carlo<'py>(
+        &self,
+        py: Python<'py>,
+        rows: Vec<usize>,
+        cols: Vec<usize>,
+        parts: Vec<crate::sweep::UncertainArgs<'py>>,
+        n: usize,
+        seed: u64,
+        common_random_numbers: bool,
+        levels: Vec<f64>,
+        keep_samples: bool,
+        options: Options,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        self.with_coupling(py, &rows, &cols, |cp| {
+            crate::sweep::run_monte_carlo(
+                py,
+                cp,
+                parts,
+                n,
+                seed,
+                common_random_numbers,
+                levels,
+                keep_samples,
+                options,
+            )
         })
     }
 

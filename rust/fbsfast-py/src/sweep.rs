@@ -8,7 +8,9 @@ use fbsfast_core::montecarlo::{
     monte_carlo as core_monte_carlo, Map, Request, Statistics, Uncertain,
 };
 use fbsfast_core::stack::StackRef;
-use fbsfast_core::sweep::{adjoints as core_adjoints, sweep as core_sweep, Blocks, VariantFlex};
+use fbsfast_core::sweep::{
+    adjoints as core_adjoints, sweep as core_sweep, Blocks, LineSource, VariantFlex,
+};
 use numpy::{
     PyArray4, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
@@ -49,6 +51,19 @@ pub fn sweep<'py>(
     options: Options,
 ) -> PyResult<Bound<'py, PyArray4<c64>>> {
     let b = blocks(&cc, &x, &y, &d)?;
+    run_sweep(py, &b, flex_diag, flex_full, full_per_line, options)
+}
+
+/// Every variant's `D − x (Cc + Γ_v)⁺ y` with the blocks read from `src`
+/// (gathered stacks, or the coupling problem in place): `(P, nf, p, q)`.
+pub(crate) fn run_sweep<'py, S: LineSource>(
+    py: Python<'py>,
+    src: &S,
+    flex_diag: Option<PyReadonlyArray3<'py, c64>>,
+    flex_full: Option<PyReadonlyArray3<'py, c64>>,
+    full_per_line: bool,
+    options: Options,
+) -> PyResult<Bound<'py, PyArray4<c64>>> {
     let flex: VariantFlex<'_> = match (&flex_diag, &flex_full) {
         (Some(g), None) => VariantFlex::Diagonal(stack("interface_flexibility", g)?),
         (None, Some(g)) => VariantFlex::Full {
@@ -61,8 +76,7 @@ pub fn sweep<'py>(
             ))
         }
     };
-    let nf = cc.shape()[0];
-    let (p, q) = (d.shape()[1], d.shape()[2]);
+    let (nf, _m, p, q) = src.dims().map_err(crate::convert::to_py)?;
     let n_var = match (&flex_diag, &flex_full) {
         (Some(g), _) => g.shape()[0],
         (_, Some(g)) if full_per_line => g.shape()[0] / nf.max(1),
@@ -74,7 +88,7 @@ pub fn sweep<'py>(
         let mut rw = out.readwrite();
         let buf = rw.as_slice_mut()?;
         run_detached(py, || {
-            core_sweep(&b, &flex, &options.solve, buf, options.threads)
+            core_sweep(src, &flex, &options.solve, buf, options.threads)
         })?;
     }
     Ok(out)
@@ -110,7 +124,7 @@ pub fn adjoints<'py>(
 /// One uncertain block from Python: `(row_ptr, row_to, row_w, col_ptr,
 /// col_to, col_w, std, nominal, row_gain, col_gain)` (the last four
 /// optional, C-contiguous).
-type UncertainArgs<'py> = (
+pub(crate) type UncertainArgs<'py> = (
     PyReadonlyArray1<'py, i64>,
     PyReadonlyArray1<'py, i64>,
     PyReadonlyArray1<'py, f64>,
@@ -161,6 +175,34 @@ pub fn monte_carlo<'py>(
     options: Options,
 ) -> PyResult<Bound<'py, PyTuple>> {
     let b = blocks(&cc, &x, &y, &d)?;
+    run_monte_carlo(
+        py,
+        &b,
+        parts,
+        n,
+        seed,
+        common_random_numbers,
+        levels,
+        keep_samples,
+        options,
+    )
+}
+
+/// The Monte Carlo statistics with the blocks read from `src` (gathered
+/// stacks, or the coupling problem in place): `(mean, std, magnitude_std,
+/// percentiles, samples)`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_monte_carlo<'py, S: LineSource>(
+    py: Python<'py>,
+    src: &S,
+    parts: Vec<UncertainArgs<'py>>,
+    n: usize,
+    seed: u64,
+    common_random_numbers: bool,
+    levels: Vec<f64>,
+    keep_samples: bool,
+    options: Options,
+) -> PyResult<Bound<'py, PyTuple>> {
     let map = |ptr: &PyReadonlyArray1<'_, i64>,
                to: &PyReadonlyArray1<'_, i64>,
                w: &PyReadonlyArray1<'_, f64>,
@@ -183,8 +225,7 @@ pub fn monte_carlo<'py>(
             col_gain: contiguous("col_gain", &p.9)?,
         });
     }
-    let nf = cc.shape()[0];
-    let (pp, q) = (d.shape()[1], d.shape()[2]);
+    let (nf, _m, pp, q) = src.dims().map_err(crate::convert::to_py)?;
     let nl = levels.len();
     let mean = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, pp, q])?;
     let std = crate::convert::zeros::<f64, numpy::Ix3>(py, &[nf, pp, q])?;
@@ -223,7 +264,7 @@ pub fn monte_carlo<'py>(
             levels: &levels,
         };
         run_detached(py, || {
-            core_monte_carlo(&b, &unc, &req, &options.solve, out, options.threads)
+            core_monte_carlo(src, &unc, &req, &options.solve, out, options.threads)
         })?;
     }
     let smp = match samples {

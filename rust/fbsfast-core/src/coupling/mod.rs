@@ -52,6 +52,7 @@ mod tests;
 
 pub use couple::Coupling;
 pub use layout::{BlockDiag, BlockSpec, Flexibility, Layout};
+pub use queries::GatherScratch;
 
 use faer::c64;
 

@@ -3,9 +3,10 @@
 //! (eq. 4.12), the coupled FRF with its adjoint factors (first-order
 //! uncertainty propagation and sensitivities), the interface forces
 //! (eqs. 4.7–4.11) and the singular values of the interface matrix
-//! (§4.1–4.2.1).
+//! (§4.1–4.2.1); and the problem as a [`LineSource`], so that variant
+//! sweeps and the Monte Carlo read its blocks in place, line by line.
 
-use super::couple::{Coupling, Work};
+use super::couple::{Bufs, Coupling, Work};
 use super::ONE;
 use crate::error::{FbsError, Result};
 use crate::factor::SolveOptions;
@@ -13,9 +14,10 @@ use crate::info::Info;
 use crate::parallel::for_each_line;
 use crate::scaling::Pow2;
 use crate::stack::{all_finite_slice, row_major, row_major_mut, LinesMut};
+use crate::sweep::LineSource;
 use crate::workspace;
 use faer::linalg::matmul::matmul;
-use faer::{c64, Accum, Par};
+use faer::{c64, Accum, MatMut, Par};
 
 impl Coupling<'_> {
     /// The gathered blocks of the kernel form, line by line: `Cc = Bu Y Bfᵀ + Γ`
@@ -276,5 +278,53 @@ impl Coupling<'_> {
             Ok(())
         })?;
         Ok(sv)
+    }
+}
+
+/// One thread's gather buffers of a [`Coupling`] read as a [`LineSource`].
+pub struct GatherScratch {
+    bufs: Bufs,
+    direct: Vec<c64>,
+}
+
+/// The coupling problem as the source of a sweep's or a Monte Carlo's
+/// blocks: each line gathered from the substructures' FRFs into the task's
+/// scratch (its connectors' `Γ` in `Cc`), never a whole stack in memory.
+impl LineSource for Coupling<'_> {
+    type Scratch = GatherScratch;
+
+    fn dims(&self) -> Result<(usize, usize, usize, usize)> {
+        self.check_selection()?;
+        let (p, q) = self.out_shape();
+        Ok((self.n_lines(), self.n_constraints(), p, q))
+    }
+
+    fn scratch(&self) -> Result<Self::Scratch> {
+        let (p, q) = self.out_shape();
+        let bufs = self.work(SolveOptions::default(), 1, p, false, (0, 0))?.b;
+        Ok(GatherScratch {
+            bufs,
+            direct: workspace::cvec(p * q)?,
+        })
+    }
+
+    fn fill(
+        &self,
+        GatherScratch { bufs, direct }: &mut GatherScratch,
+        line: usize,
+        [mut c, mut x, mut y, mut d]: [MatMut<'_, c64>; 4],
+    ) -> Result<()> {
+        let m = self.n_constraints();
+        let (p, q) = self.out_shape();
+        self.gather(bufs, line)?;
+        self.gather_direct_rows(line, 0, p, direct);
+        if !all_finite_slice(direct) {
+            return Err(self.locate_non_finite(line));
+        }
+        c.copy_from(row_major(&bufs.c, m, m));
+        x.copy_from(row_major(&bufs.x, p, m));
+        y.copy_from(row_major(&bufs.yy, m, q));
+        d.copy_from(row_major(direct, p, q));
+        Ok(())
     }
 }

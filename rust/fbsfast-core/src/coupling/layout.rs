@@ -362,6 +362,7 @@ impl Layout {
     /// `(block, stack row or column)` of global DoF `g` on `axis`, or an
     /// error naming `what` where the DoF has no row (it is not an output of
     /// its FRF) or no column (not an input).
+    #[inline]
     pub(super) fn place(&self, axis: Axis, g: usize, what: &str) -> Result<(usize, usize)> {
         let (b, l) = self.owner(g);
         let (maps, role) = match axis {

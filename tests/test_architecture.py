@@ -358,13 +358,14 @@ def test_non_finite_inputs_are_non_finite_errors_in_every_kernel():
     the argument and, where it has one, the line: also in the sweep and the
     direct solve, which reported it as a plain shape error before."""
     nf, m = 4, 2
-    eye = np.broadcast_to(np.eye(m, dtype=complex) * 3, (nf, m, m)).copy()
-    x, d = np.ones((nf, 1, m), complex), np.zeros((nf, 1, 1), complex)
-    y = np.ones((nf, m, 1), complex)
+    # two substructures joined at m DoF pairs (the sweep is the coupling problem's own)
+    Ya = np.broadcast_to(np.eye(m + 1, dtype=complex) * 1.5, (nf, m + 1, m + 1)).copy()
+    Bu = fbsfast.signed_boolean([(1 + i, m + 1 + i) for i in range(m)], 2 * m + 1)
+    problem = _core.CouplingProblem([Ya, Ya[:, :m, :m].copy()], ["A", "B"], Bu.astype(complex))
     G = np.zeros((2, nf, m), complex)
     G[1, 2, 0] = np.nan
     with pytest.raises(_core.NonFiniteError, match="variant 1 is not finite at line 2") as e:
-        _core.sweep(eye, x, y, d, G, None, False, fbsfast.SolveOptions())
+        problem.sweep([0], [0], G, None, False, fbsfast.SolveOptions())
     assert (e.value.arg, e.value.line, e.value.row) == ("interface_flexibility", 2, None)
     n = 3
     ident = (np.arange(n + 1, dtype=np.int64), np.arange(n, dtype=np.int64), np.ones(n, complex))

@@ -12,7 +12,7 @@ from fbsfast.tpa import Regularisation
 
 __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
-    "mck_receptance", "pair_gram", "smooth", "sweep", "adjoints", "monte_carlo", "semm", "sandwich", "rigid_idms",
+    "mck_receptance", "pair_gram", "smooth", "semm", "sandwich", "rigid_idms",
     "available_threads", "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
 ]
 
@@ -124,17 +124,6 @@ def mck_receptance(
     loads: _C128 | None = None,
     projection: _C128 | None = None,
 ) -> _C128: ...
-def sweep(
-    cc: _C128,
-    x: _C128,
-    y: _C128,
-    d: _C128,
-    flex_diag: _C128 | None,
-    flex_full: _C128 | None,
-    full_per_line: bool,
-    options: SolveOptions,
-) -> _C128: ...
-def adjoints(cc: _C128, x: _C128, y: _C128, d: _C128, options: SolveOptions) -> tuple[_C128, _C128, _C128]: ...
 def semm(
     y: _C128,
     overlay: _C128,
@@ -148,21 +137,6 @@ def semm(
     eq: SolveOptions,
     out: _C128 | None = None,
 ) -> _C128: ...
-def monte_carlo(
-    cc: _C128,
-    x: _C128,
-    y: _C128,
-    d: _C128,
-    parts: Sequence[
-        tuple[_I64, _I64, _F64, _I64, _I64, _F64, _F64 | None, _C128 | None, _F64 | None, _F64 | None]
-    ],
-    n: int,
-    seed: int,
-    common_random_numbers: bool,
-    levels: Sequence[float],
-    keep_samples: bool,
-    options: SolveOptions,
-) -> tuple[_C128, _F64, _F64, _F64, _C128 | None]: ...
 def sandwich(
     y: _C128,
     rows: _I64,

@@ -298,8 +298,8 @@ def _force_moments(asm: Assembly, in_names: list[str], unc: dict[str, FRFUncerta
     m = asm.n_pairs
     sub0 = in_names[0].partition(SEP)[0]   # any output will do for the blocks: λ needs none
     out0 = [f"{sub0}{SEP}{asm.substructure(sub0).outputs[0]}"]
-    C, X, Yy, D = asm.blocks(out0, in_names, threads=th)
-    _Yc, _a, b = _core.adjoints(C, X, Yy, D, opts)
+    _Yc, _a, b = asm.adjoints(out0, in_names, options=opts)       # b = Cc⁻¹ y, the blocks read in place
+    C = asm.blocks(out0, in_names, threads=th)[0]                 # Cc itself, for Z B_r below
     parts = query_parts(asm, [], in_names, list(unc))
     # Z B_r for every part in one kernel call: I · C⁻¹ · [B_r …] (Rust)
     widths = [p.B_r.shape[1] for p in parts]

@@ -39,9 +39,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(synthesis::mck_receptance, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::pair_gram, m)?)?;
     m.add_function(wrap_pyfunction!(conditioning::smooth, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep::adjoints, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep::monte_carlo, m)?)?;
     m.add_function(wrap_pyfunction!(hybrid::semm, m)?)?;
     m.add_function(wrap_pyfunction!(transform::sandwich, m)?)?;
     m.add_function(wrap_pyfunction!(transform::rigid_idms, m)?)?;

@@ -1,5 +1,6 @@
-//! Bindings of the connector sweeps, adjoints (sensitivities) and the
-//! Monte Carlo of FRF errors.
+//! The connector sweeps and the Monte Carlo of FRF errors of a coupling
+//! problem (`CouplingProblem.sweep` / `.monte_carlo`): the argument
+//! conversion, with the blocks read from the problem itself.
 
 use crate::convert::{indices, run_detached, stack, values};
 use crate::options::Options;
@@ -7,10 +8,7 @@ use fbsfast_core::c64;
 use fbsfast_core::montecarlo::{
     monte_carlo as core_monte_carlo, Map, Request, Statistics, Uncertain,
 };
-use fbsfast_core::stack::StackRef;
-use fbsfast_core::sweep::{
-    adjoints as core_adjoints, sweep as core_sweep, Blocks, LineSource, VariantFlex,
-};
+use fbsfast_core::sweep::{sweep as core_sweep, LineSource, VariantFlex};
 use numpy::{
     PyArray4, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
@@ -18,41 +16,6 @@ use numpy::{
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
-
-fn blocks<'a>(
-    cc: &'a PyReadonlyArray3<'_, c64>,
-    x: &'a PyReadonlyArray3<'_, c64>,
-    y: &'a PyReadonlyArray3<'_, c64>,
-    d: &'a PyReadonlyArray3<'_, c64>,
-) -> PyResult<Blocks<'a>> {
-    Ok(Blocks {
-        cc: stack("Cc", cc)?,
-        x: stack("x", x)?,
-        y: stack("y", y)?,
-        d: stack("D", d)?,
-    })
-}
-
-/// `out[v, k] = D − x (Cc + Γ_v)⁺ y`: `flex_diag` `(P, nf, m)` (any strides,
-/// a zero line stride broadcasts) or `flex_full` `(P·nf, m, m)` /
-/// `(P, m, m)` (`full_per_line` False); returns `(P, nf, p, q)`.
-#[pyfunction]
-#[pyo3(signature = (cc, x, y, d, flex_diag, flex_full, full_per_line, options))]
-#[allow(clippy::too_many_arguments)]
-pub fn sweep<'py>(
-    py: Python<'py>,
-    cc: PyReadonlyArray3<'py, c64>,
-    x: PyReadonlyArray3<'py, c64>,
-    y: PyReadonlyArray3<'py, c64>,
-    d: PyReadonlyArray3<'py, c64>,
-    flex_diag: Option<PyReadonlyArray3<'py, c64>>,
-    flex_full: Option<PyReadonlyArray3<'py, c64>>,
-    full_per_line: bool,
-    options: Options,
-) -> PyResult<Bound<'py, PyArray4<c64>>> {
-    let b = blocks(&cc, &x, &y, &d)?;
-    run_sweep(py, &b, flex_diag, flex_full, full_per_line, options)
-}
 
 /// Every variant's `D − x (Cc + Γ_v)⁺ y` with the blocks read from `src`
 /// (gathered stacks, or the coupling problem in place): `(P, nf, p, q)`.
@@ -94,33 +57,6 @@ pub(crate) fn run_sweep<'py, S: LineSource>(
     Ok(out)
 }
 
-/// `(Y_C, a, b)` with `a = x Cc⁺`, `b = Cc⁺ y`, `Y_C = D − a y`.
-#[pyfunction]
-#[pyo3(signature = (cc, x, y, d, options))]
-pub fn adjoints<'py>(
-    py: Python<'py>,
-    cc: PyReadonlyArray3<'py, c64>,
-    x: PyReadonlyArray3<'py, c64>,
-    y: PyReadonlyArray3<'py, c64>,
-    d: PyReadonlyArray3<'py, c64>,
-    options: Options,
-) -> PyResult<Bound<'py, PyTuple>> {
-    let b: Blocks<'_> = blocks(&cc, &x, &y, &d)?;
-    let [nf, m, _]: [usize; 3] = StackRef::shape(&b.cc);
-    let (p, q) = (d.shape()[1], d.shape()[2]);
-    let yc = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, q])?;
-    let a = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, p, m])?;
-    let bb = crate::convert::zeros::<c64, numpy::Ix3>(py, &[nf, m, q])?;
-    {
-        let (mut yr, mut ar, mut br) = (yc.readwrite(), a.readwrite(), bb.readwrite());
-        let (ys, as_, bs) = (yr.as_slice_mut()?, ar.as_slice_mut()?, br.as_slice_mut()?);
-        run_detached(py, || {
-            core_adjoints(&b, &options.solve, ys, as_, bs, options.threads)
-        })?;
-    }
-    PyTuple::new(py, [yc.into_any(), a.into_any(), bb.into_any()])
-}
-
 /// One uncertain block from Python: `(row_ptr, row_to, row_w, col_ptr,
 /// col_to, col_w, std, nominal, row_gain, col_gain)` (the last four
 /// optional, C-contiguous).
@@ -152,40 +88,6 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
             }
         })
         .transpose()
-}
-
-/// Monte Carlo statistics of `D − x Cc⁺ y` under the FRF errors of
-/// `parts`: returns `(mean, std, magnitude_std, percentiles, samples)`
-/// (`samples` None unless `keep_samples`).
-#[pyfunction]
-#[pyo3(signature = (cc, x, y, d, parts, n, seed, common_random_numbers, levels, keep_samples, options))]
-#[allow(clippy::too_many_arguments)]
-pub fn monte_carlo<'py>(
-    py: Python<'py>,
-    cc: PyReadonlyArray3<'py, c64>,
-    x: PyReadonlyArray3<'py, c64>,
-    y: PyReadonlyArray3<'py, c64>,
-    d: PyReadonlyArray3<'py, c64>,
-    parts: Vec<UncertainArgs<'py>>,
-    n: usize,
-    seed: u64,
-    common_random_numbers: bool,
-    levels: Vec<f64>,
-    keep_samples: bool,
-    options: Options,
-) -> PyResult<Bound<'py, PyTuple>> {
-    let b = blocks(&cc, &x, &y, &d)?;
-    run_monte_carlo(
-        py,
-        &b,
-        parts,
-        n,
-        seed,
-        common_random_numbers,
-        levels,
-        keep_samples,
-        options,
-    )
 }
 
 /// The Monte Carlo statistics with the blocks read from `src` (gathered

@@ -484,11 +484,7 @@ def _report(out: Path, r: dict) -> None:
     md += [""] + [f"![{f}]({f})" if f.endswith(".png") else f"[3-D view of the model]({f})" for f in r["files"]]
     _write_text(out / "report.md", "\n".join(md) + "\n")
     e = html.escape
-
-    def table(head: list[str], rows: list[list[str]]) -> str:
-        th = "".join(f"<th>{e(h)}</th>" for h in head)
-        tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows)
-        return f"<table border='1' cellpadding='4' style='border-collapse:collapse'><tr>{th}</tr>{tr}</table>"
+    table = html_table
 
     items = "".join(f"<li>{e(x[2:])}</li>" for x in md[:12] if x.startswith("- "))
     page = [
@@ -527,6 +523,14 @@ def print_table(r: dict) -> None:
         print(f"\nnoise {r['noise']:g}: each conditioning step against the exact answer")
         print_rows(STEP_HEAD, step_rows(r))
     print(f"\ncheck: {r['check']['tolerance']}")
+
+
+def html_table(head: list[str], rows: list[list[str]]) -> str:
+    """An HTML table of text cells (escaped), the reports' one table style."""
+    e = html.escape
+    th = "".join(f"<th>{e(h)}</th>" for h in head)
+    tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table border='1' cellpadding='4' style='border-collapse:collapse'><tr>{th}</tr>{tr}</table>"
 
 
 def print_rows(head: list[str], rows: list[list[str]], rule: bool = False) -> None:

@@ -49,7 +49,7 @@ from ..data.operating import Operating
 from ..datasets import road_noise
 from ..io import atomic_path
 from ..tpa import Validation
-from .demo import TOLERANCE_DB, print_rows, verdict
+from .demo import TOLERANCE_DB, html_table, print_rows, verdict
 
 __all__ = ["run", "print_table", "verdict", "band_edges", "level_db", "NOISELESS_DB", "TOLERANCE_DB", "MIC",
            "N_BANDS", "N_CASES", "RANKING_BAND"]
@@ -418,11 +418,7 @@ def _report(out: Path, r: dict) -> None:
     md += [""] + [f"![{f}]({f})" for f in r["files"]]
     _write_text(out / "report.md", "\n".join(md) + "\n")
     e = html.escape
-
-    def table(head: list[str], rows: list[list[str]]) -> str:
-        th = "".join(f"<th>{e(h)}</th>" for h in head)
-        tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows)
-        return f"<table border='1' cellpadding='4' style='border-collapse:collapse'><tr>{th}</tr>{tr}</table>"
+    table = html_table
 
     page = [
         "<!doctype html><html><head><meta charset='utf-8'><title>fbsfast demo --tpa</title></head><body>",

@@ -367,17 +367,15 @@ impl CouplingProblem {
         options: Options,
     ) -> PyResult<Bound<'py, PyTuple>> {
         self.with_coupling(py, &rows, &cols, |cp| {
-            crate::sweep::run_monte_carlo(
-                py,
-                cp,
+            let sampling = crate::sweep::Sampling {
                 parts,
                 n,
                 seed,
                 common_random_numbers,
                 levels,
                 keep_samples,
-                options,
-            )
+            };
+            crate::sweep::run_monte_carlo(py, cp, sampling, options)
         })
     }
 

@@ -90,21 +90,32 @@ fn contiguous<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
         .transpose()
 }
 
-/// The Monte Carlo statistics with the blocks read from `src` (gathered
-/// stacks, or the coupling problem in place): `(mean, std, magnitude_std,
-/// percentiles, samples)`.
-#[allow(clippy::too_many_arguments)]
+/// What a Monte Carlo run is asked, as the problem's method receives it.
+pub(crate) struct Sampling<'py> {
+    pub(crate) parts: Vec<UncertainArgs<'py>>,
+    pub(crate) n: usize,
+    pub(crate) seed: u64,
+    pub(crate) common_random_numbers: bool,
+    pub(crate) levels: Vec<f64>,
+    pub(crate) keep_samples: bool,
+}
+
+/// The Monte Carlo statistics with the blocks read from `src` (the coupling
+/// problem, in place): `(mean, std, magnitude_std, percentiles, samples)`.
 pub(crate) fn run_monte_carlo<'py, S: LineSource>(
     py: Python<'py>,
     src: &S,
-    parts: Vec<UncertainArgs<'py>>,
-    n: usize,
-    seed: u64,
-    common_random_numbers: bool,
-    levels: Vec<f64>,
-    keep_samples: bool,
+    sampling: Sampling<'py>,
     options: Options,
 ) -> PyResult<Bound<'py, PyTuple>> {
+    let Sampling {
+        parts,
+        n,
+        seed,
+        common_random_numbers,
+        levels,
+        keep_samples,
+    } = sampling;
     let map = |ptr: &PyReadonlyArray1<'_, i64>,
                to: &PyReadonlyArray1<'_, i64>,
                w: &PyReadonlyArray1<'_, f64>,

@@ -286,3 +286,29 @@ def test_the_public_short_module_names_import_without_a_warning():
                       "residual", "tpa", "hybrid", "uncertainty", "io", "models", "linalg", "plots", "datasets"):
             mod = importlib.import_module(f"fbsfast.{short}")
             assert getattr(fbsfast, short) is mod, short
+
+
+# ---------------------------------------------------------------------------
+# a peer that kills its process at import leaves the suite green (issue 31 A)
+# ---------------------------------------------------------------------------
+
+def test_a_peer_that_crashes_at_import_skips_its_tests(tmp_path):
+    """A planted ``sdynpy``, ``forcefinder`` and ``pyfbs`` on ``PYTHONPATH`` that
+    send themselves SIGSEGV at import (what SDynPy's GPU probe does under
+    Mesa GL without a display): the tests that compare with them skip with the
+    reason, and the pytest run itself exits 0."""
+    planted = tmp_path / "peers"
+    for name in ("sdynpy", "forcefinder", "pyfbs"):
+        pkg = planted / name
+        pkg.mkdir(parents=True)
+        (pkg / "__init__.py").write_text("import os, signal\nos.kill(os.getpid(), signal.SIGSEGV)\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(planted)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    tests = ROOT / "tests"
+    files = [tests / f for f in ("test_craig_bampton.py", "test_forcefinder_reference.py", "test_tpa_peers.py")]
+    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "-p", "no:cacheprovider", *map(str, files)],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    out = res.stdout + res.stderr
+    assert res.returncode == 0, out[-3000:]
+    assert "killed its process with signal 11" in out, out[-3000:]
+    assert "skipped" in out and "failed" not in out, out[-3000:]

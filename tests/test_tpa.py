@@ -567,6 +567,10 @@ def test_the_regularisation_carries_its_parameter_and_noise():
                           tpa.blocked_forces(sys_, op, method="tikhonov", choice="discrepancy", noise=0.01).values)
     with pytest.raises(ValueError, match="lam must be a number >= 0"):
         tpa.Regularisation(method="tikhonov", choice="fixed", lam=-1.0)
+    per_channel = tpa.regularisation(method="tikhonov", choice="discrepancy", noise=np.full((freq.size, len(outs)), 0.01))
+    hash(per_channel)                                          # a (lines, channels) noise level stays hashable
+    assert np.allclose(tpa.blocked_forces(sys_, op, options=per_channel).values,
+                       tpa.blocked_forces(sys_, op, options=d).values, rtol=1e-12, atol=0)   # the same level per channel
 
 
 def test_the_core_report_is_a_named_record():
@@ -579,3 +583,6 @@ def test_the_core_report_is_a_named_record():
     with pytest.raises(ValueError, match="band"):
         fbsfast._core.identify_forces(H, u, False, tpa.Regularisation(method="tsvd", choice="gcv"), None,
                                       np.zeros(3, np.int64))
+    with pytest.raises(ValueError, match="index 99 at line 1 is not a band"):
+        fbsfast._core.identify_forces(H, u, False, tpa.Regularisation(method="tsvd", choice="gcv"), None,
+                                      np.array([0, 99] + [0] * (freq.size - 2), np.int64))

@@ -104,7 +104,7 @@ class Regularisation:
                 _parameter_values(v, name)
                 if isinstance(v, (list, tuple, np.ndarray)):   # held as a tuple: the options stay hashable
                     a = np.asarray(v, dtype=float)
-                    object.__setattr__(self, name, a.tolist() if a.ndim > 1 else tuple(a.tolist()))
+                    object.__setattr__(self, name, tuple(map(tuple, a.tolist())) if a.ndim > 1 else tuple(a.tolist()))
         if self.relative_noise is not None:
             r = self.relative_noise
             if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not np.isfinite(r) \

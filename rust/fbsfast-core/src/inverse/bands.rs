@@ -29,6 +29,12 @@ pub fn identify_in_bands(
             format!("{} band indices for {nf} lines", band.len()),
         ));
     }
+    if let Some(k) = band.iter().position(|&b| b >= nf.max(1)) {
+        return Err(FbsError::invalid(
+            "band",
+            format!("index {} at line {k} is not a band of {nf} lines", band[k]),
+        ));
+    }
     if !matches!(
         reg.choice,
         Choice::Gcv | Choice::LCurve | Choice::Discrepancy

@@ -96,6 +96,7 @@ def available() -> tuple[bool, str]:
         if not ok:
             return False, f"{why}; scripts/test.sh installs it"
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")  # SDynPy imports Qt; no display here
+    peers.neutralise_gpu_probe()                           # as in the probe: SDynPy then skips Qt
     try:
         import forcefinder  # noqa: F401
         import sdynpy  # noqa: F401

@@ -9,6 +9,16 @@ pytest process, that killed the whole suite at collection. Here each peer
 is first imported by a separate Python (once per session, with a timeout):
 a crash, a hang or an import error skips the tests that need it, with the
 reason; only a peer that imports cleanly there is imported here.
+
+SDynPy's crash is its plotting set-up: at import it calls
+``pyvista.GPUInfo()`` and, when that answers, starts a ``QApplication``,
+which dies without a display. SDynPy itself catches a ``RuntimeError`` from
+the probe ("No GPU Found, Geometry plotting will not work!") and goes on
+without plots, which no comparison here needs. So before a peer is imported,
+in the probe and in this process alike, :func:`neutralise_gpu_probe` makes
+the probe raise that error: the comparisons run on a machine with Mesa GL
+and no display instead of skipping. A peer that still dies at import (any
+other crash) is skipped as before.
 """
 
 from __future__ import annotations
@@ -23,6 +33,24 @@ from types import ModuleType
 import pytest
 
 PROBE_TIMEOUT_S = 240
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def neutralise_gpu_probe() -> None:
+    """Make ``pyvista.GPUInfo`` raise ``RuntimeError`` (no-op without pyvista).
+
+    SDynPy takes that error as "no GPU" and skips its Qt start-up (see the
+    module docstring); nothing the tests compare is drawn.
+    """
+    try:
+        import pyvista
+    except Exception:   # no pyvista (or a broken one): nothing to neutralise
+        return
+
+    def no_gpu(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("GPU probe disabled by fbsfast's tests (no display)")
+
+    pyvista.GPUInfo = no_gpu
 
 
 def _environment() -> dict[str, str]:
@@ -35,7 +63,9 @@ def probe(module: str) -> tuple[bool, str]:
     else ``(False, why)``: its exception, the signal that killed it, or the
     timeout."""
     try:
-        res = subprocess.run([sys.executable, "-c", f"import {module}"], env=_environment(),
+        code = (f"import sys; sys.path.insert(0, {_HERE!r}); import peers; "
+                f"peers.neutralise_gpu_probe(); import {module}")
+        res = subprocess.run([sys.executable, "-c", code], env=_environment(),
                              capture_output=True, text=True, timeout=PROBE_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return False, f"'import {module}' did not finish in {PROBE_TIMEOUT_S} s in a subprocess"
@@ -54,4 +84,5 @@ def require(module: str, hint: str = "scripts/test.sh installs it") -> ModuleTyp
     if not ok:
         pytest.skip(f"{why}; {hint}")
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    neutralise_gpu_probe()
     return importlib.import_module(module)

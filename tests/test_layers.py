@@ -312,3 +312,28 @@ def test_a_peer_that_crashes_at_import_skips_its_tests(tmp_path):
     assert res.returncode == 0, out[-3000:]
     assert "killed its process with signal 11" in out, out[-3000:]
     assert "skipped" in out and "failed" not in out, out[-3000:]
+
+
+def test_the_gpu_probe_is_neutralised_before_a_peer_imports(tmp_path):
+    """A planted ``sdynpy`` that behaves as SDynPy does at import — it asks
+    ``pyvista.GPUInfo()`` and, when that answers, starts what kills the process
+    without a display — imports cleanly through ``tests/peers.py``: the probe
+    raises ``RuntimeError``, which SDynPy takes as "no GPU"."""
+    planted = tmp_path / "peers"
+    (planted / "pyvista").mkdir(parents=True)
+    (planted / "pyvista" / "__init__.py").write_text("def GPUInfo():\n    return 'Mesa'\n")
+    (planted / "sdynpy").mkdir()
+    (planted / "sdynpy" / "__init__.py").write_text(
+        "import os, signal\nimport pyvista as pv\n"
+        "try:\n    pv.GPUInfo()\n    os.kill(os.getpid(), signal.SIGSEGV)\n"
+        "except RuntimeError:\n    IGNORE_PLOTS = True\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(planted)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    code = ("import sys; sys.path.insert(0, 'tests'); import peers; "
+            "print(peers.probe('sdynpy')); print(peers.require('sdynpy').IGNORE_PLOTS)")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.split() == ["(True,", "'')", "True"], res.stdout
+    # without the neutralisation the same planted peer kills its process
+    bare = subprocess.run([sys.executable, "-c", "import sdynpy"], cwd=ROOT, env=env, capture_output=True, timeout=120)
+    assert bare.returncode == -11

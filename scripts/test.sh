@@ -17,6 +17,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+# Its own virtual environment: the test command installs the package, its test
+# extras and the peers there, never into the `python3` it was started with, and
+# reuses it on the next run (delete the folder to start afresh). Step 5's headless
+# browser (Chromium) is not installed here: .ci/run installs it; without it that
+# one test skips and says so. FBSFAST_TEST_VENV names another folder.
+VENV="${FBSFAST_TEST_VENV:-.venv-test}"
+if [ ! -x "$VENV/bin/python" ]; then
+    python3 -m venv "$VENV" || {
+        echo "scripts/test.sh: could not create the virtual environment $VENV" \
+             "(on Debian/Ubuntu the system Python needs the python3-venv package)" >&2
+        exit 2
+    }
+fi
+PY="$PWD/$VENV/bin/python"
+
 # One build of the Rust dependencies for steps 2-4. Cargo reuses a compiled
 # crate only when its fingerprint matches: same target directory, profile,
 # features, RUSTFLAGS and, for the build scripts that declare them
@@ -28,37 +43,36 @@ cd "$(dirname "$0")/.."
 #   them the later cargo commands re-run pyo3-build-config and rebuild every
 #   crate above it. Set to the values maturin gives them, for every step.
 export CARGO_TARGET_DIR="$PWD/target"
-PYO3_PYTHON="$(python3 -c 'import sys; print(sys.executable)')"
-PYO3_ENVIRONMENT_SIGNATURE="$(python3 -c "import platform, struct, sys; print('%s-%d.%d-%dbit' % (platform.python_implementation().lower(), *sys.version_info[:2], struct.calcsize('P') * 8))")"
+PYO3_PYTHON="$("$PY" -c 'import sys; print(sys.executable)')"
+PYO3_ENVIRONMENT_SIGNATURE="$("$PY" -c "import platform, struct, sys; print('%s-%d.%d-%dbit' % (platform.python_implementation().lower(), *sys.version_info[:2], struct.calcsize('P') * 8))")"
 export PYO3_PYTHON PYO3_ENVIRONMENT_SIGNATURE PYTHON_SYS_EXECUTABLE="$PYO3_PYTHON" PYO3_BUILD_EXTENSION_MODULE=1
 
-python3 -m pip install --quiet "ruff>=0.8" "mypy>=1.13"
+"$PY" -m pip install --quiet "ruff>=0.8" "mypy>=1.13"
 cargo fmt --all --check
-python3 -m ruff check python tests benches examples
+"$PY" -m ruff check python tests benches examples
 
-python3 -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
-command -v chromium || (apt-get update -qq && apt-get install -y -qq chromium)  # tests/test_view3d.py renders the 3-D view
+"$PY" -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
 # SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.
-python3 -m pip install --quiet sdynpy || echo "scripts/test.sh: SDynPy could not be installed; its comparison test will skip"
+"$PY" -m pip install --quiet sdynpy || echo "scripts/test.sh: SDynPy could not be installed; its comparison test will skip"
 # pyFBS, whose channel/impact tables tests/test_files.py converts with pyFBS's own
 # generate_channels_from_sensors: without its dependencies (a 3-D viewer stack the
 # conversion does not touch); if it cannot be installed, that test skips and says why.
-python3 -m pip install --quiet --no-deps pyFBS || echo "scripts/test.sh: pyFBS could not be installed; its table test will skip"
+"$PY" -m pip install --quiet --no-deps pyFBS || echo "scripts/test.sh: pyFBS could not be installed; its table test will skip"
 # ForceFinder (Sandia), the inverse-source-estimation reference of tests/forcefinder_reference.py
 # (fbsfast.tpa is compared with it): pinned, since those tests reproduce its 0.2.2 parameter
 # choices; with its dependencies (SDynPy, above, plus cvxpy and joblib: nothing fbsfast pins).
 # If it cannot be installed, those tests skip and say why.
-python3 -m pip install --quiet "forcefinder==0.2.2" || echo "scripts/test.sh: ForceFinder could not be installed; its reference tests will skip"
+"$PY" -m pip install --quiet "forcefinder==0.2.2" || echo "scripts/test.sh: ForceFinder could not be installed; its reference tests will skip"
 # stubtest imports the installed module: run it outside the source tree, whose
 # python/fbsfast has no compiled core
-(cd /tmp && python3 -m mypy.stubtest fbsfast._core)
+(cd /tmp && "$PY" -m mypy.stubtest fbsfast._core)
 cargo clippy --release -p fbsfast-core -p fbsfast-py --all-targets -- -D warnings
 
 cargo test --release -p fbsfast-core -p fbsfast-py
 # pytest runs from the repository root: the sources live under python/, so
 # `import fbsfast` is the installed package (with its compiled core).
-python3 -m pytest -q tests "$@"
+"$PY" -m pytest -q tests "$@"
 # the documentation, warning-free; its build runs examples/ (about a minute on 2 cores)
-python3 -m sphinx -W --keep-going -q -b html docs docs/_build/html
+"$PY" -m sphinx -W --keep-going -q -b html docs docs/_build/html

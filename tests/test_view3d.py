@@ -58,7 +58,7 @@ def test_model_view_takes_channels_and_virtual_points():
         view3d.model_view(impacts={"F1:+Z": [0, np.nan, 0]})
 
 
-@pytest.mark.skipif(shutil.which("chromium") is None, reason="no chromium on this machine (scripts/test.sh installs it)")
+@pytest.mark.skipif(shutil.which("chromium") is None, reason="no chromium on this machine: the headless rendering of the 3-D view needs it (apt-get install chromium; .ci/run installs it, scripts/test.sh does not)")
 def test_the_page_renders_in_a_headless_browser_without_errors(tmp_path):
     from PIL import Image
 

@@ -52,3 +52,22 @@ def test_road_sensitivity_example_script(tmp_path):
     checked = [(float(a), float(b)) for _, a, b in rows]
     assert len(checked) == 3
     assert all(abs(a - b) <= 1e-5 * abs(b) for a, b in checked), checked
+
+
+def test_the_test_command_changes_nothing_outside_its_own_environment():
+    """scripts/test.sh (the README's test command) installs only into its own
+    virtual environment and runs no system package manager (issue 31 A); CI's
+    entry point calls it."""
+    root = Path(__file__).resolve().parents[1]
+    script = (root / "scripts" / "test.sh").read_text()
+    code = [ln.split("#", 1)[0] for ln in script.splitlines()]
+    code = [ln for ln in code if ln.strip()]
+    assert not [ln for ln in code if "apt-get" in ln or "sudo" in ln], "the test command installs system packages"
+    pip = [ln for ln in code if "pip install" in ln]
+    assert pip and all(ln.lstrip().startswith('"$PY" -m pip install') for ln in pip), pip
+    system_python = [ln.strip() for ln in code if "python3" in ln.replace("python3-venv", "")]
+    assert system_python == ['python3 -m venv "$VENV" || {'], system_python
+    assert 'PY="$PWD/$VENV/bin/python"' in script
+    readme = (root / "README.md").read_text()
+    assert "bash scripts/test.sh" in readme
+    assert "bash scripts/test.sh" in (root / ".ci" / "run").read_text()

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import _core
+from .. import _core, io
 from .._core import __version__
 from . import demo as coupling_demo
 from . import demo_tpa
@@ -51,10 +51,22 @@ def couple(args: argparse.Namespace) -> int:
 
 
 def info(args: argparse.Namespace) -> int:
+    """Describe each file; a file that cannot be read is reported and the next one read (exit 1 at the end)."""
 
+    failed = 0
     for f in args.files:
-        print(describe_file(f))
-    return 0
+        try:
+            # UFF: every function type from the headers (time data, spectra, FRFs…); others: the FRF or operating data
+            text = io.scan(f).summary() if io.FORMATS.get(Path(f).suffix.lower()) == "uff" else describe_file(f)
+        except (JobError, ValueError, OSError) as e:
+            failed += 1
+            msg = str(e)
+            print(f"fbsfast info: {msg if msg.startswith(str(f)) else f'{f}: {msg}'}", file=sys.stderr)
+            continue
+        print(text)
+    if failed:
+        print(f"fbsfast info: {failed} of {len(args.files)} files could not be read", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def report(args: argparse.Namespace) -> int:
@@ -100,7 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=couple)
 
-    p = sub.add_parser("info", help="what an FRF file (UFF 58, HDF5, npz) holds")
+    p = sub.add_parser("info", help="what a file holds: UFF 58 (every function type: time data, spectra, PSDs, "
+                                     "coherence, FRFs, with channels, lines and units), HDF5, npz; goes on past a "
+                                     "file it cannot read and exits 1 at the end")
     p.add_argument("files", nargs="+")
     p.set_defaults(func=info)
 

@@ -47,7 +47,8 @@ import numpy as np
 from ..data.frf import FRF
 from ..data.operating import Operating
 from ._atomic import atomic_path
-from ._common import FileScan, as_path
+from ._common import FileScan, FunctionScan, as_path
+from ._uff_units import UnitsWarning
 from .hdf5 import (
     HDF5Writer,
     LazyFRF,
@@ -67,6 +68,9 @@ __all__ = [
     "write",
     "scan",
     "FileScan",
+    "FORMATS",
+    "FunctionScan",
+    "UnitsWarning",
     "scan_uff",
     "scan_npz",
     "snap_to_grid",
@@ -98,7 +102,9 @@ __all__ = [
     "write_operating_npz",
 ]
 
-_KINDS = {".uff": "uff", ".unv": "uff", ".58": "uff", ".h5": "hdf5", ".hdf5": "hdf5", ".npz": "npz"}
+#: the file format of each suffix :func:`read`, :func:`write` and :func:`scan` choose by
+FORMATS = {".uff": "uff", ".unv": "uff", ".58": "uff", ".h5": "hdf5", ".hdf5": "hdf5", ".npz": "npz"}
+_KINDS = FORMATS
 
 
 def _kind(path: Path) -> str:
@@ -126,11 +132,13 @@ def read(path: Any, **kwargs: Any) -> FRF:
 
 
 def scan(path: Any, **kwargs: Any) -> FileScan:
-    """The labels, frequency axis, quantity and entry count of an FRF file
-    (a :class:`FileScan`) from its metadata, without reading the FRF data:
-    UFF (:func:`scan_uff`: the dataset headers only; ``entity``,
-    ``snap_freq``), HDF5 (the labels and frequency datasets; ``quantity``)
-    or npz (every member but the data; ``quantity``)."""
+    """What a file holds (a :class:`FileScan`), from its metadata, without
+    reading the data: UFF (:func:`scan_uff`: the dataset headers only, every
+    function type in :attr:`FileScan.contents`; ``entity``, ``snap_freq``,
+    ``quantity``), HDF5 (the labels and frequency datasets; ``quantity``) or
+    npz (every member but the data; ``quantity``). ``quantity`` works as
+    the readers' does: it says the FRFs' quantity where the file does not,
+    and is refused where the file says another."""
     p = as_path(path)
     kind = _kind(p)
     if kind == "uff":

@@ -7,7 +7,7 @@ import struct
 import zipfile
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -140,6 +140,71 @@ def first_nonfinite(data: np.ndarray) -> tuple[int, int, int] | None:
     return int(k), int(i), int(j)
 
 
+#: UFF dataset numbers a file may hold besides 58, for the messages and summaries
+DATASET_NAMES = {15: "nodes", 18: "coordinate systems", 55: "data at nodes", 58: "functions", 82: "trace lines",
+                 151: "header", 164: "units", 1858: "qualifiers of 58", 2400: "model header", 2411: "nodes",
+                 2412: "elements", 2414: "analysis data", 2420: "coordinate systems"}
+
+
+def _show(labels: Sequence[str], n: int = 8) -> str:
+    return ", ".join(labels[:n]) + (f", … ({len(labels)} in all)" if len(labels) > n else "")
+
+
+@dataclass(frozen=True)
+class FunctionScan:
+    """The datasets of one function type a UFF file holds (:attr:`FileScan.contents`).
+
+    Attributes
+    ----------
+    func : int
+        The function type (record 6): 1 time response, 2 auto-spectrum,
+        3 cross-spectrum, 4 FRF, 6 coherence, 9 PSD, 12 spectrum…
+    name : str
+    datasets : int
+    channels : tuple of str
+        The response labels, in file order.
+    references : tuple of str
+        The reference labels (FRFs, cross-spectra, coherence), or the case
+        names (spectra, time responses).
+    n_points : int
+        The points of the first dataset.
+    first, last : float
+        Its abscissa range, in ``abscissa`` units.
+    abscissa : str
+        The abscissa units label (``Hz``, ``s``; ``NONE`` when not said).
+    units : str
+        The ordinate's units as the file writes them (``g^2/Hz``, ``m/s^2 / N``).
+    quantity : str or None
+        What the records say they hold (FRFs: receptance, mobility,
+        accelerance; the others: displacement, velocity, acceleration, force,
+        pressure; ``"mixed"``), None where they do not say.
+    note : str
+        The conversion to SI a reader makes (``×9.80665``), or why it would refuse.
+    """
+
+    func: int
+    name: str
+    datasets: int
+    channels: tuple[str, ...]
+    references: tuple[str, ...]
+    n_points: int
+    first: float
+    last: float
+    abscissa: str
+    units: str
+    quantity: str | None
+    note: str = ""
+
+    def summary(self) -> str:
+        s = "" if self.datasets == 1 else "s"
+        q = self.quantity or "quantity not said"
+        head = (f"  {self.name}: {self.datasets} dataset{s}, {self.n_points} points, {self.first:g} – {self.last:g} "
+                f"{self.abscissa}, {q} [{self.units}]" + (f"; {self.note}" if self.note else ""))
+        ref = "cases" if self.func in (1, 12) else "references"
+        return "\n".join([head, f"    channels:   {len(self.channels)}: {_show(self.channels)}",
+                          f"    {ref + ':':<11} {len(self.references)}: {_show(self.references)}"])
+
+
 @dataclass(frozen=True)
 class FileScan:
     """What :func:`fbsfast.io.scan` learns of an FRF file from its metadata,
@@ -151,15 +216,24 @@ class FileScan:
     format : str
         ``"uff"``, ``"hdf5"`` or ``"npz"``.
     outputs, inputs : tuple of str
-        The labels :func:`fbsfast.io.read` would give (canonical).
+        The labels :func:`fbsfast.io.read` would give (canonical); empty
+        for a UFF file without FRFs.
     freq : (n_lines,) float64
-        The frequency axis (snapped to its grid as :func:`read_uff` does).
+        The frequency axis (snapped to its grid as :func:`read_uff` does);
+        empty without FRFs.
     quantity : str or None
-        None when the file does not record it.
+        None when the file does not record it (and no ``quantity=`` was given).
     present : (n_outputs, n_inputs) bool
         Which output × input entries the file holds.
     n_datasets : int
         UFF: the FRF datasets 58 found; other formats: the entries present.
+    contents : tuple of FunctionScan
+        UFF: every function type the file holds (time responses, spectra,
+        PSDs, coherence, FRFs…), in order of first appearance.
+    datasets : dict
+        UFF: the count of datasets of each dataset number (58, 164, 15…).
+    units : str
+        UFF: the unit system the file declares (dataset 164), ``"SI"`` when none.
     """
 
     path: str
@@ -170,6 +244,9 @@ class FileScan:
     quantity: str | None
     present: np.ndarray
     n_datasets: int
+    contents: tuple[FunctionScan, ...] = ()
+    datasets: dict[int, int] = field(default_factory=dict)
+    units: str = "SI"
 
     @property
     def n_lines(self) -> int:
@@ -179,8 +256,29 @@ class FileScan:
     def complete(self) -> bool:
         return bool(self.present.all())
 
+    def summary(self) -> str:
+        """What the file holds, as ``fbsfast info`` prints it."""
+        lines = [f"{self.path}: {self.format.upper()}"]
+        if self.datasets:
+            held = (f"{c} × {t}" + (f" ({DATASET_NAMES[t]})" if t in DATASET_NAMES else "")
+                    for t, c in self.datasets.items())
+            lines[0] += f", datasets {', '.join(held)}; units {self.units}"
+        if self.outputs:
+            f = self.freq
+            df = np.diff(f)
+            step = f"step {df[0]:g} Hz" if df.size and np.allclose(df, df[0]) else "non-uniform"
+            lines += [f"  FRF matrix: {self.quantity or 'quantity not said'}, {f.size} lines, {f[0]:g} – {f[-1]:g} Hz, "
+                      f"{step}, {len(self.outputs)} outputs × {len(self.inputs)} inputs"
+                      + ("" if self.complete else f", partial ({int(self.present.sum())} of {self.present.size})"),
+                      f"    outputs: {_show(self.outputs)}", f"    inputs:  {_show(self.inputs)}"]
+        lines += [c.summary() for c in self.contents]
+        return "\n".join(lines)
+
     def __repr__(self) -> str:
         f = self.freq
+        what = ", ".join(f"{c.datasets} × {c.name}" for c in self.contents)
+        if not self.outputs:
+            return f"FileScan({self.path!r}, {self.format}, no FRF{'; ' + what if what else ''})"
         return (f"FileScan({self.path!r}, {self.format}, {self.quantity}, {f.size} lines {f[0]:g}–{f[-1]:g} Hz, "
                 f"{len(self.outputs)} outputs × {len(self.inputs)} inputs, {self.n_datasets} datasets"
                 f"{'' if self.complete else ', partial'})")

@@ -85,8 +85,9 @@ import numpy as np
 import pyuff
 
 from ..data import dofs
+from . import _uff_units as units
 from ._atomic import atomic_path
-from ._common import root_cause
+from ._common import DATASET_NAMES, root_cause
 
 T = TypeVar("T")
 
@@ -513,15 +514,6 @@ def check_abscissa(ds: dict[str, Any], k: int, what: str, where: str, spec: int 
                          f"not {TYPE_NAMES[spec]} ({spec})")
 
 
-def check_units(ds: dict[str, Any], k: int, where: str) -> None:
-    length, force = ds.get("length", 1.0), ds.get("force", 1.0)
-    if length != 1.0 or force != 1.0:
-        raise ValueError(
-            f"{where}: dataset {k} (164, units) declares non-SI units {ds.get('units_description', '')!r} "
-            f"(length factor {length}, force factor {force}); fbsfast does not convert units: convert the "
-            "file to SI (m, N)")
-
-
 # ---------------------------------------------------------------------------
 # the one walk over a file's records, and their grouping
 # ---------------------------------------------------------------------------
@@ -586,17 +578,23 @@ class Found:
 
 def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, entity: str = "keep",
                  snap: bool = True) -> T:
-    """Walk the datasets of ``path``: check the units datasets 164, read the
-    count a file fbsfast wrote announces, turn every dataset 58 with one of
-    ``kind.funcs`` into a :class:`Record` (``kind.record``), check that none
-    announced is missing, and return ``assemble(found)``. A file with no
-    such record is refused, naming the function types it holds."""
+    """Walk the datasets of ``path``: keep the unit system of the last
+    dataset 164 (:func:`~fbsfast.io._uff_units.system`), read the count a
+    file fbsfast wrote announces, turn every dataset 58 with one of
+    ``kind.funcs`` into a :class:`Record` (``kind.record``) in SI units
+    (:func:`~fbsfast.io._uff_units.record_scale`: a conversion is said in a
+    :class:`~fbsfast.io._uff_units.UnitsWarning` and the log), check that
+    none announced is missing, and return ``assemble(found)``. A file with
+    no such record is refused, naming the function types it holds (or that
+    it holds no dataset 58)."""
     where = str(path)
     uff, types = open_sets(path, where)
     records: list[Record] = []
     promised: int | None = None  # the count of records of the kind a file fbsfast wrote announces
     votes: dict[str, int] = {}
     skipped: dict[Any, int] = {}
+    system = units.SI
+    converted: dict[tuple[str, float, float], list[int]] = {}  # (units, x factor, y factor) -> datasets
     for n, t in enumerate(types):
         k = n + 1
         if t == 0:
@@ -606,7 +604,7 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
             continue
         ds = read_set(uff, n, t, where)
         if t == 164:
-            check_units(ds, k, where)
+            system = units.system(ds, k, where)  # the units of the datasets that follow
             m = re.fullmatch(re.escape(kind.count) + r" (\d+)", str(ds.get("units_description", "")).strip())
             if m:
                 promised = int(m.group(1))
@@ -615,11 +613,22 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
         if func not in kind.funcs:
             skipped[func] = skipped.get(func, 0) + 1
             continue
-        records.append(kind.record(ds, k, where, votes, entity))
+        r = kind.record(ds, k, where, votes, entity)
+        fx, fy = units.record_scale(ds, system, k, where)
+        if fx != 1.0 or fy != 1.0:
+            r.x, r.y = r.x * fx, r.y * fy
+            converted.setdefault((units.units_text(ds, system), fx, fy), []).append(k)
+        records.append(r)
     check_complete(records, promised, where, kind.what)
     if not records:
+        if 58 not in types:
+            held = ", ".join(f"{t} ({DATASET_NAMES[t]})" if t in DATASET_NAMES else str(t)
+                             for t in dict.fromkeys(types))
+            raise ValueError(f"{where}: no dataset 58 in the file (it holds datasets {held}): no {kind.none}")
         found = ", ".join(f"{c} × function type {FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
         raise ValueError(f"{where}: no {kind.none} in the file" + (f"; found {found}" if found else ""))
+    if converted:
+        units.say_converted(where, converted)
     return assemble(Found(where, records, votes, snap))
 
 
@@ -822,6 +831,23 @@ class Header:
         return foreign_node(self._r6[ent].decode("latin-1"), _int(self._r6[node], f"{name} node", self.k,
                                                                    self.where), entity)
 
+    def load_case(self) -> int:
+        return _int(self._r6[20:30], "load case", self.k, self.where)
+
+    def axes(self) -> dict[str, Any]:
+        """Records 8-10 as pyuff names their fields (specific data type,
+        unit exponents, axis and units labels), for :mod:`._uff_units`."""
+        out: dict[str, Any] = {}
+        for r, prefix in ((8, "abscissa"), (9, "ordinate"), (10, "orddenom")):
+            line = self.lines[r].ljust(67)
+            out[f"{prefix}_spec_data_type"] = _int(line[0:10], f"{prefix} specific data type", self.k, self.where)
+            for key, cols in (("len", slice(10, 15)), ("force", slice(15, 20)), ("temp", slice(20, 25))):
+                f = line[cols].strip()
+                out[f"{prefix}_{key}_unit_exp"] = int(f) if f.lstrip(b"-").isdigit() else 0
+            out[f"{prefix}_axis_lab"] = line[25:46].decode("latin-1").strip()
+            out[f"{prefix}_axis_units_lab"] = line[46:67].decode("latin-1").strip()
+        return out
+
     def ordinate_type(self) -> int:
         """Record 9's specific data type."""
         return _int(self.lines[9][0:10], "ordinate data type", self.k, self.where)
@@ -858,10 +884,26 @@ class Header:
         return vals[0::per].astype(np.float64)
 
 
-def scan_records(path: Path, where: str) -> Generator[Header, None, None]:
-    """The header of every dataset 58 of ``path``, in file order, without
-    parsing the data (other datasets are skipped; the delimiters are checked
-    as :func:`block_tags` does)."""
+def _system(lines: list[bytes], k: int, where: str) -> units.System:
+    """The unit system of a dataset 164 from its lines (the type line, records 1-3)."""
+    if len(lines) < 3:
+        raise ValueError(f"{where}: dataset {k} (164, units) is incomplete — malformed UFF file")
+    r1 = lines[1].ljust(40)
+    code = _int(r1[0:10], "units code", k, where)
+    text = r1[10:30].decode("latin-1")
+    factors = b" ".join(lines[2:4]).split()
+    vals = [_float(f, "unit factor", k, where) for f in factors[:2]]
+    if len(vals) < 2:
+        raise ValueError(f"{where}: dataset {k} (164, units) lacks its unit factors — malformed UFF file")
+    return units.system({"units_code": code, "units_description": text, "length": vals[0], "force": vals[1]}, k,
+                        where)
+
+
+def scan_blocks(path: Path, where: str) -> Generator[tuple[int, int, Any], None, None]:
+    """``(k, dataset type, what)`` of every dataset of ``path``, in file
+    order, without parsing the data: ``what`` is the :class:`Header` of a
+    dataset 58, the :class:`~fbsfast.io._uff_units.System` of a 164, None
+    for the others (the delimiters are checked as :func:`block_tags` does)."""
     size = check_file(path, where)
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
         tags = block_tags(mm, size, path)
@@ -869,8 +911,26 @@ def scan_records(path: Path, where: str) -> Generator[Header, None, None]:
             k = n // 2 + 1
             start, end = tags[n], tags[n + 1]
             lines, data_start = _header(mm, start, end)
-            if not lines or lines[0][:6].strip() != b"58":
-                continue
-            if len(lines) < HEADER_LINES:
-                raise ValueError(f"{where}: dataset {k} (58) has fewer than 11 header records — malformed UFF file")
-            yield Header(k, lines, mm, data_start, end, where)
+            head = lines[0].split() if lines else []
+            t = head[0].rstrip(b"b") if head else b""
+            if not t.isdigit():
+                raise ValueError(f"{where}: dataset {k} has no valid dataset number in its first record: "
+                                 "malformed UFF file")
+            if t == b"58":
+                if len(lines) < HEADER_LINES:
+                    raise ValueError(f"{where}: dataset {k} (58) has fewer than 11 header records — malformed "
+                                     "UFF file")
+                yield k, 58, Header(k, lines, mm, data_start, end, where)
+            elif t == b"164":
+                yield k, 164, _system(lines, k, where)
+            else:
+                yield k, int(t), None
+
+
+def scan_records(path: Path, where: str) -> Generator[Header, None, None]:
+    """The header of every dataset 58 of ``path``, in file order, without
+    parsing the data (other datasets are skipped; the delimiters are checked
+    as :func:`block_tags` does)."""
+    for _, t, h in scan_blocks(path, where):
+        if t == 58:
+            yield h

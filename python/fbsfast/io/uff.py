@@ -119,6 +119,8 @@ text: nothing in the file is executed, and the file is opened read-only.
 from __future__ import annotations
 
 import contextlib
+from dataclasses import replace
+from functools import partial
 from typing import Any
 from urllib.parse import quote
 
@@ -128,9 +130,12 @@ from ..data import dofs
 from ..data.frf import FRF, QUANTITIES
 from ..data.operating import QUANTITIES as OPERATING_QUANTITIES
 from ..data.operating import Operating
+from . import _uff_units as units
 from ._atomic import refuse_existing
 from ._common import (
+    DATASET_NAMES,
     FileScan,
+    FunctionScan,
     as_frf,
     as_operating,
     as_path,
@@ -151,6 +156,7 @@ from ._uff58 import (
     UNKNOWN,
     Axis,
     Found,
+    Header,
     Ids,
     Kind,
     Record,
@@ -168,7 +174,7 @@ from ._uff58 import (
     pack_ids,
     pairs,
     read_records,
-    scan_records,
+    scan_blocks,
     snap_to_grid,
     stored,
     type_name,
@@ -176,6 +182,7 @@ from ._uff58 import (
     values,
     write_file,
 )
+from ._uff_units import UNIT_CODES
 
 __all__ = ["read_uff", "write_uff", "scan_uff", "snap_to_grid", "read_operating_uff", "write_operating_uff"]
 
@@ -186,16 +193,16 @@ OPERATING_TAG = "fbsfast-uff-op-1"
 
 _FRF = 4
 _SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD = 12, 2, 3, 9
+_TIME = 1
 _OP_FUNCS = (_SPECTRUM, _AUTO_SPECTRUM, _CROSS_SPECTRUM, _PSD)
 
 # the ordinate specific data type (record 9) of each FRF quantity, and back
 _MOTION_TYPE = {"receptance": 8, "mobility": 11, "accelerance": 12}
-_TYPE_QUANTITY = {v: k for k, v in _MOTION_TYPE.items()}
+#: the FRF quantity of a motion response
+_RESPONSE_QUANTITY = {"displacement": "receptance", "velocity": "mobility", "acceleration": "accelerance"}
 #: ordinate specific data type of each operating quantity ("mixed": 0, unknown)
 _OP_ORDINATE = {"displacement": 8, "velocity": 11, "acceleration": 12, "force": FORCE, "pressure": PRESSURE,
                 "mixed": UNKNOWN}
-_ORDINATE_OP = {8: "displacement", 11: "velocity", 12: "acceleration", FORCE: "force", REACTION_FORCE: "force",
-                PRESSURE: "pressure"}
 
 # axis label, units label, (length, force, temperature) exponents: translation / rotation
 _MOTION_AXIS = {
@@ -294,8 +301,13 @@ def _frf_ids(ds: Any) -> Ids | None:
     return ids if ids is not None and all(ids.names) else None
 
 
-def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str = "keep") -> Record:
-    """One FRF dataset 58, checked."""
+def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str = "keep", *,
+                quantity: str | None = None, silent: dict[str, str] | None = None) -> Record:
+    """One FRF dataset 58, checked; its quantity (the vote of ID lines, its
+    record 9 type and its units labels, which must agree unless ``quantity``
+    is given) goes into ``votes``, and the first record that says none into
+    ``silent``."""
+    silent = {} if silent is None else silent
     x, y = values(ds, k, where)
     payload = _frf_ids(ds)
     if payload is not None:
@@ -313,29 +325,51 @@ def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], e
     output, inp = f"{rnode}:{rdir}", f"{fnode}:{fdir}"
 
     check_abscissa(ds, k, f"{output} / {inp}", where)
+    what = f"dataset {k} ({output} / {inp})"
     den = ds.get("orddenom_spec_data_type", 0)
-    if den not in (UNKNOWN, FORCE, REACTION_FORCE):
-        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate denominator is "
+    den_unit = units.parse_or_none(units.label(ds, "orddenom"))
+    if den not in (UNKNOWN, units.GENERAL, FORCE, REACTION_FORCE):
+        raise ValueError(f"{where}: {what}: the ordinate denominator is "
                          f"{type_name(den)}, not a force (13): not a receptance, mobility or accelerance")
-    ot = ds.get("ordinate_spec_data_type", 0)
+    if den_unit is not None and not units.is_excitation(den_unit):
+        raise ValueError(f"{where}: {what}: the ordinate denominator units label "
+                         f"{units.label(ds, 'orddenom')!r} is not a force or a moment: not a receptance, mobility "
+                         "or accelerance")
+    by_type, by_label = units.quantities(ds, _FRF)
+    lab = units.units_text(ds)
     if rdir == dofs.SCALAR:
-        if ot in _TYPE_QUANTITY:
+        motion = next((q for q in (by_type, by_label) if q in _RESPONSE_QUANTITY), None)
+        if motion is not None:
+            said = (f"ordinate, {type_name(ds.get('ordinate_spec_data_type'))}" if motion == by_type else
+                    f"units label, {lab!r} ({motion})")
             raise ValueError(
-                f"{where}: dataset {k} ({output} / {inp}): a scalar response (direction 0) with a motion "
-                f"ordinate, {type_name(ot)}; fbsfast keeps scalar outputs (NODE:S) for non-motion "
-                "quantities such as pressure — give the response a direction")
-    elif ot in _TYPE_QUANTITY:
-        votes.setdefault(_TYPE_QUANTITY[ot], k)
-    elif ot != UNKNOWN:
-        raise ValueError(f"{where}: dataset {k} ({output} / {inp}): the ordinate of a motion response is "
-                         f"{type_name(ot)}, not displacement (8), velocity (11) or acceleration (12)")
+                f"{where}: {what}: a scalar response (direction 0) with a motion {said}; fbsfast keeps scalar "
+                "outputs (NODE:S) for non-motion quantities such as pressure — give the response a direction")
+        return Record(k, _FRF, output, inp, x, y, payload, bool(ds.get("binary")))
+    for q, said in ((by_type, f"{type_name(ds.get('ordinate_spec_data_type'))}"), (by_label, f"units {lab!r}")):
+        if q is not None and q not in _RESPONSE_QUANTITY:
+            raise ValueError(f"{where}: {what}: the ordinate of a motion response is {said}"
+                             f"{'' if q.startswith('<') else f' ({q})'}, not displacement (8), velocity (11) or "
+                             "acceleration (12)")
+    if by_type is not None and by_label is not None and by_type != by_label:
+        if quantity is None:
+            raise ValueError(
+                f"{where}: {what}: record 9's specific data type {type_name(ds.get('ordinate_spec_data_type'))} "
+                f"says {_RESPONSE_QUANTITY[by_type]} but its units {lab!r} say {_RESPONSE_QUANTITY[by_label]}: "
+                "pass quantity='receptance', 'mobility' or 'accelerance' to say which")
+        return Record(k, _FRF, output, inp, x, y, payload, bool(ds.get("binary")))  # quantity= decides
+    said_q = by_label or by_type
+    if said_q is not None:
+        votes.setdefault(_RESPONSE_QUANTITY[said_q], k)
+    elif payload is None:
+        silent.setdefault("first", f"dataset {k}: {units.silence(ds)}")
     return Record(k, _FRF, output, inp, x, y, payload, bool(ds.get("binary")))
 
 
 _FRF_KIND = Kind("FRF", (_FRF,), "fbsfast", "FRF (dataset 58 with function type 4)", _frf_record)
 
 
-def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
+def _quantity(votes: dict[str, int], quantity: str | None, where: str, silent: dict[str, str] | None = None) -> str:
     if len(votes) > 1:
         (qa, ka), (qb, kb) = sorted(votes.items(), key=lambda kv: kv[1])[:2]
         raise ValueError(f"{where}: mixed quantities: dataset {ka} is {qa}, dataset {kb} is {qb}")
@@ -346,8 +380,9 @@ def _quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
                              f"(dataset {k})")
         return q
     if quantity is None:
-        raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
-                         "unknown): pass quantity='receptance', 'mobility' or 'accelerance'")
+        why = (silent or {}).get("first", "no dataset says it")
+        raise ValueError(f"{where}: the file does not say the quantity ({why}): pass quantity='receptance', "
+                         "'mobility' or 'accelerance'")
     return quantity
 
 
@@ -381,14 +416,17 @@ def read_uff(path: Any, *, quantity: str | None = None, entity: str = "keep", mi
         check_quantity(quantity, where)
     check_choice(entity, "entity", ENTITY_MODES, where)
     check_choice(missing, "missing", ("mask", "error"), where)
-    return read_records(path, _FRF_KIND, lambda found: _assemble_frf(found, quantity, entity, missing),
+    silent: dict[str, str] = {}
+    kind = replace(_FRF_KIND, record=partial(_frf_record, quantity=quantity, silent=silent))
+    return read_records(path, kind, lambda found: _assemble_frf(found, quantity, entity, missing, silent),
                         entity=entity, snap=snap_freq)
 
 
-def _assemble_frf(found: Found, quantity: str | None, entity: str, missing: str) -> FRF:
+def _assemble_frf(found: Found, quantity: str | None, entity: str, missing: str,
+                  silent: dict[str, str] | None = None) -> FRF:
     """The output × input FRF of the records: each pair once, a missing pair masked (or refused)."""
     where = found.where
-    q = _quantity(found.votes, quantity, where)
+    q = _quantity(found.votes, quantity, where, silent)
     x0 = found.abscissa()  # the abscissa, shared by every dataset
     hint = " — with entity='drop' two entity names may give one label; use entity='keep'" if entity == "drop" else ""
     m = pairs(found.records, lambda r: ((r.output, 1.0), (r.input, 1.0)),
@@ -415,54 +453,141 @@ def _assemble_frf(found: Found, quantity: str | None, entity: str, missing: str)
 # ---------------------------------------------------------------------------
 
 
-def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True) -> FileScan:
-    """The labels, frequency axis, quantity and dataset count of a UFF file
-    from the dataset headers alone (records 1-11), without parsing the FRF
-    data: the abscissa comes from record 7 (even spacing) or from the first
-    FRF dataset's data block (uneven). Labels, ``entity`` and ``snap_freq``
-    follow :func:`read_uff`; nothing is checked beyond the headers (no
-    checksums: :func:`read_uff` does that)."""
+def _scan_labels(h: Header, func: int, entity: str) -> tuple[str, str, str | None]:
+    """(response label, reference label or case name, the quantity fbsfast's ID lines say) of a header."""
+    rdir = h.direction("rsp")
+    if func == _FRF:
+        ids = _frf_ids(h.id_lines())
+        rnode, fnode = ids.names if ids is not None else (h.node("rsp", entity), h.node("ref", entity))
+        return dofs.parse(f"{rnode}:{rdir}").label, dofs.parse(f"{fnode}:{h.direction('ref')}").label, (
+            ids.quantity if ids is not None and ids.quantity in QUANTITIES else None)
+    ids = _op_ids(h.id_lines()) if func in _OP_FUNCS else None
+    node = ids.names[1] if ids is not None else h.node("rsp", entity)
+    out = dofs.parse(f"{node}:{rdir}").label
+    q = ids.quantity if ids is not None else None
+    if func in (_SPECTRUM, _TIME):
+        return out, ids.names[2] if ids is not None else f"case{h.load_case()}", q
+    other = ids.names[2] if ids is not None else h.node("ref", entity)
+    return out, dofs.parse(f"{other}:{h.direction('ref')}").label, q
+
+
+class _Group:
+    """What the scan gathers of the datasets of one function type."""
+
+    def __init__(self, func: int, h: Header, axes: dict[str, Any], system: units.System) -> None:
+        self.func, self.n = func, 0
+        self.channels: dict[str, None] = {}
+        self.references: dict[str, None] = {}
+        self.quantities: dict[str, None] = {}
+        self.units_texts: dict[str, None] = {}
+        x = h.abscissa()
+        self.n_points, self.first, self.last = x.size, float(x[0]), float(x[-1])
+        self.abscissa = units.label(axes, "abscissa") or "NONE"
+        try:
+            fx, fy = units.record_scale(axes, system, h.k, h.where)
+            self.note = "" if fx == fy == 1.0 else (
+                f"to SI ×{fy:.10g}" + (f", abscissa ×{fx:.10g}" if fx != 1.0 else ""))
+        except ValueError as exc:
+            self.note = f"not readable: {str(exc).split(': ', 2)[-1]}"
+        self.x, self.binary = x, h.binary
+
+    def add(self, out: str, ref: str, said: str | None, text: str) -> None:
+        self.n += 1
+        self.channels.setdefault(out, None)
+        self.references.setdefault(ref, None)
+        self.units_texts.setdefault(text, None)
+        if said is not None:
+            self.quantities.setdefault(said, None)
+
+    def result(self) -> FunctionScan:
+        q = next(iter(self.quantities)) if len(self.quantities) == 1 else "mixed" if self.quantities else None
+        return FunctionScan(self.func, FUNC_NAMES.get(self.func, f"function type {self.func}"), self.n,
+                            tuple(self.channels), tuple(self.references), self.n_points, self.first, self.last,
+                            self.abscissa, " | ".join(self.units_texts), q, self.note)
+
+
+def _said(axes: dict[str, Any], func: int, rdir: str, ids_quantity: str | None) -> str | None:
+    """The quantity one header says (its ID lines, else its type and labels where they agree)."""
+    if ids_quantity is not None:
+        return ids_quantity
+    by_type, by_label = units.quantities(axes, func)
+    by_type = None if by_type is not None and by_type.startswith("<") else by_type
+    if by_type is not None and by_label is not None and by_type != by_label:
+        return None
+    q = by_label or by_type
+    if func == _FRF:
+        return None if rdir == dofs.SCALAR else _RESPONSE_QUANTITY.get(q or "")
+    return q
+
+
+def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True, quantity: str | None = None) -> FileScan:
+    """What a UFF file holds, from the dataset headers alone (records 1-11),
+    without parsing the data: every function type (:attr:`FileScan.contents`:
+    time responses, spectra, auto- and cross-spectra, PSDs, coherence,
+    FRFs…) with its channels, references or cases, points, abscissa range,
+    units and quantity; and of the FRFs (function type 4) the labels, the
+    frequency axis, the quantity and the dataset count :func:`read_uff`
+    would give. The abscissa comes from record 7 (even spacing) or from the
+    first dataset's data block (uneven). Labels, ``entity`` and
+    ``snap_freq`` follow :func:`read_uff`; ``quantity`` too: the FRFs'
+    quantity when the file does not say it, refused when it says another.
+    Nothing is checked beyond the headers (no checksums: the readers do
+    that)."""
     path = as_path(path)
     where = str(path)
     check_choice(entity, "entity", ENTITY_MODES, where)
+    if quantity is not None:
+        check_quantity(quantity, where)
     out_pos: dict[str, int] = {}
     in_pos: dict[str, int] = {}
     seen: set[tuple[int, int]] = set()
     votes: dict[str, int] = {}
-    freq = None
-    binary = False
-    n_frf = 0
-    with contextlib.closing(scan_records(path, where)) as headers:
-        for h in headers:
-            if h.func() != _FRF:
+    groups: dict[int, _Group] = {}
+    counts: dict[int, int] = {}
+    system = units.SI
+    systems: dict[str, None] = {}
+    with contextlib.closing(scan_blocks(path, where)) as blocks:
+        for k, t, what in blocks:
+            counts[t] = counts.get(t, 0) + 1
+            if t == 164:
+                system = what
+                systems.setdefault(UNIT_CODES.get(system.code, str(system.code)), None)
                 continue
-            n_frf += 1
-            ids = _frf_ids(h.id_lines())
-            rdir, fdir = h.direction("rsp"), h.direction("ref")
-            if ids is not None:
-                rnode, fnode = ids.names
-                if ids.quantity in QUANTITIES:
-                    votes.setdefault(ids.quantity, h.k)
-            else:
-                rnode, fnode = h.node("rsp", entity), h.node("ref", entity)
-            ot = h.ordinate_type()
-            if rdir != dofs.SCALAR and ot in _TYPE_QUANTITY:
-                votes.setdefault(_TYPE_QUANTITY[ot], h.k)
-            a = out_pos.setdefault(dofs.parse(f"{rnode}:{rdir}").label, len(out_pos))
-            b = in_pos.setdefault(dofs.parse(f"{fnode}:{fdir}").label, len(in_pos))
-            seen.add((a, b))
-            if freq is None:
-                binary = h.binary
-                freq = h.abscissa()
-    if freq is None:
-        raise ValueError(f"{where}: no FRF (dataset 58 with function type 4) in the file")
+            if t != 58:
+                continue
+            h: Header = what
+            func = h.func()
+            axes = h.axes()
+            out, ref, ids_q = _scan_labels(h, func, entity)
+            said = _said(axes, func, h.direction("rsp"), ids_q)
+            g = groups.get(func)
+            if g is None:
+                g = groups[func] = _Group(func, h, axes, system)
+            g.add(out, ref, said, units.units_text(axes, system))
+            if func != _FRF:
+                continue
+            if said is not None:
+                votes.setdefault(said, k)
+            seen.add((out_pos.setdefault(out, len(out_pos)), in_pos.setdefault(ref, len(in_pos))))
+    if 58 not in counts:
+        held = ", ".join(f"{t} ({DATASET_NAMES[t]})" if t in DATASET_NAMES else str(t) for t in counts)
+        raise ValueError(f"{where}: no dataset 58 in the file (it holds datasets {held})")
     present = np.zeros((len(out_pos), len(in_pos)), dtype=bool)
     for a, b in seen:
         present[a, b] = True
-    if snap_freq and not binary:
-        freq = snap_to_grid(freq, 6)
-    quantity = next(iter(votes)) if len(votes) == 1 else None
-    return FileScan(where, "uff", tuple(out_pos), tuple(in_pos), freq, quantity, present, n_frf)
+    frf = groups.get(_FRF)
+    freq = np.zeros(0)
+    q = None
+    if frf is not None:
+        freq = frf.x
+        if snap_freq and not frf.binary:
+            freq = snap_to_grid(freq, 6)
+        if (len(votes) == 1 or quantity is not None) and (votes or quantity):
+            q = _quantity(votes, quantity, where)  # a mix with quantity= given is refused, as read_uff does
+    contents = tuple(g.result() for g in groups.values())
+    n_frf = frf.n if frf is not None else 0
+    return FileScan(where, "uff", tuple(out_pos), tuple(in_pos), freq, q, present, n_frf, contents,
+                    {t: counts[t] for t in counts}, " then ".join(systems) or "SI")
 
 
 # ---------------------------------------------------------------------------
@@ -587,9 +712,14 @@ def _op_ids(ds: dict[str, Any]) -> Ids | None:
     return ids if ids is not None and ids.crc is not None else None
 
 
-def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str) -> Record:
+def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str, *,
+               quantity: str | None = None, silent: dict[str, str] | None = None) -> Record:
     """One operating dataset 58 (spectrum, auto- or cross-spectrum, PSD),
-    checked: a spectrum's input is its case, a CSD entry's its reference DoF."""
+    checked: a spectrum's input is its case, a CSD entry's its reference
+    DoF. Its quantity, from the ID lines or from record 9's type and the
+    units labels (which must agree unless ``quantity`` is given), goes into
+    ``votes``; the first record that says none into ``silent``."""
+    silent = {} if silent is None else silent
     func = int(ds.get("func_type", 0))
     x, y = values(ds, k, where)
     rdir = direction(ds.get("rsp_dir"), k, "response", where)
@@ -606,9 +736,19 @@ def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], en
     else:
         other = None
         output = f"{foreign_node(ds.get('rsp_ent_name'), ds.get('rsp_node'), entity)}:{rdir}"
-        ot = ds.get("ordinate_spec_data_type", 0)
-        if ot in _ORDINATE_OP:
-            votes.setdefault(_ORDINATE_OP[ot], k)
+        by_type, by_label = units.quantities(ds, func)
+        by_type = None if by_type is not None and by_type.startswith("<") else by_type
+        if by_type is not None and by_label is not None and by_type != by_label:
+            if quantity is None:
+                raise ValueError(
+                    f"{where}: dataset {k} ({output}, {FUNC_NAMES.get(func, func)}): record 9's specific data type "
+                    f"{type_name(ds.get('ordinate_spec_data_type'))} says {by_type} but its units "
+                    f"{units.units_text(ds)!r} say {by_label}: pass quantity= (one of "
+                    f"{', '.join(OPERATING_QUANTITIES)}) to say which")
+        elif by_label or by_type:
+            votes.setdefault(by_label or by_type or "", k)
+        else:
+            silent.setdefault("first", f"dataset {k}: {units.silence(ds)}")
     check_abscissa(ds, k, output, where)
     if func == _SPECTRUM:
         case = other if other is not None else f"case{int(ds.get('load_case_id', 0))}"
@@ -623,13 +763,14 @@ _OP_KIND = Kind("operating", _OP_FUNCS, "fbsfast-operating",
                 "9 PSD)", _op_record)
 
 
-def _op_quantity(votes: dict[str, int], quantity: str | None, where: str) -> str:
+def _op_quantity(votes: dict[str, int], quantity: str | None, where: str, silent: dict[str, str] | None = None) -> str:
     if quantity is not None and quantity not in OPERATING_QUANTITIES:
         raise ValueError(f"{where}: quantity must be one of {OPERATING_QUANTITIES}, got {quantity!r}")
     if not votes:
         if quantity is None:
-            raise ValueError(f"{where}: the file does not record the quantity (ordinate specific data type 0, "
-                             f"unknown): pass quantity= (one of {', '.join(OPERATING_QUANTITIES)})")
+            why = (silent or {}).get("first", "no dataset says it")
+            raise ValueError(f"{where}: the file does not say the quantity ({why}): pass quantity= (one of "
+                             f"{', '.join(OPERATING_QUANTITIES)})")
         return quantity
     q = next(iter(votes)) if len(votes) == 1 else "mixed"
     if quantity is not None and quantity != q:
@@ -658,11 +799,16 @@ def read_operating_uff(path: Any, *, quantity: str | None = None, entity: str = 
     path = as_path(path)
     where = str(path)
     check_choice(entity, "entity", ENTITY_MODES, where)
-    return read_records(path, _OP_KIND, lambda found: _assemble_operating(found, quantity), entity=entity,
-                        snap=snap_freq)
+    if quantity is not None and quantity not in OPERATING_QUANTITIES:
+        raise ValueError(f"{where}: quantity must be one of {OPERATING_QUANTITIES}, got {quantity!r}")
+    silent: dict[str, str] = {}
+    kind = replace(_OP_KIND, record=partial(_op_record, quantity=quantity, silent=silent))
+    return read_records(path, kind, lambda found: _assemble_operating(found, quantity, entity, silent),
+                        entity=entity, snap=snap_freq)
 
 
-def _assemble_operating(found: Found, quantity: str | None) -> Operating:
+def _assemble_operating(found: Found, quantity: str | None, entity: str = "keep",
+                        silent: dict[str, str] | None = None) -> Operating:
     """Spectra (channel × case) or a CSD (channel × channel) of the records: never both."""
     where, groups = found.where, found.by_func()
     spectra = groups.get(_SPECTRUM, [])
@@ -671,9 +817,12 @@ def _assemble_operating(found: Found, quantity: str | None) -> Operating:
         raise ValueError(f"{where}: the file holds both spectra (dataset {spectra[0].k}) and CSD entries (dataset "
                          f"{other.k}, {FUNC_NAMES[other.func]}); write them to separate files")
     kind = "spectra" if spectra else "csd"
-    q = _op_quantity(found.votes, quantity, where)
+    q = _op_quantity(found.votes, quantity, where, silent)
     x0 = found.abscissa()
-    channels, cases, data = (_op_spectra if spectra else _op_csd)(found.records, where, x0.size)
+    if spectra:
+        channels, cases, data = _op_spectra(found.records, where, x0.size)
+    else:
+        channels, cases, data = _op_csd(found.records, where, x0.size, entity)
     found.records.clear()
     return make_operating(where, x0, data, channels, None if kind == "csd" else cases, kind, q)
 
@@ -690,16 +839,21 @@ def _op_spectra(records: list[Record], where: str, n_lines: int) -> tuple[list[s
     return channels, cases, m.take(n_lines)
 
 
-def _csd_labels(r: Record, where: str) -> tuple[tuple[str, float], tuple[str, float]]:
+def _csd_labels(r: Record, where: str, entity: str = "keep") -> tuple[tuple[str, float], tuple[str, float]]:
     a, b = canonical(r.output, where, r.k), canonical(r.input, where, r.k)
     if r.func in (_AUTO_SPECTRUM, _PSD) and a[0] != b[0]:
-        raise ValueError(f"{where}: dataset {r.k}: an {FUNC_NAMES[r.func]} of response {a[0]} with another "
-                         f"reference, {b[0]}")
+        # a foreign file's response and reference of one channel may differ only by their entity names
+        same_dof = r.ids is None and entity == "keep" and a[0].split(":")[-2:] == b[0].split(":")[-2:]
+        hint = (f"; they name the same node and direction under different entity names: entity='drop' reads "
+                f"them as one DoF, {':'.join(a[0].split(':')[-2:])}" if same_dof else "")
+        raise ValueError(f"{where}: dataset {r.k}: a {FUNC_NAMES[r.func]} (function type {r.func}) is of one "
+                         f"channel, but its response is {a[0]} and its reference another, {b[0]}{hint}")
     return a, b
 
 
-def _op_csd(records: list[Record], where: str, n_lines: int) -> tuple[list[str], list[str], np.ndarray]:
-    m = pairs(records, lambda r: _csd_labels(r, where),
+def _op_csd(records: list[Record], where: str, n_lines: int,
+            entity: str = "keep") -> tuple[list[str], list[str], np.ndarray]:
+    m = pairs(records, lambda r: _csd_labels(r, where, entity),
               lambda first, r, a, b: f"{where}: the CSD entry {a} / {b} appears twice (datasets {first} and "
                                      f"{r.k})", square=True)
     channels, n = m.rows, len(m.rows)

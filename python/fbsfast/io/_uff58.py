@@ -51,8 +51,9 @@ checks what pyuff gives back (:func:`values`: the point count of record 7
 against the data read, the floating-point format, numeric ordinates);
 :func:`scan_records` reads the type line and records 1-11 itself, the data
 block only for the abscissa of an uneven record (:class:`Header`). Besides
-the datasets 58, a reader reads the units dataset 164 (non-SI length or
-force factors are refused, :func:`check_units`) and its description
+the datasets 58, a reader reads the units dataset 164 (the unit system of
+the datasets that follow: each record's values are converted to SI from it
+and its units labels, :mod:`._uff_units`) and its description
 ``<count> <N>``, the number of records of the kind a file fbsfast wrote
 holds (:func:`check_complete`); other datasets are skipped. The file's
 ``    -1`` delimiters are checked first the way pyuff pairs them

@@ -31,6 +31,7 @@ two.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import re
@@ -190,7 +191,11 @@ class _Parser:
 def parse(label: Any) -> Unit | None:
     """The unit a units label names, or None for a label naming none
     (blank, ``NONE``); ``ValueError`` (the reason) for one fbsfast cannot read."""
-    text = str(label if label is not None else "").strip()
+    return _parse(str(label if label is not None else "").strip())
+
+
+@functools.lru_cache(maxsize=512)  # a file repeats a few labels over thousands of records
+def _parse(text: str) -> Unit | None:
     if text.lower() in UNDECLARED:
         return None
     for a, b in _NORMAL:

@@ -87,17 +87,28 @@ every dataset must have the same abscissa. An ASCII abscissa is put back on
 its uniform grid when the E13.5 rounding explains the difference
 (:func:`snap_to_grid`; ``snap_freq=False`` keeps it as read).
 :func:`scan_uff` reads the labels and the axis from the dataset headers
-without parsing the data. The quantity comes from the
-ordinate specific data type of the motion outputs: 8 receptance, 11 mobility,
-12 acceleration. Scalar outputs (direction 0: pressure 15 or any other
-non-motion type) do not vote — a file with pressure *and* displacement
-outputs is a receptance; a scalar output with a motion ordinate, a motion
-output with a pressure (or other non-motion) ordinate, or a denominator
-that is not a force (13, 9, or 0 unknown), is refused. Mixed quantities
-are refused. When the file does not say (ordinate type 0 "unknown", or only
-scalar outputs of a foreign file), pass ``quantity=``. A dataset 164 with
-other than SI length and force units is refused (no unit conversion is
-done).
+without parsing the data, and lists every function type the file holds.
+
+The quantity comes from what the file says (:mod:`._uff_units`): the ID
+lines of a file fbsfast wrote; record 9's specific data type of the motion
+outputs (8 receptance, 11 mobility, 12 accelerance; 0 unknown and 1 general
+say nothing); the dimension of the units labels (``m/s^2`` over ``N``, or
+the whole unit in the ordinate label: ``(1/N)*(m/s^2)``, ``g/N``). A type
+and a label that disagree are refused, naming the dataset and both, unless
+``quantity=`` decides. Scalar outputs (direction 0: pressure 15 or any
+other non-motion type) do not vote — a file with pressure *and*
+displacement outputs is a receptance; a scalar output with a motion
+ordinate, a motion output with a pressure (or other non-motion) ordinate,
+or a denominator that is not a force (13, 9; 0 and 1 say nothing; a units
+label that is not a force or a moment), is refused. Mixed quantities are
+refused. When the file does not say, pass ``quantity=``.
+
+Units: the values are converted to SI from the units labels of records
+8-10 and the unit system of the last dataset 164 with the records' unit
+exponents, where the factor is exact (``g``, ``mm``, ``mN``, ``in``,
+``lbf``…; ``g^2/Hz`` takes 9.80665²), and the conversion is said in a
+:class:`~fbsfast.io.UnitsWarning`; a unit fbsfast cannot read, or a label
+and a unit system that disagree, is refused naming it.
 
 Operating data — :func:`write_operating_uff`, :func:`read_operating_uff`
 -------------------------------------------------------------------------

@@ -311,10 +311,10 @@ def test_info_lists_every_file_and_goes_on_past_a_bad_one(tmp_path, capsys):
     good = _mixed(tmp_path)
     bad = tmp_path / "bad.uff"
     bad.write_text("    -1\n    58\nnot a dataset\n")
-    assert main(["info", str(bad), str(good), str(tmp_path / "missing.uff")]) == 1
+    assert main(["info", str(bad), str(good), str(tmp_path / "missing.uff")]) == 2
     out, err = capsys.readouterr()
     assert "time response: 2 datasets" in out and "PSD: 1 dataset" in out and str(good) in out
-    assert f"fbsfast info: {bad}:" in err and f"fbsfast info: {tmp_path / 'missing.uff'}:" in err
+    assert f"fbsfast info: error: {bad}:" in err and f"fbsfast info: error: {tmp_path / 'missing.uff'}:" in err
     assert "2 of 3 files could not be read" in err
     assert main(["info", str(good)]) == 0
 
@@ -330,3 +330,44 @@ def test_a_psd_of_two_entity_names_says_entity_drop_fixes_it(tmp_path):
         fio.read_operating_uff(path)
     op = fio.read_operating_uff(path, entity="drop")
     assert op.channels == ("7:+Z",) and op.quantity == "acceleration"
+
+
+def test_binary_58b_and_unicode_labels(tmp_path):
+    """58b (pyuff's binary writer) declares its units the same way; a UTF-8 '²' is read in both
+    paths, a Windows-1252 one is refused with the reason."""
+    psd = np.linspace(1e-4, 8e-4, X.size)
+    ds = _ds58(9, 7, psd, ref_node=7, ref_dir=3, ordinate=(12, 2, 0, "g²/Hz"))
+    path = _pyuff(tmp_path / "psd_b.uff", [{**ds, "binary": 1}])
+    op, said = _convert(fio.read_operating_uff, path)
+    np.testing.assert_allclose(op.data[:, 0, 0].real, psd * G**2, rtol=1e-12)
+    assert said and fio.scan(path).contents[0].units == "g²/Hz"
+    y = np.linspace(1.0, 2.0, X.size) + 1j
+    frf_path = _pyuff(tmp_path / "acc.uff", [_ds58(4, 1, y, ref_node=2, ref_dir=3, ordinate=(1, 0, 0, "(1/N)*(m/s²)"),
+                                                   denom=(1, 0, 0, "NONE"))])
+    assert fio.read_uff(frf_path).quantity == fio.scan(frf_path).quantity == "accelerance"
+    cp1252 = tmp_path / "cp1252.uff"
+    cp1252.write_bytes(frf_path.read_bytes().replace("²".encode(), b"\xb2"))
+    with pytest.raises(ValueError, match=re.escape("is not a unit fbsfast reads (a character that is not UTF-8 "
+                                                   "text, e.g. a Windows-1252 '²': write ^2)")):
+        fio.read_uff(cp1252)
+    # the scan still lists the file, saying why a reader would refuse it
+    assert "not readable" in fio.scan(cp1252).contents[0].note
+
+
+def test_a_kHz_abscissa_reads_in_hz_in_both_paths(tmp_path):
+    y = np.linspace(1.0, 2.0, X.size) + 0j
+    path = _pyuff(tmp_path / "khz.uff", [_ds58(4, 1, y, ref_node=2, x=X / 1000, abscissa=(18, "kHz"),
+                                               ordinate=(12, 1, 0, "m/s^2"), denom=(13, 0, 1, "N"))])
+    frf, said = _convert(fio.read_uff, path)
+    np.testing.assert_allclose(frf.freq, X, rtol=1e-12)
+    np.testing.assert_allclose(fio.scan(path).freq, X, rtol=1e-12)
+    assert "abscissa ×1000" in said[0]
+
+
+def test_an_excitation_given_twice_is_refused(tmp_path):
+    """``g/lbf`` over ``lbf`` would divide by the force twice: ask, never guess."""
+    path = _pyuff(tmp_path / "twice.uff", [_ds58(4, 1, np.ones(X.size, complex), ref_node=2,
+                                                 ordinate=(12, 1, -1, "g/lbf"), denom=(13, 0, 1, "lbf"))])
+    with pytest.raises(ValueError, match=re.escape("the ordinate units label 'g/lbf' already holds the excitation "
+                                                   "and record 10 gives it again ('lbf')")):
+        fio.read_uff(path)

@@ -51,7 +51,8 @@ def couple(args: argparse.Namespace) -> int:
 
 
 def info(args: argparse.Namespace) -> int:
-    """Describe each file; a file that cannot be read is reported and the next one read (exit 1 at the end)."""
+    """Describe each file; a file that cannot be read is reported and the next one read (exit 2 at the end,
+    as for the other commands' input errors)."""
 
     failed = 0
     for f in args.files:
@@ -61,12 +62,12 @@ def info(args: argparse.Namespace) -> int:
         except (JobError, ValueError, OSError) as e:
             failed += 1
             msg = str(e)
-            print(f"fbsfast info: {msg if msg.startswith(str(f)) else f'{f}: {msg}'}", file=sys.stderr)
+            print(f"fbsfast info: error: {msg if msg.startswith(str(f)) else f'{f}: {msg}'}", file=sys.stderr)
             continue
         print(text)
     if failed:
         print(f"fbsfast info: {failed} of {len(args.files)} files could not be read", file=sys.stderr)
-    return 1 if failed else 0
+    return 2 if failed else 0
 
 
 def report(args: argparse.Namespace) -> int:
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("info", help="what a file holds: UFF 58 (every function type: time data, spectra, PSDs, "
                                      "coherence, FRFs, with channels, lines and units), HDF5, npz; goes on past a "
-                                     "file it cannot read and exits 1 at the end")
+                                     "file it cannot read and exits 2 at the end")
     p.add_argument("files", nargs="+")
     p.set_defaults(func=info)
 

@@ -840,13 +840,15 @@ class Header:
         unit exponents, axis and units labels), for :mod:`._uff_units`."""
         out: dict[str, Any] = {}
         for r, prefix in ((8, "abscissa"), (9, "ordinate"), (10, "orddenom")):
-            line = self.lines[r].ljust(67)
-            out[f"{prefix}_spec_data_type"] = _int(line[0:10], f"{prefix} specific data type", self.k, self.where)
+            # columns of characters, as pyuff reads them (UTF-8: a label's '²' is one column)
+            line = self.lines[r].decode("utf-8", errors="replace").ljust(67)
+            out[f"{prefix}_spec_data_type"] = _int(line[0:10].encode(), f"{prefix} specific data type", self.k,
+                                                   self.where)
             for key, cols in (("len", slice(10, 15)), ("force", slice(15, 20)), ("temp", slice(20, 25))):
                 f = line[cols].strip()
-                out[f"{prefix}_{key}_unit_exp"] = int(f) if f.lstrip(b"-").isdigit() else 0
-            out[f"{prefix}_axis_lab"] = line[25:46].decode("latin-1").strip()
-            out[f"{prefix}_axis_units_lab"] = line[46:67].decode("latin-1").strip()
+                out[f"{prefix}_{key}_unit_exp"] = int(f) if f.lstrip("-").isdigit() else 0
+            out[f"{prefix}_axis_lab"] = line[25:46].strip()
+            out[f"{prefix}_axis_units_lab"] = line[46:67].strip()
         return out
 
     def ordinate_type(self) -> int:

@@ -281,8 +281,10 @@ def axis_unit(ds: Mapping[str, Any], prefix: str, k: int, where: str) -> Unit | 
     try:
         return parse(lab)
     except ValueError as exc:
+        why = ("a character that is not UTF-8 text, e.g. a Windows-1252 '²': write ^2" if "\ufffd" in lab else
+               str(exc))
         raise ValueError(f"{where}: dataset {k}: the {_AXES[prefix]} units label {lab!r} is not a unit fbsfast "
-                         f"reads ({exc}); the values cannot be taken as SI — convert the file, or write the unit "
+                         f"reads ({why}); the values cannot be taken as SI — convert the file, or write the unit "
                          "(e.g. m/s^2, g, mm/s, N, lbf, Pa, g^2/Hz)") from None
 
 
@@ -404,6 +406,11 @@ def quantities(ds: Mapping[str, Any], func: int) -> tuple[str | None, str | None
 def is_excitation(unit: Unit) -> bool:
     """A force or a moment: what an FRF's denominator measures."""
     return unit.dims in (_FORCE, _MOMENT)
+
+
+def holds_excitation(unit: Unit) -> bool:
+    """A unit that is a response over a force or a moment: an FRF's whole unit (``(1/N)*(m/s^2)``)."""
+    return unit.dims not in _RESPONSE and any(_add(unit.dims, e) in _RESPONSE for e in (_FORCE, _MOMENT))
 
 
 def silence(ds: Mapping[str, Any]) -> str:

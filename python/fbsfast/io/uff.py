@@ -346,6 +346,11 @@ def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], e
         raise ValueError(f"{where}: {what}: the ordinate denominator units label "
                          f"{units.label(ds, 'orddenom')!r} is not a force or a moment: not a receptance, mobility "
                          "or accelerance")
+    num_unit = units.parse_or_none(units.label(ds, "ordinate"))
+    if den_unit is not None and num_unit is not None and units.holds_excitation(num_unit):
+        raise ValueError(f"{where}: {what}: the ordinate units label {units.label(ds, 'ordinate')!r} already holds "
+                         f"the excitation and record 10 gives it again ({units.label(ds, 'orddenom')!r}): cannot "
+                         "tell the unit of the values — correct one of the labels")
     by_type, by_label = units.quantities(ds, _FRF)
     lab = units.units_text(ds)
     if rdir == dofs.SCALAR:
@@ -496,9 +501,11 @@ class _Group:
         self.abscissa = units.label(axes, "abscissa") or "NONE"
         try:
             fx, fy = units.record_scale(axes, system, h.k, h.where)
+            self.fx = fx
             self.note = "" if fx == fy == 1.0 else (
                 f"to SI ×{fy:.10g}" + (f", abscissa ×{fx:.10g}" if fx != 1.0 else ""))
         except ValueError as exc:
+            self.fx = 1.0
             self.note = f"not readable: {str(exc).split(': ', 2)[-1]}"
         self.x, self.binary = x, h.binary
 
@@ -590,7 +597,7 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True, quantit
     freq = np.zeros(0)
     q = None
     if frf is not None:
-        freq = frf.x
+        freq = frf.x * frf.fx  # in Hz, as read_uff gives it
         if snap_freq and not frf.binary:
             freq = snap_to_grid(freq, 6)
         if (len(votes) == 1 or quantity is not None) and (votes or quantity):

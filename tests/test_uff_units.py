@@ -21,6 +21,7 @@ precision, E13.5 values six to a line, entity names ``NONE`` or a test name.
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from pathlib import Path
@@ -28,11 +29,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyuff
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import fbsfast.io as fio
 from fbsfast.app.cli import main
 from fbsfast.io._uff58 import PYUFF_FUNCS, pyuff_bytes, set_func_type
-from fbsfast.io._uff_units import parse
+from fbsfast.io._uff_units import UNITS, parse
 
 G = 9.80665
 IN, LBF = 0.0254, 4.4482216152605
@@ -116,7 +119,7 @@ def test_unit_labels_parse_to_exact_si_factors():
     assert parse("(1/N)*(m/s^2)").dims == parse("m/s^2/N").dims == parse("g/N").dims
     assert parse("N m").dims == parse("Nm").dims and parse("µm").factor == 1e-6 and parse("HZ").factor == 1.0
     assert parse("NONE") is None and parse("") is None
-    for bad in ("V", "EU", "m/s^", "2 m", "°C"):
+    for bad in ("V", "EU", "m/s^", "2 m", "°C", "kPa^999", "(kPa^12)^12", "(" * 500 + "m" + ")" * 500):
         with pytest.raises(ValueError):
             parse(bad)
 
@@ -371,3 +374,35 @@ def test_an_excitation_given_twice_is_refused(tmp_path):
     with pytest.raises(ValueError, match=re.escape("the ordinate units label 'g/lbf' already holds the excitation "
                                                    "and record 10 gives it again ('lbf')")):
         fio.read_uff(path)
+
+
+# ---------------------------------------------------------------------------
+# the class of bug: any label either parses to the product of its units' factors, or is refused cleanly
+# ---------------------------------------------------------------------------
+
+_SYMBOLS = sorted(UNITS)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.sampled_from(_SYMBOLS), st.integers(-3, 3).filter(bool), st.booleans()),
+                min_size=1, max_size=4))
+def test_any_product_of_units_parses_to_the_product_of_its_factors(terms):
+    text, factor, dims = "", 1.0, np.zeros(4, dtype=int)
+    for i, (sym, n, divide) in enumerate(terms):
+        op = "" if i == 0 else ("/" if divide else "*")
+        text += f"{op}({sym})^{n}" if n != 1 else f"{op}{sym}"
+        sign = -1 if divide and i else 1
+        factor *= UNITS[sym][0] ** (sign * n)
+        dims += sign * n * np.array(UNITS[sym][1])
+    u = parse(text)
+    assert u is not None and math.isclose(u.factor, factor, rel_tol=1e-12) and u.dims == tuple(dims), text
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.text(max_size=20))
+def test_any_label_parses_or_is_refused_with_a_value_error(text):
+    try:
+        u = parse(text)
+    except ValueError:
+        return
+    assert u is None or (math.isfinite(u.factor) and u.factor > 0)

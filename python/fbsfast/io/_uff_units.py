@@ -100,7 +100,11 @@ class Unit:
         return Unit(self.factor / other.factor, _add(self.dims, other.dims, -1))
 
     def __pow__(self, n: int) -> Unit:
-        return Unit(self.factor ** n, (self.dims[0] * n, self.dims[1] * n, self.dims[2] * n, self.dims[3] * n))
+        try:
+            f = self.factor ** n
+        except OverflowError:
+            raise ValueError("its factor to SI is out of range") from None
+        return Unit(f, (self.dims[0] * n, self.dims[1] * n, self.dims[2] * n, self.dims[3] * n))
 
 
 _NORMAL = (("²", "^2"), ("³", "^3"), ("⁴", "^4"), ("⁻¹", "^-1"), ("⁻²", "^-2"), ("⁻³", "^-3"), ("**", "^"),
@@ -163,7 +167,10 @@ class _Parser:
             kind, val = self.take() if self.peek() == "int" else ("", "")
             if kind != "int":
                 raise ValueError("an exponent must be an integer")
-            u = u ** (sign * int(val))
+            n = sign * int(val)
+            if abs(n) > 12:  # no unit label needs more; a huge one would overflow the factor
+                raise ValueError(f"exponent {n} out of range")
+            u = u ** n
         return u
 
     def atom(self) -> Unit:
@@ -191,7 +198,10 @@ class _Parser:
 def parse(label: Any) -> Unit | None:
     """The unit a units label names, or None for a label naming none
     (blank, ``NONE``); ``ValueError`` (the reason) for one fbsfast cannot read."""
-    return _parse(str(label if label is not None else "").strip())
+    text = str(label if label is not None else "").strip()
+    if len(text) > 80:  # a record's units label holds 20 characters
+        raise ValueError(f"{len(text)} characters, too long for a units label")
+    return _parse(text)
 
 
 @functools.lru_cache(maxsize=512)  # a file repeats a few labels over thousands of records
@@ -204,6 +214,8 @@ def _parse(text: str) -> Unit | None:
     u = p.expr()
     if p.peek() is not None:
         raise ValueError(f"unexpected {p.toks[p.i][0]!r}")
+    if not (math.isfinite(u.factor) and u.factor > 0):
+        raise ValueError("its factor to SI is out of range")
     return u
 
 

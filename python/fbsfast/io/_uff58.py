@@ -86,9 +86,9 @@ import numpy as np
 import pyuff
 
 from ..data import dofs
-from . import _uff_units as units
 from ._atomic import atomic_path
 from ._common import DATASET_NAMES, root_cause
+from ._uff_units import SI, System, record_scale, say_converted, unit_system, units_text
 
 T = TypeVar("T")
 
@@ -580,7 +580,7 @@ class Found:
 def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, entity: str = "keep",
                  snap: bool = True) -> T:
     """Walk the datasets of ``path``: keep the unit system of the last
-    dataset 164 (:func:`~fbsfast.io._uff_units.system`), read the count a
+    dataset 164 (:func:`~fbsfast.io._uff_units.unit_system`), read the count a
     file fbsfast wrote announces, turn every dataset 58 with one of
     ``kind.funcs`` into a :class:`Record` (``kind.record``) in SI units
     (:func:`~fbsfast.io._uff_units.record_scale`: a conversion is said in a
@@ -594,7 +594,7 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
     promised: int | None = None  # the count of records of the kind a file fbsfast wrote announces
     votes: dict[str, int] = {}
     skipped: dict[Any, int] = {}
-    system = units.SI
+    system = SI
     converted: dict[tuple[str, float, float], list[int]] = {}  # (units, x factor, y factor) -> datasets
     for n, t in enumerate(types):
         k = n + 1
@@ -605,7 +605,7 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
             continue
         ds = read_set(uff, n, t, where)
         if t == 164:
-            system = units.system(ds, k, where)  # the units of the datasets that follow
+            system = unit_system(ds, k, where)  # the units of the datasets that follow
             m = re.fullmatch(re.escape(kind.count) + r" (\d+)", str(ds.get("units_description", "")).strip())
             if m:
                 promised = int(m.group(1))
@@ -615,10 +615,10 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
             skipped[func] = skipped.get(func, 0) + 1
             continue
         r = kind.record(ds, k, where, votes, entity)
-        fx, fy = units.record_scale(ds, system, k, where)
+        fx, fy = record_scale(ds, system, k, where)
         if fx != 1.0 or fy != 1.0:
             r.x, r.y = r.x * fx, r.y * fy
-            converted.setdefault((units.units_text(ds, system), fx, fy), []).append(k)
+            converted.setdefault((units_text(ds, system), fx, fy), []).append(k)
         records.append(r)
     check_complete(records, promised, where, kind.what)
     if not records:
@@ -629,7 +629,7 @@ def read_records(path: Path, kind: Kind, assemble: Callable[[Found], T], *, enti
         found = ", ".join(f"{c} × function type {FUNC_NAMES.get(f, f)}" for f, c in skipped.items())
         raise ValueError(f"{where}: no {kind.none} in the file" + (f"; found {found}" if found else ""))
     if converted:
-        units.say_converted(where, converted)
+        say_converted(where, converted)
     return assemble(Found(where, records, votes, snap))
 
 
@@ -887,7 +887,7 @@ class Header:
         return vals[0::per].astype(np.float64)
 
 
-def _system(lines: list[bytes], k: int, where: str) -> units.System:
+def _system(lines: list[bytes], k: int, where: str) -> System:
     """The unit system of a dataset 164 from its lines (the type line, records 1-3)."""
     if len(lines) < 3:
         raise ValueError(f"{where}: dataset {k} (164, units) is incomplete — malformed UFF file")
@@ -898,7 +898,7 @@ def _system(lines: list[bytes], k: int, where: str) -> units.System:
     vals = [_float(f, "unit factor", k, where) for f in factors[:2]]
     if len(vals) < 2:
         raise ValueError(f"{where}: dataset {k} (164, units) lacks its unit factors — malformed UFF file")
-    return units.system({"units_code": code, "units_description": text, "length": vals[0], "force": vals[1]}, k,
+    return unit_system({"units_code": code, "units_description": text, "length": vals[0], "force": vals[1]}, k,
                         where)
 
 

@@ -254,7 +254,7 @@ class System:
 SI = System()
 
 
-def system(ds: Mapping[str, Any], k: int, where: str) -> System:
+def unit_system(ds: Mapping[str, Any], k: int, where: str) -> System:
     """The unit system of a dataset 164 as pyuff reads it."""
     try:
         length, force = float(ds.get("length", 1.0)), float(ds.get("force", 1.0))
@@ -276,7 +276,7 @@ _AXES = {"abscissa": "abscissa (record 8)", "ordinate": "ordinate (record 9)",
          "orddenom": "ordinate denominator (record 10)"}
 
 
-def label(ds: Mapping[str, Any], prefix: str) -> str:
+def units_label(ds: Mapping[str, Any], prefix: str) -> str:
     return str(ds.get(f"{prefix}_axis_units_lab") or "").strip()
 
 
@@ -289,7 +289,7 @@ def _exps(ds: Mapping[str, Any], prefix: str) -> tuple[int, int]:
 
 def axis_unit(ds: Mapping[str, Any], prefix: str, k: int, where: str) -> Unit | None:
     """The unit the label of one of records 8-10 names (None: none), refused naming it when unknown."""
-    lab = label(ds, prefix)
+    lab = units_label(ds, prefix)
     try:
         return parse(lab)
     except ValueError as exc:
@@ -310,7 +310,8 @@ def axis_factor(ds: Mapping[str, Any], prefix: str, units: System, k: int, where
     if by_system == 1.0 or math.isclose(unit.factor, by_system, rel_tol=1e-9):
         return unit.factor
     raise ValueError(
-        f"{where}: dataset {k}: the {_AXES[prefix]} units label {label(ds, prefix)!r} (×{unit.factor:.10g} to SI) "
+        f"{where}: dataset {k}: the {_AXES[prefix]} units label {units_label(ds, prefix)!r} "
+        f"(×{unit.factor:.10g} to SI) "
         f"and {units} with the record's exponents (length {le}, force {fe}: ×{by_system:.10g}) disagree; "
         "cannot tell the unit of the values — correct the label or the units dataset")
 
@@ -320,15 +321,15 @@ def record_scale(ds: Mapping[str, Any], units: System, k: int, where: str) -> tu
     x = axis_factor(ds, "abscissa", units, k, where)
     ab = axis_unit(ds, "abscissa", k, where)
     if ab is not None and ab.dims not in (_FREQ, _T):
-        raise ValueError(f"{where}: dataset {k}: the abscissa units label {label(ds, 'abscissa')!r} is neither a "
-                         "frequency (Hz) nor a time (s)")
+        raise ValueError(f"{where}: dataset {k}: the abscissa units label {units_label(ds, 'abscissa')!r} is neither "
+                         "a frequency (Hz) nor a time (s)")
     return x, axis_factor(ds, "ordinate", units, k, where) / axis_factor(ds, "orddenom", units, k, where)
 
 
 def units_text(ds: Mapping[str, Any], units: System = SI) -> str:
     """The ordinate's units as the file writes them: ``label`` or ``label / denominator
     label`` (a blank label: the unit system of ``units``)."""
-    o, d = label(ds, "ordinate"), label(ds, "orddenom")
+    o, d = units_label(ds, "ordinate"), units_label(ds, "orddenom")
     if parse_or_none(o) is None and not units.si:
         o = f"{o or 'NONE'} in {UNIT_CODES.get(units.code, units.code)} units (dataset {units.k})"
     return (o or "NONE") if parse_or_none(d) is None else f"{o} / {d}"
@@ -381,10 +382,10 @@ def label_response(ds: Mapping[str, Any], func: int) -> str | None:
     """The response the units labels of a dataset 58 of function type
     ``func`` say (``None``: they say none, or no single one — a
     cross-spectrum of two quantities)."""
-    num = parse_or_none(label(ds, "ordinate"))
+    num = parse_or_none(units_label(ds, "ordinate"))
     if num is None:
         return None
-    den = parse_or_none(label(ds, "orddenom"))
+    den = parse_or_none(units_label(ds, "orddenom"))
     if func in _FRF_FUNCS:
         if den is not None:  # the label holds the response, record 10 the excitation
             return _RESPONSE.get(num.dims) if den.dims in (_FORCE, _MOMENT) else None
@@ -429,5 +430,5 @@ def silence(ds: Mapping[str, Any]) -> str:
     """Why a record says no quantity: its record 9 type and units label."""
     t = ds.get("ordinate_spec_data_type", 0)
     name = _TYPE_NAMES.get(t, "not a response") if isinstance(t, int) else "?"
-    return (f"record 9's specific data type is {t} ({name}) and its units label {label(ds, 'ordinate') or 'NONE'!r} "
-            "names no response")
+    lab = units_label(ds, "ordinate") or "NONE"
+    return f"record 9's specific data type is {t} ({name}) and its units label {lab!r} names no response"

@@ -141,7 +141,6 @@ from ..data import dofs
 from ..data.frf import FRF, QUANTITIES
 from ..data.operating import QUANTITIES as OPERATING_QUANTITIES
 from ..data.operating import Operating
-from . import _uff_units as units
 from ._atomic import refuse_existing
 from ._common import (
     DATASET_NAMES,
@@ -193,7 +192,20 @@ from ._uff58 import (
     values,
     write_file,
 )
-from ._uff_units import UNIT_CODES
+from ._uff_units import (
+    GENERAL,
+    SI,
+    UNIT_CODES,
+    System,
+    holds_excitation,
+    is_excitation,
+    parse_or_none,
+    quantities,
+    record_scale,
+    silence,
+    units_label,
+    units_text,
+)
 
 __all__ = ["read_uff", "write_uff", "scan_uff", "snap_to_grid", "read_operating_uff", "write_operating_uff"]
 
@@ -338,21 +350,21 @@ def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], e
     check_abscissa(ds, k, f"{output} / {inp}", where)
     what = f"dataset {k} ({output} / {inp})"
     den = ds.get("orddenom_spec_data_type", 0)
-    den_unit = units.parse_or_none(units.label(ds, "orddenom"))
-    if den not in (UNKNOWN, units.GENERAL, FORCE, REACTION_FORCE):
+    den_unit = parse_or_none(units_label(ds, "orddenom"))
+    if den not in (UNKNOWN, GENERAL, FORCE, REACTION_FORCE):
         raise ValueError(f"{where}: {what}: the ordinate denominator is "
                          f"{type_name(den)}, not a force (13): not a receptance, mobility or accelerance")
-    if den_unit is not None and not units.is_excitation(den_unit):
+    if den_unit is not None and not is_excitation(den_unit):
         raise ValueError(f"{where}: {what}: the ordinate denominator units label "
-                         f"{units.label(ds, 'orddenom')!r} is not a force or a moment: not a receptance, mobility "
+                         f"{units_label(ds, 'orddenom')!r} is not a force or a moment: not a receptance, mobility "
                          "or accelerance")
-    num_unit = units.parse_or_none(units.label(ds, "ordinate"))
-    if den_unit is not None and num_unit is not None and units.holds_excitation(num_unit):
-        raise ValueError(f"{where}: {what}: the ordinate units label {units.label(ds, 'ordinate')!r} already holds "
-                         f"the excitation and record 10 gives it again ({units.label(ds, 'orddenom')!r}): cannot "
-                         "tell the unit of the values — correct one of the labels")
-    by_type, by_label = units.quantities(ds, _FRF)
-    lab = units.units_text(ds)
+    num_unit = parse_or_none(units_label(ds, "ordinate"))
+    if den_unit is not None and num_unit is not None and holds_excitation(num_unit):
+        raise ValueError(f"{where}: {what}: the ordinate units label {units_label(ds, 'ordinate')!r} already "
+                         f"holds the excitation and record 10 gives it again ({units_label(ds, 'orddenom')!r}): "
+                         "cannot tell the unit of the values — correct one of the labels")
+    by_type, by_label = quantities(ds, _FRF)
+    lab = units_text(ds)
     if rdir == dofs.SCALAR:
         motion = next((q for q in (by_type, by_label) if q in _RESPONSE_QUANTITY), None)
         if motion is not None:
@@ -378,7 +390,7 @@ def _frf_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], e
     if said_q is not None:
         votes.setdefault(_RESPONSE_QUANTITY[said_q], k)
     elif payload is None:
-        silent.setdefault("first", f"dataset {k}: {units.silence(ds)}")
+        silent.setdefault("first", f"dataset {k}: {silence(ds)}")
     return Record(k, _FRF, output, inp, x, y, payload, bool(ds.get("binary")))
 
 
@@ -490,7 +502,7 @@ def _scan_labels(h: Header, func: int, entity: str) -> tuple[str, str, str | Non
 class _Group:
     """What the scan gathers of the datasets of one function type."""
 
-    def __init__(self, func: int, h: Header, axes: dict[str, Any], system: units.System) -> None:
+    def __init__(self, func: int, h: Header, axes: dict[str, Any], system: System) -> None:
         self.func, self.n = func, 0
         self.channels: dict[str, None] = {}
         self.references: dict[str, None] = {}
@@ -498,9 +510,9 @@ class _Group:
         self.units_texts: dict[str, None] = {}
         x = h.abscissa()
         self.n_points, self.first, self.last = x.size, float(x[0]), float(x[-1])
-        self.abscissa = units.label(axes, "abscissa") or "NONE"
+        self.abscissa = units_label(axes, "abscissa") or "NONE"
         try:
-            fx, fy = units.record_scale(axes, system, h.k, h.where)
+            fx, fy = record_scale(axes, system, h.k, h.where)
             self.fx = fx
             self.note = "" if fx == fy == 1.0 else (
                 f"to SI ×{fy:.10g}" + (f", abscissa ×{fx:.10g}" if fx != 1.0 else ""))
@@ -528,7 +540,7 @@ def _said(axes: dict[str, Any], func: int, rdir: str, ids_quantity: str | None) 
     """The quantity one header says (its ID lines, else its type and labels where they agree)."""
     if ids_quantity is not None:
         return ids_quantity
-    by_type, by_label = units.quantities(axes, func)
+    by_type, by_label = quantities(axes, func)
     by_type = None if by_type is not None and by_type.startswith("<") else by_type
     if by_type is not None and by_label is not None and by_type != by_label:
         return None
@@ -562,7 +574,7 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True, quantit
     votes: dict[str, int] = {}
     groups: dict[int, _Group] = {}
     counts: dict[int, int] = {}
-    system = units.SI
+    system = SI
     systems: dict[str, None] = {}
     with contextlib.closing(scan_blocks(path, where)) as blocks:
         for k, t, what in blocks:
@@ -581,7 +593,7 @@ def scan_uff(path: Any, *, entity: str = "keep", snap_freq: bool = True, quantit
             g = groups.get(func)
             if g is None:
                 g = groups[func] = _Group(func, h, axes, system)
-            g.add(out, ref, said, units.units_text(axes, system))
+            g.add(out, ref, said, units_text(axes, system))
             if func != _FRF:
                 continue
             if said is not None:
@@ -754,19 +766,19 @@ def _op_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], en
     else:
         other = None
         output = f"{foreign_node(ds.get('rsp_ent_name'), ds.get('rsp_node'), entity)}:{rdir}"
-        by_type, by_label = units.quantities(ds, func)
+        by_type, by_label = quantities(ds, func)
         by_type = None if by_type is not None and by_type.startswith("<") else by_type
         if by_type is not None and by_label is not None and by_type != by_label:
             if quantity is None:
                 raise ValueError(
                     f"{where}: dataset {k} ({output}, {FUNC_NAMES.get(func, func)}): record 9's specific data type "
                     f"{type_name(ds.get('ordinate_spec_data_type'))} says {by_type} but its units "
-                    f"{units.units_text(ds)!r} say {by_label}: pass quantity= (one of "
+                    f"{units_text(ds)!r} say {by_label}: pass quantity= (one of "
                     f"{', '.join(OPERATING_QUANTITIES)}) to say which")
         elif by_label or by_type:
             votes.setdefault(by_label or by_type or "", k)
         else:
-            silent.setdefault("first", f"dataset {k}: {units.silence(ds)}")
+            silent.setdefault("first", f"dataset {k}: {silence(ds)}")
     check_abscissa(ds, k, output, where)
     if func == _SPECTRUM:
         case = other if other is not None else f"case{int(ds.get('load_case_id', 0))}"

@@ -32,6 +32,10 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 PY="$PWD/$VENV/bin/python"
 
+# Each step's wall time, printed at the end (the README quotes them).
+STEPS=""
+step() { local t0=$SECONDS; "$@"; STEPS="$STEPS$(printf '%5d s  %s' $((SECONDS - t0)) "$*")\n"; }
+
 # One build of the Rust dependencies for steps 2-4. Cargo reuses a compiled
 # crate only when its fingerprint matches: same target directory, profile,
 # features, RUSTFLAGS and, for the build scripts that declare them
@@ -51,7 +55,7 @@ export PYO3_PYTHON PYO3_ENVIRONMENT_SIGNATURE PYTHON_SYS_EXECUTABLE="$PYO3_PYTHO
 cargo fmt --all --check
 "$PY" -m ruff check python tests benches examples
 
-"$PY" -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
+step "$PY" -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
 # SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.
@@ -68,11 +72,12 @@ cargo fmt --all --check
 # stubtest imports the installed module: run it outside the source tree, whose
 # python/fbsfast has no compiled core
 (cd /tmp && "$PY" -m mypy.stubtest fbsfast._core)
-cargo clippy --release -p fbsfast-core -p fbsfast-py --all-targets -- -D warnings
+step cargo clippy --release -p fbsfast-core -p fbsfast-py --all-targets -- -D warnings
 
-cargo test --release -p fbsfast-core -p fbsfast-py
+step cargo test --release -p fbsfast-core -p fbsfast-py
 # pytest runs from the repository root: the sources live under python/, so
 # `import fbsfast` is the installed package (with its compiled core).
-"$PY" -m pytest -q tests "$@"
+step "$PY" -m pytest -q tests "$@"
 # the documentation, warning-free; its build runs examples/ (about a minute on 2 cores)
-"$PY" -m sphinx -W --keep-going -q -b html docs docs/_build/html
+step "$PY" -m sphinx -W --keep-going -q -b html docs docs/_build/html
+printf "scripts/test.sh: all checks passed in %d s\n%b" "$SECONDS" "$STEPS"

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+import fbsfast
 from fbsfast import tpa
 from fbsfast.datasets import road_noise
 from fbsfast.app.demo_tpa import MIC, N_CASES, NOISELESS_DB, TOLERANCE_DB, run
@@ -141,3 +142,20 @@ def test_report_numbers_are_recomputed_from_the_api(tmp_path, noise):
         Fp = tpa.blocked_forces(ds.assembly(), orun.responses, orun.interface, indicators=orun.indicators)
         assert np.isclose(r["pinv"]["max_rel"], _per_line_rel(Fp.values, orun.blocked_forces).max())
     assert ("**OK**" in md) == r["check"]["ok"]
+
+
+def test_each_demo_writes_its_own_folder(tmp_path):
+    """Issue 31 E1: ``fbsfast demo --tpa`` overwrote the coupling demo's ``./fbsfast-demo/report.md``."""
+    # run in tmp_path as a user would (the default folders are relative): this checkout's package first
+    src = os.path.dirname(os.path.dirname(os.path.abspath(fbsfast.__file__)))
+    env = dict(os.environ, FBSFAST_NUM_THREADS="2", MPLBACKEND="Agg",
+               PYTHONPATH=os.pathsep.join([src, os.environ.get("PYTHONPATH", "")]))
+    for extra in ([], ["--tpa"]):
+        res = subprocess.run([sys.executable, "-m", "fbsfast.app.cli", "demo", "--quiet", "--no-plots", *extra],
+                             capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path)
+        assert res.returncode == 0, res.stdout + res.stderr
+    coupling = (tmp_path / "fbsfast-demo" / "report.md").read_text(encoding="utf-8")
+    tpa_report = (tmp_path / "fbsfast-demo-tpa" / "report.md").read_text(encoding="utf-8")
+    assert coupling.startswith("# fbsfast demo — road-noise dataset S"), coupling[:80]
+    assert tpa_report.startswith("# fbsfast demo --tpa — component TPA"), tpa_report[:80]
+    assert f"report: {os.path.join('fbsfast-demo-tpa', 'report.md')}" in res.stdout

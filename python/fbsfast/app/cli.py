@@ -21,16 +21,18 @@ def demo(args: argparse.Namespace) -> int:
     print_table, run, verdict = (demo_tpa.print_table, demo_tpa.run, demo_tpa.verdict) if args.tpa else (
         coupling_demo.print_table, coupling_demo.run, coupling_demo.verdict)
 
-    r = run(args.size, args.out, seed=args.seed, noise=args.noise, plots=not args.no_plots,
+    # each demo its own folder: the TPA demo's report.md must not overwrite the coupling demo's
+    out = args.out if args.out is not None else (demo_tpa.DEFAULT_OUT if args.tpa else coupling_demo.DEFAULT_OUT)
+    r = run(args.size, out, seed=args.seed, noise=args.noise, plots=not args.no_plots,
             progress=not args.quiet, tolerance_db=args.tolerance_db)
     print_table(r)
     pngs = sum(f.endswith(".png") for f in r["files"])
     if args.tpa:
-        print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files)")
+        print(f"report: {Path(out) / 'report.md'} (and report.html, {pngs} PNG files)")
         print(verdict(r))
         return 0 if r["check"]["ok"] else 1
     view = ", model_3d.html (3-D view)" if "model_3d.html" in r["files"] else ""
-    print(f"report: {Path(args.out) / 'report.md'} (and report.html, {pngs} PNG files{view})")
+    print(f"report: {Path(out) / 'report.md'} (and report.html, {pngs} PNG files{view})")
     print(verdict(r))
     return 0 if r["check"]["ok"] else 1
 
@@ -73,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("demo", help="couple a generated road-noise vehicle, compare with its exact assembly, "
                                      "write plots and a report")
     p.add_argument("--size", choices=["S", "M", "L"], default="S", help="dataset size (default S)")
-    p.add_argument("--out", default="fbsfast-demo", help="output folder (default ./fbsfast-demo)")
+    p.add_argument("--out", default=None, help=f"output folder (default ./{coupling_demo.DEFAULT_OUT}; with --tpa "
+                                                f"./{demo_tpa.DEFAULT_OUT})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noise", type=float, default=0.0, help="measurement-like noise level (default 0)")
     p.add_argument("--tolerance-db", type=float, default=3.0,

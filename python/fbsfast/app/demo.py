@@ -52,6 +52,8 @@ from . import view3d
 PAIRS = [("B/mic:reri:S", "A/ti_l:INP:+Z"), ("A/FRLI1:+X", "A/ti_l:INP:+RX")]
 PATH_OUTPUT = "B/mic:reri:S"
 PATH_INPUT = "A/ti_l:INP:+Z"
+#: the output folder of ``fbsfast demo`` (the TPA demo has its own, :data:`fbsfast.app.demo_tpa.DEFAULT_OUT`)
+DEFAULT_OUT = "fbsfast-demo"
 
 
 def db(x: np.ndarray) -> np.ndarray:
@@ -265,7 +267,7 @@ def truncation_rtol(noise: float, n_constraints: int) -> float:
     return float(noise) / np.sqrt(n_constraints)
 
 
-def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float = 0.0, plots: bool = True,
+def run(size: str = "S", out: Any = DEFAULT_OUT, seed: int = 0, noise: float = 0.0, plots: bool = True,
         progress: bool = True, tolerance_db: float = TOLERANCE_DB) -> dict:
     """Run the demo; returns the figures (errors, times, the conditioning
     steps with noise, the verdict) and writes the report.

@@ -52,8 +52,10 @@ from ..tpa import Validation
 from .demo import TOLERANCE_DB, html_table, print_rows, verdict
 
 __all__ = ["run", "print_table", "verdict", "band_edges", "level_db", "NOISELESS_DB", "TOLERANCE_DB", "MIC",
-           "N_BANDS", "N_CASES", "RANKING_BAND"]
+           "N_BANDS", "N_CASES", "RANKING_BAND", "DEFAULT_OUT"]
 
+#: the output folder of ``fbsfast demo --tpa``: its own, so that its report.md leaves the coupling demo's alone
+DEFAULT_OUT = "fbsfast-demo-tpa"
 #: the check without noise: the largest transfer error at the targets (dB, every line and target)
 NOISELESS_DB = 1e-6
 #: the cabin microphone: the target of the band RMS and of the path ranking
@@ -125,7 +127,7 @@ def _rms_row(pred: Any, exact: Any) -> dict[str, float]:
     return {"rms": p, "rms_exact": x, "error_db": float(20 * np.log10(p / x))}
 
 
-def run(size: str = "S", out: Any = "fbsfast-demo", seed: int = 0, noise: float = 0.0, plots: bool = True,
+def run(size: str = "S", out: Any = DEFAULT_OUT, seed: int = 0, noise: float = 0.0, plots: bool = True,
         progress: bool = True, tolerance_db: float = TOLERANCE_DB) -> dict:
     """Run the TPA demo; returns its figures and writes the report.
 

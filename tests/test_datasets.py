@@ -41,7 +41,7 @@ def test_the_components_are_reciprocal_and_the_microphone_too(S):
         d = np.abs(sq.data - sq.data.transpose(0, 2, 1)).max() / np.abs(sq.data).max()
         assert d < 1e-10
     # vibro-acoustic: p/F from body motion per volume velocity at the microphone
-    pF = vibroacoustic_from_volume_source(S.B_volume_source, normal="out_of_fluid")
+    pF = vibroacoustic_from_volume_source(S.B_volume_source)
     ref = S.B.sel(outputs=["mic:reri:S"])
     assert per_line(pF.sel(inputs=ref.inputs).data, ref.data) < 1e-10
 

@@ -167,15 +167,16 @@ def test_reciprocity_helpers(lat):
 
 
 def test_vibroacoustic_reciprocity_gives_pressure_per_force():
-    """p = cᵀ x (a quasi-static acoustic output): a volume displacement V at
-    the microphone loads the structure with f = c V, so x/V = H c and, by
-    reciprocity, p/F = cᵀ H; with Q = iω V, the helper's v/Q is p/F."""
+    """p = cᵀ x (a quasi-static acoustic output, c = −κ a): a volume displacement V at the microphone
+    raises the pressure by κV, which pushes on the structure with f = κ a V = −c V, so x/V = −H c and, by
+    reciprocity, p/F = cᵀ H = −(v/Q)ᵀ with Q = iω V. (This model used to load the structure with +cV,
+    unphysical, which hid the helper's sign error.)"""
     M, C, K = lattice(2, 3, seed=5)
     mck = MCKModel(M, K, C=C)
     H = mck.frf(FREQ).data
     c = np.linspace(0.5, 2.0, 6)
     w = 2 * np.pi * FREQ
-    x_per_Q = (H @ c)[:, :, None] / (1j * w)[:, None, None]
+    x_per_Q = -(H @ c)[:, :, None] / (1j * w)[:, None, None]
     meas = FRF(FREQ, x_per_Q, [f"{k + 1}:+X" for k in range(6)], ["mic:reri:S"])
     pF = vibroacoustic_from_volume_source(meas)
     assert pF.outputs == ("mic:reri:S",) and pF.inputs == meas.outputs
@@ -184,6 +185,50 @@ def test_vibroacoustic_reciprocity_gives_pressure_per_force():
     assert rel(acc.data, pF.data) < 1e-12
     with pytest.raises(ValueError, match="scalar labels"):
         vibroacoustic_from_volume_source(FRF(FREQ, x_per_Q, meas.outputs, ["mic:+X"]))
+
+
+@pytest.mark.parametrize("orientation", ["out_of_fluid", "into_fluid", "mixed"])
+def test_vibroacoustic_reciprocity_on_an_assembled_panel_cavity_model(orientation):
+    """Issue 31 E4: a panel (a lattice) closing a cavity, strongly coupled and solved exactly as one
+    system per line — ``Z x − a p = F`` (the pressure pushes the panel along ``a``) and
+    ``p = κ (V − aᵀx)`` (``V`` the source's volume, ``Q = iω V``). The pressure per force with the source
+    off and the panel's velocity per volume velocity with the forces off give p/F = −v/Q whichever way
+    the DoFs point (``a`` into or out of the fluid, or some of each): the helper's old default
+    (``normal="into_fluid"``) returned +v/Q, a relative error of 2.00."""
+    M, C, K = lattice(2, 3, seed=5)
+    n = M.shape[0]
+    kappa = 1.2 * 343.0**2 / 0.05                                  # ρc²/V of a 50-litre cavity [Pa/m³]
+    area = np.linspace(0.01, 0.03, n)                               # the DoFs' areas [m²]
+    sign = {"out_of_fluid": np.ones(n), "into_fluid": -np.ones(n), "mixed": (-1.0) ** np.arange(n)}[orientation]
+    a = sign * area                                                 # a DoF pointing into the fluid: −area
+    w = 2 * np.pi * FREQ
+    pF = np.empty((FREQ.size, 1, n), complex)
+    x_per_Q = np.empty((FREQ.size, n, 1), complex)
+    for k, wk in enumerate(w):
+        Z = K - wk**2 * M + 1j * wk * C
+        A = np.block([[Z, -a[:, None]], [kappa * a[None, :], np.ones((1, 1))]])
+        rhs = np.zeros((n + 1, n + 1), complex)
+        rhs[:n, :n] = np.eye(n)                                     # unit forces, no source
+        rhs[n, n] = kappa / (1j * wk)                               # a unit volume velocity, no force
+        sol = np.linalg.solve(A, rhs)
+        pF[k, 0] = sol[n, :n]
+        x_per_Q[k, :, 0] = sol[:n, n]
+    assert np.abs(pF).min() > 0                                     # the model couples: nothing vanishes
+    labels = [f"{k + 1}:+X" for k in range(n)]
+    got = vibroacoustic_from_volume_source(FRF(FREQ, x_per_Q, labels, ["mic:S"]))
+    assert got.outputs == ("mic:S",) and got.inputs == tuple(labels)
+    assert rel(got.data, pF) < 1e-12
+
+
+def test_the_retired_normal_option_says_why():
+    x = FRF(FREQ, np.ones((FREQ.size, 2, 1)), ["1:+X", "2:+X"], ["mic:S"])
+    with pytest.raises(ValueError, match=r"retired.*either orientation.*wrong sign"):
+        vibroacoustic_from_volume_source(x, normal="into_fluid")
+    with pytest.warns(DeprecationWarning, match=r"retired.*either orientation"):
+        old = vibroacoustic_from_volume_source(x, normal="out_of_fluid")
+    assert np.array_equal(old.data, vibroacoustic_from_volume_source(x).data)
+    with pytest.raises(ValueError, match="normal='inward'"):
+        vibroacoustic_from_volume_source(x, normal="inward")
 
 
 def test_bad_models_are_refused_clearly(lat):

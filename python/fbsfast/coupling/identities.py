@@ -10,15 +10,17 @@ two ways round measurements that cannot be made directly:
   is minus the transpose of the second — so the blocked (fixed) interface
   forces follow from a free-free test where the interface is excited;
 - **vibro-acoustic reciprocity** (eqs. 4.38–4.39): the pressure at a
-  microphone per force at a structural DoF equals the structural velocity
-  there per volume velocity of an acoustic source at the microphone,
-  ``p_j / F_i = v_i / Q_j`` (equivalently ``a_i / Q̇_j``, with the volume
-  acceleration ``Q̇``) — the road-noise validation set of Chapter 7 (tyre
-  patch force → cabin microphone) is measured this way, with a volume source
-  in the cabin. Two forms:
+  microphone per force at a structural DoF equals minus the structural
+  velocity there per volume velocity of an acoustic source at the
+  microphone, ``p_j / F_i = −v_i / Q_j`` (equivalently ``−a_i / Q̇_j``,
+  with the volume acceleration ``Q̇``) — the road-noise validation set of
+  Chapter 7 (tyre patch force → cabin microphone) is measured this way, with
+  a volume source in the cabin. Two forms:
 
-  - *free* (eq. 4.39 as :func:`vibroacoustic_from_volume_source` uses it):
-    ``p_j / F_i |_{Q=0} = v_i / Q_j |_{F=0}``;
+  - *free* (the free-structure counterpart of eq. 4.39,
+    :func:`vibroacoustic_from_volume_source`):
+    ``p_j / F_i |_{Q=0} = −v_i / Q_j |_{F=0}``, whichever way the DoF
+    points: reversing it reverses both ``F_i`` and ``v_i``;
   - *blocked* (eq. 4.39 as §7.4 uses it, :func:`vibroacoustic_blocked`):
     the force at a **blocked** structural DoF per volume velocity,
     ``F_i / Q_j |_{x_i=0} = −p_j / v_i |_{Q_j=0}`` — the force cells under a
@@ -31,6 +33,7 @@ two ways round measurements that cannot be made directly:
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -87,32 +90,50 @@ def _kinds(H: FRF, outputs: str) -> None:
 
 
 def vibroacoustic_from_volume_source(H_motion: FRF, source: str = "volume_velocity",
-                                     quantity: str = "receptance", normal: str = "into_fluid") -> FRF:
+                                     quantity: str = "receptance", normal: str | None = None) -> FRF:
     """Pressure-per-force FRFs from a reciprocal measurement with an acoustic
-    volume source (eqs. 4.38–4.39).
+    volume source (eqs. 4.38–4.39, free form).
 
     ``H_motion``: structural motion at DoFs ``i`` (outputs, any quantity)
     per source strength at microphones ``j`` (inputs, scalar labels
     ``NODE:S``), with ``source`` the strength's kind, ``"volume_velocity"``
     ``Q`` [m³/s] or ``"volume_acceleration"`` ``Q̇`` [m³/s²]. Returns
     ``p_j / F_i`` with the microphones as outputs and the structural DoFs as
-    inputs, using ``p_j / F_i = v_i / Q_j = a_i / Q̇_j`` for structural DoFs
-    pointing into the fluid (``normal="into_fluid"``), or with a minus sign
-    for DoFs pointing away from it (``"out_of_fluid"``). The FRF is a
-    pressure per force whatever the motion quantity was; ``quantity`` only
-    names what the package calls it (the pressure outputs are scalars, so
-    conversions leave them unchanged).
+    inputs, by
+
+    ``p_j / F_i |_{Q=0} = −v_i / Q_j |_{F=0} = −a_i / Q̇_j |_{F=0}``.
+
+    The sign: with the fluid's pressure ``p = κ (V − aᵀx)`` (``V`` the
+    source's volume, ``a`` the areas along the DoFs) and the force ``a p`` it
+    exerts on the structure, the coupled system ``(Z + κ a aᵀ) x = F + κ a V``
+    gives ``p/F = −κ aᵀ G`` and ``x/V = κ G a`` (``G`` symmetric): minus, for
+    either orientation of the DoFs (reversing a DoF reverses ``F_i``, ``x_i``
+    and ``a_i``). The FRF is a pressure per force whatever the motion quantity
+    was; ``quantity`` only names what the package calls it (the pressure
+    outputs are scalars, so conversions leave them unchanged).
+
+    ``normal`` is retired: it chose the sign from the DoFs' orientation to
+    the fluid, and its default ``"into_fluid"`` gave ``+v/Q``, the opposite
+    sign (a factor −1 on every FRF). ``"out_of_fluid"`` warns and gives the
+    (same) right answer; ``"into_fluid"`` is refused.
     """
-    if normal not in ("into_fluid", "out_of_fluid"):
-        raise ValueError(f"normal must be 'into_fluid' or 'out_of_fluid', got {normal!r}")
-    sign = 1.0 if normal == "into_fluid" else -1.0
+    if normal is not None:
+        why = ("vibroacoustic_from_volume_source: normal= is retired — reciprocity gives p/F = −v/Q for "
+               "either orientation of the structural DoFs (reversing a DoF reverses both F and v), so the "
+               "sign no longer depends on it")
+        if normal == "out_of_fluid":
+            warnings.warn(why + "; drop the argument (the result is unchanged)", DeprecationWarning, stacklevel=2)
+        elif normal == "into_fluid":
+            raise ValueError(why + "; normal='into_fluid' gave +v/Q, the wrong sign: drop the argument")
+        else:
+            raise ValueError(why + f"; got normal={normal!r}: drop the argument")
     if source not in ("volume_velocity", "volume_acceleration"):
         raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
     _kinds(H_motion, "structural motions")
     # velocity per volume velocity = acceleration per volume acceleration
     target = "mobility" if source == "volume_velocity" else "accelerance"
     per_source = H_motion.to(target).data
-    return FRF.from_validated(H_motion.freq, sign * per_source.transpose(0, 2, 1), H_motion.inputs,
+    return FRF.from_validated(H_motion.freq, -per_source.transpose(0, 2, 1), H_motion.inputs,
                               H_motion.outputs, quantity)
 
 

@@ -104,15 +104,23 @@ def test_report_numbers_are_recomputed_from_the_api(tmp_path, noise):
         assert np.isclose(b["validation_db"], np.max(np.abs(10 * np.log10(pv[sel].sum(0) / mv[sel].sum(0)))),
                           rtol=1e-6, atol=1e-9)
     assert sum(b["lines"] for b in r["bands"]) == ds.freq.size
-    # CSD form: S_ff from the run's CSD, S_tt = Y2 S_ff Y2ᴴ at the mic, its RMS √∫S df
+    # CSD form: S_ff from the run's CSD, S_tt = Y2 S_ff Y2ᴴ at the mic, its RMS √(Σ S Δf) — the rule of
+    # the spectra's RMS √(Σ mean |u|²), so that both forms give the same level (issue 31 E2)
     Fc = tpa.blocked_forces(ds.assembly(), orun.responses_csd, orun.interface, indicators=orun.indicators, **kw)
     y = orun.assembly2().couple([MIC], orun.interface).data
     s_tt = np.einsum("kij,kjl,kml->kim", y, Fc.values, y.conj())[:, 0, 0].real
-    rms = np.sqrt(np.trapezoid(s_tt, ds.freq))
-    rms_exact = np.sqrt(np.trapezoid(orun.targets_csd2.sel([MIC]).data[:, 0, 0].real, ds.freq))
+    df = ds.freq[1] - ds.freq[0]
+    rms = np.sqrt(s_tt.sum() * df)
+    rms_exact = np.sqrt(orun.targets_csd2.sel([MIC]).data[:, 0, 0].real.sum() * df)
     c = r["band_rms"]["csd"]
     assert np.isclose(c["rms"], rms) and np.isclose(c["rms_exact"], rms_exact)
     assert np.isclose(c["error_db"], 20 * np.log10(rms / rms_exact), atol=1e-9)
+    sp = r["band_rms"]["spectra"]
+    assert np.isclose(sp["rms_exact"], np.sqrt(np.mean(np.abs(orun.targets_exact2.sel([MIC]).data) ** 2,
+                                                       axis=2).sum()))
+    assert abs(20 * np.log10(sp["rms_exact"] / c["rms_exact"])) < 0.1       # the two forms agree
+    for b in (sp, c):                                                         # a car's cabin, in dB re 20 µPa
+        assert np.isclose(b["spl_exact_db"], 20 * np.log10(b["rms_exact"] / 20e-6)) and 60 <= b["spl_exact_db"] <= 90
     # path ranking at the mic on B′ over 20–500 Hz by connection: the power of each connection's DoFs
     m = (ds.freq >= 20) & (ds.freq <= 500)
     part = np.abs(y[:, 0, :, None] * F.values) ** 2                 # (lines, forces, cases)
@@ -131,6 +139,7 @@ def test_report_numbers_are_recomputed_from_the_api(tmp_path, noise):
     assert f"| transfer to B′ at the targets: median / max |dB| | {t['median_db']:.3e} / {t['max_db']:.3e} |" in md
     assert f"| {r['ranking'][0][0]} | {power[r['ranking'][0][0]] / total:.1%} |" in md
     assert r["check"]["tolerance"] in md
+    assert f"{c['rms']:.5g} / {c['rms_exact']:.5g} Pa ({c['spl_db']:.1f} / {c['spl_exact_db']:.1f} dB re 20 µPa)" in md
     for step in ("generate dataset", "identify in situ + validate", "transfer to B′", "plots"):
         assert f"{step} {r['timings'][step]:.3f} s" in md
     if noise == 0:

@@ -218,3 +218,28 @@ def test_bad_arguments_are_refused_by_name(ds, kwargs, name):
 def test_an_xl_dataset_is_refused(ds):
     with pytest.raises(ValueError, match="XL"):
         operating_run(dataclasses.replace(ds, size="XL"))
+
+
+def test_the_cabin_pressure_has_a_physical_level(ds):
+    """Issue 31 E2: under an ISO C road at 20 m/s the cabin was at 9,300 Pa RMS (173 dB re 20 µPa): the
+    body's rigid-body motion pumped the closed cavity. The air feels only the panels' deformation
+    (the pressure coefficients are orthogonal to every rigid-body motion of the body), and the level is
+    a car's, 60–90 dB re 20 µPa."""
+    mck = ds.models["B"]
+    labels, c = list(mck.dofs), ds.mic_coefficients
+    pos = {lab.split(":")[0]: ds.geometry.position(f"B/{lab.split(':')[0]}") for lab in labels}
+    for k in range(6):  # x, y, z translations; rotations about x, y, z through the body's origin
+        u = np.zeros(len(labels))
+        for n, lab in enumerate(labels):
+            node, d = lab.split(":")
+            e = np.eye(3)[k] if k < 3 else np.cross(np.eye(3)[k - 3], pos[node])
+            u[n] = e["XYZ".index(d[-1])]
+        assert abs(c @ u) <= 1e-10 * np.abs(c).sum() * max(1.0, np.abs(u).max()), k
+    run = ds.operating(n_cases=8, seed=0, road_class="C", speed=20.0)
+    mic = run.targets_csd2.sel(["B/mic:reri:S"])
+    p_rms = np.sqrt(np.sum(mic.auto()[:, 0].real) * (ds.freq[1] - ds.freq[0]))
+    spl = 20 * np.log10(p_rms / 20e-6)
+    assert 60 <= spl <= 90, (p_rms, spl)
+    # and the spectra of the run (random phases, 8 cases) give the same level as its expected CSD
+    spectra = np.sqrt(run.targets_exact2.sel(["B/mic:reri:S"]).auto()[:, 0].sum())
+    assert abs(20 * np.log10(spectra / p_rms)) < 0.1, (spectra, p_rms)

@@ -45,6 +45,7 @@ import numpy as np
 
 from .. import plots, tpa
 from .._core import __version__
+from ..data import dofs
 from ..data.operating import Operating
 from ..datasets import road_noise
 from ..io import atomic_path
@@ -114,17 +115,43 @@ def _transfer_errors(pred: Any, exact: Any, edges: np.ndarray) -> dict[str, Any]
             "band_db": band}
 
 
+#: the reference sound pressure of a sound pressure level (dB re 20 µPa)
+P_REF = 20e-6
+
+
+def spl_db(p_rms: Any) -> Any:
+    """Sound pressure level ``20 log10(p_rms / 20 µPa)`` [dB re 20 µPa]."""
+    return 20 * np.log10(np.asarray(p_rms) / P_REF)
+
+
 def _rms(op: Any) -> float:
-    """The RMS at the microphone over every line: ``√(∫ S df)`` of a CSD (per
-    Hz, :meth:`~fbsfast.data.operating.Operating.band_rms`), ``√(Σ mean |u|²)``
-    of line-amplitude spectra."""
+    """The RMS at the microphone over every line, by one rule for both forms:
+    the sum over the lines of the power per line — ``√(Σ mean |u|²)`` of
+    line-amplitude spectra (``√(G Δf)`` per line), ``√(Σ S Δf)`` of a CSD per
+    Hz (``E[U Uᴴ] = S Δf``). (:meth:`~fbsfast.data.operating.Operating.band_rms`
+    integrates by the trapezoid rule, which weights the first and last lines
+    by one half: on a spectrum with much of its power on its first line — the
+    body's bounce under the road's ``n⁻²`` PSD — it reads lower.)"""
     mic = op.sel([MIC])
-    return float(mic.band_rms()[0]) if mic.is_csd else float(np.sqrt(mic.auto()[:, 0].sum()))
+    power = mic.auto()[:, 0].real
+    if mic.is_csd:
+        power = power * _line_spacing(mic.freq)
+    return float(np.sqrt(power.sum()))
+
+
+def _line_spacing(freq: np.ndarray) -> np.ndarray:
+    """The width of each line's band (Δf per line; the midpoints' spacing on an uneven axis)."""
+    f = np.asarray(freq, dtype=float)
+    if f.size == 1:
+        return np.array([f[0]])
+    edges = np.concatenate([[f[0] - (f[1] - f[0]) / 2], (f[1:] + f[:-1]) / 2, [f[-1] + (f[-1] - f[-2]) / 2]])
+    return np.diff(edges)
 
 
 def _rms_row(pred: Any, exact: Any) -> dict[str, float]:
     p, x = _rms(pred), _rms(exact)
-    return {"rms": p, "rms_exact": x, "error_db": float(20 * np.log10(p / x))}
+    return {"rms": p, "rms_exact": x, "error_db": float(20 * np.log10(p / x)), "spl_db": float(spl_db(p)),
+            "spl_exact_db": float(spl_db(x))}
 
 
 def run(size: str = "S", out: Any = DEFAULT_OUT, seed: int = 0, noise: float = 0.0, plots: bool = True,
@@ -311,6 +338,22 @@ def _check(r: dict) -> dict:
     return {"ok": bool(ok), "tolerance": tol, "text": text}
 
 
+def _spectra(freq: Any, curves: dict, *, channel: str, reference: Any, path: Path, psd: bool = False,
+             **kw: Any) -> None:
+    """:func:`fbsfast.plots.spectra_figure`, a pressure (a scalar channel) as a sound pressure level in
+    dB re 20 µPa (re (20 µPa)²/Hz for a PSD) rather than re 1 Pa."""
+    import matplotlib.pyplot as plt
+
+    scalar = dofs.parse(channel, "channel").is_scalar
+    k = 1.0 / P_REF**2 if scalar else 1.0
+    fig = plots.spectra_figure(freq, {n: np.asarray(c) * k for n, c in curves.items()}, channel=channel,
+                               reference=np.asarray(reference) * k, psd=psd, **kw)
+    if scalar:
+        fig.axes[0].set_ylabel(f"{channel} SPL [dB re {'(20 µPa)²/Hz' if psd else '20 µPa'}]")
+    plots.save(fig, path)
+    plt.close(fig)
+
+
 def _plots(out: Path, F: Any, exact_forces: Any, pred: Any, orun: Any, St: Any, r: dict) -> list[str]:
 
     files = []
@@ -329,12 +372,12 @@ def _plots(out: Path, F: Any, exact_forces: Any, pred: Any, orun: Any, St: Any, 
     for i, target in enumerate(pred.channels[:2]):
         name = "tpa_target_" + target.split("/")[1].replace(":", "_").replace("+", "") + ".png"
         curves = {"predicted on B′ from the in-situ blocked forces": pred.auto()[:, i]}
-        plots.spectra_figure(pred.freq, curves, channel=target, quantity=exact.quantity, reference=exact.auto()[:, i],
-                             reference_label="exact (A + B′)", title=f"{target} on the modified body B′: "
-                             f"mean power over {r['n_cases']} cases", path=put(name), close=True)
-    plots.spectra_figure(St.freq, {"S_tt from S_ff (CSD form)": St.auto()[:, 0]}, channel=MIC, quantity="mixed",
-                         reference=orun.targets_csd2.sel([MIC]).auto()[:, 0], reference_label="exact CSD (A + B′)",
-                         psd=True, title=f"{MIC} on B′: auto-spectrum", path=put("tpa_mic_csd.png"), close=True)
+        _spectra(pred.freq, curves, channel=target, quantity=exact.quantity, reference=exact.auto()[:, i],
+                 reference_label="exact (A + B′)", title=f"{target} on the modified body B′: "
+                 f"mean power over {r['n_cases']} cases", path=put(name))
+    _spectra(St.freq, {"S_tt from S_ff (CSD form)": St.auto()[:, 0]}, channel=MIC, quantity="mixed",
+             reference=orun.targets_csd2.sel([MIC]).auto()[:, 0], reference_label="exact CSD (A + B′)",
+             psd=True, title=f"{MIC} on B′: auto-spectrum", path=put("tpa_mic_csd.png"))
     plots.ranking_figure([(n, s) for n, s, _, _ in r["ranking"]], rms=[v for _, _, v, _ in r["ranking"]],
                          target=MIC, quantity="mixed", band=r["ranking_band"],
                          title=f"path ranking at {MIC} on B′ by connection (identified blocked forces)",
@@ -370,8 +413,9 @@ def figure_rows(r: dict) -> list[list[str]]:
                      f"{p['transfer_median_db']:.3e} / {p['transfer_max_db']:.3e}"])
     for k, what in (("spectra", "spectra"), ("csd", "CSD form")):
         b = r["band_rms"][k]
-        rows.append([f"band RMS at the mic ({what}): predicted / exact, error dB",
-                     f"{b['rms']:.5g} / {b['rms_exact']:.5g} Pa, {b['error_db']:.2e}"])
+        rows.append([f"RMS at the mic ({what}): predicted / exact, error dB",
+                     f"{b['rms']:.5g} / {b['rms_exact']:.5g} Pa ({b['spl_db']:.1f} / {b['spl_exact_db']:.1f} dB re "
+                     f"20 µPa), {b['error_db']:.2e}"])
     return rows
 
 

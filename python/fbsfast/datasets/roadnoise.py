@@ -12,10 +12,13 @@ Substructure **B** is the trim body: a curved shell-like lattice of masses
 with three DoFs per node (in-plane and out-of-plane springs), dense in modes
 (a membrane-like spectrum whose modal density grows with frequency), with
 proportional damping, and a closed cavity: the pressure at the microphone
-``mic:reri:S`` follows the panels' volume change, ``p = −κ aᵀ x`` (weak
-coupling: the air's stiffness on the panels is neglected) — and B's FRFs
-respect vibro-acoustic reciprocity (eqs. 4.38–4.39): with the body's ``+Z``
-pointing out of the cabin, ``p/F = −v/Q`` (see
+``mic:reri:S`` follows the volume change of the panels' deformation,
+``p = −κ aᵀ (x − x_rigid)`` with ``κ = ρc²/V`` of a 2.8 m³ cabin (the body's
+rigid-body motion changes no volume; weak coupling: the air's stiffness on
+the panels is neglected): an ISO C road at 20 m/s gives about 70 dB re
+20 µPa at the microphone — and B's FRFs
+respect vibro-acoustic reciprocity (eqs. 4.38–4.39): ``p/F = −v/Q``, for
+either orientation of the body's DoFs (see
 :attr:`RoadNoise.B_volume_source`). Its FRFs come from the sparse direct
 solve (eq. 4.40, Rust).
 
@@ -240,17 +243,25 @@ def _body(nx: int, ny: int, rng: np.random.Generator):
                     ids_u = [b.index[f"BODY{i}_{j}:{d}"] for d in DIRS]
                     ids_v = [b.index[f"BODY{a}_{c}:{d}"] for d in DIRS]
                     b.spring(np.eye(3), np.eye(3), ids_u, ids_v, _rod(pos[a, c] - pos[i, j], k_ax, k_sh))
-    # closed cavity: the panels' out-of-plane motion changes the air volume, so the pressure at the
-    # microphone is p = −κ aᵀx (κ = ρc²/V). Weak coupling: the air's stiffness on the panels is
+    # closed cavity: the panels' out-of-plane deformation changes the air volume, so the pressure at the
+    # microphone is p = −κ aᵀ(x − x_rigid) (κ = ρc²/V). Weak coupling: the air's stiffness on the panels is
     # neglected (a large cabin), which keeps K sparse; B is still reciprocal, with the source of
     # volume V loading the panels with κ a V.
     M, K = b.matrices()
     n = len(b.labels)
     kappa = 1.2 * 343.0**2 / 2.8  # ρc²/V of a 2.8 m³ cabin [Pa/m³]
-    c_mic = np.zeros(n)
+    a = np.zeros(n)  # the panels' area per node, on their out-of-plane DoF
+    Phi = np.zeros((n, 6))  # the body's rigid-body motions (u, θ) at every node
     for i in range(nx):
         for j in range(ny):
-            c_mic[b.index[f"BODY{i}_{j}:+Z"]] = -kappa * dx * dy * (1 + 0.3 * np.cos(3.0 * i / nx + 2.0 * j / ny))
+            a[b.index[f"BODY{i}_{j}:+Z"]] = dx * dy * (1 + 0.3 * np.cos(3.0 * i / nx + 2.0 * j / ny))
+            Phi[[b.index[f"BODY{i}_{j}:{d}"] for d in DIRS]] = _rigid_point(pos[i, j])
+    # the cabin's rigid-body motion changes no volume (the rest of the cabin moves with the panels): the
+    # air feels the panels' motion relative to the body's rigid-body motion, x − Φ (ΦᵀMΦ)⁻¹ ΦᵀM x (the
+    # inertia-relief projector), so p = −κ aᵀ(x − …) and c is orthogonal to every rigid-body motion
+    m = M.diagonal()
+    a -= m * (Phi @ np.linalg.solve(Phi.T @ (m[:, None] * Phi), Phi.T @ a))
+    c_mic = -kappa * a
     return M, K, b.labels, c_mic, pos
 
 

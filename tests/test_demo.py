@@ -9,7 +9,7 @@ import numpy as np
 
 from fbsfast.coupling import conditioning
 from fbsfast.datasets import road_noise
-from fbsfast.app.demo import FLOOR_STEP, TOLERANCE_DB, level_error_db, run
+from fbsfast.app.demo import DEFAULT_CHAIN, FLOOR_STEP, SMOOTHED_STEP, TOLERANCE_DB, level_error_db, run
 
 
 def errors(Y, exact, freq, tol=TOLERANCE_DB):
@@ -48,8 +48,8 @@ def test_noisy_table_recomputed_from_the_exact_answer(tmp_path):
     sym = ds.assembly(sym_subs["A"], sym_subs["B"]).couple(ds.compared_outputs, ds.compared_inputs).data
     floor = ds.assembly(floor_subs["A"], floor_subs["B"]).couple(ds.compared_outputs, ds.compared_inputs).data
     names = [s["step"] for s in r["steps"]]
-    assert names[:3] == ["raw", "symmetrised", "+ PCA smoothing"] and names[3].startswith("+ truncation rtol=")
-    assert names[4].startswith("symmetrised + truncation")
+    assert names[:2] == ["raw", "symmetrised"] and names[2].startswith(f"{DEFAULT_CHAIN} rtol=")
+    assert names[3] == SMOOTHED_STEP and names[4].startswith(f"{SMOOTHED_STEP} + truncation rtol=")
     expected = {"raw": errors(raw, exact, f), "symmetrised": errors(sym, exact, f),
                 FLOOR_STEP: errors(floor, exact, f)}
     for name in names[2:]:                                   # smoothed/truncated: their FRFs against the exact answer
@@ -63,8 +63,8 @@ def test_noisy_table_recomputed_from_the_exact_answer(tmp_path):
         assert np.isclose(s["max_rel"], rel) and np.isclose(s["within"], within)
         # the report's row shows these numbers
         assert f"| {s['step']} | {mx:.2f} | {p95:.3f} | {med:.3f} | {within:.1%} | {rel:.2e} |" in md
-    # the verdict follows the stated tolerance, on the thesis' full conditioning
-    final = expected[names[3]][0]
+    # the verdict follows the stated tolerance, on the default chain (symmetrised and truncated)
+    final = expected[names[2]][0]
     assert r["check"]["ok"] == (final <= TOLERANCE_DB)
     assert f"<= {TOLERANCE_DB:g} dB" in r["check"]["tolerance"] and r["check"]["tolerance"] in md
     if not r["check"]["ok"]:
@@ -72,6 +72,12 @@ def test_noisy_table_recomputed_from_the_exact_answer(tmp_path):
         assert f"{expected[FLOOR_STEP][0]:.1f} dB" in r["check"]["text"]     # the floor is what it reports
     # the noise is there: the raw step differs from the exact answer by more than rounding, the floor less
     assert expected["raw"][4] > 1e-3 and expected[FLOOR_STEP][1] < expected["raw"][1]
+    # issue 31 E3: the default chain helps on this data — it was worse than doing nothing (PCA smoothing
+    # in the chain: on M a worst error of 79 dB against 36.8 dB raw, a final 95th percentile of 1.80 dB
+    # against 1.46 dB); its worst error and its 95th percentile are no worse than the raw coupling's
+    chain = expected[names[2]]
+    assert chain[0] <= expected["raw"][0] and chain[1] <= expected["raw"][1], (chain, expected["raw"])
+    assert r["check"]["text"].startswith("after conditioning") or f"({DEFAULT_CHAIN})" in r["check"]["text"]
 
 
 def test_level_error_ignores_an_antiresonance():

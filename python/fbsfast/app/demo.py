@@ -11,10 +11,14 @@ view and a Markdown / HTML report in the output folder.
 
 With ``noise > 0`` the demo tells Chapter 4's story: the noisy FRFs are
 coupled as measured, then after symmetrisation of the interface blocks
-(eqs. 4.30–4.33), PCA smoothing of them (eqs. 4.26–4.29, the rank per band
-set by the noise level) and a truncation of the interface matrix's
-pseudo-inverse at the noise level (§4.1, eq. 4.25); the truncation alone
-on the symmetrised FRFs is shown too. Every step is compared with the
+(eqs. 4.30–4.33), then — the default chain, the step the verdict judges —
+with the interface matrix's pseudo-inverse truncated at the noise level
+(§4.1, eq. 4.25). PCA smoothing of the interface blocks (eqs. 4.26–4.29,
+the rank per band set by the noise level) is shown beside it, with and
+without the truncation, but is not in the default chain: on this vehicle's
+dense, nearly full-rank blocks the components it drops hold the bushings'
+flexibility as much as noise, and it makes the answer worse than the raw
+coupling (§4.2.2.3). Every step is compared with the
 exact answer and with the **noise floor**: the coupling of the noisy FRFs
 with their interface blocks replaced by the exact (noiseless) ones — what a
 perfect conditioning of the interface could reach, since the noise on the
@@ -120,8 +124,8 @@ def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, 
         plots.frf_figure(f, curves, quantity=Yc.quantity, output=o, input=i, reference=ds.exact.data[:, a, b],
                          reference_label="exact assembly", path=out / name, close=True, std=std)
         files.append(name)
-    plots.singular_values_figure(f, diag.singular_values, rtol=rtol, path=out / "interface_singular_values.png",
-                                 close=True)
+    plots.singular_values_figure(f, diag.singular_values, rtol=rtol, unit_label=interface_unit(ds.assembly()),
+                                 path=out / "interface_singular_values.png", close=True)
     files.append("interface_singular_values.png")
     plots.path_figure(pc.ranking, band=(float(f[0]), float(f[-1])), output=pc.output, input=PATH_INPUT,
                       quantity=Yc.quantity, path=out / "path_contributions.png", close=True)
@@ -151,6 +155,15 @@ def _plots(out: Path, ds: Any, Yc: Any, diag: Any, pc: Any, rtol: float | None, 
     except ImportError as e:  # plotly is the optional extra plot3d
         print(f"fbsfast demo: no 3-D view ({e})")
     return files
+
+
+def interface_unit(asm: Any) -> str:
+    """The unit of the interface matrix ``Cc = Bu Y Bfᵀ + Γ`` (receptances between the interface DoFs):
+    one unit (``m/N``) where every pair is translational, else the units it mixes, named — a singular
+    value of a matrix of mixed units (m/N, rad/N, m/(N·m), rad/(N·m)) has no single unit."""
+    labels = [x for c in asm.connections for x in c.a_dofs]
+    units = sorted({plots.unit("receptance", o, i) for o in labels for i in labels})
+    return units[0] if len(units) == 1 else "mixed units: " + ", ".join(units)
 
 
 def _err_db(Y: np.ndarray, exact: np.ndarray) -> np.ndarray:
@@ -319,14 +332,16 @@ def run(size: str = "S", out: Any = DEFAULT_OUT, seed: int = 0, noise: float = 0
         As, Bs, _ = conditioned(ds, smooth_noise=None, bands=bands)
         symmetrised = ds.assembly(As, Bs)
         coupled["symmetrised"] = symmetrised.couple(outs, ins)
+        # the default chain: symmetrisation and the truncation at the noise level. PCA smoothing is shown
+        # beside it, not applied: on this vehicle it drops signal (the bushings' flexibility, below the
+        # noise of the rigid-body part at the lowest lines) and makes the answer worse than the raw coupling
+        coupled[f"{DEFAULT_CHAIN} rtol={rtol:.2g}"] = symmetrised.couple(outs, ins, rtol=rtol)
         Am, Bm, cond_info = conditioned(ds, smooth_noise=noise, bands=bands)
         smoothed = ds.assembly(Am, Bm)
-        coupled["+ PCA smoothing"] = smoothed.couple(outs, ins)
-        coupled[f"+ truncation rtol={rtol:.2g}"] = smoothed.couple(outs, ins, rtol=rtol)
-        coupled[f"symmetrised + truncation (no smoothing) rtol={rtol:.2g}"] = symmetrised.couple(outs, ins,
-                                                                                               rtol=rtol)
+        coupled[SMOOTHED_STEP] = smoothed.couple(outs, ins)
+        coupled[f"{SMOOTHED_STEP} + truncation rtol={rtol:.2g}"] = smoothed.couple(outs, ins, rtol=rtol)
         cond_info["bands"] = f"{bands} bands of {BAND_LINES} lines"
-        final_asm = smoothed
+        final_asm = symmetrised
     step(names[2])
     diag = final_asm.diagnostics()
     advice = diag.advice(threshold=rtol, rtol=rtol) if rtol is not None else None
@@ -368,12 +383,16 @@ def run(size: str = "S", out: Any = DEFAULT_OUT, seed: int = 0, noise: float = 0
 
 #: the noise floor's row in the table
 FLOOR_STEP = "noise floor (interface blocks exact)"
+#: the default conditioning chain with noise, the step the verdict judges (its row adds the rtol)
+DEFAULT_CHAIN = "symmetrised + truncation"
+#: PCA smoothing after the symmetrisation: a row for comparison, not in the default chain
+SMOOTHED_STEP = "symmetrised + PCA smoothing (not default)"
 
 
 def final_step(steps: list[dict]) -> dict:
-    """The step the verdict judges: the thesis' full conditioning
-    (symmetrised, smoothed and truncated)."""
-    return next(st for st in steps if st["step"].startswith("+ truncation"))
+    """The step the verdict judges: the default chain (symmetrised and
+    truncated at the noise level; no PCA smoothing)."""
+    return next(st for st in steps if st["step"].startswith(DEFAULT_CHAIN + " rtol="))
 
 
 def _check(ds: Any, coupled: dict, steps: list[dict], floor: dict | None, diag: Any, advice: Any, noise: float,
@@ -401,13 +420,13 @@ def _check(ds: Any, coupled: dict, steps: list[dict], floor: dict | None, diag: 
     n_trunc = int(np.count_nonzero(advice.kept < advice.size)) if advice is not None else 0
     by = {st["step"]: st for st in steps}
     sym = by["symmetrised"]
-    smo = by["+ PCA smoothing"]
-    trunc_only = next(st for st in steps if st["step"].startswith("symmetrised + truncation"))
+    smo = by[SMOOTHED_STEP]
+    smo_trunc = next(st for st in steps if st["step"].startswith(SMOOTHED_STEP + " + truncation"))
     lines = [
-        f"the worst level error after conditioning is {final['max_db']:.1f} dB > {tolerance_db:g} dB "
-        f"({Y.outputs[a]} / {Y.inputs[b]} at {ds.freq[k]:.2f} Hz); {final['within']:.1%} of the lines are within "
-        f"the tolerance (raw {raw['within']:.1%}), the 95th percentile is {final['p95_db']:.2f} dB "
-        f"(raw {raw['p95_db']:.2f} dB).",
+        f"the worst level error after conditioning ({DEFAULT_CHAIN}) is {final['max_db']:.1f} dB > "
+        f"{tolerance_db:g} dB ({Y.outputs[a]} / {Y.inputs[b]} at {ds.freq[k]:.2f} Hz; raw {raw['max_db']:.1f} dB); "
+        f"{final['within']:.1%} of the lines are within the tolerance (raw {raw['within']:.1%}), the 95th "
+        f"percentile is {final['p95_db']:.2f} dB (raw {raw['p95_db']:.2f} dB).",
         f"Why: the noise floor — the noisy FRFs coupled with exact interface blocks, the best any conditioning "
         f"of the interface can do — already reaches {floor['max_db']:.1f} dB (at {floor['worst_freq']:.2f} Hz) with "
         f"{floor['within']:.1%} of the lines within the tolerance (a reference, not a bound on single lines): "
@@ -419,14 +438,15 @@ def _check(ds: Any, coupled: dict, steps: list[dict], floor: dict | None, diag: 
         f"interface matrix Cc = Bu Y Bf^T + Γ is {ratio[0]:.1e} (median {np.median(ratio):.1e} over the band), its "
         f"small singular values are the bushings' flexibility Γ, physics below the noise of the rigid-body part.",
         f"Step by step: symmetrisation (eqs. 4.30–4.33): 95th percentile "
-        f"{raw['p95_db']:.2f} → {sym['p95_db']:.2f} dB, {raw['within']:.1%} → {sym['within']:.1%} of the lines. "
-        f"PCA smoothing (eqs. 4.26–4.29) of the square interface blocks gives {smo['p95_db']:.2f} dB "
-        f"({smo['within']:.1%}): within a band of {BAND_LINES} lines those blocks are of (nearly) full rank — "
-        f"the body's dense modes and the residuals of the others — so a component dropped is signal as "
-        f"much as noise (the thesis, §4.2.2.3: smoothing helps little without explicit modal behaviour). "
-        f"The truncation at rtol = {rtol:.2g} (the noise level over √m; {n_flag} lines flagged, singular values "
-        f"dropped on {n_trunc}) gives {final['p95_db']:.2f} dB after smoothing and {trunc_only['p95_db']:.2f} dB "
-        f"({trunc_only['within']:.1%}, worst {trunc_only['max_db']:.1f} dB) on the symmetrised FRFs alone.",
+        f"{raw['p95_db']:.2f} → {sym['p95_db']:.2f} dB, {raw['within']:.1%} → {sym['within']:.1%} of the lines; "
+        f"the truncation at rtol = {rtol:.2g} (the noise level over √m; {n_flag} lines flagged, singular values "
+        f"dropped on {n_trunc}) then gives {final['p95_db']:.2f} dB, worst {final['max_db']:.1f} dB. "
+        f"PCA smoothing (eqs. 4.26–4.29, the rank per band above the noise) is not in the default chain: it "
+        f"gives {smo['p95_db']:.2f} dB, worst {smo['max_db']:.1f} dB ({smo_trunc['p95_db']:.2f} dB, worst "
+        f"{smo_trunc['max_db']:.1f} dB with the truncation) — within a band of {BAND_LINES} lines the interface "
+        f"blocks are of (nearly) full rank, the body's dense modes and the residuals of the others, and the "
+        f"components under the noise hold the bushings' flexibility, so a component dropped is signal as much as "
+        f"noise (the thesis, §4.2.2.3: smoothing helps little without explicit modal behaviour).",
         "What to do: lower the noise on the FRFs (more averages, better coherence), above all at the lowest "
         "lines and on the transfer FRFs to the outputs (no conditioning of the interface removes it there); "
         "measure the interface FRFs reciprocally so the symmetrisation has something to average; smooth only "

@@ -13,7 +13,7 @@ With ``noise > 0`` the demo tells Chapter 4's story: the noisy FRFs are
 coupled as measured, then after symmetrisation of the interface blocks
 (eqs. 4.30–4.33), then — the default chain, the step the verdict judges —
 with the interface matrix's pseudo-inverse truncated at the noise level
-(§4.1, eq. 4.25). PCA smoothing of the interface blocks (eqs. 4.26–4.29,
+(§4.2.1, eq. 4.25). PCA smoothing of the interface blocks (eqs. 4.26–4.29,
 the rank per band set by the noise level) is shown beside it, with and
 without the truncation, but is not in the default chain: on this vehicle's
 dense, nearly full-rank blocks the components it drops hold the bushings'

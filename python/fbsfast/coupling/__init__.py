@@ -15,7 +15,8 @@ the LM-FBS kernel on arrays, and the studies built on one coupled model.
 - :mod:`.conditioning` — symmetrisation, smoothing, reciprocity, CMIF
   (eqs. 4.26–4.39); :mod:`.diagnosis` — the interface problem's singular
   values and truncation advice;
-- :mod:`.vpt` — the virtual point transformation (§4.4);
+- :mod:`.vpt` — the virtual point transformation (van der Seijs et al., COMPDYN 2013; it gives the 6 × 6
+  point FRFs §4.4 asks for);
 - :mod:`.identities` — transmissibility and vibro-acoustic reciprocity
   identities; :mod:`.correlation` — MAC, mode pairs, target functions (Ch. 5).
 """

@@ -1,5 +1,6 @@
 """Virtual point transformation (VPT): rotational DoFs from translational
-sensors and impacts (§4.4, eq. 4.56).
+sensors and impacts (van der Seijs et al., COMPDYN 2013; not in the thesis, whose §4.4 asks for the 6 × 6
+point FRFs of eq. 4.56 that it gives).
 
 Rotations cannot be measured directly, yet dropping them loses up to 75 % of
 an interface's 6 × 6 FRF block (eq. 4.56) and spoils the coupling. The VPT

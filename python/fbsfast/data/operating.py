@@ -1,6 +1,6 @@
 """Operating data: labelled response spectra and cross-spectral densities.
 
-Component TPA (Ch. 7's hybrid procedure, :mod:`fbsfast.tpa`) starts from
+Component TPA (:mod:`fbsfast.tpa`; van der Seijs et al., MSSP 2016) starts from
 what a vehicle does in operation, not from FRFs. :class:`Operating` holds it
 per frequency line, with the same channel labels as :class:`~fbsfast.FRF`:
 

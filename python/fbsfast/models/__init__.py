@@ -5,7 +5,7 @@
 - :mod:`.damping` — damping models; :mod:`.residual` — compensation of
   truncated modes (eqs. 4.44–4.55);
 - :mod:`.connectors` — rigid joints, springs, bushings and mounts (eq. 4.57);
-- :mod:`.cms` — fictitious-mass modal coupling and Craig–Bampton (Ch. 2.5);
+- :mod:`.cms` — fictitious-mass modal coupling and Craig–Bampton (Craig & Bampton 1968, cited in §2.7.1);
 - :mod:`.road` — random road input (ISO 8608);
 - :mod:`.examples` — small built-in models with exact coupled answers
   (chains, lattices, beams, frames): their names are re-exported here, so

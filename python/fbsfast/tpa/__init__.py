@@ -1,5 +1,7 @@
 """Component TPA: blocked forces from operating data, on-board validation,
-and transfer to a new receiver (the hybrid procedure of Chapter 7).
+and transfer to a new receiver (the blocked-force framework of van der
+Seijs, de Klerk and Rixen, MSSP 68–69, 2016; not the thesis, whose Chapter 7
+is FBS coupling with reciprocal validation).
 
 A vibrating source (tyre + suspension + its bushings) is characterised by
 the **blocked forces** ``f_bl`` at its interface with the receiver: the

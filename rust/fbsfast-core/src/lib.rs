@@ -15,7 +15,7 @@
 //! - [`linalg`]: batched `svd`, `pinv` and the kernel `x Cc⁺ y` (eq. 4.12);
 //! - [`constraint`]: signed Boolean / dense `B` as gathers;
 //! - [`coupling`]: LM-FBS `Y − Y Bfᵀ (Bu Y Bfᵀ + K⁻¹)⁺ Bu Y` (eqs. 4.1–4.6);
-//! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points, §4.4);
+//! - [`transform`]: constant `L · Y[rows, cols] · R` per line (virtual points; §4.4's 6 × 6 point FRFs);
 //! - [`vpt`]: rigid interface displacement modes of a virtual point (nalgebra);
 //! - [`sweep`]: variant sweeps over connectors and adjoints for sensitivities;
 //! - [`montecarlo`]: Monte Carlo of a coupled FRF under random FRF errors (confidence bands);

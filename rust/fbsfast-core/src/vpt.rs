@@ -1,4 +1,5 @@
-//! Rigid interface displacement modes of a virtual point (§4.4, eq. 4.56).
+//! Rigid interface displacement modes of a virtual point (van der Seijs et al. 2013;
+//! the 6 × 6 point FRFs of §4.4, eq. 4.56).
 //!
 //! A virtual point (VP) is an origin `o` and a right-handed orthonormal frame
 //! (the rows of `A` are its x, y, z axes in global coordinates). Under a

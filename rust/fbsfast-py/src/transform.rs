@@ -1,4 +1,4 @@
-//! Binding of the constant-transformation kernel (virtual points, §4.4).
+//! Binding of the constant-transformation kernel (virtual points; §4.4's 6 × 6 point FRFs).
 
 use crate::convert::{indices, mat, run_detached, stack};
 use fbsfast_core::c64;

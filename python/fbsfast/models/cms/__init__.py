@@ -8,9 +8,10 @@
   links; the coupled modes and FRFs, and their sensitivities to link
   stiffness, loss factor, damper and mass and to component natural
   frequencies, from one LU per line;
-- :mod:`~fbsfast.models.cms.craig_bampton` — Craig–Bampton reduction (Ch. 2.5):
-  boundary DoFs plus fixed-interface modes, the reduced model's FRFs usable
-  in :class:`~fbsfast.Assembly`.
+- :mod:`~fbsfast.models.cms.craig_bampton` — Craig–Bampton reduction (Craig &
+  Bampton 1968; the thesis cites it in §2.7.1): boundary DoFs plus
+  fixed-interface modes, the reduced model's FRFs usable in
+  :class:`~fbsfast.Assembly`.
 """
 
 from .components import Component, fictitious_mass_matrix

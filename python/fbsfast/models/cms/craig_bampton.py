@@ -1,4 +1,5 @@
-"""Craig–Bampton reduction of a discrete model (Ch. 2.5; Craig & Bampton 1968).
+"""Craig–Bampton reduction of a discrete model (Craig & Bampton 1968; cited in §2.7.1, with the
+constraint modes of §2.2.3 and the normal modes of §2.2.1).
 
 The DoFs are split into the boundary ``b`` (the interface DoFs, kept as
 physical coordinates) and the interior ``i``. The interior motion is the

@@ -29,7 +29,8 @@ import numpy as np
 
 from ..data.bands import band_integral, band_rms
 
-__all__ = ["ISO8608", "iso8608", "track_inputs", "track_frf", "RoadResponse", "road_response"]
+__all__ = ["ISO8608", "iso8608", "track_inputs", "track_frf", "RoadResponse", "road_response", "contact_mass",
+           "INPUT_MASS_RTOL"]
 
 #: ISO 8608 classes: geometric mean ``G_d(n₀)`` [m³] at ``n₀ = 0.1`` cycles/m
 ISO8608 = {c: 16e-6 * 4.0**i for i, c in enumerate("ABCDEFGH")}
@@ -128,8 +129,55 @@ class RoadResponse:
         return sorted(rows, key=lambda t: -t[1])
 
 
+#: how closely a given ``input_mass`` must equal the model's mass on a contact DoF (relative)
+INPUT_MASS_RTOL = 1e-9
+
+
+def contact_mass(system: Any, contacts: Sequence[str], input_mass: float | None = None) -> float:
+    """The large mass that imposes the road motion at the ``contacts``
+    (``"component/NODE:DIR"``): read from the model where ``system`` has
+    components with matrices (a :class:`~fbsfast.models.cms.ModalCoupling`),
+    the same on every contact; ``input_mass`` given: checked against it
+    (within :data:`INPUT_MASS_RTOL`), or the mass to use where the model
+    does not expose its masses. ``ValueError`` naming the DoF otherwise."""
+
+    if input_mass is not None:
+        try:
+            given = float(input_mass)
+        except (TypeError, ValueError):
+            raise ValueError(f"input_mass must be a mass > 0 kg, got {input_mass!r}") from None
+        if not (np.isfinite(given) and given > 0):
+            raise ValueError(f"input_mass must be a mass > 0 kg, got {input_mass!r}")
+    components = getattr(system, "components", None)
+    if not isinstance(components, Mapping):
+        if input_mass is None:
+            raise ValueError(f"input_mass: {type(system).__name__} does not expose the masses of its contact DoFs; "
+                             f"pass input_mass= (the large mass on {contacts[0]!r} in the model)")
+        return given
+    masses = {}
+    for lab in contacts:
+        owner, _, node = lab.partition("/")
+        comp = components.get(owner)
+        if comp is None or not node:
+            raise ValueError(f"tracks: contact DoF {lab!r} names no component (components: {', '.join(components)})")
+        i = int(comp.model.index([node], f"contact DoF of {owner!r}")[0][0])
+        M = comp.model.M
+        masses[lab] = float(np.real(M[i, i]))
+    first = contacts[0]
+    ref = given if input_mass is not None else masses[first]
+    for lab, m in masses.items():
+        if not abs(m - ref) <= INPUT_MASS_RTOL * abs(ref):
+            what = (f"input_mass={given:g} kg" if input_mass is not None else f"the mass on {first!r}, {ref:g} kg,")
+            raise ValueError(f"{what} is not the mass on the contact DoF {lab!r} in the model ({m:g} kg): the "
+                             f"road's acceleration is imposed by that mass, so the results would be rescaled by "
+                             f"{ref / m:.3g}" + ("; drop input_mass= to read it from the model"
+                                                 if input_mass is not None else ""))
+    return ref
+
+
 def road_response(system: Any, freq: Any, outputs: Sequence[str], tracks: Mapping[str, tuple[str, str | None]],
-                  road_psd: Any, *, delay: float = 0.0, input_mass: float = 1.0, parameters: Sequence[str] = (),
+                  road_psd: Any, *, delay: float = 0.0, input_mass: float | None = None,
+                  parameters: Sequence[str] = (),
                   quantity: str = "accelerance", band: tuple[float, float] | None = None,
                   threads: int | None = None) -> RoadResponse:
     """PSD and RMS of ``outputs`` on a random road, and their sensitivities.
@@ -137,9 +185,14 @@ def road_response(system: Any, freq: Any, outputs: Sequence[str], tracks: Mappin
     ``system``: a :class:`fbsfast.models.cms.ModalCoupling` (or anything with its
     ``sensitivity(freq, outputs, inputs, parameters, quantity)``);
     ``tracks``: ``{"left": (front_dof, rear_dof), …}`` — the wheels'
-    contact DoFs, where a large mass ``input_mass`` imposes the road motion
-    (the force ``input_mass · a`` gives the acceleration ``a``: eq. 22 with
-    the paper's ``10⁶`` t masses); ``road_psd``: the tracks' input CSD
+    contact DoFs, where a large mass imposes the road motion (the force
+    ``input_mass · a`` gives the acceleration ``a``: eq. 22 with the paper's
+    ``10⁶`` t masses). ``input_mass`` is read from the model (the mass on
+    each contact DoF of a :class:`~fbsfast.models.cms.ModalCoupling`'s
+    components; they must be equal); given, it must equal the model's, or a
+    ``ValueError`` names the DoF — a different value would rescale every
+    result silently. A ``system`` that does not expose its masses needs
+    ``input_mass``. ``road_psd``: the tracks' input CSD
     ``(n_lines, s, s)`` (:func:`track_inputs`) or one PSD ``(n_lines,)``
     for independent tracks; ``quantity`` of the response per unit input
     acceleration (``"accelerance"``: the output acceleration). ``band``:
@@ -161,11 +214,10 @@ def road_response(system: Any, freq: Any, outputs: Sequence[str], tracks: Mappin
     if S.shape != (f.size, len(names), len(names)):
         raise ValueError(f"road_psd has shape {np.shape(road_psd)}, expected ({f.size},) or "
                          f"({f.size}, {len(names)}, {len(names)}) for {len(names)} tracks")
-    if not np.isfinite(input_mass) or input_mass <= 0:
-        raise ValueError(f"input_mass must be > 0 kg, got {input_mass!r}")
+    mass = contact_mass(system, inputs, input_mass)
     H, dH = system.sensitivity(f, outputs, inputs, list(parameters), quantity, threads=threads)
     # per unit acceleration at the contact: the response to the enforcing force input_mass · a
-    to_acc = float(input_mass)
+    to_acc = mass
     s = len(names)
     rear_idx = list(range(s, 2 * s)) if all(has_rear) else None
     Ht = track_frf(H.data * to_acc, f, range(s), rear_idx, delay)

@@ -11,6 +11,7 @@ from fbsfast.identities import (
     blocked_force_transmissibility,
     displacement_transmissibility,
     fixed_force_from_free_transmissibility,
+    vibroacoustic_blocked,
     vibroacoustic_from_volume_source,
 )
 
@@ -164,6 +165,30 @@ def test_reciprocity_helpers(lat):
     react = Z[:, jj][:, :, rr] @ np.linalg.inv(Z[:, rr][:, :, rr])
     ii = [rr.index(k) for k in (0, 4, 8)]
     assert rel(TF.data, react[:, :, ii]) < 1e-9
+
+
+def test_transmissibilities_are_ratios_that_to_refuses(lat):
+    """Issue 31 E6: force/force and pressure/motion ratios were tagged "receptance", so ``.to("mobility")``
+    multiplied their outputs by iω without a word. They are "ratio" FRFs now, which ``.to()`` refuses."""
+    M, C, K = lat
+    H = MCKModel(M, K, C=C).frf(FREQ)
+    i, j = ["1:+X", "5:+X", "9:+X"], ["4:+X", "8:+X"]
+    Tx = displacement_transmissibility(H.to("mobility"), i, j)
+    assert rel(Tx.data, displacement_transmissibility(H, i, j).data) < 1e-10   # v/v = x/x
+    blocked = FRF(FREQ, np.ones((FREQ.size, 2, 1)), ["s1:+Z", "s2:+Z"], ["mic:S"])
+    ratios = [Tx, blocked_force_transmissibility(H, j, i), fixed_force_from_free_transmissibility(Tx),
+              vibroacoustic_blocked(blocked)]
+    for T in ratios:
+        assert T.quantity == "ratio"
+        for q in ("receptance", "mobility", "accelerance"):
+            with pytest.raises(ValueError, match="cannot convert a ratio"):
+                T.to(q)
+    assert FRF(FREQ, Tx.data, Tx.outputs, Tx.inputs, "ratio").quantity == "ratio"
+    with pytest.raises(ValueError, match=r"quantity must be one of \['accelerance', 'mobility', 'receptance', "
+                                         r"'ratio'\], got 'transmissibility'"):
+        FRF(FREQ, Tx.data, Tx.outputs, Tx.inputs, "transmissibility")
+    with pytest.raises(ValueError, match=r"quantity must be one of"):
+        H.to("ratio")
 
 
 def test_vibroacoustic_reciprocity_gives_pressure_per_force():

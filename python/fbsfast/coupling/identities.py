@@ -39,7 +39,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..data import dofs
-from ..data.frf import FRF
+from ..data.frf import FRF, RATIO
 from ..linalg import kernel
 
 __all__ = [
@@ -54,29 +54,32 @@ __all__ = [
 
 def displacement_transmissibility(H: FRF, responses: Sequence[str], driven: Sequence[str]) -> FRF:
     """``T_x = H[i, j] H[j, j]⁺``: the motion at ``responses`` (i) per unit
-    motion imposed at ``driven`` (j), the other DoFs free (eq. 4.36)."""
+    motion imposed at ``driven`` (j), the other DoFs free (eq. 4.36); quantity
+    ``"ratio"`` (a motion per motion: ``.to()`` refuses it)."""
     Hij = H.sel(responses, driven)
     Hjj = H.sel(driven, driven)
     q = len(Hjj.inputs)
     T = kernel(Hij.data, Hjj.data, np.eye(q, dtype=complex))
-    return FRF.from_validated(H.freq, T, Hij.outputs, Hjj.inputs, H.quantity)
+    return FRF.from_validated(H.freq, T, Hij.outputs, Hjj.inputs, RATIO)  # motion per motion
 
 
 def blocked_force_transmissibility(H: FRF, fixed: Sequence[str], loaded: Sequence[str]) -> FRF:
     """``T_F = −H[j, j]⁺ H[j, i]``: the reaction forces at the ``fixed`` DoFs
-    (j) per unit force at ``loaded`` (i) (eq. 4.35)."""
+    (j) per unit force at ``loaded`` (i) (eq. 4.35); quantity ``"ratio"`` (a
+    force per force: ``.to()`` refuses it)."""
     Hjj = H.sel(fixed, fixed)
     Hji = H.sel(fixed, loaded)
     q = len(Hjj.outputs)
     T = -kernel(np.eye(q, dtype=complex), Hjj.data, Hji.data)
-    return FRF.from_validated(H.freq, T, Hjj.outputs, Hji.inputs, "receptance")
+    return FRF.from_validated(H.freq, T, Hjj.outputs, Hji.inputs, RATIO)  # force per force
 
 
 def fixed_force_from_free_transmissibility(T_x: FRF) -> FRF:
     """The fixed-interface force transmissibility from the free displacement
     transmissibility of a reciprocal structure (eq. 4.37): ``T_F = −T_xᵀ``,
-    outputs the (fixed) driven DoFs, inputs the (loaded) response DoFs."""
-    return FRF.from_validated(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, "receptance")
+    outputs the (fixed) driven DoFs, inputs the (loaded) response DoFs;
+    quantity ``"ratio"``."""
+    return FRF.from_validated(T_x.freq, -T_x.data.transpose(0, 2, 1), T_x.inputs, T_x.outputs, RATIO)
 
 
 def _kinds(H: FRF, outputs: str) -> None:
@@ -161,8 +164,8 @@ def vibroacoustic_blocked(F_per_source: FRF, source: str = "volume_velocity", mo
     ``x_i``, ``"velocity"`` or ``"acceleration"``) at ``i``: outputs the
     acoustic points, inputs the structural DoFs — the vibro-acoustic FRFs
     of a motion-driven road model (the tyre-patch displacement → cabin
-    pressure of §7.4). The data are pressures per motion (not a receptance);
-    the FRF's ``quantity`` is left ``"receptance"``.
+    pressure of §7.4). The data are pressures per motion (not a motion per
+    force): the FRF's ``quantity`` is ``"ratio"``, which ``.to()`` refuses.
     """
     if source not in ("volume_velocity", "volume_acceleration"):
         raise ValueError(f"source must be 'volume_velocity' or 'volume_acceleration', got {source!r}")
@@ -183,7 +186,7 @@ def vibroacoustic_blocked(F_per_source: FRF, source: str = "volume_velocity", mo
     if not np.all(np.isfinite(p)):
         raise ValueError(f"pressure per {motion} is undefined at 0 Hz (a line at 0 Hz with motion={motion!r})")
     return FRF.from_validated(F_per_source.freq, np.ascontiguousarray(p.transpose(0, 2, 1)), F_per_source.inputs,
-                              F_per_source.outputs, "receptance")
+                              F_per_source.outputs, RATIO)
 
 
 def acoustic_reciprocal(P_per_Q: FRF) -> FRF:

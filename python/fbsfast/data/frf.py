@@ -20,6 +20,10 @@ from ._arrays import as_array, index_view
 
 #: quantity -> power of (iω) relative to receptance
 QUANTITIES = {"receptance": 0, "mobility": 1, "accelerance": 2}
+#: the quantity of a ratio that is no motion per force — a transmissibility (force/force,
+#: motion/motion) or a pressure per motion: held and selected like any FRF, but never converted
+#: (:meth:`FRF.to` refuses it: (iω)^k on its outputs would be wrong) nor coupled
+RATIO = "ratio"
 
 
 class FRF:
@@ -36,7 +40,9 @@ class FRF:
     outputs, inputs : sequence of str
         DoF labels ``NODE:DIR`` (``-DIR`` for a reversed sensor/excitation,
         ``NODE:S`` for a scalar); unique.
-    quantity : {"receptance", "mobility", "accelerance"}
+    quantity : {"receptance", "mobility", "accelerance", "ratio"}
+        ``"ratio"`` (:data:`RATIO`): a transmissibility or a pressure per
+        motion, which :meth:`to` refuses to convert.
     layout : {"auto", "pyfbs", "sdynpy"}
         Which axis holds the lines; ``"auto"`` decides from the shapes and
         refuses when they are ambiguous.
@@ -71,8 +77,8 @@ class FRF:
             raise ValueError(f"freq must be a non-empty 1-D array of frequencies in Hz, got shape {f.shape}")
         if not np.all(np.isfinite(f)) or f[0] < 0 or np.any(np.diff(f) <= 0):
             raise ValueError("freq must be finite, non-negative and strictly increasing")
-        if quantity not in QUANTITIES:
-            raise ValueError(f"quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
+        if quantity not in QUANTITIES and quantity != RATIO:
+            raise ValueError(f"quantity must be one of {sorted(QUANTITIES) + [RATIO]}, got {quantity!r}")
         outs, osign = dofs.canonical(outputs, "output")
         ins, isign = dofs.canonical(inputs, "input")
         if not outs or not ins:
@@ -252,6 +258,10 @@ class FRF:
         """Convert between receptance, mobility and accelerance: each step
         multiplies motion outputs by ``iω``; scalar outputs (``NODE:S``, e.g.
         a pressure per force) are unchanged."""
+        if self.quantity == RATIO:
+            raise ValueError(f"cannot convert a ratio to {quantity!r}: this FRF is a transmissibility or a "
+                             f"pressure per motion (quantity 'ratio'), not a motion per force, so (iω)^k does "
+                             f"not apply to it")
         if quantity not in QUANTITIES:
             raise ValueError(f"quantity must be one of {sorted(QUANTITIES)}, got {quantity!r}")
         k = QUANTITIES[quantity] - QUANTITIES[self.quantity]

@@ -9,7 +9,8 @@ import numpy as np
 
 from fbsfast.coupling import conditioning
 from fbsfast.datasets import road_noise
-from fbsfast.app.demo import DEFAULT_CHAIN, FLOOR_STEP, SMOOTHED_STEP, TOLERANCE_DB, level_error_db, run
+from fbsfast.app.demo import (DEFAULT_CHAIN, FLOOR_STEP, SMOOTHED_STEP, TOLERANCE_DB, interface_unit, level_error_db,
+                              run)
 
 
 def errors(Y, exact, freq, tol=TOLERANCE_DB):
@@ -78,6 +79,20 @@ def test_noisy_table_recomputed_from_the_exact_answer(tmp_path):
     chain = expected[names[2]]
     assert chain[0] <= expected["raw"][0] and chain[1] <= expected["raw"][1], (chain, expected["raw"])
     assert r["check"]["text"].startswith("after conditioning") or f"({DEFAULT_CHAIN})" in r["check"]["text"]
+
+
+def test_the_singular_values_unit_fits_the_interface_dofs():
+    """Issue 31 E2: the interface matrix's singular values were labelled m/N whatever the DoFs; a matrix
+    mixing translations and rotations has no single unit, and the axis says which it mixes."""
+    from types import SimpleNamespace
+
+    def asm(*dofs):
+        return SimpleNamespace(connections=[SimpleNamespace(a_dofs=list(dofs))])
+
+    assert interface_unit(road_noise("S").assembly()) == "m/N"
+    assert interface_unit(asm("A/1:+X", "A/1:+Z")) == "m/N"
+    assert interface_unit(asm("A/1:+RX", "A/1:+RY")) == "rad/(N·m)"
+    assert interface_unit(asm("A/1:+X", "A/1:+RX")) == "mixed units: m/(N·m), m/N, rad/(N·m), rad/N"
 
 
 def test_level_error_ignores_an_antiresonance():

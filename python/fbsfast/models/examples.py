@@ -409,7 +409,8 @@ class Vehicle:
     ``interfaces`` (name → interface DoFs), the suspension ``links`` as
     ``(name, a, b, stiffness, damper, mass)``, the wheels' contact DoFs per
     track ``tracks`` (``{"left": (front, rear), "right": …}``, with large
-    masses ``input_mass`` that impose the road motion), the ``seat`` output
+    masses ``input_mass`` that impose the road motion — the mass
+    :func:`fbsfast.models.road.road_response` reads from the model), the ``seat`` output
     and the ``wheelbase`` [m]."""
 
     components: dict

@@ -38,7 +38,8 @@ Cases
      with B written to HDF5 (complex64) chunk by chunk, coupled with
      ``Assembly.couple_to_hdf5`` reading B a chunk at a time; the peers
      cannot hold it (the table says why); the error against the exact model
- 11  virtual point transformation (§4.4) of a measured body: 4 virtual points
+ 11  virtual point transformation (van der Seijs et al. 2013; the point FRFs of §4.4) of a measured body:
+     4 virtual points
      of triaxial sensors and impacts, 200 outputs and 2 inputs passed
      through, vs pyFBS's dense ``Tu @ Y @ Tf`` and hand numpy
  12  connector sweep on road-noise M: 1000 bushing stiffness variants in one

@@ -1,4 +1,4 @@
-"""Case 11: the virtual point transformation (§4.4) of a measured body."""
+"""Case 11: the virtual point transformation (van der Seijs et al. 2013; the point FRFs of §4.4) of a measured body."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from harness import (
 
 
 def run(bench: Bench) -> CaseResult:
-    """Virtual point transformation of a measured body (§4.4): a few
+    """Virtual point transformation of a measured body (van der Seijs et al. 2013; the point FRFs of §4.4): a few
     instrumented interfaces among many passed-through channels."""
     from scipy.linalg import block_diag
 

@@ -7,6 +7,9 @@ weight makers give the expected arrays, bad input is named."""
 
 from __future__ import annotations
 
+import re
+import warnings
+
 import numpy as np
 import pytest
 
@@ -476,3 +479,50 @@ def test_inputs_are_not_modified():
     keep = (H.copy(), u.copy(), w.copy())
     tpa.identify_forces(FRF(freq, H, outs, ins), Operating(freq, u, outs).to_csd(), weights=w)
     assert np.array_equal(H, keep[0]) and np.array_equal(u, keep[1]) and np.array_equal(w, keep[2])
+
+
+# --------------------------------------------------------------------------- issue 31 C1
+def test_complex_weights_and_coherence_are_refused_naming_the_argument():
+    """Issue 31 C1: a complex array was cast to its real part (weights 0 for
+    ``1j``) with only a ComplexWarning; every maker refuses it by name."""
+    f, lab = [1.0, 2.0, 3.0], ["a:+X", "b:+X"]
+    cases = [
+        ("values", lambda: LineWeights(f, lab, np.ones((3, 2)) * 1j)),
+        ("coherence", lambda: weighting.from_coherence(np.full((3, 2), 0.5 + 0.1j), f, lab)),
+        ("variance", lambda: weighting.from_variance(np.ones((3, 2)) * (1 + 1j), f, lab)),
+        ("value", lambda: weighting.constant(np.array([1.0, 2j]), f, lab)),
+        ("value['a:+X']", lambda: weighting.constant({"a:+X": 1j}, f, lab)),
+        ("func(f)", lambda: weighting.from_callable(lambda x: x * 1j, f, lab)),
+        ("weights", lambda: weighting.for_channels(np.ones((3, 2)) * 1j, lab, n_lines=3)),
+        ("freq", lambda: LineWeights(np.array(f) * 1j, lab, np.ones((3, 2)))),
+        ("the factor", lambda: LineWeights(f, lab, np.ones((3, 2))) * 2j),
+        ("min_coherence", lambda: weighting.from_coherence(np.full((3, 2), 0.5), f, lab, min_coherence=0.1j)),
+    ]
+    for name, call in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")          # no ComplexWarning on the way either
+            with pytest.raises(ValueError, match=re.escape(name)):
+                call()
+    # a complex array whose imaginary parts are all 0 is its real part
+    w = LineWeights(f, lab, np.ones((3, 2)) + 0j)
+    assert w.values.dtype == float and np.all(w.values == 1.0)
+
+
+def test_a_variance_whose_inverse_overflows_is_an_exact_channel():
+    """Issue 31 C1: ``from_variance(1e-320)`` said "weights … inf is not
+    finite"; such a variance claims an exact channel like 0: refused naming
+    the variance (line, channel), or capped by ``min_variance``."""
+    f, lab = [1.0, 2.0, 3.0], ["a:+X", "b:+X"]
+    v = np.ones((3, 2))
+    v[1, 1] = 1e-320
+    with pytest.raises(ValueError, match=r"variance: line 1 \(2 Hz\), channel 'b:\+X'.*min_variance"):
+        weighting.from_variance(v, f, lab)
+    w = weighting.from_variance(v, f, lab, min_variance=1e-300)
+    assert w.values[1, 1] == 1.0 / 1e-300 and np.all(np.isfinite(w.values))
+    with pytest.raises(ValueError, match="min_variance"):
+        weighting.from_variance(v, f, lab, min_variance=1e-320)
+    # the smallest variance with a finite weight is accepted as it is
+    v[1, 1] = weighting.MIN_VARIANCE
+    assert np.isfinite(weighting.from_variance(v, f, lab).values).all()
+    with pytest.raises(ValueError, match="n_averages"):
+        weighting.from_coherence(np.full((3, 2), 0.5), f, lab, n_averages=10**400)

@@ -44,6 +44,45 @@ __all__ = ["LineWeights", "from_coherence", "from_variance", "from_callable", "c
 MAX_COHERENCE = 0.999
 #: how far a coherence may exceed 1 by rounding before it is refused
 COHERENCE_SLACK = 1e-9
+#: the smallest variance whose weight ``1/σ²`` is finite (a smaller one claims an exact channel, like 0)
+MIN_VARIANCE = float(np.nextafter(1.0 / np.finfo(float).max, 1.0))
+#: more averages than this overflow the weights of :func:`from_coherence` (far beyond any measurement)
+_MAX_AVERAGES = 10**300
+
+
+def _real(values: Any, what: str) -> np.ndarray:
+    """``values`` as a new float array: complex numbers (a non-zero imaginary
+    part: numpy would keep the real part with only a ``ComplexWarning``) and
+    anything that is not a number are a ``ValueError`` naming ``what``. A
+    complex array whose imaginary parts are all 0 is read as its real part."""
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be real numbers, got {type(values).__name__}") from None
+    if np.iscomplexobj(a):
+        bad = a.imag != 0
+        if bad.any():
+            idx = tuple(int(i) for i in np.argwhere(bad)[0]) if a.ndim else ()
+            raise ValueError(f"{what} must be real numbers, got the complex value {complex(a[idx])!r}"
+                             + (f" at index {idx}" if idx else ""))
+        a = a.real
+    if a.dtype == np.bool_ or not (np.issubdtype(a.dtype, np.number) or a.dtype == object):
+        raise ValueError(f"{what} must be real numbers, got dtype {a.dtype}")
+    try:
+        return np.array(a, dtype=float)
+    except (TypeError, ValueError):   # an object array holding complex numbers or strings
+        raise ValueError(f"{what} must be real numbers") from None
+
+
+def _real_scalar(value: Any, what: str) -> float:
+    """A real finite number, else a ``ValueError`` naming ``what``."""
+    try:
+        a = _real(value, what)
+    except ValueError:
+        a = np.array(np.nan)
+    if a.ndim != 0 or not np.isfinite(a):
+        raise ValueError(f"{what} must be a finite real number, got {value!r}")
+    return float(a)
 
 
 def _first_bad(values: np.ndarray, bad: np.ndarray) -> tuple[int, int]:
@@ -98,7 +137,7 @@ class LineWeights:
     __array_priority__ = 10.0
 
     def __init__(self, freq: Any, labels: Sequence[str], values: Any):
-        f = np.array(freq, dtype=float).reshape(-1) if np.ndim(freq) <= 1 else None
+        f = _real(freq, "freq").reshape(-1) if np.ndim(freq) <= 1 else None
         if f is None or f.size == 0:
             raise ValueError(f"freq must be a non-empty 1-D array of lines, got shape {np.shape(freq)}")
         if not np.all(np.isfinite(f)) or np.any(np.diff(f) <= 0):
@@ -106,10 +145,7 @@ class LineWeights:
         if isinstance(labels, str):
             raise ValueError(f"labels must be a sequence of channel labels, got the string {labels!r}")
         canon, _signs = dofs.canonical(list(labels), "weight label")
-        try:
-            v = np.array(values, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("values must be real numbers (n_lines, n_channels)") from None
+        v = _real(values, "values")
         if v.shape != (f.size, len(canon)):
             raise ValueError(f"values must be (n_lines, n_channels) = ({f.size}, {len(canon)}), got {v.shape}")
         _check_values(v, f, canon, "weights")
@@ -175,7 +211,7 @@ class LineWeights:
                 raise ValueError("weights on different frequency lines cannot be multiplied")
             other = other.sel(self._labels).values
         else:
-            other = np.asarray(other, dtype=float)
+            other = _real(other, "the factor")
             if other.ndim != 0:
                 raise ValueError("LineWeights multiply by LineWeights or by a number")
         return LineWeights(self._freq, self._labels, self._values * other)
@@ -185,12 +221,9 @@ class LineWeights:
 
 # ------------------------------------------------------------------ makers
 def _stack(values: Any, freq: Any, labels: Sequence[str], what: str) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    f = np.asarray(freq, dtype=float).reshape(-1)
+    f = _real(freq, "freq").reshape(-1)
     canon, _ = dofs.canonical(list(labels), "weight label")
-    try:
-        v = np.array(values, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be real numbers (n_lines, n_channels)") from None
+    v = _real(values, what)
     if v.shape != (f.size, len(canon)):
         raise ValueError(f"{what} must be (n_lines, n_channels) = ({f.size}, {len(canon)}), got {v.shape}")
     bad = np.isnan(v)
@@ -229,6 +262,8 @@ def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averag
         bad ``min_coherence``/``max_coherence``/``n_averages``.
     """
     f, g, canon = _stack(coherence, freq, labels, "coherence")
+    min_coherence = _real_scalar(min_coherence, "min_coherence")
+    max_coherence = _real_scalar(max_coherence, "max_coherence")
     if not (0.0 <= min_coherence < 1.0):
         raise ValueError(f"min_coherence must be in [0, 1), got {min_coherence!r}")
     if not (min_coherence <= max_coherence < 1.0) or max_coherence <= 0:
@@ -241,7 +276,9 @@ def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averag
     if n_averages is not None:
         if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) or n_averages < 1:
             raise ValueError(f"n_averages must be a positive integer, got {n_averages!r}")
-        scale = 2.0 * n_averages
+        scale = 2.0 * float(min(n_averages, _MAX_AVERAGES))
+        if n_averages > _MAX_AVERAGES or not np.isfinite(scale * max_coherence / (1.0 - max_coherence)):
+            raise ValueError("n_averages is too large: the weights 2 n_d γ²/(1 − γ²) overflow")
     gc = np.minimum(g, max_coherence)
     w = scale * gc / (1.0 - gc)
     w[g < min_coherence] = 0.0
@@ -263,13 +300,19 @@ def from_variance(variance: Any, freq: Any, labels: Sequence[str], *,
     min_variance : float, optional
         A zero variance claims an exact channel and an infinite weight: it is
         refused unless ``min_variance > 0`` is given, which caps every weight
-        at ``1/min_variance`` (variances below it are raised to it).
+        at ``1/min_variance`` (variances below it are raised to it). A
+        variance so small that ``1/σ²`` overflows (below about ``5.6e-309``,
+        :data:`MIN_VARIANCE`) makes the same claim — an exact channel — and
+        is treated like 0: refused without ``min_variance``, capped with it.
+        The weights are therefore always finite.
 
     Raises
     ------
     ValueError
-        A negative or NaN variance, or a zero one without ``min_variance``
-        (naming line and channel).
+        A complex, negative or NaN variance, a zero one (or one below
+        :data:`MIN_VARIANCE`) without ``min_variance``, naming line and
+        channel; a ``min_variance`` that is not a real number in
+        ``[MIN_VARIANCE, inf)``.
     """
     f, s, canon = _stack(variance, freq, labels, "variance")
     bad = s < 0
@@ -277,16 +320,18 @@ def from_variance(variance: Any, freq: Any, labels: Sequence[str], *,
         k, c = _first_bad(s, bad)
         raise ValueError(f"variance: {_where(f, canon, k, c)}: {float(s[k, c]):g} is negative")
     if min_variance is not None:
-        if not np.isfinite(min_variance) or min_variance <= 0:
-            raise ValueError(f"min_variance must be a finite number > 0, got {min_variance!r}")
-        s = np.maximum(s, min_variance)
-    bad = s == 0
+        mv = _real_scalar(min_variance, "min_variance")
+        if not mv >= MIN_VARIANCE:
+            raise ValueError(f"min_variance must be a finite number >= {MIN_VARIANCE:.3g} (its inverse, the "
+                             f"largest weight, finite), got {min_variance!r}")
+        s = np.maximum(s, mv)
+    bad = s < MIN_VARIANCE
     if bad.any():
         k, c = _first_bad(s, bad)
-        raise ValueError(f"variance: {_where(f, canon, k, c)}: a zero variance gives an infinite weight; give "
-                         "min_variance= to cap the weights at 1/min_variance")
-    with np.errstate(divide="ignore"):
-        w = 1.0 / s
+        what = "a zero variance" if s[k, c] == 0 else f"the variance {float(s[k, c]):g} (its inverse overflows)"
+        raise ValueError(f"variance: {_where(f, canon, k, c)}: {what} gives an infinite weight (an exact "
+                         "channel); give min_variance= to cap the weights at 1/min_variance")
+    w = 1.0 / s
     return LineWeights(f, canon, w)
 
 
@@ -312,7 +357,7 @@ def from_callable(func: Callable[..., Any], freq: Any, labels: Sequence[str]) ->
     """
     if not callable(func):
         raise ValueError(f"func must be callable, got {type(func).__name__}")
-    f = np.asarray(freq, dtype=float).reshape(-1)
+    f = _real(freq, "freq").reshape(-1)
     canon, _ = dofs.canonical(list(labels), "weight label")
     n, m = f.size, len(canon)
     try:
@@ -324,7 +369,7 @@ def from_callable(func: Callable[..., Any], freq: Any, labels: Sequence[str]) ->
     if per_label:
         cols = []
         for lab in canon:
-            r = np.asarray(func(f.copy(), lab), dtype=float)
+            r = _real(func(f.copy(), lab), f"func(f, {lab!r})")
             if r.ndim == 0:
                 r = np.full(n, float(r))
             if r.shape != (n,):
@@ -332,7 +377,7 @@ def from_callable(func: Callable[..., Any], freq: Any, labels: Sequence[str]) ->
             cols.append(r)
         w = np.stack(cols, axis=1) if cols else np.zeros((n, 0))
     else:
-        r = np.asarray(func(f.copy()), dtype=float)
+        r = _real(func(f.copy()), "func(f)")
         if r.ndim == 0:
             w = np.full((n, m), float(r))
         elif r.shape == (n,) or r.shape == (n, 1):
@@ -349,7 +394,7 @@ def constant(value: Any, freq: Any, labels: Sequence[str]) -> LineWeights:
     """The same weights on every line: one number, one per channel
     ``(n_channels,)``, or a ``label -> weight`` mapping (channels not in it
     weigh 1)."""
-    f = np.asarray(freq, dtype=float).reshape(-1)
+    f = _real(freq, "freq").reshape(-1)
     canon, _ = dofs.canonical(list(labels), "weight label")
     row = _static_row(value, canon, "value")
     return LineWeights(f, canon, np.broadcast_to(row, (f.size, len(canon))))
@@ -358,12 +403,12 @@ def constant(value: Any, freq: Any, labels: Sequence[str]) -> LineWeights:
 def _static_row(value: Any, labels: Sequence[str], what: str) -> np.ndarray:
     m = len(labels)
     if isinstance(value, Mapping):
-        canon = {dofs.parse(k, f"{what} label").label: float(v) for k, v in value.items()}
+        canon = {dofs.parse(k, f"{what} label").label: _real_scalar(v, f"{what}[{k!r}]") for k, v in value.items()}
         unknown = [k for k in canon if k not in labels]
         if unknown:
             raise ValueError(f"{what}: no channel {unknown[0]!r}{dofs.closest(unknown[0], list(labels))}")
         return np.array([canon.get(x, 1.0) for x in labels])
-    a = np.asarray(value, dtype=float)
+    a = _real(value, what)
     if a.ndim == 0:
         return np.full(m, float(a))
     if a.shape != (m,):
@@ -386,7 +431,7 @@ def for_channels(weights: Any, labels: Sequence[str], *, freq: Any = None, n_lin
     """
     if weights is None:
         return None
-    f = None if freq is None else np.asarray(freq, dtype=float).reshape(-1)
+    f = None if freq is None else _real(freq, "freq").reshape(-1)
     nl = f.size if f is not None else n_lines
     if isinstance(weights, LineWeights):
         missing = [x for x in (dofs.parse(lab, "channel").label for lab in labels) if x not in weights.labels]
@@ -402,10 +447,7 @@ def for_channels(weights: Any, labels: Sequence[str], *, freq: Any = None, n_lin
             raise ValueError(f"{what}: {w.n_lines} lines of weights for {nl} lines of data")
         return w.values
     if not isinstance(weights, Mapping) and np.ndim(weights) == 2:
-        try:
-            a = np.array(weights, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{what} must be real numbers") from None
+        a = _real(weights, what)
         if a.shape[1] != len(labels) or (nl is not None and a.shape[0] != nl):
             raise ValueError(f"{what} must be (n_lines, n_channels) = ({nl if nl is not None else 'n_lines'}, "
                              f"{len(labels)}), got {a.shape}")

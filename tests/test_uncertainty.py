@@ -13,6 +13,7 @@ import fbsfast
 from fbsfast import models
 from fbsfast import uncertainty as U
 from fbsfast.coupling import paths
+from conftest import rel_err
 from fbsfast.datasets import road_noise
 
 OUTS = ["B/mic:reri:S", "A/FRLI1:+X"]
@@ -394,7 +395,7 @@ def test_bad_gain_input_is_named(ds):
     nf, no, ni = B.data.shape
     with pytest.raises(ValueError, match=rf"output_gain has shape \(3,\); it must be \({no},\) or \({nf}, {no}\)"):
         U.FRFUncertainty.gain(B, outputs=[0.01, 0.02, 0.03])
-    with pytest.raises(ValueError, match=r"input_gain must be finite and >= 0; it is -0.1 at \(line, channel\) \(0, 2\)"):
+    with pytest.raises(ValueError, match=r"input_gain is negative \(-0.1\) at channel \(2,\)"):
         U.FRFUncertainty.relative(B, 0.01, input_gain=np.where(np.arange(ni) == 2, -0.1, 0.01))
     with pytest.raises(ValueError, match="give frf= with output_gain"):
         U.FRFUncertainty(np.ones(B.data.shape), output_gain=np.ones(no))
@@ -748,3 +749,99 @@ def test_sweeps_and_monte_carlo_read_the_problem_in_place(ds, monkeypatch):
     tm = tiny.mean.data if hasattr(tiny.mean, "data") else tiny.mean
     assert np.allclose(tm, nominal, rtol=1e-9, atol=1e-12 * np.abs(nominal).max())
     assert np.array_equal(np.asarray(C), np.asarray(asm.blocks(OUTS, INS)[0]))   # the problem unchanged
+
+
+# ------------------------------------------------------------------ issue 31 C2
+def _chain_at(scale, n_lines=12):
+    tc = models.two_chains(n_lines=n_lines)
+    la = [f"{k}:+X" for k in range(tc.Y_A.shape[1])]
+    lb = [f"{k}:+X" for k in range(tc.Y_B.shape[1])]
+    asm = (fbsfast.Assembly().add("A", tc.Y_A * scale, outputs=la, inputs=la, freq=tc.freq)
+           .add("B", tc.Y_B * scale, outputs=lb, inputs=lb, freq=tc.freq))
+    return asm.connect("A", [la[-1]], "B", [lb[0]])
+
+
+def test_bad_arguments_of_the_entry_points_are_value_errors_naming_them():
+    """Issue 31 C2: ``relative(B, 1e300)`` passed and ``propagate`` raised
+    OverflowError; ``response_variance=np.inf`` gave "forces is not finite",
+    ``=1j`` a TypeError."""
+    rng = np.random.default_rng(0)
+    f = np.arange(1, 9) * 10.0
+    H = rng.standard_normal((8, 6, 3)) + 1j * rng.standard_normal((8, 6, 3))
+    F = rng.standard_normal((8, 3, 2)) + 1j * rng.standard_normal((8, 3, 2))
+    B = fbsfast.FRF(f, H, [f"o{i}:+Z" for i in range(6)], [f"b{i}:+Z" for i in range(3)])
+    resp = fbsfast.Operating(f, H @ F, B.outputs)
+    asm = _chain_at(1.0)
+    A = asm.substructure("A")
+    cases = [
+        ("level must be a finite", lambda: U.FRFUncertainty.relative(B, np.inf)),
+        ("level must be a finite", lambda: U.FRFUncertainty.relative(B, 0.01j)),
+        ("level=1e+300: the error's std", lambda: U.FRFUncertainty.relative(B.data * 1e10, 1e300)),
+        ("response_variance is infinite", lambda: U.propagate_blocked_forces(B, resp, response_variance=np.inf)),
+        ("response_variance must be real", lambda: U.propagate_blocked_forces(B, resp, response_variance=1j)),
+        ("response_variance must be a numeric", lambda: U.propagate_blocked_forces(B, resp, response_variance="a")),
+        ("response_variance is negative", lambda: U.propagate_blocked_forces(B, resp, response_variance=-1.0)),
+        ("frf_uncertainty: variance is infinite",
+         lambda: U.propagate_blocked_forces(B, resp, frf_uncertainty=np.full(H.shape, np.inf))),
+        ("std 1e+200", lambda: U.FRFUncertainty.from_std(np.full(H.shape, 1e200))),
+        ("std must be real", lambda: U.FRFUncertainty.from_std(np.full(H.shape, 1j))),
+        ("coherence must be real", lambda: U.h1_variance(B, 0.5j, 3)),
+        ("output_gain must be real", lambda: U.FRFUncertainty.gain(B, outputs=np.full(6, 0.01j))),
+        ("variance must be real", lambda: U.FRFUncertainty(np.full(H.shape, 1j))),
+        ("q must be", lambda: U.monte_carlo(asm, ["A/0:+X"], ["B/4:+X"], {"A": np.ones(A.data.shape)}, n=4,
+                                            q=["a"])),
+        ("spectrum has shape", lambda: U.propagate_contributions(asm, "A/0:+X", ["B/4:+X"], np.ones(5),
+                                                                 {"A": U.FRFUncertainty.relative(A, 0.01)})),
+    ]
+    for what, call in cases:
+        with pytest.raises(ValueError, match=re.escape(what)):
+            call()
+    # relative(B, 1e300): its std is finite, and so is the propagation (it overflowed in level**2)
+    sd = U.propagate(asm, ["A/0:+X"], ["B/4:+X"], {"A": U.FRFUncertainty.relative(A, 1e300)}).std
+    assert np.all(np.isfinite(sd)) and np.all(sd > 0)
+    # a relative level whose variance overflows is allowed where its std does not: propagate needs no variance
+    big = U.FRFUncertainty.relative(B, 1e160)
+    with pytest.raises(ValueError, match=r"overflows float64.*read \.std"):
+        big.variance
+    assert np.all(np.isfinite(big.std))
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-200, 1e-150, 1e150, 1e300])
+def test_the_propagation_is_invariant_under_scaling_the_frfs(scale):
+    """Issue 31 C2: the moments are formed in units of the largest error
+    (a power of two), so σ(s·H) = s·σ(H) from 1e-300 to 1e300 (the
+    variances alone hold only stds of 1e-154 … 1e154)."""
+    ref_asm, asm = _chain_at(1.0), _chain_at(scale)
+    outs, ins = ["A/0:+X", "B/3:+X"], ["B/4:+X", "A/1:+X"]
+
+    def models_of(a):
+        return {"A": U.FRFUncertainty.relative(a.substructure("A"), 0.01),
+                "B": U.FRFUncertainty.relative(a.substructure("B"), 0.02, output_gain=np.full(5, 0.01))}
+
+    def run(a):
+        u = models_of(a)
+        return (U.propagate(a, outs, ins, u).std, U.propagate_forces(a, ins, u)[1],
+                U.propagate_transmissibility(a, ["B/3:+X"], u, kind="motion", outputs=["A/0:+X"]).std,
+                U.propagate_contributions(a, "A/0:+X", ins, np.ones((12, 2)), u).total_std)
+
+    units = (scale, 1.0, 1.0, scale)     # Y_C and contributions scale, forces and transmissibilities do not
+    for got, want, s in zip(run(asm), run(ref_asm), units):
+        assert np.all(np.isfinite(got)) and np.max(want) > 0
+        assert rel_err(got / s, want) < 1e-13
+    # blocked forces: X has the inverse scale, the errors the FRF's
+    rng = np.random.default_rng(1)
+    H = rng.standard_normal((6, 5, 2)) + 1j * rng.standard_normal((6, 5, 2))
+    u = H @ (rng.standard_normal((6, 2, 1)) + 0j) + 0.01 * rng.standard_normal((6, 5, 1))
+    labels_o, labels_i = [f"r{k}:+Z" for k in range(5)], ["b0:+Z", "b1:+Z"]
+    freq = np.arange(1, 7) * 10.0
+
+    def forces(s):
+        frf = fbsfast.FRF(freq, H * s, labels_o, labels_i, layout="pyfbs")
+        return U.propagate_blocked_forces(frf, fbsfast.Operating(freq, u * s, labels_o),
+                                          frf_uncertainty=U.FRFUncertainty.relative(frf, 0.01)).std
+
+    assert rel_err(forces(scale), forces(1.0)) < 1e-12
+    # Monte Carlo sums squared samples in the core: far from 1 it is refused, not a silent 0
+    if abs(np.log10(scale)) > 140:
+        with pytest.raises(ValueError, match="outside the range of the Monte Carlo"):
+            U.monte_carlo(asm, outs, ins, models_of(asm), n=4)

@@ -84,6 +84,21 @@ case ``var f_k = Σ_j |X_kj|² (var u_j + Σ_l var H_jl |f_l|²) +
 Σ_l |G_kl|² Σ_j var H_jl |r_j|²`` (``δH`` and ``conj δH`` are uncorrelated
 for a circular error).
 
+**Scale and input.** A variance is the square of an error: float64 holds
+it only for stds of about 1e-154 … 1e154. The propagation therefore forms
+its moments in units of ``4^e``, ``2^e`` the power of two nearest the
+largest error std of the uncertain models (a relative model's
+``(level·H/2^e)²`` is formed without ever squaring ``level·H``), and the
+factors with their own scale (``Z B``, the blocked-force inverse ``X``,
+the Jacobians of the transmissibility and the PSD) enter scaled by their
+own power of two: ``σ(s·H) = s·σ(H)`` for FRFs from 1e-300 to 1e300. A
+result beyond float64 (or a covariance, which is a variance) is a
+``ValueError``, never ``inf``. Every array and number given to the entry
+points passes one check (``checked_array``: numeric, real where it must
+be, finite, ``>= 0`` where it must be; a ``ValueError`` naming the
+argument and the first offending entry). Monte Carlo sums squared sample
+deviations in the core, so it refuses errors far outside 1e-135 … 1e135.
+
 **Monte Carlo** (:func:`monte_carlo`): ``n`` complex Gaussian perturbations
 of the uncertain FRFs' needed entries, in one Rust call
 (``fbsfast-core``'s ``montecarlo``): each perturbation enters the blocks of

@@ -19,6 +19,92 @@ if TYPE_CHECKING:  # annotations only: ._parts imports this module
     from ._parts import Part
 
 
+#: the largest standard deviation whose square (a variance) is finite in float64
+MAX_STD = float(np.sqrt(np.finfo(float).max))
+
+
+def checked_array(value: Any, name: str, *, where: str = "index", complex_ok: bool = False,
+                  nonnegative: bool = True) -> np.ndarray:
+    """``value`` as a new float (``complex_ok``: complex) array whose every
+    entry is finite (and ``>= 0`` where ``nonnegative``): the one check of
+    the arrays and numbers given to the uncertainty entry points (variances,
+    standard deviations, levels, gains, coherences, spectra). Anything else
+    is a ``ValueError`` naming ``name`` and the first offending entry by its
+    ``where`` index (e.g. ``"(line, output, input)"``); the shape is the
+    caller's to check. A complex array whose imaginary parts are all 0 is
+    real."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from None
+    if a.dtype == object:
+        try:
+            a = a.astype(complex)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a numeric array, got {type(value).__name__}") from None
+    if a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"{name} must be a numeric array, got {type(value).__name__} of dtype {a.dtype}")
+
+    def at(bad: np.ndarray) -> str:
+        return f" at {where} {tuple(int(i) for i in np.argwhere(bad)[0])}" if a.ndim else ""
+
+    if np.iscomplexobj(a) and not complex_ok:
+        bad = a.imag != 0
+        if bad.any():
+            raise ValueError(f"{name} must be real, got the complex value {complex(a[bad].flat[0])!r}{at(bad)}")
+        a = a.real
+    a = np.array(a, dtype=complex if np.iscomplexobj(a) else float)
+    bad = np.isnan(a)
+    if bad.any():
+        raise ValueError(f"{name} is NaN{at(bad)}")
+    bad = np.isinf(a)
+    if bad.any():
+        raise ValueError(f"{name} is infinite{at(bad)}")
+    if nonnegative and not np.iscomplexobj(a):
+        bad = a < 0
+        if bad.any():
+            raise ValueError(f"{name} is negative ({float(a[bad].flat[0]):g}){at(bad)}")
+    return a
+
+
+def _frf_array(frf: Any) -> np.ndarray:
+    """The nominal FRF ``(n_lines, n_out, n_in)`` of an error model (an FRF's data is checked already)."""
+    if isinstance(frf, FRF):
+        return frf.data
+    H = checked_array(frf, "frf", where="(line, output, input)", complex_ok=True, nonnegative=False)
+    H = H.astype(complex, copy=False)        # the relative model reads its interleaved real view
+    if H.ndim != 3:
+        raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+    return H
+
+
+def amax(H: np.ndarray) -> float:
+    """The largest ``|re|``, ``|im|`` of ``H`` (reductions of views: no temporary of ``H``'s size)."""
+    if H.size == 0:
+        return 0.0
+    parts = (H.real, H.imag) if np.iscomplexobj(H) else (H,)
+    return float(max(max(np.max(x), -np.min(x)) for x in parts))
+
+
+def pow2(x: np.ndarray, e: int) -> np.ndarray:
+    """``x · 2^e``, exact (a new array; float or complex)."""
+    if e == 0:
+        return np.array(x)
+    if np.iscomplexobj(x):
+        return np.ldexp(x.real, e) + 1j * np.ldexp(x.imag, e)
+    return np.ldexp(x, e)
+
+
+def unit_exponent(models: Any) -> int:
+    """The exponent ``e`` of the power of two ``2^e`` nearest the largest
+    error std of any entry of the ``models``: the propagation forms its
+    moments in units of ``2^e`` (``E|δ|²/4^e``) so that FRFs anywhere in
+    float64's range (1e-300 … 1e300) neither under- nor overflow in the
+    variances, whose own range is only the square root of float64's."""
+    top = max((u._std_scale() for u in models), default=0.0)
+    return int(np.frexp(top)[1]) if top > 0 and np.isfinite(top) else 0
+
+
 def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
     """``E|δH|² = (1 − γ²) / (n_d γ²) |H|²`` of an H1 estimate (Bendat &
     Piersol, *Random Data*, 4th ed., 2010, Table 9.6: ``var|Ĥ| ≈ (1 − γ²) /
@@ -33,68 +119,49 @@ def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
     n_averages : int
         The number of averages ``n_d`` (≥ 1).
     """
-    H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
+    H = _frf_array(frf)
     if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) or n_averages < 1:
         raise ValueError(f"n_averages must be a positive integer, got {n_averages!r}")
-    g = np.asarray(coherence, dtype=float)
+    g = checked_array(coherence, "coherence", where="(line, output, input)")
     try:
         g = np.broadcast_to(g, H.shape)
     except ValueError:
         raise ValueError(f"coherence has shape {g.shape}; it must broadcast to the FRF's {H.shape}") from None
-    bad = ~np.isfinite(g) | (g <= 0) | (g > 1)
+    bad = (g <= 0) | (g > 1)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"coherence must be in (0, 1]; it is {g[idx]!r} at (line, output, input) {idx}")
-    return (1.0 - g) / (n_averages * g) * np.abs(H) ** 2
+    # σ = √((1 − γ²)/(n_d γ²)) |H|, formed as a std first so that only a variance beyond float64 overflows
+    with np.errstate(over="ignore"):
+        std = np.sqrt((1.0 - g) / (float(n_averages) * g)) * np.abs(H)
+    if np.any(std > MAX_STD):
+        idx = tuple(int(i) for i in np.argwhere(std > MAX_STD)[0])
+        raise ValueError(f"frf: the H1 variance at (line, output, input) {idx} overflows float64 (|H| = "
+                         f"{abs(H[idx]):.3g}): give the FRF in smaller units")
+    return std**2
 
 
 def _gain(value: Any, n_lines: int, n: int, what: str) -> np.ndarray | None:
     """A per-channel gain std as ``(1 | n_lines, n)`` (real, ≥ 0, finite), squared."""
     if value is None:
         return None
-    s = np.asarray(value)
-    if np.iscomplexobj(s):
-        raise ValueError(f"{what} must be real (a relative standard deviation), got complex values")
-    try:
-        s = np.array(s, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what} must be a numeric array, got {type(value).__name__}") from None
+    s = checked_array(value, what, where="(line, channel)" if np.ndim(value) == 2 else "channel")
     if s.ndim == 1:
         s = s[None]
     if s.ndim != 2 or s.shape[1] != n or s.shape[0] not in (1, n_lines):
         raise ValueError(f"{what} has shape {np.shape(value)}; it must be ({n},) or ({n_lines}, {n}) "
                          "(one relative std per channel, or per line and channel)")
-    bad = ~np.isfinite(s) | (s < 0)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise ValueError(f"{what} must be finite and >= 0; it is {float(s[idx]):g} at (line, channel) {idx}")
+    if np.any(s > MAX_STD):
+        raise ValueError(f"{what}: a relative std of {float(s.max()):g} has no finite variance")
     s2 = s**2
     s2.setflags(write=False)
     return s2
 
 
 def _validated_variance(variance: Any) -> np.ndarray:
-    v = np.asarray(variance)
-    if np.iscomplexobj(v):
-        if np.any(v.imag != 0):
-            raise ValueError("variance must be real (E|δH|²), got complex values")
-        v = v.real
-    try:
-        v = np.array(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"variance must be a numeric array, got {type(variance).__name__}") from None
+    v = checked_array(variance, "variance", where="(line, output, input)")
     if v.ndim != 3:
         raise ValueError(f"variance must have shape (n_lines, n_outputs, n_inputs), got {v.shape}")
-    nan = np.isnan(v)
-    if nan.any():
-        idx = tuple(int(i) for i in np.argwhere(nan)[0])
-        raise ValueError(f"variance is NaN at (line, output, input) {idx}")
-    if np.any(np.isinf(v)):
-        idx = tuple(int(i) for i in np.argwhere(np.isinf(v))[0])
-        raise ValueError(f"variance is infinite at (line, output, input) {idx}")
-    if np.any(v < 0):
-        idx = tuple(int(i) for i in np.argwhere(v < 0)[0])
-        raise ValueError(f"variance is negative ({v[idx]:g}) at (line, output, input) {idx}")
     v.setflags(write=False)
     return v
 
@@ -136,15 +203,11 @@ class FRFUncertainty:
     (:meth:`gain`).
     """
 
-    __slots__ = ("_var", "_H", "_level", "_out_gain2", "_in_gain2", "_shape", "_cache")
+    __slots__ = ("_var", "_H", "_level", "_out_gain2", "_in_gain2", "_shape", "_cache", "_top")
 
     def __init__(self, variance: Any = None, output_gain: Any = None, input_gain: Any = None, *,
                  frf: Any = None) -> None:
-        H = None
-        if frf is not None:
-            H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
-            if H.ndim != 3:
-                raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
+        H = None if frf is None else _frf_array(frf)
         v = None if variance is None else _validated_variance(variance)
         if v is None and H is None:
             raise ValueError("give a variance (the independent part) or the nominal frf with gain errors")
@@ -164,6 +227,22 @@ class FRFUncertainty:
         self._in_gain2 = in2
         self._shape = tuple(int(n) for n in (var.shape if var is not None else H.shape))
         self._cache = None
+        self._top = None
+
+    def _std_scale(self) -> float:
+        """The largest error std of any entry (independent part or a gain's), read once and kept."""
+        if self._top is None:
+            top = 0.0
+            h = amax(self._H) * np.sqrt(2.0) if self._H is not None else 0.0
+            if self._var is not None and self._var.size:
+                top = float(np.sqrt(self._var.max()))
+            if self._level is not None:
+                top = max(top, self._level * h)
+            for g in (self._out_gain2, self._in_gain2):
+                if g is not None and g.size:
+                    top = max(top, float(np.sqrt(g.max())) * h)
+            self._top = top
+        return self._top
 
     def __repr__(self) -> str:
         kind = ("relative" if self._level is not None else "variance" if self._var is not None else "none")
@@ -173,11 +252,14 @@ class FRFUncertainty:
 
     @classmethod
     def from_std(cls, std: Any) -> FRFUncertainty:
-        """From the standard deviation ``σ = √(E|δH|²)`` (≥ 0)."""
-        s = np.asarray(std, dtype=float)
-        if np.any(s < 0):
-            idx = tuple(int(i) for i in np.argwhere(s < 0)[0])
-            raise ValueError(f"std is negative at (line, output, input) {idx}")
+        """From the standard deviation ``σ = √(E|δH|²)`` (≥ 0, finite, its square too)."""
+        s = checked_array(std, "std", where="(line, output, input)")
+        if s.ndim != 3:
+            raise ValueError(f"std must have shape (n_lines, n_outputs, n_inputs), got {s.shape}")
+        if np.any(s > MAX_STD):
+            idx = tuple(int(i) for i in np.argwhere(s > MAX_STD)[0])
+            raise ValueError(f"std {float(s[idx]):g} at (line, output, input) {idx} has no finite variance "
+                             "(float64): give the FRF in smaller units")
         return cls(s**2)
 
     @classmethod
@@ -194,15 +276,32 @@ class FRFUncertainty:
         Lazy: the FRF and the level are kept; a propagation computes the
         variance of only the entries it reads, and :attr:`variance` is
         computed on first access.
+
+        The propagation forms ``(level·H/2^e)²`` in units of the largest
+        error (:func:`unit_exponent`), so FRFs anywhere in float64's range
+        propagate; only :attr:`variance` itself is limited to stds below
+        ``MAX_STD`` (about 1.3e154).
+
+        Raises
+        ------
+        ValueError
+            A ``level`` that is not a finite real number ``>= 0``, or one
+            whose std ``level·|H|`` overflows float64 on some entry (a
+            relative std of ``1e300``).
         """
-        H = frf.data if isinstance(frf, FRF) else np.asarray(frf)
-        if H.ndim != 3:
-            raise ValueError(f"frf must have shape (n_lines, n_outputs, n_inputs), got {H.shape}")
-        if isinstance(level, bool) or not isinstance(level, (int, float, np.integer, np.floating)) \
-                or not (np.isfinite(level) and level >= 0):
+        H = _frf_array(frf)
+        if isinstance(level, bool) or np.ndim(level) != 0:
             raise ValueError(f"level must be a finite relative standard deviation >= 0, got {level!r}")
+        try:
+            lv = float(checked_array(level, "level"))
+        except ValueError:
+            raise ValueError(f"level must be a finite relative standard deviation >= 0, got {level!r}") from None
+        top = amax(H) * np.sqrt(2.0)       # |H| <= √2 max(|re|, |im|)
+        if lv > 0 and top > 0 and not np.isfinite(lv * top):
+            raise ValueError(f"level={lv:g}: the error's std level·|H| overflows float64 (|H| up to {top:.3g}); a "
+                             "relative standard deviation is a small number (0.01: 1 %)")
         u = cls.__new__(cls)
-        u._init(None, H, float(level), _gain(output_gain, H.shape[0], H.shape[1], "output_gain"),
+        u._init(None, H, lv, _gain(output_gain, H.shape[0], H.shape[1], "output_gain"),
                 _gain(input_gain, H.shape[0], H.shape[2], "input_gain"))
         return u
 
@@ -232,6 +331,9 @@ class FRFUncertainty:
         if self._var is not None:
             return self._var
         if self._cache is None:
+            if self._level is not None and self._std_scale() > MAX_STD:
+                raise ValueError(f"the variance (level·|H|)² of this relative model overflows float64 (std up to "
+                                 f"{self._std_scale():.3g}); read .std, or give the FRF in smaller units")
             v = (self._level * np.abs(self._H)) ** 2 if self._level is not None else np.zeros(self._shape)
             v.setflags(write=False)
             self._cache = v
@@ -240,6 +342,8 @@ class FRFUncertainty:
     @property
     def std(self) -> np.ndarray:
         """``σ = √(E|δH|²)`` of the independent part per line and entry."""
+        if self._var is None and self._level is not None:
+            return self._level * np.abs(self._H)      # not through its square (underflow below 1e-154)
         return np.sqrt(self.variance)
 
     @property
@@ -269,12 +373,14 @@ class FRFUncertainty:
             v += s2 * np.abs(self._H) ** 2
         return v
 
-    def _independent(self, lines: slice, ri: Any, ci: Any) -> tuple[str, np.ndarray] | None:
-        """The independent part on a block: ``("variance", V)`` ``(n, r, c)``
-        or ``("relative", Hf²)`` ``(n, r, 2c)`` (the squared real and
-        imaginary parts of ``level·H``, interleaved), or ``None``."""
+    def _independent(self, lines: slice, ri: Any, ci: Any, e: int = 0) -> tuple[str, np.ndarray] | None:
+        """The independent part on a block in units of ``4^e``
+        (:func:`unit_exponent`): ``("variance", V)`` ``(n, r, c)`` or
+        ``("relative", Hf²)`` ``(n, r, 2c)`` (the squared real and imaginary
+        parts of ``level·H/2^e``, interleaved), or ``None``."""
         if self._var is not None:
-            return "variance", _block(self._var, lines, ri, ci)
+            V = _block(self._var, lines, ri, ci)
+            return "variance", (V if e == 0 else np.ldexp(V, -2 * e))
         if self._level is None or self._level == 0.0:
             return None
         h = _block(self._H, lines, ri, ci)
@@ -282,8 +388,8 @@ class FRFUncertainty:
             f = h.view(np.float64)
         except ValueError:           # a view whose last axis is strided
             f = np.ascontiguousarray(h).view(np.float64)
-        f = np.square(f)
-        f *= self._level**2
+        f = np.ldexp(f, -e) * self._level      # level·H/2^e: neither its square nor level² overflow
+        np.square(f, out=f)
         return "relative", f
 
 
@@ -334,10 +440,11 @@ def _real_times(V: np.ndarray, M: np.ndarray) -> np.ndarray:
 CHUNK_BYTES = 2_000_000
 
 
-def moments(u: FRFUncertainty, part: Part, Lf: np.ndarray, R: np.ndarray, cov: bool) -> np.ndarray:
+def moments(u: FRFUncertainty, part: Part, Lf: np.ndarray, R: np.ndarray, cov: bool, e: int = 0) -> np.ndarray:
     """The second moments of ``δ = Lf δH R`` for one substructure's error
     ``δH`` on a part's rows and columns: the variance ``(n_lines, p, q)``
-    or the covariance ``(n_lines, p·q, p·q)`` (``cov``).
+    or the covariance ``(n_lines, p·q, p·q)`` (``cov``), in units of
+    ``4^e`` (:func:`unit_exponent`).
 
     Independent part: ``Σ_kl |L_ok|² var_kl |R_li|²`` (covariance:
     ``Σ_kl L_ok R_li var_kl conj(L_o'k R_li')``); output gains
@@ -365,12 +472,12 @@ def moments(u: FRFUncertainty, part: Part, Lf: np.ndarray, R: np.ndarray, cov: b
         Lc, Rc = Lf[sl], R[sl]
         PL, QR = _left(Lc, cov), _right(Rc, cov)
         acc = out[sl]
-        ind = u._independent(sl, ri, ci)
+        ind = u._independent(sl, ri, ci, e)
         if ind is not None:
             kind, V = ind
             acc += PL @ _real_times(V, QR if kind == "variance" else np.repeat(QR, 2, axis=1))
         if s2o is not None or s2i is not None:
-            Hc = _block(u._H, sl, ri, ci)
+            Hc = pow2(_block(u._H, sl, ri, ci), -e)
             if s2o is not None:
                 g = s2o if s2o.shape[0] == 1 else s2o[sl]
                 acc += PL @ (g[:, :, None] * _right(Hc @ Rc, cov))
@@ -382,22 +489,22 @@ def moments(u: FRFUncertainty, part: Part, Lf: np.ndarray, R: np.ndarray, cov: b
     return out
 
 
-def linear_variance(u: FRFUncertainty, part: Part, G: np.ndarray, lines: slice) -> np.ndarray:
+def linear_variance(u: FRFUncertainty, part: Part, G: np.ndarray, lines: slice, e: int = 0) -> np.ndarray:
     """``E|Σ_jl G_kjl δH_jl|²`` ``(n, K)`` for the lines ``lines`` and
     coefficients ``G`` ``(n, K, r, c)`` on a part's rows and columns (the
-    independent part and the gains)."""
+    independent part and the gains), in units of ``4^e``."""
     ro, ri = _axis(part.row_pos)
     co, ci = _axis(part.col_pos)
     G = G[:, :, ro][:, :, :, co]
     out = np.zeros(G.shape[:2])
-    ind = u._independent(lines, ri, ci)
+    ind = u._independent(lines, ri, ci, e)
     if ind is not None:
         kind, V = ind
         if kind == "relative":
             V = V[..., 0::2] + V[..., 1::2]
         out += np.einsum("nkjl,njl->nk", np.square(G.real) + np.square(G.imag), V)
     if u.has_gains:
-        Hc = _block(u._H, lines, ri, ci)
+        Hc = pow2(_block(u._H, lines, ri, ci), -e)
         rows = np.asarray(part.row_pos, dtype=np.intp)[ro]
         cols = np.asarray(part.col_pos, dtype=np.intp)[co]
         if u._out_gain2 is not None:
@@ -412,13 +519,15 @@ def linear_variance(u: FRFUncertainty, part: Part, G: np.ndarray, lines: slice) 
 
 
 # ------------------------------------------------------------------ the entries a Monte Carlo sample perturbs
-def _gathered(u: FRFUncertainty, part: Part) -> np.ndarray:
-    """The independent variances of a part's entries ``(n_lines, r, c)`` (numpy gather: glue)."""
+def _gathered_std(u: FRFUncertainty, part: Part) -> np.ndarray:
+    """The independent part's std on a part's entries ``(n_lines, r, c)``
+    (numpy gather: glue); a relative model's as ``level·|H|`` itself, whose
+    square would underflow for FRFs below about 1e-154."""
     if u._var is not None:
-        return u._var[:, part.row_pos][:, :, part.col_pos]
+        return np.sqrt(u._var[:, part.row_pos][:, :, part.col_pos])
     if u._level is None:
         return np.zeros((u.shape[0], len(part.row_pos), len(part.col_pos)))
-    return (u._level * np.abs(u._H[:, part.row_pos][:, :, part.col_pos])) ** 2
+    return u._level * np.abs(u._H[:, part.row_pos][:, :, part.col_pos])
 
 
 def sampled_entries(u: FRFUncertainty, part: Part) -> tuple[np.ndarray | None, ...]:
@@ -427,7 +536,7 @@ def sampled_entries(u: FRFUncertainty, part: Part) -> tuple[np.ndarray | None, .
     the model has gain errors, the nominal FRF there and the gains' standard
     deviations on the part's rows and columns (each None where absent)."""
     independent = u._var is not None or u._level is not None
-    std = np.ascontiguousarray(np.sqrt(_gathered(u, part))) if independent else None
+    std = np.ascontiguousarray(_gathered_std(u, part)) if independent else None
     H = rg = cg = None
     if u.has_gains:    # the gains multiply the model's nominal FRF at the part's entries
         H = np.ascontiguousarray(u._H[:, part.row_pos][:, :, part.col_pos], dtype=complex)

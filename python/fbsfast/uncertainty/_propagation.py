@@ -22,7 +22,16 @@ from ..data.frf import FRF
 from ..data.operating import Operating
 from ..data.options import SolveOptions
 from ..linalg import kernel
-from ._frf_uncertainty import CHUNK_BYTES, FRFUncertainty, linear_variance, moments
+from ._frf_uncertainty import (
+    CHUNK_BYTES,
+    FRFUncertainty,
+    amax,
+    checked_array,
+    linear_variance,
+    moments,
+    pow2,
+    unit_exponent,
+)
 from ._parts import SEP, Part, checked_uncertainty, query_names, query_parts
 
 
@@ -87,6 +96,47 @@ def _c(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.complex128)
 
 
+def _exponent(a: np.ndarray) -> int:
+    """The exponent ``e`` of the power of two ``2^e`` nearest the largest ``|re|``, ``|im|`` of ``a`` (0 for 0)."""
+    top = amax(a) if a.size else 0.0
+    return int(np.frexp(top)[1]) if top > 0 and np.isfinite(top) else 0
+
+
+def _overflow(what: str, k: int) -> ValueError:
+    return ValueError(f"{what}: the propagated standard deviation overflows float64 at line {k} although the "
+                      "inputs are finite (an uncertainty far beyond a first-order model, or a near-singular "
+                      "interface): check the uncertainty's level and the FRFs' units")
+
+
+def _std(acc: np.ndarray, e: int, what: str = "uncertainty") -> np.ndarray:
+    """``2^e √acc``: the std of moments held in units of ``4^e`` (finite, else a ValueError)."""
+    sd = np.ldexp(np.sqrt(np.maximum(acc, 0.0)), e)
+    bad = ~np.isfinite(sd)
+    if bad.any():
+        raise _overflow(what, int(np.argwhere(bad)[0][0]))
+    return sd
+
+
+def _cov(acc: np.ndarray, e: int, what: str = "uncertainty") -> np.ndarray:
+    """``4^e acc``: a covariance held in units of ``4^e`` (finite, else a ValueError)."""
+    c = pow2(acc, 2 * e)
+    bad = ~np.isfinite(c)
+    if bad.any():
+        raise ValueError(f"{what}: the covariance overflows float64 at line {int(np.argwhere(bad)[0][0])} "
+                         "(its std does not: propagate without covariance=True)")
+    return c
+
+
+def _as_model(value: Any, name: str) -> FRFUncertainty:
+    """An :class:`FRFUncertainty`, or a variance array made one (its errors named ``name``)."""
+    if isinstance(value, FRFUncertainty):
+        return value
+    try:
+        return FRFUncertainty(value)
+    except ValueError as e:
+        raise ValueError(f"{name}: {e}") from None
+
+
 def _sandwich_variance(L2: np.ndarray, var: np.ndarray, R2: np.ndarray, threads: int) -> np.ndarray:
     """``|L|² var |R|²`` per line: two per-line products in Rust."""
     t = _core.predict(_c(var), _c(R2), False, threads)
@@ -134,20 +184,29 @@ def propagate(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str]
     unc = checked_uncertainty(asm, uncertainty)
     out_names, in_names = query_names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
+    frf, acc, e = _coupled_moments(asm, out_names, in_names, unc, opts, bool(covariance))
+    if not covariance:
+        return Propagated(frf, _std(acc, e))
+    return Propagated(frf, _diag_std(acc, frf.data.shape, e), _cov(acc, e))
+
+
+def _coupled_moments(asm: Assembly, out_names: list[str], in_names: list[str], unc: dict[str, FRFUncertainty],
+                     opts: SolveOptions, covariance: bool) -> tuple[FRF, np.ndarray, int]:
+    """The nominal coupling and the moments of ``δY_C = L δY R`` in units
+    of ``4^e`` (:func:`~._frf_uncertainty.unit_exponent`; ``L`` and ``R``
+    are dimensionless): ``(frf, acc, e)``."""
     Yc, a, b = asm.adjoints(out_names, in_names, options=opts)       # one factorisation per line, blocks in place
     nf, p, m = a.shape
     q = b.shape[2]
+    e = unit_exponent(unc.values())
     acc = np.zeros((nf, p * q, p * q), dtype=complex) if covariance else np.zeros((nf, p, q))
     for part in query_parts(asm, out_names, in_names, list(unc)):
         # L[o, r] = E_o − a B_r: one GEMM over the stacked lines (glue)
         L = part.E_o[None] - (a.reshape(nf * p, m) @ part.B_r).reshape(nf, p, -1)
         R = _right_factor(part, b)
-        acc += moments(unc[part.name], part, L, R, covariance)
+        acc += moments(unc[part.name], part, L, R, covariance, e)
     frf = FRF.from_validated(asm.freq, Yc, tuple(out_names), tuple(in_names), asm.quantity)
-    if not covariance:
-        return Propagated(frf, np.sqrt(acc))
-    var = np.maximum(np.einsum("nii->ni", acc).real, 0.0).reshape(nf, p, q)
-    return Propagated(frf, np.sqrt(var), acc)
+    return frf, acc, e
 
 
 def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Mapping[str, Any], *,
@@ -161,8 +220,8 @@ def propagate_forces(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Ma
     unc = checked_uncertainty(asm, uncertainty)
     _, in_names = asm.dof_indices(inputs, "input")
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
-    lam, var = _force_moments(asm, in_names, unc, opts, False)
-    return lam, np.sqrt(var)
+    lam, var, e = _force_moments(asm, in_names, unc, opts, False)
+    return lam, _std(var, e)
 
 
 def propagate_blocked_forces(frf: FRF, responses: Operating, *, frf_uncertainty: Any = None,
@@ -199,6 +258,18 @@ def propagate_blocked_forces(frf: FRF, responses: Operating, *, frf_uncertainty:
         raise ValueError("give frf_uncertainty and/or response_variance: nothing is uncertain")
     if "validation" in regularisation:
         raise ValueError("validation channels are not part of the propagation; validate the forces separately")
+    if not isinstance(frf, FRF):
+        raise ValueError(f"frf must be a labelled fbsfast.FRF, got {type(frf).__name__}")
+    # the arguments are checked before any work (finite, real, >= 0; shapes below)
+    rv = None if response_variance is None else checked_array(response_variance, "response_variance",
+                                                               where="(line, channel, case)")
+    u = None
+    if frf_uncertainty is not None:
+        u = _as_model(frf_uncertainty, "frf_uncertainty")
+        if u.has_gains:
+            raise ValueError("frf_uncertainty has gain errors; blocked forces propagate the independent part only")
+        if u.shape != frf.data.shape:
+            raise ValueError(f"frf_uncertainty has shape {u.shape}; the FRF has {frf.data.shape}")
     f = tpa.identify_forces(frf, responses, indicators=indicators, forces=forces, threads=threads, **regularisation)
     ind, fl = list(f.indicators), list(f.labels)
     H = frf.sel(ind, fl)
@@ -216,38 +287,46 @@ def propagate_blocked_forces(frf: FRF, responses: Operating, *, frf_uncertainty:
     unit = Operating.from_validated(frf.freq, np.broadcast_to(np.eye(mi, dtype=complex), (nf, mi, mi)).copy(),
                                     tuple(ind), tuple(f"e{j}" for j in range(mi)), "spectra", responses.quantity)
     X = tpa.identify_forces(H, unit, indicators=ind, forces=fl, threads=threads, **fixed).values  # (nf, n, m)
-    X2 = _c(np.abs(X) ** 2)
+    # every factor enters scaled by its own power of two (X has the FRF's inverse scale, the variances the
+    # square of the errors'): the terms are summed in units of 4^E, so no square under- or overflows
     fv = f.values
     nc = fv.shape[2]
-    var = np.zeros(fv.shape)
-    if response_variance is not None:
+    ex = _exponent(X)
+    Xs = pow2(X, -ex)
+    X2 = _c(np.abs(Xs) ** 2)
+    terms = []                                                 # (variance in units of 4^e, e)
+    if rv is not None:
         u_all = responses.sel(ind).data
         try:
-            vu = np.broadcast_to(np.asarray(response_variance, dtype=float), u_all.shape)
+            vu = np.broadcast_to(rv, u_all.shape)
         except ValueError:
-            raise ValueError(f"response_variance has shape {np.shape(response_variance)}; it must broadcast to "
-                             f"the indicators' spectra {u_all.shape} (lines, channels, cases)") from None
-        if np.any(np.isnan(vu)) or np.any(vu < 0):
-            idx = tuple(int(i) for i in np.argwhere(np.isnan(vu) | (vu < 0))[0])
-            raise ValueError(f"response_variance is negative or NaN at (line, channel, case) {idx}")
-        var += _core.predict(X2, _c(vu), False, th).real
-    if frf_uncertainty is not None:
-        u = frf_uncertainty if isinstance(frf_uncertainty, FRFUncertainty) else FRFUncertainty(frf_uncertainty)
-        if u.has_gains:
-            raise ValueError("frf_uncertainty has gain errors; blocked forces propagate the independent part only")
-        if u.shape != frf.data.shape:
-            raise ValueError(f"frf_uncertainty has shape {u.shape}; the FRF has {frf.data.shape}")
+            raise ValueError(f"response_variance has shape {rv.shape}; it must broadcast to the indicators' "
+                             f"spectra {u_all.shape} (lines, channels, cases)") from None
+        terms.append(_scaled_term(X2, vu, ex, th))
+    if u is not None:
         op = {x: k for k, x in enumerate(frf.outputs)}
         ip = {x: k for k, x in enumerate(frf.inputs)}
-        vH = u.variance[:, [op[x] for x in ind]][:, :, [ip[x] for x in fl]]      # (nf, m, n) gather: glue
-        var += _sandwich_variance(X2, vH, np.abs(fv) ** 2, th)
+        sH = u.std[:, [op[x] for x in ind]][:, :, [ip[x] for x in fl]]        # (nf, m, n) gather: glue
+        eh, ef = _exponent(sH), _exponent(fv)
+        vH = np.square(pow2(sH, -eh))
+        terms.append((_sandwich_variance(X2, vH, np.abs(pow2(fv, -ef)) ** 2, th), ex + eh + ef))
         if method == "pinv":
             r = responses.sel(ind).data - _core.predict(readable(H.data), readable(fv), False, th)
-            G = _core.predict(_c(X), _c(np.conj(X).transpose(0, 2, 1)), False, th)   # (HᴴH)⁻¹ = X Xᴴ
-            t = _core.predict(_c(vH.transpose(0, 2, 1)), _c(np.abs(r) ** 2), False, th)
-            var += _core.predict(_c(np.abs(G) ** 2), t, False, th).real
+            er = _exponent(r)
+            G = _core.predict(_c(Xs), _c(np.conj(Xs).transpose(0, 2, 1)), False, th)   # (HᴴH)⁻¹ = X Xᴴ (/4^ex)
+            t = _core.predict(_c(vH.transpose(0, 2, 1)), _c(np.abs(pow2(r, -er)) ** 2), False, th)
+            terms.append((_core.predict(_c(np.abs(G) ** 2), t, False, th).real, 2 * ex + eh + er))
+    # the common unit from the largest term actually present (an all-zero term must not set it)
+    E = max((e + int(np.frexp(np.sqrt(t.max()))[1]) for t, e in terms if t.size and t.max() > 0), default=0)
+    var = sum(np.ldexp(t, 2 * (e - E)) for t, e in terms)
     assert var.shape == (nf, nfo, nc)
-    return ForceUncertainty(f, np.sqrt(var))
+    return ForceUncertainty(f, _std(var, E, "the blocked forces' uncertainty"))
+
+
+def _scaled_term(X2: np.ndarray, vu: np.ndarray, ex: int, th: int) -> tuple[np.ndarray, int]:
+    """``|X|² var u`` per line and case with ``|X/2^ex|²`` given: in units of ``4^e``."""
+    eu = int(np.frexp(float(np.sqrt(vu.max())))[1]) if vu.size and vu.max() > 0 else 0
+    return _core.predict(X2, _c(np.ldexp(vu, -2 * eu)), False, th).real, ex + eu
 
 
 # ------------------------------------------------------------------ the rest of the chain
@@ -287,13 +366,16 @@ class ContributionSpread:
     by_connection_std: np.ndarray
 
 
-def _diag_std(cov: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    return np.sqrt(np.maximum(np.einsum("nii->ni", cov).real, 0.0)).reshape(shape)
+def _diag_std(cov: np.ndarray, shape: tuple[int, ...], e: int = 0) -> np.ndarray:
+    """The std of a covariance's diagonal held in units of ``4^e``."""
+    return _std(np.einsum("nii->ni", cov).real, e).reshape(shape)
 
 
 def _force_moments(asm: Assembly, in_names: list[str], unc: dict[str, FRFUncertainty], opts: SolveOptions,
-                   cov: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``λ`` ``(n_lines, m, q)`` and the moments of ``δλ = Z B δY R``."""
+                   cov: bool) -> tuple[np.ndarray, np.ndarray, int]:
+    """``λ`` ``(n_lines, m, q)`` and the moments of ``δλ = Z B δY R`` in
+    units of ``4^e``: ``(λ, acc, e)`` (``Z B`` has the FRFs' inverse scale:
+    it enters scaled by its own power of two)."""
     th = opts.resolved_threads
     m = asm.n_pairs
     sub0 = in_names[0].partition(SEP)[0]   # any output will do for the blocks: λ needs none
@@ -306,12 +388,14 @@ def _force_moments(asm: Assembly, in_names: list[str], unc: dict[str, FRFUncerta
     ZB = kernel(np.eye(m, dtype=complex), C, np.concatenate([p.B_r for p in parts], axis=1).astype(complex),
                 options=opts)
     nf, _, q = b.shape
+    eu, ez = unit_exponent(unc.values()), _exponent(ZB)
+    ZB = pow2(ZB, -ez)
     acc = np.zeros((nf, m * q, m * q), dtype=complex) if cov else np.zeros(b.shape)
     o = 0
     for part, w in zip(parts, widths):
-        acc += moments(unc[part.name], part, ZB[:, :, o:o + w], _right_factor(part, b), cov)
+        acc += moments(unc[part.name], part, ZB[:, :, o:o + w], _right_factor(part, b), cov, eu)
         o += w
-    return b, acc
+    return b, acc, eu + ez
 
 
 def propagate_transmissibility(asm: Assembly, inputs: Sequence[str] | str, uncertainty: Mapping[str, Any], *,
@@ -341,18 +425,25 @@ def propagate_transmissibility(asm: Assembly, inputs: Sequence[str] | str, uncer
         if outputs is not None:
             raise ValueError("the interface force transmissibility has the pairs as outputs: give no outputs "
                              "(or kind='motion')")
-        lam, acc = _force_moments(asm, in_names, unc, opts, covariance)
+        lam, acc, e = _force_moments(asm, in_names, unc, opts, covariance)
         frf = FRF.from_validated(asm.freq, lam, tuple(asm.pair_labels), tuple(in_names), "receptance")
         if not covariance:
-            return Propagated(frf, np.sqrt(acc))
-        return Propagated(frf, _diag_std(acc, lam.shape), acc)
+            return Propagated(frf, _std(acc, e))
+        return Propagated(frf, _diag_std(acc, lam.shape, e), _cov(acc, e))
     if outputs is None:
         raise ValueError("kind='motion' needs outputs (the responses per unit motion at the inputs)")
     _, out_names = asm.dof_indices(outputs, "output")
+    frf, cov, e = _motion_moments(asm, out_names, in_names, unc, opts)
+    return Propagated(frf, _diag_std(cov, frf.data.shape, e), _cov(cov, e) if covariance else None)
+
+
+def _motion_moments(asm: Assembly, out_names: list[str], in_names: list[str], unc: dict[str, FRFUncertainty],
+                    opts: SolveOptions) -> tuple[FRF, np.ndarray, int]:
+    """The motion transmissibility and its covariance in units of ``4^e``: ``(frf, cov, e)``."""
     _, as_outputs = asm.dof_indices(in_names, "output")      # the inputs' driving points are needed
     rows = list(dict.fromkeys(out_names + as_outputs))
-    full = propagate(asm, rows, in_names, unc, covariance=True, options=opts)
-    Y, Cy = full.frf.data, full.covariance
+    full, Cy, e = _coupled_moments(asm, rows, in_names, unc, opts, True)       # Cy in units of 4^e
+    Y = full.data
     nf, n, q = Y.shape
     io = [rows.index(x) for x in out_names]
     ii = [rows.index(x) for x in as_outputs]
@@ -362,9 +453,10 @@ def propagate_transmissibility(asm: Assembly, inputs: Sequence[str] | str, uncer
     A = -(T @ np.eye(n)[ii])                                    # S_o − T S_i  (nf, p, n)
     A[:, np.arange(p), io] += 1.0
     J = np.einsum("nok,nli->noikl", A, Yinv).reshape(nf, p * q, n * q)
+    ej = _exponent(J)                                           # J has the FRFs' inverse scale
+    J = pow2(J, -ej)
     cov = J @ Cy @ np.conj(J.transpose(0, 2, 1))
-    frf = FRF.from_validated(asm.freq, T, tuple(out_names), tuple(in_names), asm.quantity)
-    return Propagated(frf, _diag_std(cov, T.shape), cov if covariance else None)
+    return FRF.from_validated(asm.freq, T, tuple(out_names), tuple(in_names), asm.quantity), cov, e + ej
 
 
 def propagate_response_psd(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[str] | str, psd: Any,
@@ -384,15 +476,16 @@ def propagate_response_psd(asm: Assembly, outputs: Sequence[str] | str, inputs: 
     """
     if excitation not in ("force", "motion"):
         raise ValueError(f"excitation must be 'force' or 'motion', got {excitation!r}")
-    solve_kw = dict(method=method, threads=threads, options=options, **solve)
+    unc = checked_uncertainty(asm, uncertainty)
+    out_names, in_names = query_names(asm, outputs, inputs)
+    opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
+    S_in = checked_array(psd, "psd", complex_ok=True, nonnegative=False)
     if excitation == "force":
-        P = propagate(asm, outputs, inputs, uncertainty, covariance=True, **solve_kw)
+        P, C, e = _coupled_moments(asm, out_names, in_names, unc, opts, True)    # C in units of 4^e
     else:
-        P = propagate_transmissibility(asm, inputs, uncertainty, kind="motion", outputs=outputs, covariance=True,
-                                       **solve_kw)
-    H, C = P.frf.data, P.covariance
+        P, C, e = _motion_moments(asm, out_names, in_names, unc, opts)
+    H = P.data
     nf, p, q = H.shape
-    S_in = np.asarray(psd, dtype=complex)
     if S_in.shape == (nf, q):
         S_in = S_in[:, :, None] * np.eye(q)[None]
     if S_in.shape != (nf, q, q):
@@ -401,10 +494,13 @@ def propagate_response_psd(asm: Assembly, outputs: Sequence[str] | str, inputs: 
     S = H @ S_in @ Hh
     M, N = S_in @ Hh, H @ S_in                                  # (q, p), (p, q)
     eye = np.eye(p)
+    ej = max(_exponent(M), _exponent(N))                        # J₁, J₂ have the scale of S_in H
+    M, N = pow2(M, -ej), pow2(N, -ej)
     J1 = np.einsum("uw,niv->nuvwi", eye, M).reshape(nf, p * p, p * q)
     J2 = np.einsum("vw,nui->nuvwi", eye, N).reshape(nf, p * p, p * q)
     cov = J1 @ C @ np.conj(J1.transpose(0, 2, 1)) + J2 @ np.conj(C) @ np.conj(J2.transpose(0, 2, 1))
-    return Spread(S, _diag_std(cov, S.shape), cov if covariance else None, circular=False)
+    e += ej
+    return Spread(S, _diag_std(cov, S.shape, e), _cov(cov, e) if covariance else None, circular=False)
 
 
 def propagate_contributions(asm: Assembly, output: str, inputs: Sequence[str] | str, spectrum: Any,
@@ -431,10 +527,16 @@ def propagate_contributions(asm: Assembly, output: str, inputs: Sequence[str] | 
     _, in_names = asm.dof_indices(inputs, "input")
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     th = opts.resolved_threads
+    f = checked_array(spectrum, "spectrum", complex_ok=True, nonnegative=False).astype(complex, copy=False)
+    nf, q = asm.freq.size, len(in_names)
+    if f.size != nf * q:
+        raise ValueError(f"spectrum has shape {f.shape}; it must be (n_lines, n_inputs) = ({nf}, {q})")
     pc = path_contributions(asm, qual, in_names, spectrum, options=opts)
     lam, x, _d, _ = asm.forces(in_names, outputs=[qual], options=opts)
     nf, m, q = lam.shape
-    f = np.asarray(spectrum, dtype=complex).reshape(nf, q)
+    # the coefficients G have the spectrum's scale: formed with 2^-es f, the moments in units of 4^(eu+es)
+    es, eu = _exponent(f), unit_exponent(unc.values())
+    f = pow2(f.reshape(nf, q), -es)
     lf = np.einsum("nkq,nq->nk", lam, f)
     C = asm.blocks([qual], in_names, threads=th)[0]
     sizes = [len(c.a_dofs) for c in asm.connections]
@@ -458,8 +560,8 @@ def propagate_contributions(asm: Assembly, output: str, inputs: Sequence[str] | 
             G[:, m:m + len(sizes)] = np.einsum("jk,nkrc->njrc", W, Gp)
             G[:, -2] = eo[None, :, None] * ef[sl, None, :]
             G[:, -1] = Gp.sum(axis=1) + G[:, -2]
-            var[sl] += linear_variance(unc[part.name], part, G, sl)
-    sd = np.sqrt(var)
+            var[sl] += linear_variance(unc[part.name], part, G, sl, eu)
+    sd = _std(var, eu + es)
     return ContributionSpread(pc, sd[:, -1], sd[:, -2], sd[:, :m], sd[:, m:m + len(sizes)])
 
 
@@ -476,7 +578,7 @@ def propagate_vpt(vpt: Any, frf: FRF, uncertainty: Any, *, covariance: bool = Fa
         raise ValueError(f"vpt must be an fbsfast.VPT, got {type(vpt).__name__}")
     if not isinstance(frf, FRF):
         raise ValueError(f"frf must be a labelled fbsfast.FRF, got {type(frf).__name__}")
-    u = uncertainty if isinstance(uncertainty, FRFUncertainty) else FRFUncertainty(uncertainty)
+    u = _as_model(uncertainty, "uncertainty")
     if u.shape != frf.data.shape:
         raise ValueError(f"uncertainty has shape {u.shape}; the FRF has {frf.data.shape} (lines, outputs, inputs)")
     Yq = vpt.transform(frf)                                    # checks the labels and the lines
@@ -490,7 +592,8 @@ def propagate_vpt(vpt: Any, frf: FRF, uncertainty: Any, *, covariance: bool = Fa
     R = np.broadcast_to(np.swapaxes(Af, -1, -2), (nf, Af.shape[-1], Af.shape[-2]))
     empty = np.zeros((0, 0))
     part = Part("vpt", list(vpt.channels.labels), list(vpt.impacts.labels), rows, cols, empty, empty, empty, empty)
-    acc = moments(u, part, Lf, R, covariance)
+    e = unit_exponent([u])
+    acc = moments(u, part, Lf, R, covariance, e)
     if not covariance:
-        return Propagated(Yq, np.sqrt(acc))
-    return Propagated(Yq, _diag_std(acc, Yq.data.shape), acc)
+        return Propagated(Yq, _std(acc, e))
+    return Propagated(Yq, _diag_std(acc, Yq.data.shape, e), _cov(acc, e))

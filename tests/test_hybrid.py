@@ -425,3 +425,77 @@ def test_out_is_written_in_place_and_checked(fe, kind):
         hybrid.semm(num, ov, kind=kind, out=ro)
     with pytest.raises(ValueError, match="shares memory"):
         hybrid.semm(num, ov, kind=kind, out=num.data)
+
+
+# ------------------------------------------------------------------ issue 31 C3: scale
+def _np_semm(Y, ov, ob, ib, kind):
+    """numpy's SEMM (eqs. 21, 31) with LAPACK's pseudo-inverses."""
+    D = Y[:, ob][:, :, ib] - ov
+    if kind == "basic":
+        R = np.linalg.pinv(Y[:, ob][:, :, ib])
+        return Y - Y[:, :, ib] @ R @ D @ R @ Y[:, ob, :]
+    return Y - Y @ np.linalg.pinv(Y[:, ob, :]) @ D @ np.linalg.pinv(Y[:, :, ib]) @ Y
+
+
+def _graded(seed, shape):
+    """Random FRFs with rows and columns graded over 6 decades and lines over 3 (an FRF's dynamic range)."""
+    g = np.random.default_rng(seed)
+    nf, no, ni = shape
+    grade = (10.0 ** g.uniform(-6, 0, (1, no, 1)) * 10.0 ** g.uniform(-6, 0, (1, 1, ni))
+             * 10.0 ** g.uniform(-3, 0, (nf, 1, 1)))
+    return (g.standard_normal(shape) + 1j * g.standard_normal(shape)) * grade, g
+
+
+@pytest.mark.parametrize("kind", ["fully-extend", "basic"])
+@pytest.mark.parametrize("seed,shape,nbo,nbi", [(0, (8, 2, 2), 1, 1), (1, (8, 6, 3), 2, 2), (2, (8, 9, 12), 7, 5),
+                                                (3, (8, 11, 9), 9, 1), (4, (8, 6, 5), 3, 2)])
+def test_semm_is_invariant_under_scaling_the_data(kind, seed, shape, nbo, nbi):
+    """Issue 31 C3: the core formed the operators as they are, so a line of
+    entries around 1e-305 lost digits in the QR's squares or overflowed in
+    the scaled-back 1/σ ("the SEMM correction overflowed"); each operator is
+    now formed times a power of two near 1 with its right-hand side:
+    ``semm(s·Y, s·Y_ov) = s·semm(Y, Y_ov)`` to rounding for s = 1e-300 … 1e300,
+    as numpy gets it."""
+    Y, g = _graded(seed, shape)
+    ob, ib = np.arange(nbo), np.arange(nbi)
+    ov = Y[:, :nbo, :nbi] * (1 + 0.1 * (g.standard_normal((8, nbo, nbi)) + 1j * g.standard_normal((8, nbo, nbi))))
+    freq = np.arange(1, 9) * 10.0
+    outs, ins = [f"o{i}:+Z" for i in range(shape[1])], [f"i{i}:+Z" for i in range(shape[2])]
+    ref = _np_semm(Y, ov, ob, ib, kind)
+    at_one = hybrid.semm(fbsfast.FRF(freq, Y, outs, ins, layout="pyfbs"),
+                         fbsfast.FRF(freq, ov, outs[:nbo], ins[:nbi], layout="pyfbs"), kind=kind).data
+    tol = max(100 * _rel(at_one, ref), 1e-12)       # the conditioning of the graded operators, as at scale 1
+    for s in (1e-300, 1e-295, 1e-200, 1e-120, 1e120, 1e200, 1e290, 1e300):
+        got = hybrid.semm(fbsfast.FRF(freq, Y * s, outs, ins, layout="pyfbs"),
+                          fbsfast.FRF(freq, ov * s, outs[:nbo], ins[:nbi], layout="pyfbs"), kind=kind).data
+        assert np.all(np.isfinite(got))
+        assert _rel(got / s, ref) < tol, (s, _rel(got / s, ref), tol)
+        # numpy on the same scaled data agrees where it is finite (its products of subnormals are not always)
+        with np.errstate(all="ignore"):
+            npx = _np_semm(Y * s, ov * s, ob, ib, kind)
+        if np.all(np.isfinite(npx)):
+            assert _rel(got, npx) < tol
+
+
+def test_serep_and_consistency_are_invariant_under_scaling(fe):
+    """Issue 31 C3: the consistency criteria are ratios of squares (the
+    coherence was NaN at 1e300 and 1 — "consistent" — where the squares
+    underflowed at 1e-300): formed on scaled values; SEREP through the kernel."""
+    ov = fe["ov"].data.copy()
+    ov[:, 2] *= -1.0                               # a channel mounted the wrong way round
+    labels_o = [LABELS[i] for i in CH]
+    labels_i = [LABELS[i] for i in IMP]
+    freq = fe["freq"]
+    Y = fe["num"].data
+    phi = np.linalg.svd(Y[40])[0][:, :4]
+    base = hybrid.consistency(fe["num"], fbsfast.FRF(freq, ov, labels_o, labels_i))
+    sh = hybrid.serep(phi, CH, phi[CH])
+    for s in (1e-300, 1e-150, 1e150, 1e300):
+        r = hybrid.consistency(fbsfast.FRF(freq, Y * s, LABELS, LABELS), fbsfast.FRF(freq, ov * s, labels_o, labels_i))
+        assert np.all(np.isfinite(r.coherence)) and np.all(np.isfinite(r.frac))
+        assert _rel(r.coherence, base.coherence) < 1e-10 and _rel(r.frac, base.frac) < 1e-10
+        assert r.flagged == base.flagged
+        assert _rel(r.predicted.data / s, base.predicted.data) < 1e-9
+        assert _rel(hybrid.serep(phi * s, CH, phi[CH] * s) / s, sh) < 1e-12
+    with pytest.raises(ValueError, match="threshold must be in"):
+        hybrid.consistency(fe["num"], fe["ov"], threshold=0.5j)

@@ -48,6 +48,13 @@ least-squares fit of the overlay channels (basic SEMM: the rows of ``Y_rem``,
 ``D`` and ``Y_par[b_o, :]``, so both of its ``Y_rem⁺`` are weighted); a zero
 weight drops the channel on that line, constant weights change nothing.
 
+Scale: each operator is formed, per line, times a power of two that brings
+its largest entry to about 1 where it is outside 1e-100 … 1e100 (with its
+right-hand side: the result is invariant), so ``semm(s·Y, s·Y_ov) =
+s·semm(Y, Y_ov)`` to rounding for ``s`` from 1e-300 to 1e300; the
+consistency check scales each line likewise and forms its ratios of squares
+on scaled values.
+
 Expansion: :func:`expand` (an FRF on unmeasured DoFs by SEMM) and
 :func:`serep` (SEREP of mode shapes, ``T = Φ Φ_m⁺``).
 

@@ -27,16 +27,36 @@ def _opts(red: int, threads: int | None) -> dict:
     return {"trunc": red, "mode": "remove", "threads": threads} if red else {"threads": threads}
 
 
+def _amax(z: np.ndarray, axis: Any = None) -> np.ndarray:
+    """The largest ``|re|``, ``|im|`` (elementwise, or along ``axis``): a scale without squares."""
+    m = np.maximum(np.abs(z.real), np.abs(z.imag))
+    return m if axis is None else m.max(axis=axis)
+
+
+def _to_one(z: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``z / 2^e`` with ``2^e`` about ``m`` (broadcast), exact for any ``m``
+    (a division by a subnormal ``m`` would overflow on the way)."""
+    e = np.frexp(m)[1]
+    return np.ldexp(z.real, -e) + 1j * np.ldexp(z.imag, -e)
+
+
 def _coherence(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """pyFBS's coherence criterion of two FRFs, entry by entry:
-    ``|x + y|² / (2 (|x|² + |y|²))`` (1 when equal, 0.5 when one is zero)."""
-    num = np.abs(x + y) ** 2
-    den = 2 * (np.abs(x) ** 2 + np.abs(y) ** 2)
+    ``|x + y|² / (2 (|x|² + |y|²))`` (1 when equal, 0.5 when one is zero).
+    A ratio of squares: formed on ``x/m``, ``y/m`` with ``m`` the pair's
+    scale, so that FRFs of 1e-300 or 1e300 neither under- nor overflow."""
+    m = np.maximum(_amax(x), _amax(y))
+    xs, ys = _to_one(x, m), _to_one(y, m)
+    num = np.abs(xs + ys) ** 2
+    den = 2 * (np.abs(xs) ** 2 + np.abs(ys) ** 2)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
 
 
 def _frac(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """FRAC over the lines (axis 0): ``|Σ x̄ y|² / (Σ|x|² Σ|y|²)``."""
+    """FRAC over the lines (axis 0): ``|Σ x̄ y|² / (Σ|x|² Σ|y|²)``, invariant
+    under scaling ``x`` and ``y`` apart: each is divided by its own scale
+    first (no square under- or overflows)."""
+    x, y = _to_one(x, _amax(x, axis=0)), _to_one(y, _amax(y, axis=0))
     num = np.abs(np.sum(np.conj(x) * y, axis=0)) ** 2
     den = np.sum(np.abs(x) ** 2, axis=0) * np.sum(np.abs(y) ** 2, axis=0)
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
@@ -115,9 +135,33 @@ class ConsistencyReport:
                 f"({self.criterion} < {self.threshold:g}): {list(self.flagged)})")
 
 
+#: lines whose largest entry is outside this range are brought to about 1 before the leave-one-out SEMMs
+#: (the range of fbsfast-core's scaling module: ordinary data is used as it is)
+SAFE_RANGE = (1e-100, 1e100)
+
+
 def _leave_one_out(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, meas: np.ndarray, kind: str,
                    sw: np.ndarray | None, rc: int, re: int, threads: int | None) -> np.ndarray:
-    """Each channel's FRFs at the impacts predicted by the SEMM without it, ``(n_lines, n_ch, n_imp)``."""
+    """Each channel's FRFs at the impacts predicted by the SEMM without it, ``(n_lines, n_ch, n_imp)``.
+
+    The predictions are homogeneous of degree 1 in ``(Y, Y_ov)`` line by
+    line: where a line's largest entry is outside :data:`SAFE_RANGE`, the
+    line is divided by a power of two near it (exact), predicted, and
+    multiplied back — the same numbers for FRFs of 1e-300 as of 1."""
+    top = np.max(np.maximum(np.abs(Y.real), np.abs(Y.imag)), axis=(1, 2)) if Y.size else np.zeros(0)
+    far = (top > 0) & np.isfinite(top) & ((top < SAFE_RANGE[0]) | (top > SAFE_RANGE[1]))
+    if not far.any():
+        return _predict(Y, ob, ib, meas, kind, sw, rc, re, threads)
+    e = np.where(far, np.frexp(top)[1], 0)[:, None, None]
+
+    def scaled(z: np.ndarray, k: Any) -> np.ndarray:
+        return np.ldexp(z.real, k) + 1j * np.ldexp(z.imag, k)
+
+    return scaled(_predict(scaled(Y, -e), ob, ib, scaled(meas, -e), kind, sw, rc, re, threads), e)
+
+
+def _predict(Y: np.ndarray, ob: np.ndarray, ib: np.ndarray, meas: np.ndarray, kind: str,
+             sw: np.ndarray | None, rc: int, re: int, threads: int | None) -> np.ndarray:
     D = Y[:, ob][:, :, ib] - meas
     n = ob.size
     pred = np.empty(meas.shape, dtype=complex)
@@ -185,7 +229,8 @@ def consistency(numerical: Any, overlay: FRF, *, kind: str = "fully-extend", thr
     rc, re = reductions(kind, red_comp, red_eq)
     if criterion not in ("coherence", "frac"):
         raise ValueError(f"criterion must be 'coherence' or 'frac', got {criterion!r}")
-    thr = float(threshold)
+    ok = isinstance(threshold, (int, float, np.integer, np.floating)) and not isinstance(threshold, bool)
+    thr = float(threshold) if ok else float("nan")
     if not 0 < thr <= 1:
         raise ValueError(f"threshold must be in (0, 1], got {threshold!r}")
     ov = checked_overlay(overlay)

@@ -18,10 +18,21 @@
 //! channel weights `√w` scale the compatibility equations' rows (of `Y_rem`
 //! or `Y[b_o, :]`, `D` and, for basic SEMM, `Y[b_o, :]`). A subset of the
 //! hybrid model's rows and columns may be asked for (expansion).
+//!
+//! Scaling: `X = A⁺ D` and `B = E⁺ Y[:, cols]` are invariant under scaling
+//! each operator together with its right-hand side, and `Y_SEMM` is
+//! homogeneous of degree 1 in `(Y, Y_ov)`. Where an operator's largest entry
+//! is outside the range faer's factorisations work in ([`crate::scaling`]),
+//! it is formed multiplied by a power of two (exact) that brings it to about
+//! 1, with its right-hand side (`D`, and `Y[b_o, cols]` for basic SEMM; the
+//! columns of `Y[:, cols]` solved for): the result is then the same for
+//! `s·Y` as for `Y` times `s`, from 1e-300 to 1e300, and lines of ordinary
+//! data are computed as they are, bit for bit.
 
 use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 use crate::parallel::for_each_line;
+use crate::scaling::Pow2;
 use crate::stack::{all_finite, all_finite_slice, row_major_mut, LinesMut, StackRef};
 use crate::workspace;
 use faer::linalg::matmul::matmul;
@@ -230,6 +241,31 @@ pub fn semm(
 
 const WHAT: &str = "the SEMM correction";
 
+/// `2^e` as two factors, each finite for any exponent a line needs (see
+/// [`Pow2`]); the identity where no scaling is needed.
+#[derive(Clone, Copy)]
+struct Factor(f64, f64);
+
+impl Factor {
+    fn of(p: Option<Pow2>) -> Self {
+        p.map_or(Factor(1.0, 1.0), |Pow2(e)| {
+            let h = e / 2;
+            Factor(Pow2(h).apply(1.0), Pow2(e - h).apply(1.0))
+        })
+    }
+
+    #[inline]
+    fn times(self, z: c64) -> c64 {
+        z * self.0 * self.1
+    }
+}
+
+/// The largest `|re|`, `|im|` of `z`.
+#[inline]
+fn amax_c(z: c64) -> f64 {
+    z.re.abs().max(z.im.abs())
+}
+
 /// What every line of one SEMM call shares.
 struct Context<'a> {
     y: &'a StackRef<'a>,
@@ -257,20 +293,35 @@ impl Context<'_> {
         let ovl = self.overlay.line(line);
         let sw = self.root_weights.map(|r| &r[line * nc..(line + 1) * nc]);
         let g = |k: usize| sw.map_or(1.0, |s| s[k]);
-        // the compatibility equations (rows by √w) and D = Y[b_o, b_i] − Y_ov
+        // the compatibility operator's scale (of Y's entries, before the weights ≤ 1)
+        let mut top = 0.0f64;
+        for &r in ob {
+            let row = y.row(line, r);
+            if full {
+                for c in 0..ni {
+                    top = top.max(amax_c(row.get(c)));
+                }
+            } else {
+                for &c in ib {
+                    top = top.max(amax_c(row.get(c)));
+                }
+            }
+        }
+        let sa = Factor::of(Pow2::for_max(top));
+        // the compatibility equations (rows by √w) and D = Y[b_o, b_i] − Y_ov, both scaled by sa
         for (k, &r) in ob.iter().enumerate() {
             let gk = g(k);
             let row = y.row(line, r);
             for (j, &c) in ib.iter().enumerate() {
-                w.d[(k, j)] = (row.get(c) - ovl[(k, j)]) * gk;
+                w.d[(k, j)] = sa.times(row.get(c) - ovl[(k, j)]) * gk;
             }
             if full {
                 for c in 0..ni {
-                    w.a[(k, c)] = row.get(c) * gk;
+                    w.a[(k, c)] = sa.times(row.get(c)) * gk;
                 }
             } else {
                 for (j, &c) in ib.iter().enumerate() {
-                    w.a[(k, j)] = row.get(c) * gk;
+                    w.a[(k, j)] = sa.times(row.get(c)) * gk;
                 }
             }
         }
@@ -316,12 +367,13 @@ impl Context<'_> {
         let mut p = p_t.as_mut().transpose_mut();
         matmul(p.rb_mut(), Accum::Replace, left, x.as_ref(), one, Par::Seq);
         let Some(fe) = fe else {
-            // basic: B = Y_rem⁺ (√w Y[b_o, cols]), Y_SEMM = Y − P B
+            // basic: B = Y_rem⁺ (√w Y[b_o, cols]), Y_SEMM = Y − P B (the right-hand side scaled
+            // like Y_rem, so that B has Y's scale back)
             for (k, &r) in ob.iter().enumerate() {
                 let gk = g(k);
                 let row = y.row(line, r);
                 for (j, &c) in at.cols.iter().enumerate() {
-                    qm[(k, j)] = row.get(c) * gk;
+                    qm[(k, j)] = sa.times(row.get(c)) * gk;
                 }
             }
             fc.solve_right(qm.as_ref(), b.as_mut());
@@ -341,14 +393,22 @@ impl Context<'_> {
                 n_rest += 1;
             }
         }
+        let mut top = 0.0f64;
         for r in 0..no {
             let row = y.row(line, r);
             for (j, &c) in ib.iter().enumerate() {
-                e_t[(j, r)] = row.get(c);
+                let v = row.get(c);
+                top = top.max(amax_c(v));
+                e_t[(j, r)] = v;
             }
             for (k, &j) in rest[..n_rest].iter().enumerate() {
                 yc_t[(k, r)] = row.get(at.cols[j]);
             }
+        }
+        // E far from 1: E and the columns solved for, scaled together (B is invariant)
+        if let Some(p) = Pow2::for_max(top) {
+            p.scale_in_place(e_t.as_mut());
+            p.scale_in_place(yc_t.as_mut().subrows_mut(0, n_rest));
         }
         let e = e_t.as_ref().transpose();
         let li = fe.factor(e, line)?;
@@ -407,6 +467,93 @@ impl Context<'_> {
                 for (o, &c) in orow.iter_mut().zip(self.at.cols) {
                     *o = row.get(c);
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Deterministic graded data: rows and columns over a few decades.
+    fn data(nf: usize, no: usize, ni: usize, seed: u64) -> Vec<c64> {
+        let mut s = seed;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        let mut v = Vec::with_capacity(nf * no * ni);
+        for _ in 0..nf {
+            for i in 0..no {
+                for j in 0..ni {
+                    let g = 10f64.powi(-((i % 3) as i32) - ((j % 2) as i32));
+                    v.push(c64::new(next(), next()) * g);
+                }
+            }
+        }
+        v
+    }
+
+    fn run(
+        y: &[c64],
+        ov: &[c64],
+        shape: [usize; 3],
+        at: &Positions<'_>,
+        kind: Kind,
+    ) -> Result<Vec<c64>> {
+        let [nf, _, _] = shape;
+        let mut out = vec![c64::new(0.0, 0.0); nf * at.rows.len() * at.cols.len()];
+        let opts = SolveOptions::default();
+        semm(
+            &StackRef::from_slice(y, shape),
+            &StackRef::from_slice(ov, [nf, at.channels.len(), at.impacts.len()]),
+            at,
+            kind,
+            None,
+            &opts,
+            &opts,
+            &mut out,
+            1,
+        )?;
+        Ok(out)
+    }
+
+    #[test]
+    fn semm_of_scaled_data_is_the_scaled_semm() {
+        let (nf, no, ni) = (4, 7, 5);
+        let y = data(nf, no, ni, 1);
+        let mut ov = data(nf, 3, 2, 2);
+        for k in 0..nf {
+            for c in 0..3 {
+                for j in 0..2 {
+                    ov[(k * 3 + c) * 2 + j] =
+                        y[(k * no + c) * ni + j] * 1.1 + ov[(k * 3 + c) * 2 + j] * 0.01;
+                }
+            }
+        }
+        let (rows, cols): (Vec<usize>, Vec<usize>) = ((0..no).collect(), (0..ni).collect());
+        let at = Positions {
+            channels: &[0, 1, 2],
+            impacts: &[0, 1],
+            rows: &rows,
+            cols: &cols,
+        };
+        for kind in [Kind::FullyExtended, Kind::Basic] {
+            let base = run(&y, &ov, [nf, no, ni], &at, kind).unwrap();
+            let norm = base.iter().map(|z| z.norm()).fold(0.0, f64::max);
+            for s in [1e-300, 1e-200, 1e200, 1e300] {
+                let ys: Vec<c64> = y.iter().map(|&z| z * s).collect();
+                let ovs: Vec<c64> = ov.iter().map(|&z| z * s).collect();
+                let got = run(&ys, &ovs, [nf, no, ni], &at, kind).unwrap();
+                let err = got
+                    .iter()
+                    .zip(&base)
+                    .map(|(g, b)| (g * (1.0 / s) - b).norm())
+                    .fold(0.0, f64::max);
+                assert!(err < 1e-12 * norm, "{kind:?} at {s:e}: {err:e} of {norm:e}");
             }
         }
     }

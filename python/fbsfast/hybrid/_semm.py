@@ -119,7 +119,12 @@ def root_weights(weights: Any, n_lines: int, channels: Sequence[str]) -> np.ndar
     if weights is None:
         return None
     try:
-        w = np.asarray(weights, dtype=float)
+        w = np.asarray(weights)
+        if np.iscomplexobj(w):    # numpy's cast would keep the real part with only a ComplexWarning
+            if np.any(w.imag != 0):
+                raise TypeError
+            w = w.real
+        w = np.asarray(w, dtype=float)
     except (TypeError, ValueError):
         raise ValueError("weights must be a real array (n_lines, n_overlay_channels)") from None
     n = len(channels)

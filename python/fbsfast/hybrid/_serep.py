@@ -24,6 +24,22 @@ def _matrix(a: Any, name: str) -> np.ndarray:
     return arr
 
 
+def _to_one(a: np.ndarray) -> tuple[np.ndarray, int]:
+    """``a / 2^e`` with ``2^e`` about its largest ``|re|``, ``|im|`` (exact), and ``e``."""
+    top = float(np.max(np.maximum(np.abs(a.real), np.abs(a.imag))))
+    e = int(np.frexp(top)[1]) if top > 0 else 0
+    return _scaled(a, -e), e
+
+
+def _scaled(a: np.ndarray, e: int) -> np.ndarray:
+    """``a · 2^e``, exact for any ``e`` (real or complex)."""
+    if e == 0:
+        return a
+    if np.iscomplexobj(a):
+        return np.ldexp(a.real, e) + 1j * np.ldexp(a.imag, e)
+    return np.ldexp(np.asarray(a, dtype=float), e)
+
+
 def serep(shapes_full: Any, measured_dofs: Any, measured_shapes: Any, *, dofs_full: Sequence[str] | None = None,
           return_transform: bool = False, threads: int | None = None) -> Any:
     """SEREP expansion of measured mode shapes to every DoF of a numerical model.
@@ -83,8 +99,12 @@ def serep(shapes_full: Any, measured_dofs: Any, measured_shapes: Any, *, dofs_fu
     if x.shape[0] != idx.size:
         raise ValueError(f"measured_shapes has {x.shape[0]} rows for {idx.size} measured DoFs")
     real = not (np.iscomplexobj(phi) or np.iscomplexobj(x))
+    # T = Φ Φ_m⁺ is invariant under scaling Φ and the expansion linear in Φ_x: each is brought to about 1
+    # by a power of two (exact) first, so that Φ_m⁺ Φ_x neither under- nor overflows (Φ at 1e40, Φ_x at 1e-300)
+    phi, _ = _to_one(phi)
+    x, ex = _to_one(x)
     phi_m = phi[idx]
-    out = kernel(phi, phi_m, x, threads=threads)
+    out = _scaled(kernel(phi, phi_m, x, threads=threads), ex)
     if real:
         out = out.real.copy()
     if not return_transform:

@@ -21,6 +21,18 @@ if TYPE_CHECKING:  # annotations only: ._parts imports this module
 
 #: the largest standard deviation whose square (a variance) is finite in float64
 MAX_STD = float(np.sqrt(np.finfo(float).max))
+#: the smallest non-zero standard deviation whose square is a normal float64 (no digits lost)
+MIN_STD = float(np.sqrt(np.finfo(float).tiny))
+
+
+def _variance_range(std: np.ndarray, name: str, hint: str) -> None:
+    """A model held as a variance: every std's square must be a normal float64 (or 0)."""
+    bad = (std > MAX_STD) | ((std > 0) & (std < MIN_STD))
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        v = float(std[idx])
+        raise ValueError(f"{name}: the std {v:.3g} at (line, output, input) {idx} has no float64 variance (its "
+                         f"square {'overflows' if v > 1 else 'underflows'}); {hint}")
 
 
 def checked_array(value: Any, name: str, *, where: str = "index", complex_ok: bool = False,
@@ -131,13 +143,10 @@ def h1_variance(frf: Any, coherence: Any, n_averages: int) -> np.ndarray:
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"coherence must be in (0, 1]; it is {g[idx]!r} at (line, output, input) {idx}")
-    # σ = √((1 − γ²)/(n_d γ²)) |H|, formed as a std first so that only a variance beyond float64 overflows
+    # σ = √((1 − γ²)/(n_d γ²)) |H|, formed as a std first: a variance beyond float64 is refused, not inf or 0
     with np.errstate(over="ignore"):
         std = np.sqrt((1.0 - g) / (float(n_averages) * g)) * np.abs(H)
-    if np.any(std > MAX_STD):
-        idx = tuple(int(i) for i in np.argwhere(std > MAX_STD)[0])
-        raise ValueError(f"frf: the H1 variance at (line, output, input) {idx} overflows float64 (|H| = "
-                         f"{abs(H[idx]):.3g}): give the FRF in smaller units")
+    _variance_range(std, "frf", "give the FRF in other units, or use FRFUncertainty.relative (any scale)")
     return std**2
 
 
@@ -252,14 +261,12 @@ class FRFUncertainty:
 
     @classmethod
     def from_std(cls, std: Any) -> FRFUncertainty:
-        """From the standard deviation ``σ = √(E|δH|²)`` (≥ 0, finite, its square too)."""
+        """From the standard deviation ``σ = √(E|δH|²)`` (≥ 0; the model holds ``σ²``, so a
+        non-zero ``σ`` must lie in ``MIN_STD … MAX_STD``, about 1.5e-154 … 1.3e154)."""
         s = checked_array(std, "std", where="(line, output, input)")
         if s.ndim != 3:
             raise ValueError(f"std must have shape (n_lines, n_outputs, n_inputs), got {s.shape}")
-        if np.any(s > MAX_STD):
-            idx = tuple(int(i) for i in np.argwhere(s > MAX_STD)[0])
-            raise ValueError(f"std {float(s[idx]):g} at (line, output, input) {idx} has no finite variance "
-                             "(float64): give the FRF in smaller units")
+        _variance_range(s, "std", "give the FRF in other units, or use FRFUncertainty.relative (any scale)")
         return cls(s**2)
 
     @classmethod

@@ -499,3 +499,7 @@ def test_serep_and_consistency_are_invariant_under_scaling(fe):
         assert _rel(hybrid.serep(phi * s, CH, phi[CH] * s) / s, sh) < 1e-12
     with pytest.raises(ValueError, match="threshold must be in"):
         hybrid.consistency(fe["num"], fe["ov"], threshold=0.5j)
+    # shapes and measurement at different scales (found by the fuzz suite: Φ_m⁺ Φ_x underflowed to 0)
+    assert _rel(hybrid.serep(phi * 1e40, CH, phi[CH] * 1e-300) / 1e-300, sh) < 1e-12
+    with pytest.raises(ValueError, match="weights must be a real array"):
+        hybrid.semm(fe["num"], fe["ov"], weights=np.full(len(CH), 1j))

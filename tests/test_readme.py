@@ -64,7 +64,7 @@ def test_the_test_command_changes_nothing_outside_its_own_environment():
     code = [ln for ln in code if ln.strip()]
     assert not [ln for ln in code if "apt-get" in ln or "sudo" in ln], "the test command installs system packages"
     pip = [ln for ln in code if "pip install" in ln]
-    assert pip and all(ln.lstrip().startswith('"$PY" -m pip install') for ln in pip), pip
+    assert pip and all(ln.lstrip().removeprefix("step ").startswith('"$PY" -m pip install') for ln in pip), pip
     system_python = [ln.strip() for ln in code if "python3" in ln.replace("python3-venv", "")]
     assert system_python == ['python3 -m venv "$VENV" || {'], system_python
     assert 'PY="$PWD/$VENV/bin/python"' in script

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -321,6 +322,15 @@ BAD = [
     ('[job]', '[[connections]]\na = "S"\na_dofs = ["m1:+X"]\n[job]', "not both"),
     ('band = [20.0, 400.0]', 'band = [400.0, 20.0]', "tpa.band"),
     ('threads = 2', 'outputs = ["R/t1:+Z"]', "unknown key 'job.outputs'"),
+    # issue 31 B7: a duplicated label is refused before the forces step writes a file it cannot read back
+    ('"R/m2:+Z"]', '"R/m2:+Z", "R/m1:+X"]', "key 'tpa.interface': duplicated labels: ['R/m1:+X']"),
+    ('"R/m2:+Z"]', '"R/m2:+Z", "R/m1:-Y"]', "key 'tpa.interface': duplicated labels: ['R/m1:+Y']"),
+    ('validation = ["R/v1:+Z", "R/v2:+Z"]', 'validation = ["R/v1:+Z", "R/v1:+Z"]',
+     "key 'tpa.validation': duplicated labels: ['R/v1:+Z']"),
+    ('validation = ["R/v1:+Z", "R/v2:+Z"]', 'indicators = ["R/r1:+Z", "R/r2:+Z", "R/r1:+Z"]',
+     "key 'tpa.indicators': duplicated labels: ['R/r1:+Z']"),
+    ('targets = ["R/t1:+Z", "R/t2:+Z"]', 'targets = ["R/t2:+Z", "R/t2:+Z"]',
+     "key 'tpa.transfer[0].targets': duplicated labels: ['R/t2:+Z']"),
 ]
 
 
@@ -337,6 +347,38 @@ def test_bad_tpa_jobs_give_one_clear_message(tmp_path, capsys, old, new, msg):
     assert code == 2 and msg in err and "Traceback" not in err, err
     assert err.count("\n") == 1                              # one message
     assert not run.exists() or not any(run.iterdir())       # nothing written
+
+
+class _Untouched:
+    """A system that must not be coupled (the labels are refused first)."""
+
+    def couple(self, *a, **k):
+        raise AssertionError("the system was coupled before the labels were checked")
+
+
+@pytest.mark.parametrize("call, label", [
+    (lambda H, u, b: tpa.blocked_forces(H, u, b + [b[0]]), "b0:+Z"),
+    (lambda H, u, b: tpa.blocked_forces(H, u, b + ["b1:-Z"]), "b1:+Z"),
+    (lambda H, u, b: tpa.blocked_forces(_Untouched(), u, b + [b[2]]), "b2:+Z"),
+    (lambda H, u, b: tpa.blocked_forces(H, u, b, indicators=["o1:+Z", "o2:+Z", "o3:+Z", "o1:+Z"]), "o1:+Z"),
+    (lambda H, u, b: tpa.blocked_forces(H, u, b, validation=["o5:+Z", "o5:-Z"]), "o5:+Z"),
+    (lambda H, u, b: tpa.identify_forces(H, u, forces=[b[0], b[1], b[0]]), "b0:+Z"),
+    (lambda H, u, b: tpa.identify_forces(H, u, indicators=["o0:+Z", "o1:+Z", "o2:+Z", "o2:+Z"]), "o2:+Z"),
+    (lambda H, u, b: tpa.pseudo_forces(_Untouched(), u, [b[1], b[1]]), "b1:+Z"),
+])
+def test_the_api_refuses_duplicated_labels_before_any_work(call, label):
+    """Issue 31 B7, in the API: forces with a duplicated label (a label
+    given twice, or with its reversed form) were identified and returned;
+    stored, they could not be read back. Refused naming the label."""
+    g = np.random.default_rng(0)
+    c = lambda *s: g.standard_normal(s) + 1j * g.standard_normal(s)     # noqa: E731
+    f = np.arange(1, 9) * 10.0
+    H, F = c(8, 6, 3), c(8, 3, 2)
+    o = [f"o{i}:+Z" for i in range(6)]
+    b = [f"b{i}:+Z" for i in range(3)]
+    frf, u = fbsfast.FRF(f, H, o, b), Operating(f, H @ F, o)
+    with pytest.raises(ValueError, match="duplicated .*labels: " + re.escape(f"[{label!r}]")):
+        call(frf, u, b)
 
 
 def test_the_regularisation_keys_are_judged_by_fbsfast_tpa():
@@ -391,7 +433,6 @@ def test_the_example_job_parses_and_resolves(tmp_path):
 
 
 def test_the_documented_job_is_the_example():
-    import re
 
     import tomllib
 

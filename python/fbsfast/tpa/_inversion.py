@@ -11,12 +11,21 @@ from typing import Any
 import numpy as np
 
 from .. import _core
-from ..data import weighting
+from ..data import dofs, weighting
 from ..data._arrays import readable
 from ..data.frf import FRF
 from ..data.operating import RESPONSE_OF, Operating
 from ._regularisation import Regularisation, band_index, regularisation
 from ._results import Forces, InversionInfo
+
+
+def _distinct(**lists: Any) -> None:
+    """Each list of labels names each DoF once (a label and its reversed
+    form are the same DoF): forces with a duplicated label could not be
+    stored or read back as operating data."""
+    for what, labels in lists.items():
+        if labels is not None and not isinstance(labels, str):
+            dofs.canonical(list(labels), f"{what} label")
 
 
 def _per_line(value: Any, n_lines: int, name: str) -> np.ndarray:
@@ -165,6 +174,7 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
     if overlap:
         raise ValueError(f"validation channels must be left out of the inversion; {overlap[:4]} are indicators too")
     fl = list(frf.inputs) if forces is None else list(forces)
+    _distinct(forces=fl, indicator=ind, validation=val)
     H = frf.sel(ind, fl)
     H.require(what="transfer paths of the inversion")
     m, n = len(ind), len(fl)
@@ -230,6 +240,7 @@ def blocked_forces(system: Any, responses: Operating, interface: Sequence[str] |
     ``weights``, per line and indicator) as in :func:`identify_forces`.
     """
     ind, val = _channels(responses, indicators, validation)
+    _distinct(interface=interface, indicator=ind, validation=val)
     if interface is None:
         if not isinstance(system, FRF):
             raise ValueError("interface= (the blocked-force DoFs) is needed with an Assembly")
@@ -272,6 +283,7 @@ def pseudo_forces(system: Any, responses: Operating, points: Sequence[str], *,
     u[ind]`` (``system``: an FRF with inputs at the points, or an Assembly).
     They are equivalent for the receiver, not physical forces."""
     ind, val = _channels(responses, indicators, validation)
+    _distinct(point=points, indicator=ind, validation=val)
     frf = _system_frf(system, ind + val, points, regularisation.get("threads"))
     return identify_forces(frf, responses, indicators=ind, forces=list(points), validation=val, kind="pseudo",
                            **regularisation)

@@ -115,6 +115,23 @@ def labels(what: str = "a non-empty list of labels") -> Rule:
     return rule
 
 
+def dof_labels(what: str = "a non-empty list of DoF labels") -> Rule:
+    """:func:`labels` that name DoFs, each once: a duplicate (or a label and
+    its reversed form, the same DoF) is refused here, before any data is
+    read -- a TPA run would otherwise finish a step whose file cannot be
+    read back (its operating data refuse duplicated channels)."""
+    base = labels(what)
+
+    def rule(v, path, where):
+        v = base(v, path, where)
+        try:
+            _dofs.canonical(v, "label")
+        except ValueError as e:
+            raise JobError(f"{where}: key '{path}': {e}") from None
+        return v
+    return rule
+
+
 def list_of(item: Rule, what: str) -> Rule:
     """A non-empty list whose every item follows ``item`` (one value is a list of one)."""
     def rule(v, path, where):
@@ -315,7 +332,7 @@ TPA_JOB = Table({"name": text(), "threads": integer(1, _core.MAX_THREADS)})
 
 TRANSFER = Table({
     "name": text("a transfer name"),
-    "targets": labels(),
+    "targets": dof_labels(),
     "frf": text("an FRF file name (the new receiver's assembled FRFs, inputs at the interface)"),
     "substructures": lambda v, p, w: v,     # checked by check_structure
     "connections": lambda v, p, w: v,
@@ -324,9 +341,9 @@ TRANSFER = Table({
 TPA = Table({
     "frf": text("an FRF file name (the assembled FRFs, inputs at the interface)"),
     "responses": text("an operating file name (spectra or CSD)"),
-    "interface": labels(),
-    "indicators": labels(),
-    "validation": labels(),
+    "interface": dof_labels(),
+    "indicators": dof_labels(),
+    "validation": dof_labels(),
     **{k: any_value() for k in TPA_KEYS},
     "validation_bands": edges(),
     "band": band(),

@@ -462,3 +462,89 @@ def test_every_job_key_with_a_wrong_value_or_name_exits_2_naming_it(tmp_path, ca
     code = main(["couple", str(p), "--out", str(tmp_path / "run"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 2 and named in err and "Traceback" not in err, (text, err)
+
+
+# ---------------------------------------------------------------------------
+# issue 31 B8: data larger than memory is refused before it is touched
+# ---------------------------------------------------------------------------
+
+_TOO_LARGE = textwrap.dedent("""
+    import resource, time
+    import numpy as np
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))   # a 3 GiB machine: the old path dies here
+    from fbsfast import FRF, Operating
+    f = np.arange(1, 9) * 10.0
+    o, b = [f"o{i}:+Z" for i in range(6)], [f"b{i}:+Z" for i in range(3)]
+    zero_c, zero_r = np.zeros(1, complex), np.zeros(1)
+    calls = {
+        # the issue's reproducer: 10**12 cases of a broadcast zero (16 bytes until touched)
+        "operating": (lambda: Operating(f, np.broadcast_to(zero_c, (8, 6, 10**12)), o),
+                      "data of shape (8, 6, 1000000000000) (complex128) is 768,000,000,000,000 bytes"),
+        "operating real": (lambda: Operating(f, np.broadcast_to(zero_r, (8, 6, 10**12)), o),
+                           "data of shape (8, 6, 1000000000000) (complex128) is 768,000,000,000,000 bytes"),
+        "frf": (lambda: FRF(f, np.broadcast_to(zero_c, (8, 6000, 3 * 10**5)), [f"o{i}:+Z" for i in range(6000)],
+                            [f"b{i}:+Z" for i in range(3 * 10**5)]),
+                "data of shape (8, 6000, 300000) (complex128) is 230,400,000,000 bytes"),
+        # a broadcast whose shape does not fit the labels: refused by its shape, before a conversion copies it
+        "frf shape": (lambda: FRF(f, np.broadcast_to(zero_r, (8, 6, 10**11)), o, b), "matches neither"),
+        "operating shape": (lambda: Operating(f, np.broadcast_to(zero_r, (8, 7, 10**12)), o),
+                            "6 channel labels for 7 channels"),
+        "operating cases": (lambda: Operating(f, np.broadcast_to(zero_r, (8, 6, 10**12)), o, ["a", "b"]),
+                            "2 case names for 1000000000000 cases"),
+    }
+    for name, (call, msg) in calls.items():
+        t0 = time.perf_counter()
+        try:
+            call()
+        except ValueError as e:
+            assert msg in str(e) and ("more than the memory available" in str(e)) == ("bytes" in msg), (name, e)
+        else:
+            raise SystemExit(f"{name}: no ValueError")
+        assert time.perf_counter() - t0 < 5.0, (name, time.perf_counter() - t0)
+    print("ok")
+""")
+
+
+def test_data_larger_than_memory_is_refused_before_it_is_touched():
+    """Issue 31 B8: ``Operating`` of a broadcast ``(8, 6, 10**12)`` grew
+    past 4 GB (default case names, the finite check) and died of a
+    MemoryError after 18-26 s; now a ValueError naming the argument, its
+    shape and its bytes at once -- and a broadcast of the wrong shape is
+    refused by its shape, not by the copy a conversion would make."""
+    res = subprocess.run([sys.executable, "-c", _TOO_LARGE], capture_output=True, text=True, cwd="/", timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "python")})
+    assert res.returncode == 0 and "ok" in res.stdout, res.stdout + res.stderr[-3000:]
+
+
+def test_the_memory_check_weighs_the_converted_result(monkeypatch):
+    """The bytes weighed are the complex128 result's, from the shape and
+    dtype alone (a float32 input of 38 MB becomes 154 MB); below the
+    available memory nothing is refused."""
+    from fbsfast.data import _arrays
+
+    f = np.arange(1.0, 9.0)
+    o, b = [f"o{i}:+Z" for i in range(1000)], [f"b{i}:+Z" for i in range(1200)]
+    x = np.zeros((8, 1000, 1200), np.float32)
+    msg = r"data of shape \(8, 1000, 1200\) \(complex128\) is 153,600,000 bytes \(146 MiB\), more than the memory"
+    monkeypatch.setattr(_arrays, "available_memory", lambda: 150 * 10**6)
+    with pytest.raises(ValueError, match=msg):
+        fbsfast.FRF(f, x, o, b)
+    with pytest.raises(ValueError, match=msg):
+        fbsfast.Operating(f, x, o)
+    monkeypatch.setattr(_arrays, "available_memory", lambda: 160 * 10**6)
+    assert fbsfast.FRF(f, x, o, b).data.dtype == np.complex128
+    assert fbsfast.Operating(f, x, o).data.shape == (8, 1000, 1200)
+
+
+def test_the_available_memory_is_read_from_the_machine_and_the_address_space_limit():
+    from fbsfast.data import _arrays
+
+    avail = _arrays.available_memory()
+    meminfo = dict(line.split(":", 1) for line in Path("/proc/meminfo").read_text().splitlines())
+    assert avail is not None and 0 < avail <= int(meminfo["MemTotal"].split()[0]) * 1024
+    code = ("import resource; resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30)); "
+            "from fbsfast.data import _arrays; print(_arrays.available_memory())")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=60,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "python")})
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert 0 <= int(res.stdout) < 2 << 30                                # the limit less what is mapped already

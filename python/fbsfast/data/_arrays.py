@@ -4,11 +4,13 @@ Every numerical argument becomes a frequency-first complex128 stack
 ``(n_lines, rows, cols)`` that the Rust core reads in place: complex128
 input (C-contiguous or any other strides) is not copied; real, integer or
 complex64 input is converted once. Bad input raises ``ValueError`` naming the
-argument and its shape.
+argument and its shape; so does an array whose result would not fit in
+the memory left (:func:`check_fits`), before any of it is touched.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -16,20 +18,93 @@ import numpy as np
 
 from .. import _core
 
+try:
+    import resource
+except ImportError:  # not on Windows: no address-space limit to read
+    resource = None  # type: ignore[assignment]
+
 COMPLEX = np.dtype(np.complex128)
 
 
-def as_array(a: Any, name: str) -> np.ndarray:
-    """``a`` as a numeric numpy array (complex128 where it is not already)."""
+#: below this many bytes an array is not weighed against the free memory (no file is read for it)
+SMALL_BYTES = 1 << 26
+
+
+def _kib(path: str, field: bytes) -> int | None:
+    """A ``field: N kB`` line of a ``/proc`` file, in bytes (None where unreadable)."""
+    try:
+        with open(path, "rb") as fh:
+            for line in fh:
+                if line.startswith(field):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still allocate: the kernel's estimate
+    (``MemAvailable`` in ``/proc/meminfo``, else the free physical pages),
+    less what an address-space limit (``ulimit -v``) leaves; None where
+    neither can be read."""
+    avail = _kib("/proc/meminfo", b"MemAvailable:")
+    if avail is None and hasattr(os, "sysconf"):
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError):
+            avail = None
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0] if resource is not None else -1
+    if soft >= 0 and soft != resource.RLIM_INFINITY:
+        left = max(soft - (_kib("/proc/self/status", b"VmSize:") or 0), 0)
+        avail = left if avail is None else min(avail, left)
+    return avail
+
+
+def _size(n: float) -> str:
+    for unit, k in (("TiB", 40), ("GiB", 30), ("MiB", 20)):
+        if n >= 1 << k:
+            return f"{n / (1 << k):.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_fits(shape: tuple[int, ...], dtype: Any, name: str) -> None:
+    """Refuse an array of ``shape`` and ``dtype`` that would not fit in the
+    memory left (:func:`available_memory`), naming ``name``, the shape and
+    the bytes: before a copy or a pass over it starts (a broadcast view of
+    10¹² cases is 16 bytes until it is copied, converted or checked)."""
+    n = math.prod(shape) * np.dtype(dtype).itemsize
+    if n < SMALL_BYTES:
+        return
+    avail = available_memory()
+    if avail is not None and n > avail:
+        raise ValueError(f"{name} of shape {tuple(shape)} ({np.dtype(dtype)}) is {n:,} bytes ({_size(n)}), more "
+                         f"than the memory available ({avail:,} bytes, {_size(avail)})")
+
+
+def numeric(a: Any, name: str) -> np.ndarray:
+    """``a`` as a numeric numpy array, not converted (a view where ``a`` is
+    one): the shape can be checked before :func:`to_complex` copies."""
     try:
         arr = np.asarray(a)
     except (ValueError, TypeError) as exc:  # ragged nested lists, etc.
         raise ValueError(f"{name} is not an array: {exc}") from None
     if arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.number):
         raise ValueError(f"{name} must be numeric (real or complex), got dtype {arr.dtype}")
+    return arr
+
+
+def to_complex(arr: np.ndarray, name: str) -> np.ndarray:
+    """A :func:`numeric` array as complex128: itself where it is, else one
+    converted copy, refused first when it would not fit in memory."""
     if arr.dtype != COMPLEX:
+        check_fits(arr.shape, COMPLEX, name)
         arr = arr.astype(COMPLEX)
     return arr
+
+
+def as_array(a: Any, name: str) -> np.ndarray:
+    """``a`` as a numeric numpy array (complex128 where it is not already)."""
+    return to_complex(numeric(a, name), name)
 
 
 def readable(arr: np.ndarray) -> np.ndarray:

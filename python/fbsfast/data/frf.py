@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import dofs
-from ._arrays import as_array, index_view
+from ._arrays import COMPLEX, check_fits, index_view, numeric, to_complex
 
 #: quantity -> power of (iω) relative to receptance
 QUANTITIES = {"receptance": 0, "mobility": 1, "accelerance": 2}
@@ -78,7 +78,7 @@ class FRF:
         if not outs or not ins:
             raise ValueError(f"an FRF needs at least one output and one input, got {len(outs)} outputs "
                              f"and {len(ins)} inputs")
-        d = as_array(data, "data")
+        d = numeric(data, "data")  # converted once its shape fits the labels (a broadcast is not copied first)
         if d.ndim != 3:
             raise ValueError(f"data must be 3-D (lines, outputs, inputs) or (outputs, inputs, lines), got {d.shape}")
         nf, no, ni = f.size, len(outs), len(ins)
@@ -100,6 +100,9 @@ class FRF:
                 f"nor (outputs, inputs, lines) = ({no}, {ni}, {nf})"
                 if layout == "" else f"layout must be 'auto', 'pyfbs' or 'sdynpy', got {layout!r}"
             )
+        # every use reads the data in full: a view (a broadcast) larger than memory is refused like a copy
+        check_fits(d.shape, COMPLEX, "data")
+        d = to_complex(d, "data")
         if (osign < 0).any() or (isign < 0).any():
             d = d * (osign[None, :, None] * isign[None, None, :])  # one copy, into the canonical frame
         mask = _present_mask(present, (no, ni))

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import dofs
-from ._arrays import as_array, index_view
+from ._arrays import COMPLEX, check_fits, index_view, numeric, to_complex
 from .bands import band_rms
 from .frf import LINE_RTOL, check_same_lines
 
@@ -78,7 +78,7 @@ class Operating:
         if f.size > 1 and np.any(np.diff(f) <= 0):
             k = int(np.flatnonzero(np.diff(f) <= 0)[0])
             raise ValueError(f"freq must be strictly increasing (line {k + 1}: {f[k + 1]} Hz after {f[k]} Hz)")
-        d = as_array(data, "data")
+        d = numeric(data, "data")  # converted once its shape fits the labels (a broadcast is not copied first)
         if kind == "spectra" and d.ndim == 2:
             d = d[:, :, None]
         if d.ndim != 3:
@@ -90,10 +90,6 @@ class Operating:
         ch = tuple(names)
         if len(ch) != d.shape[1]:
             raise ValueError(f"{len(ch)} channel labels for {d.shape[1]} channels in data")
-        if np.any(sign < 0):  # a reversed sensor: flip its sign into the canonical direction
-            d = d * sign[None, :, None]
-            if kind == "csd":
-                d = d * sign[None, None, :]
         if kind == "csd":
             if d.shape[2] != d.shape[1]:
                 raise ValueError(f"a CSD must be (n_lines, n_channels, n_channels), got shape {d.shape}")
@@ -101,11 +97,21 @@ class Operating:
                 raise ValueError("cases are for kind='spectra'; a CSD has none")
             cs: tuple[str, ...] = ()
         else:
-            cs = tuple(f"case{j}" for j in range(d.shape[2])) if cases is None else tuple(str(c) for c in cases)
-            if len(cs) != d.shape[2]:
-                raise ValueError(f"{len(cs)} case names for {d.shape[2]} cases in data")
+            given = None if cases is None else tuple(str(c) for c in cases)
+            if given is not None and len(given) != d.shape[2]:
+                raise ValueError(f"{len(given)} case names for {d.shape[2]} cases in data")
+        # every use reads the data in full (the finite check below first): a view (a broadcast) larger
+        # than memory is refused like a copy, before a default case name is made
+        check_fits(d.shape, COMPLEX, "data")
+        if kind == "spectra":
+            cs = tuple(f"case{j}" for j in range(d.shape[2])) if given is None else given
             if len(set(cs)) != len(cs):
                 raise ValueError("case names must be unique")
+        d = to_complex(d, "data")
+        if np.any(sign < 0):  # a reversed sensor: flip its sign into the canonical direction
+            d = d * sign[None, :, None]
+            if kind == "csd":
+                d = d * sign[None, None, :]
         bad = _first_nonfinite(d)
         if bad is not None:
             k, i = bad

@@ -7,6 +7,7 @@ same connectors and options); the job runner must give the same numbers.
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -237,6 +238,14 @@ BAD = [
     ("[job]\noutputs = ['A/x:+Z']\ninputs = ['A/x:+Z']\n[substructures.A]\npath = 'a.npz'\n"
      "[[connections]]\na = 'A'\na_dofs = ['x:+Z']\ntype = 'sprng'\n", "closest: spring"),
     ("[job\noutputs = 1\n", "not valid TOML"),
+    # issue 31 B9: a key that names a file is checked like the others (it was an OSError traceback, exit 1)
+    ("[job]\noutputs = ['A/x:+Z']\ninputs = ['A/x:+Z']\n[substructures.A]\npath = '" + "a" * 300 + ".h5'\n"
+     "[[connections]]\na = 'A'\na_dofs = ['x:+Z']\n", "key 'substructures.A.path' must be a file name: its part"),
+    ("[job]\noutputs = ['A/x:+Z']\ninputs = ['A/x:+Z']\n[substructures.A]\npath = 'a.npz'\n"
+     "[[connections]]\na = 'A'\na_dofs = ['x:+Z']\ntype = 'bushing'\nfile = \"k\\u0000.npz\"\n",
+     "key 'connections[0].file' must be a file name (npz with arrays 'freq' and 'K'): it holds a NUL character"),
+    ("[job]\noutputs = ['A/x:+Z']\ninputs = ['A/x:+Z']\n[substructures.A]\npath = '" + "d/" * 2100 + "a.h5'\n"
+     "[[connections]]\na = 'A'\na_dofs = ['x:+Z']\n", "4204 bytes, longer than a path may be (4096)"),
 ]
 
 
@@ -250,6 +259,25 @@ def test_bad_job_files_give_one_clear_message(tmp_path, capsys, text, msg):
     assert code == 2 and msg in err and "Traceback" not in err
     assert err.count("\n") == 1                             # one message
     assert not run.exists() or not any(run.glob("v*"))      # nothing written
+
+
+def test_every_key_that_names_a_file_has_the_file_name_rule():
+    """Issue 31 B9: each key of the job spec that names a file (or a
+    folder) is checked for what no file name can hold -- a NUL, a name
+    longer than 255 bytes -- by one rule; a new such key must use it."""
+    from fbsfast.app.jobs.spec import SCHEMA
+
+    named = {f"{table}.{key}" for table, t in SCHEMA.items() for key, rule in t.keys.items()
+             if getattr(rule, "names_a_file", False)}
+    assert named == {"substructures.NAME.path", "connections[i].file", "tpa.frf", "tpa.responses",
+                     "tpa.transfer[i].frf"}
+    for path in sorted(named):
+        table, key = path.rsplit(".", 1)
+        rule = SCHEMA[table].keys[key]
+        assert rule("d/" + "a" * 252 + ".h5", path, "job.toml") == "d/" + "a" * 252 + ".h5"    # 255 bytes
+        for bad in ("a" * 256, "x/" + "é" * 128, "a\0b", "d/" * 2049):
+            with pytest.raises(JobError, match=f"key '{re.escape(path)}' must be"):
+                rule(bad, path, "job.toml")
 
 
 def test_unreadable_job_file(tmp_path, capsys):

@@ -331,6 +331,22 @@ BAD = [
      "key 'tpa.indicators': duplicated labels: ['R/r1:+Z']"),
     ('targets = ["R/t1:+Z", "R/t2:+Z"]', 'targets = ["R/t2:+Z", "R/t2:+Z"]',
      "key 'tpa.transfer[0].targets': duplicated labels: ['R/t2:+Z']"),
+    # issue 31 B9: a name no file can have is refused naming the key (it was an OSError traceback, exit 1)
+    ('name = "body_b"', f'name = "{"a" * 300}"', "key 'tpa.transfer[1].name' is too long"),
+    ('name = "body_b"', f'name = "{"a" * 228}"', "at most 227 characters"),
+    ('frf = "Yc.h5"', f'frf = "{"a" * 300}.h5"', "key 'tpa.frf' must be an FRF file name"),
+    ('frf = "Yc.h5"', f'frf = "{"d" * 256}/Yc.h5"', "is 256 bytes, longer than the 255"),
+    ('frf = "Yc.h5"', 'frf = "Y\\u0000c.h5"', "key 'tpa.frf' must be an FRF file name (the assembled FRFs, inputs "
+                                              "at the interface): it holds a NUL character"),
+    ('responses = "operating.h5"', f'responses = "{"é" * 128}.h5"', "key 'tpa.responses'"),
+    ('frf = "Y_new.h5"', f'frf = "{"a" * 300}"', "key 'tpa.transfer[0].frf'"),
+    ('path = "source.h5"', f'path = "{"a" * 300}"', "key 'tpa.transfer[1].substructures.S.path'"),
+    ('band = [20.0, 400.0]', 'band = [20.0, 400.0]\ngroups = ["a"]', "key 'tpa.groups' must be a table"),
+    ('band = [20.0, 400.0]', 'band = [20.0, 400.0]\ngroups = { "R/m1:+X" = 3 }', "key 'tpa.groups' must be a table"),
+    ('band = [20.0, 400.0]', 'band = [20.0, 400.0]\ngroups = { "R/m9:+X" = "a" }',
+     "key 'tpa.groups.R/m9:+X': 'R/m9:+X' is not an interface DoF"),
+    ('band = [20.0, 400.0]', 'band = [20.0, 400.0]\ngroups = { "R/m1:+X" = "a", "R/m1:-X" = "b" }',
+     "the DoF 'R/m1:+X' is given twice"),
 ]
 
 
@@ -347,6 +363,30 @@ def test_bad_tpa_jobs_give_one_clear_message(tmp_path, capsys, old, new, msg):
     assert code == 2 and msg in err and "Traceback" not in err, err
     assert err.count("\n") == 1                              # one message
     assert not run.exists() or not any(run.iterdir())       # nothing written
+
+
+def test_a_transfer_name_of_the_longest_file_name_runs(tmp_path):
+    """The bound of a transfer's name is the file system's (255 bytes for
+    its longest file), not a guess: 227 characters run."""
+    write_data(tmp_path)
+    name = "b" * 227
+    job = example(tmp_path, EXAMPLE.read_text().replace('name = "body_b"', f'name = "{name}"', 1))
+    run = tmp_path / "run"
+    assert main(["couple", str(job), "--out", str(run), "--quiet"]) == 0
+    assert len(f"transfer_{name}.contributions.json") == 255 and (run / f"transfer_{name}.contributions.json").exists()
+
+
+def test_groups_by_a_reversed_label_group_that_force(tmp_path):
+    """``tpa.groups`` keys are matched as DoFs: ``R/m1:-Y`` groups the force
+    ``R/m1:+Y`` (a reversed key was never looked up: its force stood alone)."""
+    write_data(tmp_path)
+    groups = 'groups = { "R/m1:+X" = "mount 1", "R/m1:-Y" = "mount 1", "R/m1:+Z" = "mount 1" }'
+    job = example(tmp_path, EXAMPLE.read_text().replace("band = [20.0, 400.0]", "band = [20.0, 400.0]\n" + groups))
+    run = tmp_path / "run"
+    assert main(["couple", str(job), "--out", str(run), "--quiet"]) == 0
+    ranking = json.loads((run / "transfer_new_body.contributions.json").read_text())["ranking"]
+    for target in ranking.values():
+        assert sorted(n for n, _ in target["group"]) == ["R/m2", "mount 1"]
 
 
 class _Untouched:

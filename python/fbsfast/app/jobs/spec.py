@@ -65,6 +65,45 @@ def text(what: str = "a string") -> Rule:
     return rule
 
 
+#: the longest name of one file or folder, in bytes (NAME_MAX of Linux and macOS; 255 on Windows too)
+NAME_MAX = 255
+#: the longest path the job may name, in bytes (Linux's PATH_MAX)
+PATH_MAX = 4096
+
+
+def file_name_problem(v: str, *, one: bool = False) -> str | None:
+    """Why ``v`` cannot name a file (``one``: one name, no folders; else a
+    path with ``/`` between its folders), or None: a NUL character, or a
+    name (a part between slashes) longer than the system allows."""
+    if "\0" in v:
+        return f"it holds a NUL character (\\0), which no file name can, at character {v.index(chr(0)) + 1}"
+    if one and "/" in v:
+        return "it holds a '/' (one file name, no folders)"
+    if len(v.encode("utf-8", "surrogatepass")) > PATH_MAX:
+        return f"{len(v.encode('utf-8', 'surrogatepass'))} bytes, longer than a path may be ({PATH_MAX})"
+    for part in v.replace("\\", "/").split("/"):
+        n = len(part.encode("utf-8", "surrogatepass"))
+        if n > NAME_MAX:
+            return (f"{'its name' if one else f'its part {part[:24]!r}…'} is {n} bytes, longer than the "
+                    f"{NAME_MAX} a file or folder name may have")
+    return None
+
+
+def file_path(what: str = "a file name") -> Rule:
+    """A file the job reads (relative to the job file, folders with ``/``):
+    a string that can name a file, checked before anything is opened."""
+    base = text(what)
+
+    def rule(v, path, where):
+        v = base(v, path, where)
+        problem = file_name_problem(v)
+        if problem is not None:
+            raise JobError(f"{where}: key '{path}' must be {what}: {problem}")
+        return v
+    rule.names_a_file = True    # type: ignore[attr-defined]  # (the tests find every such key by it)
+    return rule
+
+
 def boolean() -> Rule:
     def rule(v, path, where):
         if not isinstance(v, bool):
@@ -254,7 +293,7 @@ DATASET = Table({
 })
 
 SUBSTRUCTURE = Table({
-    "path": text("a file name"),
+    "path": file_path("a file name"),
     "dataset": choice(("A", "B")),
     "negate": boolean(),
 })
@@ -268,7 +307,7 @@ CONNECTION = Table({
     "type": choice(CONNECTORS),
     "k": stiffness(),
     "loss_factor": loss_factor(),
-    "file": text("a file name (npz with arrays 'freq' and 'K')"),
+    "file": file_path("a file name (npz with arrays 'freq' and 'K')"),
 }, required=("a", "a_dofs"))
 
 SUBSTRUCTURE_NAMES = labels("a non-empty list of substructure names")
@@ -294,6 +333,8 @@ VARIANTS = Table({"grid": lambda v, p, w: v, "list": lambda v, p, w: v})
 TPA_KEYS = _tpa.KEYWORDS
 #: a transfer's name becomes part of its file names
 TRANSFER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*\Z")
+#: the files of a transfer, by its name: the prediction (operating HDF5) and the path ranking (JSON)
+TRANSFER_FILES = ("transfer_{}.h5", "transfer_{}.contributions.json")
 
 
 def any_value() -> Rule:
@@ -333,14 +374,14 @@ TPA_JOB = Table({"name": text(), "threads": integer(1, _core.MAX_THREADS)})
 TRANSFER = Table({
     "name": text("a transfer name"),
     "targets": dof_labels(),
-    "frf": text("an FRF file name (the new receiver's assembled FRFs, inputs at the interface)"),
+    "frf": file_path("an FRF file name (the new receiver's assembled FRFs, inputs at the interface)"),
     "substructures": lambda v, p, w: v,     # checked by check_structure
     "connections": lambda v, p, w: v,
 }, required=("name", "targets"))
 
 TPA = Table({
-    "frf": text("an FRF file name (the assembled FRFs, inputs at the interface)"),
-    "responses": text("an operating file name (spectra or CSD)"),
+    "frf": file_path("an FRF file name (the assembled FRFs, inputs at the interface)"),
+    "responses": file_path("an operating file name (spectra or CSD)"),
     "interface": dof_labels(),
     "indicators": dof_labels(),
     "validation": dof_labels(),
@@ -515,6 +556,8 @@ def _parse_tpa(spec: dict[str, Any], path: Path, text_: str, where: str) -> Job:
     except (TypeError, ValueError) as e:
         shown = ", ".join(f"{k} = {v!r}" for k, v in given.items()) or "defaults"
         raise JobError(f"{where}: key 'tpa' (regularisation: {shown}): {e}") from None
+    if "groups" in t:
+        t["groups"] = _check_groups(t["groups"], t["interface"], where)
     overlap = sorted(set(t.get("indicators", [])) & set(t.get("validation", [])))
     if overlap:
         raise JobError(f"{where}: key 'tpa.validation': {overlap[:4]} are indicators too (validation channels are "
@@ -546,6 +589,12 @@ def _parse_tpa(spec: dict[str, Any], path: Path, text_: str, where: str) -> Job:
         if not TRANSFER_NAME.match(name) or name == "forces":
             raise JobError(f"{where}: key '{key}.name' must be letters, digits, '_' and '-' (it names the files) "
                            f"and not 'forces', got {name!r}")
+        longest = max(TRANSFER_FILES, key=lambda p: len(p.format("")))
+        n = len(longest.format(name).encode("utf-8"))
+        if n > NAME_MAX:
+            raise JobError(f"{where}: key '{key}.name' is too long: it names the file {longest.format('NAME')!r} "
+                           f"({n} bytes; a file name may have {NAME_MAX}): at most "
+                           f"{NAME_MAX - len(longest.format(''))} characters")
         if name in seen:
             raise JobError(f"{where}: key '{key}.name': {name!r} is used twice")
         seen.add(name)
@@ -561,6 +610,27 @@ def _parse_tpa(spec: dict[str, Any], path: Path, text_: str, where: str) -> Job:
     variants = [{"step": "forces"}] + [{"transfer": tr["name"]} for tr in transfers]
     return Job(path.resolve() if path.exists() else path, text_,
                hashlib.sha256(text_.encode()).hexdigest(), spec, variants)
+
+
+def _check_groups(groups: dict[str, str], interface: list[str], where: str) -> dict[str, str]:
+    """``tpa.groups`` by canonical force label (the labels of the forces):
+    each key names an interface DoF, once. A key naming none -- or a
+    reversed label, never looked up -- would leave its force in a group of
+    its own, silently."""
+    known = {_dofs.parse(x).label for x in interface}      # the labels were parsed by their rule
+    out: dict[str, str] = {}
+    for k, name in groups.items():
+        try:
+            label = _dofs.parse(k, "force label").label
+        except ValueError as e:
+            raise JobError(f"{where}: key 'tpa.groups.{k}': {e}") from None
+        if label not in known:
+            raise JobError(f"{where}: key 'tpa.groups.{k}': {k!r} is not an interface DoF (tpa.interface)"
+                           f"{closest(k, known)}")
+        if label in out:
+            raise JobError(f"{where}: key 'tpa.groups.{k}': the DoF {label!r} is given twice")
+        out[label] = name
+    return out
 
 
 def _check_connection(c: Any, key: str, i: int, names: set, sub_names: list[str], where: str) -> None:

@@ -34,7 +34,7 @@ from ...data.frf import FRF
 from ...io import atomic_path
 from ...tpa import REPORT, Forces, InversionInfo, blocked_forces
 from .build import assembly_from, read_frf, read_responses
-from .spec import TPA_KEYS, Job, JobError
+from .spec import TPA_KEYS, TRANSFER_FILES, Job, JobError
 
 __all__ = ["FORCES", "INVERSION", "VALIDATION", "FILE_PATTERN", "result_names", "transfer_files", "run_step",
            "write_step", "load_forces", "preflight_tpa", "validation_summary"]
@@ -55,7 +55,8 @@ def _transfer(job: Job, index: int) -> dict[str, Any]:
 
 def transfer_files(name: str) -> tuple[str, str]:
     """A transfer's prediction (operating HDF5) and contribution (JSON) file names."""
-    return f"transfer_{name}.h5", f"transfer_{name}.contributions.json"
+    pred, contrib = (pattern.format(name) for pattern in TRANSFER_FILES)
+    return pred, contrib
 
 
 def result_names(job: Job) -> list[str]:

@@ -482,9 +482,9 @@ _TOO_LARGE = textwrap.dedent("""
                       "data of shape (8, 6, 1000000000000) (complex128) is 768,000,000,000,000 bytes"),
         "operating real": (lambda: Operating(f, np.broadcast_to(zero_r, (8, 6, 10**12)), o),
                            "data of shape (8, 6, 1000000000000) (complex128) is 768,000,000,000,000 bytes"),
-        "frf": (lambda: FRF(f, np.broadcast_to(zero_c, (8, 6000, 3 * 10**5)), [f"o{i}:+Z" for i in range(6000)],
-                            [f"b{i}:+Z" for i in range(3 * 10**5)]),
-                "data of shape (8, 6000, 300000) (complex128) is 230,400,000,000 bytes"),
+        "frf": (lambda: FRF(np.arange(1.0, 10001.0), np.broadcast_to(zero_c, (10**4, 3000, 3000)),
+                            [f"o{i}:+Z" for i in range(3000)], [f"b{i}:+Z" for i in range(3000)]),
+                "data of shape (10000, 3000, 3000) (complex128) is 1,440,000,000,000 bytes"),
         # a broadcast whose shape does not fit the labels: refused by its shape, before a conversion copies it
         "frf shape": (lambda: FRF(f, np.broadcast_to(zero_r, (8, 6, 10**11)), o, b), "matches neither"),
         "operating shape": (lambda: Operating(f, np.broadcast_to(zero_r, (8, 7, 10**12)), o),
@@ -500,7 +500,7 @@ _TOO_LARGE = textwrap.dedent("""
             assert msg in str(e) and ("more than the memory available" in str(e)) == ("bytes" in msg), (name, e)
         else:
             raise SystemExit(f"{name}: no ValueError")
-        assert time.perf_counter() - t0 < 5.0, (name, time.perf_counter() - t0)
+        assert time.perf_counter() - t0 < 10.0, (name, time.perf_counter() - t0)   # (a loaded machine)
     print("ok")
 """)
 

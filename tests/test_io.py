@@ -8,10 +8,13 @@ atomic and never replace a file unasked; readers refuse bad input with a
 from __future__ import annotations
 
 import builtins
+import io
 import os
 import pickle
 import re
+import struct
 import warnings
+import zipfile
 from pathlib import Path
 
 import h5py
@@ -574,3 +577,79 @@ def test_dispatch_by_suffix(tmp_path, raw):
     with pytest.raises(FileNotFoundError):
         fio.read(tmp_path / "missing.h5")
     assert "e.txt" not in os.listdir(tmp_path)
+
+
+# ---------------------------------------------------------------------------
+# issue 31 C4: a damaged npz archive is an error, never other data
+# ---------------------------------------------------------------------------
+
+def _zip_structure(raw: bytes) -> list[int]:
+    """The offsets of an npz archive's structure: each member's local header
+    (its name), its .npy header (magic, dtype, shape; not the padding after
+    it), the central directory (the names listed) and its end record -- and
+    every 211th byte besides (the array data: the zip's CRC-32 guards it)."""
+    offsets: set[int] = set(range(0, len(raw), 211))
+    with zipfile.ZipFile(io.BytesIO(raw)) as z:
+        infos = z.infolist()
+    cd_start = struct.unpack("<I", raw[-6:-2])[0]          # the end record (no comment): the directory's offset
+    for info in infos:
+        start = info.header_offset
+        name_len, extra_len = struct.unpack("<HH", raw[start + 26:start + 30])
+        data = start + 30 + name_len + extra_len
+        offsets.update(range(start, raw.index(b"}", data) + 1))     # the header dict ends at its only '}'
+
+    offsets.update(range(cd_start, len(raw)))
+    return sorted(offsets)
+
+
+def _same(a, b) -> bool:
+    fields = ("freq", "data", "outputs", "inputs", "quantity", "present", "channels", "cases", "kind")
+    for k in fields:
+        x, y = getattr(a, k, None), getattr(b, k, None)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if x is None or y is None or x.shape != y.shape or not np.array_equal(x, y):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def test_every_flipped_byte_of_an_npz_structure_reads_the_same_or_is_refused(tmp_path):
+    """Issue 31 C4: a flipped byte in the ``cases`` member's name (11 of
+    2,406 flips) renamed the cases ``case0, …`` silently (the member was
+    not read); the same in ``present`` made a partial FRF complete. Every
+    byte of the zip and .npy headers and the member names, flipped, now
+    reads the same data or is a ValueError naming the file."""
+    from fbsfast.data.operating import Operating
+
+    rng = np.random.default_rng(0)
+    c = lambda *s: rng.standard_normal(s) + 1j * rng.standard_normal(s)    # noqa: E731
+    f = np.arange(1, 9) * 10.0
+    present = np.ones((3, 2), bool)
+    present[1, 0] = False
+    written = {
+        "operating": (Operating(f, c(8, 3, 2), ["o0:+Z", "o1:-Y", "mic:S"], ["idle", "2000rpm"],
+                                quantity="acceleration"), fio.write_operating_npz, fio.read_operating),
+        "frf": (FRF(f, c(8, 3, 2), ["o0:+Z", "o1:+Y", "o2:+X"], ["b0:+Z", "b1:+Z"], present=present),
+                fio.write_npz, fio.read),
+    }
+    for what, (obj, write, read) in written.items():
+        src = tmp_path / f"{what}.npz"
+        write(src, obj)
+        raw = src.read_bytes()
+        assert _same(read(src), obj)
+        damaged = tmp_path / f"damaged_{what}.npz"
+        counts = {"same": 0, "refused": 0}
+        for i in _zip_structure(raw):
+            b = bytearray(raw)
+            b[i] ^= 0xFF
+            damaged.write_bytes(bytes(b))
+            try:
+                got = read(damaged)
+            except ValueError as e:
+                assert str(damaged) in str(e), (what, i, e)
+                counts["refused"] += 1
+                continue
+            assert _same(got, obj), (what, i, raw[max(i - 12, 0):i + 12])
+            counts["same"] += 1
+        assert counts["refused"] > 100, counts

@@ -21,7 +21,9 @@ passed; ``format``, if present, must match; labels may be unicode or byte
 strings and may be reversed (``1:-X``: negated on reading); the data may be
 real or complex. It loads with ``allow_pickle=False``: an archive holding
 Python objects (object arrays) is refused with a ``ValueError``, never
-unpickled.
+unpickled. Each member is read to its end (the zip's CRC-32 is checked
+there), and an archive with ``format`` holds no member fbsfast does not
+write: a damaged file is an error, never other data.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ..data.dofs import closest
 from ..data.frf import FRF
 from ..data.operating import Operating
 from ._atomic import atomic_path, refuse_existing
@@ -51,6 +54,8 @@ __all__ = ["read_npz", "write_npz", "scan_npz", "read_operating_npz", "write_ope
 
 _REQUIRED = ("freq", "outputs", "inputs")
 _OPTIONAL = ("quantity", "format", "present")
+#: members written and not read (``data``, or ``frf`` in a user's archive, is the data)
+_WRITTEN = ("data", "frf", "fbsfast_version")
 
 
 def write_npz(path: Any, frf: FRF, *, overwrite: bool = False, compressed: bool = False) -> None:
@@ -92,8 +97,17 @@ _CORRUPT = CORRUPT_ZIP
 
 
 def _read_member(archive: Any, key: str, where: str) -> np.ndarray:
+    """One member, read to its end: the zip checks its CRC-32 there, so a
+    damaged header (a shape or dtype that reads fewer bytes) or damaged data
+    is an error, never other numbers."""
+    names = archive.zip.namelist()
+    name = key + ".npy" if key + ".npy" in names else key
     try:
-        return archive[key]
+        with archive.zip.open(name) as fh:
+            arr = np.lib.format.read_array(fh, allow_pickle=False)
+            if fh.read(1):
+                raise ValueError("its header does not describe its data: the archive is damaged")
+        return arr
     except ValueError as exc:
         if "allow_pickle" in str(exc) or "Object arrays" in str(exc):
             raise ValueError(f"{where}: '{key}' is an object array (pickled Python objects), "
@@ -103,6 +117,21 @@ def _read_member(archive: Any, key: str, where: str) -> np.ndarray:
         # NotImplementedError: a zip compression method (or version) zipfile cannot read
         raise ValueError(f"{where}: '{key}' cannot be read ({exc}): truncated, corrupt or an "
                          "unsupported zip compression") from None
+
+
+def _known_members(archive: Any, known: tuple[str, ...], fmt: str, where: str) -> None:
+    """An archive that says it was written by fbsfast (its ``format``) holds
+    no member it does not know: a damaged member name (``cbses`` for
+    ``cases``) would otherwise leave the member unread -- default case
+    names, a complete FRF -- and give other data silently."""
+    if "format" not in archive.files:
+        return      # a user's minimal archive may hold arrays of its own
+    names = archive.zip.namelist()
+    for name in names:
+        key = name[:-4] if name.endswith(".npy") else name
+        if key not in known or names.count(name) > 1:
+            raise ValueError(f"{where}: the archive holds a member {name!r} that no {fmt} archive holds"
+                             f"{closest(key, known)}: it is damaged (or was changed after fbsfast wrote it)")
 
 
 def _members(archive: Any, where: str, with_data: bool = True) -> dict[str, np.ndarray]:
@@ -116,6 +145,7 @@ def _members(archive: Any, where: str, with_data: bool = True) -> dict[str, np.n
                          f"{', '.join(archive.files) or 'nothing'}; see docs/files.md)"
                          + ("; it is operating data: use fbsfast.io.read_operating"
                             if "channels" in archive.files and "kind" in archive.files else ""))
+    _known_members(archive, _REQUIRED + _OPTIONAL + _WRITTEN, FORMAT, where)
     arrays = {}
     for key in _REQUIRED + ((data_key,) if with_data else ()) + tuple(k for k in _OPTIONAL if k in archive.files):
         arrays[key] = _read_member(archive, key, where)
@@ -236,6 +266,7 @@ def _op_members(archive: Any, where: str, with_data: bool = True) -> dict[str, n
         raise ValueError(f"{where}: the archive lacks {', '.join(repr(m) for m in missing)} (an operating-data "
                          f"archive holds freq, data, channels, kind, quantity and, for spectra, cases; it holds "
                          f"{', '.join(archive.files) or 'nothing'}; see docs/files.md)")
+    _known_members(archive, _OP_REQUIRED + _OP_OPTIONAL + ("fbsfast_version",), OPERATING_FORMAT, where)
     return {key: _read_member(archive, key, where)
             for key in _OP_REQUIRED + tuple(k for k in _OP_OPTIONAL if k in archive.files)}
 
@@ -255,6 +286,8 @@ def read_operating_npz(path: Any) -> Operating:
     channels = _unicode(arrays["channels"], "channels", where, 1)
     canonical_labels(channels, "channel", where)
     cases = _unicode(arrays["cases"], "cases", where, 1) if "cases" in arrays else None
+    if cases is None and kind == "spectra" and "format" in arrays:
+        raise ValueError(f"{where}: spectra written by fbsfast hold 'cases', this archive has none: it is damaged")
     data = arrays["data"]
     if data.dtype.kind not in "fiuc":
         raise ValueError(f"{where}: 'data' must hold numbers, got dtype {data.dtype}")

@@ -653,3 +653,22 @@ def test_every_flipped_byte_of_an_npz_structure_reads_the_same_or_is_refused(tmp
             assert _same(got, obj), (what, i, raw[max(i - 12, 0):i + 12])
             counts["same"] += 1
         assert counts["refused"] > 100, counts
+
+
+def test_an_npz_header_that_reads_less_than_its_member_is_refused(tmp_path):
+    """A .npy header changed to a smaller dtype reads fewer bytes than the
+    member holds: numpy stops there, the zip's CRC-32 is never reached (in
+    a member larger than zipfile reads ahead) and the spectra came back as
+    other numbers (complex64 read from complex128 bytes); now refused."""
+    from fbsfast.data.operating import Operating
+
+    p = tmp_path / "op.npz"
+    data = np.arange(600.0).reshape(2, 1, 300) * (1 + 1j)    # 9,600 bytes: more than zipfile reads ahead (4,096)
+    fio.write_operating_npz(p, Operating([1.0, 2.0], data, ["a:+X"]))
+    raw = p.read_bytes()
+    assert raw.count(b"'descr': '<c16',") == 1               # the data's .npy header
+    i = raw.index(b"'descr': '<c16',")
+    damaged = tmp_path / "damaged.npz"
+    damaged.write_bytes(raw[:i] + b"'descr': '<c8',  " + raw[i + 17:])
+    with pytest.raises(ValueError, match=re.escape(str(damaged)) + ".*'data' cannot be read"):
+        fio.read_operating(damaged)

@@ -352,3 +352,59 @@ def test_road_psd_rms_and_their_sensitivities(car):
     ranking = res.ranking("body/seat:+Z")
     assert [r[0] for r in ranking][0] in params and len(ranking) == len(params)
     assert ranking[0][1] >= ranking[-1][1]
+
+
+# ------------------------------------------------------------ issue 31 C5: a mass matrix not positive definite
+def _chain(masses):
+    n = len(masses)
+    K = 1e4 * (2 * np.eye(n) - np.eye(n, k=1) - np.eye(n, k=-1))
+    return MCKModel(np.diag(np.asarray(masses, float)), K, dofs=[f"n{i}:+X" for i in range(n)]), K
+
+
+@pytest.mark.parametrize("M, msg", [
+    (np.diag([1.0, 0.0, 1.0, 1.0]), r"DoF 'n1:\+X' has M\[1, 1\] = 0 \(1 DoF\(s\) without a positive mass"),
+    (np.diag([1.0, 1.0, -2.0, 0.0]), r"DoF 'n2:\+X' has M\[2, 2\] = -2 \(2 DoF\(s\)"),
+    (np.array([[1.0, 2.0, 0, 0], [2.0, 1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]),
+     r"its leading 2 × 2 block \(the DoFs up to 'n1:\+X'\) has an eigenvalue <= 0"),
+])
+def test_a_mass_matrix_not_positive_definite_is_named(M, msg):
+    """Issue 31 C5: a Component on a model with a massless DoF leaked
+    scipy's LinAlgError ("the leading minor of order 2 of B is not positive
+    definite"); now a ValueError naming M, what is wrong and the DoF."""
+    _, K = _chain([1.0] * 4)
+    model = MCKModel(M, K, dofs=[f"n{i}:+X" for i in range(4)])
+    with pytest.raises(ValueError, match="component 'A': the mass matrix M is not positive definite: " + msg):
+        Component("A", model, ["n0:+X"])
+    with pytest.raises(ValueError, match=r"the mass matrix M \+ M_F \(the fictitious masses on\) is not positive"):
+        Component("A", model, ["n0:+X"], fictitious_mass=1.0)
+
+
+def test_craig_bampton_names_a_massless_interior_dof():
+    from fbsfast.models.cms import craig_bampton
+
+    model, _ = _chain([1.0, 1.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match=r"M on the interior DoFs \(M_ii, of the fixed-interface modes\) is not "
+                                         r"positive definite: DoF 'n2:\+X' has M\[2, 2\] = 0"):
+        craig_bampton(model, ["n0:+X"], n_modes=2)
+    assert craig_bampton(model, ["n0:+X", "n2:+X"], n_modes=2).n_modes == 2     # massless on the boundary: fine
+    assert craig_bampton(model, ["n0:+X"]).n_modes == 0                          # Guyan needs no M_ii
+
+
+def test_a_dof_massless_but_for_its_fictitious_mass_needs_a_link_mass():
+    """A massless interface DoF has modes with a fictitious mass on it, but
+    eq. 8 removes that mass again: the coupled mass is singular unless a
+    link brings one. Named, instead of LinAlgError; with a link mass, the
+    coupled modes are the assembled model's."""
+    A, Ka = _chain([1.0, 1.0, 1.0, 0.0])
+    B, Kb = _chain([1.0] * 4)
+    ca, cb = Component("A", A, ["n3:+X"], fictitious_mass=1.0), Component("B", B, ["n0:+X"], fictitious_mass=1.0)
+    bare = ModalCoupling([ca, cb], [Link.spring("J", ["A/n3:+X"], ["B/n0:+X"], stiffness=1e4)])
+    with pytest.raises(ValueError, match=r"the coupled mass matrix M \(eq. 8.*is not positive definite: DoFs without "
+                                         r"a mass of their own: \['A/n3:\+X'\]"):
+        bare.modes()
+    with pytest.raises(ValueError, match="component 'A': I − φ_IᵀM_Fφ_I .* is not positive definite"):
+        ca.free_modes()
+    massed = ModalCoupling([ca, cb], [Link.spring("J", ["A/n3:+X"], ["B/n0:+X"], stiffness=1e4, mass=0.5)])
+    M, _, K, _ = direct_reference(A.M, np.zeros((4, 4)), Ka, B.M, np.zeros((4, 4)), Kb, [(3, 0)], 1e4, 0.0, 0.5)
+    f_direct = np.sqrt(np.maximum(sla.eigh(K, M, eigvals_only=True), 0)) / (2 * np.pi)
+    np.testing.assert_allclose(massed.modes().freq_hz, f_direct, rtol=1e-9, atol=1e-9)

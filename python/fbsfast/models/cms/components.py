@@ -20,6 +20,7 @@ import numpy as np
 from ...data import dofs
 from ..damping import Combined, ModalViscous, Structural
 from ..modal import MCKModel, ModalModel
+from ._mass import check_mass
 
 __all__ = ["Component"]
 
@@ -116,14 +117,16 @@ class Component:
         E[self.interface_index, np.arange(len(self.interface))] = 1.0
         MF = E @ self.fictitious_mass @ E.T
         Mtot = (sp.csc_matrix(m.M) + sp.csc_matrix(MF)) if sp.issparse(m.M) else np.asarray(m.M, float) + MF
+        check_mass(Mtot, m.dofs, self._what_mass(bool(np.any(MF))),
+                   "; give each a mass, a fictitious mass if it is an interface DoF, or condense it out first")
         loaded = MCKModel(Mtot, m.K, dofs=m.dofs)
         if f_max is not None and (not np.isfinite(f_max) or f_max <= 0):
             raise ValueError(f"component {self.name!r}: f_max must be a frequency > 0 Hz, got {f_max!r}")
         if f_max is None:
-            return loaded.modal(n_modes, damping=0.0)
+            return self._modal(loaded, n_modes, bool(np.any(MF)))
         k = min(m.n, n_modes or max(20, min(m.n, 60)))
         while True:
-            mm = loaded.modal(k, damping=0.0)
+            mm = self._modal(loaded, k, bool(np.any(MF)))
             if mm.freq_hz.max() > f_max or k == m.n or (n_modes is not None and k >= n_modes):
                 break
             k = min(m.n, 2 * k)
@@ -133,6 +136,15 @@ class Component:
         if keep.size == 0:
             raise ValueError(f"component {self.name!r}: no mode below f_max = {f_max:g} Hz")
         return mm.truncate(n_modes=keep.size)
+
+    def _what_mass(self, loaded: bool) -> str:
+        return f"component {self.name!r}: the mass matrix M" + (" + M_F (the fictitious masses on)" if loaded else "")
+
+    def _modal(self, loaded: MCKModel, k: int | None, with_mf: bool) -> ModalModel:
+        try:
+            return loaded.modal(k, damping=0.0)
+        except np.linalg.LinAlgError as e:       # a sparse M not positive definite (check_mass read its diagonal)
+            raise ValueError(f"{self._what_mass(with_mf)} is not positive definite ({e})") from None
 
     @property
     def n_modes(self) -> int:
@@ -156,10 +168,15 @@ class Component:
         unloaded component's from above as modes are added."""
         import scipy.linalg as sla
 
-        lam, v = sla.eigh(np.diag(self.omega**2), self.generalised_mass())
-        lam = np.where(np.abs(lam) < 1e-9 * max(np.abs(lam).max(), 1.0), 0.0, lam)
-        if np.any(lam < 0):
-            raise ValueError(f"component {self.name!r}: I − φ_IᵀM_Fφ_I is not positive definite")
+        try:
+            lam, v = sla.eigh(np.diag(self.omega**2), self.generalised_mass())
+            lam = np.where(np.abs(lam) < 1e-9 * max(np.abs(lam).max(), 1.0), 0.0, lam)
+            definite = not np.any(lam < 0)
+        except np.linalg.LinAlgError:       # the Cholesky of the mass failed: a DoF whose only mass is M_F
+            definite = False
+        if not definite:
+            raise ValueError(f"component {self.name!r}: I − φ_IᵀM_Fφ_I (M in the modal coordinates) is not positive "
+                             f"definite: a DoF without a mass of its own has no free-interface modes")
         return ModalModel(np.sqrt(lam) / (2 * np.pi), self.phi @ v, self.model.dofs, damping=0.0)
 
     def modal_model(self) -> ModalModel:

@@ -23,6 +23,7 @@ import numpy as np
 
 from ...data.frf import FRF
 from ..modal import MCKModel, check_symmetric, frequency_lines, projected_receptance, quantity_factor
+from ._mass import check_mass
 
 __all__ = ["CraigBampton", "craig_bampton"]
 
@@ -112,6 +113,9 @@ def craig_bampton(model: MCKModel, boundary: Sequence[str], n_modes: int | None 
                                                              dtype=float)
     Kii, Kib = Kc[i][:, i], Kc[i][:, b]
     Mii = Mc[i][:, i]
+    if n_modes != 0 and (n_modes is not None or f_max is not None):     # the fixed-interface modes need M_ii > 0
+        check_mass(Mii, [model.dofs[j] for j in i], "M on the interior DoFs (M_ii, of the fixed-interface modes)",
+                   "; give each interior DoF a mass, or make the massless ones boundary DoFs", index=i)
     # constraint modes Ψ = −K_ii⁻¹ K_ib (K_ii must be non-singular: the boundary holds every rigid motion)
     if sparse:
         lu = spla.splu(sp.csc_matrix(Kii))

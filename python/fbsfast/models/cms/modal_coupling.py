@@ -240,7 +240,10 @@ class ModalCoupling:
         if self._eig is None:
             import scipy.linalg as sla
 
-            lam, psi = sla.eigh(self.K, self.M)
+            try:
+                lam, psi = sla.eigh(self.K, self.M)
+            except np.linalg.LinAlgError:
+                raise ValueError(self._mass_problem()) from None
             # rigid-body modes: eigenvalues at rounding level (eigh's error ~ 1e-16 λ_max); a stiff
             # link makes λ_max large, so the tolerance sits well below any elastic mode
             lam = np.where(np.abs(lam) < RIGID_RTOL * max(np.abs(lam).max(), 1.0), 0.0, lam)
@@ -249,6 +252,18 @@ class ModalCoupling:
                                  "positive semi-definite (check the links)")
             self._eig = (lam, psi)
         return self._eig
+
+    def _mass_problem(self) -> str:
+        """Why the coupled mass (eq. 8) is not positive definite, in the
+        words of the DoFs: a DoF massless in its component (its modes were
+        computed on its fictitious mass, which eq. 8 removes) and with no
+        link mass there."""
+        massless = [f"{c.name}/{c.model.dofs[k]}" for c in self.components.values()
+                    for k in np.flatnonzero(~(np.real(np.asarray(c.model.M.diagonal())) > 0))]
+        return ("the coupled mass matrix M (eq. 8: the components' modal masses, the fictitious masses removed, "
+                "plus the link masses) is not positive definite"
+                + (f": DoFs without a mass of their own: {massless[:6]} (give them a mass in their component "
+                   f"or a link mass)" if massless else " (check the link masses)"))
 
     def modes(self, n_modes: int | None = None, f_max: float | None = None) -> CoupledModes:
         """Coupled normal modes (eq. 13): ``K Ψ = M Ψ Ω_H``, ``ΨᵀMΨ = I``."""

@@ -32,7 +32,9 @@ class FRF:
     data : array_like
         ``(n_lines, n_outputs, n_inputs)`` (pyFBS layout) or
         ``(n_outputs, n_inputs, n_lines)`` (SDynPy layout); real or complex,
-        converted to complex128.
+        converted to complex128 (once its shape fits the labels). Data whose
+        complex128 form would not fit in the memory available -- a copy or a
+        view such as a broadcast -- is refused before it is touched.
     outputs, inputs : sequence of str
         DoF labels ``NODE:DIR`` (``-DIR`` for a reversed sensor/excitation,
         ``NODE:S`` for a scalar); unique.

@@ -13,7 +13,9 @@ per frequency line, with the same channel labels as :class:`~fbsfast.FRF`:
   meaningful).
 
 ``to_csd()`` turns spectra into their ensemble CSD ``S = U Uᴴ / n_cases``.
-Nothing is copied on construction except to convert the dtype.
+Nothing is copied on construction except to convert the dtype (once the
+shape fits the labels); data whose complex128 form would not fit in the
+memory available (a copy, or a view such as a broadcast) is refused first.
 """
 
 from __future__ import annotations

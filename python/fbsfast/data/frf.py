@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import dofs
-from ._arrays import as_array, index_view
+from ._arrays import COMPLEX, check_fits, index_view, numeric, to_complex
 
 #: quantity -> power of (iω) relative to receptance
 QUANTITIES = {"receptance": 0, "mobility": 1, "accelerance": 2}
@@ -36,7 +36,9 @@ class FRF:
     data : array_like
         ``(n_lines, n_outputs, n_inputs)`` (pyFBS layout) or
         ``(n_outputs, n_inputs, n_lines)`` (SDynPy layout); real or complex,
-        converted to complex128.
+        converted to complex128 (once its shape fits the labels). Data whose
+        complex128 form would not fit in the memory available -- a copy or a
+        view such as a broadcast -- is refused before it is touched.
     outputs, inputs : sequence of str
         DoF labels ``NODE:DIR`` (``-DIR`` for a reversed sensor/excitation,
         ``NODE:S`` for a scalar); unique.
@@ -84,7 +86,7 @@ class FRF:
         if not outs or not ins:
             raise ValueError(f"an FRF needs at least one output and one input, got {len(outs)} outputs "
                              f"and {len(ins)} inputs")
-        d = as_array(data, "data")
+        d = numeric(data, "data")  # converted once its shape fits the labels (a broadcast is not copied first)
         if d.ndim != 3:
             raise ValueError(f"data must be 3-D (lines, outputs, inputs) or (outputs, inputs, lines), got {d.shape}")
         nf, no, ni = f.size, len(outs), len(ins)
@@ -106,6 +108,9 @@ class FRF:
                 f"nor (outputs, inputs, lines) = ({no}, {ni}, {nf})"
                 if layout == "" else f"layout must be 'auto', 'pyfbs' or 'sdynpy', got {layout!r}"
             )
+        # every use reads the data in full: a view (a broadcast) larger than memory is refused like a copy
+        check_fits(d.shape, COMPLEX, "data")
+        d = to_complex(d, "data")
         if (osign < 0).any() or (isign < 0).any():
             d = d * (osign[None, :, None] * isign[None, None, :])  # one copy, into the canonical frame
         mask = _present_mask(present, (no, ni))

@@ -4,6 +4,8 @@ variant's parameters, the solve options."""
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,24 +21,125 @@ from ...datasets import road_noise
 from ...models.connectors import Bushing, Rigid, Spring
 from .spec import SOLVE_KEYS, Job, JobError, closest
 
-__all__ = ["build_assembly", "assembly_from", "solve_options", "cached", "read_frf", "read_responses"]
+__all__ = ["build_assembly", "assembly_from", "solve_options", "cached", "read_frf", "read_responses",
+           "shared_inputs", "prime", "setup_taken", "describe_input", "clear_cache"]
 
 _CACHE: dict[Any, Any] = {}     # per process: generated datasets and read files
+_LOCK = threading.Lock()        # guards _CACHE and _MAKING
+_MAKING: dict[Any, threading.Lock] = {}   # one lock per key being made
+_SETUP = threading.local()      # this thread's setup time and the inputs it made (see setup_taken)
 
 
 def cached(key: Any, make: Callable[[], Any]) -> Any:
-    """``make()`` once per ``key`` in this process (at most 17 kept)."""
-    if key not in _CACHE:
-        if len(_CACHE) > 16:
-            _CACHE.clear()
-        _CACHE[key] = make()
-    return _CACHE[key]
+    """``make()`` once per ``key`` in this process (at most 17 kept).
+
+    Threads of one dask worker run tasks at once: the first to ask for a
+    key makes it, the others wait for it instead of making their own copy
+    (a dataset is seconds of work and hundreds of MB). The time spent
+    making or waiting counts as this thread's setup (:func:`setup_taken`).
+    """
+    with _LOCK:
+        if key in _CACHE:
+            return _CACHE[key]
+        lock = _MAKING.setdefault(key, threading.Lock())
+    t0 = time.perf_counter()
+    outer = not getattr(_SETUP, "depth", 0)      # a make() inside a make() is timed by the outer one
+    _SETUP.depth = getattr(_SETUP, "depth", 0) + 1
+    try:
+        with lock:
+            with _LOCK:
+                if key in _CACHE:            # made by another thread while this one waited
+                    return _CACHE[key]
+            value = make()
+            _note_made(key)
+            with _LOCK:
+                if len(_CACHE) > 16:
+                    _CACHE.clear()
+                _CACHE[key] = value
+                _MAKING.pop(key, None)
+            return value
+    finally:
+        _SETUP.depth -= 1
+        if outer:
+            _SETUP.seconds = getattr(_SETUP, "seconds", 0.0) + time.perf_counter() - t0
+
+
+def clear_cache() -> None:
+    """Forget every cached input of this process (a cold start: benchmarks, tests)."""
+    with _LOCK:
+        _CACHE.clear()
+
+
+def _note_made(key: Any) -> None:
+    made = getattr(_SETUP, "made", None)
+    if made is None:
+        made = _SETUP.made = []
+    made.append(describe_input(key))
+
+
+def setup_taken() -> tuple[float, list[str]]:
+    """This thread's setup since the last call: the seconds spent making (or
+    waiting for) cached inputs, and what it made; both reset."""
+    s, made = getattr(_SETUP, "seconds", 0.0), getattr(_SETUP, "made", None) or []
+    _SETUP.seconds, _SETUP.made = 0.0, []
+    return s, made
+
+
+def describe_input(key: Any) -> str:
+    """A cached input in words (the manifest's setup entries)."""
+    if key[0] == "road_noise":
+        return f"road_noise(size={key[1]!r}, seed={key[2]}, noise={key[3]})"
+    if key[0] == "job":
+        return "job file parsed"
+    return f"{key[0]} {key[1]}"
+
+
+def _dataset_key(ds_spec: dict[str, Any]) -> tuple[Any, ...]:
+    return ("road_noise", ds_spec.get("size", "S"), int(ds_spec.get("seed", 0)), float(ds_spec.get("noise", 0.0)))
 
 
 def _dataset(ds_spec: dict[str, Any]) -> Any:
+    key = _dataset_key(ds_spec)
+    _, size, seed, noise = key
+    return cached(key, lambda: road_noise(size, seed=seed, noise=noise))
 
-    size, seed, noise = ds_spec.get("size", "S"), int(ds_spec.get("seed", 0)), float(ds_spec.get("noise", 0.0))
-    return cached(("road_noise", size, seed, noise), lambda: road_noise(size, seed=seed, noise=noise))
+
+def _variant_dataset_spec(job: Job, params: dict[str, Any]) -> dict[str, Any] | None:
+    """The job's ``[dataset]`` with a variant's ``dataset.*`` parameters over it."""
+    if "dataset" not in job.spec:
+        return None
+    ds_spec = dict(job.spec["dataset"])
+    for k in ("seed", "noise", "size"):
+        if f"dataset.{k}" in params:
+            ds_spec[k] = params[f"dataset.{k}"]
+    return ds_spec
+
+
+def shared_inputs(job: Job, variants: list[int]) -> dict[Any, Any]:
+    """The generated datasets that ``variants`` of ``job`` need and this
+    process holds already (the driver's preflight made variant 0's), by
+    cache key: what a dask driver scatters to its workers once, so that no
+    worker generates them again. Files are not in it: workers read their own."""
+    keys = set()
+    for i in variants:
+        ds_spec = _variant_dataset_spec(job, job.variants[i] if job.kind != "tpa" else {})
+        if ds_spec is not None:
+            keys.add(_dataset_key(ds_spec))
+    with _LOCK:
+        return {k: _CACHE[k] for k in sorted(keys, key=repr) if k in _CACHE}
+
+
+def prime(entries: dict[Any, Any] | None) -> None:
+    """Put inputs made elsewhere (:func:`shared_inputs`, scattered) into this
+    process's cache, where they are missing; a dask worker holds one copy."""
+    if not entries:
+        return
+    with _LOCK:
+        for k, v in entries.items():
+            if k not in _CACHE:
+                if len(_CACHE) > 16:
+                    _CACHE.clear()
+                _CACHE[k] = v
 
 
 def _cached_read(kind: str, path: Path, where: str, read: Callable[[Path], Any]) -> Any:
@@ -160,14 +263,11 @@ def assembly_from(tables: dict[str, Any], job: Job, params: dict[str, Any], pref
     variant's ``params``. ``lazy``: HDF5 substructures read chunk by chunk
     as the coupling needs them (else whole, in memory)."""
 
-    spec, where = job.spec, str(job.path)
+    where = str(job.path)
     at = f"{prefix}." if prefix else ""
     ds = None
-    if "dataset" in spec:
-        ds_spec = dict(spec["dataset"])
-        for k in ("seed", "noise", "size"):
-            if f"dataset.{k}" in params:
-                ds_spec[k] = params[f"dataset.{k}"]
+    ds_spec = _variant_dataset_spec(job, params)
+    if ds_spec is not None:
         ds = _dataset(ds_spec)
     subs: dict[str, tuple[Any, bool]] = {}
     if "substructures" in tables:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .build import build_assembly
+from .build import build_assembly, describe_input, setup_taken, shared_inputs
 from .run import (
     MANIFEST,
     Run,
@@ -24,7 +24,9 @@ from .run import (
     prepare,
     result_names,
     run_task,
+    setup_summary,
     stages,
+    start_setup,
     utc_now,
 )
 from .spec import Job, JobError
@@ -83,6 +85,21 @@ def execute_local(run: Run, todo: list[int], threads, progress: bool, log) -> in
     return failed
 
 
+def _scatter(client: Any, run: Run, todo: list[int]) -> Any:
+    """Send the generated datasets the driver holds (its preflight made them)
+    to every worker once, so that no worker generates them again (seconds
+    per worker and variant on road-noise M); None when there are none."""
+    entries = shared_inputs(run.job, todo)
+    if not entries:
+        return None
+    t0 = time.perf_counter()
+    [future] = client.scatter([entries], broadcast=True, hash=False)
+    setup = run.manifest["setup"]
+    setup["scatter_seconds"] = time.perf_counter() - t0
+    setup["shared"] = [describe_input(k) for k in entries]
+    return future
+
+
 def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, progress: bool, log) -> int:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -100,6 +117,7 @@ def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, prog
     try:
         n_lines = _n_lines(job)
         workers = max(1, len(client.scheduler_info().get("workers", {})))
+        shared = _scatter(client, run, todo)
         per_task_threads = threads or max(1, (os.cpu_count() or 1) // workers)
         with _bar(len(todo), "variants", "variant", progress) as vbar:
             for group in stages(job, todo):     # a group runs once the one before it is finished
@@ -112,7 +130,8 @@ def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, prog
                         refused[index] = str(e)
                         continue
                     for t in tasks:
-                        fut = client.submit(run_task, job.text, str(job.path), t, per_task_threads, pure=False)
+                        fut = client.submit(run_task, job.text, str(job.path), t, per_task_threads, shared,
+                                            pure=False)
                         futures.append(fut)
                         owner[fut.key] = index
                 for index, error in refused.items():
@@ -144,16 +163,20 @@ def execute(job: Job, out: Any, *, resume: bool = False, force: bool = False, th
     """Run every variant not yet done; returns the number of failed variants."""
     if executor not in ("local", "dask"):
         raise JobError(f"unknown executor {executor!r} (local or dask)")
+    setup_taken()
+    t0 = time.perf_counter()
     preflight(job)
+    driver = (time.perf_counter() - t0, setup_taken()[1])     # the driver's setup: variant 0's data
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     with RunLock(out, log):
         run = prepare(job, out, resume, force)
         clean_stale(out, [MANIFEST] + result_names(job))
-        return _execute(run, resume, threads, executor, scheduler, progress, log)
+        return _execute(run, resume, threads, executor, scheduler, progress, log, driver)
 
 
-def _execute(run: Run, resume: bool, threads, executor: str, scheduler, progress: bool, log) -> int:
+def _execute(run: Run, resume: bool, threads, executor: str, scheduler, progress: bool, log,
+             driver: tuple[float, list[str]] = (0.0, [])) -> int:
     job = run.job
     records = run.manifest["variants"]
     todo = []
@@ -173,6 +196,7 @@ def _execute(run: Run, resume: bool, threads, executor: str, scheduler, progress
     skipped = len(records) - len(todo)
     if skipped:
         log(f"resume: {skipped} of {len(records)} variants verified and kept")
+    start_setup(run, executor, *driver)
     run.save()
     threads = threads or job.spec["job"].get("threads")
 
@@ -182,4 +206,6 @@ def _execute(run: Run, resume: bool, threads, executor: str, scheduler, progress
         failed = execute_dask(run, todo, threads, scheduler, progress, log)
     run.manifest["finished"] = utc_now()
     run.save()
+    if todo:
+        log(setup_summary(run.manifest["setup"]))
     return failed

@@ -12,7 +12,7 @@ from ... import io, plots
 from ...datasets import geometry
 from ...io import atomic_path
 from .. import view3d
-from .run import MANIFEST, read_manifest
+from .run import MANIFEST, read_manifest, setup_summary
 from .spec import JobError
 from .tpa import VALIDATION, load_forces, transfer_files
 
@@ -136,6 +136,9 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
           "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     md += ["| " + " | ".join(r) + " |" for r in rows]
     md.append("")
+    setup = setup_summary(man.get("setup"))      # where the run's time went: the inputs against the compute
+    if setup:
+        md += [setup, ""]
     for v in failed:
         md.append(f"- **{v['name']} failed** {v['params']}: {v.get('error')}")
     md += ["", *[f"![{cap}]({name})" if name.endswith(".png") else f"[{cap}]({name})" for name, cap in images], ""]
@@ -144,6 +147,8 @@ def report(run_dir: Any, outputs: list[str] | None = None, inputs: list[str] | N
          "<tr>" + "".join(f"<th>{_html.escape(x)}</th>" for x in head) + "</tr>"]
     h += ["<tr>" + "".join(f"<td>{_html.escape(x)}</td>" for x in r) + "</tr>" for r in rows]
     h.append("</table>")
+    if setup:
+        h.append(f"<p>{_html.escape(setup)}</p>")
     h += [f"<p><b>{_html.escape(v['name'])} failed</b>: {_html.escape(str(v.get('error')))}</p>" for v in failed]
     h += [f"<h3>{_html.escape(cap)}</h3><img src='{name}'>" if name.endswith(".png") else
           f"<h3><a href='{name}'>{_html.escape(cap)}</a></h3>" for name, cap in images]
@@ -203,6 +208,9 @@ def tpa_report(d: Path, man: dict[str, Any]) -> list[Path]:
     md = [f"# {title}", "", f"Job `{man['job'].get('path')}` (sha256 {man['job'].get('sha256', '')[:12]}…), "
           f"fbsfast {man.get('fbsfast')}; forces {forces.get('status')}, {n_done} of {len(transfers)} transfers "
           f"done.", ""]
+    setup = setup_summary(man.get("setup"))
+    if setup:
+        md += [setup, ""]
     written: list[Path] = []
     images = []
     s = forces.get("summary") or {}

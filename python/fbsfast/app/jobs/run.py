@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import re
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ from ..._core import __version__
 from ...data.frf import FRF
 from ...data.info import SolveInfo
 from ...io import atomic_path
-from .build import build_assembly, cached, solve_options
+from .build import build_assembly, cached, prime, setup_taken, solve_options
 from .spec import FORMATS, Job, JobError, parse_job, variant_name
 from .tpa import FILE_PATTERN as TPA_FILES
 from .tpa import load_forces, preflight_tpa, run_step, write_step
@@ -39,7 +40,7 @@ from .tpa import result_names as tpa_names
 __all__ = ["Task", "run_task", "tasks_of", "stages", "result_names",
            "Run", "prepare", "write_result", "cond_summary", "preflight",
            "sha256_file", "utc_now", "finish", "clear_run", "read_manifest", "JOURNAL", "MANIFEST",
-           "MANIFEST_FORMAT", "RunLock"]
+           "MANIFEST_FORMAT", "RunLock", "start_setup", "note_setup", "setup_summary"]
 
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "fbsfast-run/1"
@@ -74,18 +75,35 @@ class Task:
     given: Any = None                  # what the task needs from an earlier variant (a TPA transfer: the forces)
 
 
-def run_task(job_text: str, job_path: str, task: Task, threads: int | None) -> dict[str, Any]:
+def run_task(job_text: str, job_path: str, task: Task, threads: int | None,
+             shared: dict[Any, Any] | None = None) -> dict[str, Any]:
     """Couple one variant over one range of lines; returns the data, not files.
 
     Top-level and picklable (dask ships it to its workers): the job is
-    re-parsed from its text, the data loaded (and cached) where it runs.
+    re-parsed from its text, the data loaded (and cached) where it runs;
+    ``shared`` holds inputs the driver made already (:func:`.build.shared_inputs`,
+    scattered once to every worker). The result's ``seconds`` is the compute;
+    ``setup_seconds`` the time spent making (or waiting for) the inputs,
+    ``made`` what this task made, ``worker`` where it ran.
     """
+    t0 = time.perf_counter()
+    setup_taken()                   # what this thread did before is not this task's
+    prime(shared)
+    try:
+        out = _run_task(job_text, job_path, task, threads)
+    finally:
+        setup, made = setup_taken()
+    out.update(seconds=max(0.0, time.perf_counter() - t0 - setup), setup_seconds=setup, made=made,
+               worker=f"{socket.gethostname()}:{os.getpid()}")
+    return out
+
+
+def _run_task(job_text: str, job_path: str, task: Task, threads: int | None) -> dict[str, Any]:
     job = _job_from_text(job_text, job_path)
     if job.kind == "tpa":
 
         return run_step(job, task.variant, task.given, threads)
     params = job.variants[task.variant]
-    t0 = time.perf_counter()
     asm = build_assembly(job, params)
     spec = job.spec["job"]
     want_info = bool(spec.get("info", True))
@@ -111,8 +129,7 @@ def run_task(job_text: str, job_path: str, task: Task, threads: int | None) -> d
     first = frfs[0]
     return {"variant": task.variant, "lines": (lo, hi), "data": np.concatenate([f.data for f in frfs]),
             "outputs": list(first.outputs), "inputs": list(first.inputs), "quantity": first.quantity,
-            "freq": asm.freq, "cond": cond, "rank": rank, "size": asm.n_pairs,
-            "seconds": time.perf_counter() - t0}
+            "freq": asm.freq, "cond": cond, "rank": rank, "size": asm.n_pairs}
 
 
 def _job_from_text(text: str, path: str) -> Job:
@@ -431,6 +448,7 @@ class RunLock:
 def finish(run: Run, index: int, parts: list[dict[str, Any]], error: str | None, log) -> bool:
     """Record a variant's outcome: write its files (or its error) into the manifest."""
     rec = run.manifest["variants"][index]
+    note_setup(run, parts)
     if error is None:
         try:
             rec["files"] = write_result(run, index, parts)
@@ -438,6 +456,7 @@ def finish(run: Run, index: int, parts: list[dict[str, Any]], error: str | None,
             error = f"cannot write the result: {e}"
     if error is None:
         rec.update(status="done", error=None, seconds=sum(p["seconds"] for p in parts),
+                   setup_seconds=sum(p.get("setup_seconds", 0.0) for p in parts),
                    cond=cond_summary(parts), finished=utc_now())
         if "summary" in parts[0]:
             rec["summary"] = parts[0]["summary"]
@@ -448,3 +467,46 @@ def finish(run: Run, index: int, parts: list[dict[str, Any]], error: str | None,
         log(f"{rec['name']} {rec['params']}: FAILED: {error}")
     run.record(index)
     return error is None
+
+
+def start_setup(run: Run, executor: str, driver_seconds: float, driver_made: list[str]) -> dict[str, Any]:
+    """The manifest's ``setup`` entry of this run (a resumed run replaces the
+    last one's): where the time before the compute went. ``driver_seconds``
+    is the driver's preflight (the job parsed, variant 0's data made or
+    read); the executor adds the scatter, :func:`finish` each worker's share."""
+    run.manifest["setup"] = {"executor": executor, "driver_seconds": driver_seconds, "driver_made": driver_made,
+                             "scatter_seconds": 0.0, "shared": [], "workers": {}, "compute_seconds": 0.0}
+    return run.manifest["setup"]
+
+
+def note_setup(run: Run, parts: list[dict[str, Any]]) -> None:
+    """Add a variant's tasks to their workers' setup and compute times."""
+    setup = run.manifest.get("setup")
+    if setup is None:
+        return
+    for p in parts:
+        w = setup["workers"].setdefault(p.get("worker", "?"),
+                                        {"tasks": 0, "seconds": 0.0, "compute_seconds": 0.0, "made": []})
+        w["tasks"] += 1
+        w["seconds"] += p.get("setup_seconds", 0.0)
+        w["compute_seconds"] += p["seconds"]
+        w["made"] += p.get("made", [])
+        setup["compute_seconds"] += p["seconds"]
+
+
+def setup_summary(setup: dict[str, Any] | None) -> str | None:
+    """The manifest's ``setup`` entry in one sentence (the run's log, the report)."""
+    if not setup:
+        return None
+    workers = setup.get("workers", {})
+    worst = max((w["seconds"] for w in workers.values()), default=0.0)
+    made = sum(1 for w in workers.values() for m in w["made"] if not m.startswith("job"))
+    text = f"Setup {setup['driver_seconds']:.2f} s in the driver (preflight: the job and variant 0's data)"
+    if setup.get("executor") == "dask":
+        shared = ", ".join(setup.get("shared", [])) or "nothing"
+        text += (f", scatter {setup.get('scatter_seconds', 0.0):.2f} s ({shared} to every worker), "
+                 f"{worst:.2f} s at most on each of {len(workers)} workers ({made} inputs made there)")
+    elif worst:
+        text += f", {worst:.2f} s more in the variants (other data)"
+    n = sum(w["tasks"] for w in workers.values())
+    return text + f"; compute {setup.get('compute_seconds', 0.0):.2f} s over {n} tasks (the variants' times summed)."

@@ -201,6 +201,8 @@ class Contender:
     work: float = 1.0                           # the fraction of the case's work this row does (a subset
                                                 # row: its lines x cases over the case's); lines/s and
                                                 # t / t_fbsfast are per unit of work
+    prepare: Callable[[], Any] | None = None    # run before each timed run, outside the timing (case 10:
+                                                # drop a file's pages from the cache)
     runs: int = 0                               # filled in by interleave
     measured: Measured | None = None
     error: float | None = None
@@ -227,6 +229,8 @@ def interleave(case: str, contenders: list[Contender], repeat: int, check: Error
         for c in contenders:
             if len(times[c.name]) >= cap[c.name]:
                 continue
+            if c.prepare is not None:
+                c.prepare()
             t, mb, result = run_once(c.fn)
             times[c.name].append(t)
             peaks[c.name].append(mb)
@@ -244,7 +248,7 @@ def interleave(case: str, contenders: list[Contender], repeat: int, check: Error
         if c.runs < repeat and c.max_repeat is not None and "runs only" not in c.note:
             c.note = _join(c.note, f"{c.runs} runs only (slow peer)")
         c.error = check.errors.get(c.name)
-        c.fn = None          # the closure holds the case's data: let it go with the case
+        c.fn = c.prepare = None   # the closures hold the case's data: let them go with the case
     check.ref = None
     release_memory()
 
@@ -432,6 +436,76 @@ def copy_bandwidth(nbytes: float) -> float:
     return 32.0 * n / t
 
 
+DISK_CAP_BYTES = 1 << 30       # the cold read that measures the disk reads at most this much
+DISK_BLOCK = 8 << 20           # in blocks of this size
+
+
+def io_read_bytes() -> int | None:
+    """Bytes this process has had read from storage (``read_bytes`` of
+    /proc/self/io: page-cache hits do not count); None where not available."""
+    try:
+        with open("/proc/self/io") as f:
+            for line in f:
+                if line.startswith("read_bytes:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def drop_cached_pages(path: Path) -> None:
+    """Evict a file's pages from the page cache (``posix_fadvise`` DONTNEED,
+    after an fsync: dirty pages cannot be dropped), so its next read comes
+    from the disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
+
+
+@dataclass
+class DiskRead:
+    """A cold sequential read of a file: the disk's read bandwidth as this
+    run sees it. ``cold``: /proc/self/io confirms the bytes came from
+    storage (else a page-cache figure, an upper bound)."""
+    bytes_per_s: float
+    nbytes: int
+    from_disk: int | None
+    cold: bool
+    path: str
+
+
+def disk_read_bandwidth(path: Path, repeat: int = 2) -> DiskRead:
+    """Read bandwidth of the disk holding ``path``: its first
+    :data:`DISK_CAP_BYTES` read sequentially in :data:`DISK_BLOCK` blocks,
+    the file's pages dropped before each of ``repeat`` passes; the best pass."""
+    n = min(os.stat(path).st_size, DISK_CAP_BYTES)
+    buf = bytearray(DISK_BLOCK)
+    view = memoryview(buf)
+    best: tuple[float, int | None] = (float("inf"), None)
+    for _ in range(repeat):
+        drop_cached_pages(path)
+        r0 = io_read_bytes()
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            got, t0 = 0, time.perf_counter()
+            while got < n:
+                k = os.readv(fd, [view[:min(DISK_BLOCK, n - got)]])
+                if k == 0:
+                    break
+                got += k
+            t = time.perf_counter() - t0
+        finally:
+            os.close(fd)
+        r1 = io_read_bytes()
+        if t < best[0]:
+            best = (t, None if r0 is None or r1 is None else r1 - r0)
+    t, from_disk = best
+    return DiskRead(n / t, n, from_disk, from_disk is not None and from_disk >= 0.9 * n, str(path))
+
+
 def gemm_rate(threads: int) -> float:
     """Real flop/s of a large complex matmul (numpy's BLAS zgemm, ``threads``
     BLAS threads): the compute roof."""
@@ -446,25 +520,36 @@ def gemm_rate(threads: int) -> float:
     return 8.0 * GEMM_N**3 / t
 
 
-def attach_roofline(res: CaseResult, bench: Bench, work: Work) -> None:
+def attach_roofline(res: CaseResult, bench: Bench, work: Work, disk_bytes: float = 0.0,
+                    disk: DiskRead | None = None) -> None:
     """The limit row of a case: ``max(bytes / copy bandwidth, flops / GEMM rate
     on the cores fbsfast ran on)``, measured in this run, and fbsfast's time
-    as a multiple of it."""
+    as a multiple of it. Data streamed from disk (it does not fit in memory):
+    ``disk_bytes`` read from it at ``disk``'s measured read bandwidth is a
+    third term of the max."""
     cores = bench.cores()
     bw = copy_bandwidth(work.bytes)
     rate = bench.gemm_rate(cores)
     t_mem, t_flop = work.bytes / bw, work.flops / rate
-    floor = max(t_mem, t_flop)
+    t_disk = disk_bytes / disk.bytes_per_s if disk is not None and disk_bytes > 0 else 0.0
+    floor = max(t_mem, t_flop, t_disk)
     fb = res.get(res.fbsfast_ref).measured.best
+    bound = "disk" if t_disk >= max(t_mem, t_flop) else "memory" if t_mem >= t_flop else "compute"
     res.limit = {"kind": "roofline", "bytes": work.bytes, "flops": work.flops, "what": work.what,
                  "copy_GBps": bw / 1e9, "gemm_Gflops": rate / 1e9, "cores": cores,
                  "memory_s": t_mem, "compute_s": t_flop, "floor_seconds": floor,
-                 "lines_per_s": res.nf / floor, "fbsfast_over_floor": fb / floor,
-                 "bound": "memory" if t_mem >= t_flop else "compute"}
-    res.notes.append(f"limit row (roofline, {work.what}): max({work.bytes / 1e6:,.0f} MB / {bw / 1e9:.1f} GB/s "
-                     f"numpy copy = {t_mem:.4f} s, {work.flops / 1e9:,.2f} Gflop / {rate / 1e9:.1f} Gflop/s "
-                     f"zgemm on {cores} cores = {t_flop:.4f} s); {res.fbsfast_ref} takes {fb / floor:.2f}x the "
-                     "floor.")
+                 "lines_per_s": res.nf / floor, "fbsfast_over_floor": fb / floor, "bound": bound}
+    terms = (f"{work.bytes / 1e6:,.0f} MB / {bw / 1e9:.1f} GB/s numpy copy = {t_mem:.4f} s, "
+             f"{work.flops / 1e9:,.2f} Gflop / {rate / 1e9:.1f} Gflop/s zgemm on {cores} cores = {t_flop:.4f} s")
+    if disk is not None:
+        res.limit.update(disk_bytes=disk_bytes, disk_read_GBps=disk.bytes_per_s / 1e9, disk_s=t_disk,
+                         disk_cold=disk.cold)
+        if disk_bytes > 0:
+            terms += (f", {disk_bytes / 1e6:,.0f} MB read from disk / {disk.bytes_per_s / 1e9:.2f} GB/s "
+                      f"measured {'cold' if disk.cold else 'warm (the cache was not dropped: an upper bound)'} "
+                      f"read = {t_disk:.4f} s")
+    res.notes.append(f"limit row (roofline, {work.what}): max({terms}); {res.fbsfast_ref} takes "
+                     f"{fb / floor:.2f}x the floor.")
 
 
 def attach_threads(res: CaseResult, many: str, one: str, bench: Bench) -> None:

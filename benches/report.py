@@ -131,8 +131,10 @@ def floors_table(doc: dict[str, Any]) -> list[str]:
             "speed-up / efficiency"]
     return ["### Floors and threads", "",
             "The floor of every case is measured in the same run: `max(bytes that must be read and written / "
-            "numpy copy bandwidth, real flops needed / zgemm rate on the cores used)` (each case's note says "
-            "what it counts). The last columns compare the fbsfast row with the same call on one thread.", "",
+            "numpy copy bandwidth, real flops needed / zgemm rate on the cores used)`, and for data "
+            "streamed from disk (it does not fit in memory) `bytes read from disk / the disk's read "
+            "bandwidth` measured by a cold read (each case's note says what it counts). The last columns "
+            "compare the fbsfast row with the same call on one thread.", "",
             "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|",
             *("| " + " | ".join(r) + " |" for r in rows), ""]
 

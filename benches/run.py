@@ -57,10 +57,16 @@ Cases
  17  SEMM fully extended (4096 lines, numerical 500 x 100 DoFs, overlay 120 x 40)
      by ``fbsfast.hybrid.semm`` vs pyFBS's ``semm`` and numpy's eq. 31, both on
      256 lines and scaled per line
+ 19  a batch of 80 coupling variants on road-noise M (``fbsfast couple``): the
+     local executor vs the dask executor on a LocalCluster of 2 worker
+     processes (the cluster's start included), from a cold start; the
+     results identical, the run's setup against its compute
 
 Every case ends with its limit row, the roofline measured in the same run:
 max(bytes read and written / numpy copy bandwidth, real flops / zgemm rate
-on the cores used); the main cases also time the fbsfast row on one thread
+on the cores used, and for data streamed from disk because it does not fit
+in memory, bytes read from disk / the disk's read bandwidth measured by a
+cold read, ``posix_fadvise`` DONTNEED); the main cases also time the fbsfast row on one thread
 (parallel efficiency), summed up in the "Floors and threads" table.
 
 Each case is a module of ``benches/cases/`` (``run(bench)``); the harness

@@ -1,7 +1,12 @@
 """Running a job: :func:`execute` prepares the run directory and runs every
 variant not yet done; the tasks execute in this process (``--executor local``)
 or on a dask.distributed cluster (``--executor dask``). Either way the
-driver gathers the results and writes every file; the results are identical."""
+driver gathers the results and writes every file; the results are identical.
+
+The inputs are made once: the driver's preflight generates the dataset,
+dask scatters it to every worker once (no worker generates it again), and
+each worker reads a file once (:func:`.build.cached`). The manifest's
+``setup`` entry says how long that took against the compute."""
 
 from __future__ import annotations
 
@@ -39,6 +44,11 @@ def _n_lines(job: Job) -> int | None:
     if not job.spec["job"].get("distribute_lines"):
         return None
     return build_assembly(job, job.variants[0]).freq.size
+
+
+def _cores() -> int:
+    """The cores this process may run on (its affinity, not the machine's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _bar(total: int, desc: str, unit: str, enabled: bool, position: int = 0):
@@ -110,7 +120,7 @@ def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, prog
     if scheduler:
         client = Client(scheduler)
     else:
-        n = max(1, min(2, os.cpu_count() or 1))
+        n = max(1, min(2, _cores()))
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     failed = 0
@@ -118,7 +128,7 @@ def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, prog
         n_lines = _n_lines(job)
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         shared = _scatter(client, run, todo)
-        per_task_threads = threads or max(1, (os.cpu_count() or 1) // workers)
+        per_task_threads = threads or max(1, _cores() // workers)
         with _bar(len(todo), "variants", "variant", progress) as vbar:
             for group in stages(job, todo):     # a group runs once the one before it is finished
                 futures, owner = [], {}

@@ -478,9 +478,26 @@ class DiskRead:
 
 
 def disk_read_bandwidth(path: Path, repeat: int = 2) -> DiskRead:
-    """Read bandwidth of the disk holding ``path``: its first
-    :data:`DISK_CAP_BYTES` read sequentially in :data:`DISK_BLOCK` blocks,
-    the file's pages dropped before each of ``repeat`` passes; the best pass."""
+    """Read bandwidth of the disk holding ``path``: a large file read
+    sequentially in :data:`DISK_BLOCK` blocks, its pages dropped before each
+    of ``repeat`` passes; the best pass. The file is ``path``'s first
+    :data:`DISK_CAP_BYTES`, or where ``path`` is smaller a scratch file of
+    that size beside it (a small file's cold read overstates the disk:
+    read-ahead and the host's cache of a virtual disk)."""
+    if os.stat(path).st_size >= DISK_CAP_BYTES:
+        return _cold_read(path, repeat)
+    scratch = path.parent / f".{path.name}.disk-bandwidth.tmp"
+    try:
+        with open(scratch, "wb") as f:
+            rng = np.random.default_rng(0)
+            for _ in range(DISK_CAP_BYTES // DISK_BLOCK):
+                f.write(rng.bytes(DISK_BLOCK))
+        return _cold_read(scratch, repeat)
+    finally:
+        scratch.unlink(missing_ok=True)
+
+
+def _cold_read(path: Path, repeat: int) -> DiskRead:
     n = min(os.stat(path).st_size, DISK_CAP_BYTES)
     buf = bytearray(DISK_BLOCK)
     view = memoryview(buf)

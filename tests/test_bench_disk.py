@@ -14,6 +14,7 @@ sys.path.insert(0, str(BENCHES))
 
 from harness import (  # noqa: E402
     Bench,
+    DISK_CAP_BYTES,
     CaseResult,
     Contender,
     DiskRead,
@@ -62,8 +63,9 @@ def _fs_type(path: Path) -> str:
 def test_the_disk_bandwidth_comes_from_a_cold_read(tmp_path):
     p = tmp_path / "big.bin"
     p.write_bytes(np.random.default_rng(0).bytes(64 << 20))
-    d = disk_read_bandwidth(p, repeat=1)
-    assert d.nbytes == 64 << 20 and d.bytes_per_s > 0
+    d = disk_read_bandwidth(p, repeat=1)       # a small file: a large scratch file beside it is read
+    assert d.nbytes == DISK_CAP_BYTES and d.bytes_per_s > 0 and d.path != str(p)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["big.bin"]      # the scratch file removed
     assert d.cold == (d.from_disk is not None and d.from_disk >= 0.9 * d.nbytes)
     if io_read_bytes() is not None and _fs_type(tmp_path) not in ("tmpfs", "ramfs", "overlay"):
         # a file on a disk: its pages were dropped, /proc/self/io saw the bytes come from storage

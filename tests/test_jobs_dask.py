@@ -57,7 +57,20 @@ def count_builds() -> None:
 
 
 def builds() -> dict[str, int]:
-    return dict(BUILDS)
+    """This worker's count since the last call (reset)."""
+    out = dict(BUILDS)
+    BUILDS.clear()
+    return out
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two worker processes of two threads: two variants start at once on each worker, both needing the data."""
+    distributed = pytest.importorskip("distributed", reason="dask.distributed is in the test extras")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=2, processes=True,
+                                  dashboard_address=None) as c, distributed.Client(c) as client:
+        client.run(count_builds)
+        yield c, client
 
 
 def write_job(tmp_path: Path) -> Path:
@@ -90,19 +103,16 @@ def test_concurrent_tasks_in_one_process_make_a_shared_input_once():
     assert len(made) == 1 and len(got) == 4 and all(g is got[0] for g in got)
 
 
-def test_dask_makes_the_dataset_once_per_worker_and_reports_setup_and_compute(tmp_path):
-    distributed = pytest.importorskip("distributed", reason="dask.distributed is in the test extras")
+def test_dask_makes_the_dataset_once_per_worker_and_reports_setup_and_compute(tmp_path, cluster):
     job = write_job(tmp_path)
     local = tmp_path / "local"
     assert main(["couple", str(job), "--out", str(local), "--quiet"]) == 0
     out = tmp_path / "dask"
-    # two threads per worker: two variants start at once on each worker, both needing the dataset
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=2, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        client.run(count_builds)
-        assert main(["couple", str(job), "--out", str(out), "--quiet", "--executor", "dask",
-                     "--scheduler", cluster.scheduler_address, "--threads", "1"]) == 0
-        counts = client.run(builds)
+    c, client = cluster
+    client.run(builds)
+    assert main(["couple", str(job), "--out", str(out), "--quiet", "--executor", "dask",
+                 "--scheduler", c.scheduler_address, "--threads", "1"]) == 0
+    counts = client.run(builds)
     assert len(counts) == 2
     # each worker generated the dataset at most once (none where the driver scattered it)
     assert all(c.get("S/0", 0) <= 1 for c in counts.values()), counts
@@ -140,18 +150,17 @@ def test_local_run_records_setup_against_compute(tmp_path):
     assert "Setup" in (out / "report.md").read_text()
 
 
-def test_a_worker_without_the_scattered_data_makes_it_once(tmp_path):
-    # the dataset varies with the variants: nothing to scatter, each worker makes each dataset once
-    distributed = pytest.importorskip("distributed", reason="dask.distributed is in the test extras")
+def test_a_worker_without_the_scattered_data_makes_it_once(tmp_path, cluster):
+    # the dataset varies with the variants: the driver holds variant 0's (seed 1) and scatters it; the
+    # other (seed 2) each worker makes at most once, however many of its tasks start at once
     job = tmp_path / "job.toml"
     job.write_text(JOB.format(outs=json.dumps(OUTS), ins=json.dumps(INS)).replace(
         '"loss_factor" = [0.0, 0.1]', '"dataset.seed" = [1, 2]'))
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=2, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        client.run(count_builds)
-        assert main(["couple", str(job), "--out", str(tmp_path / "dask"), "--quiet", "--executor", "dask",
-                     "--scheduler", cluster.scheduler_address, "--threads", "1"]) == 0
-        counts = client.run(builds)
+    c, client = cluster
+    client.run(builds)
+    assert main(["couple", str(job), "--out", str(tmp_path / "dask"), "--quiet", "--executor", "dask",
+                 "--scheduler", c.scheduler_address, "--threads", "1"]) == 0
+    counts = client.run(builds)
     # seed 1, variant 0's, the driver built and scattered; seed 2 each worker made once at most
     assert all(c.get("S/1", 0) == 0 and c.get("S/2", 0) <= 1 for c in counts.values()), counts
     assert main(["couple", str(job), "--out", str(tmp_path / "local"), "--quiet"]) == 0

@@ -118,7 +118,8 @@ def run(bench: Bench) -> CaseResult:
            "fits, read from the page cache after the first run (the disk term not counted)")
         + "; read from disk per run (/proc/self/io): "
         + (", ".join(f"{r / 1e6:,.0f} MB" for r in reads) or "not available")
-        + f"; disk read bandwidth {dr.bytes_per_s / 1e9:.2f} GB/s ({dr.nbytes / 1e6:,.0f} MB of B's file read "
+        + f"; disk read bandwidth {dr.bytes_per_s / 1e9:.2f} GB/s ({dr.nbytes / 1e6:,.0f} MB of "
+        + ("B's file" if dr.path == str(b_file) else "a scratch file beside it") + " read "
         + ("cold" if dr.cold else "from the cache: the pages could not be dropped") + ").")
     attach_roofline(res, bench, Work(nf * (8 * b_rows * m + 16 * (2 * m * m + m * q + p * q)),
                                      nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),

@@ -95,15 +95,20 @@ def execute_local(run: Run, todo: list[int], threads, progress: bool, log) -> in
     return failed
 
 
-def _scatter(client: Any, run: Run, todo: list[int]) -> Any:
+def _scatter(client: Any, run: Run, todo: list[int], log) -> Any:
     """Send the generated datasets the driver holds (its preflight made them)
     to every worker once, so that no worker generates them again (seconds
-    per worker and variant on road-noise M); None when there are none."""
+    per worker and variant on road-noise M); None when there are none, or
+    when the scatter fails (no worker up yet: each then makes its own, once)."""
     entries = shared_inputs(run.job, todo)
     if not entries:
         return None
     t0 = time.perf_counter()
-    [future] = client.scatter([entries], broadcast=True, hash=False)
+    try:
+        [future] = client.scatter([entries], broadcast=True, hash=False)
+    except (TimeoutError, OSError) as e:
+        log(f"cannot scatter the dataset to the workers ({e}): each worker generates it")
+        return None
     setup = run.manifest["setup"]
     setup["scatter_seconds"] = time.perf_counter() - t0
     setup["shared"] = [describe_input(k) for k in entries]
@@ -127,7 +132,7 @@ def execute_dask(run: Run, todo: list[int], threads, scheduler: str | None, prog
     try:
         n_lines = _n_lines(job)
         workers = max(1, len(client.scheduler_info().get("workers", {})))
-        shared = _scatter(client, run, todo)
+        shared = _scatter(client, run, todo, log)
         per_task_threads = threads or max(1, _cores() // workers)
         with _bar(len(todo), "variants", "variant", progress) as vbar:
             for group in stages(job, todo):     # a group runs once the one before it is finished

@@ -111,11 +111,16 @@ def run(bench: Bench) -> CaseResult:
     # B's file from disk: its bytes at the disk's measured read bandwidth.
     p, q = len(outs), len(ins)
     dr = disk_read_bandwidth(b_file)
+    best = int(np.argmin(cs[0].measured.times))
+    # B "fits" but the best run read most of it from disk all the same (the cache did not keep it): count it
+    evicted = not cold and len(reads) == len(cs[0].measured.times) and reads[best] >= 0.5 * b_bytes
+    res.params["disk_term"] = cold or evicted
     res.notes.append(
         f"B's file {b_bytes / 1e9:.2f} GB, {avail / 1e9:.1f} GB of memory available: "
         + ("does not fit, every run reads it from disk" if streams else
            "dropped from the page cache before each run (quick: as if it did not fit)" if cold else
-           "fits, read from the page cache after the first run (the disk term not counted)")
+           "fits, but the fastest run read it from disk (the cache did not keep it): the disk term counted"
+           if evicted else "fits, read from the page cache after the first run (the disk term not counted)")
         + "; read from disk per run (/proc/self/io): "
         + (", ".join(f"{r / 1e6:,.0f} MB" for r in reads) or "not available")
         + f"; disk read bandwidth {dr.bytes_per_s / 1e9:.2f} GB/s ({dr.nbytes / 1e6:,.0f} MB of "
@@ -124,8 +129,9 @@ def run(bench: Bench) -> CaseResult:
     attach_roofline(res, bench, Work(nf * (8 * b_rows * m + 16 * (2 * m * m + m * q + p * q)),
                                      nf * (8 / 3 * m**3 + 8 * m * m * q + 8 * p * m * q),
                                      "read B's interface columns (complex64), Cc's blocks, y; write Y_C; "
-                                     "LU, solve, product per line" + ("; B's file read from disk" if cold else "")),
-                    disk_bytes=b_bytes if cold else 0.0, disk=dr)
+                                     "LU, solve, product per line"
+                                     + ("; B's file read from disk" if cold or evicted else "")),
+                    disk_bytes=b_bytes if cold or evicted else 0.0, disk=dr)
     ds = asm = coupled = None  # free the data (the timed closure keeps the names)
     target.unlink(missing_ok=True)
     if size != "XL":

@@ -548,3 +548,17 @@ def test_the_available_memory_is_read_from_the_machine_and_the_address_space_lim
                          env={**os.environ, "PYTHONPATH": str(ROOT / "python")})
     assert res.returncode == 0, res.stderr[-2000:]
     assert 0 <= int(res.stdout) < 2 << 30                                # the limit less what is mapped already
+
+
+def test_line_weights_refuse_by_shape_and_size_before_any_copy():
+    """``LineWeights`` checks the shape of ``values`` before it copies them, and
+    the size of what it would copy against the memory (issue 31 B8): a
+    broadcast view of the wrong shape, or of 10¹² channels' worth, is refused
+    at once instead of being converted."""
+    from fbsfast.data import weighting
+
+    f = np.arange(1, 9) * 10.0
+    with pytest.raises(ValueError, match=r"values must be \(n_lines, n_channels\) = \(8, 2\), got \(8, 3\)"):
+        weighting.LineWeights(f, ["a:+Z", "b:+Z"], np.broadcast_to(np.ones(1), (8, 3)))
+    with pytest.raises(ValueError, match=r"values of shape \(8, 1000000000000\) \(float64\) .* more than the memory"):
+        weighting._real(np.broadcast_to(np.ones(1), (8, 10**12)), "values")

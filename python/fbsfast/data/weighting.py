@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from . import dofs
+from ._arrays import check_fits
 
 __all__ = ["LineWeights", "from_coherence", "from_variance", "from_callable", "constant", "for_channels"]
 
@@ -59,6 +60,7 @@ def _real(values: Any, what: str) -> np.ndarray:
         a = np.asarray(values)
     except (TypeError, ValueError):
         raise ValueError(f"{what} must be real numbers, got {type(values).__name__}") from None
+    check_fits(a.shape, float, what)   # before the copy and the passes over it (a broadcast view is 16 bytes)
     if np.iscomplexobj(a):
         bad = a.imag != 0
         if bad.any():
@@ -145,9 +147,13 @@ class LineWeights:
         if isinstance(labels, str):
             raise ValueError(f"labels must be a sequence of channel labels, got the string {labels!r}")
         canon, _signs = dofs.canonical(list(labels), "weight label")
+        try:
+            shape = np.shape(values)
+        except ValueError:          # ragged nested lists: _real names them below
+            shape = None
+        if shape is not None and shape != (f.size, len(canon)):   # by shape, before any copy
+            raise ValueError(f"values must be (n_lines, n_channels) = ({f.size}, {len(canon)}), got {shape}")
         v = _real(values, "values")
-        if v.shape != (f.size, len(canon)):
-            raise ValueError(f"values must be (n_lines, n_channels) = ({f.size}, {len(canon)}), got {v.shape}")
         _check_values(v, f, canon, "weights")
         f.setflags(write=False)
         v.setflags(write=False)

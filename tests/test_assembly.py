@@ -110,6 +110,24 @@ def test_path_contributions_sum_to_the_total_and_interface_forces_match_a_direct
     assert np.allclose(np.einsum("kmq,kq->km", T.data, f), lam, rtol=1e-12)
 
 
+@pytest.mark.parametrize("s", [1e-300, 1e-200, 1e200, 1e300])
+def test_path_contributions_and_their_ranking_scale_with_the_spectrum(three_chains, s):
+    # issue 31: the ranking's RMS squared the contributions (inf/NaN at 1e300, 0 at 1e-300)
+    asm = build(three_chains[0])
+    rng = np.random.default_rng(5)
+    f = rng.standard_normal((NF, 2)) + 1j * rng.standard_normal((NF, 2))
+    inputs = ["A/A0:+X", "B/B2:+X"]
+    ref = asm.path_contributions("C/C2:+X", inputs, f)
+    pc = asm.path_contributions("C/C2:+X", inputs, f * s)
+    assert [r[0] for r in pc.ranking] == [r[0] for r in ref.ranking]
+    for (_, rms, share), (_, rms0, share0) in zip(pc.ranking, ref.ranking):
+        assert np.isfinite(rms) and (rms > 0) == (rms0 > 0)   # the joint's output term is exactly 0
+        assert abs(rms / s - rms0) <= 1e-12 * rms0
+        assert abs(share - share0) < 1e-12
+    # the spectra themselves scale with the input
+    assert np.max(np.abs(pc.total / s - ref.total)) <= 1e-12 * np.max(np.abs(ref.total))
+
+
 def test_operating_psd_and_band_rms(three_chains):
     frfs, _, _ = three_chains
     asm = build(frfs)

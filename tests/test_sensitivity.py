@@ -267,3 +267,27 @@ def test_sweep_repr_summarises():
 
     sw = Sweep(np.linspace(1, 500, 4096), np.zeros((3, 4096, 2, 1), complex), ("a:+X", "b:+X"), ("c:+X",), [{}] * 3)
     assert repr(sw) == "Sweep(3 variants, 4096 lines 1–500 Hz, 2 outputs × 1 inputs, receptance)"
+
+
+@pytest.mark.parametrize("s", [1e-300, 1e-200, 1e200, 1e300])
+def test_levels_and_level_derivatives_hold_at_any_scale(s):
+    # issue 31: the band levels squared |Y| (inf/NaN at 1e300, -inf dB at 1e-300)
+    rng = np.random.default_rng(3)
+    freq = np.linspace(10.0, 100.0, 40)
+    c = lambda *sh: rng.standard_normal(sh) + 1j * rng.standard_normal(sh)  # noqa: E731
+    Y, dY = c(40, 2, 3), c(2, 40, 2, 3)
+    outs, ins = ["o0:+X", "o1:+X"], ["i0:+X", "i1:+X", "i2:+X"]
+    ref = S.Sensitivity(fbsfast.FRF(freq, Y, outs, ins), ["a", "b"], np.ones(2), dY)
+    sc = S.Sensitivity(fbsfast.FRF(freq, Y * s, outs, ins), ["a", "b"], np.ones(2), dY * s)
+    db = 20 * np.log10(s)
+    assert np.allclose(sc.band_level_db((20, 80)) - db, ref.band_level_db((20, 80)), rtol=0, atol=1e-10)
+    d0 = ref.d_band_level_db((20, 80))
+    assert np.all(np.isfinite(sc.d_band_level_db((20, 80))))
+    assert np.max(np.abs(sc.d_band_level_db((20, 80)) - d0)) <= 1e-12 * np.max(np.abs(d0))
+    # the derivative at another scale than Y: ∂Y/∂θ of a parameter in other units
+    mixed = S.Sensitivity(fbsfast.FRF(freq, Y * s, outs, ins), ["a", "b"], np.ones(2), dY)
+    assert np.max(np.abs(mixed.d_band_level_db() * s - ref.d_band_level_db())) <= 1e-12 * np.max(
+        np.abs(ref.d_band_level_db()))
+    sw0 = S.Sweep(freq, Y[None], tuple(outs), tuple(ins), [{}])
+    sw = S.Sweep(freq, Y[None] * s, tuple(outs), tuple(ins), [{}])
+    assert np.allclose(sw.level_db() - db, sw0.level_db(), rtol=0, atol=1e-10)

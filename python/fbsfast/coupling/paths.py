@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..data._scaled import rms as scaled_rms
 from ..data.bands import band_rms
 from ..data.frf import FRF
 from ..linalg import kernel
@@ -98,7 +99,7 @@ def path_contributions(asm: Assembly, output: str, inputs: Sequence[str] | str, 
     names = [c.name for c in asm.connections]
     sizes = [len(c.a_dofs) for c in asm.connections]
     by_conn = np.stack([s.sum(axis=1) for s in np.split(by_pair, np.cumsum(sizes)[:-1], axis=1)], axis=1)
-    rms = np.sqrt(np.mean(np.abs(by_conn) ** 2, axis=0))
+    rms = scaled_rms(by_conn, axis=0)  # |·|² over- or underflows beyond 1e±154
     order = np.argsort(-rms)
     tot = rms.sum() or 1.0
     ranking = [(names[i], float(rms[i]), float(rms[i] / tot)) for i in order]

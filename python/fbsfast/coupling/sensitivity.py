@@ -44,6 +44,8 @@ import numpy as np
 from .. import _core
 from ..data import dofs
 from ..data._arrays import readable
+from ..data._scaled import mean_ratio
+from ..data._scaled import rms as scaled_rms
 from ..data.frf import FRF
 from ..data.options import SolveOptions, solve_options
 from ..models.connectors import Connector, Rigid, Spring
@@ -274,7 +276,7 @@ class Sweep:
     def level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
         """Band RMS level of every FRF in dB (``20 log10``), ``(P, p, q)``."""
         sel = _band_mask(self.freq, band)
-        return DB * np.log(np.sqrt(np.mean(np.abs(self.data[:, sel]) ** 2, axis=1)))
+        return DB * np.log(scaled_rms(self.data[:, sel], axis=1))
 
 
 def _band_mask(freq: np.ndarray, band: Any) -> np.ndarray:
@@ -465,15 +467,14 @@ class Sensitivity:
     def band_level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
         """The band RMS ``L = √(mean |Y_C|²)`` in dB, ``(p, q)``."""
         sel = _band_mask(self.frf.freq, band)
-        return DB * np.log(np.sqrt(np.mean(np.abs(self.frf.data[sel]) ** 2, axis=0)))
+        return DB * np.log(scaled_rms(self.frf.data[sel], axis=0))
 
     def d_band_level_db(self, band: tuple[float, float] | None = None) -> np.ndarray:
         """``∂L_dB/∂θ`` of the band RMS level, ``(n_par, p, q)``:
         ``20/ln10 · mean Re(Ȳ ∂Y) / mean |Y|²``."""
         sel = _band_mask(self.frf.freq, band)
-        Y = self.frf.data[sel]
-        num = np.mean(np.real(np.conj(Y)[None] * self.derivatives[:, sel]), axis=1)
-        return DB * num / np.mean(np.abs(Y) ** 2, axis=0)[None]
+        # Y and ∂Y each in units of a power of two: |Y|² leaves float64 beyond 1e±154
+        return DB * mean_ratio(self.derivatives[:, sel], self.frf.data[sel][None], axis=1)
 
 
 def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int], np.ndarray]:
@@ -489,7 +490,7 @@ def _flexibility_derivative(asm: Assembly, p: Parameter, offs) -> tuple[list[int
         K = k * (1 + 1j * eta) + 1j * w * c - w**2 * m  # (n_lines, d)
         dK = {"stiffness": np.broadcast_to(1 + 1j * eta, K.shape), "loss_factor": np.broadcast_to(1j * k, K.shape),
               "damper": np.broadcast_to(1j * w, K.shape), "mass": np.broadcast_to(-(w**2), K.shape)}[p.kind]
-        return list(p.pairs), -dK / K**2  # ∂Γ = −Γ ∂K Γ
+        return list(p.pairs), -(dK / K) / K  # ∂Γ = −Γ ∂K Γ (not K², which overflows first)
     # scale: Γ = Γ₀ / s  ⇒  ∂Γ/∂s = −Γ / s
     s = conn.connector.s if isinstance(conn.connector, _Scaled) else 1.0
     G = conn.connector.flexibility(freq, conn.a_dofs)

@@ -1,0 +1,50 @@
+"""Norms and levels that hold over float64's whole range (1e-300 … 1e300).
+
+A square ``|x|²`` under- or overflows for ``|x|`` beyond about 1e±154, so a
+mean square is formed in units of a power of two of the data's largest
+modulus (exact scaling, as LAPACK's ``zlassq``), and the result scaled back.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def pow2_exponent(a: np.ndarray, axis: Any = None) -> np.ndarray:
+    """The exponent ``e`` (``keepdims`` along ``axis``) with ``|a| / 2^e < 1``
+    at the largest modulus, ``0`` where ``a`` is all zero."""
+    top = np.max(np.abs(a), axis=axis, keepdims=True, initial=0.0)
+    return np.frexp(top)[1]
+
+
+def rms(x: Any, axis: Any = None) -> np.ndarray:
+    """``√(mean |x|²)`` along ``axis``, without under- or overflow of the squares."""
+    a = np.abs(np.asarray(x))
+    if a.size == 0:
+        return np.sqrt(np.mean(a ** 2, axis=axis))
+    e = pow2_exponent(a, axis)
+    r = np.ldexp(np.sqrt(np.mean(np.square(np.ldexp(a, -e)), axis=axis, keepdims=True)), e)
+    return r.reshape(np.mean(a, axis=axis).shape) if axis is not None else r.reshape(())
+
+
+def mean_ratio(num: np.ndarray, den: np.ndarray, axis: int) -> np.ndarray:
+    """``mean Re(conj(den) num) / mean |den|²`` along ``axis`` (``num`` broadcast
+    against ``den``), each in units of its own power of two: the level
+    derivative ``Re(Ȳ ∂Y) / |Y|²`` where ``Y`` and ``∂Y`` are at any scale."""
+    en = pow2_exponent(num, axis)
+    ed = pow2_exponent(den, axis)
+    n, d = _pow2(num, -en), _pow2(den, -ed)
+    top = np.mean(np.real(np.conj(d) * n), axis=axis, keepdims=True)
+    bottom = np.mean(np.abs(d) ** 2, axis=axis, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.ldexp(top / bottom, en - ed)
+    return np.squeeze(out, axis=axis)
+
+
+def _pow2(x: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """``x · 2^e``, exact (float or complex)."""
+    if np.iscomplexobj(x):
+        return np.ldexp(x.real, e) + 1j * np.ldexp(x.imag, e)
+    return np.ldexp(x, e)

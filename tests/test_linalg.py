@@ -629,3 +629,50 @@ def test_kernel_lu_with_explicit_truncation_is_refused(rng, opts):
     with pytest.raises(ValueError, match="method='lu' solves without truncation"):
         fbsfast.kernel(x, C, y, method="lu", **opts)
     assert rel_err(fbsfast.kernel(x, C, y, **opts), x @ pinv_ref(C, **opts) @ y) <= 1e-10
+
+
+def _pow2(a, e):
+    """``a · 2^e``, exact (also for subnormal ``a`` scaled up)."""
+    return np.ldexp(a.real, e) + 1j * np.ldexp(a.imag, e)
+
+
+@pytest.mark.parametrize("shape", [(6, 6), (9, 3), (3, 12), (6, 4), (20, 5), (2, 2)])
+@pytest.mark.parametrize("s", [1e-300, 1e-200, 1e200, 1e300])
+def test_kernel_pinv_svd_are_homogeneous_on_graded_data_at_any_scale(shape, s):
+    # issue 31: x (sC)⁺ y formed Uᴴ y, x V and an explicit Ĉ⁺ unscaled, so graded lines
+    # (entries down to 1e-12 of the largest) at 1e-300 lost up to 1e-6 to subnormals
+    rng = np.random.default_rng(7)
+    m, n = shape
+    c = lambda *sh: rng.standard_normal(sh) + 1j * rng.standard_normal(sh)  # noqa: E731
+    graded = lambda *sh: c(*sh) * 10.0 ** -rng.integers(0, 13, sh)  # noqa: E731
+    x, C, y = graded(5, 3, n), graded(5, m, n), graded(5, m, 2)
+    e = -int(np.round(np.log2(s)))
+    xs, Cs, ys = x * s, C * s, y * s
+    # the reference: the same (rounded) data brought to 1 exactly, at unit scale
+    xu, Cu, yu = _pow2(xs, e), _pow2(Cs, e), _pow2(ys, e)
+    for method in ("svd", "auto") + (("lu",) if m == n else ()):
+        ref = fbsfast.kernel(xu, Cu, yu, method=method)
+        tol = 1e-14 * np.abs(ref).max()
+        assert np.abs(_pow2(fbsfast.kernel(xs, Cs, ys, method=method), e) - ref).max() <= tol, method
+        # only C at the scale: x C⁺ y is then of the unit-scale data's size
+        assert np.abs(fbsfast.kernel(xu, Cs, ys, method=method) - ref).max() <= tol, method
+        _, info = fbsfast.kernel(xs, Cs, ys, method="svd", return_info=True)
+        sv0 = np.linalg.svd(Cu, compute_uv=False)
+        assert np.abs(_pow2(info.singular_values, e) - sv0).max() <= 1e-14 * sv0.max()
+    P0 = fbsfast.pinv(Cu)
+    if np.log2(np.abs(P0).max()) + e >= 1024:   # C⁺ = 2^e P0 is beyond float64: refused, never inf
+        with pytest.raises(ValueError, match="pseudo-inverse overflowed"):
+            fbsfast.pinv(Cs)
+    else:
+        assert np.abs(_pow2(fbsfast.pinv(Cs), -e) - P0).max() <= 1e-14 * np.abs(P0).max()
+    S0 = fbsfast.svd(Cu, compute_uv=False)
+    assert np.abs(_pow2(fbsfast.svd(Cs, compute_uv=False), e) - S0).max() <= 1e-14 * S0.max()
+
+
+def test_kernel_of_a_tiny_C_whose_pseudo_inverse_overflows_but_the_product_does_not():
+    # issue 31: the explicit C⁺ (chosen for a 1×1 C and two columns) overflowed at 1e311
+    x = np.array([[1.0], [2.0], [3.0]], complex)
+    v = fbsfast.kernel(x, np.array([[1e-311]], complex), np.array([[1e-300, 2e-300]], complex))
+    assert np.allclose(v, x @ np.array([[1e11, 2e11]]), rtol=1e-12, atol=0)
+    with pytest.raises(ValueError, match="overflowed"):
+        fbsfast.kernel(x, np.array([[1e-311]], complex), np.array([[1.0, 2.0]], complex))

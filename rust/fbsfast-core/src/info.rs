@@ -2,6 +2,7 @@
 //! used and, on request, every singular value (Python's `SolveInfo`).
 
 use crate::factor::{Factorizer, LineInfo, Used};
+use crate::scaling::Pow2;
 use crate::stack::LinesMut;
 use crate::workspace;
 use crate::Result;
@@ -63,6 +64,23 @@ impl InfoLines<'_> {
             self.lines.line(line)[0] = li;
             if let (Some(sv), Used::Svd) = (&self.sv, li.used) {
                 sv.line(line).copy_from_slice(f.singular_values());
+            }
+        }
+    }
+
+    /// [`Self::put`] for a line factored as `Ĉ = 2^e C`: the singular
+    /// values recorded are those of `C` (`back` = `2^-e`).
+    ///
+    /// # Safety
+    /// One call per line (see [`LinesMut::line`]).
+    pub unsafe fn put_scaled(&self, line: usize, li: LineInfo, f: &Factorizer, back: Option<Pow2>) {
+        // SAFETY: as `put`, whose slot this line owns.
+        unsafe {
+            self.put(line, li, f);
+            if let (Some(sv), Used::Svd, Some(b)) = (&self.sv, li.used, back) {
+                for v in sv.line(line) {
+                    *v = b.apply(*v);
+                }
             }
         }
     }

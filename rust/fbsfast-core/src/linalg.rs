@@ -23,7 +23,7 @@ use faer::dyn_stack::MemStack;
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
 use faer::prelude::ReborrowMut;
-use faer::{c64, Accum, Mat, Par};
+use faer::{c64, Accum, Mat, MatRef, Par};
 
 /// Thin SVD of every line: `s` is `(n_lines, k)`, `u` `(n_lines, m, k)` and
 /// `vh` `(n_lines, k, n)`, all C-contiguous, `k = min(m, n)`.
@@ -149,24 +149,28 @@ pub fn pinv(
             singular_values: with_sv,
             ..*opts
         };
-        for_each_line(
-            nf,
-            threads,
-            || Factorizer::new(m, n, 1, svd_only),
-            |f, line| {
-                a.check_line_finite("a", line)?;
-                let c = a.line(line);
-                let li = f.factor_pinv(c, line)?;
-                // SAFETY: the driver hands out each line once.
-                let dst = unsafe { out_lines.line(line) };
-                let li = f.apply_or_refactor(li, c, line, "the pseudo-inverse", |f| {
-                    f.pinv_into(row_major_mut(dst, n, m));
-                    Ok(all_finite_slice(dst))
-                })?;
-                unsafe { info_lines.put(line, li, f) };
-                Ok(())
-            },
-        )?;
+        let atol = opts.truncation.atol;
+        let init = || Ok((Factorizer::new(m, n, 1, svd_only)?, workspace::mat(m, n)?));
+        for_each_line(nf, threads, init, |(f, scaled), line| {
+            a.check_line_finite("a", line)?;
+            // far from 1: every factorisation (LU, QR, SVD) of Ĉ = 2^e C,
+            // exact, so that none works among subnormals; C⁺ = 2^e Ĉ⁺
+            let (e, c) = brought_to_one(a.line(line), scaled);
+            f.set_atol(e.map_or(atol, |p| p.apply(atol)));
+            let li = f.factor_pinv(c, line)?;
+            // SAFETY: the driver hands out each line once.
+            let dst = unsafe { out_lines.line(line) };
+            let li = f.apply_or_refactor(li, c, line, "the pseudo-inverse", |f| {
+                let mut out = row_major_mut(dst, n, m);
+                f.pinv_into(out.rb_mut());
+                if let Some(p) = e {
+                    p.scale_in_place(out);
+                }
+                Ok(all_finite_slice(dst))
+            })?;
+            unsafe { info_lines.put_scaled(line, li, f, e.map(Pow2::inverse)) };
+            Ok(())
+        })?;
     }
     Ok(info)
 }
@@ -217,6 +221,7 @@ pub fn kernel(
         // Apply C⁺ to the thinner side: Cc⁺ y (n × q) when q ≤ p, else x Cc⁺ (p × m).
         let right = q <= p;
         let one = c64::new(1.0, 0.0);
+        let atol = opts.truncation.atol;
         let init = || {
             let w = if right {
                 workspace::mat(n, q)?
@@ -227,26 +232,41 @@ pub fn kernel(
                 singular_values: with_sv,
                 ..*opts
             };
-            Ok((Factorizer::new(m, n, if right { q } else { p }, opts)?, w))
+            let f = Factorizer::new(m, n, if right { q } else { p }, opts)?;
+            let scaled = (
+                workspace::mat(m, n)?,
+                workspace::mat(p, n)?,
+                workspace::mat(m, q)?,
+            );
+            Ok((f, w, scaled))
         };
-        for_each_line(nf, threads, init, |(f, w), line| {
+        for_each_line(nf, threads, init, |(f, w, (cs, xs, ys)), line| {
             // C is checked before its factorisation; x and y (the bulk of
             // the bytes) through the result, which any non-finite value of
             // theirs reaches: no second pass over them
             c.check_line_finite("C", line)?;
-            let (cl, xl, yl) = (c.line(line), x.line(line), y.line(line));
+            // Each of x, C, y far from 1 is brought to about 1 by a power
+            // of two (exact), so that no intermediate (Uᴴ y, x V, the LU
+            // solves, an explicit Ĉ⁺) leaves the normal range where the
+            // result does not: x C⁺ y = 2^(e_C − e_x − e_y) x̂ Ĉ⁺ ŷ.
+            let (ec, cl) = brought_to_one(c.line(line), cs);
+            let (ex, xl) = brought_to_one(x.line(line), xs);
+            let (ey, yl) = brought_to_one(y.line(line), ys);
+            let back = Pow2::exponent(ec) - Pow2::exponent(ex) - Pow2::exponent(ey);
+            f.set_atol(ec.map_or(atol, |p| p.apply(atol)));
             let li = f.factor(cl, line)?;
             // SAFETY: the driver hands out each line once.
             let dst = unsafe { out_lines.line(line) };
             let li = f.apply_or_refactor(li, cl, line, "x @ pinv(C) @ y", |f| {
-                let out = row_major_mut(dst, p, q);
+                let mut out = row_major_mut(dst, p, q);
                 if right {
                     f.solve_right(yl, w.rb_mut());
-                    matmul(out, Accum::Replace, xl, w.as_ref(), one, Par::Seq);
+                    matmul(out.rb_mut(), Accum::Replace, xl, w.as_ref(), one, Par::Seq);
                 } else {
                     f.solve_left(xl, w.rb_mut());
-                    matmul(out, Accum::Replace, w.as_ref(), yl, one, Par::Seq);
+                    matmul(out.rb_mut(), Accum::Replace, w.as_ref(), yl, one, Par::Seq);
                 }
+                Pow2::scale_in_place_by(back, out);
                 let finite = all_finite_slice(dst);
                 if !finite {
                     x.check_line_finite("x", line)?;
@@ -254,11 +274,25 @@ pub fn kernel(
                 }
                 Ok(finite)
             })?;
-            unsafe { info_lines.put(line, li, f) };
+            unsafe { info_lines.put_scaled(line, li, f, ec.map(Pow2::inverse)) };
             Ok(())
         })?;
     }
     Ok(info)
+}
+
+/// `src`, or `2^e src` in `dst` where `src` is far from 1 ([`Pow2::of`]).
+fn brought_to_one<'a>(
+    src: MatRef<'a, c64>,
+    dst: &'a mut Mat<c64>,
+) -> (Option<Pow2>, MatRef<'a, c64>) {
+    match Pow2::of(src) {
+        Some(p) => {
+            p.scale_into(dst.as_mut(), src);
+            (Some(p), dst.as_ref())
+        }
+        None => (None, src),
+    }
 }
 
 #[cfg(test)]

@@ -55,6 +55,24 @@ impl Pow2 {
         Pow2(-self.0)
     }
 
+    /// The exponent, 0 for no scaling.
+    pub fn exponent(p: Option<Pow2>) -> i32 {
+        p.map_or(0, |p| p.0)
+    }
+
+    /// `m *= 2^e` for any exponent (the sum of several line scales, up to
+    /// about ±3300), in steps of at most `2^±1000`: every step moves the
+    /// entries the same way, so none over- or underflows unless the result
+    /// does.
+    pub fn scale_in_place_by(e: i32, mut m: MatMut<'_, c64>) {
+        let mut left = e;
+        while left != 0 {
+            let step = left.clamp(-1000, 1000);
+            Pow2(step).scale_in_place(m.as_mut());
+            left -= step;
+        }
+    }
+
     fn factors(self) -> (f64, f64) {
         let a = self.0 / 2;
         (2f64.powi(a), 2f64.powi(self.0 - a))

@@ -159,10 +159,13 @@ impl Factorizer {
                 }
                 let (m, n) = (self.m, self.n);
                 if n * r * m + n * m * q < r * q * (m + n) {
+                    // Ĉ⁺ (the 2^e of a scaled line after the product: 2^e Ĉ⁺
+                    // may overflow where 2^e Ĉ⁺ y does not)
                     self.form_pinv();
                     let pinv = self.pinv.as_ref();
                     let a = if S::RIGHT { pinv } else { pinv.transpose() };
-                    matmul(w, Accum::Replace, a, y, one, Par::Seq);
+                    matmul(w.rb_mut(), Accum::Replace, a, y, one, Par::Seq);
+                    self.scale_back::<S>(w);
                     return;
                 }
                 // A = Ũ Σ Ṽᴴ: Ṽ (Σ_r⁻¹ (Ũ_rᴴ y)), with Ũ = U, Ṽ = V on the
@@ -196,14 +199,19 @@ impl Factorizer {
                     one,
                     Par::Seq,
                 );
-                if let Some(p) = self.scale {
-                    // (in the caller's orientation: w's own unit stride)
-                    if S::RIGHT {
-                        p.scale_in_place(w);
-                    } else {
-                        p.scale_in_place(w.transpose_mut());
-                    }
-                }
+                self.scale_back::<S>(w);
+            }
+        }
+    }
+
+    /// `w *= 2^e` of a line decomposed scaled: `Cc⁺ = 2^e Ĉ⁺` (see `scale`).
+    fn scale_back<S: Side>(&self, w: MatMut<'_, c64>) {
+        if let Some(p) = self.scale {
+            // (in the caller's orientation: w's own unit stride)
+            if S::RIGHT {
+                p.scale_in_place(w);
+            } else {
+                p.scale_in_place(w.transpose_mut());
             }
         }
     }
@@ -217,7 +225,17 @@ impl Factorizer {
     }
 
     /// The full pseudo-inverse `Cc⁺ = V_r Σ_r⁻¹ U_rᴴ` (n × m) of an SVD line.
-    pub fn pinv_into(&mut self, out: MatMut<'_, c64>) {
+    pub fn pinv_into(&mut self, mut out: MatMut<'_, c64>) {
+        self.pinv_unscaled_into(out.rb_mut());
+        if let (Some(p), Factors::Svd) = (self.scale, self.factors) {
+            if self.rank > 0 {
+                p.scale_in_place(out);
+            }
+        }
+    }
+
+    /// [`Self::pinv_into`] of the matrix decomposed: `Ĉ⁺` of a scaled line.
+    fn pinv_unscaled_into(&mut self, out: MatMut<'_, c64>) {
         let r = self.rank;
         let mut out = out;
         if self.factors == Factors::Lu {
@@ -273,15 +291,12 @@ impl Factorizer {
             c64::new(1.0, 0.0),
             Par::Seq,
         );
-        if let Some(p) = self.scale {
-            p.scale_in_place(out);
-        }
     }
 
-    /// `Cc⁺` into the internal buffer.
+    /// `Ĉ⁺` (unscaled) into the internal buffer.
     fn form_pinv(&mut self) {
         let mut p = std::mem::replace(&mut self.pinv, Mat::zeros(0, 0));
-        self.pinv_into(p.as_mut());
+        self.pinv_unscaled_into(p.as_mut());
         self.pinv = p;
     }
 }

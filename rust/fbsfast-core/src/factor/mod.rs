@@ -351,6 +351,12 @@ impl Factorizer {
         &self.sv
     }
 
+    /// Replace the absolute truncation threshold (for a line the caller
+    /// factors as `2^e C`: the threshold of `C` times `2^e`).
+    pub fn set_atol(&mut self, atol: f64) {
+        self.opts.truncation.atol = atol;
+    }
+
     /// Whether the current line is applied through an LU or QR
     /// factorisation (the fallback of an overflowing result is then the SVD).
     pub fn holds_lu(&self) -> bool {

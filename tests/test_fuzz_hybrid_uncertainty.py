@@ -387,13 +387,10 @@ def test_monte_carlo_fuzz(seed, s):
     asm, _, _ = _assembly(rng, 2, 3, 3, s, "<c16", "c")
     unc = {n: U.FRFUncertainty.relative(asm.substructure(n), 1e-3) for n in "AB"}
     outs, ins = ["A/0:+X"], ["B/2:+X"]
-    try:
-        mc = U.monte_carlo(asm, outs, ins, unc, n=400, seed=1)
-    except CLEAR as e:
-        clear(e, "uncertainty")
-        assert abs(np.log10(s)) > 130, str(e)
-        return
+    # every scale of SCALES (1e-300 … 1e300): the core accumulates in units of each line's scale
+    mc = U.monte_carlo(asm, outs, ins, unc, n=400, seed=1)
     assert all(np.all(np.isfinite(a)) for a in (mc.mean, mc.std, mc.magnitude_std, mc.percentiles))
+    assert rel(mc.mean, mc.frf.data) < 1e-2
     event("compared with propagate")
     lin = U.propagate(asm, outs, ins, unc).std
     # σ̂ of n = 400 circular samples: a relative standard error of 2.5 %

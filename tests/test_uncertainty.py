@@ -843,7 +843,11 @@ def test_the_propagation_is_invariant_under_scaling_the_frfs(scale):
                                           frf_uncertainty=U.FRFUncertainty.relative(frf, 0.01)).std
 
     assert rel_err(forces(scale), forces(1.0)) < 1e-12
-    # Monte Carlo sums squared samples in the core: far from 1 it is refused, not a silent 0
-    if abs(np.log10(scale)) > 140:
-        with pytest.raises(ValueError, match="outside the range of the Monte Carlo"):
-            U.monte_carlo(asm, outs, ins, models_of(asm), n=4)
+    # Monte Carlo: the core accumulates each line's statistics in units of its scale (a power of two), so
+    # the same draws give s times the statistics (the squared deviations under- or overflowed beyond 1e±154)
+    mc0 = U.monte_carlo(ref_asm, outs, ins, models_of(ref_asm), n=64, seed=3)
+    mc = U.monte_carlo(asm, outs, ins, models_of(asm), n=64, seed=3)
+    for got, want in ((mc.mean, mc0.mean), (mc.std, mc0.std), (mc.magnitude_std, mc0.magnitude_std),
+                      (mc.percentiles, mc0.percentiles)):
+        assert np.all(np.isfinite(got)) and np.max(np.abs(want)) > 0
+        assert np.max(np.abs(got / scale - want)) <= 1e-10 * np.max(np.abs(want))

@@ -14,12 +14,8 @@ from ..coupling.assembly import Assembly
 from ..coupling.sensitivity import study_options
 from ..data.frf import FRF
 from ..data.options import SolveOptions
-from ._frf_uncertainty import checked_array, sampled_entries, unit_exponent
+from ._frf_uncertainty import checked_array, sampled_entries
 from ._parts import Part, checked_uncertainty, query_names, query_parts
-
-#: the largest |e| of the errors' scale 2^e (:func:`unit_exponent`) whose samples' squared deviations stay in
-#: float64's range in the core (2^450 ≈ 2.9e135: squares and sums of squares of 1e135 are finite)
-MC_EXPONENT = 450
 
 
 @dataclass(frozen=True)
@@ -118,12 +114,6 @@ def monte_carlo(asm: Assembly, outputs: Sequence[str] | str, inputs: Sequence[st
         raise ValueError(f"seed must be an integer in [0, 2**64) or None, got {seed!r}")
     t0 = time.perf_counter()
     unc = checked_uncertainty(asm, uncertainty)
-    e = unit_exponent(unc.values())
-    if abs(e) > MC_EXPONENT:
-        # the core sums squared deviations of the samples: far from 1 they under- or overflow (a silent 0)
-        raise ValueError(f"uncertainty: the FRF errors' standard deviations (about 2^{e} = {np.ldexp(1.0, e):.3g}) "
-                         f"are outside the range of the Monte Carlo statistics (1e-135 … 1e135): give the FRFs in "
-                         "other units, or use propagate (any scale)")
     out_names, in_names = query_names(asm, outputs, inputs)
     opts = study_options(options, method, threads=threads, **solve).check(asm.n_pairs)
     nominal = asm.couple(out_names, in_names, options=opts)

@@ -37,6 +37,7 @@
 use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 use crate::parallel::for_each_line;
+use crate::scaling::Pow2;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut};
 use crate::sweep::{LineBlocks, LineSource};
 use crate::workspace;
@@ -343,6 +344,11 @@ pub fn monte_carlo<S: LineSource>(
         std_l.fill(0.0);
         mstd_l.fill(0.0);
         let mut mag_mean = vec![0.0; pq];
+        // The statistics are accumulated in units of 2^-e, the power of two
+        // of the first sample's largest entry: squared deviations leave
+        // float64 beyond about 1e±154, the samples themselves do not. The
+        // scaling is exact, so ordinary data gives the same bits.
+        let mut unit: Option<Pow2> = None;
         for s in 0..n {
             let Work {
                 f,
@@ -418,10 +424,13 @@ pub fn monte_carlo<S: LineSource>(
                 // SAFETY: slot s·nf + line belongs to this line's task only.
                 unsafe { sm.line(s * nf + line) }.copy_from_slice(y);
             }
+            if s == 0 {
+                unit = Pow2::to_one(y.iter().fold(0.0, |a, v| a.max(v.re.abs()).max(v.im.abs())));
+            }
             // Welford updates: the mean and the sums of squared deviations
             let inv = 1.0 / (s + 1) as f64;
             for e in 0..pq {
-                let v = y[e];
+                let v = unit.map_or(y[e], |u| u.apply_c(y[e]));
                 let dm = v - mean_l[e];
                 mean_l[e] += dm * inv;
                 std_l[e] += (dm.conj() * (v - mean_l[e])).re;
@@ -433,9 +442,11 @@ pub fn monte_carlo<S: LineSource>(
             }
         }
         let nn = n as f64;
+        let back = |x: f64| unit.map_or(x, |u| u.inverse().apply(x));
         for e in 0..pq {
-            std_l[e] = (std_l[e].max(0.0) / nn).sqrt();
-            mstd_l[e] = (mstd_l[e].max(0.0) / nn).sqrt();
+            mean_l[e] = unit.map_or(mean_l[e], |u| u.inverse().apply_c(mean_l[e]));
+            std_l[e] = back((std_l[e].max(0.0) / nn).sqrt());
+            mstd_l[e] = back((mstd_l[e].max(0.0) / nn).sqrt());
             for s in 0..n {
                 wk.sorted[s] = wk.mag[s * pq + e];
             }
@@ -443,7 +454,7 @@ pub fn monte_carlo<S: LineSource>(
             for (j, &lv) in req.levels.iter().enumerate() {
                 // SAFETY: slot j·nf + line is this line's only.
                 let dst = unsafe { pct.line(j * nf + line) };
-                dst[e] = percentile(&wk.sorted, lv);
+                dst[e] = back(percentile(&wk.sorted, lv));
             }
         }
         Ok(())
@@ -608,6 +619,61 @@ mod tests {
             let pq = a.1.len();
             for e in 0..pq {
                 assert!(a.3[e] <= a.3[pq + e] && a.3[pq + e] <= a.3[2 * pq + e]);
+            }
+        }
+    }
+
+    /// Every block and σ times `2^±996` (about 1e±300): the statistics
+    /// are the unit-scale ones times the same power of two (issue 31: the
+    /// squared deviations under- or overflowed beyond about 1e±154).
+    #[test]
+    fn statistics_are_homogeneous_over_the_whole_range() {
+        let (nf, m, p, q) = (3, 4, 2, 3);
+        let cs = case(nf, m, p, q);
+        let sigma: Vec<f64> = (0..nf * (p + m) * m)
+            .map(|i| 0.05 + 1e-3 * i as f64)
+            .collect();
+        // the outputs and interface rows × the interface columns
+        fn part(p: usize, m: usize, q: usize, sg: &[f64]) -> Uncertain<'_> {
+            Uncertain {
+                rows: identity_map(p + m, 0),
+                cols: identity_map(m, q),
+                std: Some(sg),
+                nominal: None,
+                row_gain: None,
+                col_gain: None,
+            }
+        }
+        let r0 = run(&cs, &[part(p, m, q, &sigma)], 200, false, 1);
+        assert!(r0.1.iter().all(|&v| v > 0.0));
+        for e in [-996, 996] {
+            let k = Pow2(e);
+            let scaled = Case {
+                bufs: cs
+                    .bufs
+                    .clone()
+                    .map(|b| b.iter().map(|&z| k.apply_c(z)).collect()),
+                ..cs
+            };
+            let sg: Vec<f64> = sigma.iter().map(|&v| k.apply(v)).collect();
+            let r = run(&scaled, &[part(p, m, q, &sg)], 200, false, 1);
+            let close = |a: f64, b: f64| (k.inverse().apply(a) - b).abs() <= 1e-12 * b.abs();
+            for i in 0..r0.0.len() {
+                let back = k.inverse().apply_c(r.0[i]);
+                assert!(
+                    (back - r0.0[i]).norm() <= 1e-12 * r0.0[i].norm(),
+                    "mean {e} {i}"
+                );
+                assert!(
+                    close(r.1[i], r0.1[i]),
+                    "std {e} {i}: {} {}",
+                    r.1[i],
+                    r0.1[i]
+                );
+                assert!(close(r.2[i], r0.2[i]), "|Y| std {e} {i}");
+            }
+            for i in 0..r0.3.len() {
+                assert!(close(r.3[i], r0.3[i]), "percentile {e} {i}");
             }
         }
     }

@@ -96,8 +96,9 @@ result beyond float64 (or a covariance, which is a variance) is a
 ``ValueError``, never ``inf``. Every array and number given to the entry
 points passes one check (``checked_array``: numeric, real where it must
 be, finite, ``>= 0`` where it must be; a ``ValueError`` naming the
-argument and the first offending entry). Monte Carlo sums squared sample
-deviations in the core, so it refuses errors far outside 1e-135 … 1e135.
+argument and the first offending entry). Monte Carlo accumulates each
+line's statistics in the core in units of a power of two of the line's
+first sample, so it holds over the same range.
 
 **Monte Carlo** (:func:`monte_carlo`): ``n`` complex Gaussian perturbations
 of the uncertain FRFs' needed entries, in one Rust call

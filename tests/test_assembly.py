@@ -338,3 +338,22 @@ def test_diagnostics_when_the_first_dof_is_only_an_output():
     d = asm.diagnostics()
     ref = ds.assembly().diagnostics()
     assert np.allclose(d.singular_values, ref.singular_values, rtol=1e-12, atol=0)
+
+
+def test_operating_results_beyond_float64_and_bad_spectra_are_refused(three_chains):
+    # issue 31: products of finite FRFs and spectra that leave float64 came back as inf
+    asm = build(three_chains[0])
+    inputs = ["A/A0:+X", "B/B2:+X"]
+    big = build({k: FRF(v.freq, v.data * 1e200, v.outputs, v.inputs) for k, v in three_chains[0].items()})
+    H = big.couple(["C/C2:+X"], inputs).data
+    assert np.all(np.isfinite(H)) and np.abs(H).max() > 1e160          # |H|² leaves float64
+    with pytest.raises(ValueError, match=r"the output PSD overflow float64 .* line \d+.*give psd"):
+        big.response_psd(["C/C2:+X"], inputs, np.ones((NF, 2)))
+    with pytest.raises(ValueError, match=r"the output spectra overflow float64 .*give spectrum"):
+        big.response(["C/C2:+X"], inputs, np.full((NF, 2), 1e200))
+    for bad, match in ((np.full((NF, 2), np.inf), "spectrum is not finite"),
+                       (np.full((NF, 2), "a"), "spectrum must be numeric")):
+        with pytest.raises(ValueError, match=match):
+            asm.response(["C/C2:+X"], inputs, bad)
+    with pytest.raises(ValueError, match="psd is not finite"):
+        asm.response_psd(["C/C2:+X"], inputs, np.full((NF, 2), np.nan))

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..data._arrays import as_array, check_finite_small
 from ..data._scaled import rms as scaled_rms
 from ..data.bands import band_rms
 from ..data.frf import FRF
@@ -82,7 +83,9 @@ def interface_forces(asm: Assembly, inputs: Sequence[str] | str, spectrum: Any, 
     force spectra ``spectrum`` ``(n_lines, n_inputs)``."""
     lam, _, _, _ = asm.forces(inputs, **options)
     f = _spectrum(spectrum, lam.shape[0], lam.shape[2])
-    return np.einsum("kmq,kq->km", lam, f)
+    with np.errstate(over="ignore", invalid="ignore"):   # refused below
+        out = np.einsum("kmq,kq->km", lam, f)
+    return _representable(out, "the interface forces", "spectrum")
 
 
 def path_contributions(asm: Assembly, output: str, inputs: Sequence[str] | str, spectrum: Any,
@@ -93,7 +96,8 @@ def path_contributions(asm: Assembly, output: str, inputs: Sequence[str] | str, 
     qual = asm.dof_indices([output], "output")[1][0]
     lam, x, d, _ = asm.forces(inputs, outputs=[qual], **options)
     f = _spectrum(spectrum, lam.shape[0], lam.shape[2])
-    by_pair = -x[:, 0, :] * np.einsum("kmq,kq->km", lam, f)
+    with np.errstate(over="ignore", invalid="ignore"):
+        by_pair = _representable(-x[:, 0, :] * np.einsum("kmq,kq->km", lam, f), "the path contributions", "spectrum")
     direct = np.einsum("kq,kq->k", d[:, 0, :], f)
     total = direct + by_pair.sum(axis=1)
     names = [c.name for c in asm.connections]
@@ -110,7 +114,10 @@ def response(asm: Assembly, outputs, inputs, spectrum: Any, **options: Any) -> n
     """Output spectra ``(n_lines, n_outputs)`` for input spectra
     ``(n_lines, n_inputs)`` (``Y_C f`` per line)."""
     H = asm.couple(outputs, inputs, **options).data
-    return np.einsum("kpq,kq->kp", H, _spectrum(spectrum, H.shape[0], H.shape[2]))
+    f = _spectrum(spectrum, H.shape[0], H.shape[2])
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.einsum("kpq,kq->kp", H, f)
+    return _representable(out, "the output spectra", "spectrum")
 
 
 def motion_transmissibility(asm: Assembly, outputs, inputs, **options: Any) -> FRF:
@@ -139,16 +146,30 @@ def response_psd(asm: Assembly, outputs, inputs, psd: Any, *, excitation: str = 
     H = (asm.couple(outputs, inputs, **options) if excitation == "force"
          else motion_transmissibility(asm, outputs, inputs, **options)).data
     nf, p, q = H.shape
-    S = np.asarray(psd, dtype=complex)
+    S = as_array(psd, "psd")
+    check_finite_small(S, "psd")
     if S.shape == (nf, q):
         S = S[:, :, None] * np.eye(q)[None]
     if S.shape != (nf, q, q):
         raise ValueError(f"psd has shape {S.shape}, expected ({nf}, {q}, {q}) or ({nf}, {q})")
-    return H @ S @ H.conj().transpose(0, 2, 1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = H @ S @ H.conj().transpose(0, 2, 1)
+    return _representable(out, "the output PSD", "psd")
+
+
+def _representable(out: np.ndarray, what: str, arg: str) -> np.ndarray:
+    """``out`` computed from finite data, or a ValueError where it left float64's range."""
+    bad = ~np.isfinite(out)
+    if bad.any():
+        line = int(np.argwhere(bad)[0][0])
+        raise ValueError(f"{what} overflow float64 (beyond about 1.8e308) on line {line}, from finite FRFs and "
+                         f"{arg}: give {arg} or the FRFs in other units")
+    return out
 
 
 def _spectrum(spectrum: Any, nf: int, q: int) -> np.ndarray:
-    f = np.asarray(spectrum, dtype=complex)
+    f = as_array(spectrum, "spectrum")
+    check_finite_small(f, "spectrum")
     if f.ndim == 1 and q == 1 and f.shape == (nf,):
         f = f[:, None]
     if f.shape != (nf, q):

@@ -26,14 +26,7 @@ impl Pow2 {
     /// about 1, if that largest value is outside the safe range (and
     /// non-zero, finite); None for a line decomposed as it is.
     pub fn of(c: MatRef<'_, c64>) -> Option<Pow2> {
-        let mut amax = 0.0f64;
-        for j in 0..c.ncols() {
-            for i in 0..c.nrows() {
-                let z = c[(i, j)];
-                amax = amax.max(z.re.abs()).max(z.im.abs());
-            }
-        }
-        Self::for_max(amax)
+        Self::for_max(amax(c))
     }
 
     /// The scaling for data whose largest `|re|`, `|im|` is `amax` (see [`Self::of`]).
@@ -113,6 +106,49 @@ impl Pow2 {
     }
 }
 
+/// The largest `|re|`, `|im|` of `c` (NaN or inf where an entry is not
+/// finite), along its unit stride where it has one: every line of the
+/// batched kernels is read once more for it, so it must cost little.
+pub fn amax(c: MatRef<'_, c64>) -> f64 {
+    // |x| of a finite f64 orders as its bits without the sign (a loop
+    // that vectorises); NaN's bits are above inf's
+    const ABS: u64 = !(1u64 << 63);
+    let of_slice = |s: &[c64], top: u64| {
+        s.iter().fold(top, |t, z| {
+            t.max(z.re.to_bits() & ABS).max(z.im.to_bits() & ABS)
+        })
+    };
+    let mut top = 0u64;
+    let (m, n) = (c.nrows(), c.ncols());
+    let (rs, cs) = (c.row_stride(), c.col_stride());
+    if m * n > 0 && ((cs == 1 && rs == n as isize) || (rs == 1 && cs == m as isize)) {
+        // SAFETY: with these strides the m·n entries are one contiguous run from the first
+        let all = unsafe { std::slice::from_raw_parts(c.as_ptr(), m * n) };
+        return f64::from_bits(of_slice(all, 0));
+    }
+    if cs == 1 {
+        for i in 0..c.nrows() {
+            if let Some(r) = c.row(i).try_as_row_major() {
+                top = of_slice(r.as_slice(), top);
+            }
+        }
+    } else if rs == 1 {
+        for j in 0..c.ncols() {
+            if let Some(col) = c.col(j).try_as_col_major() {
+                top = of_slice(col.as_slice(), top);
+            }
+        }
+    } else {
+        for j in 0..c.ncols() {
+            for i in 0..c.nrows() {
+                let z = c[(i, j)];
+                top = top.max(z.re.to_bits() & ABS).max(z.im.to_bits() & ABS);
+            }
+        }
+    }
+    f64::from_bits(top)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -140,5 +176,19 @@ mod tests {
         }
         let zero = Mat::<c64>::zeros(2, 2);
         assert_eq!(Pow2::of(zero.as_ref()), None);
+    }
+
+    #[test]
+    fn amax_reads_every_layout() {
+        let m = Mat::from_fn(3, 4, |i, j| c64::new(i as f64 - 5.0, -(j as f64) * 2.0));
+        // column-major, its transpose (row-major), a strided view
+        assert_eq!(amax(m.as_ref()), 6.0);
+        assert_eq!(amax(m.as_ref().transpose()), 6.0);
+        assert_eq!(amax(m.as_ref().subrows(1, 2).subcols(0, 3)), 4.0);
+        let mut n = m.clone();
+        n[(2, 3)] = c64::new(f64::NAN, 0.0);
+        assert!(amax(n.as_ref()).is_nan());
+        n[(2, 3)] = c64::new(0.0, f64::NEG_INFINITY);
+        assert_eq!(amax(n.as_ref()), f64::INFINITY);
     }
 }

@@ -125,7 +125,10 @@ def pinv(
     -----
     The thresholds always apply, also with ``rank``/``trunc``: an exactly zero
     singular value is never inverted, so a zero line gives a zero
-    pseudo-inverse and rank 0, never NaN.
+    pseudo-inverse and rank 0, never NaN. A line far from 1 is factored as
+    ``2^e a`` (exact) whatever the factorisation, so ``pinv(s·a) = pinv(a)/s``
+    to rounding from 1e-300 to 1e300; a pseudo-inverse beyond float64 is a
+    ``ValueError``.
     """
     del hermitian
     opts = solve_options(options, rcond=rcond, rtol=rtol, atol=atol, rank=rank, trunc=trunc, mode=mode,
@@ -186,7 +189,11 @@ def kernel(
 
     Equals ``x @ np.linalg.pinv(C) @ y`` without forming ``pinv(C)``: with
     ``C = U Σ Vᴴ`` the factors are applied to the thinner side,
-    ``x (V_r (Σ_r⁻¹ (U_rᴴ y)))`` or ``(((x V_r) Σ_r⁻¹) U_rᴴ) y``.
+    ``x (V_r (Σ_r⁻¹ (U_rᴴ y)))`` or ``(((x V_r) Σ_r⁻¹) U_rᴴ) y``. A line of
+    ``x``, ``C`` or ``y`` far from 1 (outside 1e-100 … 1e100) is brought to
+    about 1 by a power of two (exact) and the result scaled once, so
+    ``kernel(a·x, b·C, c·y) = (a c / b) kernel(x, C, y)`` to rounding for
+    data from 1e-300 to 1e300; a result beyond float64 is a ``ValueError``.
 
     Parameters
     ----------

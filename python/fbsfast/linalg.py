@@ -192,8 +192,9 @@ def kernel(
     ``x (V_r (Σ_r⁻¹ (U_rᴴ y)))`` or ``(((x V_r) Σ_r⁻¹) U_rᴴ) y``. A line of
     ``x``, ``C`` or ``y`` far from 1 (outside 1e-100 … 1e100) is brought to
     about 1 by a power of two (exact) and the result scaled once, so
-    ``kernel(a·x, b·C, c·y) = (a c / b) kernel(x, C, y)`` to rounding for
-    data from 1e-300 to 1e300; a result beyond float64 is a ``ValueError``.
+    ``kernel(a·x, b·C, c·y) = (a c / b) kernel(x, C, y)`` to rounding (with a
+    relative truncation) for data from 1e-300 to 1e300; a result beyond
+    float64 is a ``ValueError``.
 
     Parameters
     ----------

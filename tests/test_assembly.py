@@ -110,6 +110,24 @@ def test_path_contributions_sum_to_the_total_and_interface_forces_match_a_direct
     assert np.allclose(np.einsum("kmq,kq->km", T.data, f), lam, rtol=1e-12)
 
 
+@pytest.mark.parametrize("s", [1e-300, 1e-200, 1e200, 1e300])
+def test_path_contributions_and_their_ranking_scale_with_the_spectrum(three_chains, s):
+    # issue 31: the ranking's RMS squared the contributions (inf/NaN at 1e300, 0 at 1e-300)
+    asm = build(three_chains[0])
+    rng = np.random.default_rng(5)
+    f = rng.standard_normal((NF, 2)) + 1j * rng.standard_normal((NF, 2))
+    inputs = ["A/A0:+X", "B/B2:+X"]
+    ref = asm.path_contributions("C/C2:+X", inputs, f)
+    pc = asm.path_contributions("C/C2:+X", inputs, f * s)
+    assert [r[0] for r in pc.ranking] == [r[0] for r in ref.ranking]
+    for (_, rms, share), (_, rms0, share0) in zip(pc.ranking, ref.ranking):
+        assert np.isfinite(rms) and (rms > 0) == (rms0 > 0)   # the joint's output term is exactly 0
+        assert abs(rms / s - rms0) <= 1e-12 * rms0
+        assert abs(share - share0) < 1e-12
+    # the spectra themselves scale with the input
+    assert np.max(np.abs(pc.total / s - ref.total)) <= 1e-12 * np.max(np.abs(ref.total))
+
+
 def test_operating_psd_and_band_rms(three_chains):
     frfs, _, _ = three_chains
     asm = build(frfs)
@@ -320,3 +338,22 @@ def test_diagnostics_when_the_first_dof_is_only_an_output():
     d = asm.diagnostics()
     ref = ds.assembly().diagnostics()
     assert np.allclose(d.singular_values, ref.singular_values, rtol=1e-12, atol=0)
+
+
+def test_operating_results_beyond_float64_and_bad_spectra_are_refused(three_chains):
+    # issue 31: products of finite FRFs and spectra that leave float64 came back as inf
+    asm = build(three_chains[0])
+    inputs = ["A/A0:+X", "B/B2:+X"]
+    big = build({k: FRF(v.freq, v.data * 1e200, v.outputs, v.inputs) for k, v in three_chains[0].items()})
+    H = big.couple(["C/C2:+X"], inputs).data
+    assert np.all(np.isfinite(H)) and np.abs(H).max() > 1e160          # |H|² leaves float64
+    with pytest.raises(ValueError, match=r"the output PSD overflow float64 .* line \d+.*give psd"):
+        big.response_psd(["C/C2:+X"], inputs, np.ones((NF, 2)))
+    with pytest.raises(ValueError, match=r"the output spectra overflow float64 .*give spectrum"):
+        big.response(["C/C2:+X"], inputs, np.full((NF, 2), 1e200))
+    for bad, match in ((np.full((NF, 2), np.inf), "spectrum is not finite"),
+                       (np.full((NF, 2), "a"), "spectrum must be numeric")):
+        with pytest.raises(ValueError, match=match):
+            asm.response(["C/C2:+X"], inputs, bad)
+    with pytest.raises(ValueError, match="psd is not finite"):
+        asm.response_psd(["C/C2:+X"], inputs, np.full((NF, 2), np.nan))

@@ -31,6 +31,15 @@ def _per_line(value: Any, n_lines: int, name: str) -> np.ndarray:
     return a
 
 
+def _norm(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """``√Σ|x|²`` over ``axes`` without over- or underflow (data at 1e±300,
+    subnormal): each line divided by its largest modulus first."""
+    a = np.max(np.abs(x), axis=axes, keepdims=True)
+    safe = np.where(a > 0, a, 1.0)
+    s = np.sqrt(np.sum(np.abs(x / safe) ** 2, axis=axes, keepdims=True))
+    return (a * s).reshape(x.shape[0])
+
+
 def _noise_target(noise: Any, relative_noise: Any, u: np.ndarray, csd: bool, tau: float,
                   w: np.ndarray | None = None) -> np.ndarray:
     """The discrepancy target ``τ ‖e‖`` per line from the noise level: the
@@ -41,21 +50,27 @@ def _noise_target(noise: Any, relative_noise: Any, u: np.ndarray, csd: bool, tau
     m)`` the target is that of the weighted residual, ``τ ‖W^{1/2} e‖``."""
     nl, m = u.shape[0], u.shape[1]
     cases = 1 if csd else u.shape[2]
-    if relative_noise is not None:
-        r = float(relative_noise)
-        if not np.isfinite(r) or r < 0:
-            raise ValueError(f"relative_noise must be >= 0, got {relative_noise!r}")
-        power = np.einsum("kii->k", u).real if csd else np.sum(np.abs(u) ** 2, axis=(1, 2))
-        return tau * r * np.sqrt(power)
-    a = np.asarray(noise, dtype=float)
-    if a.ndim == 0 or a.shape == (nl,):
-        a = np.broadcast_to(a.reshape(-1, 1) if a.ndim else a, (nl, m))
-    if a.shape != (nl, m) or not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"noise must be >= 0: a number, (n_lines,) = ({nl},) or (n_lines, channels) = ({nl}, {m}), "
-                         f"got shape {np.shape(noise)}")
-    if w is not None:
-        a = a * np.sqrt(w)
-    return tau * np.sqrt(cases * np.sum(a**2, axis=1))
+    with np.errstate(over="ignore", under="ignore"):
+        if relative_noise is not None:
+            r = float(relative_noise)   # a number >= 0: judged by Regularisation
+            # ‖u‖ (a CSD: √tr S), in the data's units however large or small
+            norm = _norm(np.sqrt(np.maximum(np.einsum("kii->ki", u).real, 0.0)), (1,)) if csd else _norm(u, (1, 2))
+            target, given = tau * r * norm, "tau * relative_noise * ||u||"
+        else:
+            a = np.asarray(noise, dtype=float)
+            if a.ndim == 0 or a.shape == (nl,):
+                a = np.broadcast_to(a.reshape(-1, 1) if a.ndim else a, (nl, m))
+            if a.shape != (nl, m) or not np.all(np.isfinite(a)) or np.any(a < 0):
+                raise ValueError(f"noise must be >= 0: a number, (n_lines,) = ({nl},) or (n_lines, channels) = "
+                                 f"({nl}, {m}), got shape {np.shape(noise)}")
+            if w is not None:
+                a = a * np.sqrt(w)
+            target, given = tau * np.sqrt(cases) * _norm(a, (1,)), "tau * ||noise||"
+    if not np.all(np.isfinite(target)):
+        k = int(np.flatnonzero(~np.isfinite(target))[0])
+        raise ValueError(f"the discrepancy target {given} is beyond the floating-point range on line {k}: "
+                         f"lower tau, or give the noise level in the units of the responses")
+    return target
 
 
 def _weighted(h: np.ndarray, u: np.ndarray, csd: bool, w: np.ndarray | None, freq: np.ndarray, n_forces: int,
@@ -94,6 +109,7 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
                     kind: str = "blocked", method: str | None = None, choice: str | None = None,
                     lam: Any = None, rank: Any = None, rcond: Any = None, noise: Any = None,
                     relative_noise: Any = None, tau: Any = None, bands: Any = None,
+                    grid_min: Any = None, grid_points: Any = None,
                     options: Regularisation | None = None, threads: int | None = None,
                     weights: Any = None) -> Forces:
     """``f = H⁺ u`` per line with ``H = frf[indicators, forces]`` (the one
@@ -126,8 +142,9 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
     validation : labels, optional
         Channels left out of the inversion and predicted for
         :attr:`Forces.validation`.
-    method, choice, rcond, tau, bands, options, threads
-        The :class:`Regularisation` (keywords replace the fields of ``options``).
+    method, choice, rcond, tau, bands, grid_min, grid_points, options, threads
+        The :class:`Regularisation` (keywords replace the fields of ``options``;
+        every name of :data:`fbsfast.tpa.KEYWORDS` is one of them).
     lam, rank : number or (n_lines,), optional
         A fixed Tikhonov ``λ`` or TSVD rank (sets ``method`` and ``choice="fixed"``).
     noise, relative_noise
@@ -147,7 +164,8 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
     if not isinstance(responses, Operating):
         raise ValueError(f"responses must be an fbsfast.Operating, got {type(responses).__name__}")
     reg = regularisation(options, method=method, choice=choice, lam=lam, rank=rank, rcond=rcond, tau=tau,
-                         bands=bands, noise=noise, relative_noise=relative_noise, threads=threads)
+                         bands=bands, noise=noise, relative_noise=relative_noise, grid_min=grid_min,
+                         grid_points=grid_points, threads=threads)
     responses.same_lines(frf.freq, "responses vs frf")
     want = RESPONSE_OF[frf.quantity]
     if responses.quantity not in (want, "mixed"):
@@ -186,6 +204,10 @@ def identify_forces(frf: FRF, responses: Operating, *, indicators: Sequence[str]
         given = _per_line(reg.rank, nl, "rank")
         if np.any(given != np.round(given)) or np.any(given < 1):
             raise ValueError("rank must be a positive integer (or one per line)")
+        if np.any(given > min(m, n)):
+            k = int(np.flatnonzero(given > min(m, n))[0])
+            raise ValueError(f"rank must be at most min(indicators, forces) = {min(m, n)} (the singular values "
+                             f"there are), got {given[k]:.0f} on line {k}")
     elif reg.resolved_choice == "discrepancy":
         given = _noise_target(reg.noise, reg.relative_noise, ud, csd, reg.tau, wn)
     band = None

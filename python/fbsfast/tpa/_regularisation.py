@@ -6,6 +6,7 @@ in the core (``fbsfast_core::regularisation``), in one call."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,12 +105,12 @@ class Regularisation:
                 _parameter_values(v, name)
                 if isinstance(v, (list, tuple, np.ndarray)):   # held as a tuple: the options stay hashable
                     a = np.asarray(v, dtype=float)
-                    object.__setattr__(self, name, tuple(map(tuple, a.tolist())) if a.ndim > 1 else tuple(a.tolist()))
-        if self.relative_noise is not None:
-            r = self.relative_noise
-            if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not np.isfinite(r) \
-                    or r < 0:
-                raise ValueError(f"relative_noise must be >= 0, got {r!r}")
+                    held = float(a) if a.ndim == 0 else tuple(map(tuple, a.tolist())) if a.ndim > 1 \
+                        else tuple(a.tolist())
+                    object.__setattr__(self, name, held)
+        if self.relative_noise is not None and not _number(self.relative_noise):
+            raise ValueError(f"relative_noise must be one number >= 0 (a fraction of each response entry; per line "
+                             f"or channel, give noise= instead), got {self.relative_noise!r}")
 
     @property
     def resolved_choice(self) -> str:
@@ -144,16 +145,29 @@ KEYWORDS = ("method", "choice", "lam", "rank", "rcond", "tau", "bands", "noise",
             "grid_points")
 
 
+def _number(x: Any) -> bool:
+    """A real, finite number >= 0 (not a bool, a string or a complex)."""
+    if isinstance(x, np.ndarray) and x.ndim == 0:
+        x = x[()]
+    if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.integer, np.floating)):
+        return False
+    try:
+        return math.isfinite(float(x)) and x >= 0
+    except OverflowError:   # an int beyond every float
+        return False
+
+
 def _parameter_values(value: Any, name: str) -> None:
-    """``lam``/``rank``/``noise``: a number >= 0 or a sequence of them (the
-    length is checked against the lines where the data is)."""
-    a = value if isinstance(value, (list, tuple, np.ndarray)) else [value]
-    ok = len(a) > 0 and all(not isinstance(x, bool) and isinstance(x, (int, float, np.integer, np.floating))
-                            and np.isfinite(x) and x >= 0 for x in np.ravel(np.asarray(a, dtype=object)))
-    if not ok:
-        raise ValueError(f"{name} must be a number >= 0 or one per line, got {value!r}")
-    if name == "rank" and not all(float(x) == round(float(x)) and x >= 1 for x in np.ravel(np.asarray(a, object))):
-        raise ValueError("rank must be a positive integer (or one per line)")
+    """``lam``/``rank``/``noise``: a real number >= 0 or a sequence of them
+    (the length is checked against the lines where the data is)."""
+    try:
+        flat = list(np.ravel(np.asarray(value, dtype=object)))
+    except (ValueError, TypeError):   # ragged nesting
+        flat = []
+    if not flat or not all(_number(x) for x in flat):
+        raise ValueError(f"{name} must be a number >= 0 or one per line (real and finite), got {value!r}")
+    if name == "rank" and not all(float(x) == round(float(x)) and x >= 1 for x in flat):
+        raise ValueError(f"rank must be a positive integer (or one per line), got {value!r}")
 
 
 def regularisation(options: Regularisation | None = None, *, method: str | None = None, choice: str | None = None,

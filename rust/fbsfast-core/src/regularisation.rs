@@ -148,16 +148,21 @@ impl Spectrum<'_> {
         (rho2.max(0.0), eta2, dof)
     }
 
+    /// The Tikhonov filter factor of singular value `i` (of `usable`) at
+    /// `λ`: 0 for a numerically zero one, whatever `λ` — a rank-deficient
+    /// line's exact Tikhonov solution tends to the minimum-norm (`pinv`)
+    /// one as `λ → 0`, and at `λ = 0` it is that solution.
+    fn tikhonov_phi(&self, i: usize, usable: usize, lam: f64) -> f64 {
+        if i >= usable {
+            return 0.0;
+        }
+        let s2 = self.s[i] * self.s[i];
+        s2 / (s2 + lam * lam)
+    }
+
     fn tikhonov(&self, lam: f64) -> (f64, f64, f64) {
-        let l2 = lam * lam;
-        self.sums(|i| {
-            let s2 = self.s[i] * self.s[i];
-            if s2 > 0.0 {
-                s2 / (s2 + l2)
-            } else {
-                0.0
-            }
-        })
+        let usable = self.usable();
+        self.sums(|i| self.tikhonov_phi(i, usable, lam))
     }
 
     fn tsvd(&self, r: usize) -> (f64, f64, f64) {
@@ -194,9 +199,10 @@ impl Spectrum<'_> {
     fn curvature(&self, lam: f64) -> f64 {
         let (mut eta2, mut rho2) = (0.0, self.outside);
         let (mut phi, mut psi, mut dphi, mut dpsi) = (0.0, 0.0, 0.0, 0.0);
+        let usable = self.usable();
         for i in 0..self.s.len() {
             let s2 = self.s[i] * self.s[i];
-            if s2 <= 0.0 {
+            if i >= usable {
                 rho2 += self.p[i];
                 continue;
             }
@@ -378,13 +384,7 @@ impl Spectrum<'_> {
     pub fn filter(&self, reg: &Regularisation, chosen: &LineChoice, i: usize) -> f64 {
         let tikhonov = reg.filter == Filter::Tikhonov && !matches!(reg.choice, Choice::Cutoff(_));
         if tikhonov {
-            let s2 = self.s[i] * self.s[i];
-            let l2 = chosen.parameter * chosen.parameter;
-            if s2 > 0.0 {
-                s2 / (s2 + l2)
-            } else {
-                0.0
-            }
+            self.tikhonov_phi(i, self.usable(), chosen.parameter)
         } else if i < chosen.rank {
             1.0
         } else {
@@ -423,11 +423,29 @@ impl Spectrum<'_> {
 
 /// The per-line criterion curves of a band choice: `(ρ², η², Σφ)` on a
 /// common grid, `(n_lines, 3, n_grid)` row-major, with each line's `σ_max`.
+/// The curves are in each line's own units, `(h, u)` per line in
+/// `exponents` (`H_s = 2^h H`, `u_s = 2^u u`: `ρ² = 2^{−2u} ρ_s²`, `η² =
+/// 2^{2(h−u)} η_s²`); an empty `exponents` means true units.
 #[derive(Clone, Copy, Debug)]
 pub struct BandCurves<'a> {
     pub curves: &'a [f64],
     pub n_grid: usize,
     pub sigma_max: &'a [f64],
+    pub exponents: &'a [i32],
+}
+
+/// `x · 2^e` for any exponent (steps of `2^±1000`, each exact): no
+/// intermediate overflow or underflow that the result itself does not have.
+pub fn ldexp(mut x: f64, mut e: i32) -> f64 {
+    while e > 1000 {
+        x *= 2f64.powi(1000);
+        e -= 1000;
+    }
+    while e < -1000 {
+        x *= 2f64.powi(-1000);
+        e += 1000;
+    }
+    x * 2f64.powi(e)
 }
 
 /// How a band choice searches: the rule of the pass that writes the curves
@@ -480,22 +498,40 @@ pub fn band_parameters(
     let mut sums = vec![0.0; nb * 3 * ng];
     let mut gcv = vec![0.0; nb * ng];
     let mut target2 = vec![0.0; nb];
+    // each band's sums in its own units, 2^{-2U} for ρ² and 2^{2D} for η²
+    // (U the smallest `u` of its lines, D the largest `h − u`): the lines'
+    // true values may be beyond the range, their sums relative to the
+    // band's largest are not
+    let exps = |line: usize| match curves.exponents {
+        [] => (0, 0),
+        e => (e[2 * line], e[2 * line + 1]),
+    };
+    let (mut big_u, mut big_d) = (vec![i32::MAX; nb], vec![i32::MIN; nb]);
     for (line, &b) in band.iter().enumerate() {
+        let (h, u) = exps(line);
+        big_u[b] = big_u[b].min(u);
+        big_d[b] = big_d[b].max(h - u);
+    }
+    for (line, &b) in band.iter().enumerate() {
+        let (h, u) = exps(line);
+        let (er, ee) = (2 * (big_u[b] - u), 2 * (h - u - big_d[b]));
         let c = &curves.curves[line * 3 * ng..(line + 1) * 3 * ng];
         let (rho2, eta2, dof) = (&c[..ng], &c[ng..2 * ng], &c[2 * ng..]);
         let dst = &mut sums[b * 3 * ng..(b + 1) * 3 * ng];
         for j in 0..ng {
-            dst[j] += rho2[j];
-            dst[ng + j] += eta2[j];
+            let r2 = ldexp(rho2[j], er);
+            dst[j] += r2;
+            dst[ng + j] += ldexp(eta2[j], ee);
             let t = m as f64 - dof[j];
             gcv[b * ng + j] += if t > 1e-12 * m as f64 {
-                rho2[j] / (t * t)
+                r2 / (t * t)
             } else {
                 f64::INFINITY
             };
         }
         if let Some(t) = target {
-            target2[b] += t[line] * t[line];
+            let tb = ldexp(t[line], big_u[b]);
+            target2[b] += tb * tb;
         }
     }
     let tikhonov = search.filter == Filter::Tikhonov;
@@ -723,6 +759,7 @@ mod tests {
             curves: &curves,
             n_grid: ng,
             sigma_max: &[1.0, 1.0],
+            exponents: &[],
         };
         // per line: G = rho2 / (m - dof)^2
         let (_, own) = band_parameters(&reg, &reg, &bc, &[0, 1], m, None);

@@ -3,7 +3,7 @@
 //! ([`crate::regularisation::band_parameters`]), then every line solved with
 //! its band's parameter — the same per-line kernels as [`super::identify`].
 
-use super::{identify, Outputs, Responses, REPORT_COLUMNS};
+use super::{identify, identify_scaled, Outputs, Responses, REPORT_COLUMNS};
 use crate::error::{FbsError, Result};
 use crate::regularisation::{band_parameters, band_search, BandCurves, Choice, Regularisation};
 use crate::stack::StackRef;
@@ -50,7 +50,8 @@ pub fn identify_in_bands(
     let (search, n_grid) = band_search(reg, m.min(n));
     let mut curves = workspace::vec(nf * 3 * n_grid, 0.0)?;
     let mut first = workspace::vec(nf * REPORT_COLUMNS.len(), 0.0)?;
-    identify(
+    let mut exponents = workspace::vec(2 * nf, 0i32)?;
+    identify_scaled(
         h,
         responses,
         &search,
@@ -60,6 +61,7 @@ pub fn identify_in_bands(
             report: &mut first,
             curves: Some(&mut curves),
         },
+        Some(&mut exponents),
         threads,
     )?;
     let sigma_max: Vec<f64> = first
@@ -73,6 +75,7 @@ pub fn identify_in_bands(
             curves: &curves,
             n_grid,
             sigma_max: &sigma_max,
+            exponents: &exponents,
         },
         band,
         m,

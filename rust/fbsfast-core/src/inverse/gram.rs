@@ -21,7 +21,8 @@ pub(super) fn gram_line(
     csd: bool,
     reg: &Regularisation,
     given: f64,
-    back: Option<Pow2>,
+    units: Units,
+    line: usize,
     report: &mut [f64],
     forces: Option<&mut [c64]>,
     curves: Option<&mut [f64]>,
@@ -61,9 +62,7 @@ pub(super) fn gram_line(
         gemm(w.ww.as_mut(), w.vm2.as_ref().adjoint(), w.gg.as_ref());
         frob2(uv)
     };
-    // the scaled line: σ_s = 2^e σ and g_s = 2^e g, so p = q/σ_s² is as it
-    // is; the choice works on σ_s (its squares stay finite)
-    let units = Units::of(back);
+    // the line at unit scale (`units`): the choice works on σ_s, p = q/σ_s²
     for i in 0..n {
         let q = if csd {
             w.ww[(i, i)].re.max(0.0)
@@ -110,7 +109,6 @@ pub(super) fn gram_line(
         let (rho2, rest) = cv.split_at_mut(n_grid);
         let (eta2, dof) = rest.split_at_mut(n_grid);
         sp.curves(reg, rho2, eta2, dof);
-        eta2.iter_mut().for_each(|e| *e *= units.up * units.up);
     }
     // singular values below √ε σ₁ are not resolved by the squared form (`resolved_min`)
     units.write_report(report, reg, &chosen, &w.gs);
@@ -122,8 +120,7 @@ pub(super) fn gram_line(
     let Some(dst) = forces else {
         return Ok(true);
     };
-    // D = φ/σ_s²; with g_s = 2^e g the forces are 2^e × V D Vᴴ g_s
-    let gscale = 1.0 / units.up;
+    // D = φ/σ_s²: the forces at unit scale V D Vᴴ g_s, scaled back at the end
     for i in 0..n {
         let phi = sp.filter(reg, &chosen, i);
         let ss = w.gs[i];
@@ -145,16 +142,9 @@ pub(super) fn gram_line(
         gemm(w.gg.as_mut(), w.gm.as_ref(), w.hl.as_ref().adjoint());
         gemm(w.gx.as_mut(), w.gg.as_ref(), uv);
         let mut o = row_major_mut(dst, n, n);
-        let g2 = 1.0 / (gscale * gscale);
-        matmul(
-            o.as_mut(),
-            Accum::Replace,
-            w.gx.as_ref(),
-            w.gg.as_ref().adjoint(),
-            c64::new(g2, 0.0),
-            Par::Seq,
-        );
-        hermitise(o);
+        gemm(o.as_mut(), w.gx.as_ref(), w.gg.as_ref().adjoint());
+        hermitise(o.rb_mut());
+        scale_back(o, units.forces(true), line)?;
     } else {
         let c = w.ww.ncols();
         for j in 0..c {
@@ -163,14 +153,8 @@ pub(super) fn gram_line(
             }
         }
         let mut o = row_major_mut(dst, n, c);
-        matmul(
-            o.as_mut(),
-            Accum::Replace,
-            w.vm2.as_ref(),
-            w.ww.as_ref(),
-            c64::new(1.0 / gscale, 0.0),
-            Par::Seq,
-        );
+        gemm(o.as_mut(), w.vm2.as_ref(), w.ww.as_ref());
+        scale_back(o, units.forces(false), line)?;
     }
     Ok(true)
 }

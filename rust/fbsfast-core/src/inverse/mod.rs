@@ -26,6 +26,11 @@
 //!   resolve ([`GRAM_TOL`]);
 //! - otherwise a thin SVD (of the QR's `R` on a tall `pinv` line that the
 //!   estimate refused, of `H` itself elsewhere).
+//!
+//! Every line is solved at unit scale ([`units`]): `H` and `u` each brought
+//! to about 1 by a power of two, the answer and the report scaled back, so
+//! that every solver and every choice gives the same answer whatever the
+//! data's units (1e-310 … 1e300).
 
 use crate::error::{FbsError, Result};
 use crate::factor::{householder_qr, thin_q};
@@ -44,6 +49,7 @@ use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
+use units::{scale_back, scale_into, Units};
 
 mod bands;
 mod gram;
@@ -52,6 +58,7 @@ mod probe;
 mod qr;
 #[cfg(test)]
 mod tests;
+mod units;
 
 pub use bands::identify_in_bands;
 use gram::gram_line;
@@ -107,6 +114,22 @@ pub fn identify(
     reg: &Regularisation,
     given: Option<&[f64]>,
     out: Outputs<'_>,
+    threads: usize,
+) -> Result<()> {
+    identify_scaled(h, responses, reg, given, out, None, threads)
+}
+
+/// [`identify`], with `out.curves` written in each line's own units and
+/// those units' exponents `(h, u)` written per line to `exponents` (`2 ×
+/// n_lines`; see [`units`]): a band choice sums the curves of lines whose
+/// true values may lie beyond the floating-point range.
+pub(crate) fn identify_scaled(
+    h: &StackRef<'_>,
+    responses: &Responses<'_>,
+    reg: &Regularisation,
+    given: Option<&[f64]>,
+    out: Outputs<'_>,
+    exponents: Option<&mut [i32]>,
     threads: usize,
 ) -> Result<()> {
     let [nf, m, n] = h.shape();
@@ -189,6 +212,10 @@ pub fn identify(
         None => 0,
     };
     let curves = out.curves.map(|cv| LinesMut::new(cv, nf));
+    if exponents.as_ref().is_some_and(|e| e.len() != 2 * nf) {
+        return Err(FbsError::shape("exponents", "buffer is not (n_lines, 2)"));
+    }
+    let exponents = exponents.map(|e| LinesMut::new(e, nf));
     if nf == 0 {
         return Ok(());
     }
@@ -226,59 +253,67 @@ pub fn identify(
         ),
     ]);
     let init = || {
-        Ok(Work {
-            buf: workspace::buffer(req)?,
-            sd: faer::diag::Diag::<c64>::zeros(k),
-            gsd: faer::diag::Diag::<c64>::zeros(gn),
-            um: workspace::mat(sm, k)?,
-            vm: workspace::mat(n, k)?,
-            hl: workspace::mat(m, n)?,
-            qc: workspace::mat(bs, if tall { n } else { 0 })?,
-            rr: workspace::mat(if tall { n } else { 0 }, n)?,
-            qm: workspace::mat(if tall { m } else { 0 }, n)?,
-            qh: workspace::mat(if tall { n } else { 0 }, m)?,
-            q1h: workspace::mat(if tall { n } else { 0 }, m)?,
-            inv_l2: workspace::mat(if tall { n } else { 0 }, if tall { n } else { 0 })?,
-            l1: workspace::mat(if tall { n } else { 0 }, n)?,
-            l2: workspace::mat(if tall { n } else { 0 }, n)?,
-            z: workspace::mat(if tall { n } else { 0 }, cz)?,
-            zz: workspace::mat(if tall && csd { n } else { 0 }, n)?,
-            beta: workspace::mat(
-                k,
-                if csd {
-                    k.max(if tall { 0 } else { m })
-                } else {
-                    c
-                },
-            )?,
-            proj: workspace::mat(k, if csd { k } else { 0 })?,
-            mid: workspace::mat(n, if csd { k } else { c })?,
-            s: vec![0.0; k],
-            p: vec![0.0; k],
-            d: vec![0.0; k],
-            gm: workspace::mat(gn, gn)?,
-            ev: workspace::mat(gn, gn)?,
-            vm2: workspace::mat(gn, gn)?,
-            gg: workspace::mat(gn, if csd { m } else { c })?,
-            ww: workspace::mat(gn, if csd { gn } else { c })?,
-            gx: workspace::mat(gn, if csd { m } else { 0 })?,
-            gs: vec![0.0; gn],
-            gp: vec![0.0; gn],
-            gd: vec![0.0; gn],
-        })
+        Ok((
+            workspace::mat::<c64>(m, cz)?,
+            Work {
+                buf: workspace::buffer(req)?,
+                sd: faer::diag::Diag::<c64>::zeros(k),
+                gsd: faer::diag::Diag::<c64>::zeros(gn),
+                um: workspace::mat(sm, k)?,
+                vm: workspace::mat(n, k)?,
+                hl: workspace::mat(m, n)?,
+                qc: workspace::mat(bs, if tall { n } else { 0 })?,
+                rr: workspace::mat(if tall { n } else { 0 }, n)?,
+                qm: workspace::mat(if tall { m } else { 0 }, n)?,
+                qh: workspace::mat(if tall { n } else { 0 }, m)?,
+                q1h: workspace::mat(if tall { n } else { 0 }, m)?,
+                inv_l2: workspace::mat(if tall { n } else { 0 }, if tall { n } else { 0 })?,
+                l1: workspace::mat(if tall { n } else { 0 }, n)?,
+                l2: workspace::mat(if tall { n } else { 0 }, n)?,
+                z: workspace::mat(if tall { n } else { 0 }, cz)?,
+                zz: workspace::mat(if tall && csd { n } else { 0 }, n)?,
+                beta: workspace::mat(
+                    k,
+                    if csd {
+                        k.max(if tall { 0 } else { m })
+                    } else {
+                        c
+                    },
+                )?,
+                proj: workspace::mat(k, if csd { k } else { 0 })?,
+                mid: workspace::mat(n, if csd { k } else { c })?,
+                s: vec![0.0; k],
+                p: vec![0.0; k],
+                d: vec![0.0; k],
+                gm: workspace::mat(gn, gn)?,
+                ev: workspace::mat(gn, gn)?,
+                vm2: workspace::mat(gn, gn)?,
+                gg: workspace::mat(gn, if csd { m } else { c })?,
+                ww: workspace::mat(gn, if csd { gn } else { c })?,
+                gx: workspace::mat(gn, if csd { m } else { 0 })?,
+                gs: vec![0.0; gn],
+                gp: vec![0.0; gn],
+                gd: vec![0.0; gn],
+            },
+        ))
     };
-    for_each_line(nf, threads, init, |w, line| {
+    for_each_line(nf, threads, init, |(ul, w), line| {
         h.check_line_finite("frf", line)?;
         u.check_line_finite("responses", line)?;
-        // the line, brought near 1 by a power of two if it is far from it
+        // the line at unit scale: H and u each brought near 1 by a power of two
         let hv = h.line(line);
-        let scale = Pow2::of(hv);
-        match scale {
-            Some(p) => p.scale_into(w.hl.as_mut(), hv),
-            None => w.hl.copy_from(hv),
+        let units = Units::of(hv, u.line(line), csd);
+        scale_into(w.hl.as_mut(), hv, units.h);
+        let uv = if units.u == 0 {
+            u.line(line)
+        } else {
+            scale_into(ul.as_mut(), u.line(line), units.data(csd));
+            ul.as_ref()
+        };
+        if let Some(e) = &exponents {
+            // SAFETY: the driver hands out each line once.
+            unsafe { e.line(line) }.copy_from_slice(&[units.h, units.u]);
         }
-        let back = scale.map(Pow2::inverse);
-        let uv = u.line(line);
         if gram && n > 0 {
             // SAFETY: the driver hands out each line once.
             let done = gram_line(
@@ -287,7 +322,8 @@ pub fn identify(
                 csd,
                 reg,
                 given.map_or(0.0, |g| g[line]),
-                back,
+                units,
+                line,
                 unsafe { report.line(line) },
                 forces.as_ref().map(|f| unsafe { f.line(line) }),
                 curves.as_ref().map(|cv| unsafe { cv.line(line) }),
@@ -305,10 +341,10 @@ pub fn identify(
                     uv,
                     csd,
                     rtol,
-                    back,
+                    (units, line),
                     unsafe { report.line(line) },
                     forces.as_ref().map(|f| unsafe { f.line(line) }),
-                );
+                )?;
                 if done {
                     return Ok(());
                 }
@@ -336,9 +372,10 @@ pub fn identify(
                 let kappa = triangular_cond1(w.rr.as_ref());
                 if certified(kappa, n, rtol) {
                     let dst = forces.as_ref().map(|f| unsafe { f.line(line) });
-                    let norm = solve_certified(w, dst, n, c, csd, back);
+                    let norm = solve_certified(w, dst, n, c, csd, (units, line))?;
                     let rep = unsafe { report.line(line) };
-                    write_certified(rep, n, outside.sqrt(), norm, kappa);
+                    let residual = units::ldexp(outside.sqrt(), -units.u);
+                    write_certified(rep, n, residual, norm, kappa);
                     return Ok(());
                 }
             }
@@ -388,9 +425,8 @@ pub fn identify(
             };
             outside = (total - inside).max(0.0);
         }
-        // the choice works in the scaled units of the line (squares of
-        // σ_s stay finite): λ_s = 2^e λ, and the report is scaled back
-        let units = Units::of(back);
+        // the choice works in the line's units (its squares stay finite),
+        // the report is scaled back
         let sc = w.sd.column_vector();
         for i in 0..k {
             w.s[i] = sc[i].re;
@@ -414,22 +450,18 @@ pub fn identify(
             let line_curves = unsafe { cv.line(line) };
             let (rho2, rest) = line_curves.split_at_mut(n_grid);
             let (eta2, dof) = rest.split_at_mut(n_grid);
+            // in the line's units: the band choice reads them with `exponents`
             sp.curves(reg, rho2, eta2, dof);
-            eta2.iter_mut().for_each(|e| *e *= units.up * units.up);
         }
         let chosen = sp.choose(reg, units.given(reg, given.map_or(0.0, |g| g[line])));
         units.write_report(unsafe { report.line(line) }, reg, &chosen, &w.s);
         let Some(forces) = &forces else {
             return Ok(());
         };
-        // φ/σ with σ_s = 2^e σ: the forces are 2^e × these (folded in here)
+        // φ/σ_s: the forces at unit scale, scaled back at the end
         for i in 0..k {
             let phi = sp.filter(reg, &chosen, i);
-            w.d[i] = if phi > 0.0 {
-                phi / w.s[i] * units.up
-            } else {
-                0.0
-            };
+            w.d[i] = if phi > 0.0 { phi / w.s[i] } else { 0.0 };
         }
         let dst = unsafe { forces.line(line) };
         if csd {
@@ -442,7 +474,8 @@ pub fn identify(
             gemm(w.mid.as_mut(), w.vm.as_ref(), w.proj.as_ref());
             let mut o = row_major_mut(dst, n, n);
             gemm(o.as_mut(), w.mid.as_ref(), w.vm.as_ref().adjoint());
-            hermitise(o);
+            hermitise(o.rb_mut());
+            scale_back(o, units.forces(true), line)?;
         } else {
             // V (D β)
             for j in 0..c {
@@ -452,6 +485,7 @@ pub fn identify(
             }
             let mut o = row_major_mut(dst, n, c);
             gemm(o.as_mut(), w.vm.as_ref(), w.beta.as_ref());
+            scale_back(o, units.forces(false), line)?;
         }
         Ok(())
     })
@@ -541,47 +575,6 @@ struct Work {
     gs: Vec<f64>,
     gp: Vec<f64>,
     gd: Vec<f64>,
-}
-
-/// The scaling of a line between the true and the scaled units (`H_s = 2^e H`).
-#[derive(Clone, Copy)]
-struct Units {
-    /// `2^e`: a scaled singular value or `λ` is `up` times the true one.
-    up: f64,
-}
-
-impl Units {
-    fn of(back: Option<Pow2>) -> Self {
-        Self {
-            up: back.map_or(1.0, |b| 1.0 / b.apply(1.0)),
-        }
-    }
-
-    /// A given parameter in the scaled units: `λ` scales, a rank or a residual target does not.
-    fn given(self, reg: &Regularisation, given: f64) -> f64 {
-        if (reg.filter == Filter::Tikhonov && reg.choice == Choice::Fixed)
-            || reg.choice == Choice::Above
-        {
-            given * self.up
-        } else {
-            given
-        }
-    }
-
-    /// The report in the true units: `λ`, `σ` divided by `2^e`, `‖f‖` times it.
-    fn write_report(self, dst: &mut [f64], reg: &Regularisation, c: &LineChoice, s_scaled: &[f64]) {
-        let mut c = *c;
-        let tikhonov = reg.filter == Filter::Tikhonov && !matches!(reg.choice, Choice::Cutoff(_));
-        if tikhonov {
-            c.parameter /= self.up;
-        }
-        c.norm *= self.up;
-        let (a, b) = (
-            s_scaled.first().copied().unwrap_or(0.0) / self.up,
-            s_scaled.last().copied().unwrap_or(0.0) / self.up,
-        );
-        write_report(dst, &c, &[a, b]);
-    }
 }
 
 fn write_report(dst: &mut [f64], c: &LineChoice, s: &[f64]) {

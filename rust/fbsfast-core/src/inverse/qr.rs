@@ -17,10 +17,10 @@ pub(super) fn cholqr2_line(
     uv: MatRef<'_, c64>,
     csd: bool,
     rtol: f64,
-    back: Option<Pow2>,
+    (units, line): (Units, usize),
     report: &mut [f64],
     forces: Option<&mut [c64]>,
-) -> bool {
+) -> Result<bool> {
     let (m, n) = (w.hl.nrows(), w.hl.ncols());
     let Some(kappa1) = cholqr2(
         w.hl.as_ref(),
@@ -32,10 +32,9 @@ pub(super) fn cholqr2_line(
         MemStack::new(&mut w.buf),
         |n1, inv1| certified(n1 * inv1, n, rtol),
     ) else {
-        return false;
+        return Ok(false);
     };
-    // f = R⁻¹ Qᴴ u with R⁻¹ = L₁⁻ᴴ L₂⁻ᴴ; H was scaled by 2^e: R⁻¹ = 2^e R_s⁻¹
-    let up = back.map_or(1.0, |b| 1.0 / b.apply(1.0));
+    // f = R⁻¹ Qᴴ u with R⁻¹ = L₁⁻ᴴ L₂⁻ᴴ, at the line's unit scale (scaled back)
     let (residual, norm);
     if csd {
         // P = Qᴴ S Q, S_ff = R⁻¹ P R⁻ᴴ
@@ -43,7 +42,7 @@ pub(super) fn cholqr2_line(
         gemm(w.zz.as_mut(), w.z.as_ref(), w.qh.as_ref().adjoint());
         let total: f64 = (0..m).map(|i| uv[(i, i)].re).sum();
         let inside: f64 = (0..n).map(|i| w.zz[(i, i)].re).sum();
-        residual = (total - inside).max(0.0).sqrt();
+        residual = units::ldexp((total - inside).max(0.0).sqrt(), -units.u);
         match forces {
             Some(dst) => {
                 let mut x = w.zz.as_mut();
@@ -53,15 +52,10 @@ pub(super) fn cholqr2_line(
                 o.copy_from(x.rb().adjoint());
                 solve_upper_triangular_in_place(w.l2.as_ref().adjoint(), o.rb_mut(), Par::Seq);
                 solve_upper_triangular_in_place(w.l1.as_ref().adjoint(), o.rb_mut(), Par::Seq);
-                let mut tr = 0.0;
-                for j in 0..n {
-                    for i in 0..n {
-                        o[(i, j)] *= up * up;
-                    }
-                    tr += o[(j, j)].re;
-                }
-                hermitise(o);
-                norm = tr.max(0.0).sqrt();
+                let tr: f64 = (0..n).map(|j| o[(j, j)].re).sum();
+                hermitise(o.rb_mut());
+                scale_back(o, units.forces(true), line)?;
+                norm = units::ldexp(tr.max(0.0).sqrt(), units.forces(false));
             }
             None => norm = f64::NAN,
         }
@@ -72,27 +66,21 @@ pub(super) fn cholqr2_line(
         let inside: f64 = (0..c)
             .map(|j| (0..n).map(|i| w.z[(i, j)].norm_sqr()).sum::<f64>())
             .sum();
-        residual = (total - inside).max(0.0).sqrt();
+        residual = units::ldexp((total - inside).max(0.0).sqrt(), -units.u);
         match forces {
             Some(dst) => {
                 solve_upper_triangular_in_place(w.l2.as_ref().adjoint(), w.z.as_mut(), Par::Seq);
                 solve_upper_triangular_in_place(w.l1.as_ref().adjoint(), w.z.as_mut(), Par::Seq);
                 let mut o = row_major_mut(dst, n, c);
-                let mut n2 = 0.0;
-                for j in 0..c {
-                    for i in 0..n {
-                        let v = w.z[(i, j)] * up;
-                        o[(i, j)] = v;
-                        n2 += v.norm_sqr();
-                    }
-                }
-                norm = n2.sqrt();
+                o.copy_from(w.z.as_ref());
+                norm = units::ldexp(frob2(o.rb()).sqrt(), units.forces(false));
+                scale_back(o, units.forces(false), line)?;
             }
             None => norm = f64::NAN,
         }
     }
     write_certified(report, n, residual, norm, kappa1);
-    true
+    Ok(true)
 }
 
 /// The largest 1-norm condition of `R` (upper triangular) that still
@@ -120,13 +108,12 @@ pub(super) fn solve_certified(
     n: usize,
     c: usize,
     csd: bool,
-    back: Option<Pow2>,
-) -> f64 {
+    (units, line): (Units, usize),
+) -> Result<f64> {
     let Some(dst) = dst else {
-        return f64::NAN;
+        return Ok(f64::NAN);
     };
-    // H was scaled by 2^e (R too): R⁻¹ = 2^e R_s⁻¹, and `back` is 2^−e
-    let g = back.map_or(1.0, |b| 1.0 / b.apply(1.0));
+    // at the line's unit scale, scaled back at the end
     if csd {
         // X = R⁻¹ P (in zz's top block), then S_ff = R⁻¹ Xᴴ
         let mut x = w.zz.as_mut().get_mut(..n, ..n);
@@ -134,29 +121,18 @@ pub(super) fn solve_certified(
         let mut o = row_major_mut(dst, n, n);
         o.copy_from(x.rb().adjoint());
         solve_upper_triangular_in_place(w.rr.as_ref(), o.rb_mut(), Par::Seq);
-        let g2 = g * g;
-        let mut tr = 0.0;
-        for j in 0..n {
-            for i in 0..n {
-                o[(i, j)] *= g2;
-            }
-            tr += o[(j, j)].re;
-        }
-        hermitise(o);
-        tr.max(0.0).sqrt()
+        let tr: f64 = (0..n).map(|j| o[(j, j)].re).sum();
+        hermitise(o.rb_mut());
+        scale_back(o, units.forces(true), line)?;
+        Ok(units::ldexp(tr.max(0.0).sqrt(), units.forces(false)))
     } else {
         let mut top = w.z.as_mut().get_mut(..n, ..);
         solve_upper_triangular_in_place(w.rr.as_ref(), top.rb_mut(), Par::Seq);
         let mut o = row_major_mut(dst, n, c);
-        let mut norm2 = 0.0;
-        for j in 0..c {
-            for i in 0..n {
-                let v = top[(i, j)] * g;
-                o[(i, j)] = v;
-                norm2 += v.norm_sqr();
-            }
-        }
-        norm2.sqrt()
+        o.copy_from(top.rb());
+        let norm = units::ldexp(frob2(o.rb()).sqrt(), units.forces(false));
+        scale_back(o, units.forces(false), line)?;
+        Ok(norm)
     }
 }
 

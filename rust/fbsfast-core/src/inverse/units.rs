@@ -1,0 +1,175 @@
+//! The units of one line: every line is solved at unit scale.
+//!
+//! The transfer matrix and the responses of a line are each multiplied by a
+//! power of two that brings their largest entry to about 1 (exact in binary
+//! floating point, subnormal inputs included):
+//!
+//! ```text
+//! H_s = 2^a H,   u_s = 2^b u   (a CSD: S_s = 2^{2b} S)
+//! σ_s = 2^a σ,   λ_s = 2^a λ,   ρ_s = 2^b ρ,   f = 2^{a−b} f_s   (S_ff = 2^{2(a−b)} S_ff,s)
+//! ```
+//!
+//! so the squares the choice of a parameter forms (`σ²`, `|Uᴴu|²`, `λ²`,
+//! `‖f‖²`) stay far from over- and underflow whatever the data's units, and
+//! the choice (GCV, L-curve, discrepancy) is the same at every scale. Only
+//! the answer, scaled back, may leave the floating-point range: that line is
+//! then refused ([`FbsError::Overflow`]), never returned as `inf`.
+
+use super::*;
+
+pub(super) use crate::regularisation::ldexp;
+
+/// The exponent `e` that brings `amax` to about 1 (`amax · 2^e ∈ [0.7, 1.5]`); 0 for zero data.
+fn to_one(amax: f64) -> i32 {
+    Pow2::to_one(amax).map_or(0, |p| p.0)
+}
+
+fn amax(c: MatRef<'_, c64>) -> f64 {
+    let mut a = 0.0f64;
+    for j in 0..c.ncols() {
+        for i in 0..c.nrows() {
+            let z = c[(i, j)];
+            a = a.max(z.re.abs()).max(z.im.abs());
+        }
+    }
+    a
+}
+
+/// `dst = 2^e src`.
+pub(super) fn scale_into(mut dst: MatMut<'_, c64>, src: MatRef<'_, c64>, e: i32) {
+    if e == 0 {
+        dst.copy_from(src);
+        return;
+    }
+    for j in 0..src.ncols() {
+        for i in 0..src.nrows() {
+            let z = src[(i, j)];
+            dst[(i, j)] = c64::new(ldexp(z.re, e), ldexp(z.im, e));
+        }
+    }
+}
+
+/// `o *= 2^e`, refusing a line whose answer leaves the floating-point range.
+pub(super) fn scale_back(mut o: MatMut<'_, c64>, e: i32, line: usize) -> Result<()> {
+    let mut finite = true;
+    for j in 0..o.ncols() {
+        for i in 0..o.nrows() {
+            let z = o[(i, j)];
+            let v = if e == 0 {
+                z
+            } else {
+                c64::new(ldexp(z.re, e), ldexp(z.im, e))
+            };
+            finite &= v.re.is_finite() && v.im.is_finite();
+            o[(i, j)] = v;
+        }
+    }
+    if finite {
+        Ok(())
+    } else {
+        Err(FbsError::Overflow {
+            what: "forces".into(),
+            line,
+        })
+    }
+}
+
+/// The scaling of one line (see the module docs): `H_s = 2^h H`, `u_s = 2^u u`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct Units {
+    pub h: i32,
+    pub u: i32,
+}
+
+impl Units {
+    /// The exponents of a line: `h` from the FRFs, `u` from the spectra (a
+    /// CSD's entries are squares of the responses: half its exponent, so
+    /// that `S_s = 2^{2u} S` stays Hermitian and exact).
+    pub fn of(h: MatRef<'_, c64>, u: MatRef<'_, c64>, csd: bool) -> Self {
+        let hu = to_one(amax(h));
+        let uu = if csd {
+            // the exponent of √(amax S), rounded: S is scaled by an even power
+            to_one(amax(u)) / 2
+        } else {
+            to_one(amax(u))
+        };
+        Units { h: hu, u: uu }
+    }
+
+    /// The exponent of the responses' own data (`2u` for a CSD).
+    pub fn data(self, csd: bool) -> i32 {
+        if csd {
+            2 * self.u
+        } else {
+            self.u
+        }
+    }
+
+    /// The exponent of the forces (`2(h − u)` for their CSD).
+    pub fn forces(self, csd: bool) -> i32 {
+        if csd {
+            2 * (self.h - self.u)
+        } else {
+            self.h - self.u
+        }
+    }
+
+    /// A given parameter in the line's units: `λ` scales with `H`, a
+    /// residual target with `u`, a rank not at all.
+    pub fn given(self, reg: &Regularisation, given: f64) -> f64 {
+        let lambda = (reg.filter == Filter::Tikhonov && reg.choice == Choice::Fixed)
+            || reg.choice == Choice::Above;
+        if lambda {
+            ldexp(given, self.h)
+        } else if reg.choice == Choice::Discrepancy {
+            ldexp(given, self.u)
+        } else {
+            given
+        }
+    }
+
+    /// The report in the true units: `λ` and `σ` by `2^−h`, `ρ` by `2^−u`,
+    /// `‖f‖` by `2^{h−u}`, the GCV value by `2^−2u` (a curvature is
+    /// unchanged by the scaling).
+    pub fn write_report(
+        self,
+        dst: &mut [f64],
+        reg: &Regularisation,
+        c: &LineChoice,
+        s_scaled: &[f64],
+    ) {
+        let mut c = *c;
+        if reg.filter == Filter::Tikhonov && !matches!(reg.choice, Choice::Cutoff(_)) {
+            c.parameter = ldexp(c.parameter, -self.h);
+        }
+        c.criterion = match reg.choice {
+            Choice::Gcv => ldexp(c.criterion, -2 * self.u),
+            Choice::Discrepancy => ldexp(c.criterion, -self.u),
+            _ => c.criterion,
+        };
+        c.residual = ldexp(c.residual, -self.u);
+        c.norm = ldexp(c.norm, self.h - self.u);
+        let (a, b) = (
+            s_scaled.first().copied().unwrap_or(0.0),
+            s_scaled.last().copied().unwrap_or(0.0),
+        );
+        write_report(dst, &c, &[ldexp(a, -self.h), ldexp(b, -self.h)]);
+        // the condition number from the scaled values (the true ones may underflow)
+        dst[8] = if b > 0.0 { a / b } else { f64::INFINITY };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ldexp_is_exact_and_reaches_every_exponent() {
+        assert_eq!(ldexp(1.5, 3), 12.0);
+        assert_eq!(ldexp(1.0, -1074), f64::from_bits(1));
+        assert_eq!(ldexp(ldexp(0.75, -1060), 1060), 0.75);
+        assert_eq!(ldexp(ldexp(0.75, 1023), -2000), ldexp(0.75, -977));
+        assert!(ldexp(1.0, 1100).is_infinite());
+        assert_eq!(ldexp(1.0, -1100), 0.0);
+    }
+}

@@ -34,9 +34,10 @@ def _per_line(value: Any, n_lines: int, name: str) -> np.ndarray:
 def _norm(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
     """``√Σ|x|²`` over ``axes`` without over- or underflow (data at 1e±300,
     subnormal): each line divided by its largest modulus first."""
-    a = np.max(np.abs(x), axis=axes, keepdims=True)
+    m = np.abs(x)   # real first: numpy's complex division by a subnormal overflows
+    a = np.max(m, axis=axes, keepdims=True)
     safe = np.where(a > 0, a, 1.0)
-    s = np.sqrt(np.sum(np.abs(x / safe) ** 2, axis=axes, keepdims=True))
+    s = np.sqrt(np.sum((m / safe) ** 2, axis=axes, keepdims=True))
     return (a * s).reshape(x.shape[0])
 
 

@@ -423,7 +423,7 @@ impl Spectrum<'_> {
 
 /// The per-line criterion curves of a band choice: `(ρ², η², Σφ)` on a
 /// common grid, `(n_lines, 3, n_grid)` row-major, with each line's `σ_max`.
-/// The curves are in each line's own units, `(h, u)` per line in
+/// The curves and `σ_max` are in each line's own units, `(h, u)` per line in
 /// `exponents` (`H_s = 2^h H`, `u_s = 2^u u`: `ρ² = 2^{−2u} ρ_s²`, `η² =
 /// 2^{2(h−u)} η_s²`); an empty `exponents` means true units.
 #[derive(Clone, Copy, Debug)]
@@ -480,8 +480,8 @@ pub fn band_search(reg: &Regularisation, rank_max: usize) -> (Regularisation, us
 
 /// One parameter per band from the per-line curves, spread back to the
 /// lines: returns the rule and the per-line parameter of the pass that
-/// solves (`λ = t σ_max` of each line for a Tikhonov filter and for a
-/// TSVD's L-curve, else a rank). The band's criterion is the sum of its
+/// solves (`λ = t σ_max` of each line, in the units of `σ_max`, for a
+/// Tikhonov filter and for a TSVD's L-curve, else a rank). The band's criterion is the sum of its
 /// lines' GCV functions, or the L-curve / discrepancy of the summed curves.
 /// `band[line]` is the band of each line, `m` the indicator count, `target`
 /// the per-line residual target `τ δ` of a discrepancy choice.

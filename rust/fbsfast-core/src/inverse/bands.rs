@@ -3,7 +3,7 @@
 //! ([`crate::regularisation::band_parameters`]), then every line solved with
 //! its band's parameter — the same per-line kernels as [`super::identify`].
 
-use super::{identify, identify_scaled, Outputs, Responses, REPORT_COLUMNS};
+use super::{identify_scaled, BandPass, Outputs, Responses, REPORT_COLUMNS};
 use crate::error::{FbsError, Result};
 use crate::regularisation::{band_parameters, band_search, BandCurves, Choice, Regularisation};
 use crate::stack::StackRef;
@@ -61,7 +61,7 @@ pub fn identify_in_bands(
             report: &mut first,
             curves: Some(&mut curves),
         },
-        Some(&mut exponents),
+        Some(BandPass::Curves(&mut exponents)),
         threads,
     )?;
     let sigma_max: Vec<f64> = first
@@ -81,5 +81,13 @@ pub fn identify_in_bands(
         m,
         given,
     );
-    identify(h, responses, &solve, Some(&values), out, threads)
+    identify_scaled(
+        h,
+        responses,
+        &solve,
+        Some(&values),
+        out,
+        Some(BandPass::Solve),
+        threads,
+    )
 }

@@ -20,7 +20,7 @@ pub(super) fn gram_line(
     uv: MatRef<'_, c64>,
     csd: bool,
     reg: &Regularisation,
-    given: f64,
+    given_here: f64,
     units: Units,
     line: usize,
     report: &mut [f64],
@@ -79,7 +79,7 @@ pub(super) fn gram_line(
         outside: (total - inside).max(0.0),
         m,
     };
-    let chosen = sp.choose(reg, units.given(reg, given));
+    let chosen = sp.choose(reg, given_here);
     // the deviation bound of the squared form at this choice
     let s1 = w.gs[0];
     let floor = match reg.filter {

@@ -119,17 +119,26 @@ pub fn identify(
     identify_scaled(h, responses, reg, given, out, None, threads)
 }
 
-/// [`identify`], with `out.curves` written in each line's own units and
-/// those units' exponents `(h, u)` written per line to `exponents` (`2 ×
-/// n_lines`; see [`units`]): a band choice sums the curves of lines whose
-/// true values may lie beyond the floating-point range.
+/// The passes of a band choice, in each line's own units (see [`units`]):
+/// a band sums the curves of lines whose true values may lie beyond the
+/// floating-point range, and its `λ` of a subnormal line is a number of
+/// few digits in the data's units.
+pub(crate) enum BandPass<'a> {
+    /// The curves pass: `out.curves` and the report's `σ_max` in the line's
+    /// units, the exponents `(h, u)` of each line written here (`2 × n_lines`).
+    Curves(&'a mut [i32]),
+    /// The solve pass: a given `λ` is in the line's units.
+    Solve,
+}
+
+/// [`identify`], for a pass of a band choice ([`BandPass`]).
 pub(crate) fn identify_scaled(
     h: &StackRef<'_>,
     responses: &Responses<'_>,
     reg: &Regularisation,
     given: Option<&[f64]>,
     out: Outputs<'_>,
-    exponents: Option<&mut [i32]>,
+    pass: Option<BandPass<'_>>,
     threads: usize,
 ) -> Result<()> {
     let [nf, m, n] = h.shape();
@@ -212,10 +221,14 @@ pub(crate) fn identify_scaled(
         None => 0,
     };
     let curves = out.curves.map(|cv| LinesMut::new(cv, nf));
-    if exponents.as_ref().is_some_and(|e| e.len() != 2 * nf) {
-        return Err(FbsError::shape("exponents", "buffer is not (n_lines, 2)"));
-    }
-    let exponents = exponents.map(|e| LinesMut::new(e, nf));
+    let given_in_line_units = matches!(pass, Some(BandPass::Solve));
+    let exponents = match pass {
+        Some(BandPass::Curves(e)) if e.len() != 2 * nf => {
+            return Err(FbsError::shape("exponents", "buffer is not (n_lines, 2)"));
+        }
+        Some(BandPass::Curves(e)) => Some(LinesMut::new(e, nf)),
+        _ => None,
+    };
     if nf == 0 {
         return Ok(());
     }
@@ -314,21 +327,35 @@ pub(crate) fn identify_scaled(
             // SAFETY: the driver hands out each line once.
             unsafe { e.line(line) }.copy_from_slice(&[units.h, units.u]);
         }
+        let g = given.map_or(0.0, |g| g[line]);
+        let given_here = if given_in_line_units {
+            g
+        } else {
+            units.given(reg, g)
+        };
+        // the curves pass of a band choice reports σ_max in the line's units
+        let line_sigma = |rep: &mut [f64], s_max: f64| {
+            if exponents.is_some() {
+                rep[6] = s_max;
+            }
+        };
         if gram && n > 0 {
             // SAFETY: the driver hands out each line once.
+            let rep = unsafe { report.line(line) };
             let done = gram_line(
                 w,
                 uv,
                 csd,
                 reg,
-                given.map_or(0.0, |g| g[line]),
+                given_here,
                 units,
                 line,
-                unsafe { report.line(line) },
+                rep,
                 forces.as_ref().map(|f| unsafe { f.line(line) }),
                 curves.as_ref().map(|cv| unsafe { cv.line(line) }),
             )?;
             if done {
+                line_sigma(rep, w.gs[0]);
                 return Ok(());
             }
         }
@@ -453,8 +480,10 @@ pub(crate) fn identify_scaled(
             // in the line's units: the band choice reads them with `exponents`
             sp.curves(reg, rho2, eta2, dof);
         }
-        let chosen = sp.choose(reg, units.given(reg, given.map_or(0.0, |g| g[line])));
-        units.write_report(unsafe { report.line(line) }, reg, &chosen, &w.s);
+        let chosen = sp.choose(reg, given_here);
+        let rep = unsafe { report.line(line) };
+        units.write_report(rep, reg, &chosen, &w.s);
+        line_sigma(rep, w.s.first().copied().unwrap_or(0.0));
         let Some(forces) = &forces else {
             return Ok(());
         };

@@ -88,8 +88,10 @@ impl Units {
     pub fn of(h: MatRef<'_, c64>, u: MatRef<'_, c64>, csd: bool) -> Self {
         let hu = to_one(amax(h));
         let uu = if csd {
-            // the exponent of √(amax S), rounded: S is scaled by an even power
-            to_one(amax(u)) / 2
+            // the exponent of √(amax S), rounded down (so that S · 4^k has
+            // exponent u + k, and its line the same numbers): S is scaled by an
+            // even power
+            to_one(amax(u)).div_euclid(2)
         } else {
             to_one(amax(u))
         };

@@ -141,3 +141,117 @@ mod csd {
         }
     }
 }
+
+mod units {
+    use super::super::*;
+    use crate::regularisation::{Filter, Grid};
+
+    fn solve(
+        h: &[c64],
+        u: &[c64],
+        shape: [usize; 4],
+        reg: &Regularisation,
+        given: &[f64],
+    ) -> (Vec<c64>, Vec<f64>) {
+        let [nf, m, n, c] = shape;
+        let mut f = vec![c64::new(0.0, 0.0); nf * n * c];
+        let mut rep = vec![0.0; nf * REPORT_COLUMNS.len()];
+        let needs = matches!(reg.choice, Choice::Fixed | Choice::Discrepancy);
+        identify(
+            &StackRef::from_slice(h, [nf, m, n]),
+            &Responses::Spectra(StackRef::from_slice(u, [nf, m, c])),
+            reg,
+            needs.then_some(given),
+            Outputs {
+                forces: Some(&mut f),
+                report: &mut rep,
+                curves: None,
+            },
+            2,
+        )
+        .unwrap();
+        (f, rep)
+    }
+
+    /// `H 2^k`, `u 2^k` (subnormal included): the same forces bit for bit,
+    /// for every filter and choice, and the residual `2^k` times.
+    #[test]
+    fn a_power_of_two_scale_changes_nothing_but_the_units() {
+        let (nf, m, n, c) = (3, 7, 3, 2);
+        let h = crate::linalg::tests::random_stack([nf, m, n], 21);
+        let u = crate::linalg::tests::random_stack([nf, m, c], 22);
+        let rules = [
+            (Filter::Tsvd, Choice::Cutoff(1e-15)),
+            (Filter::Tsvd, Choice::Gcv),
+            (Filter::Tsvd, Choice::LCurve),
+            (Filter::Tsvd, Choice::Discrepancy),
+            (Filter::Tikhonov, Choice::Gcv),
+            (Filter::Tikhonov, Choice::LCurve),
+            (Filter::Tikhonov, Choice::Discrepancy),
+            (Filter::Tikhonov, Choice::Fixed),
+        ];
+        for k in [-1060, -996, 996] {
+            let s = units::ldexp(1.0, k);
+            // (subnormal H keeps fewer digits: compare with those digits at unit scale)
+            let hs: Vec<c64> = h.iter().map(|z| z * s).collect();
+            let us: Vec<c64> = u.iter().map(|z| z * s).collect();
+            let back = |v: &[c64]| -> Vec<c64> {
+                v.iter()
+                    .map(|z| c64::new(units::ldexp(z.re, -k), units::ldexp(z.im, -k)))
+                    .collect()
+            };
+            let (h1, u1) = (back(&hs), back(&us));
+            for (filter, choice) in rules {
+                let reg = Regularisation {
+                    filter,
+                    choice,
+                    grid: Grid::default(),
+                };
+                // (powers of two: the given λ and target are exact in the units of subnormal data too)
+                let one_given = vec![if choice == Choice::Fixed { 0.0625 } else { 1.0 }; nf];
+                let given: Vec<f64> = one_given.iter().map(|g| g * s).collect();
+                let (f1, r1) = solve(&h1, &u1, [nf, m, n, c], &reg, &one_given);
+                let (fs, rs) = solve(&hs, &us, [nf, m, n, c], &reg, &given);
+                assert_eq!(f1, fs, "{k} {filter:?} {choice:?}");
+                for line in 0..nf {
+                    let (a, b) = (r1[line * 10 + 3], rs[line * 10 + 3]);
+                    // (a subnormal report holds fewer digits: its ulp, 2^-1074, at unit scale)
+                    let ulp = units::ldexp(1.0, -1074 - k);
+                    assert!(
+                        (units::ldexp(b, -k) - a).abs() <= 1e-12 * a.abs() + ulp,
+                        "{k} {filter:?} {choice:?}: residual {b} vs {a}"
+                    );
+                    assert_eq!(r1[line * 10 + 1], rs[line * 10 + 1]);
+                }
+            }
+        }
+    }
+
+    /// λ = 0 on a rank-deficient line is the minimum-norm solution: the
+    /// numerically zero singular value is filtered out, as `pinv` does.
+    #[test]
+    fn lambda_zero_is_the_pseudo_inverse() {
+        let (nf, m, n, c) = (2, 6, 3, 2);
+        let mut h = crate::linalg::tests::random_stack([nf, m, n], 31);
+        for k in 0..nf * m {
+            h[k * n + 2] = h[k * n];
+        }
+        let u = crate::linalg::tests::random_stack([nf, m, c], 32);
+        let tik = Regularisation {
+            filter: Filter::Tikhonov,
+            choice: Choice::Fixed,
+            grid: Grid::default(),
+        };
+        let pinv = Regularisation {
+            filter: Filter::Tsvd,
+            choice: Choice::Cutoff(1e-15),
+            grid: Grid::default(),
+        };
+        let (f0, _) = solve(&h, &u, [nf, m, n, c], &tik, &[0.0; 2]);
+        let (fp, _) = solve(&h, &u, [nf, m, n, c], &pinv, &[0.0; 2]);
+        let scale = fp.iter().map(|z| z.norm()).fold(0.0, f64::max);
+        for (a, b) in f0.iter().zip(&fp) {
+            assert!((a - b).norm() <= 1e-10 * scale, "{a} vs {b}");
+        }
+    }
+}

@@ -17,7 +17,7 @@ pub const GRAM_TOL: f64 = 1e-8;
 #[allow(clippy::too_many_arguments)]
 pub(super) fn gram_line(
     w: &mut Work,
-    uv: MatRef<'_, c64>,
+    uv: ScaledU<'_>,
     csd: bool,
     reg: &Regularisation,
     given_here: f64,
@@ -52,15 +52,15 @@ pub(super) fn gram_line(
     }
     let total = if csd {
         // T = Hᴴ S, W = Vᴴ (T H) V
-        gemm(w.gg.as_mut(), w.hl.as_ref().adjoint(), uv);
+        uv.product(w.gg.as_mut(), w.hl.as_ref().adjoint());
         gemm(w.gm.as_mut(), w.gg.as_ref(), w.hl.as_ref());
         gemm(w.ev.as_mut(), w.vm2.as_ref().adjoint(), w.gm.as_ref());
         gemm(w.ww.as_mut(), w.ev.as_ref(), w.vm2.as_ref());
-        (0..m).map(|i| uv[(i, i)].re).sum::<f64>()
+        uv.trace()
     } else {
-        gemm(w.gg.as_mut(), w.hl.as_ref().adjoint(), uv);
+        uv.product(w.gg.as_mut(), w.hl.as_ref().adjoint());
         gemm(w.ww.as_mut(), w.vm2.as_ref().adjoint(), w.gg.as_ref());
-        frob2(uv)
+        uv.frob2()
     };
     // the line at unit scale (`units`): the choice works on σ_s, p = q/σ_s²
     for i in 0..n {
@@ -140,7 +140,7 @@ pub(super) fn gram_line(
         }
         gemm(w.gm.as_mut(), w.ev.as_ref(), w.vm2.as_ref().adjoint());
         gemm(w.gg.as_mut(), w.gm.as_ref(), w.hl.as_ref().adjoint());
-        gemm(w.gx.as_mut(), w.gg.as_ref(), uv);
+        uv.product(w.gx.as_mut(), w.gg.as_ref());
         let mut o = row_major_mut(dst, n, n);
         gemm(o.as_mut(), w.gx.as_ref(), w.gg.as_ref().adjoint());
         hermitise(o.rb_mut());

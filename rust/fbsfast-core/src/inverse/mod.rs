@@ -49,7 +49,7 @@ use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
 use faer::linalg::triangular_solve::solve_upper_triangular_in_place;
 use faer::prelude::{Reborrow, ReborrowMut};
 use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
-use units::{scale_back, scale_into, Units};
+use units::{scale_back, scale_into, ScaledU, Units};
 
 mod bands;
 mod gram;
@@ -317,12 +317,7 @@ pub(crate) fn identify_scaled(
         let hv = h.line(line);
         let units = Units::of(hv, u.line(line), csd);
         scale_into(w.hl.as_mut(), hv, units.h);
-        let uv = if units.u == 0 {
-            u.line(line)
-        } else {
-            scale_into(ul.as_mut(), u.line(line), units.data(csd));
-            ul.as_ref()
-        };
+        let uv = ScaledU::new(u.line(line), units.data(csd), ul);
         if let Some(e) = &exponents {
             // SAFETY: the driver hands out each line once.
             unsafe { e.line(line) }.copy_from_slice(&[units.h, units.u]);
@@ -382,14 +377,14 @@ pub(crate) fn identify_scaled(
             // by GEMMs, several times faster than applying the reflectors to
             // the c (or m) columns
             thin_q(w.hl.as_ref(), w.qc.as_ref(), w.qm.as_mut(), stack);
-            gemm(w.z.as_mut(), w.qm.as_ref().adjoint(), uv);
+            uv.product(w.z.as_mut(), w.qm.as_ref().adjoint());
             if csd {
                 gemm(w.zz.as_mut(), w.z.as_ref(), w.qm.as_ref());
-                let total: f64 = (0..m).map(|i| uv[(i, i)].re).sum();
+                let total: f64 = uv.trace();
                 let inside: f64 = (0..n).map(|i| w.zz[(i, i)].re).sum();
                 outside = (total - inside).max(0.0);
             } else {
-                let total: f64 = frob2(uv);
+                let total: f64 = uv.frob2();
                 let inside: f64 = (0..c)
                     .map(|j| (0..n).map(|i| w.z[(i, j)].norm_sqr()).sum::<f64>())
                     .sum();
@@ -436,12 +431,12 @@ pub(crate) fn identify_scaled(
                 Default::default(),
             )
             .map_err(|_| FbsError::NoConvergence { line })?;
-            gemm(w.beta.as_mut(), w.um.as_ref().adjoint(), uv);
+            uv.product(w.beta.as_mut(), w.um.as_ref().adjoint());
             let total = if csd {
                 gemm(w.proj.as_mut(), w.beta.as_ref(), w.um.as_ref());
-                (0..m).map(|i| uv[(i, i)].re).sum::<f64>()
+                uv.trace()
             } else {
-                frob2(uv)
+                uv.frob2()
             };
             let inside: f64 = if csd {
                 (0..k).map(|i| w.proj[(i, i)].re).sum()

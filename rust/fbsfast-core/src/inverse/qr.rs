@@ -14,14 +14,14 @@ pub use crate::factor::CHOLQR2_COND;
 #[allow(clippy::too_many_arguments)]
 pub(super) fn cholqr2_line(
     w: &mut Work,
-    uv: MatRef<'_, c64>,
+    uv: ScaledU<'_>,
     csd: bool,
     rtol: f64,
     (units, line): (Units, usize),
     report: &mut [f64],
     forces: Option<&mut [c64]>,
 ) -> Result<bool> {
-    let (m, n) = (w.hl.nrows(), w.hl.ncols());
+    let n = w.hl.ncols();
     let Some(kappa1) = cholqr2(
         w.hl.as_ref(),
         w.l1.as_mut(),
@@ -38,9 +38,9 @@ pub(super) fn cholqr2_line(
     let (residual, norm);
     if csd {
         // P = Qᴴ S Q, S_ff = R⁻¹ P R⁻ᴴ
-        gemm(w.z.as_mut(), w.qh.as_ref(), uv);
+        uv.product(w.z.as_mut(), w.qh.as_ref());
         gemm(w.zz.as_mut(), w.z.as_ref(), w.qh.as_ref().adjoint());
-        let total: f64 = (0..m).map(|i| uv[(i, i)].re).sum();
+        let total: f64 = uv.trace();
         let inside: f64 = (0..n).map(|i| w.zz[(i, i)].re).sum();
         residual = units::ldexp((total - inside).max(0.0).sqrt(), -units.u);
         match forces {
@@ -61,8 +61,8 @@ pub(super) fn cholqr2_line(
         }
     } else {
         let c = uv.ncols();
-        gemm(w.z.as_mut(), w.qh.as_ref(), uv);
-        let total: f64 = frob2(uv);
+        uv.product(w.z.as_mut(), w.qh.as_ref());
+        let total: f64 = uv.frob2();
         let inside: f64 = (0..c)
             .map(|j| (0..n).map(|i| w.z[(i, j)].norm_sqr()).sum::<f64>())
             .sum();

@@ -74,6 +74,66 @@ pub(super) fn scale_back(mut o: MatMut<'_, c64>, e: i32, line: usize) -> Result<
     }
 }
 
+/// Responses scaled by a factor of at most this exponent are read in place
+/// (the factor folded into their products): their squares stay in the
+/// normal range, so the products are the scaled copy's, bit for bit.
+const IN_PLACE: i32 = 400;
+
+/// The responses of a line at unit scale, `2^e u` (a CSD: `2^e S`): a view
+/// with its factor, or (`e` beyond [`IN_PLACE`]) a scaled copy.
+#[derive(Clone, Copy)]
+pub(super) struct ScaledU<'a> {
+    v: MatRef<'a, c64>,
+    alpha: f64,
+}
+
+impl<'a> ScaledU<'a> {
+    /// `2^e u`, in place where it can be, else copied to `copy`.
+    pub fn new(u: MatRef<'a, c64>, e: i32, copy: &'a mut Mat<c64>) -> Self {
+        if e.abs() <= IN_PLACE {
+            ScaledU {
+                v: u,
+                alpha: ldexp(1.0, e),
+            }
+        } else {
+            scale_into(copy.as_mut(), u, e);
+            ScaledU {
+                v: copy.as_ref(),
+                alpha: 1.0,
+            }
+        }
+    }
+
+    pub fn ncols(&self) -> usize {
+        self.v.ncols()
+    }
+
+    /// `dst = a · 2^e u`.
+    pub fn product<L>(&self, dst: MatMut<'_, c64>, a: MatRef<'_, L>)
+    where
+        L: faer::traits::Conjugate<Canonical = c64>,
+    {
+        matmul(
+            dst,
+            Accum::Replace,
+            a,
+            self.v,
+            c64::new(self.alpha, 0.0),
+            Par::Seq,
+        );
+    }
+
+    /// `‖2^e u‖_F²`.
+    pub fn frob2(&self) -> f64 {
+        frob2(self.v) * (self.alpha * self.alpha)
+    }
+
+    /// `tr 2^e S` (a CSD).
+    pub fn trace(&self) -> f64 {
+        (0..self.v.nrows()).map(|i| self.v[(i, i)].re).sum::<f64>() * self.alpha
+    }
+}
+
 /// The scaling of one line (see the module docs): `H_s = 2^h H`, `u_s = 2^u u`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub(super) struct Units {

@@ -161,7 +161,11 @@ impl Spectrum<'_> {
     }
 
     fn tikhonov(&self, lam: f64) -> (f64, f64, f64) {
-        let usable = self.usable();
+        self.tikhonov_at(self.usable(), lam)
+    }
+
+    /// [`Self::tikhonov`] with [`Self::usable`] given (a search evaluates many `λ`).
+    fn tikhonov_at(&self, usable: usize, lam: f64) -> (f64, f64, f64) {
         self.sums(|i| self.tikhonov_phi(i, usable, lam))
     }
 
@@ -196,10 +200,9 @@ impl Spectrum<'_> {
     }
 
     /// Tikhonov curvature of the L-curve at `lam` (Hansen's `lcfun`).
-    fn curvature(&self, lam: f64) -> f64 {
+    fn curvature(&self, usable: usize, lam: f64) -> f64 {
         let (mut eta2, mut rho2) = (0.0, self.outside);
         let (mut phi, mut psi, mut dphi, mut dpsi) = (0.0, 0.0, 0.0, 0.0);
-        let usable = self.usable();
         for i in 0..self.s.len() {
             let s2 = self.s[i] * self.s[i];
             if i >= usable {
@@ -306,7 +309,7 @@ impl Spectrum<'_> {
                 let (lam, g) = lams
                     .iter()
                     .map(|&l| {
-                        let t = self.tikhonov(l);
+                        let t = self.tikhonov_at(usable, l);
                         (l, self.gcv(t.0, t.2))
                     })
                     .min_by(|a, b| a.1.total_cmp(&b.1))
@@ -345,8 +348,9 @@ impl Spectrum<'_> {
     /// The Tikhonov L-curve corner: the `λ` of largest curvature on the grid, and the curvature.
     fn tikhonov_corner(&self, grid: &Grid) -> (f64, f64) {
         let lams = self.lambdas(grid);
+        let usable = self.usable();
         lams.iter()
-            .map(|&l| (l, self.curvature(l)))
+            .map(|&l| (l, self.curvature(usable, l)))
             .filter(|(_, k)| k.is_finite())
             .max_by(|a, b| a.1.total_cmp(&b.1))
             .unwrap_or((lams[0], f64::NAN))
@@ -359,16 +363,17 @@ impl Spectrum<'_> {
         let lams = self.lambdas(grid);
         let (lo, hi) = (lams[0], self.smax() * 1e3);
         let t2 = target * target;
-        if self.tikhonov(lo).0 > t2 {
+        let usable = self.usable();
+        if self.tikhonov_at(usable, lo).0 > t2 {
             return lo;
         }
-        if self.tikhonov(hi).0 <= t2 {
+        if self.tikhonov_at(usable, hi).0 <= t2 {
             return hi;
         }
         let (mut a, mut b) = (lo.ln(), hi.ln());
         for _ in 0..100 {
             let c = 0.5 * (a + b);
-            if self.tikhonov(c.exp()).0 <= t2 {
+            if self.tikhonov_at(usable, c.exp()).0 <= t2 {
                 a = c;
             } else {
                 b = c;
@@ -405,9 +410,10 @@ impl Spectrum<'_> {
         match reg.filter {
             Filter::Tikhonov => {
                 let smax = self.smax();
+                let usable = self.usable();
                 let ratios = log_space(reg.grid.min_ratio.max(f64::MIN_POSITIVE), 1.0, n);
                 for (j, t) in ratios.iter().enumerate() {
-                    let v = self.tikhonov(t * smax);
+                    let v = self.tikhonov_at(usable, t * smax);
                     (rho2[j], eta2[j], dof[j]) = v;
                 }
             }

@@ -311,11 +311,18 @@ pub(crate) fn identify_scaled(
         ))
     };
     for_each_line(nf, threads, init, |(ul, w), line| {
-        h.check_line_finite("frf", line)?;
-        u.check_line_finite("responses", line)?;
-        // the line at unit scale: H and u each brought near 1 by a power of two
+        // the line at unit scale: H and u each brought near 1 by a power of
+        // two (the same pass checks that they are finite)
         let hv = h.line(line);
-        let units = Units::of(hv, u.line(line), csd);
+        let Some(units) = Units::of(hv, u.line(line), csd) else {
+            h.check_line_finite("frf", line)?;
+            u.check_line_finite("responses", line)?;
+            return Err(FbsError::non_finite(
+                "frf",
+                format!("is not finite at line {line}"),
+                Some(line),
+            ));
+        };
         scale_into(w.hl.as_mut(), hv, units.h);
         let uv = ScaledU::new(u.line(line), units.data(csd), ul);
         if let Some(e) = &exponents {

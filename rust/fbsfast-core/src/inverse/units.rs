@@ -24,46 +24,117 @@ fn to_one(amax: f64) -> i32 {
     Pow2::to_one(amax).map_or(0, |p| p.0)
 }
 
-fn amax(c: MatRef<'_, c64>) -> f64 {
-    let mut a = 0.0f64;
-    for j in 0..c.ncols() {
-        for i in 0..c.nrows() {
-            let z = c[(i, j)];
-            a = a.max(z.re.abs()).max(z.im.abs());
+/// `x ← f(x)` on every element, along the unit stride where there is one
+/// (the forces are row-major: a column-wise walk would touch a new cache
+/// line at every element).
+fn each_mut(o: MatMut<'_, c64>, mut f: impl FnMut(c64) -> c64) {
+    let mut o = if o.row_stride() == 1 {
+        o
+    } else {
+        o.transpose_mut()
+    };
+    let (rows, cols) = o.shape();
+    if rows == 0 {
+        return;
+    }
+    for j in 0..cols {
+        if o.row_stride() == 1 {
+            // SAFETY: as in `each`; `o` is borrowed mutably for the walk.
+            let col = unsafe { std::slice::from_raw_parts_mut(o.ptr_at_mut(0, j), rows) };
+            col.iter_mut().for_each(|z| *z = f(*z));
+        } else {
+            (0..rows).for_each(|i| o[(i, j)] = f(o[(i, j)]));
         }
     }
-    a
+}
+
+/// The largest `|re|`, `|im|` of a run of values, and whether all are
+/// finite: eight independent lanes, branch-free (it vectorises; a running
+/// `f64::max` does not, and this pass reads every response of every line).
+fn amax_run(d: &[c64]) -> (f64, bool) {
+    const EXP: u64 = 0x7ff0_0000_0000_0000;
+    let (mut a, mut bad) = ([0.0f64; 8], [0u64; 8]);
+    let mut lane = |k: usize, x: f64| {
+        let v = x.abs();
+        a[k] = if v > a[k] { v } else { a[k] };
+        bad[k] |= u64::from(x.to_bits() & EXP == EXP);
+    };
+    let chunks = d.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (k, z) in c.iter().enumerate() {
+            lane(2 * k, z.re);
+            lane(2 * k + 1, z.im);
+        }
+    }
+    for z in rest {
+        lane(0, z.re);
+        lane(1, z.im);
+    }
+    (
+        a.iter().fold(0.0f64, |m, &v| m.max(v)),
+        bad.iter().all(|&b| b == 0),
+    )
+}
+
+/// The largest `|re|`, `|im|` of a line, or None where an entry is not
+/// finite (one pass: the finiteness check and the scale together), along
+/// the unit stride where there is one (the operating data are row-major: a
+/// column-wise walk would touch a new cache line at every element).
+fn amax(c: MatRef<'_, c64>) -> Option<f64> {
+    let c = if c.row_stride() == 1 {
+        c
+    } else {
+        c.transpose()
+    };
+    let (rows, cols) = c.shape();
+    let (mut a, mut finite) = (0.0f64, true);
+    let mut strided = Vec::new();
+    for j in 0..cols {
+        let (m, ok) = if c.row_stride() == 1 && rows > 0 {
+            // SAFETY: with a unit row stride, column j is `rows` consecutive values.
+            amax_run(unsafe { std::slice::from_raw_parts(c.ptr_at(0, j), rows) })
+        } else {
+            strided.clear();
+            strided.extend((0..rows).map(|i| c[(i, j)]));
+            amax_run(&strided)
+        };
+        a = a.max(m);
+        finite &= ok;
+    }
+    finite.then_some(a)
+}
+
+/// `z · 2^e` as one product where `2^e` is a normal number (one rounding:
+/// the same as [`ldexp`]'s), else in [`ldexp`]'s steps.
+fn times(e: i32) -> impl Fn(c64) -> c64 {
+    let k = if e.abs() <= 1000 { ldexp(1.0, e) } else { 0.0 };
+    move |z| {
+        if k > 0.0 {
+            z * k
+        } else {
+            c64::new(ldexp(z.re, e), ldexp(z.im, e))
+        }
+    }
 }
 
 /// `dst = 2^e src`.
 pub(super) fn scale_into(mut dst: MatMut<'_, c64>, src: MatRef<'_, c64>, e: i32) {
-    if e == 0 {
-        dst.copy_from(src);
-        return;
-    }
-    for j in 0..src.ncols() {
-        for i in 0..src.nrows() {
-            let z = src[(i, j)];
-            dst[(i, j)] = c64::new(ldexp(z.re, e), ldexp(z.im, e));
-        }
+    dst.copy_from(src);
+    if e != 0 {
+        each_mut(dst, times(e));
     }
 }
 
 /// `o *= 2^e`, refusing a line whose answer leaves the floating-point range.
-pub(super) fn scale_back(mut o: MatMut<'_, c64>, e: i32, line: usize) -> Result<()> {
+pub(super) fn scale_back(o: MatMut<'_, c64>, e: i32, line: usize) -> Result<()> {
     let mut finite = true;
-    for j in 0..o.ncols() {
-        for i in 0..o.nrows() {
-            let z = o[(i, j)];
-            let v = if e == 0 {
-                z
-            } else {
-                c64::new(ldexp(z.re, e), ldexp(z.im, e))
-            };
-            finite &= v.re.is_finite() && v.im.is_finite();
-            o[(i, j)] = v;
-        }
-    }
+    let t = times(e);
+    each_mut(o, |z| {
+        let v = if e == 0 { z } else { t(z) };
+        finite &= v.re.is_finite() && v.im.is_finite();
+        v
+    });
     if finite {
         Ok(())
     } else {
@@ -145,17 +216,15 @@ impl Units {
     /// The exponents of a line: `h` from the FRFs, `u` from the spectra (a
     /// CSD's entries are squares of the responses: half its exponent, so
     /// that `S_s = 2^{2u} S` stays Hermitian and exact).
-    pub fn of(h: MatRef<'_, c64>, u: MatRef<'_, c64>, csd: bool) -> Self {
-        let hu = to_one(amax(h));
-        let uu = if csd {
-            // the exponent of √(amax S), rounded down (so that S · 4^k has
-            // exponent u + k, and its line the same numbers): S is scaled by an
-            // even power
-            to_one(amax(u)).div_euclid(2)
-        } else {
-            to_one(amax(u))
-        };
-        Units { h: hu, u: uu }
+    /// None where `h` or `u` holds a non-finite entry (the caller names it).
+    pub fn of(h: MatRef<'_, c64>, u: MatRef<'_, c64>, csd: bool) -> Option<Self> {
+        let hu = to_one(amax(h)?);
+        let au = to_one(amax(u)?);
+        // a CSD: the exponent of √(amax S), rounded down (so that S · 4^k has
+        // exponent u + k, and its line the same numbers): S is scaled by an
+        // even power
+        let uu = if csd { au.div_euclid(2) } else { au };
+        Some(Units { h: hu, u: uu })
     }
 
     /// The exponent of the responses' own data (`2u` for a CSD).

@@ -281,3 +281,6 @@ def test_a_zero_dimensional_array_is_a_number():
     b = solve(H, H @ F, "tikhonov", None, lam=0.1)
     assert np.array_equal(a.values, b.values)
     assert tpa.regularisation(lam=np.array(0.1)).lam == 0.1
+    r = tpa.regularisation(method="tikhonov", choice="discrepancy", relative_noise=np.array(0.1))
+    assert r.relative_noise == 0.1 and hash(r) == hash(tpa.regularisation(method="tikhonov", choice="discrepancy",
+                                                                           relative_noise=0.1))

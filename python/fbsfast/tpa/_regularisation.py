@@ -111,6 +111,8 @@ class Regularisation:
         if self.relative_noise is not None and not _number(self.relative_noise):
             raise ValueError(f"relative_noise must be one number >= 0 (a fraction of each response entry; per line "
                              f"or channel, give noise= instead), got {self.relative_noise!r}")
+        if isinstance(self.relative_noise, np.ndarray):   # a 0-d array, held as a number (hashable)
+            object.__setattr__(self, "relative_noise", float(self.relative_noise))
 
     @property
     def resolved_choice(self) -> str:

@@ -304,7 +304,7 @@ class FRFUncertainty:
         except ValueError:
             raise ValueError(f"level must be a finite relative standard deviation >= 0, got {level!r}") from None
         top = amax(H) * np.sqrt(2.0)       # |H| <= √2 max(|re|, |im|)
-        if lv > 0 and top > 0 and not np.isfinite(lv * top):
+        if lv > 0 and top > 0 and np.log2(lv) + np.log2(top) >= 1024:   # lv·top beyond float64, without computing it
             raise ValueError(f"level={lv:g}: the error's std level·|H| overflows float64 (|H| up to {top:.3g}); a "
                              "relative standard deviation is a small number (0.01: 1 %)")
         u = cls.__new__(cls)

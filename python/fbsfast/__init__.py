@@ -23,7 +23,7 @@ package inside a function or closes an import circle):
 - :mod:`fbsfast.plots` — the figures (matplotlib imported when one is drawn);
 - :mod:`fbsfast.io` (files) beside :mod:`fbsfast.linalg` (batched SVD,
   pseudo-inverse, the kernel);
-- :mod:`fbsfast.data` — FRF, Operating, DoF labels, SolveOptions, SolveInfo,
+- :mod:`fbsfast.data` — FRF, Operating, TimeData, DoF labels, SolveOptions, SolveInfo,
   channel weights;
 - ``fbsfast._core`` — the compiled Rust core (``rust/fbsfast-py`` over
   ``rust/fbsfast-core``).
@@ -36,7 +36,7 @@ release with a ``DeprecationWarning`` (:mod:`fbsfast.data._deprecation`).
 import sys as _sys
 
 from ._core import NonFiniteError, __version__
-from .data import FRF, Operating, OptionError, SolveInfo, SolveOptions, band_rms, weighting
+from .data import FRF, Operating, OptionError, SolveInfo, SolveOptions, TimeData, band_rms, weighting
 from . import data
 from .data import _deprecation
 from . import io  # noqa: E402  (fbsfast.io: UFF 58, HDF5, npz)
@@ -136,8 +136,8 @@ del _short, _module
 
 __all__ = [
     # the core and the data
-    "__version__", "NonFiniteError", "SolveOptions", "OptionError", "SolveInfo", "FRF", "Operating", "band_rms",
-    "weighting", "data", "io",
+    "__version__", "NonFiniteError", "SolveOptions", "OptionError", "SolveInfo", "FRF", "Operating", "TimeData",
+    "band_rms", "weighting", "data", "io",
     # numerics on arrays
     "svd", "pinv", "kernel", "SVDResult", "lm_fbs", "signed_boolean",
     # models

@@ -3,6 +3,7 @@ above the compiled core and below everything else.
 
 - :mod:`.frf` — :class:`FRF`, labelled frequency-first FRF stacks;
 - :mod:`.operating` — :class:`Operating`, labelled operating spectra and CSDs;
+- :mod:`.timedata` — :class:`TimeData`, labelled sampled time histories;
 - :mod:`.dofs` — ``NODE:DIR`` DoF labels and their selection;
 - :mod:`.options` — :class:`SolveOptions`, the one validated object every
   solve takes; :mod:`.info` — :class:`SolveInfo`, the per-line report;
@@ -17,6 +18,7 @@ from .frf import FRF
 from .info import SolveInfo
 from .operating import Operating
 from .options import OptionError, SolveOptions
+from .timedata import TimeData
 
-__all__ = ["FRF", "Operating", "SolveOptions", "OptionError", "SolveInfo", "band_rms", "band_integral", "dofs",
-           "weighting"]
+__all__ = ["FRF", "Operating", "TimeData", "SolveOptions", "OptionError", "SolveInfo", "band_rms", "band_integral",
+           "dofs", "weighting"]

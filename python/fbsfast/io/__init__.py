@@ -24,6 +24,18 @@ HDF5 (``/operating``)     :func:`read_operating_hdf5`            :func:`write_op
 npz                       :func:`read_operating_npz`             :func:`write_operating_npz`
 ========================  =====================================  ====================================
 
+Time data (:class:`fbsfast.data.timedata.TimeData`: sampled time histories; :mod:`.timedata`):
+
+========================  =====================================  ====================================
+format                    read                                   write
+========================  =====================================  ====================================
+UFF 58 / 58b (type 1)     :func:`read_timedata_uff`              —
+HDF5 (``/time``)          :func:`open_timedata_hdf5` (streams),  :func:`write_timedata_hdf5`
+                          :func:`read_timedata_hdf5`
+npz                       :func:`read_timedata_npz`              :func:`write_timedata_npz`
+WAV (PCM)                 :func:`read_wav`                       :func:`write_wav`
+========================  =====================================  ====================================
+
 :func:`scan` reads a file's labels, frequency axis and entry count without
 its data (UFF: the dataset headers only). The layouts a user can write
 with h5py or numpy alone are in ``docs/files.md``.
@@ -42,6 +54,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 
 from ..data.frf import FRF
@@ -61,6 +74,18 @@ from .hdf5 import (
 )
 from .npz import read_npz, read_operating_npz, scan_npz, write_npz, write_operating_npz
 from .peers import from_pyfbs, from_sdynpy, is_sdynpy_npz, read_sdynpy_npz, to_pyfbs, to_sdynpy, write_sdynpy_npz
+from .timedata import (
+    is_timedata_hdf5,
+    open_timedata_hdf5,
+    read_timedata_hdf5,
+    read_timedata_npz,
+    read_timedata_uff,
+    read_wav,
+    scan_timedata_hdf5,
+    write_timedata_hdf5,
+    write_timedata_npz,
+    write_wav,
+)
 from .uff import read_operating_uff, read_uff, scan_uff, snap_to_grid, write_operating_uff, write_uff
 
 __all__ = [
@@ -100,6 +125,15 @@ __all__ = [
     "write_operating_hdf5",
     "read_operating_npz",
     "write_operating_npz",
+    "read_timedata_uff",
+    "open_timedata_hdf5",
+    "read_timedata_hdf5",
+    "write_timedata_hdf5",
+    "scan_timedata_hdf5",
+    "read_timedata_npz",
+    "write_timedata_npz",
+    "read_wav",
+    "write_wav",
 ]
 
 #: the file format of each suffix :func:`read`, :func:`write` and :func:`scan` choose by
@@ -136,7 +170,9 @@ def scan(path: Any, **kwargs: Any) -> FileScan:
     reading the data: UFF (:func:`scan_uff`: the dataset headers only, every
     function type in :attr:`FileScan.contents`; ``entity``, ``snap_freq``,
     ``quantity``), HDF5 (the labels and frequency datasets; ``quantity``) or
-    npz (every member but the data; ``quantity``). ``quantity`` works as
+    npz (every member but the data; ``quantity``); an HDF5 file's time data
+(``/time``: channels, fs, samples, units) is one entry of
+:attr:`FileScan.contents`. ``quantity`` works as
     the readers' does: it says the FRFs' quantity where the file does not,
     and is refused where the file says another."""
     p = as_path(path)
@@ -145,10 +181,20 @@ def scan(path: Any, **kwargs: Any) -> FileScan:
         return scan_uff(p, **kwargs)
     if kind == "npz":
         return scan_npz(p, **kwargs)
+    time = scan_timedata_hdf5(p) if is_timedata_hdf5(p) else None
+    if time is not None and not _holds_frf(p):  # time data only
+        return FileScan(str(p), "hdf5", (), (), np.zeros(0), None, np.zeros((0, 0), dtype=bool), 0,
+                        contents=(time,))
     with open_hdf5(p, **kwargs) as lazy:
         present = np.ones(lazy.shape[1:], dtype=bool) if lazy.present is None else lazy.present.copy()
         return FileScan(str(p), "hdf5", lazy.outputs, lazy.inputs, lazy.freq, lazy.quantity, present,
-                        int(present.sum()))
+                        int(present.sum()), contents=() if time is None else (time,))
+
+
+def _holds_frf(path: Path) -> bool:
+    """An HDF5 file holds FRFs in one of the layouts :func:`open_hdf5` reads (``/frf`` or root ``frf``)."""
+    with h5py.File(path, "r") as h:
+        return "frf" in h
 
 
 def write(path: Any, frf: FRF, **kwargs: Any) -> None:

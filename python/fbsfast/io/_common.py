@@ -201,8 +201,10 @@ class FunctionScan:
         head = (f"  {self.name}: {self.datasets} dataset{s}, {self.n_points} points, {self.first:g} – {self.last:g} "
                 f"{self.abscissa}, {q} [{self.units}]" + (f"; {self.note}" if self.note else ""))
         ref = "cases" if self.func in (1, 12) else "references"
-        return "\n".join([head, f"    channels:   {len(self.channels)}: {_show(self.channels)}",
-                          f"    {ref + ':':<11} {len(self.references)}: {_show(self.references)}"])
+        lines = [head, f"    channels:   {len(self.channels)}: {_show(self.channels)}"]
+        if self.references:  # an HDF5 file's time data has no cases
+            lines.append(f"    {ref + ':':<11} {len(self.references)}: {_show(self.references)}")
+        return "\n".join(lines)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,591 @@
+"""Reading and writing time data (:class:`~fbsfast.data.timedata.TimeData`).
+
+==========================  ===========================================  ==============================
+format                      read                                         write
+==========================  ===========================================  ==============================
+UFF 58 / 58b, function      :func:`read_timedata_uff`                    — (write with the acquisition
+type 1 (time response)                                                   software, or pyuff)
+HDF5 (group ``/time``)      :func:`open_timedata_hdf5` (file-backed,     :func:`write_timedata_hdf5`
+                            streams), :func:`read_timedata_hdf5`
+npz                         :func:`read_timedata_npz`                    :func:`write_timedata_npz`
+WAV (PCM 8/16/24/32-bit)    :func:`read_wav`                             :func:`write_wav`
+==========================  ===========================================  ==============================
+
+HDF5 layout (``format = "fbsfast-time-1"``)::
+
+    /time                     group
+        data                  (n_channels, n_samples) float32 or float64, SI values,
+                              chunked along time: chunks = (n_channels, chunk_samples),
+                              about 1 MiB each; Fletcher-32 checksum per chunk
+        channels              (n_channels,) fixed-length UTF-8: canonical NODE:DIR labels
+        quantities, units     (n_channels,) fixed-length UTF-8: quantity and SI unit per channel
+        attributes            format "fbsfast-time-1", fs (Hz, float64), start (s, float64),
+                              fbsfast_version
+
+The per-channel texts are datasets, not attributes, as ``/frf``'s labels
+are: thousands of channels would overflow an object header, and datasets
+carry the checksum filter. :func:`open_timedata_hdf5` reads the labels and
+attributes only; :meth:`TimeData.blocks` then reads the file sample range by
+sample range (whole chunks through a 4 MiB chunk cache), so a file larger
+than memory streams.
+
+UFF time records: every dataset 58 with function type 1 (others skipped);
+ASCII and 58b, 4- and 8-byte real ordinates (kept as float32 / float64).
+The units are converted to SI as :func:`~fbsfast.io.read_uff` converts
+FRFs (a :class:`~fbsfast.io.UnitsWarning` says each conversion: a record in
+``g`` is read as m/s²). The sampling interval is the abscissa's: even
+spacing (record 7's increment) or an uneven abscissa that is even to its
+rounding (every abscissa within 10⁻⁵ of its magnitude of the grid through
+the first and last: the 6 significant digits of the E13.5 format); an
+abscissa that is not is refused, naming the first sample off the grid —
+resampling would change the data, so it is left to the user. Because record
+7 writes the increment to 6 digits, ``fs = 1/dt`` is put back on the
+integer rate whose interval rounds to it (``snap_fs=True``). Channels are
+grouped by equal (fs, samples, start): one group is one ``TimeData``.
+"""
+
+from __future__ import annotations
+
+import wave
+from collections.abc import Mapping, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..data import dofs
+from ..data._arrays import check_fits
+from ..data.timedata import QUANTITIES, TimeData
+from ._atomic import atomic_path, refuse_existing
+from ._common import CORRUPT_ZIP, FunctionScan, as_path, check_storable, version
+from ._uff58 import (
+    ENTITY_MODES,
+    TIME,
+    Found,
+    Kind,
+    Record,
+    check_abscissa,
+    check_choice,
+    direction,
+    foreign_node,
+    read_records,
+    type_name,
+    values,
+)
+from ._uff_units import quantities as uff_quantities
+from ._uff_units import units_text
+
+__all__ = ["read_timedata_uff", "open_timedata_hdf5", "read_timedata_hdf5", "write_timedata_hdf5",
+           "scan_timedata_hdf5", "is_timedata_hdf5", "read_timedata_npz", "write_timedata_npz", "read_wav",
+           "write_wav", "TIME_FORMAT"]
+
+#: the ``format`` tag of the HDF5 group ``/time`` and of the npz layout
+TIME_FORMAT = "fbsfast-time-1"
+#: target size of one chunk of /time/data
+CHUNK_BYTES = 1 << 20
+#: the chunk cache a file-backed TimeData opens its file with (holds a few chunks: a block edge in a chunk
+#: is then not read twice)
+CACHE_BYTES = 4 << 20
+_TIME_FUNC = 1
+#: the E13.5 abscissa of a UFF record holds 6 significant digits
+_ABSCISSA_RTOL = 1e-5
+
+
+def _where(td: Any) -> None:
+    if not isinstance(td, TimeData):
+        raise ValueError(f"expected a TimeData, got {type(td).__name__}")
+
+
+def _fixed_array(texts: Sequence[str]) -> np.ndarray:
+    raw = [t.encode("utf-8") for t in texts]
+    return np.array(raw, dtype=f"S{max(1, max(len(b) for b in raw))}")
+
+
+def _texts(arr: Any, name: str, n: int, where: str) -> list[str]:
+    a = np.asarray(arr)
+    if a.ndim != 1 or a.size != n or a.dtype.kind not in "SU":
+        raise ValueError(f"{where}: {name} must be {n} strings, got shape {a.shape} dtype {a.dtype}")
+    try:
+        return [x.decode("utf-8") if isinstance(x, bytes) else str(x) for x in a.tolist()]
+    except UnicodeDecodeError:
+        raise ValueError(f"{where}: {name} is not UTF-8 text") from None
+
+
+# ---------------------------------------------------------------------------
+# HDF5
+# ---------------------------------------------------------------------------
+
+
+def default_chunk_samples(n_channels: int, itemsize: int) -> int:
+    return max(1, CHUNK_BYTES // (n_channels * itemsize))
+
+
+def write_timedata_hdf5(path: Any, td: TimeData, *, overwrite: bool = False, chunk_samples: int | None = None,
+                        dtype: Any = None) -> None:
+    """Write ``td`` to the group ``/time`` of a new HDF5 file, atomically
+    (a hidden temporary renamed on success). A file-backed ``td`` is copied
+    block by block (never whole in memory). ``dtype``: float32 or float64
+    (default: ``td``'s); ``chunk_samples``: samples per chunk (default about
+    1 MiB a chunk)."""
+    _where(td)
+    path = as_path(path)
+    where = str(path)
+    dt = np.dtype(td.dtype if dtype is None else dtype)
+    if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
+        raise ValueError(f"{where}: dtype must be float32 or float64, got {dt}")
+    cs = default_chunk_samples(td.n_channels, dt.itemsize) if chunk_samples is None else chunk_samples
+    if isinstance(cs, bool) or not isinstance(cs, (int, np.integer)) or cs < 1:
+        raise ValueError(f"{where}: chunk_samples must be a positive int, got {chunk_samples!r}")
+    cs = min(int(cs), td.n_samples)
+    for texts in (td.channels, td.quantities, td.units):
+        check_storable(texts, where)
+    refuse_existing(path, overwrite)
+    with atomic_path(path, overwrite=overwrite) as tmp, h5py.File(tmp, "w", libver=("v110", "v110")) as h:
+        g = h.create_group("time")
+        g.attrs["format"] = np.bytes_(TIME_FORMAT)
+        g.attrs["fs"] = np.float64(td.fs)
+        g.attrs["start"] = np.float64(td.start)
+        g.attrs["fbsfast_version"] = np.bytes_(version())
+        ds = g.create_dataset("data", shape=td.shape, dtype=dt, chunks=(td.n_channels, cs), fletcher32=True)
+        for name, texts in (("channels", td.channels), ("quantities", td.quantities), ("units", td.units)):
+            g.create_dataset(name, data=_fixed_array(texts), fletcher32=True)
+        step = cs * max(1, (8 << 20) // (cs * td.n_channels * dt.itemsize))  # whole chunks, about 8 MB a write
+        for a in range(0, td.n_samples, step):
+            b = min(a + step, td.n_samples)
+            ds[:, a:b] = td.read(a, b)
+
+
+class _H5Store:
+    """The samples of a file-backed TimeData: ``/time/data`` of an open file."""
+
+    def __init__(self, handle: h5py.File, data: h5py.Dataset, where: str) -> None:
+        self._h, self._d, self.where = handle, data, where
+        self.shape = tuple(int(s) for s in data.shape)
+        self.dtype = np.dtype(data.dtype)
+        self.bytes_read = 0  # samples' bytes handed out (what a test weighs the streaming by)
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        if not self._h.id.valid:
+            raise ValueError(f"{self.where}: the file is closed")
+        out = np.empty((self.shape[0], stop - start), dtype=self.dtype)
+        try:
+            self._d.read_direct(out, np.s_[:, start:stop])
+        except (OSError, RuntimeError) as exc:
+            raise ValueError(f"{self.where}: /time/data samples {start}:{stop} cannot be read ({exc}): "
+                             "truncated or corrupt file") from None
+        self.bytes_read += out.nbytes
+        return out
+
+    def close(self) -> None:
+        if self._h.id.valid:
+            self._h.close()
+
+
+def _time_group(h: h5py.File, where: str) -> h5py.Group:
+    g = h.get("time")
+    if not isinstance(g, h5py.Group):
+        raise ValueError(f"{where}: no group /time (the time-data layout {TIME_FORMAT}, see docs/files.md)")
+    fmt = g.attrs.get("format")
+    fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
+    if fmt != TIME_FORMAT:
+        raise ValueError(f"{where}: /time has format {fmt!r}, expected {TIME_FORMAT!r}")
+    for name in ("data", "channels", "quantities", "units"):
+        if not isinstance(g.get(name), h5py.Dataset):
+            raise ValueError(f"{where}: /time/{name} is missing (layout {TIME_FORMAT}, see docs/files.md)")
+    for name in ("fs", "start"):
+        if name not in g.attrs:
+            raise ValueError(f"{where}: /time has no attribute {name!r}")
+    return g
+
+
+def _time_meta(g: h5py.Group, where: str) -> dict[str, Any]:
+    d = g["data"]
+    if d.ndim != 2:
+        raise ValueError(f"{where}: /time/data must be (n_channels, n_samples), got shape {d.shape}")
+    n = int(d.shape[0])
+    return {"channels": _texts(g["channels"][()], "/time/channels", n, where),
+            "quantities": _texts(g["quantities"][()], "/time/quantities", n, where),
+            "units": _texts(g["units"][()], "/time/units", n, where),
+            "fs": g.attrs["fs"], "start": g.attrs["start"]}
+
+
+def _open(path: Any) -> tuple[h5py.File, str]:
+    path = as_path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{where}: no such file")
+    try:
+        return h5py.File(path, "r", rdcc_nbytes=CACHE_BYTES), where
+    except OSError as exc:
+        raise ValueError(f"{where}: not a readable HDF5 file ({exc}): truncated, corrupt or not HDF5") from None
+
+
+def open_timedata_hdf5(path: Any) -> TimeData:
+    """A file-backed :class:`TimeData` over ``/time`` of ``path``: the labels
+    and sizes are read, the samples only by :meth:`TimeData.blocks`,
+    :meth:`TimeData.read` or :attr:`TimeData.data`. Close it (or use it in
+    a ``with`` block) to close the file."""
+    h, where = _open(path)
+    try:
+        g = _time_group(h, where)
+        meta = _time_meta(g, where)
+        store = _H5Store(h, g["data"], where)
+        try:
+            return TimeData.from_store(store, meta["channels"], meta["fs"], quantities=meta["quantities"],
+                                       units=meta["units"], start=meta["start"])
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+    except (OSError, RuntimeError, KeyError) as exc:
+        h.close()
+        raise ValueError(f"{where}: corrupt HDF5 file ({exc})") from None
+    except BaseException:
+        h.close()
+        raise
+
+
+def read_timedata_hdf5(path: Any) -> TimeData:
+    """``/time`` of ``path`` in memory (refused first when it would not fit: use :func:`open_timedata_hdf5`)."""
+    with open_timedata_hdf5(path) as lazy:
+        return lazy.load()
+
+
+def scan_timedata_hdf5(path: Any) -> FunctionScan | None:
+    """What ``/time`` of an HDF5 file holds (channels, fs, samples, units),
+    from its metadata; None when the file has no ``/time``."""
+    h, where = _open(path)
+    with h:
+        if "time" not in h:
+            return None
+        g = _time_group(h, where)
+        meta = _time_meta(g, where)
+        n = int(g["data"].shape[1])
+        fs, t0 = float(meta["fs"]), float(meta["start"])
+        qs = list(dict.fromkeys(meta["quantities"]))
+        return FunctionScan(_TIME_FUNC, "time response", 1, tuple(meta["channels"]), (), n, t0,
+                            t0 + (n - 1) / fs, "s", " | ".join(dict.fromkeys(meta["units"])),
+                            qs[0] if len(qs) == 1 else "mixed",
+                            f"fs {fs:g} Hz, {n / fs:g} s, {np.dtype(g['data'].dtype)}")
+
+
+# ---------------------------------------------------------------------------
+# npz
+# ---------------------------------------------------------------------------
+
+_NPZ_MEMBERS = ("format", "data", "channels", "fs", "start", "quantities", "units")
+
+
+def write_timedata_npz(path: Any, td: TimeData, *, overwrite: bool = False, compressed: bool = False) -> None:
+    """Write ``td`` to an npz archive (members ``data``, ``channels``, ``fs``,
+    ``start``, ``quantities``, ``units``, ``format``), atomically."""
+    _where(td)
+    path = as_path(path)
+    members = {"format": np.array(TIME_FORMAT), "data": td.data, "channels": np.array(td.channels),
+               "fs": np.float64(td.fs), "start": np.float64(td.start), "quantities": np.array(td.quantities),
+               "units": np.array(td.units)}
+    save = np.savez_compressed if compressed else np.savez
+    with atomic_path(path, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
+        save(fh, **members)
+
+
+def read_timedata_npz(path: Any) -> TimeData:
+    """Read an npz archive :func:`write_timedata_npz` wrote (never unpickles)."""
+    path = as_path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{where}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [m for m in _NPZ_MEMBERS if m not in z.files]
+            if missing:
+                raise ValueError(f"{where}: not an fbsfast time-data npz: missing {missing}")
+            m = {k: z[k] for k in _NPZ_MEMBERS}
+    except ValueError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise ValueError(f"{where}: cannot be read ({exc})") from None
+    except CORRUPT_ZIP as exc:
+        raise ValueError(f"{where}: cannot be read ({exc}): truncated or corrupt npz") from None
+    if str(m["format"]) != TIME_FORMAT:
+        raise ValueError(f"{where}: format {str(m['format'])!r}, expected {TIME_FORMAT!r}")
+    d = m["data"]
+    n = d.shape[0] if d.ndim == 2 else -1
+    try:
+        return TimeData(d, _texts(m["channels"], "channels", n, where), float(m["fs"]),
+                        quantities=_texts(m["quantities"], "quantities", n, where),
+                        units=_texts(m["units"], "units", n, where), start=float(m["start"]))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{where}: {exc}" if not str(exc).startswith(where) else str(exc)) from None
+
+
+# ---------------------------------------------------------------------------
+# WAV (stdlib wave: PCM only)
+# ---------------------------------------------------------------------------
+
+
+def _per_channel_number(value: Any, n: int, name: str, where: str) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: {name} must be a number or one per channel, got {value!r}") from None
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{where}: {name} has shape {a.shape}, expected a number or ({n},)")
+    if not np.all(np.isfinite(a)) or np.any(a <= 0):
+        raise ValueError(f"{where}: {name} must be finite and > 0, got {value!r}")
+    return a
+
+
+def read_wav(path: Any, channels: Sequence[str], *, full_scale: Any = 1.0, sensitivity: Any = None,
+             quantity: str | None = None, start: float = 0.0) -> TimeData:
+    """Read a PCM WAV file (8-bit unsigned, 16/24/32-bit signed) through stdlib ``wave``.
+
+    A sample code ``c`` of ``b`` bits is scaled to ``c / 2**(b-1)`` in
+    [-1, 1) (8-bit: ``(c - 128) / 128``), then × ``full_scale`` (volts at
+    full scale, one or per channel; default 1 V): the channels are voltages
+    (``V``). With ``sensitivity`` (V per SI unit of ``quantity``, e.g.
+    0.05 V/Pa for a microphone, 0.0102 V/(m/s²) for a 100 mV/g
+    accelerometer; one or per channel) the volts are divided by it and the
+    channels hold ``quantity`` (required then). ``channels``: one label per
+    WAV channel, in the file's order.
+    """
+    path = as_path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{where}: no such file")
+    try:
+        with wave.open(str(path), "rb") as w:
+            n_ch, width, fs, n = w.getnchannels(), w.getsampwidth(), w.getframerate(), w.getnframes()
+            check_fits((n_ch, n), np.float64, f"{where}: samples")
+            raw = w.readframes(n)
+    except (wave.Error, EOFError) as exc:
+        raise ValueError(f"{where}: not a PCM WAV file stdlib wave reads ({exc}); floating-point or compressed "
+                         "WAV is not read: convert it to PCM") from None
+    labels = [channels] if isinstance(channels, str) else list(channels)
+    if len(labels) != n_ch:
+        raise ValueError(f"{where}: {len(labels)} channel labels for the file's {n_ch} channels")
+    if len(raw) != n * n_ch * width:
+        raise ValueError(f"{where}: {len(raw)} bytes of samples for {n} frames × {n_ch} channels × {width} bytes: "
+                         "truncated file")
+    bits = 8 * width
+    if width == 1:
+        codes = np.frombuffer(raw, dtype=np.uint8).astype(np.float64) - 128.0
+    elif width == 3:  # 24-bit little-endian: sign-extend into int32
+        b = np.frombuffer(raw, dtype=np.uint8).reshape(-1, 3).astype(np.int32)
+        codes = ((b[:, 0] | (b[:, 1] << 8) | (b[:, 2] << 16)) << 8 >> 8).astype(np.float64)
+    elif width in (2, 4):
+        codes = np.frombuffer(raw, dtype=f"<i{width}").astype(np.float64)
+    else:
+        raise ValueError(f"{where}: {bits}-bit samples; PCM WAV of 8, 16, 24 or 32 bits is read")
+    x = codes.reshape(n, n_ch).T / float(1 << (bits - 1))  # [-1, 1)
+    x = x * _per_channel_number(full_scale, n_ch, "full_scale", where)[:, None]
+    if sensitivity is None:
+        if quantity not in (None, "voltage"):
+            raise ValueError(f"{where}: quantity={quantity!r} needs sensitivity= (V per SI unit) to turn the "
+                             "volts into it")
+        q = "voltage"
+    else:
+        if quantity is None or quantity == "voltage" or quantity not in QUANTITIES:
+            raise ValueError(f"{where}: with sensitivity=, quantity must be what it converts to (one of "
+                             f"{', '.join(x for x in QUANTITIES if x != 'voltage')}), got {quantity!r}")
+        x = x / _per_channel_number(sensitivity, n_ch, "sensitivity", where)[:, None]
+        q = quantity
+    try:
+        return TimeData(np.ascontiguousarray(x), labels, fs, quantities=q, start=start)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def write_wav(path: Any, td: TimeData, *, bits: int = 16, full_scale: Any = None, overwrite: bool = False) -> None:
+    """Write ``td`` as PCM WAV: each channel divided by ``full_scale`` (one or
+    per channel; default the peak of all channels, so that it maps to the
+    largest code) and quantised to ``bits`` (8, 16, 24, 32) — a step of
+    ``full_scale / 2**(bits-1)``. Values at or beyond ±full_scale are
+    refused (no silent clipping); ``fs`` must be a whole number of Hz (what
+    the WAV header holds). :func:`read_wav` with the same ``full_scale``
+    gives the samples back to half a step."""
+    _where(td)
+    path = as_path(path)
+    where = str(path)
+    if bits not in (8, 16, 24, 32):
+        raise ValueError(f"{where}: bits must be 8, 16, 24 or 32, got {bits!r}")
+    if td.fs != round(td.fs):
+        raise ValueError(f"{where}: fs {td.fs} Hz is not a whole number of Hz, which a WAV header cannot hold")
+    x = np.asarray(td.data, dtype=np.float64)
+    top = float(1 << (bits - 1))
+    if full_scale is None:
+        peak = float(np.abs(x).max())
+        fsc = np.full(td.n_channels, (peak if peak > 0 else 1.0) * top / (top - 1))
+    else:
+        fsc = _per_channel_number(full_scale, td.n_channels, "full_scale", where)
+    codes = np.rint(x / fsc[:, None] * top)
+    over = np.argwhere((codes >= top) | (codes < -top))
+    if over.size:
+        i, j = (int(v) for v in over[0])
+        raise ValueError(f"{where}: channel {td.channels[i]!r}, sample {j}: {x[i, j]} is beyond the full scale "
+                         f"±{fsc[i]:g}: pass a larger full_scale")
+    frames = codes.T.astype(np.int64)
+    if bits == 8:
+        raw = (frames + 128).astype(np.uint8).tobytes()
+    elif bits == 24:
+        v = frames.astype("<i4").reshape(-1).view(np.uint8).reshape(-1, 4)[:, :3]
+        raw = np.ascontiguousarray(v).tobytes()
+    else:
+        raw = frames.astype(f"<i{bits // 8}").tobytes()
+    with atomic_path(path, overwrite=overwrite) as tmp, wave.open(str(tmp), "wb") as w:
+        w.setnchannels(td.n_channels)
+        w.setsampwidth(bits // 8)
+        w.setframerate(int(round(td.fs)))
+        w.writeframes(raw)
+
+
+# ---------------------------------------------------------------------------
+# UFF 58, function type 1
+# ---------------------------------------------------------------------------
+
+
+def _time_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str, *,
+                 info: dict[int, tuple[Any, str | None, str]]) -> Record:
+    """One time-response dataset 58, checked; its sample width, the quantity
+    it says (or None) and why it says none go into ``info``."""
+    x, y = values(ds, k, where)
+    rdir = direction(ds.get("rsp_dir"), k, "response", where)
+    output = f"{foreign_node(ds.get('rsp_ent_name'), ds.get('rsp_node'), entity)}:{rdir}"
+    check_abscissa(ds, k, output, where, spec=TIME)
+    if np.any(y.imag != 0):
+        raise ValueError(f"{where}: dataset {k} ({output}): a time response with complex ordinates "
+                         f"(ordinate data type {ds.get('ord_data_type')}): time data is real")
+    if x.size < 2:
+        raise ValueError(f"{where}: dataset {k} ({output}): {x.size} sample: the sampling rate needs two")
+    by_type, by_label = uff_quantities(ds, _TIME_FUNC)
+    if by_type is not None and by_type.startswith("<"):
+        raise ValueError(f"{where}: dataset {k} ({output}): record 9's specific data type "
+                         f"{type_name(ds.get('ordinate_spec_data_type'))} is not a quantity of time data "
+                         f"({', '.join(QUANTITIES)})")
+    why = ""
+    if by_type is not None and by_label is not None and by_type != by_label:
+        q = None
+        why = f"record 9's type says {by_type} but its units {units_text(ds)!r} say {by_label}"
+    else:
+        q = by_label or by_type
+        if q is None:
+            why = f"record 9's type {ds.get('ordinate_spec_data_type')} and units {units_text(ds)!r} say none"
+    info[k] = (np.float32 if ds.get("ord_data_type") == 2 else np.float64, q, why)
+    return Record(k, _TIME_FUNC, output, f"case{int(ds.get('load_case_id', 0) or 0)}", x, y, None,
+                  bool(ds.get("binary")))
+
+
+def _sampling(r: Record, where: str, snap_fs: bool) -> tuple[float, float]:
+    """(fs, start) of a record from its abscissa (in s), refused where it is not even to its rounding."""
+    x = r.x
+    n = x.size
+    dt = (x[-1] - x[0]) / (n - 1)
+    if not dt > 0:
+        raise ValueError(f"{where}: dataset {r.k} ({r.output}): the time abscissa does not increase "
+                         f"({x[0]} s … {x[-1]} s)")
+    grid = x[0] + dt * np.arange(n)
+    off = np.abs(x - grid)
+    tol = _ABSCISSA_RTOL * np.abs(x).max() + 4 * np.finfo(float).eps * np.abs(x).max()
+    if off.max() > tol:
+        j = int(np.argmax(off > tol))
+        raise ValueError(f"{where}: dataset {r.k} ({r.output}): uneven time abscissa: sample {j} at {x[j]!r} s is "
+                         f"{off[j]:.3g} s off the even grid of step {dt:.6g} s (more than the abscissa's "
+                         "rounding); fbsfast does not resample: resample the record to an even rate first")
+    fs = 1.0 / dt
+    if snap_fs:
+        whole = round(fs)
+        if whole > 0 and abs(1.0 / whole - dt) <= _ABSCISSA_RTOL * dt:
+            fs = float(whole)
+    return fs, float(x[0])
+
+
+def read_timedata_uff(path: Any, *, quantity: str | Mapping[str, str] | None = None, entity: str = "keep",
+                      groups: bool = False, snap_fs: bool = True) -> TimeData | list[TimeData]:
+    """Read the time responses (dataset 58, function type 1) of a UFF file.
+
+    One dataset is one channel, labelled ``NODE:DIR`` from record 6 (a
+    reversed direction negated; ``entity`` as in :func:`~fbsfast.io.read_uff`),
+    converted to SI from the units the file declares (said in a
+    :class:`~fbsfast.io.UnitsWarning`), float32 where every record of the
+    group is 4-byte real, else float64. The quantity of a channel is what
+    record 9's type and the units labels say; ``quantity`` (one name, or a
+    mapping label → name) gives it where they say none, and must agree
+    where they do. Records are grouped by (fs, samples, start): one group is
+    returned as one :class:`TimeData`; several are refused unless
+    ``groups=True`` (a list, in order of first appearance). The abscissa
+    rules (even to rounding, ``snap_fs``) are in this module's docs.
+    """
+    path = as_path(path)
+    where = str(path)
+    check_choice(entity, "entity", ENTITY_MODES, where)
+    if quantity is not None and not isinstance(quantity, Mapping) and quantity not in QUANTITIES:
+        raise ValueError(f"{where}: quantity must be one of {QUANTITIES} or a mapping label -> quantity, "
+                         f"got {quantity!r}")
+    info: dict[int, tuple[Any, str | None, str]] = {}
+    kind = Kind("time response", (_TIME_FUNC,), "fbsfast-time",
+                "time data (dataset 58 with function type 1, time response)", partial(_time_record, info=info))
+    return read_records(path, kind, lambda found: _assemble_time(found, info, quantity, groups, snap_fs),
+                        entity=entity, snap=False)
+
+
+def _channel_quantity(r: Record, said: str | None, why: str, quantity: Any, where: str) -> str:
+    label = dofs.parse(r.output, "channel").label
+    given = quantity.get(label, quantity.get(r.output)) if isinstance(quantity, Mapping) else quantity
+    if given is not None and given not in QUANTITIES:
+        raise ValueError(f"{where}: quantity for {label!r} must be one of {QUANTITIES}, got {given!r}")
+    if said is None:
+        if given is None:
+            raise ValueError(f"{where}: dataset {r.k} ({r.output}) does not say its quantity ({why}): pass "
+                             f"quantity= (one of {', '.join(QUANTITIES)}, or a mapping label -> quantity)")
+        return given
+    if given is not None and given != said:
+        raise ValueError(f"{where}: quantity {given!r} was given for {label!r} but dataset {r.k} holds {said}")
+    return said
+
+
+def _assemble_time(found: Found, info: dict[int, tuple[Any, str | None, str]], quantity: Any, groups: bool,
+                   snap_fs: bool) -> TimeData | list[TimeData]:
+    where = found.where
+    by_key: dict[tuple[float, int, float], list[Record]] = {}
+    for r in found.records:
+        fs, t0 = _sampling(r, where, snap_fs)
+        by_key.setdefault((fs, r.x.size, t0), []).append(r)
+    if len(by_key) > 1 and not groups:
+        said = "; ".join(f"{len(rs)} channel{'s' * (len(rs) > 1)} at {fs:g} Hz × {n} samples from {t0:g} s "
+                         f"(dataset {rs[0].k}…)" for (fs, n, t0), rs in by_key.items())
+        raise ValueError(f"{where}: the time records do not share one sampling: {said}; pass groups=True for one "
+                         "TimeData per group")
+    out = []
+    for (fs, n, t0), rs in by_key.items():
+        seen: dict[str, int] = {}
+        for r in rs:
+            lab = dofs.parse(r.output, "channel").label
+            if lab in seen:
+                raise ValueError(f"{where}: channel {lab!r} is given twice (datasets {seen[lab]} and {r.k})")
+            seen[lab] = r.k
+        dtype = np.float32 if all(info[r.k][0] is np.float32 for r in rs) else np.float64
+        check_fits((len(rs), n), dtype, f"{where}: time data")
+        data = np.empty((len(rs), n), dtype=dtype)
+        qs = []
+        for i, r in enumerate(rs):
+            data[i] = r.y.real
+            qs.append(_channel_quantity(r, info[r.k][1], info[r.k][2], quantity, where))
+            r.y = r.y[:0]  # let the record's copy go
+        try:
+            out.append(TimeData(data, [r.output for r in rs], fs, quantities=qs, start=t0))
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+    found.records.clear()
+    return out if groups else out[0]
+
+
+def is_timedata_hdf5(path: Path) -> bool:
+    """The HDF5 file holds a ``/time`` group (and so time data)."""
+    try:
+        with h5py.File(path, "r") as h:
+            return "time" in h
+    except OSError:
+        return False
+

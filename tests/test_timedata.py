@@ -3,6 +3,7 @@ and writers, and streaming a file larger than memory block by block."""
 
 from __future__ import annotations
 
+import re
 import tracemalloc
 import warnings
 import wave
@@ -412,3 +413,14 @@ def test_uff_quantity_and_bad_records(tmp_path):
     with pytest.raises(ValueError, match="no time data .*function type 1.*found 1 × function type FRF"):
         io.read_timedata_uff(frf)
 
+
+
+def test_docs_time_data_example_runs(tmp_path, monkeypatch):
+    """The HDF5 time-data example of docs/files.md runs and streams what it wrote."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "files.md").read_text(encoding="utf-8")
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "open_timedata_hdf5" in b]
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(block, "docs/files.md", "exec"), ns)
+    np.testing.assert_array_equal(ns["block"], ns["td"].data[:, 3072:4096])
+    assert ns["td"].channels == ("hammer:+Z", "7:+Z")

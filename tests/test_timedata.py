@@ -424,3 +424,46 @@ def test_docs_time_data_example_runs(tmp_path, monkeypatch):
     exec(compile(block, "docs/files.md", "exec"), ns)
     np.testing.assert_array_equal(ns["block"], ns["td"].data[:, 3072:4096])
     assert ns["td"].channels == ("hammer:+Z", "7:+Z")
+
+
+def test_frf_reader_and_scan_on_time_files(tmp_path):
+    """io.read on a time-data file points to the time readers; a file with
+    both /frf and /time scans as both."""
+    td, _ = _td()
+    p = tmp_path / "t.h5"
+    io.write_timedata_hdf5(p, td)
+    with pytest.raises(ValueError, match="holds time data .*open_timedata_hdf5"):
+        io.read(p)
+    both = tmp_path / "both.h5"
+    io.write_hdf5(both, fbsfast.FRF(np.arange(1.0, 4.0), np.ones((3, 1, 1)), ["a:+X"], ["b:+X"], "receptance"))
+    import h5py
+    with h5py.File(both, "a") as h, h5py.File(p, "r") as src:
+        src.copy("time", h)
+    s = io.scan(both)
+    assert s.outputs == ("a:+X",) and [c.func for c in s.contents] == [1]
+    np.testing.assert_array_equal(io.read_timedata_hdf5(both).data, td.data)
+
+
+def test_uff_fs_asked_for_when_the_abscissa_cannot_say_it(tmp_path):
+    """An uneven E13.5 abscissa far from zero rounds to more than a sample
+    interval: fs is not known to 10⁻⁴ from it, and fs= is asked for."""
+    fs, n = 2560.0, 3000
+    t = 123.456 + np.arange(n) / fs
+    p = tmp_path / "u.uff"
+    _pyuff_time(p, [(1, 1, "m/s^2", 12, np.zeros(n))], t, 0, even=False)
+    with pytest.raises(ValueError, match=r"leaves fs between 25\d\d.* and 25\d\d.* Hz: pass fs="):
+        io.read_timedata_uff(p)
+    td = io.read_timedata_uff(p, fs=2560)
+    assert td.fs == 2560.0 and td.start == pytest.approx(123.456)
+    with pytest.raises(ValueError, match="fs=2600 Hz was given but its abscissa says"):
+        io.read_timedata_uff(p, fs=2600)
+
+
+@pytest.mark.parametrize("fs", [51200.0, 25600.0, 48000.0, 8192.0, 1000.0])
+def test_uff_even_fs_snapped_from_the_6_digit_increment(tmp_path, fs):
+    n = 64
+    p = tmp_path / "e.uff"
+    _pyuff_time(p, [(1, 1, "m/s^2", 12, np.zeros(n))], np.arange(n) / fs, 0)
+    assert io.read_timedata_uff(p).fs == fs
+    raw = io.read_timedata_uff(p, snap_fs=False).fs
+    assert raw == pytest.approx(fs, rel=5e-6)

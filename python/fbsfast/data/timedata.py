@@ -184,18 +184,19 @@ class TimeData:
     def from_store(cls, store: SampleStore, channels: Sequence[str], fs: float, *, quantities: Any,
                    units: Any = None, start: float = 0.0) -> TimeData:
         """A file-backed TimeData over ``store`` (canonical channels; the
-        samples are checked for NaN/Inf block by block as they are read)."""
+        samples are checked for NaN/Inf block by block as they are read).
+        Errors do not name the file: the reader that calls this does."""
         names, sign = dofs.canonical(channels, "channel")
         if np.any(sign < 0):
-            raise ValueError(f"{store.where}: stored channels must be canonical (+DIR), got "
+            raise ValueError(f"stored channels must be canonical (+DIR), got "
                              f"{[c for c, s in zip(channels, sign) if s < 0]}")
         n_ch, n = store.shape
         if n_ch != len(names):
-            raise ValueError(f"{store.where}: {len(names)} channel labels for {n_ch} channels of samples")
+            raise ValueError(f"{len(names)} channel labels for {n_ch} channels of samples")
         if n == 0:
-            raise ValueError(f"{store.where}: no samples")
+            raise ValueError("no samples")
         if store.dtype not in DTYPES:
-            raise ValueError(f"{store.where}: samples of dtype {store.dtype}, expected float32 or float64")
+            raise ValueError(f"samples of dtype {store.dtype}, expected float32 or float64")
         q, u = _meta(names, quantities, units)
         obj = cls.__new__(cls)
         obj._init(store, None, 0, n, tuple(names), _positive(fs, "fs"), _finite_time(start, "start"), q, u)

@@ -159,6 +159,9 @@ def read(path: Any, **kwargs: Any) -> FRF:
     if kind == "uff":
         return read_uff(p, **kwargs)
     if kind == "hdf5":
+        if p.exists() and is_timedata_hdf5(p) and not _holds_frf(p):
+            raise ValueError(f"{p}: the file holds time data (/time), no FRF: read it with "
+                             "fbsfast.io.open_timedata_hdf5 or read_timedata_hdf5")
         return read_hdf5(p, **kwargs)
     if is_sdynpy_npz(p):
         return read_sdynpy_npz(p, **kwargs)

@@ -40,7 +40,9 @@ the first and last: the 6 significant digits of the E13.5 format); an
 abscissa that is not is refused, naming the first sample off the grid —
 resampling would change the data, so it is left to the user. Because record
 7 writes the increment to 6 digits, ``fs = 1/dt`` is put back on the
-integer rate whose interval rounds to it (``snap_fs=True``). Channels are
+whole rate within that rounding where there is one (``snap_fs=True``);
+an abscissa whose rounding leaves fs uncertain by more than 10⁻⁴ (an uneven
+ASCII abscissa far from 0 s) is refused unless ``fs=`` says it. Channels are
 grouped by equal (fs, samples, start): one group is one ``TimeData``.
 """
 
@@ -58,7 +60,7 @@ import numpy as np
 from ..data import dofs
 from ..data._arrays import check_fits
 from ..data.timedata import QUANTITIES, TimeData
-from ._atomic import atomic_path, refuse_existing
+from ._atomic import atomic_path
 from ._common import CORRUPT_ZIP, FunctionScan, as_path, check_storable, version
 from ._uff58 import (
     ENTITY_MODES,
@@ -89,8 +91,12 @@ CHUNK_BYTES = 1 << 20
 #: is then not read twice)
 CACHE_BYTES = 4 << 20
 _TIME_FUNC = 1
-#: the E13.5 abscissa of a UFF record holds 6 significant digits
+#: the E13.5 abscissa of a UFF record holds 6 significant digits: the tolerance of the even-grid check
 _ABSCISSA_RTOL = 1e-5
+#: half a unit of the 6th significant digit, relative (at most)
+_HALF_DIGIT = 5e-6
+#: the largest relative uncertainty of fs a reader accepts without ``fs=``
+_FS_RTOL = 1e-4
 
 
 def _where(td: Any) -> None:
@@ -141,7 +147,6 @@ def write_timedata_hdf5(path: Any, td: TimeData, *, overwrite: bool = False, chu
     cs = min(int(cs), td.n_samples)
     for texts in (td.channels, td.quantities, td.units):
         check_storable(texts, where)
-    refuse_existing(path, overwrite)
     with atomic_path(path, overwrite=overwrite) as tmp, h5py.File(tmp, "w", libver=("v110", "v110")) as h:
         g = h.create_group("time")
         g.attrs["format"] = np.bytes_(TIME_FORMAT)
@@ -447,7 +452,7 @@ def write_wav(path: Any, td: TimeData, *, bits: int = 16, full_scale: Any = None
 
 
 def _time_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], entity: str, *,
-                 info: dict[int, tuple[Any, str | None, str]]) -> Record:
+                 info: dict[int, tuple[Any, str | None, str, bool]]) -> Record:
     """One time-response dataset 58, checked; its sample width, the quantity
     it says (or None) and why it says none go into ``info``."""
     x, y = values(ds, k, where)
@@ -472,19 +477,21 @@ def _time_record(ds: dict[str, Any], k: int, where: str, votes: dict[str, int], 
         q = by_label or by_type
         if q is None:
             why = f"record 9's type {ds.get('ordinate_spec_data_type')} and units {units_text(ds)!r} say none"
-    info[k] = (np.float32 if ds.get("ord_data_type") == 2 else np.float64, q, why)
+    info[k] = (np.float32 if ds.get("ord_data_type") == 2 else np.float64, q, why, bool(ds.get("abscissa_spacing")))
     return Record(k, _TIME_FUNC, output, f"case{int(ds.get('load_case_id', 0) or 0)}", x, y, None,
                   bool(ds.get("binary")))
 
 
-def _sampling(r: Record, where: str, snap_fs: bool) -> tuple[float, float]:
-    """(fs, start) of a record from its abscissa (in s), refused where it is not even to its rounding."""
+def _sampling(r: Record, even: bool, where: str, snap_fs: bool, fs_given: float | None) -> tuple[float, float]:
+    """(fs, start) of a record from its abscissa (in s), refused where it is
+    not even to its rounding or leaves fs uncertain by more than 10⁻⁴."""
     x = r.x
     n = x.size
-    dt = (x[-1] - x[0]) / (n - 1)
-    if not dt > 0:
+    span = x[-1] - x[0]
+    if not span > 0:
         raise ValueError(f"{where}: dataset {r.k} ({r.output}): the time abscissa does not increase "
                          f"({x[0]} s … {x[-1]} s)")
+    dt = span / (n - 1)
     grid = x[0] + dt * np.arange(n)
     off = np.abs(x - grid)
     tol = _ABSCISSA_RTOL * np.abs(x).max() + 4 * np.finfo(float).eps * np.abs(x).max()
@@ -494,15 +501,25 @@ def _sampling(r: Record, where: str, snap_fs: bool) -> tuple[float, float]:
                          f"{off[j]:.3g} s off the even grid of step {dt:.6g} s (more than the abscissa's "
                          "rounding); fbsfast does not resample: resample the record to an even rate first")
     fs = 1.0 / dt
-    if snap_fs:
-        whole = round(fs)
-        if whole > 0 and abs(1.0 / whole - dt) <= _ABSCISSA_RTOL * dt:
-            fs = float(whole)
+    # how well the file knows fs: record 7's increment to 6 digits (even), or the first and last abscissae
+    # to their rounding (uneven)
+    unc = fs * (_HALF_DIGIT if even else max(_HALF_DIGIT, tol / span))
+    if fs_given is not None:
+        if abs(fs_given - fs) > 2 * unc:
+            raise ValueError(f"{where}: dataset {r.k} ({r.output}): fs={fs_given:g} Hz was given but its abscissa "
+                             f"says {fs:.7g} Hz (± {unc:.2g})")
+        return fs_given, float(x[0])
+    if snap_fs and unc < 0.5 and abs(round(fs) - fs) <= unc:
+        fs = float(round(fs))  # the one whole rate within the rounding
+    elif unc > _FS_RTOL * fs:
+        raise ValueError(f"{where}: dataset {r.k} ({r.output}): the rounding of its abscissa ({x[0]:g} … {x[-1]:g} s "
+                         f"to 6 digits) leaves fs between {fs - unc:.6g} and {fs + unc:.6g} Hz: pass fs=")
     return fs, float(x[0])
 
 
 def read_timedata_uff(path: Any, *, quantity: str | Mapping[str, str] | None = None, entity: str = "keep",
-                      groups: bool = False, snap_fs: bool = True) -> TimeData | list[TimeData]:
+                      groups: bool = False, snap_fs: bool = True, fs: float | None = None
+                      ) -> TimeData | list[TimeData]:
     """Read the time responses (dataset 58, function type 1) of a UFF file.
 
     One dataset is one channel, labelled ``NODE:DIR`` from record 6 (a
@@ -515,7 +532,9 @@ def read_timedata_uff(path: Any, *, quantity: str | Mapping[str, str] | None = N
     where they do. Records are grouped by (fs, samples, start): one group is
     returned as one :class:`TimeData`; several are refused unless
     ``groups=True`` (a list, in order of first appearance). The abscissa
-    rules (even to rounding, ``snap_fs``) are in this module's docs.
+    rules (even to rounding, ``snap_fs``) are in this module's docs; ``fs``
+    gives the sampling rate where the abscissa's rounding leaves it
+    uncertain (checked against it).
     """
     path = as_path(path)
     where = str(path)
@@ -523,11 +542,22 @@ def read_timedata_uff(path: Any, *, quantity: str | Mapping[str, str] | None = N
     if quantity is not None and not isinstance(quantity, Mapping) and quantity not in QUANTITIES:
         raise ValueError(f"{where}: quantity must be one of {QUANTITIES} or a mapping label -> quantity, "
                          f"got {quantity!r}")
-    info: dict[int, tuple[Any, str | None, str]] = {}
+    fs_given = None if fs is None else _fs_arg(fs, where)
+    info: dict[int, tuple[Any, str | None, str, bool]] = {}
     kind = Kind("time response", (_TIME_FUNC,), "fbsfast-time",
                 "time data (dataset 58 with function type 1, time response)", partial(_time_record, info=info))
-    return read_records(path, kind, lambda found: _assemble_time(found, info, quantity, groups, snap_fs),
+    return read_records(path, kind, lambda found: _assemble_time(found, info, quantity, groups, snap_fs, fs_given),
                         entity=entity, snap=False)
+
+
+def _fs_arg(fs: Any, where: str) -> float:
+    try:
+        v = float(fs)
+    except (TypeError, ValueError):
+        raise ValueError(f"{where}: fs must be a positive number (Hz), got {fs!r}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"{where}: fs must be finite and > 0, got {fs!r}")
+    return v
 
 
 def _channel_quantity(r: Record, said: str | None, why: str, quantity: Any, where: str) -> str:
@@ -545,12 +575,12 @@ def _channel_quantity(r: Record, said: str | None, why: str, quantity: Any, wher
     return said
 
 
-def _assemble_time(found: Found, info: dict[int, tuple[Any, str | None, str]], quantity: Any, groups: bool,
-                   snap_fs: bool) -> TimeData | list[TimeData]:
+def _assemble_time(found: Found, info: dict[int, tuple[Any, str | None, str, bool]], quantity: Any, groups: bool,
+                   snap_fs: bool, fs_given: float | None) -> TimeData | list[TimeData]:
     where = found.where
     by_key: dict[tuple[float, int, float], list[Record]] = {}
     for r in found.records:
-        fs, t0 = _sampling(r, where, snap_fs)
+        fs, t0 = _sampling(r, info[r.k][3], where, snap_fs, fs_given)
         by_key.setdefault((fs, r.x.size, t0), []).append(r)
     if len(by_key) > 1 and not groups:
         said = "; ".join(f"{len(rs)} channel{'s' * (len(rs) > 1)} at {fs:g} Hz × {n} samples from {t0:g} s "

@@ -467,3 +467,67 @@ def test_uff_even_fs_snapped_from_the_6_digit_increment(tmp_path, fs):
     assert io.read_timedata_uff(p).fs == fs
     raw = io.read_timedata_uff(p, snap_fs=False).fs
     assert raw == pytest.approx(fs, rel=5e-6)
+
+
+# ---------------------------------------------------------------------------
+# TDMS (the optional extra nptdms)
+# ---------------------------------------------------------------------------
+
+
+def _tdms(path, chans, group="run"):
+    from nptdms import ChannelObject, TdmsWriter
+    with TdmsWriter(str(path)) as w:
+        w.write_segment([ChannelObject(group, name, data, properties=props) for name, data, props in chans])
+
+
+def test_tdms_read_with_units_to_si(tmp_path):
+    pytest.importorskip("nptdms", reason="the optional extra fbsfast[tdms]")
+    rng = np.random.default_rng(5)
+    a, f, v = rng.standard_normal((3, 300))
+    wf = {"wf_increment": 1 / 2048, "wf_start_offset": 0.25}
+    p = tmp_path / "run.tdms"
+    _tdms(p, [("acc 1", a, {**wf, "unit_string": "g"}), ("hammer", f, {**wf, "unit_string": "lbf"}),
+              ("mic", v.astype(np.float32), {**wf, "unit_string": "mV"})])
+    with pytest.warns(io.UnitsWarning, match=r"acc 1 \[g\] ×9.80665"):
+        td = io.read_tdms(p, ["7:-Z", "hammer:+Z", "mic:S"])
+    assert td.fs == 2048.0 and td.start == 0.25 and td.dtype == np.float64
+    assert td.quantities == ("acceleration", "force", "voltage") and td.units == ("m/s^2", "N", "V")
+    np.testing.assert_allclose(td.data[0], -a * G, rtol=1e-15)
+    np.testing.assert_allclose(td.data[1], f * 4.4482216152605, rtol=1e-15)
+    np.testing.assert_allclose(td.data[2], v.astype(np.float32).astype(np.float64) * 1e-3, rtol=1e-15)
+    with pytest.warns(io.UnitsWarning, match=r"mic \[mV\] ×0.001"):
+        only = io.read_tdms(p, {"mic": "mic:S"})
+    assert only.channels == ("mic:S",) and only.dtype == np.float32
+
+
+def test_tdms_bad_files(tmp_path):
+    pytest.importorskip("nptdms", reason="the optional extra fbsfast[tdms]")
+    p = tmp_path / "bad.tdms"
+    _tdms(p, [("a", np.zeros(10), {"wf_increment": 0.001}), ("b", np.zeros(12), {"wf_increment": 0.001})])
+    with pytest.raises(ValueError, match="channel 'b' \\(12 samples .*does not share the sampling"):
+        io.read_tdms(p, ["a:+X", "b:+X"], quantity="force")
+    with pytest.raises(ValueError, match="channel 'a' .*has no unit_string: pass quantity="):
+        io.read_tdms(p, {"a": "a:+X"})
+    assert io.read_tdms(p, {"a": "a:+X"}, quantity="force").units == ("N",)
+    with pytest.raises(ValueError, match="1 channel labels for the 2 channels"):
+        io.read_tdms(p, ["a:+X"])
+    with pytest.raises(ValueError, match="no channel 'c'"):
+        io.read_tdms(p, {"c": "c:+X"})
+    with pytest.raises(ValueError, match="no group 'x'"):
+        io.read_tdms(p, ["a:+X", "b:+X"], group="x")
+    _tdms(p, [("a", np.zeros(10), {"unit_string": "N"})])
+    with pytest.raises(ValueError, match="no wf_increment"):
+        io.read_tdms(p, ["a:+X"])
+    _tdms(p, [("a", np.zeros(10), {"wf_increment": 0.001, "unit_string": "degC"})])
+    with pytest.raises(ValueError, match="unit 'degC' is not one fbsfast reads"):
+        io.read_tdms(p, ["a:+X"])
+    (tmp_path / "junk.tdms").write_bytes(b"not a tdms file at all")
+    with pytest.raises(ValueError, match="not a readable TDMS file|holds no TDMS group"):
+        io.read_tdms(tmp_path / "junk.tdms", ["a:+X"])
+
+
+def test_tdms_without_the_extra_names_it(tmp_path, monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "nptdms", None)  # as if not installed
+    with pytest.raises(ImportError, match=r'pip install "fbsfast\[tdms\]"'):
+        io.read_tdms(tmp_path / "x.tdms", ["a:+X"])

@@ -34,6 +34,7 @@ HDF5 (``/time``)          :func:`open_timedata_hdf5` (streams),  :func:`write_ti
                           :func:`read_timedata_hdf5`
 npz                       :func:`read_timedata_npz`              :func:`write_timedata_npz`
 WAV (PCM)                 :func:`read_wav`                       :func:`write_wav`
+TDMS (extra ``nptdms``)   :func:`read_tdms`                      —
 ========================  =====================================  ====================================
 
 :func:`scan` reads a file's labels, frequency axis and entry count without
@@ -77,6 +78,7 @@ from .peers import from_pyfbs, from_sdynpy, is_sdynpy_npz, read_sdynpy_npz, to_p
 from .timedata import (
     is_timedata_hdf5,
     open_timedata_hdf5,
+    read_tdms,
     read_timedata_hdf5,
     read_timedata_npz,
     read_timedata_uff,
@@ -134,6 +136,7 @@ __all__ = [
     "write_timedata_npz",
     "read_wav",
     "write_wav",
+    "read_tdms",
 ]
 
 #: the file format of each suffix :func:`read`, :func:`write` and :func:`scan` choose by

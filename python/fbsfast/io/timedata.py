@@ -9,6 +9,8 @@ HDF5 (group ``/time``)      :func:`open_timedata_hdf5` (file-backed,     :func:`
                             streams), :func:`read_timedata_hdf5`
 npz                         :func:`read_timedata_npz`                    :func:`write_timedata_npz`
 WAV (PCM 8/16/24/32-bit)    :func:`read_wav`                             :func:`write_wav`
+TDMS (NI LabVIEW; needs     :func:`read_tdms`                            —
+the extra ``nptdms``)
 ==========================  ===========================================  ==============================
 
 HDF5 layout (``format = "fbsfast-time-1"``)::
@@ -48,6 +50,7 @@ grouped by equal (fs, samples, start): one group is one ``TimeData``.
 
 from __future__ import annotations
 
+import warnings
 import wave
 from collections.abc import Mapping, Sequence
 from functools import partial
@@ -76,12 +79,13 @@ from ._uff58 import (
     type_name,
     values,
 )
+from ._uff_units import UNDECLARED, UnitsWarning, label_response, units_text
+from ._uff_units import parse as parse_unit
 from ._uff_units import quantities as uff_quantities
-from ._uff_units import units_text
 
 __all__ = ["read_timedata_uff", "open_timedata_hdf5", "read_timedata_hdf5", "write_timedata_hdf5",
            "scan_timedata_hdf5", "is_timedata_hdf5", "read_timedata_npz", "write_timedata_npz", "read_wav",
-           "write_wav", "TIME_FORMAT"]
+           "write_wav", "read_tdms", "TIME_FORMAT"]
 
 #: the ``format`` tag of the HDF5 group ``/time`` and of the npz layout
 TIME_FORMAT = "fbsfast-time-1"
@@ -619,3 +623,128 @@ def is_timedata_hdf5(path: Path) -> bool:
     except OSError:
         return False
 
+
+
+# ---------------------------------------------------------------------------
+# TDMS (optional: nptdms)
+# ---------------------------------------------------------------------------
+
+#: voltage units a TDMS channel may name (the UFF units parser reads none: a UFF file has no voltage type)
+_VOLTS = {"V": 1.0, "mV": 1e-3}
+
+
+def _unit_quantity(unit: str, where: str, name: str) -> tuple[float, str | None]:
+    """(factor to SI, quantity) of a channel's units text; (1, None) where it names none."""
+    u = unit.strip()
+    if u.lower() in UNDECLARED:
+        return 1.0, None
+    if u in _VOLTS:
+        return _VOLTS[u], "voltage"
+    try:
+        parsed = parse_unit(u)
+    except ValueError as exc:
+        raise ValueError(f"{where}: channel {name!r}: unit {u!r} is not one fbsfast reads ({exc})") from None
+    q = label_response({"ordinate_axis_units_lab": u}, _TIME_FUNC)
+    if parsed is None or q is None:
+        raise ValueError(f"{where}: channel {name!r}: unit {u!r} is not a unit of {', '.join(QUANTITIES)}")
+    return parsed.factor, q
+
+
+def read_tdms(path: Any, channels: Sequence[str] | Mapping[str, str], *, group: str | None = None,
+              quantity: str | Mapping[str, str] | None = None) -> TimeData:
+    """Read the channels of one group of an NI TDMS file (through the
+    optional ``nptdms``: ``pip install "fbsfast[tdms]"``).
+
+    ``channels``: one ``NODE:DIR`` label per channel of the group, in the
+    file's order, or a mapping TDMS channel name → label (only those are
+    read). ``group``: the TDMS group (needed where the file holds several).
+    Every channel must have the waveform properties ``wf_increment`` (s)
+    and the same length; ``wf_start_offset`` is the start (0 s without).
+    ``unit_string`` is converted to SI (``g`` → m/s², ``mm/s``, ``lbf``,
+    ``kPa``, ``mV`` → V …; said in a :class:`~fbsfast.io.UnitsWarning`) and
+    says the quantity; ``quantity`` (one name or label → name) gives it
+    where the unit is blank and must agree where it is not.
+    """
+    try:
+        from nptdms import TdmsFile  # noqa: PLC0415  (the optional extra)
+    except ImportError:
+        raise ImportError("read_tdms needs the optional package nptdms: pip install \"fbsfast[tdms]\" "
+                          "(or pip install nptdms)") from None
+    path = as_path(path)
+    where = str(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{where}: no such file")
+    try:
+        tdms = TdmsFile.open(path)
+    except Exception as exc:  # nptdms raises ValueError, KeyError, struct.error… on a damaged file
+        raise ValueError(f"{where}: not a readable TDMS file ({exc})") from None
+    with tdms:
+        groups_ = tdms.groups()
+        names = [g.name for g in groups_]
+        if not groups_:
+            raise ValueError(f"{where}: holds no TDMS group: not a TDMS file, or an empty one")
+        if group is None:
+            if len(groups_) != 1:
+                raise ValueError(f"{where}: the file holds groups {names}: pass group=")
+            grp = groups_[0]
+        elif group in names:
+            grp = tdms[group]
+        else:
+            raise ValueError(f"{where}: no group {group!r} (the file holds {names})")
+        chans = grp.channels()
+        if isinstance(channels, Mapping):
+            known = [c.name for c in chans]
+            missing = [c for c in channels if c not in known]
+            if missing:
+                raise ValueError(f"{where}: group {grp.name!r} has no channel {missing[0]!r} (it holds {known})")
+            chans = [grp[c] for c in channels]
+            labels = [channels[c.name] for c in chans]
+        else:
+            labels = [channels] if isinstance(channels, str) else list(channels)
+            if len(labels) != len(chans):
+                raise ValueError(f"{where}: {len(labels)} channel labels for the {len(chans)} channels of group "
+                                 f"{grp.name!r} ({[c.name for c in chans]})")
+        if not chans:
+            raise ValueError(f"{where}: group {grp.name!r} has no channel")
+        dts, starts, lengths = [], [], []
+        for c in chans:
+            if "wf_increment" not in c.properties:
+                raise ValueError(f"{where}: channel {c.name!r} has no wf_increment (not a waveform): its "
+                                 "sampling interval is unknown")
+            dts.append(float(c.properties["wf_increment"]))
+            starts.append(float(c.properties.get("wf_start_offset", 0.0)))
+            lengths.append(len(c))
+        for c, dt, t0, n in zip(chans, dts, starts, lengths):
+            if (dt, t0, n) != (dts[0], starts[0], lengths[0]):
+                raise ValueError(f"{where}: channel {c.name!r} ({n} samples every {dt:g} s from {t0:g} s) does not "
+                                 f"share the sampling of {chans[0].name!r} ({lengths[0]} every {dts[0]:g} s from "
+                                 f"{starts[0]:g} s)")
+        if not dts[0] > 0:
+            raise ValueError(f"{where}: wf_increment {dts[0]!r} of channel {chans[0].name!r} must be > 0")
+        single = all(np.dtype(c.dtype) == np.float32 for c in chans)
+        dtype = np.float32 if single else np.float64
+        check_fits((len(chans), lengths[0]), dtype, f"{where}: time data")
+        data = np.empty((len(chans), lengths[0]), dtype=dtype)
+        qs, converted = [], []
+        for i, (c, lab) in enumerate(zip(chans, labels)):
+            unit = str(c.properties.get("unit_string", ""))
+            factor, said = _unit_quantity(unit, where, c.name)
+            given = quantity.get(lab) if isinstance(quantity, Mapping) else quantity
+            if said is None and given is None:
+                raise ValueError(f"{where}: channel {c.name!r} ({lab}) has no unit_string: pass quantity= (one of "
+                                 f"{', '.join(QUANTITIES)}, or a mapping label -> quantity)")
+            if said is not None and given is not None and said != given:
+                raise ValueError(f"{where}: quantity {given!r} was given for {lab!r} but its unit {unit!r} is "
+                                 f"{said}")
+            qs.append(said or given)
+            data[i] = c[:]
+            if factor != 1.0:
+                data[i] *= factor
+                converted.append(f"{c.name} [{unit}] ×{factor:.10g}")
+    if converted:
+        warnings.warn(f"{where}: values converted to SI from the units the file declares: {'; '.join(converted)}",
+                      UnitsWarning, stacklevel=2)
+    try:
+        return TimeData(data, labels, 1.0 / dts[0], quantities=qs, start=starts[0])
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None

@@ -306,17 +306,19 @@ def _pyuff_time(path: Path, chans, t, binary, even=True):
             u.write_sets(ds, mode="add")
 
 
-def _record_58b(node, d, y, x0, dx, *, unit="m/s^2", typ=12, single=True):
+def _record_58b(node, d, y, x0, dx, *, unit="m/s^2", typ=12, single=True, big=False, crlf=False):
     """A 58b time record written by hand as acquisition software writes it:
-    even abscissa, 4-byte (ordinate type 2) or 8-byte (4) little-endian reals."""
-    data = np.asarray(y, "<f4" if single else "<f8").tobytes()
-    head = [f"{-1:6d}", f"{58:6d}b{1:6d}{2:6d}{11:12d}{len(data):12d}{0:6d}{0:6d}{0:12d}{0:12d}"]
+    even abscissa, 4-byte (ordinate type 2) or 8-byte (4) reals, little- or
+    big-endian (byte order 1 or 2), LF or CRLF (Windows) header lines."""
+    data = np.asarray(y, (">" if big else "<") + ("f4" if single else "f8")).tobytes()
+    head = [f"{-1:6d}", f"{58:6d}b{2 if big else 1:6d}{2:6d}{11:12d}{len(data):12d}{0:6d}{0:6d}{0:12d}{0:12d}"]
     head += [f"{'acquired':<80}"] + [" " * 80] * 4
     head.append(f"{1:5d}{0:10d}{0:5d}{0:10d} {'NONE':>10}{node:10d}{d:4d} {'NONE':>10}{0:10d}{0:4d}")
     head.append(f"{2 if single else 4:10d}{len(y):10d}{1:10d}{x0:13.5e}{dx:13.5e}{0.0:13.5e}")
     for spec, lab in ((17, "s"), (typ, unit), (0, "NONE"), (0, "NONE")):
         head.append(f"{spec:10d}{0:5d}{0:5d}{0:5d} {'axis':<20} {lab:<20}")
-    return ("\n".join(head) + "\n").encode() + data + f"{-1:6d}\n".encode()
+    nl = "\r\n" if crlf else "\n"
+    return (nl.join(head) + nl).encode() + data + f"{-1:6d}{nl}".encode()
 
 
 @pytest.mark.parametrize("binary", [0, 1])
@@ -339,12 +341,14 @@ def test_uff_pyuff_round_trip_and_g_read_as_si(tmp_path, binary):
     assert any(c.func == 1 and c.n_points == n for c in scan.contents)
 
 
-@pytest.mark.parametrize("single", [True, False])
-def test_uff_hand_written_58b_4_and_8_byte(tmp_path, single):
+@pytest.mark.parametrize(("single", "big", "crlf"), [(True, False, False), (False, False, False),
+                                                     (True, True, True), (False, True, False)])
+def test_uff_hand_written_58b_4_and_8_byte(tmp_path, single, big, crlf):
     rng = np.random.default_rng(2)
     y = rng.standard_normal((2, 513))
-    raw = _record_58b(7, 3, y[0], 0.25, 1 / 2048, single=single) + _record_58b(8, -2, y[1], 0.25, 1 / 2048,
-                                                                            unit="mm/s", typ=11, single=single)
+    fmt = {"single": single, "big": big, "crlf": crlf}
+    raw = _record_58b(7, 3, y[0], 0.25, 1 / 2048, **fmt) + _record_58b(8, -2, y[1], 0.25, 1 / 2048, unit="mm/s",
+                                                                        typ=11, **fmt)
     p = tmp_path / "acq.uff"
     p.write_bytes(raw)
     with pytest.warns(io.UnitsWarning, match="mm/s"):

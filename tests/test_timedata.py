@@ -214,6 +214,8 @@ def test_hdf5_bad_files(tmp_path):
         h["time"].attrs["fs"] = -1.0
     with pytest.raises(ValueError, match="fs must be finite and > 0"):
         io.open_timedata_hdf5(p)
+    with pytest.raises(ValueError, match="fs must be finite and > 0"):
+        io.scan(p)
     with pytest.raises(FileNotFoundError):
         io.open_timedata_hdf5(tmp_path / "missing.h5")
 

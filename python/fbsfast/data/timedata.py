@@ -366,9 +366,8 @@ class TimeData:
     def __enter__(self) -> TimeData:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type, exc, tb) -> None:
         self.close()
-        return False
 
     def __repr__(self) -> str:
         where = f", file {self._store.where!r}" if self.is_file_backed else ""

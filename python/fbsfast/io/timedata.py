@@ -171,7 +171,7 @@ class _H5Store:
 
     def __init__(self, handle: h5py.File, data: h5py.Dataset, where: str) -> None:
         self._h, self._d, self.where = handle, data, where
-        self.shape = tuple(int(s) for s in data.shape)
+        self.shape = (int(data.shape[0]), int(data.shape[1]))
         self.dtype = np.dtype(data.dtype)
         self.bytes_read = 0  # samples' bytes handed out (what a test weighs the streaming by)
 
@@ -264,18 +264,22 @@ def scan_timedata_hdf5(path: Any) -> FunctionScan | None:
     """What ``/time`` of an HDF5 file holds (channels, fs, samples, units),
     from its metadata; None when the file has no ``/time``."""
     h, where = _open(path)
-    with h:
+    try:
         if "time" not in h:
             return None
         g = _time_group(h, where)
         meta = _time_meta(g, where)
         n = int(g["data"].shape[1])
         fs, t0 = float(meta["fs"]), float(meta["start"])
+        if not (np.isfinite(fs) and fs > 0 and np.isfinite(t0)):
+            raise ValueError(f"{where}: /time has fs {fs!r} and start {t0!r}: fs must be finite and > 0, start finite")
         qs = list(dict.fromkeys(meta["quantities"]))
         return FunctionScan(_TIME_FUNC, "time response", 1, tuple(meta["channels"]), (), n, t0,
                             t0 + (n - 1) / fs, "s", " | ".join(dict.fromkeys(meta["units"])),
                             qs[0] if len(qs) == 1 else "mixed",
                             f"fs {fs:g} Hz, {n / fs:g} s, {np.dtype(g['data'].dtype)}")
+    finally:
+        h.close()
 
 
 # ---------------------------------------------------------------------------
@@ -290,7 +294,7 @@ def write_timedata_npz(path: Any, td: TimeData, *, overwrite: bool = False, comp
     ``start``, ``quantities``, ``units``, ``format``), atomically."""
     _where(td)
     path = as_path(path)
-    members = {"format": np.array(TIME_FORMAT), "data": td.data, "channels": np.array(td.channels),
+    members: dict[str, Any] = {"format": np.array(TIME_FORMAT), "data": td.data, "channels": np.array(td.channels),
                "fs": np.float64(td.fs), "start": np.float64(td.start), "quantities": np.array(td.quantities),
                "units": np.array(td.units)}
     save = np.savez_compressed if compressed else np.savez

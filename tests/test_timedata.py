@@ -537,3 +537,14 @@ def test_tdms_without_the_extra_names_it(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "nptdms", None)  # as if not installed
     with pytest.raises(ImportError, match=r'pip install "fbsfast\[tdms\]"'):
         io.read_tdms(tmp_path / "x.tdms", ["a:+X"])
+
+
+def test_file_backed_after_close_is_a_clear_error(tmp_path):
+    td, _ = _td()
+    p = tmp_path / "t.h5"
+    io.write_timedata_hdf5(p, td)
+    lazy = io.open_timedata_hdf5(p)
+    sub = lazy.select(["mic:S"])
+    lazy.close()
+    with pytest.raises(ValueError, match="the file is closed"):
+        next(sub.blocks(100))

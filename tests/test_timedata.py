@@ -548,3 +548,29 @@ def test_file_backed_after_close_is_a_clear_error(tmp_path):
     lazy.close()
     with pytest.raises(ValueError, match="the file is closed"):
         next(sub.blocks(100))
+
+
+def _mpstd_record(node, y, nl="\n", tail="\n    -1\n"):
+    """A 58b time record in the layout MPSTD-style exporters write: the
+    response entity name ``<node>+Z``, ``m/s2``, capital-E record 7, the
+    ``-1`` after the binary data on a line of its own."""
+    data = np.asarray(y, "<f4").tobytes()
+    h = [f"{-1:6d}", f"{58:6d}b{1:6d}{2:6d}{11:12d}{len(data):12d}{0:6d}{0:6d}{0:12d}{0:12d}",
+         "MPS set1 Dof1", "NONE", "08-Oct-24 10:27:07", "NONE", "NONE",
+         f"{1:5d}{0:10d}{0:5d}{0:10d} {f'{node}+Z':<10}{node:10d}{3:4d} {'NONE':<10}{0:10d}{0:4d}",
+         f"{2:10d}{len(y):10d}{1:10d}  0.00000E+00  3.12500E-04  0.00000E+00",
+         f"{17:10d}{0:5d}{0:5d}{0:5d} {'Time':<20} {'s':<20}",
+         f"{12:10d}{0:5d}{0:5d}{0:5d} {'Acceleration':<20} {'m/s2':<20}"]
+    h += [f"{0:10d}{0:5d}{0:5d}{0:5d} {'NONE':<20} {'NONE':<20}"] * 2
+    return (nl.join(h) + nl).encode() + data + tail.encode()
+
+
+@pytest.mark.parametrize(("nl", "tail"), [("\n", "\n    -1\n"), ("\r\n", "\r\n    -1\r\n"), ("\n", "    -1\n")])
+def test_uff_header_variants_of_acquisition_software(tmp_path, nl, tail):
+    y = np.random.default_rng(4).standard_normal((2, 400))
+    p = tmp_path / "mpstd.uff"
+    p.write_bytes(_mpstd_record(1, y[0], nl, tail) + _mpstd_record(2, y[1], nl, tail))
+    td = io.read_timedata_uff(p, entity="drop")
+    assert td.channels == ("1:+Z", "2:+Z") and td.units == ("m/s^2", "m/s^2") and td.fs == 3200.0
+    np.testing.assert_array_equal(td.data, y.astype(np.float32))
+    assert io.read_timedata_uff(p).channels == ("1+Z:1:+Z", "2+Z:2:+Z")  # entity="keep": the entity names kept

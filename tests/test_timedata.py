@@ -574,3 +574,19 @@ def test_uff_header_variants_of_acquisition_software(tmp_path, nl, tail):
     assert td.channels == ("1:+Z", "2:+Z") and td.units == ("m/s^2", "m/s^2") and td.fs == 3200.0
     np.testing.assert_array_equal(td.data, y.astype(np.float32))
     assert io.read_timedata_uff(p).channels == ("1+Z:1:+Z", "2+Z:2:+Z")  # entity="keep": the entity names kept
+
+
+def test_hdf5_copy_of_a_file_larger_than_memory(tmp_path, monkeypatch):
+    """write_timedata_hdf5 of a file-backed TimeData copies it chunk by chunk
+    under a memory budget smaller than the file (and converts to float32)."""
+    td, x = _td(n_ch=4, n=400_000, seed=6)  # 12.8 MB
+    src, dst = tmp_path / "src.h5", tmp_path / "dst.h5"
+    io.write_timedata_hdf5(src, td)
+    monkeypatch.setattr(_arrays, "SMALL_BYTES", 0)
+    monkeypatch.setattr(_arrays, "available_memory", lambda: 8 << 20)
+    with io.open_timedata_hdf5(src) as lazy:
+        io.write_timedata_hdf5(dst, lazy, dtype=np.float32)
+    monkeypatch.undo()
+    back = io.read_timedata_hdf5(dst)
+    assert back.dtype == np.float32 and back.channels == td.channels
+    np.testing.assert_array_equal(back.data, x.astype(np.float32))

@@ -103,7 +103,7 @@ _HALF_DIGIT = 5e-6
 _FS_RTOL = 1e-4
 
 
-def _where(td: Any) -> None:
+def _check_timedata(td: Any) -> None:
     if not isinstance(td, TimeData):
         raise ValueError(f"expected a TimeData, got {type(td).__name__}")
 
@@ -139,7 +139,7 @@ def write_timedata_hdf5(path: Any, td: TimeData, *, overwrite: bool = False, chu
     block by block (never whole in memory). ``dtype``: float32 or float64
     (default: ``td``'s); ``chunk_samples``: samples per chunk (default about
     1 MiB a chunk)."""
-    _where(td)
+    _check_timedata(td)
     path = as_path(path)
     where = str(path)
     dt = np.dtype(td.dtype if dtype is None else dtype)
@@ -160,7 +160,8 @@ def write_timedata_hdf5(path: Any, td: TimeData, *, overwrite: bool = False, chu
         ds = g.create_dataset("data", shape=td.shape, dtype=dt, chunks=(td.n_channels, cs), fletcher32=True)
         for name, texts in (("channels", td.channels), ("quantities", td.quantities), ("units", td.units)):
             g.create_dataset(name, data=_fixed_array(texts), fletcher32=True)
-        step = cs * max(1, (8 << 20) // (cs * td.n_channels * dt.itemsize))  # whole chunks, about 8 MB a write
+        # whole chunks, about 4 MiB a write: a file-backed td is copied in that much memory
+        step = cs * max(1, (4 << 20) // (cs * td.n_channels * dt.itemsize))
         for a in range(0, td.n_samples, step):
             b = min(a + step, td.n_samples)
             ds[:, a:b] = td.read(a, b)
@@ -292,7 +293,7 @@ _NPZ_MEMBERS = ("format", "data", "channels", "fs", "start", "quantities", "unit
 def write_timedata_npz(path: Any, td: TimeData, *, overwrite: bool = False, compressed: bool = False) -> None:
     """Write ``td`` to an npz archive (members ``data``, ``channels``, ``fs``,
     ``start``, ``quantities``, ``units``, ``format``), atomically."""
-    _where(td)
+    _check_timedata(td)
     path = as_path(path)
     members: dict[str, Any] = {"format": np.array(TIME_FORMAT), "data": td.data, "channels": np.array(td.channels),
                "fs": np.float64(td.fs), "start": np.float64(td.start), "quantities": np.array(td.quantities),
@@ -419,7 +420,7 @@ def write_wav(path: Any, td: TimeData, *, bits: int = 16, full_scale: Any = None
     refused (no silent clipping); ``fs`` must be a whole number of Hz (what
     the WAV header holds). :func:`read_wav` with the same ``full_scale``
     gives the samples back to half a step."""
-    _where(td)
+    _check_timedata(td)
     path = as_path(path)
     where = str(path)
     if bits not in (8, 16, 24, 32):

@@ -37,8 +37,8 @@ The units are converted to SI as :func:`~fbsfast.io.read_uff` converts
 FRFs (a :class:`~fbsfast.io.UnitsWarning` says each conversion: a record in
 ``g`` is read as m/s²). The sampling interval is the abscissa's: even
 spacing (record 7's increment) or an uneven abscissa that is even to its
-rounding (every abscissa within 10⁻⁵ of its magnitude of the grid through
-the first and last: the 6 significant digits of the E13.5 format); an
+rounding (every abscissa within 10⁻⁵ × the largest |abscissa| of the grid
+through the first and last: the 6 significant digits of the E13.5 format); an
 abscissa that is not is refused, naming the first sample off the grid —
 resampling would change the data, so it is left to the user. Because record
 7 writes the increment to 6 digits, ``fs = 1/dt`` is put back on the

@@ -25,6 +25,7 @@ MODULES = [
     ("fbsfast.data", "labelled data and the options of a solve"),
     ("fbsfast.data.frf", "labelled FRFs"),
     ("fbsfast.data.operating", "operating data: labelled spectra and cross-spectral densities"),
+    ("fbsfast.data.timedata", "labelled time histories, streamed in blocks"),
     ("fbsfast.data.dofs", "DoF labels"),
     ("fbsfast.data.options", "the solve options as one validated object"),
     ("fbsfast.data.info", "per-line information about a solve"),

@@ -177,10 +177,10 @@ def scan(path: Any, **kwargs: Any) -> FileScan:
     function type in :attr:`FileScan.contents`; ``entity``, ``snap_freq``,
     ``quantity``), HDF5 (the labels and frequency datasets; ``quantity``) or
     npz (every member but the data; ``quantity``); an HDF5 file's time data
-(``/time``: channels, fs, samples, units) is one entry of
-:attr:`FileScan.contents`. ``quantity`` works as
-    the readers' does: it says the FRFs' quantity where the file does not,
-    and is refused where the file says another."""
+    (``/time``: channels, fs, samples, units) is one entry of
+    :attr:`FileScan.contents`. ``quantity`` works as the readers' does: it
+    says the FRFs' quantity where the file does not, and is refused where the
+    file says another."""
     p = as_path(path)
     kind = _kind(p)
     if kind == "uff":

@@ -14,7 +14,7 @@ use crate::error::{FbsError, Result};
 use crate::factor::{Factorizer, SolveOptions};
 pub use crate::info::Info;
 use crate::parallel::for_each_line;
-use crate::scaling::Pow2;
+use crate::scaling::{amax, Pow2};
 #[cfg(test)]
 use crate::stack::row_major;
 use crate::stack::{all_finite_slice, row_major_mut, LinesMut, StackRef};
@@ -23,7 +23,7 @@ use faer::dyn_stack::MemStack;
 use faer::linalg::matmul::matmul;
 use faer::linalg::svd::{self as faer_svd, ComputeSvdVectors};
 use faer::prelude::ReborrowMut;
-use faer::{c64, Accum, Mat, MatRef, Par};
+use faer::{c64, Accum, Mat, MatMut, MatRef, Par};
 
 /// Thin SVD of every line: `s` is `(n_lines, k)`, `u` `(n_lines, m, k)` and
 /// `vh` `(n_lines, k, n)`, all C-contiguous, `k = min(m, n)`.
@@ -220,7 +220,6 @@ pub fn kernel(
         let info_lines = info.writer();
         // Apply C⁺ to the thinner side: Cc⁺ y (n × q) when q ≤ p, else x Cc⁺ (p × m).
         let right = q <= p;
-        let one = c64::new(1.0, 0.0);
         let atol = opts.truncation.atol;
         let init = || {
             let w = if right {
@@ -233,26 +232,37 @@ pub fn kernel(
                 ..*opts
             };
             let f = Factorizer::new(m, n, if right { q } else { p }, opts)?;
+            // room for C, the small side and the big side brought to 1
+            let (small, big) = if right {
+                ((m, q), (p, n))
+            } else {
+                ((p, n), (m, q))
+            };
             let scaled = (
                 workspace::mat(m, n)?,
-                workspace::mat(p, n)?,
-                workspace::mat(m, q)?,
+                workspace::mat(small.0, small.1)?,
+                workspace::mat(big.0, big.1)?,
             );
             Ok((f, w, scaled))
         };
-        for_each_line(nf, threads, init, |(f, w, (cs, xs, ys)), line| {
+        for_each_line(nf, threads, init, |(f, w, (cs, ss, bs)), line| {
             // C is checked before its factorisation; x and y (the bulk of
             // the bytes) through the result, which any non-finite value of
             // theirs reaches: no second pass over them
             c.check_line_finite("C", line)?;
-            // Each of x, C, y far from 1 is brought to about 1 by a power
-            // of two (exact), so that no intermediate (Uᴴ y, x V, the LU
-            // solves, an explicit Ĉ⁺) leaves the normal range where the
-            // result does not: x C⁺ y = 2^(e_C − e_x − e_y) x̂ Ĉ⁺ ŷ.
+            // C and the small side (y, or x when p < q) far from 1 are
+            // brought to about 1 by a power of two (exact), so that no
+            // intermediate (Uᴴ y, x V, the LU solves, an explicit Ĉ⁺) leaves
+            // the normal range where the result does not; the big side only
+            // where the product with it does ([`times_big_side`]):
+            // x C⁺ y = 2^(e_C − e_x − e_y) x̂ Ĉ⁺ ŷ.
             let (ec, cl) = brought_to_one(c.line(line), cs);
-            let (ex, xl) = brought_to_one(x.line(line), xs);
-            let (ey, yl) = brought_to_one(y.line(line), ys);
-            let back = Pow2::exponent(ec) - Pow2::exponent(ex) - Pow2::exponent(ey);
+            let (small, big) = if right {
+                (y.line(line), x.line(line))
+            } else {
+                (x.line(line), y.line(line))
+            };
+            let (es, sl) = brought_to_one(small, ss);
             f.set_atol(ec.map_or(atol, |p| p.apply(atol)));
             let li = f.factor(cl, line)?;
             // SAFETY: the driver hands out each line once.
@@ -260,12 +270,12 @@ pub fn kernel(
             let li = f.apply_or_refactor(li, cl, line, "x @ pinv(C) @ y", |f| {
                 let mut out = row_major_mut(dst, p, q);
                 if right {
-                    f.solve_right(yl, w.rb_mut());
-                    matmul(out.rb_mut(), Accum::Replace, xl, w.as_ref(), one, Par::Seq);
+                    f.solve_right(sl, w.rb_mut());
                 } else {
-                    f.solve_left(xl, w.rb_mut());
-                    matmul(out.rb_mut(), Accum::Replace, w.as_ref(), yl, one, Par::Seq);
+                    f.solve_left(sl, w.rb_mut());
                 }
+                let eb = times_big_side(out.rb_mut(), w.as_ref(), big, bs, right);
+                let back = Pow2::exponent(ec) - Pow2::exponent(es) - eb.unwrap_or(0);
                 Pow2::scale_in_place_by(back, out);
                 let finite = all_finite_slice(dst);
                 if !finite {
@@ -279,6 +289,63 @@ pub fn kernel(
         })?;
     }
     Ok(info)
+}
+
+/// The smallest largest modulus of an unscaled product `x · w` (or `w · y`)
+/// that [`times_big_side`] keeps.
+///
+/// With gradual underflow each real product or fused multiply-add is
+/// `fl(a·b + c) = (a·b + c)(1 + δ) + η`, `|δ| ≤ u = 2⁻⁵³`, `|η| ≤ 2⁻¹⁰⁷⁵`
+/// (η ≠ 0 only where the result is subnormal), and sums are exact there.
+/// An entry of `out = x·w` (inner dimension n, complex: 2n real products
+/// per component) is then computed with
+/// `|fl(out)ᵢⱼ − outᵢⱼ| ≤ γ₂ₙ Σₖ |xᵢₖ||wₖⱼ| + 2n·2⁻¹⁰⁷⁵·(1 + γ₂ₙ)`:
+/// the first term is the error of the same product scaled to 1 (the
+/// normwise bound the scaled path also has), the second is the price of
+/// not scaling. For `max |out| ≥ 2⁻³³²` (≈ 1e-100) and any `n < 2⁶⁰` the
+/// second term is below `2⁻⁶⁸⁰ max |out|` — nothing against `u·max|out|`.
+/// Overflow needs no bound: an infinity never returns to a finite value,
+/// so a finite `out` had only finite intermediates, and its error is the
+/// first term alone.
+const KEPT_UNSCALED_MIN: f64 = crate::scaling::SAFE_SMALL;
+
+/// `out = big · w` (`right`) or `w · big`, where `big` is the side of
+/// `x C⁺ y` left to the last product (`x`: p × n with p = 201 in a
+/// typical FBS line, the bulk of the bytes) and `w = Ĉ⁺ ŷ` (or `x̂ Ĉ⁺`).
+///
+/// The product is first formed with `big` as it is, without a pass over
+/// it to find its size: that is kept where it is finite and its largest
+/// modulus at least [`KEPT_UNSCALED_MIN`] (then it is as accurate as the
+/// scaled one, see there), i.e. for all ordinary data, bit for bit the
+/// unscaled formula. Otherwise (`big` far from 1 and the product under-
+/// or overflowing, or a non-finite or zero line) `big` is brought to
+/// about 1 in `scratch` and the product redone; returns `Some(e)` then,
+/// with `2^e` the scaling of `big` (0: none was needed), None where the
+/// first product was kept.
+fn times_big_side(
+    mut out: MatMut<'_, c64>,
+    w: MatRef<'_, c64>,
+    big: MatRef<'_, c64>,
+    scratch: &mut Mat<c64>,
+    right: bool,
+) -> Option<i32> {
+    let one = c64::new(1.0, 0.0);
+    let product = |out: MatMut<'_, c64>, b: MatRef<'_, c64>| {
+        if right {
+            matmul(out, Accum::Replace, b, w, one, Par::Seq);
+        } else {
+            matmul(out, Accum::Replace, w, b, one, Par::Seq);
+        }
+    };
+    product(out.rb_mut(), big);
+    // NaN or inf where an entry is not finite
+    let top = amax(out.as_ref());
+    if top.is_finite() && top >= KEPT_UNSCALED_MIN {
+        return None;
+    }
+    let (eb, bl) = brought_to_one(big, scratch);
+    product(out, bl);
+    Some(Pow2::exponent(eb))
 }
 
 /// `src`, or `2^e src` in `dst` where `src` is far from 1 ([`Pow2::of`]).
@@ -645,6 +712,77 @@ pub(crate) mod tests {
                 }
                 e => panic!("{e:?}"),
             }
+        }
+    }
+
+    /// The last product keeps the big side unscaled where the product is
+    /// in range (bit for bit the plain product, also for a big side far
+    /// from 1), and redoes it with the big side brought to 1 where the
+    /// product under- or overflows.
+    #[test]
+    fn big_side_is_scaled_only_where_its_product_leaves_the_range() {
+        let (p, n, q) = (9, 5, 2);
+        let bd = random_stack([1, p, n], 31);
+        let wd = random_stack([1, n, q], 32);
+        let b0 = row_major(&bd, p, n);
+        let w0 = row_major(&wd, n, q);
+        let plain = |b: MatRef<'_, c64>, w: MatRef<'_, c64>, right: bool| {
+            if right {
+                b * w
+            } else {
+                w * b
+            }
+        };
+        for right in [true, false] {
+            // left: out = w · y with y = b0ᵀ (n × p) and w = w0ᵀ (q × n)
+            let (bv, wv) = if right {
+                (b0, w0)
+            } else {
+                (b0.transpose(), w0.transpose())
+            };
+            let mut scratch = Mat::<c64>::zeros(bv.nrows(), bv.ncols());
+            let (r, c) = if right { (p, q) } else { (q, p) };
+            // (scale of b, of w, expected exponent: None = kept unscaled)
+            for (eb, ew, redo) in [
+                (0, 0, None),
+                (700, 0, None),
+                (-300, 0, None),
+                (-1000, 0, Some(1000)),
+                (1000, 100, Some(-1000)),
+            ] {
+                let b = Mat::from_fn(bv.nrows(), bv.ncols(), |i, j| Pow2(eb).apply_c(bv[(i, j)]));
+                let w = Mat::from_fn(wv.nrows(), wv.ncols(), |i, j| Pow2(ew).apply_c(wv[(i, j)]));
+                let mut out = Mat::<c64>::zeros(r, c);
+                let got = times_big_side(out.as_mut(), w.as_ref(), b.as_ref(), &mut scratch, right);
+                assert_eq!(got, redo, "right {right}, 2^{eb}");
+                let e = eb + ew + redo.unwrap_or(0);
+                // the unit-scale product, scaled as out is
+                let want = plain(bv, wv, right);
+                let want = Mat::from_fn(r, c, |i, j| Pow2(e).apply_c(want[(i, j)]));
+                if redo.is_none() {
+                    assert_eq!(
+                        out,
+                        plain(b.as_ref(), w.as_ref(), right),
+                        "right {right}, 2^{eb}"
+                    );
+                }
+                let top = (0..r)
+                    .flat_map(|i| (0..c).map(move |j| (i, j)))
+                    .map(|(i, j)| want[(i, j)].norm())
+                    .fold(0.0, f64::max);
+                let err = (0..r)
+                    .flat_map(|i| (0..c).map(move |j| (i, j)))
+                    .map(|(i, j)| (out[(i, j)] - want[(i, j)]).norm())
+                    .fold(0.0, f64::max);
+                assert!(err <= 1e-14 * top, "right {right}, 2^{eb}: {err} / {top}");
+            }
+            // a NaN in the big side: redone (unscaled), and the NaN reaches out
+            let mut b = Mat::from_fn(bv.nrows(), bv.ncols(), |i, j| bv[(i, j)]);
+            b[(1, 1)] = c64::new(f64::NAN, 0.0);
+            let mut out = Mat::<c64>::zeros(r, c);
+            let got = times_big_side(out.as_mut(), wv, b.as_ref(), &mut scratch, right);
+            assert_eq!(got, Some(0));
+            assert!(amax(out.as_ref()).is_nan());
         }
     }
 }

@@ -246,17 +246,21 @@ pub fn kernel(
             Ok((f, w, scaled))
         };
         for_each_line(nf, threads, init, |(f, w, (cs, ss, bs)), line| {
-            // C is checked before its factorisation; x and y (the bulk of
-            // the bytes) through the result, which any non-finite value of
-            // theirs reaches: no second pass over them
-            c.check_line_finite("C", line)?;
+            // C is checked before its factorisation (by the pass that finds
+            // its size: NaN or inf where an entry is not finite); x and y
+            // (the bulk of the bytes) through the result, which any
+            // non-finite value of theirs reaches: no second pass over them
+            let cmax = amax(c.line(line));
+            if !cmax.is_finite() {
+                c.check_line_finite("C", line)?;
+            }
             // C and the small side (y, or x when p < q) far from 1 are
             // brought to about 1 by a power of two (exact), so that no
             // intermediate (Uᴴ y, x V, the LU solves, an explicit Ĉ⁺) leaves
             // the normal range where the result does not; the big side only
             // where the product with it does ([`times_big_side`]):
             // x C⁺ y = 2^(e_C − e_x − e_y) x̂ Ĉ⁺ ŷ.
-            let (ec, cl) = brought_to_one(c.line(line), cs);
+            let (ec, cl) = scaled_by(Pow2::for_max(cmax), c.line(line), cs);
             let (small, big) = if right {
                 (y.line(line), x.line(line))
             } else {
@@ -277,7 +281,8 @@ pub fn kernel(
                 let eb = times_big_side(out.rb_mut(), w.as_ref(), big, bs, right);
                 let back = Pow2::exponent(ec) - Pow2::exponent(es) - eb.unwrap_or(0);
                 Pow2::scale_in_place_by(back, out);
-                let finite = all_finite_slice(dst);
+                // a product kept unscaled is finite, and so it stays unless scaled
+                let finite = (eb.is_none() && back == 0) || all_finite_slice(dst);
                 if !finite {
                     x.check_line_finite("x", line)?;
                     y.check_line_finite("y", line)?;
@@ -353,7 +358,16 @@ fn brought_to_one<'a>(
     src: MatRef<'a, c64>,
     dst: &'a mut Mat<c64>,
 ) -> (Option<Pow2>, MatRef<'a, c64>) {
-    match Pow2::of(src) {
+    scaled_by(Pow2::of(src), src, dst)
+}
+
+/// `src`, or `2^e src` in `dst` for a scaling `Some(2^e)`.
+fn scaled_by<'a>(
+    scale: Option<Pow2>,
+    src: MatRef<'a, c64>,
+    dst: &'a mut Mat<c64>,
+) -> (Option<Pow2>, MatRef<'a, c64>) {
+    match scale {
         Some(p) => {
             p.scale_into(dst.as_mut(), src);
             (Some(p), dst.as_ref())

@@ -55,7 +55,7 @@ export PYO3_PYTHON PYO3_ENVIRONMENT_SIGNATURE PYTHON_SYS_EXECUTABLE="$PYO3_PYTHO
 cargo fmt --all --check
 "$PY" -m ruff check python tests benches examples
 
-step "$PY" -m pip install --quiet ".[test,docs]"     # the one build of the Rust core (release profile, ./target)
+step "$PY" -m pip install --quiet ".[test,docs,bench]"     # the one build of the Rust core (release profile, ./target)
 # SDynPy, a peer whose own Craig-Bampton reduction tests/test_craig_bampton.py compares
 # against (with its full dependency set: about 3 minutes and 1.3 GB on a fresh machine).
 # If PyPI cannot serve it, that one test skips and says why.

@@ -1,7 +1,7 @@
 """The layers of the package hold (DESIGN.md, docs/architecture.md):
 
 - the import-linter contract of ``pyproject.toml`` (app > datasets >
-  workflows > coupling > models > plots > io | linalg > data) is kept, and a
+  workflows > measure > coupling > models > plots > io | linalg > data) is kept, and a
   planted upward import breaks it;
 - no module imports the package's own code inside a function (a hidden
   upward arrow): inside functions only the optional or heavy third-party
@@ -283,7 +283,7 @@ def test_the_public_short_module_names_import_without_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for short in ("sensitivity", "identification", "identities", "correlation", "vpt", "weighting",
-                      "residual", "tpa", "hybrid", "uncertainty", "io", "models", "linalg", "plots", "datasets"):
+                      "residual", "tpa", "hybrid", "uncertainty", "measure", "io", "models", "linalg", "plots", "datasets"):
             mod = importlib.import_module(f"fbsfast.{short}")
             assert getattr(fbsfast, short) is mod, short
 

@@ -8,12 +8,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fbsfast.data.options import SolveOptions
+from fbsfast.measure.options import WelchOptions
 from fbsfast.tpa import Regularisation
 
 __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
     "mck_receptance", "pair_gram", "smooth", "semm", "sandwich", "rigid_idms",
     "available_threads", "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
+    "welch",
 ]
 
 __version__: str
@@ -163,6 +165,13 @@ def identify_forces(
     band: NDArray[np.int64] | None = None,
 ) -> tuple[_C128, dict[str, _F64]]: ...
 def predict(y: _C128, forces: _C128, csd: bool, threads: int) -> _C128: ...
+def welch(
+    x: NDArray[np.float64] | NDArray[np.float32],
+    fs: float,
+    references: _I64,
+    responses: _I64,
+    options: WelchOptions,
+) -> tuple[_C128, _C128, _F64, _C128 | None, int]: ...
 def available_threads() -> int: ...
 def uses_gathers(b: _C128) -> bool: ...
 def _debug_panic() -> None: ...

@@ -44,6 +44,7 @@ pub mod parallel;
 pub mod regularisation;
 pub mod scaling;
 pub mod small_lu;
+pub mod spectral;
 pub mod stack;
 pub mod sweep;
 pub mod synthesis;

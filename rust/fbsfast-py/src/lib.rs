@@ -17,6 +17,7 @@ mod linalg;
 mod options;
 mod parallel;
 mod problem;
+mod spectral;
 mod sweep;
 mod synthesis;
 mod transform;
@@ -44,6 +45,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(transform::rigid_idms, m)?)?;
     m.add_function(wrap_pyfunction!(inverse::identify_forces, m)?)?;
     m.add_function(wrap_pyfunction!(inverse::predict, m)?)?;
+    m.add_function(wrap_pyfunction!(spectral::welch, m)?)?;
     m.add_function(wrap_pyfunction!(parallel::available_threads, m)?)?;
     m.add_function(wrap_pyfunction!(problem::uses_gathers, m)?)?;
     m.add_function(wrap_pyfunction!(parallel::_debug_panic, m)?)?;

@@ -1,0 +1,158 @@
+"""Welch-averaged auto and cross spectra of time histories (in Rust).
+
+One pass over the segments gives every product a MIMO FRF estimate needs
+(references ``x``, responses ``y``; each segment of each channel transformed
+once):
+
+- ``G_xx[l, j, k] = scipy.signal.csd(x_k, x_j)[l]`` — ``E[x xᴴ]``, Hermitian;
+- ``G_yx[l, i, j] = scipy.signal.csd(x_j, y_i)[l]`` — ``E[y xᴴ]``;
+- ``G_yy[l, i] = scipy.signal.csd(y_i, y_i)[l]`` (real) and, with
+  ``full_csd=True``, ``G_yy_full[l, i, k] = csd(y_k, y_i)[l]`` — ``E[y yᴴ]``,
+  the operating CSD ``S = U Uᴴ`` of :class:`~fbsfast.Operating`.
+
+scipy's convention: ``csd(u, v) = mean(conj(U) · V)`` (the first argument
+conjugated), one-sided (DC and, for even ``nperseg``, Nyquist not doubled),
+``average="mean"``; samples past the last whole segment are not used. With
+``y = H x`` it gives ``G_yx = H G_xx``, hence H1 = ``G_yx G_xx⁻¹``
+(:func:`fbsfast.measure.h1`). The estimates are computed in float64 also
+from float32 data (scipy would compute in float32 there).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from ..data._arrays import scalar
+from .options import WelchOptions
+
+__all__ = ["Spectra", "spectra"]
+
+
+@dataclass(frozen=True)
+class Spectra:
+    """The averaged spectra of one record (see the module docstring).
+
+    Attributes
+    ----------
+    frequencies : (n_lines,) float — Hz, ``rfftfreq(nperseg, 1/fs)``.
+    G_xx : (n_lines, n_ref, n_ref) complex
+    G_yx : (n_lines, n_resp, n_ref) complex
+    G_yy : (n_lines, n_resp) float
+    G_yy_full : (n_lines, n_resp, n_resp) complex, or None
+    n_averages : int — segments averaged.
+    references, responses : tuple of int — the channels, in the order of the axes.
+    options : WelchOptions
+    """
+
+    frequencies: np.ndarray
+    G_xx: np.ndarray
+    G_yx: np.ndarray
+    G_yy: np.ndarray
+    G_yy_full: np.ndarray | None
+    n_averages: int
+    references: tuple[int, ...]
+    responses: tuple[int, ...]
+    options: WelchOptions
+
+
+def _channels(value: Any, name: str, n_channels: int) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1 or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError(f"{name} must be a sequence of channel indices, got {value!r}")
+    arr = arr.astype(np.int64)
+    bad = (arr < -n_channels) | (arr >= n_channels)
+    if bad.any():
+        raise ValueError(f"{name} names channel {int(arr[bad][0])} but x has {n_channels} channels")
+    arr = arr % n_channels
+    if len(set(arr.tolist())) != arr.size:
+        raise ValueError(f"{name} names a channel twice: {arr.tolist()}")
+    return arr
+
+
+def spectra(
+    x: Any,
+    fs: float,
+    references: Sequence[int] | int = (0,),
+    responses: Sequence[int] | None = None,
+    *,
+    window: Any = "hann",
+    nperseg: int = 256,
+    noverlap: int | None = None,
+    detrend: str | None = "constant",
+    scaling: str = "density",
+    full_csd: bool = False,
+    threads: int | None = None,
+    options: WelchOptions | None = None,
+) -> Spectra:
+    """Welch estimates of ``G_xx``, ``G_yx``, ``G_yy`` of a MIMO record.
+
+    Parameters
+    ----------
+    x : (n_channels, n_samples) array_like
+        Time data, channels first; float32 and float64 are read in place
+        (any strides), other real types are converted to float64.
+    fs : float
+        Sampling rate, Hz.
+    references : sequence of int
+        The reference (input, force) channels ``x``.
+    responses : sequence of int, optional
+        The response channels ``y``; default every channel that is not a
+        reference. A channel may be both.
+    window, nperseg, noverlap, detrend, scaling, full_csd, threads
+        As ``scipy.signal.csd`` (see :class:`WelchOptions`).
+    options : WelchOptions, optional
+        All of the above as one object; it replaces the keyword arguments.
+
+    Returns
+    -------
+    Spectra
+        ``G_yx[l, i, j] = scipy.signal.csd(x[references[j]], x[responses[i]])``
+        and so on (module docstring), with ``n_averages``.
+
+    Raises
+    ------
+    ValueError
+        ``nperseg`` longer than the record, ``noverlap >= nperseg``, an
+        unknown window, channels out of range; :class:`~fbsfast.NonFiniteError`
+        for a NaN/Inf sample (its channel and sample index named).
+    """
+    if options is None:
+        options = WelchOptions(window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend,
+                               scaling=scaling, full_csd=full_csd, threads=threads)
+    elif not isinstance(options, WelchOptions):
+        raise ValueError(f"options must be a fbsfast.measure.WelchOptions, got {type(options).__name__}")
+    fs = scalar(fs, "fs")
+    if not fs > 0:
+        raise ValueError(f"fs must be a positive sampling rate, got {fs!r}")
+    arr = np.asarray(x)
+    if arr.ndim != 2:
+        raise ValueError(f"x must be 2-D (n_channels, n_samples), got shape {arr.shape}")
+    if arr.dtype not in (np.float32, np.float64):
+        if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+                or arr.dtype == np.bool_):
+            raise ValueError(f"x must be real time data, got dtype {arr.dtype}")
+        arr = arr.astype(np.float64)
+    if arr.dtype.byteorder not in ("=", "|"):
+        arr = arr.astype(arr.dtype.newbyteorder("="))
+    n_channels, n_samples = arr.shape
+    if options.nperseg > n_samples:
+        raise ValueError(f"nperseg = {options.nperseg} is longer than the record ({n_samples} samples "
+                         "per channel)")
+    refs = _channels(references, "references", n_channels)
+    if responses is None:
+        resp = np.array([c for c in range(n_channels) if c not in set(refs.tolist())], dtype=np.int64)
+    else:
+        resp = _channels(responses, "responses", n_channels)
+    gxx, gyx, gyy, full, k = _core.welch(arr, fs, refs, resp, options)
+    return Spectra(
+        frequencies=np.fft.rfftfreq(options.nperseg, 1.0 / fs),
+        G_xx=gxx, G_yx=gyx, G_yy=gyy, G_yy_full=full, n_averages=int(k),
+        references=tuple(refs.tolist()), responses=tuple(resp.tolist()), options=options,
+    )

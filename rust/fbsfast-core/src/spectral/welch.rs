@@ -188,6 +188,7 @@ impl WelchParams {
 
 /// One task's running sums.
 struct Sums {
+    ny: usize,
     gxx: Vec<c64>,
     gyx: Vec<c64>,
     gyy: Vec<f64>,
@@ -197,6 +198,7 @@ struct Sums {
 impl Sums {
     fn new(n_lines: usize, nr: usize, ny: usize, full: bool) -> Self {
         Sums {
+            ny,
             gxx: vec![c64::ZERO; n_lines * nr * nr],
             gyx: vec![c64::ZERO; n_lines * ny * nr],
             gyy: vec![0.0; n_lines * ny],
@@ -276,58 +278,72 @@ pub fn welch<T: Sample>(
         .filter(|(a, b)| a < b)
         .collect();
 
+    // segments transformed per block before their products are added: the
+    // accumulators of one line (a few kB) then stay in cache for `block`
+    // segments instead of streaming all lines' sums through memory per segment
+    let block =
+        (BLOCK_BYTES / (n_lines * nu.max(1) * std::mem::size_of::<c64>())).clamp(1, MAX_BLOCK);
     let task = |&(first, last): &(usize, usize)| -> Sums {
         let mut sums = Sums::new(n_lines, nr, ny, params.full_csd);
         let mut input = plan.make_input_vec();
-        let mut output = plan.make_output_vec();
         let mut scratch = plan.make_scratch_vec();
-        // this segment's spectra, line-major: spec[l * nu + u]
-        let mut spec = vec![c64::ZERO; n_lines * nu];
-        let mut xr = vec![c64::ZERO; nr];
-        let mut yv = vec![c64::ZERO; ny];
-        for s in first..last {
+        // a block's spectra as the FFT writes them: segment s, channel u at
+        // spec[(s * nu + u) * n_lines ..][..n_lines]; and a tile of TILE lines
+        // of it transposed to line-major, tile[(dl * b + s) * width + k]
+        let mut spec = vec![c64::ZERO; n_lines * block * nu];
+        let width = nr + ny;
+        let mut tile = vec![c64::ZERO; TILE * block * width];
+        let mut start = first;
+        while start < last {
             if bad.load(Ordering::Relaxed) {
                 break;
             }
-            let t0 = s * step;
-            for (u, &c) in unique.iter().enumerate() {
-                let mut finite = true;
-                for (t, v) in input.iter_mut().enumerate() {
-                    *v = data.get(c, t0 + t);
-                    finite &= v.is_finite();
-                }
-                if !finite {
-                    bad.store(true, Ordering::Relaxed);
-                    return sums;
-                }
-                match params.detrend {
-                    Detrend::None => {}
-                    Detrend::Constant => {
-                        let m = input.iter().sum::<f64>() / n as f64;
-                        input.iter_mut().for_each(|v| *v -= m);
+            let b = block.min(last - start);
+            for sb in 0..b {
+                let t0 = (start + sb) * step;
+                for (u, &c) in unique.iter().enumerate() {
+                    let mut finite = true;
+                    for (t, v) in input.iter_mut().enumerate() {
+                        *v = data.get(c, t0 + t);
+                        finite &= v.is_finite();
                     }
-                    Detrend::Linear => {
-                        let m = input.iter().sum::<f64>() / n as f64;
-                        let slope = input
-                            .iter()
-                            .enumerate()
-                            .map(|(t, v)| (t as f64 - tm) * v)
-                            .sum::<f64>()
-                            / stt;
-                        input
-                            .iter_mut()
-                            .enumerate()
-                            .for_each(|(t, v)| *v -= m + slope * (t as f64 - tm));
+                    if !finite {
+                        bad.store(true, Ordering::Relaxed);
+                        return sums;
                     }
-                }
-                input.iter_mut().zip(&window).for_each(|(v, w)| *v *= w);
-                plan.process_with_scratch(&mut input, &mut output, &mut scratch)
+                    detrend(&mut input, params.detrend, tm, stt);
+                    input.iter_mut().zip(&window).for_each(|(v, w)| *v *= w);
+                    let slot = (sb * nu + u) * n_lines;
+                    plan.process_with_scratch(
+                        &mut input,
+                        &mut spec[slot..slot + n_lines],
+                        &mut scratch,
+                    )
                     .expect("FFT buffers have the planned lengths");
-                for (l, z) in output.iter().enumerate() {
-                    spec[l * nu + u] = *z;
                 }
             }
-            accumulate(&mut sums, &spec, nu, &rp, &yp, &mut xr, &mut yv);
+            // lines in tiles: the reads of `spec` run along lines; the tile
+            // (a few hundred kB) holds per line and segment the conjugated
+            // references, then the responses, and stays in cache while its
+            // products are added
+            for l0 in (0..n_lines).step_by(TILE) {
+                let lt = TILE.min(n_lines - l0);
+                for sb in 0..b {
+                    let src = |u: usize| &spec[(sb * nu + u) * n_lines + l0..][..lt];
+                    for (k, &u) in rp.iter().enumerate() {
+                        for (dl, z) in src(u).iter().enumerate() {
+                            tile[(dl * b + sb) * width + k] = z.conj();
+                        }
+                    }
+                    for (k, &u) in yp.iter().enumerate() {
+                        for (dl, z) in src(u).iter().enumerate() {
+                            tile[(dl * b + sb) * width + nr + k] = *z;
+                        }
+                    }
+                }
+                accumulate(&mut sums, l0, &tile[..lt * b * width], b, nr);
+            }
+            start += b;
         }
         sums
     };
@@ -371,6 +387,7 @@ pub fn welch<T: Sample>(
     rescale(&mut total.gyy, ny, scale);
     if let Some(g) = &mut total.gyy_full {
         rescale(g, ny * ny, scale);
+        mirror_lower(g, ny);
     }
     Ok(Spectra {
         n_lines,
@@ -382,50 +399,97 @@ pub fn welch<T: Sample>(
     })
 }
 
-/// Add one segment's products: `G_xx += x xᴴ`, `G_yx += y xᴴ`, `G_yy += |y|²`
-/// (and `y yᴴ`), line by line.
-fn accumulate(
-    sums: &mut Sums,
-    spec: &[c64],
-    nu: usize,
-    rp: &[usize],
-    yp: &[usize],
-    xr: &mut [c64],
-    yv: &mut [c64],
-) {
-    let (nr, ny) = (rp.len(), yp.len());
-    for (l, s) in spec.chunks_exact(nu).enumerate() {
-        for (x, &p) in xr.iter_mut().zip(rp) {
-            *x = s[p];
+/// The bytes of one block's spectra (per task).
+const BLOCK_BYTES: usize = 16 << 20;
+/// The most segments of one block.
+const MAX_BLOCK: usize = 32;
+/// Lines transposed at a time.
+const TILE: usize = 16;
+
+/// Remove the segment's mean or least-squares line (`tm`: the centred
+/// abscissa's offset, `stt = Σ (t − tm)²`).
+fn detrend(input: &mut [f64], how: Detrend, tm: f64, stt: f64) {
+    let n = input.len() as f64;
+    match how {
+        Detrend::None => {}
+        Detrend::Constant => {
+            let m = input.iter().sum::<f64>() / n;
+            input.iter_mut().for_each(|v| *v -= m);
         }
-        for (y, &p) in yv.iter_mut().zip(yp) {
-            *y = s[p];
+        Detrend::Linear => {
+            let m = input.iter().sum::<f64>() / n;
+            let slope = input
+                .iter()
+                .enumerate()
+                .map(|(t, v)| (t as f64 - tm) * v)
+                .sum::<f64>()
+                / stt;
+            input
+                .iter_mut()
+                .enumerate()
+                .for_each(|(t, v)| *v -= m + slope * (t as f64 - tm));
         }
+    }
+}
+
+/// Add a block's products on the lines from `l0`: `G_xx += x xᴴ`,
+/// `G_yx += y xᴴ`, `G_yy += |y|²` (and the upper triangle of `y yᴴ`). Each
+/// line holds `b` segments of `width = nr + ny` values: `conj(x)`, then `y`.
+fn accumulate(sums: &mut Sums, l0: usize, tile: &[c64], b: usize, nr: usize) {
+    let ny = sums.ny;
+    let width = nr + ny;
+    if width == 0 {
+        return;
+    }
+    for (dl, line) in tile.chunks_exact(b * width).enumerate() {
+        let l = l0 + dl;
         let gxx = &mut sums.gxx[l * nr * nr..(l + 1) * nr * nr];
-        for (j, row) in gxx.chunks_exact_mut(nr).enumerate() {
-            let xj = xr[j];
-            for (g, xl) in row.iter_mut().zip(xr.iter()) {
-                *g += xj * xl.conj();
-            }
-        }
-        if nr > 0 {
-            let gyx = &mut sums.gyx[l * ny * nr..(l + 1) * ny * nr];
-            for (row, yi) in gyx.chunks_exact_mut(nr).zip(yv.iter()) {
-                for (g, xj) in row.iter_mut().zip(xr.iter()) {
-                    *g += *yi * xj.conj();
-                }
-            }
-        }
+        let gyx = &mut sums.gyx[l * ny * nr..(l + 1) * ny * nr];
         let gyy = &mut sums.gyy[l * ny..(l + 1) * ny];
-        for (g, y) in gyy.iter_mut().zip(yv.iter()) {
-            *g += y.norm_sqr();
-        }
-        if let Some(full) = &mut sums.gyy_full {
-            let full = &mut full[l * ny * ny..(l + 1) * ny * ny];
-            for (row, yi) in full.chunks_exact_mut(ny).zip(yv.iter()) {
-                for (g, yk) in row.iter_mut().zip(yv.iter()) {
-                    *g += *yi * yk.conj();
+        let mut full = sums
+            .gyy_full
+            .as_mut()
+            .map(|f| &mut f[l * ny * ny..(l + 1) * ny * ny]);
+        for seg in line.chunks_exact(width) {
+            let (xc, y) = seg.split_at(nr);
+            if nr > 0 {
+                for (row, xj) in gxx.chunks_exact_mut(nr).zip(xc) {
+                    let xj = xj.conj();
+                    for (g, xl) in row.iter_mut().zip(xc) {
+                        *g += xj * xl;
+                    }
                 }
+                for (row, yi) in gyx.chunks_exact_mut(nr).zip(y) {
+                    for (g, xj) in row.iter_mut().zip(xc) {
+                        *g += yi * xj;
+                    }
+                }
+            }
+            for (g, yi) in gyy.iter_mut().zip(y) {
+                *g += yi.norm_sqr();
+            }
+            if let Some(full) = full.as_deref_mut() {
+                // Hermitian: the upper triangle here, the lower one mirrored at the end
+                for (i, (row, yi)) in full.chunks_exact_mut(ny).zip(y).enumerate() {
+                    for (g, yk) in row[i..].iter_mut().zip(&y[i..]) {
+                        *g += yi * yk.conj();
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Fill the lower triangle of each `(n, n)` matrix with the conjugate of
+/// the upper one (a Hermitian CSD accumulated on its upper triangle).
+fn mirror_lower(g: &mut [c64], n: usize) {
+    if n == 0 {
+        return;
+    }
+    for m in g.chunks_exact_mut(n * n) {
+        for i in 0..n {
+            for k in 0..i {
+                m[i * n + k] = m[k * n + i].conj();
             }
         }
     }

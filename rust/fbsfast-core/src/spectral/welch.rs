@@ -85,6 +85,34 @@ impl<'a, T: Sample> Channels<'a, T> {
         self.n_samples
     }
 
+    /// Samples `t0 .. t0 + out.len()` of channel `c` as `f64`; true when all
+    /// are finite. A unit sample stride reads a slice (vectorised).
+    #[inline]
+    fn read(&self, c: usize, t0: usize, out: &mut [f64]) -> bool {
+        debug_assert!(c < self.n_channels && t0 + out.len() <= self.n_samples);
+        let mut finite = true;
+        if self.sample_stride == 1 {
+            // SAFETY: in bounds by the constructor's contract, unit stride.
+            let src = unsafe {
+                std::slice::from_raw_parts(
+                    self.ptr
+                        .offset(c as isize * self.channel_stride + t0 as isize),
+                    out.len(),
+                )
+            };
+            for (o, v) in out.iter_mut().zip(src) {
+                *o = v.to_f64();
+                finite &= o.is_finite();
+            }
+        } else {
+            for (t, o) in out.iter_mut().enumerate() {
+                *o = self.get(c, t0 + t);
+                finite &= o.is_finite();
+            }
+        }
+        finite
+    }
+
     #[inline]
     fn get(&self, c: usize, t: usize) -> f64 {
         debug_assert!(c < self.n_channels && t < self.n_samples);
@@ -302,12 +330,7 @@ pub fn welch<T: Sample>(
             for sb in 0..b {
                 let t0 = (start + sb) * step;
                 for (u, &c) in unique.iter().enumerate() {
-                    let mut finite = true;
-                    for (t, v) in input.iter_mut().enumerate() {
-                        *v = data.get(c, t0 + t);
-                        finite &= v.is_finite();
-                    }
-                    if !finite {
+                    if !data.read(c, t0, &mut input) {
                         bad.store(true, Ordering::Relaxed);
                         return sums;
                     }

@@ -211,6 +211,10 @@ def test_bad_welch_settings_name_the_argument():
         spectra(x, FS, [4], nperseg=64)
     with pytest.raises(ValueError, match="x must be 2-D"):
         spectra(x[0], FS, [0], nperseg=64)
+    with pytest.raises(ValueError, match="give options or the keyword arguments, not both .*nperseg"):
+        spectra(x, FS, [0], nperseg=64, options=WelchOptions(nperseg=32))
+    s = spectra(x, FS, [0], options=WelchOptions(nperseg=32, window="flattop"))
+    assert s.options.window == "flattop" and s.G_xx.shape[0] == 17
     with pytest.raises(ValueError, match="x must be real time data"):
         spectra(x + 1j, FS, [0], nperseg=64)
 

@@ -76,6 +76,14 @@ def _channels(value: Any, name: str, n_channels: int) -> np.ndarray:
     return arr
 
 
+_DEFAULTS = WelchOptions()
+
+
+def _is_default(name: str, value: Any) -> bool:
+    default = _DEFAULTS.window if name == "window" else getattr(_DEFAULTS, name)
+    return isinstance(value, str | bool | int | type(None)) and value == default and type(value) is type(default)
+
+
 def spectra(
     x: Any,
     fs: float,
@@ -108,7 +116,8 @@ def spectra(
     window, nperseg, noverlap, detrend, scaling, full_csd, threads
         As ``scipy.signal.csd`` (see :class:`WelchOptions`).
     options : WelchOptions, optional
-        All of the above as one object; it replaces the keyword arguments.
+        All of the above as one object (then the keyword arguments must be
+        left at their defaults).
 
     Returns
     -------
@@ -123,11 +132,17 @@ def spectra(
         unknown window, channels out of range; :class:`~fbsfast.NonFiniteError`
         for a NaN/Inf sample (its channel and sample index named).
     """
+    given = dict(window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend, scaling=scaling,
+                 full_csd=full_csd, threads=threads)
     if options is None:
-        options = WelchOptions(window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend,
-                               scaling=scaling, full_csd=full_csd, threads=threads)
+        options = WelchOptions(**given)
     elif not isinstance(options, WelchOptions):
         raise ValueError(f"options must be a fbsfast.measure.WelchOptions, got {type(options).__name__}")
+    else:
+        changed = [k for k, v in given.items() if not _is_default(k, v)]
+        if changed:
+            raise ValueError(f"give options or the keyword arguments, not both (options and {', '.join(changed)} "
+                             "were given); dataclasses.replace(options, ...) changes a field")
     fs = scalar(fs, "fs")
     if not fs > 0:
         raise ValueError(f"fs must be a positive sampling rate, got {fs!r}")

@@ -43,6 +43,8 @@ MODULES = [
     ("fbsfast.models.cms", "fictitious-mass modal coupling and Craig-Bampton"),
     ("fbsfast.models.road", "random road input"),
     ("fbsfast.models.examples", "small exact models"),
+    # measure
+    ("fbsfast.measure", "from time histories to spectra, FRFs and coherence (Welch averaging in Rust)"),
     # coupling
     ("fbsfast.coupling", "coupling: assemblies, LM-FBS and the studies of one coupled model"),
     ("fbsfast.coupling.lmfbs", "LM-FBS coupling and decoupling on arrays"),

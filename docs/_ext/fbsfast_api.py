@@ -43,8 +43,6 @@ MODULES = [
     ("fbsfast.models.cms", "fictitious-mass modal coupling and Craig-Bampton"),
     ("fbsfast.models.road", "random road input"),
     ("fbsfast.models.examples", "small exact models"),
-    # measure
-    ("fbsfast.measure", "from time histories to spectra, FRFs and coherence (Welch averaging in Rust)"),
     # coupling
     ("fbsfast.coupling", "coupling: assemblies, LM-FBS and the studies of one coupled model"),
     ("fbsfast.coupling.lmfbs", "LM-FBS coupling and decoupling on arrays"),
@@ -58,6 +56,8 @@ MODULES = [
     ("fbsfast.vpt", "virtual point transformation"),
     ("fbsfast.identities", "transmissibility and vibro-acoustic reciprocity identities"),
     ("fbsfast.correlation", "MAC, mode pair table, target function"),
+    # measure
+    ("fbsfast.measure", "from time histories to spectra, FRFs and coherence (Welch averaging in Rust)"),
     # workflows
     ("fbsfast.tpa", "component TPA: blocked forces from operating data, validation, transfer"),
     ("fbsfast.hybrid", "hybrid models: SEMM, leave-one-channel-out consistency, expansion, SEREP"),

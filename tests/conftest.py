@@ -8,8 +8,18 @@ independent implementation and never with itself.
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+# A relative PYTHONPATH (``PYTHONPATH=python`` in a checkout) made absolute: the
+# subprocesses some tests start in another folder (cwd="/") then import the same
+# fbsfast as this process, not another one installed on the machine.
+if os.environ.get("PYTHONPATH"):
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        str(Path(p).resolve()) for p in os.environ["PYTHONPATH"].split(os.pathsep) if p)
 
 # ---------------------------------------------------------------------------
 # fixtures and error measures

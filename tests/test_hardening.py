@@ -505,6 +505,12 @@ _TOO_LARGE = textwrap.dedent("""
 """)
 
 
+def _same_fbsfast() -> dict[str, str]:
+    """The environment of a child that imports the fbsfast this process imports
+    (the installed one in CI, the source tree with ``PYTHONPATH=python``)."""
+    return {**os.environ, "PYTHONPATH": str(Path(fbsfast.__file__).resolve().parents[1])}
+
+
 def test_data_larger_than_memory_is_refused_before_it_is_touched():
     """Issue 31 B8: ``Operating`` of a broadcast ``(8, 6, 10**12)`` grew
     past 4 GB (default case names, the finite check) and died of a
@@ -512,7 +518,7 @@ def test_data_larger_than_memory_is_refused_before_it_is_touched():
     shape and its bytes at once -- and a broadcast of the wrong shape is
     refused by its shape, not by the copy a conversion would make."""
     res = subprocess.run([sys.executable, "-c", _TOO_LARGE], capture_output=True, text=True, cwd="/", timeout=120,
-                         env={**os.environ, "PYTHONPATH": str(ROOT / "python")})
+                         env=_same_fbsfast())
     assert res.returncode == 0 and "ok" in res.stdout, res.stdout + res.stderr[-3000:]
 
 
@@ -545,7 +551,7 @@ def test_the_available_memory_is_read_from_the_machine_and_the_address_space_lim
     code = ("import resource; resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30)); "
             "from fbsfast.data import _arrays; print(_arrays.available_memory())")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd="/", timeout=60,
-                         env={**os.environ, "PYTHONPATH": str(ROOT / "python")})
+                         env=_same_fbsfast())
     assert res.returncode == 0, res.stderr[-2000:]
     assert 0 <= int(res.stdout) < 2 << 30                                # the limit less what is mapped already
 

@@ -199,8 +199,11 @@ def scan(path: Any, **kwargs: Any) -> FileScan:
 
 def _holds_frf(path: Path) -> bool:
     """An HDF5 file holds FRFs in one of the layouts :func:`open_hdf5` reads (``/frf`` or root ``frf``)."""
-    with h5py.File(path, "r") as h:
-        return "frf" in h
+    try:
+        with h5py.File(path, "r") as h:
+            return "frf" in h
+    except (OSError, RuntimeError):   # damaged: the FRF reader names what is wrong
+        return True
 
 
 def write(path: Any, frf: FRF, **kwargs: Any) -> None:

@@ -625,7 +625,7 @@ def is_timedata_hdf5(path: Path) -> bool:
     try:
         with h5py.File(path, "r") as h:
             return "time" in h
-    except OSError:
+    except (OSError, RuntimeError):   # not HDF5, or damaged: the FRF reader names what is wrong
         return False
 
 

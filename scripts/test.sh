@@ -12,8 +12,9 @@
 #      reused and only the test harness is compiled;
 #   5. pytest against the installed package;
 #   6. the documentation (docs/): Sphinx with -W, which also runs examples/.
-# Measured on the 2-core CI machine from a clean clone: about 5 minutes in all
-# (step 2 about 2 minutes, pytest about 1 minute).
+# Measured on the 2-core CI machine from a clean clone (2026-12-25, pip cache warm):
+# 7 min 9 s in all (step 2 2 min 19 s, pytest 2 min 55 s); the step times are
+# printed at the end of every run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

@@ -13,7 +13,21 @@ With references ``x`` (inputs), responses ``y`` and the spectra of
   (``scipy.signal.coherence(x_j, y_i)``);
 - the multiple coherence of each response on all references,
   ``γ²_{y_i:x} = (G_yx G_xx⁻¹ G_xy)_ii / G_yy,i`` (eq. 7.35), which is the
-  ordinary coherence for one reference.
+  ordinary coherence for one reference;
+- H2, with noise on the references only, for square systems:
+  ``H2 = G_yy G_xy⁻¹`` (Bendat & Piersol, 4th ed., §9.3, the MIMO form of
+  the single-input ``H2 = G_yy / G_xy``), ``G_xy = G_yxᴴ`` per line;
+- Hv, total least squares with noise on both: per line and response the
+  eigenvector of the smallest eigenvalue of the augmented CSD
+  ``[[G_xx, G_xy_i], [G_y_ix, G_y_iy_i]]`` (the eigenvalue formulation of
+  §9.3's total-least-squares estimate);
+- the partial coherences (§7.3): of each response with each
+  reference conditioned on the other references, and of each reference
+  pair conditioned on the other references, both from the inverse ``P`` of
+  the (augmented) CSD, ``γ²_{ab·rest} = |P_ab|² / (P_aa P_bb)``.
+
+Convention everywhere: ``G_yx[l, i, j] = scipy.signal.csd(x_j, y_i)[l] =
+E[y_i conj(x_j)]`` and ``G_xx[l, j, k] = csd(x_k, x_j)[l] = E[x_j conj(x_k)]``.
 """
 
 from __future__ import annotations
@@ -23,9 +37,12 @@ from typing import Any
 import numpy as np
 
 from ..data._arrays import scalar
+from ..data.weighting import LineWeights, from_coherence
 from ..linalg import kernel
+from .spectral import Spectra
 
-__all__ = ["h1", "coherence_ordinary", "coherence_multiple", "SINGULAR_RCOND", "EMPTY"]
+__all__ = ["h1", "h2", "hv", "coherence_ordinary", "coherence_multiple", "coherence_partial",
+           "coherence_partial_references", "line_weights", "SINGULAR_RCOND", "EMPTY"]
 
 #: ``G_xx`` of a line counts as singular when σ_min ≤ SINGULAR_RCOND · σ_max.
 SINGULAR_RCOND = 1e-12
@@ -171,3 +188,206 @@ def coherence_multiple(G_yx: Any, G_xx: Any, G_yy: Any, *, H: Any = None, n_aver
         if H.shape != gyx.shape:
             raise ValueError(f"H has shape {H.shape} but G_yx has {gyx.shape}")
     return np.einsum("lij,lij->li", H, gyx.conj()).real / gyy
+
+
+def _hermitian(value: Any, name: str, n_lines: int, n: int) -> np.ndarray:
+    arr = _lines(value, name, 3)
+    if arr.shape != (n_lines, n, n):
+        raise ValueError(f"{name} has shape {arr.shape} but G_yx needs ({n_lines}, {n}, {n})")
+    return arr
+
+
+def h2(G_yx: Any, G_yy_full: Any, *, rcond: float = SINGULAR_RCOND, threads: int | None = None) -> np.ndarray:
+    """The H2 estimate ``H = G_yy G_xy⁻¹`` of every line, for square systems.
+
+    With ``y = H x`` (noise on the references only): ``G_yy = H G_xx Hᴴ`` and
+    ``G_xy = G_xx Hᴴ`` give ``G_yy G_xy⁻¹ = H`` (Bendat & Piersol, 4th ed.,
+    §9.3, the MIMO form of ``H2 = G_yy / G_xy``); ``G_xy = G_yxᴴ`` per line, with
+    ``G_yx[l, i, j] = csd(x_j, y_i)[l]``.
+
+    Parameters
+    ----------
+    G_yx : (n_lines, n_resp, n_ref) complex, ``n_resp == n_ref``
+    G_yy_full : (n_lines, n_resp, n_resp) complex — the full response CSD
+        (``spectra(..., full_csd=True).G_yy_full``).
+    rcond : float
+        A line is singular where ``σ_min(G_xy) ≤ rcond · σ_max(G_xy)``.
+
+    Raises
+    ------
+    ValueError
+        A non-square system, shapes that do not fit, NaN/Inf, or the first
+        line where ``G_xy`` is singular (named, with its condition).
+    """
+    gyx = _lines(G_yx, "G_yx", 3)
+    n_lines, n_resp, n_ref = gyx.shape
+    if n_resp != n_ref:
+        raise ValueError(f"H2 needs as many responses as references (G_xy square), got {n_resp} responses "
+                         f"and {n_ref} references; use h1 or hv")
+    if G_yy_full is None:
+        raise ValueError("H2 needs the full response CSD: spectra(..., full_csd=True).G_yy_full")
+    gyy = _hermitian(G_yy_full, "G_yy_full", n_lines, n_resp)
+    rcond = scalar(rcond, "rcond")
+    gxy = gyx.conj().transpose(0, 2, 1)
+    H, info = kernel(gyy, gxy, np.eye(n_ref, dtype=np.complex128), method="svd", rtol=rcond,
+                     return_info=True, threads=threads)
+    singular = np.flatnonzero(info.rank < n_ref)
+    if singular.size:
+        line = int(singular[0])
+        raise ValueError(f"G_xy is singular at line {line} (condition {info.cond[line]:.3g}, above 1/rcond = "
+                         f"{1 / rcond:.3g}; {singular.size} such lines): the responses do not see every "
+                         f"reference there; H2 is undetermined{_DC if line == 0 else ''}")
+    return H
+
+
+def _augmented(gxx: np.ndarray, gyx: np.ndarray, gyy_diag: np.ndarray) -> np.ndarray:
+    """``[[G_xx, G_xy_i], [G_y_ix, G_y_iy_i]]`` of every line and response, ``(n_lines, n_resp, q+1, q+1)``."""
+    n_lines, n_resp, q = gyx.shape
+    M = np.empty((n_lines, n_resp, q + 1, q + 1), dtype=np.complex128)
+    M[:, :, :q, :q] = gxx[:, None]
+    M[:, :, q, :q] = gyx                     # E[y_i conj(x)]
+    M[:, :, :q, q] = gyx.conj()              # E[x conj(y_i)]
+    M[:, :, q, q] = gyy_diag
+    return M
+
+
+def hv(G_xx: Any, G_yx: Any, G_yy_full: Any) -> np.ndarray:
+    """The Hv (total least squares) estimate of every line and response.
+
+    For response ``i`` on line ``l`` the error ``e = y_i − h x`` is minimised
+    over both channels' noise: with ``z = [x; y_i]`` and ``w = [−hᴴ; 1]``,
+    ``E|wᴴ z|² = wᴴ M w`` for the augmented CSD ``M = E[z zᴴ] =
+    [[G_xx, G_xy_i], [G_y_ix, G_y_iy_i]]``; its minimum over ``w`` is the
+    eigenvector ``v`` of ``M``'s smallest eigenvalue, hence
+    ``h = −conj(v_x / v_y)`` (Bendat & Piersol, 4th ed., §9.3, total least
+    squares; unbiased for equal noise spectra on references and response, in
+    their units).
+
+    Parameters
+    ----------
+    G_xx : (n_lines, n_ref, n_ref) complex
+    G_yx : (n_lines, n_resp, n_ref) complex, ``G_yx[l, i, j] = csd(x_j, y_i)[l]``
+    G_yy_full : (n_lines, n_resp, n_resp) complex, or its diagonal
+        ``(n_lines, n_resp)`` (only the response auto-spectra are read).
+
+    Raises
+    ------
+    ValueError
+        Shapes that do not fit, NaN/Inf, an auto-spectrum without energy, or
+        the first line and response where the eigenvector has no response
+        component (the response is independent of the references there: Hv
+        undetermined).
+    """
+    gyx = _lines(G_yx, "G_yx", 3)
+    n_lines, n_resp, n_ref = gyx.shape
+    gxx = _hermitian(G_xx, "G_xx", n_lines, n_ref)
+    arr = np.asarray(G_yy_full)
+    if arr.ndim == 3:
+        gyy = np.diagonal(_hermitian(arr, "G_yy_full", n_lines, n_resp), axis1=1, axis2=2).real
+    else:
+        gyy = _lines(arr, "G_yy_full", 2, np.float64)
+        if gyy.shape != (n_lines, n_resp):
+            raise ValueError(f"G_yy_full has shape {gyy.shape} but G_yx needs ({n_lines}, {n_resp})")
+    _check_positive(np.diagonal(gxx, axis1=1, axis2=2).real, "G_xx", "reference")
+    _check_positive(gyy, "G_yy", "response")
+    M = _augmented(gxx, gyx, gyy)
+    # one common scale per line and response (the eigenvectors do not change; a per-channel scaling
+    # would: TLS assumes the same noise spectrum on every channel in its units)
+    _, vec = np.linalg.eigh(M / np.abs(M).max(axis=(2, 3), keepdims=True))
+    v = vec[..., 0]                           # eigh sorts ascending: the smallest eigenvalue's eigenvector
+    vy = v[..., n_ref]
+    bad = ~(np.abs(vy) > 1e-12 * np.linalg.norm(v, axis=-1))
+    if bad.any():
+        line, i = (int(k) for k in np.argwhere(bad)[0])
+        raise ValueError(f"Hv is undetermined at line {line} for response {i}: the smallest eigenvector of "
+                         "the augmented CSD has no response component (the response is independent of the "
+                         "references there)")
+    return -(v[..., :n_ref] / vy[..., None]).conj()
+
+
+def coherence_partial(G_yx: Any, G_xx: Any, G_yy: Any, *, H: Any = None, n_averages: int | None = None,
+                      rcond: float = SINGULAR_RCOND, threads: int | None = None) -> np.ndarray:
+    """The partial coherence of each response with each reference, conditioned
+    on the other references, ``(n_lines, n_resp, n_ref)``.
+
+    From the inverse ``P`` of the augmented CSD ``[[G_xx, G_xy_i],
+    [G_y_ix, G_y_iy_i]]``: ``γ²_{y_i x_j·rest} = |P_yj|² / (P_yy P_jj)``
+    (Bendat & Piersol, 4th ed., §7.3). Through the Schur complement of
+    ``G_xx`` (no ``(q+1)²`` inverse per response): ``P_yy = 1/G_nn,i``,
+    ``P_jy = −conj(H_ij)/G_nn,i``, ``P_jj = [G_xx⁻¹]_jj + |H_ij|²/G_nn,i``
+    with the residual ``G_nn,i = G_yy,i (1 − γ²_{y_i:x})``, so
+    ``γ² = |H_ij|² / (G_nn,i [G_xx⁻¹]_jj + |H_ij|²)``. One reference: the
+    ordinary coherence. Where the residual and ``H_ij`` are both 0 (no
+    noise) it is 1.
+
+    ``H`` is the H1 estimate if already computed (else :func:`h1` with
+    ``n_averages``, ``rcond``, ``threads``, which names a singular line).
+    """
+    gyx = _lines(G_yx, "G_yx", 3)
+    n_lines, n_resp, n_ref = gyx.shape
+    gxx = _hermitian(G_xx, "G_xx", n_lines, n_ref)
+    if H is None:
+        H = h1(gyx, gxx, n_averages=n_averages, rcond=rcond, threads=threads)
+    gm = coherence_multiple(gyx, gxx, G_yy, H=H)
+    gyy = _lines(G_yy, "G_yy", 2, np.float64)
+    nn = np.maximum(gyy * (1.0 - gm), 0.0)              # rounding can leave it a hair below 0
+    inv_jj = np.diagonal(np.linalg.inv(gxx), axis1=1, axis2=2).real
+    habs2 = np.abs(np.asarray(H)) ** 2
+    den = nn[:, :, None] * inv_jj[:, None, :] + habs2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.where(den > 0, habs2 / np.where(den > 0, den, 1.0), 1.0)
+    return g
+
+
+def coherence_partial_references(G_xx: Any) -> np.ndarray:
+    """The partial coherence of each reference pair conditioned on the other
+    references, ``(n_lines, n_ref, n_ref)``: ``γ²_{jk·rest} = |P_jk|² /
+    (P_jj P_kk)`` with ``P = G_xx⁻¹`` per line (Bendat & Piersol, 4th ed.,
+    §7.3); 1 on the diagonal. Near 1 off the diagonal: two references that
+    the others do not explain apart (H1 ill-conditioned there).
+
+    Raises
+    ------
+    ValueError
+        Shapes, NaN/Inf, a reference without energy, or the first line where
+        ``G_xx`` is singular (no inverse).
+    """
+    gxx = _lines(G_xx, "G_xx", 3)
+    n_lines, n_ref, m = gxx.shape
+    if m != n_ref:
+        raise ValueError(f"G_xx must be (n_lines, n_ref, n_ref), got shape {gxx.shape}")
+    _check_positive(np.diagonal(gxx, axis1=1, axis2=2).real, "G_xx", "reference")
+    cond = np.linalg.cond(gxx)
+    singular = np.flatnonzero(~(cond < 1.0 / SINGULAR_RCOND))
+    if singular.size:
+        line = int(singular[0])
+        raise ValueError(f"G_xx is singular at line {line} (condition {cond[line]:.3g}): the partial coherence "
+                         f"of the references is undefined there{_DC if line == 0 else ''}")
+    P = np.linalg.inv(gxx)
+    d = np.diagonal(P, axis1=1, axis2=2).real
+    return np.abs(P) ** 2 / (d[:, :, None] * d[:, None, :])
+
+
+def line_weights(spectra: Spectra, labels: Any, *, min_coherence: float = 0.0, **options: Any) -> LineWeights:
+    """The channel weights of a measurement, one per response and line:
+    :func:`fbsfast.weighting.from_coherence` of the multiple coherence of each
+    response on all references, with ``n_averages`` (``w = 2 n_d γ²/(1 − γ²)``,
+    the inverse relative variance of ``|Ĥ₁|``).
+
+    Parameters
+    ----------
+    spectra : Spectra
+        Of :func:`fbsfast.measure.spectra`.
+    labels : sequence of str
+        One ``NODE:DIR`` label per response, in the order of ``spectra.responses``.
+    min_coherence, **options
+        As :func:`~fbsfast.weighting.from_coherence` (``max_coherence``).
+    """
+    if not isinstance(spectra, Spectra):
+        raise ValueError(f"spectra must be a fbsfast.measure.Spectra, got {type(spectra).__name__}")
+    if isinstance(labels, str) or len(labels) != len(spectra.responses):
+        raise ValueError(f"labels must name the {len(spectra.responses)} responses (one label each), got "
+                         f"{labels!r}")
+    gm = coherence_multiple(spectra.G_yx, spectra.G_xx, spectra.G_yy, n_averages=spectra.n_averages)
+    return from_coherence(np.clip(gm, 0.0, 1.0), spectra.frequencies, labels, n_averages=spectra.n_averages,
+                          min_coherence=min_coherence, **options)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..data.frf import FRF
+from ..measure import SINGULAR_RCOND, Spectra, coherence_partial, h1
 
 if TYPE_CHECKING:  # annotations only: ._parts imports this module
     from ._parts import Part
@@ -273,6 +274,39 @@ class FRFUncertainty:
     def from_coherence(cls, frf: Any, coherence: Any, n_averages: int) -> FRFUncertainty:
         """Of an H1 estimate: ``E|δH|² = (1 − γ²)/(n_d γ²) |H|²`` (see :func:`h1_variance`)."""
         return cls(h1_variance(frf, coherence, n_averages))
+
+    @classmethod
+    def from_spectra(cls, spectra: Spectra, *, output_gain: Any = None, input_gain: Any = None,
+                     rcond: float = SINGULAR_RCOND, threads: int | None = None) -> FRFUncertainty:
+        """The random error of the H1 estimate of a measurement's spectra
+        (:func:`fbsfast.measure.spectra`), with the H1 estimate as its
+        nominal FRF.
+
+        The rule of :func:`h1_variance`, ``E|δH_ij|² = (1 − γ²)/(n γ²) |H_ij|²``,
+        read per entry with the partial coherence ``γ²_{y_i x_j·rest}`` of
+        response ``i`` with reference ``j`` conditioned on the other
+        references (:func:`fbsfast.measure.coherence_partial`) and
+        ``n = n_d − n_ref + 1`` (Bendat & Piersol, *Random Data*, 4th ed.,
+        §9.3, the MIMO random error of H1). It equals the least-squares
+        ``G_nn,i [G_xx⁻¹]_jj / n`` of the residual noise, and for one
+        reference the ordinary-coherence rule with ``n_d``. The averages are
+        taken as independent (``noverlap = 0``; with overlap the error is
+        somewhat larger).
+
+        ``output_gain``, ``input_gain``: optional gain errors, as the constructor.
+
+        Raises
+        ------
+        ValueError
+            What :func:`fbsfast.measure.h1` refuses (a singular line named,
+            fewer averages than references), a partial coherence of 0.
+        """
+        if not isinstance(spectra, Spectra):
+            raise ValueError(f"spectra must be a fbsfast.measure.Spectra, got {type(spectra).__name__}")
+        H = h1(spectra.G_yx, spectra.G_xx, n_averages=spectra.n_averages, rcond=rcond, threads=threads)
+        g = coherence_partial(spectra.G_yx, spectra.G_xx, spectra.G_yy, H=H)
+        n = spectra.n_averages - H.shape[2] + 1
+        return cls(h1_variance(H, np.minimum(g, 1.0), n), output_gain, input_gain, frf=H)
 
     @classmethod
     def relative(cls, frf: Any, level: float, *, output_gain: Any = None,

@@ -203,7 +203,7 @@ def test_the_random_error_band_covers_95_percent():
     # a circular complex error: real and imaginary parts each of variance E|δH|²/2
     sigma = np.sqrt(u.variance / 2)
     covered = np.concatenate([(np.abs(err.real) <= 2 * sigma).ravel(), (np.abs(err.imag) <= 2 * sigma).ravel()])
-    assert abs(covered.mean() - 0.9545) < 0.03, covered.mean()
+    assert abs(covered.mean() - 0.9545) < 0.02, covered.mean()   # issue 32: 95 % ± 2 %
     # per entry, the variance is the least-squares G_nn,i [G_xx⁻¹]_jj / (n_d − q + 1)
     gnn = s.G_yy * (1 - coherence_multiple(s.G_yx, s.G_xx, s.G_yy, H=H))
     inv = np.diagonal(np.linalg.inv(s.G_xx), axis1=1, axis2=2).real

@@ -83,24 +83,24 @@ def _per_channel(value: Any, n: int, name: str) -> list[str]:
     return out
 
 
-def _positive(value: Any, name: str) -> float:
+def _real(value: Any, name: str, unit: str, positive: bool = False) -> float:
+    """A finite real number (and > 0 where ``positive``), else a ``ValueError`` naming ``name``."""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number (Hz), got {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        kind = "a positive number" if positive else "a real number"
+        raise ValueError(f"{name} must be {kind} ({unit}), got {value!r}") from None
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise ValueError(f"{name} must be finite{' and > 0' if positive else ''}, got {value!r}")
     return v
+
+
+def _positive(value: Any, name: str) -> float:
+    return _real(value, name, "Hz", positive=True)
 
 
 def _finite_time(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number (s), got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
+    return _real(value, name, "s")
 
 
 def check_finite(block: np.ndarray, channels: Sequence[str], offset: int, where: str = "data") -> None:

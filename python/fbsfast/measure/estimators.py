@@ -135,14 +135,23 @@ def h1(G_yx: Any, G_xx: Any, *, n_averages: int | None = None, rcond: float = SI
     # a reference without energy on a line (the DC of detrended data) leaves a G_xx of rounding
     # errors there, which the relative test below cannot tell from a well-conditioned one
     _check_positive(np.diagonal(gxx, axis1=1, axis2=2).real, "G_xx", "reference")
-    H, info = kernel(gyx, gxx, np.eye(n_ref, dtype=np.complex128), method="svd", rtol=rcond,
+    return _times_inverse(gyx, gxx, rcond, threads, "G_xx",
+                          "the references are correlated there or one has no energy; H1 is undetermined")
+
+
+def _times_inverse(a: np.ndarray, c: np.ndarray, rcond: float, threads: int | None, name: str,
+                   why: str) -> np.ndarray:
+    """``a · c⁻¹`` per line through the per-line SVD of ``c`` (square, ``n × n``),
+    refusing the first line where ``c`` is singular at ``rcond`` (one rule for
+    H1 and H2)."""
+    n = c.shape[-1]
+    H, info = kernel(a, c, np.eye(n, dtype=np.complex128), method="svd", rtol=rcond,
                      return_info=True, threads=threads)
-    singular = np.flatnonzero(info.rank < n_ref)
+    singular = np.flatnonzero(info.rank < n)
     if singular.size:
         line = int(singular[0])
-        raise ValueError(f"G_xx is singular at line {line} (condition {info.cond[line]:.3g}, above 1/rcond = "
-                         f"{1 / rcond:.3g}; {singular.size} such lines): the references are correlated there "
-                         f"or one has no energy; H1 is undetermined{_DC if line == 0 else ''}")
+        raise ValueError(f"{name} is singular at line {line} (condition {info.cond[line]:.3g}, above 1/rcond = "
+                         f"{1 / rcond:.3g}; {singular.size} such lines): {why}{_DC if line == 0 else ''}")
     return H
 
 
@@ -229,15 +238,8 @@ def h2(G_yx: Any, G_yy_full: Any, *, rcond: float = SINGULAR_RCOND, threads: int
     gyy = _hermitian(G_yy_full, "G_yy_full", n_lines, n_resp)
     rcond = scalar(rcond, "rcond")
     gxy = gyx.conj().transpose(0, 2, 1)
-    H, info = kernel(gyy, gxy, np.eye(n_ref, dtype=np.complex128), method="svd", rtol=rcond,
-                     return_info=True, threads=threads)
-    singular = np.flatnonzero(info.rank < n_ref)
-    if singular.size:
-        line = int(singular[0])
-        raise ValueError(f"G_xy is singular at line {line} (condition {info.cond[line]:.3g}, above 1/rcond = "
-                         f"{1 / rcond:.3g}; {singular.size} such lines): the responses do not see every "
-                         f"reference there; H2 is undetermined{_DC if line == 0 else ''}")
-    return H
+    return _times_inverse(gyy, gxy, rcond, threads, "G_xy",
+                          "the responses do not see every reference there; H2 is undetermined")
 
 
 def _augmented(gxx: np.ndarray, gyx: np.ndarray, gyy_diag: np.ndarray) -> np.ndarray:

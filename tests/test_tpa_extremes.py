@@ -284,3 +284,23 @@ def test_a_zero_dimensional_array_is_a_number():
     r = tpa.regularisation(method="tikhonov", choice="discrepancy", relative_noise=np.array(0.1))
     assert r.relative_noise == 0.1 and hash(r) == hash(tpa.regularisation(method="tikhonov", choice="discrepancy",
                                                                            relative_noise=0.1))
+
+
+def test_line_norms_hold_over_the_whole_range_and_every_layout():
+    """The discrepancy target's ``‖u‖`` per line: numpy's norm at unit scale,
+    exactly 2^k times it at 2^k (k up to ±1000, where the plain squares under-
+    or overflow), contiguous or not, and 0 for an all-zero line."""
+    from fbsfast.data._scaled import line_norms
+
+    g = np.random.default_rng(3)
+    u = g.standard_normal((5, 4, 3)) + 1j * g.standard_normal((5, 4, 3))
+    ref = np.linalg.norm(u.reshape(5, -1), axis=1)
+    np.testing.assert_allclose(line_norms(u), ref, rtol=1e-14)
+    np.testing.assert_allclose(line_norms(u[:, ::2, :]), np.linalg.norm(u[:, ::2, :].reshape(5, -1), axis=1),
+                               rtol=1e-14)
+    for k in (-1000, -600, 600, 1000):
+        scaled = np.ldexp(u.real, k) + 1j * np.ldexp(u.imag, k)
+        np.testing.assert_allclose(np.ldexp(line_norms(scaled), -k), ref, rtol=1e-14)
+    z = u.copy()
+    z[2] = 0
+    assert line_norms(z)[2] == 0

@@ -19,6 +19,30 @@ def pow2_exponent(a: np.ndarray, axis: Any = None) -> np.ndarray:
     return np.frexp(top)[1]
 
 
+#: a line norm inside [2^-460, 2^500] from the plain sum of squares is exact to
+#: rounding: no square overflowed (each ≤ norm² ≤ 2^1000), and the squares that
+#: underflowed lose at most n·2^-1074 against a norm² ≥ 2^-920
+_PLAIN_NORM = (2.0 ** -460, 2.0 ** 500)
+
+
+def line_norms(x: np.ndarray) -> np.ndarray:
+    """``√Σ|x|²`` of each line (over every axis but the first), over float64's
+    whole range: one pass of the plain sum of squares, and the scaled form
+    (:func:`rms`) only where a line's norm leaves :data:`_PLAIN_NORM`."""
+    x = np.asarray(x)
+    flat = x.reshape(x.shape[0], -1)   # a view where x is contiguous
+    parts = flat.view(np.float64) if flat.dtype == np.complex128 and flat.flags.c_contiguous else None
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        if parts is not None:
+            n = np.sqrt(np.einsum("ij,ij->i", parts, parts))   # no temporary of the data's size
+        else:
+            n = np.sqrt(np.sum(np.abs(flat) ** 2, axis=1))
+    bad = ~((n >= _PLAIN_NORM[0]) & (n <= _PLAIN_NORM[1]))
+    if bad.any():   # extreme lines (or all zero): in units of their own power of two
+        n[bad] = rms(flat[bad], axis=1) * np.sqrt(flat.shape[1])
+    return n
+
+
 def rms(x: Any, axis: Any = None) -> np.ndarray:
     """``√(mean |x|²)`` along ``axis``, without under- or overflow of the squares."""
     a = np.abs(np.asarray(x))

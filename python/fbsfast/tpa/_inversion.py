@@ -13,6 +13,7 @@ import numpy as np
 from .. import _core
 from ..data import dofs, weighting
 from ..data._arrays import readable
+from ..data._scaled import line_norms
 from ..data.frf import FRF
 from ..data.operating import RESPONSE_OF, Operating
 from ._regularisation import Regularisation, band_index, regularisation
@@ -40,16 +41,6 @@ def _per_line(value: Any, n_lines: int, name: str) -> np.ndarray:
     return a
 
 
-def _norm(x: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
-    """``√Σ|x|²`` over ``axes`` without over- or underflow (data at 1e±300,
-    subnormal): each line divided by its largest modulus first."""
-    m = np.abs(x)   # real first: numpy's complex division by a subnormal overflows
-    a = np.max(m, axis=axes, keepdims=True)
-    safe = np.where(a > 0, a, 1.0)
-    s = np.sqrt(np.sum((m / safe) ** 2, axis=axes, keepdims=True))
-    return (a * s).reshape(x.shape[0])
-
-
 def _noise_target(noise: Any, relative_noise: Any, u: np.ndarray, csd: bool, tau: float,
                   w: np.ndarray | None = None) -> np.ndarray:
     """The discrepancy target ``τ ‖e‖`` per line from the noise level: the
@@ -64,7 +55,7 @@ def _noise_target(noise: Any, relative_noise: Any, u: np.ndarray, csd: bool, tau
         if relative_noise is not None:
             r = float(relative_noise)   # a number >= 0: judged by Regularisation
             # ‖u‖ (a CSD: √tr S), in the data's units however large or small
-            norm = _norm(np.sqrt(np.maximum(np.einsum("kii->ki", u).real, 0.0)), (1,)) if csd else _norm(u, (1, 2))
+            norm = line_norms(np.sqrt(np.maximum(np.einsum("kii->ki", u).real, 0.0))) if csd else line_norms(u)
             target, given = tau * r * norm, "tau * relative_noise * ||u||"
         else:
             a = np.asarray(noise, dtype=float)
@@ -75,7 +66,7 @@ def _noise_target(noise: Any, relative_noise: Any, u: np.ndarray, csd: bool, tau
                                  f"({nl}, {m}), got shape {np.shape(noise)}")
             if w is not None:
                 a = a * np.sqrt(w)
-            target, given = tau * np.sqrt(cases) * _norm(a, (1,)), "tau * ||noise||"
+            target, given = tau * np.sqrt(cases) * line_norms(a), "tau * ||noise||"
     if not np.all(np.isfinite(target)):
         k = int(np.flatnonzero(~np.isfinite(target))[0])
         raise ValueError(f"the discrepancy target {given} is beyond the floating-point range on line {k}: "

@@ -226,10 +226,35 @@ def test_line_weights_of_a_measurement():
     s = _three_references()
     w = line_weights(s, ["11:+X", "12:+Y"], min_coherence=0.1)
     gm = coherence_multiple(s.G_yx, s.G_xx, s.G_yy)
-    ref = weighting.from_coherence(gm, s.frequencies, ["11:+X", "12:+Y"], n_averages=s.n_averages,
+    ref = weighting.from_coherence(gm, s.frequencies, ["11:+X", "12:+Y"], n_averages=s.degrees_of_freedom,
                                    min_coherence=0.1)
     np.testing.assert_array_equal(np.asarray(w), np.asarray(ref))
     assert w.labels == ref.labels
+    # the degrees of freedom: the effective averages of the overlapped segments, less the references
+    assert s.degrees_of_freedom == pytest.approx(s.effective_averages - 2)
+    assert s.effective_averages < s.n_averages
+
+
+def test_line_weights_are_the_inverse_relative_variance_with_overlap():
+    """``w = 2 n γ²/(1 − γ²)`` is the inverse relative variance of ``|Ĥ₁|`` (Monte Carlo over records)
+    also with 75 % overlap, where the segments are worth about half their number: with ``n_averages``
+    in place of the effective averages the weights were twice too large."""
+    rng = np.random.default_rng(11)
+    res, _ = _filters()
+    n_rec, n = 300, 64 * 40
+    x = rng.standard_normal((n_rec, n))
+    y = signal.lfilter(*res, x, axis=1) + 2.0 * rng.standard_normal((n_rec, n))
+    H, w = [], []
+    for r in range(n_rec):
+        s = spectra(np.stack([x[r], y[r]]), FS, [0], [1], nperseg=64, noverlap=48)
+        H.append(h1(s.G_yx, s.G_xx)[:, 0, 0])
+        w.append(line_weights(s, ["1:+X"]).values[:, 0])
+    H, w = np.array(H)[:, 2:-2], np.array(w)[:, 2:-2]
+    assert s.effective_averages < 0.6 * s.n_averages
+    measured = np.abs(H).var(axis=0) / np.abs(H).mean(axis=0) ** 2
+    ratio = w.mean(axis=0) * measured
+    # per line the Monte Carlo variance has a 8 % std (300 records): the mean over 29 lines is exact to 2 %
+    assert np.mean(ratio) == pytest.approx(1.0, abs=0.12), np.mean(ratio)
 
 
 def test_bad_input_is_named():

@@ -239,7 +239,7 @@ def _stack(values: Any, freq: Any, labels: Sequence[str], what: str) -> tuple[np
     return f, v, canon
 
 
-def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averages: int | None = None,
+def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averages: float | None = None,
                    min_coherence: float = 0.0, max_coherence: float = MAX_COHERENCE) -> LineWeights:
     """Weights from the coherence ``γ²`` of H1 estimates: ``w = γ²/(1 − γ²)``.
 
@@ -249,10 +249,13 @@ def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averag
         The (multiple) coherence of each channel on each line, in ``[0, 1]``.
     freq, labels
         The lines (Hz) and the channels.
-    n_averages : int, optional
-        The number of averages ``n_d`` of the estimates: the weights are then
-        ``2 n_d γ²/(1 − γ²)``, the inverse relative variance of ``|Ĥ₁|``
-        itself (comparable across measurements with different averaging).
+    n_averages : float, optional
+        The number of independent averages ``n_d`` of the estimates (a real
+        number > 0: overlapped segments are worth fewer, and H1 on ``q``
+        references has ``n_d − q + 1``; :func:`fbsfast.measure.line_weights`
+        passes that): the weights are then ``2 n_d γ²/(1 − γ²)``, the inverse
+        relative variance of ``|Ĥ₁|`` itself (comparable across measurements
+        with different averaging).
     min_coherence : float
         Lines where ``γ² < min_coherence`` get weight 0 (the channel is
         dropped there).
@@ -280,8 +283,9 @@ def from_coherence(coherence: Any, freq: Any, labels: Sequence[str], *, n_averag
         raise ValueError(f"coherence: {_where(f, canon, k, c)}: {float(g[k, c]):g} is outside [0, 1]")
     scale = 1.0
     if n_averages is not None:
-        if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) or n_averages < 1:
-            raise ValueError(f"n_averages must be a positive integer, got {n_averages!r}")
+        if isinstance(n_averages, bool) or not isinstance(n_averages, (int, float, np.integer, np.floating)) \
+                or not n_averages > 0:
+            raise ValueError(f"n_averages must be a positive number, got {n_averages!r}")
         scale = 2.0 * float(min(n_averages, _MAX_AVERAGES))
         if n_averages > _MAX_AVERAGES or not np.isfinite(scale * max_coherence / (1.0 - max_coherence)):
             raise ValueError("n_averages is too large: the weights 2 n_d γ²/(1 − γ²) overflow")

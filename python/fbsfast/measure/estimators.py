@@ -388,8 +388,10 @@ def coherence_partial_references(G_xx: Any) -> np.ndarray:
 def line_weights(spectra: Spectra, labels: Any, *, min_coherence: float = 0.0, **options: Any) -> LineWeights:
     """The channel weights of a measurement, one per response and line:
     :func:`fbsfast.weighting.from_coherence` of the multiple coherence of each
-    response on all references, with ``n_averages`` (``w = 2 n_d γ²/(1 − γ²)``,
-    the inverse relative variance of ``|Ĥ₁|``).
+    response on all references, with the degrees of freedom of the estimate
+    (``w = 2 n γ²/(1 − γ²)``, ``n = n_eff − n_ref + 1``: the effective averages
+    of the overlapped segments, :attr:`Spectra.degrees_of_freedom`), the
+    inverse relative variance of ``|Ĥ₁|`` (Bendat & Piersol, 4th ed., §9.3).
 
     Parameters
     ----------
@@ -406,5 +408,5 @@ def line_weights(spectra: Spectra, labels: Any, *, min_coherence: float = 0.0, *
         raise ValueError(f"labels must name the {len(spectra.responses)} responses (one label each), got "
                          f"{labels!r}")
     gm = coherence_multiple(spectra.G_yx, spectra.G_xx, spectra.G_yy, n_averages=spectra.n_averages)
-    return from_coherence(np.clip(gm, 0.0, 1.0), spectra.frequencies, labels, n_averages=spectra.n_averages,
+    return from_coherence(np.clip(gm, 0.0, 1.0), spectra.frequencies, labels, n_averages=spectra.degrees_of_freedom,
                           min_coherence=min_coherence, **options)

@@ -89,6 +89,27 @@ class Spectra:
         what the random error of every estimate from these spectra reads."""
         return effective_averages(self.options, self.n_averages)
 
+    @property
+    def degrees_of_freedom(self) -> float:
+        """``n = n_eff − n_ref + 1``: the independent averages left to the random
+        error of an H1 estimate on ``n_ref`` references (Bendat & Piersol, 4th ed.,
+        §9.3), what both :func:`fbsfast.measure.line_weights` and
+        :meth:`fbsfast.uncertainty.FRFUncertainty.from_spectra` read.
+
+        Raises
+        ------
+        ValueError
+            No degrees of freedom left (``n ≤ 0``).
+        """
+        n_ref = len(self.references)
+        n = self.effective_averages - n_ref + 1
+        if not n > 0:
+            raise ValueError(f"spectra: {self.n_averages} overlapped averages are worth "
+                             f"{self.effective_averages:.3g} independent ones, no more than n_ref − 1 = "
+                             f"{n_ref - 1} (no degrees of freedom n_eff − n_ref + 1 left): the random error "
+                             "of H1 is undetermined; use a longer record, less overlap or shorter segments")
+        return n
+
 
 def _channels(value: Any, name: str, n_channels: int, labels: tuple[str, ...] | None = None) -> np.ndarray:
     if labels is not None and (isinstance(value, str) or (

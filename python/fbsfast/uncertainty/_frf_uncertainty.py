@@ -175,12 +175,7 @@ def _mimo_h1_variance(spectra: Spectra, H1: np.ndarray, H: np.ndarray) -> np.nda
     (Bendat & Piersol, 4th ed., §9.3) with the effective number of averages ``n_d`` of overlapped
     segments (:func:`fbsfast.measure.effective_averages`), the partial coherence from the H1 estimate ``H1``."""
     g = coherence_partial(spectra.G_yx, spectra.G_xx, spectra.G_yy, H=H1)
-    n = spectra.effective_averages - H1.shape[2] + 1
-    if not n > 0:
-        raise ValueError(f"spectra: {spectra.n_averages} overlapped averages are worth "
-                         f"{spectra.effective_averages:.3g} independent ones, no more than n_ref − 1 = "
-                         f"{H1.shape[2] - 1} (no degrees of freedom n_eff − n_ref + 1 left): the random error "
-                         "of H1 is undetermined; use a longer record, less overlap or shorter segments")
+    n = spectra.degrees_of_freedom
     return _h1_variance(H, np.minimum(g, 1.0, out=g), n)
 
 

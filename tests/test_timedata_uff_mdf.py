@@ -153,6 +153,8 @@ def test_mdf_is_read_with_labels_units_and_sampling(tmp_path):
 
 # asammdf's own __del__ fails on the half-opened damaged file (its bug, after fbsfast's error)
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+# asammdf's half-built MDF4 used to warn from __del__ on a damaged file: the check before it makes that an error
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
 def test_mdf_refuses_what_it_cannot_read_as_one_sampling(tmp_path):
     rng = np.random.default_rng(5)
     t = np.arange(1000) / 1000.0
@@ -181,5 +183,10 @@ def test_mdf_refuses_what_it_cannot_read_as_one_sampling(tmp_path):
     bad.write_bytes(b"MDF     4.10    " + b"\0" * 100)
     with pytest.raises(ValueError, match="not a readable MDF file"):
         io.read_mdf(bad, ["1:+X"])
+    for content, what in [(b"MDF     4.10    " + b"\0" * 100, "no header block at byte 64"),
+                          (b"PK\3\4" + b"\0" * 100, "file identifier"), (b"MDF", "3 bytes")]:
+        bad.write_bytes(content)
+        with pytest.raises(ValueError, match=f"bad.mf4: not a readable MDF file .*{what}"):
+            io.read_mdf(bad, ["1:+X"])
     with pytest.raises(FileNotFoundError):
         io.read_mdf(tmp_path / "none.mf4", ["1:+X"])

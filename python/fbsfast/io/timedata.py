@@ -1035,6 +1035,23 @@ def read_tdms(path: Any, channels: Sequence[str] | Mapping[str, str], *, group: 
 
 # ---------------------------------------------------------------------------
 # MDF (ASAM MDF 3/4; optional: asammdf)
+
+def _mdf_header_problem(path: Path) -> str | None:
+    """What is wrong with the identification and header blocks of an MDF file
+    (ASAM MDF 4.1 §5.4-5.5, MDF 3.3: the 64-byte ID block ``"MDF     "`` or
+    ``"UnFinMF "``, then the HD block at byte 64), or None."""
+    with open(path, "rb") as fh:
+        head = fh.read(68)
+    if len(head) < 68:
+        return f"{len(head)} bytes: shorter than the identification and header blocks"
+    if head[:8] not in (b"MDF     ", b"UnFinMF "):
+        return f"the file identifier is {head[:8]!r}, not 'MDF     '"
+    version = head[8:16].decode("latin-1").strip()
+    expected = b"##HD" if version.startswith("4") else b"HD"
+    if not head[64:].startswith(expected):
+        return f"version {version!r}: no header block at byte 64 ({head[64:68]!r}, expected {expected!r})"
+    return None
+
 # ---------------------------------------------------------------------------
 
 #: how far a timestamp may be off the even grid through the first and last, in sampling intervals
@@ -1069,6 +1086,10 @@ def read_mdf(path: Any, channels: Sequence[str] | Mapping[str, str], *,
     where = str(path)
     if not path.exists():
         raise FileNotFoundError(f"{where}: no such file")
+    problem = _mdf_header_problem(path)
+    if problem:
+        # checked before asammdf: its MDF4 fails half-built on these and then warns from __del__
+        raise ValueError(f"{where}: not a readable MDF file ({problem})")
     try:
         mdf = MDF(path)
     except Exception as exc:  # asammdf raises MdfException, struct.error, ValueError… on a damaged file

@@ -27,31 +27,34 @@ from typing import Any
 
 import numpy as np
 
-from .options import WelchOptions
+from .options import ExponentialWindow, WelchOptions, get_window
 
 __all__ = ["effective_averages", "window_values"]
 
 
-def window_values(options: WelchOptions) -> np.ndarray:
+def window_values(options: WelchOptions, fs: float | None = None) -> np.ndarray:
     """The ``nperseg`` window samples the core uses: scipy's periodic window of
-    that name (``get_window(name, nperseg, fftbins=True)``) or the given values."""
-    if not isinstance(options.window, str):
+    that name (``get_window(name, nperseg, fftbins=True)``), the given values,
+    or a force or exponential window (:func:`fbsfast.measure.get_window`; an
+    exponential window with ``tau`` in seconds needs ``fs``, Hz)."""
+    if isinstance(options.window, np.ndarray):
         return np.asarray(options.window, dtype=np.float64)
-    from scipy.signal import get_window
+    if isinstance(options.window, ExponentialWindow) and options.window.tau is not None and fs is None:
+        raise ValueError("window: an exponential window with tau in seconds needs the sampling rate fs")
+    return get_window(options.window, options.nperseg, 1.0 if fs is None else fs)
 
-    return get_window(options.window, options.nperseg, fftbins=True)
 
-
-def effective_averages(options: WelchOptions, n_averages: Any) -> float:
+def effective_averages(options: WelchOptions, n_averages: Any, fs: float | None = None) -> float:
     """``n_eff`` of ``n_averages`` segments cut and windowed by ``options``
-    (the module docstring's rule); ``n_averages`` without overlap."""
+    (the module docstring's rule); ``n_averages`` without overlap. ``fs`` (Hz)
+    only for an exponential window with ``tau`` in seconds."""
     if isinstance(n_averages, bool) or not isinstance(n_averages, (int, np.integer)) or n_averages < 1:
         raise ValueError(f"n_averages must be an integer >= 1, got {n_averages!r}")
     if not isinstance(options, WelchOptions):
         raise ValueError(f"options must be a fbsfast.measure.WelchOptions, got {type(options).__name__}")
     K = int(n_averages)
     step = options.nperseg - options.resolved_noverlap
-    w = window_values(options)
+    w = window_values(options, fs)
     energy = float(np.dot(w, w))
     if energy == 0.0:
         raise ValueError("the window is zero everywhere: no average holds any signal")

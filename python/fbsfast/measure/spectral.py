@@ -33,12 +33,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import signal
 
 from .. import _core
 from ..data import dofs
 from ..data._arrays import scalar
 from ..data.timedata import TimeData
-from .averages import effective_averages
+from .averages import effective_averages, window_values
 from .options import WelchOptions
 
 __all__ = ["Spectra", "spectra", "CHUNK_BYTES"]
@@ -87,7 +88,14 @@ class Spectra:
     def effective_averages(self) -> float:
         """``n_averages`` corrected for the overlap of the segments (Welch 1967):
         what the random error of every estimate from these spectra reads."""
-        return effective_averages(self.options, self.n_averages)
+        return effective_averages(self.options, self.n_averages, self.fs)
+
+    @property
+    def fs(self) -> float | None:
+        """The sampling rate (Hz) the spectra were estimated at (from the line
+        spacing; None for a one-sample segment, which has no spacing)."""
+        f = self.frequencies
+        return float(f[1] * self.options.nperseg) if f.size > 1 else None
 
     @property
     def degrees_of_freedom(self) -> float:
@@ -248,6 +256,16 @@ def spectra(
     def named(names: tuple[str, ...] | None, idx: np.ndarray) -> tuple[str, ...] | None:
         return None if names is None else tuple(names[i] for i in idx)
 
+    # the first segment, detrended and windowed as the core does, tells a channel whose spectra underflowed to 0
+    # from one that is 0 (by Parseval its spectrum is 0 only if it is)
+    head = np.asarray(arr[:, :options.nperseg] if stream is None else stream.read(0, options.nperseg), dtype=float)
+    if options.detrend is not None:
+        head = signal.detrend(head, axis=1, type=options.detrend)
+    head = head * window_values(options, fs)
+    _check_range(np.diagonal(gxx, axis1=1, axis2=2).real, head[refs], named(labels, refs) or refs.tolist(),
+                 "reference")
+    _check_range(gyy, head[resp], named(labels, resp) or resp.tolist(), "response")
+
     return Spectra(
         frequencies=np.fft.rfftfreq(options.nperseg, 1.0 / fs),
         G_xx=gxx, G_yx=gyx, G_yy=gyy, G_yy_full=full, n_averages=int(k),
@@ -255,6 +273,34 @@ def spectra(
         reference_labels=named(labels, refs), response_labels=named(labels, resp),
         reference_units=named(units, refs), response_units=named(units, resp),
     )
+
+
+#: below this an auto-spectrum has lost bits to gradual underflow (2⁻¹⁰⁰⁰ ≈ 9e-302: |X|² near the subnormals)
+_UNDERFLOW = 2.0**-1000
+
+
+def _check_range(autos: np.ndarray, head: np.ndarray, channels: Any, kind: str) -> None:
+    """Refuse auto-spectra ``(n_lines, n)`` that over- or underflowed float64
+    (samples beyond about 1e150 or below 1e-150 in the units given), naming
+    the first such channel: a silent ``inf``, or a result rounded to the
+    subnormals or to 0, is no estimate. ``head`` ``(n, nperseg)``: the first
+    segment's samples; a channel that is zero there and in its spectra is
+    left to the estimators, which name it."""
+    if autos.size == 0:
+        return
+    peak = autos.max(axis=0)
+    peak = np.where((peak == 0) & (np.abs(head).max(axis=1) > 0), _UNDERFLOW / 2, peak)
+    bad = ~np.isfinite(peak)
+    if bad.any():
+        c = int(np.argmax(bad))
+        raise ValueError(f"the auto-spectrum of {kind} channel {channels[c]!r} overflows float64: its samples "
+                         "are too large to square (beyond about 1e150); give the data in other units")
+    low = (peak > 0) & (peak < _UNDERFLOW)
+    if low.any():
+        c = int(np.argmax(low))
+        raise ValueError(f"the auto-spectrum of {kind} channel {channels[c]!r} underflows float64 (its largest "
+                         f"line is {float(autos[:, c].max()):.3g}): its samples are too small to square without "
+                         "losing digits (below about 1e-150); give the data in other units")
 
 
 def _samples(x: Any) -> np.ndarray:

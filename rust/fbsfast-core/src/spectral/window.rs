@@ -225,8 +225,16 @@ impl Window {
                         None,
                     ));
                 }
+                if w.iter().all(|v| *v == 0.0) {
+                    return Err(FbsError::invalid(
+                        "window",
+                        "is zero at every sample: the spectra would be 0/0".to_string(),
+                    ));
+                }
                 Ok(w.clone())
             }
+            // scipy's length guard: a window of one sample is [1] (the formula gives 0)
+            _ if n == 1 => Ok(vec![1.0]),
             _ => {
                 let a = self.cosine_terms();
                 // scipy: fac = linspace(-pi, pi, n + 1), the last point dropped
@@ -258,6 +266,18 @@ mod tests {
             assert!((wi - t).abs() < 1e-15, "{i}: {wi} {t}");
         }
         assert!(w[0].abs() < 1e-15 && (w[4] - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn one_sample_windows_are_one_and_zero_windows_refused() {
+        for name in ["hann", "hamming", "blackmanharris", "flattop", "boxcar"] {
+            assert_eq!(
+                Window::from_name(name).unwrap().values(1).unwrap(),
+                vec![1.0]
+            );
+        }
+        let e = Window::Custom(vec![0.0; 4]).values(4).unwrap_err();
+        assert!(e.to_string().contains("zero at every sample"), "{e}");
     }
 
     #[test]

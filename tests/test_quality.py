@@ -11,6 +11,8 @@ planted); every figure drawn headless."""
 
 from __future__ import annotations
 
+import re
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -102,6 +104,15 @@ def test_passivity_bad_input(model):
         quality.passivity(FRF(np.r_[0.0, FREQ[1:]], H, LABELS, LABELS, "accelerance"))
     with pytest.raises(ValueError, match="must be an fbsfast.FRF"):
         quality.passivity(H)
+    with pytest.raises(ValueError, match="dofs is empty"):            # was an IndexError
+        quality.passivity(frf(H), [])
+    bad = H.copy()
+    bad[7, 2, 3] = np.nan                                              # was "Eigenvalues did not converge"
+    with pytest.raises(ValueError, match=re.escape(f"frf is not finite at line 7 ({FREQ[7]:g} Hz), "
+                                                   f"output {LABELS[2]}, input {LABELS[3]}: (nan+0j)")):
+        quality.passivity(frf(bad))
+    # an entry outside the DoFs checked is not read
+    assert quality.passivity(frf(bad), [LABELS[0], LABELS[1]]).passive.all()
 
 
 # ------------------------------------------------------------------ reciprocity
@@ -150,6 +161,11 @@ def test_reciprocity_bad_input(model):
         quality.reciprocity_check(frf(H), bands=[100.0, 200.0])
     with pytest.raises(ValueError, match="no reciprocal pair"):
         quality.reciprocity_check(FRF(FREQ, H[:, :1, :1], LABELS[:1], LABELS[:1]))
+    bad = H.copy()
+    bad[4, 1, 0] = np.inf                       # was a silent "level mismatch" verdict on that pair
+    with pytest.raises(ValueError, match=re.escape(f"frf is not finite at line 4 ({FREQ[4]:g} Hz), output "
+                                                   f"{LABELS[1]}, input {LABELS[0]}: (inf+0j)")):
+        quality.reciprocity_check(frf(bad))
 
 
 # ------------------------------------------------------------------ coherence screening

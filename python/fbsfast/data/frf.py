@@ -242,6 +242,22 @@ class FRF:
             raise ValueError(f"{what}: the FRF from input {i} to output {o} was not measured (missing in a "
                              f"partial FRF; {n} needed entr{'y is' if n == 1 else 'ies are'} missing)")
 
+    def require_finite(self, outputs: Iterable[str] | None = None, inputs: Iterable[str] | None = None,
+                       what: str = "frf") -> None:
+        """Raise a ``ValueError`` naming the first line (and its frequency)
+        and entry among ``outputs`` × ``inputs`` (default: all measured
+        entries) that is NaN or infinite."""
+        oi = np.arange(len(self.outputs)) if outputs is None else self.output_index(outputs)
+        ii = np.arange(len(self.inputs)) if inputs is None else self.input_index(inputs)
+        sub = self.data[:, oi[:, None], ii[None, :]]
+        bad = ~np.isfinite(sub)
+        if self.present is not None:
+            bad &= self.present[np.ix_(oi, ii)][None]
+        if bad.any():
+            k, a, b = (int(v) for v in np.argwhere(bad)[0])
+            raise ValueError(f"{what} is not finite at line {k} ({self.freq[k]:g} Hz), output "
+                             f"{self.outputs[oi[a]]}, input {self.inputs[ii[b]]}: {sub[k, a, b]}")
+
     def band(self, fmin: float | None = None, fmax: float | None = None) -> FRF:
         """The lines with ``fmin <= freq <= fmax`` (a view)."""
         lo = 0 if fmin is None else int(np.searchsorted(self.freq, fmin, side="left"))

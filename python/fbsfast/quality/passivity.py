@@ -109,7 +109,8 @@ def passivity(frf: FRF, dofs: Sequence[str] | None = None, *, rtol: float = PASS
     ------
     ValueError
         Not an FRF, a ``"ratio"`` quantity, no collocated DoF, a DoF that is
-        not both an output and an input, an accelerance with a 0 Hz line.
+        not both an output and an input, an accelerance with a 0 Hz line, a
+        NaN or infinite entry (named with its line).
     """
     if not isinstance(frf, FRF):
         raise ValueError(f"frf must be an fbsfast.FRF, got {type(frf).__name__}")
@@ -125,9 +126,12 @@ def passivity(frf: FRF, dofs: Sequence[str] | None = None, *, rtol: float = PASS
                              f"inputs {list(frf.inputs)[:4]}): passivity needs driving points")
     else:
         d = [str(x) for x in dofs]
+        if not d:
+            raise ValueError("dofs is empty: name at least one DoF that is both an output and an input")
         for x in d:
             if x not in outs or x not in set(frf.inputs):
                 raise ValueError(f"DoF {x!r} is not both an output and an input of frf: no driving point")
+    frf.require_finite(d, d)
     if frf.quantity == "accelerance" and frf.freq[0] == 0:
         raise ValueError("an accelerance has no mobility at 0 Hz (division by iω): drop the 0 Hz line")
     Y = frf.sel(d, d).to("mobility").data

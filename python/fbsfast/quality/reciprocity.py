@@ -145,6 +145,8 @@ def reciprocity_check(frf: FRF, pairs: Sequence[tuple[str, str]] | None = None, 
     if not (0 <= min_frac <= 1) or not (np.isfinite(max_level_db) and max_level_db >= 0):
         raise ValueError(f"min_frac must be in [0, 1] and max_level_db >= 0, got {min_frac!r}, {max_level_db!r}")
     p = _pairs(frf, pairs)
+    used = sorted({x for pair in p for x in pair})
+    frf.require_finite(used, used)
     oi = {x: i for i, x in enumerate(frf.outputs)}
     ii = {x: i for i, x in enumerate(frf.inputs)}
     a = frf.data[:, [oi[x] for x, _ in p], [ii[y] for _, y in p]]     # H_ab  (n_lines, n_pairs)

@@ -71,6 +71,38 @@ def test_transmissibility_equals_the_truncated_numpy_formula(mixed, rule):
     assert "components" in repr(r)
 
 
+@pytest.mark.parametrize("scale", [1e-140, 2.0**-400, 1e140])
+def test_transmissibility_is_scale_free(mixed, scale):
+    """References and targets scaled apart (other units on each side): T scales by their ratio, the
+    components kept do not change, in the spectra and the CSD form."""
+    op, refs, tgts = mixed
+    base = tpa.otpa(op, refs, tgts, rtol=1e-2)
+    r, rc = (tpa.otpa(o, refs, tgts, rtol=1e-2) for o in (_scaled(op, refs, tgts, scale),
+                                                          _scaled(op, refs, tgts, scale).to_csd()))
+    for x, tol in ((r, 1e-12), (rc, 1e-8)):
+        assert rel_err(x.T, base.T * 2.0 ** -3) < tol
+        assert np.array_equal(x.n_components, base.n_components)
+        assert rel_err(x.singular_values, base.singular_values * scale) < tol
+
+
+def _scaled(op, refs, tgts, scale):
+    d = op.data.copy()
+    d[:, op.channel_index(refs)] *= scale
+    d[:, op.channel_index(tgts)] *= 2.0 ** -3 * scale
+    return Operating.spectra(op.freq, d, op.channels, quantity="mixed")
+
+
+@pytest.mark.parametrize("scale, way", [(1e-300, "underflows"), (2.0**-1070, "underflows"), (1e300, "overflows")])
+def test_powers_beyond_float64_are_refused_naming_the_channel(mixed, scale, way):
+    """Before: NaN transmissibilities at 2^-1070, target powers of 0 or inf (and dB of them) at 1e∓300."""
+    op, refs, tgts = mixed
+    s = _scaled(op, refs, tgts, scale)
+    with pytest.raises(ValueError, match=f"the power of channel 'mic1:S' {way} float64 at line 0"):
+        tpa.otpa(s, refs, tgts)
+    with pytest.raises(ValueError, match=f"the power of channel 'r0:\\+Z' {way} float64 at line 0"):
+        s.to_csd()
+
+
 def test_contributions_sum_to_the_synthesis(mixed):
     op, refs, tgts = mixed
     for data in (op, op.to_csd()):

@@ -12,6 +12,10 @@ from typing import Any
 import numpy as np
 
 
+#: a power (a square) below this has lost bits to gradual underflow (2⁻¹⁰⁰⁰ ≈ 9e-302, near the subnormals)
+POWER_UNDERFLOW = 2.0**-1000
+
+
 def pow2_exponent(a: np.ndarray, axis: Any = None) -> np.ndarray:
     """The exponent ``e`` (``keepdims`` along ``axis``) with ``|a| / 2^e < 1``
     at the largest modulus, ``0`` where ``a`` is all zero."""
@@ -59,7 +63,7 @@ def mean_ratio(num: np.ndarray, den: np.ndarray, axis: int) -> np.ndarray:
     derivative ``Re(Ȳ ∂Y) / |Y|²`` where ``Y`` and ``∂Y`` are at any scale."""
     en = pow2_exponent(num, axis)
     ed = pow2_exponent(den, axis)
-    n, d = _pow2(num, -en), _pow2(den, -ed)
+    n, d = times_pow2(num, -en), times_pow2(den, -ed)
     top = np.mean(np.real(np.conj(d) * n), axis=axis, keepdims=True)
     bottom = np.mean(np.abs(d) ** 2, axis=axis, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -67,7 +71,7 @@ def mean_ratio(num: np.ndarray, den: np.ndarray, axis: int) -> np.ndarray:
     return np.squeeze(out, axis=axis)
 
 
-def _pow2(x: np.ndarray, e: np.ndarray) -> np.ndarray:
+def times_pow2(x: np.ndarray, e: np.ndarray) -> np.ndarray:
     """``x · 2^e``, exact (float or complex)."""
     if np.iscomplexobj(x):
         return np.ldexp(x.real, e) + 1j * np.ldexp(x.imag, e)

@@ -38,6 +38,7 @@ from scipy import signal
 from .. import _core
 from ..data import dofs
 from ..data._arrays import scalar
+from ..data._scaled import POWER_UNDERFLOW
 from ..data.timedata import TimeData
 from .averages import effective_averages, window_values
 from .options import WelchOptions
@@ -275,10 +276,6 @@ def spectra(
     )
 
 
-#: below this an auto-spectrum has lost bits to gradual underflow (2⁻¹⁰⁰⁰ ≈ 9e-302: |X|² near the subnormals)
-_UNDERFLOW = 2.0**-1000
-
-
 def _check_range(autos: np.ndarray, head: np.ndarray, channels: Any, kind: str) -> None:
     """Refuse auto-spectra ``(n_lines, n)`` that over- or underflowed float64
     (samples beyond about 1e150 or below 1e-150 in the units given), naming
@@ -289,13 +286,13 @@ def _check_range(autos: np.ndarray, head: np.ndarray, channels: Any, kind: str) 
     if autos.size == 0:
         return
     peak = autos.max(axis=0)
-    peak = np.where((peak == 0) & (np.abs(head).max(axis=1) > 0), _UNDERFLOW / 2, peak)
+    peak = np.where((peak == 0) & (np.abs(head).max(axis=1) > 0), POWER_UNDERFLOW / 2, peak)
     bad = ~np.isfinite(peak)
     if bad.any():
         c = int(np.argmax(bad))
         raise ValueError(f"the auto-spectrum of {kind} channel {channels[c]!r} overflows float64: its samples "
                          "are too large to square (beyond about 1e150); give the data in other units")
-    low = (peak > 0) & (peak < _UNDERFLOW)
+    low = (peak > 0) & (peak < POWER_UNDERFLOW)
     if low.any():
         c = int(np.argmax(low))
         raise ValueError(f"the auto-spectrum of {kind} channel {channels[c]!r} underflows float64 (its largest "

@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from .. import linalg
+from ..data._scaled import pow2_exponent, times_pow2
 from ..data.frf import check_same_lines
 from ..data.operating import Operating
 from ..measure import Spectra
@@ -204,7 +205,8 @@ def _rule(rtol: Any, n_components: Any, n_ref: int) -> tuple[float | None, int |
 
 def _check_psd(s: np.ndarray, freq: np.ndarray, channels: Sequence[str], what: str) -> None:
     """Refuse a CSD with an eigenvalue below ``−PSD_RTOL`` of its largest on a line."""
-    lam = np.linalg.eigvalsh(s)          # batched over the lines (LAPACK per line, no Python loop)
+    # each line in units of its own power of two: the test is scale-free, LAPACK's is not at 1e±300
+    lam = np.linalg.eigvalsh(times_pow2(s, -pow2_exponent(s, (1, 2))))
     top = np.maximum(np.abs(lam).max(axis=1), np.finfo(float).tiny)
     bad = lam[:, 0] < -PSD_RTOL * top
     if bad.any():
@@ -316,13 +318,18 @@ def otpa(data: Operating | Spectra, references: Sequence[str] | None = None, tar
             raise ValueError(f"{nc} operating cases for {nr} references: T is undetermined (each target's row has "
                              f"{nr} unknowns and only {nc} equations per line); record at least {nr} cases "
                              f"(blocks), or use fewer references")
-        U, S, Vh = linalg.svd(Ur, threads=threads)         # U_r = U Σ Vᴴ per line
-        sigma = S / np.sqrt(nc)                            # principal-component amplitudes √λ of G_rr
+        # each line in units of a power of two of its own references and targets (exact): T and the
+        # truncation are scale-free, and neither the SVD nor the products under- or overflow at 1e±300
+        er, et = pow2_exponent(Ur, (1, 2)), pow2_exponent(Ut, (1, 2))
+        Urs, Uts = times_pow2(Ur, -er), times_pow2(Ut, -et)
+        U, S, Vh = linalg.svd(Urs, threads=threads)        # U_r = U Σ Vᴴ per line
+        sigma = np.ldexp(S / np.sqrt(nc), er[:, :, 0])     # principal-component amplitudes √λ of G_rr
         k = _kept(sigma, rule_rtol, fixed)
         inv = np.where(np.arange(S.shape[1])[None, :] < k[:, None], 1.0 / np.where(S > 0, S, 1.0), 0.0)
         # T = U_t V_k Σ_k⁻¹ U_kᴴ  (= G_tr G_rr⁺ with the same truncation)
-        T = (Ut @ Vh.conj().transpose(0, 2, 1)) * inv[:, None, :] @ U.conj().transpose(0, 2, 1)
-        t_auto = np.mean(np.abs(Ut) ** 2, axis=2)
+        T = times_pow2((Uts @ Vh.conj().transpose(0, 2, 1)) * inv[:, None, :] @ U.conj().transpose(0, 2, 1),
+                       et - er)
+        t_auto = tdat.sel(tgts).auto()                   # refused where a target's power leaves float64
         ref_data, tgt_data = Ur, Ut
     else:
         if isinstance(data, Operating):
@@ -333,11 +340,14 @@ def otpa(data: Operating | Spectra, references: Sequence[str] | None = None, tar
             t_auto = np.einsum("kii->ki", data.data[:, ti][:, :, ti]).real
         else:
             _check_psd(Grr, freq, refs, "the Welch record's reference CSD G_xx")
-        U, S, Vh = linalg.svd(Grr, threads=threads)        # G_rr = U Λ Uᴴ (PSD: SVD = EVD)
-        sigma = np.sqrt(S)
+        # as above, G_rr in units of an even power of two (so that √λ scales back exactly)
+        eg, eh = pow2_exponent(Grr, (1, 2)), pow2_exponent(Gtr, (1, 2))
+        eg += eg % 2
+        U, S, Vh = linalg.svd(times_pow2(Grr, -eg), threads=threads)   # G_rr = U Λ Uᴴ (PSD: SVD = EVD)
+        sigma = np.ldexp(np.sqrt(S), eg[:, :, 0] // 2)
         k = _kept(sigma, rule_rtol, fixed)
         inv = np.where(np.arange(S.shape[1])[None, :] < k[:, None], 1.0 / np.where(S > 0, S, 1.0), 0.0)
-        T = (Gtr @ U) * inv[:, None, :] @ U.conj().transpose(0, 2, 1)
+        T = times_pow2((times_pow2(Gtr, -eh) @ U) * inv[:, None, :] @ U.conj().transpose(0, 2, 1), eh - eg)
         ref_data, tgt_data = Grr, Gtr
     return OTPA(np.asarray(freq, float), tuple(refs), tuple(tgts), np.ascontiguousarray(T), k, sigma, rule_rtol,
                 fixed, kind, ref_data, tgt_data, np.asarray(t_auto, float))

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-
 #: a power (a square) below this has lost bits to gradual underflow (2⁻¹⁰⁰⁰ ≈ 9e-302, near the subnormals)
 POWER_UNDERFLOW = 2.0**-1000
 

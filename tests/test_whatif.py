@@ -304,6 +304,22 @@ def test_summary_sentence(measured):
 
 
 # ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("scale", [1e-200, 1e200])
+def test_levels_hold_at_any_scale_of_the_loads(ds, run, scale):
+    """Loads of 1e-200 N were 'no power (every path muted?)', 1e200 N an overflow: the levels move by
+    20 log10(scale), the deltas not at all."""
+    asm = ds.assembly()
+    edits = [Scale("SARL", 0.5), Mute("FRLI2")]
+    r0 = whatif(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads), edits, bands=BANDS)
+    r = whatif(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads * scale), edits, bands=BANDS)
+    np.testing.assert_allclose(r.baseline_level, r0.baseline_level + 20 * np.log10(scale), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.delta, r0.delta, rtol=0, atol=1e-9)
+    # a path scaled far beyond float64's squares still has a level
+    big = whatif(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads), Scale("SARL", 1e300), bands=BANDS)
+    assert np.all(np.isfinite(big.delta)) and np.all(big.delta > 5000)
+    assert ScaleStiffness("GUIL", -1).describe() == "scaling the stiffness of GUIL by -1"
+
+
 def test_bad_input_is_a_clear_error(ds, run):
     asm = ds.assembly()
     base = CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads)

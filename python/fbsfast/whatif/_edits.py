@@ -132,8 +132,11 @@ class ScaleStiffness(Edit):
 
     def describe(self) -> str:
         s = _factor(self.factor, "factor")
-        word = "softening" if abs(s) < 1 else "stiffening"
-        return f"{word} {self.path} to {abs(s):g} × its stiffness"
+        if s.imag != 0 or s.real < 0:       # a complex or negative factor is no softening or stiffening
+            return f"scaling the stiffness of {self.path} by {s.real:g}" if s.imag == 0 else \
+                f"scaling the stiffness of {self.path} by {s:g}"
+        word = "softening" if s.real < 1 else "stiffening"
+        return f"{word} {self.path} to {s.real:g} × its stiffness"
 
 
 def checked_edits(edits: Any) -> list[Edit]:

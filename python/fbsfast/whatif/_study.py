@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from ..auralisation import P_REF, ImpulseOptions, SynthesisOptions, ThirdOctaves
-from ..data.bands import band_rms, band_weights
+from ..data._scaled import pow2_exponent, times_pow2
+from ..data.bands import band_weights
 from ..uncertainty import CHUNK_BYTES, linear_variance
 from ._baselines import Baseline, CoupledBaseline, State, TPABaseline
 from ._edits import Edit, Mute, checked_edits
@@ -75,18 +76,23 @@ class _Levels:
         return np.tensordot(self.omega, P, axes=(1, 0))
 
     def level(self, spectrum: np.ndarray, what: str = "the target") -> np.ndarray:
-        """``L_b`` ``(n_bands,)`` in dB re ``reference``, by :func:`fbsfast.data.bands.band_rms` of the PSD;
-        a band without power (every path muted) has no level: a ValueError naming it."""
-        psd = np.mean(np.abs(spectrum) ** 2, axis=-1) / self.df
-        rms = np.array([band_rms(self.freq, psd, tuple(b)) for b in self.bands])
-        if np.any(rms <= 0):
-            b = int(np.flatnonzero(rms <= 0)[0])
-            raise ValueError(f"{what} has no power in band {b} ({self.bands[b][0]:g}–{self.bands[b][1]:g} Hz): "
-                             "its level is −∞ dB (every path muted?)")
-        if not np.all(np.isfinite(rms)):
-            b = int(np.flatnonzero(~np.isfinite(rms))[0])
-            raise ValueError(f"{what}'s band power overflows float64 in band {b}: give the spectra in other units")
-        return 20.0 * np.log10(rms / self.reference)
+        """``L_b = 10 log10(S_b / p_ref²)`` ``(n_bands,)`` in dB re ``reference``
+        (``S_b = band_rms²`` of the PSD, :func:`fbsfast.data.bands.band_rms`),
+        each band's lines in units of a power of two of their largest
+        amplitude: a level at any scale of the spectra (a path scaled by
+        1e300, loads of 1e-200 N), no square under- or overflows. A band
+        without power (every path muted) has no level: a ValueError naming it."""
+        out = np.empty(len(self.bands))
+        for b, sl in enumerate(self.slices):
+            x = spectrum[sl]
+            e = int(pow2_exponent(x).max())
+            P = np.mean(np.abs(times_pow2(x, -e)) ** 2, axis=-1)
+            Sb = float(np.tensordot(self.omega[b, sl], P, axes=(0, 0)))
+            if not Sb > 0:
+                raise ValueError(f"{what} has no power in band {b} ({self.bands[b][0]:g}–{self.bands[b][1]:g} "
+                                 "Hz): its level is −∞ dB (every path muted?)")
+            out[b] = 10.0 * np.log10(Sb) + 20.0 * np.log10(2.0) * e - 20.0 * np.log10(self.reference)
+        return out
 
     def variance(self, states: Sequence[State], coefs: Sequence[float]) -> np.ndarray | None:
         """``var(Σ_s a_s L_b(s))`` per band to first order, ``a`` = ``coefs``

@@ -314,6 +314,10 @@ def test_levels_hold_at_any_scale_of_the_loads(ds, run, scale):
     r = whatif(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads * scale), edits, bands=BANDS)
     np.testing.assert_allclose(r.baseline_level, r0.baseline_level + 20 * np.log10(scale), rtol=0, atol=1e-9)
     np.testing.assert_allclose(r.delta, r0.delta, rtol=0, atol=1e-9)
+    k0 = rank_paths(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads), bands=BANDS)
+    k = rank_paths(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads * scale), bands=BANDS)
+    np.testing.assert_allclose(k.level, k0.level + 20 * np.log10(scale), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(k.share, k0.share, rtol=1e-12, atol=0)
     # a path scaled far beyond float64's squares still has a level
     big = whatif(CoupledBaseline(asm, MIC, run.patch_inputs, run.patch_loads), Scale("SARL", 1e300), bands=BANDS)
     assert np.all(np.isfinite(big.delta)) and np.all(big.delta > 5000)

@@ -75,24 +75,39 @@ class _Levels:
         P = np.mean(np.abs(spectrum) ** 2, axis=-1)
         return np.tensordot(self.omega, P, axes=(1, 0))
 
-    def level(self, spectrum: np.ndarray, what: str = "the target") -> np.ndarray:
-        """``L_b = 10 log10(S_b / p_ref²)`` ``(n_bands,)`` in dB re ``reference``
-        (``S_b = band_rms²`` of the PSD, :func:`fbsfast.data.bands.band_rms`),
-        each band's lines in units of a power of two of their largest
-        amplitude: a level at any scale of the spectra (a path scaled by
-        1e300, loads of 1e-200 N), no square under- or overflows. A band
-        without power (every path muted) has no level: a ValueError naming it."""
-        out = np.empty(len(self.bands))
+    def scaled_power(self, spectrum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``S_b`` of spectra ``(n_lines, …, n_cases)`` as ``(S_b 2^(-2 e_b), e_b)``
+        (``(n_bands, …)``, ``(n_bands,)``): each band's lines in units of a power
+        of two of their largest amplitude, so no square under- or overflows at
+        any scale of the spectra (a path scaled by 1e300, loads of 1e-200 N)."""
+        out = np.empty((len(self.bands),) + spectrum.shape[1:-1])
+        exps = np.empty(len(self.bands), dtype=int)
         for b, sl in enumerate(self.slices):
             x = spectrum[sl]
             e = int(pow2_exponent(x).max())
             P = np.mean(np.abs(times_pow2(x, -e)) ** 2, axis=-1)
-            Sb = float(np.tensordot(self.omega[b, sl], P, axes=(0, 0)))
-            if not Sb > 0:
-                raise ValueError(f"{what} has no power in band {b} ({self.bands[b][0]:g}–{self.bands[b][1]:g} "
-                                 "Hz): its level is −∞ dB (every path muted?)")
-            out[b] = 10.0 * np.log10(Sb) + 20.0 * np.log10(2.0) * e - 20.0 * np.log10(self.reference)
-        return out
+            out[b] = np.tensordot(self.omega[b, sl], P, axes=(0, 0))
+            exps[b] = e
+        return out, exps
+
+    def decibels(self, scaled: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """``10 log10(S_b / p_ref²)`` of :meth:`scaled_power`'s pair (``-inf`` where ``S_b = 0``)."""
+        shape = (-1,) + (1,) * (scaled.ndim - 1)
+        with np.errstate(divide="ignore"):
+            return (10.0 * np.log10(scaled) + (20.0 * np.log10(2.0) * e).reshape(shape)
+                    - 20.0 * np.log10(self.reference))
+
+    def level(self, spectrum: np.ndarray, what: str = "the target") -> np.ndarray:
+        """``L_b = 10 log10(S_b / p_ref²)`` ``(n_bands,)`` in dB re ``reference``
+        (``S_b = band_rms²`` of the PSD, :func:`fbsfast.data.bands.band_rms`), at
+        any scale (:meth:`scaled_power`). A band without power (every path
+        muted) has no level: a ValueError naming it."""
+        S, e = self.scaled_power(spectrum)
+        if not np.all(S > 0):
+            b = int(np.flatnonzero(~(S > 0))[0])
+            raise ValueError(f"{what} has no power in band {b} ({self.bands[b][0]:g}–{self.bands[b][1]:g} "
+                             "Hz): its level is −∞ dB (every path muted?)")
+        return self.decibels(S, e)
 
     def variance(self, states: Sequence[State], coefs: Sequence[float]) -> np.ndarray | None:
         """``var(Σ_s a_s L_b(s))`` per band to first order, ``a`` = ``coefs``
@@ -435,9 +450,8 @@ def rank_paths(baselines: Any, *, bands: Any = None, reference: float = 2e-5, k:
         tl[c] = L0
         if ts is not None:
             ts[c] = np.sqrt(np.maximum(lev.variance([s0], [1.0]), 0.0))
-        Sp = lev.power(s0.by_path)                                  # (n_bands, n_paths)
-        with np.errstate(divide="ignore"):
-            level[c] = 10 * np.log10(Sp / ref**2)
+        Sp, ep = lev.scaled_power(s0.by_path)                       # (n_bands, n_paths), at any scale
+        level[c] = lev.decibels(Sp, ep)
         tot = Sp.sum(axis=1, keepdims=True)
         share[c] = Sp / np.where(tot > 0, tot, 1.0)
         for p, name in enumerate(base.paths):

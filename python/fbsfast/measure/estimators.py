@@ -175,7 +175,8 @@ def coherence_ordinary(G_yx: Any, G_xx: Any, G_yy: Any) -> np.ndarray:
         raise ValueError(f"G_yy has shape {gyy.shape} but G_yx needs ({n_lines}, {n_resp})")
     _check_positive(gxx, "G_xx", "reference")
     _check_positive(gyy, "G_yy", "response")
-    return np.abs(gyx) ** 2 / (gyy[:, :, None] * gxx[:, None, :])
+    # as (|G_yx| / √G_yy / √G_xx)²: no square or product of spectra under- or overflows (spectra of 1e±200)
+    return np.square(np.abs(gyx) / np.sqrt(gyy)[:, :, None] / np.sqrt(gxx)[:, None, :])
 
 
 def coherence_multiple(G_yx: Any, G_xx: Any, G_yy: Any, *, H: Any = None, n_averages: int | None = None,
@@ -272,6 +273,22 @@ def hv(G_xx: Any, G_yx: Any, G_yy_full: Any) -> np.ndarray:
     squares; unbiased for equal noise spectra on references and response, in
     their units).
 
+    Computed without the eigenvector: from ``M v = λ v``, ``v_x = −(G_xx −
+    λ)⁻¹ G_xy_i v_y``, so ``h = conj((G_xx − λ)⁻¹ G_xy_i)`` -- H1 with ``G_xx``
+    shifted by the smallest eigenvalue ``λ`` of ``M``, which lies in ``[0,
+    λ₁)`` (``λ₁`` the smallest of ``G_xx``) and solves the secular equation
+    of ``M`` in ``G_xx``'s eigenbasis ``G_xx = Q Λ Qᴴ``, ``β = Qᴴ G_xy_i``:
+
+    ``1 − λ/G_yy,i − Σ_k w_k / (1 − λ/λ_k) = 0``,  ``w_k = |β_k|² / (G_yy,i λ_k)``
+
+    (``Σ w_k = γ²`` the multiple coherence, so the left side is ``1 − γ²`` at
+    ``λ = 0``, decreasing to −∞ at ``λ₁``). It is solved by bisection on
+    ``δ = 1 − λ/λ₁`` in geometric steps (relative precision in ``δ``, which
+    sets ``λ₁ − λ``). Every term is a ratio of spectra: the estimate holds
+    when references and responses are in units far apart (a force of 100 N
+    and a displacement of 1e-6 m), where the eigenvector of ``M`` (entries
+    1e16 apart) loses every digit.
+
     Parameters
     ----------
     G_xx : (n_lines, n_ref, n_ref) complex
@@ -299,19 +316,46 @@ def hv(G_xx: Any, G_yx: Any, G_yy_full: Any) -> np.ndarray:
             raise ValueError(f"G_yy_full has shape {gyy.shape} but G_yx needs ({n_lines}, {n_resp})")
     _check_positive(np.diagonal(gxx, axis1=1, axis2=2).real, "G_xx", "reference")
     _check_positive(gyy, "G_yy", "response")
-    M = _augmented(gxx, gyx, gyy)
-    # one common scale per line and response (the eigenvectors do not change; a per-channel scaling
-    # would: TLS assumes the same noise spectrum on every channel in its units)
-    _, vec = np.linalg.eigh(M / np.abs(M).max(axis=(2, 3), keepdims=True))
-    v = vec[..., 0]                           # eigh sorts ascending: the smallest eigenvalue's eigenvector
-    vy = v[..., n_ref]
-    bad = ~(np.abs(vy) > 1e-12 * np.linalg.norm(v, axis=-1))
-    if bad.any():
-        line, i = (int(k) for k in np.argwhere(bad)[0])
+    # G_xx = Q Λ Qᴴ per line, in units of its largest entry (the eigenvectors and λ_k/λ₁ do not change)
+    scale = np.abs(gxx).max(axis=(1, 2))
+    lam, Q = np.linalg.eigh(gxx / scale[:, None, None])
+    singular = ~(lam[:, 0] > SINGULAR_RCOND * lam[:, -1])
+    if singular.any():
+        line = int(np.flatnonzero(singular)[0])
+        raise ValueError(f"G_xx is singular at line {line} (smallest eigenvalue {lam[line, 0]:.3g} of the largest "
+                         f"{lam[line, -1]:.3g}): Hv, like H1, needs references that are not correlated there"
+                         f"{_DC if line == 0 else ''}")
+    lam *= scale[:, None]
+    beta = np.einsum("ljk,lrj->lrk", Q.conj(), gyx.conj())           # β = Qᴴ G_xy_i  (n_lines, n_resp, q)
+    # w_k = |β_k|² / (G_yy λ_k) in [0, 1], and ρ = λ₁ / G_yy: ratios of spectra, formed without squares
+    w = np.square(np.abs(beta) / np.sqrt(gyy)[:, :, None] / np.sqrt(lam)[:, None, :])
+    rho = lam[:, None, :1] / gyy[:, :, None]                         # (n_lines, n_resp, 1)
+    r = lam[:, None, :1] / lam[:, None, :]                           # λ₁/λ_k in (0, 1], r_1 = 1
+
+    def secular(delta: np.ndarray) -> np.ndarray:                    # δ = 1 − λ/λ₁, increasing in δ
+        nu = 1.0 - delta
+        gaps = (1.0 - r) + delta * r                                 # 1 − ν r_k, exact for k = 1 (= δ)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 1.0 - (nu * rho)[..., 0] - np.sum(w / gaps, axis=-1)
+
+    lo = np.full((n_lines, n_resp), 2.0**-1000)                      # secular(lo) < 0 unless w_1 = 0
+    hi = np.ones((n_lines, n_resp))                                  # secular(1) = 1 − γ² >= 0
+    bad = ~(secular(lo[..., None]) < 0)
+    noise_free = ~(secular(hi[..., None]) > 0)                       # γ² = 1: λ = 0, Hv = H1
+    if (bad & ~noise_free).any():
+        line, i = (int(k) for k in np.argwhere(bad & ~noise_free)[0])
         raise ValueError(f"Hv is undetermined at line {line} for response {i}: the smallest eigenvector of "
                          "the augmented CSD has no response component (the response is independent of the "
                          "references there)")
-    return -(v[..., :n_ref] / vy[..., None]).conj()
+    for _ in range(64):                                              # geometric bisection: log δ halves
+        mid = np.sqrt(lo * hi)
+        neg = secular(mid[..., None]) < 0
+        lo = np.where(neg, mid, lo)
+        hi = np.where(neg, hi, mid)
+    delta = np.where(noise_free, 1.0, np.sqrt(lo * hi))[..., None]
+    # h = conj(Q diag(1/(λ_k − λ)) β),  λ_k − λ = λ_k (1 − ν r_k)
+    coef = beta / (lam[:, None, :] * ((1.0 - r) + delta * r))
+    return np.einsum("ljk,lrk->lrj", Q, coef).conj()
 
 
 def coherence_partial(G_yx: Any, G_xx: Any, G_yy: Any, *, H: Any = None, n_averages: int | None = None,
@@ -349,10 +393,13 @@ def coherence_partial(G_yx: Any, G_xx: Any, G_yy: Any, *, H: Any = None, n_avera
     step = max(1, min(n_lines, _CHUNK_BYTES // max(16 * n_resp * n_ref, 1)))
     for a in range(0, n_lines, step):
         sl = slice(a, min(n_lines, a + step))
-        habs2 = np.abs(H[sl]) ** 2
-        den = nn[sl, :, None] * inv_jj[sl, None, :] + habs2
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g[sl] = np.where(den > 0, habs2 / np.where(den > 0, den, 1.0), 1.0)
+        # γ² = 1 / (1 + q²), q = √G_nn √[G_xx⁻¹]_jj / |H_ij|: no square of H or product of spectra under- or
+        # overflows when references and responses are in units far apart (H of 1e-240)
+        habs = np.abs(H[sl])
+        top = np.sqrt(nn[sl])[:, :, None] * np.sqrt(inv_jj[sl])[:, None, :]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            q = top / habs
+            g[sl] = np.where(habs > 0, 1.0 / (1.0 + q * q), np.where(top > 0, 0.0, 1.0))
     return g
 
 

@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from ..data._scaled import pow2_exponent, times_pow2
 from ..data.frf import FRF, RATIO
 from ..data.options import OptionError
 from ..data.timedata import TimeData
@@ -350,6 +351,10 @@ def _hit_coherence(X: np.ndarray, Y: np.ndarray, band: float) -> tuple[np.ndarra
 
     X (K, nl) and Y (K, ny, nl) are the windowed records' spectra."""
     K = X.shape[0]
+    # the force and each response in units of their own power of two: e is a ratio, and no square under- or
+    # overflows at any scale of the data
+    X = times_pow2(X, -pow2_exponent(X))
+    Y = times_pow2(Y, -pow2_exponent(Y, (0, 2)))
     syx = np.einsum("kil,kl->il", Y, X.conj())
     sxx = np.einsum("kl,kl->l", X, X.conj()).real
     c = np.empty(K)

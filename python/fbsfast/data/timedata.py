@@ -56,7 +56,9 @@ class SampleStore(Protocol):
     """Where the samples of a file-backed :class:`TimeData` live (the HDF5
     reader of :mod:`fbsfast.io` makes one): ``shape`` ``(n_channels,
     n_samples)``, ``dtype``, and ``read(start, stop)`` — the stored
-    channels' samples ``start:stop`` as a new array."""
+    channels' samples ``start:stop`` as a new array; a store may also have
+    ``read_into(start, stop, out)`` (the same into ``out``, whose rows may be
+    strided), which :meth:`TimeData.blocks` then uses."""
 
     shape: tuple[int, int]
     dtype: np.dtype
@@ -373,6 +375,14 @@ class TimeData:
         while a + n <= self._n:
             if prev is None or ov == 0:
                 block = self.read(a, a + n)
+            elif self._rows is None and hasattr(self._store, "read_into"):
+                # keep the overlap, read only the new samples into their place (no second copy)
+                block = np.empty((self.n_channels, n), dtype=self.dtype)
+                block[:, :ov] = prev[:, step:]
+                fresh = block[:, ov:]
+                self._store.read_into(self._i0 + a + ov, self._i0 + a + n, fresh)
+                check_finite(fresh, self.channels, a + ov, f"{self._store.where}: data")
+                block.flags.writeable = False
             else:  # keep the overlap: read only the new samples
                 block = np.concatenate([prev[:, step:], self.read(a + ov, a + n)], axis=1)
                 block.flags.writeable = False

@@ -54,7 +54,10 @@ grouped by equal (fs, samples, start): one group is one ``TimeData``.
 from __future__ import annotations
 
 import json
+import os
 import struct
+import sys
+import threading
 import warnings
 import wave
 from collections.abc import Mapping, Sequence
@@ -65,7 +68,9 @@ from typing import Any
 
 import h5py
 import numpy as np
+from h5py import h5z
 
+from .. import _core
 from ..data import dofs
 from ..data._arrays import check_fits
 from ..data.timedata import QUANTITIES, TimeData
@@ -191,29 +196,143 @@ def write_timedata_hdf5(path: Any, td: TimeData, *, overwrite: bool = False, chu
 
 
 class _H5Store:
-    """The samples of a file-backed TimeData: ``/time/data`` of an open file."""
+    """The samples of a file-backed TimeData: ``/time/data`` of an open file.
+
+    In the documented layout (chunks ``(n_channels, chunk_samples)``,
+    little-endian float32/float64, no filter but Fletcher-32, every chunk
+    written, a plain file without user block) the chunks are read straight
+    from the file (:class:`_ChunkReader`: one ``preadv`` a chunk, the
+    checksum verified as HDF5 verifies it); any other dataset is read
+    through h5py."""
 
     def __init__(self, handle: h5py.File, data: h5py.Dataset, where: str) -> None:
         self._h, self._d, self.where = handle, data, where
         self.shape = (int(data.shape[0]), int(data.shape[1]))
         self.dtype = np.dtype(data.dtype)
         self.bytes_read = 0  # samples' bytes handed out (what a test weighs the streaming by)
+        self._fast = _ChunkReader.of(handle, data, where)
 
     def read(self, start: int, stop: int) -> np.ndarray:
-        if not self._h.id.valid:
-            raise ValueError(f"{self.where}: the file is closed")
         out = np.empty((self.shape[0], stop - start), dtype=self.dtype)
-        try:
-            self._d.read_direct(out, np.s_[:, start:stop])
-        except (OSError, RuntimeError) as exc:
-            raise ValueError(f"{self.where}: /time/data samples {start}:{stop} cannot be read ({exc}): "
-                             "truncated or corrupt file") from None
-        self.bytes_read += out.nbytes
+        self.read_into(start, stop, out)
         return out
 
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        """Samples ``start:stop`` of every stored channel into ``out`` (rows may be strided)."""
+        if not self._h.id.valid:
+            raise ValueError(f"{self.where}: the file is closed")
+        if self._fast is not None:
+            self._fast.read_into(start, stop, out)
+        else:
+            try:
+                if out.flags.c_contiguous:
+                    self._d.read_direct(out, np.s_[:, start:stop])
+                else:
+                    out[...] = self._d[:, start:stop]
+            except (OSError, RuntimeError) as exc:
+                raise ValueError(f"{self.where}: /time/data samples {start}:{stop} cannot be read ({exc}): "
+                                 "truncated or corrupt file") from None
+        self.bytes_read += out.nbytes
+
     def close(self) -> None:
+        if self._fast is not None:
+            self._fast.close()
         if self._h.id.valid:
             self._h.close()
+
+
+class _ChunkReader:
+    """``/time/data`` read chunk by chunk with ``os.preadv`` (no HDF5 call a
+    read; the GIL is free while the disk works), each chunk's Fletcher-32
+    verified by :func:`_core.fletcher32_matches` unless its filter mask says
+    the filter was skipped. Only for the layout of :meth:`of`."""
+
+    def __init__(self, path: str, where: str, dtype: np.dtype, n_channels: int, chunk: int, n_samples: int,
+                 offsets: np.ndarray, checked: np.ndarray) -> None:
+        self._fd = os.open(path, os.O_RDONLY)
+        self.where, self.dtype, self._nc, self._cs, self._n = where, dtype, n_channels, chunk, n_samples
+        self._offsets, self._checked = offsets, checked
+        self._bytes = n_channels * chunk * dtype.itemsize
+        self._buf = np.empty(self._bytes + 4, dtype=np.uint8)
+        self._held = -1  # the chunk in _buf (a block's last chunk is the next block's first)
+        self._lock = threading.Lock()
+
+    @classmethod
+    def of(cls, h: h5py.File, d: h5py.Dataset, where: str) -> _ChunkReader | None:
+        """The reader of ``d``, or None where its layout is not the documented one (h5py reads it then)."""
+        try:
+            if os.name != "posix" or h.driver != "sec2" or h.userblock_size != 0 or d.ndim != 2:
+                return None
+            dt = np.dtype(d.dtype)
+            if dt.str not in ("<f4", "<f8") or sys.byteorder != "little" or d.chunks is None:
+                return None
+            nc, n = (int(v) for v in d.shape)
+            if d.chunks[0] != nc or n == 0:
+                return None
+            plist = d.id.get_create_plist()
+            filters = [plist.get_filter(i)[0] for i in range(plist.get_nfilters())]
+            if filters not in ([], [h5z.FILTER_FLETCHER32]):
+                return None
+            cs = int(d.chunks[1])
+            count = -(-n // cs)
+            nbytes = nc * cs * dt.itemsize
+            if d.id.get_num_chunks() != count:  # a chunk never written: HDF5 gives the fill value
+                return None
+            offsets = np.full(count, -1, dtype=np.int64)
+            checked = np.zeros(count, dtype=bool)
+            ok = [True]
+
+            def one(info: Any) -> None:
+                j = int(info.chunk_offset[1]) // cs
+                skipped = bool(info.filter_mask & 1) or not filters
+                if (info.chunk_offset[0] != 0 or info.chunk_offset[1] % cs or info.byte_offset is None
+                        or info.size != nbytes + (0 if skipped else 4) or offsets[j] >= 0):
+                    ok[0] = False
+                offsets[j] = info.byte_offset
+                checked[j] = not skipped
+
+            d.id.chunk_iter(one)
+            if not ok[0] or (offsets < 0).any():
+                return None
+            return cls(h.filename, where, dt, nc, cs, n, offsets, checked)
+        except (AttributeError, OSError, RuntimeError, ValueError, TypeError):
+            return None  # an older h5py or HDF5, or something unusual: h5py reads it
+
+    def read_into(self, start: int, stop: int, out: np.ndarray) -> None:
+        cs = self._cs
+        with self._lock:
+            for j in range(start // cs, -(-stop // cs)):
+                c0 = j * cs
+                a, b = max(start, c0), min(stop, c0 + cs)
+                chunk = self._chunk(j)
+                out[:, a - start:b - start] = chunk[:, a - c0:b - c0]
+
+    def _chunk(self, j: int) -> np.ndarray:
+        """Chunk ``j`` as ``(n_channels, chunk_samples)``, verified."""
+        if j != self._held:
+            self._held = -1
+            size = self._bytes + (4 if self._checked[j] else 0)
+            view = self._buf[:size]
+            try:
+                got = os.preadv(self._fd, [view], int(self._offsets[j]))
+            except OSError as exc:
+                raise ValueError(f"{self.where}: /time/data chunk {j} cannot be read ({exc})") from None
+            if got != size:
+                raise ValueError(f"{self.where}: /time/data chunk {j} (samples {j * self._cs}:"
+                                 f"{min(self._n, (j + 1) * self._cs)}) is cut short: truncated file")
+            if self._checked[j]:
+                stored = int(view[self._bytes:].view("<u4")[0])
+                if not _core.fletcher32_matches(view[:self._bytes], stored):
+                    raise ValueError(f"{self.where}: /time/data chunk {j} (samples {j * self._cs}:"
+                                     f"{min(self._n, (j + 1) * self._cs)}) fails its Fletcher-32 checksum: "
+                                     "corrupt file")
+            self._held = j
+        return self._buf[:self._bytes].view(self.dtype).reshape(self._nc, self._cs)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
 
 
 def _time_group(h: h5py.File, where: str) -> h5py.Group:

@@ -29,6 +29,7 @@ the outputs and about three chunks.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -262,8 +263,15 @@ def _streamed(td: TimeData, fs: float, refs: np.ndarray, resp: np.ndarray, optio
     m = int(min(k_total, max(1, (chunk_bytes // column - overlap) // step)))
     length = (m - 1) * step + n                              # the chunk's samples; it starts m * step later
     acc = _core.WelchAccumulator(td.n_channels, fs, refs, resp, options)
+    blocks = td.blocks(length, overlap, partial=True)  # the rest: its whole segments, if any
     first = 0
-    for block in td.blocks(length, overlap, partial=True):  # the rest: its whole segments, if any
-        acc.add(block, first)
-        first += m * step
+    # double-buffered: a reader thread reads the next chunk (the file read, its checksum and copy release the
+    # GIL) while the core adds this one (it releases the GIL too); two chunks in memory at most
+    with ThreadPoolExecutor(1, thread_name_prefix="fbsfast-read") as reader:
+        ahead = reader.submit(next, blocks, None)
+        while (block := ahead.result()) is not None:
+            ahead = reader.submit(next, blocks, None)
+            acc.add(block, first)
+            del block
+            first += m * step
     return acc.finish()

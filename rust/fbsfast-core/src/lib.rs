@@ -8,6 +8,7 @@
 //! computed by the same sequential faer code whatever the thread count.
 //!
 //! - [`auralisation`]: overlap-add block convolution of force signals through impulse responses (time-domain TPA);
+//! - [`checksum`]: HDF5's Fletcher-32 of a chunk read straight from the file;
 //! - [`truncation`]: which singular values a pseudo-inverse keeps (eqs. 4.23–4.25);
 //! - [`factor`]: SVD, LU or QR of one line's interface matrix and `Cc⁺ y`, `x Cc⁺`;
 //! - [`small_lu`]: the unblocked LU of a small interface matrix and its few-column solve (LAPACK's packed form);
@@ -30,6 +31,7 @@
 //! - [`workspace`]: fallible allocation of every per-task buffer.
 
 pub mod auralisation;
+pub mod checksum;
 pub mod conditioning;
 pub mod constraint;
 pub mod coupling;

@@ -10,6 +10,7 @@
 //! defined in the module named for what it binds.
 
 mod auralisation;
+mod checksum;
 mod conditioning;
 mod convert;
 mod ema;
@@ -53,6 +54,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(ema::lscf, m)?)?;
     m.add_class::<spectral::WelchAccumulator>()?;
     m.add_function(wrap_pyfunction!(parallel::available_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(checksum::fletcher32, m)?)?;
+    m.add_function(wrap_pyfunction!(checksum::fletcher32_matches, m)?)?;
     m.add_function(wrap_pyfunction!(problem::uses_gathers, m)?)?;
     m.add_function(wrap_pyfunction!(parallel::_debug_panic, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -168,3 +168,20 @@ def test_streamed_spectra_from_the_fast_reader_equal_the_in_memory_ones(tmp_path
         np.testing.assert_allclose(got.G_yx, ref.G_yx, rtol=1e-12, atol=0)
         np.testing.assert_allclose(got.G_xx, ref.G_xx, rtol=1e-12, atol=0)
         np.testing.assert_allclose(got.G_yy, ref.G_yy, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("ov", [0, 300])
+def test_blocks_reusing_two_buffers_equal_the_slices(tmp_path, ov):
+    """reuse=True: the blocks take turns in two buffers (block k's memory is block k + 2's) and each equals
+    the in-memory slice when it is yielded; the partial rest too."""
+    p, x = _record(tmp_path, 4, 5000, np.float32, 256)
+    with io.open_timedata_hdf5(p) as lazy:
+        got = []
+        for blk in lazy.blocks(700, ov, partial=True, reuse=True):
+            assert not blk.flags.writeable
+            got.append((blk.copy(), blk))
+        step = 700 - ov
+        for k, (copy, _) in enumerate(got):
+            np.testing.assert_array_equal(copy, x[:, k * step:k * step + 700])
+        whole = [b for _, b in got if b.shape[1] == 700]
+        assert np.shares_memory(whole[0], whole[2]) and not np.shares_memory(whole[0], whole[1])

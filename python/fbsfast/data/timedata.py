@@ -353,13 +353,17 @@ class TimeData:
         n, ov = _block_args(n_samples, overlap, self._n)
         return (self._n - n) // (n - ov) + 1
 
-    def blocks(self, n_samples: int, overlap: int = 0, *, partial: bool = False) -> Iterator[np.ndarray]:
+    def blocks(self, n_samples: int, overlap: int = 0, *, partial: bool = False,
+               reuse: bool = False) -> Iterator[np.ndarray]:
         """Blocks of ``n_samples`` samples, ``(n_channels, n_samples)``, read-only,
         the next starting ``n_samples - overlap`` later (Welch's segments);
         ``partial=True`` also yields the shorter rest. A file-backed object
         reads each sample once (the overlap is kept from the block before),
         so memory stays at two blocks whatever the file's size; NaN/Inf is
-        refused in the block that holds it, naming channel and sample."""
+        refused in the block that holds it, naming channel and sample.
+        ``reuse=True`` (file-backed): the blocks take turns in two buffers, so
+        a block is overwritten when the one two after it is made (no fresh
+        pages a block: for a consumer that is done with each block by then)."""
         n, ov = _block_args(n_samples, overlap, self._n)
         step = n - ov
         if not self.is_file_backed:
@@ -372,20 +376,31 @@ class TimeData:
             return
         prev: np.ndarray | None = None
         a = 0
+        # a store that reads into place: the overlap copied from the block before, the new samples read after it
+        into = self._rows is None and hasattr(self._store, "read_into")
+        spare = None
+        if into:
+            check_fits((self.stored_channels, n), self.dtype, f"blocks of {n} samples")
+            if reuse:
+                spare = [np.empty((self.n_channels, n), dtype=self.dtype) for _ in range(2)]
         while a + n <= self._n:
-            if prev is None or ov == 0:
-                block = self.read(a, a + n)
-            elif self._rows is None and hasattr(self._store, "read_into"):
-                # keep the overlap, read only the new samples into their place (no second copy)
-                block = np.empty((self.n_channels, n), dtype=self.dtype)
-                block[:, :ov] = prev[:, step:]
-                fresh = block[:, ov:]
-                self._store.read_into(self._i0 + a + ov, self._i0 + a + n, fresh)
-                check_finite(fresh, self.channels, a + ov, f"{self._store.where}: data")
-                block.flags.writeable = False
-            else:  # keep the overlap: read only the new samples
-                block = np.concatenate([prev[:, step:], self.read(a + ov, a + n)], axis=1)
-                block.flags.writeable = False
+            keep = 0 if prev is None else ov
+            if not into:
+                block = self.read(a, a + n) if keep == 0 else np.concatenate(
+                    [prev[:, step:], self.read(a + ov, a + n)], axis=1)
+            else:
+                if spare is None:
+                    buf = np.empty((self.n_channels, n), dtype=self.dtype)
+                else:
+                    buf = spare[0]
+                    spare.reverse()
+                if keep:
+                    buf[:, :keep] = prev[:, step:]
+                fresh = buf[:, keep:]
+                self._store.read_into(self._i0 + a + keep, self._i0 + a + n, fresh)
+                check_finite(fresh, self.channels, a + keep, f"{self._store.where}: data")
+                block = buf.view()
+            block.flags.writeable = False
             yield block
             prev = block
             a += step

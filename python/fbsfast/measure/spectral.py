@@ -263,7 +263,8 @@ def _streamed(td: TimeData, fs: float, refs: np.ndarray, resp: np.ndarray, optio
     m = int(min(k_total, max(1, (chunk_bytes // column - overlap) // step)))
     length = (m - 1) * step + n                              # the chunk's samples; it starts m * step later
     acc = _core.WelchAccumulator(td.n_channels, fs, refs, resp, options)
-    blocks = td.blocks(length, overlap, partial=True)  # the rest: its whole segments, if any
+    # the rest: its whole segments, if any; two buffers in turn (each block is added before the next but one)
+    blocks = td.blocks(length, overlap, partial=True, reuse=True)
     first = 0
     # double-buffered: a reader thread reads the next chunk (the file read, its checksum and copy release the
     # GIL) while the core adds this one (it releases the GIL too); two chunks in memory at most

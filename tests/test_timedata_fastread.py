@@ -185,3 +185,17 @@ def test_blocks_reusing_two_buffers_equal_the_slices(tmp_path, ov):
             np.testing.assert_array_equal(copy, x[:, k * step:k * step + 700])
         whole = [b for _, b in got if b.shape[1] == 700]
         assert np.shares_memory(whole[0], whole[2]) and not np.shares_memory(whole[0], whole[1])
+
+
+@pytest.mark.parametrize("reuse", [False, True])
+def test_blocks_of_a_time_span_and_a_selection_of_the_file(tmp_path, reuse):
+    """A span (samples start:stop of the file, read into place) and a channel selection (read whole rows,
+    cut after): each block equals the in-memory slice."""
+    p, x = _record(tmp_path, 5, 6000, np.float64, 500)
+    with io.open_timedata_hdf5(p) as lazy:
+        span = lazy.samples(123, 5000)
+        for k, blk in enumerate(span.blocks(800, 200, reuse=reuse)):
+            np.testing.assert_array_equal(blk, x[:, 123 + k * 600:123 + k * 600 + 800])
+        two = lazy.select(["4:+X", "2:+X"])
+        for k, blk in enumerate(two.blocks(800, 200, reuse=reuse)):
+            np.testing.assert_array_equal(blk, x[[3, 1], k * 600:k * 600 + 800])

@@ -31,8 +31,13 @@ The per-channel texts are datasets, not attributes, as ``/frf``'s labels
 are: thousands of channels would overflow an object header, and datasets
 carry the checksum filter. :func:`open_timedata_hdf5` reads the labels and
 attributes only; :meth:`TimeData.blocks` then reads the file sample range by
-sample range (whole chunks through a 4 MiB chunk cache), so a file larger
-than memory streams.
+sample range, so a file larger than memory streams. In this layout (and
+little-endian samples, every chunk written, a plain file without user
+block) the chunks are read straight from the file, one ``preadv`` each, and
+their Fletcher-32 checksums verified as HDF5 verifies them
+(:func:`fbsfast._core.fletcher32_matches`; a chunk that fails is named);
+any other storage (compression, shuffle, other chunks) is read through h5py
+(whole chunks through a 4 MiB chunk cache).
 
 UFF time records: every dataset 58 with function type 1 (others skipped);
 ASCII and 58b, 4- and 8-byte real ordinates (kept as float32 / float64).

@@ -22,8 +22,10 @@ streamed: read in chunks of whole segments of about ``chunk_bytes``, each
 chunk starting at a segment start and overlapping the next by ``noverlap``
 samples (kept from the chunk before, not read again), so the segments are
 exactly those of the record in memory; the core adds each chunk's unscaled
-sums and scales them once at the end (``_core.WelchAccumulator``). Memory:
-the outputs and about three chunks.
+sums and scales them once at the end (``_core.WelchAccumulator``). A reader
+thread reads the next chunk while the core adds this one (both release the
+GIL: the disk and the cores work at once); the chunks take turns in two
+buffers. Memory: the outputs and about two chunks.
 """
 
 from __future__ import annotations

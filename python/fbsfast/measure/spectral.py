@@ -22,13 +22,16 @@ streamed: read in chunks of whole segments of about ``chunk_bytes``, each
 chunk starting at a segment start and overlapping the next by ``noverlap``
 samples (kept from the chunk before, not read again), so the segments are
 exactly those of the record in memory; the core adds each chunk's unscaled
-sums and scales them once at the end (``_core.WelchAccumulator``). Memory:
-the outputs and about three chunks.
+sums and scales them once at the end (``_core.WelchAccumulator``). A reader
+thread reads the next chunk while the core adds this one (both release the
+GIL: the disk and the cores work at once); the chunks take turns in two
+buffers. Memory: the outputs and about two chunks.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -326,8 +329,16 @@ def _streamed(td: TimeData, fs: float, refs: np.ndarray, resp: np.ndarray, optio
     m = int(min(k_total, max(1, (chunk_bytes // column - overlap) // step)))
     length = (m - 1) * step + n                              # the chunk's samples; it starts m * step later
     acc = _core.WelchAccumulator(td.n_channels, fs, refs, resp, options)
+    # the rest: its whole segments, if any; two buffers in turn (each block is added before the next but one)
+    blocks = td.blocks(length, overlap, partial=True, reuse=True)
     first = 0
-    for block in td.blocks(length, overlap, partial=True):  # the rest: its whole segments, if any
-        acc.add(block, first)
-        first += m * step
+    # double-buffered: a reader thread reads the next chunk (the file read, its checksum and copy release the
+    # GIL) while the core adds this one (it releases the GIL too); two chunks in memory at most
+    with ThreadPoolExecutor(1, thread_name_prefix="fbsfast-read") as reader:
+        ahead = reader.submit(next, blocks, None)
+        while (block := ahead.result()) is not None:
+            ahead = reader.submit(next, blocks, None)
+            acc.add(block, first)
+            del block
+            first += m * step
     return acc.finish()

@@ -102,6 +102,63 @@ def test_fft_length_and_threads_do_not_change_the_signals():
         au.Synthesiser(frf, FORCES, FS).run(td, out=(out[0], out[1][:, :10]))
 
 
+@pytest.mark.parametrize("fft_len", [None, 1 << 15])
+def test_float32_synthesis_is_within_its_stated_bound_of_float64_and_of_numpy(fft_len):
+    f = np.fft.rfftfreq(NFFT, 1 / FS)
+    frf, td = _frf(f), _forces(40000)
+    none = au.ImpulseOptions(method="none")
+    a = au.synthesize(td, frf, impulse=none, options=au.SynthesisOptions(fft_len=fft_len))
+    b = au.synthesize(td, frf, impulse=none, options=au.SynthesisOptions(
+        fft_len=fft_len, chunk_samples=12345, threads=2, dtype=np.float32))
+    assert b.paths.dtype == np.float32 and b.total.dtype == np.float32
+    assert b.paths.shape == a.paths.shape and b.total.shape == a.total.shape
+    # an independent float64 reference: numpy's irfft and scipy's overlap-add per path
+    ref = _reference(np.fft.irfft(frf.data, NFFT, axis=0), np.asarray(td.data))
+    peak = np.abs(ref).max(axis=2)
+    for other in (a.paths, ref):
+        err = np.abs(b.paths.astype(np.float64) - other).max(axis=2)
+        assert (err <= au.FLOAT32_RTOL * peak).all(), (err / peak).max()
+    # computed in single precision (not float64 rounded at the end): its error is float32's
+    assert (np.abs(b.paths - a.paths).max(axis=2) > 1e-9 * peak).all()
+    # the total is the float32 sum of its paths, to that sum's rounding
+    s = b.paths.astype(np.float64).sum(axis=1)
+    np.testing.assert_allclose(b.total, s, rtol=0, atol=4 * np.finfo(np.float32).eps * np.abs(b.paths).sum(axis=1).max())
+    # the thread count does not change the float32 signals
+    c = au.synthesize(td, frf, impulse=none, options=au.SynthesisOptions(
+        fft_len=fft_len, chunk_samples=12345, threads=1, dtype="float32"))
+    assert np.array_equal(b.paths, c.paths) and np.array_equal(b.total, c.total)
+
+
+def test_float32_out_stream_and_bad_dtype():
+    f = np.fft.rfftfreq(NFFT, 1 / FS)
+    frf, td = _frf(f), _forces(3000)
+    opts = au.SynthesisOptions(dtype=np.float32, chunk_samples=700)
+    syn = au.Synthesiser(frf, FORCES, FS, options=opts)
+    assert syn.dtype == np.float32
+    fresh = syn.run(td)
+    out = (np.full((2, 3, 3000), np.nan, np.float32), np.full((2, 3000), np.nan, np.float32))
+    d = syn.run(td, out=out)
+    assert d.paths is out[0] and d.total is out[1]
+    assert np.array_equal(d.paths, fresh.paths) and np.array_equal(d.total, fresh.total)
+    chunks = list(syn.stream(td))
+    assert all(p.dtype == np.float32 and t.dtype == np.float32 for _, t, p in chunks)
+    assert np.array_equal(np.concatenate([p for _, _, p in chunks], axis=2), fresh.paths)
+    # a float64 out for a float32 synthesiser, and the reverse, are refused naming the dtype
+    with pytest.raises(ValueError, match=r"out: paths must be a writable, C-contiguous float32 array"):
+        syn.run(td, out=(np.zeros((2, 3, 3000)), out[1]))
+    with pytest.raises(ValueError, match=r"out: paths must be a writable, C-contiguous float64 array"):
+        au.Synthesiser(frf, FORCES, FS).run(td, out=out)
+    for bad in (np.float16, np.int32, np.complex64, "double precision", object):
+        with pytest.raises(ValueError, match=r"dtype must be np.float64 or np.float32"):
+            au.SynthesisOptions(dtype=bad)
+    assert au.SynthesisOptions().dtype == np.float64
+    # the core refuses outputs of the other precision too
+    conv = fbsfast._core.Convolver(np.ones((1, 4)), np.zeros(1, np.int64), np.zeros(1, np.int64), 1, 1, opts)
+    assert conv.dtype == "float32"
+    with pytest.raises(ValueError, match=r"paths must be a writable 2-D float32 array"):
+        conv.process(np.ones((1, 10)), np.zeros((1, 10)))
+
+
 def test_a_file_backed_record_streams_and_gives_the_same_signals(tmp_path):
     f = np.fft.rfftfreq(NFFT, 1 / FS)
     frf, td = _frf(f), _forces(20000)

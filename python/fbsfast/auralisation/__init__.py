@@ -33,7 +33,7 @@ from ._levels import (
     spectrum_of,
     third_octaves,
 )
-from ._options import ImpulseOptions, SynthesisOptions
+from ._options import FLOAT32_RTOL, ImpulseOptions, SynthesisOptions
 from ._random import csd_factor, random_signals
 from ._synthesis import PathSignals, Synthesiser, stream, synthesize
 from ._wav import common_full_scale, write_wavs
@@ -41,6 +41,7 @@ from ._wav import common_full_scale, write_wavs
 __all__ = [
     "ImpulseOptions",
     "SynthesisOptions",
+    "FLOAT32_RTOL",
     "ImpulseResponses",
     "impulse_responses",
     "fft_grid",

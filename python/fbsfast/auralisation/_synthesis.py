@@ -28,7 +28,10 @@ bytes each), one chunk of forces when they are read from a file or
 reordered. A fresh result is memory the kernel must fault in on its first
 touch (on a VM with transparent huge pages and ``defrag=madvise`` this can
 cost more than the convolution: :meth:`Synthesiser.run` takes ``out=`` to
-write into a reused result).
+write into a reused result). ``SynthesisOptions(dtype=np.float32)`` computes
+and writes in single precision: half the output memory (and its page
+faults), twice the SIMD lanes in the FFTs, within ``FLOAT32_RTOL`` (2e-6)
+of each path's peak of the float64 synthesis.
 """
 
 from __future__ import annotations
@@ -63,7 +66,8 @@ def _response_quantity(frf: FRF, target: str, quantity: str | None) -> str:
 class PathSignals:
     """The response at the targets and each path's share, as time signals.
 
-    ``paths`` ``(n_targets, n_inputs, n_samples)`` float64: the share of
+    ``paths`` ``(n_targets, n_inputs, n_samples)`` of the options' dtype
+    (float64 by default, or float32): the share of
     force ``inputs[j]`` at ``targets[t]``; ``total`` ``(n_targets,
     n_samples)``: their sum over ``j``; ``fs`` (Hz), ``start`` (s),
     ``quantities`` per target; ``impulse``: the impulse responses used and
@@ -158,6 +162,11 @@ class Synthesiser:
     def fft_len(self) -> int:
         return int(self._conv.fft_len)
 
+    @property
+    def dtype(self) -> np.dtype:
+        """The precision of the outputs (``SynthesisOptions.dtype``)."""
+        return self.options.dtype
+
     def _records(self, forces: TimeData) -> Iterator[tuple[int, np.ndarray]]:
         if not isinstance(forces, TimeData):
             raise ValueError(f"forces must be an fbsfast.TimeData, got {type(forces).__name__}")
@@ -181,35 +190,36 @@ class Synthesiser:
         nt, nq = len(self.targets), len(self.inputs)
         for a, x in self._records(forces):
             m = x.shape[1]
-            paths = np.empty((nt, nq, m))
-            total = np.empty((nt, m))
+            paths = np.empty((nt, nq, m), self.dtype)
+            total = np.empty((nt, m), self.dtype)
             self._conv.process(x, paths.reshape(nt * nq, m), total)
             yield a, total, paths
 
     def run(self, forces: TimeData, *, out: tuple[np.ndarray, np.ndarray] | None = None) -> PathSignals:
         """Every target's total and paths over the whole record, from rest.
-        ``out=(paths, total)``: C-contiguous float64 arrays ``(n_targets,
-        n_inputs, n_samples)`` and ``(n_targets, n_samples)`` written in place
-        (a result reused: no fresh memory to fault in)."""
-        nt, nq, n = len(self.targets), len(self.inputs), forces.n_samples
+        ``out=(paths, total)``: C-contiguous arrays of the options' dtype
+        ``(n_targets, n_inputs, n_samples)`` and ``(n_targets, n_samples)``
+        written in place (a result reused: no fresh memory to fault in)."""
+        nt, nq, n, dt = len(self.targets), len(self.inputs), forces.n_samples, self.dtype
         if out is None:
             try:
-                check_fits((nt * (nq + 1), n), np.float64, "the path signals")
+                check_fits((nt * (nq + 1), n), dt, "the path signals")
             except ValueError as exc:
                 raise ValueError(f"{exc}: stream them chunk by chunk with Synthesiser.stream (or "
                                  "fbsfast.auralisation.stream), or select fewer targets") from None
-            paths = np.empty((nt, nq, n))
-            total = np.empty((nt, n))
+            paths = np.empty((nt, nq, n), dt)
+            total = np.empty((nt, n), dt)
         else:
             try:
                 paths, total = out
             except (TypeError, ValueError):
                 raise ValueError("out must be a pair of arrays (paths, total)") from None
             for a, nm, shape in ((paths, "paths", (nt, nq, n)), (total, "total", (nt, n))):
-                if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == shape
+                if not (isinstance(a, np.ndarray) and a.dtype == dt and a.shape == shape
                         and a.flags.c_contiguous and a.flags.writeable):
-                    raise ValueError(f"out: {nm} must be a writable, C-contiguous float64 array of shape {shape}, "
-                                     f"got {getattr(a, 'dtype', type(a).__name__)} {getattr(a, 'shape', '')}")
+                    raise ValueError(f"out: {nm} must be a writable, C-contiguous {dt} array of shape {shape} "
+                                     f"(SynthesisOptions.dtype), got {getattr(a, 'dtype', type(a).__name__)} "
+                                     f"{getattr(a, 'shape', '')}")
         flat = paths.reshape(nt * nq, n)
         self._conv.reset()
         for a, x in self._records(forces):

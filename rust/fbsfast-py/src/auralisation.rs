@@ -5,19 +5,25 @@
 //! read here by attribute once. The convolver keeps its paths' tails between
 //! calls of `process`, so a long record streams through it chunk by chunk;
 //! the outputs are arrays the caller allocated (views of larger arrays are
-//! fine: any row stride, unit sample stride), written without the GIL.
+//! fine: any row stride, unit sample stride), written without the GIL, of
+//! the options' dtype (float64, or float32: the core's `f32` convolver).
 
 use crate::convert::{indices, mat, run_detached};
 use crate::options::option_attr;
-use fbsfast_core::auralisation::{Convolver as CoreConvolver, Rows};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray2, PyUntypedArrayMethods};
+use fbsfast_core::auralisation::{Convolver as CoreConvolver, Real, Rows};
+use faer::MatRef;
+use numpy::{
+    Element, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-/// The settings of a convolver: the FFT length (None: automatic) and the threads.
+/// The settings of a convolver: the FFT length (None: automatic), the
+/// threads and the precision (`float32`: true).
 pub struct SynthesisOptions {
     fft_len: Option<usize>,
     threads: usize,
+    single: bool,
 }
 
 impl<'a, 'py> FromPyObject<'a, 'py> for SynthesisOptions {
@@ -34,14 +40,28 @@ impl<'a, 'py> FromPyObject<'a, 'py> for SynthesisOptions {
                 "threads must be a positive integer, got 0",
             ));
         }
-        Ok(SynthesisOptions { fft_len, threads })
+        let dtype: String = get("dtype")?.getattr("name")?.extract()?;
+        let single = match dtype.as_str() {
+            "float64" => false,
+            "float32" => true,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "options.dtype must be float64 or float32, got {other}"
+                )))
+            }
+        };
+        Ok(SynthesisOptions {
+            fft_len,
+            threads,
+            single,
+        })
     }
 }
 
-/// A writable `(n_rows, len)` float64 array as the core's rows (unit sample stride).
-fn rows(name: &str, a: &mut PyReadwriteArray2<'_, f64>) -> PyResult<Rows> {
+/// A writable `(n_rows, len)` array as the core's rows (unit sample stride).
+fn rows<T: Element>(name: &str, a: &mut PyReadwriteArray2<'_, T>) -> PyResult<Rows<T>> {
     let (shape, strides) = (a.shape().to_vec(), a.strides().to_vec());
-    let item = std::mem::size_of::<f64>() as isize;
+    let item = std::mem::size_of::<T>() as isize;
     if shape[1] > 1 && strides[1] != item {
         return Err(PyValueError::new_err(format!(
             "{name}: the samples of a row must be contiguous (a unit last-axis stride)"
@@ -49,13 +69,13 @@ fn rows(name: &str, a: &mut PyReadwriteArray2<'_, f64>) -> PyResult<Rows> {
     }
     if shape[0] > 1 && strides[0] % item != 0 {
         return Err(PyValueError::new_err(format!(
-            "{name}: the row stride is not a multiple of 8 bytes"
+            "{name}: the row stride is not a multiple of {item} bytes"
         )));
     }
     let ptr = a.as_array_mut().as_mut_ptr();
-    if !(ptr as usize).is_multiple_of(std::mem::align_of::<f64>()) {
+    if !(ptr as usize).is_multiple_of(std::mem::align_of::<T>()) {
         return Err(PyValueError::new_err(format!(
-            "{name}: the data is not aligned to 8 bytes"
+            "{name}: the data is not aligned to {item} bytes"
         )));
     }
     // SAFETY: the readwrite borrow gives this call exclusive access to the
@@ -69,14 +89,64 @@ fn rows(name: &str, a: &mut PyReadwriteArray2<'_, f64>) -> PyResult<Rows> {
 /// are kept between calls of `process`).
 #[pyclass(module = "fbsfast._core")]
 pub struct Convolver {
-    inner: CoreConvolver,
+    inner: Inner,
     threads: usize,
+}
+
+/// The core convolver of the options' precision.
+enum Inner {
+    F64(CoreConvolver<f64>),
+    F32(CoreConvolver<f32>),
+}
+
+/// Dispatch on the precision: `$c` is the core convolver of either.
+macro_rules! with_inner {
+    ($inner:expr, $c:ident => $body:expr) => {
+        match $inner {
+            Inner::F64($c) => $body,
+            Inner::F32($c) => $body,
+        }
+    };
+}
+
+/// `a` as a writable 2-D array of the convolver's precision `T`.
+fn output<'py, T: Element>(name: &str, a: &Bound<'py, PyAny>) -> PyResult<PyReadwriteArray2<'py, T>> {
+    let want = if std::mem::size_of::<T>() == 4 { "float32" } else { "float64" };
+    a.extract::<PyReadwriteArray2<'py, T>>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name} must be a writable 2-D {want} array: this convolver computes in {want} \
+             (SynthesisOptions.dtype)"
+        ))
+    })
+}
+
+/// One call of `process` on a convolver of precision `T`: the outputs must be `T` arrays.
+fn process_as<'py, T: Real + Element>(
+    py: Python<'py>,
+    conv: &mut CoreConvolver<T>,
+    x: MatRef<'_, f64>,
+    paths: &Bound<'py, PyAny>,
+    total: Option<&Bound<'py, PyAny>>,
+    threads: usize,
+) -> PyResult<()> {
+    let mut pa = output::<T>("paths", paths)?;
+    let mut ta = match total {
+        Some(t) => Some(output::<T>("total", t)?),
+        None => None,
+    };
+    let p = rows("paths", &mut pa)?;
+    let t = match ta.as_mut() {
+        Some(a) => Some(rows("total", a)?),
+        None => None,
+    };
+    run_detached(py, || conv.process(x, p, t, threads))
 }
 
 #[pymethods]
 impl Convolver {
     /// `filters` `(n_paths, L)` float64 impulse responses; `targets[p]`,
-    /// `inputs[p]` path p's target and input indices.
+    /// `inputs[p]` path p's target and input indices; `options.dtype` the
+    /// precision of the transforms and the outputs.
     #[new]
     #[pyo3(signature = (filters, targets, inputs, n_targets, n_inputs, options))]
     fn new(
@@ -92,64 +162,76 @@ impl Convolver {
         let tg = indices("targets", &targets)?;
         let ip = indices("inputs", &inputs)?;
         let th = options.threads;
+        let n = options.fft_len;
         let inner = run_detached(py, || {
-            CoreConvolver::new(f, &tg, &ip, n_targets, n_inputs, options.fft_len, th)
+            Ok(if options.single {
+                Inner::F32(CoreConvolver::new(
+                    f, &tg, &ip, n_targets, n_inputs, n, th,
+                )?)
+            } else {
+                Inner::F64(CoreConvolver::new(
+                    f, &tg, &ip, n_targets, n_inputs, n, th,
+                )?)
+            })
         })?;
         Ok(Convolver { inner, threads: th })
     }
 
     /// The next samples: `input` `(n_inputs, m)` float64 in; every path's
     /// signal written into `paths` `(n_paths, m)` and, if given, each
-    /// target's total (the sum of its paths) into `total` `(n_targets, m)`.
+    /// target's total (the sum of its paths) into `total` `(n_targets, m)`,
+    /// arrays of the convolver's dtype.
     #[pyo3(signature = (input, paths, total=None))]
     fn process(
         &mut self,
         py: Python<'_>,
         input: PyReadonlyArray2<'_, f64>,
-        mut paths: PyReadwriteArray2<'_, f64>,
-        total: Option<PyReadwriteArray2<'_, f64>>,
+        paths: &Bound<'_, PyAny>,
+        total: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
         let x = mat("input", &input)?;
-        let p = rows("paths", &mut paths)?;
-        let mut total = total;
-        let t = match total.as_mut() {
-            Some(a) => Some(rows("total", a)?),
-            None => None,
-        };
-        let (inner, th) = (&mut self.inner, self.threads);
-        run_detached(py, || inner.process(x, p, t, th))
+        let th = self.threads;
+        with_inner!(&mut self.inner, c => process_as(py, c, x, paths, total, th))
     }
 
     /// Back to silence (the tails cleared).
     fn reset(&mut self) {
-        self.inner.reset();
+        with_inner!(&mut self.inner, c => c.reset())
     }
 
     /// The FFTs alone that `n_samples` samples take through this plan (the
     /// benchmark's floor): nothing is written.
     fn fft_floor(&self, py: Python<'_>, n_samples: usize) -> PyResult<()> {
-        let (inner, th) = (&self.inner, self.threads);
-        run_detached(py, || inner.fft_floor(n_samples, th))
+        let th = self.threads;
+        with_inner!(&self.inner, c => run_detached(py, || c.fft_floor(n_samples, th)))
     }
 
+    /// The precision of the transforms and outputs: `"float64"` or `"float32"`.
+    #[getter]
+    fn dtype(&self) -> &'static str {
+        match self.inner {
+            Inner::F64(_) => "float64",
+            Inner::F32(_) => "float32",
+        }
+    }
     #[getter]
     fn fft_len(&self) -> usize {
-        self.inner.fft_len()
+        with_inner!(&self.inner, c => c.fft_len())
     }
     #[getter]
     fn filter_len(&self) -> usize {
-        self.inner.filter_len()
+        with_inner!(&self.inner, c => c.filter_len())
     }
     #[getter]
     fn hop(&self) -> usize {
-        self.inner.hop()
+        with_inner!(&self.inner, c => c.hop())
     }
     #[getter]
     fn n_paths(&self) -> usize {
-        self.inner.n_paths()
+        with_inner!(&self.inner, c => c.n_paths())
     }
     #[getter]
     fn samples_done(&self) -> usize {
-        self.inner.samples_done()
+        with_inner!(&self.inner, c => c.samples_done())
     }
 }

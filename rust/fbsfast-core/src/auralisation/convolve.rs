@@ -1,12 +1,13 @@
 //! Overlap-add block convolution of many inputs through many paths (see the
 //! module docs for the equations).
 
-use crate::c64;
 use crate::error::{FbsError, Result};
 use crate::parallel::pool;
 use faer::MatRef;
 use rayon::prelude::*;
-use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
+use realfft::num_complex::Complex;
+use realfft::num_traits::Float;
+use realfft::{ComplexToReal, FftNum, RealFftPlanner, RealToComplex};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
@@ -30,24 +31,53 @@ pub fn fft_len_auto(filter_len: usize) -> usize {
     }
 }
 
-/// A mutable, row-strided view of `(n_rows, len)` `f64` rows with unit
+/// The precision a convolver computes and writes in: its FFTs, products,
+/// overlap-add and outputs. The filter spectra are transformed in `f64` and
+/// rounded once; the inputs are read as `f64` and rounded on the way in.
+/// `f32` halves the output bytes and runs rustfft's AVX path on twice the
+/// lanes, for a relative error of about `1e-6` of the signal's peak (the
+/// FFT's `O(ε log₂N)` with `ε = 6e-8`), below any 24-bit WAV's resolution.
+pub trait Real: FftNum + Float + Default {
+    fn round_from(v: f64) -> Self;
+}
+impl Real for f64 {
+    #[inline]
+    fn round_from(v: f64) -> Self {
+        v
+    }
+}
+impl Real for f32 {
+    #[inline]
+    fn round_from(v: f64) -> Self {
+        v as f32
+    }
+}
+
+/// A mutable, row-strided view of `(n_rows, len)` rows of `T` with unit
 /// sample stride: the outputs a call writes (rows written by different
 /// tasks never overlap).
-#[derive(Clone, Copy, Debug)]
-pub struct Rows {
-    ptr: *mut f64,
+#[derive(Debug)]
+pub struct Rows<T = f64> {
+    ptr: *mut T,
     n_rows: usize,
     len: usize,
     stride: isize,
 }
 
-// SAFETY: tasks write disjoint rows (or disjoint ranges of one row).
-unsafe impl Send for Rows {}
-unsafe impl Sync for Rows {}
+impl<T> Clone for Rows<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Rows<T> {}
 
-impl Rows {
+// SAFETY: tasks write disjoint rows (or disjoint ranges of one row).
+unsafe impl<T: Send> Send for Rows<T> {}
+unsafe impl<T: Send> Sync for Rows<T> {}
+
+impl<T> Rows<T> {
     /// A C-contiguous `(n_rows, len)` slice.
-    pub fn from_slice(data: &mut [f64], n_rows: usize, len: usize) -> Self {
+    pub fn from_slice(data: &mut [T], n_rows: usize, len: usize) -> Self {
         assert_eq!(data.len(), n_rows * len, "rows length");
         Rows {
             ptr: data.as_mut_ptr(),
@@ -61,9 +91,9 @@ impl Rows {
     ///
     /// # Safety
     /// `ptr + r·stride + j`, `r < n_rows`, `j < len`, must address distinct,
-    /// initialised, aligned `f64` that nothing else reads or writes while
+    /// initialised, aligned `T` that nothing else reads or writes while
     /// the view is used.
-    pub unsafe fn from_raw_parts(ptr: *mut f64, n_rows: usize, len: usize, stride: isize) -> Self {
+    pub unsafe fn from_raw_parts(ptr: *mut T, n_rows: usize, len: usize, stride: isize) -> Self {
         Rows {
             ptr,
             n_rows,
@@ -87,7 +117,7 @@ impl Rows {
     /// # Safety
     /// No other live reference may overlap the same samples.
     #[allow(clippy::mut_from_ref)]
-    unsafe fn span(&self, r: usize, a: usize, b: usize) -> &mut [f64] {
+    unsafe fn span(&self, r: usize, a: usize, b: usize) -> &mut [T] {
         debug_assert!(r < self.n_rows && a <= b && b <= self.len);
         // SAFETY: in bounds by the constructor's contract; disjoint by the caller's
         unsafe {
@@ -101,8 +131,9 @@ impl Rows {
 
 /// Overlap-add convolution of `n_inputs` signals through `n_paths` impulse
 /// responses, path `p` from input `input_of[p]` to target `target_of[p]`;
-/// the tails carried between calls make it a stream.
-pub struct Convolver {
+/// the tails carried between calls make it a stream. `T` is the precision
+/// of the transforms and the outputs ([`Real`]).
+pub struct Convolver<T: Real = f64> {
     n: usize,
     l: usize,
     hop: usize,
@@ -111,18 +142,18 @@ pub struct Convolver {
     input_of: Vec<usize>,
     target_of: Vec<usize>,
     /// `(n_paths, N/2 + 1)`: `rfft(h_p, N) / N` (the inverse FFT is unnormalised).
-    spectra: Vec<c64>,
+    spectra: Vec<Complex<T>>,
     /// The last `L − 1` samples of each path's block convolutions not yet emitted.
-    tails: Vec<Vec<f64>>,
+    tails: Vec<Vec<T>>,
     /// Samples emitted since the start (error messages count from it).
     done: usize,
-    fwd: Arc<dyn RealToComplex<f64>>,
-    inv: Arc<dyn ComplexToReal<f64>>,
+    fwd: Arc<dyn RealToComplex<T>>,
+    inv: Arc<dyn ComplexToReal<T>>,
 }
 
 /// Samples `t0 .. t0 + out.len()` of row `r` of `m`; the first non-finite sample's offset, if any.
 #[inline]
-fn read_row(m: MatRef<'_, f64>, r: usize, t0: usize, out: &mut [f64]) -> Option<usize> {
+fn read_row<T: Real>(m: MatRef<'_, f64>, r: usize, t0: usize, out: &mut [T]) -> Option<usize> {
     if m.col_stride() == 1 {
         // SAFETY: in bounds (checked by the caller), unit stride along the row.
         let src = unsafe {
@@ -131,10 +162,12 @@ fn read_row(m: MatRef<'_, f64>, r: usize, t0: usize, out: &mut [f64]) -> Option<
                 out.len(),
             )
         };
-        out.copy_from_slice(src);
+        out.iter_mut()
+            .zip(src)
+            .for_each(|(o, &v)| *o = T::round_from(v));
     } else {
         for (j, o) in out.iter_mut().enumerate() {
-            *o = m[(r, t0 + j)];
+            *o = T::round_from(m[(r, t0 + j)]);
         }
     }
     if out.iter().all(|v| v.is_finite()) {
@@ -144,7 +177,7 @@ fn read_row(m: MatRef<'_, f64>, r: usize, t0: usize, out: &mut [f64]) -> Option<
     }
 }
 
-impl Convolver {
+impl<T: Real> Convolver<T> {
     /// A convolver of the impulse responses `filters` `(n_paths, L)`; the FFT
     /// length `fft_len` (None: [`fft_len_auto`]) must be at least `L`.
     pub fn new(
@@ -202,21 +235,33 @@ impl Convolver {
                 format!("= {n} must be at least the impulse response's length {l} (and 2)"),
             ));
         }
-        let mut planner = RealFftPlanner::<f64>::new();
+        let mut planner = RealFftPlanner::<T>::new();
         let fwd = planner.plan_fft_forward(n);
         let inv = planner.plan_fft_inverse(n);
         let nl = n / 2 + 1;
-        let mut spectra = vec![c64::ZERO; np * nl];
+        let mut spectra = vec![Complex::<T>::default(); np * nl];
         let scale = 1.0 / n as f64;
+        // the filters' spectra in f64 whatever T: rounded once, not transformed in T
+        let fwd64 = RealFftPlanner::<f64>::new().plan_fft_forward(n);
         pool(threads)?.install(|| {
             spectra.par_chunks_mut(nl).enumerate().for_each_init(
-                || (fwd.make_input_vec(), fwd.make_scratch_vec()),
-                |(buf, scr), (p, out)| {
+                || {
+                    (
+                        fwd64.make_input_vec(),
+                        fwd64.make_output_vec(),
+                        fwd64.make_scratch_vec(),
+                    )
+                },
+                |(buf, spec, scr), (p, out)| {
                     for (k, b) in buf.iter_mut().enumerate() {
                         *b = if k < l { filters[(p, k)] * scale } else { 0.0 };
                     }
-                    fwd.process_with_scratch(buf, out, scr)
+                    fwd64
+                        .process_with_scratch(buf, spec, scr)
                         .expect("FFT buffers have the planned lengths");
+                    for (o, v) in out.iter_mut().zip(spec.iter()) {
+                        *o = Complex::new(T::round_from(v.re), T::round_from(v.im));
+                    }
                 },
             )
         });
@@ -229,7 +274,7 @@ impl Convolver {
             input_of: input_of.to_vec(),
             target_of: target_of.to_vec(),
             spectra,
-            tails: vec![vec![0.0; l - 1]; np],
+            tails: vec![vec![T::zero(); l - 1]; np],
             done: 0,
             fwd,
             inv,
@@ -256,7 +301,7 @@ impl Convolver {
 
     /// Back to silence: the tails are cleared.
     pub fn reset(&mut self) {
-        self.tails.iter_mut().for_each(|t| t.fill(0.0));
+        self.tails.iter_mut().for_each(|t| t.fill(T::zero()));
         self.done = 0;
     }
 
@@ -267,8 +312,8 @@ impl Convolver {
     pub fn process(
         &mut self,
         input: MatRef<'_, f64>,
-        paths: Rows,
-        total: Option<Rows>,
+        paths: Rows<T>,
+        total: Option<Rows<T>>,
         threads: usize,
     ) -> Result<()> {
         let m = input.ncols();
@@ -320,9 +365,9 @@ impl Convolver {
     }
 
     /// Every hop of the call: the inputs' spectra, then the paths.
-    fn hops(&mut self, input: MatRef<'_, f64>, paths: Rows) -> Result<()> {
+    fn hops(&mut self, input: MatRef<'_, f64>, paths: Rows<T>) -> Result<()> {
         let (n, nl, hop, m) = (self.n, self.n / 2 + 1, self.hop, input.ncols());
-        let mut xspec = crate::workspace::cvec(self.n_inputs * nl)?;
+        let mut xspec = crate::workspace::vec(self.n_inputs * nl, Complex::<T>::default())?;
         let bad = AtomicUsize::new(usize::MAX); // the first (input, sample) that is not finite, as input·m + t
         let (fwd, inv) = (&self.fwd, &self.inv);
         let (spectra, input_of) = (&self.spectra, &self.input_of);
@@ -336,7 +381,7 @@ impl Convolver {
                     if let Some(j) = read_row(input, q, h0, &mut buf[..s]) {
                         bad.fetch_min(q * m + h0 + j, Ordering::Relaxed);
                     }
-                    buf[s..].fill(0.0);
+                    buf[s..].fill(T::zero());
                     fwd.process_with_scratch(buf, out, scr)
                         .expect("FFT buffers have the planned lengths");
                 },
@@ -366,9 +411,9 @@ impl Convolver {
                         *o = a * b;
                     }
                     // the DC and Nyquist products of real spectra are real
-                    spec[0].im = 0.0;
+                    spec[0].im = T::zero();
                     if even {
-                        spec[nl - 1].im = 0.0;
+                        spec[nl - 1].im = T::zero();
                     }
                     inv.process_with_scratch(spec, y, scr)
                         .expect("FFT buffers have the planned lengths");
@@ -383,7 +428,7 @@ impl Convolver {
     }
 
     /// `total[t] = Σ_{p : t(p) = t} paths[p]`, in path order.
-    fn sum_paths(&self, paths: Rows, total: Rows) {
+    fn sum_paths(&self, paths: Rows<T>, total: Rows<T>) {
         let m = paths.len();
         let chunks = m.div_ceil(TOTAL_CHUNK);
         (0..self.n_targets * chunks)
@@ -393,10 +438,10 @@ impl Convolver {
                 let (a, b) = (c * TOTAL_CHUNK, ((c + 1) * TOTAL_CHUNK).min(m));
                 // SAFETY: each (target, chunk) is one task; paths are only read here
                 let out = unsafe { total.span(t, a, b) };
-                out.fill(0.0);
+                out.fill(T::zero());
                 for (p, _) in self.target_of.iter().enumerate().filter(|(_, &tp)| tp == t) {
                     let src = unsafe { paths.span(p, a, b) };
-                    out.iter_mut().zip(src.iter()).for_each(|(o, v)| *o += v);
+                    out.iter_mut().zip(src.iter()).for_each(|(o, &v)| *o = *o + v);
                 }
             });
     }
@@ -406,14 +451,14 @@ impl Convolver {
     /// data): the floor the benchmark reads the convolution against.
     pub fn fft_floor(&self, n_samples: usize, threads: usize) -> Result<()> {
         let nl = self.n / 2 + 1;
-        let mut xspec = crate::workspace::cvec(self.n_inputs * nl)?;
+        let mut xspec = crate::workspace::vec(self.n_inputs * nl, Complex::<T>::default())?;
         let (fwd, inv) = (&self.fwd, &self.inv);
         pool(threads)?.install(|| {
             for _ in 0..n_samples.div_ceil(self.hop) {
                 xspec.par_chunks_mut(nl).for_each_init(
                     || (fwd.make_input_vec(), fwd.make_scratch_vec()),
                     |(buf, scr), out| {
-                        buf.fill(0.0);
+                        buf.fill(T::zero());
                         fwd.process_with_scratch(buf, out, scr)
                             .expect("planned lengths");
                     },
@@ -443,7 +488,7 @@ impl Convolver {
 /// Add the block convolution `y` (its first `row.len() + tail.len()`
 /// samples) at the hop's position: `row = y[..s] + tail` (the part of the
 /// tail that falls in the hop), and the new tail the rest.
-fn overlap_add(row: &mut [f64], tail: &mut [f64], y: &[f64]) {
+fn overlap_add<T: Real>(row: &mut [T], tail: &mut [T], y: &[T]) {
     let (s, t) = (row.len(), tail.len());
     if s >= t {
         for j in 0..t {
@@ -472,8 +517,9 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn equals_direct_convolution_in_any_chunks() {
+    /// Every path of a 3-path, 2-input, 2-target convolver against the direct
+    /// sum, fed in chunks of several lengths; the totals the sums of their paths.
+    fn equals_direct_convolution<T: Real + Into<f64>>(tol: f64) {
         let (l, m) = (37, 1000);
         let h: Vec<f64> = (0..2 * l)
             .map(|k| ((k * 7 % 11) as f64 - 5.0) / (1.0 + k as f64))
@@ -489,14 +535,15 @@ mod tests {
         for fft_len in [Some(64), Some(100), None] {
             for chunk in [m, 1, 29, 300] {
                 let filt = faer::Mat::<f64>::from_fn(3, l, |p, k| filters[(fr(p), k)]);
-                let mut c = Convolver::new(filt.as_ref(), &tg, &ip, 2, 2, fft_len, 2).unwrap();
-                let mut paths = vec![0.0; 3 * m];
-                let mut total = vec![0.0; 2 * m];
+                let mut c =
+                    Convolver::<T>::new(filt.as_ref(), &tg, &ip, 2, 2, fft_len, 2).unwrap();
+                let mut paths = vec![T::zero(); 3 * m];
+                let mut total = vec![T::zero(); 2 * m];
                 let mut a = 0;
                 while a < m {
                     let b = (a + chunk).min(m);
-                    let mut pp = vec![0.0; 3 * (b - a)];
-                    let mut tt = vec![0.0; 2 * (b - a)];
+                    let mut pp = vec![T::zero(); 3 * (b - a)];
+                    let mut tt = vec![T::zero(); 2 * (b - a)];
                     c.process(
                         inputs.subcols(a, b - a),
                         Rows::from_slice(&mut pp, 3, b - a),
@@ -519,14 +566,15 @@ mod tests {
                         &h[fr(p) * l..(fr(p) + 1) * l],
                         &x[ip[p] * m..(ip[p] + 1) * m],
                     );
+                    let peak = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
                     let err = want
                         .iter()
                         .zip(&paths[p * m..(p + 1) * m])
-                        .map(|(a, b)| (a - b).abs())
+                        .map(|(a, &b)| (a - b.into()).abs())
                         .fold(0.0, f64::max);
                     assert!(
-                        err < 1e-12,
-                        "path {p}, fft {fft_len:?}, chunk {chunk}: {err}"
+                        err < tol * peak,
+                        "path {p}, fft {fft_len:?}, chunk {chunk}: {err} of {peak}"
                     );
                 }
                 for j in 0..m {
@@ -535,6 +583,17 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn equals_direct_convolution_in_any_chunks() {
+        equals_direct_convolution::<f64>(1e-13);
+    }
+
+    #[test]
+    fn float32_equals_direct_convolution_to_its_rounding() {
+        // single precision: ~1e-7 per rounding, O(log₂N) of them through the FFTs
+        equals_direct_convolution::<f32>(2e-6);
     }
 
     #[test]

@@ -30,4 +30,4 @@
 
 mod convolve;
 
-pub use convolve::{fft_len_auto, Convolver, Rows};
+pub use convolve::{fft_len_auto, Convolver, Real, Rows};

@@ -16,12 +16,18 @@ Contenders, interleaved:
   without the page faults of a fresh 2.2 GB result, all threads and one;
 * the FFT floor: the same plan's FFTs alone (one forward FFT per force and
   one inverse per path per hop, on zeros: ``Synthesiser.fft_floor``), all
-  threads and one.
+  threads and one;
+* float32: numpy/scipy on complex64 FRFs and float32 forces (numpy 2's
+  ``irfft`` and ``scipy.signal.oaconvolve`` compute in float32, into a
+  float32 result: numpy's best case), and fbsfast with
+  ``SynthesisOptions(dtype=np.float32)`` (f32 FFTs, float32 outputs) fresh
+  and with ``out=``, all threads and one, with its float32 FFT floor.
 
-Targets (on the fresh-result rows, and again on the reused rows): fbsfast
->= 10x numpy on the machine's cores; one core faster than real time by >=
-50x (60 s of signal in <= 1.2 s); within 2x of the FFT floor; peak memory
-<= the outputs + 64 MB. ``--quick``: 60 s / 16.
+Targets (on the fresh-result rows, and again on the reused rows, for
+float64 and again for float32 against the float32 numpy row and floor):
+fbsfast >= 10x numpy on the machine's cores; one core faster than real
+time by >= 50x (60 s of signal in <= 1.2 s); within 2x of the FFT floor;
+peak memory <= the outputs + 64 MB. ``--quick``: 60 s / 16.
 """
 
 from __future__ import annotations
@@ -56,6 +62,10 @@ NP = "numpy irfft + scipy oaconvolve per path"
 FB, FB1 = "fbsfast synthesize", "fbsfast synthesize, threads=1"
 FBR, FBR1 = "fbsfast synthesize, out= reused", "fbsfast synthesize, out= reused, threads=1"
 FL, FL1 = "FFT floor (the plan's FFTs alone)", "FFT floor, threads=1"
+NP32 = "numpy/scipy in float32 (complex64 irfft, float32 oaconvolve)"
+FB32, FB32_1 = "fbsfast synthesize float32", "fbsfast synthesize float32, threads=1"
+FBR32, FBR32_1 = "fbsfast float32, out= reused", "fbsfast float32, out= reused, threads=1"
+FL32, FL32_1 = "FFT floor float32", "FFT floor float32, threads=1"
 FORCE_LABELS = [f"b{j // 3}:{('+X', '+Y', '+Z')[j % 3]}" for j in range(FORCES)]
 TARGET_LABELS = ["mic:driver:S", "mic:rear:S"]
 
@@ -79,9 +89,10 @@ def _frf(seed: int = 21) -> fbsfast.FRF:
 
 
 def _numpy(H: np.ndarray, x: np.ndarray):
+    """The numpy expression in the precision of ``H`` and ``x`` (complex64 and float32: float32 throughout)."""
     def run():
         n = x.shape[1]
-        paths = np.empty((TARGETS, FORCES, n))
+        paths = np.empty((TARGETS, FORCES, n), x.dtype)
         for t in range(TARGETS):
             for j in range(FORCES):
                 h = np.fft.irfft(H[:, t, j], N_FFT)
@@ -124,6 +135,11 @@ def run(bench: Bench) -> CaseResult:
     plan = au.Synthesiser(frf, FORCE_LABELS, FS, impulse=none, options=opts)
     plan1 = au.Synthesiser(frf, FORCE_LABELS, FS, impulse=none, options=opts1)
     out = (np.ones((TARGETS, FORCES, n)), np.ones((TARGETS, n)))   # touched: its pages are in memory
+    f32 = np.float32
+    o32, o32_1 = au.SynthesisOptions(threads=th, dtype=f32), au.SynthesisOptions(threads=1, dtype=f32)
+    p32 = au.Synthesiser(frf, FORCE_LABELS, FS, impulse=none, options=o32)
+    p32_1 = au.Synthesiser(frf, FORCE_LABELS, FS, impulse=none, options=o32_1)
+    out32 = (np.ones((TARGETS, FORCES, n), f32), np.ones((TARGETS, n), f32))
     cs = [
         Contender(NP, _numpy(frf.data, x), "numpy",
                   "np.fft.irfft(H, 8192) and scipy.signal.oaconvolve(f, h)[:n] per path (96), total = sum",
@@ -141,6 +157,18 @@ def run(bench: Bench) -> CaseResult:
                   f"{FORCES} forward + {FORCES * TARGETS} inverse real FFTs of {plan.fft_len} per hop of "
                   f"{plan.fft_len - N_FFT + 1} samples, nothing else"),
         Contender(FL1, lambda: plan1.fft_floor(n), "fbsfast", "one core"),
+        Contender(NP32, _numpy(frf.data.astype(np.complex64), x.astype(f32)), "numpy",
+                  "the same expression on complex64 FRFs and float32 forces: float32 FFTs, a float32 result",
+                  to_lines=_paths),
+        Contender(FB32, lambda: au.synthesize(td, frf, impulse=none, options=o32), "fbsfast",
+                  "SynthesisOptions(dtype=np.float32): f32 FFTs and products, float32 outputs", to_lines=_paths),
+        Contender(FB32_1, lambda: au.synthesize(td, frf, impulse=none, options=o32_1), "fbsfast", "one core",
+                  to_lines=_paths),
+        Contender(FBR32, lambda: p32.run(td, out=out32), "fbsfast", "float32 into outputs touched before",
+                  to_lines=_paths),
+        Contender(FBR32_1, lambda: p32_1.run(td, out=out32), "fbsfast", "one core", to_lines=_paths),
+        Contender(FL32, lambda: p32.fft_floor(n), "fbsfast", "the float32 plan's FFTs alone"),
+        Contender(FL32_1, lambda: p32_1.fft_floor(n), "fbsfast", "one core"),
     ]
     check = _Check(NP)
     interleave("21", cs, bench.repeat, check)
@@ -164,6 +192,19 @@ def run(bench: Bench) -> CaseResult:
     out_mb = out_bytes / MB
     res.targets.append(Target(f"peak memory of {FB} (output {out_mb:.0f} MB + {MEMORY_SLACK_MB:g} MB)",
                               res.get(FB).measured.peak_mb, out_mb + MEMORY_SLACK_MB, "MB"))
+    # float32: the same targets against numpy's float32 row and the float32 floor
+    res.targets.append(Target(f"{FB32} vs {NP32} ({cores} cores)", best[NP32] / best[FB32], TARGET_NUMPY, "x"))
+    res.targets.append(Target(f"{FB32} vs {NP} ({cores} cores; numpy in float64)", best[NP] / best[FB32],
+                              TARGET_NUMPY, "x"))
+    res.targets.append(Target(f"{FB32_1}: real-time factor, one core", seconds / best[FB32_1], TARGET_RT, "x"))
+    res.targets.append(Target(f"{FBR32_1}: real-time factor, one core, no fresh result", seconds / best[FBR32_1],
+                              TARGET_RT, "x"))
+    res.targets.append(Target(f"{FB32} over the float32 FFT floor", best[FB32] / best[FL32], TARGET_FLOOR,
+                              "x_max"))
+    res.targets.append(Target(f"{FBR32} over the float32 FFT floor (no fresh result)", best[FBR32] / best[FL32],
+                              TARGET_FLOOR, "x_max"))
+    res.targets.append(Target(f"peak memory of {FB32} (output {out_mb / 2:.0f} MB + {MEMORY_SLACK_MB:g} MB)",
+                              res.get(FB32).measured.peak_mb, out_mb / 2 + MEMORY_SLACK_MB, "MB"))
     fresh = best[FB] - best[FBR]
     res.notes.append(f"the fresh {out_bytes / 1e9:.1f} GB result costs {fresh:.2f} s of {FB}'s {best[FB]:.2f} s "
                      f"({fresh / (out_bytes / 1e9):.2f} s per GB): its first touch (page faults; numpy asks for "
@@ -174,6 +215,12 @@ def run(bench: Bench) -> CaseResult:
                      f"{NP} {seconds / best[NP]:.1f}x; over the FFT floor: all threads {best[FB] / best[FL]:.2f}x, "
                      f"one thread {best[FB1] / best[FL1]:.2f}x; one core against numpy (single-threaded "
                      f"pocketfft): {best[NP] / best[FB1]:.1f}x.")
+    res.notes.append(f"float32: real-time factors {FB32} {seconds / best[FB32]:.0f}x, {FB32_1} "
+                     f"{seconds / best[FB32_1]:.0f}x, {FBR32_1} {seconds / best[FBR32_1]:.0f}x, {NP32} "
+                     f"{seconds / best[NP32]:.1f}x; over the float32 floor: one thread "
+                     f"{best[FB32_1] / best[FL32_1]:.2f}x; the float32 rows' error against the float64 numpy "
+                     "paths is float32's rounding (the "
+                     f"bound fbsfast.auralisation.FLOAT32_RTOL = {au.FLOAT32_RTOL:g} of a path's peak).")
     res.notes.append("the totals are the sums of their paths: " + "; ".join(
         f"{k} max |total - sum| / max |total| = {v:.1e}" for k, v in check.sum_err.items()))
     hops = -(-n // (plan.fft_len - N_FFT + 1))

@@ -10,8 +10,8 @@
 
 use crate::convert::{indices, mat, run_detached};
 use crate::options::option_attr;
-use fbsfast_core::auralisation::{Convolver as CoreConvolver, Real, Rows};
 use faer::MatRef;
+use fbsfast_core::auralisation::{Convolver as CoreConvolver, Real, Rows};
 use numpy::{
     Element, PyReadonlyArray1, PyReadonlyArray2, PyReadwriteArray2, PyUntypedArrayMethods,
 };
@@ -110,8 +110,15 @@ macro_rules! with_inner {
 }
 
 /// `a` as a writable 2-D array of the convolver's precision `T`.
-fn output<'py, T: Element>(name: &str, a: &Bound<'py, PyAny>) -> PyResult<PyReadwriteArray2<'py, T>> {
-    let want = if std::mem::size_of::<T>() == 4 { "float32" } else { "float64" };
+fn output<'py, T: Element>(
+    name: &str,
+    a: &Bound<'py, PyAny>,
+) -> PyResult<PyReadwriteArray2<'py, T>> {
+    let want = if std::mem::size_of::<T>() == 4 {
+        "float32"
+    } else {
+        "float64"
+    };
     a.extract::<PyReadwriteArray2<'py, T>>().map_err(|_| {
         PyValueError::new_err(format!(
             "{name} must be a writable 2-D {want} array: this convolver computes in {want} \
@@ -165,13 +172,9 @@ impl Convolver {
         let n = options.fft_len;
         let inner = run_detached(py, || {
             Ok(if options.single {
-                Inner::F32(CoreConvolver::new(
-                    f, &tg, &ip, n_targets, n_inputs, n, th,
-                )?)
+                Inner::F32(CoreConvolver::new(f, &tg, &ip, n_targets, n_inputs, n, th)?)
             } else {
-                Inner::F64(CoreConvolver::new(
-                    f, &tg, &ip, n_targets, n_inputs, n, th,
-                )?)
+                Inner::F64(CoreConvolver::new(f, &tg, &ip, n_targets, n_inputs, n, th)?)
             })
         })?;
         Ok(Convolver { inner, threads: th })

@@ -441,7 +441,9 @@ impl<T: Real> Convolver<T> {
                 out.fill(T::zero());
                 for (p, _) in self.target_of.iter().enumerate().filter(|(_, &tp)| tp == t) {
                     let src = unsafe { paths.span(p, a, b) };
-                    out.iter_mut().zip(src.iter()).for_each(|(o, &v)| *o = *o + v);
+                    out.iter_mut()
+                        .zip(src.iter())
+                        .for_each(|(o, &v)| *o = *o + v);
                 }
             });
     }
@@ -535,8 +537,7 @@ mod tests {
         for fft_len in [Some(64), Some(100), None] {
             for chunk in [m, 1, 29, 300] {
                 let filt = faer::Mat::<f64>::from_fn(3, l, |p, k| filters[(fr(p), k)]);
-                let mut c =
-                    Convolver::<T>::new(filt.as_ref(), &tg, &ip, 2, 2, fft_len, 2).unwrap();
+                let mut c = Convolver::<T>::new(filt.as_ref(), &tg, &ip, 2, 2, fft_len, 2).unwrap();
                 let mut paths = vec![T::zero(); 3 * m];
                 let mut total = vec![T::zero(); 2 * m];
                 let mut a = 0;

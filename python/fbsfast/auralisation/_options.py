@@ -84,9 +84,11 @@ class SynthesisOptions:
     outputs. float32 halves the outputs' memory and runs the FFTs on twice
     the SIMD lanes; the filter spectra are still computed in float64 and
     rounded once, and the paths stay within ``FLOAT32_RTOL`` (2e-6) of the
-    float64 synthesis relative to each path's peak (about 1e-7 measured),
-    finer than a 24-bit WAV's step (6e-8 of full scale is 2⁻²⁴; float32
-    WAVs and listening need no more)."""
+    float64 synthesis relative to each path's peak (at most 3.8e-7 on the
+    96 paths of benchmark case 21, FFT length 32768; 2.1e-7 as a relative
+    RMS against numpy's float64 paths), the order of a 24-bit WAV's step
+    (2⁻²³ = 1.2e-7 of full scale): listening and float32 or 24-bit WAVs
+    need no more."""
 
     fft_len: int | None = None
     chunk_samples: int | None = None

@@ -27,6 +27,12 @@
 //! the paths (rayon over paths); each path is computed by the same
 //! sequential code whatever the thread count, and the total is the sum of
 //! its paths in path order, so the results do not depend on the threads.
+//!
+//! The convolver is generic over its precision ([`Real`]: `f64`, or `f32`
+//! with half the output bytes and twice the FFT's SIMD lanes); the filter
+//! spectra are computed in `f64` and rounded once, so an `f32` path's
+//! error is the FFT's rounding in `f32`, about `4e-7` of its peak on case
+//! 21 (`N = 32768`).
 
 mod convolve;
 

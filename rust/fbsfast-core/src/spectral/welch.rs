@@ -86,9 +86,58 @@ impl<'a, T: Sample> Channels<'a, T> {
         self.n_samples
     }
 
+    /// The samples `t0 .. t0 + len` of channel `c` as a slice, where the
+    /// sample stride is 1.
+    #[inline(always)]
+    fn contiguous(&self, c: usize, t0: usize, len: usize) -> Option<&'a [T]> {
+        debug_assert!(c < self.n_channels && t0 + len <= self.n_samples);
+        // SAFETY: in bounds by the constructor's contract, unit stride.
+        (self.sample_stride == 1).then(|| unsafe {
+            std::slice::from_raw_parts(
+                self.ptr
+                    .offset(c as isize * self.channel_stride + t0 as isize),
+                len,
+            )
+        })
+    }
+
+    /// Samples `t0 .. t0 + out.len()` of channel `c` times the window `w`,
+    /// as `f64`, in one pass; returns their sum (eight lanes: vectorised).
+    #[inline(always)]
+    fn read_windowed(&self, c: usize, t0: usize, w: &[f64], out: &mut [f64]) -> f64 {
+        const L: usize = 8;
+        let Some(src) = self.contiguous(c, t0, out.len()) else {
+            for (t, (o, w)) in out.iter_mut().zip(w).enumerate() {
+                *o = self.get(c, t0 + t) * w;
+            }
+            return out.iter().sum();
+        };
+        let mut s = [0.0f64; L];
+        let (oc, sc, wc) = (
+            out.chunks_exact_mut(L),
+            src.chunks_exact(L),
+            w.chunks_exact(L),
+        );
+        let (st, wt) = (sc.remainder(), wc.remainder());
+        let mut sum = 0.0;
+        let mut tail = 0;
+        for ((o, v), w) in oc.zip(sc).zip(wc) {
+            for k in 0..L {
+                o[k] = v[k].to_f64() * w[k];
+                s[k] += o[k];
+            }
+            tail += L;
+        }
+        for ((o, v), w) in out[tail..].iter_mut().zip(st).zip(wt) {
+            *o = v.to_f64() * w;
+            sum += *o;
+        }
+        sum + s.iter().sum::<f64>()
+    }
+
     /// Samples `t0 .. t0 + out.len()` of channel `c` as `f64`. A unit
     /// sample stride reads a slice (vectorised).
-    #[inline]
+    #[inline(always)]
     fn read(&self, c: usize, t0: usize, out: &mut [f64]) {
         debug_assert!(c < self.n_channels && t0 + out.len() <= self.n_samples);
         if self.sample_stride == 1 {
@@ -610,9 +659,8 @@ impl Prep<'_> {
     }
 
     /// Samples `t0 .. t0 + nperseg` of channel `c`, detrended and windowed,
-    /// into `input`: one pass reads them and sums `Σ v` (and `Σ (t − tm) v`),
-    /// one removes the trend and applies the window. False when one is not
-    /// finite (then the sum is not finite either).
+    /// into `input`; false when one is not finite. Compiled for AVX2 where
+    /// the CPU has it (the f32 → f64 conversion four samples at a time).
     fn segment<T: Sample>(
         &self,
         data: &Channels<'_, T>,
@@ -620,6 +668,44 @@ impl Prep<'_> {
         t0: usize,
         input: &mut [f64],
     ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if crate::cvec::level() == crate::cvec::AVX2 {
+            // SAFETY: the CPU has AVX2 and FMA.
+            return unsafe { self.segment_avx2(data, c, t0, input) };
+        }
+        self.segment_any(data, c, t0, input)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn segment_avx2<T: Sample>(
+        &self,
+        data: &Channels<'_, T>,
+        c: usize,
+        t0: usize,
+        input: &mut [f64],
+    ) -> bool {
+        self.segment_any(data, c, t0, input)
+    }
+
+    /// [`segment`](Self::segment) at any level. Without detrending one pass
+    /// reads, windows and sums the samples (the sum only to find a non-finite
+    /// one: `v·w` is finite exactly when `v` is); else one pass reads them
+    /// and sums `Σ v` (and `Σ (t − tm) v`), one removes the trend and applies
+    /// the window. A non-finite sample makes the sum non-finite.
+    #[inline(always)]
+    fn segment_any<T: Sample>(
+        &self,
+        data: &Channels<'_, T>,
+        c: usize,
+        t0: usize,
+        input: &mut [f64],
+    ) -> bool {
+        let w = self.window;
+        if self.detrend == Detrend::None {
+            let sum = data.read_windowed(c, t0, w, input);
+            return sum.is_finite() || input.iter().all(|v| v.is_finite());
+        }
         data.read(c, t0, input);
         let linear = self.detrend == Detrend::Linear;
         let (sum, tsum) = lane_sums(input, self.tm, linear);
@@ -627,9 +713,8 @@ impl Prep<'_> {
             return false;
         }
         let n = input.len() as f64;
-        let w = self.window;
         match self.detrend {
-            Detrend::None => input.iter_mut().zip(w).for_each(|(v, w)| *v *= w),
+            Detrend::None => unreachable!("handled above"),
             Detrend::Constant => {
                 let m = sum / n;
                 input.iter_mut().zip(w).for_each(|(v, w)| *v = (*v - m) * w);
@@ -649,6 +734,7 @@ impl Prep<'_> {
 
 /// `Σ v` and, when `linear`, `Σ (t − tm) v`, over eight lanes (vectorised;
 /// a single running sum would wait on each addition).
+#[inline(always)]
 fn lane_sums(v: &[f64], tm: f64, linear: bool) -> (f64, f64) {
     const L: usize = 8;
     let mut s = [0.0f64; L];
@@ -732,16 +818,32 @@ impl Out {
     }
 }
 
-/// Complex lines of one strip of the products kernel: `2·STRIP` f64, one
-/// AVX2 register.
+/// Complex lines of one strip of the AVX2 and portable products kernel:
+/// `2·STRIP` f64, one AVX2 register.
 const STRIP: usize = 2;
 const W: usize = 2 * STRIP;
+/// Complex lines of one strip of the AVX-512 kernel (one 512-bit register);
+/// the rows are padded to whole strips of it.
+const STRIP512: usize = 4;
 /// Channels of the second factor taken at once (their sums in registers).
 const J: usize = 4;
+/// The AVX-512 level of the products kernel (`cvec` stops at AVX2, which
+/// its short sweeps prefer; these long sums do not).
+const AVX512: u8 = 2;
+
+/// The products kernel's level: AVX-512 where the CPU has it (the
+/// registers twice as wide and twice as many), else `cvec`'s.
+fn products_level() -> u8 {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cvec::level() == crate::cvec::AVX2 && std::arch::is_x86_feature_detected!("avx512f") {
+        return AVX512;
+    }
+    crate::cvec::level()
+}
 
 /// Lines of a row of spectra, `n_lines` rounded up to whole strips.
 fn padded(n_lines: usize) -> usize {
-    n_lines.div_ceil(STRIP) * STRIP
+    n_lines.div_ceil(STRIP512) * STRIP512
 }
 
 /// `Σ_s a_s conj(b_js)` for one strip of lines (f64 offset `o` in each row of
@@ -824,14 +926,15 @@ fn strip_norm<const L: u8>(a: &[f64], b: usize, row: usize, o: usize) -> [f64; S
 }
 
 /// The block's channels `a` (`na` of them) against `b_ch` (`nb`), over
-/// the lines `l0 .. l1` in tiles whose rows stay in L2: `emit(l, i, j, v)`
-/// with `v = Σ_s a_is conj(b_js)` for `j ≥ i` (`upper`) or every `j`;
+/// the lines `l0 .. l1` in tiles whose rows stay in L2: `emit(l, i, j0, v)`
+/// with `v[k] = Σ_s a_is conj(b_js)`, `j = j0 + k`, for `j ≥ i` (`upper`) or
+/// every `j` (a run of up to [`J`] channels at a time);
 /// `norm(l, i, Σ_s |a_is|²)` when given. Every sum runs over the segments
 /// in order, whatever the caller's tiling or thread: the results depend on
 /// neither.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn cross<const L: u8, E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize, f64)>(
+fn cross<const L: u8, E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usize, f64)>(
     a: &[f64],
     na: usize,
     bm: &[f64],
@@ -863,12 +966,12 @@ fn cross<const L: u8, E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize,
             for j0 in (if upper { i } else { 0 }..nb).step_by(J) {
                 let bs: [&[f64]; J] =
                     std::array::from_fn(|jj| ch(bm, (j0 + jj).min(nb - 1), b * row));
+                let nj = J.min(nb - j0);
                 for l in (t0..t1).step_by(STRIP) {
                     let v = strip::<L>(ai, &bs, b, row, 2 * l);
-                    for (jj, v) in v.iter().enumerate().take(nb - j0) {
-                        for (dl, z) in v.iter().enumerate().take(n_lines - l) {
-                            emit(l + dl, i, j0 + jj, *z);
-                        }
+                    for dl in 0..STRIP.min(n_lines - l) {
+                        let run: [c64; J] = v.map(|per_line| per_line[dl]);
+                        emit(l + dl, i, j0, &run[..nj]);
                     }
                 }
             }
@@ -879,7 +982,7 @@ fn cross<const L: u8, E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize,
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma")]
-fn cross_avx2<E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize, f64)>(
+fn cross_avx2<E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usize, f64)>(
     a: &[f64],
     na: usize,
     bm: &[f64],
@@ -896,7 +999,7 @@ fn cross_avx2<E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize, f64)>(
 
 /// [`cross`] at the machine's level.
 #[allow(clippy::too_many_arguments)]
-fn cross_at<E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize, f64)>(
+fn cross_at<E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usize, f64)>(
     a: &[f64],
     na: usize,
     bm: &[f64],
@@ -909,12 +1012,184 @@ fn cross_at<E: FnMut(usize, usize, usize, c64), N: FnMut(usize, usize, f64)>(
     norm: Option<&mut N>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if crate::cvec::level() == crate::cvec::AVX2 {
+    match products_level() {
+        // SAFETY: the CPU has AVX-512F, AVX2 and FMA.
+        AVX512 => {
+            return unsafe { cross_avx512(a, na, bm, nb, b, n_lines, lines, upper, emit, norm) }
+        }
         // SAFETY: the CPU has AVX2 and FMA.
-        unsafe { cross_avx2(a, na, bm, nb, b, n_lines, lines, upper, emit, norm) };
-        return;
+        crate::cvec::AVX2 => {
+            return unsafe { cross_avx2(a, na, bm, nb, b, n_lines, lines, upper, emit, norm) }
+        }
+        _ => {}
     }
     cross::<{ crate::cvec::PORTABLE }, E, N>(a, na, bm, nb, b, n_lines, lines, upper, emit, norm)
+}
+
+/// `Σ_s a_rs conj(b_js)` (and `Σ_s |a_rs|²` when `NORM`) for one strip of
+/// [`STRIP512`] lines (f64 offset `o`) of two channels `a` against [`J`]
+/// channels `bs`, with AVX-512: the sums `p = a·b_j` and `q = a·swap(b_j)`
+/// in 16 registers (each `b_j` load and swap serves both rows; 32 registers
+/// hold them), then per line `re = p₀ + p₁`, `im = q₁ − q₀` as in
+/// [`strip`] (the same products, the same rounding), transposed in
+/// registers so that each line's `J` sums come out contiguous:
+/// `out[r][dl][jj]`.
+///
+/// # Safety
+/// The CPU must have AVX-512F (bounds are checked by the slicing).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+#[inline]
+unsafe fn strip_avx512<const NORM: bool>(
+    a: [&[f64]; 2],
+    bs: &[&[f64]; J],
+    b: usize,
+    row: usize,
+    o: usize,
+) -> ([[[c64; J]; STRIP512]; 2], [[f64; 2 * STRIP512]; 2]) {
+    use std::arch::x86_64::*;
+    const W512: usize = 2 * STRIP512;
+    const SWAP: i32 = 0b0101_0101;
+    let mut out = [[[c64::ZERO; J]; STRIP512]; 2];
+    let mut norms = [[0.0f64; W512]; 2];
+    // SAFETY: the caller's contract; every load is of W512 f64 inside a row.
+    unsafe {
+        let z = _mm512_setzero_pd();
+        let (mut p, mut q, mut nv) = ([[z; J]; 2], [[z; J]; 2], [z; 2]);
+        for s in 0..b {
+            let y = [
+                _mm512_loadu_pd(a[0][s * row + o..][..W512].as_ptr()),
+                _mm512_loadu_pd(a[1][s * row + o..][..W512].as_ptr()),
+            ];
+            for jj in 0..J {
+                let x = _mm512_loadu_pd(bs[jj][s * row + o..][..W512].as_ptr());
+                let xs = _mm512_permute_pd::<SWAP>(x);
+                for r in 0..2 {
+                    p[r][jj] = _mm512_fmadd_pd(y[r], x, p[r][jj]);
+                    q[r][jj] = _mm512_fmadd_pd(y[r], xs, q[r][jj]);
+                }
+            }
+            if NORM {
+                for r in 0..2 {
+                    nv[r] = _mm512_fmadd_pd(y[r], y[r], nv[r]);
+                }
+            }
+        }
+        for r in 0..2 {
+            // per line (re, im) of Σ a conj(b_j): lanes (p₀ + p₁, q₁ − q₀)
+            // (no closure here: it would not inherit the target features)
+            let mut v = [z; J];
+            for jj in 0..J {
+                let re = _mm512_add_pd(p[r][jj], _mm512_permute_pd::<SWAP>(p[r][jj]));
+                let im = _mm512_sub_pd(q[r][jj], _mm512_permute_pd::<SWAP>(q[r][jj]));
+                v[jj] = _mm512_mask_blend_pd(0b1010_1010, re, im);
+            }
+            // the 4 x 4 transpose of complex (128-bit) entries: lines x channels
+            let t0 = _mm512_shuffle_f64x2::<0b0100_0100>(v[0], v[1]);
+            let t1 = _mm512_shuffle_f64x2::<0b1110_1110>(v[0], v[1]);
+            let t2 = _mm512_shuffle_f64x2::<0b0100_0100>(v[2], v[3]);
+            let t3 = _mm512_shuffle_f64x2::<0b1110_1110>(v[2], v[3]);
+            let lines = [
+                _mm512_shuffle_f64x2::<0b1000_1000>(t0, t2),
+                _mm512_shuffle_f64x2::<0b1101_1101>(t0, t2),
+                _mm512_shuffle_f64x2::<0b1000_1000>(t1, t3),
+                _mm512_shuffle_f64x2::<0b1101_1101>(t1, t3),
+            ];
+            for (dl, v) in lines.iter().enumerate() {
+                // a c64 is two f64 (re, im), repr(C): J of them are W512 f64
+                _mm512_storeu_pd(out[r][dl].as_mut_ptr().cast::<f64>(), *v);
+            }
+            if NORM {
+                _mm512_storeu_pd(norms[r].as_mut_ptr(), nv[r]);
+            }
+        }
+    }
+    (out, norms)
+}
+
+/// [`cross`] with AVX-512: two channels of `a` at a time against a run of
+/// [`J`] of `b_ch` ([`strip_avx512`]), the norms in the same pass as the
+/// first run. The same sums, in the same order, as [`cross`] at the AVX2
+/// level: the results are bit for bit the same.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn cross_avx512<E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usize, f64)>(
+    a: &[f64],
+    na: usize,
+    bm: &[f64],
+    nb: usize,
+    b: usize,
+    n_lines: usize,
+    (l0, l1): (usize, usize),
+    upper: bool,
+    emit: &mut E,
+    mut norm: Option<&mut N>,
+) {
+    let row = 2 * padded(n_lines);
+    fn ch(m: &[f64], u: usize, len: usize) -> &[f64] {
+        &m[u * len..][..len]
+    }
+    const TILE_LINES: usize = 64;
+    for t0 in (l0..l1).step_by(TILE_LINES) {
+        let t1 = (t0 + TILE_LINES).min(l1);
+        for i in (0..na).step_by(2) {
+            // an odd last channel runs as a pair with itself, emitted once
+            let rows = [i, (i + 1).min(na - 1)];
+            let n_rows = if i + 1 < na { 2 } else { 1 };
+            let ai = [ch(a, rows[0], b * row), ch(a, rows[1], b * row)];
+            let js = if upper { i } else { 0 };
+            if js >= nb {
+                if let Some(norm) = norm.as_mut() {
+                    for &r in &rows[..n_rows] {
+                        for l in (t0..t1).step_by(STRIP) {
+                            let v = strip_norm::<{ crate::cvec::AVX2 }>(
+                                ch(a, r, b * row),
+                                b,
+                                row,
+                                2 * l,
+                            );
+                            for (dl, v) in v.iter().enumerate().take(n_lines - l) {
+                                norm(l + dl, r, *v);
+                            }
+                        }
+                    }
+                }
+                continue;
+            }
+            for j0 in (js..nb).step_by(J) {
+                let bs: [&[f64]; J] =
+                    std::array::from_fn(|jj| ch(bm, (j0 + jj).min(nb - 1), b * row));
+                let nj = J.min(nb - j0);
+                let with_norm = j0 == js && norm.is_some();
+                for l in (t0..t1).step_by(STRIP512) {
+                    // SAFETY: the CPU has AVX-512F (this function's features).
+                    let (v, n) = unsafe {
+                        if with_norm {
+                            strip_avx512::<true>(ai, &bs, b, row, 2 * l)
+                        } else {
+                            strip_avx512::<false>(ai, &bs, b, row, 2 * l)
+                        }
+                    };
+                    for r in 0..n_rows {
+                        // upper: the second row's run starts on the diagonal
+                        let k0 = if upper { rows[r] - j0.min(rows[r]) } else { 0 }.min(nj);
+                        if k0 < nj {
+                            for (dl, run) in v[r].iter().enumerate().take(n_lines - l) {
+                                emit(l + dl, rows[r], j0 + k0, &run[k0..nj]);
+                            }
+                        }
+                        if with_norm {
+                            let norm = norm.as_mut().expect("with_norm");
+                            for dl in 0..STRIP512.min(n_lines - l) {
+                                norm(l + dl, rows[r], n[r][2 * dl] + n[r][2 * dl + 1]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// The f64 view of interleaved complex values.
@@ -946,8 +1221,9 @@ fn products(out: &Out, blk: Block<'_>, parallel: bool) {
     // task its own lines.
     let run = |l0: usize, l1: usize| {
         if blk.with_gxx && nr > 0 {
-            let mut emit = |l: usize, j: usize, k: usize, v: c64| unsafe {
-                out.gxx.slice((l * nr + j) * nr + k, 1)[0] += v;
+            let mut emit = |l: usize, j: usize, k: usize, v: &[c64]| {
+                let d = unsafe { out.gxx.slice((l * nr + j) * nr + k, v.len()) };
+                d.iter_mut().zip(v).for_each(|(d, v)| *d += v);
             };
             cross_at(
                 x,
@@ -968,8 +1244,9 @@ fn products(out: &Out, blk: Block<'_>, parallel: bool) {
         let mut norm =
             |l: usize, i: usize, v: f64| unsafe { out.gyy.slice(l * ny + i0 + i, 1)[0] += v };
         if nr > 0 {
-            let mut emit = |l: usize, i: usize, j: usize, v: c64| unsafe {
-                out.gyx.slice((l * ny + i0 + i) * nr + j, 1)[0] += v;
+            let mut emit = |l: usize, i: usize, j: usize, v: &[c64]| {
+                let d = unsafe { out.gyx.slice((l * ny + i0 + i) * nr + j, v.len()) };
+                d.iter_mut().zip(v).for_each(|(d, v)| *d += v);
             };
             cross_at(
                 y,
@@ -987,14 +1264,15 @@ fn products(out: &Out, blk: Block<'_>, parallel: bool) {
         match &out.full {
             Some(f) => {
                 debug_assert!(i0 == 0 && g == ny);
-                let mut emit = |l: usize, i: usize, k: usize, v: c64| unsafe {
-                    f.slice((l * ny + i) * ny + k, 1)[0] += v;
+                let mut emit = |l: usize, i: usize, k: usize, v: &[c64]| {
+                    let d = unsafe { f.slice((l * ny + i) * ny + k, v.len()) };
+                    d.iter_mut().zip(v).for_each(|(d, v)| *d += v);
                 };
                 let norm = (nr == 0).then_some(&mut norm);
                 cross_at(y, g, y, g, b, n_lines, (l0, l1), true, &mut emit, norm);
             }
             None if nr == 0 => {
-                let mut none = |_: usize, _: usize, _: usize, _: c64| {};
+                let mut none = |_: usize, _: usize, _: usize, _: &[c64]| {};
                 cross_at(
                     y,
                     g,
@@ -1298,12 +1576,84 @@ mod tests {
         assert_eq!(three.gxx, all.gxx);
     }
 
+    /// One kernel level's sums `(pairs, norms)` of `a` (`na` channels)
+    /// against `m` (`nb`), `v[(l·na + i)·nb + j]`, `n[l·na + i]`.
+    #[allow(clippy::type_complexity)]
+    fn kernel_sums(
+        level: u8,
+        (a, na): (&[c64], usize),
+        (m, nb): (&[c64], usize),
+        (b, nl): (usize, usize),
+        upper: bool,
+    ) -> (Vec<c64>, Vec<f64>) {
+        let (mut v, mut n) = (vec![c64::ZERO; nl * na * nb], vec![0.0; nl * na]);
+        let mut emit = |l: usize, i: usize, j0: usize, z: &[c64]| {
+            for (k, z) in z.iter().enumerate() {
+                v[(l * na + i) * nb + j0 + k] += z;
+            }
+        };
+        let mut norm = |l: usize, i: usize, x: f64| n[l * na + i] += x;
+        let (a, m) = (reals(a), reals(m));
+        let lines = (0, nl);
+        match level {
+            crate::cvec::PORTABLE => cross::<{ crate::cvec::PORTABLE }, _, _>(
+                a,
+                na,
+                m,
+                nb,
+                b,
+                nl,
+                lines,
+                upper,
+                &mut emit,
+                Some(&mut norm),
+            ),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: asked for only where the CPU has AVX2 and FMA.
+            crate::cvec::AVX2 => unsafe {
+                cross_avx2(
+                    a,
+                    na,
+                    m,
+                    nb,
+                    b,
+                    nl,
+                    lines,
+                    upper,
+                    &mut emit,
+                    Some(&mut norm),
+                )
+            },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: asked for only where the CPU has AVX-512F.
+            AVX512 => unsafe {
+                cross_avx512(
+                    a,
+                    na,
+                    m,
+                    nb,
+                    b,
+                    nl,
+                    lines,
+                    upper,
+                    &mut emit,
+                    Some(&mut norm),
+                )
+            },
+            _ => unreachable!(),
+        }
+        (v, n)
+    }
+
     #[test]
-    fn the_portable_kernel_matches_the_machines() {
-        // 3 and 6 channels, 5 segments, 7 lines (rows padded to 8): every
-        // pair and every norm of the portable kernel against cross_at's
+    fn every_kernel_level_gives_the_sums() {
+        // 3 (odd: the AVX-512 pairs' tail), 6 (a run of J and a tail) and 0
+        // channels, 5 segments, 7 lines (rows padded to 8): every pair and
+        // every norm of each level the CPU runs against the sums by
+        // definition; AVX2 and AVX-512 are the same sums: bit for bit equal
         let (b, nl) = (5, 7);
         let row = padded(nl);
+        assert_eq!(row, 8);
         let spectra = |nc: usize, seed: u64| -> Vec<c64> {
             let v = noise(2 * nc * b * row, seed);
             let mut z: Vec<c64> = v.chunks(2).map(|p| c64::new(p[0], p[1])).collect();
@@ -1312,62 +1662,52 @@ mod tests {
             }
             z
         };
-        let (a, m) = (spectra(3, 1), spectra(6, 2));
-        for upper in [false, true] {
-            let m = if upper { &a } else { &m };
-            let nb = m.len() / (b * row);
-            let (mut p, mut v) = (vec![c64::ZERO; nl * 3 * nb], vec![c64::ZERO; nl * 3 * nb]);
-            let (mut pn, mut vn) = (vec![0.0; nl * 3], vec![0.0; nl * 3]);
-            let at = |l: usize, i: usize, j: usize| (l * 3 + i) * nb + j;
-            cross::<{ crate::cvec::PORTABLE }, _, _>(
-                reals(&a),
-                3,
-                reals(m),
-                nb,
-                b,
-                nl,
-                (0, nl),
-                upper,
-                &mut |l, i, j, z| p[at(l, i, j)] += z,
-                Some(&mut |l: usize, i: usize, x: f64| pn[l * 3 + i] += x),
-            );
-            cross_at(
-                reals(&a),
-                3,
-                reals(m),
-                nb,
-                b,
-                nl,
-                (0, nl),
-                upper,
-                &mut |l, i, j, z| v[at(l, i, j)] += z,
-                Some(&mut |l: usize, i: usize, x: f64| vn[l * 3 + i] += x),
-            );
-            for l in 0..nl {
-                for i in 0..3 {
-                    let yi = |s: usize| a[(i * b + s) * row + l];
-                    let norm: f64 = (0..b).map(|s| yi(s).norm_sqr()).sum();
-                    assert!((pn[l * 3 + i] - norm).abs() <= 1e-14 * norm);
-                    assert!((vn[l * 3 + i] - norm).abs() <= 1e-14 * norm);
-                    for j in 0..nb {
-                        let want: c64 = (0..b)
-                            .map(|s| yi(s) * m[(j * b + s) * row + l].conj())
-                            .fold(c64::ZERO, |x, y| x + y);
-                        let (got_p, got_v) = (p[at(l, i, j)], v[at(l, i, j)]);
-                        if upper && j < i {
-                            assert_eq!((got_p, got_v), (c64::ZERO, c64::ZERO));
-                            continue;
+        let mut levels = vec![crate::cvec::PORTABLE];
+        if crate::cvec::level() == crate::cvec::AVX2 {
+            levels.push(crate::cvec::AVX2);
+        }
+        if products_level() == AVX512 {
+            levels.push(AVX512);
+        }
+        let (a, m6) = (spectra(3, 1), spectra(6, 2));
+        for (m, nb, upper) in [
+            (&m6, 6, false),
+            (&a, 3, true),
+            (&m6, 0, false),
+            (&m6, 2, false),
+        ] {
+            let m = &m[..nb * b * row];
+            let mut seen: Vec<(Vec<c64>, Vec<f64>)> = vec![];
+            for &level in &levels {
+                let (v, n) = kernel_sums(level, (&a, 3), (m, nb), (b, nl), upper);
+                for l in 0..nl {
+                    for i in 0..3 {
+                        let yi = |s: usize| a[(i * b + s) * row + l];
+                        let nrm: f64 = (0..b).map(|s| yi(s).norm_sqr()).sum();
+                        assert!((n[l * 3 + i] - nrm).abs() <= 1e-14 * nrm, "{level} {l} {i}");
+                        for j in 0..nb {
+                            let got = v[(l * 3 + i) * nb + j];
+                            if upper && j < i {
+                                assert_eq!(got, c64::ZERO, "{level}: lower triangle {l} {i} {j}");
+                                continue;
+                            }
+                            let want: c64 = (0..b)
+                                .map(|s| yi(s) * m[(j * b + s) * row + l].conj())
+                                .fold(c64::ZERO, |x, y| x + y);
+                            assert!(
+                                (got - want).norm() <= 1e-14 * nrm.max(1.0),
+                                "{level} {nb} {upper}: {l} {i} {j}"
+                            );
                         }
-                        assert!(
-                            (got_p - want).norm() <= 1e-14 * norm.max(1.0),
-                            "{l} {i} {j}"
-                        );
-                        assert!(
-                            (got_v - want).norm() <= 1e-14 * norm.max(1.0),
-                            "{l} {i} {j}"
-                        );
                     }
                 }
+                seen.push((v, n));
+            }
+            if seen.len() == 3 {
+                assert_eq!(
+                    seen[1], seen[2],
+                    "AVX2 and AVX-512, nb = {nb}, upper = {upper}"
+                );
             }
         }
     }

@@ -29,8 +29,9 @@
 //! channel is transformed once, the responses in cache-sized groups, one
 //! worker per group, and the products `G_xx += X Xᴴ`, `G_yx += Y Xᴴ`,
 //! `Σ|Y|²` and the upper triangle of `Y Yᴴ` are read straight from the
-//! transforms' channel-major output, vectorised over lines (AVX2 + FMA where
-//! the CPU has them, a portable loop otherwise: no transpose to line-major).
+//! transforms' channel-major output, vectorised over lines (AVX-512 where the
+//! CPU has it, two responses a pass; else AVX2 + FMA, else a portable loop:
+//! the same sums, no transpose to line-major).
 //! Every sum is added in segment order whatever the thread count, so a
 //! result does not depend on it. A
 //! [`WelchAccumulator`] keeps the unscaled sums across chunks of a record

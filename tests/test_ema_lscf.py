@@ -160,3 +160,24 @@ def test_overdamped_pair_and_unstable_poles_are_reported():
     with pytest.raises(ValueError, match="opposite sign"):
         overdamped(-1.0, 1.0)
     assert fbsfast.ema.damping_ratio(np.array([1j * 5 + 1.0]))[0] < 0
+
+
+def test_companion_eigenvalue_step_matches_lapack():
+    """``_core.eigenvalues`` (lscf's companion step, timed by benchmark 22's floor) against
+    numpy's LAPACK eigvals on a block companion matrix and a dense one; bad input named."""
+    from fbsfast import _core
+
+    rng = np.random.default_rng(5)
+    n, m = 30, 4
+    c = np.zeros((n * m, n * m))
+    c[np.arange(n * m - m), np.arange(m, n * m)] = 1.0
+    c[-m:] = 0.3 * rng.standard_normal((m, n * m))
+    for a in (c, rng.standard_normal((120, 120))):
+        got, ref = _core.eigenvalues(a), np.linalg.eigvals(a)
+        assert got.shape == ref.shape
+        dist = np.abs(got[:, None] - ref[None, :])
+        assert dist.min(axis=1).max() < 1e-9 * np.abs(ref).max() and dist.min(axis=0).max() < 1e-9 * np.abs(ref).max()
+    with pytest.raises(ValueError, match="square"):
+        _core.eigenvalues(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="not finite"):
+        _core.eigenvalues(np.full((2, 2), np.nan))

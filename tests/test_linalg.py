@@ -676,3 +676,37 @@ def test_kernel_of_a_tiny_C_whose_pseudo_inverse_overflows_but_the_product_does_
     assert np.allclose(v, x @ np.array([[1e11, 2e11]]), rtol=1e-12, atol=0)
     with pytest.raises(ValueError, match="overflowed"):
         fbsfast.kernel(x, np.array([[1e-311]], complex), np.array([[1.0, 2.0]], complex))
+
+
+def _frac_reference(x, y, axis=0):
+    """FRAC on values divided by each channel's largest modulus first (numpy, the rule's definition)."""
+    sx = np.max(np.abs(x), axis=axis, keepdims=True)
+    sy = np.max(np.abs(y), axis=axis, keepdims=True)
+    xs, ys = x / np.where(sx > 0, sx, 1), y / np.where(sy > 0, sy, 1)
+    num = np.abs(np.sum(np.conj(xs) * ys, axis=axis)) ** 2
+    nx, ny = np.sum(np.abs(xs) ** 2, axis=axis), np.sum(np.abs(ys) ** 2, axis=axis)
+    return np.where(nx * ny > 0, num / np.where(nx * ny > 0, nx * ny, 1), np.where((nx == 0) & (ny == 0), 1, 0))
+
+
+@pytest.mark.parametrize("axis", [0, 1, -1])
+def test_frac_unscaled_and_scaled_sums_agree_with_the_definition(axis):
+    """fbsfast.linalg.frac forms its sums unscaled when every channel is in range and on power-of-two
+    scaled values otherwise: both paths against the scaled numpy definition, including one channel at
+    1e-300 among ones at 1 (the scaled path for all), zero channels, and a real input."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((40, 5, 3)) + 1j * rng.standard_normal((40, 5, 3))
+    y = x * (1.3 - 0.4j) + 0.2 * (rng.standard_normal(x.shape) + 1j * rng.standard_normal(x.shape))
+    ref = _frac_reference(x, y, axis)
+    assert np.max(np.abs(fbsfast.linalg.frac(x, y, axis=axis) - ref)) < 1e-14
+    for s in (1e-300, 1e300):
+        assert np.max(np.abs(fbsfast.linalg.frac(x * s, y, axis=axis) - ref)) < 1e-13
+    mixed = x.copy()
+    mixed[:, 1, 2] *= 1e-300
+    mixed[:, 0, 0] = 0.0
+    yz = y.copy()
+    yz[:, 0, 0] = 0.0
+    got = fbsfast.linalg.frac(mixed, yz, axis=axis)
+    assert np.max(np.abs(got - _frac_reference(mixed, yz, axis))) < 1e-13
+    assert np.max(np.abs(fbsfast.linalg.frac(x.real, y.real, axis=axis) - _frac_reference(x.real, y.real, axis))) < 1e-14
+    with pytest.raises(ValueError, match="axis 3 is out of range"):
+        fbsfast.linalg.frac(x, y, axis=3)

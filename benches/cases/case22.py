@@ -70,6 +70,7 @@ from harness import (
     attach_roofline,
     attach_threads,
     interleave,
+    one_blas_thread,
 )
 
 N_OUT, N_REF, NF, MODES, ORDER = 200, 4, 4096, 24, 64
@@ -78,6 +79,8 @@ NOISE = 0.01
 TARGET_CORE, TARGET_2 = 10.0, 20.0
 FB, FB1 = "fbsfast ema.identify", "fbsfast ema.identify, threads=1"
 SDYPY, PYFBS = "sdypy-EMA per reference (told the frequencies)", "pyFBS ModalID p_lscf + p_lsfd"
+SDYPY1, PYFBS1 = f"{SDYPY}, one BLAS thread", f"{PYFBS}, one BLAS thread"
+EIG_N = 256  # the largest companion matrix (4 references x order 64): the eigenvalue rate of the floor
 
 
 def ema_data(n_out: int, nf: int, seed: int = 22):
@@ -178,14 +181,31 @@ def run(bench: Bench) -> CaseResult:
     def freqs(key):
         return lambda _: np.nan_to_num(found[key][:, 0])[:, None, None]
 
+    def once(key, fn):
+        # the one-BLAS-thread rows find what the all-core rows find: the check column compares them too
+        def call():
+            out = fn()
+            found.setdefault(key, found[key.rsplit(", one BLAS thread", 1)[0]])
+            return out
+        return call
+
+    # the numpy rows: once with numpy's BLAS on every core (their default, the 2-core figure takes the
+    # better of the two rows) and once with one BLAS thread (the per-core figure; on a shared machine
+    # the BLAS threads also spin and oversubscribe, which is what made sdypy-EMA's times vary 10x).
+    # fbsfast's numpy steps (LSFD, the indicators) likewise run on one BLAS thread in its one-thread row
     cs = [Contender(FB, fbsfast_identify(), "fbsfast", f"poles of orders 1-{order}, stabilisation, automatic "
                     "selection, LSFD with residuals, indicators; all cores", to_lines=freqs(FB)),
-          Contender(FB1, fbsfast_identify(1), "fbsfast", "one thread", to_lines=freqs(FB1)),
-          Contender(SDYPY, sdypy, "numpy", f"{N_REF} single-reference runs, pol_order_high={order}",
-                    max_repeat=2, to_lines=freqs(SDYPY)),
+          Contender(FB1, one_blas_thread(fbsfast_identify(1)), "fbsfast", "one thread, one BLAS thread",
+                    to_lines=freqs(FB1)),
+          Contender(SDYPY, sdypy, "numpy", f"{N_REF} single-reference runs, pol_order_high={order}; BLAS all "
+                    "cores", max_repeat=2, to_lines=freqs(SDYPY)),
+          Contender(SDYPY1, one_blas_thread(once(SDYPY1, sdypy)), "numpy", "one BLAS thread", max_repeat=2,
+                    to_lines=freqs(SDYPY1)),
           Contender(PYFBS, pyfbs, "numpy", f"p_lscf(max_order={order}, step_order=2): orders 1, 3, …, "
-                    f"{order - 1}; p_lsfd; poles picked at its top order",
-                    max_repeat=2, to_lines=freqs(PYFBS))]
+                    f"{order - 1}; p_lsfd; poles picked at its top order; BLAS all cores",
+                    max_repeat=2, to_lines=freqs(PYFBS)),
+          Contender(PYFBS1, one_blas_thread(once(PYFBS1, pyfbs)), "numpy", "one BLAS thread", max_repeat=2,
+                    to_lines=freqs(PYFBS1))]
     check = ErrorCheck(FB)
     interleave("22", cs, bench.repeat, check)
 
@@ -195,10 +215,12 @@ def run(bench: Bench) -> CaseResult:
                      frf.data.nbytes, cs, FB, FB)
     cores = bench.cores()
     fb, fb1 = res.get(FB).measured.best, res.get(FB1).measured.best
-    for peer in (SDYPY, PYFBS):
-        t = res.get(peer).measured.best
-        res.targets.append(Target(f"{peer} over fbsfast, per core (one thread)", t / fb1, TARGET_CORE, "x"))
-        res.targets.append(Target(f"{peer} over fbsfast on {cores} cores", t / fb,
+    for peer, peer1 in ((SDYPY, SDYPY1), (PYFBS, PYFBS1)):
+        t1 = res.get(peer1).measured.best
+        t = min(res.get(peer).measured.best, t1)  # its best setting on these cores
+        res.targets.append(Target(f"{peer} over fbsfast, per core (both on one thread)", t1 / fb1, TARGET_CORE,
+                                  "x"))
+        res.targets.append(Target(f"{peer} (its best BLAS setting) over fbsfast on {cores} cores", t / fb,
                                   TARGET_2 if cores >= 2 else TARGET_CORE, "x"))
     # the FRFs exist before the call: its peak extra memory is what must stay within 64 MB
     res.targets.append(Target(f"fbsfast peak memory beyond the FRFs ({frf.data.nbytes / MB:.0f} MB)",
@@ -215,4 +237,46 @@ def run(bench: Bench) -> CaseResult:
     attach_roofline(res, bench, Work(frf.data.nbytes, flops, f"the FRFs read once; s_o = Eᵀ H_o for {2 * order + 1} "
                                      "powers of ξ (complex GEMM) and the symmetric Σ_r Y_rᵀ Y_r of the reduced "
                                      "normal equations; the companion eigenvalues not counted"))
+    attach_complete_floor(res, order, cores)
     return res
+
+
+def eigen_rate() -> float:
+    """Flop/s of faer's real eigenvalues (the companion step of ``lscf``,
+    ``fbsfast._core.eigenvalues``) on one random ``EIG_N × EIG_N`` matrix,
+    counted as ``10 n³`` (Hessenberg reduction and QR iteration, no
+    vectors); best of 5 on one thread."""
+    import time
+
+    from fbsfast import _core
+
+    a = np.random.default_rng(0).standard_normal((EIG_N, EIG_N))
+    _core.eigenvalues(a)
+    best = np.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        _core.eigenvalues(a)
+        best = min(best, time.perf_counter() - t0)
+    return 10.0 * EIG_N**3 / best
+
+
+def attach_complete_floor(res: CaseResult, order: int, cores: int) -> None:
+    """The second, complete floor: the issue's floor (assembly at the GEMM
+    rate, the FRFs read once) plus the companion eigenvalue problems of
+    orders 1..``order`` (``Σ_n 10 (n m)³`` flops) at faer's rate on one
+    ``EIG_N²`` matrix, spread over the cores (the orders run in parallel)."""
+    rate = eigen_rate()
+    eig_flops = sum(10.0 * (n * N_REF) ** 3 for n in range(1, order + 1))
+    t_eig = eig_flops / rate / cores
+    floor = res.limit["floor_seconds"] + t_eig
+    fb = res.get(res.fbsfast_ref).measured.best
+    res.limit.update({"eig_flops": eig_flops, "eig_Gflops": rate / 1e9, "eig_seconds": t_eig,
+                      "complete_floor_seconds": floor, "fbsfast_over_complete_floor": fb / floor})
+    res.targets.append(Target("fbsfast over the issue's floor (no eigenvalues)", res.limit["fbsfast_over_floor"], 2.0,
+                              "x_max"))
+    res.targets.append(Target("fbsfast over the complete floor (with the companion eigenvalues)", fb / floor, 2.0,
+                              "x_max"))
+    res.notes.append(f"complete floor: the floor above + {eig_flops / 1e9:.2f} Gflop of companion eigenvalues "
+                     f"(orders 1-{order}, 10 (4n)³ each) at {rate / 1e9:.1f} Gflop/s (faer, one {EIG_N}x{EIG_N} "
+                     f"matrix, one thread) on {cores} cores = {t_eig:.4f} s; in all {floor:.4f} s, fbsfast "
+                     f"{fb / floor:.2f}x of it.")

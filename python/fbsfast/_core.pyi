@@ -17,7 +17,7 @@ __all__ = [
     "svd", "pinv", "kernel", "kept_count", "CouplingProblem", "NonFiniteError", "symmetrise", "modal_sum",
     "mck_receptance", "pair_gram", "smooth", "semm", "sandwich", "rigid_idms",
     "available_threads", "uses_gathers", "_debug_panic", "__version__", "MAX_THREADS", "identify_forces", "predict",
-    "welch", "window", "lscf", "Convolver",
+    "welch", "window", "lscf", "eigenvalues", "Convolver",
     "WelchAccumulator",
 ]
 
@@ -198,6 +198,7 @@ def window(window: str | ForceWindow | ExponentialWindow | _F64, nperseg: int, f
 def lscf(
     frf: _C128, omega: _F64, options: LscfOptions
 ) -> tuple[float, _I64, _C128, _C128, _I64]: ...
+def eigenvalues(a: _F64) -> _C128: ...
 @final
 class WelchAccumulator:
     def __new__(

@@ -318,26 +318,48 @@ def mac(phi_a: Any, phi_b: Any = None) -> np.ndarray:
     return np.clip(m, 0.0, 1.0)
 
 
+def _axis_sum(a: np.ndarray, b: np.ndarray, axis: int) -> np.ndarray:
+    """``Σ conj(a) b`` along ``axis``: one einsum pass, no product temporaries."""
+    letters = "abcdefghijklmnopqrstuvwxyz"[:a.ndim]
+    out = letters.replace(letters[axis], "")
+    return np.einsum(f"{letters},{letters}->{out}", np.conj(a) if np.iscomplexobj(a) else a, b)
+
+
+#: FRAC's sums are formed unscaled when every channel's ``Σ|·|²`` lies in
+#: ``[2⁻⁴⁰⁰, 2⁴⁰⁰]``: no square of a part that counts under- or overflows, nor
+#: the product of two sums; outside it, on values scaled by powers of two
+_FRAC_SAFE = (2.0**-400, 2.0**400)
+
+
 def frac(x: Any, y: Any, axis: int = 0) -> np.ndarray:
     """Frequency response assurance criterion of two FRFs along ``axis`` (the
     lines): ``|Σ x̄ y|² / (Σ|x|² Σ|y|²)`` in [0, 1] (Heylen, Lammens & Sas,
     *Modal Analysis Theory and Testing*, 1997), entry by entry over the other
     axes; 1 for proportional FRFs, 1 for two zero ones, 0 where only one is
-    zero. Invariant under scaling ``x`` and ``y`` apart: each is divided by a
-    power of two near its own largest part first, so no square under- or
-    overflows. Blind to a sign or a complex factor."""
+    zero. Invariant under scaling ``x`` and ``y`` apart: where a channel's
+    ``Σ|x|²`` is outside ``[2⁻⁴⁰⁰, 2⁴⁰⁰]`` each is divided by a power of two
+    near its own largest part first, so no square under- or overflows (the
+    sums of values in range are formed as they are: one pass, no copies).
+    Blind to a sign or a complex factor."""
     x, y = np.asarray(x), np.asarray(y)
     if x.shape != y.shape:
         raise ValueError(f"frac: x has shape {x.shape} but y has {y.shape}")
+    if not -x.ndim <= axis < x.ndim:
+        raise ValueError(f"frac: axis {axis} is out of range for arrays of {x.ndim} dimensions")
+    axis %= x.ndim
 
-    def unit(z: np.ndarray) -> np.ndarray:
-        m = np.maximum(np.abs(z.real), np.abs(z.imag)).max(axis=axis, keepdims=True)
-        e = np.frexp(m)[1]
-        return np.ldexp(z.real, -e) + 1j * np.ldexp(z.imag, -e)
+    def sums(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _axis_sum(a, b, axis), _axis_sum(a, a, axis).real, _axis_sum(b, b, axis).real
 
-    xs, ys = unit(x), unit(y)
-    num = np.abs(np.sum(np.conj(xs) * ys, axis=axis)) ** 2
-    nx, ny = np.sum(np.abs(xs) ** 2, axis=axis), np.sum(np.abs(ys) ** 2, axis=axis)
+    cross, nx, ny = sums(x, y)
+    lo, hi = _FRAC_SAFE
+    if not (np.all((nx >= lo) & (nx <= hi)) and np.all((ny >= lo) & (ny <= hi))):
+        def unit(z: np.ndarray) -> np.ndarray:
+            m = np.maximum(np.abs(z.real), np.abs(z.imag)).max(axis=axis, keepdims=True)
+            return z * np.ldexp(1.0, -np.frexp(m)[1])  # a power of two: exact
+
+        cross, nx, ny = sums(unit(x), unit(y))
+    num = cross.real**2 + cross.imag**2
     den = nx * ny
     out = np.where(den > 0, num / np.where(den > 0, den, 1.0), np.where((nx == 0) & (ny == 0), 1.0, 0.0))
     return np.clip(out, 0.0, 1.0)

@@ -187,8 +187,9 @@ def frf_error(measured: Any, synthesised: Any) -> np.ndarray:
     over the lines, ``(outputs, inputs)``; a ``ValueError`` names a measured
     channel that is zero on every line."""
     m, s = _pair(measured, synthesised)
-    ref = np.linalg.norm(m, axis=0)
+    ref = np.einsum("kpq,kpq->pq", m.conj(), m).real  # ‖H_m‖₂², one pass (no |H|² temporaries)
     if np.any(ref == 0):
         p, q = (int(x) for x in np.argwhere(ref == 0)[0])
         raise ValueError(f"measured channel (output {p}, input {q}) is zero on every line: no relative error")
-    return np.linalg.norm(s - m, axis=0) / ref
+    d = s - m
+    return np.sqrt(np.einsum("kpq,kpq->pq", d.conj(), d).real / ref)

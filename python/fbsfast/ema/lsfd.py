@@ -166,7 +166,10 @@ def _solve(A: np.ndarray, blocks: list[np.ndarray], rcond: float | None) -> np.n
     # Re((P_re − i P_im)(B_re + i B_im)) = P_re B_re + P_im B_im: a complex GEMM on B as it lies
     # (B.real is a strided view, which BLAS cannot take)
     vs = vt.T / sv
-    pc = vs @ u[:n].T - 1j * (vs @ u[n:].T)  # (n_unknowns, n)
+    pc = np.empty((vs.shape[0], n), complex)  # (n_unknowns, n), each part made in place: no complex temporaries
+    pc.real = vs @ u[:n].T
+    pc.imag = vs @ u[n:].T
+    np.negative(pc.imag, out=pc.imag)
     del u
     x = np.zeros((A.shape[1], blocks[0].shape[1]))
     row = 0

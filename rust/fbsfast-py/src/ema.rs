@@ -1,4 +1,5 @@
-//! Binding of the poly-reference LSCF (PolyMAX): `fbsfast._core.lscf`.
+//! Binding of the poly-reference LSCF (PolyMAX): `fbsfast._core.lscf`, and
+//! its companion eigenvalue step `fbsfast._core.eigenvalues` (benchmark 22's floor).
 //!
 //! The settings cross as one typed object, `fbsfast.ema.LscfOptions`
 //! (validated and resolved on the Python side), read here by attribute once;
@@ -6,11 +7,15 @@
 //! the frequencies, NaN/Inf FRFs), so a direct `_core` caller gets the same
 //! errors.
 
-use crate::convert::{run_detached, stack, values};
+use crate::convert::{mat, run_detached, stack, values};
 use crate::options::option_attr;
 use fbsfast_core::c64;
-use fbsfast_core::ema::{lscf as core_lscf, LscfParams, LscfPoles};
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray3};
+use fbsfast_core::ema::{
+    eigenvalues as core_eigenvalues, lscf as core_lscf, LscfParams, LscfPoles,
+};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -67,4 +72,31 @@ pub fn lscf<'py>(
     let part = PyArray1::from_vec(py, r.participation).reshape([n, r.n_inputs])?;
     let dropped = PyArray1::from_vec(py, r.dropped.iter().map(|&d| d as i64).collect());
     Ok((r.dt, order, poles, part, dropped))
+}
+
+/// The eigenvalues of the real square matrix `a` by the companion step of
+/// `lscf` (`fbsfast_core::ema::eigenvalues`), in no particular order.
+#[pyfunction]
+#[pyo3(signature = (a,))]
+pub fn eigenvalues<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<c64>>> {
+    let m = mat("a", &a)?;
+    if m.nrows() != m.ncols() || m.nrows() == 0 {
+        return Err(PyValueError::new_err(format!(
+            "a must be a non-empty square matrix, got {} x {}",
+            m.nrows(),
+            m.ncols()
+        )));
+    }
+    if !m.col_iter().all(|c| c.iter().all(|v| v.is_finite())) {
+        return Err(PyValueError::new_err("a is not finite"));
+    }
+    let s = run_detached(py, || {
+        core_eigenvalues(m).ok_or_else(|| {
+            fbsfast_core::FbsError::invalid("a", "the QR iteration did not converge")
+        })
+    })?;
+    Ok(PyArray1::from_vec(py, s))
 }

@@ -51,6 +51,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<auralisation::Convolver>()?;
     m.add_function(wrap_pyfunction!(spectral::window, m)?)?;
     m.add_function(wrap_pyfunction!(ema::lscf, m)?)?;
+    m.add_function(wrap_pyfunction!(ema::eigenvalues, m)?)?;
     m.add_class::<spectral::WelchAccumulator>()?;
     m.add_function(wrap_pyfunction!(parallel::available_threads, m)?)?;
     m.add_function(wrap_pyfunction!(problem::uses_gathers, m)?)?;

@@ -54,7 +54,7 @@
 //! `n_max` one. The `X_o` are not kept: the outputs are taken in groups,
 //! each group's running `Σ_{r ≤ n} Σ_o x_{o,r}ᵀx_{o,r}` is added, order by
 //! order, into that order's `P_n = Σ_{r ≤ n} Σ_o x_{o,r}[:k]ᵀ x_{o,r}[:k]`
-//! (symmetric: lower triangles), so the memory is `Σ_n k_n²` doubles however
+//! (symmetric: lower triangles), so the memory is `Σ_n k_n(k_n+1)/2` doubles however
 //! many outputs there are. A numerator basis function numerically dependent on the
 //! lower ones (a band much narrower than `[0, f_max]` at a high order: the
 //! condition of `R` grows exponentially) has a Cholesky pivot at rounding
@@ -92,6 +92,8 @@ use crate::error::{FbsError, Result};
 use crate::parallel::pool;
 use crate::stack::StackRef;
 use crate::workspace;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::evd::{self, EvdParams};
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{matmul as tri_matmul, BlockStructure};
 use faer::linalg::solvers::Solve;
@@ -251,6 +253,47 @@ fn participation(sol: MatRef<'_, f64>, n: usize, m: usize, xi: c64) -> Option<Ve
     Some((0..m).map(|p| v[(p, m - 1)]).collect())
 }
 
+/// The eigenvalues of a real square matrix (faer's real Schur form, no
+/// eigenvectors): the companion step of every order, and what the
+/// benchmark's floor times on one matrix of the largest order. `None` when
+/// the QR iteration does not converge.
+pub fn eigenvalues(c: MatRef<'_, f64>) -> Option<Vec<c64>> {
+    let n = c.nrows();
+    // sequential: the orders are solved in parallel already. Unblocked QR
+    // (small bulges) up to EIG_BLOCKED: measured 15 % faster than faer's
+    // multishift default (from 75) on companion matrices of 4-256
+    let par = Par::Seq;
+    let mut params: EvdParams = <EvdParams as faer::Auto<f64>>::auto();
+    params.schur.blocking_threshold = EIG_BLOCKED;
+    let spec: faer::Spec<EvdParams, f64> = params.into();
+    let mut s_re = faer::diag::Diag::<f64>::zeros(n);
+    let mut s_im = faer::diag::Diag::<f64>::zeros(n);
+    let mut mem = MemBuffer::try_new(evd::evd_scratch::<f64>(
+        n,
+        evd::ComputeEigenvectors::No,
+        evd::ComputeEigenvectors::No,
+        par,
+        spec,
+    ))
+    .ok()?;
+    evd::evd_real(
+        c,
+        s_re.as_mut(),
+        s_im.as_mut(),
+        None,
+        None,
+        par,
+        MemStack::new(&mut mem),
+        spec,
+    )
+    .ok()?;
+    Some((0..n).map(|i| c64::new(s_re[i], s_im[i])).collect())
+}
+
+/// The largest matrix whose real Schur form is found by the unblocked QR
+/// iteration (see [`eigenvalues`]).
+const EIG_BLOCKED: usize = 300;
+
 fn order_poles(n: usize, m: usize, a: Mat<f64>, b: Mat<f64>, dt: f64) -> OrderPoles {
     let nm = n * m;
     let none = OrderPoles {
@@ -274,7 +317,7 @@ fn order_poles(n: usize, m: usize, a: Mat<f64>, b: Mat<f64>, dt: f64) -> OrderPo
         }
     }
     // eigenvalues only: the participation vectors come from D(ξ) (m × m)
-    let Ok(s) = c.eigenvalues() else {
+    let Some(s) = eigenvalues(c.as_ref()) else {
         return none;
     };
     let mut out = OrderPoles {
@@ -317,6 +360,25 @@ fn order_poles(n: usize, m: usize, a: Mat<f64>, b: Mat<f64>, dt: f64) -> OrderPo
     out
 }
 
+/// Where column `j` of a `k × k` lower triangle packed by columns starts.
+fn packed(k: usize, j: usize) -> usize {
+    j * (2 * k + 1 - j) / 2
+}
+
+/// Rows `k0..k0 + out.nrows()` of `E[k, d + n_max] = ξ_k^d`, `d = −n_max..n_max`,
+/// from `half[k, d] = ξ_k^d`, `d = 0..n_max` (`ξ^{−d} = conj(ξ^d)`, exactly
+/// what `sin_cos` of `−dθ` gives): the full `N_f × (2n_max + 1)` matrix is
+/// never stored.
+fn xi_rows(half: MatRef<'_, c64>, nmax: usize, k0: usize, mut out: MatMut<'_, c64>) {
+    for d in 0..=nmax {
+        for kk in 0..out.nrows() {
+            let z = half[(k0 + kk, d)];
+            out[(kk, nmax + d)] = z;
+            out[(kk, nmax - d)] = z.conj();
+        }
+    }
+}
+
 /// Outputs per assembly task: their `X_o` (`GROUP × (n+1) × (n+1)m`) are
 /// the only per-output storage, so memory does not grow with the outputs.
 const GROUP: usize = 32;
@@ -334,7 +396,8 @@ const LINES: usize = 256;
 /// `X_o = L⁻¹S_o` are summed into the running `Q_r = Σ_{r' ≤ r} Σ_{o ∈
 /// group} x_{o,r'}ᵀx_{o,r'}` (lower triangle) and `Q_n[:k,:k]` into the
 /// order-`n` accumulator `P_n` (`k = (n+1)m`), so no `X_o` outlives its
-/// group: memory `Σ_n k_n²` doubles for the accumulators plus a group's
+/// group: memory `Σ_n k_n(k_n+1)/2` doubles for the accumulators (packed lower
+/// triangles) plus a group's
 /// `X` per worker. The orders are then solved in parallel, largest first.
 pub fn lscf(
     frf: StackRef<'_>,
@@ -350,25 +413,25 @@ pub fn lscf(
     let dt = PI / omega[nf - 1];
     let pool = pool(threads)?;
     pool.install(|| {
-        // E[k, d + n_max] = ξ_k^d, d = −n_max..n_max
-        let mut e = workspace::mat::<c64>(nf, nd)?;
-        for d in 0..nd {
-            let p = d as f64 - nmax as f64;
+        // half[k, d] = ξ_k^d, d = 0..n_max: E[k, d + n_max] = ξ_k^d for d = −n_max..n_max
+        // is made from it a block of lines at a time (xi_rows)
+        let mut half = workspace::mat::<c64>(nf, n1)?;
+        for d in 0..n1 {
             for k in 0..nf {
-                let (sn, cs) = (-(omega[k] * dt) * p).sin_cos();
-                e[(k, d)] = c64::new(cs, sn);
+                let (sn, cs) = (-(omega[k] * dt) * d as f64).sin_cos();
+                half[(k, d)] = c64::new(cs, sn);
             }
         }
         let r: Vec<f64> = (0..n1)
-            .map(|d| e.col(nmax + d).iter().map(|z| z.re).sum())
+            .map(|d| half.col(d).iter().map(|z| z.re).sum())
             .collect();
         let (lfac, keep) = cholesky_dropping(&r);
 
-        // P_n, n = 1..n_max: lower triangles of k × k, column-major
+        // P_n, n = 1..n_max: lower triangles of k × k, packed by columns
         let acc = (1..=nmax)
             .map(|n| {
                 let k = (n + 1) * m;
-                workspace::vec(k * k, 0.0f64).map(Mutex::new)
+                workspace::vec(k * (k + 1) / 2, 0.0f64).map(Mutex::new)
             })
             .collect::<Result<Vec<_>>>()?;
         // per group: s_o = Eᵀ H_o, X_o = L⁻¹ S_o (row-major (n+1) × (n+1)m),
@@ -383,8 +446,10 @@ pub fn lscf(
                 let cols = go * m;
                 let mut hc = workspace::mat::<c64>(LINES.min(nf), cols)?;
                 let mut sg = workspace::mat::<c64>(nd, cols)?;
+                let mut eg = workspace::mat::<c64>(LINES.min(nf), nd)?;
                 for k0 in (0..nf).step_by(LINES) {
                     let kc = LINES.min(nf - k0);
+                    xi_rows(half.as_ref(), nmax, k0, eg.subrows_mut(0, kc));
                     for c in 0..cols {
                         let (o, b) = (o0 + c / m, c % m);
                         for kk in 0..kc {
@@ -406,13 +471,14 @@ pub fn lscf(
                     matmul(
                         sg.as_mut(),
                         accum,
-                        e.subrows(k0, kc).transpose(),
+                        eg.subrows(0, kc).transpose(),
                         hc.subrows(0, kc),
                         c64::new(1.0, 0.0),
                         Par::Seq,
                     );
                 }
                 drop(hc);
+                drop(eg);
                 let mut x = workspace::vec(go * n1 * w, 0.0f64)?;
                 for (i, xo) in x.chunks_mut(n1 * w).enumerate() {
                     for ii in 0..n1 {
@@ -461,9 +527,10 @@ pub fn lscf(
                     let k = (rr + 1) * m;
                     let mut pn = acc[rr - 1].lock().unwrap_or_else(|e| e.into_inner());
                     for j in 0..k {
-                        let col = &mut pn[j * k..(j + 1) * k];
-                        for (i, v) in col.iter_mut().enumerate().skip(j) {
-                            *v += qr[(i, j)];
+                        let off = packed(k, j);
+                        let col = &mut pn[off..off + k - j];
+                        for (ii, v) in col.iter_mut().enumerate() {
+                            *v += qr[(j + ii, j)];
                         }
                     }
                 }
@@ -482,12 +549,12 @@ pub fn lscf(
         matmul(
             tm.as_mut(),
             Accum::Replace,
-            e.subcols(nmax, n1).transpose(),
+            half.transpose(),
             qm,
             one,
             Par::Seq,
         );
-        drop(e);
+        drop(half);
         drop(q);
         let t_at = |i: usize, a: usize, j: usize, b: usize| {
             if j >= i {
@@ -507,9 +574,9 @@ pub fn lscf(
                 let pn = acc[n - 1].lock().unwrap_or_else(|e| e.into_inner());
                 let p_at = |i: usize, j: usize| {
                     if i >= j {
-                        pn[j * k + i]
+                        pn[packed(k, j) + i - j]
                     } else {
-                        pn[i * k + j]
+                        pn[packed(k, i) + j - i]
                     }
                 };
                 let mut a = workspace::mat::<f64>(nm, nm)?;

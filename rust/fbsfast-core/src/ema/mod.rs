@@ -8,4 +8,4 @@
 
 pub mod lscf;
 
-pub use lscf::{lscf, min_lines, LscfParams, LscfPoles};
+pub use lscf::{eigenvalues, lscf, min_lines, LscfParams, LscfPoles};

@@ -118,3 +118,76 @@ fn participation_vectors_are_the_shapes_at_the_references() {
         assert!(mac >= 1.0 - 1e-8, "{f} Hz: MAC {mac}");
     }
 }
+
+#[test]
+fn xi_rows_are_the_powers_of_xi() {
+    // E[k, d + n_max] = ξ_k^d for d = −n_max..n_max from the stored d >= 0: the sin_cos of every power
+    let omega: Vec<f64> = (0..40).map(|k| 3.0 + 17.3 * k as f64).collect();
+    let (dt, nmax) = (PI / omega[39], 64);
+    let half = Mat::<c64>::from_fn(40, nmax + 1, |k, d| {
+        let (sn, cs) = (-(omega[k] * dt) * d as f64).sin_cos();
+        c64::new(cs, sn)
+    });
+    let mut e = Mat::<c64>::zeros(30, 2 * nmax + 1);
+    xi_rows(half.as_ref(), nmax, 10, e.as_mut());
+    for kk in 0..30 {
+        for d in 0..=2 * nmax {
+            let p = d as f64 - nmax as f64;
+            let (sn, cs) = (-(omega[10 + kk] * dt) * p).sin_cos();
+            assert_eq!(e[(kk, d)], c64::new(cs, sn), "line {kk}, power {p}");
+        }
+    }
+}
+
+#[test]
+fn packed_columns_tile_the_lower_triangle() {
+    let k = 9;
+    let mut next = 0;
+    for j in 0..k {
+        assert_eq!(packed(k, j), next);
+        next += k - j;
+    }
+    assert_eq!(next, k * (k + 1) / 2);
+}
+
+#[test]
+fn eigenvalues_of_a_companion_matrix_are_its_roots() {
+    // (ξ − 1)(ξ + 2)(ξ² + 1): companion of ξ⁴ + ξ³ − ξ² + ξ − 2, unblocked and blocked sizes
+    let roots = [
+        c64::new(1.0, 0.0),
+        c64::new(-2.0, 0.0),
+        c64::new(0.0, 1.0),
+        c64::new(0.0, -1.0),
+    ];
+    let coef = [-2.0, 1.0, -1.0, 1.0]; // a_0..a_3 of ξ⁴ + a_3ξ³ + …
+    let mut c = Mat::<f64>::zeros(4, 4);
+    for i in 0..3 {
+        c[(i, i + 1)] = 1.0;
+    }
+    for j in 0..4 {
+        c[(3, j)] = -coef[j];
+    }
+    let s = eigenvalues(c.as_ref()).unwrap();
+    for r in roots {
+        assert!(s.iter().any(|x| (x - r).norm() < 1e-12), "{r} not in {s:?}");
+    }
+    // a larger one than EIG_BLOCKED (pseudo-random entries): faer's default path's eigenvalues
+    let n = EIG_BLOCKED + 20;
+    let mut seed = 12345u64;
+    let a = Mat::<f64>::from_fn(n, n, |_, _| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    });
+    let mine = eigenvalues(a.as_ref()).unwrap();
+    let theirs = a.eigenvalues().unwrap();
+    assert_eq!(mine.len(), n);
+    for x in &mine {
+        let near = theirs
+            .iter()
+            .map(|y| (x - y).norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(near < 1e-9, "{x}: nearest of faer's default {near:e}");
+    }
+}

@@ -124,6 +124,20 @@ def test_every_mode_from_clean_data_without_given_frequencies(clean):
         assert mac(clean.selection.participation[i], phi[:2, k + 1]) >= 0.9999
 
 
+@pytest.mark.parametrize("scale", [1e-200, 1e200])
+def test_every_mode_at_any_scale_of_the_frfs(clean, scale):
+    """FRFs of 1e±200 (other units): the normal equations squared them (no mode at all before), and the
+    reconstruction error squared the measured channels ('zero on every line'); the poles, shapes and
+    errors do not change with the scale."""
+    g = generated()
+    res = identify(fbsfast.FRF(g.freq, g.data * scale, g.outputs, g.inputs, g.quantity), band=BAND,
+                   max_order=ORDER)
+    assert res.n_modes == clean.n_modes, res.summary()
+    np.testing.assert_allclose(res.frequencies, clean.frequencies, rtol=1e-9)
+    np.testing.assert_allclose(res.damping, clean.damping, rtol=1e-6)
+    np.testing.assert_allclose(res.error, clean.error, rtol=1e-3)      # errors of 1e-4: rounding of the LSFD
+
+
 def test_the_synthesis_with_residuals_is_within_one_percent(clean):
     assert clean.error.shape == (len(DOFS), len(REFS))
     assert np.max(clean.error) <= 0.01, clean.error

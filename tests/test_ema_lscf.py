@@ -136,7 +136,7 @@ def test_bad_input_is_refused_naming_it(frf):
         lscf(frf.lines(slice(0, 4)), max_order=20)
     bad = frf.copy()
     bad.data[700, 3, 1] = np.nan
-    with pytest.raises(ValueError, match=r"not finite at line 700 \(100.05\d* Hz\), entry \(3:\+Z, 1:\+Z\)"):
+    with pytest.raises(ValueError, match=r"not finite at line 700 \(100.05\d* Hz\), output 3:\+Z, input 1:\+Z"):
         lscf(bad, max_order=4)
     with pytest.raises(OptionError, match="max_order must be an integer >= 1"):
         lscf(frf, max_order=0)

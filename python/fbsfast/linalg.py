@@ -15,6 +15,7 @@ import numpy as np
 
 from . import _core
 from .data._arrays import as_stack, resolve_threads
+from .data._scaled import SAFE_SQUARE_SUMS
 from .data.info import SolveInfo
 from .data.options import NUMPY_RCOND, SolveOptions, solve_options
 
@@ -325,12 +326,6 @@ def _axis_sum(a: np.ndarray, b: np.ndarray, axis: int) -> np.ndarray:
     return np.einsum(f"{letters},{letters}->{out}", np.conj(a) if np.iscomplexobj(a) else a, b)
 
 
-#: FRAC's sums are formed unscaled when every channel's ``Σ|·|²`` lies in
-#: ``[2⁻⁴⁰⁰, 2⁴⁰⁰]``: no square of a part that counts under- or overflows, nor
-#: the product of two sums; outside it, on values scaled by powers of two
-_FRAC_SAFE = (2.0**-400, 2.0**400)
-
-
 def frac(x: Any, y: Any, axis: int = 0) -> np.ndarray:
     """Frequency response assurance criterion of two FRFs along ``axis`` (the
     lines): ``|Σ x̄ y|² / (Σ|x|² Σ|y|²)`` in [0, 1] (Heylen, Lammens & Sas,
@@ -352,7 +347,7 @@ def frac(x: Any, y: Any, axis: int = 0) -> np.ndarray:
         return _axis_sum(a, b, axis), _axis_sum(a, a, axis).real, _axis_sum(b, b, axis).real
 
     cross, nx, ny = sums(x, y)
-    lo, hi = _FRAC_SAFE
+    lo, hi = SAFE_SQUARE_SUMS
     if not (np.all((nx >= lo) & (nx <= hi)) and np.all((ny >= lo) & (ny <= hi))):
         def unit(z: np.ndarray) -> np.ndarray:
             m = np.maximum(np.abs(z.real), np.abs(z.imag)).max(axis=axis, keepdims=True)

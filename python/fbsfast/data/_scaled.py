@@ -11,6 +11,10 @@ from typing import Any
 
 import numpy as np
 
+#: a sum of squares in this range was formed without over- or underflow (each square ≤ the sum ≤ 2^400, and
+#: the squares that underflowed lose at most n·2^-1074 against 2^-400): outside it, scale by a power of two first
+SAFE_SQUARE_SUMS = (2.0**-400, 2.0**400)
+
 #: a power (a square) below this has lost bits to gradual underflow (2⁻¹⁰⁰⁰ ≈ 9e-302, near the subnormals)
 POWER_UNDERFLOW = 2.0**-1000
 

@@ -243,19 +243,21 @@ class FRF:
                              f"partial FRF; {n} needed entr{'y is' if n == 1 else 'ies are'} missing)")
 
     def require_finite(self, outputs: Iterable[str] | None = None, inputs: Iterable[str] | None = None,
-                       what: str = "frf") -> None:
+                       what: str = "frf", lines: slice | None = None) -> None:
         """Raise a ``ValueError`` naming the first line (and its frequency)
         and entry among ``outputs`` × ``inputs`` (default: all measured
-        entries) that is NaN or infinite."""
+        entries) on ``lines`` (default all) that is NaN or infinite."""
         oi = np.arange(len(self.outputs)) if outputs is None else self.output_index(outputs)
         ii = np.arange(len(self.inputs)) if inputs is None else self.input_index(inputs)
-        sub = self.data[:, oi[:, None], ii[None, :]]
+        sl = slice(None) if lines is None else lines
+        first = sl.indices(self.n_lines)[0]
+        sub = self.data[sl][:, oi[:, None], ii[None, :]]
         bad = ~np.isfinite(sub)
         if self.present is not None:
             bad &= self.present[np.ix_(oi, ii)][None]
         if bad.any():
             k, a, b = (int(v) for v in np.argwhere(bad)[0])
-            raise ValueError(f"{what} is not finite at line {k} ({self.freq[k]:g} Hz), output "
+            raise ValueError(f"{what} is not finite at line {first + k} ({self.freq[first + k]:g} Hz), output "
                              f"{self.outputs[oi[a]]}, input {self.inputs[ii[b]]}: {sub[k, a, b]}")
 
     def band(self, fmin: float | None = None, fmax: float | None = None) -> FRF:

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from ..coupling.conditioning import cmif as _cmif_stack
+from ..data._scaled import SAFE_SQUARE_SUMS, pow2_exponent, times_pow2
 from ..data.frf import FRF
 from ..linalg import frac as _frac
 from ..linalg import mac, mode_shapes
@@ -188,6 +189,11 @@ def frf_error(measured: Any, synthesised: Any) -> np.ndarray:
     channel that is zero on every line."""
     m, s = _pair(measured, synthesised)
     ref = np.einsum("kpq,kpq->pq", m.conj(), m).real  # ‖H_m‖₂², one pass (no |H|² temporaries)
+    if not np.all((ref >= SAFE_SQUARE_SUMS[0]) & (ref <= SAFE_SQUARE_SUMS[1])):
+        # a channel beyond float64's squares (FRFs of 1e±200): both in units of the measured one's power of two
+        e = pow2_exponent(m, 0)
+        m, s = times_pow2(m, -e), times_pow2(s, -e)
+        ref = np.einsum("kpq,kpq->pq", m.conj(), m).real
     if np.any(ref == 0):
         p, q = (int(x) for x in np.argwhere(ref == 0)[0])
         raise ValueError(f"measured channel (output {p}, input {q}) is zero on every line: no relative error")

@@ -112,11 +112,7 @@ def _checked_frf(frf: Any) -> FRF:
     if frf.quantity not in QUANTITIES:
         raise ValueError(f"frf is a {frf.quantity!r}: LSFD fits receptances, mobilities or accelerances")
     frf.require(what="lsfd")
-    bad = ~np.isfinite(frf.data)
-    if bad.any():
-        k, o, i = (int(x) for x in np.argwhere(bad)[0])
-        raise ValueError(f"frf is not finite at line {k} ({frf.freq[k]:g} Hz), output {frf.outputs[o]}, "
-                         f"input {frf.inputs[i]}")
+    frf.require_finite()
     return frf
 
 

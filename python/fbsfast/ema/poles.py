@@ -43,6 +43,7 @@ import numpy as np
 
 from .. import _core
 from ..data._arrays import resolve_threads
+from ..data._scaled import pow2_exponent, times_pow2
 from ..data.frf import FRF
 from ..data.options import OptionError
 
@@ -208,13 +209,11 @@ def lscf(frf: FRF, band: Any = None, max_order: int = 64, *, threads: int | None
         raise ValueError(f"frf is partial: entry ({o}, {i}) was not measured; select the measured "
                          "outputs and references (FRF.sel) before estimating poles")
     lines, used = band_lines(frf.freq, band)
-    data = frf.data[lines]
+    frf.require_finite(lines=lines)
     freq = frf.freq[lines]
-    bad = ~np.isfinite(data)
-    if bad.any():
-        k, o, i = (int(v) for v in np.argwhere(bad)[0])
-        raise ValueError(f"frf is not finite at line {lines.start + k} ({freq[k]:g} Hz), "
-                         f"entry ({frf.outputs[o]}, {frf.inputs[i]})")
+    # the poles do not change with the FRF's scale: in units of its largest entry's power of two, the
+    # normal equations' squares neither over- nor underflow (FRFs of 1e±200 found no mode before)
+    data = times_pow2(frf.data[lines], -pow2_exponent(frf.data[lines]))
     dt, order, poles, part, dropped = _core.lscf(data, 2 * np.pi * freq, opts)
     n_refs = data.shape[2]
     orders = []

@@ -251,7 +251,11 @@ class FRF:
         ii = np.arange(len(self.inputs)) if inputs is None else self.input_index(inputs)
         sl = slice(None) if lines is None else lines
         first = sl.indices(self.n_lines)[0]
-        sub = self.data[sl][:, oi[:, None], ii[None, :]]
+        sub = self.data[sl]
+        if outputs is not None or inputs is not None:
+            sub = sub[:, oi[:, None], ii[None, :]]          # a copy only of the entries asked for
+        elif self.present is None and np.isfinite(np.sum(sub)):
+            return                                          # a NaN or inf anywhere makes the sum non-finite
         bad = ~np.isfinite(sub)
         if self.present is not None:
             bad &= self.present[np.ix_(oi, ii)][None]

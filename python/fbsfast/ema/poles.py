@@ -43,7 +43,7 @@ import numpy as np
 
 from .. import _core
 from ..data._arrays import resolve_threads
-from ..data._scaled import pow2_exponent, times_pow2
+from ..data._scaled import times_pow2
 from ..data.frf import FRF
 from ..data.options import OptionError
 
@@ -159,6 +159,11 @@ class LscfResult:
                 f"{self.n_lines} lines, {len(self.outputs)} outputs × {len(self.references)} references)")
 
 
+#: FRFs with their largest entry inside 2^±200 go to the core as they are (no copy): its sums of squares
+#: stay far in range (found every mode to 1e±100, 2^±332)
+_UNSCALED_EXPONENT = 200
+
+
 def band_lines(freq: np.ndarray, band: Any) -> tuple[slice, tuple[float, float]]:
     """The lines of ``freq`` in ``band = (f_lo, f_hi)`` Hz (``None``: all),
     refusing a band that is not inside the data."""
@@ -211,9 +216,14 @@ def lscf(frf: FRF, band: Any = None, max_order: int = 64, *, threads: int | None
     lines, used = band_lines(frf.freq, band)
     frf.require_finite(lines=lines)
     freq = frf.freq[lines]
-    # the poles do not change with the FRF's scale: in units of its largest entry's power of two, the
-    # normal equations' squares neither over- nor underflow (FRFs of 1e±200 found no mode before)
-    data = times_pow2(frf.data[lines], -pow2_exponent(frf.data[lines]))
+    # the poles do not change with the FRF's scale: beyond 2^±200 (FRFs of 1e±200 found no mode before) in
+    # units of the largest entry's power of two, so the normal equations' squares neither over- nor underflow
+    data = frf.data[lines]
+    parts = data.view(np.float64) if data.dtype == np.complex128 and data.flags.c_contiguous else np.abs(data)
+    top = max(float(np.max(parts)), -float(np.min(parts))) if data.size else 0.0   # no |H| temporary
+    e = int(np.frexp(top)[1]) + 1 if top > 0 else 0        # |H| <= √2 max(|Re|, |Im|) < 2^e
+    if abs(e) > _UNSCALED_EXPONENT:
+        data = times_pow2(data, -e)
     dt, order, poles, part, dropped = _core.lscf(data, 2 * np.pi * freq, opts)
     n_refs = data.shape[2]
     orders = []

@@ -17,6 +17,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.signal as ss
@@ -295,6 +297,18 @@ def test_bad_input_is_refused_clearly():
         au.synthesize(_forces(100), frf, options=au.SynthesisOptions(fft_len=100))
     with pytest.raises(ValueError, match="options must be an fbsfast.auralisation.SynthesisOptions"):
         fbsfast._core.Convolver(np.ones((1, 4)), np.zeros(1, np.int64), np.zeros(1, np.int64), 1, 1, object())
+    # a unit trap: time data made without quantities reads as acceleration, not force (was synthesised)
+    f_td = _forces(100)
+    accel = fbsfast.TimeData(np.asarray(f_td.data), f_td.channels, f_td.fs)
+    with pytest.raises(ValueError, match=f"channel '{re.escape(FORCES[0])}' holds acceleration, not force: the "
+                                         "FRF is a receptance"):
+        au.synthesize(accel, frf)
+    # a NaN in the FRF is named by line and entry (was 'filters of path 0 is not finite at sample 0')
+    bad = frf.data.copy()
+    bad[5, 1, 2] = np.nan
+    with pytest.raises(ValueError, match=re.escape(f"the FRF of the synthesis is not finite at line 5 ({f[5]:g} Hz), "
+                                                   f"output {frf.outputs[1]}, input {frf.inputs[2]}")):
+        au.synthesize(f_td, fbsfast.FRF(f, bad, frf.outputs, frf.inputs, frf.quantity))
 
 
 # ----------------------------------------------------------------------------- random signals from a CSD

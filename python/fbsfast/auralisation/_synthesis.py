@@ -45,7 +45,7 @@ import numpy as np
 from .. import _core
 from ..data import dofs
 from ..data._arrays import check_fits
-from ..data.frf import FRF
+from ..data.frf import FRF, QUANTITIES
 from ..data.operating import RESPONSE_OF
 from ..data.timedata import TimeData
 from ._impulse import ImpulseResponses, impulse_responses
@@ -146,6 +146,10 @@ class Synthesiser:
                              f"{' …' if len(frf.inputs) > 8 else ''})")
         y = frf.sel(list(targets) if targets is not None else None, forces)
         y.require(what="transfer paths of the synthesis")
+        y.require_finite(what="the FRF of the synthesis")
+        # a receptance, mobility or accelerance is per newton: its inputs are forces (a ratio's are motions)
+        self.input_quantity = "force" if y.quantity in QUANTITIES else None
+        self.frf_quantity = y.quantity
         self.targets = tuple(y.outputs)
         self.inputs = tuple(y.inputs)
         self.fs = float(fs)
@@ -176,6 +180,13 @@ class Synthesiser:
         # the channels in the synthesiser's order are read as views; another order is a selection (a copy
         # of each chunk)
         rec = forces if forces.channels == self.inputs else forces.select(list(self.inputs))
+        if self.input_quantity is not None:
+            wrong = [(c, q) for c, q in zip(rec.channels, rec.quantities) if q != self.input_quantity]
+            if wrong:
+                c, q = wrong[0]
+                raise ValueError(f"forces: channel {c!r} holds {q}, not force: the FRF is a {self.frf_quantity} "
+                                 "(response per newton), so its inputs are force time histories in N; give "
+                                 "TimeData(..., quantities='force') (TimeData's default is acceleration)")
         chunk = min(self.options.resolved_chunk, rec.n_samples)
         a = 0
         for block in rec.blocks(chunk, partial=True):

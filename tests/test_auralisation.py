@@ -303,6 +303,11 @@ def test_bad_input_is_refused_clearly():
     with pytest.raises(ValueError, match=f"channel '{re.escape(FORCES[0])}' holds acceleration, not force: the "
                                          "FRF is a receptance"):
         au.synthesize(accel, frf)
+    # forces finite in float64 but beyond float32: said so, not 'not finite' alone
+    big = fbsfast.TimeData(np.asarray(f_td.data) * 1e40, f_td.channels, f_td.fs, quantities="force")
+    with pytest.raises(ValueError, match="beyond the range of float32; synthesise in float64"):
+        au.synthesize(big, frf, options=au.SynthesisOptions(dtype=np.float32))
+    assert np.isfinite(au.synthesize(big, frf).total).all()
     # a NaN in the FRF is named by line and entry (was 'filters of path 0 is not finite at sample 0')
     bad = frf.data.copy()
     bad[5, 1, 2] = np.nan

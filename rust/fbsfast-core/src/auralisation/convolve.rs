@@ -389,9 +389,19 @@ impl<T: Real> Convolver<T> {
             let b = bad.load(Ordering::Relaxed);
             if b != usize::MAX {
                 let (q, t) = (b / m, b % m);
+                let v = input[(q, t)];
+                let (at, what) = (
+                    self.done + t,
+                    if v.is_finite() {
+                        // finite in f64, infinite once rounded to the precision of the synthesis
+                        format!(" ({v:e}: beyond the range of float32; synthesise in float64)")
+                    } else {
+                        String::new()
+                    },
+                );
                 return Err(FbsError::non_finite(
                     "input",
-                    format!("{q} is not finite at sample {}", self.done + t),
+                    format!("{q} is not finite at sample {at}{what}"),
                     None,
                 ));
             }

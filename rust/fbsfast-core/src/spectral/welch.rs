@@ -925,6 +925,16 @@ fn strip_norm<const L: u8>(a: &[f64], b: usize, row: usize, o: usize) -> [f64; S
     std::array::from_fn(|dl| p[2 * dl] + p[2 * dl + 1])
 }
 
+/// Lines per tile of the products kernels: the tile's rows of a response
+/// pair and of the references stay in L2.
+const TILE_LINES: usize = 64;
+
+/// Channel `u`'s `len` values of the block `m` (channels one after another).
+#[inline(always)]
+fn ch(m: &[f64], u: usize, len: usize) -> &[f64] {
+    &m[u * len..][..len]
+}
+
 /// The block's channels `a` (`na` of them) against `b_ch` (`nb`), over
 /// the lines `l0 .. l1` in tiles whose rows stay in L2: `emit(l, i, j0, v)`
 /// with `v[k] = Σ_s a_is conj(b_js)`, `j = j0 + k`, for `j ≥ i` (`upper`) or
@@ -947,10 +957,6 @@ fn cross<const L: u8, E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usi
     mut norm: Option<&mut N>,
 ) {
     let row = 2 * padded(n_lines);
-    fn ch(m: &[f64], u: usize, len: usize) -> &[f64] {
-        &m[u * len..][..len]
-    }
-    const TILE_LINES: usize = 64;
     for t0 in (l0..l1).step_by(TILE_LINES) {
         let t1 = (t0 + TILE_LINES).min(l1);
         for i in 0..na {
@@ -1127,10 +1133,6 @@ fn cross_avx512<E: FnMut(usize, usize, usize, &[c64]), N: FnMut(usize, usize, f6
     mut norm: Option<&mut N>,
 ) {
     let row = 2 * padded(n_lines);
-    fn ch(m: &[f64], u: usize, len: usize) -> &[f64] {
-        &m[u * len..][..len]
-    }
-    const TILE_LINES: usize = 64;
     // a cache line of each row two strips ahead: measured at 40 segments,
     // one thread, 0.41 s a call (median of 12) against 0.52 s without, and
     // against 0.53 s for the AVX2 kernel (4 and 16 lines: 0.43 and 0.42 s)

@@ -223,7 +223,7 @@ class Operating:
         """The ensemble CSD of spectra, ``S = U Uᴴ / n_cases`` per line (a CSD is returned as it is)."""
         if self.is_csd:
             return self
-        self._check_power_range()
+        self._power()                                # refused where a power leaves float64
         u = self.data
         s = np.matmul(u, u.conj().transpose(0, 2, 1)) / max(u.shape[2], 1)
         return Operating.from_validated(self.freq, s, self.channels, (), "csd", self.quantity)
@@ -233,22 +233,27 @@ class Operating:
         diagonal, or ``mean_j |u_ij|²`` over the cases of spectra."""
         if self.is_csd:
             return np.einsum("kii->ki", self.data).real.copy()
-        self._check_power_range()
-        return np.mean(np.abs(self.data) ** 2, axis=2)
+        return self._power()
 
-    def _check_power_range(self) -> None:
-        """Refuse spectra whose power ``mean |u|²`` leaves float64 (beyond about
-        1e154 or below 1e-154 in the units given), naming channel and line: a
+    def _power(self) -> np.ndarray:
+        """``mean_j |u_ij|²`` of spectra, refused where it leaves float64 (spectra beyond about 1e154 or,
+        not zero, below 1e-154 in the units given), naming channel and line: a
         CSD or power of ``inf`` or rounded to the subnormals is no result."""
-        r = scaled_rms(self.data, axis=2)            # exact at any scale
-        with np.errstate(over="ignore", under="ignore"):
-            p = r * r
-        bad = ~np.isfinite(p) | ((r > 0) & (p < POWER_UNDERFLOW))
-        if bad.any():
-            k, c = (int(v) for v in np.argwhere(bad)[0])
-            way = "overflows" if not np.isfinite(p[k, c]) else "underflows"
-            raise ValueError(f"the power of channel {self.channels[c]!r} {way} float64 at line {k} "
-                             f"({self.freq[k]:g} Hz; RMS {r[k, c]:.3g}): give the data in other units")
+        d = self.data
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            p = np.mean(np.abs(d) ** 2, axis=2)          # one formula whatever the layout: the same rounding
+        suspect = ~np.isfinite(p) | (p < POWER_UNDERFLOW)
+        if suspect.any():
+            ks, cs = np.nonzero(suspect)
+            r = scaled_rms(d[ks, cs], axis=1)            # exact at any scale: only the suspect entries
+            bad = ~np.isfinite(p[ks, cs]) | (r > 0)
+            if bad.any():
+                a = int(np.argmax(bad))
+                k, c = int(ks[a]), int(cs[a])
+                way = "overflows" if not np.isfinite(p[k, c]) else "underflows"
+                raise ValueError(f"the power of channel {self.channels[c]!r} {way} float64 at line {k} "
+                                 f"({self.freq[k]:g} Hz; RMS {r[a]:.3g}): give the data in other units")
+        return p
 
     def band_rms(self, band: tuple[float, float] | None = None) -> np.ndarray:
         """Each channel's RMS over ``band`` (Hz; all lines if None),

@@ -250,17 +250,6 @@ def h2(G_yx: Any, G_yy_full: Any, *, rcond: float = SINGULAR_RCOND, threads: int
                           "the responses do not see every reference there; H2 is undetermined")
 
 
-def _augmented(gxx: np.ndarray, gyx: np.ndarray, gyy_diag: np.ndarray) -> np.ndarray:
-    """``[[G_xx, G_xy_i], [G_y_ix, G_y_iy_i]]`` of every line and response, ``(n_lines, n_resp, q+1, q+1)``."""
-    n_lines, n_resp, q = gyx.shape
-    M = np.empty((n_lines, n_resp, q + 1, q + 1), dtype=np.complex128)
-    M[:, :, :q, :q] = gxx[:, None]
-    M[:, :, q, :q] = gyx                     # E[y_i conj(x)]
-    M[:, :, :q, q] = gyx.conj()              # E[x conj(y_i)]
-    M[:, :, q, q] = gyy_diag
-    return M
-
-
 def hv(G_xx: Any, G_yx: Any, G_yy_full: Any) -> np.ndarray:
     """The Hv (total least squares) estimate of every line and response.
 

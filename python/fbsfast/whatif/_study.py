@@ -67,7 +67,6 @@ class _Levels:
         for row in self.omega:
             nz = np.flatnonzero(row)
             self.slices.append(slice(int(nz[0]), int(nz[-1]) + 1))
-        self.df = df
         self.reference = reference
 
     def power(self, spectrum: np.ndarray) -> np.ndarray:
